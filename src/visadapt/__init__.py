@@ -1,0 +1,35 @@
+"""visadapt: passivity-based adaptive visual servoing (H. Wang) for any URDF arm.
+
+Adapts online to unknown camera (intrinsic and extrinsic), kinematic and dynamic
+parameters, with the camera fixed and uncalibrated. Equation numbers refer to the paper.
+Importing visadapt loads numpy and Pinocchio only (Meshcat, matplotlib load lazily).
+"""
+
+from .camera import PinholeCamera
+from .controllers import (
+    Gains,
+    InverseJacobianController,
+    KinematicController,
+    Robustness,
+    StepResult,
+    TransposeJacobianController,
+)
+from .errors import VisadaptError
+from .regressors.image import ImageRegressor
+from .robot import RobotModel, load_robot
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Gains",
+    "ImageRegressor",
+    "InverseJacobianController",
+    "KinematicController",
+    "PinholeCamera",
+    "RobotModel",
+    "Robustness",
+    "StepResult",
+    "TransposeJacobianController",
+    "VisadaptError",
+    "load_robot",
+]

@@ -1,0 +1,25 @@
+"""The three adaptive laws of the paper."""
+
+from .base import Controller, StepResult
+from .gains import Gains
+from .inverse_jacobian import InverseJacobianController
+from .kinematic import KinematicController
+from .robust import Robustness
+from .transpose_jacobian import TransposeJacobianController
+
+CONTROLLERS = {
+    "inverse-jacobian": InverseJacobianController,
+    "transpose-jacobian": TransposeJacobianController,
+    "kinematic": KinematicController,
+}
+
+__all__ = [
+    "CONTROLLERS",
+    "Controller",
+    "Gains",
+    "InverseJacobianController",
+    "KinematicController",
+    "Robustness",
+    "StepResult",
+    "TransposeJacobianController",
+]

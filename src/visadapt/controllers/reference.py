@@ -1,0 +1,94 @@
+"""Joint reference velocity and acceleration (eqs. 22-24), shared by the three laws.
+
+.. math::
+    \\dot x_r = \\dot x_d - \\alpha \\Delta x, \\qquad
+    \\dot q_r = \\hat J^{*+} \\hat z(q) \\dot x_r                              (eq. 22)
+
+    \\ddot q_r = \\hat J^{*+}[\\hat z \\ddot x_r + \\dot{\\hat z} \\dot x_r - \\dot{\\hat J}^* \\dot q_r]
+               + (I - \\hat J^{*+} \\hat J^*) \\dot{\\hat J}^{*T} \\hat J^{*+T} \\dot q_r     (eq. 23)
+
+With N feature points ``z_hat`` is the block diagonal of the per-point depths (each repeated
+for the point's two pixel coordinates). ``d/dt J*^`` and ``d/dt z_hat`` include the estimate
+rates of the adaptation law that is running (:func:`visadapt.regressors.image.J_star_rate`).
+
+The pseudo-inverse may be damped, ``A^+ = A^T (A A^T + lambda^2 I)^-1`` (robust mode's
+rank-loss guard); eq. 23 is then differentiated exactly for that inverse, including the rate
+of ``lambda`` when it depends on sigma_min(J*^). With ``lambda = 0`` the formula below is
+algebraically eq. 23: with ``y = (A A^T)^-1 z_hat dx_r`` one has ``A^{+T} dq_r = y``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Reference:
+    """eq. 22 evaluated: everything eq. 23 and the laws need again.
+
+    Attributes:
+        J_hat: J*^ (2N x n) [px m/rad].
+        z_hat: per-coordinate estimated depth (2N,) [m] (z_hat_k repeated twice).
+        dx_r: image reference velocity (2N,) [px/s].
+        dq_r: joint reference velocity (n,) [rad/s].
+        y: ``(J J^T + lambda^2)^-1 z_hat dx_r`` (2N,), so that ``dq_r = J^T y``.
+        G: ``(J J^T + lambda^2)^-1`` (2N x 2N).
+        sigma_min: smallest singular value of J*^.
+        damping: lambda used (0 in paper mode).
+        u_min, v_min: singular vectors of sigma_min (for d sigma_min / dt).
+    """
+
+    J_hat: np.ndarray
+    z_hat: np.ndarray
+    dx_r: np.ndarray
+    dq_r: np.ndarray
+    y: np.ndarray
+    G: np.ndarray
+    sigma_min: float
+    damping: float
+    u_min: np.ndarray
+    v_min: np.ndarray
+    damping_slope: float = 0.0  # d lambda / d sigma_min
+
+
+def reference_velocity(J_hat, z_hat_points, dx_d, error, alpha, damping=None) -> Reference:
+    """eq. 22: dq_r = J*^+ z_hat dx_r with dx_r = dx_d - alpha Delta x.
+
+    Args:
+        J_hat: J*^ (2N x n).
+        z_hat_points: estimated depths (N,) [m].
+        dx_d: desired image velocity (2N,) [px/s].
+        error: Delta x = x - x_d (2N,) [px].
+        alpha: image error gain [1/s].
+        damping: None (exact inverse, paper) or a callable ``sigma_min -> (lambda, dlambda/dsigma)``.
+    """
+    U, S, Vt = np.linalg.svd(J_hat, full_matrices=False)
+    sigma_min = float(S[-1])
+    lam, slope = (0.0, 0.0) if damping is None else damping(sigma_min)
+    z_hat = np.repeat(z_hat_points, 2)
+    dx_r = dx_d - alpha * error
+    # (J J^T + lam^2)^-1 from the SVD: U diag(1/(s^2+lam^2)) U^T
+    G = (U / (S**2 + lam**2)) @ U.T
+    y = G @ (z_hat * dx_r)
+    return Reference(J_hat, z_hat, dx_r, J_hat.T @ y, y, G, sigma_min, lam, U[:, -1], Vt[-1],
+                     slope)
+
+
+def reference_acceleration(ref: Reference, dJ_hat, dz_hat_points, ddx_r) -> np.ndarray:
+    """eq. 23: joint reference acceleration [rad/s^2].
+
+    Args:
+        ref: the eq. 22 evaluation at the same instant.
+        dJ_hat: d/dt J*^ (2N x n), estimate rates included.
+        dz_hat_points: d/dt z_hat (N,) [m/s], estimate rates included.
+        ddx_r: ddx_d - alpha (dx - dx_d) (2N,) [px/s^2].
+    """
+    J, y = ref.J_hat, ref.y
+    v_dot = ref.z_hat * ddx_r + np.repeat(dz_hat_points, 2) * ref.dx_r
+    inner = v_dot - dJ_hat @ ref.dq_r - J @ (dJ_hat.T @ y)
+    if ref.damping:  # d/dt (lambda^2) term of the damped inverse
+        dsigma = float(ref.u_min @ dJ_hat @ ref.v_min)
+        inner = inner - 2.0 * ref.damping * ref.damping_slope * dsigma * y
+    return J.T @ (ref.G @ inner) + dJ_hat.T @ y

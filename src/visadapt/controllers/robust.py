@@ -1,0 +1,103 @@
+"""Robust mode: measures that keep J*^ well conditioned and the adaptation bounded.
+
+The paper's Theorem 1 assumes J*^ keeps full row rank; with large initial errors or large
+adaptation gains the kinematic estimates can drive J*^ towards rank loss within tens of
+milliseconds, and q_r-dot = J*^+ z_hat x_r-dot explodes. Paper mode (``robust=None`` in the
+controllers) runs the published laws unchanged; :class:`Robustness` adds, each switchable:
+
+* **gain ramp** ``Gamma(t) = Gamma (eps + (1 - eps)(1 - exp(-t/tau)))``: growing gains keep
+  the Lyapunov argument (the extra term 1/2 Da^T d/dt(Gamma^-1) Da is <= 0) and stop the
+  large initial error from slamming the estimates.
+* **damped pseudo-inverse** below ``damping_sigma``: ``A^T (A A^T + lambda^2)^-1`` with
+  ``lambda = lambda_max (1 - (sigma/sigma_0)^2)^2`` (C^1 in sigma). While active, J*^ dq_r
+  no longer equals z_hat x_r-dot exactly, so eq. 27 holds with an extra bounded term: the
+  proof covers the undamped region only. eq. 23 stays exact (the rate of lambda is included).
+* **rank guard**: below ``guard_sigma`` the kinematic rates are scaled down smoothly when
+  they would decrease sigma_min(J*^) further. A state-dependent scaling of Gamma; the
+  cross-term cancellation of V2 then fails only while the guard acts.
+* **sigma-modification** (leakage towards the initial estimate) and a **dead zone** on
+  |Delta x|: classic robustness to noise and unmodelled dynamics; off by default. Both
+  trade exact convergence for boundedness (errors converge to a residual set).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Robustness:
+    """Robust-mode options (see module docstring). Zero/None disables a measure.
+
+    Attributes:
+        ramp_tau: gain-ramp time constant [s].
+        ramp_eps: initial fraction of the adaptation gains.
+        damping_sigma: sigma_min(J*^) below which the inverse is damped [px m/rad];
+            None means relative: ``damping_rel`` times sigma_min at the first step.
+        damping_rel: see damping_sigma.
+        damping_max: lambda at sigma = 0, as a fraction of the damping threshold.
+        guard_sigma: sigma below which the rank guard acts (None: ``guard_rel`` x initial).
+        guard_rel: see guard_sigma.
+        sigma_mod: leakage rate of sigma-modification [1/s] (0: off).
+        dead_zone: image-error norm below which adaptation stops [px] (0: off).
+    """
+
+    ramp_tau: float = 2.0
+    ramp_eps: float = 0.05
+    damping_sigma: float | None = None
+    damping_rel: float = 0.05
+    damping_max: float = 1.0
+    guard_sigma: float | None = None
+    guard_rel: float = 0.3
+    sigma_mod: float = 0.0
+    dead_zone: float = 0.0
+
+    def ramp(self, t: float) -> float:
+        """Gain factor in [eps, 1] at time t [s]."""
+        if not self.ramp_tau:
+            return 1.0
+        return self.ramp_eps + (1.0 - self.ramp_eps) * (1.0 - np.exp(-max(t, 0.0) / self.ramp_tau))
+
+    def thresholds(self, sigma0: float) -> tuple[float, float]:
+        """(damping threshold, guard threshold) given sigma_min at the start."""
+        d = self.damping_sigma if self.damping_sigma is not None else self.damping_rel * sigma0
+        g = self.guard_sigma if self.guard_sigma is not None else self.guard_rel * sigma0
+        return float(d), float(g)
+
+    def damping_fn(self, sigma_threshold: float):
+        """``sigma -> (lambda, dlambda/dsigma)`` for the damped inverse."""
+        lam_max = self.damping_max * sigma_threshold
+
+        def damping(sigma: float):
+            if sigma_threshold <= 0 or sigma >= sigma_threshold:
+                return 0.0, 0.0
+            u = 1.0 - (sigma / sigma_threshold) ** 2
+            return lam_max * u * u, lam_max * 2.0 * u * (-2.0 * sigma / sigma_threshold**2)
+
+        return damping
+
+    def rate_factor(self, t: float, error: np.ndarray) -> float:
+        """Scalar factor on all adaptation rates: ramp times dead zone (smooth)."""
+        f = self.ramp(t)
+        if self.dead_zone:
+            e = float(np.linalg.norm(error)) / self.dead_zone
+            f *= 0.0 if e <= 1.0 else min(1.0, (e - 1.0)) ** 2 * (3 - 2 * min(1.0, e - 1.0))
+        return f
+
+    def leak(self, a: np.ndarray, a0: np.ndarray) -> np.ndarray:
+        """sigma-modification term -sigma (a - a0) [units of a per s]."""
+        if not self.sigma_mod:
+            return np.zeros_like(a)
+        return -self.sigma_mod * (a - a0)
+
+
+def guard_factor(sigma: float, dsigma_from_rates: float, guard_sigma: float,
+                 floor: float) -> float:
+    """Smooth factor in [0, 1] on the kinematic rates: 1 unless sigma < guard and the rates
+    push sigma down; 0 at ``floor``."""
+    if dsigma_from_rates >= 0 or sigma >= guard_sigma or guard_sigma <= floor:
+        return 1.0
+    u = min(max((sigma - floor) / (guard_sigma - floor), 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)

@@ -1,0 +1,34 @@
+"""Adaptive transpose-Jacobian torque control (eqs. 35-38)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Controller
+
+
+class TransposeJacobianController(Controller):
+    """Adaptive transpose-Jacobian control (Sec. III-C).
+
+    .. math::
+        \\tau = -\\hat J^{*T} K_1 \\hat J^* s + Y_d(q, \\dot q, \\dot q_r, \\ddot q_r) \\hat a_d   (eq. 35)
+
+        \\dot{\\hat a}_d = -\\Gamma_d Y_d^T s                                            (eq. 36)
+
+        \\dot{\\hat a}_z = -\\Gamma_z Y_z^{*T}(q, \\dot q, x + x_d, \\dot x_r) \\Delta x       (eq. 37)
+
+        \\dot{\\hat a}_z^\\perp = \\Gamma_z^\\perp Y_z^{\\perp T}(q, \\dot q) \\Delta x           (eq. 38)
+
+    The paper defines dq_r, s and ddq_r of (35)-(38) by reference to (22)-(24); the same
+    definitions are used, with the estimate rates of (37)-(38) inside ddq_r. Note the
+    regressors use the measured dq, not dq_r ("non-adaptive" regressors).
+    """
+
+    name = "transpose-jacobian"
+    command_kind = "torque"
+    uses_dynamics = True
+    adapts_with_reference = False
+
+    def _feedback(self, s: np.ndarray, ref) -> np.ndarray:
+        J = ref.J_hat
+        return -J.T @ (self.G["K1"] @ (J @ s))

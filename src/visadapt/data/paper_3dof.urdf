@@ -1,0 +1,1 @@
+../../../robots/paper_3dof/paper_3dof.urdf

@@ -1,0 +1,447 @@
+"""Slotine–Li dynamic regressor Y_d(q, q̇, ζ, ζ̇) on Pinocchio (Property 4, eq. 28).
+
+    Y_d(q, q̇, ζ, ζ̇) a_d = M(q) ζ̇ + C(q, q̇) ζ + g(q)
+
+with C the Christoffel form of the Coriolis matrix (so Ṁ − 2C is skew, Property 3).
+
+How it is computed
+------------------
+``pin.computeJointTorqueRegressor(model, data, q, v, a)`` gives Y(q, v, a) with
+Y π = M a + h(v) + g, h(v) = C(q, v) v, and π the 10 parameters of every body. The Christoffel
+form is a symmetric bilinear map B(v, w) = C(q, v) w, h(v) = B(v, v), hence
+C(q, q̇) ζ = ¼ [h(q̇ + ζ) − h(q̇ − ζ)]. architecture.md §4 writes this with three calls
+(``Y(q, 0, ζ̇) + ¼ [Y(q, q̇ + ζ, 0) − Y(q, q̇ − ζ, 0)]``). Because h is quadratic,
+h(v / (2√2)) = h(v) / 8, and the same exact identity needs only **two** calls:
+
+    Y_d = 2 Y(q, (q̇ + ζ) / (2√2), ζ̇) − Y(q, (q̇ − ζ) / 2, ζ̇)
+
+(M ζ̇ and g get the weight 2 − 1 = 1, the velocity terms 2 h(q̇+ζ)/8 − h(q̇−ζ)/4). Two calls
+cannot be beaten: one call would need a rank-one quadratic form equal to the indefinite
+rank-two form sym(q̇ ζᵀ). :func:`slotine_li_reference` keeps the three-call form as a check.
+
+With ``split_gravity=True`` the regressor is [Y_inertial, Y_gravity] with
+
+    Y_inertial = Y(q, (q̇ + ζ)/2, ζ̇) − Y(q, (q̇ − ζ)/2, 0) = M ζ̇ + C ζ   (g cancels)
+    Y_gravity  = Y(q, 0, 0)                                          = g
+(three calls), so that parameters that enter only g can be coordinates of their own.
+
+Coordinates
+-----------
+* ``"full"``: the 10 parameters of every body, in ``Inertia.toDynamicParameters()`` order
+  [m, mx, my, mz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz] (first moments m·c and the rotational
+  inertia about the *joint frame origin*, in joint-frame axes); names ``"<body>.<p>"``.
+* ``"base"`` (default): an identifiable base set, found numerically: the full regressor is
+  sampled on seeded random (q, q̇, ζ, ζ̇) and :func:`visadapt.linalg.independent_columns`
+  keeps an independent set in a preference order (bodies base to tip; in each body the
+  inertia about the joint axis first, then the other inertias, the first moments across the
+  axis, along it, and the mass last), so that kept names read like ``"panda_link3.Izz"``.
+  The base parameter named after a column is that column's parameter plus the ones folded
+  into it (:attr:`DynamicRegressor.base_map`, :meth:`DynamicRegressor.base_expressions`).
+* ``"user"``: a linear family π = T a + π₀ given by the caller (T: ``(n_full, p)``), e.g. the
+  paper's a_d (:mod:`visadapt.scenarios.paper_dynamics`). Then
+  M ζ̇ + C ζ + g = Y_full T a + Y_full π₀: :meth:`DynamicRegressor.compute` gives Y_full T
+  and :meth:`DynamicRegressor.compute_with_offset` also the known torque Y_full π₀.
+
+``split_gravity`` applies to every kind; the full vector is then [π_inertial; π_gravity]
+(``2 · 10 · n_bodies``, gravity names ``"<body>.<p>[g]"``), and a physical model has
+π_inertial = π_gravity. The paper's 8 parameters need it: in any *single* rigid-body model the
+elbow link's first moment m₃ l_c3 gives both a2 = m₃ l2 l_c3 (in M, C) and a8 = m₃ l_c3 g
+(in g), so a2 = l2 a8 / g; the paper treats a2 and a8 as independent unknowns (its initial
+estimate [0₆, 30, 0] violates that relation), which is only expressible when the gravity
+copy of the parameters is separate from the inertial one.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import (
+    InputError,
+    InvalidParameterization,
+    NonFiniteInput,
+    ShapeError,
+    as_matrix,
+    as_vector,
+)
+from ..linalg import independent_columns
+
+#: Names of the 10 per-body parameters, in ``Inertia.toDynamicParameters()`` order.
+PARAMETER_NAMES = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
+_IDX = {n: i for i, n in enumerate(PARAMETER_NAMES)}
+_AXES = "xyz"
+_K_TWO_CALL = 1.0 / (2.0 * math.sqrt(2.0))
+
+
+class ModelNotInFamily(InvalidParameterization):
+    """A model's inertias are not reproduced by any point of the user coordinates π = T a + π₀."""
+
+    def __init__(self, residual: float, tolerance: float, names: Sequence[str]):
+        self.residual = float(residual)
+        self.tolerance = float(tolerance)
+        self.names = tuple(names)
+        super().__init__(
+            f"the model's dynamics are not in the family of the user coordinates "
+            f"({', '.join(self.names)}): best fit leaves a relative torque residual "
+            f"{self.residual:.3g} > tolerance {self.tolerance:.3g}"
+        )
+
+
+def _as_pin_model(model) -> pin.Model:
+    inner = getattr(model, "model", model)  # RobotModel or pin.Model
+    if not isinstance(inner, pin.Model):
+        raise InputError(
+            f"expected a pinocchio.Model or a visadapt RobotModel, got {type(model).__name__}"
+        )
+    return inner
+
+
+def body_names(model) -> tuple[str, ...]:
+    """Name of the body carried by every joint (its first BODY frame; else the joint name)."""
+    model = _as_pin_model(model)
+    names = list(model.names[1:])
+    found = [False] * len(names)
+    for f in model.frames:
+        j = int(f.parentJoint)
+        if f.type == pin.FrameType.BODY and j > 0 and not found[j - 1]:
+            names[j - 1] = f.name
+            found[j - 1] = True
+    return tuple(names)
+
+
+def dynamic_parameters(model) -> np.ndarray:
+    """The model's full parameter vector π (10 per body, ``toDynamicParameters`` order)."""
+    model = _as_pin_model(model)
+    return np.concatenate(
+        [np.asarray(model.inertias[j].toDynamicParameters()) for j in range(1, model.njoints)]
+    )
+
+
+def slotine_li_reference(model, data, q, dq, zeta, dzeta) -> np.ndarray:
+    """Three-call form of architecture.md §4 (full coordinates); a reference for tests."""
+    z = np.zeros(model.nv)
+    Y = pin.computeJointTorqueRegressor(model, data, q, z, dzeta).copy()
+    Y += 0.25 * pin.computeJointTorqueRegressor(model, data, q, dq + zeta, z)
+    Y -= 0.25 * pin.computeJointTorqueRegressor(model, data, q, dq - zeta, z)
+    return Y
+
+
+def _preference_order(model: pin.Model) -> np.ndarray:
+    """Column order for the base-parameter search (see the module docstring)."""
+    data = model.createData()
+    pin.forwardKinematics(model, data, pin.neutral(model))
+    order = []
+    for j in range(1, model.njoints):
+        k = 2  # default: treat z as the axis
+        if model.joints[j].nv == 1:
+            S = np.asarray(data.joints[j].S).reshape(6)
+            w = S[3:]
+            if np.linalg.norm(S[:3]) < 1e-12 and np.linalg.norm(w) > 0:
+                big = int(np.argmax(np.abs(w)))
+                if np.linalg.norm(np.delete(w, big)) < 1e-9 * np.abs(w[big]):
+                    k = big
+        a = _AXES[k]
+        o1, o2 = (c for c in _AXES if c != a)
+        prods = sorted(("I" + "".join(sorted(a + o)) for o in (o1, o2)), key=PARAMETER_NAMES.index)
+        local = [
+            f"I{a}{a}", f"I{o1}{o1}", f"I{o2}{o2}", *prods, "I" + o1 + o2,
+            f"m{o1}", f"m{o2}", f"m{a}", "m",
+        ]  # fmt: skip
+        base = 10 * (j - 1)
+        order += [base + _IDX[n] for n in local]
+    return np.asarray(order, dtype=int)
+
+
+class DynamicRegressor:
+    """Slotine–Li regressor Y_d(q, q̇, ζ, ζ̇) of a Pinocchio model in chosen coordinates.
+
+    Args:
+        model: ``pinocchio.Model`` or :class:`visadapt.robot.RobotModel`; its gravity is used.
+        coordinates: ``"full"``, ``"base"`` or ``"user"``; default ``"user"`` when ``T`` is
+            given, else ``"base"``.
+        T: ``(n_full, p)`` map of the user coordinates, π = T a + π₀ (``n_full`` = 10 per
+            body, twice that with ``split_gravity``).
+        pi0: ``(n_full,)`` known part π₀ of the user family (default 0).
+        names: ``p`` names of the user coordinates (default ``a1 … ap``).
+        split_gravity: regress on [Y_inertial, Y_gravity] (see the module docstring).
+        n_samples: random states sampled for the base search / least squares (default: enough
+            for three times as many rows as full columns).
+        seed: seed of those samples.
+        rtol: relative tolerance of the independence test.
+
+    Raises:
+        InputError (wrong model type), InvalidParameterization (unknown coordinates, T/π₀/names
+        given without user coordinates, user coordinates that are not independent),
+        ShapeError, NonFiniteInput.
+
+    The hot path is :meth:`compute`; it reuses preallocated buffers and one ``pin.Data``
+    (so one instance is not thread-safe).
+    """
+
+    def __init__(
+        self,
+        model,
+        coordinates: str | None = None,
+        *,
+        T=None,
+        pi0=None,
+        names: Sequence[str] | None = None,
+        split_gravity: bool = False,
+        n_samples: int | None = None,
+        seed: int = 0,
+        rtol: float = 1e-9,
+    ):
+        self.model = _as_pin_model(model)
+        self._data = self.model.createData()
+        if coordinates is None:
+            coordinates = "user" if T is not None else "base"
+        if coordinates not in ("full", "base", "user"):
+            raise InvalidParameterization(
+                f"unknown coordinates '{coordinates}'; valid: 'full', 'base', 'user'"
+            )
+        if coordinates != "user" and (T is not None or pi0 is not None or names is not None):
+            raise InvalidParameterization(
+                f"T, pi0 and names define user coordinates; got coordinates='{coordinates}'"
+            )
+        self.coordinates = coordinates
+        self.split_gravity = bool(split_gravity)
+        nb = self.model.njoints - 1
+        self.nq, self.nv = self.model.nq, self.model.nv
+        self.n_bodies = nb
+        self.body_names = body_names(self.model)
+        base_names = [f"{b}.{p}" for b in self.body_names for p in PARAMETER_NAMES]
+        if self.split_gravity:
+            base_names += [n + "[g]" for n in base_names]
+        #: names of the full (possibly split) parameter vector
+        self.full_names: tuple[str, ...] = tuple(base_names)
+        self.n_full = len(self.full_names)
+
+        # buffers of the hot path
+        nv = self.nv
+        self._v1 = np.zeros(nv)
+        self._v2 = np.zeros(nv)
+        self._zero = np.zeros(nv)
+        self._full = np.zeros((nv, self.n_full))
+        n10 = 10 * nb
+        self._full_in = self._full[:, :n10]
+        self._full_g = self._full[:, n10:]
+
+        # samples for the base search and the least squares of true_parameters
+        if n_samples is None:
+            n_samples = int(math.ceil(3.0 * self.n_full / nv)) + 10
+        if int(n_samples) < 1:
+            raise InvalidParameterization(f"n_samples must be >= 1, got {n_samples}")
+        self._rtol = float(rtol)
+        self._S = self._sample_full(int(n_samples), seed)
+
+        self.base_map: np.ndarray | None = None  # (p, n_full): a_base = base_map @ pi
+        self.kept: np.ndarray | None = None
+        self.T: np.ndarray | None = None
+        self.pi0: np.ndarray | None = None
+        if coordinates == "full":
+            self.names = self.full_names
+        elif coordinates == "base":
+            order = _preference_order(self.model)
+            if self.split_gravity:
+                order = np.concatenate([order, order + n10])
+            kept_o, fold_o = independent_columns(self._S[:, order], rtol=self._rtol)
+            self.kept = order[kept_o]
+            fold = np.zeros((len(kept_o), self.n_full))
+            fold[:, order] = fold_o
+            self.base_map = fold
+            self.names = tuple(self.full_names[i] for i in self.kept)
+        else:
+            T_arr = np.asarray(T, dtype=float)
+            if T_arr.ndim != 2 or T_arr.shape[0] != self.n_full or T_arr.shape[1] < 1:
+                raise ShapeError("T", (self.n_full, -1), T_arr.shape)
+            self.T = np.ascontiguousarray(as_matrix(T_arr, "T", T_arr.shape))
+            p = self.T.shape[1]
+            self.pi0 = np.zeros(self.n_full) if pi0 is None else as_vector(pi0, "pi0", self.n_full)
+            if names is None:
+                names = [f"a{i + 1}" for i in range(p)]
+            names = tuple(str(n) for n in names)
+            if len(names) != p:
+                raise InvalidParameterization(f"{p} user coordinates but {len(names)} names")
+            self.names = names
+            SU = self._S @ self.T
+            kept, _ = independent_columns(SU, rtol=self._rtol)
+            if len(kept) < p:
+                dep = [names[i] for i in range(p) if i not in set(kept.tolist())]
+                hint = (
+                    "" if self.split_gravity else
+                    "; if some coordinates enter only gravity, use split_gravity=True"
+                )  # fmt: skip
+                raise InvalidParameterization(
+                    f"user coordinates are not independent on this model: "
+                    f"{', '.join(dep)} {'is a combination' if len(dep) == 1 else 'are combinations'}"
+                    f" of the others{hint}"
+                )
+            self._has_offset = bool(np.any(self.pi0 != 0.0))
+        self.n_params = len(self.names)
+        if coordinates != "user":
+            self._has_offset = False
+        self._kept_flat = (
+            None
+            if self.kept is None
+            else (np.arange(nv)[:, None] * self.n_full + self.kept[None, :]).ravel()
+        )
+
+    # -- hot path ---------------------------------------------------------------------------------
+    def _check(self, x, name: str, n: int) -> np.ndarray:
+        arr = np.asarray(x, dtype=float)
+        if arr.shape != (n,):
+            as_vector(x, name, n)  # raises the ShapeError
+        return arr
+
+    def _fill_full(self, q, dq, zeta, dzeta) -> np.ndarray:
+        q = self._check(q, "q", self.nq)
+        dq = self._check(dq, "dq", self.nv)
+        zeta = self._check(zeta, "zeta", self.nv)
+        dzeta = self._check(dzeta, "dzeta", self.nv)
+        m, d, v1, v2 = self.model, self._data, self._v1, self._v2
+        reg = pin.computeJointTorqueRegressor
+        np.add(dq, zeta, out=v1)
+        np.subtract(dq, zeta, out=v2)
+        v2 *= 0.5
+        if not self.split_gravity:
+            v1 *= _K_TWO_CALL
+            full = self._full
+            # (the result may be a reference into data: consume it before the next call)
+            np.multiply(reg(m, d, q, v1, dzeta), 2.0, out=full)
+            np.subtract(full, reg(m, d, q, v2, dzeta), out=full)
+        else:
+            v1 *= 0.5
+            full, fin = self._full, self._full_in
+            np.copyto(fin, reg(m, d, q, v1, dzeta))
+            np.subtract(fin, reg(m, d, q, v2, self._zero), out=fin)
+            np.copyto(self._full_g, reg(m, d, q, self._zero, self._zero))
+        if not math.isfinite(full.sum()):  # NaN/inf in any input reaches the regressor
+            for x, name, n in ((q, "q", self.nq), (dq, "dq", self.nv), (zeta, "zeta", self.nv),
+                               (dzeta, "dzeta", self.nv)):  # fmt: skip
+                as_vector(x, name, n)
+            raise NonFiniteInput("Y_d(q, dq, zeta, dzeta) (inputs too large)")
+        return full
+
+    def compute(self, q, dq, zeta, dzeta, out: np.ndarray | None = None) -> np.ndarray:
+        """Y_d(q, q̇, ζ, ζ̇), ``(nv, n_params)``: Y_d a = M ζ̇ + C(q, q̇) ζ + g (minus the
+        known torque Y_full π₀ of user coordinates with π₀ ≠ 0).
+
+        Args:
+            q: configuration, size ``nq``; dq, zeta, dzeta: size ``nv`` (e.g. q̇, q̇_r, q̈_r).
+            out: optional C-contiguous ``(nv, n_params)`` float array to write into (no
+                allocation); otherwise a new array is returned.
+        """
+        full = self._fill_full(q, dq, zeta, dzeta)
+        if self.coordinates == "full":
+            if out is None:
+                return full.copy()
+            np.copyto(out, full)
+            return out
+        if self.coordinates == "base":
+            if out is None:
+                out = np.empty((self.nv, self.n_params))
+            np.take(full.reshape(-1), self._kept_flat, out=out.reshape(-1))
+            return out
+        return np.matmul(full, self.T, out=out)
+
+    __call__ = compute
+
+    @property
+    def p(self) -> int:
+        """Number of coordinates (columns of Y_d), the paper's p."""
+        return self.n_params
+
+    def compute_with_offset(self, q, dq, zeta, dzeta) -> tuple[np.ndarray, np.ndarray]:
+        """``(Y_d, tau0)`` with Y_d a + tau0 = M ζ̇ + C ζ + g (tau0 = Y_full π₀, 0 unless user
+        coordinates with π₀ ≠ 0)."""
+        Y = self.compute(q, dq, zeta, dzeta)
+        tau0 = self._full @ self.pi0 if self._has_offset else np.zeros(self.nv)
+        return Y, tau0
+
+    def torque(self, q, dq, zeta, dzeta, a) -> np.ndarray:
+        """M ζ̇ + C(q, q̇) ζ + g for the parameters ``a`` in these coordinates."""
+        a = as_vector(a, "a", self.n_params)
+        Y, tau0 = self.compute_with_offset(q, dq, zeta, dzeta)
+        return Y @ a + tau0
+
+    def full_regressor(self, q, dq, zeta, dzeta) -> np.ndarray:
+        """The regressor in full (possibly split) coordinates, ``(nv, n_full)`` (a copy)."""
+        return self._fill_full(q, dq, zeta, dzeta).copy()
+
+    @property
+    def has_offset(self) -> bool:
+        """True for user coordinates with a nonzero known part π₀."""
+        return self._has_offset
+
+    # -- parameters -------------------------------------------------------------------------------
+    def full_parameters(self, model=None) -> np.ndarray:
+        """π of ``model`` (default: this regressor's model) in full coordinates."""
+        model = self.model if model is None else _as_pin_model(model)
+        if model.njoints != self.model.njoints or model.nv != self.nv or model.nq != self.nq:
+            raise InvalidParameterization(
+                f"model structure differs from the regressor's (njoints {model.njoints} vs "
+                f"{self.model.njoints}, nv {model.nv} vs {self.nv})"
+            )
+        pi = dynamic_parameters(model)
+        return np.concatenate([pi, pi]) if self.split_gravity else pi
+
+    def true_parameters(self, model=None, tol: float = 1e-8) -> np.ndarray:
+        """Coordinates of ``model``'s inertias (default: this regressor's own model).
+
+        Full: π. Base: ``base_map @ π``. User: least squares of Y_full T a ≈ Y_full (π − π₀)
+        over the seeded samples, checked against ``tol`` (relative torque residual).
+        The regressor's own gravity is used.
+
+        Raises:
+            ModelNotInFamily: the user family does not contain ``model``'s dynamics.
+            InvalidParameterization: ``model`` has another structure.
+        """
+        pi = self.full_parameters(model)
+        if self.coordinates == "full":
+            return pi
+        if self.coordinates == "base":
+            return self.base_map @ pi
+        S = self._S
+        rhs = S @ (pi - self.pi0)
+        A = S @ self.T
+        a, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+        scale = max(float(np.linalg.norm(S @ pi)), float(np.linalg.norm(S @ self.pi0)), 1e-300)
+        resid = float(np.linalg.norm(A @ a - rhs)) / scale
+        if resid > tol:
+            raise ModelNotInFamily(resid, tol, self.names)
+        return a
+
+    def base_expressions(self, tol: float = 1e-9) -> tuple[str, ...]:
+        """Readable form of every base parameter, e.g. ``'link2.Izz + 4.41 link3.m'``."""
+        if self.base_map is None:
+            return tuple(self.names)
+        out = []
+        for row in self.base_map:
+            s = ""
+            for i in np.flatnonzero(np.abs(row) > tol * max(float(np.abs(row).max()), 1.0)):
+                c, name = float(row[i]), self.full_names[i]
+                sign = "-" if c < 0 else "+"
+                coef = "" if abs(abs(c) - 1.0) < 1e-9 else f"{abs(c):.6g} "
+                s += f" {sign} {coef}{name}" if s else f"{'-' if c < 0 else ''}{coef}{name}"
+            out.append(s)
+        return tuple(out)
+
+    # -- sampling ---------------------------------------------------------------------------------
+    def sample_states(self, n: int, seed: int = 0):
+        """``n`` seeded random states (q, q̇, ζ, ζ̇): angles uniform in ±π, rates N(0, 1)."""
+        rng = np.random.default_rng(seed)
+        q0 = pin.neutral(self.model)
+        for _ in range(n):
+            q = pin.integrate(self.model, q0, rng.uniform(-np.pi, np.pi, self.nv))
+            yield q, rng.standard_normal(self.nv), rng.standard_normal(self.nv), \
+                rng.standard_normal(self.nv)  # fmt: skip
+
+    def _sample_full(self, n: int, seed: int) -> np.ndarray:
+        return np.vstack([self.full_regressor(*s) for s in self.sample_states(n, seed)])
+
+    def __repr__(self) -> str:
+        split = ", split_gravity" if self.split_gravity else ""
+        return f"DynamicRegressor({self.coordinates}{split}: {self.n_params} parameters, nv={self.nv})"

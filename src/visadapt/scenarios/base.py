@@ -1,0 +1,85 @@
+"""A scenario: the true system, what the controller believes, gains, initial state, task."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from ..camera import PinholeCamera
+from ..controllers import CONTROLLERS, Controller, Gains, Robustness
+from ..errors import InputError
+from ..regressors.image import ImageRegressor
+from ..robot import RobotModel
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """Everything a run needs.
+
+    Attributes:
+        name: short name ("paper_3dof", "panda", ...).
+        robot: the true arm (its Pinocchio model is the plant).
+        camera: the true camera.
+        image: image regressor (declares the unknown camera/kinematic structure).
+        dynamics: dynamic regressor (coordinates of a_d).
+        a_z, a_zperp, a_d: true parameters in those coordinates (for reporting only).
+        a_z_hat0, a_zperp_hat0, a_d_hat0: initial estimates.
+        camera_estimated: the camera the initial estimates describe (for display).
+        gains: default gains; per-controller overrides in ``gains_by_controller``.
+        trajectory: desired image trajectory ``t -> (x_d, dx_d, ddx_d)``.
+        q0, dq0: initial joint configuration (nq,) and velocity (nv,).
+        duration, control_period, integrator_step: [s].
+        mode: "paper" (published laws) or "robust" (:class:`Robustness` on).
+        robust: robust-mode options (used when mode == "robust").
+    """
+
+    name: str
+    robot: RobotModel
+    camera: PinholeCamera
+    image: ImageRegressor
+    dynamics: object
+    a_z: np.ndarray
+    a_zperp: np.ndarray
+    a_d: np.ndarray
+    a_z_hat0: np.ndarray
+    a_zperp_hat0: np.ndarray
+    a_d_hat0: np.ndarray
+    trajectory: object
+    q0: np.ndarray
+    dq0: np.ndarray
+    gains: Gains = field(default_factory=Gains.paper)
+    gains_by_controller: dict = field(default_factory=dict)
+    camera_estimated: PinholeCamera | None = None
+    duration: float = 30.0
+    control_period: float = 0.005
+    integrator_step: float = 0.001
+    mode: str = "paper"
+    robust: Robustness = field(default_factory=Robustness)
+    torque_limits: np.ndarray | None = None
+
+    def with_(self, **changes) -> Scenario:
+        """Copy with some fields changed."""
+        return replace(self, **changes)
+
+    def gains_for(self, controller: str) -> Gains:
+        return self.gains_by_controller.get(controller, self.gains)
+
+    def controller(self, kind: str, **kwargs) -> Controller:
+        """A fresh controller of ``kind`` ("inverse-jacobian", "transpose-jacobian",
+        "kinematic") with this scenario's gains, initial estimates and mode."""
+        if kind not in CONTROLLERS:
+            raise InputError(f"unknown controller '{kind}'; valid: {', '.join(CONTROLLERS)}")
+        if self.mode not in ("paper", "robust"):
+            raise InputError(f"unknown mode '{self.mode}'; valid: paper, robust")
+        cls = CONTROLLERS[kind]
+        kw = dict(
+            gains=self.gains_for(kind),
+            a_z_hat=self.a_z_hat0,
+            a_zperp_hat=self.a_zperp_hat0,
+            robust=self.robust if self.mode == "robust" else None,
+        )
+        if cls.uses_dynamics:
+            kw.update(dynamics=self.dynamics, a_d_hat=self.a_d_hat0)
+        kw.update(kwargs)
+        return cls(self.image, **kw)

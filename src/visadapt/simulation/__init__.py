@@ -1,0 +1,31 @@
+"""Closed-loop simulation: true plant, camera sensor, RK4 integrators, results on disk.
+
+    >>> from visadapt.simulation import simulate
+    >>> result = simulate(robot, camera, controller, trajectory, q0, duration=30.0)
+    >>> result.summary()["final_error_px"]; result.save("out/run1")
+"""
+
+from .integrators import rk4_held_torque, rk4_step
+from .plant import TorquePlant, VelocityPlant, default_torque_limits, make_plant
+from .result import ERROR_TIMES_S, EXTRA_SUMMARY_KEYS, SUMMARY_KEYS, SimulationResult, load
+from .sensors import CameraSensor, FeatureMeasurement, SensorModel
+from .simulate import check_timing, simulate
+
+__all__ = [
+    "simulate",
+    "check_timing",
+    "SimulationResult",
+    "load",
+    "SUMMARY_KEYS",
+    "EXTRA_SUMMARY_KEYS",
+    "ERROR_TIMES_S",
+    "SensorModel",
+    "CameraSensor",
+    "FeatureMeasurement",
+    "TorquePlant",
+    "VelocityPlant",
+    "default_torque_limits",
+    "make_plant",
+    "rk4_step",
+    "rk4_held_torque",
+]

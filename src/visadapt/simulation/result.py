@@ -1,0 +1,249 @@
+"""What a simulation returns, and how it is written to and read from disk.
+
+A run folder holds ``result.npz`` (the recorded arrays, one row per control instant) and
+``summary.json`` (the keys of the output contract, architecture.md section 7, plus a few
+extras). :func:`load` reads a folder back.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+__all__ = ["SimulationResult", "load", "SUMMARY_KEYS", "EXTRA_SUMMARY_KEYS", "ERROR_TIMES_S"]
+
+#: The keys of summary.json fixed by the output contract (architecture.md section 7).
+SUMMARY_KEYS = (
+    "controller",
+    "robot",
+    "duration_s",
+    "control_period_s",
+    "integrator_step_s",
+    "initial_error_px",
+    "final_error_px",
+    "rms_error_last_5s_px",
+    "max_error_px",
+    "error_px_at",
+    "max_abs_torque",
+    "true_depth_range_m",
+    "estimated_depth_range_m",
+    "estimated_depth_crossed_zero",
+    "min_sigma_Jstar_hat",
+    "wall_time_s",
+    "status",
+)
+#: Extra keys written by the simulator.
+EXTRA_SUMMARY_KEYS = (
+    "torque_saturation_events",
+    "joint_limit_violations",
+    "features_outside_image",
+    "mode",
+)
+#: Times [s] reported in ``error_px_at`` (only those within the run).
+ERROR_TIMES_S = (1, 5, 10, 30)
+
+RESULT_FILE = "result.npz"
+SUMMARY_FILE = "summary.json"
+
+
+def _num(value):
+    """A JSON-safe float (None for NaN/inf)."""
+    v = float(value)
+    return v if math.isfinite(v) else None
+
+
+def _nanreduce(fn, arr):
+    arr = np.asarray(arr, dtype=float)
+    if arr.size == 0 or not np.any(np.isfinite(arr)):
+        return float("nan")
+    return float(fn(arr[np.isfinite(arr)]))
+
+
+@dataclass(eq=False)
+class SimulationResult:
+    """Recorded closed-loop run: one row per control instant ``t_k = k * control_period``.
+
+    Attributes:
+        t: time (T,) [s].
+        q: configuration (T, nq); dq: joint velocity passed to the controller (T, nv) [rad/s].
+        tau: commanded torque (T, nv) [N m] (NaN for the kinematic scheme).
+        tau_applied: torque applied after saturation (T, nv) [N m] (NaN for kinematic).
+        dq_cmd: joint velocity command (T, nv) [rad/s] (NaN for torque control).
+        x, dx: TRUE image points / velocities (T, 2N) [px, px/s].
+        x_meas, dx_meas: what the controller received (equal to x, dx with ideal sensors).
+        x_d, dx_d: desired image trajectory (T, 2N) [px, px/s].
+        z: true depths (T, N) [m]; z_hat: the controller's estimated depths (T, N) [m].
+        estimates: all estimates (T, n_est) at t_k; a_d_hat, a_z_hat, a_zperp_hat: split.
+        sigma_min: smallest singular value of J*^ (T,) [px m/rad].
+        s: sliding vector (T, nv); damped: pseudo-inverse damping active (T,).
+        saturated: commanded torque beyond its limit, per joint (T, nv).
+        outside_image: true feature point outside the image rectangle (T, N).
+        joint_limit_violation: a joint outside the model's position limits (T,).
+        status: "ok" or "aborted: <reason>".
+        metadata: run settings (controller, robot, mode, timings, plant, sensors, wall time).
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    tau_applied: np.ndarray
+    dq_cmd: np.ndarray
+    x: np.ndarray
+    dx: np.ndarray
+    x_meas: np.ndarray
+    dx_meas: np.ndarray
+    x_d: np.ndarray
+    dx_d: np.ndarray
+    z: np.ndarray
+    z_hat: np.ndarray
+    estimates: np.ndarray
+    a_d_hat: np.ndarray
+    a_z_hat: np.ndarray
+    a_zperp_hat: np.ndarray
+    sigma_min: np.ndarray
+    s: np.ndarray
+    damped: np.ndarray
+    saturated: np.ndarray
+    outside_image: np.ndarray
+    joint_limit_violation: np.ndarray
+    status: str = "ok"
+    metadata: dict = field(default_factory=dict)
+
+    # -- derived quantities ---------------------------------------------------------------------
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+    @property
+    def error(self) -> np.ndarray:
+        """Image error x - x_d (T, 2N) [px] of the true image points."""
+        return self.x - self.x_d
+
+    @property
+    def error_norm(self) -> np.ndarray:
+        """Norm of the stacked image error (T,) [px]."""
+        return np.linalg.norm(self.error, axis=1)
+
+    @property
+    def control_period(self) -> float:
+        return float(self.metadata["control_period_s"])
+
+    def at(self, time_s: float) -> int | None:
+        """Row index of the control instant nearest ``time_s`` [s] (None outside the run)."""
+        if self.t.size == 0:
+            return None
+        k = int(round(float(time_s) / self.control_period))
+        if k < 0 or k >= self.t.size:
+            return None
+        return k
+
+    def summary(self) -> dict:
+        """The summary.json dictionary (contract keys, then the extras)."""
+        en = self.error_norm
+        meta = self.metadata
+        t = self.t
+        n = t.size
+        if n:
+            t_end = float(t[-1])
+            last5 = en[t >= t_end - 5.0 - 1e-9]
+            rms5 = _nanreduce(lambda a: np.sqrt(np.mean(a * a)), last5)
+        else:
+            rms5 = float("nan")
+        at = {}
+        for T in ERROR_TIMES_S:
+            k = self.at(T)
+            if k is not None and abs(t[k] - T) <= 0.5 * self.control_period + 1e-12:
+                at[str(T)] = _num(en[k])
+        kinematic = meta.get("command_kind") == "velocity"
+        if kinematic:
+            max_tau = None
+        else:
+            max_tau = [_num(_nanreduce(np.max, np.abs(col))) for col in self.tau.T]
+        z_hat_finite = self.z_hat[np.isfinite(self.z_hat)]
+        out = {
+            "controller": meta.get("controller"),
+            "robot": meta.get("robot"),
+            "duration_s": _num(meta.get("duration_s", float("nan"))),
+            "control_period_s": _num(meta.get("control_period_s", float("nan"))),
+            "integrator_step_s": _num(meta.get("integrator_step_s", float("nan"))),
+            "initial_error_px": _num(en[0]) if n else None,
+            "final_error_px": _num(en[-1]) if n else None,
+            "rms_error_last_5s_px": _num(rms5),
+            "max_error_px": _num(_nanreduce(np.max, en)),
+            "error_px_at": at,
+            "max_abs_torque": max_tau,
+            "true_depth_range_m": [_num(_nanreduce(np.min, self.z)),
+                                   _num(_nanreduce(np.max, self.z))],
+            "estimated_depth_range_m": [_num(_nanreduce(np.min, self.z_hat)),
+                                        _num(_nanreduce(np.max, self.z_hat))],
+            "estimated_depth_crossed_zero": bool(np.any(z_hat_finite <= 0.0)),
+            "min_sigma_Jstar_hat": _num(_nanreduce(np.min, self.sigma_min)),
+            "wall_time_s": _num(meta.get("wall_time_s", float("nan"))),
+            "status": self.status,
+            "torque_saturation_events": int(np.count_nonzero(np.any(self.saturated, axis=1))),
+            "joint_limit_violations": int(np.count_nonzero(self.joint_limit_violation)),
+            "features_outside_image": int(np.count_nonzero(np.any(self.outside_image, axis=1))),
+            "mode": meta.get("mode"),
+        }
+        return out
+
+    # -- files ----------------------------------------------------------------------------------
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The recorded arrays by name (what result.npz holds)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)
+                if f.name not in ("status", "metadata")}
+
+    def save(self, folder: str) -> str:
+        """Write ``result.npz`` and ``summary.json`` into ``folder`` (created); returns it."""
+        os.makedirs(folder, exist_ok=True)
+        np.savez_compressed(
+            os.path.join(folder, RESULT_FILE),
+            status=np.array(self.status),
+            metadata=np.array(json.dumps(_jsonable(self.metadata))),
+            **self.arrays(),
+        )
+        with open(os.path.join(folder, SUMMARY_FILE), "w", encoding="utf-8") as fh:
+            json.dump(self.summary(), fh, indent=2, allow_nan=False)
+            fh.write("\n")
+        return folder
+
+    @classmethod
+    def load(cls, folder: str) -> SimulationResult:
+        """Read a folder written by :meth:`save`."""
+        from ..errors import RobotFileNotFound
+
+        path = os.path.join(folder, RESULT_FILE)
+        if not os.path.isfile(path):
+            raise RobotFileNotFound(path, what="simulation result")
+        with np.load(path, allow_pickle=False) as npz:
+            kwargs = {f.name: npz[f.name] for f in fields(cls)
+                      if f.name not in ("status", "metadata")}
+            status = str(npz["status"])
+            metadata = json.loads(str(npz["metadata"]))
+        return cls(status=status, metadata=metadata, **kwargs)
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.bool_ | bool):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return _num(obj)
+    return obj
+
+
+def load(folder: str) -> SimulationResult:
+    """Read a run folder (``result.npz`` + ``summary.json``) back into a result."""
+    return SimulationResult.load(folder)

@@ -1,0 +1,197 @@
+"""The camera as a sensor: the true image measurement, plus optional realism.
+
+The true measurement of feature point i, attached at offset c_i to the end-effector frame:
+
+.. math::  r_i = p_f + R_f c_i,\\quad \\dot r_i = v_f + \\omega_f \\times (r_i - p_f),\\quad
+           x_i = \\frac{1}{z_i} [D r_i + b]_{1:2},\\quad
+           \\dot x_i = \\frac{1}{z_i} N(x_i)\\, \\dot r_i \\quad (eqs. 1, 4)
+
+with the frame velocity ``(v_f, omega_f)`` from ``pin.getFrameVelocity(..., LOCAL_WORLD_ALIGNED)``.
+
+Realism (:class:`SensorModel`, everything off by default, seeded): Gaussian pixel noise,
+rounding to integer pixels, a camera frame rate below the control rate (zero-order hold
+between frames), a latency of k frames, and the image velocity estimated by a low-pass
+filtered finite difference of the delivered measurements instead of the true model.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from ..errors import InputError, InvalidTiming
+
+__all__ = ["SensorModel", "FeatureMeasurement", "CameraSensor"]
+
+_VELOCITY_MODES = ("model", "difference")
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """What the camera delivers to the controller. The default is the ideal sensor.
+
+    Attributes:
+        noise_px: standard deviation of Gaussian noise added to each image coordinate [px].
+        quantize: round the (noisy) image coordinates to integer pixels.
+        frame_period: camera frame period [s]; an integer multiple of the control period.
+            ``None``: one frame per control period. Between frames the last frame is held.
+        latency_frames: k >= 0: the frame delivered is the one captured k frames before the
+            latest capture (the first frame is delivered until k frames have been captured).
+        velocity: ``"model"``: the true image velocity ``N(x) rdot / z`` at the capture instant
+            of the delivered frame (no noise); ``"difference"``: a finite difference of
+            consecutive delivered frames, low-pass filtered (zero until two frames differ).
+        velocity_filter: time constant of the first-order low-pass on the finite difference
+            [s]; 0 means the raw difference.
+        seed: seed of the noise generator (each simulation restarts it: runs are reproducible).
+    """
+
+    noise_px: float = 0.0
+    quantize: bool = False
+    frame_period: float | None = None
+    latency_frames: int = 0
+    velocity: str = "model"
+    velocity_filter: float = 0.01
+    seed: int | None = 0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.noise_px) and self.noise_px >= 0):
+            raise InputError(f"sensor noise_px must be >= 0, got {self.noise_px!r}")
+        if self.frame_period is not None and not (
+            np.isfinite(self.frame_period) and self.frame_period > 0
+        ):
+            raise InvalidTiming(f"sensor frame_period must be > 0, got {self.frame_period!r}")
+        if int(self.latency_frames) != self.latency_frames or self.latency_frames < 0:
+            raise InputError(f"sensor latency_frames must be an integer >= 0, got "
+                             f"{self.latency_frames!r}")
+        if self.velocity not in _VELOCITY_MODES:
+            raise InputError(f"sensor velocity must be one of {_VELOCITY_MODES}, got "
+                             f"{self.velocity!r}")
+        if not (np.isfinite(self.velocity_filter) and self.velocity_filter >= 0):
+            raise InputError(f"sensor velocity_filter must be >= 0, got {self.velocity_filter!r}")
+
+    @property
+    def ideal(self) -> bool:
+        """Whether the sensor delivers the true x and dx at every control instant."""
+        return (
+            self.noise_px == 0
+            and not self.quantize
+            and self.frame_period is None
+            and self.latency_frames == 0
+            and self.velocity == "model"
+        )
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class FeatureMeasurement:
+    """True image points, velocities and depths of a robot's feature points.
+
+    Reuses one ``pin.Data``; call :meth:`__call__` with the true state.
+    """
+
+    def __init__(self, robot, camera):
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.frame_id = robot.frame_id
+        self.features = np.asarray(robot.features, dtype=float)
+        self.n = self.features.shape[0]
+        D = camera.D
+        self._D_T = D.T.copy()  # (3, 3): rows @ D^T gives [D r]
+        self._D2_T = D[:2].T.copy()  # (3, 2)
+        self._d3 = D[2].copy()
+        self._b = camera.b.copy()
+        self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def positions(self, q) -> np.ndarray:
+        """Feature positions ``(N, 3)`` in the base frame [m]."""
+        pin.framesForwardKinematics(self.model, self.data, q)
+        oMf = self.data.oMf[self.frame_id]
+        return oMf.translation + self.features @ oMf.rotation.T
+
+    def __call__(self, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x (2N,) [px], dx (2N,) [px/s], z (N,) [m])`` at joint state (q, v).
+
+        Points at or behind the camera (z <= 0) give meaningless x; the caller checks z.
+        """
+        model, data, fid = self.model, self.data, self.frame_id
+        pin.forwardKinematics(model, data, q, v)
+        oMf = pin.updateFramePlacement(model, data, fid)
+        vel = pin.getFrameVelocity(model, data, fid, self._lwa)
+        arm = self.features @ oMf.rotation.T  # (N, 3): r_i - p_f
+        r = arm + oMf.translation
+        h = r @ self._D_T + self._b
+        z = h[:, 2]
+        x = h[:, :2] / z[:, None]
+        rdot = arm @ pin.skew(vel.angular).T + vel.linear  # v + w x (r - p)
+        dx = (rdot @ self._D2_T - x * (rdot @ self._d3)[:, None]) / z[:, None]
+        return x.ravel(), dx.ravel(), z
+
+
+class CameraSensor:
+    """Turns the true measurement at control instant k into what the controller receives.
+
+    Args:
+        model: the sensor settings (``None``: ideal).
+        control_period: control period [s]; ``model.frame_period`` must be a multiple of it.
+    """
+
+    def __init__(self, model: SensorModel | None, control_period: float):
+        self.model = model if model is not None else SensorModel()
+        self.control_period = float(control_period)
+        fp = self.model.frame_period
+        if fp is None:
+            self.frame_steps = 1
+        else:
+            ratio = fp / self.control_period
+            self.frame_steps = int(round(ratio))
+            if self.frame_steps < 1 or abs(ratio - self.frame_steps) > 1e-9 * max(1.0, ratio):
+                raise InvalidTiming(
+                    f"camera frame period {fp} s must be an integer multiple of the control "
+                    f"period {self.control_period} s"
+                )
+        self.frame_time = self.frame_steps * self.control_period
+        self.ideal = self.model.ideal
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget all frames and restart the noise generator."""
+        self.rng = np.random.default_rng(self.model.seed)
+        self._buffer: deque = deque(maxlen=self.model.latency_frames + 1)
+        self._x = None
+        self._dx = None
+        self._x_prev = None
+        self._dx_filt = None
+        self.frames = 0
+
+    def __call__(self, k: int, x_true: np.ndarray, dx_true: np.ndarray):
+        """Measurement ``(x, dx)`` delivered at control instant k (t = k * control_period)."""
+        if self.ideal:
+            return x_true, dx_true
+        m = self.model
+        if k % self.frame_steps == 0 or self._x is None:
+            xc = x_true.copy()
+            if m.noise_px > 0:
+                xc += self.rng.normal(0.0, m.noise_px, xc.shape)
+            if m.quantize:
+                xc = np.round(xc)
+            self._buffer.append((xc, dx_true.copy()))
+            self.frames += 1
+            x_new, dx_model = self._buffer[0]
+            if m.velocity == "model":
+                dx_new = dx_model
+            else:
+                if self._x_prev is None:
+                    dx_new = np.zeros_like(x_new)
+                else:
+                    raw = (x_new - self._x_prev) / self.frame_time
+                    tau = m.velocity_filter
+                    alpha = 1.0 if tau == 0 else 1.0 - np.exp(-self.frame_time / tau)
+                    dx_new = self._dx_filt + alpha * (raw - self._dx_filt)
+                self._x_prev = x_new
+                self._dx_filt = dx_new
+            self._x, self._dx = x_new, dx_new
+        return self._x, self._dx

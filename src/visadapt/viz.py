@@ -1,0 +1,490 @@
+"""3-D views of a visual-servoing run with Meshcat.
+
+The scene shows the arm (its URDF meshes through Pinocchio's ``MeshcatVisualizer``), the
+fixed camera as a frustum at its true pose (and, optionally, a second frustum where the
+estimated parameters put it), the feature points on the end effector, and the image plane:
+a rectangle inside the frustum on which the current (red) and desired (green) image points
+are drawn at their back-projected positions. The desired trajectory appears as the rays
+from the camera centre through the desired pixels, and as the curve of desired points at
+the features' depth.
+
+* :func:`record_html` writes a self-contained, animated HTML page (no server, no network).
+* :func:`screenshot_html` renders such a page to PNG with headless Chromium.
+* :func:`show_live` serves the run in a meshcat server and always stops that server.
+
+meshcat is imported inside the functions: ``import visadapt`` does not import it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from .errors import ShapeError, VisadaptError
+
+COLORS = {
+    "camera": 0x202020,
+    "estimated": 0xFF8C00,
+    "current": 0xD62728,
+    "desired": 0x2CA02C,
+    "plane": 0xFFFFFF,
+}
+BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
+CHROMIUM_FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--hide-scrollbars",
+)
+
+
+class BrowserNotFound(VisadaptError, FileNotFoundError):
+    """No Chromium/Chrome executable to take screenshots with."""
+
+    def __init__(self, tried):
+        self.tried = tuple(tried)
+        super().__init__(
+            "no headless browser found (tried " + ", ".join(self.tried) + "); install "
+            "Chromium (Debian: apt-get install chromium) or set VISADAPT_BROWSER"
+        )
+
+
+class ScreenshotFailed(VisadaptError, RuntimeError):
+    """The browser ran but produced no image."""
+
+    def __init__(self, reason: str):
+        self.reason = reason
+        super().__init__(f"screenshot failed: {reason}")
+
+
+# -- geometry helpers ---------------------------------------------------------------------------
+
+
+def _camera_pose(camera) -> np.ndarray:
+    """Camera frame -> base frame (4x4)."""
+    T = np.eye(4)
+    T[:3, :3] = camera.rotation.T
+    T[:3, 3] = camera.position
+    return T
+
+
+def _rays(camera, pixels) -> np.ndarray:
+    """Camera-frame directions K^-1 [u, v, 1] (third component 1) of pixels ``(..., 2)``."""
+    pixels = np.asarray(pixels, dtype=float)
+    h = np.concatenate([pixels, np.ones(pixels.shape[:-1] + (1,))], axis=-1)
+    return h @ np.linalg.inv(camera.K).T
+
+
+def _image_size(camera) -> tuple[float, float]:
+    w = camera.width if camera.width else 2 * camera.u0 or 640.0
+    h = camera.height if camera.height else 2 * camera.v0 or 480.0
+    return float(w), float(h)
+
+
+def _translation(p) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, 3] = p
+    return T
+
+
+def _z_towards(d) -> np.ndarray:
+    """A rotation (4x4) whose z axis points along d."""
+    z = d / np.linalg.norm(d)
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x = x / np.linalg.norm(x) if np.linalg.norm(x) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, np.cross(z, x), z])
+    return T
+
+
+def _line(mg, points, color, segments=False):
+    pts = mg.PointsGeometry(np.asarray(points, dtype=np.float32).T)
+    cls = mg.LineSegments if segments else mg.Line
+    return cls(pts, mg.LineBasicMaterial(color=color))
+
+
+def _sphere(mg, radius, color):
+    return mg.Mesh(mg.Sphere(radius), mg.MeshLambertMaterial(color=color))
+
+
+# -- the scene ----------------------------------------------------------------------------------
+
+
+class _HtmlWindow:
+    """A meshcat window without a server: keeps the commands, builds the static page.
+
+    The page is built like the meshcat server's ``static_html()`` (same viewer bundle, same
+    command encoding), by replaying the commands in the order they were sent.
+    """
+
+    def __init__(self):
+        self.commands: list[bytes] = []
+
+    def send(self, command):
+        import umsgpack
+
+        self.commands.append(umsgpack.packb(command.lower()))
+
+    def get_scene(self) -> str:
+        from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
+
+        js = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
+        commands = "".join(create_command(c) for c in self.commands)
+        return (
+            "<!DOCTYPE html>\n<html><head><meta charset=utf-8><title>visadapt</title>"
+            "<style>body {margin: 0;} #meshcat-pane {width: 100vw; height: 100vh; "
+            "overflow: hidden;}</style></head>\n<body><div id=\"meshcat-pane\"></div>\n"
+            f"<script>{js}</script>\n<script>\n"
+            'var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));\n'
+            f"{commands}</script></body></html>\n"
+        )
+
+
+class Scene:
+    """Meshcat scene of one arm, its true camera and (optionally) the estimated camera.
+
+    Args:
+        robot: a :class:`visadapt.robot.RobotModel` with a URDF (for its meshes).
+        camera: the true :class:`visadapt.camera.PinholeCamera`.
+        camera_estimated: where the estimates put the camera (drawn in orange), or None.
+        viewer: a ``meshcat.Visualizer``; default: an offline one (see :meth:`html`).
+        plane_distance: distance [m] of the image plane (the frustum's base) from the
+            camera; default: a third of the depth of the robot base.
+        point_radius: radius [m] of the feature-point spheres.
+        ray_length: length [m] of the desired rays; default: 1.3 x the base depth.
+    """
+
+    def __init__(self, robot, camera, camera_estimated=None, viewer=None, *,
+                 plane_distance: float | None = None, point_radius: float = 0.015,
+                 ray_length: float | None = None):
+        import meshcat
+        import meshcat.geometry as mg
+        from pinocchio.visualize import MeshcatVisualizer
+
+        self.robot, self.camera, self.camera_estimated = robot, camera, camera_estimated
+        self.viewer = viewer if viewer is not None else meshcat.Visualizer(window=_HtmlWindow())
+        base_depth = float(camera.depth(np.zeros(3)))
+        if base_depth <= 0:
+            base_depth = float(np.linalg.norm(camera.position))
+        self.plane_distance = plane_distance or base_depth / 3
+        self.ray_length = ray_length or 1.3 * base_depth
+        self._data = robot.model.createData()
+        n = robot.n_features
+
+        self.geom = robot.geometry("visual")
+        self._geom_data = self.geom.createData()
+        self.robot_viz = MeshcatVisualizer(robot.model, None, self.geom)
+        self.robot_viz.initViewer(viewer=self.viewer)
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.robot_viz.loadViewerModel(rootNodeName="robot")
+
+        v = self.viewer
+        for i in range(n):
+            v[f"features/{i}"].set_object(_sphere(mg, point_radius, COLORS["current"]))
+        self._draw_camera("camera/true", camera, COLORS["camera"])
+        if camera_estimated is not None:
+            self._draw_camera("camera/estimated", camera_estimated, COLORS["estimated"])
+
+        # image plane: a translucent sheet on the frustum's base, and its points
+        d = self.plane_distance
+        corners = self._corners(camera, d * 1.001)
+        v["camera/true/plane"].set_object(mg.Mesh(
+            mg.TriangularMeshGeometry(corners, [[0, 1, 2], [0, 2, 3]]),
+            mg.MeshBasicMaterial(color=COLORS["plane"], opacity=0.45, transparent=True)))
+        r_img = 0.012 * np.linalg.norm(corners[0] - corners[1])
+        for i in range(n):
+            for kind in ("current", "desired"):
+                v[f"camera/true/image/{kind}/{i}"].set_object(_sphere(mg, r_img, COLORS[kind]))
+            v[f"camera/true/target/{i}"].set_object(_sphere(mg, 0.6 * point_radius,
+                                                            COLORS["desired"]))
+            v[f"camera/true/rays/{i}"].set_object(
+                _line(mg, [[0, 0, 0], [0, 0, self.ray_length]], COLORS["desired"]))
+
+    # -- drawing --------------------------------------------------------------------------------
+    @staticmethod
+    def _corners(camera, depth) -> np.ndarray:
+        w, h = _image_size(camera)
+        return depth * _rays(camera, [[0, 0], [w, 0], [w, h], [0, h]])
+
+    def _draw_camera(self, node, camera, color):
+        import meshcat.geometry as mg
+
+        c = self._corners(camera, self.plane_distance)
+        top = (c[0] + c[1]) / 2
+        tip = top + np.array([0.0, -0.25 * np.linalg.norm(c[0] - c[3]), 0.0])
+        segs = []
+        for k in range(4):
+            segs += [np.zeros(3), c[k], c[k], c[(k + 1) % 4]]
+        segs += [c[0] + 0.3 * (c[1] - c[0]), tip, tip, c[1] + 0.3 * (c[0] - c[1])]  # "up" mark
+        self.viewer[node].set_transform(_camera_pose(camera))
+        self.viewer[f"{node}/frustum"].set_object(_line(mg, segs, color, segments=True))
+
+    def draw_paths(self, q, x, x_d, depth: float | None = None):
+        """Static curves: current (red) and desired (green) image paths on the image plane, and
+        the desired points in 3-D at the features' depth (or at ``depth`` [m])."""
+        import meshcat.geometry as mg
+
+        n = self.robot.n_features
+        x, x_d = np.asarray(x).reshape(len(x), n, 2), np.asarray(x_d).reshape(len(x_d), n, 2)
+        z = self._depths(q) if depth is None else np.full((len(q), n), float(depth))
+        d = 0.999 * self.plane_distance
+        for i in range(n):
+            for kind, px in (("current", x[:, i]), ("desired", x_d[:, i])):
+                self.viewer[f"camera/true/image/path_{kind}/{i}"].set_object(
+                    _line(mg, d * _rays(self.camera, px), COLORS[kind]))
+            self.viewer[f"camera/true/target_path/{i}"].set_object(
+                _line(mg, z[:, i, None] * _rays(self.camera, x_d[:, i]), COLORS["desired"]))
+
+    def set_view(self, eye=None, target=None):
+        """Place the browser's 3-D view (default: beside the robot and the camera)."""
+        if target is None:
+            target = 0.5 * (self.camera.position + self._robot_centre())
+            target[2] = max(target[2] * 0.6, 0.2)
+        target = np.asarray(target, dtype=float)
+        if eye is None:
+            span = self.camera.position - self._robot_centre()
+            side = np.cross(span, [0.0, 0.0, 1.0])
+            side = side / (np.linalg.norm(side) + 1e-12)
+            eye = target + 1.3 * np.linalg.norm(span) * side + [0, 0, 0.5 * np.linalg.norm(span)]
+            eye -= 0.4 * span
+        off = np.asarray(eye, dtype=float) - target
+        self.viewer["/Cameras/default"].set_transform(_translation(target))
+        self.viewer["/Cameras/default/rotated/<object>"].set_property(
+            "position", [float(off[0]), float(off[2]), float(-off[1])])
+
+    def _robot_centre(self) -> np.ndarray:
+        return self.robot.feature_positions(self.robot.neutral()).mean(axis=0) * 0.5
+
+    # -- state ----------------------------------------------------------------------------------
+    def _depths(self, q) -> np.ndarray:
+        return np.array([self.camera.depth(self.robot.feature_positions(qk, self._data))
+                         for qk in q])
+
+    def transforms(self, q, x, x_d) -> dict[str, np.ndarray]:
+        """Poses (4x4, no mesh scaling) of every moving node at configuration q, current image
+        points x and desired image points x_d (both ``(2N,)`` [px])."""
+        model, data = self.robot.model, self._data
+        q = np.asarray(q, dtype=float)
+        pin.forwardKinematics(model, data, q)
+        pin.updateGeometryPlacements(model, data, self.geom, self._geom_data)
+        out = {
+            f"robot/visuals/{g.name}": self._geom_data.oMg[k].homogeneous
+            for k, g in enumerate(self.geom.geometryObjects)
+        }
+        r = self.robot.feature_positions(q, data)
+        n = len(r)
+        x, x_d = np.reshape(x, (n, 2)), np.reshape(x_d, (n, 2))
+        d = 0.998 * self.plane_distance
+        z = self.camera.depth(r)
+        for i in range(n):
+            ray_d = _rays(self.camera, x_d[i])
+            out[f"features/{i}"] = _translation(r[i])
+            out[f"camera/true/image/current/{i}"] = _translation(d * _rays(self.camera, x[i]))
+            out[f"camera/true/image/desired/{i}"] = _translation(d * ray_d)
+            out[f"camera/true/target/{i}"] = _translation(z[i] * ray_d)
+            out[f"camera/true/rays/{i}"] = _z_towards(ray_d)
+        return out
+
+    def show(self, q, x, x_d):
+        """Put the scene in one state (static)."""
+        self.robot_viz.display(np.asarray(q, dtype=float))  # sets the mesh scales too
+        for path, T in self.transforms(q, x, x_d).items():
+            if not path.startswith("robot/"):
+                self.viewer[path].set_transform(T)
+
+    def animation(self, t, q, x, x_d, fps: float = 30):
+        """A ``meshcat.animation.Animation`` of the run, sampled at ``fps``."""
+        from meshcat.animation import Animation
+
+        idx = _frames(t, fps)
+        anim = Animation(default_framerate=fps)
+        for frame, k in enumerate(idx):
+            with anim.at_frame(self.viewer, frame) as f:
+                for path, T in self.transforms(q[k], x[k], x_d[k]).items():
+                    f[path].set_transform(T)
+        return anim
+
+    def html(self) -> str:
+        """The self-contained page of the scene so far (offline viewers and servers alike)."""
+        return self.viewer.static_html()
+
+
+def _frames(t, fps) -> np.ndarray:
+    """Indices of the samples shown at ``fps`` (last sample at or before each frame time)."""
+    t = np.asarray(t, dtype=float)
+    grid = t[0] + np.arange(int(np.floor((t[-1] - t[0]) * fps + 1e-9)) + 1) / fps
+    return np.clip(np.searchsorted(t, grid + 1e-12, side="right") - 1, 0, len(t) - 1)
+
+
+def _check_run(robot, t, q, x, x_d):
+    t = np.asarray(t, dtype=float)
+    q, x, x_d = (np.asarray(a, dtype=float) for a in (q, x, x_d))
+    T, n2 = len(t), 2 * robot.n_features
+    if t.ndim != 1 or T < 1:
+        raise ShapeError("t", (-1,), t.shape)
+    for name, arr, width in (("q", q, robot.nq), ("x", x, n2), ("x_d", x_d, n2)):
+        if arr.shape != (T, width):
+            raise ShapeError(name, (T, width), arr.shape)
+    return t, q, x, x_d
+
+
+def _build(robot, camera, t, q, x, x_d, camera_estimated, viewer, fps, play, repetitions,
+           scene_kw):
+    t, q, x, x_d = _check_run(robot, t, q, x, x_d)
+    scene = Scene(robot, camera, camera_estimated, viewer, **scene_kw)
+    scene.draw_paths(q, x, x_d)
+    scene.set_view()
+    scene.show(q[0], x[0], x_d[0])
+    if len(t) > 1:
+        scene.viewer.set_animation(scene.animation(t, q, x, x_d, fps), play=play,
+                                   repetitions=repetitions)
+    return scene
+
+
+# -- public entry points ------------------------------------------------------------------------
+
+
+def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: float = 30, *,
+                play: bool = True, repetitions: int = 1, **scene_kw) -> Path:
+    """Write a self-contained animated HTML page of a run.
+
+    Args:
+        robot, camera, camera_estimated: as for :class:`Scene`.
+        t: ``(T,)`` sample times [s]; q: ``(T, nq)`` configurations; x, x_d: ``(T, 2N)``
+            current and desired image points [px].
+        path: the ``.html`` file to write.
+        fps: animation frame rate; the run is subsampled to it.
+        play, repetitions: whether the page starts playing, and how many times.
+        **scene_kw: ``plane_distance``, ``point_radius``, ``ray_length`` of :class:`Scene`.
+
+    Returns:
+        the path written. The page embeds the meshcat viewer and the meshes (no network).
+    """
+    scene = _build(robot, camera, t, q, x, x_d, camera_estimated, None, fps, play, repetitions,
+                   scene_kw)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(scene.html(), encoding="utf-8")
+    return path
+
+
+def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 30, *,
+              zmq_url: str | None = None, open_browser: bool = False, block: bool = True,
+              **scene_kw) -> str:
+    """Serve a run in a meshcat server and play it in the browser.
+
+    Without ``zmq_url`` a server is started, its URL printed, and the server is stopped when
+    this returns (also on error or Ctrl-C). With ``block`` the call waits for Enter (or Ctrl-C)
+    before returning. Returns the viewer URL.
+    """
+    import meshcat
+
+    t, q, x, x_d = _check_run(robot, t, q, x, x_d)
+    with contextlib.redirect_stdout(io.StringIO()):
+        viewer = meshcat.Visualizer(zmq_url=zmq_url)
+    window = viewer.window
+    try:
+        url = viewer.url()
+        print(f"visadapt: meshcat viewer at {url}", flush=True)
+        _build(robot, camera, t, q, x, x_d, camera_estimated, viewer, fps, True, 1, scene_kw)
+        if open_browser:
+            viewer.open()
+        if block:
+            _wait_for_user()
+        return url
+    finally:
+        window.zmq_socket.close(linger=0)
+        proc = getattr(window, "server_proc", None)
+        if proc is not None:  # started here: stop it
+            proc.kill()
+            proc.wait()
+            for pipe in (proc.stdout, proc.stderr):
+                if pipe is not None:
+                    pipe.close()
+
+
+def _wait_for_user():
+    import time
+
+    try:
+        input("visadapt: press Enter (or Ctrl-C) to stop the viewer ")
+    except EOFError:  # no terminal: wait for Ctrl-C
+        with contextlib.suppress(KeyboardInterrupt):
+            while True:
+                time.sleep(1)
+    except KeyboardInterrupt:
+        pass
+
+
+def find_browser() -> str:
+    """Path of a Chromium-like browser (``$VISADAPT_BROWSER`` first)."""
+    names = [os.environ["VISADAPT_BROWSER"]] if os.environ.get("VISADAPT_BROWSER") else []
+    names += BROWSERS
+    for name in names:
+        found = shutil.which(name)
+        if found:
+            return found
+    raise BrowserNotFound(names)
+
+
+def screenshot_html(html_path, png_path, size=(960, 720), *, budget_ms: int = 4000,
+                    timeout: float = 90, hide_controls: bool = True) -> Path:
+    """Render a (meshcat) HTML file to PNG with headless Chromium.
+
+    Args:
+        html_path: the page, e.g. from :func:`record_html`.
+        png_path: the PNG to write.
+        size: window ``(width, height)`` [px].
+        budget_ms: virtual time given to the page before the shot [ms] (loading, rendering
+            and, for an animation shorter than this, playing to its end).
+        timeout: wall-clock limit [s].
+        hide_controls: hide meshcat's control panel in the shot.
+
+    Raises:
+        BrowserNotFound: no Chromium/Chrome on the PATH.
+        ScreenshotFailed: the browser exited without writing the image.
+    """
+    browser = find_browser()
+    html_path, png_path = Path(html_path).resolve(), Path(png_path).resolve()
+    if not html_path.is_file():
+        raise ScreenshotFailed(f"no such file: {html_path}")
+    png_path.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="visadapt-chromium-") as tmp:
+        page = html_path
+        if hide_controls:
+            page = Path(tmp, "page.html")
+            page.write_text(html_path.read_text(encoding="utf-8").replace(
+                "</head>", "<style>.dg {display: none !important;}</style></head>", 1),
+                encoding="utf-8")
+        png_path.unlink(missing_ok=True)
+        cmd = [browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp}/profile",
+               f"--window-size={int(size[0])},{int(size[1])}",
+               f"--virtual-time-budget={int(budget_ms)}", f"--screenshot={png_path}",
+               page.as_uri()]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                start_new_session=True)
+        try:
+            _, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            err = b"timed out"
+        finally:
+            if proc.poll() is None:  # the browser and its helpers: our own process group
+                os.killpg(proc.pid, 9)
+                proc.wait()
+    if not png_path.is_file() or png_path.stat().st_size == 0:
+        tail = err.decode(errors="replace").strip().splitlines()[-3:]
+        raise ScreenshotFailed(f"{browser} wrote no image ({' | '.join(tail)})")
+    return png_path

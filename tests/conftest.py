@@ -1,0 +1,47 @@
+"""Shared fixtures: real arms (example-robot-data), the paper arm, and cameras looking at them."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from visadapt.camera import PinholeCamera
+from visadapt.robot import load_robot
+
+
+@functools.lru_cache(maxsize=None)
+def robot(name: str, n_features: int = 1):
+    """Cached robots: 'paper_3dof', 'panda', 'ur5', 'two_dof' (example-robot-data asr_twodof),
+    with 1 or 3 feature points on the end effector."""
+    source = "asr_twodof" if name == "two_dof" else name
+    r = load_robot(source)
+    if n_features == 3:
+        r = r.with_features([[0.0, 0.0, 0.0], [0.05, 0.0, 0.02], [0.0, 0.04, 0.06]])
+    return r
+
+
+def camera_for(r) -> PinholeCamera:
+    """A camera about 1.5 m (scaled to the arm's reach) away, looking at the arm."""
+    if r.name == "paper_3dof":
+        from visadapt.scenarios.paper import paper_camera
+
+        return paper_camera()
+    reach = float(np.sum([np.linalg.norm(r.model.jointPlacements[j].translation) for j in r.chain]))
+    reach = max(reach, 0.2)
+    return PinholeCamera.look_at([1.8 * reach + 0.5, 0.3 * reach, 0.6 * reach],
+                                 [0.0, 0.0, 0.3 * reach], fx=820.0, fy=780.0)
+
+
+ARMS = [("paper_3dof", 1), ("panda", 1), ("panda", 3), ("ur5", 1), ("two_dof", 1)]
+
+
+@pytest.fixture(params=ARMS, ids=lambda p: f"{p[0]}-{p[1]}pt")
+def arm(request):
+    return robot(*request.param)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
