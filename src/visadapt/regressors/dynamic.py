@@ -225,6 +225,8 @@ class DynamicRegressor:
         self._v2 = np.zeros(nv)
         self._zero = np.zeros(nv)
         self._full = np.zeros((nv, self.n_full))
+        self._full_flat = self._full.reshape(-1)  # a view
+        self._ones = np.ones(self._full_flat.size)
         n10 = 10 * nb
         self._full_in = self._full[:, :n10]
         self._full_g = self._full[:, n10:]
@@ -274,10 +276,10 @@ class DynamicRegressor:
                     "" if self.split_gravity else
                     "; if some coordinates enter only gravity, use split_gravity=True"
                 )  # fmt: skip
+                verb = "is a combination" if len(dep) == 1 else "are combinations"
                 raise InvalidParameterization(
                     f"user coordinates are not independent on this model: "
-                    f"{', '.join(dep)} {'is a combination' if len(dep) == 1 else 'are combinations'}"
-                    f" of the others{hint}"
+                    f"{', '.join(dep)} {verb} of the others{hint}"
                 )
             self._has_offset = bool(np.any(self.pi0 != 0.0))
         self.n_params = len(self.names)
@@ -305,20 +307,20 @@ class DynamicRegressor:
         reg = pin.computeJointTorqueRegressor
         np.add(dq, zeta, out=v1)
         np.subtract(dq, zeta, out=v2)
-        v2 *= 0.5
+        np.multiply(v2, 0.5, out=v2)
         if not self.split_gravity:
-            v1 *= _K_TWO_CALL
+            np.multiply(v1, _K_TWO_CALL, out=v1)
             full = self._full
             # (the result may be a reference into data: consume it before the next call)
             np.multiply(reg(m, d, q, v1, dzeta), 2.0, out=full)
             np.subtract(full, reg(m, d, q, v2, dzeta), out=full)
         else:
-            v1 *= 0.5
+            np.multiply(v1, 0.5, out=v1)
             full, fin = self._full, self._full_in
             np.copyto(fin, reg(m, d, q, v1, dzeta))
             np.subtract(fin, reg(m, d, q, v2, self._zero), out=fin)
             np.copyto(self._full_g, reg(m, d, q, self._zero, self._zero))
-        if not math.isfinite(full.sum()):  # NaN/inf in any input reaches the regressor
+        if not math.isfinite(np.dot(self._full_flat, self._ones)):  # NaN/inf in an input
             for x, name, n in ((q, "q", self.nq), (dq, "dq", self.nv), (zeta, "zeta", self.nv),
                                (dzeta, "dzeta", self.nv)):  # fmt: skip
                 as_vector(x, name, n)
@@ -335,6 +337,11 @@ class DynamicRegressor:
                 allocation); otherwise a new array is returned.
         """
         full = self._fill_full(q, dq, zeta, dzeta)
+        if out is not None and (
+            not isinstance(out, np.ndarray) or out.shape != (self.nv, self.n_params)
+            or out.dtype != np.float64 or not out.flags.c_contiguous
+        ):  # fmt: skip
+            raise ShapeError("out (C-contiguous float64)", (self.nv, self.n_params), np.shape(out))
         if self.coordinates == "full":
             if out is None:
                 return full.copy()
@@ -342,10 +349,12 @@ class DynamicRegressor:
             return out
         if self.coordinates == "base":
             if out is None:
-                out = np.empty((self.nv, self.n_params))
-            np.take(full.reshape(-1), self._kept_flat, out=out.reshape(-1))
+                return self._full_flat.take(self._kept_flat).reshape(self.nv, self.n_params)
+            self._full_flat.take(self._kept_flat, out=out.reshape(-1))
             return out
-        return np.matmul(full, self.T, out=out)
+        if out is None:
+            return np.dot(full, self.T)
+        return np.dot(full, self.T, out=out)
 
     __call__ = compute
 
@@ -444,4 +453,6 @@ class DynamicRegressor:
 
     def __repr__(self) -> str:
         split = ", split_gravity" if self.split_gravity else ""
-        return f"DynamicRegressor({self.coordinates}{split}: {self.n_params} parameters, nv={self.nv})"
+        return (
+            f"DynamicRegressor({self.coordinates}{split}: {self.n_params} parameters, nv={self.nv})"
+        )

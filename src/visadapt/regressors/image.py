@@ -136,10 +136,26 @@ class ImageRegressor:
         self.names_perp = tuple(names[i] for i in kp)
         self._jz, self._mz = jj[kz], mm[kz]
         self._jp_, self._mp = jj[kp], mm[kp]
-        # contraction weights of the kept monomials
-        self._Gz = self._d3[self._jz]  # (m1, 3)
-        self._bz = self._b3[self._jz] * (self._mz == 0)
-        self._Gp = self._Dbar[self._jp_]  # (m2, 2, 3)
+        self._build_contraction()
+
+    def _build_contraction(self) -> None:
+        """One constant matrix C (3M x n_cols) so that every coefficient is a column of
+        ``JA @ C``: [Jz0 | JzY (m1) | Jp0 row 0 | Jp0 row 1 | JpY row 0 (m2) | JpY row 1 (m2)]."""
+        M = self.kin.M
+        m1, m2 = len(self._jz), len(self._jp_)
+        C = np.zeros((3, M, 3 + m1 + 2 * m2))
+        C[:, 0, 0] = self._d3[0]
+        C[:, self._mz, 1 + np.arange(m1)] = self._d3[self._jz].T
+        C[:, 0, 1 + m1] = self._Dbar[0, 0]
+        C[:, 0, 2 + m1] = self._Dbar[0, 1]
+        o = 3 + m1
+        C[:, self._mp, o + np.arange(m2)] = self._Dbar[self._jp_, 0].T
+        C[:, self._mp, o + m2 + np.arange(m2)] = self._Dbar[self._jp_, 1].T
+        self._C = C.reshape(3 * M, -1)
+        self._Cz = np.ascontiguousarray(self._C[:, : 1 + m1])
+        self._bz = np.concatenate([[self._b3[0]], self._b3[self._jz] * (self._mz == 0)])
+        self._slices = (slice(0, 1), slice(1, 1 + m1), slice(1 + m1, 3 + m1),
+                        slice(3 + m1, 3 + m1 + 2 * m2))
 
     # -- sizes and coordinates ------------------------------------------------------------------
     @property
@@ -170,28 +186,29 @@ class ImageRegressor:
         return np.einsum("sa,kas->ks", self._d3[jj], A[:, :, mm]) + self._b3[jj] * (mm == 0)
 
     def _jp(self, JA, jj, mm):
-        return np.einsum("sra,kais->kris", self._Dbar[jj], JA[:, :, :, mm])
+        return np.einsum("sra,kias->kris", self._Dbar[jj], JA[:, :, :, mm])
+
+    def _split(self, Jall: np.ndarray):
+        """Columns of ``JA @ C`` -> (J_z0 (N,n), JzY (N,n,m1), Jp0 (N,2,n), JpY (N,2,n,m2))."""
+        N, n = self.N, self.n
+        s0, s1, s2, s3 = self._slices
+        J3 = Jall.reshape(N, n, -1)
+        return (J3[:, :, 0], J3[:, :, s1], J3[:, :, s2].transpose(0, 2, 1),
+                J3[:, :, s3].reshape(N, n, 2, -1).transpose(0, 2, 1, 3))
 
     def evaluate(self, q, dq=None) -> ImageTerms:
-        """All coefficients at configuration q (nq,); time derivatives along dq (nv,) if given."""
+        """All coefficients at configuration q (nq,); time derivatives along dq (nv,) if given.
+
+        One forward-kinematics/Jacobian call, then one matrix product per derivative order.
+        """
         A, JA, dJA = self.kin.compute(np.asarray(q, dtype=float),
                                       None if dq is None else np.asarray(dq, dtype=float))
-        d30, b30, Db0 = self._d3[0], self._b3[0], self._Dbar[0]
-        z0 = A[:, :, 0] @ d30 + b30
-        cz = np.einsum("sa,kas->ks", self._Gz, A[:, :, self._mz]) + self._bz
-        Jz0 = np.einsum("a,kai->ki", d30, JA[:, :, :, 0])
-        JzY = np.einsum("sa,kais->kis", self._Gz, JA[:, :, :, self._mz])
-        Jp0 = np.einsum("ra,kai->kri", Db0, JA[:, :, :, 0])
-        JpY = np.einsum("sra,kais->kris", self._Gp, JA[:, :, :, self._mp])
+        zc = A.reshape(self.N, -1) @ self._Cz + self._bz
+        Jz0, JzY, Jp0, JpY = self._split(JA.reshape(self.N * self.n, -1) @ self._C)
         if dJA is None:
-            return ImageTerms(z0, cz, Jz0, JzY, Jp0, JpY)
-        return ImageTerms(
-            z0, cz, Jz0, JzY, Jp0, JpY,
-            dJz0=np.einsum("a,kai->ki", d30, dJA[:, :, :, 0]),
-            dJzY=np.einsum("sa,kais->kis", self._Gz, dJA[:, :, :, self._mz]),
-            dJp0=np.einsum("ra,kai->kri", Db0, dJA[:, :, :, 0]),
-            dJpY=np.einsum("sra,kais->kris", self._Gp, dJA[:, :, :, self._mp]),
-        )
+            return ImageTerms(zc[:, 0], zc[:, 1:], Jz0, JzY, Jp0, JpY)
+        dJz0, dJzY, dJp0, dJpY = self._split(dJA.reshape(self.N * self.n, -1) @ self._C)
+        return ImageTerms(zc[:, 0], zc[:, 1:], Jz0, JzY, Jp0, JpY, dJz0, dJzY, dJp0, dJpY)
 
 
 # -- regressors and estimated quantities from ImageTerms ---------------------------------------

@@ -61,7 +61,10 @@ def _structure(model: pin.Model) -> tuple[float, float]:
     if g == 0 or abs(abs(z1 @ gvec) - g) > 1e-9 * g:
         fail("joint 1 axis must be parallel to gravity")
     P2, P3 = model.jointPlacements[2], model.jointPlacements[3]
-    if abs(P2.rotation[:, 2] @ [0.0, 0.0, 1.0]) > 1e-12 or np.linalg.norm(P2.translation[:2]) > 1e-12:
+    if (
+        abs(P2.rotation[:, 2] @ [0.0, 0.0, 1.0]) > 1e-12
+        or np.linalg.norm(P2.translation[:2]) > 1e-12
+    ):
         fail("joint 2 axis must be perpendicular to joint 1 and meet its axis")
     l2 = float(P3.translation[0])
     if (not np.allclose(P3.rotation, np.eye(3), atol=1e-12)
@@ -102,6 +105,10 @@ def paper_dynamic_regressor(model, **kwargs) -> DynamicRegressor:
         InvalidParameterization: the model is not a 3-DOF elbow arm of that structure.
     """
     return DynamicRegressor(
-        model, "user", T=paper_coordinates(model), names=PAPER_A_D_NAMES, split_gravity=True,
+        model,
+        "user",
+        T=paper_coordinates(model),
+        names=PAPER_A_D_NAMES,
+        split_gravity=True,
         **kwargs,
     )

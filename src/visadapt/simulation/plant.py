@@ -56,13 +56,13 @@ class TorquePlant:
         self.data = robot.model.createData()
         self.limits = _limits(self.model, torque_limits)
         self.saturates = bool(np.any(np.isfinite(self.limits)))
+        self._neg_limits = -self.limits
 
-    def saturate(self, tau: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Applied torque (clipped to the limits) and whether any joint was clipped."""
+    def saturate(self, tau: np.ndarray) -> np.ndarray:
+        """Applied torque: ``tau`` clipped to the limits [N m]."""
         if not self.saturates:
-            return tau, False
-        applied = np.clip(tau, -self.limits, self.limits)
-        return applied, bool(np.any(applied != tau))
+            return tau
+        return np.minimum(np.maximum(tau, self._neg_limits), self.limits)
 
     def clipped(self, tau: np.ndarray) -> np.ndarray:
         """Per-joint mask of the torques that exceed their limits (array ``(..., nv)``)."""

@@ -298,7 +298,7 @@ def simulate(
                     res = call_controller(t, q, v, xm, dxm, xd, dxd, ddxd)
                     cmd, rates = record_output(k, res, x, xd)
                     if torque:
-                        tau_a, _ = plant.saturate(cmd)
+                        tau_a = plant.saturate(cmd)
                         TAU_A[k] = tau_a
                     if k == n_periods:
                         break
@@ -340,7 +340,7 @@ def simulate(
                     rates = np.asarray(res.rates, dtype=float)
                     holder["out"] = (vm, x, dx, z, xd, dxd, res)
                     if torque:
-                        tau_a, _ = plant.saturate(cmd)
+                        tau_a = plant.saturate(cmd)
                         return vm, np.concatenate((aba(model, pdata, q, vm, tau_a), rates))
                     if has_v:
                         return vm, np.concatenate(((cmd - vm) / T_lag, rates))
@@ -367,7 +367,7 @@ def simulate(
                     DXD[k] = dxd
                     cmd, _ = record_output(k, res, x, xd)
                     if torque:
-                        TAU_A[k] = plant.saturate(cmd)[0]
+                        TAU_A[k] = plant.saturate(cmd)
                     if k == n_periods:
                         break
                     tk = t
