@@ -12,6 +12,7 @@ from visadapt.errors import InputError, InvalidParameterization, NonFiniteInput,
 from visadapt.regressors.dynamic import (
     DynamicRegressor,
     ModelNotInFamily,
+    MultiDofJoint,
     body_names,
     dynamic_parameters,
     slotine_li_reference,
@@ -307,6 +308,19 @@ def test_input_errors(robots, regs):
     assert "too large" in str(info.value)
     with pytest.raises(InputError):
         DynamicRegressor("panda")
+
+
+def test_multi_dof_joints_rejected():
+    """With a spherical joint the polarised C is not a Christoffel form (checked: Mdot - 2C
+    is not skew), so such models are refused."""
+    m = pin.Model()
+    j1 = m.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "j1")
+    m.appendBodyToJoint(j1, pin.Inertia.Random(), pin.SE3.Identity())
+    j2 = m.addJoint(j1, pin.JointModelSpherical(), pin.SE3.Identity(), "ball")
+    m.appendBodyToJoint(j2, pin.Inertia.Random(), pin.SE3.Identity())
+    with pytest.raises(MultiDofJoint) as info:
+        DynamicRegressor(m)
+    assert info.value.joint == "ball" and info.value.nv == 3
 
 
 def test_invalid_parameterizations(robots):

@@ -140,10 +140,11 @@ class ZeroTorque(_TestController):
         return np.zeros(self.n)
 
 
-class GravityPD(_TestController):
-    """tau = g(q) + Kp (q_ref - q) - Kd dq with the true model (a smooth joint-space law)."""
+class ComputedTorquePD(_TestController):
+    """tau = M(q) (Kp (q_ref - q) - Kd dq) + C(q, dq) dq + g(q) with the true model (a smooth
+    joint-space law, stable under a 5 ms zero-order hold for these gains)."""
 
-    name = "gravity-pd"
+    name = "computed-torque-pd"
 
     def __init__(self, robot, q_ref, kp=50.0, kd=10.0, **kw):
         super().__init__(robot.nv, **kw)
@@ -153,8 +154,8 @@ class GravityPD(_TestController):
         self.kp, self.kd = kp, kd
 
     def command(self, t, q, dq, x, dx, x_d):
-        g = pin.computeGeneralizedGravity(self.model, self.data, q)
-        return g + self.kp * pin.difference(self.model, q, self.q_ref) - self.kd * dq
+        acc = self.kp * pin.difference(self.model, q, self.q_ref) - self.kd * dq
+        return pin.rnea(self.model, self.data, q, dq, acc)
 
 
 class TimeTorque(_TestController):
@@ -243,8 +244,8 @@ def test_continuous_joints_nq_ne_nv():
     assert b.nq == 6 and b.nv == 3
     cam = paper_camera()
     traj = PaperCircle()
-    ra = simulate(a, cam, GravityPD(a, Q0_PAPER + 0.3), traj, Q0_PAPER, duration=0.5)
-    rb = simulate(b, cam, GravityPD(b, b.configuration(Q0_PAPER + 0.3)), traj, Q0_PAPER,
+    ra = simulate(a, cam, ComputedTorquePD(a, Q0_PAPER + 0.3), traj, Q0_PAPER, duration=0.5)
+    rb = simulate(b, cam, ComputedTorquePD(b, b.configuration(Q0_PAPER + 0.3)), traj, Q0_PAPER,
                   duration=0.5)  # q0 given as angles
     assert ra.status == rb.status == "ok"
     angles_b = np.array([b.angles(q) for q in rb.q])
@@ -258,7 +259,7 @@ def test_continuous_mode_fourth_order():
     cam = paper_camera()
 
     def run(h):
-        ctrl = GravityPD(robot, Q0_PAPER + 0.5, est0=[1.0, 1.0, 1.0, 1.0],
+        ctrl = ComputedTorquePD(robot, Q0_PAPER + 0.5, est0=[1.0, 1.0, 1.0, 1.0],
                          rate_fn=lambda t, e: -e)
         r = simulate(robot, cam, ctrl, PaperCircle(), Q0_PAPER, duration=0.5,
                      control_period=0.02, integrator_step=h, mode="continuous")
@@ -269,7 +270,7 @@ def test_continuous_mode_fourth_order():
     ratios = [errs[0] / errs[1], errs[1] / errs[2]]
     assert all(13.0 < r < 19.0 for r in ratios), (errs, ratios)
     # estimates: de/dt = -e integrated with the plant
-    r = simulate(robot, cam, GravityPD(robot, Q0_PAPER, est0=[2.0, 2, 2, 2],
+    r = simulate(robot, cam, ComputedTorquePD(robot, Q0_PAPER, est0=[2.0, 2, 2, 2],
                                        rate_fn=lambda t, e: -e),
                  PaperCircle(), Q0_PAPER, duration=1.0, integrator_step=0.005,
                  mode="continuous")
@@ -321,7 +322,7 @@ def test_sampled_estimates_forward_euler():
     robot = paper_arm()
     Tc = 0.01
     rate = np.array([0.5, -1.0, 2.0, 0.25])
-    c1 = GravityPD(robot, Q0_PAPER, rate_fn=lambda t, e: rate)
+    c1 = ComputedTorquePD(robot, Q0_PAPER, rate_fn=lambda t, e: rate)
     r1 = simulate(robot, paper_camera(), c1, PaperCircle(), Q0_PAPER, duration=0.5,
                   control_period=Tc, integrator_step=0.005)
     expected = np.array([1.0, 2.0, 3.0, 4.0]) + r1.t[:, None] * rate
@@ -329,8 +330,8 @@ def test_sampled_estimates_forward_euler():
     np.testing.assert_allclose(r1.a_d_hat[:, 0], expected[:, 0], atol=1e-12)
     np.testing.assert_allclose(r1.a_z_hat, expected[:, 1:3], atol=1e-12)
     np.testing.assert_allclose(r1.a_zperp_hat, expected[:, 3:], atol=1e-12)
-    np.testing.assert_allclose(c1.estimates, expected[-1] + Tc * 0 * rate, atol=1e-12)
-    c2 = GravityPD(robot, Q0_PAPER, rate_fn=lambda t, e: -e)
+    np.testing.assert_allclose(c1.estimates, expected[-1], atol=1e-12)  # last update not applied
+    c2 = ComputedTorquePD(robot, Q0_PAPER, rate_fn=lambda t, e: -e)
     r2 = simulate(robot, paper_camera(), c2, PaperCircle(), Q0_PAPER, duration=0.5,
                   control_period=Tc, integrator_step=0.005)
     k = np.arange(r2.t.size)
@@ -340,7 +341,7 @@ def test_sampled_estimates_forward_euler():
 def test_continuous_mode_constant_rates_linear_estimates():
     robot = paper_arm()
     rate = np.array([0.5, -1.0, 2.0, 0.25])
-    ctrl = GravityPD(robot, Q0_PAPER, rate_fn=lambda t, e: rate)
+    ctrl = ComputedTorquePD(robot, Q0_PAPER, rate_fn=lambda t, e: rate)
     res = simulate(robot, paper_camera(), ctrl, PaperCircle(), Q0_PAPER, duration=0.5,
                    control_period=0.01, integrator_step=0.005, mode="continuous")
     assert res.summary()["mode"] == "continuous"
@@ -455,7 +456,8 @@ def test_abort_feature_behind_camera(tmp_path):
     """Camera 0.5 m behind the base: turning joint 1 brings the tip behind it (z = x0 + 0.5)."""
     robot = paper_arm()
     ctrl = OpenLoopVelocity(3, lambda t: np.array([1.0, 0.0, 0.0]))
-    res = simulate(robot, paper_camera(d_C=0.5), ctrl, PaperCircle(), Q0_PAPER, duration=5.0)
+    res = simulate(robot, paper_camera(d_C=0.5), ctrl, PaperCircle(), Q0_PAPER, duration=5.0,
+                   max_error_px=1e12)
     assert res.status.startswith("aborted: feature point 0 at or behind the camera"), res.status
     assert res.z[-1, 0] <= 0 < res.z[-2, 0]
     _check_saved(res, tmp_path)
@@ -476,7 +478,7 @@ def test_summary_contract_and_roundtrip(tmp_path, ur5, ur5_camera):
     q_ref = ur5.configuration([0.3, -1.2, 1.4, -0.5, 1.2, 0.1])
     q0 = ur5.configuration([0.25, -1.1, 1.3, -0.4, 1.1, 0.0])
     xs = FeatureMeasurement(ur5, ur5_camera)(q_ref, np.zeros(6))[0]
-    ctrl = GravityPD(ur5, q_ref, kp=400.0, kd=40.0)
+    ctrl = ComputedTorquePD(ur5, q_ref, kp=400.0, kd=40.0)
     res = simulate(ur5, ur5_camera, ctrl, Constant(xs), q0, duration=6.0)
     assert res.status == "ok"
     s = res.summary()
@@ -485,7 +487,7 @@ def test_summary_contract_and_roundtrip(tmp_path, ur5, ur5_camera):
     assert s["initial_error_px"] > 10 and s["final_error_px"] < 1e-3
     assert s["rms_error_last_5s_px"] < s["max_error_px"] == pytest.approx(s["initial_error_px"])
     assert len(s["max_abs_torque"]) == 6
-    assert s["controller"] == "gravity-pd" and s["robot"] == "ur5"
+    assert s["controller"] == "computed-torque-pd" and s["robot"] == "ur5"
     assert s["estimated_depth_range_m"] == [5.0, 5.0] and not s["estimated_depth_crossed_zero"]
     assert s["duration_s"] == 6.0 and s["control_period_s"] == 0.005
     assert s["integrator_step_s"] == 0.001 and s["mode"] == "sampled"
@@ -505,7 +507,7 @@ def test_torque_saturation_counted(ur5, ur5_camera):
     q_ref = ur5.configuration([0.3, -1.2, 1.4, -0.5, 1.2, 0.1])
     q0 = ur5.configuration([1.3, -0.2, 0.4, -1.5, 0.2, 1.1])
     traj = Constant(np.zeros(6))
-    ctrl = GravityPD(ur5, q_ref, kp=2000.0, kd=100.0)
+    ctrl = ComputedTorquePD(ur5, q_ref, kp=2000.0, kd=100.0)
     res = simulate(ur5, ur5_camera, ctrl, traj, q0, duration=0.5)  # effortLimit: 150/28 N m
     limits = np.array(ur5.model.effortLimit)
     s = res.summary()
@@ -513,7 +515,7 @@ def test_torque_saturation_counted(ur5, ur5_camera):
     assert np.all(np.abs(res.tau_applied) <= limits + 1e-12)
     assert np.max(np.abs(res.tau)) > limits.max()
     np.testing.assert_array_equal(res.saturated, np.abs(res.tau) > limits)
-    free = simulate(ur5, ur5_camera, GravityPD(ur5, q_ref, kp=2000.0, kd=100.0), traj, q0,
+    free = simulate(ur5, ur5_camera, ComputedTorquePD(ur5, q_ref, kp=2000.0, kd=100.0), traj, q0,
                     duration=0.5, torque_limits=False)
     assert free.summary()["torque_saturation_events"] == 0
     assert np.max(np.abs(free.tau_applied)) > limits.max()
@@ -573,7 +575,7 @@ def test_true_image_velocity_matches_finite_difference(ur5, ur5_camera):
 def _open_loop_run(sensors, duration=1.0):
     """Smooth, measurement-independent motion: x_true does not depend on the sensor model."""
     robot = paper_arm()
-    ctrl = GravityPD(robot, Q0_PAPER + np.array([0.3, -0.2, 0.25]), kp=20.0, kd=6.0)
+    ctrl = ComputedTorquePD(robot, Q0_PAPER + np.array([0.3, -0.2, 0.25]), kp=20.0, kd=6.0)
     return simulate(robot, paper_camera(), ctrl, PaperCircle(), Q0_PAPER, duration=duration,
                     sensors=sensors)
 
@@ -592,7 +594,8 @@ def test_sensor_noise_seeded_and_quantised():
     assert not np.array_equal(a.x_meas, c.x_meas)
     np.testing.assert_array_equal(a.x, c.x)
     noise = (a.x_meas - a.x).ravel()
-    assert abs(noise.std() - 0.5) < 0.05 and abs(noise.mean()) < 0.05
+    assert noise.size == 402  # 4 sigma bounds on 402 samples
+    assert abs(noise.std() - 0.5) < 0.07 and abs(noise.mean()) < 0.1
     q = _open_loop_run(SensorModel(quantize=True))
     np.testing.assert_array_equal(q.x_meas, np.round(q.x))
     assert np.max(np.abs(q.x_meas - q.x)) <= 0.5

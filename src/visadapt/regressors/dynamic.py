@@ -64,6 +64,8 @@ from ..errors import (
     InvalidParameterization,
     NonFiniteInput,
     ShapeError,
+    UnsupportedJoint,
+    UnsupportedRobot,
     as_matrix,
     as_vector,
 )
@@ -87,6 +89,24 @@ class ModelNotInFamily(InvalidParameterization):
             f"the model's dynamics are not in the family of the user coordinates "
             f"({', '.join(self.names)}): best fit leaves a relative torque residual "
             f"{self.residual:.3g} > tolerance {self.tolerance:.3g}"
+        )
+
+
+class MultiDofJoint(UnsupportedJoint):
+    """A joint with several DOF (spherical, free-flyer, planar, ...): not supported here.
+
+    Their velocities are quasi-velocities (not time derivatives of coordinates), and then the
+    polarisation C(q, v) w = ¼ [h(v + w) − h(v − w)] is not a Coriolis matrix with Ṁ − 2C skew.
+    """
+
+    def __init__(self, joint: str, joint_type: str, nv: int):
+        self.joint = joint
+        self.joint_type = joint_type
+        self.nv = int(nv)
+        UnsupportedRobot.__init__(
+            self,
+            f"joint '{joint}' ({joint_type}) has {nv} DOF; the dynamic regressor needs 1-DOF "
+            "joints (revolute, continuous or prismatic)",
         )
 
 
@@ -173,9 +193,9 @@ class DynamicRegressor:
         rtol: relative tolerance of the independence test.
 
     Raises:
-        InputError (wrong model type), InvalidParameterization (unknown coordinates, T/π₀/names
-        given without user coordinates, user coordinates that are not independent),
-        ShapeError, NonFiniteInput.
+        InputError (wrong model type), MultiDofJoint (a joint with several DOF),
+        InvalidParameterization (unknown coordinates, T/π₀/names given without user
+        coordinates, user coordinates that are not independent), ShapeError, NonFiniteInput.
 
     The hot path is :meth:`compute`; it reuses preallocated buffers and one ``pin.Data``
     (so one instance is not thread-safe).
@@ -195,6 +215,10 @@ class DynamicRegressor:
         rtol: float = 1e-9,
     ):
         self.model = _as_pin_model(model)
+        for j in range(1, self.model.njoints):
+            if self.model.joints[j].nv != 1:
+                jm = self.model.joints[j]
+                raise MultiDofJoint(self.model.names[j], jm.shortname(), jm.nv)
         self._data = self.model.createData()
         if coordinates is None:
             coordinates = "user" if T is not None else "base"
@@ -445,8 +469,8 @@ class DynamicRegressor:
         q0 = pin.neutral(self.model)
         for _ in range(n):
             q = pin.integrate(self.model, q0, rng.uniform(-np.pi, np.pi, self.nv))
-            yield q, rng.standard_normal(self.nv), rng.standard_normal(self.nv), \
-                rng.standard_normal(self.nv)  # fmt: skip
+            dq, zeta, dzeta = rng.standard_normal((3, self.nv))
+            yield q, dq, zeta, dzeta
 
     def _sample_full(self, n: int, seed: int) -> np.ndarray:
         return np.vstack([self.full_regressor(*s) for s in self.sample_states(n, seed)])

@@ -83,3 +83,37 @@ class Scenario:
             kw.update(dynamics=self.dynamics, a_d_hat=self.a_d_hat0)
         kw.update(kwargs)
         return cls(self.image, **kw)
+
+
+def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: bool = False,
+        **simulate_kwargs):
+    """Simulate ``scenario`` with a fresh ``controller`` ("inverse-jacobian", ...).
+
+    Args:
+        timing: "sampled" (the paper's 5 ms zero-order-hold controller, RK4 plant) or
+            "continuous" (controller at every RK4 stage).
+        simulate_kwargs: passed to :func:`visadapt.simulation.simulate` (e.g. ``sensors``,
+            ``duration``).
+
+    Returns:
+        :class:`visadapt.simulation.SimulationResult` (status "aborted: ..." if it diverged).
+    """
+    from ..simulation import simulate
+
+    kw = dict(duration=scenario.duration, control_period=scenario.control_period,
+              integrator_step=scenario.integrator_step, mode=timing, progress=progress,
+              torque_limits=scenario.torque_limits)
+    kw.update(simulate_kwargs)
+    ctrl = scenario.controller(controller)
+    result = simulate(scenario.robot, scenario.camera, ctrl, scenario.trajectory, scenario.q0,
+                      scenario.dq0, **kw)
+    result.metadata.update(scenario=scenario.name, law_mode=scenario.mode,
+                           names_z=list(scenario.image.names_z),
+                           names_perp=list(scenario.image.names_perp),
+                           names_d=list(getattr(scenario.dynamics, "names", ())))
+    return result
+
+
+def true_values(scenario: Scenario) -> dict:
+    """True parameters in the controller's coordinates (for plots and reports)."""
+    return {"a_z": scenario.a_z, "a_zperp": scenario.a_zperp, "a_d": scenario.a_d}

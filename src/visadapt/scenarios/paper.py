@@ -83,4 +83,5 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
         camera_estimated=camera_hat,
         duration=duration,
         mode=mode,
+        torque_limits=False,  # the paper applies no torque limits
     )

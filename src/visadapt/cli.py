@@ -1,0 +1,144 @@
+"""Command line: ``visadapt paper | run | sweep | bench``.
+
+Bad input (a :class:`visadapt.errors.VisadaptError`) prints one line and exits with 2;
+``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+CONTROLLER_CHOICES = ("inverse-jacobian", "transpose-jacobian", "kinematic", "all")
+
+
+def _controllers(choice: str) -> list[str]:
+    return list(CONTROLLER_CHOICES[:3]) if choice == "all" else [choice]
+
+
+def _floats(text: str, name: str, n: int | None = None) -> list[float]:
+    from .errors import InputError
+
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",") if v]
+    except ValueError as exc:
+        raise InputError(f"{name}: expected comma-separated numbers, got '{text}'") from exc
+    if n is not None and len(vals) != n:
+        raise InputError(f"{name}: expected {n} comma-separated numbers, got {len(vals)}")
+    return vals
+
+
+def summary_table(rows: list[dict]) -> str:
+    """Fixed-width table of summary.json rows."""
+    head = ("controller", "|Δx(0)| px", "final px", "RMS last 5 s", "max px", "max|τ| N m",
+            "min σ(Ĵ*)", "wall s", "status")
+    lines = ["  ".join(f"{h:>12}" for h in head)]
+    for s in rows:
+        tau = s.get("max_abs_torque")
+        tau_s = "-" if tau is None else f"{max(tau):.1f}"
+        vals = (s["controller"], f"{s['initial_error_px']:.2f}", f"{s['final_error_px']:.3f}",
+                f"{s['rms_error_last_5s_px']:.3f}", f"{s['max_error_px']:.2f}", tau_s,
+                f"{s['min_sigma_Jstar_hat']:.1f}", f"{s['wall_time_s']:.2f}", s["status"])
+        lines.append("  ".join(f"{v:>12}" for v in vals))
+    return "\n".join(lines)
+
+
+def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix=""):
+    from .scenarios.base import run, true_values
+
+    results, rows = {}, []
+    for kind in controllers:
+        res = run(scenario, kind, timing=timing, progress=progress)
+        folder = os.path.join(out, kind)
+        res.save(folder)
+        summary = res.summary()
+        rows.append(summary)
+        results[kind] = res
+        if plots:
+            from .plots import controller_figures
+
+            controller_figures(res, folder, true_values(scenario), title=f"{title_prefix}{kind}:")
+    if plots and len(results) > 1:
+        from .plots import comparison_figure
+
+        comparison_figure(results, os.path.join(out, "comparison.png"))
+    print(summary_table(rows))
+    print(f"results in {os.path.abspath(out)}/<controller>/(summary.json, result.npz"
+          + (", *.png)" if plots else ")"))
+    return results
+
+
+# -- commands ---------------------------------------------------------------------------------
+
+
+def cmd_paper(args) -> int:
+    from .scenarios.paper import paper_scenario
+
+    q0 = None if args.q0 is None else _floats(args.q0, "--q0", 3)
+    sc = paper_scenario(q0=q0, duration=args.duration, mode=args.mode, d_c_hat=args.d_c_hat)
+    print(f"paper case: a_z = {list(sc.image.names_z)}, a_z_perp = {list(sc.image.names_perp)}, "
+          f"a_d = {list(sc.dynamics.names)}; mode {args.mode}, "
+          f"{'continuous' if args.continuous else 'sampled 5 ms / RK4 1 ms'}, {args.duration:g} s")
+    _run_and_report(sc, _controllers(args.controller), args.out,
+                    "continuous" if args.continuous else "sampled", not args.no_plots,
+                    progress=not args.quiet)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="visadapt", description=__doc__.splitlines()[0])
+    p.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    pp = sub.add_parser("paper", help="reproduce the paper's simulation (Figs. 2-7)")
+    pp.add_argument("--controller", choices=CONTROLLER_CHOICES, default="all")
+    pp.add_argument("--duration", type=float, default=30.0, help="simulated time [s]")
+    pp.add_argument("--continuous", action="store_true",
+                    help="evaluate the controller at every RK4 stage (default: 5 ms ZOH)")
+    pp.add_argument("--mode", choices=("paper", "robust"), default="paper",
+                    help="paper: the published laws (default); robust: rank guard etc.")
+    pp.add_argument("--q0", default=None, help="initial joint angles 'q1,q2,q3' [rad]")
+    pp.add_argument("--d-c-hat", type=float, default=3.2, help="initial estimate of d_C [m]")
+    pp.add_argument("--out", default=os.path.join("out", "paper"), help="output folder")
+    pp.add_argument("--no-plots", action="store_true")
+    pp.add_argument("--quiet", action="store_true", help="no progress bar")
+    pp.set_defaults(func=cmd_paper)
+    return p
+
+
+def main(argv=None) -> int:
+    from .errors import VisadaptError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except VisadaptError as exc:
+        if args.debug:
+            raise
+        print(f"visadapt: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("visadapt: interrupted", file=sys.stderr)
+        return 130
+
+
+def _json_default(obj):  # pragma: no cover - helper for commands writing JSON
+    import numpy as np
+
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(type(obj))
+
+
+def write_json(path: str, payload) -> None:
+    with open(path, "w") as fh:
+        json.dump(payload, fh, indent=2, default=_json_default)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
