@@ -391,6 +391,13 @@ def test_invalid_timing_and_inputs():
         simulate(robot, cam, ZeroTorque(3), PaperCircle(), np.zeros(2), duration=1.0)
     with pytest.raises(ShapeError):
         simulate(*args, duration=1.0, torque_limits=[1.0, 2.0])
+
+    class BadSize(ZeroTorque):
+        def command(self, t, q, dq, x, dx, x_d):
+            return np.zeros(2)
+
+    with pytest.raises(ShapeError):
+        simulate(robot, cam, BadSize(3), PaperCircle(), Q0_PAPER, duration=1.0)
     with pytest.raises(InputError):
         SensorModel(velocity="magic")
     with pytest.raises(InputError):

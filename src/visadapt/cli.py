@@ -35,12 +35,15 @@ def summary_table(rows: list[dict]) -> str:
     head = ("controller", "|Δx(0)| px", "final px", "RMS last 5 s", "max px", "max|τ| N m",
             "min σ(Ĵ*)", "wall s", "status")
     lines = ["  ".join(f"{h:>12}" for h in head)]
+    def f(v, fmt):
+        return "-" if v is None or (isinstance(v, float) and v != v) else format(v, fmt)
+
     for s in rows:
         tau = s.get("max_abs_torque")
-        tau_s = "-" if tau is None else f"{max(tau):.1f}"
-        vals = (s["controller"], f"{s['initial_error_px']:.2f}", f"{s['final_error_px']:.3f}",
-                f"{s['rms_error_last_5s_px']:.3f}", f"{s['max_error_px']:.2f}", tau_s,
-                f"{s['min_sigma_Jstar_hat']:.1f}", f"{s['wall_time_s']:.2f}", s["status"])
+        tau_s = "-" if not tau or any(v is None for v in tau) else f"{max(tau):.1f}"
+        vals = (s["controller"], f(s["initial_error_px"], ".2f"), f(s["final_error_px"], ".3f"),
+                f(s["rms_error_last_5s_px"], ".3f"), f(s["max_error_px"], ".2f"), tau_s,
+                f(s["min_sigma_Jstar_hat"], ".1f"), f(s["wall_time_s"], ".2f"), s["status"])
         lines.append("  ".join(f"{v:>12}" for v in vals))
     return "\n".join(lines)
 

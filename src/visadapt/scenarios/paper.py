@@ -17,7 +17,7 @@ from ..regressors.image import ImageRegressor
 from ..robot import load_robot
 from ..trajectories import PaperCircle
 from .base import Scenario
-from .paper_dynamics import PAPER_A_D, PAPER_A_D_HAT0, paper_dynamic_regressor
+from .paper_dynamics import PAPER_A_D_HAT0, paper_dynamic_regressor
 
 F, BETA, D_C = 0.16, 1200.0, 6.0
 F_HAT, BETA_HAT, D_C_HAT, L_HAT = 0.09, 2000.0, 3.2, 3.2
@@ -72,7 +72,7 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
         dynamics=dyn,
         a_z=a_z,
         a_zperp=a_zperp,
-        a_d=np.array(PAPER_A_D),
+        a_d=dyn.true_parameters(robot.model),  # the URDF's: PAPER_A_D to 4 decimals
         a_z_hat0=a_z_hat0,
         a_zperp_hat0=a_zperp_hat0,
         a_d_hat0=np.array(PAPER_A_D_HAT0, dtype=float),

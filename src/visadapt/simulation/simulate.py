@@ -147,6 +147,10 @@ def simulate(
         torque_limits: ``None``: ``model.effortLimit`` where finite; ``False``: none; or a
             scalar / per-joint array [N m]. Commands beyond them are clipped and counted.
         servo_time_constant: velocity servo lag T [s] for the kinematic scheme (0: ideal).
+            With the ideal servo, ``dq`` passed to the controller (and recorded) is the
+            joint velocity just before the instant: the previous held command (sampled), or
+            the command of the previous RK4 stage (continuous; this breaks the algebraic
+            loop ``dq = command(dq)``, exact for laws whose command does not use ``dq``).
         progress: print a progress bar on stderr.
         max_joint_speed: abort when ``max |dq|`` exceeds it [rad/s].
         max_error_px: abort when ``|x - x_d|`` exceeds it [px].
@@ -256,12 +260,16 @@ def simulate(
 
     def record_output(k, res, x, xd):
         cmd = np.asarray(res.command, dtype=float)
+        rates = np.asarray(res.rates, dtype=float)
+        if cmd.shape != (nv,):
+            raise ShapeError("controller command", (nv,), cmd.shape)
+        if rates.shape != (n_est,):
+            raise ShapeError("controller rates", (n_est,), rates.shape)
         cmd_rec[k] = cmd
         ZH[k] = res.z_hat
         SIG[k] = res.sigma_min
         S[k] = res.s
         DAMP[k] = res.damped
-        rates = np.asarray(res.rates, dtype=float)
         if not (isfinite(cmd).all() and isfinite(rates).all()):
             raise _Abort("non-finite controller output")
         e = x - xd
@@ -380,6 +388,8 @@ def simulate(
                 set_est(est)
         except _Abort as ab:
             status = f"aborted: {ab.reason} at t = {max(t, clock[0]):.4f} s"
+            if last >= 0 and np.isfinite(EST[last]).all():
+                set_est(EST[last].copy())  # the controller keeps the last recorded estimates
     wall = time.perf_counter() - wall0
     if progress:
         bar.close(t)

@@ -1,0 +1,254 @@
+"""The three laws: eq. 23 exactness, the closed-loop identity eq. 27, the energy balance of
+Theorem 1's V1, gain validation, and the controllers' typed errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from conftest import camera_for, robot
+
+from visadapt import parameters as P
+from visadapt.controllers import (
+    Gains,
+    InverseJacobianController,
+    KinematicController,
+    Robustness,
+    TransposeJacobianController,
+)
+from visadapt.errors import InvalidGain, NonFiniteInput, RankDeficientJacobian, ShapeError
+from visadapt.regressors import image as im
+from visadapt.regressors.dynamic import DynamicRegressor
+from visadapt.regressors.image import ImageRegressor
+from visadapt.scenarios.paper import paper_scenario
+
+
+def rel(a, b):
+    return np.abs(np.asarray(a) - np.asarray(b)).max() / max(1.0, np.abs(b).max())
+
+
+class Flow:
+    """The closed-loop flow at one instant: true measurements from the true model."""
+
+    def __init__(self, r, cam, traj_fn):
+        self.r, self.cam, self.traj = r, cam, traj_fn
+        self.data = r.model.createData()
+
+    def measure(self, q, dq):
+        model, data, fid = self.r.model, self.data, self.r.frame_id
+        pin.forwardKinematics(model, data, q, dq)
+        pin.updateFramePlacements(model, data)
+        M = data.oMf[fid]
+        v = pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        pts = M.translation + self.r.features @ M.rotation.T
+        rdot = v.linear + np.cross(v.angular, pts - M.translation)
+        x = self.cam.project(pts)
+        z = self.cam.depth(pts)
+        dx = np.array([self.cam.interaction_matrix(x[k]) @ rdot[k] / z[k] for k in range(len(z))])
+        return x.ravel(), dx.ravel()
+
+
+def circle(n_pts, center, radius=20.0):
+    """A desired circle per point (analytic derivatives), offsets kept between points."""
+    center = np.asarray(center, float).reshape(-1, 2)
+
+    def traj(t):
+        w = np.pi / 3
+        c, s = np.cos(w * t), np.sin(w * t)
+        off = np.array([c, s]) * radius
+        d_off = np.array([-s, c]) * radius * w
+        dd_off = -off * w * w
+        return ((center + off).ravel(), np.tile(d_off, n_pts), np.tile(dd_off, n_pts))
+
+    return traj
+
+
+PANDA_READY = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
+
+
+def setups():
+    """(id, controller factory, flow, state) for the paper case, the Panda (1 and 3 points)."""
+    out = []
+    sc = paper_scenario()
+    out.append(("paper", sc.robot, sc.camera, sc.image, sc.dynamics, sc.trajectory,
+                sc.a_z_hat0, sc.a_zperp_hat0, sc.a_d_hat0, Gains.paper()))
+    for n_pts in (1, 3):
+        r = robot("panda", n_pts)
+        cam = camera_for(r)
+        reg = ImageRegressor(r, P.camera_generic(), P.kinematics_generic(r))
+        dyn = DynamicRegressor(r.model)
+        rng = np.random.default_rng(3)
+        a_z, a_p = reg.coordinates(cam.perturbed(rng), P.robot_translations(r) * 1.1)
+        q = r.configuration(PANDA_READY)
+        x0 = cam.project(r.feature_positions(q)).ravel()
+        gains = Gains(alpha=5.0, K=10.0, K1=1e-6, Gamma_d=1.0, Gamma_z=1e-3, Gamma_perp=1e-2)
+        out.append((f"panda-{n_pts}pt", r, cam, reg, dyn, circle(n_pts, x0 + 5.0),
+                    a_z, a_p, 0.5 * dyn.true_parameters(r.model), gains))
+    return out
+
+
+SETUPS = setups()
+
+
+def start(name, r, rng):
+    """A well-conditioned configuration near the task: the paper's q(0), or near Panda-ready."""
+    if name == "paper":
+        return r.configuration([np.pi / 3, np.pi / 4, -np.pi / 3])
+    return r.configuration(PANDA_READY + 0.1 * rng.standard_normal(7))
+LAWS = [InverseJacobianController, TransposeJacobianController]
+
+
+@pytest.mark.parametrize("robust", [False, True], ids=["paper-mode", "robust-damped"])
+@pytest.mark.parametrize("law", LAWS, ids=lambda c: c.name)
+@pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s[0])
+def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setup, law, robust):
+    """q_r-ddot (eq. 23, analytic, estimate rates included) == d/dt q_r-dot along the flow."""
+    name, r, cam, reg, dyn, traj, a_z, a_p, a_d, gains = setup
+    rb = Robustness(damping_sigma=1e9, damping_max=0.3) if robust else None  # force damping on
+    ctrl = law(reg, dyn, gains, a_z_hat=a_z, a_zperp_hat=a_p, a_d_hat=a_d, robust=rb)
+    flow = Flow(r, cam, traj)
+    rng = np.random.default_rng(7)
+    t = 0.7
+    q = start(name, r, rng)
+    dq = 0.3 * rng.standard_normal(r.nv)
+    est = ctrl.estimates
+
+    def at(tt, qq, ee):
+        ctrl.set_estimates(ee)
+        x, dx = flow.measure(qq, dq)
+        return ctrl.step(tt, qq, dq, x, dx, *traj(tt))
+
+    res = at(t, q, est)
+    assert res.damped == robust
+    h = 1e-6
+    plus = at(t + h, pin.integrate(r.model, q, h * dq), est + h * res.rates)
+    minus = at(t - h, pin.integrate(r.model, q, -h * dq), est - h * res.rates)
+    fd = (plus.dq_r - minus.dq_r) / (2 * h)
+    assert rel(res.ddq_r, fd) < 1e-6, (res.ddq_r, fd)
+
+
+@pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s[0])
+def test_closed_loop_identity_eq27(setup):
+    """z Dx' + 1/2 z' Dx = -alpha z Dx - Y_perp(q, q_r') Da_perp + Y_z*(q, q_r', x+x_d, x_r') Da_z + J* s."""
+    name, r, cam, reg, dyn, traj, a_z_hat, a_p_hat, a_d, gains = setup
+    ctrl = InverseJacobianController(reg, dyn, gains, a_z_hat=a_z_hat, a_zperp_hat=a_p_hat, a_d_hat=a_d)
+    a_z, a_p = reg.coordinates(cam)
+    flow = Flow(r, cam, traj)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        t = rng.uniform(0, 6)
+        q = start(name, r, rng)
+        dq = 0.3 * rng.standard_normal(r.nv)
+        x, dx = flow.measure(q, dq)
+        x_d, dx_d, _ = traj(t)
+        res = ctrl.step(t, q, dq, x, dx, *traj(t))
+        terms = reg.evaluate(q)
+        z = np.repeat(im.depth(terms, a_z), 2)
+        zdot = np.repeat(im.J_z(terms, a_z) @ dq, 2)
+        e, de = x - x_d, dx - dx_d
+        lhs = z * de + 0.5 * zdot * e
+        dx_r = dx_d - gains.alpha * e
+        rhs = (-gains.alpha * z * e - im.Y_z_perp(terms, res.dq_r) @ (a_p_hat - a_p)
+               + im.Y_z_star(terms, res.dq_r, x + x_d, dx_r) @ (a_z_hat - a_z)
+               + im.J_star(terms, x, x_d, a_z, a_p) @ res.s)
+        assert rel(lhs, rhs) < 1e-9
+
+
+def test_energy_balance_with_exact_estimates_and_adaptation_off():
+    """V1(t) - V1(0) + int s^T K s dt = 0 (Theorem 1 proof, Delta a_d = 0), continuous-time."""
+    from visadapt.simulation import simulate
+
+    sc = paper_scenario()
+    gains = Gains(alpha=10.0, K=40.0, Gamma_d=0.0, Gamma_z=0.0, Gamma_perp=0.0)
+    ctrl = InverseJacobianController(sc.image, sc.dynamics, gains, a_z_hat=sc.a_z, a_zperp_hat=sc.a_zperp,
+                                     a_d_hat=sc.a_d)
+    dq0 = np.array([0.4, -0.3, 0.2])
+    res = simulate(sc.robot, sc.camera, ctrl, sc.trajectory, sc.q0, dq0, duration=2.0, control_period=0.001,
+                   integrator_step=0.0005, mode="continuous", torque_limits=False)
+    assert res.status == "ok"
+    model, data = sc.robot.model, sc.robot.model.createData()
+    V1 = np.array([0.5 * s @ pin.crba(model, data, q) @ s for q, s in zip(res.q, res.s, strict=True)])
+    power = np.einsum("ti,ti->t", res.s, res.s) * 40.0
+    dissipated = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(res.t))])
+    balance = V1 - V1[0] + dissipated
+    assert V1[0] > 0.1 and dissipated[-1] > 0.5 * V1[0]
+    assert np.abs(balance).max() < 1e-5 * V1[0]
+
+
+def test_kinematic_scheme_returns_velocity_command_and_no_dynamics():
+    sc = paper_scenario()
+    ctrl = sc.controller("kinematic")
+    assert isinstance(ctrl, KinematicController) and ctrl.command_kind == "velocity"
+    x = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
+    res = ctrl.step(0.0, sc.q0, np.zeros(3), x, np.zeros(2), *sc.trajectory(0.0))
+    assert res.ddq_r is None and res.rates.shape == (5,)
+    np.testing.assert_allclose(res.command, res.dq_r)
+    # eq. 22: J*^ dq_r = z_hat dx_r exactly (no damping in paper mode)
+    _, a_z, a_p = ctrl.split_estimates()
+    terms = sc.image.evaluate(sc.q0)
+    J = im.J_star(terms, x, sc.trajectory(0.0)[0], a_z, a_p)
+    dx_r = sc.trajectory(0.0)[1] - 10.0 * res.error
+    np.testing.assert_allclose(J @ res.dq_r, np.repeat(res.z_hat, 2) * dx_r, rtol=1e-12)
+    assert ctrl.split_estimates()[0] is None
+
+
+def test_no_division_by_estimated_depth():
+    """The laws stay finite when z_hat = 0 exactly (the paper's central point)."""
+    sc = paper_scenario()
+    ctrl = sc.controller("inverse-jacobian")
+    terms = sc.image.evaluate(sc.q0)
+    a_d, a_z, a_p = ctrl.split_estimates()
+    # shift d_C^ so that z_hat(q0) = 0
+    a_z = a_z.copy()
+    a_z[2] -= im.depth(terms, a_z)[0]
+    ctrl.set_estimates(np.concatenate([a_d, a_z, a_p]))
+    x = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
+    res = ctrl.step(0.0, sc.q0, np.zeros(3), x, np.zeros(2), *sc.trajectory(0.0))
+    assert abs(res.z_hat[0]) < 1e-12
+    assert np.all(np.isfinite(res.command)) and np.all(np.isfinite(res.rates))
+
+
+# -- validation ---------------------------------------------------------------------------------
+
+
+def test_gain_validation():
+    sc = paper_scenario()
+    with pytest.raises(InvalidGain, match="'K': must be positive definite"):
+        sc.controller("inverse-jacobian", gains=Gains(K=-1.0))
+    with pytest.raises(InvalidGain, match="'alpha'"):
+        sc.controller("inverse-jacobian", gains=Gains(alpha=0.0))
+    with pytest.raises(InvalidGain, match="must be symmetric"):
+        sc.controller("inverse-jacobian", gains=Gains(K=[[1, 2, 0], [0, 1, 0], [0, 0, 1]]))
+    with pytest.raises(InvalidGain, match="expected 3 diagonal entries"):
+        sc.controller("inverse-jacobian", gains=Gains(K=[1.0, 2.0]))
+    with pytest.raises(InvalidGain, match="expected a scalar, 2 entries or 2x2"):
+        sc.controller("transpose-jacobian", gains=Gains(K1=np.eye(3)))
+    with pytest.raises(InvalidGain, match="positive semidefinite"):
+        sc.controller("kinematic", gains=Gains(Gamma_z=-0.1))
+    with pytest.raises(InvalidGain, match="NaN"):
+        sc.controller("kinematic", gains=Gains(Gamma_perp=np.nan))
+    # adaptation off is allowed
+    sc.controller("kinematic", gains=Gains(Gamma_z=0.0, Gamma_perp=0.0))
+
+
+def test_step_input_errors_and_strict_rank_mode():
+    sc = paper_scenario()
+    ctrl = sc.controller("inverse-jacobian")
+    x = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
+    xd = sc.trajectory(0.0)
+    with pytest.raises(ShapeError, match="'dq' must have shape"):
+        ctrl.step(0.0, sc.q0, np.zeros(2), x, np.zeros(2), *xd)
+    with pytest.raises(ShapeError, match="'x' must have shape"):
+        ctrl.step(0.0, sc.q0, np.zeros(3), np.zeros(4), np.zeros(2), *xd)
+    with pytest.raises(NonFiniteInput):
+        ctrl.step(0.0, sc.q0, np.array([np.nan, 0, 0]), x, np.zeros(2), *xd)
+    with pytest.raises(ShapeError, match="'a_z_hat'"):
+        InverseJacobianController(sc.image, sc.dynamics, a_z_hat=[1.0], a_zperp_hat=sc.a_zperp_hat0,
+                                  a_d_hat=sc.a_d_hat0)
+    with pytest.raises(ShapeError, match="'dynamics'"):
+        InverseJacobianController(sc.image, None, a_z_hat=sc.a_z_hat0, a_zperp_hat=sc.a_zperp_hat0)
+    with pytest.raises(ShapeError, match="'estimates'"):
+        ctrl.set_estimates(np.zeros(3))
+    strict = sc.controller("inverse-jacobian", strict=True, rank_threshold=1e4)
+    with pytest.raises(RankDeficientJacobian, match="sigma_min = .* < threshold 1e\\+04"):
+        strict.step(0.0, sc.q0, np.zeros(3), x, np.zeros(2), *xd)
