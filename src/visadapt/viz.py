@@ -36,6 +36,7 @@ COLORS = {
     "current": 0xD62728,
     "desired": 0x2CA02C,
     "plane": 0xFFFFFF,
+    "floor": 0xB0B4BA,
 }
 BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 CHROMIUM_FLAGS = (
@@ -192,6 +193,10 @@ class Scene:
             self.robot_viz.loadViewerModel(rootNodeName="robot")
 
         v = self.viewer
+        v["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
+        v["/Background"].set_property("bottom_color", [0.80, 0.83, 0.88])
+        v["/Grid"].set_property("visible", False)  # renders partly in software GL: own floor
+        self._draw_floor()
         for i in range(n):
             v[f"features/{i}"].set_object(_sphere(mg, point_radius, COLORS["current"]))
         self._draw_camera("camera/true", camera, COLORS["camera"])
@@ -204,7 +209,7 @@ class Scene:
         v["camera/true/plane"].set_object(mg.Mesh(
             mg.TriangularMeshGeometry(corners, [[0, 1, 2], [0, 2, 3]]),
             mg.MeshBasicMaterial(color=COLORS["plane"], opacity=0.45, transparent=True)))
-        r_img = 0.012 * np.linalg.norm(corners[0] - corners[1])
+        r_img = 0.018 * np.linalg.norm(corners[0] - corners[1])
         for i in range(n):
             for kind in ("current", "desired"):
                 v[f"camera/true/image/{kind}/{i}"].set_object(_sphere(mg, r_img, COLORS[kind]))
@@ -231,6 +236,16 @@ class Scene:
         segs += [c[0] + 0.3 * (c[1] - c[0]), tip, tip, c[1] + 0.3 * (c[0] - c[1])]  # "up" mark
         self.viewer[node].set_transform(_camera_pose(camera))
         self.viewer[f"{node}/frustum"].set_object(_line(mg, segs, color, segments=True))
+
+    def _draw_floor(self, step: float = 0.25):
+        import meshcat.geometry as mg
+
+        reach = np.abs(np.r_[self.camera.position[:2], self._robot_centre()[:2] * 2]).max()
+        L = step * np.ceil((reach + 0.5) / step)
+        segs = []
+        for c in np.arange(-L, L + step / 2, step):
+            segs += [[c, -L, 0], [c, L, 0], [-L, c, 0], [L, c, 0]]
+        self.viewer["floor"].set_object(_line(mg, segs, COLORS["floor"], segments=True))
 
     def draw_paths(self, q, x, x_d, depth: float | None = None):
         """Static curves: current (red) and desired (green) image paths on the image plane, and
