@@ -78,6 +78,23 @@ def paper_camera(d_C: float = 6.0, width=None, height=None) -> PinholeCamera:
                          width=width, height=height)
 
 
+def test_fixture_matches_shipped_paper_urdf():
+    """The hand-built arm used below is the shipped robots/paper_3dof URDF (same ABA, FK)."""
+    from visadapt.robot import PAPER_3DOF_URDF
+
+    if not os.path.isfile(PAPER_3DOF_URDF):
+        pytest.skip("paper_3dof URDF not shipped yet")
+    a, b = paper_arm(), load_robot("paper_3dof")
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q, v, tau = rng.uniform(-2, 2, 3), rng.uniform(-1, 1, 3), rng.uniform(-5, 5, 3)
+        np.testing.assert_allclose(pin.aba(a.model, a.model.createData(), q, v, tau),
+                                   pin.aba(b.model, b.model.createData(), q, v, tau), atol=1e-9)
+        np.testing.assert_allclose(a.feature_positions(q), b.feature_positions(q), atol=1e-12)
+    x0 = FeatureMeasurement(b, paper_camera())(Q0_PAPER, np.zeros(3))[0]
+    np.testing.assert_allclose(x0, [72.07, 77.53], atol=5e-3)  # paper_3dof_model.md section 7
+
+
 @pytest.fixture(scope="module")
 def ur5():
     return load_robot("ur5", features=[[0.0, 0.0, 0.0], [0.05, 0.0, 0.02], [0.0, 0.04, 0.0]])

@@ -263,18 +263,16 @@ class Scene:
             self.viewer[f"camera/true/target_path/{i}"].set_object(
                 _line(mg, z[:, i, None] * _rays(self.camera, x_d[:, i]), COLORS["desired"]))
 
-    def set_view(self, eye=None, target=None):
-        """Place the browser's 3-D view (default: beside the robot and the camera)."""
-        if target is None:
-            target = 0.5 * (self.camera.position + self._robot_centre())
-            target[2] = max(target[2] * 0.6, 0.2)
-        target = np.asarray(target, dtype=float)
+    def set_view(self, eye=None, target=None, side: float = 0.6):
+        """Place the browser's 3-D view; default: behind the camera, to one side (``side``,
+        in units of the camera-robot distance; negative: the other side) and above."""
+        c, r = self.camera.position, self._robot_centre()
+        span = np.linalg.norm(c - r)
+        target = 0.6 * r + 0.4 * c if target is None else np.asarray(target, dtype=float)
         if eye is None:
-            span = self.camera.position - self._robot_centre()
-            side = np.cross(span, [0.0, 0.0, 1.0])
-            side = side / (np.linalg.norm(side) + 1e-12)
-            eye = target + 1.3 * np.linalg.norm(span) * side + [0, 0, 0.5 * np.linalg.norm(span)]
-            eye -= 0.4 * span
+            lateral = np.cross([0.0, 0.0, 1.0], c - r)
+            lateral /= np.linalg.norm(lateral) + 1e-12
+            eye = c + 0.5 * (c - r) + side * span * lateral + [0.0, 0.0, 0.4 * span]
         off = np.asarray(eye, dtype=float) - target
         self.viewer["/Cameras/default"].set_transform(_translation(target))
         self.viewer["/Cameras/default/rotated/<object>"].set_property(

@@ -1,8 +1,11 @@
 """Closed-loop simulation: true plant, camera sensor, RK4 integrators, results on disk.
 
-    >>> from visadapt.simulation import simulate
-    >>> result = simulate(robot, camera, controller, trajectory, q0, duration=30.0)
-    >>> result.summary()["final_error_px"]; result.save("out/run1")
+Example::
+
+    from visadapt.simulation import simulate, SensorModel
+    result = simulate(robot, camera, controller, trajectory, q0, duration=30.0)
+    result.summary()["final_error_px"]
+    result.save("out/run1")          # result.npz + summary.json; visadapt.simulation.load(...)
 """
 
 from .integrators import rk4_held_torque, rk4_step

@@ -13,6 +13,8 @@ Two ways to run the paper's "sampling period 5 ms" (paper_3dof_model.md section 
 A run that leaves its bounds (non-finite state, joint speed or image error above a bound, a
 feature point at or behind the camera, a runtime fault in the controller) stops with status
 ``"aborted: <reason>"`` and returns everything recorded until then; it never raises for these.
+Inside the loop numpy floating-point warnings are silenced (``np.errstate``): the guard
+checks the state and the controller output for non-finite values instead.
 """
 
 from __future__ import annotations

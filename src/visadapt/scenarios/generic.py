@@ -1,0 +1,215 @@
+"""Defaults that make any URDF arm run with no tuning.
+
+:func:`arm_scenario` builds, for a user's arm: a well-conditioned start configuration, a fixed
+camera looking at the workspace, a feasible desired image trajectory around the start image,
+wrong initial estimates (camera intrinsics, pose, link translations, dynamics) and gains
+scaled to the arm and camera (:func:`scaled_gains`).
+
+Gain scaling (adaptation_notes.md, confirmed by our sweeps): linearising the kinematic loop
+``z dDx/dt = -alpha z Dx + Y Da``, ``dDa/dt = -Gamma Y^T Dx`` gives an adaptation mode at
+``omega^2 = |Y|^2 Gamma / z``; choosing ``Gamma = kappa z alpha^2 / |Y|_F^2`` places it at
+``sqrt(kappa) alpha`` whatever the arm, the camera or the number of parameters. The same
+reasoning on ``M ds/dt = -K s + Y_d Da_d`` gives ``Gamma_d = kappa_d K^2 / (M |Y_d|_F^2)``.
+Regressor norms are taken at q(0) with the initial estimates and a typical image speed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..camera import PinholeCamera
+from ..controllers import Gains, Robustness
+from ..errors import InputError
+from ..linalg import right_pinv
+from ..parameters import camera_generic, kinematics_generic, robot_translations
+from ..regressors import image as im
+from ..regressors.dynamic import DynamicRegressor
+from ..regressors.image import ImageRegressor
+from ..robot import RobotModel
+from ..trajectories import Blend, Circle
+from .base import Scenario
+
+#: Start configurations of known arms (well inside limits, away from singularities).
+HOME = {
+    "panda": [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8],
+    "ur5": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
+    "ur3": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
+    "ur10": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
+    "paper_3dof": [np.pi / 3, np.pi / 4, -np.pi / 3],
+}
+
+
+def reach(robot: RobotModel) -> float:
+    """Sum of the chain's translation lengths [m] (an upper bound of the reach)."""
+    return float(sum(np.linalg.norm(b) for b in robot_translations(robot)))
+
+
+def position_jacobian(robot: RobotModel, q, data=None) -> np.ndarray:
+    """Stacked (3N x n) Jacobians of the feature points."""
+    data = data or robot.model.createData()
+    pin.computeJointJacobians(robot.model, data, q)
+    pin.updateFramePlacements(robot.model, data)
+    J = pin.getFrameJacobian(robot.model, data, robot.frame_id, pin.LOCAL_WORLD_ALIGNED)
+    R = data.oMf[robot.frame_id].rotation
+    rows = []
+    for c in robot.features:
+        arm = R @ c
+        S = np.array([[0, -arm[2], arm[1]], [arm[2], 0, -arm[0]], [-arm[1], arm[0], 0]])
+        rows.append(J[:3] - S @ J[3:])
+    return np.vstack(rows)
+
+
+def home_configuration(robot: RobotModel, seed: int = 0, samples: int = 300) -> np.ndarray:
+    """A start configuration: the known home of the arm, or the best-conditioned of random
+    configurations within 70 % of the joint ranges (max sigma_min of the point Jacobian, the
+    feature in front of the base and above it)."""
+    if robot.name in HOME and len(HOME[robot.name]) == robot.nv:
+        return robot.configuration(HOME[robot.name])
+    rng = np.random.default_rng(seed)
+    data = robot.model.createData()
+    best, best_score = robot.neutral(), -np.inf
+    for _ in range(samples):
+        q = robot.random_configuration(rng, spread=0.7 * np.pi)
+        J = position_jacobian(robot, q, data)[:3]
+        p = robot.feature_positions(q, data)[0]
+        score = np.linalg.svd(J, compute_uv=False)[-1] + 0.1 * p[2] / max(reach(robot), 1e-3)
+        if score > best_score:
+            best, best_score = q, score
+    return best
+
+
+def default_camera(robot: RobotModel, q0, distance: float | None = None, fx: float = 800.0,
+                   width: int = 640, height: int = 480) -> PinholeCamera:
+    """A fixed camera looking at the feature points at q0 from the side, slightly above,
+    at ``distance`` (default 1.2 x reach, at least 1.2 m, at most 6 m)."""
+    pts = robot.feature_positions(q0)
+    target = pts.mean(axis=0)
+    d = distance if distance is not None else float(np.clip(1.2 * reach(robot), 1.2, 6.0))
+    horiz = target[:2].copy()
+    if np.linalg.norm(horiz) < 1e-3:
+        horiz = np.array([1.0, 0.0])
+    horiz /= np.linalg.norm(horiz)
+    # view from the side of the reaching direction (rotate 60 deg about z), 25 deg above
+    c, s = np.cos(np.pi / 3), np.sin(np.pi / 3)
+    side = np.array([c * horiz[0] - s * horiz[1], s * horiz[0] + c * horiz[1], 0.0])
+    elev = np.deg2rad(25.0)
+    direction = np.cos(elev) * side + np.array([0.0, 0.0, np.sin(elev)])
+    eye = target + d * direction
+    return PinholeCamera.look_at(eye, target, fx=fx, width=width, height=height)
+
+
+def typical_regressor_norms(image: ImageRegressor, q0, x0, a_z, a_perp, v_typ):
+    """(|Y_z*|_F, |Y_perp|_F, z_hat, dq_typ) at q0 for an image speed v_typ (2N,) [px/s]."""
+    terms = image.evaluate(q0)
+    J = im.J_star(terms, x0, x0, a_z, a_perp)
+    z_hat = im.depth(terms, a_z)
+    dq = right_pinv(J) @ (np.repeat(z_hat, 2) * v_typ)
+    Yz = im.Y_z_star(terms, dq, 2 * x0, v_typ)
+    Yp = im.Y_z_perp(terms, dq)
+    return np.linalg.norm(Yz), np.linalg.norm(Yp), z_hat, dq
+
+
+def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z_hat, a_perp_hat,
+                 v_typ: float, alpha: float = 5.0, kappa: float = 0.1, kappa_d: float = 0.3,
+                 omega_k: float = 50.0) -> Gains:
+    """Gains scaled to the arm and camera (module docstring).
+
+    Args:
+        v_typ: typical image speed [px/s] (e.g. the peak desired speed).
+        alpha: image error gain [1/s]; kappa, kappa_d: dimensionless adaptation strengths;
+        omega_k: bandwidth of the sliding loop, K = omega_k M(q0) [1/s].
+    """
+    n2 = 2 * robot.n_features
+    v = np.full(n2, float(v_typ))
+    nz, npp, z_hat, dq = typical_regressor_norms(image, q0, x0, a_z_hat, a_perp_hat, v)
+    z = float(np.abs(z_hat).mean())
+    Gz = kappa * z * alpha**2 / max(nz**2, 1e-300)
+    Gp = kappa * z * alpha**2 / max(npp**2, 1e-300)
+    M = pin.crba(robot.model, robot.model.createData(), q0)
+    M = 0.5 * (M + M.T)
+    K = omega_k * np.diag(np.diag(M))
+    Kbar = float(np.mean(np.diag(K)))
+    Mbar = float(np.mean(np.diag(M)))
+    Yd = dynamics(q0, dq, dq, dq * alpha)
+    Gd = kappa_d * Kbar**2 / (Mbar * max(np.linalg.norm(Yd) ** 2, 1e-300))
+    # K1 so that J*^T K1 J*^ is about K in scale
+    terms = image.evaluate(q0)
+    J = im.J_star(terms, x0, x0, a_z_hat, a_perp_hat)
+    K1 = Kbar / max(np.linalg.svd(J, compute_uv=False)[0] ** 2, 1e-300)
+    return Gains(alpha=alpha, K=K, K1=K1, Gamma_d=Gd, Gamma_z=Gz, Gamma_perp=Gp)
+
+
+def perturbed_translations(theta: np.ndarray, rng: np.random.Generator, fraction: float) -> np.ndarray:
+    """Every translation entry wrong by +-fraction (random sign)."""
+    return theta * (1.0 + fraction * rng.choice([-1.0, 1.0], size=theta.shape))
+
+
+def arm_scenario(
+    robot: RobotModel,
+    camera: PinholeCamera | None = None,
+    q0=None,
+    duration: float = 20.0,
+    mode: str = "robust",
+    seed: int = 0,
+    radius_px: float = 40.0,
+    period: float = 6.0,
+    start_offset_px: float | None = None,
+    intrinsics_error: float = 0.2,
+    position_error: float = 0.05,
+    angle_error_deg: float = 5.0,
+    translation_error: float = 0.1,
+    dynamics_estimate: str = "half",
+    image=None,
+    control_period: float = 0.001,
+    integrator_step: float = 0.001,
+    gains: Gains | None = None,
+) -> Scenario:
+    """A ready scenario for any arm (defaults: generic unknowns, robust mode, 1 kHz control).
+
+    Args:
+        robot: the true arm with its feature points.
+        camera: the true camera (default :func:`default_camera`).
+        q0: start configuration (default :func:`home_configuration`).
+        radius_px, period: the desired circle around the start image point [px, s].
+        start_offset_px: initial image error: the circle's start is this far from x(q0)
+            (default: the radius, i.e. the circle is centred on x(q0)).
+        intrinsics_error, position_error, angle_error_deg: camera estimate errors
+            (fraction, m, deg); translation_error: fraction on every link translation.
+        dynamics_estimate: "half" (0.5 x true base parameters) or "zero".
+        image: an :class:`ImageRegressor` (default generic camera x generic kinematics).
+    """
+    if mode not in ("paper", "robust"):
+        raise InputError(f"unknown mode '{mode}'; valid: paper, robust")
+    rng = np.random.default_rng(seed)
+    q0 = home_configuration(robot, seed) if q0 is None else np.asarray(q0, dtype=float)
+    if q0.shape == (robot.nv,) and robot.nq != robot.nv:
+        q0 = robot.configuration(q0)
+    camera = camera or default_camera(robot, q0)
+    image = image or ImageRegressor(robot, camera_generic(), kinematics_generic(robot))
+    dynamics = DynamicRegressor(robot.model)
+    a_z, a_perp = image.coordinates(camera)
+    camera_hat = camera.perturbed(rng, intrinsics_error, position_error, angle_error_deg)
+    theta_hat = perturbed_translations(robot_translations(robot), rng, translation_error)
+    a_z_hat, a_perp_hat = image.coordinates(camera_hat, theta_hat)
+    a_d = dynamics.true_parameters(robot.model)
+    if dynamics_estimate not in ("half", "zero"):
+        raise InputError(f"dynamics_estimate must be 'half' or 'zero', got '{dynamics_estimate}'")
+    a_d_hat = 0.5 * a_d if dynamics_estimate == "half" else np.zeros_like(a_d)
+
+    x0 = camera.project(robot.feature_positions(q0)).ravel()
+    offset = radius_px if start_offset_px is None else float(start_offset_px)
+    # circle through x0 + offset: centre so that x_d(0) = x0 + offset along +u (per point)
+    centre = x0.reshape(-1, 2) + np.array([offset - radius_px, 0.0])
+    circle = Circle(centre, radius_px, period)
+    trajectory = Blend(x0, circle, duration=2.0) if mode == "robust" else circle
+    v_typ = 2 * np.pi * radius_px / period
+    if gains is None:
+        gains = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ)
+    return Scenario(
+        name=robot.name, robot=robot, camera=camera, image=image, dynamics=dynamics,
+        a_z=a_z, a_zperp=a_perp, a_d=a_d, a_z_hat0=a_z_hat, a_zperp_hat0=a_perp_hat,
+        a_d_hat0=a_d_hat, trajectory=trajectory, q0=q0, dq0=np.zeros(robot.nv), gains=gains,
+        camera_estimated=camera_hat, duration=duration, control_period=control_period,
+        integrator_step=integrator_step, mode=mode, robust=Robustness(), torque_limits=None,
+    )
