@@ -90,6 +90,71 @@ def cmd_paper(args) -> int:
     return 0
 
 
+def _features(text: str):
+    """'N' (N points spread on the end effector) or 'x,y,z;x,y,z' offsets [m]."""
+    from .errors import InputError
+
+    if ";" not in text and "," not in text:
+        try:
+            n = int(text)
+        except ValueError as exc:
+            raise InputError(f"--features: expected N or 'x,y,z;...', got '{text}'") from exc
+        if n < 1:
+            raise InputError("--features: N must be >= 1")
+        base = [[0.0, 0.0, 0.1], [0.05, 0.0, 0.06], [0.0, 0.05, 0.02], [-0.05, 0.0, 0.06],
+                [0.0, -0.05, 0.02], [0.04, 0.04, 0.1], [-0.04, -0.04, 0.1], [0.0, 0.0, 0.0]]
+        if n > len(base):
+            raise InputError(f"--features: at most {len(base)} automatic points; give offsets")
+        return base[:n]
+    return [_floats(p, "--features", 3) for p in text.split(";") if p.strip()]
+
+
+def cmd_run(args) -> int:
+    from .errors import InputError
+    from .robot import load_robot
+    from .scenarios.config import load_scenario_file
+    from .scenarios.generic import arm_scenario
+
+    if args.scenario:
+        if args.robot or args.urdf:
+            raise InputError("give --scenario or --robot/--urdf, not both")
+        sc, opts = load_scenario_file(args.scenario)
+        if args.duration is not None or args.mode is not None:
+            sc = sc.with_(duration=args.duration or sc.duration, mode=args.mode or sc.mode)
+    else:
+        if bool(args.robot) == bool(args.urdf):
+            raise InputError("give one of --robot NAME, --urdf PATH or --scenario FILE.toml")
+        if args.urdf and not args.ee_frame:
+            raise InputError("--urdf needs --ee-frame NAME (the frame carrying the feature points)")
+        features = _features(args.features) if args.features else [[0.0, 0.0, 0.1]]
+        robot = load_robot(args.robot or args.urdf, ee_frame=args.ee_frame,
+                           lock=args.lock, features=features)
+        sc = arm_scenario(robot, duration=args.duration or 20.0, mode=args.mode or "robust",
+                          seed=args.seed)
+        opts = {"controllers": None, "timing": "sampled", "out": None}
+    controllers = _controllers(args.controller) if args.controller else (opts["controllers"] or
+                                                                         _controllers("all"))
+    out = args.out or opts["out"] or os.path.join("out", sc.name)
+    timing = "continuous" if args.continuous else opts["timing"]
+    print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
+          f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; mode {sc.mode}, "
+          f"{sc.duration:g} s, control {1e3 * sc.control_period:g} ms")
+    results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
+                              progress=not args.quiet)
+    if args.html or args.meshcat:
+        from . import viz
+
+        res = results[controllers[0]]
+        if args.html:
+            viz.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, args.html,
+                            camera_estimated=sc.camera_estimated)
+            print(f"animation: {os.path.abspath(args.html)}")
+        if args.meshcat:
+            viz.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
+                          camera_estimated=sc.camera_estimated)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="visadapt", description=__doc__.splitlines()[0])
     p.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -108,6 +173,26 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--no-plots", action="store_true")
     pp.add_argument("--quiet", action="store_true", help="no progress bar")
     pp.set_defaults(func=cmd_paper)
+
+    pr = sub.add_parser("run", help="run a scenario file, or any URDF arm with no tuning")
+    pr.add_argument("--scenario", help="scenario file (TOML), see visadapt.scenarios.config")
+    pr.add_argument("--robot", help="example-robot-data name (panda, ur5, ...) or paper_3dof")
+    pr.add_argument("--urdf", help="path to a URDF (with --ee-frame)")
+    pr.add_argument("--ee-frame", help="end-effector frame carrying the feature points")
+    pr.add_argument("--lock", nargs="*", default=None, help="joints to lock (e.g. fingers)")
+    pr.add_argument("--features", help="N points, or offsets 'x,y,z;x,y,z' in the EE frame [m]")
+    pr.add_argument("--controller", choices=CONTROLLER_CHOICES, default=None)
+    pr.add_argument("--duration", type=float, default=None, help="simulated time [s] (20)")
+    pr.add_argument("--mode", choices=("paper", "robust"), default=None,
+                    help="robust (default for a user's arm) or paper (published laws)")
+    pr.add_argument("--seed", type=int, default=0, help="seed of the wrong initial estimates")
+    pr.add_argument("--continuous", action="store_true", help="controller at every RK4 stage")
+    pr.add_argument("--out", default=None, help="output folder (default out/<robot>)")
+    pr.add_argument("--no-plots", action="store_true")
+    pr.add_argument("--html", default=None, help="record a self-contained Meshcat animation")
+    pr.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
+    pr.add_argument("--quiet", action="store_true", help="no progress bar")
+    pr.set_defaults(func=cmd_run)
     return p
 
 

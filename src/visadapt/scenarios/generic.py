@@ -164,6 +164,8 @@ def arm_scenario(
     control_period: float = 0.001,
     integrator_step: float = 0.001,
     gains: Gains | None = None,
+    trajectory=None,
+    robust: Robustness | None = None,
 ) -> Scenario:
     """A ready scenario for any arm (defaults: generic unknowns, robust mode, 1 kHz control).
 
@@ -178,6 +180,10 @@ def arm_scenario(
             (fraction, m, deg); translation_error: fraction on every link translation.
         dynamics_estimate: "half" (0.5 x true base parameters) or "zero".
         image: an :class:`ImageRegressor` (default generic camera x generic kinematics).
+        gains: override the scaled gains.
+        trajectory: a desired trajectory ``t -> (x_d, dx_d, ddx_d)`` instead of the circle
+            (robust mode still blends into it from the start image point).
+        robust: robust-mode options (default :class:`Robustness`).
     """
     if mode not in ("paper", "robust"):
         raise InputError(f"unknown mode '{mode}'; valid: paper, robust")
@@ -201,9 +207,14 @@ def arm_scenario(
     offset = radius_px if start_offset_px is None else float(start_offset_px)
     # circle through x0 + offset: centre so that x_d(0) = x0 + offset along +u (per point)
     centre = x0.reshape(-1, 2) + np.array([offset - radius_px, 0.0])
-    circle = Circle(centre, radius_px, period)
-    trajectory = Blend(x0, circle, duration=2.0) if mode == "robust" else circle
-    v_typ = 2 * np.pi * radius_px / period
+    if trajectory is None:
+        trajectory = Circle(centre, radius_px, period)
+        v_typ = 2 * np.pi * radius_px / period
+    else:
+        samples = np.array([trajectory(t)[1] for t in np.linspace(0.0, duration, 200)])
+        v_typ = max(float(np.abs(samples).max()), 1.0)
+    if mode == "robust":  # the reference starts at the current image point and blends in
+        trajectory = Blend(x0, trajectory, duration=2.0)
     if gains is None:
         gains = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ)
     return Scenario(
@@ -211,5 +222,5 @@ def arm_scenario(
         a_z=a_z, a_zperp=a_perp, a_d=a_d, a_z_hat0=a_z_hat, a_zperp_hat0=a_perp_hat,
         a_d_hat0=a_d_hat, trajectory=trajectory, q0=q0, dq0=np.zeros(robot.nv), gains=gains,
         camera_estimated=camera_hat, duration=duration, control_period=control_period,
-        integrator_step=integrator_step, mode=mode, robust=Robustness(), torque_limits=None,
+        integrator_step=integrator_step, mode=mode, robust=robust or Robustness(), torque_limits=None,
     )
