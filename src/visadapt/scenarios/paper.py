@@ -15,7 +15,7 @@ from ..controllers import Gains
 from ..parameters import camera_declared, kinematics_declared
 from ..regressors.image import ImageRegressor
 from ..robot import load_robot
-from ..trajectories import PaperCircle
+from ..trajectories import Blend, PaperCircle
 from .base import Scenario
 from .paper_dynamics import PAPER_A_D_HAT0, paper_dynamic_regressor
 
@@ -51,7 +51,9 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
     Args:
         q0: initial joint angles [rad] (default the proposed [pi/3, pi/4, -pi/3]).
         duration: [s].
-        mode: "paper" (the published laws, default) or "robust".
+        mode: "paper" (the published laws and gains, default) or "robust" (gains scaled to
+            the arm as for any arm, reference blended in from x(0), rank guard; see
+            :mod:`visadapt.controllers.robust`).
         d_c_hat: initial estimate of d_C [m] (the paper: 3.2; negative values test the
             central claim that the estimated depth need not stay positive).
     """
@@ -63,7 +65,17 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
     theta_hat = image.kinematics.value(np.full(image.kinematics.size, L_HAT))  # l2^ = l3^ = 3.2
     a_z_hat0, a_zperp_hat0 = image.coordinates(camera_hat, theta_hat)
     dyn = paper_dynamic_regressor(robot.model)
-    q0 = Q0 if q0 is None else np.asarray(q0, dtype=float)
+    q0 = robot.configuration(Q0 if q0 is None else np.asarray(q0, dtype=float))
+    trajectory, gains = PaperCircle(), Gains.paper()
+    if mode == "robust":
+        # robust mode: gains scaled to the arm and camera, reference blended in from x(0)
+        from .generic import scaled_gains
+
+        x0 = camera.project(robot.feature_positions(q0)).ravel()
+        v_typ = 2 * np.pi * 21.0 / 6.0
+        gains = scaled_gains(robot, image, dyn, q0, x0, a_z_hat0, a_zperp_hat0, v_typ,
+                             alpha=10.0)
+        trajectory = Blend(x0, trajectory, duration=2.0)
     return Scenario(
         name="paper_3dof",
         robot=robot,
@@ -76,10 +88,10 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
         a_z_hat0=a_z_hat0,
         a_zperp_hat0=a_zperp_hat0,
         a_d_hat0=np.array(PAPER_A_D_HAT0, dtype=float),
-        trajectory=PaperCircle(),
-        q0=robot.configuration(q0),
+        trajectory=trajectory,
+        q0=q0,
         dq0=np.zeros(robot.nv),
-        gains=Gains.paper(),
+        gains=gains,
         camera_estimated=camera_hat,
         duration=duration,
         mode=mode,

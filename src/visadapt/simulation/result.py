@@ -42,6 +42,8 @@ EXTRA_SUMMARY_KEYS = (
     "joint_limit_violations",
     "features_outside_image",
     "mode",
+    "law_mode",
+    "task_initial_error_px",
 )
 #: Times [s] reported in ``error_px_at`` (only those within the run).
 ERROR_TIMES_S = (1, 5, 10, 30)
@@ -172,7 +174,7 @@ class SimulationResult:
             "control_period_s": _num(meta.get("control_period_s", float("nan"))),
             "integrator_step_s": _num(meta.get("integrator_step_s", float("nan"))),
             "initial_error_px": _num(en[0]) if n else None,
-            "final_error_px": _num(en[-1]) if n else None,
+            "final_error_px": _num(en[np.isfinite(en)][-1]) if np.any(np.isfinite(en)) else None,
             "rms_error_last_5s_px": _num(rms5),
             "max_error_px": _num(_nanreduce(np.max, en)),
             "error_px_at": at,
@@ -189,6 +191,8 @@ class SimulationResult:
             "joint_limit_violations": int(np.count_nonzero(self.joint_limit_violation)),
             "features_outside_image": int(np.count_nonzero(np.any(self.outside_image, axis=1))),
             "mode": meta.get("mode"),
+            "law_mode": meta.get("law_mode"),
+            "task_initial_error_px": _num(meta.get("task_initial_error_px", float("nan"))),
         }
         return out
 
