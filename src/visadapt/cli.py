@@ -193,6 +193,10 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
     pr.set_defaults(func=cmd_run)
+
+    from .sweep import add_parser as add_sweep
+
+    add_sweep(sub)
     return p
 
 

@@ -224,3 +224,41 @@ def arm_scenario(
         camera_estimated=camera_hat, duration=duration, control_period=control_period,
         integrator_step=integrator_step, mode=mode, robust=robust or Robustness(), torque_limits=None,
     )
+
+
+def configuration_for_image(robot: RobotModel, camera: PinholeCamera, x_target, q_init,
+                            iterations: int = 60, tol_px: float = 0.05):
+    """Joint configuration whose feature image is ``x_target`` (2N,) [px], by damped
+    Gauss-Newton on the true camera model from ``q_init``, staying within joint limits.
+
+    Returns:
+        (q, residual_px): the configuration and the remaining image error norm.
+    """
+    from ..regressors.image import ImageRegressor as _IR  # noqa: F401  (doc link)
+
+    model = robot.model
+    data = model.createData()
+    q = np.asarray(q_init, dtype=float).copy()
+    lo, hi = model.lowerPositionLimit, model.upperPositionLimit
+    bounded = np.array([model.joints[j].nq == model.joints[j].nv for j in range(1, model.njoints)
+                        for _ in range(model.joints[j].nq)])
+    x_target = np.asarray(x_target, dtype=float)
+    resid = np.inf
+    for _ in range(iterations):
+        pts = robot.feature_positions(q, data)
+        x = camera.project(pts, check=False).ravel()
+        e = x_target - x
+        resid = float(np.linalg.norm(e))
+        if resid < tol_px:
+            break
+        Jr = position_jacobian(robot, q, data)
+        z = camera.depth(pts)
+        rows = [camera.interaction_matrix(x[2 * k:2 * k + 2]) @ Jr[3 * k:3 * k + 3] / z[k]
+                for k in range(robot.n_features)]
+        J = np.vstack(rows)
+        lam = 1e-3 * np.linalg.norm(J) ** 2 + 1e-9
+        step = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(J.shape[0]), e)
+        step *= min(1.0, 0.3 / max(np.abs(step).max(), 1e-12))  # at most 0.3 rad per iteration
+        q = pin.integrate(model, q, step)
+        q = np.where(bounded & np.isfinite(lo) & np.isfinite(hi), np.clip(q, lo, hi), q)
+    return q, resid

@@ -1,0 +1,279 @@
+"""Robustness maps: many random starts, run in parallel (local cores or a Dask cluster).
+
+Each sample draws an initial image error between 0 and a maximum (a random direction in the
+image; the start configuration is solved on the true camera model so that x(q0) sits that far
+from the desired trajectory's start) and, on any arm other than the paper's, wrong initial
+estimates as in :func:`visadapt.scenarios.generic.arm_scenario` (seeded per sample). A failed
+sample is a row with its status, never a lost sweep.
+
+    visadapt sweep --robot panda --controller all --mode robust --samples 40 \\
+        --max-initial-error 100 --out out/sweep_panda [--dask tcp://127.0.0.1:8786]
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+CSV_COLUMNS = ("sample", "controller", "mode", "seed", "initial_error_px",
+               "rms_error_last_5s_px", "final_error_px", "max_error_px", "min_sigma_Jstar_hat",
+               "converged", "status", "wall_time_s")
+CONVERGED_PX = 1.0
+
+
+@dataclass(frozen=True)
+class SampleSpec:
+    """What one sample runs (plain data, so it pickles to any worker)."""
+
+    sample: int
+    robot: str
+    controller: str
+    mode: str
+    target_error_px: float
+    seed: int
+    duration: float = 20.0
+    ee_frame: str | None = None
+    lock: tuple | None = None
+    features: tuple = field(default_factory=lambda: ((0.0, 0.0, 0.1),))
+
+
+def make_specs(robot: str, controllers, mode: str, samples: int, max_error: float, seed: int,
+               duration: float = 20.0, ee_frame=None, lock=None, features=None) -> list[SampleSpec]:
+    """Seeded sample specifications; initial errors evenly spread on [0, max_error]."""
+    rng = np.random.default_rng(seed)
+    errors = rng.permutation(np.linspace(0.0, max_error, samples)) if samples > 1 else [max_error]
+    feats = tuple(map(tuple, features)) if features is not None else ((0.0, 0.0, 0.1),)
+    if robot == "paper_3dof" and features is None:
+        feats = ((0.0, 0.0, 0.0),)
+    specs = []
+    for c in controllers:
+        for i, e in enumerate(errors):
+            specs.append(SampleSpec(i, robot, c, mode, float(e), int(seed * 100003 + i), duration,
+                                    ee_frame, tuple(lock) if lock is not None else None, feats))
+    return specs
+
+
+def build_scenario(spec: SampleSpec):
+    """The scenario of one sample (start configuration solved for the target error)."""
+    from .robot import load_robot
+    from .scenarios.generic import arm_scenario, configuration_for_image
+    from .scenarios.paper import paper_scenario
+
+    rng = np.random.default_rng(spec.seed)
+    if spec.robot == "paper_3dof":
+        base = paper_scenario(mode="paper", duration=spec.duration)
+    else:
+        robot = load_robot(spec.robot, ee_frame=spec.ee_frame, lock=spec.lock,
+                           features=np.array(spec.features))
+        base = arm_scenario(robot, mode="paper", duration=spec.duration, seed=spec.seed)
+    robot, camera, nominal = base.robot, base.camera, base.trajectory
+    x_start = nominal(0.0)[0]
+    q0, best = base.q0, None
+    for _ in range(12):  # a reachable random direction
+        u = rng.standard_normal(2)
+        u /= np.linalg.norm(u)
+        target = x_start + np.tile(u * spec.target_error_px, robot.n_features)
+        q, resid = configuration_for_image(robot, camera, target, base.q0)
+        if best is None or resid < best[1]:
+            best = (q, resid)
+        if resid < 0.5:
+            break
+    q0 = best[0]
+    if spec.robot == "paper_3dof":
+        return paper_scenario(q0=robot.angles(q0), mode=spec.mode, duration=spec.duration)
+    return arm_scenario(robot, camera=camera, q0=q0, duration=spec.duration, mode=spec.mode,
+                        seed=spec.seed, trajectory=nominal)
+
+
+def run_sample(spec: SampleSpec) -> dict:
+    """Run one sample; never raises (a failure is a row with its status)."""
+    from .scenarios.base import run
+
+    row = {"sample": spec.sample, "controller": spec.controller, "mode": spec.mode,
+           "seed": spec.seed, "initial_error_px": float("nan"), "rms_error_last_5s_px": float("nan"),
+           "final_error_px": float("nan"), "max_error_px": float("nan"),
+           "min_sigma_Jstar_hat": float("nan"), "converged": False, "status": "", "wall_time_s": 0.0}
+    t0 = time.perf_counter()
+    try:
+        sc = build_scenario(spec)
+        res = run(sc, spec.controller)
+        s = res.summary()
+        row.update(initial_error_px=s["task_initial_error_px"],
+                   rms_error_last_5s_px=s["rms_error_last_5s_px"], final_error_px=s["final_error_px"],
+                   max_error_px=s["max_error_px"], min_sigma_Jstar_hat=s["min_sigma_Jstar_hat"],
+                   status=s["status"])
+        row["converged"] = bool(s["status"] == "ok" and s["rms_error_last_5s_px"] is not None
+                                and s["rms_error_last_5s_px"] < CONVERGED_PX)
+    except Exception as exc:  # a broken sample must not lose the sweep
+        row["status"] = f"error: {type(exc).__name__}: {exc}".replace("\n", " ")[:300]
+    row["wall_time_s"] = time.perf_counter() - t0
+    for k, v in row.items():
+        if v is None:
+            row[k] = float("nan")
+    return row
+
+
+def run_sweep(specs, workers: int | None = None, dask_address: str | None = None,
+              progress: bool = True) -> list[dict]:
+    """Run samples on local processes (default: all cores) or on a Dask cluster."""
+    rows = []
+    total = len(specs)
+
+    def report(row):
+        rows.append(row)
+        if progress:
+            print(f"\rsweep {len(rows)}/{total}  last: {row['controller']} "
+                  f"{row['initial_error_px']:.1f} px -> {row['status'][:40]}", end="",
+                  file=sys.stderr, flush=True)
+
+    if dask_address:
+        from distributed import Client, as_completed
+
+        with Client(dask_address) as client:
+            futures = client.map(run_sample, specs, pure=False)
+            for fut in as_completed(futures):
+                report(fut.result())
+    else:
+        workers = workers or os.cpu_count() or 1
+        if workers == 1:
+            for spec in specs:
+                report(run_sample(spec))
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor, as_completed
+
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                for fut in as_completed([pool.submit(run_sample, s) for s in specs]):
+                    report(fut.result())
+    if progress:
+        print(file=sys.stderr)
+    rows.sort(key=lambda r: (r["controller"], r["sample"]))
+    return rows
+
+
+def write_csv(rows, path: str) -> str:
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r[k] for k in CSV_COLUMNS})
+    return path
+
+
+def read_csv(path: str) -> list[dict]:
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows:
+        for k in ("initial_error_px", "rms_error_last_5s_px", "final_error_px", "max_error_px",
+                  "min_sigma_Jstar_hat", "wall_time_s"):
+            r[k] = float(r[k])
+        r["sample"], r["seed"] = int(r["sample"]), int(r["seed"])
+        r["converged"] = r["converged"] in ("True", "true", "1")
+    return rows
+
+
+def success_table(rows, bins=(0, 25, 50, 75, 100.0001)) -> list[dict]:
+    """Success rate per controller and initial-error bin."""
+    out = []
+    for c in sorted({r["controller"] for r in rows}):
+        rs = [r for r in rows if r["controller"] == c]
+        for lo, hi in zip(bins[:-1], bins[1:], strict=True):
+            sel = [r for r in rs if lo <= r["initial_error_px"] < hi]
+            if sel:
+                out.append({"controller": c, "bin": f"{lo:g}-{hi:.0f} px", "n": len(sel),
+                            "success": sum(r["converged"] for r in sel) / len(sel)})
+        out.append({"controller": c, "bin": "all", "n": len(rs),
+                    "success": sum(r["converged"] for r in rs) / max(len(rs), 1)})
+    return out
+
+
+def plot_sweep(rows, path: str, title: str = "") -> str:
+    """sweep.png: success rate and final RMS error against the initial image error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    ctrls = sorted({r["controller"] for r in rows})
+    e_all = np.array([r["initial_error_px"] for r in rows], dtype=float)
+    emax = np.nanmax(e_all) if np.any(np.isfinite(e_all)) else 1.0
+    edges = np.linspace(0.0, max(emax, 1e-9) * 1.0001, 6)
+    for c in ctrls:
+        rs = [r for r in rows if r["controller"] == c]
+        e = np.array([r["initial_error_px"] for r in rs])
+        ok = np.array([r["converged"] for r in rs])
+        rate = [ok[(e >= lo) & (e < hi)].mean() if np.any((e >= lo) & (e < hi)) else np.nan
+                for lo, hi in zip(edges[:-1], edges[1:], strict=True)]
+        a1.plot(0.5 * (edges[:-1] + edges[1:]), rate, "o-", label=c)
+        rms = np.array([r["rms_error_last_5s_px"] for r in rs], dtype=float)
+        rms = np.where(np.isfinite(rms), rms, 1e4)
+        a2.semilogy(e, np.maximum(rms, 1e-3), "o", ms=4, alpha=0.7, label=c)
+    a1.set(xlabel="initial image error [px]", ylabel="success rate", ylim=(-0.05, 1.05),
+           title=f"{title} converged (RMS last 5 s < {CONVERGED_PX:g} px)")
+    a2.axhline(CONVERGED_PX, color="k", ls=":", lw=0.8)
+    a2.set(xlabel="initial image error [px]", ylabel="RMS error last 5 s [px] (1e4: failed)",
+           title=f"{title} final error")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("sweep", help="robustness map over random starts (parallel / Dask)")
+    p.add_argument("--robot", default=None, help="example-robot-data name or paper_3dof")
+    p.add_argument("--urdf", default=None, help="URDF path (with --ee-frame)")
+    p.add_argument("--ee-frame", default=None)
+    p.add_argument("--lock", nargs="*", default=None)
+    p.add_argument("--controller", default="all",
+                   choices=("inverse-jacobian", "transpose-jacobian", "kinematic", "all"))
+    p.add_argument("--mode", choices=("paper", "robust"), default="robust")
+    p.add_argument("--samples", type=int, default=20)
+    p.add_argument("--max-initial-error", type=float, default=100.0, help="[px]")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--duration", type=float, default=20.0, help="[s] per sample")
+    p.add_argument("--workers", type=int, default=None, help="local processes (all cores)")
+    p.add_argument("--dask", default=None, help="address of a running Dask scheduler")
+    p.add_argument("--out", default=None, help="output folder (default out/sweep_<robot>)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_sweep)
+
+
+def cmd_sweep(args) -> int:
+    from .errors import InputError
+
+    if bool(args.robot) == bool(args.urdf):
+        raise InputError("give one of --robot NAME or --urdf PATH (with --ee-frame)")
+    if args.urdf and not args.ee_frame:
+        raise InputError("--urdf needs --ee-frame NAME")
+    if args.samples < 1:
+        raise InputError(f"--samples must be >= 1, got {args.samples}")
+    if not args.max_initial_error >= 0:
+        raise InputError(f"--max-initial-error must be >= 0, got {args.max_initial_error}")
+    robot = args.robot or os.path.abspath(args.urdf)
+    from .robot import load_robot
+
+    load_robot(robot, ee_frame=args.ee_frame, lock=args.lock)  # fail fast on bad input
+    ctrls = (["inverse-jacobian", "transpose-jacobian", "kinematic"] if args.controller == "all"
+             else [args.controller])
+    specs = make_specs(robot, ctrls, args.mode, args.samples, args.max_initial_error, args.seed,
+                       args.duration, args.ee_frame, args.lock)
+    out = args.out or os.path.join("out", f"sweep_{os.path.basename(robot).split('.')[0]}_{args.mode}")
+    os.makedirs(out, exist_ok=True)
+    rows = run_sweep(specs, args.workers, args.dask, progress=not args.quiet)
+    write_csv(rows, os.path.join(out, "sweep.csv"))
+    plot_sweep(rows, os.path.join(out, "sweep.png"), title=f"{os.path.basename(robot)} {args.mode}:")
+    for r in success_table(rows):
+        print(f"{r['controller']:>20} {r['bin']:>12}  n = {r['n']:3d}  success {100 * r['success']:5.1f} %")
+    print(f"wrote {os.path.join(out, 'sweep.csv')} and sweep.png")
+    return 0
