@@ -127,12 +127,14 @@ class Controller:
         self._est = self.initial_estimates.copy()
         self._thresholds = None
 
-    def _robust_kinematic_rates(self, t, terms, ref, x, x_d, error, a_z, a_perp, da_z, da_perp):
-        """Robust mode: ramp / dead zone, sigma-modification, and the rank guard."""
+    def _robust_kinematic_rates(self, t, terms, ref, x, x_d, error, a_z, a_perp, da_z, da_perp,
+                                Y_star, Y_perp):
+        """Robust mode: ramp / dead zone, normalisation, sigma-modification, rank guard."""
         rb = self.robust
         f = rb.rate_factor(t, error)
-        da_z = f * da_z + rb.leak(a_z, self.initial_estimates[self._sl_z])
-        da_perp = f * da_perp + rb.leak(a_perp, self.initial_estimates[self._sl_perp])
+        fz, fp = rb.normalisation(Y_star, Y_perp)
+        da_z = f * fz * da_z + rb.leak(a_z, self.initial_estimates[self._sl_z])
+        da_perp = f * fp * da_perp + rb.leak(a_perp, self.initial_estimates[self._sl_perp])
         damp_sigma, guard_sigma = self._thresholds
         if guard_sigma > 0 and ref.sigma_min < guard_sigma:
             dJ = im.J_star_rate_from_estimates(terms, x, x_d, da_z, da_perp)
@@ -189,7 +191,7 @@ class Controller:
         da_perp = G["Gamma_perp"] @ (Y_perp.T @ error)
         if self.robust is not None:
             da_z, da_perp = self._robust_kinematic_rates(t, terms, ref, x, x_d, error, a_z, a_perp,
-                                                         da_z, da_perp)
+                                                         da_z, da_perp, Y_star, Y_perp)
 
         s = dq - ref.dq_r
         if not self.uses_dynamics:

@@ -15,6 +15,11 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
 * **rank guard**: below ``guard_sigma`` the kinematic rates are scaled down smoothly when
   they would decrease sigma_min(J*^) further. A state-dependent scaling of Gamma; the
   cross-term cancellation of V2 then fails only while the guard acts.
+* **normalised gradient**: the kinematic rates are divided by ``1 + |Y|_F^2 / Y_ref^2``
+  with Y_ref the regressor norm the gains were scaled at; the adaptation bandwidth then stays
+  below sqrt(kappa) alpha however fast the image moves (large initial errors make |Y| and
+  Delta x large together). The V2 cross terms then cancel only up to the factor: outside the
+  proof, chosen by measurement (sweeps).
 * **sigma-modification** (leakage towards the initial estimate) and a **dead zone** on
   |Delta x|: classic robustness to noise and unmodelled dynamics; off by default. Both
   trade exact convergence for boundedness (errors converge to a residual set).
@@ -42,6 +47,8 @@ class Robustness:
         guard_rel: see guard_sigma.
         sigma_mod: leakage rate of sigma-modification [1/s] (0: off).
         dead_zone: image-error norm below which adaptation stops [px] (0: off).
+        y_ref_z, y_ref_perp: reference norms |Y_z*|_F, |Y_perp|_F of the normalised gradient
+            (None: off); :func:`visadapt.scenarios.generic.scaled_gains` reports them.
     """
 
     ramp_tau: float = 2.0
@@ -53,6 +60,16 @@ class Robustness:
     guard_rel: float = 0.3
     sigma_mod: float = 0.0
     dead_zone: float = 0.0
+    y_ref_z: float | None = None
+    y_ref_perp: float | None = None
+
+    def normalisation(self, Y_star: np.ndarray, Y_perp: np.ndarray) -> tuple[float, float]:
+        """Normalised-gradient factors 1 / (1 + |Y|_F^2 / Y_ref^2) for the two kinematic laws
+        (1 when no reference norm is set). With Gamma scaled so that the adaptation mode sits
+        at sqrt(kappa) alpha for |Y| = Y_ref, this caps it there for any image speed."""
+        fz = 1.0 if not self.y_ref_z else 1.0 / (1.0 + float(np.sum(Y_star * Y_star)) / self.y_ref_z**2)
+        fp = 1.0 if not self.y_ref_perp else 1.0 / (1.0 + float(np.sum(Y_perp * Y_perp)) / self.y_ref_perp**2)
+        return fz, fp
 
     def ramp(self, t: float) -> float:
         """Gain factor in [eps, 1] at time t [s]."""

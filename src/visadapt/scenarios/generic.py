@@ -112,13 +112,18 @@ def typical_regressor_norms(image: ImageRegressor, q0, x0, a_z, a_perp, v_typ):
 
 def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z_hat, a_perp_hat,
                  v_typ: float, alpha: float = 5.0, kappa: float = 0.1, kappa_d: float = 0.3,
-                 omega_k: float = 50.0) -> Gains:
+                 omega_k: float = 50.0, return_norms: bool = False):
     """Gains scaled to the arm and camera (module docstring).
 
     Args:
         v_typ: typical image speed [px/s] (e.g. the peak desired speed).
         alpha: image error gain [1/s]; kappa, kappa_d: dimensionless adaptation strengths;
         omega_k: bandwidth of the sliding loop, K = omega_k M(q0) [1/s].
+        return_norms: also return the typical norms (|Y_z*|_F, |Y_perp|_F), the reference of
+            robust mode's normalised gradient.
+
+    Returns:
+        :class:`Gains` (and the norms with ``return_norms``).
     """
     n2 = 2 * robot.n_features
     v = np.full(n2, float(v_typ))
@@ -137,7 +142,8 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
     terms = image.evaluate(q0)
     J = im.J_star(terms, x0, x0, a_z_hat, a_perp_hat)
     K1 = Kbar / max(np.linalg.svd(J, compute_uv=False)[0] ** 2, 1e-300)
-    return Gains(alpha=alpha, K=K, K1=K1, Gamma_d=Gd, Gamma_z=Gz, Gamma_perp=Gp)
+    gains = Gains(alpha=alpha, K=K, K1=K1, Gamma_d=Gd, Gamma_z=Gz, Gamma_perp=Gp)
+    return (gains, (float(nz), float(npp))) if return_norms else gains
 
 
 def perturbed_translations(theta: np.ndarray, rng: np.random.Generator, fraction: float) -> np.ndarray:
@@ -215,14 +221,17 @@ def arm_scenario(
         v_typ = max(float(np.abs(samples).max()), 1.0)
     if mode == "robust":  # the reference starts at the current image point and blends in
         trajectory = Blend(x0, trajectory, duration=2.0)
-    if gains is None:
-        gains = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ)
+    scaled, norms = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ,
+                                 return_norms=True)
+    gains = gains or scaled
+    if robust is None:
+        robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
     return Scenario(
         name=robot.name, robot=robot, camera=camera, image=image, dynamics=dynamics,
         a_z=a_z, a_zperp=a_perp, a_d=a_d, a_z_hat0=a_z_hat, a_zperp_hat0=a_perp_hat,
         a_d_hat0=a_d_hat, trajectory=trajectory, q0=q0, dq0=np.zeros(robot.nv), gains=gains,
         camera_estimated=camera_hat, duration=duration, control_period=control_period,
-        integrator_step=integrator_step, mode=mode, robust=robust or Robustness(), torque_limits=None,
+        integrator_step=integrator_step, mode=mode, robust=robust, torque_limits=None,
     )
 
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera import PinholeCamera
-from ..controllers import Gains
+from ..controllers import Gains, Robustness
 from ..parameters import camera_declared, kinematics_declared
 from ..regressors.image import ImageRegressor
 from ..robot import load_robot
@@ -66,15 +66,16 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
     a_z_hat0, a_zperp_hat0 = image.coordinates(camera_hat, theta_hat)
     dyn = paper_dynamic_regressor(robot.model)
     q0 = robot.configuration(Q0 if q0 is None else np.asarray(q0, dtype=float))
-    trajectory, gains = PaperCircle(), Gains.paper()
+    trajectory, gains, robust = PaperCircle(), Gains.paper(), Robustness()
     if mode == "robust":
         # robust mode: gains scaled to the arm and camera, reference blended in from x(0)
         from .generic import scaled_gains
 
         x0 = camera.project(robot.feature_positions(q0)).ravel()
         v_typ = 2 * np.pi * 21.0 / 6.0
-        gains = scaled_gains(robot, image, dyn, q0, x0, a_z_hat0, a_zperp_hat0, v_typ,
-                             alpha=10.0)
+        gains, norms = scaled_gains(robot, image, dyn, q0, x0, a_z_hat0, a_zperp_hat0, v_typ,
+                                    alpha=10.0, return_norms=True)
+        robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
         trajectory = Blend(x0, trajectory, duration=2.0)
     return Scenario(
         name="paper_3dof",
@@ -96,4 +97,5 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
         duration=duration,
         mode=mode,
         torque_limits=False,  # the paper applies no torque limits
+        robust=robust,
     )
