@@ -21,8 +21,10 @@ import contextlib
 import io
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +37,7 @@ COLORS = {
     "estimated": 0xFF8C00,
     "current": 0xD62728,
     "desired": 0x2CA02C,
-    "plane": 0xFFFFFF,
+    "plane": 0xC8D6E8,
     "floor": 0xB0B4BA,
 }
 BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
@@ -69,6 +71,15 @@ class ScreenshotFailed(VisadaptError, RuntimeError):
     def __init__(self, reason: str):
         self.reason = reason
         super().__init__(f"screenshot failed: {reason}")
+
+
+def _meshcat():
+    """Import meshcat (lazily), without pyzmq's warning about meshcat's server module."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "zmq.eventloop.ioloop", DeprecationWarning)
+        import meshcat
+        import meshcat.servers.zmqserver  # noqa: F401
+    return meshcat
 
 
 # -- geometry helpers ---------------------------------------------------------------------------
@@ -140,6 +151,7 @@ class _HtmlWindow:
         self.commands.append(umsgpack.packb(command.lower()))
 
     def get_scene(self) -> str:
+        _meshcat()
         from meshcat.servers.zmqserver import VIEWER_ROOT, create_command
 
         js = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
@@ -164,63 +176,72 @@ class Scene:
         viewer: a ``meshcat.Visualizer``; default: an offline one (see :meth:`html`).
         plane_distance: distance [m] of the image plane (the frustum's base) from the
             camera; default: a third of the depth of the robot base.
-        point_radius: radius [m] of the feature-point spheres.
-        ray_length: length [m] of the desired rays; default: 1.3 x the base depth.
+        point_radius: radius [m] of the feature-point spheres; default 2 % of the arm's reach.
+        ray_length: length [m] of the desired rays; default: the depth of the robot base.
+        show_robot: draw the arm (False: only the camera, the points and the paths).
     """
 
     def __init__(self, robot, camera, camera_estimated=None, viewer=None, *,
-                 plane_distance: float | None = None, point_radius: float = 0.015,
-                 ray_length: float | None = None):
-        import meshcat
+                 plane_distance: float | None = None, point_radius: float | None = None,
+                 ray_length: float | None = None, show_robot: bool = True):
+        meshcat = _meshcat()
         import meshcat.geometry as mg
         from pinocchio.visualize import MeshcatVisualizer
 
         self.robot, self.camera, self.camera_estimated = robot, camera, camera_estimated
         self.viewer = viewer if viewer is not None else meshcat.Visualizer(window=_HtmlWindow())
+        # Meshcat's orbit view always looks at the world origin: the whole scene hangs under
+        # one root node that set_view() shifts so that the chosen target sits there.
+        self.root = v = self.viewer["visadapt"]
+        self._data = robot.model.createData()
+        pin.forwardKinematics(robot.model, self._data, robot.neutral())
+        self.reach = max(np.linalg.norm(robot.feature_positions(robot.neutral()), axis=1).max(),
+                         max(np.linalg.norm(M.translation) for M in self._data.oMi))
         base_depth = float(camera.depth(np.zeros(3)))
         if base_depth <= 0:
             base_depth = float(np.linalg.norm(camera.position))
         self.plane_distance = plane_distance or base_depth / 3
-        self.ray_length = ray_length or 1.3 * base_depth
-        self._data = robot.model.createData()
-        n = robot.n_features
+        self.ray_length = ray_length or base_depth
+        point_radius = point_radius or 0.02 * self.reach
+        self.view = None  # (eye, target) once set_view() ran
 
         self.geom = robot.geometry("visual")
         self._geom_data = self.geom.createData()
         self.robot_viz = MeshcatVisualizer(robot.model, None, self.geom)
-        self.robot_viz.initViewer(viewer=self.viewer)
+        self.robot_viz.initViewer(viewer=v)
         with contextlib.redirect_stdout(io.StringIO()):
             self.robot_viz.loadViewerModel(rootNodeName="robot")
+        v["robot"].set_property("visible", bool(show_robot))
 
-        v = self.viewer
         v["/Background"].set_property("top_color", [1.0, 1.0, 1.0])
         v["/Background"].set_property("bottom_color", [0.80, 0.83, 0.88])
-        v["/Grid"].set_property("visible", False)  # renders partly in software GL: own floor
+        for node in ("/Grid", "/Axes"):  # the grid renders partly in software GL: own floor
+            v[node].set_property("visible", False)
         self._draw_floor()
-        for i in range(n):
-            v[f"features/{i}"].set_object(_sphere(mg, point_radius, COLORS["current"]))
+        v["base_axes"].set_object(mg.triad(0.2 * self.reach))
         self._draw_camera("camera/true", camera, COLORS["camera"])
         if camera_estimated is not None:
             self._draw_camera("camera/estimated", camera_estimated, COLORS["estimated"])
 
-        # image plane: a translucent sheet on the frustum's base, and its points
-        d = self.plane_distance
-        corners = self._corners(camera, d * 1.001)
+        # the image plane: a translucent sheet on the frustum's base
+        corners = self._corners(camera, 1.001 * self.plane_distance)
         v["camera/true/plane"].set_object(mg.Mesh(
             mg.TriangularMeshGeometry(corners, [[0, 1, 2], [0, 2, 3]]),
-            mg.MeshBasicMaterial(color=COLORS["plane"], opacity=0.45, transparent=True)))
-        r_img = 0.018 * np.linalg.norm(corners[0] - corners[1])
-        for i in range(n):
+            mg.MeshBasicMaterial(color=COLORS["plane"], opacity=0.5, transparent=True)))
+        r_img = 0.03 * np.linalg.norm(corners[0] - corners[1])
+        for i in range(robot.n_features):
+            v[f"features/{i}"].set_object(_sphere(mg, point_radius, COLORS["current"]))
             for kind in ("current", "desired"):
                 v[f"camera/true/image/{kind}/{i}"].set_object(_sphere(mg, r_img, COLORS[kind]))
-            v[f"camera/true/target/{i}"].set_object(_sphere(mg, 0.6 * point_radius,
-                                                            COLORS["desired"]))
+            v[f"camera/true/target/{i}"].set_object(
+                _sphere(mg, 0.6 * point_radius, COLORS["desired"]))
             v[f"camera/true/rays/{i}"].set_object(
                 _line(mg, [[0, 0, 0], [0, 0, self.ray_length]], COLORS["desired"]))
 
-    # -- drawing --------------------------------------------------------------------------------
+    # -- static drawing -------------------------------------------------------------------------
     @staticmethod
     def _corners(camera, depth) -> np.ndarray:
+        """Camera-frame corners of the image rectangle at ``depth``."""
         w, h = _image_size(camera)
         return depth * _rays(camera, [[0, 0], [w, 0], [w, h], [0, h]])
 
@@ -228,111 +249,131 @@ class Scene:
         import meshcat.geometry as mg
 
         c = self._corners(camera, self.plane_distance)
-        top = (c[0] + c[1]) / 2
-        tip = top + np.array([0.0, -0.25 * np.linalg.norm(c[0] - c[3]), 0.0])
+        tip = (c[0] + c[1]) / 2 - [0.0, 0.25 * np.linalg.norm(c[0] - c[3]), 0.0]
         segs = []
         for k in range(4):
             segs += [np.zeros(3), c[k], c[k], c[(k + 1) % 4]]
         segs += [c[0] + 0.3 * (c[1] - c[0]), tip, tip, c[1] + 0.3 * (c[0] - c[1])]  # "up" mark
-        self.viewer[node].set_transform(_camera_pose(camera))
-        self.viewer[f"{node}/frustum"].set_object(_line(mg, segs, color, segments=True))
+        self.root[node].set_transform(_camera_pose(camera))
+        self.root[f"{node}/frustum"].set_object(_line(mg, segs, color, segments=True))
 
-    def _draw_floor(self, step: float = 0.25):
+    def _draw_floor(self):
         import meshcat.geometry as mg
 
-        reach = np.abs(np.r_[self.camera.position[:2], self._robot_centre()[:2] * 2]).max()
-        L = step * np.ceil((reach + 0.5) / step)
-        segs = []
-        for c in np.arange(-L, L + step / 2, step):
-            segs += [[c, -L, 0], [c, L, 0], [-L, c, 0], [L, c, 0]]
-        self.viewer["floor"].set_object(_line(mg, segs, COLORS["floor"], segments=True))
+        step = _nice(self.reach / 4)
+        pts = self._key_points()
+        lo = step * np.floor(pts[:, :2].min(axis=0) / step - 0.5)
+        hi = step * np.ceil(pts[:, :2].max(axis=0) / step + 0.5)
+        segs = [[[x, lo[1], 0], [x, hi[1], 0]] for x in np.arange(lo[0], hi[0] + 1e-9, step)]
+        segs += [[[lo[0], y, 0], [hi[0], y, 0]] for y in np.arange(lo[1], hi[1] + 1e-9, step)]
+        self.root["floor"].set_object(
+            _line(mg, np.reshape(segs, (-1, 3)), COLORS["floor"], segments=True))
 
     def draw_paths(self, q, x, x_d, depth: float | None = None):
-        """Static curves: current (red) and desired (green) image paths on the image plane, and
-        the desired points in 3-D at the features' depth (or at ``depth`` [m])."""
+        """Static curves: the current (red) and desired (green) image paths on the image plane,
+        and the desired points in 3-D at the features' depth (or at ``depth`` [m])."""
         import meshcat.geometry as mg
 
         n = self.robot.n_features
-        x, x_d = np.asarray(x).reshape(len(x), n, 2), np.asarray(x_d).reshape(len(x_d), n, 2)
+        x, x_d = np.reshape(x, (len(x), n, 2)), np.reshape(x_d, (len(x_d), n, 2))
         z = self._depths(q) if depth is None else np.full((len(q), n), float(depth))
         d = 0.999 * self.plane_distance
         for i in range(n):
             for kind, px in (("current", x[:, i]), ("desired", x_d[:, i])):
-                self.viewer[f"camera/true/image/path_{kind}/{i}"].set_object(
+                self.root[f"camera/true/image/path_{kind}/{i}"].set_object(
                     _line(mg, d * _rays(self.camera, px), COLORS[kind]))
-            self.viewer[f"camera/true/target_path/{i}"].set_object(
+            self.root[f"camera/true/target_path/{i}"].set_object(
                 _line(mg, z[:, i, None] * _rays(self.camera, x_d[:, i]), COLORS["desired"]))
 
-    def set_view(self, eye=None, target=None, side: float = 0.6):
-        """Place the browser's 3-D view; default: behind the camera, to one side (``side``,
-        in units of the camera-robot distance; negative: the other side) and above."""
-        c, r = self.camera.position, self._robot_centre()
-        span = np.linalg.norm(c - r)
-        target = 0.6 * r + 0.4 * c if target is None else np.asarray(target, dtype=float)
+    def set_view(self, eye=None, target=None, azimuth: float = -75.0, elevation: float = 22.0,
+                 distance: float = 1.0):
+        """Place the browser's 3-D view at ``eye`` looking at ``target`` (base frame [m]).
+
+        Default: framing the robot and the camera, seen from ``azimuth`` [deg] around the
+        vertical away from the robot->camera direction (0: behind the camera, 90: beside
+        both), ``elevation`` [deg] up, ``distance`` times the framing distance.
+        """
+        pts = self._key_points()
+        target = (0.5 * (pts.min(axis=0) + pts.max(axis=0)) if target is None
+                  else np.asarray(target, dtype=float))
         if eye is None:
-            lateral = np.cross([0.0, 0.0, 1.0], c - r)
-            lateral /= np.linalg.norm(lateral) + 1e-12
-            eye = c + 0.5 * (c - r) + side * span * lateral + [0.0, 0.0, 0.4 * span]
-        off = np.asarray(eye, dtype=float) - target
-        self.viewer["/Cameras/default"].set_transform(_translation(target))
+            back = self.camera.position - self._robot_centre()
+            az = np.arctan2(back[1], back[0]) + np.deg2rad(azimuth)
+            el = np.deg2rad(elevation)
+            u = np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])
+            radius = np.linalg.norm(pts - target, axis=1).max()
+            eye = target + distance * 1.35 * radius * u  # meshcat's view: 75 deg vertical FOV
+        eye = np.asarray(eye, dtype=float)
+        off = eye - target  # the meshcat camera sits in a y-up frame: (x, z, -y)
+        self.root.set_transform(_translation(-target))
+        self.viewer["/Cameras/default"].set_transform(np.eye(4))
         self.viewer["/Cameras/default/rotated/<object>"].set_property(
             "position", [float(off[0]), float(off[2]), float(-off[1])])
+        self.view = (eye, target)
+
+    def _key_points(self) -> np.ndarray:
+        """Points the default view and the floor cover: the arm, the camera and its frustum."""
+        T = _camera_pose(self.camera)
+        corners = self._corners(self.camera, self.plane_distance) @ T[:3, :3].T + T[:3, 3]
+        c = self._robot_centre()
+        return np.vstack([np.zeros(3), 2 * c, [0, 0, 2 * c[2]], self.camera.position, corners])
 
     def _robot_centre(self) -> np.ndarray:
-        return self.robot.feature_positions(self.robot.neutral()).mean(axis=0) * 0.5
+        return 0.5 * self.robot.feature_positions(self.robot.neutral()).mean(axis=0)
 
-    # -- state ----------------------------------------------------------------------------------
+    # -- moving parts ---------------------------------------------------------------------------
     def _depths(self, q) -> np.ndarray:
         return np.array([self.camera.depth(self.robot.feature_positions(qk, self._data))
                          for qk in q])
 
     def transforms(self, q, x, x_d) -> dict[str, np.ndarray]:
-        """Poses (4x4, no mesh scaling) of every moving node at configuration q, current image
-        points x and desired image points x_d (both ``(2N,)`` [px])."""
+        """Poses (4x4, without mesh scaling) of the moving nodes for configuration q and image
+        points x, x_d (``(2N,)`` [px]): meshes, feature points, image points, desired rays."""
         model, data = self.robot.model, self._data
-        q = np.asarray(q, dtype=float)
-        pin.forwardKinematics(model, data, q)
+        pin.forwardKinematics(model, data, np.asarray(q, dtype=float))
         pin.updateGeometryPlacements(model, data, self.geom, self._geom_data)
-        out = {
-            f"robot/visuals/{g.name}": self._geom_data.oMg[k].homogeneous
-            for k, g in enumerate(self.geom.geometryObjects)
-        }
+        out = {f"robot/visuals/{g.name}": self._geom_data.oMg[k].homogeneous
+               for k, g in enumerate(self.geom.geometryObjects)}
         r = self.robot.feature_positions(q, data)
         n = len(r)
         x, x_d = np.reshape(x, (n, 2)), np.reshape(x_d, (n, 2))
-        d = 0.998 * self.plane_distance
-        z = self.camera.depth(r)
+        d, z = 0.998 * self.plane_distance, self.camera.depth(r)
         for i in range(n):
-            ray_d = _rays(self.camera, x_d[i])
+            ray = _rays(self.camera, x_d[i])
             out[f"features/{i}"] = _translation(r[i])
             out[f"camera/true/image/current/{i}"] = _translation(d * _rays(self.camera, x[i]))
-            out[f"camera/true/image/desired/{i}"] = _translation(d * ray_d)
-            out[f"camera/true/target/{i}"] = _translation(z[i] * ray_d)
-            out[f"camera/true/rays/{i}"] = _z_towards(ray_d)
+            out[f"camera/true/image/desired/{i}"] = _translation(d * ray)
+            out[f"camera/true/target/{i}"] = _translation(z[i] * ray)
+            out[f"camera/true/rays/{i}"] = _z_towards(ray)
         return out
 
     def show(self, q, x, x_d):
         """Put the scene in one state (static)."""
-        self.robot_viz.display(np.asarray(q, dtype=float))  # sets the mesh scales too
+        self.robot_viz.display(np.asarray(q, dtype=float))  # also applies the mesh scales
         for path, T in self.transforms(q, x, x_d).items():
             if not path.startswith("robot/"):
-                self.viewer[path].set_transform(T)
+                self.root[path].set_transform(T)
 
     def animation(self, t, q, x, x_d, fps: float = 30):
-        """A ``meshcat.animation.Animation`` of the run, sampled at ``fps``."""
+        """A ``meshcat.animation.Animation`` of the run, subsampled to ``fps``."""
         from meshcat.animation import Animation
 
-        idx = _frames(t, fps)
         anim = Animation(default_framerate=fps)
-        for frame, k in enumerate(idx):
-            with anim.at_frame(self.viewer, frame) as f:
+        for frame, k in enumerate(_frames(t, fps)):
+            with anim.at_frame(self.root, frame) as f:
                 for path, T in self.transforms(q[k], x[k], x_d[k]).items():
                     f[path].set_transform(T)
         return anim
 
     def html(self) -> str:
-        """The self-contained page of the scene so far (offline viewers and servers alike)."""
+        """The self-contained page of the scene (``static_html()`` of the viewer)."""
         return self.viewer.static_html()
+
+
+def _nice(v: float) -> float:
+    """The 1-2-5 number nearest below v (floor grid steps)."""
+    e = 10.0 ** np.floor(np.log10(v))
+    return float(max(m for m in (1.0, 2.0, 2.5, 5.0) if m * e <= v + 1e-12) * e)
 
 
 def _frames(t, fps) -> np.ndarray:
@@ -355,11 +396,11 @@ def _check_run(robot, t, q, x, x_d):
 
 
 def _build(robot, camera, t, q, x, x_d, camera_estimated, viewer, fps, play, repetitions,
-           scene_kw):
+           view, scene_kw):
     t, q, x, x_d = _check_run(robot, t, q, x, x_d)
     scene = Scene(robot, camera, camera_estimated, viewer, **scene_kw)
     scene.draw_paths(q, x, x_d)
-    scene.set_view()
+    scene.set_view(**(view or {}))
     scene.show(q[0], x[0], x_d[0])
     if len(t) > 1:
         scene.viewer.set_animation(scene.animation(t, q, x, x_d, fps), play=play,
@@ -371,7 +412,8 @@ def _build(robot, camera, t, q, x, x_d, camera_estimated, viewer, fps, play, rep
 
 
 def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: float = 30, *,
-                play: bool = True, repetitions: int = 1, **scene_kw) -> Path:
+                play: bool = True, repetitions: int = 1, view: dict | None = None,
+                **scene_kw) -> Path:
     """Write a self-contained animated HTML page of a run.
 
     Args:
@@ -381,13 +423,15 @@ def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: f
         path: the ``.html`` file to write.
         fps: animation frame rate; the run is subsampled to it.
         play, repetitions: whether the page starts playing, and how many times.
-        **scene_kw: ``plane_distance``, ``point_radius``, ``ray_length`` of :class:`Scene`.
+        view: keyword arguments of :meth:`Scene.set_view` (eye, target, azimuth, ...).
+        **scene_kw: ``plane_distance``, ``point_radius``, ``ray_length``, ``show_robot`` of
+            :class:`Scene`.
 
     Returns:
         the path written. The page embeds the meshcat viewer and the meshes (no network).
     """
     scene = _build(robot, camera, t, q, x, x_d, camera_estimated, None, fps, play, repetitions,
-                   scene_kw)
+                   view, scene_kw)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(scene.html(), encoding="utf-8")
@@ -396,15 +440,16 @@ def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: f
 
 def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 30, *,
               zmq_url: str | None = None, open_browser: bool = False, block: bool = True,
-              **scene_kw) -> str:
-    """Serve a run in a meshcat server and play it in the browser.
+              view: dict | None = None, **scene_kw) -> str:
+    """Serve a run in a meshcat server; the browser plays it when it connects.
 
-    Without ``zmq_url`` a server is started, its URL printed, and the server is stopped when
-    this returns (also on error or Ctrl-C). With ``block`` the call waits for Enter (or Ctrl-C)
-    before returning. Returns the viewer URL.
+    Without ``zmq_url`` a meshcat server is started, its URL printed, and that server is
+    stopped when this returns (also on error or Ctrl-C). With ``zmq_url`` an existing server
+    is used (and left running; meshcat blocks if nothing listens there). With ``block`` the
+    call waits for Enter (or Ctrl-C) before returning. Other arguments: as for
+    :func:`record_html`. Returns the viewer URL.
     """
-    import meshcat
-
+    meshcat = _meshcat()
     t, q, x, x_d = _check_run(robot, t, q, x, x_d)
     with contextlib.redirect_stdout(io.StringIO()):
         viewer = meshcat.Visualizer(zmq_url=zmq_url)
@@ -412,7 +457,8 @@ def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 3
     try:
         url = viewer.url()
         print(f"visadapt: meshcat viewer at {url}", flush=True)
-        _build(robot, camera, t, q, x, x_d, camera_estimated, viewer, fps, True, 1, scene_kw)
+        _build(robot, camera, t, q, x, x_d, camera_estimated, viewer, fps, True, 1, view,
+               scene_kw)
         if open_browser:
             viewer.open()
         if block:
@@ -453,51 +499,70 @@ def find_browser() -> str:
     raise BrowserNotFound(names)
 
 
-def screenshot_html(html_path, png_path, size=(960, 720), *, budget_ms: int = 4000,
-                    timeout: float = 90, hide_controls: bool = True) -> Path:
+_FREEZE_JS = """<script>
+(function freeze() {  // visadapt: stop the animation at a given time before the shot
+  if (typeof viewer === "undefined" || !viewer.animator.actions.length) {
+    setTimeout(freeze, 20); return; }
+  viewer.animator.play(); viewer.animator.pause(); viewer.animator.seek(%s);
+})();
+</script>"""
+
+
+def screenshot_html(html_path, png_path, size=(960, 720), *, time: float | None = None,
+                    budget_ms: int = 4000, timeout: float = 45, attempts: int = 3,
+                    hide_controls: bool = True) -> Path:
     """Render a (meshcat) HTML file to PNG with headless Chromium.
 
     Args:
         html_path: the page, e.g. from :func:`record_html`.
         png_path: the PNG to write.
         size: window ``(width, height)`` [px].
-        budget_ms: virtual time given to the page before the shot [ms] (loading, rendering
-            and, for an animation shorter than this, playing to its end).
-        timeout: wall-clock limit [s].
+        time: animation time [s] shown (the animation is paused there; None: its end).
+        budget_ms: virtual time given to the page to load and render [ms]. Too small a budget
+            (about 1 s here) makes Chromium hang instead of taking the shot.
+        timeout: wall-clock limit of one attempt [s]; attempts: tries before giving up.
         hide_controls: hide meshcat's control panel in the shot.
 
     Raises:
-        BrowserNotFound: no Chromium/Chrome on the PATH.
-        ScreenshotFailed: the browser exited without writing the image.
+        BrowserNotFound: no Chromium/Chrome on the PATH (or ``$VISADAPT_BROWSER``).
+        ScreenshotFailed: no image after ``attempts`` tries.
     """
     browser = find_browser()
     html_path, png_path = Path(html_path).resolve(), Path(png_path).resolve()
     if not html_path.is_file():
         raise ScreenshotFailed(f"no such file: {html_path}")
     png_path.parent.mkdir(parents=True, exist_ok=True)
+    extra = _FREEZE_JS % ("1e9" if time is None else float(time))
+    if hide_controls:
+        extra += "<style>.dg {display: none !important;}</style>"
+    reason = "not run"
     with tempfile.TemporaryDirectory(prefix="visadapt-chromium-") as tmp:
-        page = html_path
-        if hide_controls:
-            page = Path(tmp, "page.html")
-            page.write_text(html_path.read_text(encoding="utf-8").replace(
-                "</head>", "<style>.dg {display: none !important;}</style></head>", 1),
-                encoding="utf-8")
-        png_path.unlink(missing_ok=True)
-        cmd = [browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp}/profile",
-               f"--window-size={int(size[0])},{int(size[1])}",
-               f"--virtual-time-budget={int(budget_ms)}", f"--screenshot={png_path}",
-               page.as_uri()]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                start_new_session=True)
-        try:
-            _, err = proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            err = b"timed out"
-        finally:
-            if proc.poll() is None:  # the browser and its helpers: our own process group
-                os.killpg(proc.pid, 9)
-                proc.wait()
-    if not png_path.is_file() or png_path.stat().st_size == 0:
-        tail = err.decode(errors="replace").strip().splitlines()[-3:]
-        raise ScreenshotFailed(f"{browser} wrote no image ({' | '.join(tail)})")
-    return png_path
+        page = Path(tmp, "page.html")  # a copy, with the additions at the end of <body>
+        html = html_path.read_text(encoding="utf-8")
+        cut = html.rfind("</body>")
+        page.write_text(html[:cut] + extra + html[cut:] if cut >= 0 else html + extra,
+                        encoding="utf-8")
+        for attempt in range(attempts):
+            png_path.unlink(missing_ok=True)
+            reason = _run_browser(
+                [browser, *CHROMIUM_FLAGS, f"--user-data-dir={tmp}/profile{attempt}",
+                 f"--window-size={int(size[0])},{int(size[1])}",
+                 f"--virtual-time-budget={int(budget_ms)}", f"--screenshot={png_path}",
+                 page.as_uri()], timeout)
+            if png_path.is_file() and png_path.stat().st_size > 0:
+                return png_path
+    raise ScreenshotFailed(f"{browser} wrote no image in {attempts} attempt(s): {reason}")
+
+
+def _run_browser(cmd, timeout) -> str:
+    """Run the browser in its own process group; kill that group if it hangs."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)  # the hung browser and its helpers
+        proc.communicate()
+        return f"timed out after {timeout:g} s"
+    lines = err.decode(errors="replace").strip().splitlines()
+    return f"exit code {proc.returncode}: " + " | ".join(lines[-2:])

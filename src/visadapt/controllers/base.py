@@ -10,9 +10,11 @@ continuous-time simulation) is the caller's job, via :meth:`Controller.set_estim
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
 
 
 @dataclass(frozen=True)
@@ -49,8 +51,14 @@ class StepResult:
 
 from ..errors import NonFiniteInput, RankDeficientJacobian, ShapeError, as_vector  # noqa: E402
 from ..regressors import image as im  # noqa: E402
+from . import _kernels  # noqa: E402
 from .gains import Gains  # noqa: E402
-from .reference import reference_acceleration, reference_velocity  # noqa: E402
+from .reference import (  # noqa: E402
+    gram_inverse,
+    reference_acceleration,
+    reference_velocity,
+    singular_pair,
+)
 from .robust import Robustness, guard_factor  # noqa: E402
 
 
@@ -83,6 +91,7 @@ class Controller:
                  rank_threshold: float = 1e-6):
         self.image = image
         self.n = image.n
+        self._nq = int(getattr(getattr(image, "robot", None), "nq", -1))
         self.N = image.N
         self.m1, self.m2 = image.m1, image.m2
         if self.uses_dynamics:
@@ -106,6 +115,8 @@ class Controller:
         self._sl_z = slice(self.p, self.p + self.m1)
         self._sl_perp = slice(self.p + self.m1, self.p + self.m1 + self.m2)
         self._thresholds = None  # robust mode: (damping, guard) sigma thresholds
+        self._damping = None  # robust mode: (thresholds, damping function) cache
+        self._fz = _FusedConstants.build(self)  # None: the generic path serves this arm
 
     # -- state -----------------------------------------------------------------------------------
     @property
@@ -126,6 +137,7 @@ class Controller:
         """Back to the initial estimates (and forget robust-mode thresholds)."""
         self._est = self.initial_estimates.copy()
         self._thresholds = None
+        self._damping = None
 
     def _robust_kinematic_rates(self, t, terms, ref, x, x_d, error, a_z, a_perp, da_z, da_perp,
                                 Y_star, Y_perp):
@@ -153,18 +165,306 @@ class Controller:
             q: joint configuration (nq,); dq: joint velocity (nv,) [rad/s].
             x, dx: measured image points and velocities, stacked (2N,) [px, px/s].
             x_d, dx_d, ddx_d: desired image trajectory (2N,) [px, px/s, px/s^2].
+
+        Raises:
+            ShapeError, NonFiniteInput: bad inputs; RankDeficientJacobian (strict mode).
         """
         nI = 2 * self.N
-        q = np.asarray(q, dtype=float)
-        dq, x, dx = (np.asarray(v, dtype=float) for v in (dq, x, dx))
-        x_d, dx_d, ddx_d = (np.asarray(v, dtype=float) for v in (x_d, dx_d, ddx_d))
-        for nm, v, size in (("dq", dq, self.n), ("x", x, nI), ("dx", dx, nI), ("x_d", x_d, nI),
-                            ("dx_d", dx_d, nI), ("ddx_d", ddx_d, nI)):
-            if v.shape != (size,):
-                raise ShapeError(nm, (size,), v.shape)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(x))):
+        asarray = np.asarray
+        q, dq, x, dx = asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float)
+        x_d, dx_d, ddx_d = asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float)
+        q_bad = q.ndim != 1 or (self._nq > 0 and q.shape[0] != self._nq)
+        if (q_bad or dq.shape != (self.n,) or x.shape != (nI,) or dx.shape != (nI,)
+                or x_d.shape != (nI,) or dx_d.shape != (nI,) or ddx_d.shape != (nI,)):  # fmt: skip
+            if q_bad:
+                raise ShapeError("q", (self._nq,), q.shape)
+            for nm, v, size in (("dq", dq, self.n), ("x", x, nI),
+                                ("dx", dx, nI), ("x_d", x_d, nI), ("dx_d", dx_d, nI),
+                                ("ddx_d", ddx_d, nI)):  # fmt: skip
+                if v.shape != (size,):
+                    raise ShapeError(nm, (size,), v.shape)
+        # one reduction in the common case; the exact test only if it overflows or is not finite
+        if not math.isfinite(q @ q + dq @ dq + x @ x) and not (
+            np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(x))
+        ):
             raise NonFiniteInput("q, dq or x")
+        fz = self._fz
+        if fz is not None:
+            if fz.nb is not None:
+                return self._step_compiled(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+            return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+        return self._step_generic(t, q, dq, x, dx, x_d, dx_d, ddx_d)
 
+    def _step_trusted(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
+        """:meth:`step` without the input checks, for callers that guarantee float arrays of
+        the right shapes with finite q, dq, x (the simulator: its state and its measurement
+        are checked there). Same result."""
+        fz = self._fz
+        if fz is not None:
+            if fz.nb is not None:
+                return self._step_compiled(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+            return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+        return self._step_generic(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+
+    # -- the compiled hot path (optional) --------------------------------------------------------
+    def _step_compiled(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
+        """:meth:`_step_fused` with its arithmetic in the compiled kernels of
+        :mod:`visadapt.controllers._kernels` (same quantities, same order of the policy
+        calls). The rare regimes it does not cover (damped inverse, rank guard acting,
+        sigma-modification, near rank loss, a non-finite regressor) run
+        :meth:`_step_fused` instead."""
+        F = self._fz
+        B = F.nb
+        N, n, K = self.N, self.n, F.K
+        torque = self.uses_dynamics
+        est = self._est
+        kin = F.kin
+        model, data = kin.model, kin.data
+        pin.computeJointJacobians(model, data, q)
+        Kr = pin.computeJointKinematicRegressor(model, data, B.ee, B.lwa)
+        z_hat = np.empty(N)
+        _kernels.front(Kr, kin._oMi[B.ee].rotation, B.coef, B.start, B.alocal, dq, torque, N, n,
+                       B.M, B.R, B.V, B.axes, B.JJ, B.A, B.dA, F.E, F.e0, est[F.p:], x, x_d, B.c,
+                       z_hat, B.mid, B.WW, B.J, B.G)
+        J = B.J
+        rb = self.robust
+        if rb is not None:
+            if self._thresholds is None:
+                self._thresholds = rb.thresholds(float(np.linalg.svd(J, compute_uv=False)[-1]))
+            if rb.sigma_mod:
+                return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+        # sigma_min and (J J^T)^-1 from the Gram matrix (as gram_inverse)
+        Ginv = B.Ginv
+        if N == 1:
+            a, b, _, d = B.G.ravel().tolist()
+            lmax = 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)
+            lmin = (a * d - b * b) / lmax if lmax > 0 else 0.0
+            if not lmin > B.rcond * lmax:
+                return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+            sigma = math.sqrt(lmin)
+        else:
+            w, Vg = np.linalg.eigh(B.G)
+            lmin = float(w[0])
+            if not lmin > B.rcond * float(w[-1]):
+                return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+            sigma = math.sqrt(lmin)
+        if rb is not None:
+            if self._damping_function()(sigma)[0] != 0.0:
+                return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+            guard_sigma = self._thresholds[1]
+            if guard_sigma > 0 and sigma < guard_sigma:
+                return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+        if self.strict and sigma < self.rank_threshold:
+            raise RankDeficientJacobian(sigma, self.rank_threshold)
+        if N == 1:
+            det = lmin * lmax
+            Ginv[0, 0] = d / det
+            Ginv[0, 1] = Ginv[1, 0] = -b / det
+            Ginv[1, 1] = a / det
+        else:
+            np.matmul(Vg / w, Vg.T, out=Ginv)
+        error = np.empty(2 * N)
+        dq_r = np.empty(n)
+        rates = np.empty(F.p + self.m1 + self.m2)
+        kr = rates[F.p:]
+        need_Y = rb is not None and bool(getattr(rb, "y_ref_z", None)
+                                         or getattr(rb, "y_ref_perp", None))
+        _kernels.rates(J, Ginv, B.JJ, B.A, B.dA, torque and not self.adapts_with_reference,
+                       z_hat, x, x_d, dx_d, B.mid, dq, F.alpha, self.adapts_with_reference,
+                       F.Gk, N, n, K, need_Y, F.CzY, F.bzY, F.CpY, B.dx_r, B.y, dq_r, error,
+                       B.XJ, B.uw, kr, B.Y_star, B.Y_perp)
+        scale_z = scale_p = 1.0
+        if rb is not None:
+            f = rb.rate_factor(t, error)
+            if need_Y:
+                fz, fp = rb.normalisation(B.Y_star, B.Y_perp)
+                scale_z, scale_p = f * fz, f * fp
+            else:
+                scale_z = scale_p = f
+        s = np.empty(n)
+        if not torque:
+            if scale_z != 1.0 or scale_p != 1.0:
+                kr[:self.m1] *= scale_z
+                kr[self.m1:] *= scale_p
+            np.subtract(dq, dq_r, out=s)
+            return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, False)
+        ddq_r = np.empty(n)
+        dyn = self.dynamics
+        _kernels.accel(kr, scale_z, scale_p, self.m1, F.E, B.c, B.JJ, B.A, B.dA, B.WW, J, Ginv,
+                       B.y, z_hat, B.dx_r, B.mid, dx, dx_d, ddx_d, dq, dq_r, F.alpha, N, n, K,
+                       B.k1, B.k2, B.dc, B.dJ, B.inner, B.dJty, ddq_r, s, B.v1, B.v2)
+        reg = pin.computeJointTorqueRegressor
+        dm, dd = dyn.model, dyn._data
+        if B.split:
+            Y1 = reg(dm, dd, q, B.v1, ddq_r)
+            Y2 = reg(dm, dd, q, B.v2, B.zero)
+            Y3 = reg(dm, dd, q, B.zero, B.zero)
+        else:
+            Y1 = reg(dm, dd, q, B.v1, ddq_r)
+            Y2 = reg(dm, dd, q, B.v2, ddq_r)
+            Y3 = Y2
+        tau = np.empty(n)
+        if not _kernels.torque(Y1, Y2, Y3, B.split, B.coords, B.kept, B.T, B.pi0, B.has_offset,
+                               est[:F.p], s, B.fb_kind, B.Kmat, J, B.K1, F.neg_Gamma_d, kr,
+                               B.full, B.Y, tau, rates):
+            return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)  # raises NonFiniteInput
+        if B.fb_kind == 0:
+            F.ref.J_hat = J.copy()
+            tau += self._feedback(s, F.ref)
+        return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False)
+
+    def _damping_function(self):
+        """Robust mode: the damping function of the current thresholds (built once)."""
+        thr = self._thresholds
+        cache = self._damping
+        if cache is None or cache[0] is not thr:
+            cache = self._damping = (thr, self.robust.damping_fn(thr[0]))
+        return cache[1]
+
+    # -- the fused hot path ----------------------------------------------------------------------
+    def _step_fused(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
+        """The same law as :meth:`_step_generic`, with every coefficient contracted with the
+        estimates before it is formed (see :class:`_FusedConstants`); exact to rounding."""
+        F = self._fz
+        N, n, K = self.N, self.n, F.K
+        alpha = F.alpha
+        torque = self.uses_dynamics
+        est = self._est
+        A, JJ, dA = F.kin.fused(q, dq if torque else None)
+        JA = JJ[:, :, :K]
+        c = F.E @ est[F.p:]
+        c += F.e0
+        cz = c[:K]
+        z_hat = A @ cz
+        z_hat += c[F.K3]
+        error = x - x_d
+        mid = x + x_d
+        mid *= 0.5
+        mid2 = mid.reshape(N, 2)
+        WW = F.WW
+        Wt = WW[:, :, K:]
+        np.multiply(mid2[:, :, None], cz, out=Wt)
+        np.subtract(c[K:F.K3].reshape(2, K), Wt, out=Wt)  # rows of J*^: JA_k @ (cp_r - mid cz)
+        J = np.matmul(Wt, JA.transpose(0, 2, 1)).reshape(2 * N, n)
+        if self._thresholds is None and self.robust is not None:
+            sigma0 = float(np.linalg.svd(J, compute_uv=False)[-1])
+            self._thresholds = self.robust.thresholds(sigma0)
+
+        # eq. 22 with the Gram matrix of J*^ (2N x 2N)
+        dx_r = dx_d - alpha * error
+        if N == 1:
+            zrep = float(z_hat[0])
+            v = dx_r * zrep
+        else:
+            zrep = z_hat.repeat(2)
+            v = zrep * dx_r
+        damping = self._damping_function() if self.robust is not None else None
+        gi = gram_inverse(J, damping)
+        sigma, lam = gi.sigma_min, gi.damping
+        if self.strict and sigma < self.rank_threshold:
+            raise RankDeficientJacobian(sigma, self.rank_threshold)
+        y = gi.apply(v)
+        dq_r = y @ J
+        pair = None
+
+        # kinematic adaptation, eqs. 30-31 (xi = dq_r) or 37-38 (xi = dq):
+        # Y_z*^T e = CzY^T u and Y_perp^T e = CpY^T w with the (K,) and (2, K) vectors below
+        if self.adapts_with_reference or dA is None:
+            XJ = np.matmul(dq_r if self.adapts_with_reference else dq, JA)
+        else:
+            XJ = dA
+        uw = F.uw
+        u = uw[:K]
+        if N == 1:
+            c1 = float(error @ dx_r)
+            np.multiply(A[0], c1, out=u)
+            u += float(error @ mid) * XJ[0]
+        else:
+            E2 = error.reshape(N, 2)
+            c1k = (E2 * dx_r.reshape(N, 2)).sum(axis=1)
+            c1 = float(c1k.sum())
+            np.matmul(c1k, A, out=u)
+            u += (E2 * mid2).sum(axis=1) @ XJ
+        np.matmul(error.reshape(N, 2).T, XJ, out=uw[K:F.K3].reshape(2, K))
+        uw[F.K3] = c1  # multiplies the depth offsets of a_z
+        kr = F.Gk @ uw  # [da_z, da_perp]
+        rb = self.robust
+        if rb is not None:
+            f = rb.rate_factor(t, error)
+            if getattr(rb, "y_ref_z", None) or getattr(rb, "y_ref_perp", None):
+                # normalised gradient: needs |Y_z*|_F and |Y_perp|_F, so form the regressors
+                a = A @ F.CzY
+                a += F.bzY
+                Y_star = (dx_r.reshape(N, 2)[:, :, None] * a[:, None, :]
+                          + mid2[:, :, None] * (XJ @ F.CzY)[:, None, :]).reshape(2 * N, -1)
+                Y_perp = (XJ @ F.CpY).reshape(2 * N, -1)
+                fz, fp = rb.normalisation(Y_star, Y_perp)
+                kr[:self.m1] *= f * fz
+                kr[self.m1:] *= f * fp
+            else:
+                kr *= f
+            if rb.sigma_mod:
+                m1 = self.m1
+                a_z, a_perp = est[self._sl_z], est[self._sl_perp]
+                kr[:m1] += rb.leak(a_z, self.initial_estimates[self._sl_z])
+                kr[m1:] += rb.leak(a_perp, self.initial_estimates[self._sl_perp])
+            damp_sigma, guard_sigma = self._thresholds
+            if guard_sigma > 0 and sigma < guard_sigma:
+                dc = F.E @ kr
+                dW = np.multiply(mid2[:, :, None], dc[:K])
+                np.subtract(dc[K:F.K3].reshape(2, K), dW, out=dW)
+                dJ_est = np.matmul(dW, JA.transpose(0, 2, 1)).reshape(2 * N, n)
+                pair = singular_pair(J, gi)
+                dsigma = float(pair[0] @ dJ_est @ pair[1])
+                kr *= guard_factor(sigma, dsigma, guard_sigma, 0.5 * damp_sigma)
+
+        s = dq - dq_r
+        if not torque:
+            return StepResult(dq_r.copy(), kr, error, z_hat, sigma, s, dq_r, None, lam > 0)
+
+        # eq. 23 with the running estimate rates
+        dc = F.E @ kr
+        dcz = dc[:K]
+        dmid2 = ((dx + dx_d) * 0.5).reshape(N, 2)
+        dW = WW[:, :, :K]
+        np.multiply(dmid2[:, :, None], cz, out=dW)
+        np.subtract(dc[K:F.K3].reshape(2, K), dW, out=dW)
+        dW -= mid2[:, :, None] * dcz
+        dJ = np.matmul(WW, JJ.transpose(0, 2, 1)).reshape(2 * N, n)  # [dW | W] [JA | dJA]^T
+        dz_hat = dA @ cz
+        dz_hat += A @ dcz
+        dz_hat += dc[F.K3]
+        ddx_r = ddx_d - alpha * (dx - dx_d)
+        if N == 1:
+            v_dot = ddx_r * zrep
+            v_dot += float(dz_hat[0]) * dx_r
+        else:
+            v_dot = zrep * ddx_r + dz_hat.repeat(2) * dx_r
+        dJty = y @ dJ
+        inner = v_dot - dJ @ dq_r
+        inner -= J @ dJty
+        if lam:  # d/dt (lambda^2) term of the damped inverse
+            pair = pair or singular_pair(J, gi)
+            dsigma = float(pair[0] @ dJ @ pair[1])
+            inner -= (2.0 * lam * gi.damping_slope * dsigma) * y
+        ddq_r = gi.apply(inner) @ J
+        ddq_r += dJty
+        Y_d, tau0 = self.dynamics._compute_trusted(q, dq, dq_r, ddq_r)
+        a_d = est[:F.p]
+        F.ref.J_hat = J
+        tau = self._feedback(s, F.ref) + Y_d @ a_d  # eq. 28 / 35
+        if tau0 is not None:  # user coordinates pi = T a + pi0: known torque Y pi0
+            tau += tau0
+        da_d = F.neg_Gamma_d @ (s @ Y_d)  # eq. 29 / 36
+        if rb is not None and rb.sigma_mod:
+            da_d = da_d + rb.leak(a_d, self.initial_estimates[self._sl_d])
+        rates = np.concatenate((da_d, kr))
+        return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0)
+
+    # -- the generic path --------------------------------------------------------------------------
+    def _step_generic(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
+        """The law from the :class:`~visadapt.regressors.image.ImageTerms` coefficients (any
+        arm, any image regressor); the reference for :meth:`_step_fused`."""
         a_d, a_z, a_perp = self.split_estimates()
         G = self.G
         alpha = G["alpha"]
@@ -214,3 +514,113 @@ class Controller:
         rates = np.concatenate([da_d, da_z, da_perp])
         return StepResult(tau, rates, error, z_hat, ref.sigma_min, s, ref.dq_r, ddq_r,
                           ref.damping > 0)
+
+
+class _RefView:
+    """What a subclass's ``_feedback(s, ref)`` reads on the fused path (``ref.J_hat``)."""
+
+    __slots__ = ("J_hat",)
+
+    def __init__(self):
+        self.J_hat = None
+
+
+class _FusedConstants:
+    """Constants and buffers of :meth:`Controller._step_fused` (one per controller).
+
+    ``E @ [a_z, a_perp] + e0`` gives the depth weights cz (K,), the image-row weights
+    cp (2, K) and the depth offset (:meth:`ImageRegressor.fused_constants`); the adaptation
+    laws read ``Gk @ [u; w; c]`` with ``Gk = blockdiag(-Gamma_z, Gamma_perp) E^T`` (the
+    transposed regressors Y_z*^T and Y_perp^T contracted with the error first).
+    """
+
+    __slots__ = ("kin", "K", "K3", "E", "e0", "p", "alpha", "Gk", "neg_Gamma_d", "WW", "uw",
+                 "ref", "CzY", "bzY", "CpY", "nb")
+
+    @classmethod
+    def build(cls, ctrl):
+        image = ctrl.image
+        get = getattr(image, "fused_constants", None)
+        fc = get() if get is not None else None
+        if fc is None or getattr(image.kin, "nv", None) != ctrl.n:
+            return None
+        self = cls()
+        G = ctrl.G
+        self.kin = image.kin
+        self.K = K = fc["K"]
+        self.K3 = 3 * K
+        self.E = fc["E"]
+        self.e0 = fc["e0"]
+        self.p = ctrl.p
+        self.alpha = G["alpha"]
+        m1, m2 = ctrl.m1, ctrl.m2
+        Gb = np.zeros((m1 + m2, m1 + m2))
+        Gb[:m1, :m1] = -G["Gamma_z"]
+        Gb[m1:, m1:] = G["Gamma_perp"]
+        self.Gk = np.ascontiguousarray(Gb @ self.E.T)
+        self.neg_Gamma_d = -G["Gamma_d"] if ctrl.uses_dynamics else None
+        E = self.E  # the regressors themselves, for robust mode's normalised gradient
+        self.CzY = np.ascontiguousarray(E[:K, :m1])
+        self.bzY = E[3 * K, :m1].copy()
+        self.CpY = np.ascontiguousarray(np.hstack([E[K:2 * K, m1:], E[2 * K:3 * K, m1:]]))
+        self.WW = np.zeros((ctrl.N, 2, 2 * K))
+        self.uw = np.zeros(3 * K + 1)
+        self.ref = _RefView()
+        self.nb = _CompiledState.build(ctrl, self) if _kernels.AVAILABLE else None
+        return self
+
+
+class _CompiledState:
+    """Buffers and constants of :meth:`Controller._step_compiled` (None when unsupported)."""
+
+    @classmethod
+    def build(cls, ctrl, F):
+        from ..regressors.dynamic import _K_TWO_CALL, DynamicRegressor
+        from .inverse_jacobian import InverseJacobianController
+        from .transpose_jacobian import TransposeJacobianController
+
+        dyn = ctrl.dynamics
+        if ctrl.uses_dynamics and type(dyn) is not DynamicRegressor:
+            return None
+        self = cls()
+        kz = F.kin._fz
+        N, n, K, M = ctrl.N, ctrl.n, F.K, F.kin.M
+        nb = n + N
+        self.ee, self.lwa = kz["ee"], kz["lwa"]
+        self.coef, self.start, self.alocal = kz["coef"], kz["start"], kz["alocal"]
+        self.M = M
+        self.rcond = 1e-6  # as gram_inverse
+        z = np.zeros
+        self.R, self.V, self.axes = z((nb, 3, 3)), z((nb, M, 3)), z((n, 3))
+        self.JJ, self.A, self.dA = z((N, n, 2 * K)), z((N, K)), z((N, K))
+        self.c, self.mid, self.WW = z(3 * K + 1), z(2 * N), z((N, 2, 2 * K))
+        self.J, self.G, self.Ginv = z((2 * N, n)), z((2 * N, 2 * N)), z((2 * N, 2 * N))
+        self.dx_r, self.y, self.XJ, self.uw = z(2 * N), z(2 * N), z((N, K)), z(3 * K + 1)
+        self.Y_star, self.Y_perp = z((2 * N, ctrl.m1)), z((2 * N, ctrl.m2))
+        self.dc, self.dJ, self.inner, self.dJty = z(3 * K + 1), z((2 * N, n)), z(2 * N), z(n)
+        self.v1, self.v2, self.zero = z(n), z(n), z(n)
+        self.split, self.coords, self.has_offset = False, 0, False
+        self.k1, self.k2 = _K_TWO_CALL, 0.5
+        self.kept, self.T, self.pi0 = z(1, dtype=np.int64), z((1, 1)), z(1)
+        self.fb_kind, self.Kmat, self.K1 = 0, z((1, 1)), z((1, 1))
+        if ctrl.uses_dynamics:
+            self.split = bool(dyn.split_gravity)
+            if self.split:
+                self.k1 = 0.5
+            self.coords = {"full": 0, "base": 1, "user": 2}[dyn.coordinates]
+            if dyn.kept is not None:
+                self.kept = np.ascontiguousarray(dyn.kept, dtype=np.int64)
+            if dyn.T is not None:
+                self.T = np.ascontiguousarray(dyn.T)
+            self.has_offset = bool(dyn.has_offset)
+            if self.has_offset:
+                self.pi0 = np.ascontiguousarray(dyn.pi0)
+            self.full, self.Y = z((n, dyn.n_full)), z((n, dyn.p))
+            feedback = type(ctrl)._feedback
+            if feedback is InverseJacobianController._feedback:
+                self.fb_kind, self.Kmat = 1, np.ascontiguousarray(ctrl.G["K"])
+            elif feedback is TransposeJacobianController._feedback:
+                self.fb_kind, self.K1 = 2, np.ascontiguousarray(ctrl.G["K1"])
+        else:
+            self.full, self.Y = z((1, 1)), z((1, 1))
+        return self

@@ -19,6 +19,7 @@ algebraically eq. 23: with ``y = (A A^T)^-1 z_hat dx_r`` one has ``A^{+T} dq_r =
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,3 +93,98 @@ def reference_acceleration(ref: Reference, dJ_hat, dz_hat_points, ddx_r) -> np.n
         dsigma = float(ref.u_min @ dJ_hat @ ref.v_min)
         inner = inner - 2.0 * ref.damping * ref.damping_slope * dsigma * y
     return J.T @ (ref.G @ inner) + dJ_hat.T @ y
+
+
+# -- the hot path: the inverse from the small Gram matrix ----------------------------------------
+
+
+class GramInverse:
+    """``(J J^T + lambda^2 I)^-1`` of a wide J (2N x n) and sigma_min(J), without an SVD.
+
+    sigma_min^2 is the smallest eigenvalue of the 2N x 2N Gram matrix ``J J^T`` (closed form
+    for 2 x 2, ``eigh`` otherwise). Squaring the condition number costs accuracy only near
+    rank loss, so below ``rcond`` (``lambda_min < rcond lambda_max``, i.e. cond(J) above
+    1/sqrt(rcond) = 1000) the SVD route of :func:`reference_velocity` is used instead.
+    Build with :func:`gram_inverse`; :meth:`apply` multiplies a vector (2N,).
+
+    Attributes:
+        sigma_min: smallest singular value of J.
+        damping: lambda (0 without damping); damping_slope: d lambda / d sigma_min.
+    """
+
+    __slots__ = ("sigma_min", "damping", "damping_slope", "_g", "_M", "_J", "_pair", "_abd")
+
+    def apply(self, v: np.ndarray) -> np.ndarray:
+        """``(J J^T + lambda^2 I)^-1 v``."""
+        g = self._g
+        if g is not None:
+            g00, g01, g11 = g
+            v0, v1 = v.tolist()
+            return np.array((g00 * v0 + g01 * v1, g01 * v0 + g11 * v1))
+        return self._M @ v
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """``(J J^T + lambda^2 I)^-1`` (2N x 2N)."""
+        if self._g is not None:
+            g00, g01, g11 = self._g
+            return np.array([[g00, g01], [g01, g11]])
+        return self._M
+
+
+def gram_inverse(J: np.ndarray, damping=None, rcond: float = 1e-6) -> GramInverse:
+    """:class:`GramInverse` of J (2N x n, 2N <= n) with the damping of
+    :func:`reference_velocity` (None, or ``sigma_min -> (lambda, dlambda/dsigma)``)."""
+    out = GramInverse()
+    out._g = out._M = out._pair = out._abd = None
+    out._J = J
+    rows = J.shape[0]
+    if rows == 2:
+        a, b, _, d = (J @ J.T).ravel().tolist()
+        lmax = 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)
+        lmin = (a * d - b * b) / lmax if lmax > 0 else 0.0
+        if lmin > rcond * lmax:
+            sigma = math.sqrt(lmin)
+            lam, slope = (0.0, 0.0) if damping is None else damping(sigma)
+            l2 = lam * lam
+            det = (lmin + l2) * (lmax + l2)  # det(G + l2 I), without cancellation
+            out._g = ((d + l2) / det, -b / det, (a + l2) / det)
+            out._abd = (a, b, d, lmin)
+            out.sigma_min, out.damping, out.damping_slope = sigma, lam, slope
+            return out
+    elif rows > 2:
+        w, V = np.linalg.eigh(J @ J.T)
+        lmin, lmax = float(w[0]), float(w[-1])
+        if lmin > rcond * lmax:
+            sigma = math.sqrt(lmin)
+            lam, slope = (0.0, 0.0) if damping is None else damping(sigma)
+            out._M = (V / (w + lam * lam)) @ V.T
+            out._pair = (V[:, 0], None)
+            out.sigma_min, out.damping, out.damping_slope = sigma, lam, slope
+            return out
+    U, S, Vt = np.linalg.svd(J, full_matrices=False)  # near rank loss: the accurate route
+    sigma = float(S[-1])
+    lam, slope = (0.0, 0.0) if damping is None else damping(sigma)
+    out._M = (U / (S**2 + lam**2)) @ U.T
+    out._pair = (U[:, -1], Vt[-1])
+    out.sigma_min, out.damping, out.damping_slope = sigma, lam, slope
+    return out
+
+
+def singular_pair(J: np.ndarray, gi: GramInverse) -> tuple[np.ndarray, np.ndarray]:
+    """Singular vectors ``(u_min, v_min)`` of sigma_min, ``J v = sigma_min u`` (for
+    ``d sigma_min / dt = u^T (dJ/dt) v``), from :func:`gram_inverse`'s factorisation."""
+    pair = gi._pair
+    if pair is not None and pair[1] is not None:
+        return pair
+    if pair is not None:
+        u = pair[0]
+    else:
+        a, b, d, lmin = gi._abd
+        c1 = (b, lmin - a)  # eigenvector candidates of [[a, b], [b, d]] for lmin
+        c2 = (lmin - d, b)
+        n1, n2 = math.hypot(*c1), math.hypot(*c2)
+        u = np.array(c1) / n1 if n1 >= n2 else np.array(c2) / n2
+    v = (u @ J) / gi.sigma_min
+    gi._pair = (u, v)
+    return u, v

@@ -327,6 +327,10 @@ class DynamicRegressor:
         dq = self._check(dq, "dq", self.nv)
         zeta = self._check(zeta, "zeta", self.nv)
         dzeta = self._check(dzeta, "dzeta", self.nv)
+        return self._fill_full_unchecked(q, dq, zeta, dzeta)
+
+    def _fill_full_unchecked(self, q, dq, zeta, dzeta) -> np.ndarray:
+        """:meth:`_fill_full` for float arrays of the right sizes (the controllers' hot path)."""
         m, d, v1, v2 = self.model, self._data, self._v1, self._v2
         reg = pin.computeJointTorqueRegressor
         np.add(dq, zeta, out=v1)
@@ -381,6 +385,18 @@ class DynamicRegressor:
         return np.dot(full, self.T, out=out)
 
     __call__ = compute
+
+    def _compute_trusted(self, q, dq, zeta, dzeta):
+        """``(Y_d, tau0)`` like :meth:`compute_with_offset` in one pass (tau0 None when there is
+        no offset), for float arrays of the right sizes: the controllers' hot path."""
+        full = self._fill_full_unchecked(q, dq, zeta, dzeta)
+        if self.coordinates == "base":
+            Y = self._full_flat.take(self._kept_flat).reshape(self.nv, self.n_params)
+        elif self.coordinates == "full":
+            Y = full.copy()
+        else:
+            Y = np.dot(full, self.T)
+        return Y, (np.dot(full, self.pi0) if self._has_offset else None)
 
     @property
     def p(self) -> int:

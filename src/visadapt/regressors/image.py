@@ -137,6 +137,7 @@ class ImageRegressor:
         self._jz, self._mz = jj[kz], mm[kz]
         self._jp_, self._mp = jj[kp], mm[kp]
         self._build_contraction()
+        self._fused = None
 
     def _build_contraction(self) -> None:
         """One constant matrix C (3M x n_cols) so that every coefficient is a column of
@@ -156,6 +157,38 @@ class ImageRegressor:
         self._bz = np.concatenate([[self._b3[0]], self._b3[self._jz] * (self._mz == 0)])
         self._slices = (slice(0, 1), slice(1, 1 + m1), slice(1 + m1, 3 + m1),
                         slice(3 + m1, 3 + m1 + 2 * m2))
+
+    def fused_constants(self) -> dict | None:
+        """Constants of the controllers' fused hot path, or None when it is not available.
+
+        With K = 3M and the flat layout of :meth:`KinematicRegressor.fused` (``column * 3 +
+        xyz``), ``E @ [a_z, a_perp] + e0`` stacks ``[cz (K), cp_0 (K), cp_1 (K), bz]``: the
+        depth weights (``z_k = A_k @ cz + bz``, ``J_z,k = JA_k @ cz``) and the two rows of
+        the depth-rate-independent weights (``J_perp,k[r] = JA_k @ cp_r``). The same ``E``
+        maps estimate rates to the rates of those weights. These are the columns of
+        ``_C`` contracted with the estimates first, so every coefficient is unchanged.
+        """
+        if self._fused is None:
+            self._fused = self._build_fused() if self.kin.fused_available() else False
+        return self._fused or None
+
+    def _build_fused(self) -> dict:
+        M = self.kin.M
+        K = 3 * M
+        m1, m2 = self.m1, self.m2
+        Ct = self._C.reshape(3, M, -1).transpose(1, 0, 2).reshape(K, -1)  # rows column*3+xyz
+        o = 3 + m1
+        E = np.zeros((3 * K + 1, m1 + m2))
+        e0 = np.zeros(3 * K + 1)
+        E[:K, :m1] = Ct[:, 1:1 + m1]
+        e0[:K] = Ct[:, 0]
+        E[K:2 * K, m1:] = Ct[:, o:o + m2]
+        e0[K:2 * K] = Ct[:, 1 + m1]
+        E[2 * K:3 * K, m1:] = Ct[:, o + m2:o + 2 * m2]
+        e0[2 * K:3 * K] = Ct[:, 2 + m1]
+        E[3 * K, :m1] = self._bz[1:]
+        e0[3 * K] = self._bz[0]
+        return {"K": K, "E": E, "e0": e0}
 
     # -- sizes and coordinates ------------------------------------------------------------------
     @property

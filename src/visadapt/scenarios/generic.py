@@ -32,7 +32,7 @@ from .base import Scenario
 
 #: Start configurations of known arms (well inside limits, away from singularities).
 HOME = {
-    "panda": [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8],
+    "panda": [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],  # the standard "ready" pose
     "ur5": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
     "ur3": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
     "ur10": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
@@ -111,14 +111,14 @@ def typical_regressor_norms(image: ImageRegressor, q0, x0, a_z, a_perp, v_typ):
 
 
 def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z_hat, a_perp_hat,
-                 v_typ: float, alpha: float = 5.0, kappa: float = 0.1, kappa_d: float = 0.3,
-                 omega_k: float = 50.0, return_norms: bool = False):
+                 v_typ: float, alpha: float = 10.0, kappa: float = 0.1, kappa_d: float = 0.3,
+                 omega_k: float = 100.0, return_norms: bool = False):
     """Gains scaled to the arm and camera (module docstring).
 
     Args:
         v_typ: typical image speed [px/s] (e.g. the peak desired speed).
         alpha: image error gain [1/s]; kappa, kappa_d: dimensionless adaptation strengths;
-        omega_k: bandwidth of the sliding loop, K = omega_k M(q0) [1/s].
+        omega_k: bandwidth of the sliding loop, K = omega_k M(q0) (full matrix) [1/s].
         return_norms: also return the typical norms (|Y_z*|_F, |Y_perp|_F), the reference of
             robust mode's normalised gradient.
 
@@ -133,17 +133,38 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
     Gp = kappa * z * alpha**2 / max(npp**2, 1e-300)
     M = pin.crba(robot.model, robot.model.createData(), q0)
     M = 0.5 * (M + M.T)
-    K = omega_k * np.diag(np.diag(M))
+    K = omega_k * M  # M^-1 K = omega_k I at q0: the same bandwidth in every direction
     Kbar = float(np.mean(np.diag(K)))
     Mbar = float(np.mean(np.diag(M)))
-    Yd = dynamics(q0, dq, dq, dq * alpha)
-    Gd = kappa_d * Kbar**2 / (Mbar * max(np.linalg.norm(Yd) ** 2, 1e-300))
+    Gd = dynamic_adaptation_gain(dynamics, q0, M, dq, alpha, kappa_d * omega_k**2)
     # K1 so that J*^T K1 J*^ is about K in scale
     terms = image.evaluate(q0)
     J = im.J_star(terms, x0, x0, a_z_hat, a_perp_hat)
     K1 = Kbar / max(np.linalg.svd(J, compute_uv=False)[0] ** 2, 1e-300)
     gains = Gains(alpha=alpha, K=K, K1=K1, Gamma_d=Gd, Gamma_z=Gz, Gamma_perp=Gp)
     return (gains, (float(nz), float(npp))) if return_norms else gains
+
+
+def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2) -> np.ndarray:
+    """Diagonal Gamma_d with Y Gamma_d Y^T <= rate2 M on the diagonal at typical states.
+
+    Linearising ``M ds/dt = -K s + Y_d Da_d``, ``dDa_d/dt = -Gamma_d Y_d^T s`` gives the
+    adaptation stiffness ``S = Y_d Gamma_d Y_d^T``; ``M^-1 S`` sets the adaptation modes.
+    A scalar Gamma_d would make them fast on light joints (a wrist with M_jj ~ 1e-4 kg m^2
+    sees the same gain as the shoulder) and go unstable there, so each parameter gets
+    ``Gamma_ii = rate2 / (p_row * max_j Y_ji^2 / M_jj)`` over a gravity-only state and a
+    typical moving state, p_row the most parameters acting on one joint; then
+    ``S_jj <= rate2 M_jj``: modes at or below sqrt(kappa_d) omega_k.
+    """
+    states = [(np.zeros_like(dq_typ),) * 3, (dq_typ, dq_typ, alpha * dq_typ)]
+    ratio = np.zeros(dynamics.p)
+    p_row = 1
+    mjj = np.maximum(np.diag(M), 1e-12)
+    for dq, zeta, dzeta in states:
+        Y = dynamics(q0, dq, zeta, dzeta)
+        ratio = np.maximum(ratio, np.max(Y**2 / mjj[:, None], axis=0))
+        p_row = max(p_row, int(np.max(np.count_nonzero(np.abs(Y) > 1e-12, axis=1))))
+    return np.diag(rate2 / (p_row * np.maximum(ratio, 1e-12 * max(ratio.max(), 1e-300))))
 
 
 def perturbed_translations(theta: np.ndarray, rng: np.random.Generator, fraction: float) -> np.ndarray:
