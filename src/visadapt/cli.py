@@ -48,12 +48,39 @@ def summary_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix=""):
+def _sensors(args):
+    """SensorModel from the --noise-px/--quantize/--camera-hz/--latency-frames/--velocity flags."""
+    if not (args.noise_px or args.quantize or args.camera_hz or args.latency_frames
+            or args.velocity != "model"):
+        return None
+    from .simulation import SensorModel
+
+    return SensorModel(noise_px=args.noise_px, quantize=args.quantize,
+                       frame_period=None if not args.camera_hz else 1.0 / args.camera_hz,
+                       latency_frames=args.latency_frames, velocity=args.velocity,
+                       seed=args.sensor_seed)
+
+
+def _add_sensor_flags(p) -> None:
+    g = p.add_argument_group("camera realism (sampled timing only)")
+    g.add_argument("--noise-px", type=float, default=0.0, help="pixel noise sigma [px]")
+    g.add_argument("--quantize", action="store_true", help="round pixels to integers")
+    g.add_argument("--camera-hz", type=float, default=None, help="camera frame rate [Hz]")
+    g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
+    g.add_argument("--velocity", choices=("model", "difference"), default="model",
+                   help="image velocity: true model, or filtered difference of measurements")
+    g.add_argument("--sensor-seed", type=int, default=0)
+
+
+def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",
+                    sensors=None, strict=None):
     from .scenarios.base import run, true_values
 
     results, rows = {}, []
+    ctrl_kw = {} if strict is None else {"strict": True, "rank_threshold": strict}
     for kind in controllers:
-        res = run(scenario, kind, timing=timing, progress=progress)
+        res = run(scenario, kind, timing=timing, progress=progress, sensors=sensors,
+                  controller_options=ctrl_kw)
         folder = os.path.join(out, kind)
         res.save(folder)
         summary = res.summary()
@@ -86,7 +113,7 @@ def cmd_paper(args) -> int:
           f"{'continuous' if args.continuous else 'sampled 5 ms / RK4 1 ms'}, {args.duration:g} s")
     _run_and_report(sc, _controllers(args.controller), args.out,
                     "continuous" if args.continuous else "sampled", not args.no_plots,
-                    progress=not args.quiet)
+                    progress=not args.quiet, sensors=_sensors(args), strict=args.strict)
     return 0
 
 
@@ -101,8 +128,8 @@ def _features(text: str):
             raise InputError(f"--features: expected N or 'x,y,z;...', got '{text}'") from exc
         if n < 1:
             raise InputError("--features: N must be >= 1")
-        base = [[0.0, 0.0, 0.1], [0.05, 0.0, 0.06], [0.0, 0.05, 0.02], [-0.05, 0.0, 0.06],
-                [0.0, -0.05, 0.02], [0.04, 0.04, 0.1], [-0.04, -0.04, 0.1], [0.0, 0.0, 0.0]]
+        base = [[0.0, 0.0, 0.1], [0.1, 0.0, 0.04], [0.0, 0.1, 0.0], [-0.1, 0.0, 0.04],
+                [0.0, -0.1, 0.0], [0.07, 0.07, 0.1], [-0.07, -0.07, 0.1], [0.0, 0.0, -0.05]]
         if n > len(base):
             raise InputError(f"--features: at most {len(base)} automatic points; give offsets")
         return base[:n]
@@ -140,7 +167,7 @@ def cmd_run(args) -> int:
           f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; mode {sc.mode}, "
           f"{sc.duration:g} s, control {1e3 * sc.control_period:g} ms")
     results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
-                              progress=not args.quiet)
+                              progress=not args.quiet, sensors=_sensors(args))
     if args.html or args.meshcat:
         from . import viz
 
@@ -172,6 +199,9 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--out", default=os.path.join("out", "paper"), help="output folder")
     pp.add_argument("--no-plots", action="store_true")
     pp.add_argument("--quiet", action="store_true", help="no progress bar")
+    pp.add_argument("--strict", type=float, default=None, metavar="SIGMA",
+                    help="abort when sigma_min(J*^) < SIGMA [px m/rad] (strict rank mode)")
+    _add_sensor_flags(pp)
     pp.set_defaults(func=cmd_paper)
 
     pr = sub.add_parser("run", help="run a scenario file, or any URDF arm with no tuning")
@@ -192,6 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--html", default=None, help="record a self-contained Meshcat animation")
     pr.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_sensor_flags(pr)
     pr.set_defaults(func=cmd_run)
 
     from .sweep import add_parser as add_sweep

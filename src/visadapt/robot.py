@@ -190,7 +190,7 @@ class RobotModel:
             raise InputError("this robot has no URDF, so it has no geometry")
         gtype = pin.GeometryType.VISUAL if kind == "visual" else pin.GeometryType.COLLISION
         full = pin.buildModelFromUrdf(self.urdf_path)
-        geom = pin.buildGeomFromUrdf(full, self.urdf_path, gtype, list(self.package_dirs))
+        geom = pin.buildGeomFromUrdf(full, self.urdf_path, gtype, package_dirs=list(self.package_dirs))
         if not self.locked_joints:
             return geom
         ids = [full.getJointId(n) for n in self.locked_joints]
@@ -239,7 +239,7 @@ def _erd_urdf(name: str) -> tuple[str, tuple[str, ...]]:
 
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         _, _, urdf, _ = load_full(name)
-    share = os.path.abspath(os.path.join(os.path.dirname(urdf), "..", "..", ".."))
+    share = os.path.abspath(os.path.join(os.path.dirname(urdf), "..", "..", "..", ".."))
     robots_dir = os.path.abspath(os.path.join(os.path.dirname(urdf), "..", ".."))
     return urdf, (share, robots_dir)
 

@@ -45,7 +45,9 @@ class Gains:
             "alpha": alpha,
             "K": as_gain(self.K, "K", n),
             "K1": as_gain(self.K1, "K1", n_image),
-            "Gamma_d": as_gain(self.Gamma_d, "Gamma_d", p_d, allow_zero=True),
+            # the kinematic scheme (p_d = 0) has no dynamic adaptation
+            "Gamma_d": (as_gain(self.Gamma_d, "Gamma_d", p_d, allow_zero=True) if p_d
+                        else np.zeros((0, 0))),
             "Gamma_z": as_gain(self.Gamma_z, "Gamma_z", m1, allow_zero=True),
             "Gamma_perp": as_gain(self.Gamma_perp, "Gamma_perp", m2, allow_zero=True),
         }

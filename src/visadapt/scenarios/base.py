@@ -86,12 +86,14 @@ class Scenario:
 
 
 def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: bool = False,
-        **simulate_kwargs):
+        controller_options: dict | None = None, **simulate_kwargs):
     """Simulate ``scenario`` with a fresh ``controller`` ("inverse-jacobian", ...).
 
     Args:
         timing: "sampled" (the paper's 5 ms zero-order-hold controller, RK4 plant) or
             "continuous" (controller at every RK4 stage).
+        controller_options: extra controller arguments (e.g. ``strict=True,
+            rank_threshold=...``).
         simulate_kwargs: passed to :func:`visadapt.simulation.simulate` (e.g. ``sensors``,
             ``duration``).
 
@@ -104,7 +106,7 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
               integrator_step=scenario.integrator_step, mode=timing, progress=progress,
               torque_limits=scenario.torque_limits)
     kw.update(simulate_kwargs)
-    ctrl = scenario.controller(controller)
+    ctrl = scenario.controller(controller, **(controller_options or {}))
     result = simulate(scenario.robot, scenario.camera, ctrl, scenario.trajectory, scenario.q0,
                       scenario.dq0, **kw)
     target = getattr(scenario.trajectory, "target", scenario.trajectory)  # behind a Blend

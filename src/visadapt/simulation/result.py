@@ -43,6 +43,7 @@ EXTRA_SUMMARY_KEYS = (
     "features_outside_image",
     "mode",
     "law_mode",
+    "damped_steps",
     "task_initial_error_px",
 )
 #: Times [s] reported in ``error_px_at`` (only those within the run).
@@ -192,6 +193,7 @@ class SimulationResult:
             "features_outside_image": int(np.count_nonzero(np.any(self.outside_image, axis=1))),
             "mode": meta.get("mode"),
             "law_mode": meta.get("law_mode"),
+            "damped_steps": int(np.count_nonzero(self.damped)),
             "task_initial_error_px": _num(meta.get("task_initial_error_px", float("nan"))),
         }
         return out
