@@ -128,8 +128,10 @@ def _features(text: str):
             raise InputError(f"--features: expected N or 'x,y,z;...', got '{text}'") from exc
         if n < 1:
             raise InputError("--features: N must be >= 1")
-        base = [[0.0, 0.0, 0.1], [0.1, 0.0, 0.04], [0.0, 0.1, 0.0], [-0.1, 0.0, 0.04],
-                [0.0, -0.1, 0.0], [0.07, 0.07, 0.1], [-0.07, -0.07, 0.1], [0.0, 0.0, -0.05]]
+        # markers on a plate on the end effector, up to 15 cm apart (closer points leave
+        # J*^ of a multi-point pattern badly conditioned)
+        base = [[0.0, 0.0, 0.1], [0.15, 0.0, 0.05], [0.0, 0.15, 0.0], [-0.15, 0.0, 0.05],
+                [0.0, -0.15, 0.0], [0.1, 0.1, 0.1], [-0.1, -0.1, 0.1], [0.0, 0.0, -0.05]]
         if n > len(base):
             raise InputError(f"--features: at most {len(base)} automatic points; give offsets")
         return base[:n]

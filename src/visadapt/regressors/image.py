@@ -209,8 +209,17 @@ class ImageRegressor:
         """
         H = camera.H if isinstance(camera, PinholeCamera) else np.asarray(camera, dtype=float)
         theta = robot_translations(self.robot) if theta is None else np.asarray(theta, float)
-        p = np.concatenate([[1.0], self.camera.coordinates(H, "camera matrix H")])
-        t = np.concatenate([[1.0], self.kinematics.coordinates(theta, "translations theta")])
+        return self.base_values(self.camera.coordinates(H, "camera matrix H"),
+                                self.kinematics.coordinates(theta, "translations theta"))
+
+    def base_values(self, p, t):
+        """(a_z, a_z_perp) from the unknowns themselves: camera p (P,), kinematics t (T,)."""
+        p = np.concatenate([[1.0], np.asarray(p, dtype=float)])
+        t = np.concatenate([[1.0], np.asarray(t, dtype=float)])
+        if p.size != self.camera.size + 1 or t.size != self.kinematics.size + 1:
+            raise InvalidParameterization(
+                f"expected {self.camera.size} camera and {self.kinematics.size} kinematic unknowns"
+            )
         mono = p[self._order_j] * t[self._order_m]
         return self._fold_z @ mono, self._fold_p @ mono
 

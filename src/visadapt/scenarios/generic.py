@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from ..camera import PinholeCamera
 from ..controllers import Gains, Robustness
-from ..errors import InputError
+from ..errors import InputError, InvalidParameterization
 from ..linalg import right_pinv
 from ..parameters import camera_generic, kinematics_generic, robot_translations
 from ..regressors import image as im
@@ -172,6 +172,19 @@ def perturbed_translations(theta: np.ndarray, rng: np.random.Generator, fraction
     return theta * (1.0 + fraction * rng.choice([-1.0, 1.0], size=theta.shape))
 
 
+def _estimate(par, wrong_value):
+    """Coordinates of a wrong value in ``par``, or None if the declaration cannot hold it."""
+    try:
+        return par.coordinates(wrong_value)
+    except InvalidParameterization:
+        return None
+
+
+def _scaled(p, rng, fraction):
+    """Unknowns wrong by +-fraction (random sign)."""
+    return p * (1.0 + fraction * rng.choice([-1.0, 1.0], size=p.shape))
+
+
 def arm_scenario(
     robot: RobotModel,
     camera: PinholeCamera | None = None,
@@ -223,8 +236,15 @@ def arm_scenario(
     dynamics = DynamicRegressor(robot.model)
     a_z, a_perp = image.coordinates(camera)
     camera_hat = camera.perturbed(rng, intrinsics_error, position_error, angle_error_deg)
-    theta_hat = perturbed_translations(robot_translations(robot), rng, translation_error)
-    a_z_hat, a_perp_hat = image.coordinates(camera_hat, theta_hat)
+    theta = robot_translations(robot)
+    theta_hat = perturbed_translations(theta, rng, translation_error)
+    p_hat = _estimate(image.camera, camera_hat.H)
+    t_hat = _estimate(image.kinematics, theta_hat)
+    if p_hat is None:  # a declared camera structure cannot hold a wrong pose: perturb its unknowns
+        camera_hat = None
+    a_z_hat, a_perp_hat = image.base_values(
+        p_hat if p_hat is not None else _scaled(image.camera.coordinates(camera.H), rng, intrinsics_error),
+        t_hat if t_hat is not None else _scaled(image.kinematics.coordinates(theta), rng, translation_error))
     a_d = dynamics.true_parameters(robot.model)
     if dynamics_estimate not in ("half", "zero"):
         raise InputError(f"dynamics_estimate must be 'half' or 'zero', got '{dynamics_estimate}'")
