@@ -31,4 +31,19 @@ class TransposeJacobianController(Controller):
 
     def _feedback(self, s: np.ndarray, ref) -> np.ndarray:
         J = ref.J_hat
-        return -J.T @ (self.G["K1"] @ (J @ s))
+        tau = -J.T @ (self.G["K1"] @ (J @ s))
+        if self.robust is not None and self.robust.null_space_damping and J.shape[1] > J.shape[0]:
+            tau -= self._null_space_damping(J, s)
+        return tau
+
+    def _null_space_damping(self, J: np.ndarray, s: np.ndarray) -> np.ndarray:
+        """Robust mode: P K P s with P = I - J*^+ J*^ (symmetric projector, P K P >= 0).
+
+        The transpose feedback acts only in the row space of J*^; for n > 2N the null-space
+        part of s is undamped and, with dynamic estimation errors, drifts. Adding -P K P s
+        keeps V1-dot = -s^T (J^T K1 J + P K P) s <= 0: the proof of eqs. 35-38 is unchanged.
+        """
+        def project(v):
+            return v - J.T @ np.linalg.solve(J @ J.T, J @ v)
+
+        return project(self.G["K"] @ project(s))

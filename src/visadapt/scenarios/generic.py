@@ -112,13 +112,17 @@ def typical_regressor_norms(image: ImageRegressor, q0, x0, a_z, a_perp, v_typ):
 
 def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z_hat, a_perp_hat,
                  v_typ: float, alpha: float = 10.0, kappa: float = 0.1, kappa_d: float = 0.3,
-                 omega_k: float = 100.0, return_norms: bool = False):
+                 omega_k: float | None = None, control_period: float = 0.001,
+                 return_norms: bool = False):
     """Gains scaled to the arm and camera (module docstring).
 
     Args:
         v_typ: typical image speed [px/s] (e.g. the peak desired speed).
         alpha: image error gain [1/s]; kappa, kappa_d: dimensionless adaptation strengths;
-        omega_k: bandwidth of the sliding loop, K = omega_k M(q0) (full matrix) [1/s].
+        omega_k: bandwidth of the sliding loop, K = omega_k M(q0) (full matrix) [1/s];
+            default ``min(100, 0.2 / control_period)`` (a zero-order-hold loop at period T
+            tolerates omega_k T well below 1: 100/s at 1 kHz, 40/s at the paper's 5 ms).
+        control_period: the controller's sampling period [s].
         return_norms: also return the typical norms (|Y_z*|_F, |Y_perp|_F), the reference of
             robust mode's normalised gradient.
 
@@ -131,6 +135,8 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
     z = float(np.abs(z_hat).mean())
     Gz = kappa * z * alpha**2 / max(nz**2, 1e-300)
     Gp = kappa * z * alpha**2 / max(npp**2, 1e-300)
+    if omega_k is None:
+        omega_k = min(100.0, 0.2 / float(control_period))
     M = pin.crba(robot.model, robot.model.createData(), q0)
     M = 0.5 * (M + M.T)
     K = omega_k * M  # M^-1 K = omega_k I at q0: the same bandwidth in every direction
@@ -263,7 +269,7 @@ def arm_scenario(
     if mode == "robust":  # the reference starts at the current image point and blends in
         trajectory = Blend(x0, trajectory, duration=2.0)
     scaled, norms = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ,
-                                 return_norms=True)
+                                 control_period=control_period, return_norms=True)
     gains = gains or scaled
     if robust is None:
         robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])

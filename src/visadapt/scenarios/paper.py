@@ -74,7 +74,7 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
         x0 = camera.project(robot.feature_positions(q0)).ravel()
         v_typ = 2 * np.pi * 21.0 / 6.0
         gains, norms = scaled_gains(robot, image, dyn, q0, x0, a_z_hat0, a_zperp_hat0, v_typ,
-                                    alpha=10.0, return_norms=True)
+                                    alpha=10.0, control_period=0.005, return_norms=True)
         robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
         trajectory = Blend(x0, trajectory, duration=2.0)
     return Scenario(
