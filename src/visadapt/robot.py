@@ -23,6 +23,7 @@ from .errors import (
     InputError,
     InvalidURDF,
     JointNotFound,
+    NonFiniteInput,
     RobotFileNotFound,
     ShapeError,
     TooFewJoints,
@@ -222,7 +223,7 @@ def _check_features(features) -> np.ndarray:
     if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
         raise ShapeError("features", (-1, 3), arr.shape)
     if not np.all(np.isfinite(arr)):
-        raise InputError("'features' contains NaN or infinite values")
+        raise NonFiniteInput("features")
     return arr.copy()
 
 
@@ -255,7 +256,14 @@ def _validate_urdf(path: str) -> None:
             path, build_scene_graph=False, load_meshes=False, build_collision_scene_graph=False
         )
     except Exception as exc:  # lxml / yourdfpy parse errors
-        raise InvalidURDF(path, f"{type(exc).__name__}: {exc}") from exc
+        reason = f"{type(exc).__name__}: {exc}"
+        try:  # a clearer reason when the file is not XML at all
+            import xml.etree.ElementTree as ET
+
+            ET.parse(path)
+        except ET.ParseError as xml_exc:
+            reason = f"not well-formed XML ({xml_exc})"
+        raise InvalidURDF(path, reason) from exc
     if not urdf.robot.links:
         raise InvalidURDF(path, "no <link> elements")
     link_names = {link.name for link in urdf.robot.links}
@@ -263,6 +271,10 @@ def _validate_urdf(path: str) -> None:
         for role, link in (("parent", joint.parent), ("child", joint.child)):
             if link not in link_names:
                 raise InvalidURDF(path, f"joint '{joint.name}' names unknown {role} link '{link}'")
+    for joint in urdf.robot.joints:
+        if joint.type in ("revolute", "continuous", "prismatic") and joint.axis is not None:
+            if np.linalg.norm(np.asarray(joint.axis, dtype=float)) < 1e-9:
+                raise InvalidURDF(path, f"joint '{joint.name}' has a zero axis (it moves nothing)")
     children = [j.child for j in urdf.robot.joints]
     if len(children) != len(set(children)):
         raise InvalidURDF(path, "a link is the child of two joints (not a tree)")

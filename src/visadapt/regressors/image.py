@@ -121,7 +121,7 @@ class ImageRegressor:
             q = robot.random_configuration(rng)
             A, JA, _ = self.kin.compute(q)
             Sz.append(self._cz(A, jj, mm))  # (N, C)
-            Sp.append(self._jp(JA, jj, mm).reshape(-1, len(order)))
+            Sp.append(self._jp(JA, jj, mm).reshape(-1, len(order)) if order else np.zeros((1, 0)))
         Sz = np.concatenate(Sz, axis=0)
         Sp = np.concatenate(Sp, axis=0)
         kz, fold_z = independent_columns(Sz, rtol)
@@ -263,18 +263,18 @@ def _pairs(v: np.ndarray) -> np.ndarray:
 
 def Y_z(terms: ImageTerms, phi) -> np.ndarray:
     """Y_z(q, phi) (2N x m1) with z(q) phi = z0 phi + Y_z a_z (eq. 7; per point stacked)."""
-    return (_pairs(phi)[:, :, None] * terms.cz[:, None, :]).reshape(-1, terms.cz.shape[1])
+    return (_pairs(phi)[:, :, None] * terms.cz[:, None, :]).reshape(2 * terms.cz.shape[0], terms.cz.shape[1])
 
 
 def Y_z_bar(terms: ImageTerms, xi, phi) -> np.ndarray:
     """Ybar_z(q, xi, phi) (2N x m1) with (J_z(q) xi) phi = (Jz0 xi) phi + Ybar_z a_z (eqs. 8-9)."""
     rate = np.einsum("kis,i->ks", terms.JzY, xi)
-    return (_pairs(phi)[:, :, None] * rate[:, None, :]).reshape(-1, rate.shape[1])
+    return (_pairs(phi)[:, :, None] * rate[:, None, :]).reshape(2 * rate.shape[0], rate.shape[1])
 
 
 def Y_z_perp(terms: ImageTerms, xi) -> np.ndarray:
     """Y_z_perp(q, xi) (2N x m2) with J_z_perp(q) xi = Jp0 xi + Y_z_perp a_z_perp (eq. 10)."""
-    return np.einsum("kris,i->krs", terms.JpY, xi).reshape(-1, terms.JpY.shape[3])
+    return np.einsum("kris,i->krs", terms.JpY, xi).reshape(2 * terms.JpY.shape[0], terms.JpY.shape[3])
 
 
 def Y_z_star(terms: ImageTerms, xi, phi, psi) -> np.ndarray:
@@ -309,7 +309,7 @@ def image_jacobian(terms: ImageTerms, x, a_z, a_perp) -> np.ndarray:
     """J(q, x)/z: the map dq -> dx of eq. 4, (2N x n) [px/rad], for true a_z, a_perp."""
     z = depth(terms, a_z)
     J = J_perp(terms, a_perp) - _pairs(x)[:, :, None] * J_z(terms, a_z)[:, None, :]
-    return (J / z[:, None, None]).reshape(-1, terms.JzY.shape[1])
+    return (J / z[:, None, None]).reshape(2 * terms.JzY.shape[0], terms.JzY.shape[1])
 
 
 def depth_rate(terms: ImageTerms, dq, a_z, da_z) -> np.ndarray:
@@ -329,11 +329,11 @@ def J_star_rate(terms: ImageTerms, x, x_d, dx, dx_d, a_z, a_perp, da_z, da_perp)
     mid = 0.5 * (_pairs(x) + _pairs(x_d))
     dmid = 0.5 * (_pairs(dx) + _pairs(dx_d))
     out = dJp - dmid[:, :, None] * J_z(terms, a_z)[:, None, :] - mid[:, :, None] * dJz[:, None, :]
-    return out.reshape(-1, terms.JzY.shape[1])
+    return out.reshape(2 * terms.JzY.shape[0], terms.JzY.shape[1])
 
 
 def J_star_rate_from_estimates(terms: ImageTerms, x, x_d, da_z, da_perp) -> np.ndarray:
     """The part of d/dt J*^ due to the estimate rates only (2N x n): dJ*^/da . da."""
     mid = 0.5 * (_pairs(x) + _pairs(x_d))
     out = terms.JpY @ da_perp - mid[:, :, None] * (terms.JzY @ da_z)[:, None, :]
-    return out.reshape(-1, terms.JzY.shape[1])
+    return out.reshape(2 * terms.JzY.shape[0], terms.JzY.shape[1])

@@ -110,7 +110,7 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
     result = simulate(scenario.robot, scenario.camera, ctrl, scenario.trajectory, scenario.q0,
                       scenario.dq0, **kw)
     target = getattr(scenario.trajectory, "target", scenario.trajectory)  # behind a Blend
-    x0 = scenario.camera.project(scenario.robot.feature_positions(scenario.q0)).ravel()
+    x0 = scenario.camera.project(scenario.robot.feature_positions(scenario.q0), check=False).ravel()
     result.metadata.update(scenario=scenario.name, law_mode=scenario.mode,
                            task_initial_error_px=float(np.linalg.norm(x0 - target(0.0)[0])),
                            names_z=list(scenario.image.names_z),
