@@ -227,9 +227,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_sensor_flags(pr)
     pr.set_defaults(func=cmd_run)
 
+    from .bench import add_parser as add_bench
     from .sweep import add_parser as add_sweep
 
     add_sweep(sub)
+    add_bench(sub)
     return p
 
 

@@ -127,6 +127,16 @@ class Controller:
     def set_estimates(self, value) -> None:
         self._est = as_vector(value, "estimates", self._est.size).copy()
 
+    def estimate_slices(self) -> tuple[slice, slice, slice]:
+        """Where a_d_hat, a_z_hat, a_zperp_hat sit in :attr:`estimates` (a_d_hat's slice is
+        empty for eq. 39): ``split_estimates(v)[i]`` is ``v[slices[i]]`` (None if empty)."""
+        return self._sl_d, self._sl_z, self._sl_perp
+
+    def _set_estimates_trusted(self, value: np.ndarray) -> None:
+        """:meth:`set_estimates` for a caller that passes a finite float array of the right
+        size and does not modify it afterwards (the simulator): no check, no copy."""
+        self._est = value
+
     def split_estimates(self, value=None):
         """(a_d_hat or None, a_z_hat, a_zperp_hat) of ``value`` (default: current)."""
         v = self._est if value is None else np.asarray(value, dtype=float)
@@ -170,7 +180,7 @@ class Controller:
             ShapeError, NonFiniteInput: bad inputs; RankDeficientJacobian (strict mode).
         """
         nI = 2 * self.N
-        asarray = np.asarray
+        asarray = np.ascontiguousarray  # (no copy for float arrays, the usual case)
         q, dq, x, dx = asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float)
         x_d, dx_d, ddx_d = asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float)
         q_bad = q.ndim != 1 or (self._nq > 0 and q.shape[0] != self._nq)
@@ -183,15 +193,15 @@ class Controller:
                                 ("ddx_d", ddx_d, nI)):  # fmt: skip
                 if v.shape != (size,):
                     raise ShapeError(nm, (size,), v.shape)
+        fz = self._fz
+        if fz is not None and fz.nb is not None:  # its first kernel checks q, dq, x
+            return self._step_compiled(t, q, dq, x, dx, x_d, dx_d, ddx_d)
         # one reduction in the common case; the exact test only if it overflows or is not finite
         if not math.isfinite(q @ q + dq @ dq + x @ x) and not (
             np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(x))
         ):
             raise NonFiniteInput("q, dq or x")
-        fz = self._fz
         if fz is not None:
-            if fz.nb is not None:
-                return self._step_compiled(t, q, dq, x, dx, x_d, dx_d, ddx_d)
             return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
         return self._step_generic(t, q, dq, x, dx, x_d, dx_d, ddx_d)
 
@@ -209,108 +219,68 @@ class Controller:
     # -- the compiled hot path (optional) --------------------------------------------------------
     def _step_compiled(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
         """:meth:`_step_fused` with its arithmetic in the compiled kernels of
-        :mod:`visadapt.controllers._kernels` (same quantities, same order of the policy
-        calls). The rare regimes it does not cover (damped inverse, rank guard acting,
-        sigma-modification, near rank loss, a non-finite regressor) run
-        :meth:`_step_fused` instead."""
-        F = self._fz
-        B = F.nb
-        N, n, K = self.N, self.n, F.K
-        torque = self.uses_dynamics
+        :mod:`visadapt.controllers._kernels` (same quantities; the policies are called here in
+        the same order). The regimes it does not cover (damped inverse, rank guard acting,
+        sigma-modification, a non-finite regressor) run :meth:`_step_fused`."""
+        B = self._fz.nb
+        N, n = self.N, self.n
         est = self._est
-        kin = F.kin
-        model, data = kin.model, kin.data
+        model, data = B.model, B.data
         pin.computeJointJacobians(model, data, q)
-        Kr = pin.computeJointKinematicRegressor(model, data, B.ee, B.lwa)
         z_hat = np.empty(N)
-        _kernels.front(Kr, kin._oMi[B.ee].rotation, B.coef, B.start, B.alocal, dq, torque, N, n,
-                       B.M, B.R, B.V, B.axes, B.JJ, B.A, B.dA, F.E, F.e0, est[F.p:], x, x_d, B.c,
-                       z_hat, B.mid, B.WW, B.J, B.G)
-        J = B.J
+        sigma = _kernels.front(B.ints, B.consts, B.work,
+                               pin.computeJointKinematicRegressor(model, data, B.ee, B.lwa),
+                               B.oMi[B.ee].rotation, q, dq, x, x_d, est[B.p:], z_hat, B.rcond)
         rb = self.robust
+        if sigma < 0.0:
+            raise NonFiniteInput("q, dq or x")
+        scal = B.scal
         if rb is not None:
             if self._thresholds is None:
-                self._thresholds = rb.thresholds(float(np.linalg.svd(J, compute_uv=False)[-1]))
-            if rb.sigma_mod:
-                return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
-        # sigma_min and (J J^T)^-1 from the Gram matrix (as gram_inverse)
-        Ginv = B.Ginv
-        if N == 1:
-            a, b, _, d = B.G.ravel().tolist()
-            lmax = 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)
-            lmin = (a * d - b * b) / lmax if lmax > 0 else 0.0
-            if not lmin > B.rcond * lmax:
-                return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
-            sigma = math.sqrt(lmin)
-        else:
-            w, Vg = np.linalg.eigh(B.G)
-            lmin = float(w[0])
-            if not lmin > B.rcond * float(w[-1]):
-                return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
-            sigma = math.sqrt(lmin)
-        if rb is not None:
-            if self._damping_function()(sigma)[0] != 0.0:
-                return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+                self._thresholds = rb.thresholds(float(np.linalg.svd(B.J, compute_uv=False)[-1]))
             guard_sigma = self._thresholds[1]
-            if guard_sigma > 0 and sigma < guard_sigma:
+            if (rb.sigma_mod or (guard_sigma > 0 and sigma < guard_sigma)
+                    or self._damping_function()(sigma)[0] != 0.0):  # fmt: skip
                 return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+            scal[1] = rb.rate_factor(t, x - x_d)
         if self.strict and sigma < self.rank_threshold:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
-        if N == 1:
-            det = lmin * lmax
-            Ginv[0, 0] = d / det
-            Ginv[0, 1] = Ginv[1, 0] = -b / det
-            Ginv[1, 1] = a / det
-        else:
-            np.matmul(Vg / w, Vg.T, out=Ginv)
         error = np.empty(2 * N)
         dq_r = np.empty(n)
-        rates = np.empty(F.p + self.m1 + self.m2)
-        kr = rates[F.p:]
-        need_Y = rb is not None and bool(getattr(rb, "y_ref_z", None)
-                                         or getattr(rb, "y_ref_perp", None))
-        _kernels.rates(J, Ginv, B.JJ, B.A, B.dA, torque and not self.adapts_with_reference,
-                       z_hat, x, x_d, dx_d, B.mid, dq, F.alpha, self.adapts_with_reference,
-                       F.Gk, N, n, K, need_Y, F.CzY, F.bzY, F.CpY, B.dx_r, B.y, dq_r, error,
-                       B.XJ, B.uw, kr, B.Y_star, B.Y_perp)
-        scale_z = scale_p = 1.0
-        if rb is not None:
-            f = rb.rate_factor(t, error)
-            if need_Y:
-                fz, fp = rb.normalisation(B.Y_star, B.Y_perp)
-                scale_z, scale_p = f * fz, f * fp
-            else:
-                scale_z = scale_p = f
+        rates = np.empty(B.n_rates)
+        kr = rates[B.p:]
         s = np.empty(n)
+        torque = self.uses_dynamics
+        ddq_r = np.empty(n) if torque else B.dummy
+        middle = _kernels.middle
+        if B.norm == 2:  # a normalisation of the caller's own: call it between the stages
+            middle(B.ints, B.consts, B.work, 1, scal, dq, x, x_d, dx, dx_d, ddx_d, z_hat, error,
+                   dq_r, kr, s, ddq_r)
+            fz, fp = rb.normalisation(B.Y_star, B.Y_perp)
+            scal[6], scal[7] = scal[1] * fz, scal[1] * fp
+            middle(B.ints, B.consts, B.work, 2, scal, dq, x, x_d, dx, dx_d, ddx_d, z_hat, error,
+                   dq_r, kr, s, ddq_r)
+        else:
+            middle(B.ints, B.consts, B.work, 0, scal, dq, x, x_d, dx, dx_d, ddx_d, z_hat, error,
+                   dq_r, kr, s, ddq_r)
         if not torque:
-            if scale_z != 1.0 or scale_p != 1.0:
-                kr[:self.m1] *= scale_z
-                kr[self.m1:] *= scale_p
-            np.subtract(dq, dq_r, out=s)
             return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, False)
-        ddq_r = np.empty(n)
-        dyn = self.dynamics
-        _kernels.accel(kr, scale_z, scale_p, self.m1, F.E, B.c, B.JJ, B.A, B.dA, B.WW, J, Ginv,
-                       B.y, z_hat, B.dx_r, B.mid, dx, dx_d, ddx_d, dq, dq_r, F.alpha, N, n, K,
-                       B.k1, B.k2, B.dc, B.dJ, B.inner, B.dJty, ddq_r, s, B.v1, B.v2)
         reg = pin.computeJointTorqueRegressor
-        dm, dd = dyn.model, dyn._data
+        dm, dd = B.dyn_model, B.dyn_data
         if B.split:
             Y1 = reg(dm, dd, q, B.v1, ddq_r)
             Y2 = reg(dm, dd, q, B.v2, B.zero)
             Y3 = reg(dm, dd, q, B.zero, B.zero)
         else:
             Y1 = reg(dm, dd, q, B.v1, ddq_r)
-            Y2 = reg(dm, dd, q, B.v2, ddq_r)
-            Y3 = Y2
+            Y2 = Y3 = reg(dm, dd, q, B.v2, ddq_r)
         tau = np.empty(n)
-        if not _kernels.torque(Y1, Y2, Y3, B.split, B.coords, B.kept, B.T, B.pi0, B.has_offset,
-                               est[:F.p], s, B.fb_kind, B.Kmat, J, B.K1, F.neg_Gamma_d, kr,
-                               B.full, B.Y, tau, rates):
+        if not _kernels.torque(B.ints, B.consts, B.work, Y1, Y2, Y3, est[:B.p], s, kr, tau,
+                               rates):
             return self._step_fused(t, q, dq, x, dx, x_d, dx_d, ddx_d)  # raises NonFiniteInput
-        if B.fb_kind == 0:
-            F.ref.J_hat = J.copy()
-            tau += self._feedback(s, F.ref)
+        if B.fb_caller:
+            self._fz.ref.J_hat = B.J.copy()
+            tau += self._feedback(s, self._fz.ref)
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False)
 
     def _damping_function(self):
@@ -566,61 +536,171 @@ class _FusedConstants:
         self.WW = np.zeros((ctrl.N, 2, 2 * K))
         self.uw = np.zeros(3 * K + 1)
         self.ref = _RefView()
-        self.nb = _CompiledState.build(ctrl, self) if _kernels.AVAILABLE else None
+        self.nb = _CompiledState.build(ctrl, self) if _kernels.load() else None
         return self
 
 
 class _CompiledState:
-    """Buffers and constants of :meth:`Controller._step_compiled` (None when unsupported)."""
+    """Packed constants and buffers of :meth:`Controller._step_compiled` (see
+    :mod:`visadapt.controllers._kernels`); :meth:`build` returns None when unsupported."""
 
     @classmethod
     def build(cls, ctrl, F):
         from ..regressors.dynamic import _K_TWO_CALL, DynamicRegressor
         from .inverse_jacobian import InverseJacobianController
+        from .robust import Robustness
         from .transpose_jacobian import TransposeJacobianController
 
+        K = _kernels
         dyn = ctrl.dynamics
         if ctrl.uses_dynamics and type(dyn) is not DynamicRegressor:
             return None
         self = cls()
-        kz = F.kin._fz
-        N, n, K, M = ctrl.N, ctrl.n, F.K, F.kin.M
-        nb = n + N
+        kin = F.kin
+        kz = kin._fz
+        N, n, M, Kd = ctrl.N, ctrl.n, kin.M, F.K
+        m1, m2, p = ctrl.m1, ctrl.m2, ctrl.p
+        self.model, self.data, self.oMi = kin.model, kin.data, kin._oMi
         self.ee, self.lwa = kz["ee"], kz["lwa"]
-        self.coef, self.start, self.alocal = kz["coef"], kz["start"], kz["alocal"]
-        self.M = M
+        self.p, self.n_rates = p, p + m1 + m2
         self.rcond = 1e-6  # as gram_inverse
-        z = np.zeros
-        self.R, self.V, self.axes = z((nb, 3, 3)), z((nb, M, 3)), z((n, 3))
-        self.JJ, self.A, self.dA = z((N, n, 2 * K)), z((N, K)), z((N, K))
-        self.c, self.mid, self.WW = z(3 * K + 1), z(2 * N), z((N, 2, 2 * K))
-        self.J, self.G, self.Ginv = z((2 * N, n)), z((2 * N, 2 * N)), z((2 * N, 2 * N))
-        self.dx_r, self.y, self.XJ, self.uw = z(2 * N), z(2 * N), z((N, K)), z(3 * K + 1)
-        self.Y_star, self.Y_perp = z((2 * N, ctrl.m1)), z((2 * N, ctrl.m2))
-        self.dc, self.dJ, self.inner, self.dJty = z(3 * K + 1), z((2 * N, n)), z(2 * N), z(n)
-        self.v1, self.v2, self.zero = z(n), z(n), z(n)
-        self.split, self.coords, self.has_offset = False, 0, False
-        self.k1, self.k2 = _K_TWO_CALL, 0.5
-        self.kept, self.T, self.pi0 = z(1, dtype=np.int64), z((1, 1)), z(1)
-        self.fb_kind, self.Kmat, self.K1 = 0, z((1, 1)), z((1, 1))
+        flags = (1 if ctrl.uses_dynamics else 0) | (2 if ctrl.adapts_with_reference else 0)
+        coords, fb, nf = 0, 0, 1
+        Ecol, Erow, Ev = K.sparse_columns(F.E)
+        G = ctrl.G
+
+        def diagonal(M):
+            return bool(np.array_equal(M, np.diag(np.diag(M))))
+
+        consts = {"Ev": Ev, "e0": F.e0, "Gz": G["Gamma_z"], "Gp": G["Gamma_perp"],
+                  "coef": kz["coef"], "alocal": kz["alocal"], "Kmat": np.zeros(1),
+                  "K1": np.zeros(1), "negGd": np.zeros(1), "T": np.zeros(1), "pi0": np.zeros(1)}
+        flags |= (16 if diagonal(G["Gamma_z"]) else 0) | (32 if diagonal(G["Gamma_perp"]) else 0)
+        kept = np.zeros(1, dtype=np.int64)
+        k1 = k2 = 0.5
+        self.split = False
         if ctrl.uses_dynamics:
+            self.dyn_model, self.dyn_data = dyn.model, dyn._data
             self.split = bool(dyn.split_gravity)
-            if self.split:
-                self.k1 = 0.5
-            self.coords = {"full": 0, "base": 1, "user": 2}[dyn.coordinates]
+            k1 = 0.5 if self.split else _K_TWO_CALL
+            flags |= (4 if self.split else 0) | (8 if dyn.has_offset else 0)
+            coords = {"full": 0, "base": 1, "user": 2}[dyn.coordinates]
+            nf = dyn.n_full
             if dyn.kept is not None:
-                self.kept = np.ascontiguousarray(dyn.kept, dtype=np.int64)
+                kept = dyn.kept
             if dyn.T is not None:
-                self.T = np.ascontiguousarray(dyn.T)
-            self.has_offset = bool(dyn.has_offset)
-            if self.has_offset:
-                self.pi0 = np.ascontiguousarray(dyn.pi0)
-            self.full, self.Y = z((n, dyn.n_full)), z((n, dyn.p))
-            feedback = type(ctrl)._feedback
-            if feedback is InverseJacobianController._feedback:
-                self.fb_kind, self.Kmat = 1, np.ascontiguousarray(ctrl.G["K"])
-            elif feedback is TransposeJacobianController._feedback:
-                self.fb_kind, self.K1 = 2, np.ascontiguousarray(ctrl.G["K1"])
-        else:
-            self.full, self.Y = z((1, 1)), z((1, 1))
+                consts["T"] = dyn.T
+            if dyn.has_offset:
+                consts["pi0"] = dyn.pi0
+            consts["negGd"] = F.neg_Gamma_d
+            flags |= 64 if diagonal(F.neg_Gamma_d) else 0
+            # the kernel's feedback is the textbook eq. 28 / eq. 35 term; used only when the
+            # law's own _feedback is checked to compute exactly that (else it is called)
+            if isinstance(ctrl, InverseJacobianController):
+                fb = 1 if cls._same_feedback(ctrl, 1) else 0
+            elif isinstance(ctrl, TransposeJacobianController):
+                fb = next((k for k in (2, 3) if cls._same_feedback(ctrl, k)), 0)
+            consts["Kmat"], consts["K1"] = ctrl.G["K"], ctrl.G["K1"]
+        self.fb_caller = ctrl.uses_dynamics and fb == 0
+        rb = ctrl.robust
+        norm = 0
+        if rb is not None and (getattr(rb, "y_ref_z", None) or getattr(rb, "y_ref_perp", None)):
+            norm = 2
+            if type(rb).normalisation is Robustness.normalisation and cls._same_normalisation(rb):
+                norm = 1
+        self.norm = norm
+        header = {K.H_N: N, K.H_n: n, K.H_M: M, K.H_K: Kd, K.H_m1: m1, K.H_m2: m2, K.H_p: p,
+                  K.H_nf: nf, K.H_FLAGS: flags, K.H_COORDS: coords, K.H_FB: fb, K.H_NORM: norm}
+        nb = n + N
+        work = {"R": (nb, 3, 3), "V": (nb, M, 3), "axes": (n, 3), "JJ": (N, n, 2 * Kd),
+                "A": (N, Kd), "dA": (N, Kd), "c": (3 * Kd + 1,), "mid": (2 * N,),
+                "WW": (N, 2, 2 * Kd), "J": (2 * N, n), "G": (2 * N, 2 * N),
+                "Ginv": (2 * N, 2 * N), "dx_r": (2 * N,), "y": (2 * N,), "XJ": (N, Kd),
+                "uw": (3 * Kd + 1,), "Ys": (2 * N, m1), "Yp": (2 * N, m2),
+                "dc": (3 * Kd + 1,), "dJ": (2 * N, n), "inner": (2 * N,), "dJty": (n,),
+                "v1": (n,), "v2": (n,), "zero": (n,), "full": (n, nf), "Y": (n, max(p, 1)),
+                "ys": (max(p, 1),), "tk": (m1 + m2,)}
+        aptr, acol, rptr, rcol, bptr, bcol = K.active_columns(kz["coef"], n, N)
+        lay = K.Layout(header, consts, work,
+                       {"start": kz["start"], "kept": kept, "Ecol": Ecol, "Erow": Erow,
+                        "aptr": aptr, "acol": acol, "rptr": rptr, "rcol": rcol, "bptr": bptr,
+                        "bcol": bcol})
+        self.ints, self.consts, self.work = lay.ints, lay.consts, lay.work
+        self.J, self.G, self.Ginv = lay.view("J"), lay.view("G"), lay.view("Ginv")
+        self.v1, self.v2, self.zero = lay.view("v1"), lay.view("v2"), lay.view("zero")
+        self.Y_star, self.Y_perp = lay.view("Ys"), lay.view("Yp")
+        self.scal = np.array([F.alpha, 1.0,
+                              float(getattr(rb, "y_ref_z", None) or 0.0) if rb else 0.0,
+                              float(getattr(rb, "y_ref_perp", None) or 0.0) if rb else 0.0,
+                              k1, k2, 1.0, 1.0])
+        self.dummy = np.zeros(n)
+        self._warm_up(ctrl)
         return self
+
+    def _warm_up(self, ctrl) -> None:
+        """Call every kernel once with arrays of the run-time types, so that compiling (or
+        loading from Numba's cache) happens here and not inside a control loop."""
+        n, N = ctrl.n, ctrl.N
+        q = pin.neutral(self.model)
+        data = self.model.createData()
+        pin.computeJointJacobians(self.model, data, q)
+        Kr = pin.computeJointKinematicRegressor(self.model, data, self.ee, self.lwa)
+        v, x = np.zeros(n), np.zeros(2 * N)
+        est = np.zeros(self.n_rates)
+        z_hat, rates, out = np.zeros(N), np.zeros(self.n_rates), np.zeros(n)
+        work = self.work.copy()
+        _kernels.front(self.ints, self.consts, work, Kr, data.oMi[self.ee].rotation, q, v, x,
+                       x, est[self.p:], z_hat, self.rcond)
+        _kernels.middle(self.ints, self.consts, work, 2, self.scal.copy(), v, x, x, x, x, x,
+                        z_hat, x.copy(), out.copy(), rates[self.p:], out.copy(), out.copy())
+        if ctrl.uses_dynamics:
+            Y = pin.computeJointTorqueRegressor(self.dyn_model, self.dyn_model.createData(), q,
+                                                v, v)
+            _kernels.torque(self.ints, self.consts, work, Y, Y, Y, est[:self.p], v, rates[self.p:],
+                            out.copy(), rates)
+
+    @staticmethod
+    def _same_feedback(ctrl, fb: int) -> bool:
+        """Whether ``ctrl._feedback(s, ref)`` is ``-K s`` (fb 1), ``-J^T K1 J s`` (fb 2) or
+        that minus ``P K P s``, ``P = I - J^+ J`` (fb 3, robust mode's null-space damping),
+        checked on random samples: a law whose feedback is anything else keeps its own
+        method, called from Python."""
+        rng = np.random.default_rng(1)
+        ref = _RefView()
+        G = ctrl.G
+        for _ in range(3):
+            J = rng.standard_normal((2 * ctrl.N, ctrl.n))
+            s = rng.standard_normal(ctrl.n)
+            ref.J_hat = J
+            want = np.asarray(ctrl._feedback(s, ref), dtype=float)
+            if fb == 1:
+                mine = -G["K"] @ s
+            else:
+                mine = -J.T @ (G["K1"] @ (J @ s))
+                if fb == 3:
+                    def project(v, J=J):
+                        return v - J.T @ np.linalg.solve(J @ J.T, J @ v)
+
+                    mine = mine - project(G["K"] @ project(s))
+            if want.shape != mine.shape or not np.allclose(
+                    want, mine, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(mine).max()))):
+                return False
+        return True
+
+    @staticmethod
+    def _same_normalisation(rb) -> bool:
+        """Whether the kernel's normalised gradient reproduces ``rb.normalisation`` (checked
+        on samples, so that a change of the policy cannot go unnoticed: then the caller's
+        method is used)."""
+        rng = np.random.default_rng(0)
+        yz = float(getattr(rb, "y_ref_z", None) or 0.0)
+        yp = float(getattr(rb, "y_ref_perp", None) or 0.0)
+        for scale in (0.1, 1.0, 10.0):
+            Ys = rng.standard_normal((2, 3)) * scale * max(yz, 1.0)
+            Yp = rng.standard_normal((2, 4)) * scale * max(yp, 1.0)
+            want = rb.normalisation(Ys, Yp)
+            fz = 1.0 if not yz else 1.0 / (1.0 + float(np.sum(Ys * Ys)) / yz**2)
+            fp = 1.0 if not yp else 1.0 / (1.0 + float(np.sum(Yp * Yp)) / yp**2)
+            if abs(want[0] - fz) > 1e-14 * abs(fz) or abs(want[1] - fp) > 1e-14 * abs(fp):
+                return False
+        return True

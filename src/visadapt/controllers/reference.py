@@ -15,6 +15,10 @@ The pseudo-inverse may be damped, ``A^+ = A^T (A A^T + lambda^2 I)^-1`` (robust 
 rank-loss guard); eq. 23 is then differentiated exactly for that inverse, including the rate
 of ``lambda`` when it depends on sigma_min(J*^). With ``lambda = 0`` the formula below is
 algebraically eq. 23: with ``y = (A A^T)^-1 z_hat dx_r`` one has ``A^{+T} dq_r = y``.
+
+:func:`reference_velocity` takes the SVD of J*^ (the reference route). The controllers' hot
+path uses :func:`gram_inverse` instead: the same inverse and sigma_min from the 2N x 2N Gram
+matrix (closed form for one point), falling back to the SVD near rank loss.
 """
 
 from __future__ import annotations

@@ -29,7 +29,6 @@ import pinocchio as pin
 from ..parameters import translation_blocks
 from ..robot import RobotModel
 
-
 # skew(a) = (a @ _SKEW).reshape(3, 3): S(a) b = a x b
 _SKEW = np.zeros((3, 9))
 for _c, (_i, _j, _sgn) in enumerate([(2, 1, 1.0), (0, 2, 1.0), (1, 0, 1.0)]):

@@ -18,6 +18,8 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
+from ..controllers import _kernels
+
 __all__ = ["rk4_step", "rk4_held_torque"]
 
 Derivative = Callable[[float, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -49,7 +51,8 @@ def rk4_step(model: pin.Model, f: Derivative, t: float, q: np.ndarray, y: np.nda
 
 
 def rk4_held_torque(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
-                    tau: np.ndarray, h: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+                    tau: np.ndarray, h: float, n_steps: int,
+                    vector_space: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
     """``n_steps`` RK4 steps of the rigid-body dynamics under a constant torque (ZOH).
 
     ``dq = v``, ``dv = aba(q, v, tau)``; the lean inner loop of the sampled simulation
@@ -59,10 +62,14 @@ def rk4_held_torque(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarr
         model, data: the true model and a reusable data.
         q: configuration (nq,); v: joint velocity (nv,) [rad/s]; tau: held torque [N m].
         h: step [s]; n_steps: number of steps.
+        vector_space: :func:`is_vector_space` of the model if known (None: evaluated here).
 
     Returns:
         ``(q, v)`` after ``n_steps * h`` seconds (new arrays).
     """
+    if _kernels.load() and (vector_space if vector_space is not None
+                               else is_vector_space(model)):
+        return _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps)
     aba = pin.aba
     integrate = pin.integrate
     h2 = 0.5 * h
@@ -77,4 +84,55 @@ def rk4_held_torque(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarr
         a4 = aba(model, data, integrate(model, q, h * v3), v4, tau)
         q = integrate(model, q, h6 * (v + 2.0 * (v2 + v3) + v4))
         v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+    return q, v
+
+
+def is_vector_space(model: pin.Model) -> bool:
+    """Whether ``pin.integrate(model, q, dv) == q + dv`` (every joint 1-DOF with nq == nv:
+    revolute with limits, prismatic), so the RK4 stages can be formed without it."""
+    return model.nq == model.nv and all(
+        model.joints[j].nq == 1 and model.joints[j].nv == 1 for j in range(1, model.njoints))
+
+
+@_kernels._jit
+def _rk4_stage(stage, h, q, v, a, qs, vs, qacc, aacc, q_out, v_out):
+    """One stage of the classical RK4 (see :func:`rk4_held_torque`), given the stage's
+    acceleration ``a``: the next stage's (qs, vs) and the running weighted sums; stage 4
+    writes the step's result into (q_out, v_out)."""
+    n = q.shape[0]
+    h2 = 0.5 * h
+    for i in range(n):
+        if stage == 1:
+            qacc[i] = v[i]
+            aacc[i] = a[i]
+            qs[i] = q[i] + h2 * v[i]
+            vs[i] = v[i] + h2 * a[i]
+        elif stage == 2:
+            qacc[i] += 2.0 * vs[i]
+            aacc[i] += 2.0 * a[i]
+            qs[i] = q[i] + h2 * vs[i]
+            vs[i] = v[i] + h2 * a[i]
+        elif stage == 3:
+            qacc[i] += 2.0 * vs[i]
+            aacc[i] += 2.0 * a[i]
+            qs[i] = q[i] + h * vs[i]
+            vs[i] = v[i] + h * a[i]
+        else:
+            q_out[i] = q[i] + (h / 6.0) * (qacc[i] + vs[i])
+            v_out[i] = v[i] + (h / 6.0) * (aacc[i] + a[i])
+
+
+def _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps):
+    """:func:`rk4_held_torque` for vector-space configurations, stage sums compiled."""
+    aba = pin.aba
+    stage = _rk4_stage
+    n = v.shape[0]
+    qs, vs, qacc, aacc = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for _ in range(n_steps):
+        q_new, v_new = np.empty(n), np.empty(n)
+        stage(1, h, q, v, aba(model, data, q, v, tau), qs, vs, qacc, aacc, q_new, v_new)
+        stage(2, h, q, v, aba(model, data, qs, vs, tau), qs, vs, qacc, aacc, q_new, v_new)
+        stage(3, h, q, v, aba(model, data, qs, vs, tau), qs, vs, qacc, aacc, q_new, v_new)
+        stage(4, h, q, v, aba(model, data, qs, vs, tau), qs, vs, qacc, aacc, q_new, v_new)
+        q, v = q_new, v_new
     return q, v

@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pinocchio as pin
 
+from ..controllers import _kernels
 from ..errors import InputError, InvalidTiming
 
 __all__ = ["SensorModel", "FeatureMeasurement", "CameraSensor"]
@@ -105,6 +106,8 @@ class FeatureMeasurement:
         self._d3 = D[2].copy()
         self._b = camera.b.copy()
         self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        if _kernels.load():  # compile / load the kernel now, not inside a control loop
+            self(pin.neutral(self.model), np.zeros(self.model.nv))
 
     def positions(self, q) -> np.ndarray:
         """Feature positions ``(N, 3)`` in the base frame [m]."""
@@ -118,6 +121,19 @@ class FeatureMeasurement:
         Points at or behind the camera (z <= 0) give meaningless x; the caller checks z.
         """
         model, data, fid = self.model, self.data, self.frame_id
+        if _kernels.AVAILABLE:  # the same arithmetic, compiled (visadapt.controllers._kernels)
+            pin.forwardKinematics(model, data, q, v)
+            oMf = pin.updateFramePlacement(model, data, fid)
+            vel = pin.getFrameVelocity(model, data, fid, self._lwa)
+            x = np.empty(2 * self.n)
+            dx = np.empty(2 * self.n)
+            z = np.empty(self.n)
+            _measure(oMf.homogeneous, vel.vector, self.features, self._D_T, self._b, x, dx, z)
+            return x, dx, z
+        return self._measure_numpy(q, v)
+
+    def _measure_numpy(self, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        model, data, fid = self.model, self.data, self.frame_id
         pin.forwardKinematics(model, data, q, v)
         oMf = pin.updateFramePlacement(model, data, fid)
         vel = pin.getFrameVelocity(model, data, fid, self._lwa)
@@ -129,6 +145,34 @@ class FeatureMeasurement:
         rdot = arm @ pin.skew(vel.angular).T + vel.linear  # v + w x (r - p)
         dx = (rdot @ self._D2_T - x * (rdot @ self._d3)[:, None]) / z[:, None]
         return x.ravel(), dx.ravel(), z
+
+
+@_kernels._jit
+def _measure(Hf, twist, features, D_T, b, x, dx, z):
+    """:meth:`FeatureMeasurement._measure_numpy` as loops: Hf (4, 4) frame placement, twist
+    [v; w] (LOCAL_WORLD_ALIGNED), D_T = D^T, b; writes x, dx (2N,) and z (N,)."""
+    w0, w1, w2 = twist[3], twist[4], twist[5]
+    for k in range(features.shape[0]):
+        c0, c1, c2 = features[k, 0], features[k, 1], features[k, 2]
+        a0 = Hf[0, 0] * c0 + Hf[0, 1] * c1 + Hf[0, 2] * c2  # r - p = R c
+        a1 = Hf[1, 0] * c0 + Hf[1, 1] * c1 + Hf[1, 2] * c2
+        a2 = Hf[2, 0] * c0 + Hf[2, 1] * c1 + Hf[2, 2] * c2
+        r0, r1, r2 = a0 + Hf[0, 3], a1 + Hf[1, 3], a2 + Hf[2, 3]
+        d0 = twist[0] + (w1 * a2 - w2 * a1)  # rdot = v + w x (r - p)
+        d1 = twist[1] + (w2 * a0 - w0 * a2)
+        d2 = twist[2] + (w0 * a1 - w1 * a0)
+        h0 = r0 * D_T[0, 0] + r1 * D_T[1, 0] + r2 * D_T[2, 0] + b[0]
+        h1 = r0 * D_T[0, 1] + r1 * D_T[1, 1] + r2 * D_T[2, 1] + b[1]
+        h2 = r0 * D_T[0, 2] + r1 * D_T[1, 2] + r2 * D_T[2, 2] + b[2]
+        xu, xv = h0 / h2, h1 / h2
+        p0 = d0 * D_T[0, 0] + d1 * D_T[1, 0] + d2 * D_T[2, 0]
+        p1 = d0 * D_T[0, 1] + d1 * D_T[1, 1] + d2 * D_T[2, 1]
+        p2 = d0 * D_T[0, 2] + d1 * D_T[1, 2] + d2 * D_T[2, 2]
+        x[2 * k] = xu
+        x[2 * k + 1] = xv
+        dx[2 * k] = (p0 - xu * p2) / h2
+        dx[2 * k + 1] = (p1 - xv * p2) / h2
+        z[k] = h2
 
 
 class CameraSensor:

@@ -19,6 +19,7 @@ checks the state and the controller output for non-finite values instead.
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 
@@ -26,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError, InvalidTiming, RuntimeFault, ShapeError, as_vector
-from .integrators import rk4_held_torque, rk4_step
+from .integrators import is_vector_space, rk4_held_torque, rk4_step
 from .plant import TorquePlant, VelocityPlant, make_plant
 from .result import SimulationResult
 from .sensors import CameraSensor, FeatureMeasurement, SensorModel
@@ -231,10 +232,26 @@ def simulate(
     max_speed = float(max_joint_speed)
     max_err2 = float(max_error_px) ** 2
     zmin = float(min_depth)
-    traj = trajectory
-    step = controller.step
-    set_est = controller.set_estimates
     isfinite = np.isfinite
+    # visadapt controllers offer unchecked entry points: the loop guarantees their inputs
+    # (float arrays of the right shapes; q, dq and the estimates checked by check_state, x
+    # finite since check_depth runs first); other controllers get the public methods
+    step = getattr(controller, "_step_trusted", None) or controller.step
+    set_est = getattr(controller, "_set_estimates_trusted", None) or controller.set_estimates
+    float64 = np.dtype(float)
+    ndarray = np.ndarray
+
+    def traj(t):
+        xd, dxd, ddxd = trajectory(t)
+        if not (type(xd) is ndarray and type(dxd) is ndarray and type(ddxd) is ndarray
+                and xd.dtype == float64 and dxd.dtype == float64 and ddxd.dtype == float64
+                and xd.shape == dxd.shape == ddxd.shape == (size,)):  # fmt: skip
+            xd, dxd, ddxd = (np.asarray(a, dtype=float) for a in (xd, dxd, ddxd))
+            for nm, a in (("trajectory x_d", xd), ("trajectory dx_d", dxd),
+                          ("trajectory ddx_d", ddxd)):  # fmt: skip
+                if a.shape != (size,):
+                    raise ShapeError(nm, (size,), a.shape)
+        return xd, dxd, ddxd
     bar = _Progress(n_periods * Tc, bool(progress))
     status = "ok"
     last = -1
@@ -243,7 +260,7 @@ def simulate(
     wall0 = time.perf_counter()
 
     def check_depth(z):
-        if z.min() <= zmin:
+        if min(z.tolist()) <= zmin:
             i = int(np.argmin(z))
             raise _Abort(f"feature point {i} at or behind the camera (depth {z[i]:.4g} m)")
 
@@ -253,12 +270,20 @@ def simulate(
         except (RuntimeFault, np.linalg.LinAlgError) as exc:
             raise _Abort(f"controller {type(exc).__name__}: {exc}") from None
 
+    max_speed2 = max_speed * max_speed
+
     def check_state(q, v, est):
-        if not (isfinite(q).all() and isfinite(v).all() and isfinite(est).all()):
+        # common case in three dot products: a finite sum means finite entries, and
+        # max |v| <= |v|; the exact tests run only when these do not settle it
+        vv = v @ v
+        if not math.isfinite(q @ q + vv + est @ est) and not (
+                isfinite(q).all() and isfinite(v).all() and isfinite(est).all()):
             raise _Abort("non-finite state")
-        speed = np.abs(v).max(initial=0.0)
-        if speed > max_speed:
-            raise _Abort(f"joint speed {speed:.4g} rad/s above max_joint_speed {max_speed:g}")
+        if not vv <= max_speed2:
+            speed = np.abs(v).max(initial=0.0)
+            if speed > max_speed:
+                raise _Abort(f"joint speed {speed:.4g} rad/s above max_joint_speed "
+                             f"{max_speed:g}")
 
     def record_output(k, res, x, xd):
         cmd = np.asarray(res.command, dtype=float)
@@ -272,7 +297,8 @@ def simulate(
         SIG[k] = res.sigma_min
         S[k] = res.s
         DAMP[k] = res.damped
-        if not (isfinite(cmd).all() and isfinite(rates).all()):
+        if not math.isfinite(cmd @ cmd + rates @ rates) and not (
+                isfinite(cmd).all() and isfinite(rates).all()):
             raise _Abort("non-finite controller output")
         e = x - xd
         if e @ e > max_err2:
@@ -287,6 +313,7 @@ def simulate(
         try:
             if mode == "sampled":
                 data = plant.data if torque else None
+                vector_space = is_vector_space(model)
                 for k in range(R):
                     t = k * Tc
                     last = k
@@ -315,7 +342,8 @@ def simulate(
                     est = est + Tc * rates
                     set_est(est)
                     if torque:
-                        q, v = rk4_held_torque(model, data, q, v, tau_a, h, substeps)
+                        q, v = rk4_held_torque(model, data, q, v, tau_a, h, substeps,
+                                               vector_space)
                     elif ideal_servo:
                         q = pin.integrate(model, q, Tc * cmd)
                         v = cmd.copy()
@@ -403,13 +431,17 @@ def simulate(
     X, DX, XM, DXM, XD, DXD = X[rows], DX[rows], XM[rows], DXM[rows], XD[rows], DXD[rows]
     Z, ZH, EST, SIG, S, DAMP = Z[rows], ZH[rows], EST[rows], SIG[rows], S[rows], DAMP[rows]
 
-    parts = [controller.split_estimates(e) for e in EST] if n else []
     ex = controller.split_estimates(est0)
     sizes = [0 if p is None else np.asarray(p).size for p in ex]
+    columns = getattr(controller, "estimate_slices", None)
+    columns = columns() if callable(columns) else None
+    parts = [] if (columns is not None or not n) else [controller.split_estimates(e) for e in EST]
 
     def stack(i):
         if sizes[i] == 0:
             return np.zeros((n, 0))
+        if columns is not None:  # the split is a fixed set of columns: one slice
+            return np.array(EST[:, columns[i]], dtype=float).reshape(n, -1)
         return np.array([np.asarray(p[i], dtype=float).ravel() for p in parts]).reshape(n, -1)
 
     a_d, a_z, a_zp = stack(0), stack(1), stack(2)

@@ -1,0 +1,375 @@
+"""``visadapt bench``: what a controller step and a simulation cost, against Pinocchio.
+
+A torque loop runs at 1 kHz; the step needs a few Pinocchio calls and should cost little more
+than those. For every case the bench times :meth:`Controller.step` (the public, validating
+entry point) on realistic inputs (the scenario's q(0), a small joint velocity, the image
+point and velocity it gives, the desired trajectory at t = 1 s) and compares the median with
+``pinocchio_limit_us``: the time of the Pinocchio calls the step needs, measured here on the
+same model and state (``computeJointJacobians``; for the torque laws also three
+``computeJointTorqueRegressor``, the Slotine-Li regressor of architecture.md §4).
+
+Tables:
+
+* steps: each law on the paper arm, the UR5, the Panda with 1 and 3 feature points and a
+  synthetic 12-DOF chain (``ratio`` = median / Pinocchio limit; ``numpy_median_us`` is the
+  pure-numpy fused path, for comparison when the compiled kernels are in use);
+* simulations: the paper case for 30 s per law (5 ms sampled controller, 1 ms RK4), and the
+  Panda for 20 s at 1 kHz control (``realtime_factor`` = simulated / wall time);
+* scaling: step time against the DOF (synthetic chains, 2 to 12) and against the number of
+  feature points (Panda, 1 to 8, and the 12-DOF chain, 1 to 3). ``full_row_rank`` is False
+  when 2N > min(n, 6): points on one rigid body move with its 6 velocities, so J*^ has rank
+  6 at most and the law is outside its assumption (Theorem 1 needs full row rank); the step
+  still runs (the SVD route of the inverse) and is timed.
+
+``--quick`` shortens everything (about half a minute); ``--json FILE`` writes the tables.
+The machine and the backend (Numba kernels or numpy) are recorded with them.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+__all__ = ["add_parser", "run_bench", "chain_urdf", "format_tables"]
+
+LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
+#: feature points on the Panda hand [m] (as the CLI's automatic points: up to 15 cm apart)
+PANDA_POINTS = [[0.0, 0.0, 0.1], [0.15, 0.0, 0.05], [0.0, 0.15, 0.0], [-0.15, 0.0, 0.05],
+                [0.0, -0.15, 0.0], [0.1, 0.1, 0.1], [-0.1, -0.1, 0.1], [0.0, 0.0, -0.05]]
+
+
+# -- cases --------------------------------------------------------------------------------------
+
+
+def chain_urdf(n: int, folder: str, link: float = 0.15) -> str:
+    """Write a serial chain of ``n`` revolute joints with alternating axes (z, y, z, ...)
+    into ``folder``; returns the path. Links of ``link`` m along z, 1 kg each."""
+    parts = ['<?xml version="1.0"?>', f'<robot name="chain{n}">']
+
+    def body(name, mass, length):
+        c = 0.5 * length
+        return (f'  <link name="{name}"><inertial><origin xyz="0 0 {c:g}"/>'
+                f'<mass value="{mass:g}"/><inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" '
+                f'iyz="0" izz="0.004"/></inertial></link>')
+
+    parts.append('  <link name="base"/>')
+    for i in range(n):
+        parts.append(body(f"link{i + 1}", 1.0, link))
+        parent = "base" if i == 0 else f"link{i}"
+        z = 0.1 if i == 0 else link
+        axis = "0 0 1" if i % 2 == 0 else "0 1 0"
+        parts.append(f'  <joint name="joint{i + 1}" type="revolute"><parent link="{parent}"/>'
+                     f'<child link="link{i + 1}"/><origin xyz="0 0 {z:g}"/>'
+                     f'<axis xyz="{axis}"/><limit lower="-2.8" upper="2.8" effort="100" '
+                     f'velocity="3"/></joint>')
+    parts.append('  <link name="tool"/>')
+    parts.append(f'  <joint name="tool_joint" type="fixed"><parent link="link{n}"/>'
+                 f'<child link="tool"/><origin xyz="0 0 {link:g}"/></joint>')
+    parts.append("</robot>")
+    path = os.path.join(folder, f"chain{n}.urdf")
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(parts) + "\n")
+    return path
+
+
+def _chain_scenario(n: int, folder: str, points: int = 1, **kw):
+    from .robot import load_robot
+    from .scenarios.generic import arm_scenario
+
+    feats = [[0.0, 0.0, 0.1], [0.1, 0.0, 0.05], [0.0, 0.1, 0.0], [-0.1, 0.0, 0.05],
+             [0.0, -0.1, 0.0], [0.07, 0.07, 0.1]][:points]
+    robot = load_robot(chain_urdf(n, folder), ee_frame="tool", features=feats,
+                       name=f"chain{n}")
+    return arm_scenario(robot, **kw)
+
+
+def _panda_scenario(points: int, **kw):
+    from .robot import load_robot
+    from .scenarios.generic import arm_scenario
+
+    return arm_scenario(load_robot("panda", features=PANDA_POINTS[:points]), **kw)
+
+
+def _named_cases(tmp: str):
+    """(label, builder) of the step table."""
+    from .robot import load_robot
+    from .scenarios.generic import arm_scenario
+    from .scenarios.paper import paper_scenario
+
+    return [
+        ("paper_3dof", paper_scenario),
+        ("ur5", lambda: arm_scenario(load_robot("ur5"))),
+        ("panda", lambda: _panda_scenario(1)),
+        ("panda_3pt", lambda: _panda_scenario(3)),
+        ("chain12", lambda: _chain_scenario(12, tmp)),
+    ]
+
+
+# -- timing -----------------------------------------------------------------------------------
+
+
+def step_inputs(scenario, t: float = 1.0, speed: float = 0.05, seed: int = 0):
+    """Realistic ``step`` arguments: q(0), a small joint velocity, the true image point and
+    velocity they give, the desired trajectory at t."""
+    from .simulation import FeatureMeasurement
+
+    robot = scenario.robot
+    q = np.array(scenario.q0, dtype=float)
+    dq = speed * np.random.default_rng(seed).standard_normal(robot.nv)
+    x, dx, _ = FeatureMeasurement(robot, scenario.camera)(q, dq)
+    x_d, dx_d, ddx_d = (np.asarray(a, dtype=float) for a in scenario.trajectory(t))
+    return (t, q, dq, np.array(x), np.array(dx), x_d, dx_d, ddx_d)
+
+
+def _time_calls(fn, repeat: int, warmup: int) -> list[float]:
+    """Per-call times [µs] of ``fn()``."""
+    for _ in range(warmup):
+        fn()
+    clock = time.perf_counter_ns
+    out = []
+    for _ in range(repeat):
+        t0 = clock()
+        fn()
+        out.append((clock() - t0) * 1e-3)
+    return out
+
+
+def pinocchio_limit_us(scenario, args, torque: bool, repeat: int) -> float:
+    """Median time [µs] of the Pinocchio calls a step needs: computeJointJacobians, and for
+    the torque laws three computeJointTorqueRegressor (architecture.md §4)."""
+    import pinocchio as pin
+
+    model = scenario.robot.model
+    data = model.createData()
+    q, dq = args[1], args[2]
+    a = 0.1 * np.ones(model.nv)
+    jj = statistics.median(_time_calls(lambda: pin.computeJointJacobians(model, data, q),
+                                       repeat, 50))
+    if not torque:
+        return jj
+    reg = statistics.median(_time_calls(
+        lambda: pin.computeJointTorqueRegressor(model, data, q, dq, a), repeat, 50))
+    return jj + 3.0 * reg
+
+
+def time_step(scenario, law: str, repeat: int, warmup: int = 200, numpy_path: bool = False):
+    """(median, min, max) [µs] of ``scenario.controller(law).step`` on :func:`step_inputs`;
+    ``numpy_path`` forces the pure-numpy fused path (None if that path does not serve it)."""
+    ctrl = scenario.controller(law)
+    if numpy_path:
+        if ctrl._fz is None:
+            return None
+        ctrl._fz.nb = None
+    args = step_inputs(scenario)
+    ts = _time_calls(lambda: ctrl.step(*args), repeat, warmup)
+    return statistics.median(ts), min(ts), max(ts)
+
+
+def _step_row(label, scenario, law, repeat, with_numpy=True) -> dict:
+    from .controllers import CONTROLLERS
+    from .controllers._kernels import AVAILABLE
+
+    med, lo, hi = time_step(scenario, law, repeat)
+    args = step_inputs(scenario)
+    limit = pinocchio_limit_us(scenario, args, CONTROLLERS[law].uses_dynamics, repeat)
+    row = {"robot": label, "controller": law, "dof": int(scenario.robot.nv),
+           "features": int(scenario.robot.n_features), "median_us": round(med, 2),
+           "min_us": round(lo, 2), "max_us": round(hi, 2),
+           "pinocchio_limit_us": round(limit, 3), "ratio": round(med / limit, 2),
+           "mode": scenario.mode}
+    if with_numpy and AVAILABLE:
+        np_t = time_step(scenario, law, max(repeat // 2, 50), warmup=50, numpy_path=True)
+        row["numpy_median_us"] = None if np_t is None else round(np_t[0], 2)
+    return row
+
+
+# -- simulations ------------------------------------------------------------------------------
+
+
+def _sim_row(case: str, scenario, law: str, repeats: int = 1) -> dict:
+    from .scenarios.base import run
+
+    walls, res = [], None
+    for _ in range(max(repeats, 1)):
+        res = run(scenario, law)
+        walls.append(float(res.summary()["wall_time_s"]))
+    wall = min(walls)
+    simulated = float(res.metadata["duration_s"])
+    return {"case": case, "controller": law, "simulated_s": simulated,
+            "wall_s": round(wall, 3), "realtime_factor": round(simulated / wall, 2),
+            "control_period_s": float(res.metadata["control_period_s"]),
+            "integrator_step_s": float(res.metadata["integrator_step_s"]),
+            "status": res.status}
+
+
+# -- the bench --------------------------------------------------------------------------------
+
+
+def machine_info() -> dict:
+    """CPU model, cores, Python / numpy / Pinocchio / Numba versions, backend."""
+    import pinocchio as pin
+
+    from .controllers._kernels import AVAILABLE
+
+    model = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    info = {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(),
+            "numpy": np.__version__, "pinocchio": pin.__version__,
+            "backend": "numba" if AVAILABLE else "numpy"}
+    if AVAILABLE:
+        import numba
+
+        info["numba"] = numba.__version__
+    return info
+
+
+def run_bench(quick: bool = False, progress=None) -> dict:
+    """Run the bench; returns ``{"steps", "simulations", "scaling_dof", "scaling_features",
+    "machine"}`` (see the module docstring). ``quick``: fewer repetitions, shorter runs and
+    fewer scaling points. ``progress``: callable receiving one line per finished item."""
+    from .scenarios.paper import paper_scenario
+
+    say = progress or (lambda _msg: None)
+    repeat = 300 if quick else 3000
+    out = {"machine": machine_info(), "steps": [], "simulations": [], "scaling_dof": [],
+           "scaling_features": []}
+    with tempfile.TemporaryDirectory(prefix="visadapt_bench_") as tmp:
+        for label, build in _named_cases(tmp):
+            sc = build()
+            for law in LAWS:
+                row = _step_row(label, sc, law, repeat)
+                out["steps"].append(row)
+                say(f"step {label} {law}: {row['median_us']:.1f} µs (x{row['ratio']:.2f})")
+
+        paper = paper_scenario(duration=3.0 if quick else 30.0)
+        for law in LAWS:
+            row = _sim_row("paper_3dof", paper, law, repeats=1 if quick else 2)
+            out["simulations"].append(row)
+            say(f"simulation paper {law}: {row['wall_s']:.2f} s wall")
+        panda = _panda_scenario(1, duration=2.0 if quick else 20.0)
+        row = _sim_row("panda_1khz", panda, "inverse-jacobian", repeats=1 if quick else 2)
+        out["simulations"].append(row)
+        say(f"simulation panda 1 kHz: {row['wall_s']:.2f} s wall")
+
+        srep = 200 if quick else 1500
+        dofs = (2, 7, 12) if quick else tuple(range(2, 13))
+        for n in dofs:
+            sc = _chain_scenario(n, tmp)
+            for law in LAWS:
+                row = _step_row(f"chain{n}", sc, law, srep, with_numpy=False)
+                out["scaling_dof"].append(row)
+            say(f"scaling dof {n}")
+        pts = (1, 3, 8) if quick else tuple(range(1, 9))
+        for k in pts:
+            sc = _panda_scenario(k)
+            for law in LAWS:
+                row = _step_row("panda", sc, law, srep, with_numpy=False)
+                row["full_row_rank"] = 2 * k <= min(sc.robot.nv, 6)
+                out["scaling_features"].append(row)
+            say(f"scaling features {k} (panda)")
+        for k in ((1, 3) if quick else (1, 2, 3)):
+            sc = _chain_scenario(12, tmp, points=k)
+            for law in LAWS:
+                row = _step_row("chain12", sc, law, srep, with_numpy=False)
+                row["full_row_rank"] = 2 * k <= min(sc.robot.nv, 6)
+                out["scaling_features"].append(row)
+            say(f"scaling features {k} (chain12)")
+    return out
+
+
+def format_tables(result: dict) -> str:
+    """The bench as fixed-width text tables."""
+    lines = []
+    m = result.get("machine", {})
+    lines.append(f"machine: {m.get('cpu', '?')} ({m.get('cores', '?')} cores), backend "
+                 f"{m.get('backend', '?')}, numpy {m.get('numpy', '?')}, pinocchio "
+                 f"{m.get('pinocchio', '?')}")
+
+    def step_table(title, rows, extra=()):
+        lines.append("")
+        lines.append(title)
+        head = ["robot", "controller", "dof", "N", "median µs", "min µs", "max µs",
+                "pinocchio µs", "ratio", *[e[0] for e in extra]]
+        w = [11, 19, 4, 3, 10, 8, 9, 12, 6] + [e[2] for e in extra]
+        lines.append("  ".join(f"{h:>{wi}}" for h, wi in zip(head, w, strict=True)))
+        for r in rows:
+            vals = [r["robot"], r["controller"], r["dof"], r["features"],
+                    f"{r['median_us']:.1f}", f"{r['min_us']:.1f}", f"{r['max_us']:.1f}",
+                    f"{r['pinocchio_limit_us']:.1f}", f"{r['ratio']:.2f}"]
+            for _, key, _w in extra:
+                v = r.get(key)
+                vals.append("-" if v is None else (f"{v:.1f}" if isinstance(v, float) else
+                                                   str(v)))
+            lines.append("  ".join(f"{v!s:>{wi}}" for v, wi in zip(vals, w, strict=True)))
+
+    step_table("controller step (public Controller.step)", result["steps"],
+               extra=(("numpy µs", "numpy_median_us", 9),))
+    lines.append("")
+    lines.append("simulations")
+    lines.append(f"{'case':>12}  {'controller':>19}  {'simulated s':>11}  {'wall s':>7}  "
+                 f"{'x real time':>11}  status")
+    for r in result["simulations"]:
+        lines.append(f"{r['case']:>12}  {r['controller']:>19}  {r['simulated_s']:>11.1f}  "
+                     f"{r['wall_s']:>7.2f}  {r['realtime_factor']:>11.1f}  {r['status']}")
+    step_table("scaling with the DOF (synthetic chains, 1 point)", result["scaling_dof"])
+    step_table("scaling with the feature points", result["scaling_features"],
+               extra=(("rank ok", "full_row_rank", 7),))
+    return "\n".join(lines)
+
+
+# -- command line -----------------------------------------------------------------------------
+
+
+def add_parser(subparsers) -> None:
+    """Add the ``bench`` subcommand (``--quick``, ``--json FILE``)."""
+    p = subparsers.add_parser("bench", help="time the controller step and the simulations")
+    p.add_argument("--quick", action="store_true", help="short run (about half a minute)")
+    p.add_argument("--json", metavar="FILE", default=None, help="write the tables as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_bench)
+
+
+def cmd_bench(args) -> int:
+    def say(msg):
+        sys.stderr.write(msg + "\n")
+        sys.stderr.flush()
+
+    result = run_bench(quick=args.quick, progress=None if args.quiet else say)
+    print(format_tables(result))
+    if args.json:
+        folder = os.path.dirname(os.path.abspath(args.json))
+        os.makedirs(folder, exist_ok=True)
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump(result, fh, indent=2)
+            fh.write("\n")
+        print(f"written {os.path.abspath(args.json)}")
+    return 0
+
+
+def main(argv=None) -> int:
+    """``python -m visadapt.bench [--quick] [--json FILE]``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="visadapt bench", description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="command")
+    add_parser(sub)
+    args = parser.parse_args(["bench", *(sys.argv[1:] if argv is None else argv)])
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
