@@ -23,8 +23,8 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
 * **null-space damping** (transpose-Jacobian law, n > 2N): ``-P K P s`` with
   ``P = I - J*^+ J*^``; eq. 35's feedback acts only in the row space of J*^, so the
   null-space part of s was undamped. Proof-preserving (V1-dot stays -s^T(...)s <= 0).
-* **sigma-modification** (leakage towards the initial estimate) and a **dead zone** on
-  |Delta x|: classic robustness to noise and unmodelled dynamics; off by default. Both
+* **sigma-modification** (leakage towards the initial estimate, all laws) and a **dead
+  zone** on |Delta x| (the kinematic laws): classic robustness to noise and unmodelled dynamics; off by default. Both
   trade exact convergence for boundedness (errors converge to a residual set).
 """
 
@@ -101,13 +101,20 @@ class Robustness:
 
         return damping
 
+    def dead_zone_factor(self, error: np.ndarray) -> float:
+        """0 while |Delta x| <= dead_zone, rising smoothly (C^1) to 1 at twice it; 1 if off.
+
+        It gates the kinematic laws, whose error signal is Delta x. The dynamic law (eq. 29)
+        is driven by s, not Delta x: gating it on |Delta x| was measured to destabilise the
+        inverse-Jacobian-like law under noise (aborts at 2.6-9.7 s), so it is left ungated."""
+        if not self.dead_zone:
+            return 1.0
+        u = min(max(float(np.linalg.norm(error)) / self.dead_zone - 1.0, 0.0), 1.0)
+        return u * u * (3.0 - 2.0 * u)
+
     def rate_factor(self, t: float, error: np.ndarray) -> float:
-        """Scalar factor on all adaptation rates: ramp times dead zone (smooth)."""
-        f = self.ramp(t)
-        if self.dead_zone:
-            e = float(np.linalg.norm(error)) / self.dead_zone
-            f *= 0.0 if e <= 1.0 else min(1.0, (e - 1.0)) ** 2 * (3 - 2 * min(1.0, e - 1.0))
-        return f
+        """Scalar factor on the kinematic adaptation rates: gain ramp times dead zone."""
+        return self.ramp(t) * self.dead_zone_factor(error)
 
     def leak(self, a: np.ndarray, a0: np.ndarray) -> np.ndarray:
         """sigma-modification term -sigma (a - a0) [units of a per s]."""
