@@ -98,14 +98,16 @@ def start(name, r, rng):
 LAWS = [InverseJacobianController, TransposeJacobianController]
 
 
-@pytest.mark.parametrize("robust", [False, True], ids=["paper-mode", "robust-damped"])
+@pytest.mark.parametrize("variant", ["paper-mode", "robust-damped", "posture"])
 @pytest.mark.parametrize("law", LAWS, ids=lambda c: c.name)
 @pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s[0])
-def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setup, law, robust):
+def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setup, law, variant):
     """q_r-ddot (eq. 23, analytic, estimate rates included) == d/dt q_r-dot along the flow."""
     name, r, cam, reg, dyn, traj, a_z, a_p, a_d, gains = setup
+    robust = variant == "robust-damped"
     rb = Robustness(damping_sigma=1e9, damping_max=0.3) if robust else None  # force damping on
-    ctrl = law(reg, dyn, gains, a_z_hat=a_z, a_zperp_hat=a_p, a_d_hat=a_d, robust=rb)
+    posture = {"posture_gain": 1.5, "q_rest": r.configuration(0.2 * np.ones(r.nv))} if variant == "posture" else {}
+    ctrl = law(reg, dyn, gains, a_z_hat=a_z, a_zperp_hat=a_p, a_d_hat=a_d, robust=rb, **posture)
     flow = Flow(r, cam, traj)
     rng = np.random.default_rng(7)
     t = 0.7
@@ -252,3 +254,33 @@ def test_step_input_errors_and_strict_rank_mode():
     strict = sc.controller("inverse-jacobian", strict=True, rank_threshold=1e4)
     with pytest.raises(RankDeficientJacobian, match="sigma_min = .* < threshold 1e\\+04"):
         strict.step(0.0, sc.q0, np.zeros(3), x, np.zeros(2), *xd)
+
+
+def test_posture_option_keeps_the_task_and_damps_the_null_space_drift():
+    """n > 2N: the minimum-norm reference drifts in the null space; the posture term cuts the
+    drift and leaves J*^ dq_r = z_hat dx_r (so the closed loop eq. 27) unchanged."""
+    from visadapt.scenarios.base import run
+    from visadapt.scenarios.generic import arm_scenario
+
+    r = robot("panda")
+    sc = arm_scenario(r, duration=12.0, mode="paper", start_offset_px=0.0, control_period=0.002,
+                      integrator_step=0.002)
+    plain = run(sc, "kinematic")
+    held = run(sc, "kinematic", controller_options={"posture_gain": 1.0, "q_rest": sc.q0})
+    assert plain.status == held.status == "ok"
+    drift_plain = np.abs(plain.q[-1] - plain.q[0]).max()
+    drift_held = np.abs(held.q[-1] - held.q[0]).max()
+    assert drift_held < 0.5 * drift_plain
+    assert held.summary()["rms_error_last_5s_px"] < 1.0
+    # the task equation, exactly, at some state
+    ctrl = sc.controller("kinematic", posture_gain=1.0, q_rest=sc.q0)
+    q = r.configuration(PANDA_READY + 0.2)
+    x = sc.camera.project(r.feature_positions(q)).ravel()
+    res = ctrl.step(0.5, q, np.zeros(7), x, np.zeros(2), *sc.trajectory(0.5))
+    _, a_z, a_p = ctrl.split_estimates()
+    terms = sc.image.evaluate(q)
+    J = im.J_star(terms, x, sc.trajectory(0.5)[0], a_z, a_p)
+    dx_r = sc.trajectory(0.5)[1] - sc.gains.alpha * res.error
+    np.testing.assert_allclose(J @ res.dq_r, np.repeat(res.z_hat, 2) * dx_r, rtol=1e-10, atol=1e-9)
+    with pytest.raises(InvalidGain, match="posture_gain"):
+        sc.controller("kinematic", posture_gain=-1.0)

@@ -49,7 +49,13 @@ class StepResult:
 # The shared machinery of the three laws
 # ---------------------------------------------------------------------------------------------
 
-from ..errors import NonFiniteInput, RankDeficientJacobian, ShapeError, as_vector  # noqa: E402
+from ..errors import (  # noqa: E402
+    InvalidGain,
+    NonFiniteInput,
+    RankDeficientJacobian,
+    ShapeError,
+    as_vector,
+)
 from ..regressors import image as im  # noqa: E402
 from . import _kernels  # noqa: E402
 from .gains import Gains  # noqa: E402
@@ -79,6 +85,12 @@ class Controller:
         strict: raise :class:`RankDeficientJacobian` when sigma_min(J*^) < ``rank_threshold``
             instead of continuing (paper mode) or damping (robust mode).
         rank_threshold: sigma_min below which J*^ counts as rank deficient [px m/rad].
+        posture_gain: k_n [1/s] of the redundancy option (n > 2N), off (0) by default for
+            fidelity to the paper: dq_r gains ``(I - J*^+ J*^) k_n (q_rest - q)``, which
+            damps the null-space drift of the minimum-norm reference and leaves
+            ``J*^ dq_r = z_hat dx_r`` (so eqs. 26-27 and the proofs) unchanged; its time
+            derivative enters eq. 23.
+        q_rest: rest configuration of the posture term (nq,) (default: neutral).
     """
 
     name = "controller"
@@ -88,7 +100,7 @@ class Controller:
 
     def __init__(self, image, dynamics=None, gains: Gains | None = None, *, a_z_hat, a_zperp_hat,
                  a_d_hat=None, robust: Robustness | None = None, strict: bool = False,
-                 rank_threshold: float = 1e-6):
+                 rank_threshold: float = 1e-6, posture_gain: float = 0.0, q_rest=None):
         self.image = image
         self.n = image.n
         self._nq = int(getattr(getattr(image, "robot", None), "nq", -1))
@@ -116,7 +128,19 @@ class Controller:
         self._sl_perp = slice(self.p + self.m1, self.p + self.m1 + self.m2)
         self._thresholds = None  # robust mode: (damping, guard) sigma thresholds
         self._damping = None  # robust mode: (thresholds, damping function) cache
-        self._fz = _FusedConstants.build(self)  # None: the generic path serves this arm
+        self.posture_gain = float(posture_gain)
+        if not np.isfinite(self.posture_gain) or self.posture_gain < 0:
+            raise InvalidGain("posture_gain", f"must be >= 0, got {posture_gain}")
+        model = getattr(getattr(image, "robot", None), "model", None)
+        self._model = model
+        self.q_rest = None
+        if self.posture_gain:
+            if model is None:
+                raise InvalidGain("posture_gain", "needs an image regressor with a robot")
+            self.q_rest = (pin.neutral(model) if q_rest is None
+                           else as_vector(q_rest, "q_rest", model.nq).copy())
+        # None: the generic path serves this arm (always with the posture option)
+        self._fz = None if self.posture_gain else _FusedConstants.build(self)
 
     # -- state -----------------------------------------------------------------------------------
     @property
@@ -449,7 +473,10 @@ class Controller:
                 sigma0 = float(np.linalg.svd(J_hat, compute_uv=False)[-1])
                 self._thresholds = self.robust.thresholds(sigma0)
             damping = self.robust.damping_fn(self._thresholds[0])
-        ref = reference_velocity(J_hat, z_hat, dx_d, error, alpha, damping)
+        nu = None
+        if self.posture_gain:  # null-space posture term k_n (q_rest - q), off by default
+            nu = self.posture_gain * pin.difference(self._model, q, self.q_rest)
+        ref = reference_velocity(J_hat, z_hat, dx_d, error, alpha, damping, nu)
         if self.strict and ref.sigma_min < self.rank_threshold:
             raise RankDeficientJacobian(ref.sigma_min, self.rank_threshold)
 
@@ -473,7 +500,9 @@ class Controller:
         dJ_hat = im.J_star_rate(terms, x, x_d, dx, dx_d, a_z, a_perp, da_z, da_perp)
         dz_hat = im.depth_rate(terms, dq, a_z, da_z)
         ddx_r = ddx_d - alpha * (dx - dx_d)
-        ddq_r = reference_acceleration(ref, dJ_hat, dz_hat, ddx_r)
+        # posture: d/dt k_n (q_rest - q) = -k_n dq (1-DOF joints: exact also on SO(2))
+        dnu = None if nu is None else -self.posture_gain * dq
+        ddq_r = reference_acceleration(ref, dJ_hat, dz_hat, ddx_r, dnu)
         Y_d = self.dynamics(q, dq, ref.dq_r, ddq_r)
         tau = self._feedback(s, ref) + Y_d @ a_d                       # eq. 28 / 35
         if self.dynamics.has_offset:  # user coordinates pi = T a + pi0: known torque Y pi0

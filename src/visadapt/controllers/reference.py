@@ -43,6 +43,8 @@ class Reference:
         sigma_min: smallest singular value of J*^.
         damping: lambda used (0 in paper mode).
         u_min, v_min: singular vectors of sigma_min (for d sigma_min / dt).
+        nu: null-space velocity (n,) of the posture option, or None. With it
+            ``dq_r = J^+ z_hat dx_r + (I - J^+ J) nu``, still ``J dq_r = z_hat dx_r``.
     """
 
     J_hat: np.ndarray
@@ -56,10 +58,15 @@ class Reference:
     u_min: np.ndarray
     v_min: np.ndarray
     damping_slope: float = 0.0  # d lambda / d sigma_min
+    nu: np.ndarray | None = None
 
 
-def reference_velocity(J_hat, z_hat_points, dx_d, error, alpha, damping=None) -> Reference:
+def reference_velocity(J_hat, z_hat_points, dx_d, error, alpha, damping=None,
+                       nu=None) -> Reference:
     """eq. 22: dq_r = J*^+ z_hat dx_r with dx_r = dx_d - alpha Delta x.
+
+    With ``nu`` (redundant arms, off by default) the null-space term ``(I - J^+ J) nu`` is
+    added; it leaves ``J*^ dq_r = z_hat dx_r`` (hence eqs. 26-27) unchanged.
 
     Args:
         J_hat: J*^ (2N x n).
@@ -77,18 +84,29 @@ def reference_velocity(J_hat, z_hat_points, dx_d, error, alpha, damping=None) ->
     # (J J^T + lam^2)^-1 from the SVD: U diag(1/(s^2+lam^2)) U^T
     G = (U / (S**2 + lam**2)) @ U.T
     y = G @ (z_hat * dx_r)
-    return Reference(J_hat, z_hat, dx_r, J_hat.T @ y, y, G, sigma_min, lam, U[:, -1], Vt[-1],
-                     slope)
+    if nu is None:
+        return Reference(J_hat, z_hat, dx_r, J_hat.T @ y, y, G, sigma_min, lam, U[:, -1], Vt[-1],
+                         slope)
+    # dq_r = J^T (y - G J nu) + nu: keep y_tilde = y - G J nu in place of y (see eq. 23 below)
+    y = y - G @ (J_hat @ nu)
+    return Reference(J_hat, z_hat, dx_r, J_hat.T @ y + nu, y, G, sigma_min, lam, U[:, -1],
+                     Vt[-1], slope, nu)
 
 
-def reference_acceleration(ref: Reference, dJ_hat, dz_hat_points, ddx_r) -> np.ndarray:
+def reference_acceleration(ref: Reference, dJ_hat, dz_hat_points, ddx_r,
+                           dnu=None) -> np.ndarray:
     """eq. 23: joint reference acceleration [rad/s^2].
+
+    With the posture option, differentiating ``J^T (y - G J nu) + nu`` gives the same
+    expression with ``y`` replaced by ``y_tilde = y - G J nu`` (what :class:`Reference`
+    stores) and dq_r the full reference, plus ``(I - J^+ J) d nu/dt``.
 
     Args:
         ref: the eq. 22 evaluation at the same instant.
         dJ_hat: d/dt J*^ (2N x n), estimate rates included.
         dz_hat_points: d/dt z_hat (N,) [m/s], estimate rates included.
         ddx_r: ddx_d - alpha (dx - dx_d) (2N,) [px/s^2].
+        dnu: d/dt of the null-space velocity (posture option only).
     """
     J, y = ref.J_hat, ref.y
     v_dot = ref.z_hat * ddx_r + np.repeat(dz_hat_points, 2) * ref.dx_r
@@ -96,7 +114,10 @@ def reference_acceleration(ref: Reference, dJ_hat, dz_hat_points, ddx_r) -> np.n
     if ref.damping:  # d/dt (lambda^2) term of the damped inverse
         dsigma = float(ref.u_min @ dJ_hat @ ref.v_min)
         inner = inner - 2.0 * ref.damping * ref.damping_slope * dsigma * y
-    return J.T @ (ref.G @ inner) + dJ_hat.T @ y
+    ddq_r = J.T @ (ref.G @ inner) + dJ_hat.T @ y
+    if ref.nu is not None:
+        ddq_r += dnu - J.T @ (ref.G @ (J @ dnu))
+    return ddq_r
 
 
 # -- the hot path: the inverse from the small Gram matrix ----------------------------------------
