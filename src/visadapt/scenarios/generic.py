@@ -40,6 +40,14 @@ HOME = {
 }
 
 
+def blend_time(x0, trajectory, v_typ: float, minimum: float = 2.0) -> float:
+    """Robust mode's blend from the start image point into the task: at least ``minimum`` [s]
+    and never faster on average than the task's own typical speed ``v_typ`` [px/s] (a large
+    initial error is then closed at task speed, not in a 2 s rush)."""
+    gap = float(np.max(np.linalg.norm((np.asarray(x0) - trajectory(0.0)[0]).reshape(-1, 2), axis=1)))
+    return max(minimum, gap / max(float(v_typ), 1e-9))
+
+
 def reach(robot: RobotModel) -> float:
     """Sum of the chain's translation lengths [m] (an upper bound of the reach)."""
     return float(sum(np.linalg.norm(b) for b in robot_translations(robot)))
@@ -267,7 +275,7 @@ def arm_scenario(
         samples = np.array([trajectory(t)[1] for t in np.linspace(0.0, duration, 200)])
         v_typ = max(float(np.abs(samples).max()), 1.0)
     if mode == "robust":  # the reference starts at the current image point and blends in
-        trajectory = Blend(x0, trajectory, duration=2.0)
+        trajectory = Blend(x0, trajectory, duration=blend_time(x0, trajectory, v_typ))
     scaled, norms = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ,
                                  control_period=control_period, return_norms=True)
     gains = gains or scaled

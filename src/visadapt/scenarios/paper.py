@@ -69,14 +69,14 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
     trajectory, gains, robust = PaperCircle(), Gains.paper(), Robustness()
     if mode == "robust":
         # robust mode: gains scaled to the arm and camera, reference blended in from x(0)
-        from .generic import scaled_gains
+        from .generic import blend_time, scaled_gains
 
         x0 = camera.project(robot.feature_positions(q0)).ravel()
         v_typ = 2 * np.pi * 21.0 / 6.0
         gains, norms = scaled_gains(robot, image, dyn, q0, x0, a_z_hat0, a_zperp_hat0, v_typ,
                                     alpha=10.0, control_period=0.005, return_norms=True)
         robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
-        trajectory = Blend(x0, trajectory, duration=2.0)
+        trajectory = Blend(x0, trajectory, duration=blend_time(x0, trajectory, v_typ))
     return Scenario(
         name="paper_3dof",
         robot=robot,
