@@ -227,6 +227,11 @@ def _check_features(features) -> np.ndarray:
     return arr.copy()
 
 
+#: example-robot-data 5.0.0 registers ROBOTS["ur3"] as the UR5 loader (it loads the UR5);
+#: the UR3's own file is shipped, so use it.
+_ERD_FILE_FIXES = {"ur3": os.path.join("ur_description", "urdf", "ur3_robot.urdf")}
+
+
 def _erd_urdf(name: str) -> tuple[str, tuple[str, ...]]:
     """URDF path and package dirs of an example-robot-data robot."""
     try:
@@ -238,8 +243,20 @@ def _erd_urdf(name: str) -> tuple[str, tuple[str, ...]]:
     import contextlib
     import io
 
-    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        _, _, urdf, _ = load_full(name)
+    loader = ROBOTS[name]
+    urdf = None
+    try:
+        from example_robot_data.robots_loader import getModelPath
+
+        sub = _ERD_FILE_FIXES.get(name) or os.path.join(loader.path, loader.urdf_subpath,
+                                                         loader.urdf_filename)
+        candidate = os.path.join(getModelPath(sub), sub)
+        urdf = candidate if os.path.isfile(candidate) else None
+    except (AttributeError, OSError, ImportError):
+        urdf = None
+    if urdf is None:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+            _, _, urdf, _ = load_full(name)
     share = os.path.abspath(os.path.join(os.path.dirname(urdf), "..", "..", "..", ".."))
     robots_dir = os.path.abspath(os.path.join(os.path.dirname(urdf), "..", ".."))
     return urdf, (share, robots_dir)
