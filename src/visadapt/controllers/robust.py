@@ -20,9 +20,9 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   below sqrt(kappa) alpha however fast the image moves (large initial errors make |Y| and
   Delta x large together). The V2 cross terms then cancel only up to the factor: outside the
   proof, chosen by measurement (sweeps).
-* **null-space damping** (transpose-Jacobian law, n > 2N): ``-P K P s`` with
-  ``P = I - J*^+ J*^``; eq. 35's feedback acts only in the row space of J*^, so the
-  null-space part of s was undamped. Proof-preserving (V1-dot stays -s^T(...)s <= 0).
+* **null-space damping** (transpose-Jacobian law, n > 2N): ``-D s`` with
+  ``D = K - K J^T (J K J^T)^-1 J K``; eq. 35's feedback acts only in the row space of J*^,
+  so the rest of s was undamped. Proof-preserving (V1-dot stays -s^T(...)s <= 0).
 * **sigma-modification** (leakage towards the initial estimate, all laws) and a **dead
   zone** on |Delta x| (the kinematic laws): classic robustness to noise and unmodelled dynamics; off by default. Both
   trade exact convergence for boundedness (errors converge to a residual set).
@@ -52,8 +52,8 @@ class Robustness:
         dead_zone: image-error norm below which adaptation stops [px] (0: off).
         y_ref_z, y_ref_perp: reference norms |Y_z*|_F, |Y_perp|_F of the normalised gradient
             (None: off); :func:`visadapt.scenarios.generic.scaled_gains` reports them.
-        null_space_damping: transpose-Jacobian law only: add -P K P s, P = I - J*^+ J*^
-            (n > 2N), which keeps the V1 argument (see TransposeJacobianController).
+        null_space_damping: transpose-Jacobian law only: add -D s, D = K - K J^T (J K J^T)^-1
+            J K (n > 2N), which keeps the V1 argument (see TransposeJacobianController).
     """
 
     ramp_tau: float = 2.0

@@ -37,13 +37,16 @@ class TransposeJacobianController(Controller):
         return tau
 
     def _null_space_damping(self, J: np.ndarray, s: np.ndarray) -> np.ndarray:
-        """Robust mode: P K P s with P = I - J*^+ J*^ (symmetric projector, P K P >= 0).
+        """Robust mode: D s with D = K - K J^T (J K J^T)^-1 J K (symmetric, D >= 0, D J^T = 0).
 
-        The transpose feedback acts only in the row space of J*^; for n > 2N the null-space
-        part of s is undamped and, with dynamic estimation errors, drifts. Adding -P K P s
-        keeps V1-dot = -s^T (J^T K1 J + P K P) s <= 0: the proof of eqs. 35-38 is unchanged.
+        The transpose feedback acts only in the row space of J*^; for n > 2N the rest of s
+        is undamped and, with dynamic estimation errors, drifts. Adding -D s keeps
+        V1-dot = -s^T (J^T K1 J + D) s <= 0: the proof of eqs. 35-38 is unchanged. With
+        K = omega_k M(q0) (the scaled gains), M^-1 D is omega_k times a projector near q0,
+        so a light wrist is not made stiffer than the sampled loop allows (a Euclidean
+        projector P K P was: UR10, Kinova and Z1 diverged within milliseconds).
         """
-        def project(v):
-            return v - J.T @ np.linalg.solve(J @ J.T, J @ v)
-
-        return project(self.G["K"] @ project(s))
+        K = self.G["K"]
+        Ks = K @ s
+        KJt = K @ J.T
+        return Ks - KJt @ np.linalg.solve(J @ KJt, J @ Ks)

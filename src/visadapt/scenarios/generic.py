@@ -148,13 +148,13 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
     M = pin.crba(robot.model, robot.model.createData(), q0)
     M = 0.5 * (M + M.T)
     K = omega_k * M  # M^-1 K = omega_k I at q0: the same bandwidth in every direction
-    Kbar = float(np.mean(np.diag(K)))
-    Mbar = float(np.mean(np.diag(M)))
     Gd = dynamic_adaptation_gain(dynamics, q0, M, dq, alpha, kappa_d * omega_k**2)
-    # K1 so that J*^T K1 J*^ is about K in scale
+    # K1 so that the transpose feedback J*^T K1 J*^ has bandwidth omega_k at most in every
+    # direction: lambda_max(M^-1 J^T K1 J) = K1 lambda_max(J M^-1 J^T) = omega_k (a light
+    # wrist moving the feature would otherwise see a much stiffer loop than the ZOH allows)
     terms = image.evaluate(q0)
     J = im.J_star(terms, x0, x0, a_z_hat, a_perp_hat)
-    K1 = Kbar / max(np.linalg.svd(J, compute_uv=False)[0] ** 2, 1e-300)
+    K1 = omega_k / max(float(np.linalg.eigvalsh(J @ np.linalg.solve(M, J.T))[-1]), 1e-300)
     gains = Gains(alpha=alpha, K=K, K1=K1, Gamma_d=Gd, Gamma_z=Gz, Gamma_perp=Gp)
     return (gains, (float(nz), float(npp))) if return_norms else gains
 
