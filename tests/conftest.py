@@ -11,7 +11,7 @@ from visadapt.camera import PinholeCamera
 from visadapt.robot import load_robot
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def robot(name: str, n_features: int = 1):
     """Cached robots: 'paper_3dof', 'panda', 'ur5', 'two_dof' (example-robot-data asr_twodof),
     with 1 or 3 feature points on the end effector."""

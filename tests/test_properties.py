@@ -24,7 +24,6 @@ import tempfile
 
 import numpy as np
 import pinocchio as pin
-import pytest
 import yourdfpy
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st

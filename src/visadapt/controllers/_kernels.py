@@ -22,11 +22,10 @@ these functions are plain (slow) Python and are not used.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 
 import numpy as np
-
-import importlib.util
 
 #: Numba installed and not disabled by VISADAPT_NUMBA=0. Numba itself is imported lazily, by
 #: :func:`load`, the first time a controller or simulator builds a compiled path, so that
