@@ -134,7 +134,6 @@ def test_numpy_fused_kinematics_match_the_reference_regressor(cases):
             JJ[:, :, 3 * M:].reshape(N, n, M, 3).transpose(0, 1, 3, 2), dJA, atol=1e-11)
 
 
-@pytest.mark.skipif(not _kernels.AVAILABLE, reason="numba not installed")
 def test_policies_of_subclasses_are_called_not_copied(cases):
     """A Robustness whose normalisation differs, or a law whose feedback differs, is called
     from Python by the compiled path (its self-checks notice)."""
@@ -175,8 +174,8 @@ def test_simulation_uses_the_fast_path_and_records_the_same_run(cases):
         ctrl = sc.controller("inverse-jacobian")
         if not compiled:
             ctrl._fz.nb = None
-        elif ctrl._fz.nb is None:
-            pytest.skip("numba not installed")
+        else:
+            assert ctrl._fz.nb is not None, "the fast extra (numba) is part of the test install"
         runs.append(simulate(sc.robot, sc.camera, ctrl, sc.trajectory, sc.q0, sc.dq0,
                              duration=0.5, torque_limits=False))
     a, b = runs

@@ -82,8 +82,7 @@ def test_fixture_matches_shipped_paper_urdf():
     """The hand-built arm used below is the shipped robots/paper_3dof URDF (same ABA, FK)."""
     from visadapt.robot import PAPER_3DOF_URDF
 
-    if not os.path.isfile(PAPER_3DOF_URDF):
-        pytest.skip("paper_3dof URDF not shipped yet")
+    assert os.path.isfile(PAPER_3DOF_URDF)
     a, b = paper_arm(), load_robot("paper_3dof")
     rng = np.random.default_rng(0)
     for _ in range(5):

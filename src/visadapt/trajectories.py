@@ -16,6 +16,8 @@ Every trajectory here has exact derivatives; :func:`from_callable` wraps a user 
 
 from __future__ import annotations
 
+import abc
+
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -75,7 +77,7 @@ def _positive(value, name: str) -> float:
     return v
 
 
-class Trajectory:
+class Trajectory(abc.ABC):
     """Base class: ``traj(t) -> (x_d, dx_d, ddx_d)``, each ``(2N,)`` [px, px/s, px/s^2].
 
     Attributes:
@@ -89,8 +91,9 @@ class Trajectory:
         """Number N of feature points."""
         return self.size // 2
 
-    def __call__(self, t: float) -> TrajectoryPoint:  # pragma: no cover - abstract
-        raise NotImplementedError
+    @abc.abstractmethod
+    def __call__(self, t: float) -> TrajectoryPoint:
+        """``(x_d, dx_d, ddx_d)`` at time t [s]."""
 
     def position(self, t: float) -> np.ndarray:
         """``x_d(t)`` only [px]."""
