@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from visadapt.controllers import Robustness, _kernels
+from visadapt.controllers import Robustness
 from visadapt.robot import load_robot
 from visadapt.scenarios.generic import arm_scenario
 from visadapt.scenarios.paper import paper_scenario

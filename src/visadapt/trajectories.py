@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import abc
 import math
-
 from collections.abc import Callable, Sequence
 
 import numpy as np
