@@ -44,7 +44,7 @@ H_N, H_n, H_M, H_K, H_m1, H_m2, H_p, H_nf = 0, 1, 2, 3, 4, 5, 6, 7
 H_FLAGS = 8  # bits: 1 torque law, 2 adapts with dq_r, 4 split gravity, 8 user offset,
 #               16 / 32 / 64: Gamma_z / Gamma_perp / Gamma_d diagonal
 H_COORDS = 9  # 0 full, 1 base (kept columns), 2 user (full @ T)
-H_FB = 10  # feedback 0: caller's, 1: -K s, 2: -J^T K1 J s, 3: 2 and -P K P s
+H_FB = 10  # feedback 0: caller's, 1: -K s, 2: -J^T K1 J s, 3: 2 and -D s (null-space damping)
 H_NORM = 11  # normalised gradient 0: off, 1: in the kernel, 2: by the caller (Y_z*, Y_perp)
 H_OFF = 16  # offsets follow, in the orders below
 
@@ -661,38 +661,57 @@ def torque(ints, consts, work, Y1, Y2, Y3, a_d, s, kr, tau, rates_out):
                 g = K1[b, a] * js
                 for i in range(n):
                     tau[i] -= J[b, i] * g
-        if fb == 3:  # robust mode's null-space damping: tau -= P K P s, P = I - J^+ J
-            Ginv = work[ints[W_Ginv]:ints[W_Ginv] + R2 * R2].reshape((R2, R2))
-            ps = np.empty(n)
-            w = np.empty(n)
-            jv = np.empty(R2)
-            gv = np.empty(R2)
-            for rep in range(2):
-                src = s if rep == 0 else w
-                dst = ps if rep == 0 else w
+        if fb == 3:  # robust mode's null-space damping: tau -= D s,
+            #           D = K - K J^T (J K J^T)^-1 J K  (TransposeJacobianController)
+            KJt = np.empty((n, R2))
+            Ks = np.empty(n)
+            for i in range(n):
+                acc = 0.0
+                for j in range(n):
+                    acc += Kmat[i, j] * s[j]
+                Ks[i] = acc
                 for a in range(R2):
                     acc = 0.0
                     for j in range(n):
-                        acc += J[a, j] * src[j]
-                    jv[a] = acc
-                for a in range(R2):  # gv = (J J^T)^-1 J src
-                    g = 0.0
-                    for b in range(R2):
-                        g += Ginv[a, b] * jv[b]
-                    gv[a] = g
-                for i in range(n):  # dst = src - J^T gv (rep 1: in place, J w taken first)
-                    acc = src[i]
-                    for a in range(R2):
-                        acc -= J[a, i] * gv[a]
-                    dst[i] = acc
-                if rep == 0:
-                    for i in range(n):
-                        acc = 0.0
-                        for j in range(n):
-                            acc += Kmat[i, j] * ps[j]
-                        w[i] = acc
+                        acc += Kmat[i, j] * J[a, j]
+                    KJt[i, a] = acc
+            A = np.empty((R2, R2))
+            c = np.empty(R2)
+            for a in range(R2):
+                acc = 0.0
+                for j in range(n):
+                    acc += J[a, j] * Ks[j]
+                c[a] = acc
+                for b in range(R2):
+                    acc = 0.0
+                    for j in range(n):
+                        acc += J[a, j] * KJt[j, b]
+                    A[a, b] = acc
+            L = np.zeros((R2, R2))  # Cholesky of J K J^T (SPD)
+            for a in range(R2):
+                for b in range(a + 1):
+                    acc = A[a, b]
+                    for k in range(b):
+                        acc -= L[a, k] * L[b, k]
+                    if a == b:
+                        L[a, a] = np.sqrt(acc)
+                    else:
+                        L[a, b] = acc / L[b, b]
+            for a in range(R2):  # forward substitution
+                acc = c[a]
+                for k in range(a):
+                    acc -= L[a, k] * c[k]
+                c[a] = acc / L[a, a]
+            for a in range(R2 - 1, -1, -1):  # back substitution
+                acc = c[a]
+                for k in range(a + 1, R2):
+                    acc -= L[k, a] * c[k]
+                c[a] = acc / L[a, a]
             for i in range(n):
-                tau[i] -= w[i]
+                acc = Ks[i]
+                for a in range(R2):
+                    acc -= KJt[i, a] * c[a]
+                tau[i] -= acc
     for b in range(p):
         ys[b] = 0.0
     for i in range(n):

@@ -691,7 +691,8 @@ class _CompiledState:
     @staticmethod
     def _same_feedback(ctrl, fb: int) -> bool:
         """Whether ``ctrl._feedback(s, ref)`` is ``-K s`` (fb 1), ``-J^T K1 J s`` (fb 2) or
-        that minus ``P K P s``, ``P = I - J^+ J`` (fb 3, robust mode's null-space damping),
+        that minus ``D s``, ``D = K - K J^T (J K J^T)^-1 J K`` (fb 3, robust mode's
+        null-space damping),
         checked on random samples: a law whose feedback is anything else keeps its own
         method, called from Python."""
         rng = np.random.default_rng(1)
@@ -706,11 +707,10 @@ class _CompiledState:
                 mine = -G["K"] @ s
             else:
                 mine = -J.T @ (G["K1"] @ (J @ s))
-                if fb == 3:
-                    def project(v, J=J):
-                        return v - J.T @ np.linalg.solve(J @ J.T, J @ v)
-
-                    mine = mine - project(G["K"] @ project(s))
+                if fb == 3:  # the kernel's D s, D = K - K J^T (J K J^T)^-1 J K
+                    K = G["K"]
+                    KJt = K @ J.T
+                    mine = mine - (K @ s - KJt @ np.linalg.solve(J @ KJt, J @ (K @ s)))
             if want.shape != mine.shape or not np.allclose(
                     want, mine, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(mine).max()))):
                 return False
