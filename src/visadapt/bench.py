@@ -196,8 +196,11 @@ def _step_row(label, scenario, law, repeat, with_numpy=True) -> dict:
 def _sim_row(case: str, scenario, law: str, repeats: int = 1) -> dict:
     from .scenarios.base import run
 
+    import gc
+
     walls, res = [], None
     for _ in range(max(repeats, 1)):
+        gc.collect()  # the step tables leave many objects behind: collect before timing
         res = run(scenario, law)
         walls.append(float(res.summary()["wall_time_s"]))
     wall = min(walls)
