@@ -40,6 +40,19 @@ HOME = {
 }
 
 
+#: The transpose-Jacobian law's share of the scaled dynamic adaptation gain. Its adaptation
+#: regressors use the measured dq (eqs. 37-38) and its feedback is weaker off the image
+#: directions; with the full Gamma_d, random 37-47 px starts on the paper arm blew up within
+#: 2 s (a third of it: converged, measured in sweeps).
+TRANSPOSE_GAMMA_D_SHARE = 0.3
+
+
+def per_law_gains(gains: Gains) -> dict:
+    """Per-controller overrides of scaled gains (see :data:`TRANSPOSE_GAMMA_D_SHARE`)."""
+    tj = dict(gains.__dict__, Gamma_d=TRANSPOSE_GAMMA_D_SHARE * np.asarray(gains.Gamma_d))
+    return {"transpose-jacobian": Gains(**tj)}
+
+
 def blend_time(x0, trajectory, v_typ: float, minimum: float = 2.0) -> float:
     """Robust mode's blend from the start image point into the task: at least ``minimum`` [s]
     and never faster on average than the task's own typical speed ``v_typ`` [px/s] (a large
@@ -278,6 +291,7 @@ def arm_scenario(
         trajectory = Blend(x0, trajectory, duration=blend_time(x0, trajectory, v_typ))
     scaled, norms = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ,
                                  control_period=control_period, return_norms=True)
+    by_law = {} if gains is not None else per_law_gains(scaled)
     gains = gains or scaled
     if robust is None:
         robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
@@ -285,6 +299,7 @@ def arm_scenario(
         name=robot.name, robot=robot, camera=camera, image=image, dynamics=dynamics,
         a_z=a_z, a_zperp=a_perp, a_d=a_d, a_z_hat0=a_z_hat, a_zperp_hat0=a_perp_hat,
         a_d_hat0=a_d_hat, trajectory=trajectory, q0=q0, dq0=np.zeros(robot.nv), gains=gains,
+        gains_by_controller=by_law,
         camera_estimated=camera_hat, duration=duration, control_period=control_period,
         integrator_step=integrator_step, mode=mode, robust=robust, torque_limits=None,
     )

@@ -66,16 +66,17 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
     a_z_hat0, a_zperp_hat0 = image.coordinates(camera_hat, theta_hat)
     dyn = paper_dynamic_regressor(robot.model)
     q0 = robot.configuration(Q0 if q0 is None else np.asarray(q0, dtype=float))
-    trajectory, gains, robust = PaperCircle(), Gains.paper(), Robustness()
+    trajectory, gains, robust, by_law = PaperCircle(), Gains.paper(), Robustness(), {}
     if mode == "robust":
         # robust mode: gains scaled to the arm and camera, reference blended in from x(0)
-        from .generic import blend_time, scaled_gains
+        from .generic import blend_time, per_law_gains, scaled_gains
 
         x0 = camera.project(robot.feature_positions(q0)).ravel()
         v_typ = 2 * np.pi * 21.0 / 6.0
         gains, norms = scaled_gains(robot, image, dyn, q0, x0, a_z_hat0, a_zperp_hat0, v_typ,
                                     alpha=10.0, control_period=0.005, return_norms=True)
         robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
+        by_law = per_law_gains(gains)
         trajectory = Blend(x0, trajectory, duration=blend_time(x0, trajectory, v_typ))
     return Scenario(
         name="paper_3dof",
@@ -93,6 +94,7 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
         q0=q0,
         dq0=np.zeros(robot.nv),
         gains=gains,
+        gains_by_controller=by_law,
         camera_estimated=camera_hat,
         duration=duration,
         mode=mode,
