@@ -194,9 +194,9 @@ def _step_row(label, scenario, law, repeat, with_numpy=True) -> dict:
 
 
 def _sim_row(case: str, scenario, law: str, repeats: int = 1) -> dict:
-    from .scenarios.base import run
-
     import gc
+
+    from .scenarios.base import run
 
     walls, res = [], None
     for _ in range(max(repeats, 1)):

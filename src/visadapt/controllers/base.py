@@ -503,10 +503,9 @@ class Controller:
         # posture: d/dt k_n (q_rest - q) = -k_n dq (1-DOF joints: exact also on SO(2))
         dnu = None if nu is None else -self.posture_gain * dq
         ddq_r = reference_acceleration(ref, dJ_hat, dz_hat, ddx_r, dnu)
-        Y_d = self.dynamics(q, dq, ref.dq_r, ddq_r)
-        tau = self._feedback(s, ref) + Y_d @ a_d                       # eq. 28 / 35
-        if self.dynamics.has_offset:  # user coordinates pi = T a + pi0: known torque Y pi0
-            tau = tau + self.dynamics.compute_with_offset(q, dq, ref.dq_r, ddq_r)[1]
+        # one regressor evaluation; tau0 = Y pi0 is the known torque of user coordinates
+        Y_d, tau0 = self.dynamics.compute_with_offset(q, dq, ref.dq_r, ddq_r)
+        tau = self._feedback(s, ref) + Y_d @ a_d + tau0                # eq. 28 / 35
         da_d = -G["Gamma_d"] @ (Y_d.T @ s)                              # eq. 29 / 36
         if self.robust is not None and self.robust.sigma_mod:
             da_d = da_d + self.robust.leak(a_d, self.initial_estimates[self._sl_d])
