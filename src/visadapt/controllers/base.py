@@ -706,10 +706,10 @@ class _CompiledState:
                 mine = -G["K"] @ s
             else:
                 mine = -J.T @ (G["K1"] @ (J @ s))
-                if fb == 3:  # the kernel's D s, D = K - K J^T (J K J^T)^-1 J K
-                    K = G["K"]
-                    KJt = K @ J.T
-                    mine = mine - (K @ s - KJt @ np.linalg.solve(J @ KJt, J @ (K @ s)))
+                if fb == 3:  # the kernel's D s: the base class's formula, whatever ctrl overrides
+                    from .transpose_jacobian import TransposeJacobianController as TJ
+
+                    mine = mine - TJ._null_space_damping(ctrl, J, s)
             if want.shape != mine.shape or not np.allclose(
                     want, mine, rtol=1e-12, atol=1e-12 * max(1.0, float(np.abs(mine).max()))):
                 return False
