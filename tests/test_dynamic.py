@@ -171,9 +171,10 @@ def test_out_buffer_and_call(robots, regs):
         assert reg.compute(q, dq, zeta, dzeta) is not Y  # results are not overwritten
         Y0, tau0 = reg.compute_with_offset(q, dq, zeta, dzeta)
         assert np.array_equal(Y0, Y) and not reg.has_offset and not tau0.any()
-        bad = np.empty((reg.p, reg.nv)).T  # right shape, not C-contiguous
+        strided = np.empty((reg.p, reg.nv)).T  # right shape, not C-contiguous: fine
+        assert np.array_equal(reg.compute(q, dq, zeta, dzeta, out=strided), Y)
         with pytest.raises(ShapeError):
-            reg.compute(q, dq, zeta, dzeta, out=bad)
+            reg.compute(q, dq, zeta, dzeta, out=np.empty((reg.p, reg.nv)))
 
 
 # -- user coordinates -----------------------------------------------------------------------------

@@ -201,6 +201,16 @@ class RuntimeFault(VisadaptError):
     """A fault detected while the controller or simulation runs."""
 
 
+class NotStarted(RuntimeFault):
+    """A controller whose robust-mode thresholds depend on the start was stepped before
+    :meth:`~visadapt.controllers.Controller.start`."""
+
+    def __init__(self, name: str):
+        self.name = name
+        super().__init__(f"{name}: call start(t, q=..., x=..., x_d=...) before step() (robust mode "
+                         "fixes its damping and rank-guard thresholds from sigma_min at the start)")
+
+
 class RankDeficientJacobian(RuntimeFault):
     """The estimated Jacobian J*^ lost row rank (strict mode only; lenient mode damps)."""
 
@@ -251,7 +261,10 @@ def as_gain(value, name: str, size: int, allow_zero: bool = False) -> np.ndarray
     A scalar means ``value * I``; a vector means ``diag(value)``. With
     ``allow_zero`` the gain may be positive semidefinite (e.g. adaptation off).
     """
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidGain(name, f"must be a number, a vector or a matrix, got {value!r}") from None
     if arr.ndim == 0:
         arr = float(arr) * np.eye(size)
     elif arr.ndim == 1:

@@ -4,6 +4,35 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._jit import compiled_as, kernel
+
+# skew(a)^T = (a @ SKEW_T).reshape(3, 3), with skew(a) b = a x b
+SKEW_T = np.zeros((3, 9))
+for _c, (_i, _j) in enumerate(((2, 1), (0, 2), (1, 0))):
+    SKEW_T[_c, _i * 3 + _j] = -1.0
+    SKEW_T[_c, _j * 3 + _i] = 1.0
+
+
+@kernel
+def skew_transposed(v: np.ndarray) -> np.ndarray:
+    """``S(v_i)^T`` (m, 3, 3) of vectors v (m, 3), where ``S(a) b = a x b``: so that
+    ``b @ S(a)^T = a x b`` for row vectors b."""
+    return (v @ SKEW_T).reshape((v.shape[0], 3, 3))
+
+
+@kernel
+def bmatmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched matrix product ``a[i] @ b[i]`` of (B, r, k) and (B, k, c) arrays."""
+    return np.matmul(a, b)
+
+
+@compiled_as(bmatmul)
+def _bmatmul_loops(a, b):  # Numba has no batched matmul
+    out = np.empty((a.shape[0], a.shape[1], b.shape[2]))
+    for i in range(a.shape[0]):
+        out[i] = np.ascontiguousarray(a[i]) @ np.ascontiguousarray(b[i])
+    return out
+
 
 def independent_columns(S: np.ndarray, rtol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """Greedy, order-preserving choice of independent columns of a sample matrix.

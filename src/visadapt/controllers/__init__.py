@@ -1,7 +1,7 @@
 """The three adaptive laws of the paper."""
 
-from .base import Controller, StepResult
-from .gains import Gains
+from .controller import Controller, StepResult
+from .gains import GainMatrices, Gains
 from .inverse_jacobian import InverseJacobianController
 from .kinematic import KinematicController
 from .robust import Robustness
@@ -16,6 +16,7 @@ CONTROLLERS = {
 __all__ = [
     "CONTROLLERS",
     "Controller",
+    "GainMatrices",
     "Gains",
     "InverseJacobianController",
     "KinematicController",

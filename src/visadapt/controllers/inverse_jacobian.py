@@ -2,9 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
-
-from .base import Controller
+from .controller import Controller
+from .law import INVERSE_JACOBIAN
 
 
 class InverseJacobianController(Controller):
@@ -19,14 +18,12 @@ class InverseJacobianController(Controller):
 
         \\dot{\\hat a}_z^\\perp = \\Gamma_z^\\perp Y_z^{\\perp T}(q, \\dot q_r) \\Delta x       (eq. 31)
 
-    with s = dq - dq_r (eq. 24) and dq_r, ddq_r from eqs. 22-23
-    (:mod:`visadapt.controllers.reference`). The depth estimate is never inverted.
+    with s = dq - dq_r (eq. 24) and dq_r, ddq_r from eqs. 22-23 (written once, in
+    :mod:`visadapt.controllers.law`). The depth estimate is never inverted.
     """
 
     name = "inverse-jacobian"
     command_kind = "torque"
     uses_dynamics = True
     adapts_with_reference = True
-
-    def _feedback(self, s: np.ndarray, ref) -> np.ndarray:
-        return -self.G["K"] @ s
+    law = INVERSE_JACOBIAN

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .base import Controller
+from .controller import Controller
 
 
 class KinematicController(Controller):

@@ -30,9 +30,12 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+
+from .._jit import kernel
 
 
 @dataclass(frozen=True)
@@ -69,64 +72,74 @@ class Robustness:
     y_ref_perp: float | None = None
     null_space_damping: bool = True
 
-    def normalisation(self, Y_star: np.ndarray, Y_perp: np.ndarray) -> tuple[float, float]:
-        """Normalised-gradient factors 1 / (1 + |Y|_F^2 / Y_ref^2) for the two kinematic laws
-        (1 when no reference norm is set). With Gamma scaled so that the adaptation mode sits
-        at sqrt(kappa) alpha for |Y| = Y_ref, this caps it there for any image speed."""
-        fz = 1.0 if not self.y_ref_z else 1.0 / (1.0 + float(np.sum(Y_star * Y_star)) / self.y_ref_z**2)
-        fp = 1.0 if not self.y_ref_perp else 1.0 / (1.0 + float(np.sum(Y_perp * Y_perp)) / self.y_ref_perp**2)
-        return fz, fp
-
     def ramp(self, t: float) -> float:
-        """Gain factor in [eps, 1] at time t [s]."""
+        """Gain factor in [eps, 1] at time t [s] since the start (:meth:`Controller.start`)."""
         if not self.ramp_tau:
             return 1.0
-        return self.ramp_eps + (1.0 - self.ramp_eps) * (1.0 - np.exp(-max(t, 0.0) / self.ramp_tau))
+        return self.ramp_eps + (1.0 - self.ramp_eps) * (1.0 - math.exp(-max(t, 0.0) / self.ramp_tau))
 
     def thresholds(self, sigma0: float) -> tuple[float, float]:
-        """(damping threshold, guard threshold) given sigma_min at the start."""
+        """(damping threshold, guard threshold) [px m/rad] given sigma_min(J*^) at the start."""
         d = self.damping_sigma if self.damping_sigma is not None else self.damping_rel * sigma0
         g = self.guard_sigma if self.guard_sigma is not None else self.guard_rel * sigma0
         return float(d), float(g)
 
-    def damping_fn(self, sigma_threshold: float):
-        """``sigma -> (lambda, dlambda/dsigma)`` for the damped inverse."""
-        lam_max = self.damping_max * sigma_threshold
-
-        def damping(sigma: float):
-            if sigma_threshold <= 0 or sigma >= sigma_threshold:
-                return 0.0, 0.0
-            u = 1.0 - (sigma / sigma_threshold) ** 2
-            return lam_max * u * u, lam_max * 2.0 * u * (-2.0 * sigma / sigma_threshold**2)
-
-        return damping
-
-    def dead_zone_factor(self, error: np.ndarray) -> float:
-        """0 while |Delta x| <= dead_zone, rising smoothly (C^1) to 1 at twice it; 1 if off.
-
-        It gates the kinematic laws, whose error signal is Delta x. The dynamic law (eq. 29)
-        is driven by s, not Delta x: gating it on |Delta x| was measured to destabilise the
-        inverse-Jacobian-like law under noise (aborts at 2.6-9.7 s), so it is left ungated."""
-        if not self.dead_zone:
-            return 1.0
-        u = min(max(float(np.linalg.norm(error)) / self.dead_zone - 1.0, 0.0), 1.0)
-        return u * u * (3.0 - 2.0 * u)
-
-    def rate_factor(self, t: float, error: np.ndarray) -> float:
-        """Scalar factor on the kinematic adaptation rates: gain ramp times dead zone."""
-        return self.ramp(t) * self.dead_zone_factor(error)
-
-    def leak(self, a: np.ndarray, a0: np.ndarray) -> np.ndarray:
-        """sigma-modification term -sigma (a - a0) [units of a per s]."""
-        if not self.sigma_mod:
-            return np.zeros_like(a)
-        return -self.sigma_mod * (a - a0)
+    @property
+    def needs_start(self) -> bool:
+        """Whether a threshold is relative to sigma_min at the start (then the controller
+        must be started before it steps)."""
+        return self.damping_sigma is None or self.guard_sigma is None
 
 
+# -- the measures themselves: kernels (plain numpy here, compiled by visadapt._jit) ----------
+
+
+@kernel
+def damping(sigma: float, threshold: float, lam_max: float):
+    """Damping ``lambda(sigma) = lam_max (1 - (sigma/threshold)^2)^2`` below ``threshold``
+    (0 above it, or when ``threshold <= 0``: paper mode), and ``d lambda / d sigma``."""
+    if threshold <= 0.0 or sigma >= threshold:
+        return 0.0, 0.0
+    u = 1.0 - (sigma / threshold) ** 2
+    return lam_max * u * u, lam_max * 2.0 * u * (-2.0 * sigma / threshold**2)
+
+
+@kernel
+def normalisation(Y: np.ndarray, y_ref: float) -> float:
+    """Normalised-gradient factor ``1 / (1 + |Y|_F^2 / y_ref^2)`` (1 when ``y_ref <= 0``).
+
+    With Gamma scaled so that the adaptation mode sits at sqrt(kappa) alpha for
+    ``|Y| = y_ref``, this caps it there for any image speed."""
+    if y_ref <= 0.0:
+        return 1.0
+    return 1.0 / (1.0 + np.sum(Y * Y) / (y_ref * y_ref))
+
+
+@kernel
+def dead_zone_factor(error_norm: float, width: float) -> float:
+    """0 while ``|Delta x| <= width`` [px], rising smoothly (C^1) to 1 at twice it; 1 if off.
+
+    It gates the kinematic laws, whose error signal is Delta x. The dynamic law (eq. 29)
+    is driven by s, not Delta x: gating it on |Delta x| was measured to destabilise the
+    inverse-Jacobian-like law under noise (aborts at 2.6-9.7 s), so it is left ungated."""
+    if width <= 0.0:
+        return 1.0
+    u = min(max(error_norm / width - 1.0, 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+@kernel
+def leak(a: np.ndarray, a0: np.ndarray, rate: float) -> np.ndarray:
+    """sigma-modification term ``-rate (a - a0)`` [units of a per s] (zero when off)."""
+    return -rate * (a - a0)
+
+
+@kernel
 def guard_factor(sigma: float, dsigma_from_rates: float, guard_sigma: float,
                  floor: float) -> float:
-    """Smooth factor in [0, 1] on the kinematic rates: 1 unless sigma < guard and the rates
-    push sigma down; 0 at ``floor``."""
+    """Rank guard: smooth factor in [0, 1] on the kinematic rates, 1 unless
+    ``sigma < guard_sigma`` and the rates push sigma_min(J*^) down (``dsigma_from_rates < 0``
+    [px m/(rad s)]); 0 at ``floor``. Off when ``guard_sigma <= floor``."""
     if dsigma_from_rates >= 0 or sigma >= guard_sigma or guard_sigma <= floor:
         return 1.0
     u = min(max((sigma - floor) / (guard_sigma - floor), 0.0), 1.0)

@@ -70,12 +70,16 @@ from ..errors import (
     as_vector,
 )
 from ..linalg import independent_columns
+from .slotine_li import BASE, FULL, USER, assemble, polarised_velocities
+
+_NO_INT = np.zeros(0, dtype=np.int64)
+_NO_MATRIX = np.zeros((0, 0))
+_NO_VECTOR = np.zeros(0)
 
 #: Names of the 10 per-body parameters, in ``Inertia.toDynamicParameters()`` order.
 PARAMETER_NAMES = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
 _IDX = {n: i for i, n in enumerate(PARAMETER_NAMES)}
 _AXES = "xyz"
-_K_TWO_CALL = 1.0 / (2.0 * math.sqrt(2.0))
 
 
 class ModelNotInFamily(InvalidParameterization):
@@ -243,17 +247,9 @@ class DynamicRegressor:
         self.full_names: tuple[str, ...] = tuple(base_names)
         self.n_full = len(self.full_names)
 
-        # buffers of the hot path
         nv = self.nv
-        self._v1 = np.zeros(nv)
-        self._v2 = np.zeros(nv)
         self._zero = np.zeros(nv)
-        self._full = np.zeros((nv, self.n_full))
-        self._full_flat = self._full.reshape(-1)  # a view
-        self._ones = np.ones(self._full_flat.size)
         n10 = 10 * nb
-        self._full_in = self._full[:, :n10]
-        self._full_g = self._full[:, n10:]
 
         # samples for the base search and the least squares of true_parameters
         if n_samples is None:
@@ -309,51 +305,56 @@ class DynamicRegressor:
         self.n_params = len(self.names)
         if coordinates != "user":
             self._has_offset = False
-        self._kept_flat = (
-            None
-            if self.kept is None
-            else (np.arange(nv)[:, None] * self.n_full + self.kept[None, :]).ravel()
-        )
+        self._assembly = (
+            self.split_gravity, {"full": FULL, "base": BASE, "user": USER}[coordinates],
+            _NO_INT if self.kept is None else np.ascontiguousarray(self.kept, dtype=np.int64),
+            _NO_MATRIX if self.T is None else self.T,
+            self.pi0 if self._has_offset else _NO_VECTOR)
 
-    # -- hot path ---------------------------------------------------------------------------------
-    def _check(self, x, name: str, n: int) -> np.ndarray:
-        arr = np.asarray(x, dtype=float)
-        if arr.shape != (n,):
-            as_vector(x, name, n)  # raises the ShapeError
-        return arr
+    # -- evaluation -------------------------------------------------------------------------------
+    def _check(self, q, dq, zeta, dzeta):
+        out = []
+        for x, name, n in ((q, "q", self.nq), (dq, "dq", self.nv), (zeta, "zeta", self.nv),
+                           (dzeta, "dzeta", self.nv)):  # fmt: skip
+            arr = np.ascontiguousarray(x, dtype=float)
+            if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+                as_vector(x, name, n)  # raises ShapeError / NonFiniteInput naming it
+            out.append(arr)
+        return out
 
-    def _fill_full(self, q, dq, zeta, dzeta) -> np.ndarray:
-        q = self._check(q, "q", self.nq)
-        dq = self._check(dq, "dq", self.nv)
-        zeta = self._check(zeta, "zeta", self.nv)
-        dzeta = self._check(dzeta, "dzeta", self.nv)
-        return self._fill_full_unchecked(q, dq, zeta, dzeta)
+    def raw(self, q, dq, zeta, dzeta):
+        """The Pinocchio calls of Y_d: ``(Y1, Y2, Y3)`` for :func:`slotine_li.assemble`
+        (two calls, three with split gravity). Float arrays of the right sizes, unchecked."""
+        v1, v2 = polarised_velocities(dq, zeta, self.split_gravity)
+        reg, m, d = pin.computeJointTorqueRegressor, self.model, self._data
+        Y1 = reg(m, d, q, v1, dzeta)  # (each call returns a new array)
+        if self.split_gravity:
+            return Y1, reg(m, d, q, v2, self._zero), reg(m, d, q, self._zero, self._zero)
+        Y2 = reg(m, d, q, v2, dzeta)
+        return Y1, Y2, Y2
 
-    def _fill_full_unchecked(self, q, dq, zeta, dzeta) -> np.ndarray:
-        """:meth:`_fill_full` for float arrays of the right sizes (the controllers' hot path)."""
-        m, d, v1, v2 = self.model, self._data, self._v1, self._v2
-        reg = pin.computeJointTorqueRegressor
-        np.add(dq, zeta, out=v1)
-        np.subtract(dq, zeta, out=v2)
-        np.multiply(v2, 0.5, out=v2)
-        if not self.split_gravity:
-            np.multiply(v1, _K_TWO_CALL, out=v1)
-            full = self._full
-            # (the result may be a reference into data: consume it before the next call)
-            np.multiply(reg(m, d, q, v1, dzeta), 2.0, out=full)
-            np.subtract(full, reg(m, d, q, v2, dzeta), out=full)
-        else:
-            np.multiply(v1, 0.5, out=v1)
-            full, fin = self._full, self._full_in
-            np.copyto(fin, reg(m, d, q, v1, dzeta))
-            np.subtract(fin, reg(m, d, q, v2, self._zero), out=fin)
-            np.copyto(self._full_g, reg(m, d, q, self._zero, self._zero))
-        if not math.isfinite(np.dot(self._full_flat, self._ones)):  # NaN/inf in an input
-            for x, name, n in ((q, "q", self.nq), (dq, "dq", self.nv), (zeta, "zeta", self.nv),
-                               (dzeta, "dzeta", self.nv)):  # fmt: skip
-                as_vector(x, name, n)
+    @property
+    def assembly(self) -> tuple:
+        """The constant arguments of :func:`slotine_li.assemble` after ``(Y1, Y2, Y3)``:
+        ``(split, coordinates, kept, T, pi0)``."""
+        return self._assembly
+
+    def compute_with_offset(self, q, dq, zeta, dzeta) -> tuple[np.ndarray, np.ndarray]:
+        """``(Y_d, tau0)`` with Y_d a + tau0 = M ζ̇ + C ζ + g (tau0 = Y_full π₀, 0 unless user
+        coordinates with π₀ ≠ 0).
+
+        Args:
+            q: configuration, size ``nq``; dq, zeta, dzeta: size ``nv`` [rad/s, rad/s, rad/s^2]
+                (e.g. q̇, q̇_r, q̈_r).
+
+        Raises:
+            ShapeError, NonFiniteInput: naming the argument.
+        """
+        q, dq, zeta, dzeta = self._check(q, dq, zeta, dzeta)
+        Y, tau0 = assemble(*self.raw(q, dq, zeta, dzeta), *self._assembly)
+        if not np.all(np.isfinite(Y)):
             raise NonFiniteInput("Y_d(q, dq, zeta, dzeta) (inputs too large)")
-        return full
+        return Y, tau0
 
     def compute(self, q, dq, zeta, dzeta, out: np.ndarray | None = None) -> np.ndarray:
         """Y_d(q, q̇, ζ, ζ̇), ``(nv, n_params)``: Y_d a = M ζ̇ + C(q, q̇) ζ + g (minus the
@@ -361,64 +362,34 @@ class DynamicRegressor:
 
         Args:
             q: configuration, size ``nq``; dq, zeta, dzeta: size ``nv`` (e.g. q̇, q̇_r, q̈_r).
-            out: optional C-contiguous ``(nv, n_params)`` float array to write into (no
-                allocation); otherwise a new array is returned.
+            out: optional ``(nv, n_params)`` float array to write into.
         """
-        full = self._fill_full(q, dq, zeta, dzeta)
-        if out is not None and (
-            not isinstance(out, np.ndarray) or out.shape != (self.nv, self.n_params)
-            or out.dtype != np.float64 or not out.flags.c_contiguous
-        ):  # fmt: skip
-            raise ShapeError("out (C-contiguous float64)", (self.nv, self.n_params), np.shape(out))
-        if self.coordinates == "full":
-            if out is None:
-                return full.copy()
-            np.copyto(out, full)
-            return out
-        if self.coordinates == "base":
-            if out is None:
-                return self._full_flat.take(self._kept_flat).reshape(self.nv, self.n_params)
-            self._full_flat.take(self._kept_flat, out=out.reshape(-1))
-            return out
+        Y = self.compute_with_offset(q, dq, zeta, dzeta)[0]
         if out is None:
-            return np.dot(full, self.T)
-        return np.dot(full, self.T, out=out)
+            return Y
+        if not isinstance(out, np.ndarray) or out.shape != Y.shape or out.dtype != np.float64:
+            raise ShapeError("out (float64)", (self.nv, self.n_params), np.shape(out))
+        np.copyto(out, Y)
+        return out
 
     __call__ = compute
-
-    def _compute_trusted(self, q, dq, zeta, dzeta):
-        """``(Y_d, tau0)`` like :meth:`compute_with_offset` in one pass (tau0 None when there is
-        no offset), for float arrays of the right sizes: the controllers' hot path."""
-        full = self._fill_full_unchecked(q, dq, zeta, dzeta)
-        if self.coordinates == "base":
-            Y = self._full_flat.take(self._kept_flat).reshape(self.nv, self.n_params)
-        elif self.coordinates == "full":
-            Y = full.copy()
-        else:
-            Y = np.dot(full, self.T)
-        return Y, (np.dot(full, self.pi0) if self._has_offset else None)
 
     @property
     def p(self) -> int:
         """Number of coordinates (columns of Y_d), the paper's p."""
         return self.n_params
 
-    def compute_with_offset(self, q, dq, zeta, dzeta) -> tuple[np.ndarray, np.ndarray]:
-        """``(Y_d, tau0)`` with Y_d a + tau0 = M ζ̇ + C ζ + g (tau0 = Y_full π₀, 0 unless user
-        coordinates with π₀ ≠ 0)."""
-        Y = self.compute(q, dq, zeta, dzeta)
-        tau0 = self._full @ self.pi0 if self._has_offset else np.zeros(self.nv)
-        return Y, tau0
-
     def torque(self, q, dq, zeta, dzeta, a) -> np.ndarray:
-        """M ζ̇ + C(q, q̇) ζ + g for the parameters ``a`` in these coordinates."""
+        """M ζ̇ + C(q, q̇) ζ + g [N m] for the parameters ``a`` in these coordinates."""
         a = as_vector(a, "a", self.n_params)
         Y, tau0 = self.compute_with_offset(q, dq, zeta, dzeta)
         return Y @ a + tau0
 
     def full_regressor(self, q, dq, zeta, dzeta) -> np.ndarray:
-        """The regressor in full (possibly split) coordinates, ``(nv, n_full)`` (a copy)."""
-        return self._fill_full(q, dq, zeta, dzeta).copy()
+        """The regressor in full (possibly split) coordinates, ``(nv, n_full)``."""
+        q, dq, zeta, dzeta = self._check(q, dq, zeta, dzeta)
+        return assemble(*self.raw(q, dq, zeta, dzeta), self.split_gravity, FULL, _NO_INT,
+                        _NO_MATRIX, _NO_VECTOR)[0]
 
     @property
     def has_offset(self) -> bool:

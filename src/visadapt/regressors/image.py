@@ -25,6 +25,7 @@ a_z_perp = [f beta l2, f beta l3].
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -34,6 +35,18 @@ from ..linalg import independent_columns
 from ..parameters import AffineParameterization, robot_translations
 from ..robot import RobotModel
 from .kinematic import KinematicRegressor
+
+
+class LawImageConstants(NamedTuple):
+    """Constant weights of the image model in the law kernels' layout (K = 3M), see
+    :meth:`ImageRegressor.law_constants`."""
+
+    Ez: np.ndarray  # (K, m1)
+    ez0: np.ndarray  # (K,)
+    bz_row: np.ndarray  # (m1,)
+    bz0: float
+    Ep: np.ndarray  # (2, K, m2)
+    ep0: np.ndarray  # (2, K)
 
 
 @dataclass(frozen=True)
@@ -137,7 +150,7 @@ class ImageRegressor:
         self._jz, self._mz = jj[kz], mm[kz]
         self._jp_, self._mp = jj[kp], mm[kp]
         self._build_contraction()
-        self._fused = None
+        self._law = None
 
     def _build_contraction(self) -> None:
         """One constant matrix C (3M x n_cols) so that every coefficient is a column of
@@ -158,37 +171,33 @@ class ImageRegressor:
         self._slices = (slice(0, 1), slice(1, 1 + m1), slice(1 + m1, 3 + m1),
                         slice(3 + m1, 3 + m1 + 2 * m2))
 
-    def fused_constants(self) -> dict | None:
-        """Constants of the controllers' fused hot path, or None when it is not available.
+    def law_constants(self) -> LawImageConstants:
+        """The constants of the controllers' law kernels (built once).
 
-        With K = 3M and the flat layout of :meth:`KinematicRegressor.fused` (``column * 3 +
-        xyz``), ``E @ [a_z, a_perp] + e0`` stacks ``[cz (K), cp_0 (K), cp_1 (K), bz]``: the
-        depth weights (``z_k = A_k @ cz + bz``, ``J_z,k = JA_k @ cz``) and the two rows of
-        the depth-rate-independent weights (``J_perp,k[r] = JA_k @ cp_r``). The same ``E``
-        maps estimate rates to the rates of those weights. These are the columns of
-        ``_C`` contracted with the estimates first, so every coefficient is unchanged.
+        With K = 3M and the flat layout ``column * 3 + xyz`` of
+        :func:`visadapt.regressors.kinematic.feature_kinematics`, the depth and the
+        depth-rate-independent Jacobian of feature k are
+        ``z_k = A_k @ cz + bz``, ``J_z,k = JA_k @ cz`` and ``J_perp,k[r] = JA_k @ cp[r]``, with
+        the weights ``cz = Ez a_z + ez0``, ``bz = bz_row @ a_z + bz0`` and
+        ``cp[r] = Ep[r] a_perp + ep0[r]``: the columns of the contraction ``_C`` contracted
+        with the estimates first, so every coefficient is unchanged (eqs. 5-10).
         """
-        if self._fused is None:
-            self._fused = self._build_fused() if self.kin.fused_available() else False
-        return self._fused or None
+        if self._law is None:
+            self._law = self._build_law_constants()
+        return self._law
 
-    def _build_fused(self) -> dict:
+    def _build_law_constants(self) -> LawImageConstants:
         M = self.kin.M
         K = 3 * M
         m1, m2 = self.m1, self.m2
         Ct = self._C.reshape(3, M, -1).transpose(1, 0, 2).reshape(K, -1)  # rows column*3+xyz
         o = 3 + m1
-        E = np.zeros((3 * K + 1, m1 + m2))
-        e0 = np.zeros(3 * K + 1)
-        E[:K, :m1] = Ct[:, 1:1 + m1]
-        e0[:K] = Ct[:, 0]
-        E[K:2 * K, m1:] = Ct[:, o:o + m2]
-        e0[K:2 * K] = Ct[:, 1 + m1]
-        E[2 * K:3 * K, m1:] = Ct[:, o + m2:o + 2 * m2]
-        e0[2 * K:3 * K] = Ct[:, 2 + m1]
-        E[3 * K, :m1] = self._bz[1:]
-        e0[3 * K] = self._bz[0]
-        return {"K": K, "E": E, "e0": e0}
+        Ep = np.stack([Ct[:, o:o + m2], Ct[:, o + m2:o + 2 * m2]])  # (2, K, m2)
+        return LawImageConstants(
+            Ez=np.ascontiguousarray(Ct[:, 1:1 + m1]), ez0=np.ascontiguousarray(Ct[:, 0]),
+            bz_row=np.ascontiguousarray(self._bz[1:]), bz0=float(self._bz[0]),
+            Ep=np.ascontiguousarray(Ep),
+            ep0=np.ascontiguousarray(np.stack([Ct[:, 1 + m1], Ct[:, 2 + m1]])))
 
     # -- sizes and coordinates ------------------------------------------------------------------
     @property

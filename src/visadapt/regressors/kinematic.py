@@ -26,22 +26,63 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .._jit import kernel
+from ..linalg import SKEW_T, bmatmul, skew_transposed
 from ..parameters import translation_blocks
 from ..robot import RobotModel
 
-# skew(a) = (a @ _SKEW).reshape(3, 3): S(a) b = a x b
-_SKEW = np.zeros((3, 9))
-for _c, (_i, _j, _sgn) in enumerate([(2, 1, 1.0), (0, 2, 1.0), (1, 0, 1.0)]):
-    _SKEW[_c, _i * 3 + _j] = _sgn
-    _SKEW[_c, _j * 3 + _i] = -_sgn
-
-
-_SKEW_T = -_SKEW  # (a @ _SKEW_T).reshape(3, 3) = S(a)^T
-
-
 def skew_stack(v: np.ndarray) -> np.ndarray:
     """Skew matrices S(v_i) (..., 3, 3) of vectors (..., 3): S(a) b = a x b."""
-    return (v @ _SKEW).reshape(*v.shape[:-1], 3, 3)
+    return -(v @ SKEW_T).reshape(*v.shape[:-1], 3, 3)
+
+
+@kernel
+def feature_kinematics(Kr, R_ee, BigT, n_points, dq, su, tri):
+    """Feature kinematics in the controllers' layout, from one Pinocchio kinematic regressor.
+
+    Args:
+        Kr: ``pin.computeJointKinematicRegressor(..., LOCAL_WORLD_ALIGNED)`` (6, 6 (nj - 1)):
+            its rows 0-2 hold every joint rotation ``R_parent(j) R0_j`` (world axes).
+        R_ee: rotation of the end-effector joint (3, 3).
+        BigT: constant (built by :meth:`KinematicRegressor.fused_available`) mapping the rotations
+            to the downstream sums L, the positions A and the joint axes.
+        n_points: N; dq: joint velocity (n,) [rad/s] (size 0: no time derivatives).
+        su, tri: the constant sum matrices ``sum_{j > i}`` (with a last row of ones) and
+            ``sum_{j <= i}``.
+
+    Returns:
+        ``(A, JA, dJA, dA)``: positions A (N, K) [m], Jacobians JA (N, n, K) [m/rad] with
+        ``d/dt A_k = dq @ JA_k``, their time derivatives dJA (N, n, K) and ``dA = dq @ JA``
+        (N, K) (both empty without dq). ``K = 3 M`` and the flat index is
+        ``column * 3 + xyz``. The time variation uses
+        ``d/dt JA_i = omega_i x JA_i + axis_i x sum_{j > i} dq_j JA_j`` with
+        ``omega_i = sum_{j <= i} dq_j axis_j`` (serial chain).
+    """
+    m = tri.shape[0]
+    Q0 = Kr.shape[1]
+    rawT = np.empty((Q0 + 3, 3))
+    rawT[:Q0] = Kr[:3].T
+    rawT[Q0:] = R_ee.T
+    out = BigT @ rawT
+    NM = (out.shape[0] - m) // (m + 1)  # N * M rows per joint, and for A
+    K = 3 * NM // n_points
+    L = np.ascontiguousarray(out[:m * NM]).reshape((m, NM, 3))
+    A = np.ascontiguousarray(out[m * NM:(m + 1) * NM]).reshape((n_points, K))
+    axes = np.ascontiguousarray(out[(m + 1) * NM:])
+    ST = skew_transposed(axes)  # rows: L @ S(axis)^T = axis x L
+    JAm = bmatmul(L, ST)  # (m, N M, 3): joint i moves everything placed after it
+    JA = np.ascontiguousarray(JAm.reshape((m, n_points, K)).transpose(1, 0, 2))
+    if dq.shape[0] == 0:
+        return A, JA, np.empty((n_points, 0, K)), np.empty((n_points, 0))
+    W = (dq.reshape((m, 1)) * JAm.reshape((m, NM * 3)))
+    U = (su @ W).reshape((m + 1, NM, 3))  # sum_{j > i} dq_j JA_j; last row: JA dq
+    STw = skew_transposed(tri @ (dq.reshape((m, 1)) * axes))  # S(omega_i)^T
+    dJAm = bmatmul(JAm, STw) + bmatmul(np.ascontiguousarray(U[:m]), ST)
+    dJA = np.ascontiguousarray(dJAm.reshape((m, n_points, K)).transpose(1, 0, 2))
+    return A, JA, dJA, np.ascontiguousarray(U[m]).reshape((n_points, K))
+
+
+_EMPTY = np.zeros(0)
 
 
 class KinematicRegressor:
@@ -85,7 +126,8 @@ class KinematicRegressor:
         return self._fz is not False
 
     def _fused_setup(self):
-        """Constants of :meth:`fused`, checked against :meth:`compute`; False if unsupported."""
+        """Constants of :func:`feature_kinematics`, checked against :meth:`compute`; False if
+        this robot is not a full serial chain of 1-DOF revolute joints."""
         model, robot = self.model, self.robot
         m, M, N = self.n_chain, self.M, self.n_features
         if not self.full_chain or m < 1:
@@ -96,12 +138,10 @@ class KinematicRegressor:
             return False
         if any(int(model.parents[j]) != (chain[i - 1] if i else 0) for i, j in enumerate(chain)):
             return False
-        nj = model.njoints
-        Q0 = 6 * (nj - 1)
-        Q = Q0 + 3
-        # rows of the constant: L (N, m, M), A (N, M), axes (m); columns: raw^T rows
-        nL, nA = N * m * M, N * M
-        BigT = np.zeros((nL + nA + m, Q))
+        Q0 = 6 * (model.njoints - 1)
+        NM = N * M
+        # rows: L (joint i, point k, column), A (point k, column), axes (joint i)
+        BigT = np.zeros(((m + 1) * NM + m, Q0 + 3))
         data0 = model.createData()
         pin.forwardKinematics(model, data0, pin.neutral(model))
         cols = self.columns  # (nb, 3, M)
@@ -113,86 +153,71 @@ class KinematicRegressor:
             coef.append(cols[m + k])
             start.append(Q0)
         for k in range(N):
-            f = m + k
             for i in range(m + 1):  # i = m: the position A_k (every chain block)
                 blocks = [b for b in range(m) if b > i] if i < m else list(range(m))
-                blocks.append(f)
+                blocks.append(m + k)
+                r0 = (i * N + k) * M
                 for b in blocks:
-                    r0 = (k * m + i) * M if i < m else nL + k * M
                     BigT[r0:r0 + M, start[b]:start[b] + 3] += coef[b].T
         for i, j in enumerate(chain):  # axis_i = (R_par(j) R0_j) a_j (a_j: local axis)
             S = np.asarray(data0.joints[j].S).reshape(6)
             if np.linalg.norm(S[:3]) > 1e-12 or abs(np.linalg.norm(S[3:]) - 1.0) > 1e-9:
                 return False  # not a unit revolute axis
-            BigT[nL + nA + i, 6 * (j - 1):6 * (j - 1) + 3] = S[3:]
-        tri = np.tril(np.ones((m, m)))  # omega_i = sum_{j <= i} dq_j axis_j
+            BigT[(m + 1) * NM + i, 6 * (j - 1):6 * (j - 1) + 3] = S[3:]
         su = np.vstack([np.triu(np.ones((m, m)), 1), np.ones((1, m))])  # sum_{j > i}; all
-        alocal = np.array([np.asarray(data0.joints[j].S).reshape(6)[3:] for j in chain])
-        fz = {
-            "BigT": BigT, "Q0": Q0, "rawT": np.zeros((Q, 3)), "ee": ee, "nL": nL, "nA": nA,
-            "tri": tri, "su": su, "JJ": np.zeros((N, m, 2, M, 3)),
-            "lwa": pin.ReferenceFrame.LOCAL_WORLD_ALIGNED,
-            # the same constants in structured form (compiled kernels)
-            "coef": np.ascontiguousarray(np.array(coef)),  # (nb, 3, M)
-            "start": np.array([s if b < m else -1 for b, s in enumerate(start)], dtype=np.int64),
-            "alocal": np.ascontiguousarray(alocal),
-        }
-        self._fz = fz
+        self._fz = fz = {"BigT": BigT, "ee": ee, "n_points": N, "su": su,
+                         "tri": np.tril(np.ones((m, m))),  # sum_{j <= i}
+                         "lwa": pin.ReferenceFrame.LOCAL_WORLD_ALIGNED}
         # self-check against the reference implementation at a few configurations
         rng = np.random.default_rng(12345)
         for _ in range(3):
             q = robot.random_configuration(rng)
             dq = rng.standard_normal(self.nv)
             A, JA, dJA = self.compute(q, dq)
-            A2, JJ, dA = self.fused(q, dq)
-            A2 = A2.reshape(N, M, 3).transpose(0, 2, 1)
-            JA2 = JJ[:, :, :3 * M].reshape(N, m, M, 3).transpose(0, 1, 3, 2)
-            dJA2 = JJ[:, :, 3 * M:].reshape(N, m, M, 3).transpose(0, 1, 3, 2)
-            dA_ref = np.einsum("kiam,i->kam", JA, dq)
+            A2, JA2, dJA2, dA = self.fused(q, dq)
+            dA_ref = np.einsum("kiam,i->kma", JA, dq).reshape(N, -1)
             scale = max(1.0, float(np.abs(JA).max()), float(np.abs(dJA).max()))
-            err = max(float(np.abs(A2 - A).max()), float(np.abs(JA2 - JA).max()),
-                      float(np.abs(dJA2 - dJA).max()),
-                      float(np.abs(dA.reshape(N, M, 3).transpose(0, 2, 1) - dA_ref).max()))
+            err = max(float(np.abs(A2 - self.to_fused_layout(A)).max()),
+                      float(np.abs(JA2 - self.to_fused_layout(JA)).max()),
+                      float(np.abs(dJA2 - self.to_fused_layout(dJA)).max()),
+                      float(np.abs(dA - dA_ref).max()))
             if not err <= 1e-10 * scale:
                 self._fz = False
                 return False
         return fz
 
-    def fused(self, q: np.ndarray, dq: np.ndarray | None = None):
-        """The hot-path form of :meth:`compute` (check :meth:`fused_available` first).
+    @staticmethod
+    def to_fused_layout(arr: np.ndarray) -> np.ndarray:
+        """(N, 3, M) -> (N, 3M) or (N, n, 3, M) -> (N, n, 3M): the flat index
+        ``column * 3 + xyz`` of :func:`feature_kinematics` (a contiguous copy)."""
+        sh = arr.shape
+        return np.ascontiguousarray(np.swapaxes(arr, -1, -2)).reshape(*sh[:-2], sh[-1] * 3)
 
-        Returns ``(A, JJ, dA)``: ``A`` (N, K) positions, ``JJ`` (N, n, 2K) with ``JA`` in
-        ``[..., :K]`` and, when ``dq`` is given, ``dJA`` in ``[..., K:]``; ``dA = JA dq``
-        (N, K) (None without dq). Here K = 3M and the flat index is ``column * 3 + xyz``
-        (the transpose of :meth:`compute`'s ``xyz * M + column``). ``JJ`` is a buffer
-        reused by the next call.
-        """
+    def raw(self, q: np.ndarray):
+        """The Pinocchio part of :meth:`fused`: ``(Kr, R_ee)`` at q (check
+        :meth:`fused_available` first)."""
         fz = self._fz
         model, data = self.model, self.data
         pin.computeJointJacobians(model, data, q)
-        rawT = fz["rawT"]
-        Q0 = fz["Q0"]
-        rawT[:Q0] = pin.computeJointKinematicRegressor(model, data, fz["ee"], fz["lwa"])[:3].T
-        rawT[Q0:] = self._oMi[fz["ee"]].rotation.T
-        out = fz["BigT"] @ rawT  # (nL + nA + m, 3)
-        nL, nA = fz["nL"], fz["nA"]
-        N, m, M = self.n_features, self.n_chain, self.M
-        L = out[:nL].reshape(N, m, M, 3)
-        A = out[nL:nL + nA].reshape(N, 3 * M)
-        ST = (out[nL + nA:] @ _SKEW_T).reshape(m, 3, 3)  # S(axis_i)^T
-        JJ = fz["JJ"]
-        JA4 = JJ[:, :, 0]
-        np.matmul(L, ST, out=JA4)  # rows of JA_i^T: (L_i)^T S(axis_i)^T
-        JJf = JJ.reshape(N, m, 6 * M)
-        if dq is None:
-            return A, JJf, None
-        JA = JA4.reshape(N, m, 3 * M)
-        U = fz["su"] @ (dq[:, None] * JA)  # (N, m + 1, K): sum_{j > i} dq_j JA_j; JA dq
-        STw = (fz["tri"] @ (dq[:, None] * ST.reshape(m, 9))).reshape(m, 3, 3)  # S(omega_i)^T
-        dJA4 = JJ[:, :, 1]
-        np.matmul(JA4, STw, out=dJA4)
-        dJA4 += U[:, :m].reshape(N, m, M, 3) @ ST
-        return A, JJf, U[:, m]
+        Kr = pin.computeJointKinematicRegressor(model, data, fz["ee"], fz["lwa"])
+        return Kr, self._oMi[fz["ee"]].rotation
+
+    def fused(self, q: np.ndarray, dq: np.ndarray | None = None):
+        """``(A, JA, dJA, dA)`` of :func:`feature_kinematics` at q, along dq (plain numpy;
+        the controllers call the kernel of their backend on :meth:`raw`). Falls back to
+        :meth:`compute` in that layout for robots :meth:`fused_available` rejects."""
+        dq_ = _EMPTY if dq is None else dq
+        if self.fused_available():
+            fz = self._fz
+            Kr, R_ee = self.raw(q)
+            return feature_kinematics(Kr, R_ee, fz["BigT"], fz["n_points"], dq_, fz["su"],
+                                      fz["tri"])
+        A, JA, dJA = self.compute(q, dq)
+        N = self.n_features
+        A, JA = self.to_fused_layout(A), self.to_fused_layout(JA)
+        if dJA is None:
+            return A, JA, np.empty((N, 0, A.shape[1])), np.empty((N, 0))
+        return A, JA, self.to_fused_layout(dJA), np.einsum("i,kij->kj", dq, JA)
 
     def compute(self, q: np.ndarray, dq: np.ndarray | None = None):
         """Return ``(A, JA, dJA)``: (N, 3, M), (N, n, 3, M), (N, n, 3, M) (dJA None w/o dq).

@@ -1,0 +1,332 @@
+"""The controller object: validated gains, explicit state, and a pure step.
+
+State and contract
+------------------
+* **State** is the estimates ``[a_d_hat, a_z_hat, a_zperp_hat]`` (:attr:`Controller.estimates`;
+  a_d_hat absent for eq. 39) and what :meth:`Controller.start` fixes once: the start time t0
+  (robust mode's gain ramp runs on ``t - t0``) and, in robust mode with relative thresholds,
+  the damping and rank-guard thresholds from sigma_min(J*^) at the start.
+* :meth:`Controller.step` is a **pure function** of its arguments, the estimates and that
+  start: calling it twice with the same inputs gives the same result, and it changes nothing.
+  It returns the command and the estimate *rates*; **the caller integrates the estimates**
+  (forward Euler at the control period on a real robot, ``a += T * rates``, or together
+  with the plant in a continuous-time simulation) and hands them back with
+  :meth:`Controller.set_estimates`.
+
+Which arithmetic runs is declared by ``backend`` ("numba": the law kernels of
+:mod:`visadapt.controllers.law` compiled; "numpy": the same source as plain numpy; "auto":
+numba when installed). Robots whose kinematics are not a plain serial chain take their
+feature kinematics from :meth:`~visadapt.regressors.kinematic.KinematicRegressor.compute`
+(the same layout), the rest is identical.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .. import _jit
+from ..errors import InvalidGain, NonFiniteInput, NotStarted, RankDeficientJacobian, ShapeError, as_vector
+from .gains import Gains
+from .robust import Robustness
+
+_EMPTY = np.zeros(0)
+_INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Output of one controller step.
+
+    Attributes:
+        command: joint torque tau [N m] (``command_kind == "torque"``) or joint velocity
+            command [rad/s] (``"velocity"``), size n.
+        rates: time derivative of :attr:`Controller.estimates` (same layout).
+        error: image error Delta x = x - x_d (2N,) [px].
+        z_hat: estimated depth of each feature point (N,) [m] (an estimate, not a measurement).
+        sigma_min: smallest singular value of the estimated Jacobian J*^ [px m/rad].
+        s: sliding vector s = dq - dq_r (n,) [rad/s].
+        dq_r: joint reference velocity (eq. 22) [rad/s].
+        ddq_r: joint reference acceleration (eq. 23) [rad/s^2] (None for the kinematic scheme).
+        damped: whether the pseudo-inverse was damped (robust mode's rank-loss measure).
+    """
+
+    command: np.ndarray
+    rates: np.ndarray
+    error: np.ndarray
+    z_hat: np.ndarray
+    sigma_min: float
+    s: np.ndarray
+    dq_r: np.ndarray
+    ddq_r: np.ndarray | None = None
+    damped: bool = False
+
+
+class Controller:
+    """Base of the three adaptive laws; a subclass declares which law it is.
+
+    Class attributes a law declares: ``name``, ``command_kind`` ("torque" / "velocity"),
+    ``uses_dynamics``, ``adapts_with_reference`` (the kinematic regressors use dq_r, eqs.
+    30-31 and 39, or dq, eqs. 37-38) and ``law`` (the feedback of
+    :func:`visadapt.controllers.law.feedback`, None for eq. 39).
+
+    Args:
+        image: :class:`visadapt.regressors.image.ImageRegressor` (camera x kinematics).
+        dynamics: :class:`visadapt.regressors.dynamic.DynamicRegressor` (torque laws only).
+        gains: :class:`Gains` (default: the paper's).
+        a_z_hat, a_zperp_hat: initial estimates of a_z (m1,) and a_z_perp (m2,).
+        a_d_hat: initial dynamic estimate (p,) (torque laws only).
+        robust: None for the paper's exact laws (paper mode), or :class:`Robustness`.
+        strict: raise :class:`RankDeficientJacobian` when sigma_min(J*^) < ``rank_threshold``.
+        rank_threshold: sigma_min below which J*^ counts as rank deficient [px m/rad].
+        posture_gain: k_n [1/s] of the redundancy option (n > 2N), off (0) by default: dq_r
+            gains ``(I - J*^+ J*^) k_n (q_rest - q)``, which leaves ``J*^ dq_r = z_hat dx_r``
+            (so eqs. 26-27 and the proofs) unchanged; its time derivative enters eq. 23.
+        q_rest: rest configuration of the posture term (nq,) (default: neutral).
+        backend: "auto", "numba" or "numpy" (module docstring).
+
+    Raises:
+        InvalidGain, ShapeError, InputError: bad gains, estimates or options.
+    """
+
+    name = "controller"
+    command_kind = "torque"
+    uses_dynamics = True
+    adapts_with_reference = True
+    law: int | None = None
+
+    def __init__(self, image, dynamics=None, gains: Gains | None = None, *, a_z_hat, a_zperp_hat,
+                 a_d_hat=None, robust: Robustness | None = None, strict: bool = False,
+                 rank_threshold: float = 1e-6, posture_gain: float = 0.0, q_rest=None,
+                 backend: str = "auto"):
+        self.image = image
+        robot = image.robot
+        self._model = robot.model
+        self.n, self.N, self.nq = image.n, image.N, robot.model.nq
+        self.m1, self.m2 = image.m1, image.m2
+        if self.uses_dynamics and dynamics is None:
+            raise ShapeError("dynamics", ("DynamicRegressor",), ("None",))
+        self.dynamics = dynamics if self.uses_dynamics else None
+        self.p = dynamics.p if self.uses_dynamics else 0
+        self.gains = gains or Gains.paper()
+        self.G = self.gains.matrices(self.n, 2 * self.N, self.p, self.m1, self.m2)
+        if robust is not None and not isinstance(robust, Robustness):
+            raise InvalidGain("robust", f"must be a Robustness or None, got {type(robust).__name__}")
+        self.robust = robust
+        self.strict = bool(strict)
+        self.rank_threshold = float(rank_threshold)
+        parts = [as_vector(a_d_hat, "a_d_hat", self.p)] if self.uses_dynamics else []
+        parts += [as_vector(a_z_hat, "a_z_hat", self.m1), as_vector(a_zperp_hat, "a_zperp_hat", self.m2)]
+        self._est = np.concatenate(parts)
+        self.initial_estimates = self._est.copy()
+        self._sl_d = slice(0, self.p)
+        self._sl_z = slice(self.p, self.p + self.m1)
+        self._sl_perp = slice(self.p + self.m1, self.p + self.m1 + self.m2)
+        self.posture_gain = float(posture_gain)
+        if not np.isfinite(self.posture_gain) or self.posture_gain < 0:
+            raise InvalidGain("posture_gain", f"must be >= 0, got {posture_gain}")
+        self.q_rest = None
+        if self.posture_gain:
+            self.q_rest = (pin.neutral(self._model) if q_rest is None
+                           else as_vector(q_rest, "q_rest", self.nq).copy())
+        self.backend = _jit.resolve(backend)
+        self._law = _jit.backend("visadapt.controllers.law", self.backend)
+        self._ic = tuple(image.law_constants())
+        kin = image.kin
+        if kin.fused_available():
+            fz = kin._fz
+            self._kinematics = _jit.backend("visadapt.regressors.kinematic", self.backend).feature_kinematics
+            self._kin_consts = (fz["BigT"], fz["n_points"])
+            self._kin_sums = (fz["su"], fz["tri"])
+        else:
+            self._kinematics = None
+        self.reset()
+        if self.backend == "numba":  # compile (or load from the cache) now, not in a control loop
+            q, x, started = pin.neutral(self._model), np.full(2 * self.N, 1.0), self._started
+            self._started = True  # (the step changes nothing: no state to restore but this)
+            try:
+                self._evaluate(0.0, q, np.zeros(self.n), x, x * 0.0, x * 0.5, x * 0.0, x * 0.0)
+            finally:
+                self._started = started
+
+    # -- state -----------------------------------------------------------------------------------
+    @property
+    def estimates(self) -> np.ndarray:
+        """All estimates, stacked [a_d_hat, a_z_hat, a_zperp_hat] (a copy)."""
+        return self._est.copy()
+
+    def set_estimates(self, value) -> None:
+        """Replace the estimates (same layout as :attr:`estimates`).
+
+        Raises:
+            ShapeError, NonFiniteInput: wrong size or non-finite values."""
+        self._est = as_vector(value, "estimates", self._est.size).copy()
+
+    def _set_estimates_trusted(self, value: np.ndarray) -> None:
+        """:meth:`set_estimates` for a caller that passes a finite float array of the right
+        size and does not modify it afterwards (the simulator): no check, no copy."""
+        self._est = value
+
+    def estimate_slices(self) -> tuple[slice, slice, slice]:
+        """Where a_d_hat, a_z_hat, a_zperp_hat sit in :attr:`estimates` (a_d_hat's slice is
+        empty for eq. 39)."""
+        return self._sl_d, self._sl_z, self._sl_perp
+
+    def split_estimates(self, value=None):
+        """(a_d_hat or None, a_z_hat, a_zperp_hat) of ``value`` (default: current)."""
+        v = self._est if value is None else np.asarray(value, dtype=float)
+        a_d = v[self._sl_d] if self.uses_dynamics else None
+        return a_d, v[self._sl_z], v[self._sl_perp]
+
+    def reset(self) -> None:
+        """Back to the initial estimates, not started."""
+        self._est = self.initial_estimates.copy()
+        self._t0 = 0.0
+        rb = self.robust
+        if rb is None:
+            self._started, self._thresholds = True, (0.0, 0.0)
+        else:
+            self._started = not rb.needs_start
+            self._thresholds = rb.thresholds(0.0) if self._started else None
+        self._set_kernel_options()
+
+    @property
+    def started(self) -> bool:
+        """Whether :meth:`step` may run (always in paper mode)."""
+        return self._started
+
+    @property
+    def start_time(self) -> float:
+        """t0 of :meth:`start` [s] (0 until started)."""
+        return self._t0
+
+    @property
+    def thresholds(self) -> tuple[float, float] | None:
+        """Robust mode's (damping, rank-guard) thresholds on sigma_min(J*^) [px m/rad]."""
+        return self._thresholds
+
+    def start(self, t: float = 0.0, *, q, x, x_d) -> None:
+        """Fix what depends on the start: t0 = t [s] and, in robust mode, the thresholds
+        relative to sigma_min(J*^(q, x, x_d)) at the current estimates.
+
+        Args:
+            t: start time [s] (the gain ramp runs on t - t0).
+            q: configuration (nq,); x, x_d: measured and desired image points (2N,) [px].
+        """
+        if not np.isfinite(t):
+            raise NonFiniteInput("t")
+        q, x, x_d = self._checked((q, x, x_d), ("q", "x", "x_d"))
+        self._t0 = float(t)
+        if self.robust is not None:
+            sigma0 = float(np.linalg.svd(self.image_jacobian(q, x, x_d), compute_uv=False)[-1])
+            self._thresholds = self.robust.thresholds(sigma0)
+        self._started = True
+        self._set_kernel_options()
+
+    def _set_kernel_options(self) -> None:
+        rb = self.robust
+        if rb is None or self._thresholds is None:
+            self._robust_args = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            return
+        damp, guard = self._thresholds
+        self._robust_args = (True, damp, rb.damping_max * damp, guard, float(rb.y_ref_z or 0.0),
+                             float(rb.y_ref_perp or 0.0), float(rb.sigma_mod))
+
+    # -- evaluation ------------------------------------------------------------------------------
+    def _checked(self, arrays, names):
+        sizes = {"q": self.nq, "dq": self.n}
+        out = []
+        for arr, name in zip(arrays, names, strict=True):
+            a = np.ascontiguousarray(arr, dtype=float)
+            size = sizes.get(name, 2 * self.N)
+            if a.shape != (size,):
+                raise ShapeError(name, (size,), a.shape)
+            if not np.all(np.isfinite(a)):
+                raise NonFiniteInput(name)
+            out.append(a)
+        return out
+
+    def features(self, q, dq=None):
+        """Feature kinematics ``(A, JA, dJA, dA)`` at q along dq (law layout, see
+        :mod:`visadapt.controllers.law`), with this controller's backend."""
+        if self._kinematics is None:
+            return self.image.kin.fused(q, dq)
+        Kr, R_ee = self.image.kin.raw(q)
+        return self._kinematics(Kr, R_ee, *self._kin_consts, _EMPTY if dq is None else dq,
+                                *self._kin_sums)
+
+    def image_jacobian(self, q, x, x_d, estimates=None) -> np.ndarray:
+        """J*^ (2N, n) [px m/rad] (eq. 20) at q for the current (or given) estimates."""
+        _, a_z, a_perp = self.split_estimates(estimates)
+        A, JA, _, _ = self.features(np.asarray(q, dtype=float))
+        law = self._law
+        cz, cp, _ = law.weights(*self._ic, a_z, a_perp)
+        return law.image_jacobian(JA, cz, cp, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))
+
+    def step(self, t: float, *, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
+        """One evaluation of the law at time t [s] (pure: see the module docstring).
+
+        Args:
+            t: time [s] (robust mode's gain ramp runs on ``t - t0``, :meth:`start`).
+            q: joint configuration (nq,); dq: joint velocity (nv,) [rad/s].
+            x, dx: measured image points and velocities, stacked (2N,) [px, px/s].
+            x_d, dx_d, ddx_d: desired image trajectory (2N,) [px, px/s, px/s^2].
+
+        Raises:
+            ShapeError, NonFiniteInput: naming the bad argument; NotStarted: robust mode
+            before :meth:`start`; RankDeficientJacobian: strict mode.
+        """
+        asarray = np.ascontiguousarray
+        args = (asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float),
+                asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float))
+        nI = 2 * self.N
+        for arr, name, size in zip(args, _INPUTS, (self.nq, self.n, nI, nI, nI, nI, nI), strict=True):
+            if arr.shape != (size,):
+                raise ShapeError(name, (size,), arr.shape)
+        bad = self._law.first_non_finite(*args)
+        if bad >= 0:
+            raise NonFiniteInput(_INPUTS[bad])
+        if not np.isfinite(t):
+            raise NonFiniteInput("t")
+        return self._evaluate(float(t), *args)
+
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
+        """:meth:`step` without the input checks, for callers that guarantee C-contiguous
+        float arrays of the right shapes with finite values (the simulator)."""
+        if not self._started:
+            raise NotStarted(self.name)
+        torque = self.uses_dynamics
+        A, JA, dJA, dA = self.features(q, dq if torque else None)
+        if self.posture_gain:  # null-space posture term k_n (q_rest - q) and its rate
+            nu = self.posture_gain * pin.difference(self._model, q, self.q_rest)
+            dnu = -self.posture_gain * dq
+        else:
+            nu = dnu = _EMPTY
+        est, G, rb = self._est, self.G, self.robust
+        robust, damp, lam_max, guard, y_ref_z, y_ref_perp, sigma_mod = self._robust_args
+        a0 = self.initial_estimates
+        law = self._law
+        z_hat, J, error, dq_r, ddq_r, da_z, da_perp, sigma, lam = law.kinematic_stage(
+            A, JA, dJA, dA, *self._ic, est[self._sl_z], est[self._sl_perp], a0[self._sl_z],
+            a0[self._sl_perp], x, dx, x_d, dx_d, ddx_d, dq, nu, dnu, G.alpha, G.Gamma_z,
+            G.Gamma_perp, self.adapts_with_reference, torque, robust,
+            rb.ramp(t - self._t0) if robust else 1.0, damp, lam_max, guard, y_ref_z, y_ref_perp,
+            sigma_mod, float(rb.dead_zone) if robust else 0.0, 1e-6)
+        if self.strict and sigma < self.rank_threshold:
+            raise RankDeficientJacobian(sigma, self.rank_threshold)
+        s = dq - dq_r
+        if not torque:
+            return StepResult(dq_r.copy(), np.concatenate((da_z, da_perp)), error, z_hat, sigma, s,
+                              dq_r, None, lam > 0.0)
+        dyn = self.dynamics
+        tau, da_d = law.dynamic_stage(
+            self.law, *dyn.raw(q, dq, dq_r, ddq_r), *dyn.assembly, est[self._sl_d],
+            a0[self._sl_d], s, J, G.K, G.K1, G.Gamma_d,
+            bool(robust and rb.null_space_damping), sigma_mod)
+        return StepResult(tau, np.concatenate((da_d, da_z, da_perp)), error, z_hat, sigma, s, dq_r,
+                          ddq_r, lam > 0.0)
+
+    # the simulator's entry point (same positional order as before)
+    _step_trusted = _evaluate

@@ -1,0 +1,326 @@
+"""The paper's laws, each written once: eqs. 20, 22-24, 26, 28-31, 35-39 and robust mode.
+
+Every function here is a :func:`visadapt._jit.kernel`: plain numpy, run as it is by the
+``"numpy"`` backend and compiled from this same source by the ``"numba"`` backend. The
+:class:`~visadapt.controllers.controller.Controller` makes the Pinocchio calls and calls
+:func:`kinematic_stage` (everything up to the joint reference acceleration) and, for the
+torque laws, :func:`dynamic_stage` (the torque and the dynamic adaptation).
+
+Layout (N feature points, n joints, K = 3M): positions ``A`` (N, K), Jacobians ``JA``
+(N, n, K) with ``d/dt A_k = dq @ JA_k`` and their time derivatives ``dJA`` (N, n, K), from
+:func:`visadapt.regressors.kinematic.feature_kinematics`; the image model's weights
+``cz (K,)``, ``cp (2, K)``, ``bz`` (:meth:`visadapt.regressors.image.ImageRegressor.law_constants`)
+give for feature k
+
+.. math::
+    \\hat z_k = A_k \\hat c_z + \\hat b_z,\\quad \\hat J_{z,k} = JA_k \\hat c_z,\\quad
+    \\hat J^\\perp_{z,k}[r] = JA_k \\hat c_p[r]                            (eqs. 5-10)
+
+Image vectors are stacked per point, ``[u_1, v_1, u_2, v_2, ...]`` (2N,) [px].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import kernel
+from ..regressors.slotine_li import assemble
+from .robust import damping, dead_zone_factor, guard_factor, leak, normalisation
+
+#: law identifiers of :func:`dynamic_stage`
+INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
+
+
+# -- the image model with the estimates (eqs. 5-10, 20) ----------------------------------------
+
+
+@kernel
+def weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp):
+    """The image model's weights ``(cz (K,), cp (2, K), bz)`` for parameters a_z, a_perp
+    (true or estimated); with ``ez0 = 0, bz0 = 0, ep0 = 0`` and estimate *rates*, their rates."""
+    cp = np.empty((2, Ep.shape[1]))
+    cp[0] = Ep[0] @ a_perp + ep0[0]
+    cp[1] = Ep[1] @ a_perp + ep0[1]
+    return Ez @ a_z + ez0, cp, bz_row @ a_z + bz0
+
+
+@kernel
+def image_jacobian(JA, cz, cp, mid):
+    """``J* = J_z_perp - 1/2 (x + x_d) J_z`` (2N, n) [px m/rad] (eq. 20), rows
+    ``JA_k @ (cp[r] - mid_kr cz)`` with ``mid = (x + x_d) / 2``; with estimated weights J*^,
+    with weight *rates* the part of d/dt J*^ due to the estimate rates."""
+    N, n = JA.shape[0], JA.shape[1]
+    J = np.empty((2 * N, n))
+    for k in range(N):
+        J[2 * k] = JA[k] @ (cp[0] - mid[2 * k] * cz)
+        J[2 * k + 1] = JA[k] @ (cp[1] - mid[2 * k + 1] * cz)
+    return J
+
+
+@kernel
+def image_jacobian_rate(JA, dJA, cz, cp, dcz, dcp, mid, dmid):
+    """d/dt J*^ (2N, n) along the motion and the estimate rates (the weights' rates dcz, dcp),
+    with ``dmid = (dx + dx_d) / 2``; eq. 23 needs it."""
+    dJ = image_jacobian(dJA, cz, cp, mid) + image_jacobian(JA, dcz, dcp, mid)
+    for k in range(JA.shape[0]):
+        Jz = JA[k] @ cz
+        dJ[2 * k] -= dmid[2 * k] * Jz
+        dJ[2 * k + 1] -= dmid[2 * k + 1] * Jz
+    return dJ
+
+
+@kernel
+def kinematic_regressors(A, JA, Ez, bz_row, Ep, xi, dx_r, mid):
+    """``(Y_z*, Y_perp)``: (2N, m1) and (2N, m2) of eqs. 26 and 10,
+
+    .. math::
+        Y_z^*(q, \\xi, x + x_d, \\dot x_r) = Y_z(q, \\dot x_r) + \\tfrac12 \\bar Y_z(q, \\xi, x + x_d),
+        \\qquad J^\\perp_z(q) \\xi = J^\\perp_0 \\xi + Y^\\perp_z(q, \\xi) a^\\perp_z
+
+    with xi the joint velocity of the law (dq_r: eqs. 30-31, 39; dq: eqs. 37-38)."""
+    N = A.shape[0]
+    Y_star = np.empty((2 * N, Ez.shape[1]))
+    Y_perp = np.empty((2 * N, Ep.shape[2]))
+    for k in range(N):
+        XJ = xi @ JA[k]  # d/dt of the positions along xi (K,)
+        in_depth = A[k] @ Ez + bz_row  # z_k = z0_k + in_depth @ a_z
+        in_rate = XJ @ Ez  # J_z,k xi = J0 xi + in_rate @ a_z
+        for r in range(2):
+            Y_star[2 * k + r] = dx_r[2 * k + r] * in_depth + mid[2 * k + r] * in_rate
+            Y_perp[2 * k + r] = XJ @ Ep[r]
+    return Y_star, Y_perp
+
+
+# -- the joint reference (eqs. 22-23) -----------------------------------------------------------
+
+
+@kernel
+def gram_inverse(J, damping_sigma, lam_max, rcond):
+    """``G = (J J^T + lambda^2 I)^-1`` of a wide J (2N, n), sigma_min(J) and its singular pair.
+
+    sigma_min^2 is the smallest eigenvalue of ``J J^T`` (closed form for one point); below
+    ``rcond`` (``lambda_min < rcond lambda_max``) the SVD of J is used, which does not square
+    the condition number. lambda is robust mode's damping (:func:`robust.damping`, 0 when
+    ``damping_sigma <= 0``).
+
+    Returns:
+        ``(G, sigma_min, lambda, dlambda/dsigma, u_min, v_min)`` with ``J v = sigma u``.
+    """
+    rows = J.shape[0]
+    JJt = J @ J.T
+    G = np.empty((rows, rows))
+    if rows == 2:
+        a, b, d = JJt[0, 0], JJt[0, 1], JJt[1, 1]
+        lmax = 0.5 * (a + d) + math.hypot(0.5 * (a - d), b)
+        lmin = (a * d - b * b) / lmax if lmax > 0.0 else 0.0
+        if lmin > rcond * lmax:
+            sigma = math.sqrt(lmin)
+            lam, slope = damping(sigma, damping_sigma, lam_max)
+            l2 = lam * lam
+            det = (lmin + l2) * (lmax + l2)  # det(J J^T + l2 I), without cancellation
+            G[0, 0], G[0, 1], G[1, 0], G[1, 1] = (d + l2) / det, -b / det, -b / det, (a + l2) / det
+            c1, c2 = (b, lmin - a), (lmin - d, b)  # eigenvector candidates for lmin
+            n1, n2 = math.hypot(c1[0], c1[1]), math.hypot(c2[0], c2[1])
+            u = np.array([c1[0] / n1, c1[1] / n1]) if n1 >= n2 else np.array([c2[0] / n2, c2[1] / n2])
+            return G, sigma, lam, slope, u, (u @ J) / sigma
+    elif rows > 2:
+        w, V = np.linalg.eigh(JJt)
+        if w[0] > rcond * w[-1]:
+            sigma = math.sqrt(w[0])
+            lam, slope = damping(sigma, damping_sigma, lam_max)
+            G[:] = (V / (w + lam * lam)) @ V.T
+            u = np.ascontiguousarray(V[:, 0])
+            return G, sigma, lam, slope, u, (u @ J) / sigma
+    U, S, Vt = np.linalg.svd(J, full_matrices=False)  # near rank loss: the accurate route
+    sigma = S[-1]
+    lam, slope = damping(sigma, damping_sigma, lam_max)
+    G[:] = (U / (S * S + lam * lam)) @ U.T
+    return G, sigma, lam, slope, np.ascontiguousarray(U[:, -1]), np.ascontiguousarray(Vt[-1])
+
+
+@kernel
+def reference_velocity(J, G, z_hat, dx_d, error, alpha, nu):
+    """eq. 22: ``dx_r = dx_d - alpha Delta x``, ``dq_r = J*^+ z_hat dx_r`` [rad/s].
+
+    ``J*^+ = J^T G`` (the damped inverse in robust mode). With the posture option
+    (``nu`` (n,), size 0 when off) ``dq_r`` gains ``(I - J^+ J) nu``, which leaves
+    ``J*^ dq_r = z_hat dx_r`` (eqs. 26-27) unchanged.
+
+    Returns:
+        ``(dx_r, y, dq_r)`` with ``dq_r = J^T y (+ nu)``: y is what eq. 23 needs again.
+    """
+    dx_r = dx_d - alpha * error
+    y = G @ (np.repeat(z_hat, 2) * dx_r)
+    if nu.shape[0] == 0:
+        return dx_r, y, J.T @ y
+    y = y - G @ (J @ nu)  # J^T (y - G J nu) + nu
+    return dx_r, y, J.T @ y + nu
+
+
+@kernel
+def reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u, v, dnu):
+    """eq. 23, the joint reference acceleration [rad/s^2], exact with the estimate rates:
+
+    .. math::
+        \\ddot q_r = \\hat J^{*+}[\\hat z \\ddot x_r + \\dot{\\hat z} \\dot x_r - \\dot{\\hat J}^* \\dot q_r]
+                   + (I - \\hat J^{*+} \\hat J^*) \\dot{\\hat J}^{*T} \\hat J^{*+T} \\dot q_r
+
+    written with ``J^{+T} dq_r = y`` as ``J^T G [v' - dJ dq_r - J dJ^T y] + dJ^T y``. The
+    damped inverse adds the rate of lambda (``d sigma/dt = u^T dJ v``); the posture option
+    adds ``(I - J^+ J) d nu/dt`` (``dnu`` size 0 when off).
+    """
+    inner = np.repeat(z_hat, 2) * ddx_r + np.repeat(dz_hat, 2) * dx_r - dJ @ dq_r - J @ (dJ.T @ y)
+    if lam > 0.0:
+        inner -= (2.0 * lam * slope * (u @ (dJ @ v))) * y
+    ddq_r = J.T @ (G @ inner) + dJ.T @ y
+    if dnu.shape[0] > 0:
+        ddq_r += dnu - J.T @ (G @ (J @ dnu))
+    return ddq_r
+
+
+# -- kinematic adaptation (eqs. 30-31, 37-38, 39) and robust mode's measures on it -------------
+
+
+@kernel
+def kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp):
+    """``(da_z, da_perp)``, eqs. 30-31 (xi = dq_r), 37-38 (xi = dq) and 39:
+
+    .. math::
+        \\dot{\\hat a}_z = -\\Gamma_z Y_z^{*T} \\Delta x,\\qquad
+        \\dot{\\hat a}_z^\\perp = \\Gamma_z^\\perp Y_z^{\\perp T} \\Delta x
+    """
+    return -(Gamma_z @ (Y_star.T @ error)), Gamma_perp @ (Y_perp.T @ error)
+
+
+@kernel
+def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_perp, a_z0, a_perp0,
+                           y_ref_z, y_ref_perp, sigma_mod, dead_zone, guard_sigma, damping_sigma,
+                           sigma, u, v, JA, Ez, bz_row, Ep, mid):
+    """Robust mode on the kinematic rates (:mod:`visadapt.controllers.robust`), in order:
+    gain ramp x dead zone, normalised gradient, sigma-modification, rank guard."""
+    f = ramp * dead_zone_factor(math.sqrt(error @ error), dead_zone)
+    da_z = (f * normalisation(Y_star, y_ref_z)) * da_z + leak(a_z, a_z0, sigma_mod)
+    da_perp = (f * normalisation(Y_perp, y_ref_perp)) * da_perp + leak(a_perp, a_perp0, sigma_mod)
+    if guard_sigma > 0.0 and sigma < guard_sigma:  # d sigma / dt due to the rates alone
+        dcz, dcp, _ = weights(Ez, np.zeros(Ez.shape[0]), bz_row, 0.0, Ep, np.zeros((2, Ez.shape[0])),
+                              da_z, da_perp)
+        dsigma = u @ (image_jacobian(JA, dcz, dcp, mid) @ v)
+        g = guard_factor(sigma, dsigma, guard_sigma, 0.5 * damping_sigma)
+        da_z, da_perp = g * da_z, g * da_perp
+    return da_z, da_perp
+
+
+# -- one step up to the joint reference acceleration ---------------------------------------------
+
+
+@kernel
+def kinematic_stage(A, JA, dJA, dA, Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp, a_z0, a_perp0,
+                    x, dx, x_d, dx_d, ddx_d, dq, nu, dnu, alpha, Gamma_z, Gamma_perp,
+                    with_reference, torque, robust, ramp, damping_sigma, lam_max, guard_sigma,
+                    y_ref_z, y_ref_perp, sigma_mod, dead_zone, rcond):
+    """Eqs. 20, 22, 26 and the kinematic adaptation, and for the torque laws eq. 23.
+
+    Args:
+        A, JA, dJA, dA: feature kinematics (module docstring; dJA, dA empty for eq. 39).
+        Ez ... ep0: :class:`~visadapt.regressors.image.LawImageConstants`.
+        a_z, a_perp: current estimates; a_z0, a_perp0: initial ones (sigma-modification).
+        x, dx: measured image points [px] and velocities [px/s] (2N,).
+        x_d, dx_d, ddx_d: desired image trajectory [px, px/s, px/s^2] (2N,).
+        dq: joint velocity (n,) [rad/s]; nu, dnu: posture velocity and its rate (size 0: off).
+        alpha: image error gain [1/s]; Gamma_z, Gamma_perp: adaptation gains.
+        with_reference: the kinematic regressors use dq_r (eqs. 30-31, 39), else dq (37-38).
+        torque: compute eq. 23 (torque laws).
+        robust, ramp ... dead_zone: robust mode (:class:`~visadapt.controllers.robust.Robustness`;
+            ramp is the gain-ramp factor now).
+        rcond: Gram-matrix conditioning below which the SVD is used.
+
+    Returns:
+        ``(z_hat (N,) [m], J*^ (2N, n), Delta x (2N,), dq_r (n,), ddq_r (n,) or empty,
+        da_z, da_perp, sigma_min, lambda)``.
+    """
+    cz, cp, bz = weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp)
+    error = x - x_d
+    mid = 0.5 * (x + x_d)
+    z_hat = A @ cz + bz
+    J = image_jacobian(JA, cz, cp, mid)
+    G, sigma, lam, slope, u, v = gram_inverse(J, damping_sigma, lam_max, rcond)
+    dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, alpha, nu)
+    Y_star, Y_perp = kinematic_regressors(A, JA, Ez, bz_row, Ep, dq_r if with_reference else dq,
+                                          dx_r, mid)
+    da_z, da_perp = kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp)
+    if robust:
+        da_z, da_perp = robust_kinematic_rates(
+            da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_perp, a_z0, a_perp0, y_ref_z,
+            y_ref_perp, sigma_mod, dead_zone, guard_sigma, damping_sigma, sigma, u, v, JA, Ez,
+            bz_row, Ep, mid)
+    if not torque:
+        return z_hat, J, error, dq_r, np.empty(0), da_z, da_perp, sigma, lam
+    # eq. 23 with the running estimate rates
+    dcz, dcp, dbz = weights(Ez, np.zeros(Ez.shape[0]), bz_row, 0.0, Ep, np.zeros((2, Ez.shape[0])),
+                            da_z, da_perp)
+    dJ = image_jacobian_rate(JA, dJA, cz, cp, dcz, dcp, mid, 0.5 * (dx + dx_d))
+    dz_hat = dA @ cz + A @ dcz + dbz
+    ddx_r = ddx_d - alpha * (dx - dx_d)
+    ddq_r = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u, v,
+                                   dnu)
+    return z_hat, J, error, dq_r, ddq_r, da_z, da_perp, sigma, lam
+
+
+# -- the torque laws (eqs. 28-29, 35-36) ---------------------------------------------------------
+
+
+@kernel
+def null_space_damping(J, K, s):
+    """Robust mode, transpose-Jacobian law: ``D s`` with ``D = K - K J^T (J K J^T)^-1 J K``
+    (symmetric, ``D >= 0``, ``D J^T = 0``): damps the part of s outside the row space of J*^
+    and keeps ``dV1/dt = -s^T (J^T K1 J + D) s <= 0``."""
+    Ks = K @ s
+    KJt = K @ J.T
+    return Ks - KJt @ np.linalg.solve(J @ KJt, J @ Ks)
+
+
+@kernel
+def feedback(law, s, J, K, K1, damp_null_space):
+    """The feedback term of the torque law [N m]: ``-K s`` (eq. 28) or
+    ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` when asked and n > 2N)."""
+    if law == INVERSE_JACOBIAN:
+        return -(K @ s)
+    tau = -(J.T @ (K1 @ (J @ s)))
+    if damp_null_space and J.shape[1] > J.shape[0]:
+        tau -= null_space_damping(J, K, s)
+    return tau
+
+
+@kernel
+def dynamic_stage(law, Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, a_d0, s, J, K, K1,
+                  Gamma_d, damp_null_space, sigma_mod):
+    """The torque and the dynamic adaptation, eqs. 28-29 (inverse-Jacobian-like) or 35-36
+    (transpose-Jacobian):
+
+    .. math::
+        \\tau = \\text{feedback} + Y_d(q, \\dot q, \\dot q_r, \\ddot q_r) \\hat a_d,\\qquad
+        \\dot{\\hat a}_d = -\\Gamma_d Y_d^T s
+
+    Y_d comes from the Pinocchio regressors (:mod:`visadapt.regressors.slotine_li`), plus the
+    known torque of user coordinates with an offset; sigma-modification when ``sigma_mod > 0``.
+
+    Returns:
+        ``(tau (n,) [N m], da_d (p,))``.
+    """
+    Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
+    tau = feedback(law, s, J, K, K1, damp_null_space) + Y @ a_d + tau0
+    da_d = -(Gamma_d @ (Y.T @ s))
+    if sigma_mod > 0.0:
+        da_d += leak(a_d, a_d0, sigma_mod)
+    return tau, da_d
+
+
+@kernel
+def first_non_finite(q, dq, x, dx, x_d, dx_d, ddx_d):
+    """Index (0-6) of the first of the step's inputs holding a NaN or an infinity, or -1."""
+    for i, arr in enumerate((q, dq, x, dx, x_d, dx_d, ddx_d)):
+        if not np.all(np.isfinite(arr)):
+            return i
+    return -1

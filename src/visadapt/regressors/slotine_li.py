@@ -1,0 +1,61 @@
+"""The Slotine–Li regressor from Pinocchio torque regressors, as kernels (one source for
+:class:`~visadapt.regressors.dynamic.DynamicRegressor` and the controllers' compiled path).
+
+``Y(q, v, a)`` (``pin.computeJointTorqueRegressor``) gives ``Y pi = M a + h(v) + g`` with
+``h(v) = C(q, v) v``; C is the Christoffel form, a symmetric bilinear map, so that (see
+:mod:`visadapt.regressors.dynamic`)
+
+    Y_d = 2 Y(q, (dq + zeta) / (2 sqrt 2), dzeta) - Y(q, (dq - zeta) / 2, dzeta)
+
+or, with the gravity columns split off,
+``[Y(q, (dq + zeta)/2, dzeta) - Y(q, (dq - zeta)/2, 0), Y(q, 0, 0)]``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import kernel
+
+#: weight of the first velocity of the two-call form
+K_TWO_CALL = 1.0 / (2.0 * math.sqrt(2.0))
+
+#: coordinates of :func:`assemble`
+FULL, BASE, USER = 0, 1, 2
+
+
+@kernel
+def polarised_velocities(dq, zeta, split):
+    """The velocities of the Pinocchio calls: ``(k (dq + zeta), (dq - zeta) / 2)`` with
+    ``k = 1 / (2 sqrt 2)`` (two-call form) or ``1/2`` (split gravity) [rad/s]."""
+    return (dq + zeta) * (0.5 if split else K_TWO_CALL), (dq - zeta) * 0.5
+
+
+@kernel
+def assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0):
+    """``(Y_d, tau0)`` from the Pinocchio regressors of :func:`polarised_velocities`.
+
+    Args:
+        Y1, Y2: ``Y(q, v1, dzeta)`` and ``Y(q, v2, dzeta)`` (``Y(q, v2, 0)`` when split),
+            (n, 10 n_bodies); Y3: ``Y(q, 0, 0)`` when split (else unused).
+        split: gravity columns split off; coordinates: FULL, BASE (columns ``kept``) or
+            USER (``pi = T a + pi0``).
+        kept: int64 column indices (BASE); T (n_full, p) and pi0 (n_full,) (USER; pi0 of size
+            0 when zero).
+
+    Returns:
+        Y_d (n, p) with ``Y_d a + tau0 = M dzeta + C(q, dq) zeta + g`` [N m], and the known
+        torque ``tau0 = Y_full pi0`` (zeros unless USER with pi0).
+    """
+    if split:
+        full = np.hstack((Y1 - Y2, Y3))
+    else:
+        full = 2.0 * Y1 - Y2
+    tau0 = full @ pi0 if pi0.shape[0] > 0 else np.zeros(full.shape[0])
+    if coordinates == BASE:
+        return np.ascontiguousarray(full[:, kept]), tau0
+    if coordinates == USER:
+        return full @ T, tau0
+    return full, tau0
