@@ -39,6 +39,11 @@ BACKENDS = ("auto", "numba", "numpy")
 
 _COMPILED: dict[str, types.ModuleType] | None = None
 
+#: LLVM may reassociate sums (so reductions vectorise) and fuse multiply-adds; no flag that
+#: assumes finite values, so NaN and infinity propagate as in numpy (the guards rely on it).
+#: Results differ from the numpy backend by rounding only (tests/test_backends.py).
+_FASTMATH = {"reassoc", "contract", "nsz"}
+
 
 def kernel(fn):
     """Mark ``fn`` as part of the compiled backend (it stays a plain function here)."""
@@ -120,7 +125,7 @@ def compiled() -> dict[str, types.ModuleType]:
             if getattr(value, "__visadapt_kernel__", False) and value.__module__ == name:
                 source = getattr(value, "__visadapt_numba__", value)
                 jitted[name, attr] = mod.__dict__[attr] = numba.njit(
-                    cache=True, nogil=True, error_model="numpy")(source)
+                    cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)(source)
     for mod in copies.values():  # kernels imported from another kernel module
         for attr, value in list(vars(mod).items()):
             key = (getattr(value, "__module__", None), getattr(value, "__name__", None))

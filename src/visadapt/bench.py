@@ -4,15 +4,19 @@ A torque loop runs at 1 kHz; the step needs a few Pinocchio calls and should cos
 than those. For every case the bench times :meth:`Controller.step` (the public, validating
 entry point) on realistic inputs (the scenario's q(0), a small joint velocity, the image
 point and velocity it gives, the desired trajectory at t = 1 s) and compares the median with
-``pinocchio_limit_us``: the time of the Pinocchio calls the step needs, measured here on the
-same model and state (``computeJointJacobians``; for the torque laws also three
-``computeJointTorqueRegressor``, the Slotine-Li regressor of architecture.md §4).
+``pinocchio_us``: the time of exactly the Pinocchio calls that step makes
+(:func:`pinocchio_baseline`), as bare calls on the same model and state. Today that is
+``computeJointJacobians`` and ``computeJointKinematicRegressor`` (the feature kinematics,
+serial chains) and, for the torque laws, two ``computeJointTorqueRegressor`` (the two-call
+Slotine-Li regressor of :mod:`visadapt.regressors.dynamic`; three with split gravity). The
+bench counts the calls of one step and of the baseline (:func:`count_pinocchio_calls`) and
+refuses to report a ratio when they differ; ``pinocchio_calls`` records them.
 
 Tables:
 
 * steps: each law on the paper arm, the UR5, the Panda with 1 and 3 feature points and a
-  synthetic 12-DOF chain (``ratio`` = median / Pinocchio limit; ``numpy_median_us`` is the
-  pure-numpy fused path, for comparison when the compiled kernels are in use);
+  synthetic 12-DOF chain (``ratio`` = median / ``pinocchio_us``; ``numpy_median_us`` is the
+  same step with ``backend="numpy"``, for comparison when the compiled kernels are in use);
 * simulations: the paper case for 30 s per law (5 ms sampled controller, 1 ms RK4), and the
   Panda for 20 s at 1 kHz control (``realtime_factor`` = simulated / wall time);
 * scaling: step time against the DOF (synthetic chains, 2 to 12) and against the number of
@@ -27,6 +31,7 @@ The machine and the backend (Numba kernels or numpy) are recorded with them.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
@@ -34,10 +39,12 @@ import statistics
 import sys
 import tempfile
 import time
+from collections import Counter
 
 import numpy as np
 
-__all__ = ["add_parser", "run_bench", "chain_urdf", "format_tables"]
+__all__ = ["add_parser", "run_bench", "chain_urdf", "format_tables", "pinocchio_baseline",
+           "count_pinocchio_calls", "step_inputs"]
 
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 #: feature points on the Panda hand [m] (as the CLI's automatic points: up to 15 cm apart)
@@ -116,8 +123,9 @@ def _named_cases(tmp: str):
 
 
 def step_inputs(scenario, t: float = 1.0, speed: float = 0.05, seed: int = 0):
-    """Realistic ``step`` arguments: q(0), a small joint velocity, the true image point and
-    velocity they give, the desired trajectory at t."""
+    """Realistic ``step`` arguments ``(t, inputs)``: q(0), a small joint velocity, the true
+    image point and velocity they give, the desired trajectory at t; ``inputs`` is the
+    keyword arguments of :meth:`Controller.step`."""
     from .simulation import FeatureMeasurement
 
     robot = scenario.robot
@@ -125,7 +133,8 @@ def step_inputs(scenario, t: float = 1.0, speed: float = 0.05, seed: int = 0):
     dq = speed * np.random.default_rng(seed).standard_normal(robot.nv)
     x, dx, _ = FeatureMeasurement(robot, scenario.camera)(q, dq)
     x_d, dx_d, ddx_d = (np.asarray(a, dtype=float) for a in scenario.trajectory(t))
-    return (t, q, dq, np.array(x), np.array(dx), x_d, dx_d, ddx_d)
+    return t, {"q": q, "dq": dq, "x": np.array(x), "dx": np.array(dx), "x_d": x_d,
+               "dx_d": dx_d, "ddx_d": ddx_d}
 
 
 def _time_calls(fn, repeat: int, warmup: int) -> list[float]:
@@ -141,52 +150,130 @@ def _time_calls(fn, repeat: int, warmup: int) -> list[float]:
     return out
 
 
-def pinocchio_limit_us(scenario, args, torque: bool, repeat: int) -> float:
-    """Median time [µs] of the Pinocchio calls a step needs: computeJointJacobians, and for
-    the torque laws three computeJointTorqueRegressor (architecture.md §4)."""
+@contextlib.contextmanager
+def count_pinocchio_calls():
+    """Count the calls of every function of the ``pinocchio`` module made inside the block
+    (through ``pinocchio.<name>``, as visadapt calls them); yields a :class:`Counter` by
+    function name. The module is restored on exit."""
     import pinocchio as pin
 
-    model = scenario.robot.model
+    counts: Counter = Counter()
+    saved = {}
+    for name, fn in list(vars(pin).items()):
+        if name.startswith("_") or isinstance(fn, type) or not callable(fn):
+            continue
+        saved[name] = fn
+
+        def counted(*args, _name=name, _fn=fn, **kwargs):
+            counts[_name] += 1
+            return _fn(*args, **kwargs)
+
+        setattr(pin, name, counted)
+    try:
+        yield counts
+    finally:
+        for name, fn in saved.items():
+            setattr(pin, name, fn)
+
+
+def pinocchio_baseline(ctrl, t: float, inputs: dict):
+    """The Pinocchio calls one ``ctrl.step(t, **inputs)`` makes, as bare calls on the same
+    model and state: returns a function making them.
+
+    * the feature kinematics: ``computeJointJacobians``, and on serial chains
+      (:meth:`KinematicRegressor.fused_available`) ``computeJointKinematicRegressor``;
+    * the posture option: ``difference`` (to q_rest);
+    * the torque laws: the Slotine-Li regressor's ``computeJointTorqueRegressor`` calls at the
+      step's own velocities (two; three with split gravity).
+
+    ``tests/test_bench.py`` counts the calls of a step and of this baseline.
+    """
+    import pinocchio as pin
+
+    from .regressors.slotine_li import polarised_velocities
+
+    image = ctrl.image
+    model = image.robot.model
     data = model.createData()
-    q, dq = args[1], args[2]
-    a = 0.1 * np.ones(model.nv)
-    jj = statistics.median(_time_calls(lambda: pin.computeJointJacobians(model, data, q),
-                                       repeat, 50))
-    if not torque:
-        return jj
-    reg = statistics.median(_time_calls(
-        lambda: pin.computeJointTorqueRegressor(model, data, q, dq, a), repeat, 50))
-    return jj + 3.0 * reg
+    q, dq = inputs["q"], inputs["dq"]
+    calls = [("computeJointJacobians", (model, data, q))]
+    if image.kin.fused_available():
+        calls.append(("computeJointKinematicRegressor",
+                      (model, data, image.robot.ee_joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)))
+    if ctrl.posture_gain:
+        calls.append(("difference", (model, q, ctrl.q_rest)))
+    if ctrl.uses_dynamics:
+        res = ctrl.step(t, **inputs)
+        split = ctrl.dynamics.split_gravity
+        v1, v2 = polarised_velocities(dq, res.dq_r, split)
+        zero = np.zeros(model.nv)
+        reg = "computeJointTorqueRegressor"
+        calls.append((reg, (model, data, q, v1, res.ddq_r)))
+        if split:
+            calls += [(reg, (model, data, q, v2, zero)), (reg, (model, data, q, zero, zero))]
+        else:
+            calls.append((reg, (model, data, q, v2, res.ddq_r)))
+
+    def run():  # looked up at each call, as the controller does (pinocchio.<name>)
+        for name, args in calls:
+            getattr(pin, name)(*args)
+
+    return run
 
 
-def time_step(scenario, law: str, repeat: int, warmup: int = 200, numpy_path: bool = False):
-    """(median, min, max) [µs] of ``scenario.controller(law).step`` on :func:`step_inputs`;
-    ``numpy_path`` forces the pure-numpy fused path (None if that path does not serve it)."""
-    ctrl = scenario.controller(law)
-    if numpy_path:
-        if ctrl._fz is None:
-            return None
-        ctrl._fz.nb = None
-    args = step_inputs(scenario)
-    ts = _time_calls(lambda: ctrl.step(*args), repeat, warmup)
+def started_controller(scenario, law: str, backend: str = "auto", t: float = 0.0):
+    """``scenario.controller(law, backend=backend)`` started at t on q(0) and its image."""
+    from .simulation import FeatureMeasurement
+
+    ctrl = scenario.controller(law, backend=backend)
+    x0 = FeatureMeasurement(scenario.robot, scenario.camera)(
+        np.asarray(scenario.q0, dtype=float), np.zeros(scenario.robot.nv))[0]
+    ctrl.start(t, q=np.asarray(scenario.q0, dtype=float), x=x0, x_d=scenario.trajectory(t)[0])
+    return ctrl
+
+
+def time_step(scenario, law: str, repeat: int, warmup: int = 200, backend: str = "auto"):
+    """(median, min, max) [µs] of ``scenario.controller(law, backend=backend).step`` on
+    :func:`step_inputs`."""
+    ctrl = started_controller(scenario, law, backend)
+    t, inputs = step_inputs(scenario)
+    ts = _time_calls(lambda: ctrl.step(t, **inputs), repeat, warmup)
     return statistics.median(ts), min(ts), max(ts)
 
 
+def pinocchio_us(scenario, law: str, repeat: int) -> tuple[float, dict]:
+    """Median time [µs] of :func:`pinocchio_baseline` for ``law`` on :func:`step_inputs`, and
+    the calls it makes (by function name), checked equal to those of one step.
+
+    Raises:
+        RuntimeError: the baseline no longer makes the calls the step makes.
+    """
+    ctrl = started_controller(scenario, law)
+    t, inputs = step_inputs(scenario)
+    baseline = pinocchio_baseline(ctrl, t, inputs)
+    with count_pinocchio_calls() as step_calls:
+        ctrl.step(t, **inputs)
+    with count_pinocchio_calls() as base_calls:
+        baseline()
+    if step_calls != base_calls:
+        raise RuntimeError(f"bench baseline out of date for {law} on {scenario.name}: the step "
+                           f"calls {dict(step_calls)}, the baseline {dict(base_calls)}")
+    return statistics.median(_time_calls(baseline, repeat, 50)), dict(sorted(base_calls.items()))
+
+
 def _step_row(label, scenario, law, repeat, with_numpy=True) -> dict:
-    from .controllers import CONTROLLERS
-    from .controllers._kernels import AVAILABLE
+    from . import _jit
 
     med, lo, hi = time_step(scenario, law, repeat)
-    args = step_inputs(scenario)
-    limit = pinocchio_limit_us(scenario, args, CONTROLLERS[law].uses_dynamics, repeat)
+    base, calls = pinocchio_us(scenario, law, repeat)
     row = {"robot": label, "controller": law, "dof": int(scenario.robot.nv),
            "features": int(scenario.robot.n_features), "median_us": round(med, 2),
            "min_us": round(lo, 2), "max_us": round(hi, 2),
-           "pinocchio_limit_us": round(limit, 3), "ratio": round(med / limit, 2),
-           "mode": scenario.mode}
-    if with_numpy and AVAILABLE:
-        np_t = time_step(scenario, law, max(repeat // 2, 50), warmup=50, numpy_path=True)
-        row["numpy_median_us"] = None if np_t is None else round(np_t[0], 2)
+           "pinocchio_us": round(base, 3), "ratio": round(med / base, 2),
+           "pinocchio_calls": calls, "mode": scenario.mode}
+    if with_numpy and _jit.resolve("auto") == "numba":
+        np_t = time_step(scenario, law, max(repeat // 2, 50), warmup=50, backend="numpy")
+        row["numpy_median_us"] = round(np_t[0], 2)
     return row
 
 
@@ -219,8 +306,9 @@ def machine_info() -> dict:
     """CPU model, cores, Python / numpy / Pinocchio / Numba versions, backend."""
     import pinocchio as pin
 
-    from .controllers._kernels import AVAILABLE
+    from . import _jit
 
+    backend = _jit.resolve("auto")
     model = platform.processor() or ""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as fh:
@@ -232,8 +320,8 @@ def machine_info() -> dict:
         pass
     info = {"cpu": model, "cores": os.cpu_count(), "python": platform.python_version(),
             "numpy": np.__version__, "pinocchio": pin.__version__,
-            "backend": "numba" if AVAILABLE else "numpy"}
-    if AVAILABLE:
+            "backend": backend}
+    if backend == "numba":
         import numba
 
         info["numba"] = numba.__version__
@@ -312,7 +400,7 @@ def format_tables(result: dict) -> str:
         for r in rows:
             vals = [r["robot"], r["controller"], r["dof"], r["features"],
                     f"{r['median_us']:.1f}", f"{r['min_us']:.1f}", f"{r['max_us']:.1f}",
-                    f"{r['pinocchio_limit_us']:.1f}", f"{r['ratio']:.2f}"]
+                    f"{r['pinocchio_us']:.1f}", f"{r['ratio']:.2f}"]
             for _, key, _w in extra:
                 v = r.get(key)
                 vals.append("-" if v is None else (f"{v:.1f}" if isinstance(v, float) else

@@ -17,7 +17,107 @@ for _c, (_i, _j) in enumerate(((2, 1), (0, 2), (1, 0))):
 def skew_transposed(v: np.ndarray) -> np.ndarray:
     """``S(v_i)^T`` (m, 3, 3) of vectors v (m, 3), where ``S(a) b = a x b``: so that
     ``b @ S(a)^T = a x b`` for row vectors b."""
-    return (v @ SKEW_T).reshape((v.shape[0], 3, 3))
+    return mm(v, SKEW_T).reshape((v.shape[0], 3, 3))
+
+
+# Products of small arrays. Plain numpy here; the compiled backend takes the loop versions
+# (at these sizes, 2-200 entries, a BLAS call costs more than the arithmetic). Loops run the
+# innermost index over independent outputs (axpy form), which LLVM vectorises.
+
+
+@kernel
+def dot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a @ b`` of two vectors."""
+    return a @ b
+
+
+@compiled_as(dot)
+def _dot_loops(a, b):
+    acc = 0.0
+    for i in range(a.shape[0]):
+        acc += a[i] * b[i]
+    return acc
+
+
+@kernel
+def smm(dense: np.ndarray, indptr: np.ndarray, indices: np.ndarray, values: np.ndarray,
+        B: np.ndarray) -> np.ndarray:
+    """``dense @ B`` for a constant sparse matrix given both dense and in CSR form
+    (``indptr``, ``indices``, ``values``, e.g. from :func:`csr`)."""
+    return dense @ B
+
+
+@compiled_as(smm)
+def _smm_loops(dense, indptr, indices, values, B):
+    c = B.shape[1]
+    out = np.zeros((dense.shape[0], c))
+    for i in range(dense.shape[0]):
+        for t in range(indptr[i], indptr[i + 1]):
+            v, p = values[t], indices[t]
+            for j in range(c):
+                out[i, j] += v * B[p, j]
+    return out
+
+
+def csr(dense: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(indptr, indices, values)`` of a dense matrix (compressed sparse rows)."""
+    rows, cols = np.nonzero(dense)
+    indptr = np.searchsorted(rows, np.arange(dense.shape[0] + 1)).astype(np.int64)
+    return indptr, cols.astype(np.int64), np.ascontiguousarray(dense[rows, cols])
+
+
+@kernel
+def mv(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A @ x`` for a matrix A (r, c) and a vector x (c,)."""
+    return A @ x
+
+
+@compiled_as(mv)
+def _mv_loops(A, x):
+    r, c = A.shape
+    out = np.zeros(r)
+    for i in range(r):
+        acc = 0.0
+        for j in range(c):
+            acc += A[i, j] * x[j]
+        out[i] = acc
+    return out
+
+
+@kernel
+def vm(x: np.ndarray, A: np.ndarray) -> np.ndarray:
+    """``x @ A`` (= A^T x) for a vector x (r,) and a matrix A (r, c)."""
+    return x @ A
+
+
+@compiled_as(vm)
+def _vm_loops(x, A):
+    r, c = A.shape
+    out = np.zeros(c)
+    for i in range(r):
+        xi = x[i]
+        for j in range(c):
+            out[j] += xi * A[i, j]
+    return out
+
+
+@kernel
+def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A @ B`` for matrices A (r, k) and B (k, c)."""
+    return A @ B
+
+
+@compiled_as(mm)
+def _mm_loops(A, B):
+    r, k = A.shape
+    c = B.shape[1]
+    out = np.zeros((r, c))
+    for i in range(r):
+        for p in range(k):
+            a = A[i, p]
+            for j in range(c):
+                out[i, j] += a * B[p, j]
+    return out
 
 
 @kernel
@@ -28,9 +128,15 @@ def bmatmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 @compiled_as(bmatmul)
 def _bmatmul_loops(a, b):  # Numba has no batched matmul
-    out = np.empty((a.shape[0], a.shape[1], b.shape[2]))
-    for i in range(a.shape[0]):
-        out[i] = np.ascontiguousarray(a[i]) @ np.ascontiguousarray(b[i])
+    n, r, k = a.shape
+    c = b.shape[2]
+    out = np.zeros((n, r, c))
+    for i in range(n):
+        for m in range(r):
+            for p in range(k):
+                x = a[i, m, p]
+                for j in range(c):
+                    out[i, m, j] += x * b[i, p, j]
     return out
 
 

@@ -138,10 +138,15 @@ class Controller:
         if kin.fused_available():
             fz = kin._fz
             self._kinematics = _jit.backend("visadapt.regressors.kinematic", self.backend).feature_kinematics
-            self._kin_consts = (fz["BigT"], fz["n_points"])
-            self._kin_sums = (fz["su"], fz["tri"])
+            self._kin_consts = (fz["BigT"], *fz["csr"], fz["su"], fz["tri"])
         else:
             self._kinematics = None
+        N, n, K = self.N, self.n, 3 * kin.M
+        self._no_raw = (np.zeros((0, 0)), np.zeros((3, 3)), np.zeros((0, 0)), np.zeros(0, np.int64),
+                        np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)))
+        self._no_features = (np.zeros((N, K)), np.zeros((N, n, K)), np.zeros((N, 0, K)), np.zeros((N, 0)))
+        self._J = np.empty((2 * N, n))  # J*^ of the latest step (read by the torque feedback)
+        self._damp_null_space = bool(robust is not None and robust.null_space_damping)
         self.reset()
         if self.backend == "numba":  # compile (or load from the cache) now, not in a control loop
             q, x, started = pin.neutral(self._model), np.full(2 * self.N, 1.0), self._started
@@ -253,9 +258,9 @@ class Controller:
         :mod:`visadapt.controllers.law`), with this controller's backend."""
         if self._kinematics is None:
             return self.image.kin.fused(q, dq)
-        Kr, R_ee = self.image.kin.raw(q)
-        return self._kinematics(Kr, R_ee, *self._kin_consts, _EMPTY if dq is None else dq,
-                                *self._kin_sums)
+        BigT, indptr, indices, values, su, tri = self._kin_consts
+        return self._kinematics(*self.image.kin.raw(q), BigT, indptr, indices, values, self.N,
+                                _EMPTY if dq is None else dq, dq is not None, su, tri)
 
     def image_jacobian(self, q, x, x_d, estimates=None) -> np.ndarray:
         """J*^ (2N, n) [px m/rad] (eq. 20) at q for the current (or given) estimates."""
@@ -298,35 +303,39 @@ class Controller:
         if not self._started:
             raise NotStarted(self.name)
         torque = self.uses_dynamics
-        A, JA, dJA, dA = self.features(q, dq if torque else None)
+        if self._kinematics is None:  # the generic route: kinematics computed here
+            kin_raw, kin = self._no_raw, self.image.kin.fused(q, dq if torque else None)
+        else:
+            kin_raw, kin = (*self.image.kin.raw(q), *self._kin_consts), self._no_features
         if self.posture_gain:  # null-space posture term k_n (q_rest - q) and its rate
             nu = self.posture_gain * pin.difference(self._model, q, self.q_rest)
             dnu = -self.posture_gain * dq
         else:
             nu = dnu = _EMPTY
-        est, G, rb = self._est, self.G, self.robust
+        est, a0, G, rb = self._est, self.initial_estimates, self.G, self.robust
         robust, damp, lam_max, guard, y_ref_z, y_ref_perp, sigma_mod = self._robust_args
-        a0 = self.initial_estimates
-        law = self._law
-        z_hat, J, error, dq_r, ddq_r, da_z, da_perp, sigma, lam = law.kinematic_stage(
-            A, JA, dJA, dA, *self._ic, est[self._sl_z], est[self._sl_perp], a0[self._sl_z],
+        n, N, p = self.n, self.N, self.p
+        z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
+        ddq_r = np.empty(n) if torque else _EMPTY
+        rates = np.empty(self._est.size)
+        J = self._J
+        sigma, lam = self._law.kinematic_stage(
+            *kin_raw, *kin, *self._ic, est[self._sl_z], est[self._sl_perp], a0[self._sl_z],
             a0[self._sl_perp], x, dx, x_d, dx_d, ddx_d, dq, nu, dnu, G.alpha, G.Gamma_z,
             G.Gamma_perp, self.adapts_with_reference, torque, robust,
             rb.ramp(t - self._t0) if robust else 1.0, damp, lam_max, guard, y_ref_z, y_ref_perp,
-            sigma_mod, float(rb.dead_zone) if robust else 0.0, 1e-6)
+            sigma_mod, float(rb.dead_zone) if robust else 0.0, 1e-6,
+            z_hat, J, error, dq_r, ddq_r, s, rates[p:])
         if self.strict and sigma < self.rank_threshold:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
-        s = dq - dq_r
         if not torque:
-            return StepResult(dq_r.copy(), np.concatenate((da_z, da_perp)), error, z_hat, sigma, s,
-                              dq_r, None, lam > 0.0)
+            return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, lam > 0.0)
         dyn = self.dynamics
-        tau, da_d = law.dynamic_stage(
-            self.law, *dyn.raw(q, dq, dq_r, ddq_r), *dyn.assembly, est[self._sl_d],
-            a0[self._sl_d], s, J, G.K, G.K1, G.Gamma_d,
-            bool(robust and rb.null_space_damping), sigma_mod)
-        return StepResult(tau, np.concatenate((da_d, da_z, da_perp)), error, z_hat, sigma, s, dq_r,
-                          ddq_r, lam > 0.0)
+        tau = np.empty(n)
+        self._law.dynamic_stage(
+            self.law, *dyn.raw(q, dq, dq_r, ddq_r), *dyn.assembly, est[self._sl_d], a0[self._sl_d],
+            s, J, G.K, G.K1, G.Gamma_d, self._damp_null_space, sigma_mod, tau, rates[:p])
+        return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0)
 
     # the simulator's entry point (same positional order as before)
     _step_trusted = _evaluate

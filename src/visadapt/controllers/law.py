@@ -26,6 +26,8 @@ import math
 import numpy as np
 
 from .._jit import kernel
+from ..linalg import dot, mm, mv, vm
+from ..regressors.kinematic import feature_kinematics
 from ..regressors.slotine_li import assemble
 from .robust import damping, dead_zone_factor, guard_factor, leak, normalisation
 
@@ -41,9 +43,9 @@ def weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp):
     """The image model's weights ``(cz (K,), cp (2, K), bz)`` for parameters a_z, a_perp
     (true or estimated); with ``ez0 = 0, bz0 = 0, ep0 = 0`` and estimate *rates*, their rates."""
     cp = np.empty((2, Ep.shape[1]))
-    cp[0] = Ep[0] @ a_perp + ep0[0]
-    cp[1] = Ep[1] @ a_perp + ep0[1]
-    return Ez @ a_z + ez0, cp, bz_row @ a_z + bz0
+    cp[0] = mv(Ep[0], a_perp) + ep0[0]
+    cp[1] = mv(Ep[1], a_perp) + ep0[1]
+    return mv(Ez, a_z) + ez0, cp, dot(bz_row, a_z) + bz0
 
 
 @kernel
@@ -54,8 +56,8 @@ def image_jacobian(JA, cz, cp, mid):
     N, n = JA.shape[0], JA.shape[1]
     J = np.empty((2 * N, n))
     for k in range(N):
-        J[2 * k] = JA[k] @ (cp[0] - mid[2 * k] * cz)
-        J[2 * k + 1] = JA[k] @ (cp[1] - mid[2 * k + 1] * cz)
+        J[2 * k] = mv(JA[k], cp[0] - mid[2 * k] * cz)
+        J[2 * k + 1] = mv(JA[k], cp[1] - mid[2 * k + 1] * cz)
     return J
 
 
@@ -65,7 +67,7 @@ def image_jacobian_rate(JA, dJA, cz, cp, dcz, dcp, mid, dmid):
     with ``dmid = (dx + dx_d) / 2``; eq. 23 needs it."""
     dJ = image_jacobian(dJA, cz, cp, mid) + image_jacobian(JA, dcz, dcp, mid)
     for k in range(JA.shape[0]):
-        Jz = JA[k] @ cz
+        Jz = mv(JA[k], cz)
         dJ[2 * k] -= dmid[2 * k] * Jz
         dJ[2 * k + 1] -= dmid[2 * k + 1] * Jz
     return dJ
@@ -84,12 +86,12 @@ def kinematic_regressors(A, JA, Ez, bz_row, Ep, xi, dx_r, mid):
     Y_star = np.empty((2 * N, Ez.shape[1]))
     Y_perp = np.empty((2 * N, Ep.shape[2]))
     for k in range(N):
-        XJ = xi @ JA[k]  # d/dt of the positions along xi (K,)
-        in_depth = A[k] @ Ez + bz_row  # z_k = z0_k + in_depth @ a_z
-        in_rate = XJ @ Ez  # J_z,k xi = J0 xi + in_rate @ a_z
+        XJ = vm(xi, JA[k])  # d/dt of the positions along xi (K,)
+        in_depth = vm(A[k], Ez) + bz_row  # z_k = z0_k + in_depth @ a_z
+        in_rate = vm(XJ, Ez)  # J_z,k xi = J0 xi + in_rate @ a_z
         for r in range(2):
             Y_star[2 * k + r] = dx_r[2 * k + r] * in_depth + mid[2 * k + r] * in_rate
-            Y_perp[2 * k + r] = XJ @ Ep[r]
+            Y_perp[2 * k + r] = vm(XJ, Ep[r])
     return Y_star, Y_perp
 
 
@@ -109,7 +111,7 @@ def gram_inverse(J, damping_sigma, lam_max, rcond):
         ``(G, sigma_min, lambda, dlambda/dsigma, u_min, v_min)`` with ``J v = sigma u``.
     """
     rows = J.shape[0]
-    JJt = J @ J.T
+    JJt = mm(J, J.T)
     G = np.empty((rows, rows))
     if rows == 2:
         a, b, d = JJt[0, 0], JJt[0, 1], JJt[1, 1]
@@ -124,19 +126,19 @@ def gram_inverse(J, damping_sigma, lam_max, rcond):
             c1, c2 = (b, lmin - a), (lmin - d, b)  # eigenvector candidates for lmin
             n1, n2 = math.hypot(c1[0], c1[1]), math.hypot(c2[0], c2[1])
             u = np.array([c1[0] / n1, c1[1] / n1]) if n1 >= n2 else np.array([c2[0] / n2, c2[1] / n2])
-            return G, sigma, lam, slope, u, (u @ J) / sigma
+            return G, sigma, lam, slope, u, vm(u, J) / sigma
     elif rows > 2:
         w, V = np.linalg.eigh(JJt)
         if w[0] > rcond * w[-1]:
             sigma = math.sqrt(w[0])
             lam, slope = damping(sigma, damping_sigma, lam_max)
-            G[:] = (V / (w + lam * lam)) @ V.T
+            G[:] = mm(V / (w + lam * lam), V.T)
             u = np.ascontiguousarray(V[:, 0])
-            return G, sigma, lam, slope, u, (u @ J) / sigma
+            return G, sigma, lam, slope, u, vm(u, J) / sigma
     U, S, Vt = np.linalg.svd(J, full_matrices=False)  # near rank loss: the accurate route
     sigma = S[-1]
     lam, slope = damping(sigma, damping_sigma, lam_max)
-    G[:] = (U / (S * S + lam * lam)) @ U.T
+    G[:] = mm(U / (S * S + lam * lam), U.T)
     return G, sigma, lam, slope, np.ascontiguousarray(U[:, -1]), np.ascontiguousarray(Vt[-1])
 
 
@@ -152,11 +154,11 @@ def reference_velocity(J, G, z_hat, dx_d, error, alpha, nu):
         ``(dx_r, y, dq_r)`` with ``dq_r = J^T y (+ nu)``: y is what eq. 23 needs again.
     """
     dx_r = dx_d - alpha * error
-    y = G @ (np.repeat(z_hat, 2) * dx_r)
+    y = mv(G, np.repeat(z_hat, 2) * dx_r)
     if nu.shape[0] == 0:
-        return dx_r, y, J.T @ y
-    y = y - G @ (J @ nu)  # J^T (y - G J nu) + nu
-    return dx_r, y, J.T @ y + nu
+        return dx_r, y, vm(y, J)
+    y = y - mv(G, mv(J, nu))  # J^T (y - G J nu) + nu
+    return dx_r, y, vm(y, J) + nu
 
 
 @kernel
@@ -171,12 +173,12 @@ def reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, s
     damped inverse adds the rate of lambda (``d sigma/dt = u^T dJ v``); the posture option
     adds ``(I - J^+ J) d nu/dt`` (``dnu`` size 0 when off).
     """
-    inner = np.repeat(z_hat, 2) * ddx_r + np.repeat(dz_hat, 2) * dx_r - dJ @ dq_r - J @ (dJ.T @ y)
+    inner = np.repeat(z_hat, 2) * ddx_r + np.repeat(dz_hat, 2) * dx_r - mv(dJ, dq_r) - mv(J, vm(y, dJ))
     if lam > 0.0:
-        inner -= (2.0 * lam * slope * (u @ (dJ @ v))) * y
-    ddq_r = J.T @ (G @ inner) + dJ.T @ y
+        inner -= (2.0 * lam * slope * dot(u, mv(dJ, v))) * y
+    ddq_r = vm(mv(G, inner), J) + vm(y, dJ)
     if dnu.shape[0] > 0:
-        ddq_r += dnu - J.T @ (G @ (J @ dnu))
+        ddq_r += dnu - vm(mv(G, mv(J, dnu)), J)
     return ddq_r
 
 
@@ -191,7 +193,7 @@ def kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp):
         \\dot{\\hat a}_z = -\\Gamma_z Y_z^{*T} \\Delta x,\\qquad
         \\dot{\\hat a}_z^\\perp = \\Gamma_z^\\perp Y_z^{\\perp T} \\Delta x
     """
-    return -(Gamma_z @ (Y_star.T @ error)), Gamma_perp @ (Y_perp.T @ error)
+    return -mv(Gamma_z, vm(error, Y_star)), mv(Gamma_perp, vm(error, Y_perp))
 
 
 @kernel
@@ -200,13 +202,13 @@ def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_pe
                            sigma, u, v, JA, Ez, bz_row, Ep, mid):
     """Robust mode on the kinematic rates (:mod:`visadapt.controllers.robust`), in order:
     gain ramp x dead zone, normalised gradient, sigma-modification, rank guard."""
-    f = ramp * dead_zone_factor(math.sqrt(error @ error), dead_zone)
+    f = ramp * dead_zone_factor(math.sqrt(dot(error, error)), dead_zone)
     da_z = (f * normalisation(Y_star, y_ref_z)) * da_z + leak(a_z, a_z0, sigma_mod)
     da_perp = (f * normalisation(Y_perp, y_ref_perp)) * da_perp + leak(a_perp, a_perp0, sigma_mod)
     if guard_sigma > 0.0 and sigma < guard_sigma:  # d sigma / dt due to the rates alone
         dcz, dcp, _ = weights(Ez, np.zeros(Ez.shape[0]), bz_row, 0.0, Ep, np.zeros((2, Ez.shape[0])),
                               da_z, da_perp)
-        dsigma = u @ (image_jacobian(JA, dcz, dcp, mid) @ v)
+        dsigma = dot(u, mv(image_jacobian(JA, dcz, dcp, mid), v))
         g = guard_factor(sigma, dsigma, guard_sigma, 0.5 * damping_sigma)
         da_z, da_perp = g * da_z, g * da_perp
     return da_z, da_perp
@@ -216,14 +218,18 @@ def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_pe
 
 
 @kernel
-def kinematic_stage(A, JA, dJA, dA, Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp, a_z0, a_perp0,
+def kinematic_stage(Kr, R_ee, BigT, indptr, indices, values, su, tri, A, JA, dJA, dA,
+                    Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp, a_z0, a_perp0,
                     x, dx, x_d, dx_d, ddx_d, dq, nu, dnu, alpha, Gamma_z, Gamma_perp,
                     with_reference, torque, robust, ramp, damping_sigma, lam_max, guard_sigma,
-                    y_ref_z, y_ref_perp, sigma_mod, dead_zone, rcond):
+                    y_ref_z, y_ref_perp, sigma_mod, dead_zone, rcond,
+                    z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out):
     """Eqs. 20, 22, 26 and the kinematic adaptation, and for the torque laws eq. 23.
 
     Args:
-        A, JA, dJA, dA: feature kinematics (module docstring; dJA, dA empty for eq. 39).
+        Kr, R_ee, BigT ... tri: the arguments of
+            :func:`~visadapt.regressors.kinematic.feature_kinematics` (Kr of size 0: the
+            feature kinematics A, JA, dJA, dA are given instead, in the module's layout).
         Ez ... ep0: :class:`~visadapt.regressors.image.LawImageConstants`.
         a_z, a_perp: current estimates; a_z0, a_perp0: initial ones (sigma-modification).
         x, dx: measured image points [px] and velocities [px/s] (2N,).
@@ -235,15 +241,19 @@ def kinematic_stage(A, JA, dJA, dA, Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp, 
         robust, ramp ... dead_zone: robust mode (:class:`~visadapt.controllers.robust.Robustness`;
             ramp is the gain-ramp factor now).
         rcond: Gram-matrix conditioning below which the SVD is used.
+        z_hat_out ... rates_out: written: z_hat (N,) [m], J*^ (2N, n), Delta x (2N,), dq_r,
+            ddq_r (torque laws), s = dq - dq_r (n,), and ``[da_z, da_perp]`` (m1 + m2,).
 
     Returns:
-        ``(z_hat (N,) [m], J*^ (2N, n), Delta x (2N,), dq_r (n,), ddq_r (n,) or empty,
-        da_z, da_perp, sigma_min, lambda)``.
+        ``(sigma_min(J*^), lambda)``.
     """
+    if Kr.shape[0] > 0:
+        A, JA, dJA, dA = feature_kinematics(Kr, R_ee, BigT, indptr, indices, values,
+                                            z_hat_out.shape[0], dq, torque, su, tri)
     cz, cp, bz = weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp)
     error = x - x_d
     mid = 0.5 * (x + x_d)
-    z_hat = A @ cz + bz
+    z_hat = mv(A, cz) + bz
     J = image_jacobian(JA, cz, cp, mid)
     G, sigma, lam, slope, u, v = gram_inverse(J, damping_sigma, lam_max, rcond)
     dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, alpha, nu)
@@ -255,17 +265,23 @@ def kinematic_stage(A, JA, dJA, dA, Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp, 
             da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_perp, a_z0, a_perp0, y_ref_z,
             y_ref_perp, sigma_mod, dead_zone, guard_sigma, damping_sigma, sigma, u, v, JA, Ez,
             bz_row, Ep, mid)
-    if not torque:
-        return z_hat, J, error, dq_r, np.empty(0), da_z, da_perp, sigma, lam
-    # eq. 23 with the running estimate rates
-    dcz, dcp, dbz = weights(Ez, np.zeros(Ez.shape[0]), bz_row, 0.0, Ep, np.zeros((2, Ez.shape[0])),
-                            da_z, da_perp)
-    dJ = image_jacobian_rate(JA, dJA, cz, cp, dcz, dcp, mid, 0.5 * (dx + dx_d))
-    dz_hat = dA @ cz + A @ dcz + dbz
-    ddx_r = ddx_d - alpha * (dx - dx_d)
-    ddq_r = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u, v,
-                                   dnu)
-    return z_hat, J, error, dq_r, ddq_r, da_z, da_perp, sigma, lam
+    z_hat_out[:] = z_hat
+    J_out[:] = J
+    error_out[:] = error
+    dq_r_out[:] = dq_r
+    s_out[:] = dq - dq_r
+    m1 = da_z.shape[0]
+    rates_out[:m1] = da_z
+    rates_out[m1:] = da_perp
+    if torque:  # eq. 23 with the running estimate rates
+        dcz, dcp, dbz = weights(Ez, np.zeros(Ez.shape[0]), bz_row, 0.0, Ep,
+                                np.zeros((2, Ez.shape[0])), da_z, da_perp)
+        dJ = image_jacobian_rate(JA, dJA, cz, cp, dcz, dcp, mid, 0.5 * (dx + dx_d))
+        dz_hat = mv(dA, cz) + mv(A, dcz) + dbz
+        ddx_r = ddx_d - alpha * (dx - dx_d)
+        ddq_r_out[:] = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam,
+                                              slope, u, v, dnu)
+    return sigma, lam
 
 
 # -- the torque laws (eqs. 28-29, 35-36) ---------------------------------------------------------
@@ -276,9 +292,9 @@ def null_space_damping(J, K, s):
     """Robust mode, transpose-Jacobian law: ``D s`` with ``D = K - K J^T (J K J^T)^-1 J K``
     (symmetric, ``D >= 0``, ``D J^T = 0``): damps the part of s outside the row space of J*^
     and keeps ``dV1/dt = -s^T (J^T K1 J + D) s <= 0``."""
-    Ks = K @ s
-    KJt = K @ J.T
-    return Ks - KJt @ np.linalg.solve(J @ KJt, J @ Ks)
+    Ks = mv(K, s)
+    KJt = mm(K, J.T)
+    return Ks - mv(KJt, np.linalg.solve(mm(J, KJt), mv(J, Ks)))
 
 
 @kernel
@@ -286,8 +302,8 @@ def feedback(law, s, J, K, K1, damp_null_space):
     """The feedback term of the torque law [N m]: ``-K s`` (eq. 28) or
     ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` when asked and n > 2N)."""
     if law == INVERSE_JACOBIAN:
-        return -(K @ s)
-    tau = -(J.T @ (K1 @ (J @ s)))
+        return -mv(K, s)
+    tau = -vm(mv(K1, mv(J, s)), J)
     if damp_null_space and J.shape[1] > J.shape[0]:
         tau -= null_space_damping(J, K, s)
     return tau
@@ -295,7 +311,7 @@ def feedback(law, s, J, K, K1, damp_null_space):
 
 @kernel
 def dynamic_stage(law, Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, a_d0, s, J, K, K1,
-                  Gamma_d, damp_null_space, sigma_mod):
+                  Gamma_d, damp_null_space, sigma_mod, tau_out, rates_out):
     """The torque and the dynamic adaptation, eqs. 28-29 (inverse-Jacobian-like) or 35-36
     (transpose-Jacobian):
 
@@ -305,16 +321,13 @@ def dynamic_stage(law, Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, a_d0, 
 
     Y_d comes from the Pinocchio regressors (:mod:`visadapt.regressors.slotine_li`), plus the
     known torque of user coordinates with an offset; sigma-modification when ``sigma_mod > 0``.
-
-    Returns:
-        ``(tau (n,) [N m], da_d (p,))``.
+    Writes tau (n,) [N m] into ``tau_out`` and da_d (p,) into ``rates_out``.
     """
     Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
-    tau = feedback(law, s, J, K, K1, damp_null_space) + Y @ a_d + tau0
-    da_d = -(Gamma_d @ (Y.T @ s))
+    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space) + mv(Y, a_d) + tau0
+    rates_out[:] = -mv(Gamma_d, vm(s, Y))
     if sigma_mod > 0.0:
-        da_d += leak(a_d, a_d0, sigma_mod)
-    return tau, da_d
+        rates_out += leak(a_d, a_d0, sigma_mod)
 
 
 @kernel

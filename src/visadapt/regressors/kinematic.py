@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._jit import kernel
-from ..linalg import SKEW_T, bmatmul, skew_transposed
+from ..linalg import SKEW_T, bmatmul, csr, mm, skew_transposed, smm
 from ..parameters import translation_blocks
 from ..robot import RobotModel
 
@@ -37,23 +37,25 @@ def skew_stack(v: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def feature_kinematics(Kr, R_ee, BigT, n_points, dq, su, tri):
+def feature_kinematics(Kr, R_ee, BigT, indptr, indices, values, n_points, dq, with_rate, su, tri):
     """Feature kinematics in the controllers' layout, from one Pinocchio kinematic regressor.
 
     Args:
         Kr: ``pin.computeJointKinematicRegressor(..., LOCAL_WORLD_ALIGNED)`` (6, 6 (nj - 1)):
             its rows 0-2 hold every joint rotation ``R_parent(j) R0_j`` (world axes).
         R_ee: rotation of the end-effector joint (3, 3).
-        BigT: constant (built by :meth:`KinematicRegressor.fused_available`) mapping the rotations
-            to the downstream sums L, the positions A and the joint axes.
-        n_points: N; dq: joint velocity (n,) [rad/s] (size 0: no time derivatives).
+        BigT, indptr, indices, values: constant (built by
+            :meth:`KinematicRegressor.fused_available`; dense and CSR) mapping the rotations to
+            the downstream sums L, the positions A and the joint axes.
+        n_points: N; dq: joint velocity (n,) [rad/s]; with_rate: compute the time
+            derivatives along dq.
         su, tri: the constant sum matrices ``sum_{j > i}`` (with a last row of ones) and
             ``sum_{j <= i}``.
 
     Returns:
         ``(A, JA, dJA, dA)``: positions A (N, K) [m], Jacobians JA (N, n, K) [m/rad] with
         ``d/dt A_k = dq @ JA_k``, their time derivatives dJA (N, n, K) and ``dA = dq @ JA``
-        (N, K) (both empty without dq). ``K = 3 M`` and the flat index is
+        (N, K) (both empty without ``with_rate``). ``K = 3 M`` and the flat index is
         ``column * 3 + xyz``. The time variation uses
         ``d/dt JA_i = omega_i x JA_i + axis_i x sum_{j > i} dq_j JA_j`` with
         ``omega_i = sum_{j <= i} dq_j axis_j`` (serial chain).
@@ -63,7 +65,7 @@ def feature_kinematics(Kr, R_ee, BigT, n_points, dq, su, tri):
     rawT = np.empty((Q0 + 3, 3))
     rawT[:Q0] = Kr[:3].T
     rawT[Q0:] = R_ee.T
-    out = BigT @ rawT
+    out = smm(BigT, indptr, indices, values, rawT)
     NM = (out.shape[0] - m) // (m + 1)  # N * M rows per joint, and for A
     K = 3 * NM // n_points
     L = np.ascontiguousarray(out[:m * NM]).reshape((m, NM, 3))
@@ -72,11 +74,11 @@ def feature_kinematics(Kr, R_ee, BigT, n_points, dq, su, tri):
     ST = skew_transposed(axes)  # rows: L @ S(axis)^T = axis x L
     JAm = bmatmul(L, ST)  # (m, N M, 3): joint i moves everything placed after it
     JA = np.ascontiguousarray(JAm.reshape((m, n_points, K)).transpose(1, 0, 2))
-    if dq.shape[0] == 0:
+    if not with_rate:
         return A, JA, np.empty((n_points, 0, K)), np.empty((n_points, 0))
     W = (dq.reshape((m, 1)) * JAm.reshape((m, NM * 3)))
-    U = (su @ W).reshape((m + 1, NM, 3))  # sum_{j > i} dq_j JA_j; last row: JA dq
-    STw = skew_transposed(tri @ (dq.reshape((m, 1)) * axes))  # S(omega_i)^T
+    U = mm(su, W).reshape((m + 1, NM, 3))  # sum_{j > i} dq_j JA_j; last row: JA dq
+    STw = skew_transposed(mm(tri, dq.reshape((m, 1)) * axes))  # S(omega_i)^T
     dJAm = bmatmul(JAm, STw) + bmatmul(np.ascontiguousarray(U[:m]), ST)
     dJA = np.ascontiguousarray(dJAm.reshape((m, n_points, K)).transpose(1, 0, 2))
     return A, JA, dJA, np.ascontiguousarray(U[m]).reshape((n_points, K))
@@ -165,7 +167,7 @@ class KinematicRegressor:
                 return False  # not a unit revolute axis
             BigT[(m + 1) * NM + i, 6 * (j - 1):6 * (j - 1) + 3] = S[3:]
         su = np.vstack([np.triu(np.ones((m, m)), 1), np.ones((1, m))])  # sum_{j > i}; all
-        self._fz = fz = {"BigT": BigT, "ee": ee, "n_points": N, "su": su,
+        self._fz = fz = {"BigT": BigT, "csr": csr(BigT), "ee": ee, "n_points": N, "su": su,
                          "tri": np.tril(np.ones((m, m))),  # sum_{j <= i}
                          "lwa": pin.ReferenceFrame.LOCAL_WORLD_ALIGNED}
         # self-check against the reference implementation at a few configurations
@@ -210,8 +212,8 @@ class KinematicRegressor:
         if self.fused_available():
             fz = self._fz
             Kr, R_ee = self.raw(q)
-            return feature_kinematics(Kr, R_ee, fz["BigT"], fz["n_points"], dq_, fz["su"],
-                                      fz["tri"])
+            return feature_kinematics(Kr, R_ee, fz["BigT"], *fz["csr"], fz["n_points"], dq_,
+                                      dq is not None, fz["su"], fz["tri"])
         A, JA, dJA = self.compute(q, dq)
         N = self.n_features
         A, JA = self.to_fused_layout(A), self.to_fused_layout(JA)

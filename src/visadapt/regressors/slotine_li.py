@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from .._jit import kernel
+from ..linalg import mm, mv
 
 #: weight of the first velocity of the two-call form
 K_TWO_CALL = 1.0 / (2.0 * math.sqrt(2.0))
@@ -53,9 +54,9 @@ def assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0):
         full = np.hstack((Y1 - Y2, Y3))
     else:
         full = 2.0 * Y1 - Y2
-    tau0 = full @ pi0 if pi0.shape[0] > 0 else np.zeros(full.shape[0])
+    tau0 = mv(full, pi0) if pi0.shape[0] > 0 else np.zeros(full.shape[0])
     if coordinates == BASE:
         return np.ascontiguousarray(full[:, kept]), tau0
     if coordinates == USER:
-        return full @ T, tau0
+        return mm(full, T), tau0
     return full, tau0
