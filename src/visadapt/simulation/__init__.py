@@ -9,7 +9,14 @@ Example::
 """
 
 from .integrators import rk4_held_torque, rk4_step
-from .plant import TorquePlant, VelocityPlant, default_torque_limits, make_plant
+from .plant import (
+    Plant,
+    SimulatedPlant,
+    TorquePlant,
+    VelocityPlant,
+    default_torque_limits,
+    make_plant,
+)
 from .result import ERROR_TIMES_S, EXTRA_SUMMARY_KEYS, SUMMARY_KEYS, SimulationResult, load
 from .sensors import CameraSensor, FeatureMeasurement, SensorModel
 from .simulate import check_timing, simulate
@@ -25,6 +32,8 @@ __all__ = [
     "SensorModel",
     "CameraSensor",
     "FeatureMeasurement",
+    "Plant",
+    "SimulatedPlant",
     "TorquePlant",
     "VelocityPlant",
     "default_torque_limits",

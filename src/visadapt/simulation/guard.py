@@ -1,0 +1,90 @@
+"""The check phase of the closed loop: the bounds a run must stay within.
+
+A run that leaves them stops with status ``"aborted: <reason>"`` (see
+:func:`visadapt.simulation.simulate`); :class:`Abort` carries the reason from the phase that
+found it to the loop. The checks, in the order the loop makes them at each control instant:
+
+1. :meth:`Guard.state`: the state ``(q, dq)`` and the estimates are finite and
+   ``max |dq| <= max_joint_speed``;
+2. :meth:`Guard.depth`: every feature point is in front of the camera, ``z > min_depth``;
+3. :meth:`Guard.output`: the controller's command and rates are finite and the image error
+   ``|x - x_d| <= max_error_px``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["Abort", "Guard"]
+
+
+class Abort(Exception):
+    """A run left its bounds: the loop stops and returns what it recorded.
+
+    Args:
+        reason: the status text after ``"aborted: "`` (the time is appended by the loop).
+    """
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+class Guard:
+    """The run's bounds.
+
+    Args:
+        max_joint_speed: abort when ``max |dq|`` exceeds it [rad/s] (> 0).
+        max_error_px: abort when ``|x - x_d|`` exceeds it [px] (> 0).
+        min_depth: abort when a feature depth is at or below it [m].
+
+    Raises:
+        InputError: a non-positive speed or error bound.
+    """
+
+    def __init__(self, max_joint_speed: float, max_error_px: float, min_depth: float):
+        for nm, bound in (("max_joint_speed", max_joint_speed), ("max_error_px", max_error_px)):
+            if not float(bound) > 0:
+                raise InputError(f"{nm} must be > 0, got {bound!r}")
+        self.max_speed = float(max_joint_speed)
+        self.max_speed2 = self.max_speed * self.max_speed
+        self.max_error_px = float(max_error_px)
+        self.max_err2 = self.max_error_px ** 2
+        self.min_depth = float(min_depth)
+
+    def state(self, q: np.ndarray, dq: np.ndarray, estimates: np.ndarray) -> None:
+        """Finite state and estimates, joint speed within bound; else :class:`Abort`."""
+        # common case in three dot products: a finite sum means finite entries, and
+        # max |v| <= |v|; the exact tests run only when these do not settle it
+        vv = dq @ dq
+        if not math.isfinite(q @ q + vv + estimates @ estimates) and not (
+                np.isfinite(q).all() and np.isfinite(dq).all()
+                and np.isfinite(estimates).all()):
+            raise Abort("non-finite state")
+        if not vv <= self.max_speed2:
+            speed = np.abs(dq).max(initial=0.0)
+            if speed > self.max_speed:
+                raise Abort(f"joint speed {speed:.4g} rad/s above max_joint_speed "
+                            f"{self.max_speed:g}")
+
+    def depth(self, z: np.ndarray) -> None:
+        """Every depth ``z`` [m] above ``min_depth``; else :class:`Abort`."""
+        if min(z.tolist()) <= self.min_depth:
+            i = int(np.argmin(z))
+            raise Abort(f"feature point {i} at or behind the camera (depth {z[i]:.4g} m)")
+
+    def output(self, command: np.ndarray, rates: np.ndarray, x: np.ndarray,
+               x_d: np.ndarray) -> None:
+        """Finite controller output, image error ``|x - x_d|`` [px] within bound; else
+        :class:`Abort`."""
+        if not math.isfinite(command @ command + rates @ rates) and not (
+                np.isfinite(command).all() and np.isfinite(rates).all()):
+            raise Abort("non-finite controller output")
+        e = x - x_d
+        if e @ e > self.max_err2:
+            raise Abort(f"image error {np.sqrt(e @ e):.4g} px above max_error_px "
+                        f"{self.max_err2 ** 0.5:g}")
