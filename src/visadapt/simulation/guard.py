@@ -58,10 +58,11 @@ class Guard:
 
     def state(self, q: np.ndarray, dq: np.ndarray, estimates: np.ndarray) -> None:
         """Finite state and estimates, joint speed within bound; else :class:`Abort`."""
-        # common case in three dot products: a finite sum means finite entries, and
-        # max |v| <= |v|; the exact tests run only when these do not settle it
-        vv = dq @ dq
-        if not math.isfinite(q @ q + vv + estimates @ estimates) and not (
+        # common case in three dot products (ndarray.dot: less call overhead than @): a
+        # finite sum means finite entries, and max |v| <= |v|; the exact tests run only when
+        # these do not settle it
+        vv = dq.dot(dq)
+        if not math.isfinite(q.dot(q) + vv + estimates.dot(estimates)) and not (
                 np.isfinite(q).all() and np.isfinite(dq).all()
                 and np.isfinite(estimates).all()):
             raise Abort("non-finite state")
@@ -81,10 +82,11 @@ class Guard:
                x_d: np.ndarray) -> None:
         """Finite controller output, image error ``|x - x_d|`` [px] within bound; else
         :class:`Abort`."""
-        if not math.isfinite(command @ command + rates @ rates) and not (
+        if not math.isfinite(command.dot(command) + rates.dot(rates)) and not (
                 np.isfinite(command).all() and np.isfinite(rates).all()):
             raise Abort("non-finite controller output")
         e = x - x_d
-        if e @ e > self.max_err2:
-            raise Abort(f"image error {np.sqrt(e @ e):.4g} px above max_error_px "
+        e2 = e.dot(e)
+        if e2 > self.max_err2:
+            raise Abort(f"image error {np.sqrt(e2):.4g} px above max_error_px "
                         f"{self.max_err2 ** 0.5:g}")

@@ -117,27 +117,33 @@ def _sampled(lp: Loop, est: np.ndarray) -> None:
     plant, port, guard, rec = lp.plant, lp.port, lp.guard, lp.record
     measure, sensor, target = lp.measure, lp.sensor, lp.target
     Tc, last, bar = lp.period, lp.n_periods, lp.progress
+    # the phases as local names (this loop runs every few ms of simulated time)
+    control, set_estimates, hold, advance = port.control, port.set_estimates, plant.hold, \
+        plant.advance
+    check_state, check_depth, check_output = guard.state, guard.depth, guard.output
+    rec_state, rec_measurement, rec_delivered, rec_output, rec_applied = (
+        rec.state, rec.measurement, rec.delivered, rec.output, rec.applied)
     for k in range(last + 1):
         t = k * Tc
         lp.t = t
         q, dq = plant.q, plant.dq  # measure: the joint state
-        rec.state(k, q, dq, est)
-        guard.state(q, dq, est)
+        rec_state(k, q, dq, est)
+        check_state(q, dq, est)
         x, dx, z = measure(q, dq)  # measure: the true image and the target
         xd, dxd, ddxd = target(t)
-        rec.measurement(k, x, dx, z, xd, dxd)
-        guard.depth(z)
+        rec_measurement(k, x, dx, z, xd, dxd)
+        check_depth(z)
         xm, dxm = sensor(k, x, dx)  # measure: what the camera delivers
-        rec.delivered(k, xm, dxm)
-        res, cmd, rates = port.control(t, q, dq, xm, dxm, xd, dxd, ddxd)  # control
-        rec.output(k, cmd, res)
-        guard.output(cmd, rates, x, xd)
-        rec.applied(k, plant.hold(cmd))  # hold
+        rec_delivered(k, xm, dxm)
+        res, cmd, rates = control(t, q, dq, xm, dxm, xd, dxd, ddxd)  # control
+        rec_output(k, cmd, res)
+        check_output(cmd, rates, x, xd)
+        rec_applied(k, hold(cmd))  # hold
         if k == last:
             break
         est = est + Tc * rates  # integrate: estimates, forward Euler
-        port.set_estimates(est)
-        plant.advance(Tc)  # integrate: the plant under the held command
+        set_estimates(est)
+        advance(Tc)  # integrate: the plant under the held command
         if bar is not None:
             bar.update(t)
 
