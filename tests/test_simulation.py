@@ -22,9 +22,11 @@ from visadapt.simulation import (
     EXTRA_SUMMARY_KEYS,
     SUMMARY_KEYS,
     FeatureMeasurement,
+    Plant,
     SensorModel,
     SimulationResult,
     TorquePlant,
+    VelocityPlant,
     load,
     rk4_held_torque,
     rk4_step,
@@ -382,6 +384,97 @@ def test_velocity_servo_lag():
                  servo_time_constant=0.0005)
 
 
+# -- the plant as a part: any Plant can take the Pinocchio plant's place ---------------------
+
+
+class _CountingPlant(Plant):
+    """A plant that is not a SimulatedPlant (as a real arm would be): it delegates to a
+    TorquePlant and counts the calls the loop makes."""
+
+    kind = "torque"
+
+    def __init__(self, robot, **kw):
+        self.inner = TorquePlant(robot, **kw)
+        self.model, self.limits = robot.model, self.inner.limits
+        self.saturates = self.inner.saturates
+        self.holds, self.periods = 0, []
+
+    def reset(self, q, dq):
+        self.inner.reset(q, dq)
+
+    q = property(lambda self: self.inner.q)
+    dq = property(lambda self: self.inner.dq)
+
+    def hold(self, command):
+        self.holds += 1
+        return self.inner.hold(command)
+
+    def advance(self, period):
+        self.periods.append(period)
+        self.inner.advance(period)
+
+    def describe(self):
+        return {"kind": "torque", "counting": True}
+
+
+def test_custom_plant_drives_the_loop(ur5, ur5_camera):
+    """A Plant given to simulate() is driven by hold/advance exactly as the built-in one."""
+    q_ref = ur5.configuration([0.3, -1.2, 1.4, -0.5, 1.2, 0.1])
+    q0 = ur5.configuration([1.3, -0.2, 0.4, -1.5, 0.2, 1.1])
+    traj = Constant(np.zeros(6))
+    ref = simulate(ur5, ur5_camera, ComputedTorquePD(ur5, q_ref, kp=2000.0, kd=100.0), traj, q0,
+                   duration=0.3)  # saturates at the UR5 effort limits
+    plant = _CountingPlant(ur5)
+    res = simulate(ur5, ur5_camera, ComputedTorquePD(ur5, q_ref, kp=2000.0, kd=100.0), traj, q0,
+                   duration=0.3, plant=plant)
+    assert ref.summary()["torque_saturation_events"] > 0
+    for name, arr in ref.arrays().items():
+        np.testing.assert_array_equal(getattr(res, name), arr, err_msg=name)
+    assert plant.holds == ref.t.size and plant.periods == [0.005] * (ref.t.size - 1)
+    assert res.metadata["plant"] == {"kind": "torque", "counting": True}
+    np.testing.assert_array_equal(plant.q, res.q[-1])  # the last row is the plant's state
+
+
+def test_custom_plant_checked():
+    robot = paper_arm()
+    args = (robot, paper_camera(), ZeroTorque(3), PaperCircle(), Q0_PAPER)
+    with pytest.raises(InputError, match="continuous"):
+        simulate(*args, duration=0.1, mode="continuous", plant=_CountingPlant(robot))
+    with pytest.raises(InputError, match="does not match"):
+        simulate(robot, paper_camera(), OpenLoopVelocity(3, lambda t: np.zeros(3)),
+                 PaperCircle(), Q0_PAPER, duration=0.1, plant=_CountingPlant(robot))
+    with pytest.raises(InputError, match="torque_limits"):
+        simulate(*args, duration=0.1, torque_limits=5.0, plant=_CountingPlant(robot))
+    with pytest.raises(InputError, match="Plant"):
+        simulate(*args, duration=0.1, plant=object())
+    with pytest.raises(InvalidTiming):  # a period that is not a whole number of RK4 steps
+        TorquePlant(robot, integrator_step=0.002).substeps(0.005)
+    with pytest.raises(InvalidTiming):
+        VelocityPlant(robot, time_constant=0.0005, integrator_step=0.001)
+
+
+def test_plants_hold_and_advance():
+    """TorquePlant: saturated hold, RK4 advance; VelocityPlant: q += T cmd, dq = cmd."""
+    robot = paper_arm()
+    model = robot.model
+    tp = TorquePlant(robot, torque_limits=2.0, integrator_step=0.001)
+    tp.reset(Q0_PAPER.copy(), np.zeros(3))
+    np.testing.assert_array_equal(tp.hold(np.array([5.0, -5.0, 1.0])), [2.0, -2.0, 1.0])
+    tp.advance(0.005)
+    q, v = rk4_held_torque(model, model.createData(), Q0_PAPER, np.zeros(3),
+                           np.array([2.0, -2.0, 1.0]), 0.001, 5)
+    np.testing.assert_array_equal(np.r_[tp.q, tp.dq], np.r_[q, v])
+    np.testing.assert_array_equal(tp.clipped(np.array([[5.0, 1.0, -3.0]])), [[True, False, True]])
+    vp = VelocityPlant(robot)
+    vp.reset(Q0_PAPER.copy(), np.zeros(3))
+    cmd = np.array([0.1, -0.2, 0.3])
+    vp.hold(cmd)
+    vp.advance(0.01)
+    np.testing.assert_allclose(vp.q, Q0_PAPER + 0.01 * cmd, atol=1e-15)
+    np.testing.assert_array_equal(vp.dq, cmd)
+    assert not vp.clipped(np.full((4, 3), 1e9)).any()
+
+
 # -- validation and abort ---------------------------------------------------------------------
 
 
@@ -492,6 +585,33 @@ def test_abort_image_error():
                    max_error_px=20.0)
     assert res.status.startswith("aborted: image error")
     assert res.error_norm[-1] > 20.0 >= res.error_norm[-2]
+
+
+def test_aborted_instant_keeps_what_its_phases_produced():
+    """The abort row holds the phases before the failed check and NaN after it."""
+    robot = paper_arm()
+    behind = simulate(robot, paper_camera(d_C=0.5),
+                      OpenLoopVelocity(3, lambda t: np.array([1.0, 0.0, 0.0])), PaperCircle(),
+                      Q0_PAPER, duration=5.0, max_error_px=1e12)
+    last = {name: arr[-1] for name, arr in behind.arrays().items()}
+    assert behind.status.startswith("aborted: feature point")
+    assert np.isfinite(last["q"]).all() and np.isfinite(last["z"]).all()  # measured
+    assert np.isnan(last["x_meas"]).all() and np.isnan(last["dq_cmd"]).all()  # never delivered
+    assert np.isnan(last["sigma_min"]) and np.isfinite(behind.dq_cmd[-2]).all()
+    err = simulate(robot, paper_camera(), ZeroTorque(3), PaperCircle(), Q0_PAPER, duration=3.0,
+                   max_error_px=20.0)
+    assert err.status.startswith("aborted: image error")
+    assert np.isfinite(err.tau[-1]).all() and np.isnan(err.tau_applied[-1]).all()  # not held
+
+
+def test_bad_command_shape_raises_in_continuous_mode():
+    class BadSize(ZeroTorque):
+        def command(self, t, q, dq, x, dx, x_d):
+            return np.zeros(2)
+
+    with pytest.raises(ShapeError, match="controller command"):
+        simulate(paper_arm(), paper_camera(), BadSize(3), PaperCircle(), Q0_PAPER, duration=0.1,
+                 mode="continuous")
 
 
 # -- summary and files ------------------------------------------------------------------------
