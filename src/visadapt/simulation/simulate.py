@@ -156,16 +156,27 @@ def simulate(
     wall = time.perf_counter() - wall0
     if loop.progress is not None:
         loop.progress.close(loop.t)
+    return _result(loop, robot, camera, trajectory, mode, sensor_model, (q0, dq0, est0), status,
+                   wall)
 
-    sizes, parts = port.split_history(est0, record.estimates[: record.last + 1])
+
+def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: SensorModel,
+            start: tuple, status: str, wall: float) -> SimulationResult:
+    """The run's :class:`SimulationResult`: the records, the estimates split by the
+    controller's layout, the per-row flags and the metadata. ``start`` is ``(q0, dq0,
+    estimates0)``; ``wall`` the loop's wall time [s]."""
+    q0, dq0, est0 = start
+    record, plant, guard, model = loop.record, loop.plant, loop.guard, robot.model
+    n = record.last + 1
+    sizes, parts = loop.port.split_history(est0, record.estimates[:n])
     metadata = {
-        "controller": port.name,
+        "controller": loop.port.name,
         "robot": getattr(robot, "name", "robot"),
-        "command_kind": port.kind,
+        "command_kind": loop.port.kind,
         "mode": mode,
-        "duration_s": n_periods * Tc,
-        "control_period_s": Tc,
-        "integrator_step_s": h,
+        "duration_s": loop.n_periods * loop.period,
+        "control_period_s": loop.period,
+        "integrator_step_s": loop.integrator_step,
         "wall_time_s": wall,
         "n_features": robot.n_features,
         "nq": model.nq,
@@ -181,7 +192,6 @@ def simulate(
         "trajectory": type(trajectory).__name__,
         "estimate_sizes": sizes,
     }
-    n = record.last + 1
     return record.result(
         parts, saturated=plant.clipped(record.commands[:n]),
         outside=outside_image(camera, record.x[:n], robot.n_features),
