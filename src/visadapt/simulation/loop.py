@@ -30,7 +30,7 @@ from .recorder import Recorder
 from .sensors import CameraSensor, FeatureMeasurement
 from .target import Target
 
-__all__ = ["Loop", "run_loop"]
+__all__ = ["Loop", "Progress", "run_loop"]
 
 
 class Progress:
@@ -73,6 +73,7 @@ class Loop:
     Attributes:
         period: control period [s] (sampled) / recording period (continuous).
         integrator_step: RK4 step of the continuous closed loop [s].
+        substeps: RK4 steps per period (continuous mode).
         n_periods: number of control periods K (instants ``0 .. K``).
         t: start of the current control period [s].
         t_eval: latest controller evaluation inside an RK4 stage (continuous mode) [s].
@@ -87,6 +88,7 @@ class Loop:
     target: Target
     period: float
     integrator_step: float
+    substeps: int
     n_periods: int
     progress: Progress | None = None
     t: float = 0.0
@@ -193,8 +195,7 @@ def _continuous(lp: Loop, est0: np.ndarray) -> None:
     plant, guard, rec = lp.plant, lp.guard, lp.record
     f = _ClosedLoop(lp, plant, plant.dq)
     y = np.concatenate((plant.dq, est0)) if f.has_v else est0
-    q, model, h = plant.q, plant.model, lp.integrator_step
-    substeps = int(round(lp.period / h))
+    q, model, h, substeps = plant.q, plant.model, lp.integrator_step, lp.substeps
     Tc, last, bar = lp.period, lp.n_periods, lp.progress
     for k in range(last + 1):
         t = k * Tc

@@ -59,6 +59,13 @@ class Plant(ABC):
         model: the Pinocchio model of the configuration ``q`` (for nq, nv and joint limits).
         limits: per-joint command limits (N m for torque, ``inf``: none), shape (nv,).
         saturates: whether any limit is finite.
+        q: the configuration (nq,) [rad] after :meth:`reset` / :meth:`advance` (what the
+            controller is given as measured).
+        dq: the joint velocity (nv,) [rad/s], likewise.
+
+    A real arm implements :meth:`advance` as "wait for the next control tick and read the
+    encoders"; the loop calls, per control instant: ``q``, ``dq``, then :meth:`hold`, then
+    (except at the last instant) :meth:`advance` with the control period.
     """
 
     kind: str

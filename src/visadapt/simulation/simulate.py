@@ -134,7 +134,7 @@ def simulate(
     """
     if mode not in MODES:
         raise InputError(f"mode must be one of {MODES}, got {mode!r}")
-    n_periods, _ = check_timing(duration, control_period, integrator_step)
+    n_periods, substeps = check_timing(duration, control_period, integrator_step)
     Tc, h = float(control_period), float(integrator_step)
     model = robot.model
     q0, dq0 = _initial_state(robot, q0, dq0)
@@ -149,7 +149,7 @@ def simulate(
     record = Recorder(n_periods + 1, Tc, model.nq, model.nv, robot.n_features, est0.size,
                       torque=plant.kind == "torque")
     plant.reset(q0, dq0)
-    loop = Loop(plant, port, guard, record, measure, sensor, target, Tc, h, n_periods,
+    loop = Loop(plant, port, guard, record, measure, sensor, target, Tc, h, substeps, n_periods,
                 Progress(n_periods * Tc) if progress else None)
     wall0 = time.perf_counter()
     status = run_loop(loop, mode, est0)
