@@ -33,6 +33,8 @@ KERNEL_MODULES = (
     "visadapt.regressors.kinematic",
     "visadapt.regressors.slotine_li",
     "visadapt.controllers.law",
+    "visadapt.simulation.integrators",
+    "visadapt.simulation.sensors",
 )
 
 BACKENDS = ("auto", "numba", "numpy")

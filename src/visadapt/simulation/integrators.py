@@ -18,7 +18,8 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from ..controllers import _kernels
+from .. import _jit
+from .._jit import kernel
 
 __all__ = ["rk4_step", "rk4_held_torque"]
 
@@ -67,8 +68,8 @@ def rk4_held_torque(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarr
     Returns:
         ``(q, v)`` after ``n_steps * h`` seconds (new arrays).
     """
-    if _kernels.load() and (vector_space if vector_space is not None
-                               else is_vector_space(model)):
+    if _jit.numba_available() and (vector_space if vector_space is not None
+                                   else is_vector_space(model)):
         return _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps)
     aba = pin.aba
     integrate = pin.integrate
@@ -94,7 +95,7 @@ def is_vector_space(model: pin.Model) -> bool:
         model.joints[j].nq == 1 and model.joints[j].nv == 1 for j in range(1, model.njoints))
 
 
-@_kernels._jit
+@kernel
 def _rk4_stage(stage, h, q, v, a, qs, vs, qacc, aacc, q_out, v_out):
     """One stage of the classical RK4 (see :func:`rk4_held_torque`), given the stage's
     acceleration ``a``: the next stage's (qs, vs) and the running weighted sums; stage 4
@@ -125,7 +126,7 @@ def _rk4_stage(stage, h, q, v, a, qs, vs, qacc, aacc, q_out, v_out):
 def _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps):
     """:func:`rk4_held_torque` for vector-space configurations, stage sums compiled."""
     aba = pin.aba
-    stage = _rk4_stage
+    stage = _jit.compiled()["visadapt.simulation.integrators"]._rk4_stage
     n = v.shape[0]
     qs, vs, qacc, aacc = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     for _ in range(n_steps):

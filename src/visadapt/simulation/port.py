@@ -17,13 +17,14 @@ __all__ = ["ControllerPort"]
 
 
 class ControllerPort:
-    """The simulator's side of the controller protocol (see controllers/base.py).
+    """The simulator's side of the controller protocol (see :mod:`visadapt.controllers.controller`).
 
     Args:
         controller: object with ``command_kind`` ("torque" / "velocity"), ``name``,
             ``estimates``, ``set_estimates(v)``, ``split_estimates(v)`` and
-            ``step(t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult``; optionally
-            ``estimate_slices()`` and the unchecked ``_step_trusted`` /
+            ``step(t, *, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult``; optionally
+            ``start(t, *, q, x, x_d)`` (called once, at the first control instant, with its
+            measurement), ``estimate_slices()`` and the unchecked ``_step_trusted`` /
             ``_set_estimates_trusted`` (used when offered: the loop guarantees float arrays
             of the right shapes, a finite state and estimates, and points in front of the
             camera).
@@ -35,7 +36,10 @@ class ControllerPort:
         self.nv = nv
         self.kind = getattr(controller, "command_kind", None)
         self.name = getattr(controller, "name", type(controller).__name__)
-        self._step = getattr(controller, "_step_trusted", None) or controller.step
+        trusted = getattr(controller, "_step_trusted", None)
+        self._step = trusted or (lambda t, q, dq, x, dx, x_d, dx_d, ddx_d: controller.step(
+            t, q=q, dq=dq, x=x, dx=dx, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d))
+        self._unstarted = callable(getattr(controller, "start", None))
         self._set = (getattr(controller, "_set_estimates_trusted", None)
                      or controller.set_estimates)
         self.n_estimates = 0
@@ -66,6 +70,9 @@ class ControllerPort:
             ShapeError: a command or rates of the wrong size.
         """
         try:
+            if self._unstarted:  # the start is the first control instant and its measurement
+                self.controller.start(t, q=q, x=x, x_d=x_d)
+                self._unstarted = False
             res = self._step(t, q, dq, x, dx, x_d, dx_d, ddx_d)
         except (RuntimeFault, np.linalg.LinAlgError) as exc:
             raise Abort(f"controller {type(exc).__name__}: {exc}") from None

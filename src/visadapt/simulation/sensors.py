@@ -22,7 +22,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pinocchio as pin
 
-from ..controllers import _kernels
+from .. import _jit
+from .._jit import kernel
 from ..errors import InputError, InvalidTiming
 
 __all__ = ["SensorModel", "FeatureMeasurement", "CameraSensor"]
@@ -106,7 +107,9 @@ class FeatureMeasurement:
         self._d3 = D[2].copy()
         self._b = camera.b.copy()
         self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        if _kernels.load():  # compile / load the kernel now, not inside a control loop
+        self._compiled = (_jit.compiled()["visadapt.simulation.sensors"]._measure
+                          if _jit.numba_available() else None)
+        if self._compiled is not None:  # compile / load the kernel now, not in a control loop
             self(pin.neutral(self.model), np.zeros(self.model.nv))
 
     def positions(self, q) -> np.ndarray:
@@ -121,14 +124,14 @@ class FeatureMeasurement:
         Points at or behind the camera (z <= 0) give meaningless x; the caller checks z.
         """
         model, data, fid = self.model, self.data, self.frame_id
-        if _kernels.AVAILABLE:  # the same arithmetic, compiled (visadapt.controllers._kernels)
+        if self._compiled is not None:  # the same arithmetic as loops, compiled
             pin.forwardKinematics(model, data, q, v)
             oMf = pin.updateFramePlacement(model, data, fid)
             vel = pin.getFrameVelocity(model, data, fid, self._lwa)
             x = np.empty(2 * self.n)
             dx = np.empty(2 * self.n)
             z = np.empty(self.n)
-            _measure(oMf.homogeneous, vel.vector, self.features, self._D_T, self._b, x, dx, z)
+            self._compiled(oMf.homogeneous, vel.vector, self.features, self._D_T, self._b, x, dx, z)
             return x, dx, z
         return self._measure_numpy(q, v)
 
@@ -147,7 +150,7 @@ class FeatureMeasurement:
         return x.ravel(), dx.ravel(), z
 
 
-@_kernels._jit
+@kernel
 def _measure(Hf, twist, features, D_T, b, x, dx, z):
     """:meth:`FeatureMeasurement._measure_numpy` as loops: Hf (4, 4) frame placement, twist
     [v; w] (LOCAL_WORLD_ALIGNED), D_T = D^T, b; writes x, dx (2N,) and z (N,)."""
