@@ -45,3 +45,27 @@ def arm(request):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def step_inputs(q, dq, x, dx, target) -> dict:
+    """Keyword arguments of ``Controller.step`` (target: ``(x_d, dx_d, ddx_d)``)."""
+    x_d, dx_d, ddx_d = target
+    return {"q": q, "dq": dq, "x": x, "dx": dx, "x_d": x_d, "dx_d": dx_d, "ddx_d": ddx_d}
+
+
+def user_offset_dynamics(r):
+    """User dynamic coordinates with a known offset: pi = T a + pi0, T the identity columns of
+    the base set's kept parameters, pi0 the model's other parameters (nonzero).
+
+    Returns ``(DynamicRegressor, true a)``."""
+    from visadapt.regressors.dynamic import DynamicRegressor, dynamic_parameters
+
+    base = DynamicRegressor(r.model)
+    pi = dynamic_parameters(r.model)
+    T = np.zeros((pi.size, base.p))
+    T[base.kept, np.arange(base.p)] = 1.0
+    pi0 = pi.copy()
+    pi0[base.kept] = 0.0
+    dyn = DynamicRegressor(r.model, coordinates="user", T=T, pi0=pi0)
+    assert dyn.has_offset and np.abs(pi0).max() > 0
+    return dyn, pi[base.kept].copy()

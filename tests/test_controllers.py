@@ -1,12 +1,16 @@
-"""The three laws: eq. 23 exactness, the closed-loop identity eq. 27, the energy balance of
-Theorem 1's V1, gain validation, and the controllers' typed errors."""
+"""The three laws: eq. 23 exactness (with the damped inverse active at a realistic sigma_min,
+on an arm with nq != nv and with user dynamic coordinates carrying a known offset, on both
+backends), the closed-loop identity eq. 27, the torque law against Pinocchio's M, C, g, the
+energy balance of Theorem 1's V1, gain validation, and the controllers' typed errors."""
 
 from __future__ import annotations
+
+from types import SimpleNamespace
 
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import camera_for, robot
+from conftest import camera_for, robot, step_inputs, user_offset_dynamics
 
 from visadapt import parameters as P
 from visadapt.controllers import (
@@ -20,8 +24,10 @@ from visadapt.errors import InvalidGain, NonFiniteInput, RankDeficientJacobian, 
 from visadapt.regressors import image as im
 from visadapt.regressors.dynamic import DynamicRegressor
 from visadapt.regressors.image import ImageRegressor
+from visadapt.scenarios.generic import arm_scenario
 from visadapt.scenarios.paper import paper_scenario
 
+BACKENDS = ("numpy", "numba")
 
 def rel(a, b):
     return np.abs(np.asarray(a) - np.asarray(b)).max() / max(1.0, np.abs(b).max())
@@ -67,11 +73,17 @@ PANDA_READY = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
 
 
 def setups():
-    """(id, controller factory, flow, state) for the paper case, the Panda (1 and 3 points)."""
+    """The cases of the law checks: the paper case (paper coordinates, user dynamic coordinates
+    with split gravity), the Panda with 1 and 3 points (generic unknowns, base dynamics), the
+    Kinova (continuous joints: nq = 9, nv = 6) and the UR5 with user dynamic coordinates
+    carrying a known offset pi0 != 0."""
     out = []
     sc = paper_scenario()
-    out.append(("paper", sc.robot, sc.camera, sc.image, sc.dynamics, sc.trajectory,
-                sc.a_z_hat0, sc.a_zperp_hat0, sc.a_d_hat0, Gains.paper()))
+    out.append(SimpleNamespace(
+        name="paper", r=sc.robot, cam=sc.camera, reg=sc.image, dyn=sc.dynamics, traj=sc.trajectory,
+        a_z=sc.a_z_hat0, a_p=sc.a_zperp_hat0, a_d=sc.a_d_hat0, true_z=sc.a_z, true_p=sc.a_zperp,
+        true_d=sc.a_d, gains=Gains.paper(), q0=np.array([np.pi / 3, np.pi / 4, -np.pi / 3]),
+        spread=0.0))
     for n_pts in (1, 3):
         r = robot("panda", n_pts)
         cam = camera_for(r)
@@ -79,71 +91,139 @@ def setups():
         dyn = DynamicRegressor(r.model)
         rng = np.random.default_rng(3)
         a_z, a_p = reg.coordinates(cam.perturbed(rng), P.robot_translations(r) * 1.1)
+        true_z, true_p = reg.coordinates(cam)
         q = r.configuration(PANDA_READY)
         x0 = cam.project(r.feature_positions(q)).ravel()
         gains = Gains(alpha=5.0, K=10.0, K1=1e-6, Gamma_d=1.0, Gamma_z=1e-3, Gamma_perp=1e-2)
-        out.append((f"panda-{n_pts}pt", r, cam, reg, dyn, circle(n_pts, x0 + 5.0),
-                    a_z, a_p, 0.5 * dyn.true_parameters(r.model), gains))
+        a_true = dyn.true_parameters(r.model)
+        out.append(SimpleNamespace(
+            name=f"panda-{n_pts}pt", r=r, cam=cam, reg=reg, dyn=dyn, traj=circle(n_pts, x0 + 5.0),
+            a_z=a_z, a_p=a_p, a_d=0.5 * a_true, true_z=true_z, true_p=true_p, true_d=a_true,
+            gains=gains, q0=q, spread=0.1))
+    for name in ("kinova", "ur5"):
+        sc = arm_scenario(robot(name), mode="paper")
+        dyn, a_true = (sc.dynamics, sc.a_d) if name == "kinova" else user_offset_dynamics(sc.robot)
+        out.append(SimpleNamespace(
+            name=name if name == "kinova" else "ur5-user-pi0", r=sc.robot, cam=sc.camera,
+            reg=sc.image, dyn=dyn, traj=sc.trajectory, a_z=sc.a_z_hat0, a_p=sc.a_zperp_hat0,
+            a_d=0.5 * a_true, true_z=sc.a_z, true_p=sc.a_zperp, true_d=a_true, gains=sc.gains,
+            q0=sc.q0, spread=0.1))
     return out
 
 
 SETUPS = setups()
 
 
-def start(name, r, rng):
-    """A well-conditioned configuration near the task: the paper's q(0), or near Panda-ready."""
-    if name == "paper":
-        return r.configuration([np.pi / 3, np.pi / 4, -np.pi / 3])
-    return r.configuration(PANDA_READY + 0.1 * rng.standard_normal(7))
+def start(setup, rng):
+    """A well-conditioned configuration near the task (the paper's q(0), or near q0)."""
+    r = setup.r
+    if not setup.spread:
+        return r.configuration(setup.q0) if setup.q0.size == r.nv else setup.q0
+    return r.configuration(r.angles(setup.q0) + setup.spread * rng.standard_normal(r.nv))
+
+
+def make(setup, law, backend="numpy", **kw):
+    s = setup
+    return law(s.reg, s.dyn, s.gains, a_z_hat=s.a_z, a_zperp_hat=s.a_p, a_d_hat=s.a_d,
+               backend=backend, **kw)
+
+
 LAWS = [InverseJacobianController, TransposeJacobianController]
 
 
-@pytest.mark.parametrize("variant", ["paper-mode", "robust-damped", "posture"])
-@pytest.mark.parametrize("law", LAWS, ids=lambda c: c.name)
-@pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s[0])
-def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setup, law, variant):
-    """q_r-ddot (eq. 23, analytic, estimate rates included) == d/dt q_r-dot along the flow."""
-    name, r, cam, reg, dyn, traj, a_z, a_p, a_d, gains = setup
-    robust = variant == "robust-damped"
-    rb = Robustness(damping_sigma=1e9, damping_max=0.3) if robust else None  # force damping on
-    posture = {"posture_gain": 1.5, "q_rest": r.configuration(0.2 * np.ones(r.nv))} if variant == "posture" else {}
-    ctrl = law(reg, dyn, gains, a_z_hat=a_z, a_zperp_hat=a_p, a_d_hat=a_d, robust=rb, **posture)
-    flow = Flow(r, cam, traj)
-    rng = np.random.default_rng(7)
-    t = 0.7
-    q = start(name, r, rng)
-    dq = 0.3 * rng.standard_normal(r.nv)
+def lam_of(sigma, threshold, lam_max):
+    """Robust mode's damping lambda(sigma) (robust.py docstring), written out here."""
+    return lam_max * max(0.0, 1.0 - (sigma / threshold) ** 2) ** 2
+
+
+def flow_difference(ctrl, flow, traj, t, q, dq, h=1e-6):
+    """(result at t, at t + h, at t - h, central difference of dq_r) along the closed-loop
+    flow: q moves with dq, the estimates with their rates at t, x with the true camera."""
     est = ctrl.estimates
+    model = flow.r.model
 
     def at(tt, qq, ee):
         ctrl.set_estimates(ee)
         x, dx = flow.measure(qq, dq)
-        return ctrl.step(tt, qq, dq, x, dx, *traj(tt))
+        return ctrl.step(tt, **step_inputs(qq, dq, x, dx, traj(tt)))
 
     res = at(t, q, est)
-    assert res.damped == robust
+    plus = at(t + h, pin.integrate(model, q, h * dq), est + h * res.rates)
+    minus = at(t - h, pin.integrate(model, q, -h * dq), est - h * res.rates)
+    ctrl.set_estimates(est)
+    return res, plus, minus, (plus.dq_r - minus.dq_r) / (2 * h)
+
+
+EQ23_TOL = 1e-6
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("variant", ["paper-mode", "robust-damped", "posture", "robust-damped-posture"])
+@pytest.mark.parametrize("law", LAWS, ids=lambda c: c.name)
+@pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s.name)
+def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setup, law, variant,
+                                                                              backend):
+    """q_r-ddot (eq. 23, analytic, estimate rates included) == d/dt q_r-dot along the flow.
+
+    robust-damped: the damped inverse at a realistic sigma_min (threshold 1.5 sigma, lambda_max
+    0.5 of it, so lambda ~ 0.23 sigma), where the rate of lambda matters: without it the
+    check fails (the term is rebuilt here from the reference image model and removed)."""
     h = 1e-6
-    plus = at(t + h, pin.integrate(r.model, q, h * dq), est + h * res.rates)
-    minus = at(t - h, pin.integrate(r.model, q, -h * dq), est - h * res.rates)
-    fd = (plus.dq_r - minus.dq_r) / (2 * h)
-    assert rel(res.ddq_r, fd) < 1e-6, (res.ddq_r, fd)
+    s = setup
+    rng = np.random.default_rng(7)
+    t = 0.7
+    q = start(s, rng)
+    dq = 0.3 * rng.standard_normal(s.r.nv)
+    flow = Flow(s.r, s.cam, s.traj)
+    x, dx = flow.measure(q, dq)
+    x_d, dx_d, _ = s.traj(t)
+    rb, posture = None, {}
+    if "posture" in variant:
+        posture = {"posture_gain": 1.5, "q_rest": s.r.configuration(0.2 * np.ones(s.r.nv))}
+    if variant.startswith("robust-damped"):
+        sigma = make(s, law, backend).step(t, **step_inputs(q, dq, x, dx, s.traj(t))).sigma_min
+        rb = Robustness(damping_sigma=1.5 * sigma, damping_max=0.5)
+    ctrl = make(s, law, backend, robust=rb, **posture)
+    if rb is not None:
+        ctrl.start(0.0, q=q, x=x, x_d=s.traj(0.0)[0])
+    res, plus, minus, fd = flow_difference(ctrl, flow, s.traj, t, q, dq, h)
+    assert res.damped == variant.startswith("robust-damped")
+    assert np.abs(res.ddq_r).max() > 1e-3  # a nontrivial reference acceleration
+    assert rel(res.ddq_r, fd) < EQ23_TOL, (rel(res.ddq_r, fd), res.ddq_r, fd)
+    if rb is None or posture:
+        return
+    d, lam_max = rb.damping_sigma, rb.damping_max * rb.damping_sigma
+    lam = lam_of(res.sigma_min, d, lam_max)
+    assert lam > 0.1 * res.sigma_min
+    # the damped inverse, independently: dq_r = J^T (J J^T + lambda^2 I)^-1 z_hat dx_r
+    _, a_z, a_p = ctrl.split_estimates()
+    J = im.J_star(s.reg.evaluate(q), x, x_d, a_z, a_p)
+    G = np.linalg.inv(J @ J.T + lam**2 * np.eye(J.shape[0]))
+    y = G @ (np.repeat(res.z_hat, 2) * (dx_d - s.gains.alpha * (x - x_d)))
+    assert rel(res.dq_r, J.T @ y) < 1e-10
+    # the lambda-dot term of eq. 23: -2 lambda lambda' J^T G y; without it the check fails
+    dlam = (lam_of(plus.sigma_min, d, lam_max) - lam_of(minus.sigma_min, d, lam_max)) / (2 * h)
+    term = -2.0 * lam * dlam * (J.T @ (G @ y))
+    assert rel(res.ddq_r - term, fd) > 1e3 * EQ23_TOL, (rel(res.ddq_r - term, fd), term)
 
 
-@pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s[0])
+@pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s.name)
 def test_closed_loop_identity_eq27(setup):
     """z Dx' + 1/2 z' Dx = -alpha z Dx - Y_perp(q, q_r') Da_perp + Y_z*(q, q_r', x+x_d, x_r') Da_z + J* s."""
-    name, r, cam, reg, dyn, traj, a_z_hat, a_p_hat, a_d, gains = setup
-    ctrl = InverseJacobianController(reg, dyn, gains, a_z_hat=a_z_hat, a_zperp_hat=a_p_hat, a_d_hat=a_d)
-    a_z, a_p = reg.coordinates(cam)
-    flow = Flow(r, cam, traj)
+    s = setup
+    r, reg, traj, gains = s.r, s.reg, s.traj, s.gains
+    a_z_hat, a_p_hat = s.a_z, s.a_p
+    ctrl = make(s, InverseJacobianController)
+    a_z, a_p = s.true_z, s.true_p
+    flow = Flow(r, s.cam, traj)
     rng = np.random.default_rng(11)
     for _ in range(3):
         t = rng.uniform(0, 6)
-        q = start(name, r, rng)
+        q = start(s, rng)
         dq = 0.3 * rng.standard_normal(r.nv)
         x, dx = flow.measure(q, dq)
         x_d, dx_d, _ = traj(t)
-        res = ctrl.step(t, q, dq, x, dx, *traj(t))
+        res = ctrl.step(t, **step_inputs(q, dq, x, dx, traj(t)))
         terms = reg.evaluate(q)
         z = np.repeat(im.depth(terms, a_z), 2)
         zdot = np.repeat(im.J_z(terms, a_z) @ dq, 2)
@@ -154,6 +234,40 @@ def test_closed_loop_identity_eq27(setup):
                + im.Y_z_star(terms, res.dq_r, x + x_d, dx_r) @ (a_z_hat - a_z)
                + im.J_star(terms, x, x_d, a_z, a_p) @ res.s)
         assert rel(lhs, rhs) < 1e-9
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("law", LAWS, ids=lambda c: c.name)
+@pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s.name)
+def test_torque_law_against_pinocchio_dynamics(setup, law, backend):
+    """With the true dynamic parameters, tau - feedback = M(q) ddq_r + C(q, dq) dq_r + g(q)
+    (eqs. 28 / 35, Property 4), M, C, g from Pinocchio directly: this includes the known torque
+    Y_full pi0 of user coordinates with an offset (ur5-user-pi0), split gravity (paper)."""
+    s = setup
+    ctrl = law(s.reg, s.dyn, s.gains, a_z_hat=s.a_z, a_zperp_hat=s.a_p, a_d_hat=s.true_d,
+               backend=backend)
+    model, data = s.r.model, s.r.model.createData()
+    flow = Flow(s.r, s.cam, s.traj)
+    rng = np.random.default_rng(5)
+    for _ in range(2):
+        t = float(rng.uniform(0, 6))
+        q = start(s, rng)
+        dq = 0.3 * rng.standard_normal(s.r.nv)
+        x, dx = flow.measure(q, dq)
+        res = ctrl.step(t, **step_inputs(q, dq, x, dx, s.traj(t)))
+        M = pin.crba(model, data, q)
+        M = np.triu(M) + np.triu(M, 1).T
+        C = pin.computeCoriolisMatrix(model, data, q, dq)
+        g = pin.computeGeneralizedGravity(model, data, q)
+        rigid = M @ res.ddq_r + C @ res.dq_r + g
+        G = s.gains.matrices(s.r.nv, 2 * s.r.n_features, s.dyn.p, s.reg.m1, s.reg.m2)
+        if law is InverseJacobianController:
+            fb = -G.K @ res.s
+        else:
+            _, a_z, a_p = ctrl.split_estimates()
+            J = im.J_star(s.reg.evaluate(q), x, s.traj(t)[0], a_z, a_p)
+            fb = -J.T @ (G.K1 @ (J @ res.s))
+        assert rel(res.command - fb, rigid) < 1e-9, (res.command - fb, rigid)
 
 
 def test_energy_balance_with_exact_estimates_and_adaptation_off():
@@ -182,7 +296,7 @@ def test_kinematic_scheme_returns_velocity_command_and_no_dynamics():
     ctrl = sc.controller("kinematic")
     assert isinstance(ctrl, KinematicController) and ctrl.command_kind == "velocity"
     x = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
-    res = ctrl.step(0.0, sc.q0, np.zeros(3), x, np.zeros(2), *sc.trajectory(0.0))
+    res = ctrl.step(0.0, **step_inputs(sc.q0, np.zeros(3), x, np.zeros(2), sc.trajectory(0.0)))
     assert res.ddq_r is None and res.rates.shape == (5,)
     np.testing.assert_allclose(res.command, res.dq_r)
     # eq. 22: J*^ dq_r = z_hat dx_r exactly (no damping in paper mode)
@@ -205,7 +319,7 @@ def test_no_division_by_estimated_depth():
     a_z[2] -= im.depth(terms, a_z)[0]
     ctrl.set_estimates(np.concatenate([a_d, a_z, a_p]))
     x = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
-    res = ctrl.step(0.0, sc.q0, np.zeros(3), x, np.zeros(2), *sc.trajectory(0.0))
+    res = ctrl.step(0.0, **step_inputs(sc.q0, np.zeros(3), x, np.zeros(2), sc.trajectory(0.0)))
     assert abs(res.z_hat[0]) < 1e-12
     assert np.all(np.isfinite(res.command)) and np.all(np.isfinite(res.rates))
 
@@ -239,11 +353,11 @@ def test_step_input_errors_and_strict_rank_mode():
     x = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
     xd = sc.trajectory(0.0)
     with pytest.raises(ShapeError, match="'dq' must have shape"):
-        ctrl.step(0.0, sc.q0, np.zeros(2), x, np.zeros(2), *xd)
+        ctrl.step(0.0, **step_inputs(sc.q0, np.zeros(2), x, np.zeros(2), xd))
     with pytest.raises(ShapeError, match="'x' must have shape"):
-        ctrl.step(0.0, sc.q0, np.zeros(3), np.zeros(4), np.zeros(2), *xd)
-    with pytest.raises(NonFiniteInput):
-        ctrl.step(0.0, sc.q0, np.array([np.nan, 0, 0]), x, np.zeros(2), *xd)
+        ctrl.step(0.0, **step_inputs(sc.q0, np.zeros(3), np.zeros(4), np.zeros(2), xd))
+    with pytest.raises(NonFiniteInput, match="^'dq'"):
+        ctrl.step(0.0, **step_inputs(sc.q0, np.array([np.nan, 0, 0]), x, np.zeros(2), xd))
     with pytest.raises(ShapeError, match="'a_z_hat'"):
         InverseJacobianController(sc.image, sc.dynamics, a_z_hat=[1.0], a_zperp_hat=sc.a_zperp_hat0,
                                   a_d_hat=sc.a_d_hat0)
@@ -251,9 +365,18 @@ def test_step_input_errors_and_strict_rank_mode():
         InverseJacobianController(sc.image, None, a_z_hat=sc.a_z_hat0, a_zperp_hat=sc.a_zperp_hat0)
     with pytest.raises(ShapeError, match="'estimates'"):
         ctrl.set_estimates(np.zeros(3))
-    strict = sc.controller("inverse-jacobian", strict=True, rank_threshold=1e4)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_strict_rank_mode_raises_in_step_not_at_construction(backend):
+    sc = paper_scenario()
+    x = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
+    xd = sc.trajectory(0.0)
+    strict = sc.controller("inverse-jacobian", strict=True, rank_threshold=1e4, backend=backend)
     with pytest.raises(RankDeficientJacobian, match="sigma_min = .* < threshold 1e\\+04"):
-        strict.step(0.0, sc.q0, np.zeros(3), x, np.zeros(2), *xd)
+        strict.step(0.0, **step_inputs(sc.q0, np.zeros(3), x, np.zeros(2), xd))
+    lenient = sc.controller("inverse-jacobian", rank_threshold=1e4, backend=backend)
+    assert lenient.step(0.0, **step_inputs(sc.q0, np.zeros(3), x, np.zeros(2), xd)).sigma_min < 1e4
 
 
 def test_posture_option_keeps_the_task_and_damps_the_null_space_drift():
@@ -276,7 +399,7 @@ def test_posture_option_keeps_the_task_and_damps_the_null_space_drift():
     ctrl = sc.controller("kinematic", posture_gain=1.0, q_rest=sc.q0)
     q = r.configuration(PANDA_READY + 0.2)
     x = sc.camera.project(r.feature_positions(q)).ravel()
-    res = ctrl.step(0.5, q, np.zeros(7), x, np.zeros(2), *sc.trajectory(0.5))
+    res = ctrl.step(0.5, **step_inputs(q, np.zeros(7), x, np.zeros(2), sc.trajectory(0.5)))
     _, a_z, a_p = ctrl.split_estimates()
     terms = sc.image.evaluate(q)
     J = im.J_star(terms, x, sc.trajectory(0.5)[0], a_z, a_p)

@@ -278,8 +278,8 @@ def _(tmp):
 
 @error("shape-measurement", E.ShapeError, r"'x' must have shape \(2,\), got \(3,\)")
 def _(tmp):
-    paper().controller("inverse-jacobian").step(0.0, np.zeros(3), np.zeros(3), np.zeros(3),
-                                                _z2(), _z2(), _z2(), _z2())
+    paper().controller("inverse-jacobian").step(0.0, q=np.zeros(3), dq=np.zeros(3), x=np.zeros(3),
+                                                dx=_z2(), x_d=_z2(), dx_d=_z2(), ddx_d=_z2())
 
 
 @error("shape-trajectory", E.ShapeError, r"'trajectory x_d' must have shape \(2,\), got \(4,\)")
@@ -305,10 +305,23 @@ def _(tmp):
     paper().controller("transpose-jacobian", a_zperp_hat=np.array([np.inf, 1.0]))
 
 
-@error("nan-measurement", E.NonFiniteInput, r"'q, dq or x' contains NaN or infinite values")
+@error("nan-measurement", E.NonFiniteInput, r"^'x' contains NaN or infinite values")
 def _(tmp):
-    paper().controller("kinematic").step(0.0, np.zeros(3), np.zeros(3), np.array([np.nan, 0.0]),
-                                         _z2(), _z2(), _z2(), _z2())
+    paper().controller("kinematic").step(0.0, q=np.zeros(3), dq=np.zeros(3), x=np.array([np.nan, 0.0]),
+                                         dx=_z2(), x_d=_z2(), dx_d=_z2(), ddx_d=_z2())
+
+
+@error("nan-desired-trajectory", E.NonFiniteInput, r"^'x_d' contains NaN or infinite values")
+def _(tmp):
+    paper().controller("inverse-jacobian").step(0.0, q=np.zeros(3), dq=np.zeros(3), x=_z2(), dx=_z2(),
+                                                x_d=np.array([np.nan, 0.0]), dx_d=_z2(), ddx_d=_z2())
+
+
+@error("nan-image-velocity", E.NonFiniteInput, r"^'dx' contains NaN or infinite values")
+def _(tmp):
+    paper().controller("inverse-jacobian").step(0.0, q=np.zeros(3), dq=np.zeros(3), x=_z2(),
+                                                dx=np.array([0.0, np.nan]), x_d=_z2(), dx_d=_z2(),
+                                                ddx_d=_z2())
 
 
 @error("nan-dynamic-regressor-input", E.NonFiniteInput, r"'dq' contains NaN or infinite values")

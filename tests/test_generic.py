@@ -35,7 +35,8 @@ def test_defaults_are_feasible(name):
     assert 1.2 <= float(cam.depth(r.feature_positions(sc.q0))[0]) <= 7.0
     G = sc.gains.matrices(r.nv, 2 * r.n_features, sc.dynamics.p, sc.image.m1, sc.image.m2)
     for key in ("K", "Gamma_d", "Gamma_z", "Gamma_perp"):
-        assert np.all(np.isfinite(G[key])) and np.linalg.eigvalsh(G[key]).min() > 0
+        M = getattr(G, key)
+        assert np.all(np.isfinite(M)) and np.linalg.eigvalsh(M).min() > 0
     # the estimates are wrong, as promised
     assert np.linalg.norm(sc.a_z_hat0 - sc.a_z) > 0.01 * np.linalg.norm(sc.a_z)
     assert np.allclose(sc.a_d_hat0, 0.5 * sc.a_d)

@@ -1,7 +1,7 @@
 """Tests of visadapt.simulation: integrators, plant, sensors, the simulate loop and results.
 
 The controllers here are test doubles implementing the controller protocol (see
-controllers/base.py); they use the TRUE model where they need one.
+visadapt.controllers.Controller); they use the TRUE model where they need one.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import pinocchio as pin
 import pytest
 
 from visadapt.camera import PinholeCamera
-from visadapt.controllers.base import StepResult
+from visadapt.controllers import StepResult
 from visadapt.errors import InputError, InvalidTiming, RankDeficientJacobian, ShapeError
 from visadapt.robot import RobotModel, load_robot
 from visadapt.simulation import (
@@ -107,7 +107,7 @@ def ur5_camera():
                                  height=480, fx=500)
 
 
-# -- test controllers (the protocol of controllers/base.py) ----------------------------------
+# -- test controllers (the protocol of visadapt.controllers.Controller) ------------------
 
 
 class _TestController:
@@ -143,7 +143,9 @@ class _TestController:
     def command(self, t, q, dq, x, dx, x_d):  # pragma: no cover - overridden
         return np.zeros(self.n)
 
-    def step(self, t, q, dq, x, dx, x_d, dx_d, ddx_d):
+    def step(self, t, *, q, dq, x, dx, x_d, dx_d, ddx_d):
+        """The controller protocol: keyword-only inputs (the simulator's port calls this:
+        no ``_step_trusted`` here)."""
         self.calls.append(t)
         cmd = self.command(t, q, dq, x, dx, x_d)
         zero = np.zeros(self.n)
@@ -550,10 +552,10 @@ def test_abort_non_finite_and_controller_fault(tmp_path):
             return np.full(3, np.nan if t >= 0.05 else 0.0)
 
     class Fault(ZeroTorque):
-        def step(self, t, *a):
+        def step(self, t, **inputs):
             if t >= 0.05:
                 raise RankDeficientJacobian(1e-9, 1e-6)
-            return super().step(t, *a)
+            return super().step(t, **inputs)
 
     robot = paper_arm()
     for mode in ("sampled", "continuous"):

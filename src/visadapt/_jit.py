@@ -96,7 +96,7 @@ def backend(module: str, name: str = "auto") -> types.ModuleType:
 
 
 def _cache_dir() -> str:
-    digest = hashlib.sha256()
+    digest = hashlib.sha256(Path(__file__).read_bytes())  # the compile options live here
     for name in KERNEL_MODULES:
         digest.update(Path(importlib.util.find_spec(name).origin).read_bytes())
     base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(

@@ -409,6 +409,13 @@ def format_tables(result: dict) -> str:
 
     step_table("controller step (public Controller.step)", result["steps"],
                extra=(("numpy µs", "numpy_median_us", 9),))
+    by_calls: dict = {}
+    for r in result["steps"]:
+        key = ", ".join(f"{n} x{c}" for n, c in sorted(r.get("pinocchio_calls", {}).items()))
+        by_calls.setdefault(key, []).append(f"{r['robot']}/{r['controller']}")
+    for key, cases in by_calls.items():
+        lines.append(f"  pinocchio baseline = {key or '(none)'}: {len(cases)} rows "
+                     f"({', '.join(cases[:3])}{', ...' if len(cases) > 3 else ''})")
     lines.append("")
     lines.append("simulations")
     lines.append(f"{'case':>12}  {'controller':>19}  {'simulated s':>11}  {'wall s':>7}  "

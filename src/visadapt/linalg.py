@@ -121,6 +121,45 @@ def _mm_loops(A, B):
 
 
 @kernel
+def suffix_sums(W: np.ndarray) -> np.ndarray:
+    """Rows ``i = 0 .. m-1``: ``sum_{j > i} W[j]``; row m: ``sum_j W[j]`` ((m + 1, c) of (m, c))."""
+    out = np.zeros((W.shape[0] + 1, W.shape[1]))
+    out[:-2] = np.cumsum(W[:0:-1], axis=0)[::-1]
+    out[-1] = out[0] + W[0]
+    return out
+
+
+@compiled_as(suffix_sums)
+def _suffix_sums_loops(W):
+    m, c = W.shape
+    out = np.zeros((m + 1, c))
+    for i in range(m - 2, -1, -1):
+        for j in range(c):
+            out[i, j] = out[i + 1, j] + W[i + 1, j]
+    for j in range(c):
+        out[m, j] = out[0, j] + W[0, j]
+    return out
+
+
+@kernel
+def prefix_sums(W: np.ndarray) -> np.ndarray:
+    """Rows ``i``: ``sum_{j <= i} W[j]`` (cumulative sum along the first axis)."""
+    return np.cumsum(W, axis=0)
+
+
+@compiled_as(prefix_sums)
+def _prefix_sums_loops(W):
+    m, c = W.shape
+    out = np.empty((m, c))
+    for j in range(c):
+        out[0, j] = W[0, j]
+    for i in range(1, m):
+        for j in range(c):
+            out[i, j] = out[i - 1, j] + W[i, j]
+    return out
+
+
+@kernel
 def bmatmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Batched matrix product ``a[i] @ b[i]`` of (B, r, k) and (B, k, c) arrays."""
     return np.matmul(a, b)

@@ -28,7 +28,15 @@ import numpy as np
 import pinocchio as pin
 
 from .. import _jit
-from ..errors import InvalidGain, NonFiniteInput, NotStarted, RankDeficientJacobian, ShapeError, as_vector
+from ..errors import (
+    InvalidGain,
+    NonFiniteInput,
+    NotStarted,
+    RankDeficientJacobian,
+    ShapeError,
+    VisadaptError,
+    as_vector,
+)
 from .gains import Gains
 from .robust import Robustness
 
@@ -138,23 +146,36 @@ class Controller:
         if kin.fused_available():
             fz = kin._fz
             self._kinematics = _jit.backend("visadapt.regressors.kinematic", self.backend).feature_kinematics
-            self._kin_consts = (fz["BigT"], *fz["csr"], fz["su"], fz["tri"])
+            self._kin_consts = (fz["BigT"], *fz["csr"])
         else:
             self._kinematics = None
         N, n, K = self.N, self.n, 3 * kin.M
         self._no_raw = (np.zeros((0, 0)), np.zeros((3, 3)), np.zeros((0, 0)), np.zeros(0, np.int64),
-                        np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)))
+                        np.zeros(0, np.int64), np.zeros(0))
         self._no_features = (np.zeros((N, K)), np.zeros((N, n, K)), np.zeros((N, 0, K)), np.zeros((N, 0)))
         self._J = np.empty((2 * N, n))  # J*^ of the latest step (read by the torque feedback)
         self._damp_null_space = bool(robust is not None and robust.null_space_damping)
+        self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
+        self._k_mean = float(np.trace(self.G.K)) / self.n  # scale of the null-space damping's regularisation
+        self._no_velocities = np.zeros((2, 0))
         self.reset()
-        if self.backend == "numba":  # compile (or load from the cache) now, not in a control loop
-            q, x, started = pin.neutral(self._model), np.full(2 * self.N, 1.0), self._started
-            self._started = True  # (the step changes nothing: no state to restore but this)
-            try:
-                self._evaluate(0.0, q, np.zeros(self.n), x, x * 0.0, x * 0.5, x * 0.0, x * 0.0)
-            finally:
-                self._started = started
+        if self.backend == "numba":
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile the kernels (or load them from Numba's cache) now, not in a control loop:
+        one step on dummy inputs of the run-time types. Compilation precedes execution, so a
+        fault of the dummy step itself (singular J*^ at the neutral pose) does not matter;
+        the step changes no state, the start flags are restored."""
+        q, x = pin.neutral(self._model), np.full(2 * self.N, 1.0)
+        flags = self._started, self.strict
+        self._started, self.strict = True, False
+        try:
+            self._evaluate(0.0, q, np.zeros(self.n), x, x * 0.0, x * 0.5, x * 0.0, x * 0.0)
+        except (np.linalg.LinAlgError, VisadaptError):
+            pass
+        finally:
+            self._started, self.strict = flags
 
     # -- state -----------------------------------------------------------------------------------
     @property
@@ -258,9 +279,8 @@ class Controller:
         :mod:`visadapt.controllers.law`), with this controller's backend."""
         if self._kinematics is None:
             return self.image.kin.fused(q, dq)
-        BigT, indptr, indices, values, su, tri = self._kin_consts
-        return self._kinematics(*self.image.kin.raw(q), BigT, indptr, indices, values, self.N,
-                                _EMPTY if dq is None else dq, dq is not None, su, tri)
+        return self._kinematics(*self.image.kin.raw(q), *self._kin_consts, self.N, self.n,
+                                _EMPTY if dq is None else dq, dq is not None)
 
     def image_jacobian(self, q, x, x_d, estimates=None) -> np.ndarray:
         """J*^ (2N, n) [px m/rad] (eq. 20) at q for the current (or given) estimates."""
@@ -316,7 +336,7 @@ class Controller:
         robust, damp, lam_max, guard, y_ref_z, y_ref_perp, sigma_mod = self._robust_args
         n, N, p = self.n, self.N, self.p
         z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
-        ddq_r = np.empty(n) if torque else _EMPTY
+        ddq_r, velocities = (np.empty(n), np.empty((2, n))) if torque else (_EMPTY, self._no_velocities)
         rates = np.empty(self._est.size)
         J = self._J
         sigma, lam = self._law.kinematic_stage(
@@ -324,8 +344,8 @@ class Controller:
             a0[self._sl_perp], x, dx, x_d, dx_d, ddx_d, dq, nu, dnu, G.alpha, G.Gamma_z,
             G.Gamma_perp, self.adapts_with_reference, torque, robust,
             rb.ramp(t - self._t0) if robust else 1.0, damp, lam_max, guard, y_ref_z, y_ref_perp,
-            sigma_mod, float(rb.dead_zone) if robust else 0.0, 1e-6,
-            z_hat, J, error, dq_r, ddq_r, s, rates[p:])
+            sigma_mod, float(rb.dead_zone) if robust else 0.0, 1e-6, self._split_gravity,
+            z_hat, J, error, dq_r, ddq_r, s, rates[p:], velocities)
         if self.strict and sigma < self.rank_threshold:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
         if not torque:
@@ -333,8 +353,9 @@ class Controller:
         dyn = self.dynamics
         tau = np.empty(n)
         self._law.dynamic_stage(
-            self.law, *dyn.raw(q, dq, dq_r, ddq_r), *dyn.assembly, est[self._sl_d], a0[self._sl_d],
-            s, J, G.K, G.K1, G.Gamma_d, self._damp_null_space, sigma_mod, tau, rates[:p])
+            self.law, *dyn.raw(q, dq, dq_r, ddq_r, velocities), *dyn.assembly, est[self._sl_d], a0[self._sl_d],
+            s, J, G.K, G.K1, G.Gamma_d, self._damp_null_space, lam * lam * self._k_mean, sigma_mod,
+            tau, rates[:p])
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0)
 
     # the simulator's entry point (same positional order as before)

@@ -28,7 +28,7 @@ import numpy as np
 from .._jit import kernel
 from ..linalg import dot, mm, mv, vm
 from ..regressors.kinematic import feature_kinematics
-from ..regressors.slotine_li import assemble
+from ..regressors.slotine_li import assemble, polarised_velocities
 from .robust import damping, dead_zone_factor, guard_factor, leak, normalisation
 
 #: law identifiers of :func:`dynamic_stage`
@@ -218,16 +218,16 @@ def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_pe
 
 
 @kernel
-def kinematic_stage(Kr, R_ee, BigT, indptr, indices, values, su, tri, A, JA, dJA, dA,
+def kinematic_stage(Kr, R_ee, BigT, indptr, indices, values, A, JA, dJA, dA,
                     Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp, a_z0, a_perp0,
                     x, dx, x_d, dx_d, ddx_d, dq, nu, dnu, alpha, Gamma_z, Gamma_perp,
                     with_reference, torque, robust, ramp, damping_sigma, lam_max, guard_sigma,
-                    y_ref_z, y_ref_perp, sigma_mod, dead_zone, rcond,
-                    z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out):
+                    y_ref_z, y_ref_perp, sigma_mod, dead_zone, rcond, split_gravity,
+                    z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out, v_out):
     """Eqs. 20, 22, 26 and the kinematic adaptation, and for the torque laws eq. 23.
 
     Args:
-        Kr, R_ee, BigT ... tri: the arguments of
+        Kr, R_ee, BigT ... values: the arguments of
             :func:`~visadapt.regressors.kinematic.feature_kinematics` (Kr of size 0: the
             feature kinematics A, JA, dJA, dA are given instead, in the module's layout).
         Ez ... ep0: :class:`~visadapt.regressors.image.LawImageConstants`.
@@ -241,15 +241,18 @@ def kinematic_stage(Kr, R_ee, BigT, indptr, indices, values, su, tri, A, JA, dJA
         robust, ramp ... dead_zone: robust mode (:class:`~visadapt.controllers.robust.Robustness`;
             ramp is the gain-ramp factor now).
         rcond: Gram-matrix conditioning below which the SVD is used.
-        z_hat_out ... rates_out: written: z_hat (N,) [m], J*^ (2N, n), Delta x (2N,), dq_r,
-            ddq_r (torque laws), s = dq - dq_r (n,), and ``[da_z, da_perp]`` (m1 + m2,).
+        split_gravity: the dynamic regressor's form (for the velocities of its calls).
+        z_hat_out ... v_out: written: z_hat (N,) [m], J*^ (2N, n), Delta x (2N,), dq_r,
+            ddq_r (torque laws), s = dq - dq_r (n,), ``[da_z, da_perp]`` (m1 + m2,) and, for
+            the torque laws, the velocities (2, n) of the Pinocchio regressor calls
+            (:func:`~visadapt.regressors.slotine_li.polarised_velocities`).
 
     Returns:
         ``(sigma_min(J*^), lambda)``.
     """
     if Kr.shape[0] > 0:
         A, JA, dJA, dA = feature_kinematics(Kr, R_ee, BigT, indptr, indices, values,
-                                            z_hat_out.shape[0], dq, torque, su, tri)
+                                            z_hat_out.shape[0], dq.shape[0], dq, torque)
     cz, cp, bz = weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp)
     error = x - x_d
     mid = 0.5 * (x + x_d)
@@ -281,6 +284,7 @@ def kinematic_stage(Kr, R_ee, BigT, indptr, indices, values, su, tri, A, JA, dJA
         ddx_r = ddx_d - alpha * (dx - dx_d)
         ddq_r_out[:] = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam,
                                               slope, u, v, dnu)
+        v_out[0], v_out[1] = polarised_velocities(dq, dq_r, split_gravity)
     return sigma, lam
 
 
@@ -288,30 +292,37 @@ def kinematic_stage(Kr, R_ee, BigT, indptr, indices, values, su, tri, A, JA, dJA
 
 
 @kernel
-def null_space_damping(J, K, s):
-    """Robust mode, transpose-Jacobian law: ``D s`` with ``D = K - K J^T (J K J^T)^-1 J K``
-    (symmetric, ``D >= 0``, ``D J^T = 0``): damps the part of s outside the row space of J*^
-    and keeps ``dV1/dt = -s^T (J^T K1 J + D) s <= 0``."""
+def null_space_damping(J, K, s, mu):
+    """Robust mode, transpose-Jacobian law: ``D s`` with ``D = K - K J^T (J K J^T + mu I)^-1 J K``.
+
+    With ``mu = 0`` D is symmetric, ``D >= 0`` and ``D J^T = 0``: it damps the part of s outside
+    the row space of J*^ and keeps ``dV1/dt = -s^T (J^T K1 J + D) s <= 0``. ``mu > 0`` (while
+    the pseudo-inverse is damped, ``mu = lambda^2 tr(K)/n``) keeps the solve regular at rank
+    loss; then ``D = (K^-1 + J^T J / mu)^-1`` (Woodbury), still ``>= 0``: V1-dot stays <= 0."""
     Ks = mv(K, s)
     KJt = mm(K, J.T)
-    return Ks - mv(KJt, np.linalg.solve(mm(J, KJt), mv(J, Ks)))
+    JKJt = mm(J, KJt)
+    for i in range(JKJt.shape[0]):
+        JKJt[i, i] += mu
+    return Ks - mv(KJt, np.linalg.solve(JKJt, mv(J, Ks)))
 
 
 @kernel
-def feedback(law, s, J, K, K1, damp_null_space):
+def feedback(law, s, J, K, K1, damp_null_space, mu):
     """The feedback term of the torque law [N m]: ``-K s`` (eq. 28) or
-    ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` when asked and n > 2N)."""
+    ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` with ``mu`` when asked and
+    n > 2N)."""
     if law == INVERSE_JACOBIAN:
         return -mv(K, s)
     tau = -vm(mv(K1, mv(J, s)), J)
     if damp_null_space and J.shape[1] > J.shape[0]:
-        tau -= null_space_damping(J, K, s)
+        tau -= null_space_damping(J, K, s, mu)
     return tau
 
 
 @kernel
 def dynamic_stage(law, Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, a_d0, s, J, K, K1,
-                  Gamma_d, damp_null_space, sigma_mod, tau_out, rates_out):
+                  Gamma_d, damp_null_space, mu, sigma_mod, tau_out, rates_out):
     """The torque and the dynamic adaptation, eqs. 28-29 (inverse-Jacobian-like) or 35-36
     (transpose-Jacobian):
 
@@ -324,7 +335,7 @@ def dynamic_stage(law, Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, a_d0, 
     Writes tau (n,) [N m] into ``tau_out`` and da_d (p,) into ``rates_out``.
     """
     Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
-    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space) + mv(Y, a_d) + tau0
+    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu) + mv(Y, a_d) + tau0
     rates_out[:] = -mv(Gamma_d, vm(s, Y))
     if sigma_mod > 0.0:
         rates_out += leak(a_d, a_d0, sigma_mod)

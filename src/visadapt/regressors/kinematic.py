@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._jit import kernel
-from ..linalg import SKEW_T, bmatmul, csr, mm, skew_transposed, smm
+from ..linalg import SKEW_T, bmatmul, csr, prefix_sums, skew_transposed, smm, suffix_sums
 from ..parameters import translation_blocks
 from ..robot import RobotModel
 
@@ -37,7 +37,8 @@ def skew_stack(v: np.ndarray) -> np.ndarray:
 
 
 @kernel
-def feature_kinematics(Kr, R_ee, BigT, indptr, indices, values, n_points, dq, with_rate, su, tri):
+def feature_kinematics(Kr, R_ee, BigT, indptr, indices, values, n_points, n_joints, dq,
+                       with_rate):
     """Feature kinematics in the controllers' layout, from one Pinocchio kinematic regressor.
 
     Args:
@@ -47,10 +48,8 @@ def feature_kinematics(Kr, R_ee, BigT, indptr, indices, values, n_points, dq, wi
         BigT, indptr, indices, values: constant (built by
             :meth:`KinematicRegressor.fused_available`; dense and CSR) mapping the rotations to
             the downstream sums L, the positions A and the joint axes.
-        n_points: N; dq: joint velocity (n,) [rad/s]; with_rate: compute the time
-            derivatives along dq.
-        su, tri: the constant sum matrices ``sum_{j > i}`` (with a last row of ones) and
-            ``sum_{j <= i}``.
+        n_points: N; n_joints: n (the chain); dq: joint velocity (n,) [rad/s];
+            with_rate: compute the time derivatives along dq.
 
     Returns:
         ``(A, JA, dJA, dA)``: positions A (N, K) [m], Jacobians JA (N, n, K) [m/rad] with
@@ -60,7 +59,7 @@ def feature_kinematics(Kr, R_ee, BigT, indptr, indices, values, n_points, dq, wi
         ``d/dt JA_i = omega_i x JA_i + axis_i x sum_{j > i} dq_j JA_j`` with
         ``omega_i = sum_{j <= i} dq_j axis_j`` (serial chain).
     """
-    m = tri.shape[0]
+    m = n_joints
     Q0 = Kr.shape[1]
     rawT = np.empty((Q0 + 3, 3))
     rawT[:Q0] = Kr[:3].T
@@ -77,8 +76,8 @@ def feature_kinematics(Kr, R_ee, BigT, indptr, indices, values, n_points, dq, wi
     if not with_rate:
         return A, JA, np.empty((n_points, 0, K)), np.empty((n_points, 0))
     W = (dq.reshape((m, 1)) * JAm.reshape((m, NM * 3)))
-    U = mm(su, W).reshape((m + 1, NM, 3))  # sum_{j > i} dq_j JA_j; last row: JA dq
-    STw = skew_transposed(mm(tri, dq.reshape((m, 1)) * axes))  # S(omega_i)^T
+    U = suffix_sums(W).reshape((m + 1, NM, 3))  # sum_{j > i} dq_j JA_j; last row: JA dq
+    STw = skew_transposed(prefix_sums(dq.reshape((m, 1)) * axes))  # S(omega_i)^T
     dJAm = bmatmul(JAm, STw) + bmatmul(np.ascontiguousarray(U[:m]), ST)
     dJA = np.ascontiguousarray(dJAm.reshape((m, n_points, K)).transpose(1, 0, 2))
     return A, JA, dJA, np.ascontiguousarray(U[m]).reshape((n_points, K))
@@ -166,9 +165,7 @@ class KinematicRegressor:
             if np.linalg.norm(S[:3]) > 1e-12 or abs(np.linalg.norm(S[3:]) - 1.0) > 1e-9:
                 return False  # not a unit revolute axis
             BigT[(m + 1) * NM + i, 6 * (j - 1):6 * (j - 1) + 3] = S[3:]
-        su = np.vstack([np.triu(np.ones((m, m)), 1), np.ones((1, m))])  # sum_{j > i}; all
-        self._fz = fz = {"BigT": BigT, "csr": csr(BigT), "ee": ee, "n_points": N, "su": su,
-                         "tri": np.tril(np.ones((m, m))),  # sum_{j <= i}
+        self._fz = fz = {"BigT": BigT, "csr": csr(BigT), "ee": ee, "n_points": N,
                          "lwa": pin.ReferenceFrame.LOCAL_WORLD_ALIGNED}
         # self-check against the reference implementation at a few configurations
         rng = np.random.default_rng(12345)
@@ -212,8 +209,8 @@ class KinematicRegressor:
         if self.fused_available():
             fz = self._fz
             Kr, R_ee = self.raw(q)
-            return feature_kinematics(Kr, R_ee, fz["BigT"], *fz["csr"], fz["n_points"], dq_,
-                                      dq is not None, fz["su"], fz["tri"])
+            return feature_kinematics(Kr, R_ee, fz["BigT"], *fz["csr"], fz["n_points"],
+                                      self.n_chain, dq_, dq is not None)
         A, JA, dJA = self.compute(q, dq)
         N = self.n_features
         A, JA = self.to_fused_layout(A), self.to_fused_layout(JA)
