@@ -31,6 +31,7 @@ from ..linalg import SKEW_T, bmatmul, csr, prefix_sums, skew_transposed, smm, su
 from ..parameters import translation_blocks
 from ..robot import RobotModel
 
+
 def skew_stack(v: np.ndarray) -> np.ndarray:
     """Skew matrices S(v_i) (..., 3, 3) of vectors (..., 3): S(a) b = a x b."""
     return -(v @ SKEW_T).reshape(*v.shape[:-1], 3, 3)
