@@ -360,7 +360,7 @@ def test_continuous_mode_constant_rates_linear_estimates():
     ctrl = ComputedTorquePD(robot, Q0_PAPER, rate_fn=lambda t, e: rate)
     res = simulate(robot, paper_camera(), ctrl, PaperCircle(), Q0_PAPER, duration=0.5,
                    control_period=0.01, integrator_step=0.005, mode="continuous")
-    assert res.summary()["mode"] == "continuous"
+    assert res.summary()["timing_mode"] == "continuous"
     expected = np.array([1.0, 2.0, 3.0, 4.0]) + res.t[:, None] * rate
     np.testing.assert_allclose(res.estimates, expected, atol=1e-12)
     np.testing.assert_allclose(ctrl.estimates, expected[-1], atol=1e-12)
@@ -513,7 +513,7 @@ def test_summary_contract_and_roundtrip(tmp_path, ur5, ur5_camera):
     assert s["controller"] == "computed-torque-pd" and s["robot"] == "ur5"
     assert s["estimated_depth_range_m"] == [5.0, 5.0] and not s["estimated_depth_crossed_zero"]
     assert s["duration_s"] == 6.0 and s["control_period_s"] == 0.005
-    assert s["integrator_step_s"] == 0.001 and s["mode"] == "sampled"
+    assert s["integrator_step_s"] == 0.001 and s["timing_mode"] == "sampled"
     z = FeatureMeasurement(ur5, ur5_camera)(q0, np.zeros(6))[2]
     assert s["true_depth_range_m"][0] <= z.min() and s["true_depth_range_m"][1] >= z.max()
     assert res.x.shape == (res.t.size, 6) and res.z.shape == (res.t.size, 3)

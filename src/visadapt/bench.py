@@ -341,7 +341,8 @@ def add_parser(subparsers) -> None:
     """Add the ``bench`` subcommand (``--quick``, ``--json FILE``)."""
     p = subparsers.add_parser("bench", help="time the controller step and the simulations")
     p.add_argument("--quick", action="store_true", help="short run (about half a minute)")
-    p.add_argument("--json", metavar="FILE", default=None, help="write the tables as JSON")
+    p.add_argument("--json", metavar="FILE", default=None,
+                   help="write the tables as JSON to FILE (its folder must exist)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=cmd_bench)
 
@@ -351,11 +352,15 @@ def cmd_bench(args) -> int:
         sys.stderr.write(msg + "\n")
         sys.stderr.flush()
 
+    if args.json:  # fail before the bench, and create no folder the user did not ask for
+        from .errors import InputError
+
+        folder = os.path.dirname(os.path.abspath(args.json))
+        if not os.path.isdir(folder):
+            raise InputError(f"--json: folder '{folder}' does not exist (create it first)")
     result = run_bench(quick=args.quick, progress=None if args.quiet else say)
     print(format_tables(result))
     if args.json:
-        folder = os.path.dirname(os.path.abspath(args.json))
-        os.makedirs(folder, exist_ok=True)
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(result, fh, indent=2)
             fh.write("\n")

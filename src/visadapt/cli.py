@@ -1,4 +1,4 @@
-"""Command line: ``visadapt paper | run | sweep | bench``.
+"""Command line: ``visadapt paper | run | sweep | bench`` (``visadapt COMMAND --help``).
 
 Bad input (a :class:`visadapt.errors.VisadaptError`) prints one line and exits with 2;
 ``--debug`` shows the traceback instead.
@@ -7,11 +7,70 @@ Bad input (a :class:`visadapt.errors.VisadaptError`) prints one line and exits w
 from __future__ import annotations
 
 import argparse
+import difflib
 import json
 import os
 import sys
 
 CONTROLLER_CHOICES = ("inverse-jacobian", "transpose-jacobian", "kinematic", "all")
+DESCRIPTION = ("visadapt: passivity-based adaptive visual servoing (H. Wang) for any URDF arm "
+               "with a fixed, uncalibrated camera.")
+EPILOG = ("commands: paper (reproduce the paper), run (any arm or a scenario file), sweep "
+          "(robustness map), bench (timings). 'visadapt COMMAND --help' lists each command's "
+          "options with their defaults.")
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Appends '(default: ...)' to every option help that has a meaningful default and does
+    not already name it (None, False and suppressed defaults are not shown)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        d = action.default
+        if (d is None or d is False or d is argparse.SUPPRESS or "%(default)" in text
+                or "default" in text.lower() or not action.option_strings):
+            return text
+        return text + " (default: %(default)s)"
+
+
+def robot_name_hint(exc):
+    """Shorten a :class:`visadapt.robot.UnknownRobotName` message to close matches
+    (``difflib``) and the arms visadapt is tested on, instead of every example-robot-data
+    name; sets ``exc.suggestions`` and returns ``exc`` (same type)."""
+    from .robot import DEFAULT_EE_FRAMES
+
+    exc.suggestions = tuple(difflib.get_close_matches(exc.name, exc.available, n=3, cutoff=0.6))
+    tested = [n for n in ("paper_3dof", *DEFAULT_EE_FRAMES) if n in exc.available]
+    hint = ("did you mean " + " or ".join(f"'{s}'" for s in exc.suggestions) + "? "
+            if exc.suggestions else "")
+    exc.args = (f"unknown robot '{exc.name}': {hint}arms visadapt is tested on: "
+                f"{', '.join(tested)} ({len(exc.available)} names in all: "
+                "visadapt.robot.robot_names()); or give --urdf PATH",)
+    return exc
+
+
+def load_robot_checked(source: str, **kwargs):
+    """:func:`visadapt.robot.load_robot`; a mistyped example-robot-data name raises
+    :class:`visadapt.robot.UnknownRobotName` with close matches (:func:`robot_name_hint`)."""
+    from .robot import UnknownRobotName, load_robot
+
+    try:
+        return load_robot(source, **kwargs)
+    except UnknownRobotName as exc:
+        raise robot_name_hint(exc) from None
+
+
+def ee_frame_note(robot, source: str, given: str | None) -> str:
+    """One line naming the end-effector frame the feature points sit on and why it was chosen."""
+    from .robot import DEFAULT_EE_FRAMES
+
+    if given:
+        why = "from --ee-frame"
+    elif DEFAULT_EE_FRAMES.get(source) == robot.ee_frame:
+        why = f"the tool frame known for '{source}'"
+    else:
+        why = "no tool frame known for this model: the last frame of the chain; choose with --ee-frame"
+    return f"end-effector frame '{robot.ee_frame}' ({why})"
 
 
 def _controllers(choice: str) -> list[str]:
@@ -31,21 +90,35 @@ def _floats(text: str, name: str, n: int | None = None) -> list[float]:
 
 
 def summary_table(rows: list[dict]) -> str:
-    """Fixed-width table of summary.json rows."""
-    head = ("controller", "|Δx(0)| px", "final px", "RMS last 5 s", "max px", "max|τ| N m",
-            "min σ(Ĵ*)", "wall s", "status")
-    lines = ["  ".join(f"{h:>12}" for h in head)]
+    """Fixed-width table of summary.json rows (columns as wide as their widest entry).
+
+    ``|Δx(0)| task`` is the initial error against the task's desired trajectory
+    (``task_initial_error_px``): in robust mode the reference the law tracks starts at the
+    current image point, so its own initial error (``initial_error_px``) is about 0.
+    """
+    head = ("controller", "|Δx(0)| task px", "final px", "RMS last 5 s px", "max px",
+            "max|τ| N m", "min σ(Ĵ*)", "wall s", "status")
+
     def f(v, fmt):
         return "-" if v is None or (isinstance(v, float) and v != v) else format(v, fmt)
 
+    table = []
     for s in rows:
         tau = s.get("max_abs_torque")
         tau_s = "-" if not tau or any(v is None for v in tau) else f"{max(tau):.1f}"
-        vals = (s["controller"], f(s["initial_error_px"], ".2f"), f(s["final_error_px"], ".3f"),
-                f(s["rms_error_last_5s_px"], ".3f"), f(s["max_error_px"], ".2f"), tau_s,
-                f(s["min_sigma_Jstar_hat"], ".1f"), f(s["wall_time_s"], ".2f"), s["status"])
-        lines.append("  ".join(f"{v:>12}" for v in vals))
-    return "\n".join(lines)
+        e0 = s.get("task_initial_error_px")
+        e0 = s["initial_error_px"] if e0 is None else e0
+        table.append((s["controller"], f(e0, ".2f"), f(s["final_error_px"], ".3f"),
+                      f(s["rms_error_last_5s_px"], ".3f"), f(s["max_error_px"], ".2f"), tau_s,
+                      f(s["min_sigma_Jstar_hat"], ".1f"), f(s["wall_time_s"], ".2f"), s["status"]))
+    widths = [max([len(h)] + [len(str(r[i])) for r in table]) for i, h in enumerate(head)]
+
+    def line(vals):
+        cells = [f"{v:<{w}}" if i in (0, len(vals) - 1) else f"{v:>{w}}"
+                 for i, (v, w) in enumerate(zip(vals, widths, strict=True))]
+        return "  ".join(cells).rstrip()
+
+    return "\n".join([line(head)] + [line(r) for r in table])
 
 
 def _sensors(args):
@@ -65,11 +138,12 @@ def _add_sensor_flags(p) -> None:
     g = p.add_argument_group("camera realism (sampled timing only)")
     g.add_argument("--noise-px", type=float, default=0.0, help="pixel noise sigma [px]")
     g.add_argument("--quantize", action="store_true", help="round pixels to integers")
-    g.add_argument("--camera-hz", type=float, default=None, help="camera frame rate [Hz]")
+    g.add_argument("--camera-hz", type=float, default=None,
+                   help="camera frame rate [Hz] (default: a frame at every control step)")
     g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
     g.add_argument("--velocity", choices=("model", "difference"), default="model",
                    help="image velocity: true model, or filtered difference of measurements")
-    g.add_argument("--sensor-seed", type=int, default=0)
+    g.add_argument("--sensor-seed", type=int, default=0, help="seed of the pixel noise")
 
 
 def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",
@@ -109,8 +183,9 @@ def cmd_paper(args) -> int:
     q0 = None if args.q0 is None else _floats(args.q0, "--q0", 3)
     sc = paper_scenario(q0=q0, duration=args.duration, mode=args.mode, d_c_hat=args.d_c_hat)
     print(f"paper case: a_z = {list(sc.image.names_z)}, a_z_perp = {list(sc.image.names_perp)}, "
-          f"a_d = {list(sc.dynamics.names)}; mode {args.mode}, "
-          f"{'continuous' if args.continuous else 'sampled 5 ms / RK4 1 ms'}, {args.duration:g} s")
+          f"a_d = {list(sc.dynamics.names)}; law mode {args.mode}, timing mode "
+          f"{'continuous' if args.continuous else 'sampled (5 ms zero-order hold, RK4 1 ms)'}, "
+          f"{args.duration:g} s")
     _run_and_report(sc, _controllers(args.controller), args.out,
                     "continuous" if args.continuous else "sampled", not args.no_plots,
                     progress=not args.quiet, sensors=_sensors(args), strict=args.strict)
@@ -140,7 +215,6 @@ def _features(text: str):
 
 def cmd_run(args) -> int:
     from .errors import InputError
-    from .robot import load_robot
     from .scenarios.config import load_scenario_file
     from .scenarios.generic import arm_scenario
 
@@ -156,8 +230,8 @@ def cmd_run(args) -> int:
         if args.urdf and not args.ee_frame:
             raise InputError("--urdf needs --ee-frame NAME (the frame carrying the feature points)")
         features = _features(args.features) if args.features else [[0.0, 0.0, 0.1]]
-        robot = load_robot(args.robot or args.urdf, ee_frame=args.ee_frame,
-                           lock=args.lock, features=features)
+        robot = load_robot_checked(args.robot or args.urdf, ee_frame=args.ee_frame,
+                                   lock=args.lock, features=features)
         sc = arm_scenario(robot, duration=args.duration or 20.0, mode=args.mode or "robust",
                           seed=args.seed)
         opts = {"controllers": None, "timing": "sampled", "out": None}
@@ -166,40 +240,66 @@ def cmd_run(args) -> int:
     out = args.out or opts["out"] or os.path.join("out", sc.name)
     timing = "continuous" if args.continuous else opts["timing"]
     print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
-          f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; mode {sc.mode}, "
+          f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; law mode {sc.mode}, "
+          f"timing mode {timing}, "
           f"{sc.duration:g} s, control {1e3 * sc.control_period:g} ms")
+    source = args.robot or args.urdf or getattr(sc.robot, "name", "")
+    print(ee_frame_note(sc.robot, source, args.ee_frame))
     results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
                               progress=not args.quiet, sensors=_sensors(args))
     if args.html or args.meshcat:
         from . import viz
 
-        res = results[controllers[0]]
         if args.html:
-            viz.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, args.html,
-                            camera_estimated=sc.camera_estimated)
-            print(f"animation: {os.path.abspath(args.html)}")
+            for kind, path in html_paths(args.html, controllers).items():
+                res = results[kind]
+                viz.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, path,
+                                camera_estimated=sc.camera_estimated)
+                print(f"animation ({kind}): {os.path.abspath(path)}")
         if args.meshcat:
+            res = results[controllers[0]]
+            print(f"Meshcat: playing {controllers[0]}"
+                  + (f" (the first of {len(controllers)} laws; choose with --controller)"
+                     if len(controllers) > 1 else ""))
             viz.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
                           camera_estimated=sc.camera_estimated)
     return 0
 
 
+def html_paths(path: str, controllers: list[str]) -> dict[str, str]:
+    """Where ``--html FILE`` records each law: FILE itself for one law, FILE_<law>.html each
+    for several."""
+    if len(controllers) == 1:
+        return {controllers[0]: path}
+    stem, ext = os.path.splitext(path)
+    return {kind: f"{stem}_{kind}{ext or '.html'}" for kind in controllers}
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="visadapt", description=__doc__.splitlines()[0])
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
-    sub = p.add_subparsers(dest="command", required=True)
+    from . import __version__
+
+    p = argparse.ArgumentParser(prog="visadapt", description=DESCRIPTION, epilog=EPILOG,
+                                formatter_class=HelpFormatter)
+    p.add_argument("--version", action="version", version=f"visadapt {__version__}",
+                   help="print the version and exit")
+    p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     pp = sub.add_parser("paper", help="reproduce the paper's simulation (Figs. 2-7)")
-    pp.add_argument("--controller", choices=CONTROLLER_CHOICES, default="all")
+    pp.add_argument("--controller", choices=CONTROLLER_CHOICES, default="all",
+                    help="which law(s) to run: one, or all three")
     pp.add_argument("--duration", type=float, default=30.0, help="simulated time [s]")
     pp.add_argument("--continuous", action="store_true",
-                    help="evaluate the controller at every RK4 stage (default: 5 ms ZOH)")
+                    help="timing mode 'continuous': the controller at every RK4 stage "
+                    "(default: timing mode 'sampled', 5 ms zero-order hold, RK4 1 ms)")
     pp.add_argument("--mode", choices=("paper", "robust"), default="paper",
-                    help="paper: the published laws (default); robust: rank guard etc.")
-    pp.add_argument("--q0", default=None, help="initial joint angles 'q1,q2,q3' [rad]")
+                    help="law mode: paper = the published laws; robust = the measures of "
+                    "README 'Robust mode'")
+    pp.add_argument("--q0", default=None,
+                    help="initial joint angles 'q1,q2,q3' [rad] (default: the paper's pi/3,pi/4,-pi/3)")
     pp.add_argument("--d-c-hat", type=float, default=3.2, help="initial estimate of d_C [m]")
     pp.add_argument("--out", default=os.path.join("out", "paper"), help="output folder")
-    pp.add_argument("--no-plots", action="store_true")
+    pp.add_argument("--no-plots", action="store_true", help="write no figures (summary.json and result.npz only)")
     pp.add_argument("--quiet", action="store_true", help="no progress bar")
     pp.add_argument("--strict", type=float, default=None, metavar="SIGMA",
                     help="abort when sigma_min(J*^) < SIGMA [px m/rad] (strict rank mode)")
@@ -207,22 +307,37 @@ def build_parser() -> argparse.ArgumentParser:
     pp.set_defaults(func=cmd_paper)
 
     pr = sub.add_parser("run", help="run a scenario file, or any URDF arm with no tuning")
-    pr.add_argument("--scenario", help="scenario file (TOML), see visadapt.scenarios.config")
+    pr.add_argument("--scenario", metavar="FILE.toml",
+                    help="scenario file (TOML): every key is listed in docs/scenario.md; "
+                    "example: examples/panda.toml")
     pr.add_argument("--robot", help="example-robot-data name (panda, ur5, ...) or paper_3dof")
     pr.add_argument("--urdf", help="path to a URDF (with --ee-frame)")
-    pr.add_argument("--ee-frame", help="end-effector frame carrying the feature points")
-    pr.add_argument("--lock", nargs="*", default=None, help="joints to lock (e.g. fingers)")
-    pr.add_argument("--features", help="N points, or offsets 'x,y,z;x,y,z' in the EE frame [m]")
-    pr.add_argument("--controller", choices=CONTROLLER_CHOICES, default=None)
-    pr.add_argument("--duration", type=float, default=None, help="simulated time [s] (20)")
+    pr.add_argument("--ee-frame", help="end-effector frame carrying the feature points "
+                    "(default: the arm's known tool frame, else the last frame of the chain)")
+    pr.add_argument("--lock", nargs="*", default=None, metavar="JOINT",
+                    help="joints to lock at their neutral position (default: the grippers of "
+                    "panda and z1, nothing otherwise)")
+    pr.add_argument("--features", help="N points, or offsets 'x,y,z;x,y,z' in the EE frame [m] "
+                    "(default: one point 10 cm along the tool's z axis)")
+    pr.add_argument("--controller", choices=CONTROLLER_CHOICES, default=None,
+                    help="which law(s) to run (default: the scenario file's, else all)")
+    pr.add_argument("--duration", type=float, default=None,
+                    help="simulated time [s] (default: the scenario file's, else 20)")
     pr.add_argument("--mode", choices=("paper", "robust"), default=None,
-                    help="robust (default for a user's arm) or paper (published laws)")
+                    help="law mode: robust or paper (the published laws) (default: the scenario "
+                    "file's, else robust)")
     pr.add_argument("--seed", type=int, default=0, help="seed of the wrong initial estimates")
-    pr.add_argument("--continuous", action="store_true", help="controller at every RK4 stage")
-    pr.add_argument("--out", default=None, help="output folder (default out/<robot>)")
-    pr.add_argument("--no-plots", action="store_true")
-    pr.add_argument("--html", default=None, help="record a self-contained Meshcat animation")
-    pr.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
+    pr.add_argument("--continuous", action="store_true",
+                    help="timing mode 'continuous': the controller at every RK4 stage (default: "
+                    "timing mode 'sampled', zero-order hold at the control period)")
+    pr.add_argument("--out", default=None,
+                    help="output folder (default: the scenario file's, else out/<scenario name>)")
+    pr.add_argument("--no-plots", action="store_true", help="write no figures (summary.json and result.npz only)")
+    pr.add_argument("--html", default=None, metavar="FILE.html",
+                    help="record a self-contained Meshcat animation; with several laws one file "
+                    "per law, FILE_<law>.html")
+    pr.add_argument("--meshcat", action="store_true",
+                    help="play the run live in Meshcat (the first law run)")
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_sensor_flags(pr)
     pr.set_defaults(func=cmd_run)
@@ -232,6 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_sweep(sub)
     add_bench(sub)
+    for sp in sub.choices.values():  # defaults in every subcommand's help
+        sp.formatter_class = HelpFormatter
     return p
 
 

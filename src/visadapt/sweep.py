@@ -7,7 +7,10 @@ estimates as in :func:`visadapt.scenarios.generic.arm_scenario` (seeded per samp
 sample is a row with its status, never a lost sweep.
 
     visadapt sweep --robot panda --controller all --mode robust --samples 40 \\
-        --max-initial-error 100 --out out/sweep_panda [--dask tcp://127.0.0.1:8786]
+        --max-initial-error 100 [--out DIR] [--dask tcp://127.0.0.1:8786]
+
+writes ``sweep.csv`` and ``sweep.png`` into ``out/sweep_<robot>_<mode>/`` unless ``--out``
+names another folder.
 """
 
 from __future__ import annotations
@@ -233,20 +236,38 @@ def add_parser(sub) -> None:
     p = sub.add_parser("sweep", help="robustness map over random starts (parallel / Dask)")
     p.add_argument("--robot", default=None, help="example-robot-data name or paper_3dof")
     p.add_argument("--urdf", default=None, help="URDF path (with --ee-frame)")
-    p.add_argument("--ee-frame", default=None)
-    p.add_argument("--lock", nargs="*", default=None)
+    p.add_argument("--ee-frame", default=None,
+                   help="end-effector frame carrying the feature point (default: the arm's known "
+                   "tool frame, else the last frame of the chain)")
+    p.add_argument("--lock", nargs="*", default=None, metavar="JOINT",
+                   help="joints to lock (default: the grippers of panda and z1, nothing otherwise)")
     p.add_argument("--controller", default="all",
-                   choices=("inverse-jacobian", "transpose-jacobian", "kinematic", "all"))
-    p.add_argument("--mode", choices=("paper", "robust"), default="robust")
-    p.add_argument("--samples", type=int, default=20)
-    p.add_argument("--max-initial-error", type=float, default=100.0, help="[px]")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--duration", type=float, default=20.0, help="[s] per sample")
-    p.add_argument("--workers", type=int, default=None, help="local processes (all cores)")
-    p.add_argument("--dask", default=None, help="address of a running Dask scheduler")
-    p.add_argument("--out", default=None, help="output folder (default out/sweep_<robot>)")
-    p.add_argument("--quiet", action="store_true")
+                   choices=("inverse-jacobian", "transpose-jacobian", "kinematic", "all"),
+                   help="which law(s) to sweep")
+    p.add_argument("--mode", choices=("paper", "robust"), default="robust",
+                   help="law mode: robust, or paper (the published laws)")
+    p.add_argument("--samples", type=int, default=20,
+                   help="random starts per law, initial errors evenly spread on [0, max]")
+    p.add_argument("--max-initial-error", type=float, default=100.0,
+                   help="largest initial image error [px]")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the start directions and of the wrong initial estimates")
+    p.add_argument("--duration", type=float, default=20.0, help="simulated time per sample [s]")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local processes (default: all cores)")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786 "
+                   "(default: local processes)")
+    p.add_argument("--out", default=None,
+                   help="output folder (default: out/sweep_<robot>_<mode>)")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_sweep)
+
+
+def default_out(robot: str, mode: str) -> str:
+    """The sweep's default folder, ``out/sweep_<robot>_<mode>`` (a URDF path gives its file
+    name without the extension)."""
+    return os.path.join("out", f"sweep_{os.path.basename(robot).split('.')[0]}_{mode}")
 
 
 def cmd_sweep(args) -> int:
@@ -261,14 +282,14 @@ def cmd_sweep(args) -> int:
     if not args.max_initial_error >= 0:
         raise InputError(f"--max-initial-error must be >= 0, got {args.max_initial_error}")
     robot = args.robot or os.path.abspath(args.urdf)
-    from .robot import load_robot
+    from .cli import load_robot_checked
 
-    load_robot(robot, ee_frame=args.ee_frame, lock=args.lock)  # fail fast on bad input
+    load_robot_checked(robot, ee_frame=args.ee_frame, lock=args.lock)  # fail fast on bad input
     ctrls = (["inverse-jacobian", "transpose-jacobian", "kinematic"] if args.controller == "all"
              else [args.controller])
     specs = make_specs(robot, ctrls, args.mode, args.samples, args.max_initial_error, args.seed,
                        args.duration, args.ee_frame, args.lock)
-    out = args.out or os.path.join("out", f"sweep_{os.path.basename(robot).split('.')[0]}_{args.mode}")
+    out = args.out or default_out(robot, args.mode)
     os.makedirs(out, exist_ok=True)
     rows = run_sweep(specs, args.workers, args.dask, progress=not args.quiet)
     write_csv(rows, os.path.join(out, "sweep.csv"))

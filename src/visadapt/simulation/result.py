@@ -41,7 +41,7 @@ EXTRA_SUMMARY_KEYS = (
     "torque_saturation_events",
     "joint_limit_violations",
     "features_outside_image",
-    "mode",
+    "timing_mode",
     "law_mode",
     "damped_steps",
     "task_initial_error_px",
@@ -191,7 +191,7 @@ class SimulationResult:
             "torque_saturation_events": int(np.count_nonzero(np.any(self.saturated, axis=1))),
             "joint_limit_violations": int(np.count_nonzero(self.joint_limit_violation)),
             "features_outside_image": int(np.count_nonzero(np.any(self.outside_image, axis=1))),
-            "mode": meta.get("mode"),
+            "timing_mode": meta.get("mode"),  # "sampled" | "continuous" (metadata "mode")
             "law_mode": meta.get("law_mode"),
             "damped_steps": int(np.count_nonzero(self.damped)),
             "task_initial_error_px": _num(meta.get("task_initial_error_px", float("nan"))),
