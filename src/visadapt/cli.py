@@ -258,6 +258,7 @@ def cmd_run(args) -> int:
                 print(f"animation ({kind}): {os.path.abspath(path)}")
         if args.meshcat:
             res = results[controllers[0]]
+            print("Meshcat key: " + viz.legend_text(sc.camera_estimated is not None))
             print(f"Meshcat: playing {controllers[0]}"
                   + (f" (the first of {len(controllers)} laws; choose with --controller)"
                      if len(controllers) > 1 else ""))

@@ -181,52 +181,91 @@ def read_csv(path: str) -> list[dict]:
     return rows
 
 
-def success_table(rows, bins=(0, 25, 50, 75, 100.0001)) -> list[dict]:
-    """Success rate per controller and initial-error bin."""
+def bin_edges(max_error: float, n: int = 4) -> tuple[float, ...]:
+    """``n`` equal initial-error bins [px] on [0, max_error] (the last edge nudged up so that
+    the largest sample falls in the last bin); shared by the console table and sweep.png."""
+    top = max(float(max_error), 1e-9)
+    edges = [top * i / n for i in range(n + 1)]
+    edges[-1] *= 1.000001
+    return tuple(edges)
+
+
+def success_table(rows, bins=None) -> list[dict]:
+    """Success rate per controller and initial-error bin (default: :func:`bin_edges` of the
+    largest initial error in ``rows``, quarters: 0-25-50-75-100 px for a 100 px sweep)."""
+    if bins is None:
+        bins = bin_edges(_max_error(rows))
     out = []
     for c in sorted({r["controller"] for r in rows}):
         rs = [r for r in rows if r["controller"] == c]
         for lo, hi in zip(bins[:-1], bins[1:], strict=True):
             sel = [r for r in rs if lo <= r["initial_error_px"] < hi]
             if sel:
-                out.append({"controller": c, "bin": f"{lo:g}-{hi:.0f} px", "n": len(sel),
+                out.append({"controller": c, "bin": f"{lo:.3g}-{hi:.3g} px", "n": len(sel),
                             "success": sum(r["converged"] for r in sel) / len(sel)})
         out.append({"controller": c, "bin": "all", "n": len(rs),
                     "success": sum(r["converged"] for r in rs) / max(len(rs), 1)})
     return out
 
 
-def plot_sweep(rows, path: str, title: str = "") -> str:
-    """sweep.png: success rate and final RMS error against the initial image error."""
+def _max_error(rows) -> float:
+    e = np.array([r["initial_error_px"] for r in rows], dtype=float)
+    return float(np.nanmax(e)) if np.any(np.isfinite(e)) else 1.0
+
+
+#: how each law is drawn in sweep.png (distinct markers and line styles, so that identical
+#: success curves stay visible)
+_STYLES = {"inverse-jacobian": ("o", "-"), "transpose-jacobian": ("s", "--"), "kinematic": ("^", ":")}
+
+
+def build_sweep_figure(rows, title: str = "", bins=None):
+    """The sweep.png figure, open: success rate per initial-error bin (the console table's
+    bins, :func:`success_table`; bar label n per bin) and each sample's RMS error over the
+    last 5 s [px] (failed or aborted samples drawn at 1e4 px and said in the legend)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 3.8))
+    edges = np.asarray(bins if bins is not None else bin_edges(_max_error(rows)), dtype=float)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.5, 3.9))
     ctrls = sorted({r["controller"] for r in rows})
-    e_all = np.array([r["initial_error_px"] for r in rows], dtype=float)
-    emax = np.nanmax(e_all) if np.any(np.isfinite(e_all)) else 1.0
-    edges = np.linspace(0.0, max(emax, 1e-9) * 1.0001, 6)
-    for c in ctrls:
+    width = float(np.min(np.diff(edges)))
+    for i, c in enumerate(ctrls):
+        marker, ls = _STYLES.get(c, ("o", "-"))
+        dodge = (i - 0.5 * (len(ctrls) - 1)) * 0.06 * width  # side by side, not on top
         rs = [r for r in rows if r["controller"] == c]
-        e = np.array([r["initial_error_px"] for r in rs])
+        e = np.array([r["initial_error_px"] for r in rs], dtype=float)
         ok = np.array([r["converged"] for r in rs])
         rate = [ok[(e >= lo) & (e < hi)].mean() if np.any((e >= lo) & (e < hi)) else np.nan
                 for lo, hi in zip(edges[:-1], edges[1:], strict=True)]
-        a1.plot(0.5 * (edges[:-1] + edges[1:]), rate, "o-", label=c)
+        a1.plot(0.5 * (edges[:-1] + edges[1:]) + dodge, rate, marker=marker, ls=ls, ms=6,
+                mfc="none", mew=1.4, label=f"{c} ({100 * ok.mean():.0f} % of {ok.size})")
         rms = np.array([r["rms_error_last_5s_px"] for r in rs], dtype=float)
-        rms = np.where(np.isfinite(rms), rms, 1e4)
-        a2.semilogy(e, np.maximum(rms, 1e-3), "o", ms=4, alpha=0.7, label=c)
-    a1.set(xlabel="initial image error [px]", ylabel="success rate", ylim=(-0.05, 1.05),
+        failed = ~np.isfinite(rms)
+        rms = np.where(failed, 1e4, np.clip(rms, 1e-3, 1e4))
+        a2.semilogy(e, rms, marker=marker, ls="none", ms=5, mfc="none", alpha=0.8,
+                    label=c + (f" ({failed.sum()} failed: at 1e4)" if failed.any() else ""))
+    for x in edges[1:-1]:
+        a1.axvline(x, color="0.8", lw=0.6)
+    a1.set(xlabel="initial image error [px] (bins of the console table)", ylabel="success rate",
+           ylim=(-0.05, 1.05), xlim=(edges[0], edges[-1]),
            title=f"{title} converged (RMS last 5 s < {CONVERGED_PX:g} px)")
-    a2.axhline(CONVERGED_PX, color="k", ls=":", lw=0.8)
-    a2.set(xlabel="initial image error [px]", ylabel="RMS error last 5 s [px] (1e4: failed)",
-           title=f"{title} final error")
+    a2.axhline(CONVERGED_PX, color="k", ls=":", lw=0.8, label=f"{CONVERGED_PX:g} px")
+    a2.set(xlabel="initial image error [px]", ylabel="RMS error last 5 s [px]",
+           ylim=(5e-4, 3e4), title=f"{title} final error")
     for a in (a1, a2):
         a.grid(alpha=0.3)
-        a.legend(fontsize=8)
+        a.legend(fontsize=7)
     fig.tight_layout()
+    return fig
+
+
+def plot_sweep(rows, path: str, title: str = "", bins=None) -> str:
+    """Write sweep.png (:func:`build_sweep_figure`) to ``path``; returns it."""
+    import matplotlib.pyplot as plt
+
+    fig = build_sweep_figure(rows, title, bins)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
@@ -293,8 +332,10 @@ def cmd_sweep(args) -> int:
     os.makedirs(out, exist_ok=True)
     rows = run_sweep(specs, args.workers, args.dask, progress=not args.quiet)
     write_csv(rows, os.path.join(out, "sweep.csv"))
-    plot_sweep(rows, os.path.join(out, "sweep.png"), title=f"{os.path.basename(robot)} {args.mode}:")
-    for r in success_table(rows):
+    bins = bin_edges(args.max_initial_error)
+    plot_sweep(rows, os.path.join(out, "sweep.png"), title=f"{os.path.basename(robot)} {args.mode}:",
+               bins=bins)
+    for r in success_table(rows, bins):
         print(f"{r['controller']:>20} {r['bin']:>12}  n = {r['n']:3d}  success {100 * r['success']:5.1f} %")
     print(f"wrote {os.path.join(out, 'sweep.csv')} and sweep.png")
     return 0

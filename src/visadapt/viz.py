@@ -18,6 +18,7 @@ meshcat is imported inside the functions: ``import visadapt`` does not import it
 from __future__ import annotations
 
 import contextlib
+import html
 import io
 import os
 import shutil
@@ -39,6 +40,14 @@ COLORS = {
     "desired": 0x2CA02C,
     "plane": 0xC8D6E8,
     "floor": 0xB0B4BA,
+}
+#: the key of the scene's colours, drawn over every recorded HTML page (:func:`legend_text`
+#: gives it as text, e.g. for a live viewer)
+LABELS = {
+    "camera": "true camera (frustum, image plane)",
+    "estimated": "camera where the estimates put it",
+    "current": "feature points, current image points",
+    "desired": "desired image points and their rays",
 }
 BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 CHROMIUM_FLAGS = (
@@ -144,6 +153,8 @@ class _HtmlWindow:
 
     def __init__(self):
         self.commands: list[bytes] = []
+        #: (colour 0xRRGGBB, text) rows of the key drawn over the page (set by :class:`Scene`)
+        self.legend: list[tuple[int, str]] = []
 
     def send(self, command):
         import umsgpack
@@ -156,10 +167,16 @@ class _HtmlWindow:
 
         js = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
         commands = "".join(create_command(c) for c in self.commands)
+        rows = "".join(f'<div><span style="color:#{c:06x}">&#9632;</span> {html.escape(text)}</div>'
+                       for c, text in self.legend)
+        key = (f'<div id="visadapt-legend" style="position:absolute; left:8px; bottom:8px; '
+               f'font:12px sans-serif; background:rgba(255,255,255,0.8); padding:4px 6px; '
+               f'pointer-events:none">{rows}</div>\n') if rows else ""
         return (
             "<!DOCTYPE html>\n<html><head><meta charset=utf-8><title>visadapt</title>"
             "<style>body {margin: 0;} #meshcat-pane {width: 100vw; height: 100vh; "
             "overflow: hidden;}</style></head>\n<body><div id=\"meshcat-pane\"></div>\n"
+            f"{key}"
             f"<script>{js}</script>\n<script>\n"
             'var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));\n'
             f"{commands}</script></body></html>\n"
@@ -222,6 +239,10 @@ class Scene:
         self._draw_camera("camera/true", camera, COLORS["camera"])
         if camera_estimated is not None:
             self._draw_camera("camera/estimated", camera_estimated, COLORS["estimated"])
+        window = getattr(self.viewer, "window", None)
+        if isinstance(window, _HtmlWindow):
+            window.legend = [(COLORS[k], LABELS[k]) for k in LABELS
+                             if k != "estimated" or camera_estimated is not None]
 
         # the image plane: a translucent sheet on the frustum's base
         corners = self._corners(camera, 1.001 * self.plane_distance)
@@ -368,6 +389,13 @@ class Scene:
     def html(self) -> str:
         """The self-contained page of the scene (``static_html()`` of the viewer)."""
         return self.viewer.static_html()
+
+
+def legend_text(camera_estimated: bool = True) -> str:
+    """The scene's colour key as one line of text (what each colour shows)."""
+    names = {0x202020: "black", 0xFF8C00: "orange", 0xD62728: "red", 0x2CA02C: "green"}
+    return "; ".join(f"{names.get(COLORS[k], hex(COLORS[k]))}: {LABELS[k]}" for k in LABELS
+                     if k != "estimated" or camera_estimated)
 
 
 def _nice(v: float) -> float:
