@@ -33,4 +33,4 @@ def test_script_runs(tmp_path, script, args):
 def test_example_scenario_file_loads():
     sc, opts = load_scenario_file(os.path.join(ROOT, "examples", "panda.toml"))
     assert sc.robot.name == "panda" and opts["controllers"] == ["kinematic"]
-    assert sc.camera.width == 640 and sc.duration == 6.0
+    assert sc.camera.width == 640 and sc.duration == 20.0

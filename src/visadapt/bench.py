@@ -50,7 +50,7 @@ PANDA_POINTS = [[0.0, 0.0, 0.1], [0.15, 0.0, 0.05], [0.0, 0.15, 0.0], [-0.15, 0.
 
 def chain_urdf(n: int, folder: str, link: float = 0.15) -> str:
     """Write a serial chain of ``n`` revolute joints with alternating axes (z, y, z, ...)
-    into ``folder``; returns the path. Links of ``link`` m along z, 1 kg each."""
+    into ``folder``; returns the path. Links of ``link`` [m] along z, 1 kg each."""
     parts = ['<?xml version="1.0"?>', f'<robot name="chain{n}">']
 
     def body(name, mass, length):

@@ -121,10 +121,12 @@ class PinholeCamera:
 
     @property
     def D(self) -> np.ndarray:
+        """D = K R, the first three columns of H (3x3) [px; third row dimensionless]."""
         return self.H[:, :3]
 
     @property
     def b(self) -> np.ndarray:
+        """b = K t, the last column of H (3,) [px m; third entry m]."""
         return self.H[:, 3]
 
     @property
@@ -161,7 +163,8 @@ class PinholeCamera:
         return D[:2] - np.outer(x, D[2])
 
     def in_image(self, x, margin: float = 0.0) -> np.ndarray:
-        """Whether image point(s) ``(..., 2)`` lie inside the image (always True if unbounded)."""
+        """Whether image point(s) ``(..., 2)`` [px] lie inside the image shrunk by ``margin``
+        [px] on every side (always True if unbounded)."""
         x = np.asarray(x, dtype=float)
         if self.width is None or self.height is None:
             return np.ones(x.shape[:-1], dtype=bool)

@@ -178,6 +178,8 @@ def _run_and_report(scenario, controllers, out, timing, plots, progress, title_p
 
 
 def cmd_paper(args) -> int:
+    """``visadapt paper``: the paper's 3-DOF case with its gains and estimates (Sec. IV);
+    writes one folder per law into ``--out``. Returns the exit code (0)."""
     from .scenarios.paper import paper_scenario
 
     q0 = None if args.q0 is None else _floats(args.q0, "--q0", 3)
@@ -214,6 +216,8 @@ def _features(text: str):
 
 
 def cmd_run(args) -> int:
+    """``visadapt run``: a scenario file, or any arm with scaled gains and wrong estimates;
+    writes one folder per law (and ``--html`` animations). Returns the exit code (0)."""
     from .errors import InputError
     from .scenarios.config import load_scenario_file
     from .scenarios.generic import arm_scenario
@@ -277,6 +281,8 @@ def html_paths(path: str, controllers: list[str]) -> dict[str, str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``visadapt`` argument parser with its four subcommands (every flag documented,
+    ``tests/test_cli_help.py``)."""
     from . import __version__
 
     p = argparse.ArgumentParser(prog="visadapt", description=DESCRIPTION, epilog=EPILOG,
@@ -354,6 +360,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Entry point of the ``visadapt`` command: returns 0, 2 for bad input (one line on
+    stderr, a :class:`visadapt.errors.VisadaptError`) or 130 when interrupted."""
     from .errors import VisadaptError
 
     parser = build_parser()
@@ -381,6 +389,7 @@ def _json_default(obj):  # pragma: no cover - helper for commands writing JSON
 
 
 def write_json(path: str, payload) -> None:
+    """Write ``payload`` as indented JSON (numpy arrays and scalars converted)."""
     with open(path, "w") as fh:
         json.dump(payload, fh, indent=2, default=_json_default)
 

@@ -9,7 +9,7 @@ def independent_columns(S: np.ndarray, rtol: float = 1e-9) -> tuple[np.ndarray, 
     """Greedy, order-preserving choice of independent columns of a sample matrix.
 
     Columns are visited in order; a column is kept when its component orthogonal to the
-    columns kept so far exceeds ``rtol`` times the largest column norm. The order of the
+    columns kept so far exceeds ``rtol`` (dimensionless) times the largest column norm. The order of the
     columns is therefore a preference order: put the names that should survive first.
 
     Returns:
@@ -44,6 +44,7 @@ def right_pinv(A: np.ndarray, damping: float = 0.0) -> np.ndarray:
     """Right pseudo-inverse A^T (A A^T + damping^2 I)^-1 of a wide matrix (m <= n).
 
     With ``damping = 0`` this is the standard generalised inverse used in eq. 22.
+    ``damping`` is in the units of A's singular values (for J*^: [px m/rad]).
     """
     AAt = A @ A.T
     if damping:

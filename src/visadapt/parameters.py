@@ -56,6 +56,7 @@ class AffineParameterization:
 
     @property
     def size(self) -> int:
+        """Number of unknown coordinates (``len(names)``)."""
         return len(self.names)
 
     def value(self, p) -> np.ndarray:
@@ -66,7 +67,8 @@ class AffineParameterization:
         return self.offset + np.tensordot(p, self.basis, axes=1)
 
     def coordinates(self, value, what: str = "value", rtol: float = 1e-9) -> np.ndarray:
-        """Unknowns ``p`` with ``value(p) == value`` (least squares, residual checked).
+        """Unknowns ``p`` with ``value(p) == value`` (least squares, residual checked
+        against ``rtol``, a dimensionless tolerance relative to ``|value|``).
 
         Raises:
             InvalidParameterization: ``value`` differs from the declared known part (e.g. an

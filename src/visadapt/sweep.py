@@ -161,6 +161,8 @@ def run_sweep(specs, workers: int | None = None, dask_address: str | None = None
 
 
 def write_csv(rows, path: str) -> str:
+    """Write sweep rows to ``path`` with the columns :data:`CSV_COLUMNS` (errors in px,
+    wall time in s); returns the path."""
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=CSV_COLUMNS)
         w.writeheader()
@@ -170,6 +172,7 @@ def write_csv(rows, path: str) -> str:
 
 
 def read_csv(path: str) -> list[dict]:
+    """Read a sweep.csv back into rows (numbers as float/int, ``converged`` as bool)."""
     with open(path, newline="") as fh:
         rows = list(csv.DictReader(fh))
     for r in rows:
@@ -272,6 +275,7 @@ def plot_sweep(rows, path: str, title: str = "", bins=None) -> str:
 
 
 def add_parser(sub) -> None:
+    """Add the ``sweep`` subcommand to the ``visadapt`` subparsers ``sub``."""
     p = sub.add_parser("sweep", help="robustness map over random starts (parallel / Dask)")
     p.add_argument("--robot", default=None, help="example-robot-data name or paper_3dof")
     p.add_argument("--urdf", default=None, help="URDF path (with --ee-frame)")
@@ -310,6 +314,8 @@ def default_out(robot: str, mode: str) -> str:
 
 
 def cmd_sweep(args) -> int:
+    """``visadapt sweep``: run the samples, write sweep.csv and sweep.png, print the success
+    table per initial-error bin. Returns the exit code (0)."""
     from .errors import InputError
 
     if bool(args.robot) == bool(args.urdf):

@@ -45,7 +45,8 @@ TrajectoryPoint = tuple[np.ndarray, np.ndarray, np.ndarray]
 def quintic(s: float) -> tuple[float, float, float]:
     """The C^2 smooth step ``p(s) = 10 s^3 - 15 s^4 + 6 s^5`` and its first two derivatives.
 
-    ``p(0) = 0, p(1) = 1`` and ``p', p''`` vanish at both ends. ``s`` is clipped to [0, 1].
+    ``p(0) = 0, p(1) = 1`` and ``p', p''`` vanish at both ends. ``s`` (dimensionless, a
+    fraction of the motion's duration) is clipped to [0, 1].
     """
     if s <= 0.0:
         return 0.0, 0.0, 0.0

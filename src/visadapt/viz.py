@@ -376,7 +376,8 @@ class Scene:
                 self.root[path].set_transform(T)
 
     def animation(self, t, q, x, x_d, fps: float = 30):
-        """A ``meshcat.animation.Animation`` of the run, subsampled to ``fps``."""
+        """A ``meshcat.animation.Animation`` of the run (t [s], q, x and x_d [px] as for
+        :func:`record_html`), subsampled to ``fps`` [frames/s]."""
         from meshcat.animation import Animation
 
         anim = Animation(default_framerate=fps)
@@ -474,8 +475,8 @@ def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 3
     Without ``zmq_url`` a meshcat server is started, its URL printed, and that server is
     stopped when this returns (also on error or Ctrl-C). With ``zmq_url`` an existing server
     is used (and left running; meshcat blocks if nothing listens there). With ``block`` the
-    call waits for Enter (or Ctrl-C) before returning. Other arguments: as for
-    :func:`record_html`. Returns the viewer URL.
+    call waits for Enter (or Ctrl-C) before returning. Other arguments (t [s], x and x_d
+    [px], fps [frames/s], ...): as for :func:`record_html`. Returns the viewer URL.
     """
     meshcat = _meshcat()
     t, q, x, x_d = _check_run(robot, t, q, x, x_d)

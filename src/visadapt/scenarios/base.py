@@ -63,6 +63,8 @@ class Scenario:
         return replace(self, **changes)
 
     def gains_for(self, controller: str) -> Gains:
+        """The gains of ``controller`` ("inverse-jacobian", ...): its own entry of
+        ``gains_by_controller`` if any, else the shared ``gains``."""
         return self.gains_by_controller.get(controller, self.gains)
 
     def controller(self, kind: str, **kwargs) -> Controller:

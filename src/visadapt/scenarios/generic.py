@@ -103,7 +103,8 @@ def home_configuration(robot: RobotModel, seed: int = 0, samples: int = 300) -> 
 def default_camera(robot: RobotModel, q0, distance: float | None = None, fx: float = 800.0,
                    width: int = 640, height: int = 480) -> PinholeCamera:
     """A fixed camera looking at the feature points at q0 from the side, slightly above,
-    at ``distance`` (default 1.2 x reach, at least 1.2 m, at most 6 m)."""
+    at ``distance`` [m] (default 1.2 x reach, at least 1.2 m, at most 6 m), with focal
+    length ``fx`` [px] and a ``width`` x ``height`` [px] image."""
     pts = robot.feature_positions(q0)
     target = pts.mean(axis=0)
     d = distance if distance is not None else float(np.clip(1.2 * reach(robot), 1.2, 6.0))

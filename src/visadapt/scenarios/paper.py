@@ -28,7 +28,8 @@ Q0_HARD = np.array([np.pi / 4, np.pi / 4, -np.pi / 2])  # |Delta x(0)| ~ 36 px
 
 
 def paper_camera(f: float = F, beta: float = BETA, d_c: float = D_C) -> PinholeCamera:
-    """x = f beta [X_C, Y_C] / Z_C with the camera at X0 = -d_C looking along +X0."""
+    """x = f beta [X_C, Y_C] / Z_C with the camera at X0 = -d_C looking along +X0
+    (focal length ``f`` [m], ``beta`` [px/m], ``d_c`` [m])."""
     return PinholeCamera(fx=f * beta, fy=f * beta, u0=0.0, v0=0.0, rotation=R_CAMERA,
                          translation=np.array([0.0, 0.0, d_c]))
 

@@ -73,6 +73,8 @@ class TorquePlant:
         return pin.aba(self.model, self.data, q, dq, tau)
 
     def describe(self) -> dict:
+        """JSON-ready description for the run metadata: kind and torque limits [N m]
+        (None where unlimited)."""
         lim = [None if not np.isfinite(v) else float(v) for v in self.limits]
         return {"kind": "torque", "torque_limits": lim}
 
@@ -104,11 +106,14 @@ class VelocityPlant:
         return (command - dq) / self.time_constant
 
     def describe(self) -> dict:
+        """JSON-ready description for the run metadata: kind and servo time constant [s]."""
         return {"kind": "velocity", "servo_time_constant_s": self.time_constant}
 
 
 def make_plant(robot, command_kind: str, torque_limits=None, servo_time_constant: float = 0.0):
-    """The plant matching a controller's ``command_kind`` ("torque" or "velocity")."""
+    """The plant matching a controller's ``command_kind`` ("torque" or "velocity"):
+    ``torque_limits`` [N m] per joint for the torque plant, ``servo_time_constant`` [s] of
+    the first-order joint-velocity servo (0: ideal) for the velocity plant."""
     if command_kind == "torque":
         return TorquePlant(robot, torque_limits)
     if command_kind == "velocity":

@@ -120,6 +120,7 @@ class SimulationResult:
     # -- derived quantities ---------------------------------------------------------------------
     @property
     def ok(self) -> bool:
+        """True when the run finished (status "ok"), False when it was aborted."""
         return self.status == "ok"
 
     @property
@@ -134,6 +135,7 @@ class SimulationResult:
 
     @property
     def control_period(self) -> float:
+        """Control period [s] (the spacing of ``t``)."""
         return float(self.metadata["control_period_s"])
 
     def at(self, time_s: float) -> int | None:

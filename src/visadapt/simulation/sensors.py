@@ -85,6 +85,7 @@ class SensorModel:
         )
 
     def to_dict(self) -> dict:
+        """The settings as a plain dict (units as the attributes: px, s, frames)."""
         return asdict(self)
 
 

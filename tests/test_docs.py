@@ -1,0 +1,214 @@
+"""Documentation that can go stale is checked: CITATION.cff against the CFF 1.2.0 schema,
+the README's BibTeX and output contract, docs/scenario.md against the code, the commented
+example scenario, the API reference build (pdoc) and the docstrings it is made from."""
+
+from __future__ import annotations
+
+import importlib
+import inspect
+import json
+import os
+import pkgutil
+import re
+import sys
+
+import numpy as np
+import pytest
+
+import visadapt
+from visadapt.scenarios import reference
+from visadapt.scenarios.config import GAIN_KEYS, SCHEMA, load_scenario_file
+from visadapt.simulation.result import EXTRA_SUMMARY_KEYS, SUMMARY_KEYS, SimulationResult
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+README = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
+import api_reference  # noqa: E402
+
+# -- citation -------------------------------------------------------------------------------
+
+
+def _cff():
+    yaml = pytest.importorskip("yaml")  # PyYAML (through dask, in the dev extra)
+    with open(os.path.join(ROOT, "CITATION.cff"), encoding="utf-8") as fh:
+        return yaml.safe_load(fh)
+
+
+def _schema():
+    # the CFF 1.2.0 schema as shipped in the cffconvert 2.0.0 wheel (that package pins
+    # jsonschema < 4, so it is not installed; its schema file is vendored instead)
+    with open(os.path.join(ROOT, "tests", "data", "cff-1.2.0.schema.json"), encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def test_citation_cff_is_valid_cff_1_2_0():
+    jsonschema = pytest.importorskip("jsonschema")
+    cff = _cff()
+    jsonschema.validate(cff, _schema(), cls=jsonschema.Draft7Validator)
+    assert cff["cff-version"] == "1.2.0" and cff["authors"]
+    assert cff["version"] == visadapt.__version__
+    paper = cff["preferred-citation"]
+    assert paper["title"] == "Passivity-Based Adaptive Control for Visually Servoed Robotic Systems"
+    assert paper["authors"][0]["family-names"] == "Wang"
+
+
+def test_the_schema_check_can_fail():
+    jsonschema = pytest.importorskip("jsonschema")
+    cff = _cff()
+    del cff["authors"]  # the issue's finding: CFF 1.2.0 requires top-level authors
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(cff, _schema(), cls=jsonschema.Draft7Validator)
+    cff = _cff()
+    cff["preferred-citation"]["doi"] = "not a doi"
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(cff, _schema(), cls=jsonschema.Draft7Validator)
+
+
+def test_readme_bibtex_matches_the_cff():
+    block = re.search(r"```bibtex\n(.*?)```", README, re.S)
+    assert block, "no BibTeX block in the README"
+    entry = block.group(1)
+    fields = dict(re.findall(r"^\s*(\w+)\s*=\s*\{(.*)\},?\s*$", entry, re.M))
+    paper = _cff()["preferred-citation"]
+    assert fields["title"].strip("{}") == paper["title"]
+    author = paper["authors"][0]
+    assert fields["author"] == f"{author['family-names']}, {author['given-names']}"
+    assert entry.count("{") == entry.count("}")
+    # nothing is cited that the paper text does not give
+    for key in ("doi", "journal", "year", "volume"):
+        assert (key in fields) == (key in paper), key
+
+
+# -- output contract ------------------------------------------------------------------------
+
+
+def _section(title):
+    m = re.search(rf"^## {re.escape(title)}\n(.*?)(?=^## )", README, re.S | re.M)
+    assert m, title
+    return m.group(1)
+
+
+def test_output_contract_documents_every_summary_key_and_array():
+    text = _section("Output contract")
+    for key in SUMMARY_KEYS + EXTRA_SUMMARY_KEYS:
+        assert f"`{key}`" in text, key
+    arrays = [f.name for f in SimulationResult.__dataclass_fields__.values()
+              if f.name not in ("status", "metadata")]
+    for name in [*arrays, "status", "metadata"]:
+        assert f"`{name}`" in text, name
+    # every array row gives a shape
+    for name in arrays:
+        row = re.search(rf"^\| [^|]*`{name}`[^|]*\|[^\n]*", text, re.M)
+        assert row and re.search(r"\(T[,)]", row.group(0)), name
+
+
+# -- scenario reference ---------------------------------------------------------------------
+
+
+def test_scenario_reference_names_every_key():
+    doc = {s: set(keys) for s, keys in reference.KEYS.items()}
+    code = {s: set(keys) for s, keys in SCHEMA.items()} | {"controller.gains": set(GAIN_KEYS)}
+    assert doc == code
+
+
+def test_docs_scenario_md_is_current():
+    with open(os.path.join(ROOT, "docs", "scenario.md"), encoding="utf-8") as fh:
+        assert fh.read() == reference.markdown(), (
+            "regenerate: python -m visadapt.scenarios.reference docs/scenario.md")
+
+
+def test_example_scenario_is_commented_and_settles_before_the_last_5_s():
+    path = os.path.join(ROOT, "examples", "panda.toml")
+    text = open(path, encoding="utf-8").read()
+    assert sum(1 for line in text.splitlines() if "#" in line) >= 20
+    sc, opts = load_scenario_file(path)
+    from visadapt.scenarios.base import run
+
+    res = run(sc, opts["controllers"][0])
+    s = res.summary()
+    assert s["status"] == "ok" and s["task_initial_error_px"] == pytest.approx(40.0, abs=0.5)
+    # the window of rms_error_last_5s_px starts after the start-up transient
+    window = res.t >= res.t[-1] - 5.0
+    early = res.error_norm[(res.t >= 1.0) & (res.t < 5.0)]
+    assert s["rms_error_last_5s_px"] < 0.5 < np.sqrt(np.mean(early ** 2))
+    assert res.t[window][0] > 10.0
+    assert "0.279 px" in text and f"{s['rms_error_last_5s_px']:.3f} px" in text
+
+
+# -- API reference --------------------------------------------------------------------------
+
+
+def test_api_reference_builds_without_warnings(tmp_path):
+    pytest.importorskip("pdoc")
+    index = api_reference.build(str(tmp_path))
+    assert os.path.isfile(index)
+    for page in ("visadapt/plots.html", "visadapt/simulation/result.html", "visadapt/cli.html",
+                 "visadapt/scenarios/reference.html", "visadapt/controllers/gains.html"):
+        assert (tmp_path / page).is_file(), page
+
+
+def test_api_reference_build_fails_on_a_broken_annotation(tmp_path, monkeypatch):
+    pytest.importorskip("pdoc")
+    (tmp_path / "brokendoc.py").write_text(
+        '"""A module."""\n\ndef f(x: "1 +") -> None:\n    """Bad annotation."""\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(api_reference, "modules", lambda: ["brokendoc"])
+    with pytest.raises(RuntimeError, match="pdoc warnings"):
+        api_reference.build(str(tmp_path / "out"))
+
+
+#: packages being rewritten by another engineer (documented there)
+SKIP = ("visadapt.controllers", "visadapt.regressors")
+#: public members without a docstring, in files this change may not touch (robot.py)
+UNDOCUMENTED_ELSEWHERE = {"visadapt.robot.RobotModel.nq", "visadapt.robot.RobotModel.n_features",
+                          "visadapt.robot.RobotModel.joint_names", "visadapt.robot.RobotModel.neutral"}
+#: numeric arguments whose docstring names no unit, in files this change may not touch
+NO_UNIT_ELSEWHERE = {"visadapt.robot.RobotModel.random_configuration",
+                     "visadapt.simulation.simulate.check_timing"}
+UNIT = re.compile(r"\[[^\]]*(px|m|s|rad|N|kg|Hz|deg|frames|1/s|%)[^\]]*\]|dimensionless|fraction")
+NUMERIC_NAMES = ("t", "duration", "dt", "time_s", "fps", "period", "radius", "depth")
+
+
+def _public_objects():
+    names = ["visadapt"] + [m.name for m in pkgutil.walk_packages(visadapt.__path__, "visadapt.")
+                            if not any(p.startswith("_") for p in m.name.split("."))]
+    for mname in names:
+        if mname.startswith(SKIP):
+            continue
+        mod = importlib.import_module(mname)
+        for n in getattr(mod, "__all__", None) or [n for n in vars(mod) if not n.startswith("_")]:
+            obj = getattr(mod, n)
+            if not (inspect.isclass(obj) or inspect.isfunction(obj)) or obj.__module__ != mname:
+                continue
+            yield f"{mname}.{n}", obj
+            if inspect.isclass(obj):
+                for an, a in vars(obj).items():
+                    if an.startswith("_"):
+                        continue
+                    f = a.fget if isinstance(a, property) else getattr(a, "__func__", a)
+                    if inspect.isfunction(f):
+                        yield f"{mname}.{n}.{an}", f
+
+
+def test_every_public_class_and_function_has_a_docstring():
+    objs = list(_public_objects())
+    assert len(objs) > 150
+    missing = set()
+    for full, obj in objs:
+        doc = obj.__dict__.get("__doc__") if inspect.isclass(obj) else obj.__doc__
+        if not doc or not doc.strip() or doc.startswith(full.rsplit(".", 1)[-1] + "("):
+            missing.add(full)
+    assert missing == UNDOCUMENTED_ELSEWHERE
+
+
+def test_numeric_arguments_have_units_in_the_docstring():
+    no_unit = set()
+    for full, obj in _public_objects():
+        if inspect.isclass(obj):
+            continue
+        params = [p for p in inspect.signature(obj).parameters.values() if p.name not in ("self", "cls")]
+        numeric = [p for p in params if p.annotation in (float, "float", "float | None")
+                   or p.name in NUMERIC_NAMES]
+        if numeric and not UNIT.search(obj.__doc__ or ""):
+            no_unit.add(full)
+    assert no_unit == NO_UNIT_ELSEWHERE
