@@ -136,3 +136,17 @@ def test_summary_table_columns_line_up():
     for line in lines[1:]:
         assert line[:end].endswith("0.100")
     assert "40.00" in lines[1] and "321.9" in lines[2] and "task" in head
+
+
+def test_html_records_every_law(tmp_path, capsys):
+    pytest.importorskip("meshcat")
+    rc = cli.main(["run", "--robot", "paper_3dof", "--duration", "0.3", "--quiet", "--no-plots",
+                   "--out", str(tmp_path / "o"), "--html", str(tmp_path / "anim.html")])
+    out = capsys.readouterr().out
+    assert rc == 0
+    for law in ("inverse-jacobian", "transpose-jacobian", "kinematic"):
+        page = tmp_path / f"anim_{law}.html"
+        assert page.is_file() and f"animation ({law})" in out
+        assert "visadapt-legend" in page.read_text(encoding="utf-8")
+    assert not (tmp_path / "anim.html").exists()
+    assert "end-effector frame" in out and "law mode robust, timing mode sampled" in out
