@@ -102,7 +102,7 @@ def test_ee_frame_note_says_which_frame_and_why():
     robot = cli.load_robot_checked("panda")
     assert cli.ee_frame_note(robot, "panda", None) == (
         "end-effector frame 'panda_hand' (the tool frame known for 'panda')")
-    assert "from --ee-frame" in cli.ee_frame_note(robot, "panda", "panda_hand")
+    assert "from --ee-frame" in cli.ee_frame_note(robot, "panda", "--ee-frame")
     robot = cli.load_robot_checked("paper_3dof")
     note = cli.ee_frame_note(robot, "no_such_default", None)
     assert f"'{robot.ee_frame}'" in note and "--ee-frame" in note
@@ -150,3 +150,12 @@ def test_html_records_every_law(tmp_path, capsys):
         assert "visadapt-legend" in page.read_text(encoding="utf-8")
     assert not (tmp_path / "anim.html").exists()
     assert "end-effector frame" in out and "law mode robust, timing mode sampled" in out
+
+
+def test_scenario_file_run_names_its_frame(tmp_path, capsys):
+    path = tmp_path / "s.toml"
+    path.write_text('[robot]\nname = "paper_3dof"\nee_frame = "tip"\n[run]\nduration = 0.2\n'
+                    '[controller]\nkind = "kinematic"\n')
+    assert cli.main(["run", "--scenario", str(path), "--quiet", "--no-plots", "--out",
+                     str(tmp_path / "o")]) == 0
+    assert "end-effector frame 'tip' (from the scenario file)" in capsys.readouterr().out

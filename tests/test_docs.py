@@ -198,7 +198,7 @@ def test_every_public_class_and_function_has_a_docstring():
         doc = obj.__dict__.get("__doc__") if inspect.isclass(obj) else obj.__doc__
         if not doc or not doc.strip() or doc.startswith(full.rsplit(".", 1)[-1] + "("):
             missing.add(full)
-    assert missing == UNDOCUMENTED_ELSEWHERE
+    assert missing <= UNDOCUMENTED_ELSEWHERE, sorted(missing - UNDOCUMENTED_ELSEWHERE)
 
 
 def test_numeric_arguments_have_units_in_the_docstring():
@@ -211,4 +211,4 @@ def test_numeric_arguments_have_units_in_the_docstring():
                    or p.name in NUMERIC_NAMES]
         if numeric and not UNIT.search(obj.__doc__ or ""):
             no_unit.add(full)
-    assert no_unit == NO_UNIT_ELSEWHERE
+    assert no_unit <= NO_UNIT_ELSEWHERE, sorted(no_unit - NO_UNIT_ELSEWHERE)

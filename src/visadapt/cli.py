@@ -60,12 +60,21 @@ def load_robot_checked(source: str, **kwargs):
         raise robot_name_hint(exc) from None
 
 
-def ee_frame_note(robot, source: str, given: str | None) -> str:
-    """One line naming the end-effector frame the feature points sit on and why it was chosen."""
+def _scenario_ee_frame(path: str) -> bool:
+    """Whether the scenario file sets [robot].ee_frame (it was read once already)."""
+    import tomllib
+
+    with open(path, "rb") as fh:
+        return "ee_frame" in tomllib.load(fh).get("robot", {})
+
+
+def ee_frame_note(robot, source: str, named_in: str | None) -> str:
+    """One line naming the end-effector frame the feature points sit on and why it was chosen
+    (``named_in``: where the user named it, e.g. "--ee-frame", or None)."""
     from .robot import DEFAULT_EE_FRAMES
 
-    if given:
-        why = "from --ee-frame"
+    if named_in:
+        why = f"from {named_in}"
     elif DEFAULT_EE_FRAMES.get(source) == robot.ee_frame:
         why = f"the tool frame known for '{source}'"
     else:
@@ -248,7 +257,9 @@ def cmd_run(args) -> int:
           f"timing mode {timing}, "
           f"{sc.duration:g} s, control {1e3 * sc.control_period:g} ms")
     source = args.robot or args.urdf or getattr(sc.robot, "name", "")
-    print(ee_frame_note(sc.robot, source, args.ee_frame))
+    named_in = ("--ee-frame" if args.ee_frame else
+                "the scenario file" if args.scenario and _scenario_ee_frame(args.scenario) else None)
+    print(ee_frame_note(sc.robot, source, named_in))
     results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
                               progress=not args.quiet, sensors=_sensors(args))
     if args.html or args.meshcat:
