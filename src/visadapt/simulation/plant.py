@@ -180,6 +180,8 @@ class TorquePlant(SimulatedPlant):
         return pin.aba(self.model, self.data, q, dq, self.saturate(command))
 
     def describe(self) -> dict:
+        """JSON-ready description for the run metadata: kind and torque limits [N m]
+        (None where unlimited)."""
         lim = [None if not np.isfinite(v) else float(v) for v in self.limits]
         return {"kind": "torque", "torque_limits": lim}
 
@@ -243,13 +245,16 @@ class VelocityPlant(SimulatedPlant):
         return (command - dq) / self.time_constant
 
     def describe(self) -> dict:
+        """JSON-ready description for the run metadata: kind and servo time constant [s]."""
         return {"kind": "velocity", "servo_time_constant_s": self.time_constant}
 
 
 def make_plant(robot, command_kind: str, torque_limits=None, servo_time_constant: float = 0.0,
                integrator_step: float = 0.001) -> SimulatedPlant:
     """The Pinocchio plant matching a controller's ``command_kind`` ("torque" or "velocity"),
-    integrated by RK4 at ``integrator_step`` [s]."""
+    integrated by RK4 at ``integrator_step`` [s]: ``torque_limits`` [N m] per joint for the
+    torque plant, ``servo_time_constant`` [s] of the first-order joint-velocity servo (0:
+    ideal) for the velocity plant."""
     if command_kind == "torque":
         return TorquePlant(robot, torque_limits, integrator_step)
     if command_kind == "velocity":
