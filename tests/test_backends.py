@@ -214,7 +214,7 @@ def non_fused(sc):
     """The scenario with a new image regressor whose kinematics refuse the fused route."""
     image = ImageRegressor(sc.robot, P.camera_generic(), P.kinematics_generic(sc.robot))
     assert (image.m1, image.m2) == (sc.image.m1, sc.image.m2)
-    for a, b in zip(image.law_constants(), sc.image.law_constants(), strict=True):
+    for a, b in zip(image.law_constants().args(), sc.image.law_constants().args(), strict=True):
         np.testing.assert_array_equal(a, b)
     image.kin.fused_available = lambda: False
     return sc.with_(image=image)

@@ -123,9 +123,10 @@ def _named_cases(tmp: str):
 
 
 def step_inputs(scenario, t: float = 1.0, speed: float = 0.05, seed: int = 0):
-    """Realistic ``step`` arguments ``(t, inputs)``: q(0), a small joint velocity, the true
-    image point and velocity they give, the desired trajectory at t; ``inputs`` is the
-    keyword arguments of :meth:`Controller.step`."""
+    """Realistic ``step`` arguments ``(t, inputs)``: q(0), a small joint velocity (``speed``
+    [rad/s] times a seeded normal draw), the true image point and velocity they give, the
+    desired trajectory at t [s]; ``inputs`` is the keyword arguments of
+    :meth:`Controller.step`."""
     from .simulation import FeatureMeasurement
 
     robot = scenario.robot
@@ -177,8 +178,8 @@ def count_pinocchio_calls():
 
 
 def pinocchio_baseline(ctrl, t: float, inputs: dict):
-    """The Pinocchio calls one ``ctrl.step(t, **inputs)`` makes, as bare calls on the same
-    model and state: returns a function making them.
+    """The Pinocchio calls one ``ctrl.step(t, **inputs)`` (t [s]) makes, as bare calls on the
+    same model and state: returns a function making them.
 
     * the feature kinematics: ``computeJointJacobians``, and on serial chains
       (:meth:`KinematicRegressor.fused_available`) ``computeJointKinematicRegressor``;

@@ -141,7 +141,7 @@ class Controller:
                            else as_vector(q_rest, "q_rest", self.nq).copy())
         self.backend = _jit.resolve(backend)
         self._law = _jit.backend("visadapt.controllers.law", self.backend)
-        self._ic = tuple(image.law_constants())
+        self._ic = image.law_constants().args()
         kin = image.kin
         if kin.fused_available():
             fz = kin._fz

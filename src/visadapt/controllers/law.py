@@ -345,6 +345,6 @@ def dynamic_stage(law, Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, a_d0, 
 def first_non_finite(q, dq, x, dx, x_d, dx_d, ddx_d):
     """Index (0-6) of the first of the step's inputs holding a NaN or an infinity, or -1."""
     for i, arr in enumerate((q, dq, x, dx, x_d, dx_d, ddx_d)):
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             return i
     return -1

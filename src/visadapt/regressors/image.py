@@ -25,7 +25,6 @@ a_z_perp = [f beta l2, f beta l3].
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
@@ -37,16 +36,27 @@ from ..robot import RobotModel
 from .kinematic import KinematicRegressor
 
 
-class LawImageConstants(NamedTuple):
+@dataclass(frozen=True)
+class LawImageConstants:
     """Constant weights of the image model in the law kernels' layout (K = 3M), see
-    :meth:`ImageRegressor.law_constants`."""
+    :meth:`ImageRegressor.law_constants`.
 
-    Ez: np.ndarray  # (K, m1)
-    ez0: np.ndarray  # (K,)
-    bz_row: np.ndarray  # (m1,)
+    Attributes:
+        Ez: (K, m1) and ez0: (K,): the depth weights ``cz = Ez a_z + ez0`` [m per unit].
+        bz_row: (m1,) and bz0: the depth offset ``bz = bz_row @ a_z + bz0`` [m].
+        Ep: (2, K, m2) and ep0: (2, K): the image-row weights ``cp[r] = Ep[r] a_perp + ep0[r]``.
+    """
+
+    Ez: np.ndarray
+    ez0: np.ndarray
+    bz_row: np.ndarray
     bz0: float
-    Ep: np.ndarray  # (2, K, m2)
-    ep0: np.ndarray  # (2, K)
+    Ep: np.ndarray
+    ep0: np.ndarray
+
+    def args(self) -> tuple:
+        """The fields in order, as the law kernels take them."""
+        return self.Ez, self.ez0, self.bz_row, self.bz0, self.Ep, self.ep0
 
 
 @dataclass(frozen=True)

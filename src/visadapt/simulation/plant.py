@@ -86,7 +86,7 @@ class Plant(ABC):
 
     @abstractmethod
     def advance(self, period: float) -> None:
-        """Let ``period`` seconds pass under the held command; ``q`` and ``dq`` become the
+        """Let ``period`` [s] pass under the held command; ``q`` and ``dq`` become the
         state at the end of it."""
 
     def clipped(self, commands: np.ndarray) -> np.ndarray:
@@ -170,7 +170,8 @@ class TorquePlant(SimulatedPlant):
         return self._held
 
     def advance(self, period: float) -> None:
-        """RK4 of the rigid-body dynamics under the held torque, :attr:`step` by step."""
+        """RK4 of the rigid-body dynamics under the held torque over ``period`` [s], :attr:`step`
+        by step."""
         self.q, self.dq = rk4_held_torque(self.model, self.data, self.q, self.dq, self._held,
                                           self.step, self.substeps(period), self._vector_space)
 
@@ -219,8 +220,8 @@ class VelocityPlant(SimulatedPlant):
         return command
 
     def advance(self, period: float) -> None:
-        """Ideal servo: ``q += period * command`` on the manifold, ``dq = command``; lagged
-        servo: RK4 of the lag, :attr:`step` by step."""
+        """Over ``period`` [s]: ideal servo: ``q += period * command`` on the manifold,
+        ``dq = command``; lagged servo: RK4 of the lag, :attr:`step` by step."""
         cmd = self._held
         if self.ideal:
             self.q = pin.integrate(self.model, self.q, period * cmd)
