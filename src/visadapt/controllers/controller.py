@@ -283,10 +283,11 @@ class Controller:
                                 _EMPTY if dq is None else dq, dq is not None)
 
     def image_jacobian(self, q, x, x_d, estimates=None) -> np.ndarray:
-        """J*^ (2N, n) [px m/rad] (eq. 20) at q for the current (or given) estimates."""
+        """J*^ (2N, n) [px m/rad] (eq. 20) at q for the current (or given) estimates (the
+        numpy kernels: a one-off evaluation, as in :meth:`start`)."""
         _, a_z, a_perp = self.split_estimates(estimates)
-        A, JA, _, _ = self.features(np.asarray(q, dtype=float))
-        law = self._law
+        A, JA, _, _ = self.image.kin.fused(np.asarray(q, dtype=float))
+        law = _jit.backend("visadapt.controllers.law", "numpy")
         cz, cp, _ = law.weights(*self._ic, a_z, a_perp)
         return law.image_jacobian(JA, cz, cp, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))
 

@@ -36,6 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._jit import kernel
+from ..errors import InvalidGain
 
 
 @dataclass(frozen=True)
@@ -71,6 +72,25 @@ class Robustness:
     y_ref_z: float | None = None
     y_ref_perp: float | None = None
     null_space_damping: bool = True
+
+    def __post_init__(self):
+        """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
+        optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
+        for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
+                     "dead_zone") + optional:
+            value = getattr(self, name)
+            if value is None and name in optional:
+                continue
+            try:
+                v = float(value)
+            except (TypeError, ValueError):
+                raise InvalidGain(name, f"must be a number, got {value!r}") from None
+            if not math.isfinite(v) or v < 0 or (name in ("y_ref_z", "y_ref_perp") and v == 0):
+                raise InvalidGain(name, f"must be a finite number >= 0 (> 0 for y_ref), got {value!r}")
+        if not 0.0 < float(self.ramp_eps) <= 1.0:
+            raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
+        if not isinstance(self.null_space_damping, bool):
+            raise InvalidGain("null_space_damping", f"must be True or False, got {self.null_space_damping!r}")
 
     def ramp(self, t: float) -> float:
         """Gain factor in [eps, 1] at time t [s] since the start (:meth:`Controller.start`)."""
