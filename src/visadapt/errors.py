@@ -48,9 +48,37 @@ class InvalidURDF(InputError):
         super().__init__(f"invalid URDF '{self.path}': {reason}")
 
 
+class XacroFile(InvalidURDF):
+    """The file is a xacro template, not a URDF."""
+
+    def __init__(self, path: str):
+        super().__init__(path, "this is a xacro file (it uses xacro macros or ${...} expressions), "
+                               "not a URDF; expand it first: 'xacro FILE.urdf.xacro > arm.urdf' "
+                               "(ROS xacro, or 'pip install xacro')")
+
+
+class NoUsableInertia(InputError):
+    """The URDF's inertias cannot drive a torque-controlled plant (singular mass matrix)."""
+
+    def __init__(self, links: Sequence[str], reason: str):
+        self.links = tuple(links)
+        self.reason = reason
+        super().__init__(
+            f"the torque laws need the arm's inertia, but {reason}: links {_listing(self.links, 8)}; "
+            "give every moving link <mass value> > 0 and a positive-definite <inertia> "
+            "(ixx, iyy, izz > 0), or use the kinematic law (--controller kinematic)"
+        )
+
+
+def short(value, limit: int = 80) -> str:
+    """``repr(value)`` cut to ``limit`` characters (error messages never echo huge inputs)."""
+    s = repr(value)
+    return s if len(s) <= limit else f"{s[: limit - 20]}... ({len(s)} characters)"
+
+
 def _listing(names: Iterable[str], limit: int = 40) -> str:
     names = list(names)
-    shown = ", ".join(f"'{n}'" for n in names[:limit])
+    shown = ", ".join(short(str(n), 80) for n in names[:limit])
     more = f", ... ({len(names) - limit} more)" if len(names) > limit else ""
     return shown + more
 
@@ -61,7 +89,7 @@ class FrameNotFound(InputError, KeyError):
     def __init__(self, name: str, available: Sequence[str]):
         self.name = name
         self.available = tuple(available)
-        super().__init__(f"frame '{name}' not found; frames in the model: {_listing(available)}")
+        super().__init__(f"frame {short(name)} not found; frames in the model: {_listing(available)}")
 
     def __str__(self) -> str:  # KeyError would quote the message
         return self.args[0]
@@ -73,7 +101,7 @@ class JointNotFound(InputError, KeyError):
     def __init__(self, name: str, available: Sequence[str]):
         self.name = name
         self.available = tuple(available)
-        super().__init__(f"joint '{name}' not found; joints in the model: {_listing(available)}")
+        super().__init__(f"joint {short(name)} not found; joints in the model: {_listing(available)}")
 
     def __str__(self) -> str:
         return self.args[0]
@@ -194,6 +222,38 @@ class ScenarioError(InputError):
         super().__init__(f"scenario key '{key}': {reason}{tail}")
 
 
+# -- outputs ----------------------------------------------------------------------------------
+
+
+class OutputError(InputError):
+    """An output folder cannot be used (not a folder, not writable, busy or not empty)."""
+
+    def __init__(self, path: str, reason: str):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"output folder '{short(self.path, 200)[1:-1]}': {reason}")
+
+
+class ResultFileDamaged(InputError):
+    """A saved result cannot be read back (truncated, damaged, or not a visadapt result)."""
+
+    def __init__(self, path: str, reason: str):
+        self.path = str(path)
+        self.reason = reason
+        super().__init__(f"damaged result '{self.path}': {reason}")
+
+
+class ResourceLimit(InputError):
+    """A request would need more memory or time than the limits allow (checked before
+    anything is allocated)."""
+
+    def __init__(self, what: str, value, limit, hint: str = ""):
+        self.what = what
+        self.value = value
+        self.limit = limit
+        super().__init__(f"{what} is {value}, above the limit {limit}" + (f"; {hint}" if hint else ""))
+
+
 # -- runtime faults ---------------------------------------------------------------------------
 
 
@@ -211,6 +271,14 @@ class RankDeficientJacobian(RuntimeFault):
             f"estimated Jacobian J*^ is rank deficient: sigma_min = {self.sigma_min:.3g} "
             f"< threshold {self.threshold:.3g}"
         )
+
+
+class Interrupted(RuntimeFault):
+    """The run was stopped by a signal (SIGINT / SIGTERM); the partial result is kept."""
+
+    def __init__(self, signal_name: str):
+        self.signal_name = signal_name
+        super().__init__(f"{signal_name} received")
 
 
 class Diverged(RuntimeFault):

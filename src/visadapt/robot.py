@@ -10,6 +10,8 @@ frame [m].
 from __future__ import annotations
 
 import os
+import re
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -17,6 +19,14 @@ from functools import cached_property
 import numpy as np
 import pinocchio as pin
 
+from .catalog import (  # noqa: F401  (re-exported: visadapt.robot.PAPER_3DOF_URDF, ...)
+    DEFAULT_EE_FRAMES,
+    DEFAULT_LOCKED,
+    PAPER_3DOF_URDF,
+    UnknownRobotName,
+    erd_urdf,
+    robot_names,
+)
 from .errors import (
     FloatingBase,
     FrameNotFound,
@@ -24,12 +34,17 @@ from .errors import (
     InvalidURDF,
     JointNotFound,
     NonFiniteInput,
+    NoUsableInertia,
+    ResourceLimit,
     RobotFileNotFound,
     ShapeError,
     TooFewJoints,
     UnsupportedJoint,
     as_vector,
+    short,
 )
+from .inertia import inertia_problem
+from .urdf import geometry_text, read_urdf
 
 REVOLUTE_JOINTS = frozenset(
     {
@@ -45,44 +60,13 @@ REVOLUTE_JOINTS = frozenset(
 )
 FLOATING_JOINTS = frozenset({"JointModelFreeFlyer", "JointModelPlanar", "JointModelSpherical"})
 
-#: Default end-effector frames of the example-robot-data arms we know.
-DEFAULT_EE_FRAMES = {
-    "panda": "panda_hand",
-    "ur3": "tool0",
-    "ur5": "tool0",
-    "ur10": "tool0",
-    "ur3_limited": "tool0",
-    "ur5_limited": "tool0",
-    "ur10_limited": "tool0",
-    "kinova": "j2s6s200_end_effector",
-    "z1": "gripperStator",
-    "xarm7": "link_eef",
-}
-#: Joints locked by default for example-robot-data arms (grippers).
-DEFAULT_LOCKED = {"panda": ("panda_finger_joint1", "panda_finger_joint2"), "z1": ("jointGripper",)}
+#: Most degrees of freedom accepted (the regressors grow with n^2).
+MAX_DOF = 32
+#: Most feature points accepted (the image regressors grow with their number).
+MAX_FEATURES = 16
 
-PAPER_3DOF_URDF = os.path.join(os.path.dirname(__file__), "data", "paper_3dof.urdf")
-
-
-class UnknownRobotName(InputError):
-    """An example-robot-data name that does not exist."""
-
-    def __init__(self, name: str, available: Sequence[str]):
-        self.name = name
-        self.available = tuple(available)
-        super().__init__(
-            f"unknown robot '{name}': give a URDF path or one of "
-            + ", ".join(f"'{a}'" for a in self.available)
-        )
-
-
-def robot_names() -> tuple[str, ...]:
-    """Names accepted by :func:`load_robot` besides URDF paths."""
-    try:
-        from example_robot_data.robots_loader import ROBOTS
-    except ImportError:  # loader-free install
-        return ("paper_3dof",)
-    return ("paper_3dof", *sorted(ROBOTS))
+class MimicJointWarning(UserWarning):
+    """Joints were locked automatically (mimic joints, joints that do not move the tool)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,6 +82,8 @@ class RobotModel:
         package_dirs: folders that resolve ``package://`` mesh paths.
         locked_joints: names of the joints locked by the reduction.
         q_locked: configuration of the full model used for the locked joints.
+        builtin: the built-in name whose defaults (start pose, ...) apply, or None for a
+            URDF given by path.
     """
 
     model: pin.Model
@@ -108,6 +94,7 @@ class RobotModel:
     package_dirs: tuple[str, ...] = ()
     locked_joints: tuple[str, ...] = ()
     q_locked: np.ndarray | None = field(default=None, repr=False)
+    builtin: str | None = None
 
     # -- structure ------------------------------------------------------------------------------
     @cached_property
@@ -185,13 +172,31 @@ class RobotModel:
         oMf = data.oMf[self.frame_id]
         return oMf.translation + self.features @ oMf.rotation.T
 
+    # -- inertia --------------------------------------------------------------------------------
+    @cached_property
+    def inertia_problem(self) -> NoUsableInertia | None:
+        """Why the URDF's inertias cannot drive a torque plant, or None
+        (:func:`visadapt.inertia.inertia_problem`)."""
+        return inertia_problem(self)
+
+    def require_inertia(self) -> None:
+        """Raise :class:`NoUsableInertia` if the torque laws cannot run on this arm."""
+        if self.inertia_problem is not None:
+            raise self.inertia_problem
+
     def geometry(self, kind: str = "visual") -> pin.GeometryModel:
-        """Visual or collision geometry of the reduced model (loads meshes; slow)."""
+        """Visual or collision geometry of the reduced model (loads meshes; slow).
+
+        Mesh paths resolve inside :attr:`package_dirs` (or the URDF's folder) only; a mesh
+        that is missing or lies outside them is drawn as a placeholder box, with a
+        :class:`visadapt.urdf.MeshWarning` (see :func:`visadapt.urdf.geometry_text`).
+        """
         if self.urdf_path is None:
             raise InputError("this robot has no URDF, so it has no geometry")
         gtype = pin.GeometryType.VISUAL if kind == "visual" else pin.GeometryType.COLLISION
-        full = pin.buildModelFromUrdf(self.urdf_path)
-        geom = pin.buildGeomFromUrdf(full, self.urdf_path, gtype, package_dirs=list(self.package_dirs))
+        text = geometry_text(read_urdf(self.urdf_path), self.package_dirs)
+        full = pin.buildModelFromXML(text)
+        geom = pin.buildGeomFromUrdfString(full, text, gtype, package_dirs=[])
         if not self.locked_joints:
             return geom
         ids = [full.getJointId(n) for n in self.locked_joints]
@@ -217,87 +222,40 @@ def frame_index(model: pin.Model, name: str) -> int:
 
 
 def _check_features(features) -> np.ndarray:
-    arr = np.asarray(features, dtype=float)
+    try:
+        arr = np.asarray(features, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"features must be (N, 3) offsets [m], got {short(features)}") from None
     if arr.ndim == 1 and arr.shape == (3,):
         arr = arr[None, :]
     if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
         raise ShapeError("features", (-1, 3), arr.shape)
+    if arr.shape[0] > MAX_FEATURES:
+        raise ResourceLimit("the number of feature points", arr.shape[0], MAX_FEATURES)
     if not np.all(np.isfinite(arr)):
         raise NonFiniteInput("features")
     return arr.copy()
 
 
-#: example-robot-data 5.0.0 registers ROBOTS["ur3"] as the UR5 loader (it loads the UR5);
-#: the UR3's own file is shipped, so use it.
-_ERD_FILE_FIXES = {"ur3": os.path.join("ur_description", "urdf", "ur3_robot.urdf")}
-
-
-def _erd_urdf(name: str) -> tuple[str, tuple[str, ...]]:
-    """URDF path and package dirs of an example-robot-data robot."""
+def _package_dirs(package_dirs) -> tuple[str, ...]:
+    if isinstance(package_dirs, str | os.PathLike):
+        package_dirs = (package_dirs,)
     try:
-        from example_robot_data.robots_loader import ROBOTS, load_full
-    except ImportError as exc:  # pragma: no cover - loader not installed
-        raise UnknownRobotName(name, ("paper_3dof",)) from exc
-    if name not in ROBOTS:
-        raise UnknownRobotName(name, robot_names())
-    import contextlib
-    import io
-
-    loader = ROBOTS[name]
-    urdf = None
-    try:
-        from example_robot_data.robots_loader import getModelPath
-
-        sub = _ERD_FILE_FIXES.get(name) or os.path.join(loader.path, loader.urdf_subpath,
-                                                         loader.urdf_filename)
-        candidate = os.path.join(getModelPath(sub), sub)
-        urdf = candidate if os.path.isfile(candidate) else None
-    except (AttributeError, OSError, ImportError):
-        urdf = None
-    if urdf is None:
-        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            _, _, urdf, _ = load_full(name)
-    share = os.path.abspath(os.path.join(os.path.dirname(urdf), "..", "..", "..", ".."))
-    robots_dir = os.path.abspath(os.path.join(os.path.dirname(urdf), "..", ".."))
-    return urdf, (share, robots_dir)
+        dirs = tuple(package_dirs)
+    except TypeError:
+        raise InputError(f"package_dirs must be a list of folders, got {short(package_dirs)}") from None
+    for d in dirs:
+        if not isinstance(d, str | os.PathLike) or len(str(d)) > 4096:
+            raise InputError(f"package_dirs: {short(d)} is not a folder path")
+        if not os.path.isdir(d):
+            raise InputError(f"package_dirs: {short(str(d))} is not an existing folder")
+    return tuple(os.path.abspath(d) for d in dirs)
 
 
-def _validate_urdf(path: str) -> None:
-    """Parse with yourdfpy to give a readable reason for a bad URDF."""
-    try:
-        import yourdfpy
-    except ImportError:  # pragma: no cover
-        return
-    try:
-        urdf = yourdfpy.URDF.load(
-            path, build_scene_graph=False, load_meshes=False, build_collision_scene_graph=False
-        )
-    except Exception as exc:  # lxml / yourdfpy parse errors
-        reason = f"{type(exc).__name__}: {exc}"
-        try:  # a clearer reason when the file is not XML at all
-            import xml.etree.ElementTree as ET
-
-            ET.parse(path)
-        except ET.ParseError as xml_exc:
-            reason = f"not well-formed XML ({xml_exc})"
-        raise InvalidURDF(path, reason) from exc
-    if not urdf.robot.links:
-        raise InvalidURDF(path, "no <link> elements")
-    link_names = {link.name for link in urdf.robot.links}
-    for joint in urdf.robot.joints:
-        for role, link in (("parent", joint.parent), ("child", joint.child)):
-            if link not in link_names:
-                raise InvalidURDF(path, f"joint '{joint.name}' names unknown {role} link '{link}'")
-    for joint in urdf.robot.joints:
-        if joint.type in ("revolute", "continuous", "prismatic") and joint.axis is not None:
-            if np.linalg.norm(np.asarray(joint.axis, dtype=float)) < 1e-9:
-                raise InvalidURDF(path, f"joint '{joint.name}' has a zero axis (it moves nothing)")
-    children = [j.child for j in urdf.robot.joints]
-    if len(children) != len(set(children)):
-        raise InvalidURDF(path, "a link is the child of two joints (not a tree)")
-    roots = link_names - set(children)
-    if len(roots) != 1:
-        raise InvalidURDF(path, f"expected one root link, found {sorted(roots)}")
+def _display_name(text: str) -> str:
+    """A name safe as a folder name: letters, digits, '_', '-', '.', at most 64 characters."""
+    clean = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._")[:64]
+    return clean or "robot"
 
 
 def load_robot(
@@ -315,35 +273,47 @@ def load_robot(
         source: path to a ``.urdf`` file, ``"paper_3dof"`` or an example-robot-data name.
         ee_frame: frame carrying the feature points; default: the arm's known tool frame, or
             the last frame on the last joint.
-        lock: joint names to lock (reduced model); default: the gripper of known arms.
+        lock: joint names to lock (reduced model); default: the gripper of known arms, and
+            for any arm the joints that do not move ``ee_frame`` (grippers, other branches).
         features: ``(N, 3)`` feature-point offsets in the end-effector frame [m]; default one
             point at the frame origin.
         q_lock: full-model configuration for the locked joints; default neutral.
-        package_dirs: folders resolving ``package://`` paths of a URDF given by path.
-        name: display name; default derived from ``source``.
+        package_dirs: folders resolving ``package://`` paths (meshes, for the scene).
+        name: display name; default the example-robot-data name, or the URDF's
+            ``<robot name>`` (made safe as a folder name).
+
+    Built-in defaults (tool frame, locked gripper, start pose) apply only to arms loaded by
+    their built-in name (``"panda"``, ...), never to a URDF given by path, whatever it is
+    called. ``<mimic>`` joints always follow another joint, so they are locked (a
+    :class:`MimicJointWarning` names them); a mimic joint on the end-effector chain is an
+    :class:`UnsupportedJoint`.
 
     Raises:
-        RobotFileNotFound, InvalidURDF, UnknownRobotName, FrameNotFound, JointNotFound,
-        FloatingBase, TooFewJoints, UnsupportedJoint.
+        RobotFileNotFound, InvalidURDF (XacroFile), UnknownRobotName, FrameNotFound,
+        JointNotFound, FloatingBase, TooFewJoints, UnsupportedJoint, InputError.
     """
+    if not isinstance(source, str | os.PathLike):
+        raise InputError(f"robot: expected a URDF path or a robot name, got {short(source)}")
     source = str(source)
-    looks_like_path = source.endswith(".urdf") or os.sep in source or source.startswith(".")
+    if len(source) > 4096:
+        raise InputError(f"robot: name or path of {len(source)} characters; at most 4096")
+    pkg = _package_dirs(package_dirs)
+    looks_like_path = (source.endswith((".urdf", ".xacro", ".xml")) or os.sep in source
+                       or source.startswith("."))
+    builtin = None
     if source == "paper_3dof":
-        urdf, pkg = PAPER_3DOF_URDF, tuple(package_dirs)
-        default_name = "paper_3dof"
+        urdf, builtin = PAPER_3DOF_URDF, "paper_3dof"
     elif looks_like_path:
         if not os.path.isfile(source):
             raise RobotFileNotFound(source)
         urdf = os.path.abspath(source)
-        pkg = tuple(package_dirs) or (os.path.dirname(urdf),)
-        default_name = os.path.splitext(os.path.basename(source))[0]
+        pkg = pkg or (os.path.dirname(urdf),)
     else:
-        urdf, pkg = _erd_urdf(source)
-        pkg = tuple(package_dirs) + pkg
-        default_name = source
-    _validate_urdf(urdf)
+        urdf, erd_pkg = erd_urdf(source)
+        pkg, builtin = pkg + erd_pkg, source
+    info = read_urdf(urdf)
     try:
-        full = pin.buildModelFromUrdf(urdf)
+        full = pin.buildModelFromXML(info.text)
     except (RuntimeError, ValueError) as exc:
         raise InvalidURDF(urdf, str(exc).strip().splitlines()[0] if str(exc) else "rejected") from exc
 
@@ -351,41 +321,64 @@ def load_robot(
         kind = full.joints[j].shortname()
         if kind in FLOATING_JOINTS and full.parents[j] == 0:
             raise FloatingBase(kind)
-
-    if lock is None:
-        lock = DEFAULT_LOCKED.get(source, ())
     joint_names = list(full.names[1:])
-    lock_ids = []
+    auto = lock is None
+    if auto:
+        lock = DEFAULT_LOCKED.get(builtin, ())
+    elif isinstance(lock, str) or not all(isinstance(j, str) for j in _iter(lock, "lock")):
+        raise InputError(f"lock must be a list of joint names, got {short(lock)}")
+    lock = list(dict.fromkeys(lock))
     for jn in lock:
         if jn not in joint_names:
             raise JointNotFound(jn, joint_names)
-        lock_ids.append(full.getJointId(jn))
+    mimic = [jn for jn in info.mimic if jn in joint_names and jn not in lock]
+    lock += mimic
+
+    frame_names = [f.name for f in full.frames]
+    if ee_frame is None:
+        ee_frame = DEFAULT_EE_FRAMES.get(builtin)
+        if ee_frame is None or ee_frame not in frame_names:
+            free = [j for j in range(1, full.njoints) if full.names[j] not in lock]
+            last = free[-1] if free else full.njoints - 1
+            ee_frame = [f.name for f in full.frames if f.parentJoint == last][-1]
+    if not isinstance(ee_frame, str) or ee_frame not in frame_names:
+        raise FrameNotFound(ee_frame if isinstance(ee_frame, str) else short(ee_frame), frame_names)
+    chain = {full.names[j] for j in full.supports[full.frames[frame_index(full, ee_frame)].parentJoint]}
+    on_chain = [jn for jn in mimic if jn in chain]
+    if on_chain:
+        raise UnsupportedJoint(on_chain[0], f"mimic (follows '{info.mimic[on_chain[0]]}') on the "
+                               "end-effector chain; only independent")
+    off_chain = [jn for jn in joint_names if auto and jn not in chain and jn not in lock]
+    lock += off_chain
+    if mimic or off_chain:
+        parts = ([f"mimic joints {mimic} (they follow other joints)"] if mimic else []) + (
+            [f"joints {off_chain} (they do not move '{ee_frame}')"] if off_chain else [])
+        warnings.warn("locked at q_lock: " + " and ".join(parts) + "; pass lock=[...] / --lock to "
+                      "choose the locked joints", MimicJointWarning, stacklevel=2)
+    lock_ids = [full.getJointId(jn) for jn in lock]
     q_ref = pin.neutral(full) if q_lock is None else as_vector(q_lock, "q_lock", full.nq)
     model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
 
-    if source == "paper_3dof":
+    if builtin == "paper_3dof":
         model.gravity.linear = np.array([0.0, 0.0, -9.8])  # the paper's g (a7, a8 use 9.8)
     if model.nv < 2:
         raise TooFewJoints(model.nv)
-    frame_names = [f.name for f in model.frames]
-    if ee_frame is None:
-        ee_frame = DEFAULT_EE_FRAMES.get(source)
-        if ee_frame is None or ee_frame not in frame_names:
-            last = model.njoints - 1
-            on_last = [f.name for f in model.frames if f.parentJoint == last]
-            ee_frame = on_last[-1]
-    if ee_frame not in frame_names:
-        raise FrameNotFound(ee_frame, frame_names)
-
+    if model.nv > MAX_DOF:
+        raise ResourceLimit("the number of degrees of freedom", model.nv, MAX_DOF,
+                            "lock joints that do not move the features")
+    if name is not None and not isinstance(name, str):
+        raise InputError(f"name must be a string, got {short(name)}")
     robot = RobotModel(
         model=model,
         ee_frame=ee_frame,
         features=_check_features(np.zeros(3) if features is None else features),
-        name=name or default_name,
+        name=_display_name(name or builtin or info.robot_name
+                           or os.path.splitext(os.path.basename(urdf))[0]),
         urdf_path=urdf,
         package_dirs=pkg,
         locked_joints=tuple(lock),
         q_locked=q_ref,
+        builtin=builtin,
     )
     for j in robot.chain:
         kind = model.joints[j].shortname()
@@ -394,3 +387,10 @@ def load_robot(
                 raise FloatingBase(kind)
             raise UnsupportedJoint(model.names[j], kind)
     return robot
+
+
+def _iter(value, what):
+    try:
+        return list(value)
+    except TypeError:
+        raise InputError(f"{what} must be a list of joint names, got {short(value)}") from None

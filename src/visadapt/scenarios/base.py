@@ -73,6 +73,8 @@ class Scenario:
         if self.mode not in ("paper", "robust"):
             raise InputError(f"unknown mode '{self.mode}'; valid: paper, robust")
         cls = CONTROLLERS[kind]
+        if cls.uses_dynamics:  # a torque law needs usable inertia (NoUsableInertia otherwise)
+            self.robot.require_inertia()
         kw = dict(
             gains=self.gains_for(kind),
             a_z_hat=self.a_z_hat0,

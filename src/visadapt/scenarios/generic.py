@@ -29,16 +29,13 @@ from ..regressors.image import ImageRegressor
 from ..robot import RobotModel
 from ..trajectories import Blend, Circle
 from .base import Scenario
-
-#: Start configurations of known arms (well inside limits, away from singularities).
-HOME = {
-    "panda": [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],  # the standard "ready" pose
-    "ur5": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
-    "ur3": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
-    "ur10": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
-    "paper_3dof": [np.pi / 3, np.pi / 4, -np.pi / 3],
-}
-
+from .start_pose import (  # noqa: F401  (re-exported: generic.home_configuration, ...)
+    HOME,
+    home_configuration,
+    image_jacobian,
+    position_jacobian,
+    start_pose_score,
+)
 
 #: The transpose-Jacobian law's share of the scaled dynamic adaptation gain. Its adaptation
 #: regressors use the measured dq (eqs. 37-38) and its feedback is weaker off the image
@@ -64,40 +61,6 @@ def blend_time(x0, trajectory, v_typ: float, minimum: float = 2.0) -> float:
 def reach(robot: RobotModel) -> float:
     """Sum of the chain's translation lengths [m] (an upper bound of the reach)."""
     return float(sum(np.linalg.norm(b) for b in robot_translations(robot)))
-
-
-def position_jacobian(robot: RobotModel, q, data=None) -> np.ndarray:
-    """Stacked (3N x n) Jacobians of the feature points."""
-    data = data or robot.model.createData()
-    pin.computeJointJacobians(robot.model, data, q)
-    pin.updateFramePlacements(robot.model, data)
-    J = pin.getFrameJacobian(robot.model, data, robot.frame_id, pin.LOCAL_WORLD_ALIGNED)
-    R = data.oMf[robot.frame_id].rotation
-    rows = []
-    for c in robot.features:
-        arm = R @ c
-        S = np.array([[0, -arm[2], arm[1]], [arm[2], 0, -arm[0]], [-arm[1], arm[0], 0]])
-        rows.append(J[:3] - S @ J[3:])
-    return np.vstack(rows)
-
-
-def home_configuration(robot: RobotModel, seed: int = 0, samples: int = 300) -> np.ndarray:
-    """A start configuration: the known home of the arm, or the best-conditioned of random
-    configurations within 70 % of the joint ranges (max sigma_min of the point Jacobian, the
-    feature in front of the base and above it)."""
-    if robot.name in HOME and len(HOME[robot.name]) == robot.nv:
-        return robot.configuration(HOME[robot.name])
-    rng = np.random.default_rng(seed)
-    data = robot.model.createData()
-    best, best_score = robot.neutral(), -np.inf
-    for _ in range(samples):
-        q = robot.random_configuration(rng, spread=0.7 * np.pi)
-        J = position_jacobian(robot, q, data)[:3]
-        p = robot.feature_positions(q, data)[0]
-        score = np.linalg.svd(J, compute_uv=False)[-1] + 0.1 * p[2] / max(reach(robot), 1e-3)
-        if score > best_score:
-            best, best_score = q, score
-    return best
 
 
 def default_camera(robot: RobotModel, q0, distance: float | None = None, fx: float = 800.0,
@@ -158,8 +121,7 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
     Gp = kappa * z * alpha**2 / max(npp**2, 1e-300)
     if omega_k is None:
         omega_k = min(100.0, 0.2 / float(control_period))
-    M = pin.crba(robot.model, robot.model.createData(), q0)
-    M = 0.5 * (M + M.T)
+    M = _gain_mass_matrix(robot, q0)
     K = omega_k * M  # M^-1 K = omega_k I at q0: the same bandwidth in every direction
     Gd = dynamic_adaptation_gain(dynamics, q0, M, dq, alpha, kappa_d * omega_k**2)
     # K1 so that the transpose feedback J*^T K1 J*^ has bandwidth omega_k at most in every
@@ -170,6 +132,16 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
     K1 = omega_k / max(float(np.linalg.eigvalsh(J @ np.linalg.solve(M, J.T))[-1]), 1e-300)
     gains = Gains(alpha=alpha, K=K, K1=K1, Gamma_d=Gd, Gamma_z=Gz, Gamma_perp=Gp)
     return (gains, (float(nz), float(npp))) if return_norms else gains
+
+
+def _gain_mass_matrix(robot: RobotModel, q0) -> np.ndarray:
+    """M(q0) [kg m^2]; the identity when the URDF's inertia is unusable (then only the
+    kinematic law can run: the torque laws raise NoUsableInertia, and K, K1, Gamma_d built
+    from this are placeholders nobody uses)."""
+    if robot.inertia_problem is not None:
+        return np.eye(robot.nv)
+    M = pin.crba(robot.model, robot.model.createData(), q0)
+    return 0.5 * (M + M.T)
 
 
 def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2) -> np.ndarray:
@@ -255,7 +227,7 @@ def arm_scenario(
     if mode not in ("paper", "robust"):
         raise InputError(f"unknown mode '{mode}'; valid: paper, robust")
     rng = np.random.default_rng(seed)
-    q0 = home_configuration(robot, seed) if q0 is None else np.asarray(q0, dtype=float)
+    q0 = home_configuration(robot, seed, camera=camera) if q0 is None else np.asarray(q0, dtype=float)
     if q0.shape == (robot.nv,) and robot.nq != robot.nv:
         q0 = robot.configuration(q0)
     camera = camera or default_camera(robot, q0)

@@ -1,0 +1,91 @@
+"""Third-party URDFs (pybullet's ``pybullet_data``): every law, 20 s, default scenario.
+
+    python scripts/third_party.py [--duration S] [--only NAME]
+
+Prints one row per URDF and law: RMS image error over the last 5 s [px] and the summary
+status, or the typed error. Also runs two inertia-free variants of the KUKA iiwa (no
+<inertial>; point masses without rotational inertia) derived in a temporary folder.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import tempfile
+import time
+import warnings
+
+CASES = [  # (file under pybullet_data, end-effector frame)
+    ("kuka_iiwa/model.urdf", "lbr_iiwa_link_7"),
+    ("kuka_iiwa/model_vr_limits.urdf", "lbr_iiwa_link_7"),
+    ("franka_panda/panda.urdf", "panda_hand"),
+    ("xarm/xarm6_robot.urdf", "link6"),
+    ("xarm/xarm6_robot_white.urdf", "link6"),
+    ("xarm/xarm6_with_gripper.urdf", "link6"),
+    ("pendulum5.urdf", "link4"),
+    ("TwoJointRobot_w_fixedJoints.urdf", "link_23_cyl"),
+]
+LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
+
+
+def inertia_free_variants(data_dir: str, folder: str) -> list[tuple[str, str]]:
+    """KUKA iiwa copies: no <inertial> at all, and point masses (zero rotational inertia)."""
+    src = os.path.join(data_dir, "kuka_iiwa", "model.urdf")
+    text = open(src, encoding="utf-8").read()
+    massless = re.sub(r"<inertial>.*?</inertial>", "", text, flags=re.S)
+    point = re.sub(r'i(xx|yy|zz|xy|xz|yz)="[^"]*"', r'i\1="0"', text)
+    out = []
+    for name, body in (("iiwa_massless.urdf", massless), ("iiwa_point_masses.urdf", point)):
+        path = os.path.join(folder, name)
+        with open(path, "w", encoding="utf-8") as fh:
+            fh.write(body)
+        out.append((path, "lbr_iiwa_link_7"))
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--only", default=None)
+    args = ap.parse_args(argv)
+    import pybullet_data
+
+    from visadapt.errors import VisadaptError
+    from visadapt.robot import load_robot
+    from visadapt.scenarios.base import run
+    from visadapt.scenarios.generic import arm_scenario
+
+    data_dir = pybullet_data.getDataPath()
+    tmp = tempfile.mkdtemp()
+    cases = [(os.path.join(data_dir, f), ee) for f, ee in CASES] + inertia_free_variants(data_dir, tmp)
+    for path, ee in cases:
+        label = os.path.relpath(path, data_dir) if path.startswith(data_dir) else os.path.basename(path)
+        if args.only and args.only not in label:
+            continue
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                robot = load_robot(path, ee_frame=ee, features=[[0.0, 0.0, 0.1]])
+            sc = arm_scenario(robot, duration=args.duration)
+        except VisadaptError as exc:
+            print(f"{label:36s} {'(load)':20s} error: {exc}", flush=True)
+            continue
+        for law in LAWS:
+            t0 = time.perf_counter()
+            try:
+                res = run(sc, law)
+            except VisadaptError as exc:
+                print(f"{label:36s} {law:20s} n={robot.nv} {type(exc).__name__}: {exc}", flush=True)
+                continue
+            s = res.summary()
+            rms = s["rms_error_last_5s_px"]
+            print(f"{label:36s} {law:20s} n={robot.nv} rms5={rms if rms is None else round(rms, 3)} px "
+                  f"status={s['status']} damped={s['damped_steps']} sat={s['torque_saturation_events']} "
+                  f"jl={s['joint_limit_violations']} wall={time.perf_counter() - t0:.1f}s", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,123 @@
+"""Start poses: the home of a built-in arm, or the best-conditioned random configuration.
+
+The criterion (:func:`start_pose_score`) is the conditioning of the true image Jacobian J*
+(2N x n), not of the 3 x n point Jacobian (whose sigma_min is 0 for every planar chain), with
+joint-limit and image margins.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..camera import PinholeCamera
+from ..robot import RobotModel
+
+#: Start configurations of known arms (well inside limits, away from singularities).
+HOME = {
+    "panda": [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785],  # the standard "ready" pose
+    "ur5": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
+    "ur3": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
+    "ur10": [0.0, -1.2, 1.6, -1.9, -1.57, 0.0],
+    "paper_3dof": [np.pi / 3, np.pi / 4, -np.pi / 3],
+}
+
+
+def position_jacobian(robot: RobotModel, q, data=None) -> np.ndarray:
+    """Stacked (3N x n) Jacobians of the feature points."""
+    data = data or robot.model.createData()
+    pin.computeJointJacobians(robot.model, data, q)
+    pin.updateFramePlacements(robot.model, data)
+    J = pin.getFrameJacobian(robot.model, data, robot.frame_id, pin.LOCAL_WORLD_ALIGNED)
+    R = data.oMf[robot.frame_id].rotation
+    rows = []
+    for c in robot.features:
+        arm = R @ c
+        S = np.array([[0, -arm[2], arm[1]], [arm[2], 0, -arm[0]], [-arm[1], arm[0], 0]])
+        rows.append(J[:3] - S @ J[3:])
+    return np.vstack(rows)
+
+
+def image_jacobian(robot: RobotModel, camera: PinholeCamera, q, data=None):
+    """True image Jacobian (2N x n) [px/rad] of the feature points at q, or None when a point
+    is at or behind the camera. ``z`` times it is J* of eq. 20 at x_d = x."""
+    data = data or robot.model.createData()
+    pts = robot.feature_positions(q, data)
+    z = camera.depth(pts)
+    if not np.all(z > 1e-6):
+        return None
+    x = camera.project(pts, check=False)
+    Jr = position_jacobian(robot, q, data)
+    return np.vstack([camera.interaction_matrix(x[k]) @ Jr[3 * k:3 * k + 3] / z[k]
+                      for k in range(robot.n_features)])
+
+
+def _joint_margin(robot: RobotModel, q) -> float:
+    """Smallest distance to a position limit as a fraction of the joint's range (0.5: centred;
+    joints without finite limits do not count)."""
+    model, margin = robot.model, 0.5
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq != jm.nv:
+            continue
+        for i in range(jm.idx_q, jm.idx_q + jm.nq):
+            lo, hi = model.lowerPositionLimit[i], model.upperPositionLimit[i]
+            if np.isfinite(lo) and np.isfinite(hi) and hi > lo:
+                margin = min(margin, (q[i] - lo) / (hi - lo), (hi - q[i]) / (hi - lo))
+    return float(margin)
+
+
+def _image_margin(camera: PinholeCamera, x) -> float:
+    """Smallest distance [px] of the image points x (N, 2) to the image border (inf if the
+    image is unbounded; negative outside)."""
+    if camera.width is None or camera.height is None:
+        return float("inf")
+    return float(min(x[:, 0].min(), x[:, 1].min(), camera.width - x[:, 0].max(),
+                     camera.height - x[:, 1].max()))
+
+
+def start_pose_score(robot: RobotModel, q, camera: PinholeCamera | None = None,
+                     image_margin_px: float = 60.0, data=None) -> float:
+    """How good q is as a start pose (higher is better; -inf: unusable).
+
+    The criterion works for spatial and planar chains alike: the conditioning
+    sigma_min / sigma_max of the true image Jacobian J* (2N x n) seen by ``camera`` (default:
+    :func:`default_camera` placed for q), times ``min(1, m / 0.15)`` for the joint-limit
+    margin m (fraction of the range), and -inf when a point is behind the camera or closer
+    than ``image_margin_px`` [px] to the image border (the desired circle must fit).
+    """
+    if camera is None:
+        from .generic import default_camera
+
+        camera = default_camera(robot, q)
+    J = image_jacobian(robot, camera, q, data)
+    if J is None or not np.all(np.isfinite(J)):
+        return -np.inf
+    x = camera.project(robot.feature_positions(q, data), check=False)
+    if _image_margin(camera, x) < image_margin_px:
+        return -np.inf
+    sv = np.linalg.svd(J, compute_uv=False)
+    k = min(J.shape) - 1
+    cond = float(sv[k] / sv[0]) if sv[0] > 0 else 0.0
+    return cond * min(1.0, _joint_margin(robot, q) / 0.15)
+
+
+def home_configuration(robot: RobotModel, seed: int = 0, samples: int = 300,
+                       camera: PinholeCamera | None = None) -> np.ndarray:
+    """A start configuration: the known home of a built-in arm (by its built-in name, never a
+    file name), or the best :func:`start_pose_score` of ``samples`` seeded random
+    configurations within the joint limits (and +-0.7 pi), seen by ``camera`` (default: the
+    default camera placed for each candidate)."""
+    if robot.builtin in HOME and len(HOME[robot.builtin]) == robot.nv:
+        return robot.configuration(HOME[robot.builtin])
+    rng = np.random.default_rng(seed)
+    data = robot.model.createData()
+    best, best_score = robot.neutral(), -np.inf
+    for _ in range(samples):
+        q = robot.random_configuration(rng, spread=0.7 * np.pi)
+        score = start_pose_score(robot, q, camera, data=data)
+        if score > best_score:
+            best, best_score = q, score
+    return best
+
+
