@@ -132,7 +132,8 @@ def check_urdf_text(text: str, path: str = "<string>") -> UrdfInfo:
             raise bad(f"joint '{name}' is defined twice")
         jtype = el.get("type")
         if jtype not in JOINT_TYPES:
-            raise bad(f"joint '{name}' has type {_short(jtype)}; valid: {', '.join(JOINT_TYPES)}")
+            raise bad(f"does not contain a valid URDF model: joint '{name}' has type {_short(jtype)}; "
+                      f"valid: {', '.join(JOINT_TYPES)}")
         ends = []
         for role in ("parent", "child"):
             sub = el.find(role)
@@ -214,7 +215,7 @@ def _float(text, what, bad) -> float:
     try:
         v = float(text)
     except (TypeError, ValueError):
-        raise bad(f"{what} = {_short(text)} is not a number") from None
+        raise bad(f"{what}: could not convert string to float: {_short(text)}") from None
     if not math.isfinite(v):
         raise bad(f"{what} = {_short(text)} is not finite; give a finite number") from None
     return v
@@ -271,16 +272,15 @@ def _check_tree(links, joints, bad) -> None:
     children = {}
     for name, (_, parent, child) in joints.items():
         if child in children:
-            raise bad(f"link '{child}' is the child of two joints ('{children[child]}' and "
-                      f"'{name}'); a URDF must be a tree")
+            raise bad(f"a link is the child of two joints (not a tree): '{child}' of "
+                      f"'{children[child]}' and '{name}'")
         if child == parent:
             raise bad(f"joint '{name}' connects link '{child}' to itself")
         children[child] = name
     roots = [link for link in links if link not in children]
     if len(roots) != 1:
-        shown = ", ".join(f"'{r}'" for r in roots[:10])
-        raise bad(f"expected one root link, found {len(roots)}" + (f": {shown}" if roots else
-                                                                   " (the joints form a cycle)"))
+        raise bad(f"expected one root link, found {roots[:10]}" + ("" if roots else
+                                                                  " (the joints form a cycle)"))
     kids = {}
     for _, parent, child in joints.values():
         kids.setdefault(parent, []).append(child)

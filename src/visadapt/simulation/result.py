@@ -2,7 +2,20 @@
 
 A run folder holds ``result.npz`` (the recorded arrays, one row per control instant) and
 ``summary.json`` (the keys of the output contract, architecture.md section 7, plus a few
-extras). :func:`load` reads a folder back.
+extras). Both are written atomically and carry the same ``run_id`` (file format and encodings:
+:mod:`visadapt.simulation.storage`). :func:`load` reads a folder back, with a typed
+:class:`~visadapt.errors.ResultFileDamaged` for a damaged file.
+
+The summary's ``status`` (:meth:`SimulationResult.outcome`) is one of:
+
+* ``ok``: ran to the end, converged, nothing flagged;
+* ``degraded: <what>``: ran to the end, but with torque saturation, joint-limit violations,
+  features outside the image, pseudo-inverse damping on more than
+  :data:`DEGRADED_DAMPED_FRACTION` of the steps, or (runs of at least
+  :data:`CONVERGENCE_MIN_DURATION_S`) an RMS error over the last 5 s above
+  :data:`CONVERGED_RMS_PX` + 3 x the pixel noise;
+* ``aborted: <reason>``: the loop left its bounds (data kept up to then);
+* ``interrupted: <signal> at t = ...``: stopped by SIGINT / SIGTERM (data kept up to then).
 """
 
 from __future__ import annotations
@@ -13,6 +26,8 @@ import os
 from dataclasses import dataclass, field, fields
 
 import numpy as np
+
+from . import storage
 
 __all__ = ["SimulationResult", "load", "SUMMARY_KEYS", "EXTRA_SUMMARY_KEYS", "ERROR_TIMES_S"]
 
@@ -45,9 +60,17 @@ EXTRA_SUMMARY_KEYS = (
     "law_mode",
     "damped_steps",
     "task_initial_error_px",
+    "run_id",
 )
 #: Times [s] reported in ``error_px_at`` (only those within the run).
 ERROR_TIMES_S = (1, 5, 10, 30)
+
+#: Damped steps above this fraction of the run make it "degraded".
+DEGRADED_DAMPED_FRACTION = 0.1
+#: RMS image error over the last 5 s [px] above which a run has not converged.
+CONVERGED_RMS_PX = 1.0
+#: Runs shorter than this [s] are not judged on convergence (the last 5 s hold the transient).
+CONVERGENCE_MIN_DURATION_S = 10.0
 
 RESULT_FILE = "result.npz"
 SUMMARY_FILE = "summary.json"
@@ -86,7 +109,8 @@ class SimulationResult:
         saturated: commanded torque beyond its limit, per joint (T, nv).
         outside_image: true feature point outside the image rectangle (T, N).
         joint_limit_violation: a joint outside the model's position limits (T,).
-        status: "ok" or "aborted: <reason>".
+        status: "ok", "aborted: <reason>" or "interrupted: <signal> at t = ... s" (the
+            summary refines "ok" into "ok" / "degraded: ...", see :meth:`outcome`).
         metadata: run settings (controller, robot, mode, timings, plant, sensors, wall time).
     """
 
@@ -136,11 +160,16 @@ class SimulationResult:
     def control_period(self) -> float:
         return float(self.metadata["control_period_s"])
 
+    @property
+    def record_period(self) -> float:
+        """Time between rows [s]: the control period, times ``decimate`` of a decimated save."""
+        return self.control_period * int(self.metadata.get("decimate", 1))
+
     def at(self, time_s: float) -> int | None:
         """Row index of the control instant nearest ``time_s`` [s] (None outside the run)."""
         if self.t.size == 0:
             return None
-        k = int(round(float(time_s) / self.control_period))
+        k = int(round(float(time_s) / self.record_period))
         if k < 0 or k >= self.t.size:
             return None
         return k
@@ -160,7 +189,7 @@ class SimulationResult:
         at = {}
         for T in ERROR_TIMES_S:
             k = self.at(T)
-            if k is not None and abs(t[k] - T) <= 0.5 * self.control_period + 1e-12:
+            if k is not None and abs(t[k] - T) <= 0.5 * self.record_period + 1e-12:
                 at[str(T)] = _num(en[k])
         kinematic = meta.get("command_kind") == "velocity"
         if kinematic:
@@ -187,7 +216,7 @@ class SimulationResult:
             "estimated_depth_crossed_zero": bool(np.any(z_hat_finite <= 0.0)),
             "min_sigma_Jstar_hat": _num(_nanreduce(np.min, self.sigma_min)),
             "wall_time_s": _num(meta.get("wall_time_s", float("nan"))),
-            "status": self.status,
+            "status": None,
             "torque_saturation_events": int(np.count_nonzero(np.any(self.saturated, axis=1))),
             "joint_limit_violations": int(np.count_nonzero(self.joint_limit_violation)),
             "features_outside_image": int(np.count_nonzero(np.any(self.outside_image, axis=1))),
@@ -196,7 +225,33 @@ class SimulationResult:
             "damped_steps": int(np.count_nonzero(self.damped)),
             "task_initial_error_px": _num(meta.get("task_initial_error_px", float("nan"))),
         }
+        out["run_id"] = meta.get("run_id")  # set by save(); the same in result.npz
+        out["status"] = self._outcome(out)
         return out
+
+    def outcome(self) -> str:
+        """"ok", "degraded: <what>", "aborted: <reason>" or "interrupted: ..." (module doc)."""
+        return self.summary()["status"]
+
+    def _outcome(self, s: dict) -> str:
+        if self.status != "ok":
+            return self.status
+        flags = []
+        for key, what in (("torque_saturation_events", "torque-saturation steps"),
+                          ("joint_limit_violations", "joint-limit violations"),
+                          ("features_outside_image", "steps with features outside the image")):
+            if s[key]:
+                flags.append(f"{s[key]} {what}")
+        n = max(self.t.size, 1)
+        if s["damped_steps"] > DEGRADED_DAMPED_FRACTION * n:
+            flags.append(f"{s['damped_steps']} damped steps ({100 * s['damped_steps'] / n:.0f} %)")
+        noise = (self.metadata.get("sensors") or {}).get("noise_px") or 0.0
+        rms = s["rms_error_last_5s_px"]
+        limit = CONVERGED_RMS_PX + 3.0 * float(noise)
+        if (s["duration_s"] or 0.0) >= CONVERGENCE_MIN_DURATION_S and (rms is None or rms > limit):
+            flags.append(f"not converged (RMS last 5 s {rms if rms is None else round(rms, 3)} px "
+                         f"> {limit:g} px)")
+        return "degraded: " + ", ".join(flags) if flags else "ok"
 
     # -- files ----------------------------------------------------------------------------------
     def arrays(self) -> dict[str, np.ndarray]:
@@ -204,34 +259,58 @@ class SimulationResult:
         return {f.name: getattr(self, f.name) for f in fields(self)
                 if f.name not in ("status", "metadata")}
 
-    def save(self, folder: str) -> str:
-        """Write ``result.npz`` and ``summary.json`` into ``folder`` (created); returns it."""
-        os.makedirs(folder, exist_ok=True)
-        np.savez_compressed(
-            os.path.join(folder, RESULT_FILE),
-            status=np.array(self.status),
-            metadata=np.array(json.dumps(_jsonable(self.metadata))),
-            **self.arrays(),
-        )
-        with open(os.path.join(folder, SUMMARY_FILE), "w", encoding="utf-8") as fh:
-            json.dump(self.summary(), fh, indent=2, allow_nan=False)
-            fh.write("\n")
+    def save(self, folder: str, *, compact: bool = False, decimate: int = 1) -> str:
+        """Write ``result.npz`` and ``summary.json`` into ``folder`` (created); returns it.
+
+        Each file is written atomically (temporary file, then rename) and both carry the same
+        ``run_id``. ``compact``: float32, byte-shuffled, duplicates stored once (about 8x
+        smaller; :mod:`visadapt.simulation.storage`); default: exact float64 arrays.
+        ``decimate``: keep every k-th row in ``result.npz`` (the summary is computed from
+        every row first).
+
+        Raises:
+            OutputError: the folder cannot be created or written.
+        """
+        from ..errors import InputError, OutputError
+
+        if isinstance(decimate, bool) or not isinstance(decimate, int | np.integer) or decimate < 1:
+            raise InputError(f"decimate must be an integer >= 1, got {decimate!r}")
+        try:
+            os.makedirs(folder, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(folder, f"cannot create it ({exc.strerror or exc})") from None
+        run_id = storage.new_run_id()
+        self.metadata["run_id"] = run_id
+        summary = self.summary()
+        arrays = self.arrays()
+        meta = _jsonable(self.metadata)
+        if decimate > 1:
+            arrays = {k: v[::decimate] for k, v in arrays.items()}
+            meta["decimate"] = int(decimate)
+        entries, layout = storage.encode(arrays, compact)
+        storage.atomic_write(os.path.join(folder, RESULT_FILE), storage.npz_bytes(
+            entries, status=self.status, metadata=meta, layout=layout, run_id=run_id))
+        text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
+        storage.atomic_write(os.path.join(folder, SUMMARY_FILE), text.encode("utf-8"))
         return folder
 
     @classmethod
     def load(cls, folder: str) -> SimulationResult:
-        """Read a folder written by :meth:`save`."""
+        """Read a folder written by :meth:`save`.
+
+        Raises:
+            RobotFileNotFound: no ``result.npz`` there.
+            ResultFileDamaged: the file is damaged, truncated, or not a visadapt result.
+        """
         from ..errors import RobotFileNotFound
 
         path = os.path.join(folder, RESULT_FILE)
         if not os.path.isfile(path):
             raise RobotFileNotFound(path, what="simulation result")
-        with np.load(path, allow_pickle=False) as npz:
-            kwargs = {f.name: npz[f.name] for f in fields(cls)
-                      if f.name not in ("status", "metadata")}
-            status = str(npz["status"])
-            metadata = json.loads(str(npz["metadata"]))
-        return cls(status=status, metadata=metadata, **kwargs)
+        names = [f.name for f in fields(cls) if f.name not in ("status", "metadata")]
+        arrays, meta = storage.read_npz(path, names, os.path.join(folder, SUMMARY_FILE))
+        metadata = meta["metadata"]
+        return cls(status=meta["status"], metadata=metadata, **arrays)
 
 
 def _jsonable(obj):
