@@ -11,6 +11,21 @@ import json
 import os
 import sys
 
+from .cliargs import (
+    FINITE,
+    NONNEGATIVE,
+    POSITIVE,
+    SEED,
+    add_output_flags,
+    check_html,
+    nothing,
+    number,
+    one_line_warnings,
+    output_folder,
+    precheck,
+    save_options,
+)
+
 CONTROLLER_CHOICES = ("inverse-jacobian", "transpose-jacobian", "kinematic", "all")
 
 
@@ -63,39 +78,53 @@ def _sensors(args):
 
 def _add_sensor_flags(p) -> None:
     g = p.add_argument_group("camera realism (sampled timing only)")
-    g.add_argument("--noise-px", type=float, default=0.0, help="pixel noise sigma [px]")
+    g.add_argument("--noise-px", type=NONNEGATIVE, default=0.0, help="pixel noise sigma [px]")
     g.add_argument("--quantize", action="store_true", help="round pixels to integers")
-    g.add_argument("--camera-hz", type=float, default=None, help="camera frame rate [Hz]")
-    g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
+    g.add_argument("--camera-hz", type=POSITIVE, default=None, help="camera frame rate [Hz]")
+    g.add_argument("--latency-frames", type=number(int, lo=0, hi=10_000), default=0,
+                   help="camera latency [frames]")
     g.add_argument("--velocity", choices=("model", "difference"), default="model",
                    help="image velocity: true model, or filtered difference of measurements")
-    g.add_argument("--sensor-seed", type=int, default=0)
+    g.add_argument("--sensor-seed", type=SEED, default=0)
 
 
 def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",
-                    sensors=None, strict=None):
+                    sensors=None, strict=None, guard=None, save_kw=None):
+    """Run each law, save it into ``out`` (an entered :class:`visadapt.outputs.OutputFolder`)
+    and print the summary table. Under ``guard`` a SIGINT/SIGTERM stops the law in progress,
+    saves its partial result (status "interrupted: ...") and raises Interrupted."""
+    from .interrupts import SignalGuard
     from .scenarios.base import run, true_values
 
+    guard = guard or SignalGuard()
     results, rows = {}, []
     ctrl_kw = {} if strict is None else {"strict": True, "rank_threshold": strict}
     for kind in controllers:
-        res = run(scenario, kind, timing=timing, progress=progress, sensors=sensors,
-                  controller_options=ctrl_kw)
-        folder = os.path.join(out, kind)
-        res.save(folder)
-        summary = res.summary()
-        rows.append(summary)
-        results[kind] = res
-        if plots:
-            from .plots import controller_figures
+        with guard.during("simulating"):
+            res = run(scenario, kind, timing=timing, progress=progress, sensors=sensors,
+                      controller_options=ctrl_kw, wrap=guard.wrap)
+        interrupted = guard.mark(res)
+        folder = out.sub(kind)
+        with guard.during("saving") if not interrupted else nothing():
+            res.save(folder, **(save_kw or {}))
+            summary = res.summary()
+            rows.append(summary)
+            results[kind] = res
+            if plots and not interrupted:
+                from .plots import controller_figures
 
-            controller_figures(res, folder, true_values(scenario), title=f"{title_prefix}{kind}:")
-    if plots and len(results) > 1:
-        from .plots import comparison_figure
+                controller_figures(res, folder, true_values(scenario), title=f"{title_prefix}{kind}:")
+        if interrupted:
+            print(summary_table(rows))
+            print(f"partial result of {kind} saved in {folder}", file=sys.stderr)
+            guard.check()
+    with guard.during("saving"):
+        if plots and len(results) > 1:
+            from .plots import comparison_figure
 
-        comparison_figure(results, os.path.join(out, "comparison.png"))
+            comparison_figure(results, os.path.join(out.path, "comparison.png"))
     print(summary_table(rows))
-    print(f"results in {os.path.abspath(out)}/<controller>/(summary.json, result.npz"
+    print(f"results in {out.path}/<controller>/(summary.json, result.npz"
           + (", *.png)" if plots else ")"))
     return results
 
@@ -111,9 +140,13 @@ def cmd_paper(args) -> int:
     print(f"paper case: a_z = {list(sc.image.names_z)}, a_z_perp = {list(sc.image.names_perp)}, "
           f"a_d = {list(sc.dynamics.names)}; mode {args.mode}, "
           f"{'continuous' if args.continuous else 'sampled 5 ms / RK4 1 ms'}, {args.duration:g} s")
-    _run_and_report(sc, _controllers(args.controller), args.out,
-                    "continuous" if args.continuous else "sampled", not args.no_plots,
-                    progress=not args.quiet, sensors=_sensors(args), strict=args.strict)
+    controllers = _controllers(args.controller)
+    sensors = _sensors(args)
+    precheck(sc, controllers)
+    with output_folder(args, os.path.join("out", "paper")) as out:
+        _run_and_report(sc, controllers, out, "continuous" if args.continuous else "sampled",
+                        not args.no_plots, progress=not args.quiet, sensors=sensors,
+                        strict=args.strict, guard=args.guard, save_kw=save_options(args))
     return 0
 
 
@@ -147,9 +180,12 @@ def cmd_run(args) -> int:
     if args.scenario:
         if args.robot or args.urdf:
             raise InputError("give --scenario or --robot/--urdf, not both")
+        if args.package_dirs:
+            raise InputError("--package-dirs goes into the scenario file: [robot] package_dirs")
         sc, opts = load_scenario_file(args.scenario)
         if args.duration is not None or args.mode is not None:
-            sc = sc.with_(duration=args.duration or sc.duration, mode=args.mode or sc.mode)
+            sc = sc.with_(duration=sc.duration if args.duration is None else args.duration,
+                          mode=args.mode or sc.mode)
     else:
         if bool(args.robot) == bool(args.urdf):
             raise InputError("give one of --robot NAME, --urdf PATH or --scenario FILE.toml")
@@ -157,30 +193,35 @@ def cmd_run(args) -> int:
             raise InputError("--urdf needs --ee-frame NAME (the frame carrying the feature points)")
         features = _features(args.features) if args.features else [[0.0, 0.0, 0.1]]
         robot = load_robot(args.robot or args.urdf, ee_frame=args.ee_frame,
-                           lock=args.lock, features=features)
-        sc = arm_scenario(robot, duration=args.duration or 20.0, mode=args.mode or "robust",
-                          seed=args.seed)
+                           lock=args.lock, features=features, package_dirs=args.package_dirs or ())
+        sc = arm_scenario(robot, duration=20.0 if args.duration is None else args.duration,
+                          mode=args.mode or "robust", seed=args.seed)
         opts = {"controllers": None, "timing": "sampled", "out": None}
     controllers = _controllers(args.controller) if args.controller else (opts["controllers"] or
                                                                          _controllers("all"))
-    out = args.out or opts["out"] or os.path.join("out", sc.name)
     timing = "continuous" if args.continuous else opts["timing"]
+    sensors = _sensors(args)
+    precheck(sc, controllers)
+    html = check_html(args.html)
     print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
           f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; mode {sc.mode}, "
           f"{sc.duration:g} s, control {1e3 * sc.control_period:g} ms")
-    results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
-                              progress=not args.quiet, sensors=_sensors(args))
-    if args.html or args.meshcat:
+    with output_folder(args, opts["out"] or os.path.join("out", sc.name)) as out:
+        results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
+                                  progress=not args.quiet, sensors=sensors, guard=args.guard,
+                                  save_kw=save_options(args))
+    if html or args.meshcat:
         from . import viz
 
         res = results[controllers[0]]
-        if args.html:
-            viz.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, args.html,
-                            camera_estimated=sc.camera_estimated)
-            print(f"animation: {os.path.abspath(args.html)}")
+        if html:
+            with args.guard.during("saving"):
+                viz.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, html,
+                                camera_estimated=sc.camera_estimated)
+            print(f"animation: {html}")
         if args.meshcat:
             viz.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
-                          camera_estimated=sc.camera_estimated)
+                          camera_estimated=sc.camera_estimated, host=args.meshcat_host)
     return 0
 
 
@@ -191,19 +232,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     pp = sub.add_parser("paper", help="reproduce the paper's simulation (Figs. 2-7)")
     pp.add_argument("--controller", choices=CONTROLLER_CHOICES, default="all")
-    pp.add_argument("--duration", type=float, default=30.0, help="simulated time [s]")
+    pp.add_argument("--duration", type=POSITIVE, default=30.0, help="simulated time [s]")
     pp.add_argument("--continuous", action="store_true",
                     help="evaluate the controller at every RK4 stage (default: 5 ms ZOH)")
     pp.add_argument("--mode", choices=("paper", "robust"), default="paper",
                     help="paper: the published laws (default); robust: rank guard etc.")
     pp.add_argument("--q0", default=None, help="initial joint angles 'q1,q2,q3' [rad]")
-    pp.add_argument("--d-c-hat", type=float, default=3.2, help="initial estimate of d_C [m]")
-    pp.add_argument("--out", default=os.path.join("out", "paper"), help="output folder")
+    pp.add_argument("--d-c-hat", type=FINITE, default=3.2, help="initial estimate of d_C [m]")
+    pp.add_argument("--out", default=None, help="output folder (default out/paper)")
     pp.add_argument("--no-plots", action="store_true")
     pp.add_argument("--quiet", action="store_true", help="no progress bar")
-    pp.add_argument("--strict", type=float, default=None, metavar="SIGMA",
+    pp.add_argument("--strict", type=POSITIVE, default=None, metavar="SIGMA",
                     help="abort when sigma_min(J*^) < SIGMA [px m/rad] (strict rank mode)")
     _add_sensor_flags(pp)
+    add_output_flags(pp)
     pp.set_defaults(func=cmd_paper)
 
     pr = sub.add_parser("run", help="run a scenario file, or any URDF arm with no tuning")
@@ -212,19 +254,24 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--urdf", help="path to a URDF (with --ee-frame)")
     pr.add_argument("--ee-frame", help="end-effector frame carrying the feature points")
     pr.add_argument("--lock", nargs="*", default=None, help="joints to lock (e.g. fingers)")
+    pr.add_argument("--package-dirs", nargs="*", default=None, metavar="DIR",
+                    help="folders resolving package:// mesh paths (default: the URDF's folder)")
     pr.add_argument("--features", help="N points, or offsets 'x,y,z;x,y,z' in the EE frame [m]")
     pr.add_argument("--controller", choices=CONTROLLER_CHOICES, default=None)
-    pr.add_argument("--duration", type=float, default=None, help="simulated time [s] (20)")
+    pr.add_argument("--duration", type=POSITIVE, default=None, help="simulated time [s] (20)")
     pr.add_argument("--mode", choices=("paper", "robust"), default=None,
                     help="robust (default for a user's arm) or paper (published laws)")
-    pr.add_argument("--seed", type=int, default=0, help="seed of the wrong initial estimates")
+    pr.add_argument("--seed", type=SEED, default=0, help="seed of the wrong initial estimates")
     pr.add_argument("--continuous", action="store_true", help="controller at every RK4 stage")
     pr.add_argument("--out", default=None, help="output folder (default out/<robot>)")
     pr.add_argument("--no-plots", action="store_true")
     pr.add_argument("--html", default=None, help="record a self-contained Meshcat animation")
     pr.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
+    pr.add_argument("--meshcat-host", default="127.0.0.1",
+                    help="address the Meshcat server listens on (default 127.0.0.1: this machine only)")
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_sensor_flags(pr)
+    add_output_flags(pr)
     pr.set_defaults(func=cmd_run)
 
     from .bench import add_parser as add_bench
@@ -236,20 +283,26 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from .errors import VisadaptError
+    from .errors import Interrupted, VisadaptError
+    from .interrupts import SignalGuard
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except VisadaptError as exc:
-        if args.debug:
-            raise
-        print(f"visadapt: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("visadapt: interrupted", file=sys.stderr)
-        return 130
+    with SignalGuard() as guard, one_line_warnings():
+        args.guard = guard
+        try:
+            return int(args.func(args) or 0)
+        except Interrupted as exc:
+            print(f"visadapt: interrupted ({exc})", file=sys.stderr)
+            return guard.exit_code
+        except VisadaptError as exc:
+            if args.debug:
+                raise
+            print(f"visadapt: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("visadapt: interrupted", file=sys.stderr)
+            return 130
 
 
 def _json_default(obj):  # pragma: no cover - helper for commands writing JSON

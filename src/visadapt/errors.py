@@ -36,7 +36,7 @@ class RobotFileNotFound(InputError, FileNotFoundError):
     def __init__(self, path: str, what: str = "URDF file"):
         self.path = str(path)
         self.what = what
-        super().__init__(f"{what} not found: '{self.path}'")
+        super().__init__(f"{what} not found: {short(self.path, 300)}")
 
 
 class InvalidURDF(InputError):
@@ -45,7 +45,7 @@ class InvalidURDF(InputError):
     def __init__(self, path: str, reason: str):
         self.path = str(path)
         self.reason = reason
-        super().__init__(f"invalid URDF '{self.path}': {reason}")
+        super().__init__(f"invalid URDF {short(self.path, 300)}: {reason}")
 
 
 class XacroFile(InvalidURDF):
@@ -231,7 +231,7 @@ class OutputError(InputError):
     def __init__(self, path: str, reason: str):
         self.path = str(path)
         self.reason = reason
-        super().__init__(f"output folder '{short(self.path, 200)[1:-1]}': {reason}")
+        super().__init__(f"output folder {short(self.path, 300)}: {reason}")
 
 
 class ResultFileDamaged(InputError):
@@ -240,7 +240,7 @@ class ResultFileDamaged(InputError):
     def __init__(self, path: str, reason: str):
         self.path = str(path)
         self.reason = reason
-        super().__init__(f"damaged result '{self.path}': {reason}")
+        super().__init__(f"damaged result {short(self.path, 300)}: {reason}")
 
 
 class ResourceLimit(InputError):

@@ -10,7 +10,12 @@ the features' depth.
 
 * :func:`record_html` writes a self-contained, animated HTML page (no server, no network).
 * :func:`screenshot_html` renders such a page to PNG with headless Chromium.
-* :func:`show_live` serves the run in a meshcat server and always stops that server.
+* :func:`show_live` serves the run in a meshcat server and always stops that server. The
+  server it starts listens on 127.0.0.1 only (meshcat's own launcher binds its web server to
+  every interface), unless ``host=`` says otherwise.
+
+Meshes resolve inside the robot's package folders only; one that is missing or would lie
+outside them is drawn as a placeholder box with a warning (:meth:`RobotModel.geometry`).
 
 meshcat is imported inside the functions: ``import visadapt`` does not import it.
 """
@@ -438,22 +443,69 @@ def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: f
     return path
 
 
+_SERVER = r"""
+import sys
+import tornado.web
+_listen = tornado.web.Application.listen
+def listen(self, port, address=None, **kw):
+    return _listen(self, port, address=sys.argv[1], **kw)
+tornado.web.Application.listen = listen
+sys.argv = sys.argv[:1]
+from meshcat.servers.zmqserver import main
+main()
+"""
+
+
+def start_server(host: str = "127.0.0.1"):
+    """Start a meshcat server whose web server listens on ``host`` only (its ZMQ socket,
+    used by this process, on 127.0.0.1).
+
+    Returns:
+        (process, zmq_url). The caller stops the process.
+    """
+    import re
+    import sys
+
+    if not isinstance(host, str) or not re.fullmatch(r"[A-Za-z0-9.:-]{1,255}", host):
+        raise VisadaptError(f"meshcat host must be an address such as 127.0.0.1, got {host!r}")
+    proc = subprocess.Popen([sys.executable, "-u", "-c", _SERVER, host], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, start_new_session=True)
+    line = ""
+    while not line.startswith("zmq_url="):
+        line = proc.stdout.readline().decode("utf-8", "replace").strip()
+        if not line and proc.poll() is not None:
+            err = proc.stderr.read().decode("utf-8", "replace").strip().splitlines()
+            raise VisadaptError("the meshcat server exited at start-up"
+                                + (f": {err[-1]}" if err else ""))
+    return proc, line.split("=", 1)[1]  # the ZMQ socket itself is always on 127.0.0.1
+
+
 def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 30, *,
-              zmq_url: str | None = None, open_browser: bool = False, block: bool = True,
+              zmq_url: str | None = None, host: str = "127.0.0.1", open_browser: bool = False,
+              block: bool = True,
               view: dict | None = None, **scene_kw) -> str:
     """Serve a run in a meshcat server; the browser plays it when it connects.
 
-    Without ``zmq_url`` a meshcat server is started, its URL printed, and that server is
-    stopped when this returns (also on error or Ctrl-C). With ``zmq_url`` an existing server
+    Without ``zmq_url`` a meshcat server listening on ``host`` (default 127.0.0.1: this
+    machine only) is started, its URL printed, and that server is stopped when this returns
+    (also on error, Ctrl-C or SIGTERM turned into an exception by the CLI). With ``zmq_url`` an existing server
     is used (and left running; meshcat blocks if nothing listens there). With ``block`` the
     call waits for Enter (or Ctrl-C) before returning. Other arguments: as for
     :func:`record_html`. Returns the viewer URL.
     """
     meshcat = _meshcat()
     t, q, x, x_d = _check_run(robot, t, q, x, x_d)
-    with contextlib.redirect_stdout(io.StringIO()):
-        viewer = meshcat.Visualizer(zmq_url=zmq_url)
+    proc = None
+    if zmq_url is None:
+        proc, zmq_url = start_server(host)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            viewer = meshcat.Visualizer(zmq_url=zmq_url)
+    except BaseException:
+        _stop(proc)
+        raise
     window = viewer.window
+    window.server_proc = proc
     try:
         url = viewer.url()
         print(f"visadapt: meshcat viewer at {url}", flush=True)
@@ -466,13 +518,16 @@ def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 3
         return url
     finally:
         window.zmq_socket.close(linger=0)
-        proc = getattr(window, "server_proc", None)
-        if proc is not None:  # started here: stop it
-            proc.kill()
-            proc.wait()
-            for pipe in (proc.stdout, proc.stderr):
-                if pipe is not None:
-                    pipe.close()
+        _stop(getattr(window, "server_proc", None))  # started here: stop it
+
+
+def _stop(proc) -> None:
+    if proc is not None:
+        proc.kill()
+        proc.wait()
+        for pipe in (proc.stdout, proc.stderr):
+            if pipe is not None:
+                pipe.close()
 
 
 def _wait_for_user():

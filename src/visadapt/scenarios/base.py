@@ -88,7 +88,7 @@ class Scenario:
 
 
 def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: bool = False,
-        controller_options: dict | None = None, **simulate_kwargs):
+        controller_options: dict | None = None, wrap=None, **simulate_kwargs):
     """Simulate ``scenario`` with a fresh ``controller`` ("inverse-jacobian", ...).
 
     Args:
@@ -96,6 +96,8 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
             "continuous" (controller at every RK4 stage).
         controller_options: extra controller arguments (e.g. ``strict=True,
             rank_threshold=...``).
+        wrap: ``controller -> controller`` applied before simulating (e.g. the CLI's
+            :meth:`visadapt.interrupts.SignalGuard.wrap`).
         simulate_kwargs: passed to :func:`visadapt.simulation.simulate` (e.g. ``sensors``,
             ``duration``).
 
@@ -109,6 +111,8 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
               torque_limits=scenario.torque_limits)
     kw.update(simulate_kwargs)
     ctrl = scenario.controller(controller, **(controller_options or {}))
+    if wrap is not None:
+        ctrl = wrap(ctrl)
     result = simulate(scenario.robot, scenario.camera, ctrl, scenario.trajectory, scenario.q0,
                       scenario.dq0, **kw)
     target = getattr(scenario.trajectory, "target", scenario.trajectory)  # behind a Blend

@@ -52,6 +52,7 @@ def atomic_write(path: str, data: bytes) -> None:
     except OSError as exc:
         raise OutputError(folder, f"cannot write here ({exc.strerror or exc})") from None
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a result is an ordinary file
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
@@ -64,6 +65,12 @@ def atomic_write(path: str, data: bytes) -> None:
     except BaseException:
         _remove(tmp)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def _remove(path: str) -> None:

@@ -1,0 +1,111 @@
+"""Checks and safety helpers of the command line (argument types, pre-run checks, output
+options, warnings). Imported by :mod:`visadapt.cli`; light (no numpy at import)."""
+
+from __future__ import annotations
+
+import os
+import sys
+
+
+def nothing():
+    import contextlib
+
+    return contextlib.nullcontext()
+
+
+def output_folder(args, default: str):
+    """The checked, locked output folder (entered by the caller before any simulation)."""
+    from .outputs import OutputFolder
+
+    return OutputFolder(args.out or default, overwrite=args.overwrite)
+
+
+def save_options(args) -> dict:
+    return {"compact": not args.full_precision, "decimate": args.decimate}
+
+
+def precheck(scenario, controllers, duration=None) -> None:
+    """Everything that can be refused before a simulation starts: run size, inertia of the
+    torque laws."""
+    from .controllers import CONTROLLERS
+    from .limits import check_run_size
+
+    check_run_size(scenario, duration)
+    if any(CONTROLLERS[k].uses_dynamics for k in controllers):
+        scenario.robot.require_inertia()
+
+
+def add_output_flags(p) -> None:
+    g = p.add_argument_group("outputs")
+    g.add_argument("--overwrite", action="store_true",
+                   help="replace a previous visadapt run in --out (never needed for a new or "
+                        "empty folder; other files are never removed)")
+    g.add_argument("--full-precision", action="store_true",
+                   help="result.npz with exact float64 arrays (default: compact float32)")
+    g.add_argument("--decimate", type=number(int, lo=1, hi=1_000_000), default=1, metavar="K",
+                   help="keep every K-th row in result.npz (the summary uses every row)")
+
+
+def number(kind, lo=None, hi=None, lo_open=False):
+    """argparse type: a finite ``kind`` number within [lo, hi] (``lo_open``: > lo)."""
+    import argparse
+    import math
+
+    def parse(text):
+        try:
+            v = kind(text)
+        except (TypeError, ValueError, OverflowError):
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}"
+                                             f", got {text[:60]!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text[:60]!r}")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo}, got {v}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi:g}, got {v}")
+        return v
+
+    return parse
+
+
+SEED = number(int, lo=0, hi=2**63 - 1)
+POSITIVE = number(float, lo=0.0, lo_open=True)
+NONNEGATIVE = number(float, lo=0.0)
+FINITE = number(float)
+
+
+def check_html(path):
+    """The --html path, absolute, checked before any simulation (a file in a writable folder)."""
+    from .errors import OutputError
+    from .outputs import check_path
+
+    if path is None:
+        return None
+    path = os.path.abspath(check_path(path, "--html"))
+    folder = os.path.dirname(path)
+    if os.path.isdir(path):
+        raise OutputError(path, "--html must be a file path, not a folder")
+    if not os.path.isdir(folder) or not os.access(folder, os.W_OK | os.X_OK):
+        raise OutputError(folder, "--html: the folder does not exist or is not writable")
+    return path
+
+
+def one_line_warnings():
+    """Warnings printed as 'visadapt: warning: ...' (no source line)."""
+    import contextlib
+    import warnings
+
+    @contextlib.contextmanager
+    def ctx():
+        old = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            print(f"visadapt: warning: {message}", file=sys.stderr)
+
+        warnings.showwarning = show
+        try:
+            yield
+        finally:
+            warnings.showwarning = old
+
+    return ctx()
