@@ -90,10 +90,12 @@ def test_cli_paper_end_to_end(tmp_path, capsys):
         folder = out / law
         summary = json.loads((folder / "summary.json").read_text())
         assert summary["status"] == "ok" and summary["controller"] == law
-        data = np.load(folder / "result.npz")
+        from visadapt.simulation import load
+
+        data = load(str(folder))  # the CLI writes the compact encoding (visadapt.simulation.storage)
         for key in ("t", "q", "dq", "tau", "x", "x_d", "z", "z_hat", "a_d_hat", "a_z_hat",
                     "a_zperp_hat", "sigma_min"):
-            assert key in data.files
+            assert getattr(data, key).shape[0] == data.t.size > 0
         for png in ("errors.png", "depth.png", "image_path.png", "estimates.png"):
             assert os.path.getsize(folder / png) > 5000
     assert (out / "inverse-jacobian" / "torques.png").exists()

@@ -182,7 +182,7 @@ def cmd_run(args) -> int:
             raise InputError("give --scenario or --robot/--urdf, not both")
         if args.package_dirs:
             raise InputError("--package-dirs goes into the scenario file: [robot] package_dirs")
-        sc, opts = load_scenario_file(args.scenario)
+        sc, opts = load_scenario_file(args.scenario, allow_outside=args.allow_outside_paths)
         if args.duration is not None or args.mode is not None:
             sc = sc.with_(duration=sc.duration if args.duration is None else args.duration,
                           mode=args.mode or sc.mode)
@@ -250,6 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     pr = sub.add_parser("run", help="run a scenario file, or any URDF arm with no tuning")
     pr.add_argument("--scenario", help="scenario file (TOML), see visadapt.scenarios.config")
+    pr.add_argument("--allow-outside-paths", action="store_true",
+                    help="let paths in the scenario file point outside its folder")
     pr.add_argument("--robot", help="example-robot-data name (panda, ur5, ...) or paper_3dof")
     pr.add_argument("--urdf", help="path to a URDF (with --ee-frame)")
     pr.add_argument("--ee-frame", help="end-effector frame carrying the feature points")

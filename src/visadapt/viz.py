@@ -446,9 +446,10 @@ def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: f
 _SERVER = r"""
 import sys
 import tornado.web
+_host = sys.argv[1]
 _listen = tornado.web.Application.listen
 def listen(self, port, address=None, **kw):
-    return _listen(self, port, address=sys.argv[1], **kw)
+    return _listen(self, port, address=_host, **kw)
 tornado.web.Application.listen = listen
 sys.argv = sys.argv[:1]
 from meshcat.servers.zmqserver import main

@@ -44,7 +44,12 @@ Every section and key is optional except ``[robot]`` (``name`` or ``urdf``). Exa
     timing = "sampled"              # or "continuous"
     control_period = 0.001
     integrator_step = 0.001
-    out = "out/panda"
+    out = "out/panda"               # below this file's folder (default: ./out/<robot>)
+
+Paths (``robot.urdf``, ``robot.package_dirs``, ``run.out``) are resolved against the scenario
+file's folder and must stay below it (``--allow-outside-paths`` lifts that). Every value is
+checked before use (:mod:`visadapt.scenarios.fields`): a bad one is a
+:class:`~visadapt.errors.ScenarioError` naming the key, what was given and what is valid.
 """
 
 from __future__ import annotations
@@ -55,7 +60,8 @@ import numpy as np
 
 from ..camera import PinholeCamera
 from ..controllers import CONTROLLERS, Gains
-from ..errors import InputError, RobotFileNotFound, ScenarioError
+from ..errors import InputError, RobotFileNotFound, ScenarioError, short
+from ..limits import check_run_size
 from ..parameters import (
     camera_declared,
     camera_generic,
@@ -64,9 +70,22 @@ from ..parameters import (
     kinematics_known,
 )
 from ..regressors.image import ImageRegressor
-from ..robot import load_robot
+from ..robot import MAX_FEATURES, load_robot
 from ..trajectories import Circle, Ellipse, MinimumJerk, PaperCircle
 from .base import Scenario
+from .fields import (
+    MAX_FILE_BYTES,
+    MAX_STRING,
+    _bool,
+    _check_keys,
+    _choice,
+    _mat,
+    _num,
+    _path,
+    _str,
+    _strings,
+    _vec,
+)
 from .generic import arm_scenario, default_camera, home_configuration
 
 SCHEMA = {
@@ -85,124 +104,122 @@ SCHEMA = {
 GAIN_KEYS = {"alpha", "K", "K1", "Gamma_d", "Gamma_z", "Gamma_perp"}
 
 
-def _check_keys(section: str, table: dict, allowed: set) -> None:
-    if not isinstance(table, dict):
-        raise ScenarioError(section, "must be a table", f"[{section}] with keys {sorted(allowed)}")
-    for key in table:
-        if key not in allowed:
-            raise ScenarioError(f"{section}.{key}", "unknown key", ", ".join(sorted(allowed)))
+def load_scenario_file(path: str, allow_outside: bool = False) -> tuple[Scenario, dict]:
+    """Read a TOML scenario; returns (scenario, run options {"controllers", "timing", "out"}).
 
-
-def _num(table, section, key, default=None, positive=False):
-    if key not in table:
-        return default
-    v = table[key]
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-        raise ScenarioError(f"{section}.{key}", f"must be a number, got {v!r}")
-    if positive and v <= 0:
-        raise ScenarioError(f"{section}.{key}", f"must be > 0, got {v!r}")
-    return float(v)
-
-
-def _vec(table, section, key, size=None, default=None):
-    if key not in table:
-        return default
-    try:
-        arr = np.asarray(table[key], dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ScenarioError(f"{section}.{key}", f"must be a list of numbers, got {table[key]!r}") from exc
-    if size is not None and arr.shape != (size,):
-        raise ScenarioError(f"{section}.{key}", f"must have {size} numbers, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ScenarioError(f"{section}.{key}", "contains NaN or infinity")
-    return arr
-
-
-def _choice(table, section, key, valid, default):
-    v = table.get(key, default)
-    if v not in valid:
-        raise ScenarioError(f"{section}.{key}", f"got {v!r}", ", ".join(map(str, valid)))
-    return v
-
-
-def load_scenario_file(path: str) -> tuple[Scenario, dict]:
-    """Read a TOML scenario; returns (scenario, run options {"controllers", "timing", "out"})."""
+    Paths in the file (``robot.urdf``, ``robot.package_dirs``, ``run.out``) are resolved
+    against the file's folder and must stay below it unless ``allow_outside``.
+    """
     import tomllib
 
+    if not isinstance(path, str | os.PathLike) or len(str(path)) > MAX_STRING:
+        raise ScenarioError("(file)", f"expected a path, got {short(path)}")
     if not os.path.isfile(path):
         raise RobotFileNotFound(path, "scenario file")
+    if os.path.getsize(path) > MAX_FILE_BYTES:
+        raise ScenarioError("(file)", f"larger than {MAX_FILE_BYTES} bytes")
     try:
         with open(path, "rb") as fh:
-            cfg = tomllib.load(fh)
+            text = fh.read(MAX_FILE_BYTES + 1).decode("utf-8")
+        cfg = tomllib.loads(text)
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("(file)", f"not UTF-8 text (byte {exc.start}); TOML is UTF-8") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError("(file)", f"not valid TOML: {exc}") from exc
-    return scenario_from_dict(cfg, base_dir=os.path.dirname(os.path.abspath(path)))
+        raise ScenarioError("(file)", f"not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError("(file)", "not valid TOML: nested too deeply") from None
+    except OSError as exc:
+        raise ScenarioError("(file)", f"cannot be read ({exc.strerror or exc})") from None
+    return scenario_from_dict(cfg, base_dir=os.path.dirname(os.path.abspath(path)),
+                              allow_outside=allow_outside)
 
 
-def scenario_from_dict(cfg: dict, base_dir: str = ".") -> tuple[Scenario, dict]:
-    """Build a scenario from a parsed scenario table (see the module docstring)."""
+def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = False
+                       ) -> tuple[Scenario, dict]:
+    """Build a scenario from a parsed scenario table (see the module docstring).
+
+    Every key is checked before use: a bad one raises :class:`ScenarioError` naming the key,
+    what was given and what is valid; paths resolve against ``base_dir`` and stay below it
+    unless ``allow_outside``.
+    """
+    if not isinstance(cfg, dict):
+        raise ScenarioError("(file)", f"must be a table, got {short(cfg)}")
     for section in cfg:
         if section not in SCHEMA:
-            raise ScenarioError(section, "unknown section", ", ".join(f"[{s}]" for s in SCHEMA))
+            raise ScenarioError(short(section, 60)[1:-1], "unknown section",
+                                ", ".join(f"[{s}]" for s in SCHEMA))
     for section, keys in SCHEMA.items():
         _check_keys(section, cfg.get(section, {}), keys)
     rob = cfg.get("robot")
     if not rob or ("name" in rob) == ("urdf" in rob):
         raise ScenarioError("robot", "give exactly one of 'name' or 'urdf'",
                             "name = 'panda' | urdf = 'path/to/arm.urdf'")
-    source = rob.get("name") or os.path.join(base_dir, rob["urdf"])
-    features = rob.get("features")
-    if features is not None:
-        f = np.asarray(features, dtype=float)
-        if f.ndim != 2 or f.shape[1] != 3:
-            raise ScenarioError("robot.features", f"must be a list of [x, y, z], got shape {f.shape}")
-    robot = load_robot(source, ee_frame=rob.get("ee_frame"), lock=rob.get("lock"), features=features,
-                       package_dirs=rob.get("package_dirs", ()))
+    source = _str(rob, "robot", "name") or _path(rob, "robot", "urdf", base_dir, allow_outside)
+    features = _mat(rob, "robot", "features", (None, 3))
+    if features is not None and not 1 <= features.shape[0] <= MAX_FEATURES:
+        raise ScenarioError("robot.features", f"{features.shape[0]} points", f"1 to {MAX_FEATURES}")
+    pkg = rob.get("package_dirs", [])
+    if not isinstance(pkg, list):
+        raise ScenarioError("robot.package_dirs", f"must be a list of folders, got {short(pkg)}")
+    pkg = [_path({"d": d}, "robot", "package_dirs", base_dir, allow_outside) for d in pkg]
+    robot = load_robot(source, ee_frame=_str(rob, "robot", "ee_frame"),
+                       lock=_strings(rob, "robot", "lock"), features=features, package_dirs=pkg)
     q0 = _vec(rob, "robot", "q0", robot.nv)
     q0 = robot.configuration(q0) if q0 is not None else home_configuration(robot)
 
     cam_t = cfg.get("camera", {})
     fx = _num(cam_t, "camera", "fx", 800.0, positive=True)
-    width = _num(cam_t, "camera", "width", 640.0, positive=True)
-    height = _num(cam_t, "camera", "height", 480.0, positive=True)
-    if "rotation" in cam_t or "translation" in cam_t:
-        if "eye" in cam_t:
-            raise ScenarioError("camera", "give either eye/target or rotation/translation")
-        R = np.asarray(cam_t.get("rotation", np.eye(3)), dtype=float)
-        camera = PinholeCamera(fx=fx, fy=_num(cam_t, "camera", "fy", fx), u0=_num(cam_t, "camera", "u0", width / 2),
-                               v0=_num(cam_t, "camera", "v0", height / 2), skew=_num(cam_t, "camera", "skew", 0.0),
-                               rotation=R, translation=_vec(cam_t, "camera", "translation", 3, np.zeros(3)),
-                               width=width, height=height)
-    elif "eye" in cam_t:
-        target = _vec(cam_t, "camera", "target", 3, robot.feature_positions(q0).mean(axis=0))
-        camera = PinholeCamera.look_at(_vec(cam_t, "camera", "eye", 3), target,
-                                       _vec(cam_t, "camera", "up", 3, np.array([0.0, 0.0, 1.0])),
-                                       fx=fx, fy=_num(cam_t, "camera", "fy"), u0=_num(cam_t, "camera", "u0"),
-                                       v0=_num(cam_t, "camera", "v0"), width=width, height=height,
-                                       skew=_num(cam_t, "camera", "skew", 0.0))
-    else:
-        camera = default_camera(robot, q0, _num(cam_t, "camera", "distance", None, positive=True),
-                                fx=fx, width=int(width), height=int(height))
+    width = _num(cam_t, "camera", "width", 640.0, positive=True, hi=100_000)
+    height = _num(cam_t, "camera", "height", 480.0, positive=True, hi=100_000)
+    cam_kw = dict(fy=_num(cam_t, "camera", "fy", None, positive=True), u0=_num(cam_t, "camera", "u0"),
+                  v0=_num(cam_t, "camera", "v0"), skew=_num(cam_t, "camera", "skew", 0.0))
+    try:
+        if "rotation" in cam_t or "translation" in cam_t:
+            if "eye" in cam_t:
+                raise ScenarioError("camera", "give either eye/target or rotation/translation")
+            camera = PinholeCamera(
+                fx=fx, fy=cam_kw["fy"] or fx, u0=width / 2 if cam_kw["u0"] is None else cam_kw["u0"],
+                v0=height / 2 if cam_kw["v0"] is None else cam_kw["v0"], skew=cam_kw["skew"],
+                rotation=_mat(cam_t, "camera", "rotation", (3, 3), np.eye(3)),
+                translation=_vec(cam_t, "camera", "translation", 3, np.zeros(3)),
+                width=width, height=height)
+        elif "eye" in cam_t:
+            target = _vec(cam_t, "camera", "target", 3, robot.feature_positions(q0).mean(axis=0))
+            camera = PinholeCamera.look_at(_vec(cam_t, "camera", "eye", 3), target,
+                                           _vec(cam_t, "camera", "up", 3, np.array([0.0, 0.0, 1.0])),
+                                           fx=fx, width=width, height=height, **cam_kw)
+        else:
+            camera = default_camera(robot, q0, _num(cam_t, "camera", "distance", None, positive=True),
+                                    fx=fx, width=int(width), height=int(height))
+    except ScenarioError:
+        raise
+    except InputError as exc:
+        raise ScenarioError("camera", str(exc)) from None
 
     unk = cfg.get("unknowns", {})
     cam_kind = _choice(unk, "unknowns", "camera", ("generic", "declared"), "generic")
     if cam_kind == "generic":
         cpar = camera_generic()
     else:
-        cpar = camera_declared(camera, rotation_known=bool(unk.get("rotation_known", True)),
-                               square_pixels=bool(unk.get("square_pixels", False)),
-                               principal_point_known=bool(unk.get("principal_point_known", False)),
-                               skew_known=bool(unk.get("skew_known", True)),
-                               known_b=tuple(int(i) for i in unk.get("known_b", ())))
+        known_b = unk.get("known_b", [])
+        if not isinstance(known_b, list) or not all(
+                isinstance(i, int) and not isinstance(i, bool) and 0 <= i <= 2 for i in known_b):
+            raise ScenarioError("unknowns.known_b", f"got {short(known_b)}",
+                                "a list of entry indices 0, 1, 2 of b")
+        cpar = camera_declared(camera, rotation_known=_bool(unk, "unknowns", "rotation_known", True),
+                               square_pixels=_bool(unk, "unknowns", "square_pixels", False),
+                               principal_point_known=_bool(unk, "unknowns", "principal_point_known", False),
+                               skew_known=_bool(unk, "unknowns", "skew_known", True),
+                               known_b=tuple(known_b))
     kin = unk.get("kinematics", "generic")
     if kin == "generic":
         kpar = kinematics_generic(robot)
     elif kin == "known":
         kpar = kinematics_known(robot)
-    elif isinstance(kin, list) and all(isinstance(k, str) for k in kin):
+    elif isinstance(kin, list) and all(isinstance(k, str) and len(k) <= MAX_STRING for k in kin):
         kpar = kinematics_declared(robot, kin)
     else:
-        raise ScenarioError("unknowns.kinematics", f"got {kin!r}",
+        raise ScenarioError("unknowns.kinematics", f"got {short(kin)}",
                             "'generic', 'known', or a list like ['joint3.x', 'joint4']")
     image = ImageRegressor(robot, cpar, kpar)
 
@@ -214,54 +231,77 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".") -> tuple[Scenario, dict]:
     mode = _choice(ctrl, "controller", "mode", ("paper", "robust"), "robust")
     duration = _num(run_t, "run", "duration", 20.0, positive=True)
     ttype = _choice(traj_t, "trajectory", "type", ("circle", "ellipse", "minimum-jerk", "paper"), "circle")
-    x0 = camera.project(robot.feature_positions(q0)).ravel()
+    x0 = camera.project(robot.feature_positions(q0), check=False).ravel()
     radius = _num(traj_t, "trajectory", "radius", 40.0, positive=True)
     period = _num(traj_t, "trajectory", "period", 6.0, positive=True)
     offset = _num(traj_t, "trajectory", "start_offset", radius)
+    n2 = 2 * robot.n_features
     center = _vec(traj_t, "trajectory", "center", None)
+    if center is not None and center.shape not in ((2,), (n2,)):
+        raise ScenarioError("trajectory.center", f"must have {' or '.join(sorted({'2', str(n2)}))} "
+                                                 f"numbers [px], got {center.size}")
+    if center is not None:
+        center = np.tile(center, n2 // 2) if center.size == 2 else center
     trajectory = None
-    if ttype == "paper":
-        trajectory = PaperCircle()
-    elif ttype == "ellipse":
-        radii = _vec(traj_t, "trajectory", "radii", 2, np.array([radius, radius]))
-        c = center if center is not None else x0 + np.tile([offset - radii[0], 0.0], robot.n_features)
-        trajectory = Ellipse(c.reshape(-1, 2), radii, period)
-    elif ttype == "minimum-jerk":
-        goal = _vec(traj_t, "trajectory", "goal", 2 * robot.n_features)
-        if goal is None:
-            raise ScenarioError("trajectory.goal", "required for type 'minimum-jerk'", "[u, v, ...] in px")
-        trajectory = MinimumJerk(x0, goal, _num(traj_t, "trajectory", "duration", 3.0, positive=True))
-    elif center is not None:
-        trajectory = Circle(center.reshape(-1, 2), radius, period)
+    try:
+        if ttype == "paper":
+            trajectory = PaperCircle()
+        elif ttype == "ellipse":
+            radii = _vec(traj_t, "trajectory", "radii", 2, np.array([radius, radius]))
+            c = center if center is not None else x0 + np.tile([offset - radii[0], 0.0], robot.n_features)
+            trajectory = Ellipse(c.reshape(-1, 2), radii, period)
+        elif ttype == "minimum-jerk":
+            goal = _vec(traj_t, "trajectory", "goal", n2)
+            if goal is None:
+                raise ScenarioError("trajectory.goal", "required for type 'minimum-jerk'", "[u, v, ...] in px")
+            trajectory = MinimumJerk(x0, goal, _num(traj_t, "trajectory", "duration", 3.0, positive=True))
+        elif center is not None:
+            trajectory = Circle(center.reshape(-1, 2), radius, period)
+    except ScenarioError:
+        raise
+    except InputError as exc:
+        raise ScenarioError("trajectory", str(exc)) from None
 
     gains = None
+    over = {}
     if "gains" in ctrl:
         _check_keys("controller.gains", ctrl["gains"], GAIN_KEYS)
+        over = {k: _gain(ctrl["gains"], k) for k in ctrl["gains"]}
+    seed = _num(est, "estimates", "seed", 0, integer=True, lo=0, hi=2**63 - 1)
     scenario = arm_scenario(
         robot, camera=camera, q0=q0, duration=duration, mode=mode,
-        seed=int(est.get("seed", 0)), radius_px=radius, period=period, start_offset_px=offset,
-        intrinsics_error=_num(est, "estimates", "intrinsics_error", 0.2),
-        position_error=_num(est, "estimates", "position_error", 0.05),
-        angle_error_deg=_num(est, "estimates", "angle_error_deg", 5.0),
-        translation_error=_num(est, "estimates", "translation_error", 0.1),
+        seed=seed, radius_px=radius, period=period, start_offset_px=offset,
+        intrinsics_error=_num(est, "estimates", "intrinsics_error", 0.2, nonnegative=True),
+        position_error=_num(est, "estimates", "position_error", 0.05, nonnegative=True),
+        angle_error_deg=_num(est, "estimates", "angle_error_deg", 5.0, nonnegative=True),
+        translation_error=_num(est, "estimates", "translation_error", 0.1, nonnegative=True),
         dynamics_estimate=_choice(est, "estimates", "dynamics", ("half", "zero"), "half"),
         image=image,
         control_period=_num(run_t, "run", "control_period", 0.001, positive=True),
         integrator_step=_num(run_t, "run", "integrator_step", 0.001, positive=True),
         gains=gains, trajectory=trajectory,
     )
-    if "gains" in ctrl:
-        base = scenario.gains
-        over = {k: ctrl["gains"][k] for k in ctrl["gains"]}
+    if over:
         try:
-            gains = Gains(**{**base.__dict__, **over})
+            gains = Gains(**{**scenario.gains.__dict__, **over})
             gains.matrices(robot.nv, 2 * robot.n_features, scenario.dynamics.p, image.m1, image.m2)
         except InputError as exc:
-            raise ScenarioError("controller.gains", str(exc)) from exc
+            raise ScenarioError("controller.gains", str(exc)) from None
         scenario = scenario.with_(gains=gains)
+    check_run_size(scenario)
     options = {
         "controllers": list(CONTROLLERS) if kind == "all" else [kind],
         "timing": _choice(run_t, "run", "timing", ("sampled", "continuous"), "sampled"),
-        "out": run_t.get("out"),
+        "out": _path(run_t, "run", "out", base_dir, allow_outside),
     }
     return scenario, options
+
+
+def _gain(table, key):
+    """A gain override: a number, a list of numbers (diagonal) or a matrix."""
+    v = table[key]
+    if key == "alpha" or not isinstance(v, list):
+        return _num(table, "controller.gains", key)
+    if v and isinstance(v[0], list):
+        return _mat(table, "controller.gains", key, (None, None))
+    return _vec(table, "controller.gains", key)
