@@ -1,0 +1,266 @@
+"""Outputs that never lie (issue 13): atomic, locked, never mixed, interrupts keep the data,
+damaged files give typed errors, compact results, Meshcat on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from visadapt import errors as E
+from visadapt.cli import main
+from visadapt.outputs import LOCK, OutputFolder
+from visadapt.scenarios.base import run
+from visadapt.scenarios.paper import paper_scenario
+from visadapt.simulation import load
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ENV = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "src"), MPLBACKEND="Agg")
+CLI = [sys.executable, "-c", "import sys; from visadapt.cli import main; sys.exit(main())"]
+
+
+@pytest.fixture(scope="module")
+def short_run():
+    return run(paper_scenario(duration=1.0), "kinematic")
+
+
+# -- result files -------------------------------------------------------------------------------
+
+def test_save_is_atomic_and_consistent(short_run, tmp_path):
+    folder = short_run.save(str(tmp_path / "r"))
+    assert sorted(os.listdir(folder)) == ["result.npz", "summary.json"]  # no temporary left
+    summary = json.loads((tmp_path / "r" / "summary.json").read_text())
+    back = load(folder)
+    assert summary["run_id"] == back.metadata["run_id"] and len(summary["run_id"]) == 32
+    assert oct(os.stat(os.path.join(folder, "result.npz")).st_mode & 0o777) != "0o600"
+
+
+def test_compact_round_trip_within_float32(short_run, tmp_path):
+    back = load(short_run.save(str(tmp_path / "c"), compact=True))
+    for name, arr in short_run.arrays().items():
+        got = getattr(back, name)
+        assert got.shape == arr.shape and got.dtype.kind == arr.dtype.kind, name
+        if arr.dtype.kind == "f":
+            np.testing.assert_allclose(got, arr, rtol=2e-7, atol=1e-30, err_msg=name)
+        else:
+            np.testing.assert_array_equal(got, arr, err_msg=name)
+    np.testing.assert_array_equal(back.t, short_run.t)  # time stays exact
+    assert back.summary()["status"] == short_run.summary()["status"]
+
+
+def test_decimated_save_keeps_times_right(short_run, tmp_path):
+    back = load(short_run.save(str(tmp_path / "d"), compact=True, decimate=10))
+    assert back.t.size == (short_run.t.size + 9) // 10
+    k = back.at(0.5)
+    assert back.t[k] == pytest.approx(0.5)
+    with pytest.raises(E.InputError, match="decimate"):
+        short_run.save(str(tmp_path / "x"), decimate=0)
+
+
+@pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "not-ours", "other-summary"])
+def test_damaged_result_is_a_typed_error(short_run, tmp_path, damage):
+    folder = short_run.save(str(tmp_path / "r"), compact=True)
+    npz = os.path.join(folder, "result.npz")
+    data = open(npz, "rb").read()
+    if damage == "truncate":
+        open(npz, "wb").write(data[: len(data) // 2])
+    elif damage == "garbage":
+        open(npz, "wb").write(os.urandom(1000))
+    elif damage == "empty":
+        open(npz, "wb").close()
+    elif damage == "not-ours":
+        np.savez(npz, q=np.zeros(3))
+    else:  # a summary.json of another run beside the npz (a kill between the two renames)
+        other = short_run.save(str(tmp_path / "other"))
+        os.replace(os.path.join(other, "summary.json"), os.path.join(folder, "summary.json"))
+    with pytest.raises(E.ResultFileDamaged, match="damaged result"):
+        load(folder)
+
+
+@pytest.mark.slow
+def test_panda_20s_result_is_at_most_5_mb(tmp_path):
+    rc = main(["run", "--robot", "panda", "--controller", "inverse-jacobian", "--duration", "20",
+               "--out", str(tmp_path / "p"), "--quiet", "--no-plots"])
+    assert rc == 0
+    size = os.path.getsize(tmp_path / "p" / "inverse-jacobian" / "result.npz")
+    assert size <= 5e6, size
+    assert load(str(tmp_path / "p" / "inverse-jacobian")).t.size == 20001
+
+
+def test_summary_status_degraded_when_flagged(short_run):
+    s = short_run.summary()
+    assert s["status"] == "ok"
+    flagged = run(paper_scenario(duration=1.0), "kinematic")
+    flagged.joint_limit_violation[:5] = True
+    assert flagged.summary()["status"] == "degraded: 5 joint-limit violations"
+    flagged.damped[:] = True
+    assert "damped steps (100 %)" in flagged.outcome()
+
+
+# -- output folders -----------------------------------------------------------------------------
+
+def test_out_is_a_file_or_inside_a_file(tmp_path):
+    f = tmp_path / "file"
+    f.write_text("x")
+    with pytest.raises(E.OutputError, match="is a file"):
+        OutputFolder(str(f)).__enter__()
+    with pytest.raises(E.OutputError, match="lies inside .* which is a file"):
+        OutputFolder(str(f / "sub")).__enter__()
+    with pytest.raises(E.OutputError, match="must be a folder path"):
+        OutputFolder(5)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
+def test_read_only_out(tmp_path):
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    with pytest.raises(E.OutputError, match="not writable"):
+        OutputFolder(str(ro / "x")).__enter__()
+
+
+def test_non_empty_folder_refused_then_replaced_with_overwrite(tmp_path):
+    out = tmp_path / "o"
+    with OutputFolder(str(out)) as o:
+        os.makedirs(o.sub("kinematic"))
+        (out / "kinematic" / "summary.json").write_text("{}")
+        (out / "comparison.png").write_bytes(b"png")
+    with pytest.raises(E.OutputError, match="is not empty.*--overwrite"):
+        OutputFolder(str(out)).__enter__()
+    assert not (out / LOCK).exists()
+    with OutputFolder(str(out), overwrite=True):
+        assert sorted(os.listdir(out)) == [LOCK, "run.json"]  # the old run is gone, not mixed
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(E.OutputError, match="did not write.*notes.txt"):
+        OutputFolder(str(out), overwrite=True).__enter__()
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_lock_refuses_a_live_run_and_takes_over_a_dead_one(tmp_path):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / LOCK).write_text(str(os.getppid()))  # a live process
+    with pytest.raises(E.OutputError, match=r"another visadapt run \(pid \d+\) is writing"):
+        OutputFolder(str(out)).__enter__()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    (out / LOCK).write_text(str(dead.pid))
+    with OutputFolder(str(out)):
+        assert (out / LOCK).read_text() == str(os.getpid())
+    assert not (out / LOCK).exists()
+
+
+def test_bad_out_fails_before_any_simulation(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    t0 = time.perf_counter()
+    rc = main(["paper", "--duration", "30", "--out", str(f), "--quiet", "--no-plots"])
+    err = capsys.readouterr()
+    assert rc == 2 and "is a file" in err.err and "controller" not in err.out
+    assert time.perf_counter() - t0 < 5.0
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["paper", "--duration", "0"], "must be > 0.0"),
+    (["paper", "--duration", "nan"], "finite"),
+    (["run", "--robot", "ur5", "--seed", "-1"], "must be >= 0"),
+    (["run", "--robot", "ur5", "--sensor-seed", "x"], "expected an integer"),
+    (["run", "--robot", "ur5", "--decimate", "0"], "must be >= 1"),
+])
+def test_bad_flags_are_clean_errors(argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_huge_duration_refused_before_allocating(tmp_path, capsys):
+    rc = main(["run", "--robot", "paper_3dof", "--duration", "1e9", "--out", str(tmp_path / "o"),
+               "--quiet", "--no-plots"])
+    assert rc == 2 and "above the limit" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+# -- signals and concurrency (subprocesses) --------------------------------------------------------
+
+def _start(out, *extra):
+    proc = subprocess.Popen([*CLI, "paper", "--controller", "inverse-jacobian", "--duration", "3000",
+                             "--out", str(out), "--no-plots", *extra], env=ENV, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline:  # the progress bar shows the simulation is running
+        line = proc.stderr.read(20)
+        if "simulate" in line:
+            return proc
+        if proc.poll() is not None:
+            break
+    proc.kill()
+    raise AssertionError("the run did not start")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_saves_the_partial_result_and_exits_non_zero(tmp_path, sig):
+    out = tmp_path / "o"
+    proc = _start(out)
+    try:
+        time.sleep(1.0)
+        second = subprocess.run([*CLI, "paper", "--duration", "1", "--out", str(out), "--quiet",
+                                 "--no-plots", "--overwrite"], env=ENV, capture_output=True, text=True,
+                                timeout=120)
+        assert second.returncode == 2 and "another visadapt run" in second.stderr
+        proc.send_signal(sig)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + int(sig)
+    s = json.loads((out / "inverse-jacobian" / "summary.json").read_text())
+    assert s["status"].startswith(f"interrupted: {signal.Signals(sig).name} at t = ")
+    back = load(str(out / "inverse-jacobian"))
+    assert back.status == s["status"] and 0 < back.t.size < 600_001
+    assert np.all(np.isfinite(back.q))
+    assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
+    assert not (out / LOCK).exists()
+
+
+# -- meshcat ------------------------------------------------------------------------------------
+
+def _listening(port: int) -> list[str]:
+    """Local addresses (hex, /proc/net/tcp*) listening on ``port``."""
+    found = []
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = open(table).read().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            parts = line.split()
+            addr, p = parts[1].split(":")
+            if int(p, 16) == port and parts[3] == "0A":
+                found.append(addr)
+    return found
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="needs Linux /proc")
+def test_meshcat_server_listens_on_loopback_only():
+    pytest.importorskip("meshcat")
+    from visadapt import viz
+
+    proc, zmq_url = viz.start_server()
+    try:
+        import meshcat
+
+        window = meshcat.Visualizer(zmq_url=zmq_url).window
+        port = int(window.web_url.rsplit(":", 1)[1].split("/")[0])
+        window.zmq_socket.close(linger=0)
+        addrs = _listening(port)
+        assert addrs and all(a == "0100007F" for a in addrs), addrs  # 127.0.0.1, nothing else
+    finally:
+        viz._stop(proc)
+    assert proc.poll() is not None
