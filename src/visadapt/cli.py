@@ -142,7 +142,7 @@ def cmd_paper(args) -> int:
           f"{'continuous' if args.continuous else 'sampled 5 ms / RK4 1 ms'}, {args.duration:g} s")
     controllers = _controllers(args.controller)
     sensors = _sensors(args)
-    precheck(sc, controllers)
+    precheck(sc, controllers, sensors=sensors)
     with output_folder(args, os.path.join("out", "paper")) as out:
         _run_and_report(sc, controllers, out, "continuous" if args.continuous else "sampled",
                         not args.no_plots, progress=not args.quiet, sensors=sensors,
@@ -201,7 +201,7 @@ def cmd_run(args) -> int:
                                                                          _controllers("all"))
     timing = "continuous" if args.continuous else opts["timing"]
     sensors = _sensors(args)
-    precheck(sc, controllers)
+    precheck(sc, controllers, sensors=sensors)
     html = check_html(args.html)
     print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
           f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; mode {sc.mode}, "

@@ -24,13 +24,17 @@ def save_options(args) -> dict:
     return {"compact": not args.full_precision, "decimate": args.decimate}
 
 
-def precheck(scenario, controllers, duration=None) -> None:
+def precheck(scenario, controllers, duration=None, sensors=None) -> None:
     """Everything that can be refused before a simulation starts: run size, inertia of the
-    torque laws."""
+    torque laws, camera timing against the control period."""
     from .controllers import CONTROLLERS
     from .limits import check_run_size
 
     check_run_size(scenario, duration)
+    if sensors is not None:
+        from .simulation.sensors import CameraSensor
+
+        CameraSensor(sensors, scenario.control_period)
     if any(CONTROLLERS[k].uses_dynamics for k in controllers):
         scenario.robot.require_inertia()
 

@@ -62,8 +62,9 @@ FLOATING_JOINTS = frozenset({"JointModelFreeFlyer", "JointModelPlanar", "JointMo
 
 #: Most degrees of freedom accepted (the regressors grow with n^2).
 MAX_DOF = 32
-#: Most feature points accepted (the image regressors grow with their number).
-MAX_FEATURES = 16
+#: Most feature points accepted (building the image regressors grows fast with their number:
+#: 8 points on the Panda take about 8 s, 16 about 35 s).
+MAX_FEATURES = 8
 
 class MimicJointWarning(UserWarning):
     """Joints were locked automatically (mimic joints, joints that do not move the tool)."""

@@ -118,6 +118,20 @@ def run_sample(spec: SampleSpec) -> dict:
     return row
 
 
+def _dask_client(Client, address: str, timeout_s: float = 10.0):
+    """A connected Dask client, or an InputError naming --dask (bad address, nothing there)."""
+    from .errors import InputError, short
+
+    valid = "a scheduler address such as tcp://127.0.0.1:8786"
+    if not isinstance(address, str) or len(address) > 1000 or "://" not in address:
+        raise InputError(f"--dask: {short(address)} is not {valid}")
+    try:
+        return Client(address, timeout=timeout_s)
+    except (ValueError, OSError, TimeoutError) as exc:
+        raise InputError(f"--dask: cannot reach a scheduler at {short(address)} "
+                         f"({type(exc).__name__}: {str(exc)[:200]}); give {valid}") from None
+
+
 def run_sweep(specs, workers: int | None = None, dask_address: str | None = None,
               progress: bool = True) -> list[dict]:
     """Run samples on local processes (default: all cores) or on a Dask cluster."""
@@ -134,7 +148,8 @@ def run_sweep(specs, workers: int | None = None, dask_address: str | None = None
     if dask_address:
         from distributed import Client, as_completed
 
-        with Client(dask_address) as client:
+        client = _dask_client(Client, dask_address)
+        with client:
             futures = client.map(run_sample, specs, pure=False)
             for fut in as_completed(futures):
                 report(fut.result())

@@ -25,7 +25,6 @@ import json
 import os
 import tempfile
 import uuid
-import zipfile
 
 import numpy as np
 
@@ -150,7 +149,9 @@ def read_npz(path: str, names, summary_path: str | None = None) -> tuple[dict, d
         with np.load(path, allow_pickle=False) as npz:
             files = set(npz.files)
             raw = {k: npz[k] for k in files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
+    except Exception as exc:  # noqa: BLE001 - zipfile, zlib and numpy each have their own errors
+        # (BadZipFile, zlib.error, NotImplementedError for a damaged version field, ValueError,
+        # EOFError, MemoryError for a damaged shape ...): all mean the same to the reader
         raise ResultFileDamaged(path, f"not a readable .npz ({type(exc).__name__}: {exc})") from None
     meta = {}
     try:
