@@ -38,6 +38,12 @@ def position_jacobian(robot: RobotModel, q, data=None) -> np.ndarray:
     return np.vstack(rows)
 
 
+#: Joint-limit margin (fraction of each joint's range) below which a start pose is penalised:
+#: the null-space drift of redundant arms over a run reaches ~0.15 of a range (measured on the
+#: Kinova and the xarm7: with 0.15 their torque-law runs crossed limits, with 0.3 none did).
+JOINT_MARGIN = 0.3
+
+
 def image_jacobian(robot: RobotModel, camera: PinholeCamera, q, data=None):
     """True image Jacobian (2N x n) [px/rad] of the feature points at q, or None when a point
     is at or behind the camera. ``z`` times it is J* of eq. 20 at x_d = x."""
@@ -82,9 +88,9 @@ def start_pose_score(robot: RobotModel, q, camera: PinholeCamera | None = None,
 
     The criterion works for spatial and planar chains alike: the conditioning
     sigma_min / sigma_max of the true image Jacobian J* (2N x n) seen by ``camera`` (default:
-    :func:`default_camera` placed for q), times ``min(1, m / 0.15)`` for the joint-limit
-    margin m (fraction of the range), and -inf when a point is behind the camera or closer
-    than ``image_margin_px`` [px] to the image border (the desired circle must fit).
+    :func:`default_camera` placed for q), times ``min(1, m / JOINT_MARGIN)`` for the
+    joint-limit margin m (fraction of the range), and -inf when a point is behind the camera or
+    closer than ``image_margin_px`` [px] to the image border (the desired circle must fit).
     """
     if camera is None:
         from .generic import default_camera
@@ -99,7 +105,7 @@ def start_pose_score(robot: RobotModel, q, camera: PinholeCamera | None = None,
     sv = np.linalg.svd(J, compute_uv=False)
     k = min(J.shape) - 1
     cond = float(sv[k] / sv[0]) if sv[0] > 0 else 0.0
-    return cond * min(1.0, _joint_margin(robot, q) / 0.15)
+    return cond * min(1.0, _joint_margin(robot, q) / JOINT_MARGIN)
 
 
 def home_configuration(robot: RobotModel, seed: int = 0, samples: int = 300,
