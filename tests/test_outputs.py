@@ -264,3 +264,42 @@ def test_meshcat_server_listens_on_loopback_only():
     finally:
         viz._stop(proc)
     assert proc.poll() is not None
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        kids.append(int(entry))
+            except OSError:
+                continue
+    return kids
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="needs Linux /proc")
+def test_sigterm_stops_the_live_meshcat_server(tmp_path):
+    pytest.importorskip("meshcat")
+    proc = subprocess.Popen([*CLI, "run", "--robot", "paper_3dof", "--duration", "0.5", "--out",
+                             str(tmp_path / "o"), "--quiet", "--no-plots", "--meshcat"], env=ENV,
+                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 120
+        line = ""
+        while "meshcat viewer at" not in line and time.time() < deadline and proc.poll() is None:
+            line = proc.stdout.readline()
+        assert "http://127.0.0.1:" in line, line
+        port = int(line.rsplit(":", 1)[1].split("/")[0])
+        servers = _children(proc.pid)
+        assert servers and _listening(port) == ["0100007F"]
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 128 + int(signal.SIGTERM)
+    time.sleep(0.5)
+    assert not [p for p in servers if os.path.exists(f"/proc/{p}")] and not _listening(port)

@@ -9,8 +9,9 @@ what the program is doing:
   and :meth:`SignalGuard.mark` relabels the result ``interrupted: SIGTERM at t = ... s``. A
   second signal while simulating raises at once;
 * ``saving``: the signal is noted and acted on after the files are complete (:meth:`check`);
-* otherwise it raises :class:`~visadapt.errors.Interrupted` right away (``finally`` blocks,
-  e.g. the one stopping a Meshcat server, still run).
+* otherwise SIGTERM raises :class:`~visadapt.errors.Interrupted` and SIGINT
+  ``KeyboardInterrupt`` right away (``finally`` blocks, e.g. the one stopping a Meshcat
+  server, still run; Ctrl-C still closes the live viewer normally).
 
 The exit status after an interruption is ``128 + signal number`` (130 for SIGINT, 143 for
 SIGTERM).
@@ -51,6 +52,8 @@ class SignalGuard:
         self.received = self.received or name
         if self.phase == "saving" or (self.phase == "simulating" and not again):
             return
+        if name == "SIGINT":  # Python's own behaviour (e.g. Ctrl-C closes the Meshcat viewer)
+            raise KeyboardInterrupt
         raise Interrupted(name)
 
     @property
