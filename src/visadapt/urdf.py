@@ -311,7 +311,7 @@ def resolve_mesh(filename: str, urdf_dir: str, package_dirs) -> tuple[str | None
 
     ``package://pkg/rel`` is looked up as ``<dir>/pkg/rel`` (or ``<dir>/rel`` when the folder
     itself is called ``pkg``) for each package folder; a relative path against the URDF's
-    folder; ``file://`` and absolute paths are kept only inside those folders. A result
+    folder, then each package folder; ``file://`` and absolute paths are kept only inside those folders. A result
     that leaves its folder (``..``, symlinks) is refused.
     """
     roots = [os.path.abspath(d) for d in package_dirs] + [urdf_dir]
@@ -329,8 +329,8 @@ def resolve_mesh(filename: str, urdf_dir: str, package_dirs) -> tuple[str | None
             filename = filename[len("file://"):]
         if os.path.isabs(filename):
             candidates = [(filename, r) for r in roots]
-        else:
-            candidates = [(os.path.join(urdf_dir, filename), urdf_dir)]
+        else:  # relative: the URDF's folder first, then each package folder
+            candidates = [(os.path.join(r, filename), r) for r in [urdf_dir] + roots[:-1]]
     escaped = False
     for cand, root in candidates:
         if not _inside(cand, root):
@@ -340,7 +340,8 @@ def resolve_mesh(filename: str, urdf_dir: str, package_dirs) -> tuple[str | None
             return os.path.realpath(cand), ""
     if escaped:
         return None, "it points outside the package folders (refused)"
-    return None, "not found in " + (", ".join(f"'{r}'" for r in roots) or "any folder")
+    searched = list(dict.fromkeys(root for _, root in candidates))
+    return None, "not found in " + (", ".join(f"'{r}'" for r in searched) or "any package folder")
 
 
 def geometry_text(info: UrdfInfo, package_dirs) -> str:
