@@ -1,7 +1,7 @@
 """Seeded fuzz of everything a user types or hands in (issue 13): scenario files (hand-written
 adversarial TOML, byte mutations and value mutations of the example), URDF texts, CLI flags and
 damaged result files. Each case must end in a result or a typed one-line error
-(:class:`visadapt.errors.VisadaptError`, or argparse's exit 2): never a traceback.
+(:class:`visadapt.errors.VisadaptError`; bad flags too): never a traceback.
 
 Everything runs in-process and builds no simulation (about 20 s for the whole catalogue).
 """
@@ -195,12 +195,7 @@ def _cli(argv, tmp_path):
     import contextlib
 
     with contextlib.redirect_stderr(err):
-        try:
-            args = build_parser().parse_args(argv)
-        except SystemExit as exc:
-            assert exc.code == 2, argv
-            assert "Traceback" not in err.getvalue()
-            return
+        args = build_parser().parse_args(argv)  # a bad flag: InputError (one line, exit 2)
     if getattr(args, "features", None):
         _features(args.features)
     if getattr(args, "out", None):

@@ -174,9 +174,9 @@ def test_bad_out_fails_before_any_simulation(tmp_path, capsys):
     (["run", "--robot", "ur5", "--decimate", "0"], "must be >= 1"),
 ])
 def test_bad_flags_are_clean_errors(argv, message, capsys):
-    with pytest.raises(SystemExit) as e:
-        main(argv)
-    assert e.value.code == 2 and message in capsys.readouterr().err
+    rc = main(argv)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and err[0].startswith("visadapt: error: ") and message in err[0]
 
 
 def test_huge_duration_refused_before_allocating(tmp_path, capsys):

@@ -13,13 +13,12 @@ import sys
 
 from .cliargs import (
     FINITE,
-    NONNEGATIVE,
     POSITIVE,
     SEED,
+    OneLineParser,
     add_output_flags,
     check_html,
     nothing,
-    number,
     one_line_warnings,
     output_folder,
     precheck,
@@ -78,11 +77,10 @@ def _sensors(args):
 
 def _add_sensor_flags(p) -> None:
     g = p.add_argument_group("camera realism (sampled timing only)")
-    g.add_argument("--noise-px", type=NONNEGATIVE, default=0.0, help="pixel noise sigma [px]")
+    g.add_argument("--noise-px", type=float, default=0.0, help="pixel noise sigma [px]")
     g.add_argument("--quantize", action="store_true", help="round pixels to integers")
     g.add_argument("--camera-hz", type=POSITIVE, default=None, help="camera frame rate [Hz]")
-    g.add_argument("--latency-frames", type=number(int, lo=0, hi=10_000), default=0,
-                   help="camera latency [frames]")
+    g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
     g.add_argument("--velocity", choices=("model", "difference"), default="model",
                    help="image velocity: true model, or filtered difference of measurements")
     g.add_argument("--sensor-seed", type=SEED, default=0)
@@ -226,7 +224,7 @@ def cmd_run(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="visadapt", description=__doc__.splitlines()[0])
+    p = OneLineParser(prog="visadapt", description=__doc__.splitlines()[0])
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -289,7 +287,11 @@ def main(argv=None) -> int:
     from .interrupts import SignalGuard
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except VisadaptError as exc:  # a bad flag (OneLineParser): one line, exit 2
+        print(f"visadapt: error: {exc}", file=sys.stderr)
+        return 2
     with SignalGuard() as guard, one_line_warnings():
         args.guard = guard
         try:

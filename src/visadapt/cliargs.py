@@ -3,8 +3,22 @@ options, warnings). Imported by :mod:`visadapt.cli`; light (no numpy at import).
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, but a bad flag is an :class:`InputError` (the CLI prints one line and exits
+    with 2, like every other bad input) instead of usage text and SystemExit."""
+
+    def error(self, message):
+        from .errors import InputError
+
+        command = self.prog.partition(" ")[2]
+        if len(message) > 500:  # argparse echoes the flags it rejects, however long
+            message = f"{message[:480]}... ({len(message)} characters)"
+        raise InputError(f"{command}: {message}" if command else message)
 
 
 def nothing():
@@ -52,7 +66,6 @@ def add_output_flags(p) -> None:
 
 def number(kind, lo=None, hi=None, lo_open=False):
     """argparse type: a finite ``kind`` number within [lo, hi] (``lo_open``: > lo)."""
-    import argparse
     import math
 
     def parse(text):

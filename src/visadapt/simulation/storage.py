@@ -124,8 +124,9 @@ def _column_block(est: np.ndarray, a: np.ndarray) -> int | None:
     w = a.shape[1]
     if w == 0:
         return 0
-    for start in range(est.shape[1] - w + 1):
-        if np.array_equal(est[:, start:start + w], a, equal_nan=True):
+    for start in range(est.shape[1] - w + 1):  # the first row rules out most offsets cheaply
+        if (np.array_equal(est[0, start:start + w], a[0], equal_nan=True)
+                and np.array_equal(est[:, start:start + w], a, equal_nan=True)):
             return start
     return None
 
