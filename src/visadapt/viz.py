@@ -437,9 +437,11 @@ def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: f
     """
     scene = _build(robot, camera, t, q, x, x_d, camera_estimated, None, fps, play, repetitions,
                    view, scene_kw)
+    from .simulation.storage import atomic_write
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(scene.html(), encoding="utf-8")
+    atomic_write(str(path), scene.html().encode("utf-8"))  # never a half-written page
     return path
 
 
