@@ -1,10 +1,12 @@
-"""Third-party URDFs (pybullet's ``pybullet_data``): every law, 20 s, default scenario.
+"""Third-party URDFs (pybullet's ``pybullet_data``, the Robotics Toolbox's ``rtb-data``): every
+law, 20 s, default scenario.
 
     python scripts/third_party.py [--duration S] [--only NAME]
 
 Prints one row per URDF and law: RMS image error over the last 5 s [px] and the summary
 status, or the typed error. Also runs two inertia-free variants of the KUKA iiwa (no
-<inertial>; point masses without rotational inertia) derived in a temporary folder.
+<inertial>; point masses without rotational inertia) derived in a temporary folder. rtb-data's
+URDFs run with the default end-effector frame (the last frame of the deepest joint).
 """
 
 from __future__ import annotations
@@ -26,6 +28,16 @@ CASES = [  # (file under pybullet_data, end-effector frame)
     ("xarm/xarm6_with_gripper.urdf", "link6"),
     ("pendulum5.urdf", "link4"),
     ("TwoJointRobot_w_fixedJoints.urdf", "link_23_cyl"),
+]
+#: rtb-data's expanded URDFs (under rtbdata/xacro; the .xacro files there are refused as xacro)
+RTB_CASES = [
+    "abb_irb140_description/urdf/irb140.urdf",
+    "kuka_description/kuka_kr120/urdf/kr120r2500pro.urdf",
+    "kuka_description/kuka_kr16/urdf/kr16_2.urdf",
+    "kuka_description/kuka_kr210/urdf/kr210l150.urdf",
+    "kuka_description/kuka_lbr_iiwa/urdf/lbr_iiwa_14_r820.urdf",
+    "lynxmotion_al5d_description/urdf/al5d_robot.urdf",
+    "unimation_puma560_description/urdf/puma560_robot.urdf",
 ]
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 
@@ -60,8 +72,16 @@ def main(argv=None) -> int:
     data_dir = pybullet_data.getDataPath()
     tmp = tempfile.mkdtemp()
     cases = [(os.path.join(data_dir, f), ee) for f, ee in CASES] + inertia_free_variants(data_dir, tmp)
+    try:
+        import rtbdata
+
+        rtb = os.path.join(os.path.dirname(rtbdata.__file__), "xacro")
+        cases += [(os.path.join(rtb, f), None) for f in RTB_CASES]
+    except ImportError:
+        rtb = None
     for path, ee in cases:
-        label = os.path.relpath(path, data_dir) if path.startswith(data_dir) else os.path.basename(path)
+        label = (os.path.relpath(path, data_dir) if path.startswith(data_dir) else
+                 "rtb:" + os.path.basename(path) if rtb and path.startswith(rtb) else os.path.basename(path))
         if args.only and args.only not in label:
             continue
         try:

@@ -1,7 +1,7 @@
 """URDF intake (issue 13): files from the wild load, fail with one typed line, or warn.
 
-Third-party URDFs come from pybullet's ``pybullet_data`` (zlib licence; installed by the
-``dev`` extra); those tests skip without it.
+Third-party URDFs come from pybullet's ``pybullet_data`` (zlib licence) and the Robotics
+Toolbox's ``rtb-data`` (MIT), both installed by the ``dev`` extra; those tests skip without them.
 """
 
 from __future__ import annotations
@@ -239,3 +239,28 @@ def test_third_party_urdfs_converge(rel, ee, name, n):
     for law in ("kinematic", "inverse-jacobian"):
         s = run(sc, law).summary()
         assert s["status"] == "ok" and s["rms_error_last_5s_px"] < 1.0, (law, s["status"])
+
+
+RTB = [  # (file under rtbdata/xacro, usable inertia)
+    ("kuka_description/kuka_kr16/urdf/kr16_2.urdf", True),
+    ("kuka_description/kuka_lbr_iiwa/urdf/lbr_iiwa_14_r820.urdf", False),
+    ("unimation_puma560_description/urdf/puma560_robot.urdf", False),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rel, inertia", RTB, ids=[os.path.basename(c[0]) for c in RTB])
+def test_robotics_toolbox_urdfs(rel, inertia):
+    """Industrial arms described without inertia run the kinematic law; the torque laws get
+    the typed error before any simulation; arms with inertia run them."""
+    rtbdata = pytest.importorskip("rtbdata")
+    robot = load_robot(os.path.join(os.path.dirname(rtbdata.__file__), "xacro", rel),
+                       features=[[0, 0, 0.1]])
+    sc = arm_scenario(robot, duration=20.0)
+    laws = ["kinematic", "inverse-jacobian"]
+    for law in laws if inertia else laws[:1]:
+        s = run(sc, law).summary()
+        assert s["status"] == "ok" and s["rms_error_last_5s_px"] < 1.0, (law, s["status"])
+    if not inertia:
+        with pytest.raises(E.NoUsableInertia, match="links 'link"):
+            sc.controller("transpose-jacobian")
