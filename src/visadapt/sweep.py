@@ -107,7 +107,9 @@ def run_sample(spec: SampleSpec) -> dict:
                    rms_error_last_5s_px=s["rms_error_last_5s_px"], final_error_px=s["final_error_px"],
                    max_error_px=s["max_error_px"], min_sigma_Jstar_hat=s["min_sigma_Jstar_hat"],
                    status=s["status"])
-        row["converged"] = bool(s["status"] == "ok" and s["rms_error_last_5s_px"] is not None
+        # the simulator's status (ran to the end), not the summary's ok/degraded refinement:
+        # success rates mean what they meant before issue 13
+        row["converged"] = bool(res.status == "ok" and s["rms_error_last_5s_px"] is not None
                                 and s["rms_error_last_5s_px"] < CONVERGED_PX)
     except Exception as exc:  # a broken sample must not lose the sweep
         row["status"] = f"error: {type(exc).__name__}: {exc}".replace("\n", " ")[:300]
