@@ -264,3 +264,16 @@ def test_robotics_toolbox_urdfs(rel, inertia):
     if not inertia:
         with pytest.raises(E.NoUsableInertia, match="links 'link"):
             sc.controller("transpose-jacobian")
+
+
+def test_start_pose_chosen_for_the_scenario_files_camera():
+    """A camera fixed by the file (eye + target) is the one the start pose is chosen for: the
+    start image keeps the 60 px margin the desired circle needs."""
+    from visadapt.scenarios.config import scenario_from_dict
+
+    sc, _ = scenario_from_dict({"robot": {"name": "z1", "features": [[0, 0, 0.1]]},
+                                "camera": {"eye": [1.18, -0.23, 1.01], "target": [-0.28, 0.24, 0.56]}})
+    x0 = sc.camera.project(sc.robot.feature_positions(sc.q0))[0]
+    assert 60 <= x0[0] <= 640 - 60 and 60 <= x0[1] <= 480 - 60
+    np.testing.assert_allclose(sc.camera.position, [1.18, -0.23, 1.01])
+    # (the start pose chosen for the default camera projects at v = 423 px in this one)

@@ -165,36 +165,17 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
     robot = load_robot(source, ee_frame=_str(rob, "robot", "ee_frame"),
                        lock=_strings(rob, "robot", "lock"), features=features, package_dirs=pkg)
     q0 = _vec(rob, "robot", "q0", robot.nv)
-    q0 = robot.configuration(q0) if q0 is not None else home_configuration(robot)
-
     cam_t = cfg.get("camera", {})
-    fx = _num(cam_t, "camera", "fx", 800.0, positive=True)
-    width = _num(cam_t, "camera", "width", 640.0, positive=True, hi=100_000)
-    height = _num(cam_t, "camera", "height", 480.0, positive=True, hi=100_000)
-    cam_kw = dict(fy=_num(cam_t, "camera", "fy", None, positive=True), u0=_num(cam_t, "camera", "u0"),
-                  v0=_num(cam_t, "camera", "v0"), skew=_num(cam_t, "camera", "skew", 0.0))
-    try:
-        if "rotation" in cam_t or "translation" in cam_t:
-            if "eye" in cam_t:
-                raise ScenarioError("camera", "give either eye/target or rotation/translation")
-            camera = PinholeCamera(
-                fx=fx, fy=cam_kw["fy"] or fx, u0=width / 2 if cam_kw["u0"] is None else cam_kw["u0"],
-                v0=height / 2 if cam_kw["v0"] is None else cam_kw["v0"], skew=cam_kw["skew"],
-                rotation=_mat(cam_t, "camera", "rotation", (3, 3), np.eye(3)),
-                translation=_vec(cam_t, "camera", "translation", 3, np.zeros(3)),
-                width=width, height=height)
-        elif "eye" in cam_t:
-            target = _vec(cam_t, "camera", "target", 3, robot.feature_positions(q0).mean(axis=0))
-            camera = PinholeCamera.look_at(_vec(cam_t, "camera", "eye", 3), target,
-                                           _vec(cam_t, "camera", "up", 3, np.array([0.0, 0.0, 1.0])),
-                                           fx=fx, width=width, height=height, **cam_kw)
-        else:
-            camera = default_camera(robot, q0, _num(cam_t, "camera", "distance", None, positive=True),
-                                    fx=fx, width=int(width), height=int(height))
-    except ScenarioError:
-        raise
-    except InputError as exc:
-        raise ScenarioError("camera", str(exc)) from None
+    fixed = "rotation" in cam_t or "translation" in cam_t or ("eye" in cam_t and "target" in cam_t)
+    if q0 is not None:
+        q0 = robot.configuration(q0)
+        camera = _camera(cam_t, robot, q0)
+    elif fixed:  # the start pose is chosen for the camera the file places
+        camera = _camera(cam_t, robot, None)
+        q0 = home_configuration(robot, camera=camera)
+    else:
+        q0 = home_configuration(robot)
+        camera = _camera(cam_t, robot, q0)
 
     unk = cfg.get("unknowns", {})
     cam_kind = _choice(unk, "unknowns", "camera", ("generic", "declared"), "generic")
@@ -295,6 +276,39 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         "out": _path(run_t, "run", "out", base_dir, allow_outside),
     }
     return scenario, options
+
+
+def _camera(cam_t, robot, q0) -> PinholeCamera:
+    """The [camera] table as a camera; ``q0`` (None only for a camera fixed by the file) is
+    the start pose a default camera or target looks at."""
+    fx = _num(cam_t, "camera", "fx", 800.0, positive=True)
+    width = _num(cam_t, "camera", "width", 640.0, positive=True, hi=100_000)
+    height = _num(cam_t, "camera", "height", 480.0, positive=True, hi=100_000)
+    cam_kw = dict(fy=_num(cam_t, "camera", "fy", None, positive=True), u0=_num(cam_t, "camera", "u0"),
+                  v0=_num(cam_t, "camera", "v0"), skew=_num(cam_t, "camera", "skew", 0.0))
+    try:
+        if "rotation" in cam_t or "translation" in cam_t:
+            if "eye" in cam_t:
+                raise ScenarioError("camera", "give either eye/target or rotation/translation")
+            return PinholeCamera(
+                fx=fx, fy=cam_kw["fy"] or fx, u0=width / 2 if cam_kw["u0"] is None else cam_kw["u0"],
+                v0=height / 2 if cam_kw["v0"] is None else cam_kw["v0"], skew=cam_kw["skew"],
+                rotation=_mat(cam_t, "camera", "rotation", (3, 3), np.eye(3)),
+                translation=_vec(cam_t, "camera", "translation", 3, np.zeros(3)),
+                width=width, height=height)
+        if "eye" in cam_t:
+            target = _vec(cam_t, "camera", "target", 3)
+            if target is None:
+                target = robot.feature_positions(q0).mean(axis=0)
+            return PinholeCamera.look_at(_vec(cam_t, "camera", "eye", 3), target,
+                                         _vec(cam_t, "camera", "up", 3, np.array([0.0, 0.0, 1.0])),
+                                         fx=fx, width=width, height=height, **cam_kw)
+        return default_camera(robot, q0, _num(cam_t, "camera", "distance", None, positive=True),
+                              fx=fx, width=int(width), height=int(height))
+    except ScenarioError:
+        raise
+    except InputError as exc:
+        raise ScenarioError("camera", str(exc)) from None
 
 
 def _gain(table, key):
