@@ -129,7 +129,8 @@ class OutputFolder:
                     pid = 0
                 if pid and pid != os.getpid() and _pid_alive(pid):
                     raise OutputError(self.path, f"another visadapt run (pid {pid}) is writing "
-                                                 "into it; wait for it or choose another --out") from None
+                                                 "into it; wait for it or choose another --out (if "
+                                                 f"no run is active, remove {LOCK} there)") from None
                 try:  # stale lock of a dead process
                     os.remove(lock)
                 except FileNotFoundError:
