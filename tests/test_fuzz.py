@@ -74,6 +74,29 @@ HANDWRITTEN = [
 ]
 
 
+def _with(section, key, value) -> dict:
+    cfg = {"robot": {"name": "paper_3dof"}}
+    cfg.setdefault(section, {})[key] = value
+    return cfg
+
+
+#: the tracebacks issue 13 reported, as regression cases (each must now be a typed error)
+ISSUE_CASES = [
+    _with("robot", "features", "abc"), _with("robot", "features", [[0, 0, 0], [1, 2]]),
+    _with("camera", "rotation", "abc"), _with("trajectory", "center", [1.0, 2.0, 3.0]),
+    _with("estimates", "seed", "abc"), _with("estimates", "seed", -1),
+    {**_with("unknowns", "camera", "declared"), "unknowns": {"camera": "declared", "known_b": ["x"]}},
+    _with("controller", "gains", {"alpha": "abc"}), _with("controller", "gains", {"alpha": [1, 2]}),
+    _with("controller", "gains", {"K": "abc"}), _with("robot", "package_dirs", 5),
+    _with("robot", "lock", float("nan")), _with("run", "duration", 2**64), _with("estimates", "seed", 2**64),
+    _with("run", "out", 5), _with("run", "out", "/etc"), _with("run", "out", "../../x"),
+    _with("run", "duration", 1e9), _with("run", "integrator_step", 1e-9),
+    _with("robot", "features", [[0.0, 0.0, 0.1]] * 200), {"robot": {"name": "x" * 50_000_000}},
+]
+ISSUE_FLAGS = [["run", "--robot", "ur5", "--seed", "-1"], ["run", "--robot", "ur5", "--sensor-seed", "-1"],
+               ["run", "--robot", "ur5", "--duration", "0"], ["paper", "--duration", "nan"]]
+
+
 def _mutate_bytes(rng: random.Random, data: bytes) -> bytes:
     b = bytearray(data)
     for _ in range(rng.randint(1, 4)):
@@ -158,6 +181,7 @@ def _cli_case(rng: random.Random) -> list[str]:
 def catalogue() -> list[tuple[str, object]]:
     rng = random.Random(SEED)
     cases = [("toml", data) for data in HANDWRITTEN]
+    cases += [("dict", c) for c in ISSUE_CASES] + [("cli", a) for a in ISSUE_FLAGS]
     cases += [("toml", _mutate_bytes(rng, BASE_TOML.encode())) for _ in range(160)]
     cases += [("dict", _mutate_value(rng)) for _ in range(200)]
     base = _urdf_base()
@@ -235,7 +259,7 @@ def test_fuzz_catalogue_has_no_traceback(tmp_path):
     cases = catalogue()
     assert len(cases) >= 500
     outcomes = {"ok": 0, "typed": 0}
-    failures = []
+    failures, typed = [], set()
     for i, (kind, case) in enumerate(cases):
         sub = tmp_path / str(i)
         sub.mkdir()
@@ -249,11 +273,14 @@ def test_fuzz_catalogue_has_no_traceback(tmp_path):
             if len(msg) > MAX_MESSAGE or "\n" in msg.strip():
                 failures.append((i, kind, f"message of {len(msg)} chars / lines: {msg[:200]!r}"))
             outcomes["typed"] += 1
+            typed.add(i)
         except Exception as exc:  # a traceback for the user
             failures.append((i, kind, f"{type(exc).__name__}: {str(exc)[:300]} <- {str(case)[:200]!r}"))
     print(f"fuzz: {len(cases)} cases, {outcomes}")
     assert not failures, "\n".join(map(str, failures[:20])) + f"\n({len(failures)} failures)"
     assert outcomes["typed"] > 0.5 * len(cases)  # the catalogue does probe the checks
+    issue = range(len(HANDWRITTEN), len(HANDWRITTEN) + len(ISSUE_CASES) + len(ISSUE_FLAGS))
+    assert set(issue) <= typed, [cases[i] for i in issue if i not in typed]  # each a typed error
 
 
 if __name__ == "__main__":  # pragma: no cover
