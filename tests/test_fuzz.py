@@ -3,7 +3,9 @@ adversarial TOML, byte mutations and value mutations of the example), URDF texts
 damaged result files. Each case must end in a result or a typed one-line error
 (:class:`visadapt.errors.VisadaptError`; bad flags too): never a traceback.
 
-Everything runs in-process and builds no simulation (about 20 s for the whole catalogue).
+Everything runs in-process and builds no simulation (about 20 s for the whole catalogue). The
+cases are seeded; only the damaged-file cases vary a little from run to run (the intact file
+they damage carries a fresh run id and zip timestamps).
 """
 
 from __future__ import annotations

@@ -262,7 +262,7 @@ def test_meshcat_server_listens_on_loopback_only():
         addrs = _listening(port)
         assert addrs and all(a == "0100007F" for a in addrs), addrs  # 127.0.0.1, nothing else
     finally:
-        viz._stop(proc)
+        viz.stop_server(proc)
     assert proc.poll() is not None
 
 

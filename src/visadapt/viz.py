@@ -36,6 +36,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ShapeError, VisadaptError
+from .meshcat_server import start_server, stop_server
 
 COLORS = {
     "camera": 0x202020,
@@ -445,44 +446,6 @@ def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: f
     return path
 
 
-_SERVER = r"""
-import sys
-import tornado.web
-_host = sys.argv[1]
-_listen = tornado.web.Application.listen
-def listen(self, port, address=None, **kw):
-    return _listen(self, port, address=_host, **kw)
-tornado.web.Application.listen = listen
-sys.argv = sys.argv[:1]
-from meshcat.servers.zmqserver import main
-main()
-"""
-
-
-def start_server(host: str = "127.0.0.1"):
-    """Start a meshcat server whose web server listens on ``host`` only (its ZMQ socket,
-    used by this process, on 127.0.0.1).
-
-    Returns:
-        (process, zmq_url). The caller stops the process.
-    """
-    import re
-    import sys
-
-    if not isinstance(host, str) or not re.fullmatch(r"[A-Za-z0-9.:-]{1,255}", host):
-        raise VisadaptError(f"meshcat host must be an address such as 127.0.0.1, got {host!r}")
-    proc = subprocess.Popen([sys.executable, "-u", "-c", _SERVER, host], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, start_new_session=True)
-    line = ""
-    while not line.startswith("zmq_url="):
-        line = proc.stdout.readline().decode("utf-8", "replace").strip()
-        if not line and proc.poll() is not None:
-            err = proc.stderr.read().decode("utf-8", "replace").strip().splitlines()
-            raise VisadaptError("the meshcat server exited at start-up"
-                                + (f": {err[-1]}" if err else ""))
-    return proc, line.split("=", 1)[1]  # the ZMQ socket itself is always on 127.0.0.1
-
-
 def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 30, *,
               zmq_url: str | None = None, host: str = "127.0.0.1", open_browser: bool = False,
               block: bool = True,
@@ -505,7 +468,7 @@ def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 3
         with contextlib.redirect_stdout(io.StringIO()):
             viewer = meshcat.Visualizer(zmq_url=zmq_url)
     except BaseException:
-        _stop(proc)
+        stop_server(proc)
         raise
     window = viewer.window
     window.server_proc = proc
@@ -521,16 +484,7 @@ def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 3
         return url
     finally:
         window.zmq_socket.close(linger=0)
-        _stop(getattr(window, "server_proc", None))  # started here: stop it
-
-
-def _stop(proc) -> None:
-    if proc is not None:
-        proc.kill()
-        proc.wait()
-        for pipe in (proc.stdout, proc.stderr):
-            if pipe is not None:
-                pipe.close()
+        stop_server(getattr(window, "server_proc", None))  # started here: stop it
 
 
 def _wait_for_user():

@@ -153,7 +153,8 @@ def read_npz(path: str, names, summary_path: str | None = None) -> tuple[dict, d
     except Exception as exc:  # noqa: BLE001 - zipfile, zlib and numpy each have their own errors
         # (BadZipFile, zlib.error, NotImplementedError for a damaged version field, ValueError,
         # EOFError, MemoryError for a damaged shape ...): all mean the same to the reader
-        raise ResultFileDamaged(path, f"not a readable .npz ({type(exc).__name__}: {exc})") from None
+        raise ResultFileDamaged(path, f"not a readable .npz ({type(exc).__name__}: "
+                                      f"{str(exc)[:200]!r})") from None
     meta = {}
     try:
         for k in ("status", "run_id"):
@@ -163,7 +164,7 @@ def read_npz(path: str, names, summary_path: str | None = None) -> tuple[dict, d
             if k in raw:
                 meta[k] = json.loads(str(raw.pop(k)))
     except (ValueError, TypeError) as exc:
-        raise ResultFileDamaged(path, f"damaged header ({exc})") from None
+        raise ResultFileDamaged(path, f"damaged header ({str(exc)[:200]!r})") from None
     if "status" not in meta or not isinstance(meta.get("metadata"), dict):
         raise ResultFileDamaged(path, "no status or metadata (not a visadapt result)")
     layout = meta.get("layout") or {"format": FULL}
@@ -179,7 +180,8 @@ def read_npz(path: str, names, summary_path: str | None = None) -> tuple[dict, d
         for name, (a, b) in layout.get("columns", {}).items():
             arrays[name] = arrays["estimates"][:, a:b].copy()
     except (KeyError, ValueError, TypeError, IndexError) as exc:
-        raise ResultFileDamaged(path, f"malformed array data ({type(exc).__name__}: {exc})") from None
+        raise ResultFileDamaged(path, f"malformed array data ({type(exc).__name__}: "
+                                      f"{str(exc)[:200]!r})") from None
     missing = [n for n in names if n not in arrays]
     if missing:
         raise ResultFileDamaged(path, f"arrays {missing} are missing")
