@@ -12,6 +12,20 @@ import json
 import os
 import sys
 
+from .cliargs import (
+    FINITE,
+    POSITIVE,
+    SEED,
+    OneLineParser,
+    add_output_flags,
+    check_html,
+    nothing,
+    one_line_warnings,
+    output_folder,
+    precheck,
+    save_options,
+)
+
 CONTROLLER_CHOICES = ("inverse-jacobian", "transpose-jacobian", "kinematic", "all")
 DESCRIPTION = ("visadapt: passivity-based adaptive visual servoing (H. Wang) for any URDF arm "
                "with a fixed, uncalibrated camera.")
@@ -147,38 +161,51 @@ def _add_sensor_flags(p) -> None:
     g = p.add_argument_group("camera realism (sampled timing only)")
     g.add_argument("--noise-px", type=float, default=0.0, help="pixel noise sigma [px]")
     g.add_argument("--quantize", action="store_true", help="round pixels to integers")
-    g.add_argument("--camera-hz", type=float, default=None,
+    g.add_argument("--camera-hz", type=POSITIVE, default=None,
                    help="camera frame rate [Hz] (default: a frame at every control step)")
     g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
     g.add_argument("--velocity", choices=("model", "difference"), default="model",
                    help="image velocity: true model, or filtered difference of measurements")
-    g.add_argument("--sensor-seed", type=int, default=0, help="seed of the pixel noise")
+    g.add_argument("--sensor-seed", type=SEED, default=0, help="seed of the pixel noise")
 
 
 def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",
-                    sensors=None, strict=None):
+                    sensors=None, strict=None, guard=None, save_kw=None):
+    """Run each law, save it into ``out`` (an entered :class:`visadapt.outputs.OutputFolder`)
+    and print the summary table. Under ``guard`` a SIGINT/SIGTERM stops the law in progress,
+    saves its partial result (status "interrupted: ...") and raises Interrupted."""
+    from .interrupts import SignalGuard
     from .scenarios.base import run, true_values
 
+    guard = guard or SignalGuard()
     results, rows = {}, []
     ctrl_kw = {} if strict is None else {"strict": True, "rank_threshold": strict}
     for kind in controllers:
-        res = run(scenario, kind, timing=timing, progress=progress, sensors=sensors,
-                  controller_options=ctrl_kw)
-        folder = os.path.join(out, kind)
-        res.save(folder)
-        summary = res.summary()
-        rows.append(summary)
-        results[kind] = res
-        if plots:
-            from .plots import controller_figures
+        with guard.during("simulating"):
+            res = run(scenario, kind, timing=timing, progress=progress, sensors=sensors,
+                      controller_options=ctrl_kw, wrap=guard.wrap)
+        interrupted = guard.mark(res)
+        folder = out.sub(kind)
+        with guard.during("saving") if not interrupted else nothing():
+            res.save(folder, **(save_kw or {}))
+            summary = res.summary()
+            rows.append(summary)
+            results[kind] = res
+            if plots and not interrupted:
+                from .plots import controller_figures
 
-            controller_figures(res, folder, true_values(scenario), title=f"{title_prefix}{kind}:")
-    if plots and len(results) > 1:
-        from .plots import comparison_figure
+                controller_figures(res, folder, true_values(scenario), title=f"{title_prefix}{kind}:")
+        if interrupted:
+            print(summary_table(rows))
+            print(f"partial result of {kind} saved in {folder}", file=sys.stderr)
+            guard.check()
+    with guard.during("saving"):
+        if plots and len(results) > 1:
+            from .plots import comparison_figure
 
-        comparison_figure(results, os.path.join(out, "comparison.png"))
+            comparison_figure(results, os.path.join(out.path, "comparison.png"))
     print(summary_table(rows))
-    print(f"results in {os.path.abspath(out)}/<controller>/(summary.json, result.npz"
+    print(f"results in {out.path}/<controller>/(summary.json, result.npz"
           + (", *.png)" if plots else ")"))
     return results
 
@@ -197,9 +224,13 @@ def cmd_paper(args) -> int:
           f"a_d = {list(sc.dynamics.names)}; law mode {args.mode}, timing mode "
           f"{'continuous' if args.continuous else 'sampled (5 ms zero-order hold, RK4 1 ms)'}, "
           f"{args.duration:g} s")
-    _run_and_report(sc, _controllers(args.controller), args.out,
-                    "continuous" if args.continuous else "sampled", not args.no_plots,
-                    progress=not args.quiet, sensors=_sensors(args), strict=args.strict)
+    controllers = _controllers(args.controller)
+    sensors = _sensors(args)
+    precheck(sc, controllers, sensors=sensors)
+    with output_folder(args, os.path.join("out", "paper")) as out:
+        _run_and_report(sc, controllers, out, "continuous" if args.continuous else "sampled",
+                        not args.no_plots, progress=not args.quiet, sensors=sensors,
+                        strict=args.strict, guard=args.guard, save_kw=save_options(args))
     return 0
 
 
@@ -234,9 +265,12 @@ def cmd_run(args) -> int:
     if args.scenario:
         if args.robot or args.urdf:
             raise InputError("give --scenario or --robot/--urdf, not both")
-        sc, opts = load_scenario_file(args.scenario)
+        if args.package_dirs:
+            raise InputError("--package-dirs goes into the scenario file: [robot] package_dirs")
+        sc, opts = load_scenario_file(args.scenario, allow_outside=args.allow_outside_paths)
         if args.duration is not None or args.mode is not None:
-            sc = sc.with_(duration=args.duration or sc.duration, mode=args.mode or sc.mode)
+            sc = sc.with_(duration=sc.duration if args.duration is None else args.duration,
+                          mode=args.mode or sc.mode)
     else:
         if bool(args.robot) == bool(args.urdf):
             raise InputError("give one of --robot NAME, --urdf PATH or --scenario FILE.toml")
@@ -244,14 +278,17 @@ def cmd_run(args) -> int:
             raise InputError("--urdf needs --ee-frame NAME (the frame carrying the feature points)")
         features = _features(args.features) if args.features else [[0.0, 0.0, 0.1]]
         robot = load_robot_checked(args.robot or args.urdf, ee_frame=args.ee_frame,
-                                   lock=args.lock, features=features)
-        sc = arm_scenario(robot, duration=args.duration or 20.0, mode=args.mode or "robust",
-                          seed=args.seed)
+                                   lock=args.lock, features=features,
+                                   package_dirs=args.package_dirs or ())
+        sc = arm_scenario(robot, duration=20.0 if args.duration is None else args.duration,
+                          mode=args.mode or "robust", seed=args.seed)
         opts = {"controllers": None, "timing": "sampled", "out": None}
     controllers = _controllers(args.controller) if args.controller else (opts["controllers"] or
                                                                          _controllers("all"))
-    out = args.out or opts["out"] or os.path.join("out", sc.name)
     timing = "continuous" if args.continuous else opts["timing"]
+    sensors = _sensors(args)
+    precheck(sc, controllers, sensors=sensors)
+    html = check_html(args.html)
     print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
           f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; law mode {sc.mode}, "
           f"timing mode {timing}, "
@@ -260,16 +297,19 @@ def cmd_run(args) -> int:
     named_in = ("--ee-frame" if args.ee_frame else
                 "the scenario file" if args.scenario and _scenario_ee_frame(args.scenario) else None)
     print(ee_frame_note(sc.robot, source, named_in))
-    results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
-                              progress=not args.quiet, sensors=_sensors(args))
-    if args.html or args.meshcat:
+    with output_folder(args, opts["out"] or os.path.join("out", sc.name)) as out:
+        results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
+                                  progress=not args.quiet, sensors=sensors, guard=args.guard,
+                                  save_kw=save_options(args))
+    if html or args.meshcat:
         from . import viz
 
-        if args.html:
-            for kind, path in html_paths(args.html, controllers).items():
+        if html:
+            for kind, path in html_paths(html, controllers).items():
                 res = results[kind]
-                viz.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, path,
-                                camera_estimated=sc.camera_estimated)
+                with args.guard.during("saving"):
+                    viz.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, path,
+                                    camera_estimated=sc.camera_estimated)
                 print(f"animation ({kind}): {os.path.abspath(path)}")
         if args.meshcat:
             res = results[controllers[0]]
@@ -278,7 +318,7 @@ def cmd_run(args) -> int:
                   + (f" (the first of {len(controllers)} laws; choose with --controller)"
                      if len(controllers) > 1 else ""))
             viz.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
-                          camera_estimated=sc.camera_estimated)
+                          camera_estimated=sc.camera_estimated, host=args.meshcat_host)
     return 0
 
 
@@ -292,12 +332,12 @@ def html_paths(path: str, controllers: list[str]) -> dict[str, str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``visadapt`` argument parser with its four subcommands (every flag documented,
-    ``tests/test_cli_help.py``)."""
+    """The ``visadapt`` argument parser with its subcommands (every flag documented,
+    ``tests/test_cli_help.py``); bad flags are one typed line (:class:`cliargs.OneLineParser`)."""
     from . import __version__
 
-    p = argparse.ArgumentParser(prog="visadapt", description=DESCRIPTION, epilog=EPILOG,
-                                formatter_class=HelpFormatter)
+    p = OneLineParser(prog="visadapt", description=DESCRIPTION, epilog=EPILOG,
+                      formatter_class=HelpFormatter)
     p.add_argument("--version", action="version", version=f"visadapt {__version__}",
                    help="print the version and exit")
     p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
@@ -306,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     pp = sub.add_parser("paper", help="reproduce the paper's simulation (Figs. 2-7)")
     pp.add_argument("--controller", choices=CONTROLLER_CHOICES, default="all",
                     help="which law(s) to run: one, or all three")
-    pp.add_argument("--duration", type=float, default=30.0, help="simulated time [s]")
+    pp.add_argument("--duration", type=POSITIVE, default=30.0, help="simulated time [s]")
     pp.add_argument("--continuous", action="store_true",
                     help="timing mode 'continuous': the controller at every RK4 stage "
                     "(default: timing mode 'sampled', 5 ms zero-order hold, RK4 1 ms)")
@@ -315,36 +355,41 @@ def build_parser() -> argparse.ArgumentParser:
                     "README 'Robust mode'")
     pp.add_argument("--q0", default=None,
                     help="initial joint angles 'q1,q2,q3' [rad] (default: the paper's pi/3,pi/4,-pi/3)")
-    pp.add_argument("--d-c-hat", type=float, default=3.2, help="initial estimate of d_C [m]")
-    pp.add_argument("--out", default=os.path.join("out", "paper"), help="output folder")
+    pp.add_argument("--d-c-hat", type=FINITE, default=3.2, help="initial estimate of d_C [m]")
+    pp.add_argument("--out", default=None, help="output folder (default: out/paper)")
     pp.add_argument("--no-plots", action="store_true", help="write no figures (summary.json and result.npz only)")
     pp.add_argument("--quiet", action="store_true", help="no progress bar")
-    pp.add_argument("--strict", type=float, default=None, metavar="SIGMA",
+    pp.add_argument("--strict", type=POSITIVE, default=None, metavar="SIGMA",
                     help="abort when sigma_min(J*^) < SIGMA [px m/rad] (strict rank mode)")
     _add_sensor_flags(pp)
+    add_output_flags(pp)
     pp.set_defaults(func=cmd_paper)
 
     pr = sub.add_parser("run", help="run a scenario file, or any URDF arm with no tuning")
     pr.add_argument("--scenario", metavar="FILE.toml",
                     help="scenario file (TOML): every key is listed in docs/scenario.md; "
                     "example: examples/panda.toml")
+    pr.add_argument("--allow-outside-paths", action="store_true",
+                    help="let paths in the scenario file point outside its folder")
     pr.add_argument("--robot", help="example-robot-data name (panda, ur5, ...) or paper_3dof")
     pr.add_argument("--urdf", help="path to a URDF (with --ee-frame)")
     pr.add_argument("--ee-frame", help="end-effector frame carrying the feature points "
                     "(default: the arm's known tool frame, else the last frame of the chain)")
     pr.add_argument("--lock", nargs="*", default=None, metavar="JOINT",
                     help="joints to lock at their neutral position (default: the grippers of "
-                    "panda and z1, nothing otherwise)")
+                    "panda and z1, mimic joints and joints off the end-effector chain)")
+    pr.add_argument("--package-dirs", nargs="*", default=None, metavar="DIR",
+                    help="folders resolving package:// mesh paths (default: the URDF's folder)")
     pr.add_argument("--features", help="N points, or offsets 'x,y,z;x,y,z' in the EE frame [m] "
                     "(default: one point 10 cm along the tool's z axis)")
     pr.add_argument("--controller", choices=CONTROLLER_CHOICES, default=None,
                     help="which law(s) to run (default: the scenario file's, else all)")
-    pr.add_argument("--duration", type=float, default=None,
+    pr.add_argument("--duration", type=POSITIVE, default=None,
                     help="simulated time [s] (default: the scenario file's, else 20)")
     pr.add_argument("--mode", choices=("paper", "robust"), default=None,
                     help="law mode: robust or paper (the published laws) (default: the scenario "
                     "file's, else robust)")
-    pr.add_argument("--seed", type=int, default=0, help="seed of the wrong initial estimates")
+    pr.add_argument("--seed", type=SEED, default=0, help="seed of the wrong initial estimates")
     pr.add_argument("--continuous", action="store_true",
                     help="timing mode 'continuous': the controller at every RK4 stage (default: "
                     "timing mode 'sampled', zero-order hold at the control period)")
@@ -356,8 +401,11 @@ def build_parser() -> argparse.ArgumentParser:
                     "per law, FILE_<law>.html")
     pr.add_argument("--meshcat", action="store_true",
                     help="play the run live in Meshcat (the first law run)")
+    pr.add_argument("--meshcat-host", default="127.0.0.1",
+                    help="address the Meshcat server listens on (default 127.0.0.1: this machine only)")
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_sensor_flags(pr)
+    add_output_flags(pr)
     pr.set_defaults(func=cmd_run)
 
     from .bench import add_parser as add_bench
@@ -372,21 +420,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Entry point of the ``visadapt`` command: returns 0, 2 for bad input (one line on
-    stderr, a :class:`visadapt.errors.VisadaptError`) or 130 when interrupted."""
-    from .errors import VisadaptError
+    stderr, a :class:`visadapt.errors.VisadaptError`), 128 + signal when interrupted."""
+    from .errors import Interrupted, VisadaptError
+    from .interrupts import SignalGuard
 
     parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
-    except VisadaptError as exc:
-        if args.debug:
-            raise
+        args = parser.parse_args(argv)
+    except VisadaptError as exc:  # a bad flag (OneLineParser): one line, exit 2
         print(f"visadapt: error: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("visadapt: interrupted", file=sys.stderr)
-        return 130
+    with SignalGuard() as guard, one_line_warnings():
+        args.guard = guard
+        try:
+            return int(args.func(args) or 0)
+        except Interrupted as exc:
+            print(f"visadapt: interrupted ({exc})", file=sys.stderr)
+            return guard.exit_code
+        except VisadaptError as exc:
+            if args.debug:
+                raise
+            print(f"visadapt: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("visadapt: interrupted", file=sys.stderr)
+            return 130
 
 
 def _json_default(obj):  # pragma: no cover - helper for commands writing JSON

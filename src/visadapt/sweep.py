@@ -110,7 +110,9 @@ def run_sample(spec: SampleSpec) -> dict:
                    rms_error_last_5s_px=s["rms_error_last_5s_px"], final_error_px=s["final_error_px"],
                    max_error_px=s["max_error_px"], min_sigma_Jstar_hat=s["min_sigma_Jstar_hat"],
                    status=s["status"])
-        row["converged"] = bool(s["status"] == "ok" and s["rms_error_last_5s_px"] is not None
+        # the simulator's status (ran to the end), not the summary's ok/degraded refinement:
+        # success rates mean what they meant before issue 13
+        row["converged"] = bool(res.status == "ok" and s["rms_error_last_5s_px"] is not None
                                 and s["rms_error_last_5s_px"] < CONVERGED_PX)
     except Exception as exc:  # a broken sample must not lose the sweep
         row["status"] = f"error: {type(exc).__name__}: {exc}".replace("\n", " ")[:300]
@@ -119,6 +121,20 @@ def run_sample(spec: SampleSpec) -> dict:
         if v is None:
             row[k] = float("nan")
     return row
+
+
+def _dask_client(Client, address: str, timeout_s: float = 10.0):
+    """A connected Dask client, or an InputError naming --dask (bad address, nothing there)."""
+    from .errors import InputError, short
+
+    valid = "a scheduler address such as tcp://127.0.0.1:8786"
+    if not isinstance(address, str) or len(address) > 1000 or "://" not in address:
+        raise InputError(f"--dask: {short(address)} is not {valid}")
+    try:
+        return Client(address, timeout=timeout_s)
+    except (ValueError, OSError, TimeoutError) as exc:
+        raise InputError(f"--dask: cannot reach a scheduler at {short(address)} "
+                         f"({type(exc).__name__}: {str(exc)[:200]}); give {valid}") from None
 
 
 def run_sweep(specs, workers: int | None = None, dask_address: str | None = None,
@@ -137,7 +153,8 @@ def run_sweep(specs, workers: int | None = None, dask_address: str | None = None
     if dask_address:
         from distributed import Client, as_completed
 
-        with Client(dask_address) as client:
+        client = _dask_client(Client, dask_address)
+        with client:
             futures = client.map(run_sample, specs, pure=False)
             for fut in as_completed(futures):
                 report(fut.result())

@@ -10,7 +10,12 @@ the features' depth.
 
 * :func:`record_html` writes a self-contained, animated HTML page (no server, no network).
 * :func:`screenshot_html` renders such a page to PNG with headless Chromium.
-* :func:`show_live` serves the run in a meshcat server and always stops that server.
+* :func:`show_live` serves the run in a meshcat server and always stops that server. The
+  server it starts listens on 127.0.0.1 only (meshcat's own launcher binds its web server to
+  every interface), unless ``host=`` says otherwise.
+
+Meshes resolve inside the robot's package folders only; one that is missing or would lie
+outside them is drawn as a placeholder box with a warning (:meth:`RobotModel.geometry`).
 
 meshcat is imported inside the functions: ``import visadapt`` does not import it.
 """
@@ -32,6 +37,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import ShapeError, VisadaptError
+from .meshcat_server import start_server, stop_server
 
 COLORS = {
     "camera": 0x202020,
@@ -461,28 +467,40 @@ def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: f
     """
     scene = _build(robot, camera, t, q, x, x_d, camera_estimated, None, fps, play, repetitions,
                    view, scene_kw)
+    from .simulation.storage import atomic_write
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(scene.html(), encoding="utf-8")
+    atomic_write(str(path), scene.html().encode("utf-8"))  # never a half-written page
     return path
 
 
 def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 30, *,
-              zmq_url: str | None = None, open_browser: bool = False, block: bool = True,
+              zmq_url: str | None = None, host: str = "127.0.0.1", open_browser: bool = False,
+              block: bool = True,
               view: dict | None = None, **scene_kw) -> str:
     """Serve a run in a meshcat server; the browser plays it when it connects.
 
-    Without ``zmq_url`` a meshcat server is started, its URL printed, and that server is
-    stopped when this returns (also on error or Ctrl-C). With ``zmq_url`` an existing server
+    Without ``zmq_url`` a meshcat server listening on ``host`` (default 127.0.0.1: this
+    machine only) is started, its URL printed, and that server is stopped when this returns
+    (also on error, Ctrl-C or SIGTERM turned into an exception by the CLI). With ``zmq_url`` an existing server
     is used (and left running; meshcat blocks if nothing listens there). With ``block`` the
     call waits for Enter (or Ctrl-C) before returning. Other arguments (t [s], x and x_d
     [px], fps [frames/s], ...): as for :func:`record_html`. Returns the viewer URL.
     """
     meshcat = _meshcat()
     t, q, x, x_d = _check_run(robot, t, q, x, x_d)
-    with contextlib.redirect_stdout(io.StringIO()):
-        viewer = meshcat.Visualizer(zmq_url=zmq_url)
+    proc = None
+    if zmq_url is None:
+        proc, zmq_url = start_server(host)
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            viewer = meshcat.Visualizer(zmq_url=zmq_url)
+    except BaseException:
+        stop_server(proc)
+        raise
     window = viewer.window
+    window.server_proc = proc
     try:
         url = viewer.url()
         print(f"visadapt: meshcat viewer at {url}", flush=True)
@@ -495,13 +513,7 @@ def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 3
         return url
     finally:
         window.zmq_socket.close(linger=0)
-        proc = getattr(window, "server_proc", None)
-        if proc is not None:  # started here: stop it
-            proc.kill()
-            proc.wait()
-            for pipe in (proc.stdout, proc.stderr):
-                if pipe is not None:
-                    pipe.close()
+        stop_server(getattr(window, "server_proc", None))  # started here: stop it
 
 
 def _wait_for_user():

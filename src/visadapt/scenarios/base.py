@@ -75,6 +75,8 @@ class Scenario:
         if self.mode not in ("paper", "robust"):
             raise InputError(f"unknown mode '{self.mode}'; valid: paper, robust")
         cls = CONTROLLERS[kind]
+        if cls.uses_dynamics:  # a torque law needs usable inertia (NoUsableInertia otherwise)
+            self.robot.require_inertia()
         kw = dict(
             gains=self.gains_for(kind),
             a_z_hat=self.a_z_hat0,
@@ -88,7 +90,7 @@ class Scenario:
 
 
 def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: bool = False,
-        controller_options: dict | None = None, **simulate_kwargs):
+        controller_options: dict | None = None, wrap=None, **simulate_kwargs):
     """Simulate ``scenario`` with a fresh ``controller`` ("inverse-jacobian", ...).
 
     Args:
@@ -96,6 +98,8 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
             "continuous" (controller at every RK4 stage).
         controller_options: extra controller arguments (e.g. ``strict=True,
             rank_threshold=...``).
+        wrap: ``controller -> controller`` applied before simulating (e.g. the CLI's
+            :meth:`visadapt.interrupts.SignalGuard.wrap`).
         simulate_kwargs: passed to :func:`visadapt.simulation.simulate` (e.g. ``sensors``,
             ``duration``).
 
@@ -109,6 +113,8 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
               torque_limits=scenario.torque_limits)
     kw.update(simulate_kwargs)
     ctrl = scenario.controller(controller, **(controller_options or {}))
+    if wrap is not None:
+        ctrl = wrap(ctrl)
     result = simulate(scenario.robot, scenario.camera, ctrl, scenario.trajectory, scenario.q0,
                       scenario.dq0, **kw)
     target = getattr(scenario.trajectory, "target", scenario.trajectory)  # behind a Blend
