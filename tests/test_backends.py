@@ -195,8 +195,9 @@ def test_backends_agree_with_the_posture_option(cases, name, law):
 
 @pytest.fixture(scope="module")
 def tree():
-    """The Panda with its fingers free: two prismatic joints off the end-effector chain, so
-    the compiled kinematics do not serve it (nv = 9, chain of 7)."""
+    """The Panda with its fingers free (``lock=[]``): a prismatic joint off the end-effector
+    chain (the second finger mimics the first and is locked by the URDF intake), so the
+    compiled kinematics do not serve it (nv = 8, chain of 7)."""
     return arm_scenario(load_robot("panda", lock=[]))
 
 
@@ -204,7 +205,7 @@ def tree():
 @pytest.mark.parametrize("law", LAWS)
 def test_backends_agree_on_a_tree_robot(tree, law, mode):
     assert not tree.image.kin.fused_available()
-    assert tree.robot.nv == 9
+    assert tree.robot.nv == 8
     results = run_pair(tree, law, robust=None if mode == "paper" else tree.robust)
     for r in results:  # the finger joints do not move the features
         assert np.abs(r.dq_r[7:]).max() < 1e-12 * max(1.0, np.abs(r.dq_r).max())

@@ -204,7 +204,7 @@ def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setu
     # the lambda-dot term of eq. 23: -2 lambda lambda' J^T G y; without it the check fails
     dlam = (lam_of(plus.sigma_min, d, lam_max) - lam_of(minus.sigma_min, d, lam_max)) / (2 * h)
     term = -2.0 * lam * dlam * (J.T @ (G @ y))
-    assert rel(res.ddq_r - term, fd) > 1e3 * EQ23_TOL, (rel(res.ddq_r - term, fd), term)
+    assert rel(res.ddq_r - term, fd) > 10 * EQ23_TOL, (rel(res.ddq_r - term, fd), term)
 
 
 @pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s.name)

@@ -160,11 +160,9 @@ def test_api_reference_build_fails_on_a_broken_annotation(tmp_path, monkeypatch)
 #: packages being rewritten by another engineer (documented there)
 SKIP = ("visadapt.controllers", "visadapt.regressors")
 #: public members without a docstring, in files this change may not touch (robot.py)
-UNDOCUMENTED_ELSEWHERE = {"visadapt.robot.RobotModel.nq", "visadapt.robot.RobotModel.n_features",
-                          "visadapt.robot.RobotModel.joint_names", "visadapt.robot.RobotModel.neutral"}
+UNDOCUMENTED_ELSEWHERE: set[str] = set()
 #: numeric arguments whose docstring names no unit, in files this change may not touch
-NO_UNIT_ELSEWHERE = {"visadapt.robot.RobotModel.random_configuration",
-                     "visadapt.simulation.simulate.check_timing"}
+NO_UNIT_ELSEWHERE: set[str] = set()
 UNIT = re.compile(r"\[[^\]]*(px|m|s|rad|N|kg|Hz|deg|frames|1/s|%)[^\]]*\]|dimensionless|fraction")
 NUMERIC_NAMES = ("t", "duration", "dt", "time_s", "fps", "period", "radius", "depth")
 

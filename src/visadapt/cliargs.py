@@ -13,6 +13,8 @@ class OneLineParser(argparse.ArgumentParser):
     with 2, like every other bad input) instead of usage text and SystemExit."""
 
     def error(self, message):
+        """Raise the parser's complaint as one typed :class:`~visadapt.errors.InputError` line
+        (cut to a readable length) instead of printing the usage and exiting."""
         from .errors import InputError
 
         command = self.prog.partition(" ")[2]
@@ -22,6 +24,7 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def nothing():
+    """A context manager that does nothing (a stand-in for an optional guard)."""
     import contextlib
 
     return contextlib.nullcontext()
@@ -35,12 +38,15 @@ def output_folder(args, default: str):
 
 
 def save_options(args) -> dict:
+    """Keyword arguments of :meth:`SimulationResult.save` from ``--full-precision`` and
+    ``--decimate``."""
     return {"compact": not args.full_precision, "decimate": args.decimate}
 
 
 def precheck(scenario, controllers, duration=None, sensors=None) -> None:
-    """Everything that can be refused before a simulation starts: run size, inertia of the
-    torque laws, camera timing against the control period."""
+    """Everything that can be refused before a simulation starts: run size (``duration`` [s],
+    default the scenario's), inertia of the torque laws, camera timing against the control
+    period."""
     from .controllers import CONTROLLERS
     from .limits import check_run_size
 
@@ -54,6 +60,8 @@ def precheck(scenario, controllers, duration=None, sensors=None) -> None:
 
 
 def add_output_flags(p) -> None:
+    """Add the output flags (``--overwrite``, ``--full-precision``, ``--decimate``) to the
+    subcommand parser ``p``."""
     g = p.add_argument_group("outputs")
     g.add_argument("--overwrite", action="store_true",
                    help="replace a previous visadapt run in --out (never needed for a new or "
@@ -82,6 +90,9 @@ def number(kind, lo=None, hi=None, lo_open=False):
             raise argparse.ArgumentTypeError(f"must be <= {hi:g}, got {v}")
         return v
 
+    bounds = (f" {'>' if lo_open else '>='} {lo}" if lo is not None else "") + (
+        f" and <= {hi:g}" if hi is not None else "")
+    parse.__doc__ = f"argparse type: a finite {kind.__name__}{bounds} (else a typed one-line error)."
     return parse
 
 

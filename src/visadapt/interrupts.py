@@ -29,6 +29,10 @@ SIGNALS = ("SIGINT", "SIGTERM")
 
 
 class SignalGuard:
+    """SIGINT and SIGTERM handling of the CLI: a signal during a simulation stops it at the
+    next control step (the partial result is saved as ``interrupted``); during a save it is
+    deferred until the files are complete."""
+
     def __init__(self):
         self.received: str | None = None
         self.phase = "idle"
@@ -58,6 +62,7 @@ class SignalGuard:
 
     @property
     def exit_code(self) -> int:
+        """128 + the signal number received (the shell's convention)."""
         return 128 + int(getattr(signal, self.received or "SIGINT"))
 
     @contextlib.contextmanager

@@ -21,7 +21,8 @@ MAX_INTEGRATOR_STEPS = 50_000_000
 
 def check_run_size(scenario, duration: float | None = None) -> None:
     """Raise :class:`ResourceLimit` (or :class:`InvalidTiming`) if ``scenario`` would record
-    more than :data:`MAX_RECORD_BYTES` or take more than :data:`MAX_INTEGRATOR_STEPS`."""
+    more than :data:`MAX_RECORD_BYTES` or take more than :data:`MAX_INTEGRATOR_STEPS`
+    (``duration`` [s], default the scenario's)."""
     duration = scenario.duration if duration is None else duration
     for name, v in (("duration", duration), ("control_period", scenario.control_period),
                     ("integrator_step", scenario.integrator_step)):

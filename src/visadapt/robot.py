@@ -114,6 +114,7 @@ class RobotModel:
 
     @property
     def nq(self) -> int:
+        """Configuration size (nq > nv with continuous joints, stored as cos, sin)."""
         return self.model.nq
 
     @property
@@ -123,10 +124,12 @@ class RobotModel:
 
     @property
     def n_features(self) -> int:
+        """Number of feature points N."""
         return self.features.shape[0]
 
     @property
     def joint_names(self) -> tuple[str, ...]:
+        """Names of the model's joints, in Pinocchio's order."""
         return tuple(self.model.names[1:])
 
     def with_features(self, features) -> RobotModel:
@@ -135,6 +138,7 @@ class RobotModel:
 
     # -- configurations -------------------------------------------------------------------------
     def neutral(self) -> np.ndarray:
+        """Pinocchio's neutral configuration (nq,) [rad]."""
         return pin.neutral(self.model)
 
     def configuration(self, angles) -> np.ndarray:
@@ -150,7 +154,7 @@ class RobotModel:
         return pin.difference(self.model, self.neutral(), np.asarray(q, dtype=float))
 
     def random_configuration(self, rng: np.random.Generator, spread: float = np.pi) -> np.ndarray:
-        """A random configuration within the joint limits (and within ``±spread`` rad)."""
+        """A random configuration within the joint limits and within ``±spread`` [rad]."""
         lo = np.maximum(self.model.lowerPositionLimit, -spread)
         hi = np.minimum(self.model.upperPositionLimit, spread)
         angles = np.empty(self.nv)

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .. import _jit
+from .._jit import backend as kernels
+from .._jit import resolve as resolve_backend
 from ..errors import (
     InvalidGain,
     NonFiniteInput,
@@ -139,13 +140,13 @@ class Controller:
         if self.posture_gain:
             self.q_rest = (pin.neutral(self._model) if q_rest is None
                            else as_vector(q_rest, "q_rest", self.nq).copy())
-        self.backend = _jit.resolve(backend)
-        self._law = _jit.backend("visadapt.controllers.law", self.backend)
+        self.backend = resolve_backend(backend)
+        self._law = kernels("visadapt.controllers.law", self.backend)
         self._ic = image.law_constants().args()
         kin = image.kin
         if kin.fused_available():
             fz = kin._fz
-            self._kinematics = _jit.backend("visadapt.regressors.kinematic", self.backend).feature_kinematics
+            self._kinematics = kernels("visadapt.regressors.kinematic", self.backend).feature_kinematics
             self._kin_consts = (fz["BigT"], *fz["csr"])
         else:
             self._kinematics = None
@@ -287,7 +288,7 @@ class Controller:
         numpy kernels: a one-off evaluation, as in :meth:`start`)."""
         _, a_z, a_perp = self.split_estimates(estimates)
         A, JA, _, _ = self.image.kin.fused(np.asarray(q, dtype=float))
-        law = _jit.backend("visadapt.controllers.law", "numpy")
+        law = kernels("visadapt.controllers.law", "numpy")
         cz, cp, _ = law.weights(*self._ic, a_z, a_perp)
         return law.image_jacobian(JA, cz, cp, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))
 

@@ -18,8 +18,7 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from .. import _jit
-from .._jit import kernel
+from .._jit import compiled, kernel, numba_available
 
 __all__ = ["rk4_step", "rk4_held_torque"]
 
@@ -68,7 +67,7 @@ def rk4_held_torque(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarr
     Returns:
         ``(q, v)`` after ``n_steps * h`` seconds (new arrays).
     """
-    if _jit.numba_available() and (vector_space if vector_space is not None
+    if numba_available() and (vector_space if vector_space is not None
                                    else is_vector_space(model)):
         return _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps)
     aba = pin.aba
@@ -126,7 +125,7 @@ def _rk4_stage(stage, h, q, v, a, qs, vs, qacc, aacc, q_out, v_out):
 def _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps):
     """:func:`rk4_held_torque` for vector-space configurations, stage sums compiled."""
     aba = pin.aba
-    stage = _jit.compiled()["visadapt.simulation.integrators"]._rk4_stage
+    stage = compiled()["visadapt.simulation.integrators"]._rk4_stage
     n = v.shape[0]
     qs, vs, qacc, aacc = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     for _ in range(n_steps):

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from . import storage
+from .storage import atomic_write, encode, new_run_id, npz_bytes, read_npz
 
 __all__ = ["SimulationResult", "load", "SUMMARY_KEYS", "EXTRA_SUMMARY_KEYS", "ERROR_TIMES_S"]
 
@@ -281,7 +281,7 @@ class SimulationResult:
             os.makedirs(folder, exist_ok=True)
         except OSError as exc:
             raise OutputError(folder, f"cannot create it ({exc.strerror or exc})") from None
-        run_id = storage.new_run_id()
+        run_id = new_run_id()
         self.metadata["run_id"] = run_id
         summary = self.summary()
         arrays = self.arrays()
@@ -289,11 +289,11 @@ class SimulationResult:
         if decimate > 1:
             arrays = {k: v[::decimate] for k, v in arrays.items()}
             meta["decimate"] = int(decimate)
-        entries, layout = storage.encode(arrays, compact)
-        storage.atomic_write(os.path.join(folder, RESULT_FILE), storage.npz_bytes(
+        entries, layout = encode(arrays, compact)
+        atomic_write(os.path.join(folder, RESULT_FILE), npz_bytes(
             entries, status=self.status, metadata=meta, layout=layout, run_id=run_id))
         text = json.dumps(summary, indent=2, allow_nan=False) + "\n"
-        storage.atomic_write(os.path.join(folder, SUMMARY_FILE), text.encode("utf-8"))
+        atomic_write(os.path.join(folder, SUMMARY_FILE), text.encode("utf-8"))
         return folder
 
     @classmethod
@@ -310,7 +310,7 @@ class SimulationResult:
         if not os.path.isfile(path):
             raise RobotFileNotFound(path, what="simulation result")
         names = [f.name for f in fields(cls) if f.name not in ("status", "metadata")]
-        arrays, meta = storage.read_npz(path, names, os.path.join(folder, SUMMARY_FILE))
+        arrays, meta = read_npz(path, names, os.path.join(folder, SUMMARY_FILE))
         metadata = meta["metadata"]
         return cls(status=meta["status"], metadata=metadata, **arrays)
 

@@ -22,8 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pinocchio as pin
 
-from .. import _jit
-from .._jit import kernel
+from .._jit import compiled, kernel, numba_available
 from ..errors import InputError, InvalidTiming
 
 __all__ = ["SensorModel", "FeatureMeasurement", "CameraSensor"]
@@ -108,8 +107,8 @@ class FeatureMeasurement:
         self._d3 = D[2].copy()
         self._b = camera.b.copy()
         self._lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        self._compiled = (_jit.compiled()["visadapt.simulation.sensors"]._measure
-                          if _jit.numba_available() else None)
+        self._compiled = (compiled()["visadapt.simulation.sensors"]._measure
+                          if numba_available() else None)
         if self._compiled is not None:  # compile / load the kernel now, not in a control loop
             self(pin.neutral(self.model), np.zeros(self.model.nv))
 

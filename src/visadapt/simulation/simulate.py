@@ -45,7 +45,8 @@ MODES = ("sampled", "continuous")
 
 
 def check_timing(duration: float, control_period: float, integrator_step: float) -> tuple[int, int]:
-    """Validate the timing; return (number of control periods, integrator steps per period).
+    """Validate the timing (``duration``, ``control_period``, ``integrator_step`` [s]); return
+    (number of control periods, integrator steps per period).
 
     Raises:
         InvalidTiming: non-positive values, ``control_period`` not an integer multiple of

@@ -35,6 +35,7 @@ _SHUF = ".f32s"
 
 
 def new_run_id() -> str:
+    """A fresh random run id (32 hex digits) shared by one save's two files."""
     return uuid.uuid4().hex
 
 
