@@ -22,6 +22,7 @@ feature kinematics from :meth:`~visadapt.regressors.kinematic.KinematicRegressor
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,6 +134,9 @@ class Controller:
         self._sl_d = slice(0, self.p)
         self._sl_z = slice(self.p, self.p + self.m1)
         self._sl_perp = slice(self.p + self.m1, self.p + self.m1 + self.m2)
+        self._sl_kin = slice(self.p, self.p + self.m1 + self.m2)
+        nI = (2 * self.N,)
+        self._input_shapes = ((self.nq,), (self.n,), nI, nI, nI, nI, nI)
         self.posture_gain = float(posture_gain)
         if not np.isfinite(self.posture_gain) or self.posture_gain < 0:
             raise InvalidGain("posture_gain", f"must be >= 0, got {posture_gain}")
@@ -150,9 +154,9 @@ class Controller:
             self._kin_consts = (fz["BigT"], *fz["csr"])
         else:
             self._kinematics = None
+            self._kin_consts = (np.zeros((0, 0)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
         N, n, K = self.N, self.n, 3 * kin.M
-        self._no_raw = (np.zeros((0, 0)), np.zeros((3, 3)), np.zeros((0, 0)), np.zeros(0, np.int64),
-                        np.zeros(0, np.int64), np.zeros(0))
+        self._no_raw = (np.zeros((0, 0)), np.zeros((3, 3)))
         self._no_features = (np.zeros((N, K)), np.zeros((N, n, K)), np.zeros((N, 0, K)), np.zeros((N, 0)))
         self._J = np.empty((2 * N, n))  # J*^ of the latest step (read by the torque feedback)
         self._damp_null_space = bool(robust is not None and robust.null_space_damping)
@@ -253,13 +257,23 @@ class Controller:
         self._set_kernel_options()
 
     def _set_kernel_options(self) -> None:
-        rb = self.robust
+        """The constant arguments of the law kernels (after every start / reset)."""
+        rb, G = self.robust, self.G
         if rb is None or self._thresholds is None:
-            self._robust_args = (False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-            return
-        damp, guard = self._thresholds
-        self._robust_args = (True, damp, rb.damping_max * damp, guard, float(rb.y_ref_z or 0.0),
-                             float(rb.y_ref_perp or 0.0), float(rb.sigma_mod))
+            robust, damp, lam_max, guard, y_z, y_p, sigma_mod, dead = False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        else:
+            damp, guard = self._thresholds
+            robust, lam_max, sigma_mod = True, rb.damping_max * damp, float(rb.sigma_mod)
+            y_z, y_p, dead = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0), float(rb.dead_zone)
+        self._robust_on, self._sigma_mod = robust, sigma_mod
+        a0 = self.initial_estimates
+        self._ks_consts = (*self._kin_consts, *self._ic, a0[self._sl_z], a0[self._sl_perp], G.alpha,
+                           G.Gamma_z, G.Gamma_perp, self.adapts_with_reference, self.uses_dynamics,
+                           robust, damp, lam_max, guard, y_z, y_p, sigma_mod, dead, 1e-6,
+                           self._split_gravity)
+        if self.uses_dynamics:
+            self._ds_consts = (self.law, *self.dynamics.assembly, a0[self._sl_d], G.K, G.K1,
+                               G.Gamma_d, self._damp_null_space, sigma_mod)
 
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):
@@ -308,14 +322,14 @@ class Controller:
         asarray = np.ascontiguousarray
         args = (asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float),
                 asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float))
-        nI = 2 * self.N
-        for arr, name, size in zip(args, _INPUTS, (self.nq, self.n, nI, nI, nI, nI, nI), strict=True):
-            if arr.shape != (size,):
-                raise ShapeError(name, (size,), arr.shape)
+        if tuple(a.shape for a in args) != self._input_shapes:
+            for arr, name, shape in zip(args, _INPUTS, self._input_shapes, strict=True):
+                if arr.shape != shape:
+                    raise ShapeError(name, shape, arr.shape)
         bad = self._law.first_non_finite(*args)
         if bad >= 0:
             raise NonFiniteInput(_INPUTS[bad])
-        if not np.isfinite(t):
+        if not math.isfinite(t):
             raise NonFiniteInput("t")
         return self._evaluate(float(t), *args)
 
@@ -326,38 +340,31 @@ class Controller:
             raise NotStarted(self.name)
         torque = self.uses_dynamics
         if self._kinematics is None:  # the generic route: kinematics computed here
-            kin_raw, kin = self._no_raw, self.image.kin.fused(q, dq if torque else None)
+            kin = (*self._no_raw, *self.image.kin.fused(q, dq if torque else None))
         else:
-            kin_raw, kin = (*self.image.kin.raw(q), *self._kin_consts), self._no_features
+            kin = (*self.image.kin.raw(q), *self._no_features)
         if self.posture_gain:  # null-space posture term k_n (q_rest - q) and its rate
             nu = self.posture_gain * pin.difference(self._model, q, self.q_rest)
             dnu = -self.posture_gain * dq
         else:
             nu = dnu = _EMPTY
-        est, a0, G, rb = self._est, self.initial_estimates, self.G, self.robust
-        robust, damp, lam_max, guard, y_ref_z, y_ref_perp, sigma_mod = self._robust_args
-        n, N, p = self.n, self.N, self.p
+        est, n, N = self._est, self.n, self.N
         z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
         ddq_r, velocities = (np.empty(n), np.empty((2, n))) if torque else (_EMPTY, self._no_velocities)
-        rates = np.empty(self._est.size)
+        rates = np.empty(est.size)
         J = self._J
         sigma, lam = self._law.kinematic_stage(
-            *kin_raw, *kin, *self._ic, est[self._sl_z], est[self._sl_perp], a0[self._sl_z],
-            a0[self._sl_perp], x, dx, x_d, dx_d, ddx_d, dq, nu, dnu, G.alpha, G.Gamma_z,
-            G.Gamma_perp, self.adapts_with_reference, torque, robust,
-            rb.ramp(t - self._t0) if robust else 1.0, damp, lam_max, guard, y_ref_z, y_ref_perp,
-            sigma_mod, float(rb.dead_zone) if robust else 0.0, 1e-6, self._split_gravity,
-            z_hat, J, error, dq_r, ddq_r, s, rates[p:], velocities)
+            *kin, est[self._sl_z], est[self._sl_perp], x, dx, x_d, dx_d, ddx_d, dq, nu, dnu,
+            self.robust.ramp(t - self._t0) if self._robust_on else 1.0,
+            z_hat, J, error, dq_r, ddq_r, s, rates[self._sl_kin], velocities, *self._ks_consts)
         if self.strict and sigma < self.rank_threshold:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
         if not torque:
             return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, lam > 0.0)
-        dyn = self.dynamics
         tau = np.empty(n)
-        self._law.dynamic_stage(
-            self.law, *dyn.raw(q, dq, dq_r, ddq_r, velocities), *dyn.assembly, est[self._sl_d], a0[self._sl_d],
-            s, J, G.K, G.K1, G.Gamma_d, self._damp_null_space, lam * lam * self._k_mean, sigma_mod,
-            tau, rates[:p])
+        self._law.dynamic_stage(*self.dynamics.raw(q, dq, dq_r, ddq_r, velocities), est[self._sl_d],
+                                s, J, lam * lam * self._k_mean, tau, rates[self._sl_d],
+                                *self._ds_consts)
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0)
 
     # the simulator's entry point (same positional order as before)

@@ -218,34 +218,37 @@ def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_pe
 
 
 @kernel
-def kinematic_stage(Kr, R_ee, BigT, indptr, indices, values, A, JA, dJA, dA,
-                    Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp, a_z0, a_perp0,
-                    x, dx, x_d, dx_d, ddx_d, dq, nu, dnu, alpha, Gamma_z, Gamma_perp,
-                    with_reference, torque, robust, ramp, damping_sigma, lam_max, guard_sigma,
-                    y_ref_z, y_ref_perp, sigma_mod, dead_zone, rcond, split_gravity,
-                    z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out, v_out):
+def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx_d, dq, nu, dnu,
+                    ramp, z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out,
+                    v_out, BigT, indptr, indices, values, Ez, ez0, bz_row, bz0, Ep, ep0, a_z0,
+                    a_perp0, alpha, Gamma_z, Gamma_perp, with_reference, torque, robust,
+                    damping_sigma, lam_max, guard_sigma, y_ref_z, y_ref_perp, sigma_mod,
+                    dead_zone, rcond, split_gravity):
     """Eqs. 20, 22, 26 and the kinematic adaptation, and for the torque laws eq. 23.
 
-    Args:
-        Kr, R_ee, BigT ... values: the arguments of
+    Args (what changes at each step first, the controller's constants after ``v_out``):
+        Kr, R_ee: the Pinocchio kinematic regressor and end-effector rotation of
             :func:`~visadapt.regressors.kinematic.feature_kinematics` (Kr of size 0: the
             feature kinematics A, JA, dJA, dA are given instead, in the module's layout).
-        Ez ... ep0: :class:`~visadapt.regressors.image.LawImageConstants`.
-        a_z, a_perp: current estimates; a_z0, a_perp0: initial ones (sigma-modification).
+        a_z, a_perp: current estimates.
         x, dx: measured image points [px] and velocities [px/s] (2N,).
         x_d, dx_d, ddx_d: desired image trajectory [px, px/s, px/s^2] (2N,).
         dq: joint velocity (n,) [rad/s]; nu, dnu: posture velocity and its rate (size 0: off).
-        alpha: image error gain [1/s]; Gamma_z, Gamma_perp: adaptation gains.
-        with_reference: the kinematic regressors use dq_r (eqs. 30-31, 39), else dq (37-38).
-        torque: compute eq. 23 (torque laws).
-        robust, ramp ... dead_zone: robust mode (:class:`~visadapt.controllers.robust.Robustness`;
-            ramp is the gain-ramp factor now).
-        rcond: Gram-matrix conditioning below which the SVD is used.
-        split_gravity: the dynamic regressor's form (for the velocities of its calls).
+        ramp: robust mode's gain-ramp factor now (1 in paper mode).
         z_hat_out ... v_out: written: z_hat (N,) [m], J*^ (2N, n), Delta x (2N,), dq_r,
             ddq_r (torque laws), s = dq - dq_r (n,), ``[da_z, da_perp]`` (m1 + m2,) and, for
             the torque laws, the velocities (2, n) of the Pinocchio regressor calls
             (:func:`~visadapt.regressors.slotine_li.polarised_velocities`).
+        BigT ... values: the constant of :func:`~visadapt.regressors.kinematic.feature_kinematics`.
+        Ez ... ep0: :class:`~visadapt.regressors.image.LawImageConstants`.
+        a_z0, a_perp0: initial estimates (sigma-modification).
+        alpha: image error gain [1/s]; Gamma_z, Gamma_perp: adaptation gains.
+        with_reference: the kinematic regressors use dq_r (eqs. 30-31, 39), else dq (37-38).
+        torque: compute eq. 23 (torque laws).
+        robust, damping_sigma ... dead_zone: robust mode
+            (:class:`~visadapt.controllers.robust.Robustness`).
+        rcond: Gram-matrix conditioning below which the SVD is used.
+        split_gravity: the dynamic regressor's form (for the velocities of its calls).
 
     Returns:
         ``(sigma_min(J*^), lambda)``.
@@ -321,8 +324,8 @@ def feedback(law, s, J, K, K1, damp_null_space, mu):
 
 
 @kernel
-def dynamic_stage(law, Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, a_d0, s, J, K, K1,
-                  Gamma_d, damp_null_space, mu, sigma_mod, tau_out, rates_out):
+def dynamic_stage(Y1, Y2, Y3, a_d, s, J, mu, tau_out, rates_out, law, split, coordinates, kept, T,
+                  pi0, a_d0, K, K1, Gamma_d, damp_null_space, sigma_mod):
     """The torque and the dynamic adaptation, eqs. 28-29 (inverse-Jacobian-like) or 35-36
     (transpose-Jacobian):
 
@@ -331,8 +334,9 @@ def dynamic_stage(law, Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, a_d0, 
         \\dot{\\hat a}_d = -\\Gamma_d Y_d^T s
 
     Y_d comes from the Pinocchio regressors (:mod:`visadapt.regressors.slotine_li`), plus the
-    known torque of user coordinates with an offset; sigma-modification when ``sigma_mod > 0``.
-    Writes tau (n,) [N m] into ``tau_out`` and da_d (p,) into ``rates_out``.
+    known torque of user coordinates with an offset; sigma-modification when ``sigma_mod > 0``;
+    ``mu`` regularises the null-space damping (:func:`null_space_damping`). Writes tau (n,)
+    [N m] into ``tau_out`` and da_d (p,) into ``rates_out``; the controller's constants follow.
     """
     Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
     tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu) + mv(Y, a_d) + tau0
