@@ -228,10 +228,12 @@ def build_parser() -> argparse.ArgumentParser:
     pr.set_defaults(func=cmd_run)
 
     from .bench import add_parser as add_bench
+    from .compare import add_parser as add_compare
     from .sweep import add_parser as add_sweep
 
     add_sweep(sub)
     add_bench(sub)
+    add_compare(sub)
     return p
 
 
