@@ -93,7 +93,8 @@ def figures(results: dict, out: str) -> list[str]:
     fig, ax = plt.subplots(figsize=(9, 5))
     for name, res in results.items():
         if np.any(np.isfinite(res.tau)):
-            ax.semilogy(res.t, np.maximum(np.nanmax(np.abs(res.tau), axis=1), 1e-3), lw=1,
+            peak = np.max(np.where(np.isfinite(res.tau), np.abs(res.tau), -np.inf), axis=1)
+            ax.semilogy(res.t, np.where(np.isfinite(peak), np.maximum(peak, 1e-3), np.nan), lw=1,
                         label=name)
     ax.set(xlabel="t [s]", ylabel="max_i |τ_i| [N m]", title="joint torques (torque methods)")
     ax.legend(fontsize=7, ncol=2)
