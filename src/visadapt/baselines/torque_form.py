@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from .. import _jit
 from ..controllers.controller import StepResult
-from ..controllers.law import INVERSE_JACOBIAN
+from ..controllers.law import INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN
 from ..errors import as_gain, as_vector
 from .base import Baseline
 
@@ -47,12 +47,20 @@ class TorqueForm(Baseline):
         K: sliding gain (n, n) or scalar [N m s/rad].
         Gamma_d: dynamic adaptation gain (p, p) or scalar (0: computed torque, no adaptation).
         name: the controller's name (default ``inner.name + "-torque"``).
+        law: the feedback of :func:`visadapt.controllers.law.feedback`: ``INVERSE_JACOBIAN``
+            (``-K s``, default) or ``TRANSPOSE_JACOBIAN`` (``-J*^T K1 J*^ s``, eq. 35; the
+            inner law must then offer ``star_jacobian(q, x, x_d, est)``).
+        K1: eq. 35's gain (2N, 2N) or scalar (transpose feedback only).
+        ramp: None, or a function ``t - t0 [s] -> factor`` scaling the dynamic adaptation
+            rates (robust mode's gain ramp, :meth:`visadapt.controllers.Robustness.ramp`:
+            a growing gain keeps the Lyapunov argument).
     """
 
     command_kind = "torque"
     uses_dynamics = True
 
-    def __init__(self, inner, dynamics, *, a_d_hat, K, Gamma_d=0.0, name: str | None = None):
+    def __init__(self, inner, dynamics, *, a_d_hat, K, Gamma_d=0.0, name: str | None = None,
+                 law: int = INVERSE_JACOBIAN, K1=0.0, ramp=None):
         self.inner, self.dynamics = inner, dynamics
         self.N, self.n, self.nq = inner.N, inner.n, inner.nq
         self.p = dynamics.p
@@ -64,8 +72,15 @@ class TorqueForm(Baseline):
         self._law = _jit.backend("visadapt.controllers.law", backend)
         self._init_estimates(np.concatenate([as_vector(a_d_hat, "a_d_hat", self.p),
                                              inner.estimates]))
+        self.law = int(law)
+        self.ramp = ramp
+        if self.law not in (INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN):
+            from ..errors import InputError
+
+            raise InputError(f"law must be INVERSE_JACOBIAN or TRANSPOSE_JACOBIAN, got {law!r}")
         self._J0 = np.zeros((2 * self.N, self.n))
-        self._K1 = np.zeros((2 * self.N, 2 * self.N))
+        self._K1 = (as_gain(K1, "K1", 2 * self.N) if self.law == TRANSPOSE_JACOBIAN
+                    else np.zeros((2 * self.N, 2 * self.N)))
 
     def estimate_slices(self):
         _, z, a = self.inner.estimate_slices()
@@ -90,9 +105,13 @@ class TorqueForm(Baseline):
         tau, rates = np.empty(self.n), np.empty(est.size)
         rates[p:] = rates_in
         dyn = self.dynamics
-        self._law.dynamic_stage(INVERSE_JACOBIAN, *dyn.raw(q, dq, dq_r, ddq_r), *dyn.assembly,
-                                a_d, self.initial_estimates[:p], s, self._J0, self.K, self._K1,
+        J = (self.inner.star_jacobian(q, x, x_d, inner_est) if self.law == TRANSPOSE_JACOBIAN
+             else self._J0)
+        self._law.dynamic_stage(self.law, *dyn.raw(q, dq, dq_r, ddq_r), *dyn.assembly,
+                                a_d, self.initial_estimates[:p], s, J, self.K, self._K1,
                                 self.Gamma_d, False, 0.0, tau, rates[:p])
+        if self.ramp is not None:
+            rates[:p] *= self.ramp(t - self._t0)
         return StepResult(tau, rates, x - x_d, z_hat, sigma, s, dq_r, ddq_r)
 
     _step_trusted = _evaluate

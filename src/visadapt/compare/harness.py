@@ -137,8 +137,8 @@ def with_initial_depth(scenario, z_hat0: float | None):
 
 
 def settling_time(t: np.ndarray, err: np.ndarray, threshold: float = SETTLED_PX) -> float:
-    """First time [s] after which ``err`` stays below ``threshold`` (NaN if it never does or
-    the run has non-finite rows)."""
+    """First time [s] after which ``err`` stays below ``threshold`` (a non-finite row counts
+    as above it; NaN if the last row is above it)."""
     bad = ~(np.isfinite(err) & (err < threshold))
     if not bad.any():
         return float(t[0])
@@ -184,7 +184,8 @@ def metrics(result, controller=None) -> dict:
     return {
         "initial_error_px": s["initial_error_px"], "final_error_px": s["final_error_px"],
         "rms_error_last_5s_px": rms, "max_error_px": s["max_error_px"], "peak_torque_Nm": peak,
-        "settling_time_s": settling_time(result.t, result.error_norm),
+        "settling_time_s": (settling_time(result.t, result.error_norm) if s["status"] == "ok"
+                            else float("nan")),
         "success": bool(s["status"] == "ok" and rms is not None and rms < SETTLED_PX),
         "min_z_hat_m": float(z_hat.min()) if z_hat.size else float("nan"),
         "status": s["status"],

@@ -75,7 +75,7 @@ def figures(results: dict, out: str) -> list[str]:
         ax.semilogy(res.t, np.maximum(res.error_norm, 1e-4), label=name, lw=1)
     ax.axhline(SETTLED_PX, color="k", ls=":", lw=0.8)
     ax.set(xlabel="t [s]", ylabel="|Δx| [px]", title="image error")
-    ax.legend(fontsize=7, ncol=2)
+    _legend(ax)
     paths.append(_save(fig, out, "errors.png"))
 
     fig, ax = plt.subplots(figsize=(9, 5))
@@ -87,7 +87,7 @@ def figures(results: dict, out: str) -> list[str]:
             ax.plot(res.t, res.z_hat[:, 0], lw=1, label=name)
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set(xlabel="t [s]", ylabel="depth of point 1 [m]", title="estimated depth vs the true one")
-    ax.legend(fontsize=7, ncol=2)
+    _legend(ax)
     paths.append(_save(fig, out, "depth.png"))
 
     fig, ax = plt.subplots(figsize=(9, 5))
@@ -97,7 +97,7 @@ def figures(results: dict, out: str) -> list[str]:
             ax.semilogy(res.t, np.where(np.isfinite(peak), np.maximum(peak, 1e-3), np.nan), lw=1,
                         label=name)
     ax.set(xlabel="t [s]", ylabel="max_i |τ_i| [N m]", title="joint torques (torque methods)")
-    ax.legend(fontsize=7, ncol=2)
+    _legend(ax)
     paths.append(_save(fig, out, "torques.png"))
     return paths
 
@@ -110,3 +110,8 @@ def _save(fig, out, name):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _legend(ax):
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, ncol=2)
