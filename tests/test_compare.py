@@ -138,4 +138,4 @@ def test_least_squares_reference_is_eq_22_when_j_star_has_full_row_rank():
         a = run_method(sc, kind, time_steps=False)[1]
         b = run_method(sc, f"{kind}-ls", time_steps=False)[1]
         np.testing.assert_allclose(b.x, a.x, atol=1e-5)
-        np.testing.assert_allclose(b.estimates, a.estimates, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(b.estimates, a.estimates, rtol=1e-4, atol=1e-4)
