@@ -5,7 +5,8 @@ robotics", IEEE TRA 8(3), 1992; S. Hutchinson, G. D. Hager, P. I. Corke, "A tuto
 visual servo control", IEEE TRA 12(5), 1996 (the image Jacobian / interaction matrix and the
 control ``v = -lambda L^+ e``).
 
-Law (eye-to-hand, joint space, with the tracking feed-forward of Hutchinson et al. Sec. V):
+Law (eye-to-hand, joint space, the proportional law with a feed-forward of the target's
+image velocity for tracking):
 
 .. math::
     \\dot x = J(q, x)\\,\\dot q,\\qquad J = Z^{-1}(J_z^\\perp(q) - X J_z(q))        (eq. 4)
@@ -19,8 +20,8 @@ never adapted), the Moore-Penrose pseudo-inverse (least squares when 2N > n) and
 (``depth="true"``: an oracle, the usual "known depth" assumption of IBVS).
 
 Assumptions: the estimated Jacobian is close enough to the true one that
-``J J^+`` stays positive definite on the error (local convergence only, Espiau et al. Sec.
-IV); the depth used is positive (a negative ``z^`` flips the sign of J^ and drives the
+``J J^+`` stays positive definite on the error (local convergence only, as Espiau et al.
+discuss); the depth used is positive (a negative ``z^`` flips the sign of J^ and drives the
 error away); ``J^`` keeps its rank along the motion. No adaptation: a wrong camera leaves a
 tracking error of order ``|(J J^+ - I) dx_d| / lambda``.
 """
