@@ -40,11 +40,14 @@ def add_parser(sub) -> None:
     p.add_argument("--continuous", action="store_true", help="controller at every RK4 stage")
     p.add_argument("--out", default=None, help="output folder (default out/compare_<robot>)")
     p.add_argument("--no-plots", action="store_true")
+    from ..cli import _add_sensor_flags
+
+    _add_sensor_flags(p)
     p.set_defaults(func=cmd_compare)
 
 
 def cmd_compare(args) -> int:
-    from ..cli import _features
+    from ..cli import _features, _sensors
     from ..errors import InputError
     from . import report
     from .harness import CaseSpec, nominal_scenario, run_method, run_samples, sample_specs
@@ -71,6 +74,7 @@ def cmd_compare(args) -> int:
                     ee_frame=args.ee_frame, lock=tuple(args.lock) if args.lock else None,
                     trajectory=args.trajectory)
     timing = "continuous" if args.continuous else "sampled"
+    sensors = _sensors(args)
     sc = nominal_scenario(spec)
     tag = os.path.basename(robot).split(".")[0]
     out = args.out or os.path.join("out", f"compare_{tag}")
@@ -80,7 +84,7 @@ def cmd_compare(args) -> int:
           file=sys.stderr)
     nominal, results = [], {}
     for n in names:
-        row, res, _ = run_method(sc, n, timing)
+        row, res, _ = run_method(sc, n, timing, sensors=sensors)
         row.update(sample=-1, seed=spec.seed)
         nominal.append(row)
         results[n] = res
@@ -89,7 +93,7 @@ def cmd_compare(args) -> int:
     samples = []
     if args.samples:
         specs = sample_specs(spec, args.samples, args.max_initial_error, args.seed)
-        samples = run_samples(specs, names, args.workers, args.dask, timing)
+        samples = run_samples(specs, names, args.workers, args.dask, timing, sensors)
     report.write_csv(nominal + samples, os.path.join(out, "compare.csv"))
     text = report.table(nominal, samples)
     with open(os.path.join(out, "table.md"), "w") as fh:
@@ -97,6 +101,7 @@ def cmd_compare(args) -> int:
     st = settings(sc, names)
     st.update(timing=timing, samples=args.samples, max_initial_error_px=args.max_initial_error,
               d_c_hat=args.d_c_hat, z_hat0=args.z_hat0, trajectory=args.trajectory,
+              sensors=None if sensors is None else sensors.__dict__,
               machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
               command=" ".join(["visadapt"] + sys.argv[1:]))
     report.write_settings(st, os.path.join(out, "settings.json"))

@@ -209,7 +209,7 @@ def run_method(scenario, name: str, timing: str = "sampled", sensors=None, time_
     return row, result, ctrl
 
 
-def run_case(spec: CaseSpec, names, timing="sampled", time_steps=False) -> list[dict]:
+def run_case(spec: CaseSpec, names, timing="sampled", time_steps=False, sensors=None) -> list[dict]:
     """All methods on one random start (or the nominal case); never raises."""
     rows = []
     try:
@@ -218,7 +218,7 @@ def run_case(spec: CaseSpec, names, timing="sampled", time_steps=False) -> list[
         return [_failed(spec, n, exc) for n in names]
     for n in names:
         try:
-            row, _, _ = run_method(sc, n, timing, time_steps=time_steps)
+            row, _, _ = run_method(sc, n, timing, sensors, time_steps=time_steps)
         except Exception as exc:
             row = _failed(spec, n, exc)
         row.update(sample=spec.sample, seed=spec.seed)
@@ -243,8 +243,9 @@ def sample_specs(base: CaseSpec, samples: int, max_error_px: float, seed: int) -
 
 
 def run_samples(specs, names, workers: int | None = None, dask_address: str | None = None,
-                timing: str = "sampled") -> list[dict]:
-    """Every spec with every method, on local processes or a Dask cluster."""
+                timing: str = "sampled", sensors=None) -> list[dict]:
+    """Every spec with every method, on local processes or a Dask cluster (``sensors``: a
+    :class:`~visadapt.simulation.SensorModel` or None, the same for every run)."""
     rows: list[dict] = []
     if not specs:
         return rows
@@ -253,19 +254,21 @@ def run_samples(specs, names, workers: int | None = None, dask_address: str | No
 
         with Client(dask_address) as client:
             for part in client.gather(client.map(run_case, specs, names=list(names),
-                                                 timing=timing, pure=False)):
+                                                 timing=timing, sensors=sensors, pure=False)):
                 rows.extend(part)
         return rows
     workers = workers or os.cpu_count() or 1
     if workers == 1:
         for s in specs:
-            rows.extend(run_case(s, names, timing))
+            rows.extend(run_case(s, names, timing, sensors=sensors))
         return rows
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        for part in pool.map(run_case, specs, [list(names)] * len(specs), [timing] * len(specs)):
+        k = len(specs)
+        for part in pool.map(run_case, specs, [list(names)] * k, [timing] * k, [False] * k,
+                             [sensors] * k):
             rows.extend(part)
     return rows
 

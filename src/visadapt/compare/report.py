@@ -70,9 +70,10 @@ def figures(results: dict, out: str) -> list[str]:
     import matplotlib.pyplot as plt
 
     paths = []
+    style = _styles(list(results))
     fig, ax = plt.subplots(figsize=(9, 5))
     for name, res in results.items():
-        ax.semilogy(res.t, np.maximum(res.error_norm, 1e-4), label=name, lw=1)
+        ax.semilogy(res.t, np.maximum(res.error_norm, 1e-4), label=name, **style[name])
     ax.axhline(SETTLED_PX, color="k", ls=":", lw=0.8)
     ax.set(xlabel="t [s]", ylabel="|Δx| [px]", title="image error")
     _legend(ax)
@@ -84,7 +85,7 @@ def figures(results: dict, out: str) -> list[str]:
         ax.plot(first.t, first.z[:, 0], "k", lw=2, label="true z")
     for name, res in results.items():
         if np.any(np.isfinite(res.z_hat)):
-            ax.plot(res.t, res.z_hat[:, 0], lw=1, label=name)
+            ax.plot(res.t, res.z_hat[:, 0], label=name, **style[name])
     ax.axhline(0.0, color="k", lw=0.5)
     ax.set(xlabel="t [s]", ylabel="depth of point 1 [m]", title="estimated depth vs the true one")
     _legend(ax)
@@ -94,8 +95,8 @@ def figures(results: dict, out: str) -> list[str]:
     for name, res in results.items():
         if np.any(np.isfinite(res.tau)):
             peak = np.max(np.where(np.isfinite(res.tau), np.abs(res.tau), -np.inf), axis=1)
-            ax.semilogy(res.t, np.where(np.isfinite(peak), np.maximum(peak, 1e-3), np.nan), lw=1,
-                        label=name)
+            ax.semilogy(res.t, np.where(np.isfinite(peak), np.maximum(peak, 1e-3), np.nan),
+                        label=name, **style[name])
     ax.set(xlabel="t [s]", ylabel="max_i |τ_i| [N m]", title="joint torques (torque methods)")
     _legend(ax)
     paths.append(_save(fig, out, "torques.png"))
@@ -110,6 +111,17 @@ def _save(fig, out, name):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _styles(names) -> dict:
+    """Distinct colours (tab20), solid lines for the paper's three laws, dashed otherwise."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab20"]
+    paper = ("inverse-jacobian", "transpose-jacobian", "kinematic")
+    return {n: dict(color=cmap(i % 20), lw=1.6 if n in paper else 1.0,
+                    ls="-" if n in paper else ("--" if i < 20 else ":"))
+            for i, n in enumerate(names)}
 
 
 def _legend(ax):
