@@ -4,6 +4,8 @@ Every method runs on the same scenario object: the same arm, camera, target, ini
 estimates, timing, plant, sensors and bounds (:func:`visadapt.scenarios.base.run`'s
 simulator); only the controller differs. Metrics per run (:func:`metrics`):
 
+* the task's initial error |x(q0) - x_d(0)| before robust mode's blend, and the error at
+  t = 0 (after it) [px];
 * final error, RMS over the last 5 s, max error [px] (``SimulationResult.summary``);
 * peak torque: max |tau_i| over joints and time [N m] (NaN for velocity commands);
 * settling time: the first instant after which |Delta x| stays below :data:`SETTLED_PX` [s];
@@ -27,7 +29,8 @@ import numpy as np
 from .methods import method
 
 SETTLED_PX = 1.0
-CSV_COLUMNS = ("sample", "method", "seed", "initial_error_px", "final_error_px",
+CSV_COLUMNS = ("sample", "method", "seed", "task_initial_error_px", "initial_error_px",
+               "final_error_px",
                "rms_error_last_5s_px", "max_error_px", "peak_torque_Nm", "settling_time_s",
                "success", "step_cost_us", "min_z_hat_m", "status", "wall_time_s")
 
@@ -204,7 +207,10 @@ def run_method(scenario, name: str, timing: str = "sampled", sensors=None, time_
                       integrator_step=sc.integrator_step, mode=timing, sensors=sensors,
                       torque_limits=sc.torque_limits)
     wall = time.perf_counter() - t0
-    row = {"method": name, **metrics(result, ctrl), "wall_time_s": wall}
+    target = getattr(sc.trajectory, "target", sc.trajectory)  # behind robust mode's blend
+    x0 = sc.camera.project(sc.robot.feature_positions(sc.q0), check=False).ravel()
+    row = {"method": name, **metrics(result, ctrl), "wall_time_s": wall,
+           "task_initial_error_px": float(np.linalg.norm(x0 - target(0.0)[0]))}
     row["step_cost_us"] = step_cost_us(ctrl, result) if time_steps else float("nan")
     return row, result, ctrl
 
