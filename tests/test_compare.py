@@ -139,3 +139,16 @@ def test_least_squares_reference_is_eq_22_when_j_star_has_full_row_rank():
         b = run_method(sc, f"{kind}-ls", time_steps=False)[1]
         np.testing.assert_allclose(b.x, a.x, atol=1e-5)
         np.testing.assert_allclose(b.estimates, a.estimates, rtol=1e-4, atol=1e-4)
+
+
+def test_random_starts_on_a_dask_cluster_match_the_local_run():
+    distributed = pytest.importorskip("distributed")
+    base = CaseSpec(robot="paper_3dof", mode="paper", duration=2.0)
+    specs = sample_specs(base, 2, 10.0, seed=1)
+    local = run_samples(specs, ["kinematic"], workers=1)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+                                  dashboard_address=None) as cluster:
+        remote = run_samples(specs, ["kinematic"], dask_address=cluster.scheduler_address)
+    key = lambda r: r["sample"]  # noqa: E731
+    for a, b in zip(sorted(local, key=key), sorted(remote, key=key), strict=True):
+        assert a["rms_error_last_5s_px"] == b["rms_error_last_5s_px"]
