@@ -59,6 +59,8 @@ def cmd_compare(args) -> int:
         raise InputError(f"--samples must be >= 0, got {args.samples}")
     if args.paper and args.features:
         raise InputError("--features is for --robot/--urdf (the paper arm has one point)")
+    if args.samples and args.trajectory == "pose":
+        raise InputError("--samples draws circle targets (as visadapt sweep); not with --trajectory pose")
     if args.d_c_hat is not None and not args.paper:
         raise InputError("--d-c-hat is for --paper; use --z-hat0 on other arms")
     names = (list(DEFAULT_METHODS) if not args.methods else
@@ -102,6 +104,8 @@ def cmd_compare(args) -> int:
     st.update(timing=timing, samples=args.samples, max_initial_error_px=args.max_initial_error,
               d_c_hat=args.d_c_hat, z_hat0=args.z_hat0, trajectory=args.trajectory,
               sensors=None if sensors is None else sensors.__dict__,
+              gamma_d_bounded_per_joint=bool(args.trajectory == "pose" and sc.mode == "robust"
+                                             and 2 * sc.robot.n_features > sc.robot.nv),
               machine=f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
               command=" ".join(["visadapt"] + sys.argv[1:]))
     report.write_settings(st, os.path.join(out, "settings.json"))
