@@ -116,6 +116,36 @@ def test_four_points_converge_below_one_pixel_with_the_least_squares_reference(r
     assert row["status"] == "ok" and row["rms_error_last_5s_px"] < 1.0, row
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["panda", "ur5"])
+@pytest.mark.parametrize("law", ["inverse-jacobian-ls", "transpose-jacobian-ls"])
+def test_four_points_torque_laws_converge_below_one_pixel(robot, law):
+    """The torque laws on the same 4-point task (1 kHz sampled loop), with Gamma_d bounded at
+    every joint (:func:`visadapt.compare.points.excited_dynamic_gain`)."""
+    from visadapt.compare.harness import run_method
+    from visadapt.compare.points import SQUARE_MARKER
+
+    sc = nominal_scenario(CaseSpec(robot=robot, features=SQUARE_MARKER, trajectory="pose"))
+    row = run_method(sc, law, time_steps=False)[0]
+    assert row["status"] == "ok" and row["rms_error_last_5s_px"] < 1.0, row
+
+
+def test_excited_dynamic_gain_only_lowers_gains_and_bounds_the_wrist():
+    """UR5, square marker: the scaled Gamma_d had 1.2e6 on a wrist inertia; bounded at one
+    state per joint it is below 1e4 everywhere and never above the scaled one."""
+    from visadapt.compare.points import SQUARE_MARKER, excited_dynamic_gain, pose_trajectory
+
+    spec = CaseSpec(robot="ur5", features=SQUARE_MARKER, trajectory="circle", duration=2.0)
+    sc = nominal_scenario(spec)
+    raw = np.diag(sc.gains.Gamma_d)
+    out = excited_dynamic_gain(sc, pose_trajectory(sc.robot, sc.camera, sc.q0, duration=1.0).joint_speed)
+    new = np.diag(out.gains.Gamma_d)
+    assert np.all(new <= raw) and np.all(new > 0)
+    assert raw.max() > 1e5 and new.max() < 1e4
+    tj = np.diag(out.gains_for("transpose-jacobian").Gamma_d)
+    np.testing.assert_allclose(tj, 0.3 * new)
+
+
 def test_the_paper_kinematic_law_cannot_run_four_points_on_the_panda():
     """J*^ (8 x 7) is rank deficient: eq. 22's (J*^ J*^T)^-1 does not exist and the paper's
     law blows up at once; the least-squares variant is what runs it (test above)."""
