@@ -107,6 +107,18 @@ def _broyden(true):
     return build
 
 
+def _least_squares(kind):
+    def build(sc):
+        from ..baselines.least_squares import least_squares_controller
+
+        return least_squares_controller(
+            kind, sc.image, sc.dynamics, gains=sc.gains_for(kind), a_z_hat=sc.a_z_hat0,
+            a_zperp_hat=sc.a_zperp_hat0, a_d_hat=sc.a_d_hat0,
+            robust=sc.robust if sc.mode == "robust" else None)
+    return build
+
+
+
 def _registry() -> dict[str, Method]:
     m = {}
     for k in PAPER_LAWS:
@@ -137,6 +149,9 @@ def _registry() -> dict[str, Method]:
                           "the initial estimates", "measured dx", _broyden(False))
     m["broyden-true-init"] = Method("broyden-true-init", "Broyden from the true Jacobian at q(0)",
                                     "true J(q0), measured dx", _broyden(True))
+    for k in PAPER_LAWS:
+        m[f"{k}-ls"] = Method(f"{k}-ls", f"{k} with a least-squares reference (2N > n; "
+                              "outside Theorem 1)", "-", _least_squares(k))
     return m
 
 
@@ -178,19 +193,3 @@ def settings(scenario, names) -> dict:
         "methods": {n: {"description": METHODS[n].description, "assumes": METHODS[n].assumes}
                     for n in names},
     }
-
-
-def _least_squares(kind):
-    def build(sc):
-        from ..baselines.least_squares import least_squares_controller
-
-        return least_squares_controller(
-            kind, sc.image, sc.dynamics, gains=sc.gains_for(kind), a_z_hat=sc.a_z_hat0,
-            a_zperp_hat=sc.a_zperp_hat0, a_d_hat=sc.a_d_hat0,
-            robust=sc.robust if sc.mode == "robust" else None)
-    return build
-
-
-for _k in PAPER_LAWS:
-    METHODS[f"{_k}-ls"] = Method(f"{_k}-ls", f"{_k} with a least-squares reference (2N > n; "
-                                 "outside Theorem 1)", "-", _least_squares(_k))
