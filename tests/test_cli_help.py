@@ -31,7 +31,7 @@ def _options():
 def test_the_parser_walk_finds_every_command_and_many_flags():
     paths = {p for p, _ in _parsers(cli.build_parser())}
     assert paths == {("visadapt",), ("visadapt", "paper"), ("visadapt", "run"),
-                     ("visadapt", "sweep"), ("visadapt", "bench")}
+                     ("visadapt", "sweep"), ("visadapt", "bench"), ("visadapt", "compare")}
     assert len(list(_options())) > 50
 
 
@@ -59,7 +59,7 @@ def test_top_level_help_is_plain_text_and_lists_the_commands(capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert "``" not in out and ":func:" not in out and ":class:" not in out
-    for command in ("paper", "run", "sweep", "bench"):
+    for command in ("paper", "run", "sweep", "bench", "compare"):
         assert command in out
 
 

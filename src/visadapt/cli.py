@@ -30,8 +30,8 @@ CONTROLLER_CHOICES = ("inverse-jacobian", "transpose-jacobian", "kinematic", "al
 DESCRIPTION = ("visadapt: passivity-based adaptive visual servoing (H. Wang) for any URDF arm "
                "with a fixed, uncalibrated camera.")
 EPILOG = ("commands: paper (reproduce the paper), run (any arm or a scenario file), sweep "
-          "(robustness map), bench (timings). 'visadapt COMMAND --help' lists each command's "
-          "options with their defaults.")
+          "(robustness map), bench (timings), compare (the paper's laws against baselines). "
+          "'visadapt COMMAND --help' lists each command's options with their defaults.")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):

@@ -46,7 +46,7 @@ class ImageModel:
                                          a_zperp_hat=np.zeros(image.m2), backend=backend)
         self.backend = self._core.backend
         self.law = _jit.backend("visadapt.controllers.law", self.backend)
-        self.constants = tuple(image.law_constants())
+        self.constants = image.law_constants().args()
 
     def features(self, q, dq=None):
         """``(A, JA, dJA, dA)`` at q [rad] (along dq [rad/s] when given)."""

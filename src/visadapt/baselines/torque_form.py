@@ -107,9 +107,9 @@ class TorqueForm(Baseline):
         dyn = self.dynamics
         J = (self.inner.star_jacobian(q, x, x_d, inner_est) if self.law == TRANSPOSE_JACOBIAN
              else self._J0)
-        self._law.dynamic_stage(self.law, *dyn.raw(q, dq, dq_r, ddq_r), *dyn.assembly,
-                                a_d, self.initial_estimates[:p], s, J, self.K, self._K1,
-                                self.Gamma_d, False, 0.0, tau, rates[:p])
+        self._law.dynamic_stage(*dyn.raw(q, dq, dq_r, ddq_r), a_d, s, J, 0.0, tau, rates[:p],
+                                self.law, *dyn.assembly, self.initial_estimates[:p], self.K,
+                                self._K1, self.Gamma_d, False, 0.0)
         if self.ramp is not None:
             rates[:p] *= self.ramp(t - self._t0)
         return StepResult(tau, rates, x - x_d, z_hat, sigma, s, dq_r, ddq_r)

@@ -18,8 +18,10 @@ def add_parser(sub) -> None:
     src.add_argument("--paper", action="store_true", help="the paper's 3-DOF case")
     src.add_argument("--robot", help="example-robot-data name (panda, ur5, ...)")
     src.add_argument("--urdf", help="URDF path (with --ee-frame)")
-    p.add_argument("--ee-frame", default=None)
-    p.add_argument("--lock", nargs="*", default=None)
+    p.add_argument("--ee-frame", default=None,
+                   help="end-effector frame carrying the feature points (with --urdf)")
+    p.add_argument("--lock", nargs="*", default=None, metavar="JOINT",
+                   help="joints to lock at their neutral position")
     p.add_argument("--features", default=None,
                    help="N points, or offsets 'x,y,z;x,y,z' in the EE frame [m] (as visadapt run)")
     p.add_argument("--methods", default=None, help="comma-separated names, or 'all' "
@@ -32,14 +34,14 @@ def add_parser(sub) -> None:
                    help="initial estimated depth of point 1 [m] (shifts the constant depth term)")
     p.add_argument("--trajectory", choices=("circle", "pose"), default="circle",
                    help="circle (default) or pose: a realizable rigid motion (several points)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the wrong initial estimates")
     p.add_argument("--samples", type=int, default=0, help="seeded random starts (0: none)")
     p.add_argument("--max-initial-error", type=float, default=60.0, help="[px] of the samples")
     p.add_argument("--workers", type=int, default=None, help="local processes (all cores)")
     p.add_argument("--dask", default=None, help="address of a Dask scheduler")
     p.add_argument("--continuous", action="store_true", help="controller at every RK4 stage")
     p.add_argument("--out", default=None, help="output folder (default out/compare_<robot>)")
-    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-plots", action="store_true", help="write no figures (tables only)")
     from ..cli import _add_sensor_flags
 
     _add_sensor_flags(p)
