@@ -52,6 +52,14 @@ class ControllerPort:
         self.controller.set_estimates(est0.copy())
         return est0
 
+    def begin(self, t: float, q, x, x_d) -> None:
+        """Start the controller now, at time ``t`` [s] with the measured configuration ``q``
+        and image ``x`` and the target ``x_d`` [px] (instead of at the first control step);
+        a controller without ``start`` needs none."""
+        if self._unstarted:
+            self.controller.start(t, q=q, x=x, x_d=x_d)
+            self._unstarted = False
+
     def set_estimates(self, estimates: np.ndarray) -> None:
         """Give the controller its (integrated) estimates."""
         self._set(estimates)

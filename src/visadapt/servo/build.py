@@ -1,0 +1,178 @@
+"""What a servo loop's law is built from: regressors, initial estimates, gains, the start.
+
+:meth:`LawSetup.nominal` is the road for a real arm: generic unknowns (every entry of the
+camera matrix, every URDF translation), estimates from the NOMINAL camera and the URDF's own
+translations and inertias, gains scaled to the arm at the start state. :meth:`LawSetup.from_scenario`
+takes a simulation scenario's choices instead (to reproduce a simulation exactly).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers import CONTROLLERS, Gains, Robustness
+from ..errors import InputError, ShapeError
+from ..trajectories import Blend, Constant
+
+__all__ = ["LawSetup", "command_limits"]
+
+#: The typical image speed [px/s] assumed for a set-point (or slow) target: it scales the
+#: gains and sets the robust blend's pace (a 40 px error is closed in about 2 s).
+MIN_TYPICAL_SPEED = 20.0
+
+
+def command_limits(model, kind: str, limits) -> np.ndarray:
+    """Per-joint command limits (nv,): the URDF's effort [N m] (torque) or velocity [rad/s]
+    limits for ``limits=None`` (``inf`` where not finite and positive), none for False, or
+    the scalar / per-joint values given."""
+    nv = model.nv
+    if limits is False:
+        return np.full(nv, np.inf)
+    if limits is None:
+        src = model.effortLimit if kind == "torque" else model.velocityLimit
+        lim = np.array(src, dtype=float).copy()
+        lim[~np.isfinite(lim) | (lim <= 0)] = np.inf
+        return lim
+    arr = np.asarray(limits, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(nv, float(arr))
+    if arr.shape != (nv,):
+        raise ShapeError("limits", (nv,), arr.shape)
+    if np.isnan(arr).any() or (arr <= 0).any():
+        raise InputError(f"command limits must be > 0 (inf: none), got {arr}")
+    return arr.copy()
+
+
+@dataclass(eq=False)
+class LawSetup:
+    """The law's ingredients (see the module docstring).
+
+    Attributes:
+        kind: the controller name ("inverse-jacobian", "transpose-jacobian", "kinematic").
+        mode: "robust" or "paper".
+        image: :class:`~visadapt.regressors.image.ImageRegressor`; dynamics:
+            :class:`~visadapt.regressors.dynamic.DynamicRegressor`.
+        a_z_hat, a_zperp_hat, a_d_hat: initial estimates.
+        gains: :class:`~visadapt.controllers.Gains`, or None: scaled at the start.
+        robust: :class:`~visadapt.controllers.Robustness` for robust mode, or None: the
+            default with the normalised-gradient references of the scaled gains.
+        blend: robust mode: start the desired trajectory at the measured image and blend.
+        typical_speed: typical image speed [px/s] (None: from the target, at least
+            :data:`MIN_TYPICAL_SPEED`).
+        options: further controller arguments (``posture_gain``, ``backend``, ``strict``...).
+    """
+
+    kind: str
+    mode: str
+    image: object
+    dynamics: object
+    a_z_hat: np.ndarray
+    a_zperp_hat: np.ndarray
+    a_d_hat: np.ndarray | None
+    gains: Gains | None = None
+    robust: Robustness | None = None
+    blend: bool = True
+    typical_speed: float | None = None
+    options: dict = field(default_factory=dict)
+
+    @property
+    def command_kind(self) -> str:
+        """"torque" or "velocity"."""
+        return CONTROLLERS[self.kind].command_kind
+
+    @classmethod
+    def nominal(cls, robot, camera, kind: str, mode: str = "robust", a_d_hat=None,
+                **options) -> LawSetup:
+        """Generic unknowns, estimates from ``camera`` (the nominal guess) and the URDF.
+
+        Args:
+            a_d_hat: the dynamic estimate (default: the URDF's inertias, in the base
+                parameters of Pinocchio's torque regressor).
+            options: further :class:`LawSetup` fields (``gains``, ``robust``, ``blend``,
+                ``typical_speed``) or controller arguments.
+        """
+        from ..parameters import camera_generic, kinematics_generic
+        from ..regressors.dynamic import DynamicRegressor
+        from ..regressors.image import ImageRegressor
+
+        _check_kind(kind, mode)
+        image = ImageRegressor(robot, camera_generic(), kinematics_generic(robot))
+        a_z, a_perp = image.coordinates(camera)
+        dynamics = DynamicRegressor(robot.model)
+        if a_d_hat is None:
+            a_d_hat = dynamics.true_parameters(robot.model)
+        fields_ = {k: options.pop(k) for k in ("gains", "robust", "blend", "typical_speed")
+                   if k in options}
+        return cls(kind, mode, image, dynamics, a_z, a_perp, np.asarray(a_d_hat, float),
+                   options=options, **fields_)
+
+    @classmethod
+    def from_scenario(cls, scenario, kind: str) -> LawSetup:
+        """A scenario's regressors, initial estimates, gains and robust options; its
+        trajectory is already blended (``blend=False``)."""
+        _check_kind(kind, scenario.mode)
+        return cls(kind, scenario.mode, scenario.image, scenario.dynamics, scenario.a_z_hat0,
+                   scenario.a_zperp_hat0, scenario.a_d_hat0, gains=scenario.gains_for(kind),
+                   robust=scenario.robust, blend=False)
+
+    def check(self, robot, kind: str, mode: str) -> None:
+        """The setup is for ``robot``, law ``kind`` and ``mode``."""
+        _check_kind(kind, mode)
+        if (kind, mode) != (self.kind, self.mode):
+            raise InputError(f"setup is for {self.kind!r} in {self.mode!r} mode, not {kind!r} "
+                             f"in {mode!r}")
+        if self.image.robot.model.nv != robot.nv or self.image.N != robot.n_features:
+            raise InputError("setup's image regressor is for another robot or feature set")
+
+    @staticmethod
+    def target(spec, size: int):
+        """A trajectory from a target spec: a callable ``t -> (x_d, dx_d, ddx_d)`` or a
+        set-point image (2N,) / (N, 2) [px] (a :class:`~visadapt.trajectories.Constant`)."""
+        if callable(spec):
+            return spec
+        c = Constant(spec)
+        if c.size != size:
+            raise ShapeError("target (set-point image)", (size,), (c.size,))
+        return c
+
+    def speed(self, target, horizon: float = 20.0) -> float:
+        """Typical image speed [px/s]: given, or the target's peak over ``horizon`` [s]."""
+        if self.typical_speed is not None:
+            return float(self.typical_speed)
+        v = max(float(np.abs(np.asarray(target(t)[1], float)).max())
+                for t in np.linspace(0.0, horizon, 201))
+        return max(v, MIN_TYPICAL_SPEED)
+
+    def build(self, kind: str, q, x, target, control_period: float):
+        """``(controller, trajectory)`` for a start at configuration ``q`` with measured image
+        ``x`` [px]: gains scaled there unless given, the robust blend from ``x``."""
+        from ..scenarios.generic import blend_time, per_law_gains, scaled_gains
+
+        robust = self.mode == "robust"
+        v_typ = self.speed(target) if (self.gains is None or (robust and self.blend)) else 0.0
+        gains, rb = self.gains, self.robust
+        if gains is None:
+            scaled, norms = scaled_gains(self.image.robot, self.image, self.dynamics, q, x,
+                                         self.a_z_hat, self.a_zperp_hat, v_typ,
+                                         control_period=control_period, return_norms=True)
+            gains = per_law_gains(scaled).get(kind, scaled)
+            if rb is None:
+                rb = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
+        trajectory = target
+        if robust and self.blend:
+            trajectory = Blend(x, target, duration=blend_time(x, target, v_typ))
+        cls = CONTROLLERS[kind]
+        kw = dict(gains=gains, a_z_hat=self.a_z_hat, a_zperp_hat=self.a_zperp_hat,
+                  robust=(rb or Robustness()) if robust else None, **self.options)
+        if cls.uses_dynamics:
+            kw.update(dynamics=self.dynamics, a_d_hat=self.a_d_hat)
+        return cls(self.image, **kw), trajectory
+
+
+def _check_kind(kind: str, mode: str) -> None:
+    if kind not in CONTROLLERS:
+        raise InputError(f"unknown controller {kind!r}; valid: {', '.join(CONTROLLERS)}")
+    if mode not in ("paper", "robust"):
+        raise InputError(f"unknown mode {mode!r}; valid: paper, robust")

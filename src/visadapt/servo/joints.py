@@ -1,0 +1,110 @@
+"""A driver's joints to the model's configuration, and commands back.
+
+A robot driver reports joint positions and velocities by name, in its own order, one angle
+per joint [rad] (and possibly joints the model does not have, such as gripper fingers that
+the model locks). Pinocchio's reduced model wants ``q`` (nq,) in its own joint order, with
+each continuous (unbounded revolute) joint stored as the pair ``(cos θ, sin θ)``, and
+``dq`` (nv,). :class:`JointMap` does that conversion and sends commands back in the driver's
+order.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..errors import InputError, JointNotFound, ShapeError
+
+__all__ = ["JointMap"]
+
+
+class JointMap:
+    """Map between a driver's named joints and the model's ``q`` / ``dq``.
+
+    Args:
+        robot: the :class:`~visadapt.robot.RobotModel`.
+        names: the driver's joint names, in the order of its arrays. Every joint of the model
+            must appear; names the model does not have (locked joints, fingers) are skipped.
+
+    Raises:
+        InputError: a model joint missing from ``names``, or a duplicate name.
+    """
+
+    def __init__(self, robot, names: Sequence[str]):
+        names = [str(n) for n in names]
+        if len(set(names)) != len(names):
+            raise InputError(f"duplicate joint names in the driver's list: {names}")
+        model = robot.model
+        self.names = tuple(names)
+        self.model_names = tuple(model.names[1:])
+        missing = [n for n in self.model_names if n not in names]
+        if missing:
+            raise JointNotFound(missing[0], names)
+        self.n_driver = len(names)
+        self.nq, self.nv = model.nq, model.nv
+        # per model joint: index in the driver's arrays, q index, v index, continuous?
+        self._driver_index = np.empty(self.nv, dtype=int)
+        cont_q, cont_v, plain_q, plain_v = [], [], [], []
+        for j in range(1, model.njoints):
+            jm = model.joints[j]
+            if jm.nv != 1:
+                raise InputError(f"joint '{model.names[j]}' has {jm.nv} DOF; a JointMap maps "
+                                 f"1-DOF joints only")
+            d = names.index(model.names[j])
+            self._driver_index[jm.idx_v] = d
+            if jm.nq == 2:
+                cont_q.append(jm.idx_q)
+                cont_v.append(jm.idx_v)
+            else:
+                plain_q.append(jm.idx_q)
+                plain_v.append(jm.idx_v)
+        self._cont_q, self._cont_v = np.array(cont_q, int), np.array(cont_v, int)
+        self._plain_q, self._plain_v = np.array(plain_q, int), np.array(plain_v, int)
+        self.extra = tuple(n for n in names if n not in self.model_names)
+
+    def _driver(self, values, what: str) -> np.ndarray:
+        a = np.asarray(values, dtype=float)
+        if a.shape != (self.n_driver,):
+            raise ShapeError(f"driver {what}", (self.n_driver,), a.shape)
+        return a
+
+    def angles(self, positions) -> np.ndarray:
+        """One angle per model DOF (nv,) [rad] from the driver's positions."""
+        return self._driver(positions, "positions")[self._driver_index]
+
+    def configuration(self, positions) -> np.ndarray:
+        """The model configuration ``q`` (nq,) from the driver's positions [rad]
+        (continuous joints as ``(cos θ, sin θ)``)."""
+        theta = self.angles(positions)
+        q = np.empty(self.nq)
+        q[self._plain_q] = theta[self._plain_v]
+        th = theta[self._cont_v]
+        q[self._cont_q] = np.cos(th)
+        q[self._cont_q + 1] = np.sin(th)
+        return q
+
+    def velocity(self, velocities) -> np.ndarray:
+        """``dq`` (nv,) [rad/s] from the driver's joint velocities."""
+        return self._driver(velocities, "velocities")[self._driver_index]
+
+    def to_driver(self, command, fill: float = 0.0) -> np.ndarray:
+        """A model-ordered command (nv,) [N m or rad/s] in the driver's order (``fill`` for
+        the driver's joints the model does not have)."""
+        c = np.asarray(command, dtype=float)
+        if c.shape != (self.nv,):
+            raise ShapeError("command", (self.nv,), c.shape)
+        out = np.full(self.n_driver, float(fill))
+        out[self._driver_index] = c
+        return out
+
+    def from_configuration(self, q) -> np.ndarray:
+        """The driver's positions [rad] of a model configuration ``q`` (nq,) (the inverse of
+        :meth:`configuration`; the driver's extra joints get 0)."""
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.nq,):
+            raise ShapeError("q", (self.nq,), q.shape)
+        theta = np.empty(self.nv)
+        theta[self._plain_v] = q[self._plain_q]
+        theta[self._cont_v] = np.arctan2(q[self._cont_q + 1], q[self._cont_q])
+        return self.to_driver(theta)

@@ -1,0 +1,350 @@
+"""The servo loop: one of the paper's adaptive laws inside the user's own control loop.
+
+:class:`ServoLoop` is what runs on a real arm (and what :func:`visadapt.servo.run_servo`
+closes around a simulated one). It is built from what a user knows: the robot model (URDF),
+a NOMINAL guess of the camera (the estimates start from it, never from the truth), the law,
+the target image trajectory (in time since the start, or a set-point image) and the limits.
+Per control tick the user calls :meth:`ServoLoop.update` with the time, the joint state and,
+when the camera has delivered a new frame, the measured image points; it returns the command
+to send (clipped to the limits, flagged) and the diagnostics. The loop
+
+* starts where the arm is: :meth:`ServoLoop.start` takes the measured ``q`` and image at any
+  time ``t0``; the controller's gain ramp and the target run on ``t - t0``; in robust mode the
+  desired trajectory starts at the measured image and blends into the target (as
+  :func:`~visadapt.scenarios.generic.arm_scenario` does), and unless gains are given they are
+  scaled to the arm at that start (:func:`~visadapt.scenarios.generic.scaled_gains`);
+* integrates the estimates itself, forward Euler over the measured time between updates
+  (at most ``max_step``): ``a <- a + (t_k - t_{k-1}) rates_{k-1}``, the simulator's rule;
+* estimates the image velocity, holds or predicts between camera frames, and pauses the
+  adaptation while the measurement is missing or stale (:class:`~.measurement.FrameTracker`);
+* maps a driver's joint names and angles to the model (:class:`~.joints.JointMap`);
+* stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
+  controller output leaves its bounds (the simulator's :class:`~visadapt.simulation.guard.Guard`);
+* logs every update (:class:`~.log.ServoLog`); :meth:`ServoLoop.save` writes the
+  simulator's ``summary.json`` and ``result.npz``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, ShapeError
+from ..simulation.guard import Abort, Guard
+from ..simulation.port import ControllerPort
+from ..simulation.recorder import joint_limit_violation, outside_image
+from ..simulation.target import Target
+from .build import LawSetup, command_limits
+from .joints import JointMap
+from .log import ServoLog
+from .measurement import FrameTracker
+
+__all__ = ["ServoLoop", "ServoCommand"]
+
+
+@dataclass(frozen=True)
+class ServoCommand:
+    """What :meth:`ServoLoop.update` returns.
+
+    Attributes:
+        command: the command to send (nv,), model joint order: torques [N m] (``kind ==
+            "torque"``) or joint velocities [rad/s] (``"velocity"``), clipped to the limits.
+        driver_command: the same in the driver's joint order (with ``joint_names``), else None.
+        kind: "torque" or "velocity".
+        clipped: per joint, whether the computed command was beyond its limit (nv,) bool.
+        x, dx: the image points [px] and velocities [px/s] the controller used.
+        x_d: the desired image points [px] at this instant.
+        measurement: "new" (a frame arrived), "held" / "predicted" (between frames), "stale"
+            (the latest good frame is older than ``stale_after``).
+        adapting: whether the estimates integrate this step's rates (not while missing/stale).
+        step: the controller's :class:`~visadapt.controllers.StepResult` (error, z_hat,
+            sigma_min, s, unclipped command, rates).
+    """
+
+    command: np.ndarray
+    driver_command: np.ndarray | None
+    kind: str
+    clipped: np.ndarray
+    x: np.ndarray
+    dx: np.ndarray
+    x_d: np.ndarray
+    measurement: str
+    adapting: bool
+    step: object
+
+    @property
+    def saturated(self) -> bool:
+        """Whether any joint's command was clipped."""
+        return bool(self.clipped.any())
+
+    @property
+    def error_px(self) -> float:
+        """Norm of the image error |x - x_d| [px] (of the measurement used)."""
+        return float(np.linalg.norm(self.x - self.x_d))
+
+
+class ServoLoop:
+    """One adaptive law in the user's control loop (module docstring).
+
+    Args:
+        robot: the :class:`~visadapt.robot.RobotModel` (its feature points are what the
+            tracker measures, in this order).
+        camera: the NOMINAL camera (:class:`~visadapt.camera.PinholeCamera`): intrinsics and
+            pose in the robot base frame, a guess; the estimates start from it.
+        controller: "inverse-jacobian" (torque, eqs. 22-31), "transpose-jacobian" (torque,
+            eqs. 35-38) or "kinematic" (joint velocity, eq. 39).
+        target: the desired image trajectory ``target(t) -> (x_d, dx_d, ddx_d)`` (each (2N,)
+            [px, px/s, px/s^2], ``t`` in seconds since :meth:`start`), or a set-point image
+            (2N,) / (N, 2) [px].
+        mode: "robust" (default) or "paper" (the published laws).
+        control_period: the nominal period of :meth:`update` calls [s] (scales the gains).
+        joint_names: the driver's joint names: ``q`` / ``dq`` are then the driver's angles
+            [rad] and velocities [rad/s] in that order, and ``driver_command`` is filled.
+            Without it ``q`` is the model configuration (nq,) (or one angle per DOF (nv,) when
+            nq != nv) and ``dq`` (nv,).
+        limits: command limits: None: the URDF's (``effort`` [N m] for torque laws,
+            ``velocity`` [rad/s] for the kinematic law; non-positive or missing: none);
+            False: none; a scalar or one value per joint.
+        setup: the law's regressors, estimates, gains (:class:`~.build.LawSetup`); default
+            :meth:`LawSetup.nominal` (generic unknowns; the URDF's translations and inertias).
+        velocity_filter, between_frames, stale_after: see :class:`~.measurement.FrameTracker`.
+        max_step: the longest time step the estimates integrate over [s] (default 10 control
+            periods; a stalled loop does not make a jump).
+        max_joint_speed [rad/s], max_error_px [px]: :class:`~visadapt.errors.Diverged` above.
+        record: keep the log (:meth:`result`, :meth:`save`).
+
+    Raises:
+        InputError, ShapeError: bad arguments (naming them and what is valid).
+    """
+
+    def __init__(self, robot, camera, controller: str = "inverse-jacobian", *, target,
+                 mode: str = "robust", control_period: float = 0.001, joint_names=None,
+                 limits=None, setup: LawSetup | None = None, velocity_filter: float = 0.02,
+                 between_frames: str = "hold", stale_after: float = 0.25,
+                 max_step: float | None = None, max_joint_speed: float = 50.0,
+                 max_error_px: float = 1.0e4, record: bool = True):
+        Tc = float(control_period)
+        if not (math.isfinite(Tc) and Tc > 0):
+            raise InputError(f"control_period must be a positive number of seconds, got "
+                             f"{control_period!r}")
+        self.robot, self.camera, self.control_period = robot, camera, Tc
+        self.setup = setup or LawSetup.nominal(robot, camera, controller, mode=mode)
+        self.setup.check(robot, controller, mode)
+        self.kind_name = controller
+        self.command_kind = self.setup.command_kind
+        self.target_spec = self.setup.target(target, 2 * robot.n_features)
+        self.joints = JointMap(robot, joint_names) if joint_names is not None else None
+        self.limits = command_limits(robot.model, self.command_kind, limits)
+        self._neg_limits = -self.limits
+        self._clips = bool(np.isfinite(self.limits).any())
+        self.frames = FrameTracker(2 * robot.n_features, velocity_filter, between_frames,
+                                   stale_after)
+        self.max_step = 10 * Tc if max_step is None else float(max_step)
+        self.guard = Guard(max_joint_speed, max_error_px, -math.inf)
+        self.record = bool(record)
+        self.controller = None
+        self._started = False
+        self.status = "not started"
+
+    # -- inputs --------------------------------------------------------------------------------
+    def configuration(self, q) -> np.ndarray:
+        """The model configuration (nq,) of a measured ``q`` (driver angles with
+        ``joint_names``; else the configuration, or one angle per DOF when nq != nv)."""
+        if self.joints is not None:
+            return self.joints.configuration(q)
+        model = self.robot.model
+        a = np.asarray(q, dtype=float)
+        if a.shape == (model.nq,):
+            out = np.array(a)
+        elif model.nq != model.nv and a.shape == (model.nv,):
+            out = self.robot.configuration(a)
+        else:
+            raise ShapeError("q", (model.nq,), a.shape)
+        if not math.isfinite(out.dot(out)):
+            raise NonFiniteInput("q")
+        return out
+
+    def velocity(self, dq) -> np.ndarray:
+        """The model's ``dq`` (nv,) [rad/s] of a measured joint velocity."""
+        if self.joints is not None:
+            out = self.joints.velocity(dq)
+        else:
+            out = np.array(dq, dtype=float)
+            if out.shape != (self.robot.nv,):
+                raise ShapeError("dq", (self.robot.nv,), out.shape)
+        if not math.isfinite(out.dot(out)):
+            raise NonFiniteInput("dq")
+        return out
+
+    # -- start ---------------------------------------------------------------------------------
+    def start(self, q, x, t: float = 0.0) -> None:
+        """Start at time ``t`` [s] (any clock) from the measured configuration ``q`` and image
+        points ``x`` (2N,) [px]: builds the controller (gains scaled here unless given), the
+        desired trajectory from ``x`` (robust mode) and a fresh log. Calling it again restarts.
+
+        Raises:
+            ShapeError, NonFiniteInput: bad q or x (x must be a good frame).
+        """
+        if not math.isfinite(t):
+            raise NonFiniteInput("t")
+        q = self.configuration(q)
+        x = np.array(x, dtype=float)
+        if x.shape != (2 * self.robot.n_features,):
+            raise ShapeError("x (measured image points)", (2 * self.robot.n_features,), x.shape)
+        if not np.isfinite(x).all():
+            raise NonFiniteInput("x (the start needs a measured image)")
+        self.frames.reset()
+        self.frames.frame(x, t)
+        self.controller, trajectory = self.setup.build(self.kind_name, q, x, self.target_spec,
+                                                       self.control_period)
+        self.target = Target(trajectory, x.size)
+        self.port = ControllerPort(self.controller, self.robot.nv)
+        self.est0 = self.port.start()
+        self._est = self.est0.copy()
+        self.port.begin(t, q, x, self.target(0.0)[0])
+        self.t0 = self._t_last = float(t)
+        self._rates = None
+        self._missing = False
+        self.updates = 0
+        self.clipped_updates = 0
+        self.wall = 0.0
+        self.log = ServoLog(self.robot.nq, self.robot.nv, self.robot.n_features,
+                            self.est0.size, self.command_kind == "torque") if self.record else None
+        self._started = True
+        self.status = "ok"
+
+    # -- the control tick ------------------------------------------------------------------------
+    def update(self, t: float, q, dq, x=None, dx=None, *, x_time: float | None = None
+               ) -> ServoCommand:
+        """One control tick at time ``t`` [s] (after the previous one; the first may be at
+        the start time).
+
+        Args:
+            q [rad], dq [rad/s]: the measured joint state (see ``joint_names``).
+            x: a NEW camera frame's image points (2N,) [px], or None when no frame arrived
+                since the last tick (the latest is then held or predicted); NaN entries: the
+                tracker lost the feature (a missing frame: counted, adaptation paused).
+            dx: the tracker's image velocity (2N,) [px/s] (default: filtered difference).
+            x_time: the frame's capture time [s] on the same clock as ``t`` (default ``t``;
+                give it when the camera's latency is known).
+
+        Returns:
+            :class:`ServoCommand`.
+
+        Raises:
+            NotStarted: before :meth:`start`. InputError: time not increasing, bad shapes.
+            Diverged: the joint speed, the image error or the controller's output left its
+                bounds (stop the arm; :meth:`result` keeps the log).
+        """
+        if not self._started:
+            raise NotStarted("servo loop (call start(q, x, t) first)")
+        t = float(t)
+        if not (t > self._t_last or (t == self._t_last and self.updates == 0)):
+            raise InputError(f"update times must increase (the first may equal the start "
+                             f"time): t = {t!r} after {self._t_last!r}")
+        wall0 = time.perf_counter()
+        q, dq = self.configuration(q), self.velocity(dq)
+        frames, state = self.frames, "held"
+        if x is not None:
+            if frames.frame(x, t if x_time is None else float(x_time), dx):
+                self._missing, state = False, "new"
+            elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
+                self._missing = True
+        xm, dxm, fresh = frames.at(t)
+        if not fresh:
+            state = "stale"
+        elif state == "held" and frames.predict:
+            state = "predicted"
+        if self._rates is not None:  # integrate: forward Euler over the elapsed time
+            self._est = self._est + min(t - self._t_last, self.max_step) * self._rates
+            self.port.set_estimates(self._est)
+        self._t_last = t
+        xd, dxd, ddxd = self.target(t - self.t0)
+        try:
+            self.guard.state(q, dq, self._est)
+            res, cmd, rates = self.port.control(t, q, dq, xm, dxm, xd, dxd, ddxd)
+            self.guard.output(cmd, rates, xm, xd)
+        except Abort as ab:
+            self.status = f"aborted: {ab.reason} at t = {t - self.t0:.4f} s"
+            raise Diverged(ab.reason, t - self.t0) from None
+        adapting = fresh and not self._missing
+        self._rates = rates if adapting else None
+        if self._clips:
+            sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
+            clipped = sent != cmd
+            if clipped.any():
+                self.clipped_updates += 1
+        else:
+            sent, clipped = cmd, np.zeros(cmd.size, dtype=bool)
+        if self.log is not None:
+            self.log.row(t - self.t0, q, dq, self._est, xm, dxm, xd, dxd, cmd, res, sent)
+        self.updates += 1
+        driver = self.joints.to_driver(sent) if self.joints is not None else None
+        self.wall += time.perf_counter() - wall0
+        return ServoCommand(sent, driver, self.command_kind, clipped, xm, dxm, xd, state,
+                            adapting, res)
+
+    # -- results -------------------------------------------------------------------------------
+    @property
+    def estimates(self) -> np.ndarray:
+        """The current estimates [a_d_hat, a_z_hat, a_zperp_hat] (a copy)."""
+        return self._est.copy()
+
+    def counters(self) -> dict:
+        """Frames received and missed, stale control instants, clipped updates."""
+        f = self.frames
+        return {"updates": getattr(self, "updates", 0), "frames": f.frames,
+                "missed_frames": f.missed, "stale_steps": f.stale_steps,
+                "clipped_updates": getattr(self, "clipped_updates", 0)}
+
+    def result(self):
+        """The log as a :class:`~visadapt.simulation.SimulationResult` (one row per update;
+        ``x`` is the measurement unless a simulation recorded the truth).
+
+        Raises:
+            InputError: ``record=False``, or nothing recorded yet.
+        """
+        if self.log is None or not self._started or self.log.rows == 0:
+            raise InputError("no log: the loop was built with record=False or has not been "
+                             "updated since start()")
+        log, robot = self.log, self.robot
+        n = log.rows
+        rec = log.rec
+        cmds = rec.commands[:n]
+        meta = {
+            "controller": self.port.name, "robot": getattr(robot, "name", "robot"),
+            "command_kind": self.command_kind, "mode": "servo", "law_mode": self.setup.mode,
+            "duration_s": float(rec.t[n - 1]), "control_period_s": self.control_period,
+            "integrator_step_s": float("nan"), "wall_time_s": self.wall, "n_features": robot.n_features,
+            "nq": robot.nq, "nv": robot.nv, "joint_names": list(robot.joint_names),
+            "start_time_s": self.t0, "truth": log.has_truth, "limits": [
+                None if not math.isfinite(v) else float(v) for v in self.limits],
+            "estimate_sizes": [0 if p is None else int(np.size(p))
+                               for p in self.controller.split_estimates(self.est0)],
+            **self.counters(),
+        }
+        return log.result(self.port, self.est0, saturated=np.abs(cmds) > self.limits,
+                          outside=outside_image(self.camera, rec.x[:n], robot.n_features)
+                          if log.has_truth else np.zeros((n, robot.n_features), dtype=bool),
+                          joint_limits=joint_limit_violation(robot.model, rec.q[:n]),
+                          status=self.status, metadata=meta)
+
+    def save(self, folder: str) -> str:
+        """Write the log's ``summary.json`` and ``result.npz`` into ``folder`` (the format of
+        a simulation, :meth:`visadapt.simulation.SimulationResult.save`); returns it."""
+        return self.result().save(folder)
+
+    @classmethod
+    def from_scenario(cls, scenario, controller: str, **kwargs) -> ServoLoop:
+        """The loop of a :class:`~visadapt.scenarios.base.Scenario`: its regressors, initial
+        estimates, gains, robust options and (already blended) trajectory, so that closing it
+        around the scenario's plant reproduces :func:`~visadapt.scenarios.base.run`."""
+        setup = LawSetup.from_scenario(scenario, controller)
+        kw = dict(target=scenario.trajectory, mode=scenario.mode,
+                  control_period=scenario.control_period, setup=setup,
+                  limits=scenario.torque_limits)
+        kw.update(kwargs)
+        return cls(scenario.robot, scenario.camera_estimated or scenario.camera, controller, **kw)
