@@ -100,6 +100,53 @@ def _run_and_report(scenario, controllers, out, timing, plots, progress, title_p
     return results
 
 
+def _add_plant_flags(p) -> None:
+    g = p.add_argument_group("plant and vision in the loop (visadapt.servo, visadapt.vision)")
+    g.add_argument("--plant", choices=("pinocchio", "mujoco"), default="pinocchio",
+                   help="the simulated arm: visadapt's Pinocchio plant (default) or the MuJoCo "
+                        "twin of the same URDF (extra 'mujoco')")
+    g.add_argument("--vision", choices=("aruco",), default=None,
+                   help="measure through a rendered ArUco marker on the end effector, detected "
+                        "by OpenCV (extra 'vision'); uses --camera-hz (default 30) and "
+                        "--latency-frames")
+    g.add_argument("--image-noise", type=float, default=0.0,
+                   help="Gaussian noise on the rendered frames [grey levels of 255]")
+    g.add_argument("--marker-side", type=float, default=0.08, help="marker side [m]")
+
+
+def _run_plant_or_vision(args, sc, controllers, out, timing):
+    """``visadapt run --plant/--vision``: each law through :func:`visadapt.servo.runs.run_scenario`."""
+    from .errors import InputError
+    from .servo.runs import run_scenario
+
+    if timing != "sampled":
+        raise InputError("--plant mujoco and --vision run the sampled controller (drop --continuous)")
+    if _sensors(args) is not None and not args.vision:
+        raise InputError("camera realism flags with --plant mujoco need --vision (or the Pinocchio plant)")
+    if args.vision and (args.noise_px or args.quantize or args.velocity != "model"):
+        raise InputError("with --vision the measurement is the detector's: use --image-noise, "
+                         "not --noise-px/--quantize/--velocity")
+    results, rows = {}, []
+    for kind in controllers:
+        res = run_scenario(sc, kind, plant=args.plant, vision=args.vision,
+                           camera_hz=args.camera_hz or 30.0, latency_frames=args.latency_frames,
+                           noise_px=args.image_noise, marker_side=args.marker_side,
+                           seed=args.sensor_seed, progress=not args.quiet)
+        res.save(os.path.join(out, kind))
+        rows.append(res.summary())
+        results[kind] = res
+        acc = res.metadata.get("vision")
+        if acc and acc.get("centre_error_px"):
+            c, k = acc["centre_error_px"], acc["corner_error_px"]
+            print(f"{kind}: detector on {acc['frames']} frames ({acc['lost']} lost): corners "
+                  f"{k['mean']:.3f} / {k['p95']:.3f} / {k['max']:.3f} px, centre {c['mean']:.3f} / "
+                  f"{c['p95']:.3f} / {c['max']:.3f} px (mean / p95 / max), render "
+                  f"{acc['render_ms']:.2f} ms, detect {acc['detect_ms']:.2f} ms")
+    print(summary_table(rows))
+    print(f"results in {os.path.abspath(out)}/<controller>/(summary.json, result.npz)")
+    return results
+
+
 # -- commands ---------------------------------------------------------------------------------
 
 
@@ -168,8 +215,11 @@ def cmd_run(args) -> int:
     print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
           f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; mode {sc.mode}, "
           f"{sc.duration:g} s, control {1e3 * sc.control_period:g} ms")
-    results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
-                              progress=not args.quiet, sensors=_sensors(args))
+    if args.plant != "pinocchio" or args.vision:
+        results = _run_plant_or_vision(args, sc, controllers, out, timing)
+    else:
+        results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
+                                  progress=not args.quiet, sensors=_sensors(args))
     if args.html or args.meshcat:
         from . import viz
 
@@ -225,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     pr.add_argument("--meshcat", action="store_true", help="show the run live in Meshcat")
     pr.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_sensor_flags(pr)
+    _add_plant_flags(pr)
     pr.set_defaults(func=cmd_run)
 
     from .bench import add_parser as add_bench

@@ -1,0 +1,85 @@
+"""Scenario runs on another plant and/or through a camera: ``visadapt run --plant --vision``.
+
+* ``plant="mujoco"`` without vision: the simulator (:func:`visadapt.scenarios.base.run`)
+  with :class:`~visadapt.simulation.mujoco_plant.MujocoPlant` in place of the Pinocchio plant.
+* ``vision="aruco"``: the scenario's law in a :class:`~visadapt.servo.ServoLoop` (its
+  estimates, gains and trajectory), closed by :func:`~visadapt.servo.run_servo` around the
+  plant, fed by :class:`visadapt.vision.MarkerCamera`: an ArUco marker on the end effector
+  centred on the feature point, rendered with the TRUE camera every camera frame and
+  detected by OpenCV; the loop gets the detected centre, late by the latency, and estimates
+  the image velocity itself (:class:`~visadapt.servo.FrameTracker`).
+"""
+
+from __future__ import annotations
+
+from ..errors import InputError
+
+__all__ = ["PLANTS", "VISION", "make_any_plant", "run_scenario"]
+
+PLANTS = ("pinocchio", "mujoco")
+VISION = (None, "aruco")
+
+
+def make_any_plant(name: str, robot, kind: str, torque_limits=None,
+                   integrator_step: float = 0.001, servo_time_constant: float = 0.0):
+    """The plant called ``name`` ("pinocchio" or "mujoco") for command ``kind``."""
+    if name == "pinocchio":
+        from ..simulation import make_plant
+
+        return make_plant(robot, kind, torque_limits, servo_time_constant, integrator_step)
+    if name == "mujoco":
+        from ..simulation.mujoco_plant import MujocoPlant
+
+        return MujocoPlant(robot, kind, torque_limits, servo_time_constant, integrator_step)
+    raise InputError(f"unknown plant {name!r}; valid: {', '.join(PLANTS)}")
+
+
+def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str | None = None,
+                 camera_hz: float = 30.0, latency_frames: int = 1, noise_px: float = 0.0,
+                 marker_side: float = 0.08, between_frames: str = "predict",
+                 velocity_filter: float = 0.15, seed: int = 0, progress: bool = False):
+    """Run ``scenario`` with law ``kind`` on ``plant``, through ``vision`` (module docstring).
+
+    Args:
+        camera_hz, latency_frames, noise_px: the camera (vision only): frame rate [Hz],
+            latency [frames], Gaussian image noise added to the rendered frame [grey levels
+            of 255].
+        marker_side: the marker's side [m] (black square; a white margin of one cell).
+        between_frames, velocity_filter: the loop's handling of the frames (see
+            :class:`~visadapt.servo.FrameTracker`).
+
+    Returns:
+        :class:`~visadapt.simulation.SimulationResult` (truth from the true projection);
+        with vision its metadata holds the detector's measured accuracy (``"vision"``).
+    """
+    from ..scenarios.base import run
+
+    if vision not in VISION:
+        raise InputError(f"unknown vision {vision!r}; valid: aruco (or none)")
+    robot = scenario.robot
+    from ..controllers import CONTROLLERS
+
+    if kind not in CONTROLLERS:
+        raise InputError(f"unknown controller {kind!r}; valid: {', '.join(CONTROLLERS)}")
+    cmd_kind = CONTROLLERS[kind].command_kind
+    the_plant = make_any_plant(plant, robot, cmd_kind, scenario.torque_limits,
+                               scenario.integrator_step)
+    if vision is None:
+        if plant == "pinocchio":
+            return run(scenario, kind, progress=progress)
+        return run(scenario, kind, progress=progress, plant=the_plant)
+    from ..vision import MarkerCamera
+    from .loop import ServoLoop
+    from .run import run_servo
+
+    if robot.n_features != 1:
+        raise InputError("vision runs track one marker: give the robot one feature point "
+                         f"(it has {robot.n_features})")
+    sensor = MarkerCamera(robot, scenario.camera, scenario.q0, side=marker_side, rate=camera_hz,
+                          latency_frames=latency_frames, noise=noise_px, seed=seed)
+    servo = ServoLoop.from_scenario(scenario, kind, between_frames=between_frames,
+                                    velocity_filter=velocity_filter)
+    res = run_servo(servo, the_plant, scenario.camera, scenario.duration, scenario.q0,
+                    scenario.dq0, sensor=sensor)
+    res.metadata.update(scenario=scenario.name, vision=sensor.accuracy())
+    return res

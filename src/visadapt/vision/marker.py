@@ -1,0 +1,134 @@
+"""The marker: a square ArUco tag on the end effector, and its image through a pinhole camera.
+
+Geometry: the black square of side ``side`` [m] is centred on a point ``centre`` of the
+end-effector frame (the robot's feature point), in the plane spanned by the unit vectors
+``e_u`` (the tag image's +column direction) and ``e_v`` (+row direction), seen from the side
+of ``-(e_u x e_v)``. A white margin of one tag cell surrounds it (the quiet zone detectors
+need). Corners are in ArUco's order: top-left, top-right, bottom-right, bottom-left.
+
+Rendering (:func:`render`) is a homography warp of the tag's texture: for a planar marker the
+pinhole projection IS a homography, fixed by the four projected corners, so the warp is exact
+up to resampling; pixel centres are at integer coordinates (OpenCV's convention, the one of
+:meth:`visadapt.camera.PinholeCamera.project` as used here). The frame is rendered at
+``supersample`` times the resolution and area-averaged down (anti-aliasing). The arm itself is
+not drawn (no occlusions).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["Marker", "render", "homography", "cv2_module"]
+
+#: tag cells across the black square (ArUco 4x4: 4 data cells + a black border cell each side)
+CELLS = 6
+
+
+def cv2_module():
+    """OpenCV, imported on first use (the ``vision`` extra)."""
+    try:
+        import cv2
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise InputError("vision needs OpenCV's contrib build: pip install 'visadapt[vision]' "
+                         "(or pip install opencv-contrib-python-headless)") from exc
+    if not hasattr(cv2, "aruco"):  # pragma: no cover
+        raise InputError("this OpenCV has no aruco module: install opencv-contrib-python-headless")
+    return cv2
+
+
+@dataclass(frozen=True, eq=False)
+class Marker:
+    """A square ArUco marker on the end effector.
+
+    Attributes:
+        centre: the marker's centre in the end-effector frame (3,) [m].
+        e_u, e_v: its in-plane unit axes in the end-effector frame (tag columns, rows).
+        side: the black square's side [m].
+        dictionary: OpenCV's predefined dictionary name; marker_id: the tag's id.
+        cell_px: texture pixels per tag cell.
+    """
+
+    centre: np.ndarray
+    e_u: np.ndarray
+    e_v: np.ndarray
+    side: float = 0.08
+    dictionary: str = "DICT_4X4_50"
+    marker_id: int = 0
+    cell_px: int = 16
+    _texture: list = field(default_factory=list, repr=False)
+
+    @classmethod
+    def facing(cls, robot, camera, q, side: float = 0.08, point: int = 0, **kw) -> Marker:
+        """A marker centred on feature ``point`` of ``robot``, mounted so that at
+        configuration ``q`` it faces ``camera`` squarely, upright in its image."""
+        import pinocchio as pin
+
+        data = robot.model.createData()
+        pin.framesForwardKinematics(robot.model, data, np.asarray(q, float))
+        oMf = data.oMf[robot.frame_id]
+        R = oMf.rotation
+        c = np.asarray(robot.features[point], dtype=float)
+        p = oMf.translation + R @ c
+        n_out = R.T @ (camera.position - p)  # towards the camera, in the EE frame
+        n_out /= np.linalg.norm(n_out)
+        x_cam = R.T @ camera.rotation[0]  # the camera's image +u axis, in the EE frame
+        e_u = x_cam - n_out * (x_cam @ n_out)
+        e_u /= np.linalg.norm(e_u)
+        e_v = np.cross(-n_out, e_u)
+        return cls(c, e_u, e_v, float(side), **kw)
+
+    def corners(self) -> np.ndarray:
+        """The black square's corners (4, 3) in the end-effector frame [m], ArUco order."""
+        h = 0.5 * self.side
+        c, u, v = self.centre, self.e_u, self.e_v
+        return np.array([c - h * u - h * v, c + h * u - h * v, c + h * u + h * v,
+                         c - h * u + h * v])
+
+    def texture(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(image, corners)``: the tag with its white margin (uint8, grey) and the black
+        square's corners in its pixel coordinates (4, 2), ArUco order."""
+        if not self._texture:
+            cv2 = cv2_module()
+            d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
+            c = self.cell_px
+            tag = cv2.aruco.generateImageMarker(d, self.marker_id, CELLS * c)
+            img = np.full(((CELLS + 2) * c,) * 2, 255, np.uint8)
+            img[c:-c, c:-c] = tag
+            lo, hi = c - 0.5, (CELLS + 1) * c - 0.5  # pixel edges, centres at integers
+            self._texture.extend([img, np.array([[lo, lo], [hi, lo], [hi, hi], [lo, hi]])])
+        return self._texture[0], self._texture[1]
+
+
+def homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """The 3x3 homography (h33 = 1) taking the four points ``src`` (4, 2) to ``dst`` (4, 2),
+    solved in float64."""
+    A, b = np.zeros((8, 8)), np.zeros(8)
+    for i, ((x, y), (u, v)) in enumerate(zip(src, dst, strict=True)):
+        A[2 * i] = [x, y, 1, 0, 0, 0, -u * x, -u * y]
+        A[2 * i + 1] = [0, 0, 0, x, y, 1, -v * x, -v * y]
+        b[2 * i], b[2 * i + 1] = u, v
+    return np.append(np.linalg.solve(A, b), 1.0).reshape(3, 3)
+
+
+def render(marker: Marker, corners_px: np.ndarray, width: int, height: int,
+           supersample: int = 2, background: int = 128, noise: float = 0.0,
+           rng: np.random.Generator | None = None) -> np.ndarray:
+    """A grey camera frame (height, width) uint8 showing ``marker`` whose black square's
+    corners project to ``corners_px`` (4, 2) [px] (ArUco order), with Gaussian ``noise``
+    [grey levels] added."""
+    cv2 = cv2_module()
+    tex, tex_corners = marker.texture()
+    s = int(supersample)
+    dst = np.asarray(corners_px, dtype=np.float64) * s + 0.5 * (s - 1)  # centres at integers
+    H = homography(tex_corners, dst)
+    big = cv2.warpPerspective(tex, H, (width * s, height * s), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=int(background))
+    frame = big if s == 1 else cv2.resize(big, (width, height), interpolation=cv2.INTER_AREA)
+    if noise > 0:
+        rng = rng or np.random.default_rng()
+        frame = np.clip(frame + rng.normal(0.0, noise, frame.shape), 0, 255).astype(np.uint8)
+    return frame

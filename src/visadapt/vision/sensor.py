@@ -1,0 +1,133 @@
+"""Detecting the marker, and the camera of a simulated run that renders and detects it.
+
+:class:`ArucoTracker` wraps ``cv2.aruco.ArucoDetector`` with sub-pixel corner refinement and
+``minDistanceToBorder = 0`` (a clean marker near the border is otherwise missed); the marker's
+centre is the intersection of the detected square's diagonals (the exact image of the centre
+under a pinhole projection, unlike the corners' mean). :class:`MarkerCamera` is a
+:class:`~visadapt.servo.CameraFrames` whose frames are rendered (:func:`~.marker.render`, TRUE
+camera) and detected; it keeps every frame's corner and centre error against the true
+projection, and the render and detection times (:meth:`MarkerCamera.accuracy`).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..servo.run import CameraFrames
+from .marker import Marker, cv2_module, render
+
+__all__ = ["ArucoTracker", "MarkerCamera", "diagonal_centre"]
+
+
+def diagonal_centre(corners: np.ndarray) -> np.ndarray:
+    """Intersection (2,) [px] of the diagonals TL-BR and TR-BL of ``corners`` (4, 2)."""
+    p, r = corners[0], corners[2] - corners[0]
+    q, s = corners[1], corners[3] - corners[1]
+    cross = r[0] * s[1] - r[1] * s[0]
+    t = ((q[0] - p[0]) * s[1] - (q[1] - p[1]) * s[0]) / cross
+    return p + t * r
+
+
+class ArucoTracker:
+    """Find one ArUco marker in grey frames.
+
+    Args:
+        dictionary: OpenCV predefined dictionary name; marker_id: the tag to report.
+        refine: "subpix" (default), "none" or "apriltag" corner refinement.
+    """
+
+    def __init__(self, dictionary: str = "DICT_4X4_50", marker_id: int = 0,
+                 refine: str = "subpix"):
+        cv2 = cv2_module()
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
+                                         "none": cv2.aruco.CORNER_REFINE_NONE,
+                                         "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG}[refine]
+        params.minDistanceToBorder = 0
+        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+        self.detector = cv2.aruco.ArucoDetector(d, params)
+        self.marker_id = int(marker_id)
+
+    def corners(self, frame: np.ndarray) -> np.ndarray | None:
+        """The marker's corners (4, 2) [px] (TL, TR, BR, BL), or None if not found."""
+        found, ids, _ = self.detector.detectMarkers(frame)
+        if ids is None or len(ids) == 0:
+            return None
+        for c, i in zip(found, np.asarray(ids).ravel(), strict=True):
+            if int(i) == self.marker_id:
+                return np.asarray(c, dtype=float).reshape(4, 2)
+        return None
+
+
+class MarkerCamera(CameraFrames):
+    """A simulated camera that renders the end-effector marker and detects it.
+
+    Args:
+        robot: the true robot (one feature point: the marker's centre).
+        camera: the TRUE camera (with ``width`` and ``height``).
+        q_mount: the configuration at which the marker faces the camera squarely.
+        side: the marker's black square [m]; rate [Hz], latency_frames: the camera.
+        noise: Gaussian image noise [grey levels]; supersample: render anti-aliasing.
+        seed: noise seed.
+    """
+
+    def __init__(self, robot, camera, q_mount, side: float = 0.08, rate: float = 30.0,
+                 latency_frames: int = 1, noise: float = 0.0, supersample: int = 2,
+                 seed: int = 0, refine: str = "subpix"):
+        super().__init__(rate, latency_frames, seed=seed)
+        self.robot, self.camera = robot, camera
+        self.marker = Marker.facing(robot, camera, q_mount, side)
+        self.corner_robot = robot.with_features(self.marker.corners())
+        self._data = robot.model.createData()
+        self.tracker = ArucoTracker(self.marker.dictionary, self.marker.marker_id, refine)
+        self.noise, self.supersample = float(noise), int(supersample)
+        self.width, self.height = int(camera.width), int(camera.height)
+
+    def reset(self) -> None:
+        """Restart the clock, the noise and the statistics."""
+        super().reset()
+        self.corner_errors, self.centre_errors, self.times_ms, self.lost = [], [], [], 0
+
+    def capture(self, q, x_true) -> np.ndarray:
+        """Render the frame at ``q``, detect the marker; its centre (2,) [px] or NaN."""
+        truth = self.camera.project(self.corner_robot.feature_positions(q, self._data),
+                                    check=False)
+        t0 = time.perf_counter()
+        frame = render(self.marker, truth, self.width, self.height, self.supersample,
+                       noise=self.noise, rng=self.rng)
+        t1 = time.perf_counter()
+        corners = self.tracker.corners(frame)
+        self.times_ms.append((1e3 * (t1 - t0), 1e3 * (time.perf_counter() - t1)))
+        if corners is None:
+            self.lost += 1
+            return np.full(2, np.nan)
+        centre = diagonal_centre(corners)
+        self.corner_errors.append(np.linalg.norm(corners - truth, axis=1))
+        self.centre_errors.append(float(np.linalg.norm(centre - np.asarray(x_true)[:2])))
+        return centre
+
+    def accuracy(self) -> dict:
+        """The detector's measured accuracy over the run's frames: corner and centre errors
+        against the true projection [px] (mean, p95, max), frames lost, times [ms]."""
+        def stats(a):
+            a = np.asarray(a, dtype=float).ravel()
+            if not a.size:
+                return None
+            return {"mean": float(a.mean()), "p95": float(np.percentile(a, 95)),
+                    "max": float(a.max())}
+
+        times = np.asarray(self.times_ms).reshape(-1, 2)
+        return {"detector": "aruco " + self.marker.dictionary, "frames": len(times),
+                "lost": self.lost, "corner_error_px": stats(self.corner_errors),
+                "centre_error_px": stats(self.centre_errors),
+                "render_ms": float(np.median(times[:, 0])) if times.size else None,
+                "detect_ms": float(np.median(times[:, 1])) if times.size else None,
+                "marker_side_m": self.marker.side}
+
+    def describe(self) -> dict:
+        out = super().describe()
+        out.update(kind="rendered ArUco marker", image_noise=self.noise,
+                   supersample=self.supersample)
+        return out

@@ -1,0 +1,119 @@
+"""MuJoCo as the plant: the same URDF as a rigid-body twin (extra 'mujoco')."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+pytest.importorskip("mujoco")
+
+from visadapt import load_robot  # noqa: E402
+from visadapt.cli import main  # noqa: E402
+from visadapt.errors import InputError  # noqa: E402
+from visadapt.scenarios.base import run  # noqa: E402
+from visadapt.scenarios.generic import arm_scenario  # noqa: E402
+from visadapt.servo import ServoLoop, run_servo  # noqa: E402
+from visadapt.simulation.mujoco_plant import MujocoPlant, twin_urdf  # noqa: E402
+
+
+@functools.cache
+def arm(name):
+    robot = load_robot(name, features=[[0.0, 0.0, 0.1]])
+    return robot, arm_scenario(robot, duration=20.0)
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "xarm7", "kinova"])
+def test_twin_mass_matrix_and_bias_forces_match_pinocchio(name):
+    robot, _ = arm(name)
+    plant = MujocoPlant(robot)
+    data = robot.model.createData()
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        q, dq = robot.random_configuration(rng), rng.standard_normal(robot.nv)
+        M, bias = plant.dynamics(q, dq)
+        Mp = pin.crba(robot.model, data, q)
+        Mp = np.triu(Mp) + np.triu(Mp, 1).T
+        bp = pin.rnea(robot.model, data, q, dq, np.zeros(robot.nv))
+        assert np.abs(M - Mp).max() <= 1e-12 * np.abs(Mp).max()
+        assert np.abs(bias - bp).max() <= 1e-12 * np.abs(bp).max()
+
+
+def test_twin_urdf_has_no_geometry_damping_or_locked_joints():
+    robot, _ = arm("panda")
+    text = twin_urdf(robot)
+    assert "<visual" not in text and "<collision" not in text and "<dynamics" not in text
+    assert 'inertiafromgeom="false"' in text and 'balanceinertia="false"' in text
+    plant = MujocoPlant(robot)
+    assert plant.mj_model.nv == robot.nv == 7  # the fingers are fixed
+
+
+def test_continuous_joints_map_to_hinge_angles():
+    robot, _ = arm("kinova")
+    plant = MujocoPlant(robot)
+    q = robot.random_configuration(np.random.default_rng(2))
+    plant.reset(q, np.zeros(robot.nv))
+    assert np.allclose(plant.q, q, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["inverse-jacobian", "transpose-jacobian", "kinematic"])
+def test_laws_on_mujoco_agree_with_the_pinocchio_plant(kind):
+    robot, sc = arm("panda")
+    sc = sc.with_(duration=3.0)
+    ref = run(sc, kind)
+    cmd = "velocity" if kind == "kinematic" else "torque"
+    res = run(sc, kind, plant=MujocoPlant(robot, cmd))
+    assert res.status == ref.status == "ok"
+    assert np.abs(res.x - ref.x).max() < 1e-6
+    assert res.metadata["plant"]["engine"].startswith("mujoco")
+
+
+CONVERGING = [("panda", "inverse-jacobian"), ("panda", "transpose-jacobian"),
+              ("panda", "kinematic"), ("ur5", "inverse-jacobian"), ("ur5", "transpose-jacobian"),
+              ("ur5", "kinematic"), ("xarm7", "inverse-jacobian"), ("xarm7", "kinematic")]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, kind", CONVERGING)
+def test_default_scenarios_converge_on_mujoco(name, kind):
+    robot, sc = arm(name)
+    cmd = "velocity" if kind == "kinematic" else "torque"
+    servo = ServoLoop.from_scenario(sc, kind)
+    res = run_servo(servo, MujocoPlant(robot, cmd), sc.camera, sc.duration, sc.q0)
+    assert res.status == "ok", res.status
+    assert res.summary()["rms_error_last_5s_px"] < 1.0
+
+
+def test_lagged_velocity_servo_on_mujoco_tracks_the_command():
+    robot, _ = arm("ur5")
+    plant = MujocoPlant(robot, "velocity", servo_time_constant=0.01)
+    q0 = robot.configuration([0.0, -1.2, 1.6, -1.9, -1.57, 0.0])
+    plant.reset(q0, np.zeros(robot.nv))
+    cmd = np.full(robot.nv, 0.2)
+    plant.hold(cmd)
+    plant.advance(0.01)
+    # the inner loop is a discrete servo at the 1 ms MuJoCo step: dq += (h/T)(cmd - dq)
+    assert np.allclose(plant.dq, cmd * (1 - 0.9 ** 10), rtol=1e-3)  # (M, bias held per step)
+    for _ in range(20):
+        plant.advance(0.01)
+    assert np.allclose(plant.dq, cmd, rtol=1e-3)
+
+
+def test_mujoco_plant_errors_name_the_problem():
+    robot, _ = arm("panda")
+    with pytest.raises(InputError, match="kind"):
+        MujocoPlant(robot, "position")
+    with pytest.raises(InputError, match="inertia"):
+        MujocoPlant(load_robot("paper_3dof"))  # its links have point-mass inertias
+    locked = load_robot("panda", q_lock=np.r_[np.zeros(7), 0.02, 0.02])
+    with pytest.raises(InputError, match="locks joint 'panda_finger_joint1' at its zero"):
+        MujocoPlant(locked)
+
+
+def test_cli_runs_on_mujoco(tmp_path, capsys):
+    rc = main(["run", "--robot", "ur5", "--plant", "mujoco", "--controller", "kinematic",
+               "--duration", "0.5", "--quiet", "--no-plots", "--out", str(tmp_path)])
+    assert rc == 0 and (tmp_path / "kinematic" / "summary.json").exists()
+    assert "kinematic" in capsys.readouterr().out

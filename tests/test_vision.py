@@ -1,0 +1,93 @@
+"""Vision in the loop: a rendered ArUco marker on the end effector, detected by OpenCV."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cv2")
+
+from visadapt import load_robot  # noqa: E402
+from visadapt.cli import main  # noqa: E402
+from visadapt.errors import InputError  # noqa: E402
+from visadapt.scenarios.generic import arm_scenario  # noqa: E402
+from visadapt.servo.runs import run_scenario  # noqa: E402
+from visadapt.vision import ArucoTracker, Marker, MarkerCamera, render  # noqa: E402
+from visadapt.vision.marker import homography  # noqa: E402
+from visadapt.vision.sensor import diagonal_centre  # noqa: E402
+
+
+@functools.cache
+def panda():
+    robot = load_robot("panda", features=[[0.0, 0.0, 0.1]])
+    return robot, arm_scenario(robot, duration=20.0)
+
+
+def test_homography_maps_the_four_points_and_the_diagonal_centre_is_projective():
+    src = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+    dst = np.array([[100.0, 50.0], [160.0, 55.0], [150.0, 120.0], [95.0, 110.0]])
+    H = homography(src, dst)
+    h = np.c_[src, np.ones(4)] @ H.T
+    assert np.allclose(h[:, :2] / h[:, 2:], dst, atol=1e-9)
+    c = H @ [5.0, 5.0, 1.0]
+    assert np.allclose(diagonal_centre(dst), c[:2] / c[2], atol=1e-9)
+
+
+def test_marker_faces_the_camera_and_is_detected_to_subpixel_accuracy():
+    robot, sc = panda()
+    cam = MarkerCamera(robot, sc.camera, sc.q0, side=0.08, latency_frames=0)
+    cam.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = robot.configuration(robot.angles(sc.q0) + 0.05 * rng.standard_normal(robot.nv))
+        x = sc.camera.project(robot.feature_positions(q)).ravel()
+        centre = cam.capture(q, x)
+        assert np.isfinite(centre).all()
+    acc = cam.accuracy()
+    assert acc["lost"] == 0 and acc["frames"] == 20
+    assert acc["corner_error_px"]["mean"] < 0.4 and acc["corner_error_px"]["max"] < 1.0
+    assert acc["centre_error_px"]["mean"] < 0.25 and acc["centre_error_px"]["max"] < 0.6
+
+
+def test_a_marker_outside_the_frame_is_lost_and_counted():
+    robot, sc = panda()
+    marker = Marker(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), 0.08)
+    frame = render(marker, np.array([[-200.0, -200], [-150, -200], [-150, -150], [-200, -150]]),
+                   640, 480)
+    assert frame.shape == (480, 640) and ArucoTracker().corners(frame) is None
+    cam = MarkerCamera(robot, sc.camera, sc.q0)
+    cam.reset()
+    q_away = robot.configuration(robot.angles(sc.q0) + np.r_[2.5, np.zeros(robot.nv - 1)])
+    assert np.isnan(cam.capture(q_away, np.zeros(2))).all() and cam.lost == 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["inverse-jacobian", "transpose-jacobian", "kinematic"])
+def test_panda_converges_through_the_detector_at_30_hz_with_one_frame_latency(kind):
+    _, sc = panda()
+    res = run_scenario(sc, kind, vision="aruco", camera_hz=30.0, latency_frames=1)
+    assert res.status == "ok", res.status
+    assert res.summary()["rms_error_last_5s_px"] < 1.5  # truth: the true projection
+    acc = res.metadata["vision"]
+    assert acc["frames"] == 601 and acc["centre_error_px"]["mean"] < 0.25
+    assert np.any(res.x_meas != res.x)  # the loop saw the detector, not the truth
+
+
+def test_vision_needs_one_feature_point_and_cli_flags_are_checked(tmp_path):
+    robot3 = load_robot("panda", features=[[0, 0, 0.1], [0.1, 0, 0.05]])
+    with pytest.raises(InputError, match="one feature point"):
+        run_scenario(arm_scenario(robot3, duration=1.0), "kinematic", vision="aruco")
+    rc = main(["run", "--robot", "panda", "--vision", "aruco", "--noise-px", "1",
+               "--out", str(tmp_path), "--quiet", "--no-plots"])
+    assert rc == 2
+
+
+def test_cli_vision_run(tmp_path, capsys):
+    rc = main(["run", "--robot", "panda", "--vision", "aruco", "--camera-hz", "30",
+               "--latency-frames", "1", "--controller", "kinematic", "--duration", "1",
+               "--quiet", "--no-plots", "--out", str(tmp_path)])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "detector on 31 frames (0 lost)" in out and (tmp_path / "kinematic" / "result.npz").exists()
