@@ -29,16 +29,15 @@ def arm(name):
 def test_twin_mass_matrix_and_bias_forces_match_pinocchio(name):
     robot, _ = arm(name)
     plant = MujocoPlant(robot)
-    data = robot.model.createData()
-    rng = np.random.default_rng(1)
-    for _ in range(10):
-        q, dq = robot.random_configuration(rng), rng.standard_normal(robot.nv)
-        M, bias = plant.dynamics(q, dq)
-        Mp = pin.crba(robot.model, data, q)
-        Mp = np.triu(Mp) + np.triu(Mp, 1).T
-        bp = pin.rnea(robot.model, data, q, dq, np.zeros(robot.nv))
-        assert np.abs(M - Mp).max() <= 1e-12 * np.abs(Mp).max()
-        assert np.abs(bias - bp).max() <= 1e-12 * np.abs(bp).max()
+    eM, eb = plant.agreement(samples=10, seed=1)
+    assert eM <= 1e-12 and eb <= 1e-12
+    q = robot.random_configuration(np.random.default_rng(5))  # and the check can fail:
+    M, _ = plant.dynamics(q, np.zeros(robot.nv))
+    Mp = pin.crba(robot.model, robot.model.createData(), q)
+    assert np.abs(M - (np.triu(Mp) + np.triu(Mp, 1).T)).max() < 1e-12 * np.abs(M).max()
+    heavier = robot.model.copy()
+    heavier.inertias[2].mass *= 1.01
+    assert np.abs(pin.crba(heavier, heavier.createData(), q) - Mp).max() > 1e-6
 
 
 def test_twin_urdf_has_no_geometry_damping_or_locked_joints():

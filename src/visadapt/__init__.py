@@ -20,6 +20,17 @@ from .robot import RobotModel, load_robot
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):
+    """``visadapt.ServoLoop``: the servo loop for a real arm (:mod:`visadapt.servo`), imported
+    on first use."""
+    if name == "ServoLoop":
+        from .servo import ServoLoop
+
+        return ServoLoop
+    raise AttributeError(f"module 'visadapt' has no attribute {name!r}")
+
+
 __all__ = [
     "Gains",
     "ImageRegressor",
@@ -28,6 +39,7 @@ __all__ = [
     "PinholeCamera",
     "RobotModel",
     "Robustness",
+    "ServoLoop",
     "StepResult",
     "TransposeJacobianController",
     "VisadaptError",

@@ -158,7 +158,7 @@ class ServoLoop:
         model = self.robot.model
         a = np.asarray(q, dtype=float)
         if a.shape == (model.nq,):
-            out = np.array(a)
+            out = a  # used within the call only (the log copies it)
         elif model.nq != model.nv and a.shape == (model.nv,):
             out = self.robot.configuration(a)
         else:
@@ -172,7 +172,7 @@ class ServoLoop:
         if self.joints is not None:
             out = self.joints.velocity(dq)
         else:
-            out = np.array(dq, dtype=float)
+            out = np.asarray(dq, dtype=float)
             if out.shape != (self.robot.nv,):
                 raise ShapeError("dq", (self.robot.nv,), out.shape)
         if not math.isfinite(out.dot(out)):

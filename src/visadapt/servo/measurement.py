@@ -69,6 +69,7 @@ class FrameTracker:
         """Forget every frame."""
         self.x = None
         self.time = -math.inf
+        self._dt, self._a = None, 0.0
         self.dx = np.zeros(self.size)
         self.frames = 0
         self.missed = 0
@@ -99,9 +100,10 @@ class FrameTracker:
                 raise ShapeError("dx (measured image velocity)", (self.size,), self.dx.shape)
         elif self.x is not None:
             dt = time - self.time
-            raw = (xa - self.x) / dt
-            a = 1.0 if self.tau == 0 else 1.0 - math.exp(-dt / self.tau)
-            self.dx = self.dx + a * (raw - self.dx)
+            if dt != self._dt:  # the filter's weight for this frame interval (cached)
+                self._dt = dt
+                self._a = 1.0 if self.tau == 0 else 1.0 - math.exp(-dt / self.tau)
+            self.dx = self.dx + self._a * ((xa - self.x) / dt - self.dx)
         self.x = xa.copy() if xa is x else xa
         self.time = float(time)
         self.frames += 1

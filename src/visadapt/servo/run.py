@@ -66,6 +66,7 @@ class CameraFrames:
         self._queue = deque()
         self._next = None
         self._started = False
+        self._queue_started = False
 
     def capture(self, q, x_true) -> np.ndarray:
         """The image the camera's tracker reports for a frame at state ``q`` with true image
@@ -73,8 +74,9 @@ class CameraFrames:
         xm = np.array(x_true, dtype=float)
         if self.noise_px > 0:
             xm += self.rng.normal(0.0, self.noise_px, xm.shape)
-        if self.drop and self.rng.random() < self.drop:
-            xm[:] = np.nan
+        if self.drop and self._queue_started and self.rng.random() < self.drop:
+            xm[:] = np.nan  # (never the first frame: the loop starts on it)
+        self._queue_started = True
         return xm
 
     def __call__(self, t, q, dq, x, dx):

@@ -247,6 +247,25 @@ class MujocoPlant(Plant):
         order[self.index.pin_v] = v
         return M[np.ix_(order, order)], d.qfrc_bias[order].copy()
 
+    def agreement(self, samples: int = 50, seed: int = 0) -> tuple[float, float]:
+        """Largest relative differences ``(mass matrix, bias forces)`` between the twin and
+        Pinocchio (``crba``, ``rnea(q, dq, 0)``) over random states (configurations within the
+        limits, unit-normal velocities [rad/s])."""
+        import pinocchio as pin
+
+        robot, rng = self.robot, np.random.default_rng(seed)
+        data = robot.model.createData()
+        eM = eb = 0.0
+        for _ in range(samples):
+            q, dq = robot.random_configuration(rng), rng.standard_normal(robot.nv)
+            M, bias = self.dynamics(q, dq)
+            Mp = pin.crba(robot.model, data, q)
+            Mp = np.triu(Mp) + np.triu(Mp, 1).T
+            bp = pin.rnea(robot.model, data, q, dq, np.zeros(robot.nv))
+            eM = max(eM, float(np.abs(M - Mp).max() / np.abs(Mp).max()))
+            eb = max(eb, float(np.abs(bias - bp).max() / np.abs(bp).max()))
+        return eM, eb
+
     def describe(self) -> dict:
         lim = [None if not np.isfinite(v) else float(v) for v in self.limits]
         out = {"kind": self.kind, "engine": f"mujoco {self.mujoco.__version__}",
