@@ -13,7 +13,7 @@ from visadapt.errors import Diverged, InputError, JointNotFound, NotStarted, Sha
 from visadapt.scenarios.base import run
 from visadapt.scenarios.generic import arm_scenario
 from visadapt.servo import CameraFrames, FrameTracker, JointMap, ServoLoop, run_servo
-from visadapt.simulation import load, make_plant
+from visadapt.simulation import SensorModel, load, make_plant
 from visadapt.trajectories import Circle
 
 
@@ -43,6 +43,24 @@ def test_servo_loop_around_the_pinocchio_plant_is_the_simulator(kind):
     assert np.abs(res.x - ref.x).max() < 1e-9
     assert np.abs(res.q - ref.q).max() < 1e-9
     assert np.abs(res.estimates - ref.estimates).max() < 1e-9 * max(1.0, np.abs(ref.estimates).max())
+
+
+def test_servo_loop_with_a_slow_late_noisy_camera_is_the_simulator_with_sensor_realism():
+    """The simulator's camera realism (frame rate, latency, noise, filtered difference
+    velocity) is the servo loop fed timestamped frames: the same numbers."""
+    robot, sc = panda()
+    sc = sc.with_(duration=3.0)
+    sensors = SensorModel(noise_px=0.3, frame_period=0.04, latency_frames=1,
+                          velocity="difference", velocity_filter=0.01)
+    ref = run(sc, "inverse-jacobian", sensors=sensors)
+    servo = ServoLoop.from_scenario(sc, "inverse-jacobian", velocity_filter=0.01)
+    res = run_servo(servo, make_plant(robot, "torque"), sc.camera, sc.duration, sc.q0,
+                    sensor=CameraFrames(25.0, latency_frames=1, noise_px=0.3))
+    assert res.status == ref.status == "ok"
+    assert np.abs(res.x_meas - ref.x_meas).max() < 1e-9
+    assert np.abs(res.dx_meas - ref.dx_meas).max() < 1e-9
+    assert np.abs(res.x - ref.x).max() < 1e-9
+    assert servo.counters()["frames"] == 75  # the start frame and the 74 delivered by 3 s
 
 
 def _run_nominal(kind, t0, q0, duration=20.0, sensor=None, **kw):
