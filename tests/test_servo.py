@@ -204,6 +204,11 @@ def test_servo_errors_name_the_problem():
         ServoLoop(robot, sc.camera, "pid", target=x0)
     with pytest.raises(ShapeError, match="set-point"):
         ServoLoop(robot, sc.camera, "kinematic", target=[1.0, 2.0, 3.0, 4.0])
+    loop = ServoLoop(robot, sc.camera, "kinematic", target=lambda t: x0 + [np.sin(t), 0.0])
+    loop.start(sc.q0, x0)
+    assert np.allclose(loop.target(0.0)[0], x0)  # robust mode: the blend starts at x0
+    with pytest.raises(ShapeError, match="target trajectory"):
+        ServoLoop(robot, sc.camera, "kinematic", target=lambda t: np.zeros(4))
     with pytest.raises(Diverged, match="image error"):
         bad = nominal_loop("kinematic", sc.q0, sc.camera, max_error_px=5.0)
         bad.start(sc.q0, x0)

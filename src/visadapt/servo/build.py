@@ -14,7 +14,7 @@ import numpy as np
 
 from ..controllers import CONTROLLERS, Gains, Robustness
 from ..errors import InputError, ShapeError
-from ..trajectories import Blend, Constant
+from ..trajectories import Blend, Constant, from_callable
 
 __all__ = ["LawSetup", "command_limits"]
 
@@ -128,10 +128,15 @@ class LawSetup:
 
     @staticmethod
     def target(spec, size: int):
-        """A trajectory from a target spec: a callable ``t -> (x_d, dx_d, ddx_d)`` or a
-        set-point image (2N,) / (N, 2) [px] (a :class:`~visadapt.trajectories.Constant`)."""
+        """A trajectory from a target spec: a :class:`~visadapt.trajectories.Trajectory`,
+        a function ``t -> (x_d, dx_d, ddx_d)`` or ``t -> x_d`` (wrapped by
+        :func:`~visadapt.trajectories.from_callable`), or a set-point image (2N,) / (N, 2)
+        [px] (a :class:`~visadapt.trajectories.Constant`)."""
         if callable(spec):
-            return spec
+            traj = spec if hasattr(spec, "size") else from_callable(spec)
+            if traj.size != size:
+                raise ShapeError("target trajectory", (size,), (traj.size,))
+            return traj
         c = Constant(spec)
         if c.size != size:
             raise ShapeError("target (set-point image)", (size,), (c.size,))

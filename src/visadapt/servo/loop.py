@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, ShapeError
@@ -44,8 +42,9 @@ from .measurement import FrameTracker
 
 __all__ = ["ServoLoop", "ServoCommand"]
 
+_F64 = np.dtype(float)
 
-@dataclass(frozen=True)
+
 class ServoCommand:
     """What :meth:`ServoLoop.update` returns.
 
@@ -64,16 +63,15 @@ class ServoCommand:
             sigma_min, s, unclipped command, rates).
     """
 
-    command: np.ndarray
-    driver_command: np.ndarray | None
-    kind: str
-    clipped: np.ndarray
-    x: np.ndarray
-    dx: np.ndarray
-    x_d: np.ndarray
-    measurement: str
-    adapting: bool
-    step: object
+    __slots__ = ("command", "driver_command", "kind", "clipped", "x", "dx", "x_d",
+                 "measurement", "adapting", "step")
+
+    def __init__(self, command, driver_command, kind, clipped, x, dx, x_d, measurement,
+                 adapting, step):
+        self.command, self.driver_command, self.kind, self.clipped = (
+            command, driver_command, kind, clipped)
+        self.x, self.dx, self.x_d, self.measurement, self.adapting, self.step = (
+            x, dx, x_d, measurement, adapting, step)
 
     @property
     def saturated(self) -> bool:
@@ -131,6 +129,7 @@ class ServoLoop:
             raise InputError(f"control_period must be a positive number of seconds, got "
                              f"{control_period!r}")
         self.robot, self.camera, self.control_period = robot, camera, Tc
+        self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
         self.setup = setup or LawSetup.nominal(robot, camera, controller, mode=mode)
         self.setup.check(robot, controller, mode)
         self.kind_name = controller
@@ -155,6 +154,10 @@ class ServoLoop:
         ``joint_names``; else the configuration, or one angle per DOF when nq != nv)."""
         if self.joints is not None:
             return self.joints.configuration(q)
+        if type(q) is np.ndarray and q.dtype == _F64 and q.shape == self._q_shape:
+            if not math.isfinite(q.dot(q)):
+                raise NonFiniteInput("q")
+            return q  # used within the call only (the log copies it)
         model = self.robot.model
         a = np.asarray(q, dtype=float)
         if a.shape == (model.nq,):
@@ -171,6 +174,8 @@ class ServoLoop:
         """The model's ``dq`` (nv,) [rad/s] of a measured joint velocity."""
         if self.joints is not None:
             out = self.joints.velocity(dq)
+        elif type(dq) is np.ndarray and dq.dtype == _F64 and dq.shape == self._v_shape:
+            out = dq
         else:
             out = np.asarray(dq, dtype=float)
             if out.shape != (self.robot.nv,):

@@ -13,6 +13,7 @@ loop saw. With :class:`TrueImage` and the Pinocchio plant it reproduces
 from __future__ import annotations
 
 import math
+import time
 from collections import deque
 
 import numpy as np
@@ -131,6 +132,7 @@ def run_servo(servo, plant, camera, duration: float, q0, dq0=None, *, t0: float 
     plant.reset(q0.copy(), np.zeros(plant.model.nv) if dq0 is None else np.asarray(dq0, float))
     Tc = servo.control_period
     last = int(math.floor(duration / Tc + 1e-9))
+    wall0 = time.perf_counter()
     with np.errstate(all="ignore"):
         for k in range(last + 1):
             t = t0 + k * Tc
@@ -151,5 +153,6 @@ def run_servo(servo, plant, camera, duration: float, q0, dq0=None, *, t0: float 
                 break
             plant.advance(Tc)
     res = servo.result()
-    res.metadata.update(plant=plant.describe(), sensors=sensor.describe())
+    res.metadata.update(plant=plant.describe(), sensors=sensor.describe(),
+                        wall_time_s=time.perf_counter() - wall0, servo_wall_time_s=servo.wall)
     return res
