@@ -116,3 +116,22 @@ def test_cli_runs_on_mujoco(tmp_path, capsys):
                "--duration", "0.5", "--quiet", "--no-plots", "--out", str(tmp_path)])
     assert rc == 0 and (tmp_path / "kinematic" / "summary.json").exists()
     assert "kinematic" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_on_robot_script_measures_what_the_readme_reports(tmp_path):
+    pytest.importorskip("cv2")
+    import json
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, os.path.join(root, "scripts", "on_robot.py"), "--quick",
+                          "--json", str(tmp_path / "r.json")], capture_output=True, text=True,
+                         timeout=600, cwd=tmp_path, env=dict(os.environ, MPLBACKEND="Agg"))
+    assert out.returncode == 0, out.stderr[-2000:]
+    report = json.loads((tmp_path / "r.json").read_text())
+    assert report["dynamics"]["panda"]["mass_matrix_rel"] < 1e-12
+    assert all(r["max_difference_px"] < 1e-6 for r in report["plants"])
+    assert all(r["status"] == "ok" for r in report["vision"])
