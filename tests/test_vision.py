@@ -91,3 +91,13 @@ def test_cli_vision_run(tmp_path, capsys):
     assert rc == 0
     out = capsys.readouterr().out
     assert "detector on 31 frames (0 lost)" in out and (tmp_path / "kinematic" / "result.npz").exists()
+
+
+def test_cli_vision_on_the_mujoco_plant(tmp_path):
+    pytest.importorskip("mujoco")
+    rc = main(["run", "--robot", "panda", "--plant", "mujoco", "--vision", "aruco",
+               "--controller", "inverse-jacobian", "--duration", "0.5", "--quiet", "--no-plots",
+               "--out", str(tmp_path)])
+    assert rc == 0
+    summary = (tmp_path / "inverse-jacobian" / "summary.json").read_text()
+    assert '"status": "ok"' in summary

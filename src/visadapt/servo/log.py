@@ -1,9 +1,9 @@
-"""The servo loop's log: the simulator's records, growing, saved in the same format.
+"""The servo loop's log: one row per update, saved in the simulator's format.
 
-:class:`ServoLog` writes the rows of a :class:`~visadapt.simulation.recorder.Recorder` (one
-per :meth:`~visadapt.servo.ServoLoop.update`) and doubles its capacity when full, so a loop
-of unknown length records like a simulation; :meth:`ServoLog.result` gives a
-:class:`~visadapt.simulation.SimulationResult` (``save(folder)`` writes the usual
+:class:`ServoLog` keeps each update as one row of a growing float table (one
+``np.concatenate`` per update: cheap inside a control loop; the capacity doubles when full),
+and turns the rows into the simulator's :class:`~visadapt.simulation.recorder.Recorder` and
+:class:`~visadapt.simulation.SimulationResult` on demand (``save(folder)`` writes the usual
 ``summary.json`` and ``result.npz``). Times are since the loop's start [s]. On a real robot
 the true image is unknown: ``x`` is then the measurement the controller used (and ``z`` is
 NaN), unless a simulation gives the truth with :meth:`ServoLog.truth`.
@@ -17,9 +17,6 @@ from ..simulation.recorder import Recorder
 
 __all__ = ["ServoLog"]
 
-_ARRAYS = ("t", "q", "dq", "tau", "tau_applied", "dq_cmd", "x", "dx", "x_meas", "dx_meas",
-           "x_d", "dx_d", "z", "z_hat", "estimates", "sigma_min", "s", "damped")
-
 
 class ServoLog:
     """Growing per-update records.
@@ -31,56 +28,72 @@ class ServoLog:
 
     def __init__(self, nq: int, nv: int, n_points: int, n_estimates: int, torque: bool,
                  capacity: int = 4096):
-        self._sizes = (nq, nv, n_points, n_estimates, torque)
-        self.rec = Recorder(capacity, 0.0, *self._sizes[:4], torque=torque)
-        self.rec.t[:] = np.nan
+        m = 2 * n_points
+        # columns: t | q dq estimates x_meas dx_meas x_d dx_d command sent z_hat s | sigma damped
+        widths = (("q", nq), ("dq", nv), ("estimates", n_estimates), ("x_meas", m),
+                  ("dx_meas", m), ("x_d", m), ("dx_d", m), ("command", nv), ("sent", nv),
+                  ("z_hat", n_points), ("s", nv))
+        self.columns, start = {}, 1
+        for name, w in widths:
+            self.columns[name] = slice(start, start + w)
+            start += w
+        self._body = slice(1, start)
+        self._sigma, self._damped = start, start + 1
+        self.width = start + 2
+        self.truth_width = 2 * m + n_points  # x, dx, z
+        self.sizes = (nq, nv, n_points, n_estimates, torque)
+        self.table = np.full((capacity, self.width), np.nan)
+        self.true = np.full((capacity, self.truth_width), np.nan)
         self.rows = 0
         self.has_truth = False
 
     def _grow(self) -> None:
-        old = self.rec
-        cap = 2 * old.t.size
-        new = Recorder(cap, 0.0, *self._sizes[:4], torque=self._sizes[4])
-        new.t[:] = np.nan
-        for name in _ARRAYS:
-            getattr(new, name)[: old.t.size] = getattr(old, name)
-        new.last = old.last
-        self.rec = new
+        for name in ("table", "true"):
+            old = getattr(self, name)
+            new = np.full((2 * old.shape[0], old.shape[1]), np.nan)
+            new[: old.shape[0]] = old
+            setattr(self, name, new)
 
     def row(self, t_rel: float, q, dq, estimates, x, dx, x_d, dx_d, command, res, applied):
         """Record one update at ``t_rel`` [s] since the start: joint state, the estimates the
         step used, the measurement it was given, the target, its command and diagnostics and
-        the command sent (after clipping; recorded as ``tau_applied`` for torques, while a
-        velocity command is recorded as computed, ``dq_cmd``)."""
+        the command sent (after clipping; ``tau_applied`` for torques, while a velocity
+        command is recorded as computed, ``dq_cmd``)."""
         k = self.rows
-        if k >= self.rec.t.size:
+        if k >= self.table.shape[0]:
             self._grow()
-        rec = self.rec
-        rec.t[k] = t_rel
-        rec.state(k, q, dq, estimates)
-        rec.x_meas[k] = x
-        rec.dx_meas[k] = dx
-        rec.x[k] = x  # replaced by truth() in a simulation
-        rec.dx[k] = dx
-        rec.x_d[k] = x_d
-        rec.dx_d[k] = dx_d
-        rec.output(k, command, res)
-        rec.applied(k, applied)
+        r = self.table[k]
+        r[0] = t_rel
+        r[self._body] = np.concatenate((q, dq, estimates, x, dx, x_d, dx_d, command, applied,
+                                        res.z_hat, res.s))
+        r[self._sigma] = res.sigma_min
+        r[self._damped] = res.damped
         self.rows = k + 1
 
     def truth(self, x, dx, z) -> None:
         """The true image x [px], dx [px/s] and depths z [m] of the latest row (simulation)."""
-        k = self.rows - 1
-        self.rec.x[k] = x
-        self.rec.dx[k] = dx
-        self.rec.z[k] = z
+        self.true[self.rows - 1] = np.concatenate((x, dx, z))
         self.has_truth = True
 
-    def result(self, port, est0, saturated, outside, joint_limits, status: str, metadata: dict):
-        """The rows as a :class:`~visadapt.simulation.SimulationResult` (see
-        :meth:`~visadapt.simulation.recorder.Recorder.result`)."""
+    def recorder(self) -> Recorder:
+        """The rows as the simulator's :class:`~visadapt.simulation.recorder.Recorder`."""
+        nq, nv, N, ne, torque = self.sizes
         n = self.rows
-        self.rec.last = n - 1
-        parts = port.split_history(est0, self.rec.estimates[:n])[1]
-        return self.rec.result(parts, saturated=saturated, outside=outside,
-                               joint_limits=joint_limits, status=status, metadata=metadata)
+        rec = Recorder(n, 0.0, nq, nv, N, ne, torque=torque)
+        tab, c = self.table[:n], self.columns
+        rec.t = tab[:, 0].copy()
+        for name in ("q", "dq", "estimates", "x_meas", "dx_meas", "x_d", "dx_d", "z_hat", "s"):
+            getattr(rec, name)[:] = tab[:, c[name]]
+        rec.commands[:] = tab[:, c["command"]]
+        if torque:
+            rec.tau_applied[:] = tab[:, c["sent"]]
+        rec.sigma_min[:] = tab[:, self._sigma]
+        rec.damped[:] = tab[:, self._damped] > 0.5
+        m = 2 * N
+        if self.has_truth:
+            rec.x[:], rec.dx[:], rec.z[:] = (self.true[:n, :m], self.true[:n, m:2 * m],
+                                             self.true[:n, 2 * m:])
+        else:
+            rec.x[:], rec.dx[:] = rec.x_meas, rec.dx_meas
+        rec.last = n - 1
+        return rec

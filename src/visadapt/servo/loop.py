@@ -140,6 +140,8 @@ class ServoLoop:
         self.limits = command_limits(robot.model, self.command_kind, limits)
         self._neg_limits = -self.limits
         self._clips = bool(np.isfinite(self.limits).any())
+        self._no_clip = np.zeros(robot.nv, dtype=bool)
+        self._no_clip.flags.writeable = False
         self.frames = FrameTracker(2 * robot.n_features, velocity_filter, between_frames,
                                    stale_after)
         self.max_step = 10 * Tc if max_step is None else float(max_step)
@@ -270,7 +272,8 @@ class ServoLoop:
         self._t_last = t
         xd, dxd, ddxd = self.target(t - self.t0)
         try:
-            self.guard.state(q, dq, self._est)
+            if not dq.dot(dq) <= self.guard.max_speed2:  # (q, dq, estimates are finite)
+                self.guard.state(q, dq, self._est)
             res, cmd, rates = self.port.control(t, q, dq, xm, dxm, xd, dxd, ddxd)
             self.guard.output(cmd, rates, xm, xd)
         except Abort as ab:
@@ -278,13 +281,12 @@ class ServoLoop:
             raise Diverged(ab.reason, t - self.t0) from None
         adapting = fresh and not self._missing
         self._rates = rates if adapting else None
-        if self._clips:
+        if self._clips and not (np.abs(cmd) <= self.limits).all():
             sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
             clipped = sent != cmd
-            if clipped.any():
-                self.clipped_updates += 1
+            self.clipped_updates += 1
         else:
-            sent, clipped = cmd, np.zeros(cmd.size, dtype=bool)
+            sent, clipped = cmd, self._no_clip
         if self.log is not None:
             self.log.row(t - self.t0, q, dq, self._est, xm, dxm, xd, dxd, cmd, res, sent)
         self.updates += 1
@@ -317,25 +319,26 @@ class ServoLoop:
             raise InputError("no log: the loop was built with record=False or has not been "
                              "updated since start()")
         log, robot = self.log, self.robot
+        rec = log.recorder()
         n = log.rows
-        rec = log.rec
-        cmds = rec.commands[:n]
         meta = {
             "controller": self.port.name, "robot": getattr(robot, "name", "robot"),
             "command_kind": self.command_kind, "mode": "servo", "law_mode": self.setup.mode,
             "duration_s": float(rec.t[n - 1]), "control_period_s": self.control_period,
-            "integrator_step_s": float("nan"), "wall_time_s": self.wall, "n_features": robot.n_features,
-            "nq": robot.nq, "nv": robot.nv, "joint_names": list(robot.joint_names),
-            "start_time_s": self.t0, "truth": log.has_truth, "limits": [
-                None if not math.isfinite(v) else float(v) for v in self.limits],
+            "integrator_step_s": float("nan"), "wall_time_s": self.wall,
+            "n_features": robot.n_features, "nq": robot.nq, "nv": robot.nv,
+            "joint_names": list(robot.joint_names), "start_time_s": self.t0,
+            "truth": log.has_truth,
+            "limits": [None if not math.isfinite(v) else float(v) for v in self.limits],
             "estimate_sizes": [0 if p is None else int(np.size(p))
                                for p in self.controller.split_estimates(self.est0)],
             **self.counters(),
         }
-        return log.result(self.port, self.est0, saturated=np.abs(cmds) > self.limits,
-                          outside=outside_image(self.camera, rec.x[:n], robot.n_features)
-                          if log.has_truth else np.zeros((n, robot.n_features), dtype=bool),
-                          joint_limits=joint_limit_violation(robot.model, rec.q[:n]),
+        outside = (outside_image(self.camera, rec.x, robot.n_features) if log.has_truth
+                   else np.zeros((n, robot.n_features), dtype=bool))
+        parts = self.port.split_history(self.est0, rec.estimates)[1]
+        return rec.result(parts, saturated=np.abs(rec.commands) > self.limits, outside=outside,
+                          joint_limits=joint_limit_violation(robot.model, rec.q),
                           status=self.status, metadata=meta)
 
     def save(self, folder: str) -> str:

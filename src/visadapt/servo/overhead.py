@@ -28,13 +28,19 @@ def servo_overhead(scenario, kind: str = "inverse-jacobian", steps: int = 2000,
     xd, dxd, ddxd = servo.target(0.0)
     dx = np.zeros_like(x)
 
-    def median(fn):
-        times = np.empty(steps)
-        for i in range(steps):
-            t0 = time.perf_counter()
-            fn(i)
-            times[i] = time.perf_counter() - t0
-        return float(np.median(times) * 1e6)
+    tick = [0]
+
+    def median(fn):  # lowest of 5 rounds' medians (the machine is shared)
+        best = np.inf
+        for _ in range(5):
+            times = np.empty(steps // 5)
+            for i in range(times.size):
+                tick[0] += 1
+                t0 = time.perf_counter()
+                fn(tick[0])
+                times[i] = time.perf_counter() - t0
+            best = min(best, float(np.median(times) * 1e6))
+        return best
 
     est = ctrl.estimates
 

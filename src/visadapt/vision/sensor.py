@@ -89,6 +89,7 @@ class MarkerCamera(CameraFrames):
         """Restart the clock, the noise and the statistics."""
         super().reset()
         self.corner_errors, self.centre_errors, self.times_ms, self.lost = [], [], [], 0
+        self.side_px = None  # the marker's mean side in the first detected frame [px]
 
     def capture(self, q, x_true) -> np.ndarray:
         """Render the frame at ``q``, detect the marker; its centre (2,) [px] or NaN."""
@@ -103,6 +104,8 @@ class MarkerCamera(CameraFrames):
         if corners is None:
             self.lost += 1
             return np.full(2, np.nan)
+        if self.side_px is None:
+            self.side_px = float(np.linalg.norm(np.roll(truth, -1, axis=0) - truth, axis=1).mean())
         centre = diagonal_centre(corners)
         self.corner_errors.append(np.linalg.norm(corners - truth, axis=1))
         self.centre_errors.append(float(np.linalg.norm(centre - np.asarray(x_true)[:2])))
@@ -124,7 +127,7 @@ class MarkerCamera(CameraFrames):
                 "centre_error_px": stats(self.centre_errors),
                 "render_ms": float(np.median(times[:, 0])) if times.size else None,
                 "detect_ms": float(np.median(times[:, 1])) if times.size else None,
-                "marker_side_m": self.marker.side}
+                "marker_side_m": self.marker.side, "marker_side_px_first_frame": self.side_px}
 
     def describe(self) -> dict:
         out = super().describe()
