@@ -101,3 +101,14 @@ def test_cli_vision_on_the_mujoco_plant(tmp_path):
     assert rc == 0
     summary = (tmp_path / "inverse-jacobian" / "summary.json").read_text()
     assert '"status": "ok"' in summary
+
+
+def test_hidden_frames_are_lost_counted_and_the_loop_holds(tmp_path):
+    _, sc = panda()
+    res = run_scenario(sc.with_(duration=2.0), "kinematic", vision="aruco", drop=0.3, seed=3)
+    acc, meta = res.metadata["vision"], res.metadata
+    assert res.status == "ok" and acc["frames"] == 61
+    assert 0.15 * 61 < acc["hidden"] < 0.45 * 61 and acc["lost"] == acc["hidden"]
+    # the loop counts the lost frames delivered by the end (one frame of latency)
+    assert acc["lost"] - 1 <= meta["missed_frames"] <= acc["lost"]
+    assert res.summary()["final_error_px"] < 2.0

@@ -112,6 +112,8 @@ def _add_plant_flags(p) -> None:
     g.add_argument("--image-noise", type=float, default=0.0,
                    help="Gaussian noise on the rendered frames [grey levels of 255]")
     g.add_argument("--marker-side", type=float, default=0.08, help="marker side [m]")
+    g.add_argument("--hide-frames", type=float, default=0.0, metavar="FRACTION",
+                   help="fraction of camera frames with the marker hidden (lost frames)")
 
 
 def _run_plant_or_vision(args, sc, controllers, out, timing):
@@ -131,6 +133,7 @@ def _run_plant_or_vision(args, sc, controllers, out, timing):
         res = run_scenario(sc, kind, plant=args.plant, vision=args.vision,
                            camera_hz=args.camera_hz or 30.0, latency_frames=args.latency_frames,
                            noise_px=args.image_noise, marker_side=args.marker_side,
+                           drop=args.hide_frames,
                            seed=args.sensor_seed, progress=not args.quiet)
         res.save(os.path.join(out, kind))
         rows.append(res.summary())

@@ -37,7 +37,8 @@ def make_any_plant(name: str, robot, kind: str, torque_limits=None,
 def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str | None = None,
                  camera_hz: float = 30.0, latency_frames: int = 1, noise_px: float = 0.0,
                  marker_side: float = 0.08, between_frames: str = "predict",
-                 velocity_filter: float = 0.15, seed: int = 0, progress: bool = False):
+                 velocity_filter: float = 0.15, drop: float = 0.0, seed: int = 0,
+                 progress: bool = False):
     """Run ``scenario`` with law ``kind`` on ``plant``, through ``vision`` (module docstring).
 
     Args:
@@ -45,6 +46,7 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str |
             latency [frames], Gaussian image noise added to the rendered frame [grey levels
             of 255].
         marker_side: the marker's side [m] (black square; a white margin of one cell).
+        drop: fraction of frames with the marker hidden (vision only; lost frames).
         between_frames, velocity_filter: the loop's handling of the frames (see
             :class:`~visadapt.servo.FrameTracker`).
 
@@ -76,7 +78,7 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str |
         raise InputError("vision runs track one marker: give the robot one feature point "
                          f"(it has {robot.n_features})")
     sensor = MarkerCamera(robot, scenario.camera, scenario.q0, side=marker_side, rate=camera_hz,
-                          latency_frames=latency_frames, noise=noise_px, seed=seed)
+                          latency_frames=latency_frames, noise=noise_px, drop=drop, seed=seed)
     servo = ServoLoop.from_scenario(scenario, kind, between_frames=between_frames,
                                     velocity_filter=velocity_filter)
     res = run_servo(servo, the_plant, scenario.camera, scenario.duration, scenario.q0,

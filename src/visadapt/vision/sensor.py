@@ -70,13 +70,14 @@ class MarkerCamera(CameraFrames):
         q_mount: the configuration at which the marker faces the camera squarely.
         side: the marker's black square [m]; rate [Hz], latency_frames: the camera.
         noise: Gaussian image noise [grey levels]; supersample: render anti-aliasing.
-        seed: noise seed.
+        drop: fraction of frames in which the marker is hidden (an occlusion: the frame is
+            not rendered and counts as lost; never the first); seed: noise and drop seed.
     """
 
     def __init__(self, robot, camera, q_mount, side: float = 0.08, rate: float = 30.0,
                  latency_frames: int = 1, noise: float = 0.0, supersample: int = 2,
-                 seed: int = 0, refine: str = "subpix"):
-        super().__init__(rate, latency_frames, seed=seed)
+                 drop: float = 0.0, seed: int = 0, refine: str = "subpix"):
+        super().__init__(rate, latency_frames, drop=drop, seed=seed)
         self.robot, self.camera = robot, camera
         self.marker = Marker.facing(robot, camera, q_mount, side)
         self.corner_robot = robot.with_features(self.marker.corners())
@@ -90,9 +91,16 @@ class MarkerCamera(CameraFrames):
         super().reset()
         self.corner_errors, self.centre_errors, self.times_ms, self.lost = [], [], [], 0
         self.side_px = None  # the marker's mean side in the first detected frame [px]
+        self.hidden = 0
 
     def capture(self, q, x_true) -> np.ndarray:
         """Render the frame at ``q``, detect the marker; its centre (2,) [px] or NaN."""
+        hidden = self.drop and self._queue_started and self.rng.random() < self.drop
+        self._queue_started = True
+        if hidden:
+            self.lost += 1
+            self.hidden += 1
+            return np.full(2, np.nan)
         truth = self.camera.project(self.corner_robot.feature_positions(q, self._data),
                                     check=False)
         t0 = time.perf_counter()
@@ -113,7 +121,8 @@ class MarkerCamera(CameraFrames):
 
     def accuracy(self) -> dict:
         """The detector's measured accuracy over the run's frames: corner and centre errors
-        against the true projection [px] (mean, p95, max), frames lost, times [ms]."""
+        against the true projection [px] (mean, p95, max); frames captured, lost (hidden or
+        not detected) and hidden; median render and detection times [ms]."""
         def stats(a):
             a = np.asarray(a, dtype=float).ravel()
             if not a.size:
@@ -122,8 +131,8 @@ class MarkerCamera(CameraFrames):
                     "max": float(a.max())}
 
         times = np.asarray(self.times_ms).reshape(-1, 2)
-        return {"detector": "aruco " + self.marker.dictionary, "frames": len(times),
-                "lost": self.lost, "corner_error_px": stats(self.corner_errors),
+        return {"detector": "aruco " + self.marker.dictionary, "frames": len(times) + self.hidden,
+                "lost": self.lost, "hidden": self.hidden, "corner_error_px": stats(self.corner_errors),
                 "centre_error_px": stats(self.centre_errors),
                 "render_ms": float(np.median(times[:, 0])) if times.size else None,
                 "detect_ms": float(np.median(times[:, 1])) if times.size else None,
