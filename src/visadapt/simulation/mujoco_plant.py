@@ -127,6 +127,9 @@ class _JointIndex:
         if m.nv != model.nv:
             raise InputError(f"the MuJoCo twin has {m.nv} DOF, the robot model {model.nv}")
         self.pin_v, self.mj_v = np.array(pin_v), np.array(mj_v)
+        # the common case: same order, no continuous joint (plain copies, no fancy indexing)
+        self.identity = (not cont_q and plain_q == list(range(model.nq)) and plain_mjq == plain_q
+                         and m.nq == model.nq and mj_v == pin_v == list(range(model.nv)))
         self.cont_q, self.cont_mjq = np.array(cont_q, int), np.array(cont_mjq, int)
         self.plain_q, self.plain_mjq = np.array(plain_q, int), np.array(plain_mjq, int)
 
@@ -136,6 +139,8 @@ class _JointIndex:
         qvel[self.mj_v] = dq[self.pin_v]
 
     def from_mujoco(self, qpos, qvel) -> tuple[np.ndarray, np.ndarray]:
+        if self.identity:
+            return qpos.copy(), qvel.copy()
         q, dq = np.empty(self.nq), np.empty(self.nv)
         q[self.plain_q] = qpos[self.plain_mjq]
         th = qpos[self.cont_mjq]
@@ -144,7 +149,10 @@ class _JointIndex:
         return q, dq
 
     def forces(self, tau, out) -> None:
-        out[self.mj_v] = tau[self.pin_v]
+        if self.identity:
+            out[:] = tau
+        else:
+            out[self.mj_v] = tau[self.pin_v]
 
 
 class MujocoPlant(Plant):
@@ -219,7 +227,8 @@ class MujocoPlant(Plant):
             mujoco.mj_integratePos(m, d.qpos, d.qvel, period)
             mujoco.mj_forward(m, d)
         elif self.kind == "torque":
-            d.qfrc_applied[:] = 0.0
+            if not idx.identity:
+                d.qfrc_applied[:] = 0.0
             idx.forces(self._held, d.qfrc_applied)
             for _ in range(n):
                 mujoco.mj_step(m, d)
