@@ -129,7 +129,9 @@ def test_on_robot_script_measures_what_the_readme_reports(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = subprocess.run([sys.executable, os.path.join(root, "scripts", "on_robot.py"), "--quick",
                           "--json", str(tmp_path / "r.json")], capture_output=True, text=True,
-                         timeout=600, cwd=tmp_path, env=dict(os.environ, MPLBACKEND="Agg"))
+                         timeout=600, cwd=tmp_path, env=dict(
+                             os.environ, MPLBACKEND="Agg", PYTHONPATH=os.pathsep.join(
+                                 [os.path.join(root, "src"), os.environ.get("PYTHONPATH", "")])))
     assert out.returncode == 0, out.stderr[-2000:]
     report = json.loads((tmp_path / "r.json").read_text())
     assert report["dynamics"]["panda"]["mass_matrix_rel"] < 1e-12
