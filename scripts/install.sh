@@ -11,4 +11,4 @@ if ! command -v chromium >/dev/null 2>&1; then
 fi
 [ -x .venv/bin/python ] || python3 -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-.venv/bin/python -m pip install -q -e ".[dev,fast]"
+.venv/bin/python -m pip install -q -e ".[dev,fast,mujoco,vision]"
