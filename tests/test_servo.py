@@ -153,7 +153,8 @@ def test_commands_are_clipped_to_the_limits_and_flagged(tmp_path):
     servo.update(0.001, sc.q0, np.zeros(robot.nv), x0)
     folder = servo.save(str(tmp_path / "run"))
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
-    assert summary["torque_saturation_events"] == 2 and summary["status"] == "ok"
+    assert summary["torque_saturation_events"] == 2
+    assert summary["status"] == "degraded: 2 torque-saturation steps"  # flagged, never hidden
     back = load(folder)
     assert back.t.shape == (2,) and back.metadata["clipped_updates"] == 2
     urdf = nominal_loop("inverse-jacobian", sc.q0, sc.camera)

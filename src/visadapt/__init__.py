@@ -17,18 +17,9 @@ from .controllers import (
 from .errors import VisadaptError
 from .regressors.image import ImageRegressor
 from .robot import RobotModel, load_robot
+from .servo import ServoLoop
 
 __version__ = "0.1.0"
-
-
-def __getattr__(name):
-    """``visadapt.ServoLoop``: the servo loop for a real arm (:mod:`visadapt.servo`), imported
-    on first use."""
-    if name == "ServoLoop":
-        from .servo import ServoLoop
-
-        return ServoLoop
-    raise AttributeError(f"module 'visadapt' has no attribute {name!r}")
 
 
 __all__ = [

@@ -213,8 +213,8 @@ def _run_and_report(scenario, controllers, out, timing, plots, progress, title_p
 def _add_plant_flags(p) -> None:
     g = p.add_argument_group("plant and vision in the loop (visadapt.servo, visadapt.vision)")
     g.add_argument("--plant", choices=("pinocchio", "mujoco"), default="pinocchio",
-                   help="the simulated arm: visadapt's Pinocchio plant (default) or the MuJoCo "
-                        "twin of the same URDF (extra 'mujoco')")
+                   help="the simulated arm: pinocchio (visadapt's plant) or mujoco (the MuJoCo "
+                        "twin of the same URDF, extra 'mujoco')")
     g.add_argument("--vision", choices=("aruco",), default=None,
                    help="measure through a rendered ArUco marker on the end effector, detected "
                         "by OpenCV (extra 'vision'); uses --camera-hz (default 30) and "
@@ -246,7 +246,7 @@ def _run_plant_or_vision(args, sc, controllers, out, timing):
                            drop=args.hide_frames,
                            seed=args.sensor_seed, progress=not args.quiet)
         with args.guard.during("saving"):
-            res.save(os.path.join(out, kind), **save_options(args))
+            res.save(out.sub(kind), **save_options(args))
         rows.append(res.summary())
         results[kind] = res
         acc = res.metadata.get("vision")
@@ -257,7 +257,7 @@ def _run_plant_or_vision(args, sc, controllers, out, timing):
                   f"{c['p95']:.3f} / {c['max']:.3f} px (mean / p95 / max), render "
                   f"{acc['render_ms']:.2f} ms, detect {acc['detect_ms']:.2f} ms")
     print(summary_table(rows))
-    print(f"results in {os.path.abspath(out)}/<controller>/(summary.json, result.npz)")
+    print(f"results in {out.path}/<controller>/(summary.json, result.npz)")
     return results
 
 
@@ -338,7 +338,8 @@ def cmd_run(args) -> int:
                                                                          _controllers("all"))
     timing = "continuous" if args.continuous else opts["timing"]
     sensors = _sensors(args)
-    precheck(sc, controllers, sensors=sensors)
+    # --vision: the marker camera's frames are timestamped and held at any rate (servo loop)
+    precheck(sc, controllers, sensors=None if args.vision else sensors)
     html = check_html(args.html)
     print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
           f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; law mode {sc.mode}, "

@@ -83,7 +83,8 @@ class ImageModel:
 
 def pinv(J: np.ndarray, rcond: float = 1e-9):
     """Moore-Penrose pseudo-inverse of J (any shape) by SVD, singular values below
-    ``rcond * sigma_max`` treated as zero; returns ``(J^+, sigma_min of the kept ones)``."""
+    ``rcond * sigma_max`` treated as zero (``rcond`` dimensionless); returns
+    ``(J^+, sigma_min of the kept ones)``."""
     U, S, Vt = np.linalg.svd(J, full_matrices=False)
     keep = S > rcond * (S[0] if S.size else 0.0)
     if not np.any(keep):

@@ -66,6 +66,8 @@ class Broyden(ReferenceLaw):
         return (self._est if est is None else est).reshape(2 * self.N, self.n)
 
     def reference(self, t, q, dq, x, dx, x_d, dx_d, est):
+        """The law's reference (see :meth:`Baseline.reference`): joint reference velocity [rad/s],
+        estimate rates, z_hat [m], sigma_min."""
         J = self.jacobian(est)
         Jp, sigma = pinv(J)
         dq_r = Jp @ (dx_d - self.alpha * (x - x_d))

@@ -80,9 +80,12 @@ class DepthDividing(ReferenceLaw):
                                              np.asarray(a_zperp_hat, float).ravel()]))
 
     def estimate_slices(self):
+        """Where the estimates sit in :attr:`estimates` (as :meth:`Controller.estimate_slices`)."""
         return slice(0, 0), slice(0, self.m1), slice(self.m1, self.m1 + self.m2)
 
     def reference(self, t, q, dq, x, dx, x_d, dx_d, est):
+        """The law's reference (see :meth:`Baseline.reference`): joint reference velocity [rad/s],
+        estimate rates, z_hat [m], sigma_min."""
         m = self.model
         a_z, a_perp = est[:self.m1], est[self.m1:]
         A, JA, _, _ = m.features(q)

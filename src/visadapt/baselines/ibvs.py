@@ -69,6 +69,8 @@ class IBVS(ReferenceLaw):
         self._init_estimates(np.zeros(0))
 
     def reference(self, t, q, dq, x, dx, x_d, dx_d, est):
+        """The law's reference (see :meth:`Baseline.reference`): joint reference velocity [rad/s],
+        estimate rates, z_hat [m], sigma_min."""
         A, JA, _, _ = self.model.features(q)
         z_hat = self.model.depth(A, self._w)
         z = z_hat if self._w_true is None else self.model.depth(A, self._w_true)

@@ -41,7 +41,8 @@ KINDS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 
 
 def least_squares_inverse(J: np.ndarray, rcond: float, damping: float):
-    """``(J^dagger (n, 2N), smallest kept singular value)`` (module docstring)."""
+    """``(J^dagger (n, 2N), smallest kept singular value)`` (module docstring); ``rcond`` and
+    ``damping`` are fractions of sigma_max (dimensionless)."""
     U, S, Vt = np.linalg.svd(J, full_matrices=False)
     if S.size == 0 or S[0] <= 0.0:
         return np.zeros(J.T.shape), 0.0
@@ -83,6 +84,7 @@ class LeastSquaresReference(ReferenceLaw):
                                              np.asarray(a_zperp_hat, float).ravel()]))
 
     def estimate_slices(self):
+        """Where the estimates sit in :attr:`estimates` (as :meth:`Controller.estimate_slices`)."""
         return slice(0, 0), slice(0, self.m1), slice(self.m1, self.m1 + self.m2)
 
     def star_jacobian(self, q, x, x_d, est) -> np.ndarray:
@@ -93,6 +95,8 @@ class LeastSquaresReference(ReferenceLaw):
         return m.law.image_jacobian(JA, w[0], w[1], 0.5 * (x + x_d))
 
     def reference(self, t, q, dq, x, dx, x_d, dx_d, est):
+        """The law's reference (see :meth:`Baseline.reference`): joint reference velocity [rad/s],
+        estimate rates, z_hat [m], sigma_min."""
         m, m1 = self.model, self.m1
         a_z, a_perp = est[:m1], est[m1:]
         A, JA, _, _ = m.features(q)

@@ -83,11 +83,13 @@ class TorqueForm(Baseline):
                     else np.zeros((2 * self.N, 2 * self.N)))
 
     def estimate_slices(self):
+        """Where a_d_hat and the inner law's estimates sit in :attr:`estimates`."""
         _, z, a = self.inner.estimate_slices()
         k = self.p
         return slice(0, k), slice(z.start + k, z.stop + k), slice(a.start + k, a.stop + k)
 
     def start(self, t: float = 0.0, *, q, x, x_d) -> None:
+        """Start the inner law and the gain ramp at time t [s] (as :meth:`Controller.start`)."""
         super().start(t, q=q, x=x, x_d=x_d)
         self.inner.start(t, q=q, x=x, x_d=x_d)
 

@@ -13,6 +13,7 @@ import sys
 
 
 def add_parser(sub) -> None:
+    """Register ``visadapt compare`` on the CLI's subparsers."""
     p = sub.add_parser("compare", help="the paper's laws against the baselines, same scenario")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--paper", action="store_true", help="the paper's 3-DOF case")
@@ -49,6 +50,8 @@ def add_parser(sub) -> None:
 
 
 def cmd_compare(args) -> int:
+    """``visadapt compare``: run the methods on one scenario and write the tables and figures;
+    returns the exit code (0)."""
     from ..cli import _features, _sensors
     from ..errors import InputError
     from . import report

@@ -49,6 +49,8 @@ def table(nominal_rows, sample_rows=()) -> str:
 
 
 def write_settings(settings: dict, path: str) -> str:
+    """Write ``settings.json``: the scenario, every method's gains and assumptions, the machine and
+    the command (atomically)."""
     def default(o):
         if isinstance(o, np.ndarray):
             return o.tolist()

@@ -35,6 +35,7 @@ class TrueImage:
         return x, dx, t
 
     def describe(self) -> dict:
+        """JSON-ready description for the run metadata (an ideal camera)."""
         return {"kind": "true image", "velocity": "model"}
 
 
@@ -101,6 +102,7 @@ class CameraFrames:
         return out[1], None, out[0]
 
     def describe(self) -> dict:
+        """JSON-ready description for the run metadata (rates [Hz], latency [frames], noise [px])."""
         return {"kind": type(self).__name__, "rate_hz": 1.0 / self.period,
                 "latency_frames": self.latency_frames, "noise_px": self.noise_px,
                 "drop": self.drop, "seed": self.seed}

@@ -22,7 +22,8 @@ VISION = (None, "aruco")
 
 def make_any_plant(name: str, robot, kind: str, torque_limits=None,
                    integrator_step: float = 0.001, servo_time_constant: float = 0.0):
-    """The plant called ``name`` ("pinocchio" or "mujoco") for command ``kind``."""
+    """The plant called ``name`` ("pinocchio" or "mujoco") for command ``kind``, integrated at
+    ``integrator_step`` [s] (``servo_time_constant`` [s]: the velocity servo's lag)."""
     if name == "pinocchio":
         from ..simulation import make_plant
 

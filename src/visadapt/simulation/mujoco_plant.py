@@ -84,7 +84,8 @@ def _check_locked_at_zero(robot, name, full_names) -> None:
 
 
 def mujoco_model(robot, integrator_step: float = 0.001):
-    """The MuJoCo twin ``MjModel`` of ``robot`` (limits and constraints off, RK4)."""
+    """The MuJoCo twin ``MjModel`` of ``robot`` (limits and constraints off, RK4 at
+    ``integrator_step`` [s])."""
     mujoco = _import_mujoco()
     try:
         m = mujoco.MjModel.from_xml_string(twin_urdf(robot))
@@ -211,6 +212,7 @@ class MujocoPlant(Plant):
         return self._held
 
     def substeps(self, period: float) -> int:
+        """Integrator steps per control period ``period`` [s] (an integer, as :meth:`SimulatedPlant.substeps`)."""
         n = int(round(period / self.step))
         if n < 1 or abs(period / self.step - n) > 1e-9 * max(1.0, n):
             raise InvalidTiming(f"period {period} s must be an integer multiple of the MuJoCo "
@@ -276,6 +278,7 @@ class MujocoPlant(Plant):
         return eM, eb
 
     def describe(self) -> dict:
+        """JSON-ready description for the run metadata: kind, engine and torque limits [N m]."""
         lim = [None if not np.isfinite(v) else float(v) for v in self.limits]
         out = {"kind": self.kind, "engine": f"mujoco {self.mujoco.__version__}",
                "integrator": "RK4", "integrator_step_s": self.step}

@@ -63,8 +63,8 @@ class Marker:
 
     @classmethod
     def facing(cls, robot, camera, q, side: float = 0.08, point: int = 0, **kw) -> Marker:
-        """A marker centred on feature ``point`` of ``robot``, mounted so that at
-        configuration ``q`` it faces ``camera`` squarely, upright in its image."""
+        """A marker of side ``side`` [m] centred on feature ``point`` of ``robot``, mounted so
+        that at configuration ``q`` [rad] it faces ``camera`` squarely, upright in its image."""
         import pinocchio as pin
 
         data = robot.model.createData()

@@ -139,6 +139,7 @@ class MarkerCamera(CameraFrames):
                 "marker_side_m": self.marker.side, "marker_side_px_first_frame": self.side_px}
 
     def describe(self) -> dict:
+        """JSON-ready description for the run metadata (rate [Hz], latency [frames], noise [px], marker side [m])."""
         out = super().describe()
         out.update(kind="rendered ArUco marker", image_noise=self.noise,
                    supersample=self.supersample)
