@@ -7,26 +7,41 @@ Bad input (a :class:`visadapt.errors.VisadaptError`) prints one line and exits w
 from __future__ import annotations
 
 import argparse
-import difflib
 import json
 import os
 import sys
 
+from .cli_common import (  # noqa: F401  (summary_table: re-exported)
+    CONTROLLER_CHOICES,
+    HelpFormatter,
+    _add_sensor_flags,
+    _controllers,
+    _floats,
+    _run_and_report,
+    _sensors,
+    summary_table,
+)
+from .cli_run import (  # noqa: F401  (re-exported for callers of visadapt.cli)
+    _add_plant_flags,
+    _features,
+    cmd_run,
+    ee_frame_note,
+    html_paths,
+    load_robot_checked,
+    robot_name_hint,
+)
 from .cliargs import (
     FINITE,
     POSITIVE,
     SEED,
     OneLineParser,
     add_output_flags,
-    check_html,
-    nothing,
     one_line_warnings,
     output_folder,
     precheck,
     save_options,
 )
 
-CONTROLLER_CHOICES = ("inverse-jacobian", "transpose-jacobian", "kinematic", "all")
 DESCRIPTION = ("visadapt: passivity-based adaptive visual servoing (H. Wang) for any URDF arm "
                "with a fixed, uncalibrated camera.")
 EPILOG = ("commands: paper (reproduce the paper), run (any arm or a scenario file), sweep "
@@ -34,231 +49,30 @@ EPILOG = ("commands: paper (reproduce the paper), run (any arm or a scenario fil
           "'visadapt COMMAND --help' lists each command's options with their defaults.")
 
 
-class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Appends '(default: ...)' to every option help that has a meaningful default and does
-    not already name it (None, False and suppressed defaults are not shown)."""
-
-    def _get_help_string(self, action):
-        text = action.help or ""
-        d = action.default
-        if (d is None or d is False or d is argparse.SUPPRESS or "%(default)" in text
-                or "default" in text.lower() or not action.option_strings):
-            return text
-        return text + " (default: %(default)s)"
 
 
-def robot_name_hint(exc):
-    """Shorten a :class:`visadapt.robot.UnknownRobotName` message to close matches
-    (``difflib``) and the arms visadapt is tested on, instead of every example-robot-data
-    name; sets ``exc.suggestions`` and returns ``exc`` (same type)."""
-    from .robot import DEFAULT_EE_FRAMES
-
-    exc.suggestions = tuple(difflib.get_close_matches(exc.name, exc.available, n=3, cutoff=0.6))
-    tested = [n for n in ("paper_3dof", *DEFAULT_EE_FRAMES) if n in exc.available]
-    hint = ("did you mean " + " or ".join(f"'{s}'" for s in exc.suggestions) + "? "
-            if exc.suggestions else "")
-    exc.args = (f"unknown robot '{exc.name}': {hint}arms visadapt is tested on: "
-                f"{', '.join(tested)} ({len(exc.available)} names in all: "
-                "visadapt.robot.robot_names()); or give --urdf PATH",)
-    return exc
 
 
-def load_robot_checked(source: str, **kwargs):
-    """:func:`visadapt.robot.load_robot`; a mistyped example-robot-data name raises
-    :class:`visadapt.robot.UnknownRobotName` with close matches (:func:`robot_name_hint`)."""
-    from .robot import UnknownRobotName, load_robot
-
-    try:
-        return load_robot(source, **kwargs)
-    except UnknownRobotName as exc:
-        raise robot_name_hint(exc) from None
 
 
-def _scenario_ee_frame(path: str) -> bool:
-    """Whether the scenario file sets [robot].ee_frame (it was read once already)."""
-    import tomllib
-
-    with open(path, "rb") as fh:
-        return "ee_frame" in tomllib.load(fh).get("robot", {})
 
 
-def ee_frame_note(robot, source: str, named_in: str | None) -> str:
-    """One line naming the end-effector frame the feature points sit on and why it was chosen
-    (``named_in``: where the user named it, e.g. "--ee-frame", or None)."""
-    from .robot import DEFAULT_EE_FRAMES
-
-    if named_in:
-        why = f"from {named_in}"
-    elif DEFAULT_EE_FRAMES.get(source) == robot.ee_frame:
-        why = f"the tool frame known for '{source}'"
-    else:
-        why = "no tool frame known for this model: the last frame of the chain; choose with --ee-frame"
-    return f"end-effector frame '{robot.ee_frame}' ({why})"
 
 
-def _controllers(choice: str) -> list[str]:
-    return list(CONTROLLER_CHOICES[:3]) if choice == "all" else [choice]
 
 
-def _floats(text: str, name: str, n: int | None = None) -> list[float]:
-    from .errors import InputError
-
-    try:
-        vals = [float(v) for v in text.replace(" ", "").split(",") if v]
-    except ValueError as exc:
-        raise InputError(f"{name}: expected comma-separated numbers, got '{text}'") from exc
-    if n is not None and len(vals) != n:
-        raise InputError(f"{name}: expected {n} comma-separated numbers, got {len(vals)}")
-    return vals
 
 
-def summary_table(rows: list[dict]) -> str:
-    """Fixed-width table of summary.json rows (columns as wide as their widest entry).
-
-    ``|Δx(0)| task`` is the initial error against the task's desired trajectory
-    (``task_initial_error_px``): in robust mode the reference the law tracks starts at the
-    current image point, so its own initial error (``initial_error_px``) is about 0.
-    """
-    head = ("controller", "|Δx(0)| task px", "final px", "RMS last 5 s px", "max px",
-            "max|τ| N m", "min σ(Ĵ*)", "wall s", "status")
-
-    def f(v, fmt):
-        return "-" if v is None or (isinstance(v, float) and v != v) else format(v, fmt)
-
-    table = []
-    for s in rows:
-        tau = s.get("max_abs_torque")
-        tau_s = "-" if not tau or any(v is None for v in tau) else f"{max(tau):.1f}"
-        e0 = s.get("task_initial_error_px")
-        e0 = s["initial_error_px"] if e0 is None else e0
-        table.append((s["controller"], f(e0, ".2f"), f(s["final_error_px"], ".3f"),
-                      f(s["rms_error_last_5s_px"], ".3f"), f(s["max_error_px"], ".2f"), tau_s,
-                      f(s["min_sigma_Jstar_hat"], ".1f"), f(s["wall_time_s"], ".2f"), s["status"]))
-    widths = [max([len(h)] + [len(str(r[i])) for r in table]) for i, h in enumerate(head)]
-
-    def line(vals):
-        cells = [f"{v:<{w}}" if i in (0, len(vals) - 1) else f"{v:>{w}}"
-                 for i, (v, w) in enumerate(zip(vals, widths, strict=True))]
-        return "  ".join(cells).rstrip()
-
-    return "\n".join([line(head)] + [line(r) for r in table])
 
 
-def _sensors(args):
-    """SensorModel from the --noise-px/--quantize/--camera-hz/--latency-frames/--velocity flags."""
-    if not (args.noise_px or args.quantize or args.camera_hz or args.latency_frames
-            or args.velocity != "model"):
-        return None
-    from .simulation import SensorModel
-
-    return SensorModel(noise_px=args.noise_px, quantize=args.quantize,
-                       frame_period=None if not args.camera_hz else 1.0 / args.camera_hz,
-                       latency_frames=args.latency_frames, velocity=args.velocity,
-                       seed=args.sensor_seed)
 
 
-def _add_sensor_flags(p) -> None:
-    g = p.add_argument_group("camera realism (sampled timing only)")
-    g.add_argument("--noise-px", type=float, default=0.0, help="pixel noise sigma [px]")
-    g.add_argument("--quantize", action="store_true", help="round pixels to integers")
-    g.add_argument("--camera-hz", type=POSITIVE, default=None,
-                   help="camera frame rate [Hz] (default: a frame at every control step)")
-    g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
-    g.add_argument("--velocity", choices=("model", "difference"), default="model",
-                   help="image velocity: true model, or filtered difference of measurements")
-    g.add_argument("--sensor-seed", type=SEED, default=0, help="seed of the pixel noise")
 
 
-def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",
-                    sensors=None, strict=None, guard=None, save_kw=None):
-    """Run each law, save it into ``out`` (an entered :class:`visadapt.outputs.OutputFolder`)
-    and print the summary table. Under ``guard`` a SIGINT/SIGTERM stops the law in progress,
-    saves its partial result (status "interrupted: ...") and raises Interrupted."""
-    from .interrupts import SignalGuard
-    from .scenarios.base import run, true_values
-
-    guard = guard or SignalGuard()
-    results, rows = {}, []
-    ctrl_kw = {} if strict is None else {"strict": True, "rank_threshold": strict}
-    for kind in controllers:
-        with guard.during("simulating"):
-            res = run(scenario, kind, timing=timing, progress=progress, sensors=sensors,
-                      controller_options=ctrl_kw, wrap=guard.wrap)
-        interrupted = guard.mark(res)
-        folder = out.sub(kind)
-        with guard.during("saving") if not interrupted else nothing():
-            res.save(folder, **(save_kw or {}))
-            summary = res.summary()
-            rows.append(summary)
-            results[kind] = res
-            if plots and not interrupted:
-                from .plots import controller_figures
-
-                controller_figures(res, folder, true_values(scenario), title=f"{title_prefix}{kind}:")
-        if interrupted:
-            print(summary_table(rows))
-            print(f"partial result of {kind} saved in {folder}", file=sys.stderr)
-            guard.check()
-    with guard.during("saving"):
-        if plots and len(results) > 1:
-            from .plots import comparison_figure
-
-            comparison_figure(results, os.path.join(out.path, "comparison.png"))
-    print(summary_table(rows))
-    print(f"results in {out.path}/<controller>/(summary.json, result.npz"
-          + (", *.png)" if plots else ")"))
-    return results
 
 
-def _add_plant_flags(p) -> None:
-    g = p.add_argument_group("plant and vision in the loop (visadapt.servo, visadapt.vision)")
-    g.add_argument("--plant", choices=("pinocchio", "mujoco"), default="pinocchio",
-                   help="the simulated arm: pinocchio (visadapt's plant) or mujoco (the MuJoCo "
-                        "twin of the same URDF, extra 'mujoco')")
-    g.add_argument("--vision", choices=("aruco",), default=None,
-                   help="measure through a rendered ArUco marker on the end effector, detected "
-                        "by OpenCV (extra 'vision'); uses --camera-hz (default 30) and "
-                        "--latency-frames")
-    g.add_argument("--image-noise", type=float, default=0.0,
-                   help="Gaussian noise on the rendered frames [grey levels of 255]")
-    g.add_argument("--marker-side", type=float, default=0.08, help="marker side [m]")
-    g.add_argument("--hide-frames", type=float, default=0.0, metavar="FRACTION",
-                   help="fraction of camera frames with the marker hidden (lost frames)")
 
 
-def _run_plant_or_vision(args, sc, controllers, out, timing):
-    """``visadapt run --plant/--vision``: each law through :func:`visadapt.servo.runs.run_scenario`."""
-    from .errors import InputError
-    from .servo.runs import run_scenario
-
-    if timing != "sampled":
-        raise InputError("--plant mujoco and --vision run the sampled controller (drop --continuous)")
-    if _sensors(args) is not None and not args.vision:
-        raise InputError("camera realism flags with --plant mujoco need --vision (or the Pinocchio plant)")
-    if args.vision and (args.noise_px or args.quantize or args.velocity != "model"):
-        raise InputError("with --vision the measurement is the detector's: use --image-noise, "
-                         "not --noise-px/--quantize/--velocity")
-    results, rows = {}, []
-    for kind in controllers:
-        res = run_scenario(sc, kind, plant=args.plant, vision=args.vision,
-                           camera_hz=args.camera_hz or 30.0, latency_frames=args.latency_frames,
-                           noise_px=args.image_noise, marker_side=args.marker_side,
-                           drop=args.hide_frames,
-                           seed=args.sensor_seed, progress=not args.quiet)
-        with args.guard.during("saving"):
-            res.save(out.sub(kind), **save_options(args))
-        rows.append(res.summary())
-        results[kind] = res
-        acc = res.metadata.get("vision")
-        if acc and acc.get("centre_error_px"):
-            c, k = acc["centre_error_px"], acc["corner_error_px"]
-            print(f"{kind}: detector on {acc['frames']} frames ({acc['lost']} lost): corners "
-                  f"{k['mean']:.3f} / {k['p95']:.3f} / {k['max']:.3f} px, centre {c['mean']:.3f} / "
-                  f"{c['p95']:.3f} / {c['max']:.3f} px (mean / p95 / max), render "
-                  f"{acc['render_ms']:.2f} ms, detect {acc['detect_ms']:.2f} ms")
-    print(summary_table(rows))
-    print(f"results in {out.path}/<controller>/(summary.json, result.npz)")
-    return results
 
 
 # -- commands ---------------------------------------------------------------------------------
@@ -285,105 +99,10 @@ def cmd_paper(args) -> int:
     return 0
 
 
-def _features(text: str):
-    """'N' (N points spread on the end effector) or 'x,y,z;x,y,z' offsets [m]."""
-    from .errors import InputError
-
-    if ";" not in text and "," not in text:
-        try:
-            n = int(text)
-        except ValueError as exc:
-            raise InputError(f"--features: expected N or 'x,y,z;...', got '{text}'") from exc
-        if n < 1:
-            raise InputError("--features: N must be >= 1")
-        # markers on a plate on the end effector, up to 15 cm apart (closer points leave
-        # J*^ of a multi-point pattern badly conditioned)
-        base = [[0.0, 0.0, 0.1], [0.15, 0.0, 0.05], [0.0, 0.15, 0.0], [-0.15, 0.0, 0.05],
-                [0.0, -0.15, 0.0], [0.1, 0.1, 0.1], [-0.1, -0.1, 0.1], [0.0, 0.0, -0.05]]
-        if n > len(base):
-            raise InputError(f"--features: at most {len(base)} automatic points; give offsets")
-        return base[:n]
-    return [_floats(p, "--features", 3) for p in text.split(";") if p.strip()]
 
 
-def cmd_run(args) -> int:
-    """``visadapt run``: a scenario file, or any arm with scaled gains and wrong estimates;
-    writes one folder per law (and ``--html`` animations). Returns the exit code (0)."""
-    from .errors import InputError
-    from .scenarios.config import load_scenario_file
-    from .scenarios.generic import arm_scenario
-
-    if args.scenario:
-        if args.robot or args.urdf:
-            raise InputError("give --scenario or --robot/--urdf, not both")
-        if args.package_dirs:
-            raise InputError("--package-dirs goes into the scenario file: [robot] package_dirs")
-        sc, opts = load_scenario_file(args.scenario, allow_outside=args.allow_outside_paths)
-        if args.duration is not None or args.mode is not None:
-            sc = sc.with_(duration=sc.duration if args.duration is None else args.duration,
-                          mode=args.mode or sc.mode)
-    else:
-        if bool(args.robot) == bool(args.urdf):
-            raise InputError("give one of --robot NAME, --urdf PATH or --scenario FILE.toml")
-        if args.urdf and not args.ee_frame:
-            raise InputError("--urdf needs --ee-frame NAME (the frame carrying the feature points)")
-        features = _features(args.features) if args.features else [[0.0, 0.0, 0.1]]
-        robot = load_robot_checked(args.robot or args.urdf, ee_frame=args.ee_frame,
-                                   lock=args.lock, features=features,
-                                   package_dirs=args.package_dirs or ())
-        sc = arm_scenario(robot, duration=20.0 if args.duration is None else args.duration,
-                          mode=args.mode or "robust", seed=args.seed)
-        opts = {"controllers": None, "timing": "sampled", "out": None}
-    controllers = _controllers(args.controller) if args.controller else (opts["controllers"] or
-                                                                         _controllers("all"))
-    timing = "continuous" if args.continuous else opts["timing"]
-    sensors = _sensors(args)
-    # --vision: the marker camera's frames are timestamped and held at any rate (servo loop)
-    precheck(sc, controllers, sensors=None if args.vision else sensors)
-    html = check_html(args.html)
-    print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
-          f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; law mode {sc.mode}, "
-          f"timing mode {timing}, "
-          f"{sc.duration:g} s, control {1e3 * sc.control_period:g} ms")
-    source = args.robot or args.urdf or getattr(sc.robot, "name", "")
-    named_in = ("--ee-frame" if args.ee_frame else
-                "the scenario file" if args.scenario and _scenario_ee_frame(args.scenario) else None)
-    print(ee_frame_note(sc.robot, source, named_in))
-    with output_folder(args, opts["out"] or os.path.join("out", sc.name)) as out:
-        if args.plant != "pinocchio" or args.vision:
-            results = _run_plant_or_vision(args, sc, controllers, out, timing)
-        else:
-            results = _run_and_report(sc, controllers, out, timing, not args.no_plots,
-                                      progress=not args.quiet, sensors=sensors, guard=args.guard,
-                                      save_kw=save_options(args))
-    if html or args.meshcat:
-        from . import viz
-
-        if html:
-            for kind, path in html_paths(html, controllers).items():
-                res = results[kind]
-                with args.guard.during("saving"):
-                    viz.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, path,
-                                    camera_estimated=sc.camera_estimated)
-                print(f"animation ({kind}): {os.path.abspath(path)}")
-        if args.meshcat:
-            res = results[controllers[0]]
-            print("Meshcat key: " + viz.legend_text(sc.camera_estimated is not None))
-            print(f"Meshcat: playing {controllers[0]}"
-                  + (f" (the first of {len(controllers)} laws; choose with --controller)"
-                     if len(controllers) > 1 else ""))
-            viz.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
-                          camera_estimated=sc.camera_estimated, host=args.meshcat_host)
-    return 0
 
 
-def html_paths(path: str, controllers: list[str]) -> dict[str, str]:
-    """Where ``--html FILE`` records each law: FILE itself for one law, FILE_<law>.html each
-    for several."""
-    if len(controllers) == 1:
-        return {controllers[0]: path}
-    stem, ext = os.path.splitext(path)
-    return {kind: f"{stem}_{kind}{ext or '.html'}" for kind in controllers}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,139 @@
+"""Shared pieces of the command line (:mod:`visadapt.cli`): the help formatter, argument
+parsing helpers, the camera-realism flags, and running and reporting the laws of a scenario."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from .cliargs import POSITIVE, SEED, nothing
+
+CONTROLLER_CHOICES = ("inverse-jacobian", "transpose-jacobian", "kinematic", "all")
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Appends '(default: ...)' to every option help that has a meaningful default and does
+    not already name it (None, False and suppressed defaults are not shown)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        d = action.default
+        if (d is None or d is False or d is argparse.SUPPRESS or "%(default)" in text
+                or "default" in text.lower() or not action.option_strings):
+            return text
+        return text + " (default: %(default)s)"
+
+
+def _controllers(choice: str) -> list[str]:
+    return list(CONTROLLER_CHOICES[:3]) if choice == "all" else [choice]
+
+
+def _floats(text: str, name: str, n: int | None = None) -> list[float]:
+    from .errors import InputError
+
+    try:
+        vals = [float(v) for v in text.replace(" ", "").split(",") if v]
+    except ValueError as exc:
+        raise InputError(f"{name}: expected comma-separated numbers, got '{text}'") from exc
+    if n is not None and len(vals) != n:
+        raise InputError(f"{name}: expected {n} comma-separated numbers, got {len(vals)}")
+    return vals
+
+
+def summary_table(rows: list[dict]) -> str:
+    """Fixed-width table of summary.json rows (columns as wide as their widest entry).
+
+    ``|Δx(0)| task`` is the initial error against the task's desired trajectory
+    (``task_initial_error_px``): in robust mode the reference the law tracks starts at the
+    current image point, so its own initial error (``initial_error_px``) is about 0.
+    """
+    head = ("controller", "|Δx(0)| task px", "final px", "RMS last 5 s px", "max px",
+            "max|τ| N m", "min σ(Ĵ*)", "wall s", "status")
+
+    def f(v, fmt):
+        return "-" if v is None or (isinstance(v, float) and v != v) else format(v, fmt)
+
+    table = []
+    for s in rows:
+        tau = s.get("max_abs_torque")
+        tau_s = "-" if not tau or any(v is None for v in tau) else f"{max(tau):.1f}"
+        e0 = s.get("task_initial_error_px")
+        e0 = s["initial_error_px"] if e0 is None else e0
+        table.append((s["controller"], f(e0, ".2f"), f(s["final_error_px"], ".3f"),
+                      f(s["rms_error_last_5s_px"], ".3f"), f(s["max_error_px"], ".2f"), tau_s,
+                      f(s["min_sigma_Jstar_hat"], ".1f"), f(s["wall_time_s"], ".2f"), s["status"]))
+    widths = [max([len(h)] + [len(str(r[i])) for r in table]) for i, h in enumerate(head)]
+
+    def line(vals):
+        cells = [f"{v:<{w}}" if i in (0, len(vals) - 1) else f"{v:>{w}}"
+                 for i, (v, w) in enumerate(zip(vals, widths, strict=True))]
+        return "  ".join(cells).rstrip()
+
+    return "\n".join([line(head)] + [line(r) for r in table])
+
+
+def _sensors(args):
+    """SensorModel from the --noise-px/--quantize/--camera-hz/--latency-frames/--velocity flags."""
+    if not (args.noise_px or args.quantize or args.camera_hz or args.latency_frames
+            or args.velocity != "model"):
+        return None
+    from .simulation import SensorModel
+
+    return SensorModel(noise_px=args.noise_px, quantize=args.quantize,
+                       frame_period=None if not args.camera_hz else 1.0 / args.camera_hz,
+                       latency_frames=args.latency_frames, velocity=args.velocity,
+                       seed=args.sensor_seed)
+
+
+def _add_sensor_flags(p) -> None:
+    g = p.add_argument_group("camera realism (sampled timing only)")
+    g.add_argument("--noise-px", type=float, default=0.0, help="pixel noise sigma [px]")
+    g.add_argument("--quantize", action="store_true", help="round pixels to integers")
+    g.add_argument("--camera-hz", type=POSITIVE, default=None,
+                   help="camera frame rate [Hz] (default: a frame at every control step)")
+    g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
+    g.add_argument("--velocity", choices=("model", "difference"), default="model",
+                   help="image velocity: true model, or filtered difference of measurements")
+    g.add_argument("--sensor-seed", type=SEED, default=0, help="seed of the pixel noise")
+
+
+def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",
+                    sensors=None, strict=None, guard=None, save_kw=None):
+    """Run each law, save it into ``out`` (an entered :class:`visadapt.outputs.OutputFolder`)
+    and print the summary table. Under ``guard`` a SIGINT/SIGTERM stops the law in progress,
+    saves its partial result (status "interrupted: ...") and raises Interrupted."""
+    from .interrupts import SignalGuard
+    from .scenarios.base import run, true_values
+
+    guard = guard or SignalGuard()
+    results, rows = {}, []
+    ctrl_kw = {} if strict is None else {"strict": True, "rank_threshold": strict}
+    for kind in controllers:
+        with guard.during("simulating"):
+            res = run(scenario, kind, timing=timing, progress=progress, sensors=sensors,
+                      controller_options=ctrl_kw, wrap=guard.wrap)
+        interrupted = guard.mark(res)
+        folder = out.sub(kind)
+        with guard.during("saving") if not interrupted else nothing():
+            res.save(folder, **(save_kw or {}))
+            summary = res.summary()
+            rows.append(summary)
+            results[kind] = res
+            if plots and not interrupted:
+                from .plots import controller_figures
+
+                controller_figures(res, folder, true_values(scenario), title=f"{title_prefix}{kind}:")
+        if interrupted:
+            print(summary_table(rows))
+            print(f"partial result of {kind} saved in {folder}", file=sys.stderr)
+            guard.check()
+    with guard.during("saving"):
+        if plots and len(results) > 1:
+            from .plots import comparison_figure
+
+            comparison_figure(results, os.path.join(out.path, "comparison.png"))
+    print(summary_table(rows))
+    print(f"results in {out.path}/<controller>/(summary.json, result.npz"
+          + (", *.png)" if plots else ")"))
+    return results
