@@ -421,10 +421,10 @@ def _(tmp):
     run(paper(1.0), "kinematic", duration=0.001)
 
 
-@error("timing-camera-frame-vs-control", E.InvalidTiming, r"camera frame period 0\.01666+\d* s "
-       r"must be an integer multiple of the control period 0\.005 s")
+@error("sensor-dropout-fraction", E.InputError, r"sensor dropout must be a fraction in \[0, 1\), "
+       r"got 1\.5")
 def _(tmp):
-    run(paper(1.0), "kinematic", sensors=SensorModel(frame_period=1 / 60))
+    run(paper(1.0), "kinematic", sensors=SensorModel(dropout=1.5))
 
 
 @error("timing-servo-lag-vs-step", E.InvalidTiming, r"integrator_step 0\.001 s must not exceed "
@@ -482,7 +482,7 @@ def _(tmp):
 
 
 @error("scenario-unknown-key", E.ScenarioError, r"scenario key 'run.durration': unknown key; "
-       r"valid: control_period, duration, integrator_step, out, timing")
+       r"valid: control_hz, control_period, duration, integrator_step, out, timing, torque_scale")
 def _(tmp):
     scenario_from_dict({"robot": {"name": "paper_3dof"}, "run": {"durration": 3.0}})
 
@@ -575,9 +575,8 @@ CLI_CASES = [
     ("cli-ee-frame-unknown", ["run", "--robot", "paper_3dof", "--ee-frame", "hand"],
      r"frame 'hand' not found; frames in the model: 'universe', .*'tip'"),
     ("cli-q0-length", ["paper", "--q0", "1,2"], r"--q0: expected 3 comma-separated numbers, got 2"),
-    ("cli-camera-rate", ["paper", "--camera-hz", "7", "--controller", "kinematic"],
-     r"invalid timing: camera frame period 0\.142857\d* s must be an integer multiple of the "
-     r"control period 0\.005 s"),
+    ("cli-dropout-burst", ["paper", "--dropout-burst", "5", "--controller", "kinematic"],
+     r"dropout burst must be START,DURATION in seconds \(e\.g\. 5,0\.5\), got '5'"),
     ("cli-negative-noise", ["paper", "--noise-px", "-1", "--controller", "kinematic"],
      r"sensor noise_px must be >= 0, got -1\.0"),
     ("cli-scenario-missing", ["run", "--scenario", "/nonexistent/s.toml"],

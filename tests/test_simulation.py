@@ -490,8 +490,8 @@ def test_invalid_timing_and_inputs():
         simulate(*args, duration=1.0, control_period=0.005, integrator_step=0.0)
     with pytest.raises(InvalidTiming):
         simulate(*args, duration=0.001, control_period=0.005)
-    with pytest.raises(InvalidTiming):
-        simulate(*args, duration=1.0, sensors=SensorModel(frame_period=0.007))
+    with pytest.raises(InvalidTiming):  # any positive frame period is valid (issue 12)
+        simulate(*args, duration=1.0, sensors=SensorModel(frame_period=-0.007))
     with pytest.raises(InputError):
         simulate(*args, duration=1.0, mode="sampled-ish")
     with pytest.raises(InputError):

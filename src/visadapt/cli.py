@@ -30,8 +30,8 @@ CONTROLLER_CHOICES = ("inverse-jacobian", "transpose-jacobian", "kinematic", "al
 DESCRIPTION = ("visadapt: passivity-based adaptive visual servoing (H. Wang) for any URDF arm "
                "with a fixed, uncalibrated camera.")
 EPILOG = ("commands: paper (reproduce the paper), run (any arm or a scenario file), sweep "
-          "(robustness map), bench (timings). 'visadapt COMMAND --help' lists each command's "
-          "options with their defaults.")
+          "(robustness map), envelope (camera and drive limits a law survives), bench (timings). "
+          "'visadapt COMMAND --help' lists each command's options with their defaults.")
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -144,29 +144,58 @@ def summary_table(rows: list[dict]) -> str:
     return "\n".join([line(head)] + [line(r) for r in table])
 
 
-def _sensors(args):
-    """SensorModel from the --noise-px/--quantize/--camera-hz/--latency-frames/--velocity flags."""
-    if not (args.noise_px or args.quantize or args.camera_hz or args.latency_frames
-            or args.velocity != "model"):
-        return None
-    from .simulation import SensorModel
+def _sensors(args, file_sensing: dict | None = None):
+    """SensorModel from the camera and lost-frame flags (:mod:`visadapt.realism`); a scenario
+    file's ``[sensing]`` values fill in the flags left at their defaults."""
+    from . import realism
 
-    return SensorModel(noise_px=args.noise_px, quantize=args.quantize,
-                       frame_period=None if not args.camera_hz else 1.0 / args.camera_hz,
-                       latency_frames=args.latency_frames, velocity=args.velocity,
-                       seed=args.sensor_seed)
+    f = dict(file_sensing or {})
+
+    def pick(flag, key, default):
+        value = getattr(args, flag, default)
+        return f.get(key, default) if value == default or value is None else value
+
+    return realism.sensor_model(
+        noise_px=pick("noise_px", "noise_px", 0.0), quantize=pick("quantize", "quantize", False),
+        camera_hz=pick("camera_hz", "camera_hz", None),
+        latency_frames=pick("latency_frames", "latency_frames", 0),
+        velocity=pick("velocity", "velocity", "model"),
+        velocity_filter=pick("velocity_filter", "velocity_filter", None),
+        dropout=pick("dropout", "dropout", 0.0), dropout_burst=pick("dropout_burst",
+                                                                    "dropout_burst", None),
+        seed=pick("sensor_seed", "seed", 0))
 
 
 def _add_sensor_flags(p) -> None:
+    from . import realism
+
     g = p.add_argument_group("camera realism (sampled timing only)")
     g.add_argument("--noise-px", type=float, default=0.0, help="pixel noise sigma [px]")
     g.add_argument("--quantize", action="store_true", help="round pixels to integers")
     g.add_argument("--camera-hz", type=POSITIVE, default=None,
-                   help="camera frame rate [Hz] (default: a frame at every control step)")
+                   help="camera frame rate [Hz], any value (frames timestamped and held; "
+                        "default: a frame at every control step)")
     g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
     g.add_argument("--velocity", choices=("model", "difference"), default="model",
                    help="image velocity: true model, or filtered difference of measurements")
     g.add_argument("--sensor-seed", type=SEED, default=0, help="seed of the pixel noise")
+    realism.add_flags(p)
+
+
+def _actuation(sc, args, file_run: dict | None = None):
+    """``sc`` with ``--control-hz`` (or the file's ``[run] control_hz``) and
+    ``--torque-scale`` (``[run] torque_scale``) applied (:mod:`visadapt.realism`)."""
+    from . import realism
+
+    f = file_run or {}
+    hz = args.control_hz if getattr(args, "control_hz", None) is not None else f.get("control_hz")
+    period = realism.control_period(hz)
+    if period is not None:
+        sc = sc.with_(control_period=period,
+                      integrator_step=realism.integrator_step_for(period, sc.integrator_step))
+    scale = (args.torque_scale if getattr(args, "torque_scale", None) is not None
+             else f.get("torque_scale"))
+    return realism.scale_torque_limits(sc, scale)
 
 
 def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",
@@ -225,6 +254,7 @@ def cmd_paper(args) -> int:
           f"{'continuous' if args.continuous else 'sampled (5 ms zero-order hold, RK4 1 ms)'}, "
           f"{args.duration:g} s")
     controllers = _controllers(args.controller)
+    sc = _actuation(sc, args)
     sensors = _sensors(args)
     precheck(sc, controllers, sensors=sensors)
     with output_folder(args, os.path.join("out", "paper")) as out:
@@ -280,13 +310,18 @@ def cmd_run(args) -> int:
         robot = load_robot_checked(args.robot or args.urdf, ee_frame=args.ee_frame,
                                    lock=args.lock, features=features,
                                    package_dirs=args.package_dirs or ())
+        from .realism import control_period, integrator_step_for
+
+        period = control_period(args.control_hz) or 0.001
         sc = arm_scenario(robot, duration=20.0 if args.duration is None else args.duration,
-                          mode=args.mode or "robust", seed=args.seed)
+                          mode=args.mode or "robust", seed=args.seed, control_period=period,
+                          integrator_step=integrator_step_for(period))
         opts = {"controllers": None, "timing": "sampled", "out": None}
     controllers = _controllers(args.controller) if args.controller else (opts["controllers"] or
                                                                          _controllers("all"))
     timing = "continuous" if args.continuous else opts["timing"]
-    sensors = _sensors(args)
+    sc = _actuation(sc, args, opts.get("run_extra"))
+    sensors = _sensors(args, opts.get("sensing"))
     precheck(sc, controllers, sensors=sensors)
     html = check_html(args.html)
     print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
@@ -409,9 +444,11 @@ def build_parser() -> argparse.ArgumentParser:
     pr.set_defaults(func=cmd_run)
 
     from .bench import add_parser as add_bench
+    from .envelope import add_parser as add_envelope
     from .sweep import add_parser as add_sweep
 
     add_sweep(sub)
+    add_envelope(sub)
     add_bench(sub)
     for sp in sub.choices.values():  # defaults in every subcommand's help
         sp.formatter_class = HelpFormatter

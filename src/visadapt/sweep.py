@@ -115,7 +115,18 @@ def run_sample(spec: SampleSpec) -> dict:
         row["converged"] = bool(res.status == "ok" and s["rms_error_last_5s_px"] is not None
                                 and s["rms_error_last_5s_px"] < CONVERGED_PX)
     except Exception as exc:  # a broken sample must not lose the sweep
-        row["status"] = f"error: {type(exc).__name__}: {exc}".replace("\n", " ")[:300]
+        row["status"] = error_status(exc)
+    return finish_row(row, t0)
+
+
+def error_status(exc: BaseException) -> str:
+    """The status of a row whose run raised ``exc`` (one line, at most 300 characters)."""
+    return f"error: {type(exc).__name__}: {exc}".replace("\n", " ")[:300]
+
+
+def finish_row(row: dict, t0: float) -> dict:
+    """``row`` with its wall time since ``t0`` (``time.perf_counter()``) [s] and NaN for
+    every None (CSV-ready)."""
     row["wall_time_s"] = time.perf_counter() - t0
     for k, v in row.items():
         if v is None:
@@ -137,40 +148,56 @@ def _dask_client(Client, address: str, timeout_s: float = 10.0):
                          f"({type(exc).__name__}: {str(exc)[:200]}); give {valid}") from None
 
 
-def run_sweep(specs, workers: int | None = None, dask_address: str | None = None,
-              progress: bool = True) -> list[dict]:
-    """Run samples on local processes (default: all cores) or on a Dask cluster."""
+def map_parallel(fn, items, workers: int | None = None, dask_address: str | None = None,
+                 on_result=None) -> list:
+    """``[fn(item) for item in items]`` in completion order, on local processes (default:
+    all cores; 1: in this process) or on a Dask cluster; ``on_result(row)`` after each.
+    ``fn`` must be importable (it is pickled to the workers) and never raise."""
     rows = []
-    total = len(specs)
 
     def report(row):
         rows.append(row)
-        if progress:
-            print(f"\rsweep {len(rows)}/{total}  last: {row['controller']} "
-                  f"{row['initial_error_px']:.1f} px -> {row['status'][:40]}", end="",
-                  file=sys.stderr, flush=True)
+        if on_result is not None:
+            on_result(row)
 
     if dask_address:
         from distributed import Client, as_completed
 
         client = _dask_client(Client, dask_address)
         with client:
-            futures = client.map(run_sample, specs, pure=False)
+            futures = client.map(fn, items, pure=False)
             for fut in as_completed(futures):
                 report(fut.result())
     else:
         workers = workers or os.cpu_count() or 1
         if workers == 1:
-            for spec in specs:
-                report(run_sample(spec))
+            for item in items:
+                report(fn(item))
         else:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                for fut in as_completed([pool.submit(run_sample, s) for s in specs]):
+                for fut in as_completed([pool.submit(fn, s) for s in items]):
                     report(fut.result())
+    return rows
+
+
+def run_sweep(specs, workers: int | None = None, dask_address: str | None = None,
+              progress: bool = True) -> list[dict]:
+    """Run samples on local processes (default: all cores) or on a Dask cluster."""
+    total = len(specs)
+    done = [0]
+
+    def report(row):
+        done[0] += 1
+        if progress:
+            print(f"\rsweep {done[0]}/{total}  last: {row['controller']} "
+                  f"{row['initial_error_px']:.1f} px -> {row['status'][:40]}", end="",
+                  file=sys.stderr, flush=True)
+
+    rows = map_parallel(run_sample, specs, workers, dask_address, report)
     if progress:
         print(file=sys.stderr)
     rows.sort(key=lambda r: (r["controller"], r["sample"]))

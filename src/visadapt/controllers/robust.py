@@ -72,6 +72,7 @@ class Robustness:
     y_ref_z: float | None = None
     y_ref_perp: float | None = None
     null_space_damping: bool = True
+    predict_image: bool = True
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
@@ -89,8 +90,9 @@ class Robustness:
                 raise InvalidGain(name, f"must be a finite number >= 0 (> 0 for y_ref), got {value!r}")
         if not 0.0 < float(self.ramp_eps) <= 1.0:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
-        if not isinstance(self.null_space_damping, bool):
-            raise InvalidGain("null_space_damping", f"must be True or False, got {self.null_space_damping!r}")
+        for name in ("null_space_damping", "predict_image"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
 
     def ramp(self, t: float) -> float:
         """Gain factor in [eps, 1] at time t [s] since the start (:meth:`Controller.start`)."""

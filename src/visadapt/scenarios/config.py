@@ -69,6 +69,7 @@ from ..parameters import (
     kinematics_generic,
     kinematics_known,
 )
+from ..realism import SENSING_KEYS, integrator_step_for
 from ..regressors.image import ImageRegressor
 from ..robot import MAX_FEATURES, load_robot
 from ..trajectories import Circle, Ellipse, MinimumJerk, PaperCircle
@@ -99,7 +100,9 @@ SCHEMA = {
     "controller": {"kind", "mode", "gains"},
     "trajectory": {"type", "radius", "radii", "period", "start_offset", "center", "goal",
                    "duration"},
-    "run": {"duration", "timing", "control_period", "integrator_step", "out"},
+    "run": {"duration", "timing", "control_period", "control_hz", "integrator_step",
+            "torque_scale", "out"},
+    "sensing": SENSING_KEYS,
 }
 GAIN_KEYS = {"alpha", "K", "K1", "Gamma_d", "Gamma_z", "Gamma_perp"}
 
@@ -249,6 +252,7 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         _check_keys("controller.gains", ctrl["gains"], GAIN_KEYS)
         over = {k: _gain(ctrl["gains"], k) for k in ctrl["gains"]}
     seed = _num(est, "estimates", "seed", 0, integer=True, lo=0, hi=2**63 - 1)
+    period, run_extra, sensing = _sensing_and_actuation(cfg, run_t)
     scenario = arm_scenario(
         robot, camera=camera, q0=q0, duration=duration, mode=mode,
         seed=seed, radius_px=radius, period=period, start_offset_px=offset,
@@ -258,8 +262,9 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         translation_error=_num(est, "estimates", "translation_error", 0.1, nonnegative=True),
         dynamics_estimate=_choice(est, "estimates", "dynamics", ("half", "zero"), "half"),
         image=image,
-        control_period=_num(run_t, "run", "control_period", 0.001, positive=True),
-        integrator_step=_num(run_t, "run", "integrator_step", 0.001, positive=True),
+        control_period=period,
+        integrator_step=_num(run_t, "run", "integrator_step", integrator_step_for(period),
+                             positive=True),
         gains=gains, trajectory=trajectory,
     )
     if over:
@@ -274,8 +279,38 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         "controllers": list(CONTROLLERS) if kind == "all" else [kind],
         "timing": _choice(run_t, "run", "timing", ("sampled", "continuous"), "sampled"),
         "out": _path(run_t, "run", "out", base_dir, allow_outside),
+        "run_extra": run_extra,
+        "sensing": sensing,
     }
     return scenario, options
+
+
+def _sensing_and_actuation(cfg: dict, run_t: dict) -> tuple[float, dict, dict]:
+    """(control period [s], {"torque_scale": ...}, the [sensing] values), checked: bad values
+    are a :class:`ScenarioError` naming the key (see :mod:`visadapt.realism`)."""
+    from ..realism import control_period, sensor_model
+
+    if "control_hz" in run_t and "control_period" in run_t:
+        raise ScenarioError("run.control_hz", "give control_hz or control_period, not both")
+    if "control_hz" in run_t:
+        hz = _num(run_t, "run", "control_hz", positive=True)
+        try:
+            period = control_period(hz)
+        except InputError as exc:
+            raise ScenarioError("run.control_hz", str(exc)) from None
+    else:
+        period = _num(run_t, "run", "control_period", 0.001, positive=True)
+    extra = {}
+    if "torque_scale" in run_t:
+        extra["torque_scale"] = _num(run_t, "run", "torque_scale", positive=True, hi=10)
+    sensing = dict(cfg.get("sensing", {}))
+    try:
+        sensor_model(**sensing)
+    except InputError as exc:
+        raise ScenarioError("sensing", str(exc)) from None
+    except TypeError as exc:
+        raise ScenarioError("sensing", f"bad value: {exc}") from None
+    return period, extra, sensing
 
 
 def _camera(cam_t, robot, q0) -> PinholeCamera:

@@ -107,8 +107,25 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
                    "control period, or the controller at every RK4 stage"),
         "control_period": ("number", "0.001", "control period [s] (an integer multiple of "
                            "integrator_step)"),
-        "integrator_step": ("number", "0.001", "RK4 step of the plant [s]"),
+        "control_hz": ("number", "-", "control rate [Hz] instead of control_period (not both)"),
+        "integrator_step": ("number", "0.001 (or the largest step <= 1 ms dividing the control "
+                            "period)", "RK4 step of the plant [s]"),
+        "torque_scale": ("number in (0, 10]", "1", "scale of the URDF's effort limits (0.3: 30 %)"),
         "out": ("string", "out/<scenario name>", "output folder (relative to the working folder)"),
+    },
+    "sensing": {
+        "camera_hz": ("number", "-", "camera frame rate [Hz], any value (frames timestamped, "
+                      "held; default: a frame every control period)"),
+        "latency_frames": ("integer >= 0", "0", "the frame delivered is k frames old"),
+        "noise_px": ("number >= 0", "0", "Gaussian pixel noise sigma [px] (seeded)"),
+        "quantize": ("boolean", "false", "round to integer pixels"),
+        "velocity": ("`model` or `difference`", "model", "image velocity: true, or a filtered "
+                     "difference of the delivered frames"),
+        "velocity_filter": ("number >= 0", "0.01", "time constant of that filter [s]"),
+        "dropout": ("number in [0, 1)", "0", "fraction of frames lost at random"),
+        "dropout_burst": ("[start, duration]", "-", "every frame in [start, start + duration) "
+                          "s is lost [s]"),
+        "seed": ("integer", "0", "seed of the noise and the dropouts"),
     },
 }
 

@@ -10,6 +10,13 @@
 * **record**: each phase's output goes to the :class:`~visadapt.simulation.recorder.Recorder`
   as soon as it exists, so an aborted instant keeps what it produced before the abort.
 
+**A missing measurement** (the camera lost the frame: ``x`` and ``dx`` NaN, see
+:class:`~visadapt.simulation.sensors.CameraSensor`) is a normal input, never an error:
+:class:`Prediction` stands in for the camera from the estimated model (``x`` integrated with
+``dx_i = (J*^ dq)_i / z_hat_i``, the law's own J*^ and depths), the controller steps on the
+prediction, and the estimate rates are zeroed (adaptation pauses: no gradient step on an
+error nobody measured). Each such instant is counted (``measurement_missing_steps``).
+
 In ``"continuous"`` mode the measure, check and control phases run inside every RK4 stage
 (:class:`_ClosedLoop`), which integrates ``[q, dq, estimates]`` with the plant's model.
 """
@@ -30,7 +37,99 @@ from .recorder import Recorder
 from .sensors import CameraSensor, FeatureMeasurement
 from .target import Target
 
-__all__ = ["Loop", "Progress", "run_loop"]
+__all__ = ["Loop", "Prediction", "Progress", "run_loop"]
+
+
+class Prediction:
+    """The image point the controller steps on when the camera's frame is old or missing.
+
+    The joint encoders are current; the camera's frame is not. With the controller's
+    estimated model the image motion since the frame was captured is
+    ``I(k) - I(k_c)``, ``I(k+1) = I(k) + T dx_hat(k)``, ``dx_hat_i = (J*^(q) dq)_i / z_hat_i``
+    (J*^ of eq. 20 at the current estimates, the depths of the latest step).
+
+    * **lost frame** (every mode): ``x = x_c + I(k) - I(k_c)`` from the last frame that
+      arrived (captured at instant ``k_c``), ``dx = dx_hat``; the loop zeroes the estimate
+      rates (adaptation pauses).
+    * **latency compensation** (``compensate``: robust mode's
+      :attr:`~visadapt.controllers.robust.Robustness.predict_image`): the same for every
+      frame, also the ones that arrive, so the controller sees the frame moved forward by
+      its age (latency plus hold), and the image velocity is ``dx_hat`` (noise-free and
+      current, instead of a difference of old noisy frames).
+
+    A controller without ``image_jacobian`` gets the frame held (``dx_hat = 0``).
+
+    Args:
+        controller: the controller (``image_jacobian(q, x, x_d)`` used when offered).
+        period: control period [s].
+        n_rows: number of control instants of the run.
+        compensate: apply latency compensation to every frame.
+    """
+
+    def __init__(self, controller, period: float, n_rows: int = 0, compensate: bool = False):
+        self.jacobian = getattr(controller, "image_jacobian", None)
+        self.period = float(period)
+        self.compensate = bool(compensate)
+        self.n_rows = int(n_rows)
+        self._I = None
+        self.x = None
+        self.dx = None
+        self.frame = None  # (x, dx, k_c) of the latest frame that arrived
+        self.z_hat = None
+        self.steps = 0
+
+    def measured(self, x: np.ndarray, dx: np.ndarray, k_c: int | None = None) -> None:
+        """A frame arrived (captured at instant ``k_c``): predictions start from it."""
+        self.x, self.dx = x, dx
+        self.frame = (x, dx, k_c)
+
+    def step_result(self, res) -> None:
+        """Keep the depths of the latest step (the prediction's scale)."""
+        self.z_hat = np.asarray(res.z_hat, dtype=float)
+
+    def _velocity(self, q, dq, x, x_d) -> np.ndarray:
+        """``dx_hat = (J*^ dq)_i / z_hat_i`` [px/s] (zero when it cannot be evaluated)."""
+        dx = np.zeros_like(x)
+        if self.jacobian is None or self.z_hat is None or not np.all(self.z_hat > 0):
+            return dx
+        try:
+            J = np.asarray(self.jacobian(q, x, x_d), dtype=float)
+            dx = (J @ dq) / np.repeat(self.z_hat, 2)
+        except Exception:  # noqa: BLE001 -- a failed prediction holds the point
+            return np.zeros_like(x)
+        return dx if np.isfinite(dx).all() else np.zeros_like(x)
+
+    def at(self, k: int, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray, x_frame=None,
+           dx_frame=None, k_c: int | None = None):
+        """``(x, dx)`` for instant k: the frame ``x_frame`` captured at ``k_c`` moved forward
+        by the estimated motion since (latency compensation), or, without a frame (lost),
+        the last frame that arrived moved forward the same way."""
+        self.steps += x_frame is None
+        if self._I is None:
+            self._I = np.zeros((self.n_rows + 2, (x_d.size)))
+        if x_frame is not None:
+            self.frame = (x_frame, dx_frame, k_c)
+        xf, dxf, kc = self.frame
+        if kc is None or kc > k:  # no capture instant known: hold the frame
+            kc = k
+        x = xf + (self._I[k] - self._I[kc])
+        ref = self.x if self.x is not None else x
+        dx = self._velocity(q, dq, ref, x_d)
+        if k + 1 < self._I.shape[0]:
+            self._I[k + 1] = self._I[k] + self.period * dx
+        if self.z_hat is None:  # first step: nothing to predict with yet
+            dx = dxf
+        self.x, self.dx = x, dx
+        return x, dx
+
+    def __call__(self, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray):
+        """``(x, dx)`` predicted for an instant without a frame (no latency compensation):
+        ``x`` advanced one period at the last velocity, ``dx = dx_hat``."""
+        self.steps += 1
+        x = self.x + self.period * self.dx
+        dx = self._velocity(q, dq, x, x_d)
+        self.x, self.dx = x, dx
+        return x, dx
 
 
 class Progress:
@@ -91,6 +190,7 @@ class Loop:
     substeps: int
     n_periods: int
     progress: Progress | None = None
+    prediction: Prediction | None = None
     t: float = 0.0
     t_eval: float = 0.0
 
@@ -125,6 +225,9 @@ def _sampled(lp: Loop, est: np.ndarray) -> None:
     check_state, check_depth, check_output = guard.state, guard.depth, guard.output
     rec_state, rec_measurement, rec_delivered, rec_output, rec_applied = (
         rec.state, rec.measurement, rec.delivered, rec.output, rec.applied)
+    ideal = sensor.ideal
+    predict = lp.prediction
+    compensate = predict.compensate
     for k in range(last + 1):
         t = k * Tc
         lp.t = t
@@ -137,7 +240,22 @@ def _sampled(lp: Loop, est: np.ndarray) -> None:
         check_depth(z)
         xm, dxm = sensor(k, x, dx)  # measure: what the camera delivers
         rec_delivered(k, xm, dxm)
-        res, cmd, rates = control(t, q, dq, xm, dxm, xd, dxd, ddxd)  # control
+        if ideal:
+            res, cmd, rates = control(t, q, dq, xm, dxm, xd, dxd, ddxd)  # control
+        else:
+            arrived = np.isfinite(xm).all() and np.isfinite(dxm).all()
+            if compensate:  # robust mode: every frame moved forward by its age
+                xp, dxp = (predict.at(k, q, dq, xd, xm, dxm, sensor.delivered_k) if arrived
+                           else predict.at(k, q, dq, xd))
+            elif arrived:
+                predict.measured(xm, dxm, sensor.delivered_k)
+                xp, dxp = xm, dxm
+            else:
+                xp, dxp = predict(q, dq, xd)
+            res, cmd, rates = control(t, q, dq, xp, dxp, xd, dxd, ddxd)  # control
+            predict.step_result(res)
+            if not arrived:  # no measurement: adaptation paused
+                rates = np.zeros_like(rates)
         rec_output(k, cmd, res)
         check_output(cmd, rates, x, xd)
         rec_applied(k, hold(cmd))  # hold

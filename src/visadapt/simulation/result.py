@@ -60,6 +60,9 @@ EXTRA_SUMMARY_KEYS = (
     "law_mode",
     "damped_steps",
     "task_initial_error_px",
+    "dropped_frames",
+    "measurement_missing_steps",
+    "peak_command_over_limit",
     "run_id",
 )
 #: Times [s] reported in ``error_px_at`` (only those within the run).
@@ -226,6 +229,11 @@ class SimulationResult:
             "law_mode": meta.get("law_mode"),
             "damped_steps": int(np.count_nonzero(self.damped)),
             "task_initial_error_px": _num(meta.get("task_initial_error_px", float("nan"))),
+            "dropped_frames": int((meta.get("sensor_events") or {}).get("dropped_frames", 0)),
+            "measurement_missing_steps": int(
+                (meta.get("sensor_events") or {}).get("measurement_missing_steps", 0)),
+            "peak_command_over_limit": _num(meta["peak_command_over_limit"])
+            if meta.get("peak_command_over_limit") is not None else None,
         }
         out["run_id"] = meta.get("run_id")  # set by save(); the same in result.npz
         out["status"] = self._outcome(out)

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import InputError, InvalidTiming, as_vector
 from .guard import Guard
-from .loop import Loop, Progress, run_loop
+from .loop import Loop, Prediction, Progress, run_loop
 from .plant import Plant, SimulatedPlant, make_plant
 from .port import ControllerPort
 from .recorder import Recorder, joint_limit_violation, outside_image
@@ -151,7 +151,8 @@ def simulate(
                       torque=plant.kind == "torque")
     plant.reset(q0, dq0)
     loop = Loop(plant, port, guard, record, measure, sensor, target, Tc, h, substeps, n_periods,
-                Progress(n_periods * Tc) if progress else None)
+                Progress(n_periods * Tc) if progress else None,
+                Prediction(controller, Tc, n_periods + 1, _compensates(controller)))
     wall0 = time.perf_counter()
     status = run_loop(loop, mode, est0)
     wall = time.perf_counter() - wall0
@@ -192,12 +193,35 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         "dq0": dq0.tolist(),
         "trajectory": type(trajectory).__name__,
         "estimate_sizes": sizes,
+        "sensor_events": {"frames": loop.sensor.frames, "dropped_frames": loop.sensor.dropped,
+                          "measurement_missing_steps": loop.sensor.missing_steps},
+        "peak_command_over_limit": _peak_over_limit(plant, record.commands[:n]),
     }
     return record.result(
         parts, saturated=plant.clipped(record.commands[:n]),
         outside=outside_image(camera, record.x[:n], robot.n_features),
         joint_limits=joint_limit_violation(model, record.q[:n]), status=status,
         metadata=metadata)
+
+
+def _compensates(controller) -> bool:
+    """Whether the controller's robust mode asks for latency compensation
+    (:attr:`visadapt.controllers.robust.Robustness.predict_image`)."""
+    rb = getattr(controller, "robust", None)
+    return bool(rb is not None and getattr(rb, "predict_image", False))
+
+
+def _peak_over_limit(plant, commands: np.ndarray) -> float | None:
+    """max |command| / limit over the run and the joints with a finite limit (torque plants;
+    ``None`` without finite limits). Above 1 the plant clipped it (``saturated`` flags it)."""
+    lim = np.asarray(getattr(plant, "limits", ()), dtype=float)
+    if plant.kind != "torque" or lim.size == 0 or not np.isfinite(lim).any() or not commands.size:
+        return None
+    fin = np.isfinite(lim) & (lim > 0)
+    with np.errstate(invalid="ignore"):
+        ratio = np.abs(commands[:, fin]) / lim[fin]
+    ratio = ratio[np.isfinite(ratio)]
+    return float(ratio.max()) if ratio.size else None
 
 
 def _initial_state(robot, q0, dq0) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,153 @@
+"""Sensing as an input: any camera rate (timestamped frames), lost frames (a random fraction
+and a burst) handled by the loop (prediction, adaptation paused, counted), never raised."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from visadapt.errors import InputError, InvalidTiming
+from visadapt.scenarios.base import run
+from visadapt.scenarios.paper import paper_scenario
+from visadapt.simulation import SensorModel
+from visadapt.simulation.sensors import CameraSensor
+
+
+def _scenario(duration=4.0):
+    return paper_scenario(duration=duration)
+
+
+def test_camera_rate_that_does_not_divide_the_control_rate_is_timestamped_and_held():
+    cam = CameraSensor(SensorModel(frame_period=1 / 15), 0.005)  # 13.3 control periods a frame
+    x = np.zeros(2)
+    frames_at = []
+    for k in range(400):  # 2 s
+        before = cam.frames
+        cam(k, x + k, x)
+        if cam.frames > before:
+            frames_at.append(k * 0.005)
+    assert len(frames_at) == 30  # frames 0..29 in [0, 2 s)
+    # each frame captured at the first instant at or after its timestamp j / 15 s
+    for j, t in enumerate(frames_at):
+        assert j / 15 - 1e-9 <= t < j / 15 + 0.005
+
+
+def test_camera_faster_than_the_controller_delivers_the_latest_frame():
+    cam = CameraSensor(SensorModel(frame_period=1 / 120, latency_frames=0), 0.01)
+    for k in range(10):
+        cam(k, np.array([float(k), 0.0]), np.zeros(2))
+    assert cam.frames == 10  # one capture per instant (the ones in between are never seen)
+
+
+def test_integer_frame_period_keeps_the_periodic_schedule():
+    cam = CameraSensor(SensorModel(frame_period=0.02), 0.005)
+    assert cam.frame_steps == 4
+    xs = [cam(k, np.array([float(k), 0.0]), np.zeros(2))[0][0] for k in range(9)]
+    assert xs == [0, 0, 0, 0, 4, 4, 4, 4, 8]
+
+
+def test_dropout_burst_is_a_normal_input_counted_and_adaptation_pauses():
+    sm = SensorModel(frame_period=1 / 30, latency_frames=1, dropout_burst=(1.0, 0.5))
+    res = run(_scenario(), "inverse-jacobian", sensors=sm)
+    s = res.summary()
+    assert not s["status"].startswith("aborted"), s["status"]
+    assert s["dropped_frames"] == 15  # frames 30..44 (t = 1.0 .. 1.467 s)
+    missing = ~np.isfinite(res.x_meas).all(axis=1)
+    assert s["measurement_missing_steps"] == int(missing.sum()) > 0
+    # the estimates do not move while the measurement is missing
+    rows = np.flatnonzero(missing)
+    inner = rows[1:]  # estimates at row k+1 are integrated from row k's rates
+    assert np.array_equal(res.estimates[inner], res.estimates[inner - 1])
+    assert np.isfinite(res.x).all() and np.isfinite(res.tau).all()
+
+
+@pytest.mark.parametrize("law", ["transpose-jacobian", "kinematic"])
+def test_random_dropouts_never_raise(law):
+    sm = SensorModel(frame_period=1 / 30, dropout=0.2, noise_px=0.2, seed=3,
+                     velocity="difference")
+    res = run(_scenario(3.0), law, sensors=sm)
+    s = res.summary()
+    assert s["dropped_frames"] > 0
+    assert not s["status"].startswith("aborted"), s["status"]
+
+
+def test_dropout_does_not_change_the_noise_of_arriving_frames():
+    a = CameraSensor(SensorModel(noise_px=1.0, seed=5), 0.01)
+    b = CameraSensor(SensorModel(noise_px=1.0, seed=5, dropout=0.5), 0.01)
+    x = np.zeros(2)
+    xa = [a(k, x, x)[0].copy() for k in range(50)]
+    xb = [b(k, x, x)[0].copy() for k in range(50)]
+    same = [np.array_equal(p, q) for p, q in zip(xa, xb, strict=True) if np.isfinite(q).all()]
+    assert 0 < b.dropped < 50 and same and all(same)
+
+
+@pytest.mark.parametrize("kw, err, match", [
+    ({"dropout": -0.1}, InputError, r"dropout must be a fraction in \[0, 1\)"),
+    ({"dropout": 1.0}, InputError, r"dropout must be a fraction in \[0, 1\)"),
+    ({"dropout_burst": (1.0, 0.0)}, InputError, r"dropout_burst must be \(start >= 0, duration > 0\)"),
+    ({"dropout_burst": "soon"}, InputError, r"dropout_burst"),
+    ({"frame_period": 0.0}, InvalidTiming, r"frame_period must be > 0"),
+])
+def test_bad_sensor_settings_are_typed_errors(kw, err, match):
+    with pytest.raises(err, match=match):
+        SensorModel(**kw)
+
+
+# -- CLI flags and scenario files ------------------------------------------------------------
+
+def _cli(*argv):
+    from visadapt.cli import main
+
+    return main(list(argv))
+
+
+def test_realism_flags_reach_the_run(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "o"
+    _cli("paper", "--controller", "kinematic", "--duration", "2", "--no-plots", "--quiet",
+         "--camera-hz", "15", "--latency-frames", "1", "--dropout", "0.2",
+         "--dropout-burst", "0.5,0.3", "--control-hz", "200", "--out", str(out))
+    s = json.loads((out / "kinematic" / "summary.json").read_text())
+    assert s["control_period_s"] == pytest.approx(0.005)
+    assert s["dropped_frames"] >= 4 and s["measurement_missing_steps"] > 0
+
+
+@pytest.mark.parametrize("flag, match", [
+    (["--dropout", "1"], r"dropout must be a fraction in \[0, 1\)"),
+    (["--dropout-burst", "x"], r"dropout burst must be START,DURATION"),
+    (["--torque-scale", "0"], r"torque scale must be in \(0, 10\]"),
+    (["--control-hz", "-5"], r"control rate must be in \(0, 20000\] Hz"),
+])
+def test_bad_realism_flags_are_one_line_errors(flag, match, tmp_path, capsys):
+    code = _cli("paper", "--controller", "kinematic", "--duration", "1", "--no-plots", "--quiet",
+                *flag, "--out", str(tmp_path / "o"))
+    assert code == 2
+    assert __import__("re").search(match, capsys.readouterr().err)
+
+
+def test_torque_scale_scales_the_effort_limits_and_refuses_arms_without():
+    from visadapt.realism import scale_torque_limits
+
+    sc = scale_torque_limits(_scenario(1.0), 0.3)  # the paper applies none: the URDF's 2000
+    assert np.allclose(sc.torque_limits, 600.0)
+    with pytest.raises(InputError, match="no finite effort limits"):
+        scale_torque_limits(sc.with_(torque_limits=np.full(3, np.inf)), 0.3)
+
+
+def test_scenario_file_sensing_section(tmp_path):
+    from visadapt.errors import ScenarioError
+    from visadapt.scenarios.config import load_scenario_file
+
+    f = tmp_path / "s.toml"
+    f.write_text('[robot]\nname = "panda"\n[run]\ncontrol_hz = 500\ntorque_scale = 0.5\n'
+                 '[sensing]\ncamera_hz = 15\ndropout = 0.1\ndropout_burst = [5.0, 0.5]\n')
+    sc, opts = load_scenario_file(str(f))
+    assert sc.control_period == pytest.approx(0.002)
+    assert opts["sensing"]["camera_hz"] == 15 and opts["run_extra"] == {"torque_scale": 0.5}
+    f.write_text('[robot]\nname = "panda"\n[sensing]\ndropout = 3\n')
+    with pytest.raises(ScenarioError, match=r"sensing.*dropout must be a fraction"):
+        load_scenario_file(str(f))
+    f.write_text('[robot]\nname = "panda"\n[sensing]\ncamera_hzz = 3\n')
+    with pytest.raises(ScenarioError, match=r"camera_hzz.*unknown key"):
+        load_scenario_file(str(f))
