@@ -26,6 +26,30 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
 * **sigma-modification** (leakage towards the initial estimate, all laws) and a **dead
   zone** on |Delta x| (the kinematic laws): classic robustness to noise and unmodelled dynamics; off by default. Both
   trade exact convergence for boundedness (errors converge to a residual set).
+* **latency compensation** (``predict_image``, on; applied by the loop,
+  :class:`visadapt.simulation.loop.Prediction`, and only when the camera is not ideal: with
+  the ideal sensor nothing changes). A real camera's frame is ``latency + hold`` old while
+  the joint encoders are current. Each frame is moved forward by the estimated image motion
+  since its capture, ``x = x_c + sum T (J*^ dq)_i / z_hat_i`` over the instants since
+  capture, and the image velocity handed to the law is ``(J*^ dq)_i / z_hat_i`` (current and
+  noise-free) instead of a difference of old, noisy frames. Theorem 1 assumes x and x-dot
+  measured now: with exact estimates the compensation restores that exactly (the
+  compensated x is x(t) and J*^ dq / z_hat is x-dot), so the argument holds as published;
+  with estimation errors the substitution error is bounded by ``|Delta J*| |dq| x age`` and
+  vanishes as the estimates converge, i.e. a bounded, decaying perturbation of eqs. 27 and 33
+  (the proof covers the perturbation-free case; boundedness under it is by measurement,
+  ``visadapt envelope``). Frames lost at random or in a burst are bridged the same way
+  (adaptation pauses: the rates are zeroed, which is Gamma = 0 for that instant, so V-dot
+  keeps its sign). Measured (Panda, robust, 20 s, difference velocity): 15 Hz / 2 frames /
+  1 px went from a joint-speed abort (inverse-Jacobian, all three laws) to 1.39 px RMS.
+* **image observer** (``observer_tau`` = 0.05 s, 0 = off): with latency compensation the
+  point is predicted every instant (``x += T dx_hat``) and a new frame corrects it by
+  ``L = 1 - exp(-gap / observer_tau)`` times the difference, gap the time since the previous
+  frame (the same bandwidth, about 1/observer_tau, at any camera rate; pixel noise averaged
+  over about (2 - L)/L frames: L = 0.74 at 15 Hz, 0.15 at 120 Hz). Outside the proof (x is
+  replaced by an estimate whose error is the filtered noise plus the prediction's model
+  error); chosen by measurement: Panda, inverse-Jacobian, 15 Hz / 3 frames / 2 px went from
+  6.43 px to 1.98 px RMS with a fixed L = 0.4 (30 Hz / 1 frame / 0.5 px: 0.50 -> 0.59 px).
 """
 
 from __future__ import annotations
@@ -58,6 +82,9 @@ class Robustness:
             (None: off); :func:`visadapt.scenarios.generic.scaled_gains` reports them.
         null_space_damping: transpose-Jacobian law only: add -D s, D = K - K J^T (J K J^T)^-1
             J K (n > 2N), which keeps the V1 argument (see TransposeJacobianController).
+        predict_image: latency compensation of every camera frame and the model image
+            velocity (applied by the simulator's loop; a real servo loop does the same).
+        observer_tau: time constant of the image observer [s] (0: off).
     """
 
     ramp_tau: float = 2.0
@@ -73,12 +100,13 @@ class Robustness:
     y_ref_perp: float | None = None
     null_space_damping: bool = True
     predict_image: bool = True
+    observer_tau: float = 0.05
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
-                     "dead_zone") + optional:
+                     "dead_zone", "observer_tau") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue

@@ -55,7 +55,9 @@ class Prediction:
       :attr:`~visadapt.controllers.robust.Robustness.predict_image`): the same for every
       frame, also the ones that arrive, so the controller sees the frame moved forward by
       its age (latency plus hold), and the image velocity is ``dx_hat`` (noise-free and
-      current, instead of a difference of old noisy frames).
+      current, instead of a difference of old noisy frames); with an observer
+      (``tau > 0``) a new frame corrects the prediction by ``L = 1 - exp(-gap / tau)`` times
+      the difference.
 
     A controller without ``image_jacobian`` gets the frame held (``dx_hat = 0``).
 
@@ -64,10 +66,18 @@ class Prediction:
         period: control period [s].
         n_rows: number of control instants of the run.
         compensate: apply latency compensation to every frame.
+        tau: observer time constant [s] (with ``compensate``; 0: off): the point is
+            predicted ``x <- x + T dx_hat`` every instant and a new frame corrects it by
+            ``L = 1 - exp(-gap / tau)`` times the difference to the compensated frame, gap
+            the time since the previous frame's capture (pixel noise is averaged over about
+            ``(2 - L) / L`` frames; the same bandwidth at any camera rate).
     """
 
-    def __init__(self, controller, period: float, n_rows: int = 0, compensate: bool = False):
+    def __init__(self, controller, period: float, n_rows: int = 0, compensate: bool = False,
+                 tau: float = 0.0):
         self.jacobian = getattr(controller, "image_jacobian", None)
+        self.tau = float(tau)
+        self._kc_prev = 0
         self.period = float(period)
         self.compensate = bool(compensate)
         self.n_rows = int(n_rows)
@@ -107,12 +117,23 @@ class Prediction:
         self.steps += x_frame is None
         if self._I is None:
             self._I = np.zeros((self.n_rows + 2, (x_d.size)))
+        new = x_frame is not None and (self.frame is None or k_c != self.frame[2])
         if x_frame is not None:
             self.frame = (x_frame, dx_frame, k_c)
         xf, dxf, kc = self.frame
         if kc is None or kc > k:  # no capture instant known: hold the frame
             kc = k
-        x = xf + (self._I[k] - self._I[kc])
+        x = xf + (self._I[k] - self._I[kc])  # the frame moved forward by its age
+        if self.tau > 0.0 and self.x is not None:  # observer: blend a new frame in
+            pred = self.x + self.period * self.dx
+            if new:
+                gap = self.period * max(kc - self._kc_prev, 1)  # frame interval (longer
+                gain = 1.0 - np.exp(-gap / self.tau)  # after lost frames: trusted more)
+                x = pred + gain * (x - pred)
+            else:
+                x = pred
+        if new:
+            self._kc_prev = kc
         ref = self.x if self.x is not None else x
         dx = self._velocity(q, dq, ref, x_d)
         if k + 1 < self._I.shape[0]:

@@ -152,7 +152,7 @@ def simulate(
     plant.reset(q0, dq0)
     loop = Loop(plant, port, guard, record, measure, sensor, target, Tc, h, substeps, n_periods,
                 Progress(n_periods * Tc) if progress else None,
-                Prediction(controller, Tc, n_periods + 1, _compensates(controller)))
+                Prediction(controller, Tc, n_periods + 1, *_compensation(controller)))
     wall0 = time.perf_counter()
     status = run_loop(loop, mode, est0)
     wall = time.perf_counter() - wall0
@@ -204,11 +204,13 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         metadata=metadata)
 
 
-def _compensates(controller) -> bool:
-    """Whether the controller's robust mode asks for latency compensation
-    (:attr:`visadapt.controllers.robust.Robustness.predict_image`)."""
+def _compensation(controller) -> tuple[bool, float]:
+    """(latency compensation, observer time constant [s]) asked for by the controller's
+    robust mode (:class:`visadapt.controllers.robust.Robustness` ``predict_image``,
+    ``observer_tau``)."""
     rb = getattr(controller, "robust", None)
-    return bool(rb is not None and getattr(rb, "predict_image", False))
+    on = bool(rb is not None and getattr(rb, "predict_image", False))
+    return on, float(getattr(rb, "observer_tau", 0.0)) if on else 0.0
 
 
 def _peak_over_limit(plant, commands: np.ndarray) -> float | None:
