@@ -151,3 +151,45 @@ def test_scenario_file_sensing_section(tmp_path):
     f.write_text('[robot]\nname = "panda"\n[sensing]\ncamera_hzz = 3\n')
     with pytest.raises(ScenarioError, match=r"camera_hzz.*unknown key"):
         load_scenario_file(str(f))
+
+
+# -- robust mode's latency compensation and image observer ------------------------------------
+
+def _arm(duration):
+    from visadapt.robot import load_robot
+    from visadapt.scenarios.generic import arm_scenario
+
+    return arm_scenario(load_robot("paper_3dof"), duration=duration)
+
+
+def test_latency_compensation_is_inactive_with_the_ideal_camera():
+    from dataclasses import replace
+
+    sc = _arm(1.0)
+    a = run(sc, "inverse-jacobian")
+    b = run(sc.with_(robust=replace(sc.robust, predict_image=False, observer_tau=0.0)),
+            "inverse-jacobian")
+    assert np.array_equal(a.tau, b.tau) and np.array_equal(a.x, b.x)
+
+
+def test_latency_compensation_keeps_a_slow_late_camera_converging():
+    from dataclasses import replace
+
+    sc = _arm(20.0)
+    sm = SensorModel(frame_period=1 / 15, latency_frames=2, noise_px=1.0, velocity="difference")
+    on = run(sc, "kinematic", sensors=sm).summary()
+    off = run(sc.with_(robust=replace(sc.robust, predict_image=False)), "kinematic",
+              sensors=sm).summary()
+    assert on["status"] == "ok", on["status"]
+    assert on["rms_error_last_5s_px"] < 3.0  # the envelope's success: < max(1, 3 sigma)
+    assert on["rms_error_last_5s_px"] < 0.7 * off["rms_error_last_5s_px"]
+
+
+def test_bad_observer_time_constant_is_named():
+    from visadapt.controllers.robust import Robustness
+    from visadapt.errors import InvalidGain
+
+    with pytest.raises(InvalidGain, match="observer_tau"):
+        Robustness(observer_tau=-1.0)
+    with pytest.raises(InvalidGain, match="predict_image"):
+        Robustness(predict_image=1)
