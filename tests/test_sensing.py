@@ -193,3 +193,20 @@ def test_bad_observer_time_constant_is_named():
         Robustness(observer_tau=-1.0)
     with pytest.raises(InvalidGain, match="predict_image"):
         Robustness(predict_image=1)
+
+
+def test_torque_stop_aborts_runaway_commands_only_above_the_factor():
+    from visadapt.simulation.guard import Abort, Guard
+
+    g = Guard(50.0, 1e4, 0.0)
+    g.stop_torque(np.array([2.0, np.inf]), 10.0)
+    g.output(np.array([19.9, 1e9]), np.zeros(1), np.zeros(2), np.zeros(2))  # below: goes on
+    with pytest.raises(Abort, match=r"commanded torque 20\.1 N m at joint 0 above 10 x its "
+                                    r"limit 2 N m"):
+        g.output(np.array([20.1, 0.0]), np.zeros(1), np.zeros(2), np.zeros(2))
+
+
+def test_paper_mode_has_no_torque_stop():
+    sc = _scenario(0.5).with_(torque_limits=np.full(3, 1e-3))
+    res = run(sc, "inverse-jacobian")
+    assert res.status == "ok" and res.summary()["peak_command_over_limit"] > 10

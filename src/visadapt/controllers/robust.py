@@ -50,6 +50,11 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   replaced by an estimate whose error is the filtered noise plus the prediction's model
   error); chosen by measurement: Panda, inverse-Jacobian, 15 Hz / 3 frames / 2 px went from
   6.43 px to 1.98 px RMS with a fixed L = 0.4 (30 Hz / 1 frame / 0.5 px: 0.50 -> 0.59 px).
+* **torque stop** (``torque_stop`` = 10): a commanded torque above 10 x its effort limit
+  ends the run (status ``aborted: commanded torque ...``): the plant already clips and flags
+  everything above 1 x, this stops a runaway command from growing (measured before: 1e8-1e15
+  x the limit before the joint-speed abort). A safety stop, not a control law: it changes
+  nothing while the commands stay below it.
 """
 
 from __future__ import annotations
@@ -85,6 +90,8 @@ class Robustness:
         predict_image: latency compensation of every camera frame and the model image
             velocity (applied by the simulator's loop; a real servo loop does the same).
         observer_tau: time constant of the image observer [s] (0: off).
+        torque_stop: the run aborts when a commanded torque exceeds this multiple of its
+            effort limit (torque laws, arms with finite limits; 0: off).
     """
 
     ramp_tau: float = 2.0
@@ -101,12 +108,13 @@ class Robustness:
     null_space_damping: bool = True
     predict_image: bool = True
     observer_tau: float = 0.05
+    torque_stop: float = 10.0
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
-                     "dead_zone", "observer_tau") + optional:
+                     "dead_zone", "observer_tau", "torque_stop") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue

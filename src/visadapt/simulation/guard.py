@@ -7,8 +7,9 @@ found it to the loop. The checks, in the order the loop makes them at each contr
 1. :meth:`Guard.state`: the state ``(q, dq)`` and the estimates are finite and
    ``max |dq| <= max_joint_speed``;
 2. :meth:`Guard.depth`: every feature point is in front of the camera, ``z > min_depth``;
-3. :meth:`Guard.output`: the controller's command and rates are finite and the image error
-   ``|x - x_d| <= max_error_px``.
+3. :meth:`Guard.output`: the controller's command and rates are finite, the image error
+   ``|x - x_d| <= max_error_px`` and, when set (:meth:`Guard.stop_torque`, robust mode's
+   ``torque_stop``), every commanded torque within that multiple of its limit.
 """
 
 from __future__ import annotations
@@ -55,6 +56,16 @@ class Guard:
         self.max_error_px = float(max_error_px)
         self.max_err2 = self.max_error_px ** 2
         self.min_depth = float(min_depth)
+        self.command_bound = None
+
+    def stop_torque(self, limits: np.ndarray, factor: float) -> None:
+        """Abort when a commanded torque exceeds ``factor`` x its limit [N m] (a runaway
+        command is stopped before it grows further; the plant clips and flags anything
+        between 1x and that). ``factor <= 0`` or no finite limit: off."""
+        lim = np.asarray(limits, dtype=float)
+        if factor > 0 and np.isfinite(lim).any():
+            self.command_bound = factor * lim
+            self.command_factor = float(factor)
 
     def state(self, q: np.ndarray, dq: np.ndarray, estimates: np.ndarray) -> None:
         """Finite state and estimates, joint speed within bound; else :class:`Abort`."""
@@ -85,6 +96,11 @@ class Guard:
         if not math.isfinite(command.dot(command) + rates.dot(rates)) and not (
                 np.isfinite(command).all() and np.isfinite(rates).all()):
             raise Abort("non-finite controller output")
+        bound = self.command_bound
+        if bound is not None and (np.abs(command) > bound).any():
+            i = int(np.argmax(np.abs(command) / bound))
+            raise Abort(f"commanded torque {command[i]:.4g} N m at joint {i} above "
+                        f"{self.command_factor:g} x its limit {bound[i] / self.command_factor:.4g} N m")
         e = x - x_d
         e2 = e.dot(e)
         if e2 > self.max_err2:

@@ -146,6 +146,9 @@ def simulate(
     sensor = CameraSensor(sensor_model, Tc)
     measure = FeatureMeasurement(robot, camera)
     guard = Guard(max_joint_speed, max_error_px, min_depth)
+    stop = getattr(getattr(controller, "robust", None), "torque_stop", 0.0) or 0.0
+    if plant.kind == "torque" and stop > 0 and hasattr(plant, "limits"):
+        guard.stop_torque(plant.limits, stop)  # robust mode: runaway torques end the run
     est0 = port.start()
     record = Recorder(n_periods + 1, Tc, model.nq, model.nv, robot.n_features, est0.size,
                       torque=plant.kind == "torque")
