@@ -744,7 +744,10 @@ def test_catalogue_size():
 
 # -- the long run ---------------------------------------------------------------------------------
 
-LONG_RUN_ROBUST = Robustness(ramp_tau=0.0, sigma_mod=0.5, dead_zone=2.0)
+# the documented measures of docs/reliability.md's long run (measured before issue 12's latency
+# compensation, which is off here: with the paper's estimates it was measured worse on this
+# run, inverse-Jacobian RMS over the last 30 s 2.88 px against 1.39-1.42 px)
+LONG_RUN_ROBUST = Robustness(ramp_tau=0.0, sigma_mod=0.5, dead_zone=2.0, predict_image=False)
 LONG_RUNS = [
     # (law, robust measures + velocity filter [s], max after 10 s [px], RMS last 30 s [px])
     # measured over seeds 0-2: max 1.70-1.87, RMS 0.80-0.82

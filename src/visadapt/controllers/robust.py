@@ -32,7 +32,9 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   the joint encoders are current. Each frame is moved forward by the estimated image motion
   since its capture, ``x = x_c + sum T (J*^ dq)_i / z_hat_i`` over the instants since
   capture, and the image velocity handed to the law is ``(J*^ dq)_i / z_hat_i`` (current and
-  noise-free) instead of a difference of old, noisy frames. Theorem 1 assumes x and x-dot
+  noise-free) instead of a difference of old, noisy frames (a sensor that delivers the true
+  velocity keeps it: with the paper's estimates the substitution made the inverse-Jacobian
+  law abort under 1 px noise). Theorem 1 assumes x and x-dot
   measured now: with exact estimates the compensation restores that exactly (the
   compensated x is x(t) and J*^ dq / z_hat is x-dot), so the argument holds as published;
   with estimation errors the substitution error is bounded by ``|Delta J*| |dq| x age`` and
@@ -46,7 +48,9 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   point is predicted every instant (``x += T dx_hat``) and a new frame corrects it by
   ``L = 1 - exp(-gap / observer_tau)`` times the difference, gap the time since the previous
   frame (the same bandwidth, about 1/observer_tau, at any camera rate; pixel noise averaged
-  over about (2 - L)/L frames: L = 0.74 at 15 Hz, 0.15 at 120 Hz). Outside the proof (x is
+  over about (2 - L)/L frames: L = 0.74 at 15 Hz, 0.15 at 120 Hz). Only for a camera slower
+  than the control loop: with a frame at every instant its model bias cost more than it
+  saved (paper case, kinematic law, dead zone, 1 px noise: 0.53 -> 2.56 px RMS). Outside the proof (x is
   replaced by an estimate whose error is the filtered noise plus the prediction's model
   error); chosen by measurement: Panda, inverse-Jacobian, 15 Hz / 3 frames / 2 px went from
   6.43 px to 1.98 px RMS with a fixed L = 0.4 (30 Hz / 1 frame / 0.5 px: 0.50 -> 0.59 px).

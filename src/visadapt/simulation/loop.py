@@ -71,11 +71,15 @@ class Prediction:
             ``L = 1 - exp(-gap / tau)`` times the difference to the compensated frame, gap
             the time since the previous frame's capture (pixel noise is averaged over about
             ``(2 - L) / L`` frames; the same bandwidth at any camera rate).
+        model_velocity: hand the law ``dx_hat`` instead of the camera's velocity for the
+            frames that arrive (a difference camera; a sensor that delivers the true
+            velocity keeps it).
     """
 
     def __init__(self, controller, period: float, n_rows: int = 0, compensate: bool = False,
-                 tau: float = 0.0):
+                 tau: float = 0.0, model_velocity: bool = True):
         self.jacobian = getattr(controller, "image_jacobian", None)
+        self.model_velocity = bool(model_velocity)
         self.tau = float(tau)
         self._kc_prev = 0
         self.period = float(period)
@@ -138,9 +142,9 @@ class Prediction:
         dx = self._velocity(q, dq, ref, x_d)
         if k + 1 < self._I.shape[0]:
             self._I[k + 1] = self._I[k] + self.period * dx
-        if self.z_hat is None:  # first step: nothing to predict with yet
-            dx = dxf
         self.x, self.dx = x, dx
+        if self.z_hat is None or (not self.model_velocity and x_frame is not None):
+            return x, dxf  # the camera's own velocity (first step, or a true-velocity sensor)
         return x, dx
 
     def __call__(self, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray):

@@ -155,7 +155,7 @@ def simulate(
     plant.reset(q0, dq0)
     loop = Loop(plant, port, guard, record, measure, sensor, target, Tc, h, substeps, n_periods,
                 Progress(n_periods * Tc) if progress else None,
-                Prediction(controller, Tc, n_periods + 1, *_compensation(controller)))
+                _prediction(controller, Tc, n_periods, sensor))
     wall0 = time.perf_counter()
     status = run_loop(loop, mode, est0)
     wall = time.perf_counter() - wall0
@@ -205,6 +205,18 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         outside=outside_image(camera, record.x[:n], robot.n_features),
         joint_limits=joint_limit_violation(model, record.q[:n]), status=status,
         metadata=metadata)
+
+
+def _prediction(controller, Tc: float, n_periods: int, sensor: CameraSensor) -> Prediction:
+    """The loop's :class:`Prediction`: latency compensation as the controller's robust mode
+    asks; the observer only for a camera slower than the control loop (a frame at every
+    instant is averaged by the law's own bandwidth: the observer's model bias was measured
+    to cost more there, e.g. paper case, kinematic law, 1 px noise: 0.53 -> 2.56 px RMS); the
+    model image velocity only for a difference camera (a true-velocity sensor keeps it)."""
+    on, tau = _compensation(controller)
+    slow = sensor.frame_time > Tc * (1.0 + 1e-9)
+    return Prediction(controller, Tc, n_periods + 1, on, tau if slow else 0.0,
+                      model_velocity=sensor.model.velocity == "difference")
 
 
 def _compensation(controller) -> tuple[bool, float]:
