@@ -113,8 +113,18 @@ def control_period(control_hz) -> float | None:
 
 
 def integrator_step_for(period: float, step: float = 0.001) -> float:
-    """The largest RK4 step <= ``step`` [s] that divides the control ``period`` [s]."""
-    n = max(1, math.ceil(period / step - 1e-9))
+    """The largest RK4 step <= ``step`` [s] that divides the control ``period`` [s].
+
+    Raises:
+        InvalidTiming: a period or step that is not positive and finite, or a period of
+            more than 1e9 steps.
+    """
+    ratio = _number(period) / _number(step)
+    if not (math.isfinite(ratio) and 0 < ratio <= 1e9 and _number(step) > 0):
+        raise InvalidTiming(f"control period {period!r} s and integrator step {step!r} s: the "
+                            "period must be a positive finite number of seconds, at most 1e9 "
+                            "steps")
+    n = max(1, math.ceil(ratio - 1e-9))
     return period / n
 
 

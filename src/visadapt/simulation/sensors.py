@@ -77,7 +77,9 @@ class SensorModel:
             np.isfinite(self.frame_period) and self.frame_period > 0
         ):
             raise InvalidTiming(f"sensor frame_period must be > 0, got {self.frame_period!r}")
-        if int(self.latency_frames) != self.latency_frames or self.latency_frames < 0:
+        lat = self.latency_frames
+        if (isinstance(lat, bool) or not isinstance(lat, int | float | np.integer)
+                or not np.isfinite(lat) or int(lat) != lat or lat < 0):
             raise InputError(f"sensor latency_frames must be an integer >= 0, got "
                              f"{self.latency_frames!r}")
         if self.velocity not in _VELOCITY_MODES:
