@@ -14,6 +14,7 @@ import sys
 from .cli_common import (  # noqa: F401  (summary_table: re-exported)
     CONTROLLER_CHOICES,
     HelpFormatter,
+    _actuation,
     _add_sensor_flags,
     _controllers,
     _floats,
@@ -45,8 +46,9 @@ from .cliargs import (
 DESCRIPTION = ("visadapt: passivity-based adaptive visual servoing (H. Wang) for any URDF arm "
                "with a fixed, uncalibrated camera.")
 EPILOG = ("commands: paper (reproduce the paper), run (any arm or a scenario file), sweep "
-          "(robustness map), bench (timings), compare (the paper's laws against baselines). "
-          "'visadapt COMMAND --help' lists each command's options with their defaults.")
+          "(robustness map), envelope (camera and drive limits a law survives), bench (timings), "
+          "compare (the paper's laws against baselines). 'visadapt COMMAND --help' lists each "
+          "command's options with their defaults.")
 
 
 
@@ -90,6 +92,7 @@ def cmd_paper(args) -> int:
           f"{'continuous' if args.continuous else 'sampled (5 ms zero-order hold, RK4 1 ms)'}, "
           f"{args.duration:g} s")
     controllers = _controllers(args.controller)
+    sc = _actuation(sc, args)
     sensors = _sensors(args)
     precheck(sc, controllers, sensors=sensors)
     with output_folder(args, os.path.join("out", "paper")) as out:
@@ -185,9 +188,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .bench import add_parser as add_bench
     from .compare import add_parser as add_compare
+    from .envelope import add_parser as add_envelope
     from .sweep import add_parser as add_sweep
 
     add_sweep(sub)
+    add_envelope(sub)
     add_bench(sub)
     add_compare(sub)
     for sp in sub.choices.values():  # defaults in every subcommand's help

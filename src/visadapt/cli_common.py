@@ -73,29 +73,59 @@ def summary_table(rows: list[dict]) -> str:
     return "\n".join([line(head)] + [line(r) for r in table])
 
 
-def _sensors(args):
-    """SensorModel from the --noise-px/--quantize/--camera-hz/--latency-frames/--velocity flags."""
-    if not (args.noise_px or args.quantize or args.camera_hz or args.latency_frames
-            or args.velocity != "model"):
-        return None
-    from .simulation import SensorModel
+def _sensors(args, file_sensing: dict | None = None):
+    """SensorModel from the camera and lost-frame flags (:mod:`visadapt.realism`); a scenario
+    file's ``[sensing]`` values fill in the flags left at their defaults."""
+    from . import realism
 
-    return SensorModel(noise_px=args.noise_px, quantize=args.quantize,
-                       frame_period=None if not args.camera_hz else 1.0 / args.camera_hz,
-                       latency_frames=args.latency_frames, velocity=args.velocity,
-                       seed=args.sensor_seed)
+    f = dict(file_sensing or {})
+
+    def pick(flag, key, default):
+        value = getattr(args, flag, default)
+        return f.get(key, default) if value == default or value is None else value
+
+    return realism.sensor_model(
+        noise_px=pick("noise_px", "noise_px", 0.0), quantize=pick("quantize", "quantize", False),
+        camera_hz=pick("camera_hz", "camera_hz", None),
+        latency_frames=pick("latency_frames", "latency_frames", 0),
+        velocity=pick("velocity", "velocity", "model"),
+        velocity_filter=pick("velocity_filter", "velocity_filter", None),
+        dropout=pick("dropout", "dropout", 0.0), dropout_burst=pick("dropout_burst",
+                                                                    "dropout_burst", None),
+        seed=pick("sensor_seed", "seed", 0))
 
 
 def _add_sensor_flags(p) -> None:
+    """The camera-realism and actuation flags of ``visadapt paper`` and ``visadapt run``."""
+    from . import realism
+
     g = p.add_argument_group("camera realism (sampled timing only)")
     g.add_argument("--noise-px", type=float, default=0.0, help="pixel noise sigma [px]")
     g.add_argument("--quantize", action="store_true", help="round pixels to integers")
     g.add_argument("--camera-hz", type=POSITIVE, default=None,
-                   help="camera frame rate [Hz] (default: a frame at every control step)")
+                   help="camera frame rate [Hz], any value (frames timestamped and held; "
+                        "default: a frame at every control step)")
     g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
     g.add_argument("--velocity", choices=("model", "difference"), default="model",
                    help="image velocity: true model, or filtered difference of measurements")
     g.add_argument("--sensor-seed", type=SEED, default=0, help="seed of the pixel noise")
+    realism.add_flags(p)
+
+
+def _actuation(sc, args, file_run: dict | None = None):
+    """``sc`` with ``--control-hz`` (or the file's ``[run] control_hz``) and
+    ``--torque-scale`` (``[run] torque_scale``) applied (:mod:`visadapt.realism`)."""
+    from . import realism
+
+    f = file_run or {}
+    hz = args.control_hz if getattr(args, "control_hz", None) is not None else f.get("control_hz")
+    period = realism.control_period(hz)
+    if period is not None:
+        sc = sc.with_(control_period=period,
+                      integrator_step=realism.integrator_step_for(period, sc.integrator_step))
+    scale = (args.torque_scale if getattr(args, "torque_scale", None) is not None
+             else f.get("torque_scale"))
+    return realism.scale_torque_limits(sc, scale)
 
 
 def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",

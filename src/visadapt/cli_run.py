@@ -6,7 +6,7 @@ from __future__ import annotations
 import difflib
 import os
 
-from .cli_common import _controllers, _floats, _run_and_report, _sensors, summary_table
+from .cli_common import _actuation, _controllers, _floats, _run_and_report, _sensors, summary_table
 from .cliargs import check_html, output_folder, precheck, save_options
 
 
@@ -156,13 +156,18 @@ def cmd_run(args) -> int:
         robot = load_robot_checked(args.robot or args.urdf, ee_frame=args.ee_frame,
                                    lock=args.lock, features=features,
                                    package_dirs=args.package_dirs or ())
+        from .realism import control_period, integrator_step_for
+
+        period = control_period(args.control_hz) or 0.001
         sc = arm_scenario(robot, duration=20.0 if args.duration is None else args.duration,
-                          mode=args.mode or "robust", seed=args.seed)
+                          mode=args.mode or "robust", seed=args.seed, control_period=period,
+                          integrator_step=integrator_step_for(period))
         opts = {"controllers": None, "timing": "sampled", "out": None}
     controllers = _controllers(args.controller) if args.controller else (opts["controllers"] or
                                                                          _controllers("all"))
     timing = "continuous" if args.continuous else opts["timing"]
-    sensors = _sensors(args)
+    sc = _actuation(sc, args, opts.get("run_extra"))
+    sensors = _sensors(args, opts.get("sensing"))
     # --vision: the marker camera's frames are timestamped and held at any rate (servo loop)
     precheck(sc, controllers, sensors=None if args.vision else sensors)
     html = check_html(args.html)

@@ -31,7 +31,7 @@ import numpy as np
 
 from ..errors import InputError, InvalidTiming, as_vector
 from .guard import Guard
-from .loop import Loop, Progress, run_loop
+from .loop import Loop, Prediction, Progress, run_loop
 from .plant import Plant, SimulatedPlant, make_plant
 from .port import ControllerPort
 from .recorder import Recorder, joint_limit_violation, outside_image
@@ -146,12 +146,16 @@ def simulate(
     sensor = CameraSensor(sensor_model, Tc)
     measure = FeatureMeasurement(robot, camera)
     guard = Guard(max_joint_speed, max_error_px, min_depth)
+    stop = getattr(getattr(controller, "robust", None), "torque_stop", 0.0) or 0.0
+    if plant.kind == "torque" and stop > 0 and hasattr(plant, "limits"):
+        guard.stop_torque(plant.limits, stop)  # robust mode: runaway torques end the run
     est0 = port.start()
     record = Recorder(n_periods + 1, Tc, model.nq, model.nv, robot.n_features, est0.size,
                       torque=plant.kind == "torque")
     plant.reset(q0, dq0)
     loop = Loop(plant, port, guard, record, measure, sensor, target, Tc, h, substeps, n_periods,
-                Progress(n_periods * Tc) if progress else None)
+                Progress(n_periods * Tc) if progress else None,
+                _prediction(controller, Tc, n_periods, sensor))
     wall0 = time.perf_counter()
     status = run_loop(loop, mode, est0)
     wall = time.perf_counter() - wall0
@@ -192,12 +196,49 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         "dq0": dq0.tolist(),
         "trajectory": type(trajectory).__name__,
         "estimate_sizes": sizes,
+        "sensor_events": {"frames": loop.sensor.frames, "dropped_frames": loop.sensor.dropped,
+                          "measurement_missing_steps": loop.sensor.missing_steps},
+        "peak_command_over_limit": _peak_over_limit(plant, record.commands[:n]),
     }
     return record.result(
         parts, saturated=plant.clipped(record.commands[:n]),
         outside=outside_image(camera, record.x[:n], robot.n_features),
         joint_limits=joint_limit_violation(model, record.q[:n]), status=status,
         metadata=metadata)
+
+
+def _prediction(controller, Tc: float, n_periods: int, sensor: CameraSensor) -> Prediction:
+    """The loop's :class:`Prediction`: latency compensation as the controller's robust mode
+    asks; the observer only for a camera slower than the control loop (a frame at every
+    instant is averaged by the law's own bandwidth: the observer's model bias was measured
+    to cost more there, e.g. paper case, kinematic law, 1 px noise: 0.53 -> 2.56 px RMS); the
+    model image velocity only for a difference camera (a true-velocity sensor keeps it)."""
+    on, tau = _compensation(controller)
+    slow = sensor.frame_time > Tc * (1.0 + 1e-9)
+    return Prediction(controller, Tc, n_periods + 1, on, tau if slow else 0.0,
+                      model_velocity=sensor.model.velocity == "difference")
+
+
+def _compensation(controller) -> tuple[bool, float]:
+    """(latency compensation, observer time constant [s]) asked for by the controller's
+    robust mode (:class:`visadapt.controllers.robust.Robustness` ``predict_image``,
+    ``observer_tau``)."""
+    rb = getattr(controller, "robust", None)
+    on = bool(rb is not None and getattr(rb, "predict_image", False))
+    return on, float(getattr(rb, "observer_tau", 0.0)) if on else 0.0
+
+
+def _peak_over_limit(plant, commands: np.ndarray) -> float | None:
+    """max |command| / limit over the run and the joints with a finite limit (torque plants;
+    ``None`` without finite limits). Above 1 the plant clipped it (``saturated`` flags it)."""
+    lim = np.asarray(getattr(plant, "limits", ()), dtype=float)
+    if plant.kind != "torque" or lim.size == 0 or not np.isfinite(lim).any() or not commands.size:
+        return None
+    fin = np.isfinite(lim) & (lim > 0)
+    with np.errstate(invalid="ignore"):
+        ratio = np.abs(commands[:, fin]) / lim[fin]
+    ratio = ratio[np.isfinite(ratio)]
+    return float(ratio.max()) if ratio.size else None
 
 
 def _initial_state(robot, q0, dq0) -> tuple[np.ndarray, np.ndarray]:
