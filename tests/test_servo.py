@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -49,7 +50,9 @@ def test_servo_loop_with_a_slow_late_noisy_camera_is_the_simulator_with_sensor_r
     """The simulator's camera realism (frame rate, latency, noise, filtered difference
     velocity) is the servo loop fed timestamped frames: the same numbers."""
     robot, sc = panda()
-    sc = sc.with_(duration=3.0)
+    # the simulator's latency compensation and image observer (robust mode, issue 12) are
+    # not in the servo loop yet: compare like with like
+    sc = sc.with_(duration=3.0, robust=replace(sc.robust, predict_image=False, observer_tau=0.0))
     sensors = SensorModel(noise_px=0.3, frame_period=0.04, latency_frames=1,
                           velocity="difference", velocity_filter=0.01)
     ref = run(sc, "inverse-jacobian", sensors=sensors)
