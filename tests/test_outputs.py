@@ -116,11 +116,14 @@ def test_out_is_a_file_or_inside_a_file(tmp_path):
         OutputFolder(5)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root can write anywhere")
-def test_read_only_out(tmp_path):
+def test_read_only_out(tmp_path, monkeypatch):
     ro = tmp_path / "ro"
     ro.mkdir()
     ro.chmod(0o500)
+    if os.geteuid() == 0:  # root passes permission bits: deny them where the check asks (os.access)
+        real = os.access
+        monkeypatch.setattr(os, "access", lambda p, mode, **kw: False
+                            if os.path.abspath(p).startswith(str(ro)) else real(p, mode, **kw))
     with pytest.raises(E.OutputError, match="not writable"):
         OutputFolder(str(ro / "x")).__enter__()
 

@@ -20,6 +20,8 @@ so that the estimated overall image Jacobian of classical servoing is
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import numpy as np
 
 from .. import _jit
@@ -93,7 +95,7 @@ def pinv(J: np.ndarray, rcond: float = 1e-9):
     return (Vt.T * inv) @ U.T, float(S[keep][-1])
 
 
-class Baseline:
+class Baseline(ABC):
     """Estimates as explicit state and the checked public step of the contract.
 
     Subclasses set ``name``, ``command_kind``, ``n`` (joint velocities), ``nq``, ``N`` and
@@ -161,5 +163,6 @@ class Baseline:
             raise NonFiniteInput("t")
         return self._evaluate(float(t), *args)
 
-    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:  # pragma: no cover
-        raise NotImplementedError
+    @abstractmethod
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
+        """The law at time t [s] on checked inputs (pure); each baseline writes its own."""

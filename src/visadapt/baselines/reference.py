@@ -9,6 +9,8 @@ reference must be a pure function of its arguments (the torque form differentiat
 
 from __future__ import annotations
 
+from abc import abstractmethod
+
 import numpy as np
 
 from ..controllers.controller import StepResult
@@ -20,10 +22,10 @@ class ReferenceLaw(Baseline):
 
     command_kind = "velocity"
 
+    @abstractmethod
     def reference(self, t, q, dq, x, dx, x_d, dx_d, est):
         """``(dq_r (n,) [rad/s], rates (like est), z_hat (N,) [m], sigma_min)`` for the
-        estimates ``est``; pure."""
-        raise NotImplementedError  # pragma: no cover
+        estimates ``est`` at time t [s]; pure."""
 
     def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
         dq_r, rates, z_hat, sigma = self.reference(t, q, dq, x, dx, x_d, dx_d, self._est)
