@@ -284,7 +284,12 @@ def _children(pid: int) -> list[int]:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="needs Linux /proc")
-def test_sigterm_stops_the_live_meshcat_server(tmp_path):
+@pytest.mark.parametrize("delay", [0.0, 0.15, 0.3, 0.6])
+def test_sigterm_stops_the_live_meshcat_server(tmp_path, delay):
+    """SIGTERM at any moment of the live viewer (scene being sent: imports of trimesh, ZMQ
+    requests; or waiting for the user) exits 143 and leaves no server behind. Before the scene
+    set-up held signals back, a signal inside trimesh's import was swallowed (the run hung), or
+    surfaced as a TypeError traceback, or crashed the interpreter at exit (-11)."""
     pytest.importorskip("meshcat")
     proc = subprocess.Popen([*CLI, "run", "--robot", "paper_3dof", "--duration", "0.5", "--out",
                              str(tmp_path / "o"), "--quiet", "--no-plots", "--meshcat"], env=ENV,
@@ -298,6 +303,7 @@ def test_sigterm_stops_the_live_meshcat_server(tmp_path):
         port = int(line.rsplit(":", 1)[1].split("/")[0])
         servers = _children(proc.pid)
         assert servers and _listening(port) == ["0100007F"]
+        time.sleep(delay)
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=60)
     finally:

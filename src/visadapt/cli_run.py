@@ -203,7 +203,8 @@ def cmd_run(args) -> int:
                   + (f" (the first of {len(controllers)} laws; choose with --controller)"
                      if len(controllers) > 1 else ""))
             viz.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
-                          camera_estimated=sc.camera_estimated, host=args.meshcat_host)
+                          camera_estimated=sc.camera_estimated, host=args.meshcat_host,
+                          setup_guard=lambda: args.guard.during("saving"))
     return 0
 
 

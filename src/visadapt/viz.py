@@ -40,29 +40,6 @@ from .viz_screenshot import (  # noqa: F401  (re-exported: visadapt.viz.screensh
     screenshot_html,
 )
 
-# -- geometry helpers ---------------------------------------------------------------------------
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-# -- the scene ----------------------------------------------------------------------------------
-
-
-
-
-
 
 def legend_text(camera_estimated: bool = True) -> str:
     """The scene's colour key as one line of text (what each colour shows)."""
@@ -130,43 +107,46 @@ def record_html(robot, camera, t, q, x, x_d, path, camera_estimated=None, fps: f
 
 def show_live(robot, camera, t, q, x, x_d, camera_estimated=None, fps: float = 30, *,
               zmq_url: str | None = None, host: str = "127.0.0.1", open_browser: bool = False,
-              block: bool = True,
+              block: bool = True, setup_guard=None,
               view: dict | None = None, **scene_kw) -> str:
     """Serve a run in a meshcat server; the browser plays it when it connects.
 
     Without ``zmq_url`` a meshcat server listening on ``host`` (default 127.0.0.1: this
     machine only) is started, its URL printed, and that server is stopped when this returns
-    (also on error, Ctrl-C or SIGTERM turned into an exception by the CLI). With ``zmq_url`` an existing server
-    is used (and left running; meshcat blocks if nothing listens there). With ``block`` the
-    call waits for Enter (or Ctrl-C) before returning. Other arguments (t [s], x and x_d
+    (also on error, Ctrl-C or SIGTERM turned into an exception by the CLI). With ``zmq_url`` an
+    existing server is used (and left running; meshcat blocks if nothing listens there). With
+    ``block`` the call waits for Enter (or Ctrl-C) before returning.
+
+    ``setup_guard``: a callable returning a context manager that holds signals back while the
+    server starts and the scene is sent (the CLI passes its :class:`~visadapt.interrupts.
+    SignalGuard`'s ``during("saving")``). An exception raised by a signal handler in the middle
+    of an import or a ZMQ request can be swallowed by a library (trimesh wraps failed optional
+    imports) or leave the interpreter unable to exit cleanly; held back, the signal acts once
+    the scene is complete, and the server is still stopped. Other arguments (t [s], x and x_d
     [px], fps [frames/s], ...): as for :func:`record_html`. Returns the viewer URL.
     """
     meshcat = _meshcat()
     t, q, x, x_d = _check_run(robot, t, q, x, x_d)
-    proc = None
-    if zmq_url is None:
-        proc, zmq_url = start_server(host)
+    proc = viewer = None
     try:
-        with contextlib.redirect_stdout(io.StringIO()):
-            viewer = meshcat.Visualizer(zmq_url=zmq_url)
-    except BaseException:
-        stop_server(proc)
-        raise
-    window = viewer.window
-    window.server_proc = proc
-    try:
-        url = viewer.url()
-        print(f"visadapt: meshcat viewer at {url}", flush=True)
-        _build(robot, camera, t, q, x, x_d, camera_estimated, viewer, fps, True, 1, view,
-               scene_kw)
-        if open_browser:
-            viewer.open()
+        with (setup_guard or contextlib.nullcontext)():
+            if zmq_url is None:
+                proc, zmq_url = start_server(host)
+            with contextlib.redirect_stdout(io.StringIO()):
+                viewer = meshcat.Visualizer(zmq_url=zmq_url)
+            url = viewer.url()
+            print(f"visadapt: meshcat viewer at {url}", flush=True)
+            _build(robot, camera, t, q, x, x_d, camera_estimated, viewer, fps, True, 1, view,
+                   scene_kw)
+            if open_browser:
+                viewer.open()
         if block:
             _wait_for_user()
         return url
     finally:
-        window.zmq_socket.close(linger=0)
-        stop_server(getattr(window, "server_proc", None))  # started here: stop it
+        if viewer is not None:
+            viewer.window.zmq_socket.close(linger=0)
+        stop_server(proc)  # started here: stop it (None: nothing to do)
 
 
 def _wait_for_user():
