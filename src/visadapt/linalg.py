@@ -120,6 +120,61 @@ def _mm_loops(A, B):
     return out
 
 
+# In-place forms: the result goes into ``out`` (a preallocated array or a row of one), so the
+# compiled laws allocate only what they return. Plain numpy here, loops for Numba.
+
+
+@kernel
+def gemv(out: np.ndarray, A: np.ndarray, x: np.ndarray, alpha: float, beta: float) -> None:
+    """``out <- alpha A x + beta out`` (``beta = 0``: out's old values are ignored)."""
+    if beta == 0.0:
+        out[:] = alpha * (A @ x)
+    else:
+        out[:] = alpha * (A @ x) + beta * out
+
+
+@compiled_as(gemv)
+def _gemv_loops(out, A, x, alpha, beta):
+    r, c = A.shape
+    for i in range(r):
+        acc = 0.0
+        for j in range(c):
+            acc += A[i, j] * x[j]
+        out[i] = alpha * acc + (beta * out[i] if beta != 0.0 else 0.0)
+
+
+@kernel
+def gevm(out: np.ndarray, x: np.ndarray, A: np.ndarray, alpha: float, beta: float) -> None:
+    """``out <- alpha x A + beta out`` (x (r,), A (r, c); ``beta = 0`` ignores out)."""
+    if beta == 0.0:
+        out[:] = alpha * (x @ A)
+    else:
+        out[:] = alpha * (x @ A) + beta * out
+
+
+@compiled_as(gevm)
+def _gevm_loops(out, x, A, alpha, beta):
+    r, c = A.shape
+    for j in range(c):
+        out[j] = beta * out[j] if beta != 0.0 else 0.0
+    for i in range(r):
+        xi = alpha * x[i]
+        for j in range(c):
+            out[j] += xi * A[i, j]
+
+
+@kernel
+def axpby(out: np.ndarray, a: float, x: np.ndarray, b: float, y: np.ndarray) -> None:
+    """``out <- a x + b y`` (elementwise; out may be x or y)."""
+    out[:] = a * x + b * y
+
+
+@compiled_as(axpby)
+def _axpby_loops(out, a, x, b, y):
+    for i in range(out.shape[0]):
+        out[i] = a * x[i] + b * y[i]
+
+
 @kernel
 def suffix_sums(W: np.ndarray) -> np.ndarray:
     """Rows ``i = 0 .. m-1``: ``sum_{j > i} W[j]``; row m: ``sum_j W[j]`` ((m + 1, c) of (m, c))."""

@@ -23,7 +23,6 @@ feature kinematics from :meth:`~visadapt.regressors.kinematic.KinematicRegressor
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
@@ -46,9 +45,9 @@ _EMPTY = np.zeros(0)
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
 
 
-@dataclass(frozen=True)
 class StepResult:
-    """Output of one controller step.
+    """Output of one controller step (read-only by convention: the step builds a new one
+    each time and never looks at it again).
 
     Attributes:
         command: joint torque tau [N m] (``command_kind == "torque"``) or joint velocity
@@ -63,15 +62,18 @@ class StepResult:
         damped: whether the pseudo-inverse was damped (robust mode's rank-loss measure).
     """
 
-    command: np.ndarray
-    rates: np.ndarray
-    error: np.ndarray
-    z_hat: np.ndarray
-    sigma_min: float
-    s: np.ndarray
-    dq_r: np.ndarray
-    ddq_r: np.ndarray | None = None
-    damped: bool = False
+    __slots__ = ("command", "rates", "error", "z_hat", "sigma_min", "s", "dq_r", "ddq_r",
+                 "damped")
+
+    def __init__(self, command: np.ndarray, rates: np.ndarray, error: np.ndarray,
+                 z_hat: np.ndarray, sigma_min: float, s: np.ndarray, dq_r: np.ndarray,
+                 ddq_r: np.ndarray | None = None, damped: bool = False):
+        self.command, self.rates, self.error, self.z_hat = command, rates, error, z_hat
+        self.sigma_min, self.s, self.dq_r, self.ddq_r, self.damped = sigma_min, s, dq_r, ddq_r, damped
+
+    def __repr__(self) -> str:
+        return (f"StepResult(command={self.command!r}, error={self.error!r}, "
+                f"sigma_min={self.sigma_min!r}, damped={self.damped!r})")
 
 
 class Controller:

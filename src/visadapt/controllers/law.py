@@ -26,10 +26,10 @@ import math
 import numpy as np
 
 from .._jit import kernel
-from ..linalg import dot, mm, mv, vm
+from ..linalg import axpby, dot, gemv, gevm, mm, mv, vm
 from ..regressors.kinematic import feature_kinematics
 from ..regressors.slotine_li import assemble, polarised_velocities
-from .robust import damping, dead_zone_factor, guard_factor, leak, normalisation
+from .robust import add_leak, damping, dead_zone_factor, guard_factor, normalisation
 
 #: law identifiers of :func:`dynamic_stage`
 INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
@@ -41,11 +41,26 @@ INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
 @kernel
 def weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp):
     """The image model's weights ``(cz (K,), cp (2, K), bz)`` for parameters a_z, a_perp
-    (true or estimated); with ``ez0 = 0, bz0 = 0, ep0 = 0`` and estimate *rates*, their rates."""
-    cp = np.empty((2, Ep.shape[1]))
-    cp[0] = mv(Ep[0], a_perp) + ep0[0]
-    cp[1] = mv(Ep[1], a_perp) + ep0[1]
-    return mv(Ez, a_z) + ez0, cp, dot(bz_row, a_z) + bz0
+    (true or estimated): ``cz = Ez a_z + ez0``, ``cp[r] = Ep[r] a_perp + ep0[r]``,
+    ``bz = bz_row . a_z + bz0``."""
+    cz = ez0.copy()
+    gemv(cz, Ez, a_z, 1.0, 1.0)
+    cp = ep0.copy()
+    gemv(cp[0], Ep[0], a_perp, 1.0, 1.0)
+    gemv(cp[1], Ep[1], a_perp, 1.0, 1.0)
+    return cz, cp, dot(bz_row, a_z) + bz0
+
+
+@kernel
+def weight_rates(Ez, bz_row, Ep, da_z, da_perp):
+    """The rates ``(dcz, dcp, dbz)`` of :func:`weights` due to estimate rates da_z, da_perp
+    (the weights are affine in the estimates)."""
+    dcz = np.empty(Ez.shape[0])
+    gemv(dcz, Ez, da_z, 1.0, 0.0)
+    dcp = np.empty((2, Ep.shape[1]))
+    gemv(dcp[0], Ep[0], da_perp, 1.0, 0.0)
+    gemv(dcp[1], Ep[1], da_perp, 1.0, 0.0)
+    return dcz, dcp, dot(bz_row, da_z)
 
 
 @kernel
@@ -55,9 +70,13 @@ def image_jacobian(JA, cz, cp, mid):
     with weight *rates* the part of d/dt J*^ due to the estimate rates."""
     N, n = JA.shape[0], JA.shape[1]
     J = np.empty((2 * N, n))
+    Jz = np.empty(n)
     for k in range(N):
-        J[2 * k] = mv(JA[k], cp[0] - mid[2 * k] * cz)
-        J[2 * k + 1] = mv(JA[k], cp[1] - mid[2 * k + 1] * cz)
+        gemv(Jz, JA[k], cz, 1.0, 0.0)  # J_z,k
+        for r in range(2):
+            row = J[2 * k + r]
+            gemv(row, JA[k], cp[r], 1.0, 0.0)  # J_z_perp,k[r]
+            axpby(row, 1.0, row, -mid[2 * k + r], Jz)
     return J
 
 
@@ -65,11 +84,17 @@ def image_jacobian(JA, cz, cp, mid):
 def image_jacobian_rate(JA, dJA, cz, cp, dcz, dcp, mid, dmid):
     """d/dt J*^ (2N, n) along the motion and the estimate rates (the weights' rates dcz, dcp),
     with ``dmid = (dx + dx_d) / 2``; eq. 23 needs it."""
-    dJ = image_jacobian(dJA, cz, cp, mid) + image_jacobian(JA, dcz, dcp, mid)
+    dJ = image_jacobian(dJA, cz, cp, mid)  # the motion's part
+    n = JA.shape[1]
+    Jz, dJz = np.empty(n), np.empty(n)
     for k in range(JA.shape[0]):
-        Jz = mv(JA[k], cz)
-        dJ[2 * k] -= dmid[2 * k] * Jz
-        dJ[2 * k + 1] -= dmid[2 * k + 1] * Jz
+        gemv(Jz, JA[k], cz, 1.0, 0.0)
+        gemv(dJz, JA[k], dcz, 1.0, 0.0)
+        for r in range(2):
+            row = dJ[2 * k + r]
+            gemv(row, JA[k], dcp[r], 1.0, 1.0)  # the estimate rates' part
+            axpby(row, 1.0, row, -mid[2 * k + r], dJz)
+            axpby(row, 1.0, row, -dmid[2 * k + r], Jz)  # d/dt of the midpoint
     return dJ
 
 
@@ -82,16 +107,19 @@ def kinematic_regressors(A, JA, Ez, bz_row, Ep, xi, dx_r, mid):
         \\qquad J^\\perp_z(q) \\xi = J^\\perp_0 \\xi + Y^\\perp_z(q, \\xi) a^\\perp_z
 
     with xi the joint velocity of the law (dq_r: eqs. 30-31, 39; dq: eqs. 37-38)."""
-    N = A.shape[0]
-    Y_star = np.empty((2 * N, Ez.shape[1]))
+    N, K, m1 = A.shape[0], A.shape[1], Ez.shape[1]
+    Y_star = np.empty((2 * N, m1))
     Y_perp = np.empty((2 * N, Ep.shape[2]))
+    XJ, in_depth, in_rate = np.empty(K), np.empty(m1), np.empty(m1)
     for k in range(N):
-        XJ = vm(xi, JA[k])  # d/dt of the positions along xi (K,)
-        in_depth = vm(A[k], Ez) + bz_row  # z_k = z0_k + in_depth @ a_z
-        in_rate = vm(XJ, Ez)  # J_z,k xi = J0 xi + in_rate @ a_z
+        gevm(XJ, xi, JA[k], 1.0, 0.0)  # d/dt of the positions along xi (K,)
+        gevm(in_depth, A[k], Ez, 1.0, 0.0)  # z_k = z0_k + in_depth @ a_z
+        axpby(in_depth, 1.0, in_depth, 1.0, bz_row)
+        gevm(in_rate, XJ, Ez, 1.0, 0.0)  # J_z,k xi = J0 xi + in_rate @ a_z
         for r in range(2):
-            Y_star[2 * k + r] = dx_r[2 * k + r] * in_depth + mid[2 * k + r] * in_rate
-            Y_perp[2 * k + r] = vm(XJ, Ep[r])
+            i = 2 * k + r
+            axpby(Y_star[i], dx_r[i], in_depth, mid[i], in_rate)
+            gevm(Y_perp[i], XJ, Ep[r], 1.0, 0.0)
     return Y_star, Y_perp
 
 
@@ -154,11 +182,16 @@ def reference_velocity(J, G, z_hat, dx_d, error, alpha, nu):
         ``(dx_r, y, dq_r)`` with ``dq_r = J^T y (+ nu)``: y is what eq. 23 needs again.
     """
     dx_r = dx_d - alpha * error
-    y = mv(G, np.repeat(z_hat, 2) * dx_r)
+    y = np.empty(J.shape[0])
+    gemv(y, G, np.repeat(z_hat, 2) * dx_r, 1.0, 0.0)
     if nu.shape[0] == 0:
-        return dx_r, y, vm(y, J)
-    y = y - mv(G, mv(J, nu))  # J^T (y - G J nu) + nu
-    return dx_r, y, vm(y, J) + nu
+        dq_r = np.empty(J.shape[1])
+        gevm(dq_r, y, J, 1.0, 0.0)
+        return dx_r, y, dq_r
+    gemv(y, G, mv(J, nu), -1.0, 1.0)  # J^T (y - G J nu) + nu
+    dq_r = nu.copy()
+    gevm(dq_r, y, J, 1.0, 1.0)
+    return dx_r, y, dq_r
 
 
 @kernel
@@ -173,12 +206,16 @@ def reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, s
     damped inverse adds the rate of lambda (``d sigma/dt = u^T dJ v``); the posture option
     adds ``(I - J^+ J) d nu/dt`` (``dnu`` size 0 when off).
     """
-    inner = np.repeat(z_hat, 2) * ddx_r + np.repeat(dz_hat, 2) * dx_r - mv(dJ, dq_r) - mv(J, vm(y, dJ))
+    ddq_r = vm(y, dJ)  # dJ^T y, the last term; the bracket follows
+    inner = np.repeat(z_hat, 2) * ddx_r + np.repeat(dz_hat, 2) * dx_r
+    gemv(inner, dJ, dq_r, -1.0, 1.0)
+    gemv(inner, J, ddq_r, -1.0, 1.0)
     if lam > 0.0:
-        inner -= (2.0 * lam * slope * dot(u, mv(dJ, v))) * y
-    ddq_r = vm(mv(G, inner), J) + vm(y, dJ)
+        axpby(inner, 1.0, inner, -2.0 * lam * slope * dot(u, mv(dJ, v)), y)
+    gevm(ddq_r, mv(G, inner), J, 1.0, 1.0)
     if dnu.shape[0] > 0:
-        ddq_r += dnu - vm(mv(G, mv(J, dnu)), J)
+        axpby(ddq_r, 1.0, ddq_r, 1.0, dnu)
+        gevm(ddq_r, mv(G, mv(J, dnu)), J, -1.0, 1.0)
     return ddq_r
 
 
@@ -193,7 +230,10 @@ def kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp):
         \\dot{\\hat a}_z = -\\Gamma_z Y_z^{*T} \\Delta x,\\qquad
         \\dot{\\hat a}_z^\\perp = \\Gamma_z^\\perp Y_z^{\\perp T} \\Delta x
     """
-    return -mv(Gamma_z, vm(error, Y_star)), mv(Gamma_perp, vm(error, Y_perp))
+    da_z, da_perp = np.empty(Gamma_z.shape[0]), np.empty(Gamma_perp.shape[0])
+    gemv(da_z, Gamma_z, vm(error, Y_star), -1.0, 0.0)
+    gemv(da_perp, Gamma_perp, vm(error, Y_perp), 1.0, 0.0)
+    return da_z, da_perp
 
 
 @kernel
@@ -201,16 +241,19 @@ def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_pe
                            y_ref_z, y_ref_perp, sigma_mod, dead_zone, guard_sigma, damping_sigma,
                            sigma, u, v, JA, Ez, bz_row, Ep, mid):
     """Robust mode on the kinematic rates (:mod:`visadapt.controllers.robust`), in order:
-    gain ramp x dead zone, normalised gradient, sigma-modification, rank guard."""
+    gain ramp x dead zone, normalised gradient, sigma-modification, rank guard. Updates
+    ``da_z`` and ``da_perp`` in place and returns them."""
     f = ramp * dead_zone_factor(math.sqrt(dot(error, error)), dead_zone)
-    da_z = (f * normalisation(Y_star, y_ref_z)) * da_z + leak(a_z, a_z0, sigma_mod)
-    da_perp = (f * normalisation(Y_perp, y_ref_perp)) * da_perp + leak(a_perp, a_perp0, sigma_mod)
+    da_z *= f * normalisation(Y_star, y_ref_z)
+    add_leak(da_z, a_z, a_z0, sigma_mod)
+    da_perp *= f * normalisation(Y_perp, y_ref_perp)
+    add_leak(da_perp, a_perp, a_perp0, sigma_mod)
     if guard_sigma > 0.0 and sigma < guard_sigma:  # d sigma / dt due to the rates alone
-        dcz, dcp, _ = weights(Ez, np.zeros(Ez.shape[0]), bz_row, 0.0, Ep, np.zeros((2, Ez.shape[0])),
-                              da_z, da_perp)
+        dcz, dcp, _ = weight_rates(Ez, bz_row, Ep, da_z, da_perp)
         dsigma = dot(u, mv(image_jacobian(JA, dcz, dcp, mid), v))
         g = guard_factor(sigma, dsigma, guard_sigma, 0.5 * damping_sigma)
-        da_z, da_perp = g * da_z, g * da_perp
+        da_z *= g
+        da_perp *= g
     return da_z, da_perp
 
 
@@ -257,9 +300,11 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
         A, JA, dJA, dA = feature_kinematics(Kr, R_ee, BigT, indptr, indices, values,
                                             z_hat_out.shape[0], dq.shape[0], dq, torque)
     cz, cp, bz = weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp)
-    error = x - x_d
+    error, z_hat = error_out, z_hat_out
+    axpby(error, 1.0, x, -1.0, x_d)
     mid = 0.5 * (x + x_d)
-    z_hat = mv(A, cz) + bz
+    gemv(z_hat, A, cz, 1.0, 0.0)
+    z_hat += bz
     J = image_jacobian(JA, cz, cp, mid)
     G, sigma, lam, slope, u, v = gram_inverse(J, damping_sigma, lam_max, rcond)
     dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, alpha, nu)
@@ -271,19 +316,18 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
             da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_perp, a_z0, a_perp0, y_ref_z,
             y_ref_perp, sigma_mod, dead_zone, guard_sigma, damping_sigma, sigma, u, v, JA, Ez,
             bz_row, Ep, mid)
-    z_hat_out[:] = z_hat
     J_out[:] = J
-    error_out[:] = error
     dq_r_out[:] = dq_r
-    s_out[:] = dq - dq_r
+    axpby(s_out, 1.0, dq, -1.0, dq_r)
     m1 = da_z.shape[0]
     rates_out[:m1] = da_z
     rates_out[m1:] = da_perp
     if torque:  # eq. 23 with the running estimate rates
-        dcz, dcp, dbz = weights(Ez, np.zeros(Ez.shape[0]), bz_row, 0.0, Ep,
-                                np.zeros((2, Ez.shape[0])), da_z, da_perp)
+        dcz, dcp, dbz = weight_rates(Ez, bz_row, Ep, da_z, da_perp)
         dJ = image_jacobian_rate(JA, dJA, cz, cp, dcz, dcp, mid, 0.5 * (dx + dx_d))
-        dz_hat = mv(dA, cz) + mv(A, dcz) + dbz
+        dz_hat = mv(dA, cz)
+        gemv(dz_hat, A, dcz, 1.0, 1.0)
+        dz_hat += dbz
         ddx_r = ddx_d - alpha * (dx - dx_d)
         ddq_r_out[:] = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam,
                                               slope, u, v, dnu)
@@ -315,11 +359,13 @@ def feedback(law, s, J, K, K1, damp_null_space, mu):
     """The feedback term of the torque law [N m]: ``-K s`` (eq. 28) or
     ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` with ``mu`` when asked and
     n > 2N)."""
+    tau = np.empty(s.shape[0])
     if law == INVERSE_JACOBIAN:
-        return -mv(K, s)
-    tau = -vm(mv(K1, mv(J, s)), J)
+        gemv(tau, K, s, -1.0, 0.0)
+        return tau
+    gevm(tau, mv(K1, mv(J, s)), J, -1.0, 0.0)
     if damp_null_space and J.shape[1] > J.shape[0]:
-        tau -= null_space_damping(J, K, s, mu)
+        axpby(tau, 1.0, tau, -1.0, null_space_damping(J, K, s, mu))
     return tau
 
 
@@ -339,10 +385,11 @@ def dynamic_stage(Y1, Y2, Y3, a_d, s, J, mu, tau_out, rates_out, law, split, coo
     [N m] into ``tau_out`` and da_d (p,) into ``rates_out``; the controller's constants follow.
     """
     Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
-    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu) + mv(Y, a_d) + tau0
-    rates_out[:] = -mv(Gamma_d, vm(s, Y))
-    if sigma_mod > 0.0:
-        rates_out += leak(a_d, a_d0, sigma_mod)
+    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu)
+    gemv(tau_out, Y, a_d, 1.0, 1.0)
+    tau_out += tau0
+    gemv(rates_out, Gamma_d, vm(s, Y), -1.0, 0.0)
+    add_leak(rates_out, a_d, a_d0, sigma_mod)
 
 
 @kernel

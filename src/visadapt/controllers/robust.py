@@ -70,6 +70,7 @@ import numpy as np
 
 from .._jit import kernel
 from ..errors import InvalidGain
+from ..linalg import axpby, dot
 
 
 @dataclass(frozen=True)
@@ -174,7 +175,8 @@ def normalisation(Y: np.ndarray, y_ref: float) -> float:
     ``|Y| = y_ref``, this caps it there for any image speed."""
     if y_ref <= 0.0:
         return 1.0
-    return 1.0 / (1.0 + np.sum(Y * Y) / (y_ref * y_ref))
+    flat = Y.ravel()
+    return 1.0 / (1.0 + dot(flat, flat) / (y_ref * y_ref))
 
 
 @kernel
@@ -191,9 +193,12 @@ def dead_zone_factor(error_norm: float, width: float) -> float:
 
 
 @kernel
-def leak(a: np.ndarray, a0: np.ndarray, rate: float) -> np.ndarray:
-    """sigma-modification term ``-rate (a - a0)`` [units of a per s] (zero when off)."""
-    return -rate * (a - a0)
+def add_leak(out: np.ndarray, a: np.ndarray, a0: np.ndarray, rate: float) -> None:
+    """sigma-modification: ``out += -rate (a - a0)`` in place [units of a per s] (nothing
+    when the rate is 0)."""
+    if rate > 0.0:
+        axpby(out, 1.0, out, -rate, a)
+        axpby(out, 1.0, out, rate, a0)
 
 
 @kernel

@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .._jit import kernel
+from .._jit import compiled_as, kernel
 from ..linalg import SKEW_T, bmatmul, csr, prefix_sums, skew_transposed, smm, suffix_sums
 from ..parameters import translation_blocks
 from ..robot import RobotModel
@@ -82,6 +82,68 @@ def feature_kinematics(Kr, R_ee, BigT, indptr, indices, values, n_points, n_join
     dJAm = bmatmul(JAm, STw) + bmatmul(np.ascontiguousarray(U[:m]), ST)
     dJA = np.ascontiguousarray(dJAm.reshape((m, n_points, K)).transpose(1, 0, 2))
     return A, JA, dJA, np.ascontiguousarray(U[m]).reshape((n_points, K))
+
+
+
+@compiled_as(feature_kinematics)
+def _feature_kinematics_loops(Kr, R_ee, BigT, indptr, indices, values, n_points, n_joints, dq,
+                              with_rate):
+    """:func:`feature_kinematics` for the compiled backend: the same products as loops over
+    the sparse constant and the cross products, with five allocations instead of ~20
+    (tests/test_backends.py compares the two)."""
+    m, Q0, rows = n_joints, Kr.shape[1], BigT.shape[0]
+    out = np.zeros((rows, 3))  # BigT @ [Kr[:3].T; R_ee.T]
+    for i in range(rows):
+        for t in range(indptr[i], indptr[i + 1]):
+            v, p = values[t], indices[t]
+            if p < Q0:
+                for c in range(3):
+                    out[i, c] += v * Kr[c, p]
+            else:
+                for c in range(3):
+                    out[i, c] += v * R_ee[c, p - Q0]
+    NM = (rows - m) // (m + 1)
+    M = NM // n_points
+    K = 3 * M
+    A = np.empty((n_points, K))
+    JA = np.empty((n_points, m, K))
+    for r in range(NM):
+        k, f = r // M, 3 * (r % M)
+        for c in range(3):
+            A[k, f + c] = out[m * NM + r, c]
+    ax = out[(m + 1) * NM:]
+    for i in range(m):  # joint i moves everything placed after it: axis_i x L_i
+        a0, a1, a2 = ax[i, 0], ax[i, 1], ax[i, 2]
+        for r in range(NM):
+            k, f = r // M, 3 * (r % M)
+            l0, l1, l2 = out[i * NM + r, 0], out[i * NM + r, 1], out[i * NM + r, 2]
+            JA[k, i, f] = a1 * l2 - a2 * l1
+            JA[k, i, f + 1] = a2 * l0 - a0 * l2
+            JA[k, i, f + 2] = a0 * l1 - a1 * l0
+    if not with_rate:
+        return A, JA, np.empty((n_points, 0, K)), np.empty((n_points, 0))
+    omega = np.empty((m, 3))  # omega_i = sum_{j <= i} dq_j axis_j
+    for c in range(3):
+        acc = 0.0
+        for i in range(m):
+            acc += dq[i] * ax[i, c]
+            omega[i, c] = acc
+    dJA = np.empty((n_points, m, K))
+    U = np.zeros((n_points, K))  # running sum_{j > i} dq_j JA_j; at the end JA dq
+    for i in range(m - 1, -1, -1):
+        w0, w1, w2 = omega[i, 0], omega[i, 1], omega[i, 2]
+        a0, a1, a2 = ax[i, 0], ax[i, 1], ax[i, 2]
+        for k in range(n_points):
+            for f in range(0, K, 3):
+                j0, j1, j2 = JA[k, i, f], JA[k, i, f + 1], JA[k, i, f + 2]
+                u0, u1, u2 = U[k, f], U[k, f + 1], U[k, f + 2]
+                dJA[k, i, f] = w1 * j2 - w2 * j1 + a1 * u2 - a2 * u1
+                dJA[k, i, f + 1] = w2 * j0 - w0 * j2 + a2 * u0 - a0 * u2
+                dJA[k, i, f + 2] = w0 * j1 - w1 * j0 + a0 * u1 - a1 * u0
+                U[k, f] = u0 + dq[i] * j0
+                U[k, f + 1] = u1 + dq[i] * j1
+                U[k, f + 2] = u2 + dq[i] * j2
+    return A, JA, dJA, U
 
 
 _EMPTY = np.zeros(0)
