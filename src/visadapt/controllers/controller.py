@@ -165,6 +165,13 @@ class Controller:
         self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
         self._k_mean = float(np.trace(self.G.K)) / self.n  # scale of the null-space damping's regularisation
         self._no_velocities = np.zeros((2, 0))
+        if self.uses_dynamics:
+            self._dyn_call = (pin.computeJointTorqueRegressor, dynamics.model, dynamics._data)
+        # scratch of the step, never returned: the velocities of the regressor calls
+        self._velocities = np.empty((2, n)) if self.uses_dynamics else self._no_velocities
+        if self._kinematics is not None:  # the Pinocchio calls of the fused route, bound once
+            fz = kin._fz
+            self._kin_call = (kin.model, kin.data, fz["ee"], fz["lwa"], kin._oMi[fz["ee"]])
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -322,18 +329,21 @@ class Controller:
             before :meth:`start`; RankDeficientJacobian: strict mode.
         """
         asarray = np.ascontiguousarray
-        args = (asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float),
-                asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float))
-        if tuple(a.shape for a in args) != self._input_shapes:
-            for arr, name, shape in zip(args, _INPUTS, self._input_shapes, strict=True):
+        q, dq, x, dx = asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float)
+        x_d, dx_d, ddx_d = asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float)
+        shape_q, shape_v, shape_x = self._input_shapes[:3]
+        if (q.shape != shape_q or dq.shape != shape_v or x.shape != shape_x or dx.shape != shape_x
+                or x_d.shape != shape_x or dx_d.shape != shape_x or ddx_d.shape != shape_x):
+            for arr, name, shape in zip((q, dq, x, dx, x_d, dx_d, ddx_d), _INPUTS,
+                                        self._input_shapes, strict=True):
                 if arr.shape != shape:
                     raise ShapeError(name, shape, arr.shape)
-        bad = self._law.first_non_finite(*args)
-        if bad >= 0:
-            raise NonFiniteInput(_INPUTS[bad])
         if not math.isfinite(t):
             raise NonFiniteInput("t")
-        return self._evaluate(float(t), *args)
+        result = self._evaluate(float(t), q, dq, x, dx, x_d, dx_d, ddx_d)
+        if self._bad >= 0:  # checked by the kernel, with the evaluation (which changed nothing)
+            raise NonFiniteInput(_INPUTS[self._bad])
+        return result
 
     def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
         """:meth:`step` without the input checks, for callers that guarantee C-contiguous
@@ -343,8 +353,11 @@ class Controller:
         torque = self.uses_dynamics
         if self._kinematics is None:  # the generic route: kinematics computed here
             kin = (*self._no_raw, *self.image.kin.fused(q, dq if torque else None))
-        else:
-            kin = (*self.image.kin.raw(q), *self._no_features)
+        else:  # KinematicRegressor.raw, inlined
+            model, data, ee, lwa, oMee = self._kin_call
+            pin.computeJointJacobians(model, data, q)
+            kin = (pin.computeJointKinematicRegressor(model, data, ee, lwa), oMee.rotation,
+                   *self._no_features)
         if self.posture_gain:  # null-space posture term k_n (q_rest - q) and its rate
             nu = self.posture_gain * pin.difference(self._model, q, self.q_rest)
             dnu = -self.posture_gain * dq
@@ -352,21 +365,30 @@ class Controller:
             nu = dnu = _EMPTY
         est, n, N = self._est, self.n, self.N
         z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
-        ddq_r, velocities = (np.empty(n), np.empty((2, n))) if torque else (_EMPTY, self._no_velocities)
+        ddq_r, velocities = (np.empty(n), self._velocities) if torque else (_EMPTY, self._no_velocities)
         rates = np.empty(est.size)
         J = self._J
-        sigma, lam = self._law.kinematic_stage(
-            *kin, est[self._sl_z], est[self._sl_perp], x, dx, x_d, dx_d, ddx_d, dq, nu, dnu,
+        sigma, lam, self._bad = self._law.kinematic_stage(
+            *kin, est[self._sl_z], est[self._sl_perp], x, dx, x_d, dx_d, ddx_d, q, dq, nu, dnu,
             self.robust.ramp(t - self._t0) if self._robust_on else 1.0,
             z_hat, J, error, dq_r, ddq_r, s, rates[self._sl_kin], velocities, *self._ks_consts)
-        if self.strict and sigma < self.rank_threshold:
+        if self.strict and sigma < self.rank_threshold and self._bad < 0:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
         if not torque:
             return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, lam > 0.0)
         tau = np.empty(n)
-        self._law.dynamic_stage(*self.dynamics.raw(q, dq, dq_r, ddq_r, velocities), est[self._sl_d],
-                                s, J, lam * lam * self._k_mean, tau, rates[self._sl_d],
-                                *self._ds_consts)
+        if self._bad >= 0:  # a non-finite input: NaN out, as from the kernel (step raises)
+            tau[:] = rates[:] = np.nan
+            return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False)
+        if self._split_gravity:
+            Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)
+        else:  # DynamicRegressor.raw, inlined: the two calls of the polarised form
+            reg, model, data = self._dyn_call
+            Y1 = reg(model, data, q, velocities[0], ddq_r)
+            Y2 = reg(model, data, q, velocities[1], ddq_r)
+            Ys = (Y1, Y2, Y2)
+        self._law.dynamic_stage(*Ys, est[self._sl_d], s, J, lam * lam * self._k_mean, tau,
+                                rates[self._sl_d], *self._ds_consts)
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0)
 
     # the simulator's entry point (same positional order as before)

@@ -261,8 +261,8 @@ def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_pe
 
 
 @kernel
-def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx_d, dq, nu, dnu,
-                    ramp, z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out,
+def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx_d, q, dq, nu,
+                    dnu, ramp, z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out,
                     v_out, BigT, indptr, indices, values, Ez, ez0, bz_row, bz0, Ep, ep0, a_z0,
                     a_perp0, alpha, Gamma_z, Gamma_perp, with_reference, torque, robust,
                     damping_sigma, lam_max, guard_sigma, y_ref_z, y_ref_perp, sigma_mod,
@@ -276,7 +276,8 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
         a_z, a_perp: current estimates.
         x, dx: measured image points [px] and velocities [px/s] (2N,).
         x_d, dx_d, ddx_d: desired image trajectory [px, px/s, px/s^2] (2N,).
-        dq: joint velocity (n,) [rad/s]; nu, dnu: posture velocity and its rate (size 0: off).
+        q: configuration (nq,) (only checked here: the kinematics come with Kr or A);
+            dq: joint velocity (n,) [rad/s]; nu, dnu: posture velocity and its rate (size 0: off).
         ramp: robust mode's gain-ramp factor now (1 in paper mode).
         z_hat_out ... v_out: written: z_hat (N,) [m], J*^ (2N, n), Delta x (2N,), dq_r,
             ddq_r (torque laws), s = dq - dq_r (n,), ``[da_z, da_perp]`` (m1 + m2,) and, for
@@ -294,8 +295,16 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
         split_gravity: the dynamic regressor's form (for the velocities of its calls).
 
     Returns:
-        ``(sigma_min(J*^), lambda)``.
+        ``(sigma_min(J*^), lambda, bad)``: bad is :func:`first_non_finite` of the inputs (-1:
+        all finite; otherwise nothing is computed and every output is NaN).
     """
+    bad = first_non_finite(q, dq, x, dx, x_d, dx_d, ddx_d)
+    if bad >= 0:  # nothing is computed from a non-finite input: every output NaN
+        for out in (z_hat_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out):
+            out[:] = math.nan
+        J_out[:] = math.nan
+        v_out[:] = math.nan
+        return math.nan, 0.0, bad
     if Kr.shape[0] > 0:
         A, JA, dJA, dA = feature_kinematics(Kr, R_ee, BigT, indptr, indices, values,
                                             z_hat_out.shape[0], dq.shape[0], dq, torque)
@@ -332,7 +341,7 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
         ddq_r_out[:] = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam,
                                               slope, u, v, dnu)
         v_out[0], v_out[1] = polarised_velocities(dq, dq_r, split_gravity)
-    return sigma, lam
+    return sigma, lam, bad
 
 
 # -- the torque laws (eqs. 28-29, 35-36) ---------------------------------------------------------
