@@ -234,6 +234,48 @@ def _bmatmul_loops(a, b):  # Numba has no batched matmul
     return out
 
 
+# Packed constants: a compiled call costs about 65 ns per array argument (typing and
+# unboxing), so the laws' constant arrays travel as one float buffer and a layout table.
+
+
+def pack(*arrays) -> tuple[np.ndarray, np.ndarray]:
+    """``(buffer, layout)``: the arrays (1-3 dimensions, any size, zero included) copied into
+    one float64 buffer, and an int64 table ``(len(arrays), 4)`` of offset and shape for
+    :func:`unpack1` / :func:`unpack2` / :func:`unpack3` (entry i is ``arrays[i]``)."""
+    layout = np.zeros((len(arrays), 4), dtype=np.int64)
+    parts, offset = [], 0
+    for i, a in enumerate(arrays):
+        a = np.asarray(a, dtype=float)
+        if not 1 <= a.ndim <= 3:
+            raise ValueError(f"pack takes 1-3 dimensional arrays, got shape {a.shape}")
+        layout[i, 0] = offset
+        layout[i, 1:1 + a.ndim] = a.shape
+        parts.append(a.ravel())
+        offset += a.size
+    return (np.concatenate(parts) if parts else np.zeros(0)), layout
+
+
+@kernel
+def unpack1(buffer: np.ndarray, layout: np.ndarray, i: int) -> np.ndarray:
+    """Entry i of :func:`pack` as a vector (a view)."""
+    o = layout[i, 0]
+    return buffer[o:o + layout[i, 1]]
+
+
+@kernel
+def unpack2(buffer: np.ndarray, layout: np.ndarray, i: int) -> np.ndarray:
+    """Entry i of :func:`pack` as a matrix (a view)."""
+    o, r, c = layout[i, 0], layout[i, 1], layout[i, 2]
+    return buffer[o:o + r * c].reshape((r, c))
+
+
+@kernel
+def unpack3(buffer: np.ndarray, layout: np.ndarray, i: int) -> np.ndarray:
+    """Entry i of :func:`pack` as a 3-D array (a view)."""
+    o, a, b, c = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
+    return buffer[o:o + a * b * c].reshape((a, b, c))
+
+
 def independent_columns(S: np.ndarray, rtol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
     """Greedy, order-preserving choice of independent columns of a sample matrix.
 

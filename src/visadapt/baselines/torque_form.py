@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from .. import _jit
 from ..controllers.controller import StepResult
-from ..controllers.law import INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN
+from ..controllers.law import INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN, dynamic_constants
 from ..errors import as_gain, as_vector
 from .base import Baseline
 
@@ -81,6 +81,8 @@ class TorqueForm(Baseline):
         self._J0 = np.zeros((2 * self.N, self.n))
         self._K1 = (as_gain(K1, "K1", 2 * self.N) if self.law == TRANSPOSE_JACOBIAN
                     else np.zeros((2 * self.N, 2 * self.N)))
+        self._ds_consts = dynamic_constants(dynamics.assembly, self.initial_estimates[:self.p],
+                                            self.K, self._K1, self.Gamma_d)
 
     def estimate_slices(self):
         """Where a_d_hat and the inner law's estimates sit in :attr:`estimates`."""
@@ -110,8 +112,7 @@ class TorqueForm(Baseline):
         J = (self.inner.star_jacobian(q, x, x_d, inner_est) if self.law == TRANSPOSE_JACOBIAN
              else self._J0)
         self._law.dynamic_stage(*dyn.raw(q, dq, dq_r, ddq_r), a_d, s, J, 0.0, tau, rates[:p],
-                                self.law, *dyn.assembly, self.initial_estimates[:p], self.K,
-                                self._K1, self.Gamma_d, False, 0.0)
+                                self.law, *self._ds_consts, False, 0.0)
         if self.ramp is not None:
             rates[:p] *= self.ramp(t - self._t0)
         return StepResult(tau, rates, x - x_d, z_hat, sigma, s, dq_r, ddq_r)

@@ -39,6 +39,7 @@ from ..errors import (
     as_vector,
 )
 from .gains import Gains
+from .law import dynamic_constants, kinematic_constants
 from .robust import Robustness
 
 _EMPTY = np.zeros(0)
@@ -166,7 +167,7 @@ class Controller:
         self._k_mean = float(np.trace(self.G.K)) / self.n  # scale of the null-space damping's regularisation
         self._no_velocities = np.zeros((2, 0))
         if self.uses_dynamics:
-            self._dyn_call = (pin.computeJointTorqueRegressor, dynamics.model, dynamics._data)
+            self._dyn_call = (dynamics.model, dynamics._data)
         # scratch of the step, never returned: the velocities of the regressor calls
         self._velocities = np.empty((2, n)) if self.uses_dynamics else self._no_velocities
         if self._kinematics is not None:  # the Pinocchio calls of the fused route, bound once
@@ -276,13 +277,18 @@ class Controller:
             y_z, y_p, dead = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0), float(rb.dead_zone)
         self._robust_on, self._sigma_mod = robust, sigma_mod
         a0 = self.initial_estimates
-        self._ks_consts = (*self._kin_consts, *self._ic, a0[self._sl_z], a0[self._sl_perp], G.alpha,
-                           G.Gamma_z, G.Gamma_perp, self.adapts_with_reference, self.uses_dynamics,
-                           robust, damp, lam_max, guard, y_z, y_p, sigma_mod, dead, 1e-6,
-                           self._split_gravity)
+        BigT, indptr, indices, values = self._kin_consts
+        Ez, ez0, bz_row, bz0, Ep, ep0 = self._ic
+        packed = kinematic_constants(BigT=BigT, values=values, Ez=Ez, ez0=ez0, bz_row=bz_row,
+                                     Ep=Ep, ep0=ep0, a_z0=a0[self._sl_z], a_perp0=a0[self._sl_perp],
+                                     Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp)
+        self._ks_consts = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
+                           self.uses_dynamics, robust, damp, lam_max, guard, y_z, y_p, sigma_mod,
+                           dead, 1e-6, self._split_gravity)
         if self.uses_dynamics:
-            self._ds_consts = (self.law, *self.dynamics.assembly, a0[self._sl_d], G.K, G.K1,
-                               G.Gamma_d, self._damp_null_space, sigma_mod)
+            self._ds_consts = (self.law, *dynamic_constants(self.dynamics.assembly, a0[self._sl_d],
+                                                            G.K, G.K1, G.Gamma_d),
+                               self._damp_null_space, sigma_mod)
 
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):
@@ -359,17 +365,18 @@ class Controller:
             kin = (pin.computeJointKinematicRegressor(model, data, ee, lwa), oMee.rotation,
                    *self._no_features)
         if self.posture_gain:  # null-space posture term k_n (q_rest - q) and its rate
-            nu = self.posture_gain * pin.difference(self._model, q, self.q_rest)
-            dnu = -self.posture_gain * dq
+            posture = np.empty((2, self.n))
+            posture[0] = self.posture_gain * pin.difference(self._model, q, self.q_rest)
+            posture[1] = -self.posture_gain * dq
         else:
-            nu = dnu = _EMPTY
+            posture = self._no_velocities
         est, n, N = self._est, self.n, self.N
         z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
         ddq_r, velocities = (np.empty(n), self._velocities) if torque else (_EMPTY, self._no_velocities)
         rates = np.empty(est.size)
         J = self._J
         sigma, lam, self._bad = self._law.kinematic_stage(
-            *kin, est[self._sl_z], est[self._sl_perp], x, dx, x_d, dx_d, ddx_d, q, dq, nu, dnu,
+            *kin, est[self._sl_z], est[self._sl_perp], x, dx, x_d, dx_d, ddx_d, q, dq, posture,
             self.robust.ramp(t - self._t0) if self._robust_on else 1.0,
             z_hat, J, error, dq_r, ddq_r, s, rates[self._sl_kin], velocities, *self._ks_consts)
         if self.strict and sigma < self.rank_threshold and self._bad < 0:
@@ -383,9 +390,9 @@ class Controller:
         if self._split_gravity:
             Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)
         else:  # DynamicRegressor.raw, inlined: the two calls of the polarised form
-            reg, model, data = self._dyn_call
-            Y1 = reg(model, data, q, velocities[0], ddq_r)
-            Y2 = reg(model, data, q, velocities[1], ddq_r)
+            model, data = self._dyn_call
+            Y1 = pin.computeJointTorqueRegressor(model, data, q, velocities[0], ddq_r)
+            Y2 = pin.computeJointTorqueRegressor(model, data, q, velocities[1], ddq_r)
             Ys = (Y1, Y2, Y2)
         self._law.dynamic_stage(*Ys, est[self._sl_d], s, J, lam * lam * self._k_mean, tau,
                                 rates[self._sl_d], *self._ds_consts)

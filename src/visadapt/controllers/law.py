@@ -25,14 +25,37 @@ import math
 
 import numpy as np
 
-from .._jit import kernel
-from ..linalg import axpby, dot, gemv, gevm, mm, mv, vm
+from .._jit import compiled_as, kernel
+from ..linalg import axpby, dot, gemv, gevm, mm, mv, pack, unpack1, unpack2, unpack3, vm
 from ..regressors.kinematic import feature_kinematics
 from ..regressors.slotine_li import assemble, polarised_velocities
 from .robust import add_leak, damping, dead_zone_factor, guard_factor, normalisation
 
 #: law identifiers of :func:`dynamic_stage`
 INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
+
+#: entries of :func:`kinematic_constants` (the packed constants of :func:`kinematic_stage`)
+(KS_BIGT, KS_VALUES, KS_EZ, KS_EZ0, KS_BZ_ROW, KS_EP, KS_EP0, KS_A_Z0, KS_A_PERP0, KS_GAMMA_Z,
+ KS_GAMMA_PERP) = range(11)
+#: entries of :func:`dynamic_constants` (the packed constants of :func:`dynamic_stage`)
+DS_T, DS_PI0, DS_A_D0, DS_K, DS_K1, DS_GAMMA_D = range(6)
+
+
+def kinematic_constants(*, BigT, values, Ez, ez0, bz_row, Ep, ep0, a_z0, a_perp0, Gamma_z,
+                        Gamma_perp) -> tuple[np.ndarray, np.ndarray]:
+    """The constant arrays of :func:`kinematic_stage` packed (:func:`visadapt.linalg.pack`,
+    in the order of the ``KS_*`` indices): ``(consts, layout)``. One buffer instead of eleven
+    arguments saves about 0.7 us per compiled call."""
+    return pack(BigT, values, Ez, ez0, bz_row, Ep, ep0, a_z0, a_perp0, Gamma_z, Gamma_perp)
+
+
+def dynamic_constants(assembly, a_d0, K, K1, Gamma_d) -> tuple:
+    """The constant arguments of :func:`dynamic_stage` after ``rates_out``, up to
+    ``damp_null_space``: ``(split, coordinates, kept, consts, layout)`` from the dynamic
+    regressor's ``assembly`` ``(split, coordinates, kept, T, pi0)``, the initial estimate
+    a_d0 (sigma-modification) and the gains K, K1, Gamma_d (packed, ``DS_*`` order)."""
+    split, coordinates, kept, T, pi0 = assembly
+    return (split, coordinates, kept, *pack(T, pi0, a_d0, K, K1, Gamma_d))
 
 
 # -- the image model with the estimates (eqs. 5-10, 20) ----------------------------------------
@@ -261,12 +284,11 @@ def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_pe
 
 
 @kernel
-def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx_d, q, dq, nu,
-                    dnu, ramp, z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out,
-                    v_out, BigT, indptr, indices, values, Ez, ez0, bz_row, bz0, Ep, ep0, a_z0,
-                    a_perp0, alpha, Gamma_z, Gamma_perp, with_reference, torque, robust,
-                    damping_sigma, lam_max, guard_sigma, y_ref_z, y_ref_perp, sigma_mod,
-                    dead_zone, rcond, split_gravity):
+def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx_d, q, dq,
+                    posture, ramp, z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out,
+                    rates_out, v_out, consts, layout, indptr, indices, bz0, alpha, with_reference,
+                    torque, robust, damping_sigma, lam_max, guard_sigma, y_ref_z, y_ref_perp,
+                    sigma_mod, dead_zone, rcond, split_gravity):
     """Eqs. 20, 22, 26 and the kinematic adaptation, and for the torque laws eq. 23.
 
     Args (what changes at each step first, the controller's constants after ``v_out``):
@@ -277,16 +299,19 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
         x, dx: measured image points [px] and velocities [px/s] (2N,).
         x_d, dx_d, ddx_d: desired image trajectory [px, px/s, px/s^2] (2N,).
         q: configuration (nq,) (only checked here: the kinematics come with Kr or A);
-            dq: joint velocity (n,) [rad/s]; nu, dnu: posture velocity and its rate (size 0: off).
+            dq: joint velocity (n,) [rad/s]; posture: rows nu, d nu/dt, the posture velocity
+            and its rate (2, n) ((2, 0): off).
         ramp: robust mode's gain-ramp factor now (1 in paper mode).
         z_hat_out ... v_out: written: z_hat (N,) [m], J*^ (2N, n), Delta x (2N,), dq_r,
             ddq_r (torque laws), s = dq - dq_r (n,), ``[da_z, da_perp]`` (m1 + m2,) and, for
             the torque laws, the velocities (2, n) of the Pinocchio regressor calls
             (:func:`~visadapt.regressors.slotine_li.polarised_velocities`).
-        BigT ... values: the constant of :func:`~visadapt.regressors.kinematic.feature_kinematics`.
-        Ez ... ep0: :class:`~visadapt.regressors.image.LawImageConstants`.
-        a_z0, a_perp0: initial estimates (sigma-modification).
-        alpha: image error gain [1/s]; Gamma_z, Gamma_perp: adaptation gains.
+        consts, layout: :func:`kinematic_constants`: BigT and values (with ``indptr``,
+            ``indices``: the constant of :func:`~visadapt.regressors.kinematic.feature_kinematics`),
+            Ez, ez0, bz_row, Ep, ep0 (with ``bz0``:
+            :class:`~visadapt.regressors.image.LawImageConstants`), the initial estimates
+            a_z0, a_perp0 (sigma-modification), the adaptation gains Gamma_z, Gamma_perp.
+        alpha: image error gain [1/s].
         with_reference: the kinematic regressors use dq_r (eqs. 30-31, 39), else dq (37-38).
         torque: compute eq. 23 (torque laws).
         robust, damping_sigma ... dead_zone: robust mode
@@ -298,6 +323,14 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
         ``(sigma_min(J*^), lambda, bad)``: bad is :func:`first_non_finite` of the inputs (-1:
         all finite; otherwise nothing is computed and every output is NaN).
     """
+    BigT, values = unpack2(consts, layout, KS_BIGT), unpack1(consts, layout, KS_VALUES)
+    Ez, ez0 = unpack2(consts, layout, KS_EZ), unpack1(consts, layout, KS_EZ0)
+    bz_row = unpack1(consts, layout, KS_BZ_ROW)
+    Ep, ep0 = unpack3(consts, layout, KS_EP), unpack2(consts, layout, KS_EP0)
+    a_z0, a_perp0 = unpack1(consts, layout, KS_A_Z0), unpack1(consts, layout, KS_A_PERP0)
+    Gamma_z = unpack2(consts, layout, KS_GAMMA_Z)
+    Gamma_perp = unpack2(consts, layout, KS_GAMMA_PERP)
+    nu, dnu = posture[0], posture[1]
     bad = first_non_finite(q, dq, x, dx, x_d, dx_d, ddx_d)
     if bad >= 0:  # nothing is computed from a non-finite input: every output NaN
         for out in (z_hat_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out):
@@ -379,8 +412,8 @@ def feedback(law, s, J, K, K1, damp_null_space, mu):
 
 
 @kernel
-def dynamic_stage(Y1, Y2, Y3, a_d, s, J, mu, tau_out, rates_out, law, split, coordinates, kept, T,
-                  pi0, a_d0, K, K1, Gamma_d, damp_null_space, sigma_mod):
+def dynamic_stage(Y1, Y2, Y3, a_d, s, J, mu, tau_out, rates_out, law, split, coordinates, kept,
+                  consts, layout, damp_null_space, sigma_mod):
     """The torque and the dynamic adaptation, eqs. 28-29 (inverse-Jacobian-like) or 35-36
     (transpose-Jacobian):
 
@@ -391,8 +424,12 @@ def dynamic_stage(Y1, Y2, Y3, a_d, s, J, mu, tau_out, rates_out, law, split, coo
     Y_d comes from the Pinocchio regressors (:mod:`visadapt.regressors.slotine_li`), plus the
     known torque of user coordinates with an offset; sigma-modification when ``sigma_mod > 0``;
     ``mu`` regularises the null-space damping (:func:`null_space_damping`). Writes tau (n,)
-    [N m] into ``tau_out`` and da_d (p,) into ``rates_out``; the controller's constants follow.
+    [N m] into ``tau_out`` and da_d (p,) into ``rates_out``; the controller's constants follow
+    (:func:`dynamic_constants`).
     """
+    T, pi0 = unpack2(consts, layout, DS_T), unpack1(consts, layout, DS_PI0)
+    a_d0, Gamma_d = unpack1(consts, layout, DS_A_D0), unpack2(consts, layout, DS_GAMMA_D)
+    K, K1 = unpack2(consts, layout, DS_K), unpack2(consts, layout, DS_K1)
     Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
     tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu)
     gemv(tau_out, Y, a_d, 1.0, 1.0)
@@ -407,4 +444,13 @@ def first_non_finite(q, dq, x, dx, x_d, dx_d, ddx_d):
     for i, arr in enumerate((q, dq, x, dx, x_d, dx_d, ddx_d)):
         if not np.isfinite(arr).all():
             return i
+    return -1
+
+
+@compiled_as(first_non_finite)
+def _first_non_finite_loops(q, dq, x, dx, x_d, dx_d, ddx_d):  # no temporary arrays
+    for i, arr in enumerate((q, dq, x, dx, x_d, dx_d, ddx_d)):
+        for value in arr:
+            if not math.isfinite(value):
+                return i
     return -1
