@@ -66,7 +66,7 @@ def pinocchio_baseline(ctrl, t: float, inputs: dict):
     if ctrl.uses_dynamics:
         res = ctrl.step(t, **inputs)
         split = ctrl.dynamics.split_gravity
-        v1, v2 = polarised_velocities(dq, res.dq_r, split)
+        v1, v2 = polarised_velocities(dq, res.dq_r, split, np.empty((2, model.nv)))
         zero = np.zeros(model.nv)
         reg = "computeJointTorqueRegressor"
         calls.append((reg, (model, data, q, v1, res.ddq_r)))

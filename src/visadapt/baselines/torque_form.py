@@ -97,7 +97,7 @@ class TorqueForm(Baseline):
 
     def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
         p, est = self.p, self._est
-        a_d, inner_est = est[:p], est[p:]
+        inner_est = est[p:]
         ref = self.inner.reference
         dq_r, rates_in, z_hat, sigma = ref(t, q, dq, x, dx, x_d, dx_d, inner_est)
         plus = ref(t + H, pin.integrate(self._model, q, H * dq), dq, x + H * dx, dx,
@@ -111,7 +111,7 @@ class TorqueForm(Baseline):
         dyn = self.dynamics
         J = (self.inner.star_jacobian(q, x, x_d, inner_est) if self.law == TRANSPOSE_JACOBIAN
              else self._J0)
-        self._law.dynamic_stage(*dyn.raw(q, dq, dq_r, ddq_r), a_d, s, J, 0.0, tau, rates[:p],
+        self._law.dynamic_stage(*dyn.raw(q, dq, dq_r, ddq_r), est, s, J, 0.0, tau, rates,
                                 self.law, *self._ds_consts, False, 0.0)
         if self.ramp is not None:
             rates[:p] *= self.ramp(t - self._t0)

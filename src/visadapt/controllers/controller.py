@@ -271,10 +271,12 @@ class Controller:
         rb, G = self.robust, self.G
         if rb is None or self._thresholds is None:
             robust, damp, lam_max, guard, y_z, y_p, sigma_mod, dead = False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            ramp = (0.0, 1.0)
         else:
             damp, guard = self._thresholds
             robust, lam_max, sigma_mod = True, rb.damping_max * damp, float(rb.sigma_mod)
             y_z, y_p, dead = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0), float(rb.dead_zone)
+            ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
         self._robust_on, self._sigma_mod = robust, sigma_mod
         a0 = self.initial_estimates
         BigT, indptr, indices, values = self._kin_consts
@@ -283,7 +285,7 @@ class Controller:
                                      Ep=Ep, ep0=ep0, a_z0=a0[self._sl_z], a_perp0=a0[self._sl_perp],
                                      Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp)
         self._ks_consts = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
-                           self.uses_dynamics, robust, damp, lam_max, guard, y_z, y_p, sigma_mod,
+                           self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod,
                            dead, 1e-6, self._split_gravity)
         if self.uses_dynamics:
             self._ds_consts = (self.law, *dynamic_constants(self.dynamics.assembly, a0[self._sl_d],
@@ -376,9 +378,8 @@ class Controller:
         rates = np.empty(est.size)
         J = self._J
         sigma, lam, self._bad = self._law.kinematic_stage(
-            *kin, est[self._sl_z], est[self._sl_perp], x, dx, x_d, dx_d, ddx_d, q, dq, posture,
-            self.robust.ramp(t - self._t0) if self._robust_on else 1.0,
-            z_hat, J, error, dq_r, ddq_r, s, rates[self._sl_kin], velocities, *self._ks_consts)
+            *kin, est, x, dx, x_d, dx_d, ddx_d, q, dq, posture, t - self._t0,
+            z_hat, J, error, dq_r, ddq_r, s, rates, velocities, *self._ks_consts)
         if self.strict and sigma < self.rank_threshold and self._bad < 0:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
         if not torque:
@@ -394,8 +395,8 @@ class Controller:
             Y1 = pin.computeJointTorqueRegressor(model, data, q, velocities[0], ddq_r)
             Y2 = pin.computeJointTorqueRegressor(model, data, q, velocities[1], ddq_r)
             Ys = (Y1, Y2, Y2)
-        self._law.dynamic_stage(*Ys, est[self._sl_d], s, J, lam * lam * self._k_mean, tau,
-                                rates[self._sl_d], *self._ds_consts)
+        self._law.dynamic_stage(*Ys, est, s, J, lam * lam * self._k_mean, tau, rates,
+                                *self._ds_consts)
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0)
 
     # the simulator's entry point (same positional order as before)

@@ -29,7 +29,7 @@ from .._jit import compiled_as, kernel
 from ..linalg import axpby, dot, gemv, gevm, mm, mv, pack, unpack1, unpack2, unpack3, vm
 from ..regressors.kinematic import feature_kinematics
 from ..regressors.slotine_li import assemble, polarised_velocities
-from .robust import add_leak, damping, dead_zone_factor, guard_factor, normalisation
+from .robust import add_leak, damping, dead_zone_factor, gain_ramp, guard_factor, normalisation
 
 #: law identifiers of :func:`dynamic_stage`
 INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
@@ -284,27 +284,30 @@ def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_pe
 
 
 @kernel
-def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx_d, q, dq,
-                    posture, ramp, z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out,
+def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, estimates, x, dx, x_d, dx_d, ddx_d, q, dq,
+                    posture, t, z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out,
                     rates_out, v_out, consts, layout, indptr, indices, bz0, alpha, with_reference,
-                    torque, robust, damping_sigma, lam_max, guard_sigma, y_ref_z, y_ref_perp,
-                    sigma_mod, dead_zone, rcond, split_gravity):
+                    torque, robust, ramp_tau, ramp_eps, damping_sigma, lam_max, guard_sigma,
+                    y_ref_z, y_ref_perp, sigma_mod, dead_zone, rcond, split_gravity):
     """Eqs. 20, 22, 26 and the kinematic adaptation, and for the torque laws eq. 23.
 
     Args (what changes at each step first, the controller's constants after ``v_out``):
         Kr, R_ee: the Pinocchio kinematic regressor and end-effector rotation of
             :func:`~visadapt.regressors.kinematic.feature_kinematics` (Kr of size 0: the
             feature kinematics A, JA, dJA, dA are given instead, in the module's layout).
-        a_z, a_perp: current estimates.
+        estimates: the current estimates ``[a_d, a_z, a_perp]`` (p + m1 + m2,) (a_d absent,
+            p = 0, for eq. 39): p is their number minus m1 + m2.
         x, dx: measured image points [px] and velocities [px/s] (2N,).
         x_d, dx_d, ddx_d: desired image trajectory [px, px/s, px/s^2] (2N,).
         q: configuration (nq,) (only checked here: the kinematics come with Kr or A);
             dq: joint velocity (n,) [rad/s]; posture: rows nu, d nu/dt, the posture velocity
             and its rate (2, n) ((2, 0): off).
-        ramp: robust mode's gain-ramp factor now (1 in paper mode).
+        t: time since the start [s] (robust mode's gain ramp, ``ramp_tau``, ``ramp_eps``:
+            :func:`~visadapt.controllers.robust.gain_ramp`).
         z_hat_out ... v_out: written: z_hat (N,) [m], J*^ (2N, n), Delta x (2N,), dq_r,
             ddq_r (torque laws), s = dq - dq_r (n,), ``[da_z, da_perp]`` (m1 + m2,) and, for
-            the torque laws, the velocities (2, n) of the Pinocchio regressor calls
+            the torque laws, the velocities (2, n) of the Pinocchio regressor calls;
+            ``rates_out`` is the whole rate vector, of which this writes the kinematic part
             (:func:`~visadapt.regressors.slotine_li.polarised_velocities`).
         consts, layout: :func:`kinematic_constants`: BigT and values (with ``indptr``,
             ``indices``: the constant of :func:`~visadapt.regressors.kinematic.feature_kinematics`),
@@ -331,6 +334,9 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
     Gamma_z = unpack2(consts, layout, KS_GAMMA_Z)
     Gamma_perp = unpack2(consts, layout, KS_GAMMA_PERP)
     nu, dnu = posture[0], posture[1]
+    m1, m2 = Gamma_z.shape[0], Gamma_perp.shape[0]
+    p = estimates.shape[0] - m1 - m2
+    a_z, a_perp = estimates[p:p + m1], estimates[p + m1:]
     bad = first_non_finite(q, dq, x, dx, x_d, dx_d, ddx_d)
     if bad >= 0:  # nothing is computed from a non-finite input: every output NaN
         for out in (z_hat_out, error_out, dq_r_out, ddq_r_out, s_out, rates_out):
@@ -355,15 +361,15 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
     da_z, da_perp = kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp)
     if robust:
         da_z, da_perp = robust_kinematic_rates(
-            da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_perp, a_z0, a_perp0, y_ref_z,
+            da_z, da_perp, Y_star, Y_perp, error, gain_ramp(t, ramp_tau, ramp_eps), a_z, a_perp,
+            a_z0, a_perp0, y_ref_z,
             y_ref_perp, sigma_mod, dead_zone, guard_sigma, damping_sigma, sigma, u, v, JA, Ez,
             bz_row, Ep, mid)
     J_out[:] = J
     dq_r_out[:] = dq_r
     axpby(s_out, 1.0, dq, -1.0, dq_r)
-    m1 = da_z.shape[0]
-    rates_out[:m1] = da_z
-    rates_out[m1:] = da_perp
+    rates_out[p:p + m1] = da_z
+    rates_out[p + m1:] = da_perp
     if torque:  # eq. 23 with the running estimate rates
         dcz, dcp, dbz = weight_rates(Ez, bz_row, Ep, da_z, da_perp)
         dJ = image_jacobian_rate(JA, dJA, cz, cp, dcz, dcp, mid, 0.5 * (dx + dx_d))
@@ -373,7 +379,7 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, a_z, a_perp, x, dx, x_d, dx_d, ddx
         ddx_r = ddx_d - alpha * (dx - dx_d)
         ddq_r_out[:] = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam,
                                               slope, u, v, dnu)
-        v_out[0], v_out[1] = polarised_velocities(dq, dq_r, split_gravity)
+        polarised_velocities(dq, dq_r, split_gravity, v_out)
     return sigma, lam, bad
 
 
@@ -412,8 +418,8 @@ def feedback(law, s, J, K, K1, damp_null_space, mu):
 
 
 @kernel
-def dynamic_stage(Y1, Y2, Y3, a_d, s, J, mu, tau_out, rates_out, law, split, coordinates, kept,
-                  consts, layout, damp_null_space, sigma_mod):
+def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, law, split, coordinates,
+                  kept, consts, layout, damp_null_space, sigma_mod):
     """The torque and the dynamic adaptation, eqs. 28-29 (inverse-Jacobian-like) or 35-36
     (transpose-Jacobian):
 
@@ -423,19 +429,22 @@ def dynamic_stage(Y1, Y2, Y3, a_d, s, J, mu, tau_out, rates_out, law, split, coo
 
     Y_d comes from the Pinocchio regressors (:mod:`visadapt.regressors.slotine_li`), plus the
     known torque of user coordinates with an offset; sigma-modification when ``sigma_mod > 0``;
-    ``mu`` regularises the null-space damping (:func:`null_space_damping`). Writes tau (n,)
-    [N m] into ``tau_out`` and da_d (p,) into ``rates_out``; the controller's constants follow
-    (:func:`dynamic_constants`).
+    ``mu`` regularises the null-space damping (:func:`null_space_damping`). ``estimates``
+    and ``rates_out`` are the whole vectors ``[a_d, ...]``: this reads a_d (p,) and writes
+    tau (n,) [N m] into ``tau_out`` and da_d into ``rates_out[:p]``; the controller's
+    constants follow (:func:`dynamic_constants`).
     """
     T, pi0 = unpack2(consts, layout, DS_T), unpack1(consts, layout, DS_PI0)
     a_d0, Gamma_d = unpack1(consts, layout, DS_A_D0), unpack2(consts, layout, DS_GAMMA_D)
     K, K1 = unpack2(consts, layout, DS_K), unpack2(consts, layout, DS_K1)
+    p = a_d0.shape[0]
+    a_d, rates = estimates[:p], rates_out[:p]
     Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
     tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu)
     gemv(tau_out, Y, a_d, 1.0, 1.0)
     tau_out += tau0
-    gemv(rates_out, Gamma_d, vm(s, Y), -1.0, 0.0)
-    add_leak(rates_out, a_d, a_d0, sigma_mod)
+    gemv(rates, Gamma_d, vm(s, Y), -1.0, 0.0)
+    add_leak(rates, a_d, a_d0, sigma_mod)
 
 
 @kernel

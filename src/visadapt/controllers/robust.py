@@ -136,10 +136,9 @@ class Robustness:
                 raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
 
     def ramp(self, t: float) -> float:
-        """Gain factor in [eps, 1] at time t [s] since the start (:meth:`Controller.start`)."""
-        if not self.ramp_tau:
-            return 1.0
-        return self.ramp_eps + (1.0 - self.ramp_eps) * (1.0 - math.exp(-max(t, 0.0) / self.ramp_tau))
+        """Gain factor in [eps, 1] at time t [s] since the start (:meth:`Controller.start`):
+        :func:`gain_ramp`."""
+        return gain_ramp(t, float(self.ramp_tau or 0.0), float(self.ramp_eps))
 
     def thresholds(self, sigma0: float) -> tuple[float, float]:
         """(damping threshold, guard threshold) [px m/rad] given sigma_min(J*^) at the start."""
@@ -190,6 +189,15 @@ def dead_zone_factor(error_norm: float, width: float) -> float:
         return 1.0
     u = min(max(error_norm / width - 1.0, 0.0), 1.0)
     return u * u * (3.0 - 2.0 * u)
+
+
+@kernel
+def gain_ramp(t: float, tau: float, eps: float) -> float:
+    """Adaptation-gain factor ``eps + (1 - eps)(1 - exp(-t / tau))`` at time t [s] since the
+    start (1 when ``tau <= 0``: off)."""
+    if tau <= 0.0:
+        return 1.0
+    return eps + (1.0 - eps) * (1.0 - math.exp(-max(t, 0.0) / tau))
 
 
 @kernel

@@ -245,7 +245,9 @@ class DynamicRegressor:
         """The Pinocchio calls of Y_d: ``(Y1, Y2, Y3)`` for :func:`slotine_li.assemble`
         (two calls, three with split gravity). Float arrays of the right sizes, unchecked;
         ``velocities``: :func:`slotine_li.polarised_velocities` of (dq, zeta) if known."""
-        v1, v2 = polarised_velocities(dq, zeta, self.split_gravity) if velocities is None else velocities
+        if velocities is None:
+            velocities = polarised_velocities(dq, zeta, self.split_gravity, np.empty((2, dq.shape[0])))
+        v1, v2 = velocities
         reg, m, d = pin.computeJointTorqueRegressor, self.model, self._data
         Y1 = reg(m, d, q, v1, dzeta)  # (each call returns a new array)
         if self.split_gravity:

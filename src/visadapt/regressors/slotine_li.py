@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from .._jit import kernel
-from ..linalg import mm, mv
+from ..linalg import axpby, mm, mv
 
 #: weight of the first velocity of the two-call form
 K_TWO_CALL = 1.0 / (2.0 * math.sqrt(2.0))
@@ -28,10 +28,14 @@ FULL, BASE, USER = 0, 1, 2
 
 
 @kernel
-def polarised_velocities(dq, zeta, split):
-    """The velocities of the Pinocchio calls: ``(k (dq + zeta), (dq - zeta) / 2)`` with
-    ``k = 1 / (2 sqrt 2)`` (two-call form) or ``1/2`` (split gravity) [rad/s]."""
-    return (dq + zeta) * (0.5 if split else K_TWO_CALL), (dq - zeta) * 0.5
+def polarised_velocities(dq, zeta, split, out):
+    """The velocities of the Pinocchio calls, written into the rows of ``out`` (2, n) and
+    returned: ``k (dq + zeta)`` and ``(dq - zeta) / 2`` with ``k = 1 / (2 sqrt 2)`` (two-call
+    form) or ``1/2`` (split gravity) [rad/s]."""
+    k = 0.5 if split else K_TWO_CALL
+    axpby(out[0], k, dq, k, zeta)
+    axpby(out[1], 0.5, dq, -0.5, zeta)
+    return out
 
 
 @kernel
