@@ -128,9 +128,16 @@ def _mm_loops(A, B):
 def gemv(out: np.ndarray, A: np.ndarray, x: np.ndarray, alpha: float, beta: float) -> None:
     """``out <- alpha A x + beta out`` (``beta = 0``: out's old values are ignored)."""
     if beta == 0.0:
-        out[:] = alpha * (A @ x)
-    else:
-        out[:] = alpha * (A @ x) + beta * out
+        np.matmul(A, x, out=out)
+        if alpha != 1.0:
+            out *= alpha
+        return
+    t = A @ x
+    if alpha != 1.0:
+        t *= alpha
+    if beta != 1.0:
+        out *= beta
+    out += t
 
 
 @compiled_as(gemv)
@@ -147,9 +154,16 @@ def _gemv_loops(out, A, x, alpha, beta):
 def gevm(out: np.ndarray, x: np.ndarray, A: np.ndarray, alpha: float, beta: float) -> None:
     """``out <- alpha x A + beta out`` (x (r,), A (r, c); ``beta = 0`` ignores out)."""
     if beta == 0.0:
-        out[:] = alpha * (x @ A)
-    else:
-        out[:] = alpha * (x @ A) + beta * out
+        np.matmul(x, A, out=out)
+        if alpha != 1.0:
+            out *= alpha
+        return
+    t = x @ A
+    if alpha != 1.0:
+        t *= alpha
+    if beta != 1.0:
+        out *= beta
+    out += t
 
 
 @compiled_as(gevm)
@@ -166,7 +180,10 @@ def _gevm_loops(out, x, A, alpha, beta):
 @kernel
 def axpby(out: np.ndarray, a: float, x: np.ndarray, b: float, y: np.ndarray) -> None:
     """``out <- a x + b y`` (elementwise; out may be x or y)."""
-    out[:] = a * x + b * y
+    if out is x and a == 1.0:  # the common update out += b y
+        out += b * y
+    else:
+        out[:] = a * x + b * y
 
 
 @compiled_as(axpby)

@@ -399,7 +399,8 @@ def null_space_damping(J, K, s, mu):
     JKJt = mm(J, KJt)
     for i in range(JKJt.shape[0]):
         JKJt[i, i] += mu
-    return Ks - mv(KJt, np.linalg.solve(JKJt, mv(J, Ks)))
+    gemv(Ks, KJt, np.linalg.solve(JKJt, mv(J, Ks)), -1.0, 1.0)  # Ks - K J^T (...)^-1 J K s
+    return Ks
 
 
 @kernel
