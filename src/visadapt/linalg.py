@@ -126,7 +126,8 @@ def _mm_loops(A, B):
 
 @kernel
 def gemv(out: np.ndarray, A: np.ndarray, x: np.ndarray, alpha: float, beta: float) -> None:
-    """``out <- alpha A x + beta out`` (``beta = 0``: out's old values are ignored)."""
+    """``out <- alpha A x + beta out`` (``beta = 0``: out's old values are ignored; alpha and
+    beta dimensionless, the units are those of A x)."""
     if beta == 0.0:
         np.matmul(A, x, out=out)
         if alpha != 1.0:
@@ -152,7 +153,8 @@ def _gemv_loops(out, A, x, alpha, beta):
 
 @kernel
 def gevm(out: np.ndarray, x: np.ndarray, A: np.ndarray, alpha: float, beta: float) -> None:
-    """``out <- alpha x A + beta out`` (x (r,), A (r, c); ``beta = 0`` ignores out)."""
+    """``out <- alpha x A + beta out`` (x (r,), A (r, c); ``beta = 0`` ignores out; alpha and
+    beta dimensionless)."""
     if beta == 0.0:
         np.matmul(x, A, out=out)
         if alpha != 1.0:
@@ -179,7 +181,8 @@ def _gevm_loops(out, x, A, alpha, beta):
 
 @kernel
 def axpby(out: np.ndarray, a: float, x: np.ndarray, b: float, y: np.ndarray) -> None:
-    """``out <- a x + b y`` (elementwise; out may be x or y)."""
+    """``out <- a x + b y`` (elementwise; out may be x or y; a and b carry the units between
+    x, y and out, dimensionless when they agree)."""
     if out is x and a == 1.0:  # the common update out += b y
         out += b * y
     else:
