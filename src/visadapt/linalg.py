@@ -120,6 +120,20 @@ def _mm_loops(A, B):
     return out
 
 
+@kernel
+def solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``A^-1 b`` for a small regular matrix A (r, r): closed form (Cramer) for r = 2, the
+    one-point case of the laws' Gram systems, LAPACK otherwise. A singular 2 x 2 A gives
+    non-finite values instead of ``LinAlgError``."""
+    if A.shape[0] == 2:
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        out = np.empty(2)
+        out[0] = (A[1, 1] * b[0] - A[0, 1] * b[1]) / det
+        out[1] = (A[0, 0] * b[1] - A[1, 0] * b[0]) / det
+        return out
+    return np.linalg.solve(A, b)
+
+
 # In-place forms: the result goes into ``out`` (a preallocated array or a row of one), so the
 # compiled laws allocate only what they return. Plain numpy here, loops for Numba.
 

@@ -26,7 +26,7 @@ import math
 import numpy as np
 
 from .._jit import compiled_as, kernel
-from ..linalg import axpby, dot, gemv, gevm, mm, mv, pack, unpack1, unpack2, unpack3, vm
+from ..linalg import axpby, dot, gemv, gevm, mm, mv, pack, solve_small, unpack1, unpack2, unpack3, vm
 from ..regressors.kinematic import feature_kinematics
 from ..regressors.slotine_li import assemble, polarised_velocities
 from .robust import add_leak, damping, dead_zone_factor, gain_ramp, guard_factor, normalisation
@@ -399,7 +399,7 @@ def null_space_damping(J, K, s, mu):
     JKJt = mm(J, KJt)
     for i in range(JKJt.shape[0]):
         JKJt[i, i] += mu
-    gemv(Ks, KJt, np.linalg.solve(JKJt, mv(J, Ks)), -1.0, 1.0)  # Ks - K J^T (...)^-1 J K s
+    gemv(Ks, KJt, solve_small(JKJt, mv(J, Ks)), -1.0, 1.0)  # Ks - K J^T (...)^-1 J K s
     return Ks
 
 
