@@ -32,6 +32,7 @@ KERNEL_MODULES = (
     "visadapt.controllers.robust",
     "visadapt.regressors.kinematic",
     "visadapt.regressors.slotine_li",
+    "visadapt.controllers.torque",
     "visadapt.controllers.law",
     "visadapt.simulation.integrators",
     "visadapt.simulation.sensors",

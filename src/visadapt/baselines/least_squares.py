@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..controllers.law import INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN
+from ..controllers.torque import INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN
 from ..errors import InputError, InvalidGain, as_gain
 from .base import ImageModel
 from .reference import ReferenceLaw

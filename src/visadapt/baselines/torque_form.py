@@ -8,7 +8,7 @@ dynamics, in the Slotine-Li form the paper's eq. 28 uses.
     \\dot{\\hat a}_d = -\\Gamma_d Y_d^T s\\quad(\\Gamma_d = 0: \\text{the estimated dynamics kept})
 
 with dq_r from the wrapped :class:`~visadapt.baselines.reference.ReferenceLaw` and the
-torque and adaptation from :func:`visadapt.controllers.law.dynamic_stage` (the paper's own
+torque and adaptation from :func:`visadapt.controllers.torque.dynamic_stage` (the paper's own
 kernel, the inverse-Jacobian-like feedback ``-K s``). ``ddq_r = d/dt dq_r`` is the exact
 directional derivative of the reference along the motion, taken by a central difference:
 
@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from .. import _jit
 from ..controllers.controller import StepResult
-from ..controllers.law import INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN, dynamic_constants
+from ..controllers.torque import INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN, dynamic_constants
 from ..errors import as_gain, as_vector
 from .base import Baseline
 
@@ -47,7 +47,7 @@ class TorqueForm(Baseline):
         K: sliding gain (n, n) or scalar [N m s/rad].
         Gamma_d: dynamic adaptation gain (p, p) or scalar (0: computed torque, no adaptation).
         name: the controller's name (default ``inner.name + "-torque"``).
-        law: the feedback of :func:`visadapt.controllers.law.feedback`: ``INVERSE_JACOBIAN``
+        law: the feedback of :func:`visadapt.controllers.torque.feedback`: ``INVERSE_JACOBIAN``
             (``-K s``, default) or ``TRANSPOSE_JACOBIAN`` (``-J*^T K1 J*^ s``, eq. 35; the
             inner law must then offer ``star_jacobian(q, x, x_d, est)``).
         K1: eq. 35's gain (2N, 2N) or scalar (transpose feedback only).
@@ -69,7 +69,7 @@ class TorqueForm(Baseline):
         self.Gamma_d = as_gain(Gamma_d, "Gamma_d", self.p, allow_zero=True)
         self._model = dynamics.model
         backend = getattr(getattr(inner, "model", None), "backend", "auto")
-        self._law = _jit.backend("visadapt.controllers.law", backend)
+        self._law = _jit.backend("visadapt.controllers.torque", backend)
         self._init_estimates(np.concatenate([as_vector(a_d_hat, "a_d_hat", self.p),
                                              inner.estimates]))
         self.law = int(law)

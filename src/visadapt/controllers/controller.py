@@ -39,8 +39,9 @@ from ..errors import (
     as_vector,
 )
 from .gains import Gains
-from .law import dynamic_constants, kinematic_constants
+from .law import kinematic_constants
 from .robust import Robustness
+from .torque import dynamic_constants
 
 _EMPTY = np.zeros(0)
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
@@ -83,7 +84,7 @@ class Controller:
     Class attributes a law declares: ``name``, ``command_kind`` ("torque" / "velocity"),
     ``uses_dynamics``, ``adapts_with_reference`` (the kinematic regressors use dq_r, eqs.
     30-31 and 39, or dq, eqs. 37-38) and ``law`` (the feedback of
-    :func:`visadapt.controllers.law.feedback`, None for eq. 39).
+    :func:`visadapt.controllers.torque.feedback`, None for eq. 39).
 
     Args:
         image: :class:`visadapt.regressors.image.ImageRegressor` (camera x kinematics).
@@ -149,6 +150,7 @@ class Controller:
                            else as_vector(q_rest, "q_rest", self.nq).copy())
         self.backend = resolve_backend(backend)
         self._law = kernels("visadapt.controllers.law", self.backend)
+        self._torque = kernels("visadapt.controllers.torque", self.backend)
         self._ic = image.law_constants().args()
         kin = image.kin
         if kin.fused_available():
@@ -395,7 +397,7 @@ class Controller:
             Y1 = pin.computeJointTorqueRegressor(model, data, q, velocities[0], ddq_r)
             Y2 = pin.computeJointTorqueRegressor(model, data, q, velocities[1], ddq_r)
             Ys = (Y1, Y2, Y2)
-        self._law.dynamic_stage(*Ys, est, s, J, lam * lam * self._k_mean, tau, rates,
+        self._torque.dynamic_stage(*Ys, est, s, J, lam * lam * self._k_mean, tau, rates,
                                 *self._ds_consts)
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0)
 

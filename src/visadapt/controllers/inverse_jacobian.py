@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .controller import Controller
-from .law import INVERSE_JACOBIAN
+from .torque import INVERSE_JACOBIAN
 
 
 class InverseJacobianController(Controller):

@@ -4,7 +4,8 @@ Every function here is a :func:`visadapt._jit.kernel`: plain numpy, run as it is
 ``"numpy"`` backend and compiled from this same source by the ``"numba"`` backend. The
 :class:`~visadapt.controllers.controller.Controller` makes the Pinocchio calls and calls
 :func:`kinematic_stage` (everything up to the joint reference acceleration) and, for the
-torque laws, :func:`dynamic_stage` (the torque and the dynamic adaptation).
+torque laws, :func:`~visadapt.controllers.torque.dynamic_stage` (the torque and the dynamic
+adaptation, eqs. 28-29 and 35-36, in :mod:`visadapt.controllers.torque`).
 
 Layout (N feature points, n joints, K = 3M): positions ``A`` (N, K), Jacobians ``JA``
 (N, n, K) with ``d/dt A_k = dq @ JA_k`` and their time derivatives ``dJA`` (N, n, K), from
@@ -26,19 +27,14 @@ import math
 import numpy as np
 
 from .._jit import compiled_as, kernel
-from ..linalg import axpby, dot, gemv, gevm, mm, mv, pack, solve_small, unpack1, unpack2, unpack3, vm
+from ..linalg import axpby, dot, gemv, gevm, mm, mv, pack, unpack1, unpack2, unpack3, vm
 from ..regressors.kinematic import feature_kinematics
-from ..regressors.slotine_li import assemble, polarised_velocities
+from ..regressors.slotine_li import polarised_velocities
 from .robust import add_leak, damping, dead_zone_factor, gain_ramp, guard_factor, normalisation
-
-#: law identifiers of :func:`dynamic_stage`
-INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
 
 #: entries of :func:`kinematic_constants` (the packed constants of :func:`kinematic_stage`)
 (KS_BIGT, KS_VALUES, KS_EZ, KS_EZ0, KS_BZ_ROW, KS_EP, KS_EP0, KS_A_Z0, KS_A_PERP0, KS_GAMMA_Z,
  KS_GAMMA_PERP) = range(11)
-#: entries of :func:`dynamic_constants` (the packed constants of :func:`dynamic_stage`)
-DS_T, DS_PI0, DS_A_D0, DS_K, DS_K1, DS_GAMMA_D = range(6)
 
 
 def kinematic_constants(*, BigT, values, Ez, ez0, bz_row, Ep, ep0, a_z0, a_perp0, Gamma_z,
@@ -47,15 +43,6 @@ def kinematic_constants(*, BigT, values, Ez, ez0, bz_row, Ep, ep0, a_z0, a_perp0
     in the order of the ``KS_*`` indices): ``(consts, layout)``. One buffer instead of eleven
     arguments saves about 0.7 us per compiled call."""
     return pack(BigT, values, Ez, ez0, bz_row, Ep, ep0, a_z0, a_perp0, Gamma_z, Gamma_perp)
-
-
-def dynamic_constants(assembly, a_d0, K, K1, Gamma_d) -> tuple:
-    """The constant arguments of :func:`dynamic_stage` after ``rates_out``, up to
-    ``damp_null_space``: ``(split, coordinates, kept, consts, layout)`` from the dynamic
-    regressor's ``assembly`` ``(split, coordinates, kept, T, pi0)``, the initial estimate
-    a_d0 (sigma-modification) and the gains K, K1, Gamma_d (packed, ``DS_*`` order)."""
-    split, coordinates, kept, T, pi0 = assembly
-    return (split, coordinates, kept, *pack(T, pi0, a_d0, K, K1, Gamma_d))
 
 
 # -- the image model with the estimates (eqs. 5-10, 20) ----------------------------------------
@@ -381,71 +368,6 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, estimates, x, dx, x_d, dx_d, ddx_d
                                               slope, u, v, dnu)
         polarised_velocities(dq, dq_r, split_gravity, v_out)
     return sigma, lam, bad
-
-
-# -- the torque laws (eqs. 28-29, 35-36) ---------------------------------------------------------
-
-
-@kernel
-def null_space_damping(J, K, s, mu):
-    """Robust mode, transpose-Jacobian law: ``D s`` with ``D = K - K J^T (J K J^T + mu I)^-1 J K``.
-
-    With ``mu = 0`` D is symmetric, ``D >= 0`` and ``D J^T = 0``: it damps the part of s outside
-    the row space of J*^ and keeps ``dV1/dt = -s^T (J^T K1 J + D) s <= 0``. ``mu > 0`` (while
-    the pseudo-inverse is damped, ``mu = lambda^2 tr(K)/n``) keeps the solve regular at rank
-    loss; then ``D = (K^-1 + J^T J / mu)^-1`` (Woodbury), still ``>= 0``: V1-dot stays <= 0."""
-    Ks = mv(K, s)
-    KJt = mm(K, J.T)
-    JKJt = mm(J, KJt)
-    for i in range(JKJt.shape[0]):
-        JKJt[i, i] += mu
-    gemv(Ks, KJt, solve_small(JKJt, mv(J, Ks)), -1.0, 1.0)  # Ks - K J^T (...)^-1 J K s
-    return Ks
-
-
-@kernel
-def feedback(law, s, J, K, K1, damp_null_space, mu):
-    """The feedback term of the torque law [N m]: ``-K s`` (eq. 28) or
-    ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` with ``mu`` when asked and
-    n > 2N)."""
-    tau = np.empty(s.shape[0])
-    if law == INVERSE_JACOBIAN:
-        gemv(tau, K, s, -1.0, 0.0)
-        return tau
-    gevm(tau, mv(K1, mv(J, s)), J, -1.0, 0.0)
-    if damp_null_space and J.shape[1] > J.shape[0]:
-        axpby(tau, 1.0, tau, -1.0, null_space_damping(J, K, s, mu))
-    return tau
-
-
-@kernel
-def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, law, split, coordinates,
-                  kept, consts, layout, damp_null_space, sigma_mod):
-    """The torque and the dynamic adaptation, eqs. 28-29 (inverse-Jacobian-like) or 35-36
-    (transpose-Jacobian):
-
-    .. math::
-        \\tau = \\text{feedback} + Y_d(q, \\dot q, \\dot q_r, \\ddot q_r) \\hat a_d,\\qquad
-        \\dot{\\hat a}_d = -\\Gamma_d Y_d^T s
-
-    Y_d comes from the Pinocchio regressors (:mod:`visadapt.regressors.slotine_li`), plus the
-    known torque of user coordinates with an offset; sigma-modification when ``sigma_mod > 0``;
-    ``mu`` regularises the null-space damping (:func:`null_space_damping`). ``estimates``
-    and ``rates_out`` are the whole vectors ``[a_d, ...]``: this reads a_d (p,) and writes
-    tau (n,) [N m] into ``tau_out`` and da_d into ``rates_out[:p]``; the controller's
-    constants follow (:func:`dynamic_constants`).
-    """
-    T, pi0 = unpack2(consts, layout, DS_T), unpack1(consts, layout, DS_PI0)
-    a_d0, Gamma_d = unpack1(consts, layout, DS_A_D0), unpack2(consts, layout, DS_GAMMA_D)
-    K, K1 = unpack2(consts, layout, DS_K), unpack2(consts, layout, DS_K1)
-    p = a_d0.shape[0]
-    a_d, rates = estimates[:p], rates_out[:p]
-    Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
-    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu)
-    gemv(tau_out, Y, a_d, 1.0, 1.0)
-    tau_out += tau0
-    gemv(rates, Gamma_d, vm(s, Y), -1.0, 0.0)
-    add_leak(rates, a_d, a_d0, sigma_mod)
 
 
 @kernel

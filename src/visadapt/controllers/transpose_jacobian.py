@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from .controller import Controller
-from .law import TRANSPOSE_JACOBIAN
+from .torque import TRANSPOSE_JACOBIAN
 
 
 class TransposeJacobianController(Controller):
@@ -21,7 +21,7 @@ class TransposeJacobianController(Controller):
     The paper defines dq_r, s and ddq_r of (35)-(38) by reference to (22)-(24); the same
     definitions are used, with the estimate rates of (37)-(38) inside ddq_r. The kinematic
     regressors use the measured dq, not dq_r. In robust mode (n > 2N) the feedback adds
-    ``-D s`` (:func:`visadapt.controllers.law.null_space_damping`), which keeps V1-dot <= 0.
+    ``-D s`` (:func:`visadapt.controllers.torque.null_space_damping`), which keeps V1-dot <= 0.
     """
 
     name = "transpose-jacobian"
