@@ -271,3 +271,86 @@ def test_construction_assumes_nothing_about_the_neutral_configuration(tmp_path, 
         x0 = FeatureMeasurement(sc.robot, sc.camera)(sc.q0, np.zeros(r.nv))[0]
         ctrl.start(0.0, q=sc.q0, x=x0, x_d=sc.trajectory(0.0)[0])
         assert np.all(np.isfinite(ctrl.step(t, **inputs).command))
+
+
+# -- the compiled-only sources (compiled_as) against their numpy definitions ------------------
+
+@pytest.mark.parametrize("beta", [0.0, 1.0, -0.7])
+@pytest.mark.parametrize("alpha", [1.0, -1.0, 2.5])
+def test_in_place_primitives_match_numpy(alpha, beta):
+    """gemv / gevm / axpby: the loop forms Numba runs write exactly what the numpy forms do,
+    into a row of a larger array too, ignoring old values (NaN) when beta = 0."""
+    rng = np.random.default_rng(7)
+    A, x, y = rng.standard_normal((5, 4)), rng.standard_normal(4), rng.standard_normal(5)
+    results = {}
+    for name in BACKENDS:
+        la = _jit.backend("visadapt.linalg", name)
+        buf = np.full((3, 5), np.nan if beta == 0.0 else 0.3)
+        la.gemv(buf[1], A, x, alpha, beta)
+        vbuf = np.full((2, 4), np.nan if beta == 0.0 else 0.3)
+        la.gevm(vbuf[0], y, A, alpha, beta)
+        z = y.copy()
+        la.axpby(z, 1.0, z, alpha, y)  # out is x: the in-place update
+        w = np.empty(5)
+        la.axpby(w, alpha, y, beta, y)
+        results[name] = (buf[1].copy(), vbuf[0].copy(), z, w)
+        base = 0.0 if beta == 0.0 else beta * 0.3
+        np.testing.assert_allclose(buf[1], alpha * (A @ x) + base, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(vbuf[0], alpha * (y @ A) + base, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(z, (1.0 + alpha) * y, rtol=1e-13)
+        np.testing.assert_allclose(w, (alpha + beta) * y, rtol=1e-13, atol=1e-15)
+        assert np.all(np.isnan(buf[0])) or beta != 0.0  # the other rows untouched
+    for a, b in zip(*results.values(), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-14)
+
+
+def test_pack_round_trip_and_small_solve():
+    rng = np.random.default_rng(3)
+    parts = (rng.standard_normal((3, 4)), rng.standard_normal(5), np.zeros((0, 0)),
+             rng.standard_normal((2, 3, 4)), np.zeros(0))
+    for name in BACKENDS:
+        la = _jit.backend("visadapt.linalg", name)
+        buf, layout = la.pack(*parts)
+        np.testing.assert_array_equal(la.unpack2(buf, layout, 0), parts[0])
+        np.testing.assert_array_equal(la.unpack1(buf, layout, 1), parts[1])
+        assert la.unpack2(buf, layout, 2).shape == (0, 0)
+        np.testing.assert_array_equal(la.unpack3(buf, layout, 3), parts[3])
+        assert la.unpack1(buf, layout, 4).shape == (0,)
+        for r in (2, 3, 6):
+            M = rng.standard_normal((r, r)) + r * np.eye(r)
+            b = rng.standard_normal(r)
+            np.testing.assert_allclose(la.solve_small(M, b), np.linalg.solve(M, b), rtol=1e-12)
+    with pytest.raises(ValueError, match="1-3 dimensional"):
+        _jit.backend("visadapt.linalg", "numpy").pack(np.zeros((1, 1, 1, 1)))
+
+
+@pytest.mark.parametrize("robot", ["panda-3pt", "ur5-2pt"])
+def test_compiled_feature_kinematics_match_the_reference(robot):
+    """The loop form of feature_kinematics (Numba only) against KinematicRegressor.compute
+    (the reference implementation) with the rate active, on seeded random states."""
+    rob = (load_robot("panda", features=PANDA_3PT) if robot == "panda-3pt"
+           else load_robot("ur5", features=[[0.0, 0.0, 0.1], [0.1, 0.05, 0.0]]))
+    sc = arm_scenario(rob)
+    kin = sc.image.kin
+    assert kin.fused_available()
+    fz = kin._fz
+    compiled = _jit.backend("visadapt.regressors.kinematic", "numba").feature_kinematics
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        q = rob.random_configuration(rng)
+        dq = rng.standard_normal(rob.nv)
+        A, JA, dJA = kin.compute(q, dq)
+        Kr, R = kin.raw(q)
+        A2, JA2, dJA2, dA2 = compiled(Kr, R, fz["BigT"], *fz["csr"], fz["n_points"], kin.n_chain,
+                                      dq, True)
+        scale = max(1.0, float(np.abs(dJA).max()))
+        assert np.abs(A2 - kin.to_fused_layout(A)).max() < 1e-12
+        assert np.abs(JA2 - kin.to_fused_layout(JA)).max() < 1e-12
+        assert np.abs(dJA2 - kin.to_fused_layout(dJA)).max() < 1e-12 * scale
+        dA_ref = np.einsum("kiam,i->kma", JA, dq).reshape(dA2.shape)
+        assert np.abs(dA2 - dA_ref).max() < 1e-12 * scale
+        A3, JA3, dJA3, dA3 = compiled(Kr, R, fz["BigT"], *fz["csr"], fz["n_points"], kin.n_chain,
+                                      np.zeros(0), False)
+        np.testing.assert_array_equal(A3, A2)
+        np.testing.assert_array_equal(JA3, JA2)
+        assert dJA3.shape[1] == 0 and dA3.shape[1] == 0
