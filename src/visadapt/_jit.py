@@ -67,10 +67,17 @@ def compiled_as(plain):
     return mark
 
 
+_INSTALLED: bool | None = None  # whether Numba can be imported (looked up once)
+
+
 def numba_available() -> bool:
-    """Numba is installed and not disabled by ``VISADAPT_NUMBA=0``."""
-    off = os.environ.get("VISADAPT_NUMBA", "1").strip().lower() in ("0", "false", "no", "off")
-    return not off and importlib.util.find_spec("numba") is not None
+    """Numba is installed and not disabled by ``VISADAPT_NUMBA=0`` (read at each call)."""
+    global _INSTALLED
+    if os.environ.get("VISADAPT_NUMBA", "1").strip().lower() in ("0", "false", "no", "off"):
+        return False
+    if _INSTALLED is None:
+        _INSTALLED = importlib.util.find_spec("numba") is not None
+    return _INSTALLED
 
 
 def resolve(name: str = "auto") -> str:
