@@ -50,9 +50,9 @@ def test_servo_loop_with_a_slow_late_noisy_camera_is_the_simulator_with_sensor_r
     """The simulator's camera realism (frame rate, latency, noise, filtered difference
     velocity) is the servo loop fed timestamped frames: the same numbers."""
     robot, sc = panda()
-    # the simulator's latency compensation and image observer (robust mode, issue 12) are
-    # not in the servo loop yet: compare like with like
-    sc = sc.with_(duration=3.0, robust=replace(sc.robust, predict_image=False, observer_tau=0.0))
+    # robust mode: the latency compensation and the image observer (issue 12) on in both
+    assert sc.robust.predict_image and sc.robust.observer_tau > 0
+    sc = sc.with_(duration=3.0)
     sensors = SensorModel(noise_px=0.3, frame_period=0.04, latency_frames=1,
                           velocity="difference", velocity_filter=0.01)
     ref = run(sc, "inverse-jacobian", sensors=sensors)
@@ -64,6 +64,10 @@ def test_servo_loop_with_a_slow_late_noisy_camera_is_the_simulator_with_sensor_r
     assert np.abs(res.dx_meas - ref.dx_meas).max() < 1e-9
     assert np.abs(res.x - ref.x).max() < 1e-9
     assert servo.counters()["frames"] == 75  # the start frame and the 74 delivered by 3 s
+    # the measures act: without them the simulator's run is another one
+    off = run(sc.with_(robust=replace(sc.robust, predict_image=False, observer_tau=0.0)),
+              "inverse-jacobian", sensors=sensors)
+    assert np.abs(off.x - ref.x).max() > 1e-3
 
 
 def _run_nominal(kind, t0, q0, duration=20.0, sensor=None, **kw):

@@ -306,6 +306,12 @@ class Controller:
         cz, cp, _ = law.weights(*self._ic, a_z, a_perp)
         return law.image_jacobian(JA, cz, cp, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))
 
+    @property
+    def step_jacobian(self) -> np.ndarray:
+        """J*^ (2N, n) [px m/rad] of the latest step (at its q, estimates and image point;
+        rewritten in place by the next step: copy it to keep it)."""
+        return self._J
+
     def step(self, t: float, *, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
         """One evaluation of the law at time t [s] (pure: see the module docstring).
 

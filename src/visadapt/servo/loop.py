@@ -27,16 +27,20 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
 from __future__ import annotations
 
 import math
-import time
+from time import perf_counter
 
 import numpy as np
+from numpy import ndarray
+from numpy.linalg import LinAlgError
 
-from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, ShapeError
+from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, RuntimeFault, ShapeError
 from ..simulation.guard import Abort, Guard
 from ..simulation.port import ControllerPort
+from ..simulation.prediction import Prediction, compensation
 from ..simulation.recorder import joint_limit_violation, outside_image
 from ..simulation.target import Target
 from .build import LawSetup, command_limits
+from .command import ServoCommand
 from .joints import JointMap
 from .log import ServoLog
 from .measurement import FrameTracker
@@ -44,45 +48,6 @@ from .measurement import FrameTracker
 __all__ = ["ServoLoop", "ServoCommand"]
 
 _F64 = np.dtype(float)
-
-
-class ServoCommand:
-    """What :meth:`ServoLoop.update` returns.
-
-    Attributes:
-        command: the command to send (nv,), model joint order: torques [N m] (``kind ==
-            "torque"``) or joint velocities [rad/s] (``"velocity"``), clipped to the limits.
-        driver_command: the same in the driver's joint order (with ``joint_names``), else None.
-        kind: "torque" or "velocity".
-        clipped: per joint, whether the computed command was beyond its limit (nv,) bool.
-        x, dx: the image points [px] and velocities [px/s] the controller used.
-        x_d: the desired image points [px] at this instant.
-        measurement: "new" (a frame arrived), "held" / "predicted" (between frames), "stale"
-            (the latest good frame is older than ``stale_after``).
-        adapting: whether the estimates integrate this step's rates (not while missing/stale).
-        step: the controller's :class:`~visadapt.controllers.StepResult` (error, z_hat,
-            sigma_min, s, unclipped command, rates).
-    """
-
-    __slots__ = ("command", "driver_command", "kind", "clipped", "x", "dx", "x_d",
-                 "measurement", "adapting", "step")
-
-    def __init__(self, command, driver_command, kind, clipped, x, dx, x_d, measurement,
-                 adapting, step):
-        self.command, self.driver_command, self.kind, self.clipped = (
-            command, driver_command, kind, clipped)
-        self.x, self.dx, self.x_d, self.measurement, self.adapting, self.step = (
-            x, dx, x_d, measurement, adapting, step)
-
-    @property
-    def saturated(self) -> bool:
-        """Whether any joint's command was clipped."""
-        return bool(self.clipped.any())
-
-    @property
-    def error_px(self) -> float:
-        """Norm of the image error |x - x_d| [px] (of the measurement used)."""
-        return float(np.linalg.norm(self.x - self.x_d))
 
 
 class ServoLoop:
@@ -142,10 +107,13 @@ class ServoLoop:
         self._clips = bool(np.isfinite(self.limits).any())
         self._no_clip = np.zeros(robot.nv, dtype=bool)
         self._no_clip.flags.writeable = False
+        self._inv_limits = np.where(np.isfinite(self.limits), 1.0 / self.limits, 0.0)
         self.frames = FrameTracker(2 * robot.n_features, velocity_filter, between_frames,
                                    stale_after)
+        self._between_predict = self.frames.predict
         self.max_step = 10 * Tc if max_step is None else float(max_step)
         self.guard = Guard(max_joint_speed, max_error_px, -math.inf)
+        self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
         self.controller = None
         self._started = False
@@ -213,6 +181,15 @@ class ServoLoop:
         self.est0 = self.port.start()
         self._est = self.est0.copy()
         self.port.begin(t, q, x, self.target(0.0)[0])
+        self._step, self._set_estimates = self.port.step_unchecked, self.port.set_estimates
+        on, tau = compensation(self.controller)
+        self._predict = Prediction(self.controller, self.control_period, compensate=True,
+                                   tau=tau) if on else None
+        self.frames.predict = self._between_predict and not on  # (compensation predicts)
+        self._observer_tau = tau
+        self._mask = self._predict.mask if on else 0
+        self._times = [0.0] * (self._mask + 1)
+        self._kc, self._t_cap = 0, float(t)
         self.t0 = self._t_last = float(t)
         self._rates = None
         self._missing = False
@@ -250,50 +227,118 @@ class ServoLoop:
         if not self._started:
             raise NotStarted("servo loop (call start(q, x, t) first)")
         t = float(t)
-        if not (t > self._t_last or (t == self._t_last and self.updates == 0)):
+        t_last = self._t_last
+        if not (t > t_last or (t == t_last and self.updates == 0)):
             raise InputError(f"update times must increase (the first may equal the start "
-                             f"time): t = {t!r} after {self._t_last!r}")
-        wall0 = time.perf_counter()
-        q, dq = self.configuration(q), self.velocity(dq)
+                             f"time): t = {t!r} after {t_last!r}")
+        wall0 = perf_counter()
+        if self._predict is not None:  # the tick times, for the frames' capture instants
+            self._times[self.updates & self._mask] = t
+        # the joint state: float arrays of the model's sizes pass as they are (used within
+        # this call only; the log copies them), anything else is converted and checked
+        if not (type(q) is ndarray and q.dtype is _F64 and q.shape == self._q_shape
+                and self.joints is None):
+            q = self.configuration(q)
+        if not (type(dq) is ndarray and dq.dtype is _F64 and dq.shape == self._v_shape
+                and self.joints is None):
+            dq = self.velocity(dq)
+        vv = dq.dot(dq)
+        if not (vv <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails too)
+            self._check_state(t, q, dq)
         frames, state = self.frames, "held"
         if x is not None:
-            if frames.frame(x, t if x_time is None else float(x_time), dx):
+            t_cap = t if x_time is None else float(x_time)
+            if frames.frame(x, t_cap, dx):
                 self._missing, state = False, "new"
+                if self._predict is not None:
+                    self._new_frame(t, t_cap, dx is None)
             elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
                 self._missing = True
         xm, dxm, fresh = frames.at(t)
         if not fresh:
             state = "stale"
-        elif state == "held" and frames.predict:
+        elif state == "held" and (frames.predict or self._predict is not None):
             state = "predicted"
+        est = self._est
         if self._rates is not None:  # integrate: forward Euler over the elapsed time
-            self._est = self._est + min(t - self._t_last, self.max_step) * self._rates
-            self.port.set_estimates(self._est)
+            est = self._est = est + min(t - t_last, self.max_step) * self._rates
+            self._set_estimates(est)
         self._t_last = t
+        k = self.updates
         xd, dxd, ddxd = self.target(t - self.t0)
+        pred = self._predict
+        if pred is None:
+            xc, dxc = xm, dxm
+        elif self._missing:  # robust mode: the last frame moved forward by its age
+            xc, dxc = pred.at(k, q, dq, xd, dt=t - t_last)
+        else:
+            xc, dxc = pred.at(k, q, dq, xd, xm, dxm, self._kc, t - t_last)
         try:
-            if not dq.dot(dq) <= self.guard.max_speed2:  # (q, dq, estimates are finite)
-                self.guard.state(q, dq, self._est)
-            res, cmd, rates = self.port.control(t, q, dq, xm, dxm, xd, dxd, ddxd)
-            self.guard.output(cmd, rates, xm, xd)
+            if k:
+                res = self._step(t, q, dq, xc, dxc, xd, dxd, ddxd)
+                cmd, rates = res.command, res.rates
+            else:  # the first tick through the port: it checks the output's types and sizes
+                res, cmd, rates = self.port.control(t, q, dq, xc, dxc, xd, dxd, ddxd)
+            self.guard.output(cmd, rates, xc, xd)
+        except (RuntimeFault, LinAlgError) as exc:
+            self._abort(t, f"controller {type(exc).__name__}: {exc}")
         except Abort as ab:
-            self.status = f"aborted: {ab.reason} at t = {t - self.t0:.4f} s"
-            raise Diverged(ab.reason, t - self.t0) from None
+            self._abort(t, ab.reason)
+        if pred is not None:
+            pred.step_result(res)
         adapting = fresh and not self._missing
         self._rates = rates if adapting else None
-        if self._clips and not (np.abs(cmd) <= self.limits).all():
+        if self._clips and not self._within_limits(cmd):
             sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
             clipped = sent != cmd
             self.clipped_updates += 1
         else:
             sent, clipped = cmd, self._no_clip
-        if self.log is not None:
-            self.log.row(t - self.t0, q, dq, self._est, xm, dxm, xd, dxd, cmd, res, sent)
-        self.updates += 1
+        log = self.log
+        if log is not None:
+            log.row(t - self.t0, q, dq, est, xm, dxm, xd, dxd, cmd, res, sent)
+        self.updates = k + 1
         driver = self.joints.to_driver(sent) if self.joints is not None else None
-        self.wall += time.perf_counter() - wall0
-        return ServoCommand(sent, driver, self.command_kind, clipped, xm, dxm, xd, state,
+        self.wall += perf_counter() - wall0
+        return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, state,
                             adapting, res)
+
+    def _within_limits(self, cmd: np.ndarray) -> bool:
+        """Whether every |command| <= its limit: one product and one dot product when the
+        command is well inside (sum of (cmd_i / lim_i)^2 <= 1), the exact test otherwise."""
+        r = cmd * self._inv_limits
+        return r.dot(r) <= 1.0 or bool((np.abs(cmd) <= self.limits).all())
+
+    def _check_state(self, t: float, q, dq) -> None:
+        """A non-finite q or dq (NonFiniteInput), or the guard's state check (joint speed
+        within bound, finite estimates) as a Diverged."""
+        if not math.isfinite(q.dot(q)):
+            raise NonFiniteInput("q")
+        if not math.isfinite(dq.dot(dq)):
+            raise NonFiniteInput("dq")
+        try:
+            self.guard.state(q, dq, self._est)
+        except Abort as ab:
+            self._abort(t, ab.reason)
+
+    def _abort(self, t: float, reason: str):
+        self.status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
+        raise Diverged(reason, t - self.t0) from None
+
+    def _new_frame(self, t: float, t_cap: float, difference: bool) -> None:
+        """Latency compensation: the control instant the new frame was captured at (the
+        latest tick at or before its capture time; this tick's time is ``t``), and at the
+        second frame whether the camera is slower than the loop (the image observer)."""
+        times, mask, k = self._times, self._mask, self.updates
+        tol = 1e-6 * self.control_period
+        j = k
+        while j > 0 and j > k - mask and times[j & mask] > t_cap + tol:
+            j -= 1
+        if self.frames.frames == 2 and self._observer_tau > 0.0:
+            slow = t_cap - self._t_cap > self.control_period * (1.0 + 1e-9)
+            self._predict.tau = self._observer_tau if slow else 0.0
+        self._kc, self._t_cap = j, t_cap
+        self._predict.model_velocity = difference
 
     # -- results -------------------------------------------------------------------------------
     @property

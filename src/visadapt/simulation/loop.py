@@ -12,8 +12,9 @@
 
 **A missing measurement** (the camera lost the frame: ``x`` and ``dx`` NaN, see
 :class:`~visadapt.simulation.sensors.CameraSensor`) is a normal input, never an error:
-:class:`Prediction` stands in for the camera from the estimated model (``x`` integrated with
-``dx_i = (J*^ dq)_i / z_hat_i``, the law's own J*^ and depths), the controller steps on the
+:class:`~visadapt.simulation.prediction.Prediction` stands in for the camera from the
+estimated model (``x`` integrated with ``dx_i = (J*^ dq)_i / z_hat_i``, the law's own J*^
+and depths of its latest step), the controller steps on the
 prediction, and the estimate rates are zeroed (adaptation pauses: no gradient step on an
 error nobody measured). Each such instant is counted (``measurement_missing_steps``).
 
@@ -33,128 +34,12 @@ from .guard import Abort, Guard
 from .integrators import rk4_step
 from .plant import Plant, SimulatedPlant
 from .port import ControllerPort
+from .prediction import Prediction
 from .recorder import Recorder
 from .sensors import CameraSensor, FeatureMeasurement
 from .target import Target
 
 __all__ = ["Loop", "Prediction", "Progress", "run_loop"]
-
-
-class Prediction:
-    """The image point the controller steps on when the camera's frame is old or missing.
-
-    The joint encoders are current; the camera's frame is not. With the controller's
-    estimated model the image motion since the frame was captured is
-    ``I(k) - I(k_c)``, ``I(k+1) = I(k) + T dx_hat(k)``, ``dx_hat_i = (J*^(q) dq)_i / z_hat_i``
-    (J*^ of eq. 20 at the current estimates, the depths of the latest step).
-
-    * **lost frame** (every mode): ``x = x_c + I(k) - I(k_c)`` from the last frame that
-      arrived (captured at instant ``k_c``), ``dx = dx_hat``; the loop zeroes the estimate
-      rates (adaptation pauses).
-    * **latency compensation** (``compensate``: robust mode's
-      :attr:`~visadapt.controllers.robust.Robustness.predict_image`): the same for every
-      frame, also the ones that arrive, so the controller sees the frame moved forward by
-      its age (latency plus hold), and the image velocity is ``dx_hat`` (noise-free and
-      current, instead of a difference of old noisy frames); with an observer
-      (``tau > 0``) a new frame corrects the prediction by ``L = 1 - exp(-gap / tau)`` times
-      the difference.
-
-    A controller without ``image_jacobian`` gets the frame held (``dx_hat = 0``).
-
-    Args:
-        controller: the controller (``image_jacobian(q, x, x_d)`` used when offered).
-        period: control period [s].
-        n_rows: number of control instants of the run.
-        compensate: apply latency compensation to every frame.
-        tau: observer time constant [s] (with ``compensate``; 0: off): the point is
-            predicted ``x <- x + T dx_hat`` every instant and a new frame corrects it by
-            ``L = 1 - exp(-gap / tau)`` times the difference to the compensated frame, gap
-            the time since the previous frame's capture (pixel noise is averaged over about
-            ``(2 - L) / L`` frames; the same bandwidth at any camera rate).
-        model_velocity: hand the law ``dx_hat`` instead of the camera's velocity for the
-            frames that arrive (a difference camera; a sensor that delivers the true
-            velocity keeps it).
-    """
-
-    def __init__(self, controller, period: float, n_rows: int = 0, compensate: bool = False,
-                 tau: float = 0.0, model_velocity: bool = True):
-        self.jacobian = getattr(controller, "image_jacobian", None)
-        self.model_velocity = bool(model_velocity)
-        self.tau = float(tau)
-        self._kc_prev = 0
-        self.period = float(period)
-        self.compensate = bool(compensate)
-        self.n_rows = int(n_rows)
-        self._I = None
-        self.x = None
-        self.dx = None
-        self.frame = None  # (x, dx, k_c) of the latest frame that arrived
-        self.z_hat = None
-        self.steps = 0
-
-    def measured(self, x: np.ndarray, dx: np.ndarray, k_c: int | None = None) -> None:
-        """A frame arrived (captured at instant ``k_c``): predictions start from it."""
-        self.x, self.dx = x, dx
-        self.frame = (x, dx, k_c)
-
-    def step_result(self, res) -> None:
-        """Keep the depths of the latest step (the prediction's scale)."""
-        self.z_hat = np.asarray(res.z_hat, dtype=float)
-
-    def _velocity(self, q, dq, x, x_d) -> np.ndarray:
-        """``dx_hat = (J*^ dq)_i / z_hat_i`` [px/s] (zero when it cannot be evaluated)."""
-        dx = np.zeros_like(x)
-        if self.jacobian is None or self.z_hat is None or not np.all(self.z_hat > 0):
-            return dx
-        try:
-            J = np.asarray(self.jacobian(q, x, x_d), dtype=float)
-            dx = (J @ dq) / np.repeat(self.z_hat, 2)
-        except Exception:  # noqa: BLE001 -- a failed prediction holds the point
-            return np.zeros_like(x)
-        return dx if np.isfinite(dx).all() else np.zeros_like(x)
-
-    def at(self, k: int, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray, x_frame=None,
-           dx_frame=None, k_c: int | None = None):
-        """``(x, dx)`` for instant k: the frame ``x_frame`` captured at ``k_c`` moved forward
-        by the estimated motion since (latency compensation), or, without a frame (lost),
-        the last frame that arrived moved forward the same way."""
-        self.steps += x_frame is None
-        if self._I is None:
-            self._I = np.zeros((self.n_rows + 2, (x_d.size)))
-        new = x_frame is not None and (self.frame is None or k_c != self.frame[2])
-        if x_frame is not None:
-            self.frame = (x_frame, dx_frame, k_c)
-        xf, dxf, kc = self.frame
-        if kc is None or kc > k:  # no capture instant known: hold the frame
-            kc = k
-        x = xf + (self._I[k] - self._I[kc])  # the frame moved forward by its age
-        if self.tau > 0.0 and self.x is not None:  # observer: blend a new frame in
-            pred = self.x + self.period * self.dx
-            if new:
-                gap = self.period * max(kc - self._kc_prev, 1)  # frame interval (longer
-                gain = 1.0 - np.exp(-gap / self.tau)  # after lost frames: trusted more)
-                x = pred + gain * (x - pred)
-            else:
-                x = pred
-        if new:
-            self._kc_prev = kc
-        ref = self.x if self.x is not None else x
-        dx = self._velocity(q, dq, ref, x_d)
-        if k + 1 < self._I.shape[0]:
-            self._I[k + 1] = self._I[k] + self.period * dx
-        self.x, self.dx = x, dx
-        if self.z_hat is None or (not self.model_velocity and x_frame is not None):
-            return x, dxf  # the camera's own velocity (first step, or a true-velocity sensor)
-        return x, dx
-
-    def __call__(self, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray):
-        """``(x, dx)`` predicted for an instant without a frame (no latency compensation):
-        ``x`` advanced one period at the last velocity, ``dx = dx_hat``."""
-        self.steps += 1
-        x = self.x + self.period * self.dx
-        dx = self._velocity(q, dq, x, x_d)
-        self.x, self.dx = x, dx
-        return x, dx
 
 
 class Progress:

@@ -42,6 +42,9 @@ class ControllerPort:
         self._unstarted = callable(getattr(controller, "start", None))
         self._set = (getattr(controller, "_set_estimates_trusted", None)
                      or controller.set_estimates)
+        #: the step without the port's checks (a caller that checked one step's output
+        #: types and sizes with :meth:`control` and catches the controller's faults)
+        self.step_unchecked = self._step
         self.n_estimates = 0
 
     def start(self) -> np.ndarray:

@@ -31,9 +31,10 @@ import numpy as np
 
 from ..errors import InputError, InvalidTiming, as_vector
 from .guard import Guard
-from .loop import Loop, Prediction, Progress, run_loop
+from .loop import Loop, Progress, run_loop
 from .plant import Plant, SimulatedPlant, make_plant
 from .port import ControllerPort
+from .prediction import Prediction, compensation
 from .recorder import Recorder, joint_limit_violation, outside_image
 from .result import SimulationResult
 from .sensors import CameraSensor, FeatureMeasurement, SensorModel
@@ -213,19 +214,10 @@ def _prediction(controller, Tc: float, n_periods: int, sensor: CameraSensor) -> 
     instant is averaged by the law's own bandwidth: the observer's model bias was measured
     to cost more there, e.g. paper case, kinematic law, 1 px noise: 0.53 -> 2.56 px RMS); the
     model image velocity only for a difference camera (a true-velocity sensor keeps it)."""
-    on, tau = _compensation(controller)
+    on, tau = compensation(controller)
     slow = sensor.frame_time > Tc * (1.0 + 1e-9)
     return Prediction(controller, Tc, n_periods + 1, on, tau if slow else 0.0,
                       model_velocity=sensor.model.velocity == "difference")
-
-
-def _compensation(controller) -> tuple[bool, float]:
-    """(latency compensation, observer time constant [s]) asked for by the controller's
-    robust mode (:class:`visadapt.controllers.robust.Robustness` ``predict_image``,
-    ``observer_tau``)."""
-    rb = getattr(controller, "robust", None)
-    on = bool(rb is not None and getattr(rb, "predict_image", False))
-    return on, float(getattr(rb, "observer_tau", 0.0)) if on else 0.0
 
 
 def _peak_over_limit(plant, commands: np.ndarray) -> float | None:

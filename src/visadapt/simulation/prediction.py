@@ -1,0 +1,181 @@
+"""The image point the controller steps on when the camera's frame is old or missing: the
+latency compensation and the image observer of robust mode (issue 12), in one place for the
+simulator's loop (:mod:`visadapt.simulation.loop`) and the user's
+:class:`~visadapt.servo.ServoLoop`.
+
+The joint encoders are current; the camera's frame is not. With the controller's estimated
+model the image motion since the frame was captured is ``I(k) - I(k_c)``,
+``I(k) = I(k-1) + dt_k dx_hat(k-1)``, ``dx_hat_i(k) = (J*^ dq(k))_i / z_hat_i`` (``dt_k`` the
+time between instants ``k-1`` and ``k``; J*^ of eq. 20 and the depths z_hat as the latest
+controller step computed them, at that step's configuration, estimates and image point: no
+kinematics is recomputed here).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["Prediction", "compensation"]
+
+#: Instants of image motion kept for frames that arrive late (a frame captured earlier than
+#: this is moved forward from the oldest kept instant).
+HISTORY = 4096
+
+
+def compensation(controller) -> tuple[bool, float]:
+    """(latency compensation, observer time constant [s]) asked for by the controller's
+    robust mode (:class:`visadapt.controllers.robust.Robustness` ``predict_image``,
+    ``observer_tau``)."""
+    rb = getattr(controller, "robust", None)
+    on = bool(rb is not None and getattr(rb, "predict_image", False))
+    return on, float(getattr(rb, "observer_tau", 0.0)) if on else 0.0
+
+
+class Prediction:
+    """The measurement the law steps on (module docstring).
+
+    * **lost frame** (every mode): ``x = x_c + I(k) - I(k_c)`` from the last frame that
+      arrived (captured at instant ``k_c``), ``dx = dx_hat``; the loop zeroes the estimate
+      rates (adaptation pauses).
+    * **latency compensation** (``compensate``: robust mode's
+      :attr:`~visadapt.controllers.robust.Robustness.predict_image`): the same for every
+      frame, also the ones that arrive, so the controller sees the frame moved forward by
+      its age (latency plus hold), and the image velocity is ``dx_hat`` (noise-free and
+      current, instead of a difference of old noisy frames); with an observer
+      (``tau > 0``) a new frame corrects the prediction by ``L = 1 - exp(-gap / tau)`` times
+      the difference.
+
+    A controller without ``step_jacobian`` (J*^ of its latest step) gets the frame held
+    (``dx_hat = 0``).
+
+    Args:
+        controller: the controller (``step_jacobian`` read after each step when offered).
+        period: control period [s] (the step of :meth:`__call__` and the observer's frame
+            interval unit).
+        n_rows: number of control instants of the run (sizes the history; 0: the default
+            :data:`HISTORY`).
+        compensate: apply latency compensation to every frame.
+        tau: observer time constant [s] (with ``compensate``; 0: off): the point is
+            predicted ``x <- x + dt dx_hat`` every instant and a new frame corrects it by
+            ``L = 1 - exp(-gap / tau)`` times the difference to the compensated frame, gap
+            the time since the previous frame's capture (pixel noise is averaged over about
+            ``(2 - L) / L`` frames; the same bandwidth at any camera rate).
+        model_velocity: hand the law ``dx_hat`` instead of the camera's velocity for the
+            frames that arrive (a difference camera; a sensor that delivers the true
+            velocity keeps it).
+    """
+
+    def __init__(self, controller, period: float, n_rows: int = 0, compensate: bool = False,
+                 tau: float = 0.0, model_velocity: bool = True):
+        self.controller = controller
+        self.has_jacobian = hasattr(controller, "step_jacobian")
+        self.model_velocity = bool(model_velocity)
+        self.tau = float(tau)
+        self.period = float(period)
+        self.compensate = bool(compensate)
+        need = int(n_rows) + 2 if n_rows else HISTORY  # a power of two at least that
+        #: the history's size minus one (instant k is row ``k & mask``)
+        self.mask = (1 << (need - 1).bit_length()) - 1
+        self._I = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the frames, the image motion and the latest step."""
+        self._kc_prev = 0
+        self._k = -1  # latest instant of at()
+        self.x = None
+        self.dx = None
+        self.dx_hat = None  # dx_hat of the latest instant (None: not evaluated)
+        self.frame = None  # (x, dx, k_c as given, I(k_c), k_c used) of the latest frame
+        self.z_hat = None
+        self._z2 = None
+        self.steps = 0
+
+    def measured(self, x: np.ndarray, dx: np.ndarray, k_c: int | None = None) -> None:
+        """A frame arrived (no compensation): predictions of lost frames start from it."""
+        self.x, self.dx = x, dx
+
+    def step_result(self, res) -> None:
+        """After each controller step: keep its depths (the prediction's scale; J*^ is read
+        from the controller, which keeps the latest step's)."""
+        z = res.z_hat
+        if self._z2 is None or self._z2.size != 2 * z.size:
+            self._z2 = np.empty(2 * z.size)
+        self._z2[0::2] = z
+        self._z2[1::2] = z
+        self.z_hat = z
+
+    def _velocity(self, dq) -> np.ndarray | None:
+        """``dx_hat = (J*^ dq)_i / z_hat_i`` [px/s] of the latest step's J*^ and depths (None
+        when it cannot be evaluated: no step yet, a depth <= 0, a non-finite result)."""
+        if self.z_hat is None or not self.has_jacobian:
+            return None
+        dx = self.controller.step_jacobian.dot(dq)
+        dx /= self._z2
+        if not (math.isfinite(dx.dot(dx)) and min(self.z_hat.tolist()) > 0.0):
+            return None
+        return dx
+
+    def _motion(self, k: int, dt: float, size: int) -> np.ndarray:
+        """I(k), the estimated image motion up to instant k (instants one after the other:
+        ``I(k) = I(k-1) + dt dx_hat(k-1)``; the first is 0)."""
+        I, mask = self._I, self.mask
+        if I is None or I.shape[1] != size:
+            I = self._I = np.zeros((mask + 1, size))
+        if k != self._k:
+            row = I[k & mask]
+            if self._k < 0:
+                row[:] = 0.0
+            elif self.dx_hat is None:
+                row[:] = I[self._k & mask]
+            else:
+                np.add(I[self._k & mask], dt * self.dx_hat, out=row)
+            self._k = k
+        return I[k & mask]
+
+    def at(self, k: int, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray, x_frame=None,
+           dx_frame=None, k_c: int | None = None, dt: float | None = None):
+        """``(x, dx)`` for instant k (``k`` counts up by one from the first call; ``dt`` [s]
+        since the previous instant, default the period): the frame ``x_frame`` captured at
+        ``k_c`` moved forward by the estimated motion since (latency compensation), or,
+        without a frame (lost), the last frame that arrived moved forward the same way."""
+        if dt is None:
+            dt = self.period
+        self.steps += x_frame is None
+        Ik = self._motion(k, dt, x_d.size)
+        new = x_frame is not None and (self.frame is None or k_c != self.frame[2])
+        if new:
+            kc = k if (k_c is None or k_c > k) else max(k_c, k - self.mask)
+            self.frame = (x_frame, dx_frame, k_c, self._I[kc & self.mask].copy(), kc)
+        xf, dxf, _, Ic, kc = self.frame
+        x = xf + (Ik - Ic)  # the frame moved forward by its age
+        if self.tau > 0.0 and self.x is not None:  # observer: blend a new frame in
+            pred = self.x + dt * self.dx
+            if new:
+                gap = self.period * max(kc - self._kc_prev, 1)  # frame interval (longer
+                gain = 1.0 - math.exp(-gap / self.tau)  # after lost frames: trusted more)
+                x = pred + gain * (x - pred)
+            else:
+                x = pred
+        if new:
+            self._kc_prev = kc
+        dx = self.dx_hat = self._velocity(dq)
+        if dx is None:
+            dx = np.zeros_like(x)
+        self.x, self.dx = x, dx
+        if self.z_hat is None or (not self.model_velocity and x_frame is not None):
+            return x, dxf  # the camera's own velocity (first step, or a true-velocity sensor)
+        return x, dx
+
+    def __call__(self, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray):
+        """``(x, dx)`` predicted for an instant without a frame (no latency compensation):
+        ``x`` advanced one period at the last velocity, ``dx = dx_hat``."""
+        self.steps += 1
+        x = self.x + self.period * self.dx
+        dx = self._velocity(dq)
+        if dx is None:
+            dx = np.zeros_like(x)
+        self.x, self.dx = x, dx
+        return x, dx
