@@ -1,8 +1,9 @@
 """The servo loop's log: one row per update, saved in the simulator's format.
 
-:class:`ServoLog` keeps each update as one row of a growing float table (one
-``np.concatenate`` per update: cheap inside a control loop; the capacity doubles when full),
-and turns the rows into the simulator's :class:`~visadapt.simulation.recorder.Recorder` and
+:class:`ServoLog` keeps each update as one row of a float table in blocks (one
+``np.concatenate`` into the row per update: cheap inside a control loop; when a block is full
+the next one, twice as large, is allocated: nothing recorded is ever copied while the loop
+runs), and turns the rows into the simulator's :class:`~visadapt.simulation.recorder.Recorder` and
 :class:`~visadapt.simulation.SimulationResult` on demand (``save(folder)`` writes the usual
 ``summary.json`` and ``result.npz``). Times are since the loop's start [s]. On a real robot
 the true image is unknown: ``x`` is then the measurement the controller used (and ``z`` is
@@ -42,17 +43,16 @@ class ServoLog:
         self.width = start + 2
         self.truth_width = 2 * m + n_points  # x, dx, z
         self.sizes = (nq, nv, n_points, n_estimates, torque)
-        self.table = np.full((capacity, self.width), np.nan)
-        self.true = np.full((capacity, self.truth_width), np.nan)
+        self._blocks = []  # (first row, table block, truth block or None)
+        self._capacity = int(capacity)
+        self._new_block(0)
         self.rows = 0
         self.has_truth = False
 
-    def _grow(self) -> None:
-        for name in ("table", "true"):
-            old = getattr(self, name)
-            new = np.full((2 * old.shape[0], old.shape[1]), np.nan)
-            new[: old.shape[0]] = old
-            setattr(self, name, new)
+    def _new_block(self, first: int) -> None:
+        size = self._capacity if not self._blocks else 2 * self._blocks[-1][1].shape[0]
+        self._blocks.append((first, np.empty((size, self.width)), None))
+        self._first, self._block, self._end = first, self._blocks[-1][1], first + size
 
     def row(self, t_rel: float, q, dq, estimates, x, dx, x_d, dx_d, command, res, applied):
         """Record one update at ``t_rel`` [s] since the start: joint state, the estimates the
@@ -60,27 +60,47 @@ class ServoLog:
         the command sent (after clipping; ``tau_applied`` for torques, while a velocity
         command is recorded as computed, ``dq_cmd``)."""
         k = self.rows
-        if k >= self.table.shape[0]:
-            self._grow()
-        r = self.table[k]
+        if k >= self._end:
+            self._new_block(k)
+        r = self._block[k - self._first]
+        np.concatenate((q, dq, estimates, x, dx, x_d, dx_d, command, applied, res.z_hat, res.s),
+                       out=r[self._body])
         r[0] = t_rel
-        r[self._body] = np.concatenate((q, dq, estimates, x, dx, x_d, dx_d, command, applied,
-                                        res.z_hat, res.s))
         r[self._sigma] = res.sigma_min
         r[self._damped] = res.damped
         self.rows = k + 1
 
     def truth(self, x, dx, z) -> None:
         """The true image x [px], dx [px/s] and depths z [m] of the latest row (simulation)."""
-        self.true[self.rows - 1] = np.concatenate((x, dx, z))
+        k = self.rows - 1
+        first, block, true = self._blocks[-1]
+        if true is None:  # (NaN for the rows without)
+            true = np.full((block.shape[0], self.truth_width), np.nan)
+            self._blocks[-1] = (first, block, true)
+        np.concatenate((x, dx, z), out=true[k - first])
         self.has_truth = True
+
+    @property
+    def table(self) -> np.ndarray:
+        """The rows recorded so far (rows, width) (a new array)."""
+        n = self.rows
+        return np.concatenate([b[: max(min(n - f, b.shape[0]), 0)] for f, b, _ in self._blocks])
+
+    @property
+    def true(self) -> np.ndarray:
+        """The truth of the rows recorded so far (rows, truth width), NaN where not given."""
+        n, parts = self.rows, []
+        for f, b, tr in self._blocks:
+            rows = max(min(n - f, b.shape[0]), 0)
+            parts.append(tr[:rows] if tr is not None else np.full((rows, self.truth_width), np.nan))
+        return np.concatenate(parts)
 
     def recorder(self) -> Recorder:
         """The rows as the simulator's :class:`~visadapt.simulation.recorder.Recorder`."""
         nq, nv, N, ne, torque = self.sizes
         n = self.rows
         rec = Recorder(n, 0.0, nq, nv, N, ne, torque=torque)
-        tab, c = self.table[:n], self.columns
+        tab, c = self.table, self.columns
         rec.t = tab[:, 0].copy()
         for name in ("q", "dq", "estimates", "x_meas", "dx_meas", "x_d", "dx_d", "z_hat", "s"):
             getattr(rec, name)[:] = tab[:, c[name]]
@@ -91,8 +111,8 @@ class ServoLog:
         rec.damped[:] = tab[:, self._damped] > 0.5
         m = 2 * N
         if self.has_truth:
-            rec.x[:], rec.dx[:], rec.z[:] = (self.true[:n, :m], self.true[:n, m:2 * m],
-                                             self.true[:n, 2 * m:])
+            true = self.true
+            rec.x[:], rec.dx[:], rec.z[:] = true[:, :m], true[:, m:2 * m], true[:, 2 * m:]
         else:
             rec.x[:], rec.dx[:] = rec.x_meas, rec.dx_meas
         rec.last = n - 1

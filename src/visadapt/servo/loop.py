@@ -102,6 +102,7 @@ class ServoLoop:
         self.command_kind = self.setup.command_kind
         self.target_spec = self.setup.target(target, 2 * robot.n_features)
         self.joints = JointMap(robot, joint_names) if joint_names is not None else None
+        self._plain = self.joints is None
         self.limits = command_limits(robot.model, self.command_kind, limits)
         self._neg_limits = -self.limits
         self._clips = bool(np.isfinite(self.limits).any())
@@ -236,11 +237,11 @@ class ServoLoop:
             self._times[self.updates & self._mask] = t
         # the joint state: float arrays of the model's sizes pass as they are (used within
         # this call only; the log copies them), anything else is converted and checked
-        if not (type(q) is ndarray and q.dtype is _F64 and q.shape == self._q_shape
-                and self.joints is None):
+        if not (self._plain and type(q) is ndarray and q.dtype is _F64
+                and q.shape == self._q_shape):
             q = self.configuration(q)
-        if not (type(dq) is ndarray and dq.dtype is _F64 and dq.shape == self._v_shape
-                and self.joints is None):
+        if not (self._plain and type(dq) is ndarray and dq.dtype is _F64
+                and dq.shape == self._v_shape):
             dq = self.velocity(dq)
         vv = dq.dot(dq)
         if not (vv <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails too)
@@ -304,10 +305,15 @@ class ServoLoop:
                             adapting, res)
 
     def _within_limits(self, cmd: np.ndarray) -> bool:
-        """Whether every |command| <= its limit: one product and one dot product when the
-        command is well inside (sum of (cmd_i / lim_i)^2 <= 1), the exact test otherwise."""
-        r = cmd * self._inv_limits
-        return r.dot(r) <= 1.0 or bool((np.abs(cmd) <= self.limits).all())
+        """Whether every |command| <= its limit (the exact test only when a ratio
+        command / limit is within rounding of 1)."""
+        r = (cmd * self._inv_limits).tolist()
+        hi, lo = max(r), min(r)
+        if hi < 0.999999 and lo > -0.999999:
+            return True
+        if hi > 1.000001 or lo < -1.000001:
+            return False
+        return bool((np.abs(cmd) <= self.limits).all())
 
     def _check_state(self, t: float, q, dq) -> None:
         """A non-finite q or dq (NonFiniteInput), or the guard's state check (joint speed

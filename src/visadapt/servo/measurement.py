@@ -33,6 +33,7 @@ from ..errors import InputError, ShapeError
 __all__ = ["FrameTracker", "HOLD", "PREDICT"]
 
 HOLD, PREDICT = "hold", "predict"
+_F64 = np.dtype(float)
 
 
 class FrameTracker:
@@ -60,6 +61,7 @@ class FrameTracker:
         if not stale > 0:
             raise InputError(f"stale_after must be > 0 s, got {stale_after!r}")
         self.size = size
+        self._shape = (size,)
         self.tau = tau
         self.predict = between_frames == PREDICT
         self.stale_after = stale
@@ -85,8 +87,8 @@ class FrameTracker:
         Raises:
             ShapeError: a frame of the wrong size.
         """
-        xa = np.asarray(x, dtype=float)
-        if xa.shape != (self.size,):
+        xa = x if (type(x) is np.ndarray and x.dtype == _F64) else np.asarray(x, dtype=float)
+        if xa.shape != self._shape:
             raise ShapeError("x (measured image points)", (self.size,), xa.shape)
         if not math.isfinite(xa.dot(xa)):
             if not np.isfinite(xa).all():

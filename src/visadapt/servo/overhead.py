@@ -1,5 +1,5 @@
 """How much the servo loop adds per update over the bare controller step (``visadapt bench``
-material): the same law, state and measurement, timed both ways."""
+material): the same law, state and measurement, timed both ways, in turns."""
 
 from __future__ import annotations
 
@@ -11,38 +11,37 @@ __all__ = ["servo_overhead"]
 
 
 def servo_overhead(scenario, kind: str = "inverse-jacobian", steps: int = 2000,
-                   record: bool = True) -> dict:
-    """Median times [us] on ``scenario``'s start state: ``step_us``, a bare loop on the
-    controller (target, public ``step``, ``set_estimates``: what the README's old snippet
-    did); ``trusted_step_us``, the simulator's unchecked step alone; ``update_us``,
-    :meth:`ServoLoop.update` with a new frame every tick; ``overhead_us`` = update - bare."""
+                   record: bool = True, rounds: int = 5, frame_every: int = 33) -> dict:
+    """Median times [us] on ``scenario``'s start state (its law and mode; in robust mode with
+    the latency compensation):
+
+    * ``step_us``: a bare loop on the controller: the target, the public ``step`` and
+      ``set_estimates`` (what a loop on the public API must do);
+    * ``trusted_step_us``: the simulator's unchecked step alone;
+    * ``update_us``: :meth:`ServoLoop.update` fed by a camera that delivers a new frame every
+      ``frame_every`` ticks (33: a 30 Hz camera in a 1 kHz loop) and ``update_frame_us``
+      with a new frame at every tick (the tracker's filter and the compensation's new-frame
+      path every time);
+    * ``overhead_us`` = ``update_us - step_us`` (and ``overhead_frame_us``);
+      ``over_trusted_us`` = ``update_us - trusted_step_us``.
+
+    The loops are timed in turns, ``rounds`` rounds of ``steps / rounds`` calls each, the
+    lowest round median kept (the machine may be shared); the servo loop restarts before
+    each round (the arm does not move here: its estimates would otherwise wind up)."""
     from .loop import ServoLoop
 
     robot, camera = scenario.robot, scenario.camera
-    q = scenario.q0
+    q = np.array(scenario.q0, dtype=float)
     dq = np.full(robot.nv, 0.01)
     x = camera.project(robot.feature_positions(q)).ravel()
+    frames = [x + 1e-6 * i for i in range(7)]  # (built here: not timed)
     servo = ServoLoop.from_scenario(scenario, kind, record=record)
     servo.start(q, x, t=0.0)
     ctrl = servo.controller
     xd, dxd, ddxd = servo.target(0.0)
     dx = np.zeros_like(x)
-
-    tick = [0]
-
-    def median(fn):  # lowest of 5 rounds' medians (the machine is shared)
-        best = np.inf
-        for _ in range(5):
-            times = np.empty(steps // 5)
-            for i in range(times.size):
-                tick[0] += 1
-                t0 = time.perf_counter()
-                fn(tick[0])
-                times[i] = time.perf_counter() - t0
-            best = min(best, float(np.median(times) * 1e6))
-        return best
-
     est = ctrl.estimates
+    clock = time.perf_counter_ns
 
     def bare(i):  # what a loop on the controller alone must do: target, step, integrate
         t = 1e-3 * i
@@ -50,9 +49,32 @@ def servo_overhead(scenario, kind: str = "inverse-jacobian", steps: int = 2000,
         out = ctrl.step(t, q=q, dq=dq, x=x, dx=dx, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d)
         ctrl.set_estimates(est + 1e-3 * out.rates)
 
-    step = median(bare)
-    trusted = median(lambda i: ctrl._step_trusted(1e-3 * i, q, dq, x, dx, xd, dxd, ddxd))
-    ctrl.set_estimates(servo.est0)
-    update = median(lambda i: servo.update(1e-3 * (i + 1), q, dq, x + 1e-6 * (i % 7)))
-    return {"controller": kind, "robot": robot.name, "step_us": step, "trusted_step_us": trusted,
-            "update_us": update, "overhead_us": update - step, "record": record}
+    def trusted(i):
+        ctrl._step_trusted(1e-3 * i, q, dq, x, dx, xd, dxd, ddxd)
+
+    def update(i):
+        servo.update(1e-3 * i, q, dq, None if i % frame_every else frames[i % 7])
+
+    def update_frame(i):
+        servo.update(1e-3 * i, q, dq, frames[i % 7])
+
+    fns = {"step_us": (bare, False), "trusted_step_us": (trusted, False),
+           "update_us": (update, True), "update_frame_us": (update_frame, True)}
+    best = dict.fromkeys(fns, np.inf)
+    n = max(steps // rounds, 1)
+    for _ in range(rounds):
+        for name, (fn, restart) in fns.items():
+            if restart:
+                servo.start(q, x, t=0.0)
+            times = np.empty(n)
+            for j in range(n):
+                t0 = clock()
+                fn(j + 1)
+                times[j] = clock() - t0
+            best[name] = min(best[name], float(np.median(times)) * 1e-3)
+    out = {"controller": kind, "robot": robot.name, "mode": scenario.mode,
+           "frame_every": frame_every, **best,
+           "overhead_us": best["update_us"] - best["step_us"],
+           "overhead_frame_us": best["update_frame_us"] - best["step_us"],
+           "over_trusted_us": best["update_us"] - best["trusted_step_us"], "record": record}
+    return {k: (round(v, 2) if isinstance(v, float) else v) for k, v in out.items()}

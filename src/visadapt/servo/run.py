@@ -135,6 +135,7 @@ def run_servo(servo, plant, camera, duration: float, q0, dq0=None, *, t0: float 
     Tc = servo.control_period
     last = int(math.floor(duration / Tc + 1e-9))
     wall0 = time.perf_counter()
+    update, hold, advance = servo.update, plant.hold, plant.advance
     with np.errstate(all="ignore"):
         for k in range(last + 1):
             t = t0 + k * Tc
@@ -146,14 +147,16 @@ def run_servo(servo, plant, camera, duration: float, q0, dq0=None, *, t0: float 
                     raise InputError("the sensor delivered no image at the start")
                 servo.start(q, xm, t)
             try:
-                out = servo.update(t, q, dq, xm if k else None, dxm, x_time=t_cap)
+                out = update(t, q, dq, xm if k else None, dxm, x_time=t_cap)
             except Diverged:
                 break
-            servo.log.truth(x, dx, z)
-            plant.hold(out.command)
+            if k == 0:
+                truth = servo.log.truth
+            truth(x, dx, z)
+            hold(out.command)
             if k == last:
                 break
-            plant.advance(Tc)
+            advance(Tc)
     res = servo.result()
     res.metadata.update(plant=plant.describe(), sensors=sensor.describe(),
                         wall_time_s=time.perf_counter() - wall0, servo_wall_time_s=servo.wall)

@@ -192,7 +192,9 @@ class MujocoPlant(Plant):
         else:
             self.limits = np.full(self.model.nv, np.inf)
         self.saturates = bool(np.any(np.isfinite(self.limits)))
+        self._neg_limits = -self.limits
         self._held = np.zeros(self.model.nv)
+        self._period, self._n = None, 0  # the latest period [s] and its integrator steps
         self._M = np.zeros((self.model.nv, self.model.nv))
 
     def reset(self, q, dq) -> None:
@@ -206,9 +208,10 @@ class MujocoPlant(Plant):
     def hold(self, command):
         """Hold the (saturated) torque [N m] or the velocity command [rad/s]; return it."""
         cmd = np.asarray(command, dtype=float)
-        if self.kind == "torque" and self.saturates:
-            cmd = np.clip(cmd, -self.limits, self.limits)
-        self._held = cmd.copy()
+        if self.kind == "torque" and self.saturates:  # (a new array)
+            self._held = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
+        else:
+            self._held = cmd.copy()
         return self._held
 
     def substeps(self, period: float) -> int:
@@ -222,7 +225,9 @@ class MujocoPlant(Plant):
     def advance(self, period: float) -> None:
         """Let ``period`` [s] pass: MuJoCo steps (RK4) under the held command."""
         mujoco, m, d, idx = self.mujoco, self.mj_model, self.mj_data, self.index
-        n = self.substeps(period)
+        if period != self._period:  # (checked once per period value)
+            self._n, self._period = self.substeps(period), period
+        n = self._n
         if self.kind == "velocity" and self.time_constant == 0.0:  # ideal servo
             d.qvel[:] = 0.0
             idx.forces(self._held, d.qvel)
@@ -232,8 +237,7 @@ class MujocoPlant(Plant):
             if not idx.identity:
                 d.qfrc_applied[:] = 0.0
             idx.forces(self._held, d.qfrc_applied)
-            for _ in range(n):
-                mujoco.mj_step(m, d)
+            mujoco.mj_step(m, d, n)
         else:  # computed-torque velocity servo, T ddq + dq = command
             cmd = np.zeros(m.nv)
             idx.forces(self._held, cmd)

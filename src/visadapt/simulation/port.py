@@ -45,6 +45,7 @@ class ControllerPort:
         #: the step without the port's checks (a caller that checked one step's output
         #: types and sizes with :meth:`control` and catches the controller's faults)
         self.step_unchecked = self._step
+        self.set_estimates = self._set  # (the method below, one call less in the loops)
         self.n_estimates = 0
 
     def start(self) -> np.ndarray:

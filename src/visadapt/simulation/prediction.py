@@ -88,7 +88,7 @@ class Prediction:
         self.x = None
         self.dx = None
         self.dx_hat = None  # dx_hat of the latest instant (None: not evaluated)
-        self.frame = None  # (x, dx, k_c as given, I(k_c), k_c used) of the latest frame
+        self.frame = None  # (x, dx, k_c as given, x - I(k_c), k_c used) of the latest frame
         self.z_hat = None
         self._z2 = None
         self.steps = 0
@@ -101,39 +101,19 @@ class Prediction:
         """After each controller step: keep its depths (the prediction's scale; J*^ is read
         from the controller, which keeps the latest step's)."""
         z = res.z_hat
-        if self._z2 is None or self._z2.size != 2 * z.size:
-            self._z2 = np.empty(2 * z.size)
-        self._z2[0::2] = z
-        self._z2[1::2] = z
+        self._z2 = z.repeat(2)
         self.z_hat = z
+        self._z_ok = min(z.tolist()) > 0.0
 
     def _velocity(self, dq) -> np.ndarray | None:
         """``dx_hat = (J*^ dq)_i / z_hat_i`` [px/s] of the latest step's J*^ and depths (None
-        when it cannot be evaluated: no step yet, a depth <= 0, a non-finite result)."""
-        if self.z_hat is None or not self.has_jacobian:
+        when it cannot be evaluated: no step yet, a depth <= 0). Finite: dq is checked by
+        the loop, and J*^ by the output guard (the command is computed from it)."""
+        if self.z_hat is None or not (self.has_jacobian and self._z_ok):
             return None
         dx = self.controller.step_jacobian.dot(dq)
         dx /= self._z2
-        if not (math.isfinite(dx.dot(dx)) and min(self.z_hat.tolist()) > 0.0):
-            return None
         return dx
-
-    def _motion(self, k: int, dt: float, size: int) -> np.ndarray:
-        """I(k), the estimated image motion up to instant k (instants one after the other:
-        ``I(k) = I(k-1) + dt dx_hat(k-1)``; the first is 0)."""
-        I, mask = self._I, self.mask
-        if I is None or I.shape[1] != size:
-            I = self._I = np.zeros((mask + 1, size))
-        if k != self._k:
-            row = I[k & mask]
-            if self._k < 0:
-                row[:] = 0.0
-            elif self.dx_hat is None:
-                row[:] = I[self._k & mask]
-            else:
-                np.add(I[self._k & mask], dt * self.dx_hat, out=row)
-            self._k = k
-        return I[k & mask]
 
     def at(self, k: int, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray, x_frame=None,
            dx_frame=None, k_c: int | None = None, dt: float | None = None):
@@ -144,21 +124,39 @@ class Prediction:
         if dt is None:
             dt = self.period
         self.steps += x_frame is None
-        Ik = self._motion(k, dt, x_d.size)
-        new = x_frame is not None and (self.frame is None or k_c != self.frame[2])
+        # I(k) = I(k-1) + dt dx_hat(k-1): the estimated image motion, one array per instant
+        I, mask, prev = self._I, self.mask, self._k
+        if I is None or I[0].size != x_d.size:
+            I = self._I = [np.zeros(x_d.size) for _ in range(mask + 1)]
+        Ik = I[k & mask]
+        inc = None  # dt dx_hat(k-1) [px]
+        if k != prev:
+            if prev < 0:
+                Ik[:] = 0.0
+            elif self.dx_hat is None:
+                Ik[:] = I[prev & mask]
+            else:
+                inc = dt * self.dx_hat
+                np.add(I[prev & mask], inc, out=Ik)
+            self._k = k
+        frame = self.frame
+        new = x_frame is not None and (frame is None or k_c != frame[2])
         if new:
-            kc = k if (k_c is None or k_c > k) else max(k_c, k - self.mask)
-            self.frame = (x_frame, dx_frame, k_c, self._I[kc & self.mask].copy(), kc)
-        xf, dxf, _, Ic, kc = self.frame
-        x = xf + (Ik - Ic)  # the frame moved forward by its age
-        if self.tau > 0.0 and self.x is not None:  # observer: blend a new frame in
-            pred = self.x + dt * self.dx
+            kc = k if (k_c is None or k_c > k) else max(k_c, k - mask)
+            # (x_c - I(k_c): the frame moved forward is then one addition per instant)
+            frame = self.frame = (x_frame, dx_frame, k_c, x_frame - I[kc & mask], kc)
+        xf, dxf, _, base, kc = frame
+        if self.tau > 0.0 and self.x is not None:  # observer: predict, blend a new frame in
+            pred = self.x + (dt * self.dx if inc is None else inc)
             if new:
+                x = xf if kc == k else base + Ik  # the frame moved forward by its age
                 gap = self.period * max(kc - self._kc_prev, 1)  # frame interval (longer
                 gain = 1.0 - math.exp(-gap / self.tau)  # after lost frames: trusted more)
                 x = pred + gain * (x - pred)
             else:
                 x = pred
+        else:
+            x = xf if kc == k else base + Ik  # the frame moved forward by its age
         if new:
             self._kc_prev = kc
         dx = self.dx_hat = self._velocity(dq)
