@@ -147,15 +147,32 @@ def test_quick_bench_cli_writes_the_json(tmp_path, capsys):
         assert all(r["numpy_median_us"] > 0 for r in steps)
 
     sims = data["simulations"]
+    mujoco = [("panda_servo_mujoco", "inverse-jacobian")] if _has_mujoco() else []
     assert [(s["case"], s["controller"]) for s in sims] == [
-        ("paper_3dof", law) for law in bench.LAWS] + [("panda_1khz", "inverse-jacobian")]
+        ("paper_3dof", law) for law in bench.LAWS] + [("panda_1khz", "inverse-jacobian")] + mujoco
     for s in sims:
         assert SIM_KEYS <= set(s) and s["status"] == "ok"
         assert s["wall_s"] > 0 and s["realtime_factor"] > 0
-    assert sims[-1]["control_period_s"] == 0.001
+    assert sims[3]["control_period_s"] == sims[-1]["control_period_s"] == 0.001
+
+    servo = data["servo"]  # the servo loop's cost over a bare loop, both laws, with and without
+    assert [(r["controller"], r["compensation"]) for r in servo] == [  # the compensation
+        (law, on) for law in ("inverse-jacobian", "kinematic") for on in (True, False)]
+    for r in servo:
+        assert r["update_us"] > 0 and r["step_us"] > r["trusted_step_us"] > 0
+        assert abs(r["overhead_us"] - (r["update_us"] - r["step_us"])) < 0.02
+    assert "servo loop update" in printed
 
     assert sorted({r["dof"] for r in data["scaling_dof"]}) == [2, 7, 12]
     assert {r["features"] for r in data["scaling_features"] if r["robot"] == "panda"} == {1, 3, 8}
+
+
+def _has_mujoco() -> bool:
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return False
+    return True
 
 
 def test_chain_urdf_is_a_loadable_alternating_chain(tmp_path):

@@ -17,8 +17,11 @@ Tables:
 * steps: each law on the paper arm, the UR5, the Panda with 1 and 3 feature points and a
   synthetic 12-DOF chain (``ratio`` = median / ``pinocchio_us``; ``numpy_median_us`` is the
   same step with ``backend="numpy"``, for comparison when the compiled kernels are in use);
-* simulations: the paper case for 30 s per law (5 ms sampled controller, 1 ms RK4), and the
-  Panda for 20 s at 1 kHz control (``realtime_factor`` = simulated / wall time);
+* simulations: the paper case for 30 s per law (5 ms sampled controller, 1 ms RK4), the
+  Panda for 20 s at 1 kHz control (``realtime_factor`` = simulated / wall time), and the same
+  through the servo loop with MuJoCo as the plant (with the ``mujoco`` extra);
+* servo: what :meth:`~visadapt.servo.ServoLoop.update` adds over a bare loop on the
+  controller (:func:`~visadapt.servo.overhead.servo_overhead`);
 * scaling: step time against the DOF (synthetic chains, 2 to 12) and against the number of
   feature points (Panda, 1 to 8, and the 12-DOF chain, 1 to 3). ``full_row_rank`` is False
   when 2N > min(n, 6): points on one rigid body move with its 6 velocities, so J*^ has rank
@@ -42,6 +45,7 @@ import time
 import numpy as np
 
 from .bench_baseline import count_pinocchio_calls, pinocchio_baseline
+from .bench_tables import format_tables
 
 __all__ = ["add_parser", "run_bench", "chain_urdf", "format_tables", "pinocchio_baseline",
            "count_pinocchio_calls", "step_inputs"]
@@ -261,7 +265,8 @@ def machine_info() -> dict:
 def run_bench(quick: bool = False, progress=None) -> dict:
     """Run the bench; returns ``{"steps", "simulations", "scaling_dof", "scaling_features",
     "machine"}`` (see the module docstring). ``quick``: fewer repetitions, shorter runs and
-    fewer scaling points. ``progress``: callable receiving one line per finished item."""
+    fewer scaling points. ``progress``: callable receiving one line per finished item.
+    With it ``"servo"`` (:func:`~visadapt.servo.overhead.servo_rows`)."""
     from .scenarios.paper import paper_scenario
 
     say = progress or (lambda _msg: None)
@@ -285,6 +290,14 @@ def run_bench(quick: bool = False, progress=None) -> dict:
         row = _sim_row("panda_1khz", panda, "inverse-jacobian", repeats=1 if quick else 2)
         out["simulations"].append(row)
         say(f"simulation panda 1 kHz: {row['wall_s']:.2f} s wall")
+        from .servo.overhead import servo_mujoco_row, servo_rows
+
+        row = servo_mujoco_row(quick)
+        if row is not None:  # (the mujoco extra is installed)
+            out["simulations"].append(row)
+            say(f"servo loop + MuJoCo, panda 1 kHz: {row['wall_s']:.2f} s wall")
+        out["servo"] = servo_rows(quick)
+        say("servo overhead: " + ", ".join(f"{r['overhead_us']:.1f}" for r in out["servo"]) + " µs")
 
         srep = 200 if quick else 1500
         dofs = (2, 7, 12) if quick else tuple(range(2, 13))
@@ -310,53 +323,6 @@ def run_bench(quick: bool = False, progress=None) -> dict:
                 out["scaling_features"].append(row)
             say(f"scaling features {k} (chain12)")
     return out
-
-
-def format_tables(result: dict) -> str:
-    """The bench as fixed-width text tables."""
-    lines = []
-    m = result.get("machine", {})
-    lines.append(f"machine: {m.get('cpu', '?')} ({m.get('cores', '?')} cores), backend "
-                 f"{m.get('backend', '?')}, numpy {m.get('numpy', '?')}, pinocchio "
-                 f"{m.get('pinocchio', '?')}")
-
-    def step_table(title, rows, extra=()):
-        lines.append("")
-        lines.append(title)
-        head = ["robot", "controller", "dof", "N", "median µs", "min µs", "max µs",
-                "pinocchio µs", "ratio", *[e[0] for e in extra]]
-        w = [11, 19, 4, 3, 10, 8, 9, 12, 6] + [e[2] for e in extra]
-        lines.append("  ".join(f"{h:>{wi}}" for h, wi in zip(head, w, strict=True)))
-        for r in rows:
-            vals = [r["robot"], r["controller"], r["dof"], r["features"],
-                    f"{r['median_us']:.1f}", f"{r['min_us']:.1f}", f"{r['max_us']:.1f}",
-                    f"{r['pinocchio_us']:.1f}", f"{r['ratio']:.2f}"]
-            for _, key, _w in extra:
-                v = r.get(key)
-                vals.append("-" if v is None else (f"{v:.1f}" if isinstance(v, float) else
-                                                   str(v)))
-            lines.append("  ".join(f"{v!s:>{wi}}" for v, wi in zip(vals, w, strict=True)))
-
-    step_table("controller step (public Controller.step)", result["steps"],
-               extra=(("numpy µs", "numpy_median_us", 9),))
-    by_calls: dict = {}
-    for r in result["steps"]:
-        key = ", ".join(f"{n} x{c}" for n, c in sorted(r.get("pinocchio_calls", {}).items()))
-        by_calls.setdefault(key, []).append(f"{r['robot']}/{r['controller']}")
-    for key, cases in by_calls.items():
-        lines.append(f"  pinocchio baseline = {key or '(none)'}: {len(cases)} rows "
-                     f"({', '.join(cases[:3])}{', ...' if len(cases) > 3 else ''})")
-    lines.append("")
-    lines.append("simulations")
-    lines.append(f"{'case':>12}  {'controller':>19}  {'simulated s':>11}  {'wall s':>7}  "
-                 f"{'x real time':>11}  status")
-    for r in result["simulations"]:
-        lines.append(f"{r['case']:>12}  {r['controller']:>19}  {r['simulated_s']:>11.1f}  "
-                     f"{r['wall_s']:>7.2f}  {r['realtime_factor']:>11.1f}  {r['status']}")
-    step_table("scaling with the DOF (synthetic chains, 1 point)", result["scaling_dof"])
-    step_table("scaling with the feature points", result["scaling_features"],
-               extra=(("rank ok", "full_row_rank", 7),))
-    return "\n".join(lines)
 
 
 # -- command line -----------------------------------------------------------------------------

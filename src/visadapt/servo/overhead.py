@@ -78,3 +78,68 @@ def servo_overhead(scenario, kind: str = "inverse-jacobian", steps: int = 2000,
            "overhead_frame_us": best["update_frame_us"] - best["step_us"],
            "over_trusted_us": best["update_us"] - best["trusted_step_us"], "record": record}
     return {k: (round(v, 2) if isinstance(v, float) else v) for k, v in out.items()}
+
+
+def servo_rows(quick: bool = False) -> list[dict]:
+    """The bench's servo table: :func:`servo_overhead` on the Panda (1 point, robust mode)
+    for the inverse-Jacobian-like and kinematic laws, with the latency compensation and
+    observer (the default) and without (``predict_image=False``)."""
+    from dataclasses import replace
+
+    from ..robot import load_robot
+    from ..scenarios.generic import arm_scenario
+
+    sc = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]))
+    plain = sc.with_(robust=replace(sc.robust, predict_image=False))
+    rows = []
+    for kind in ("inverse-jacobian", "kinematic"):
+        for compensation, scen in ((True, sc), (False, plain)):
+            row = servo_overhead(scen, kind, steps=500 if quick else 3000)
+            row["compensation"] = compensation
+            rows.append(row)
+    return rows
+
+
+def servo_mujoco_row(quick: bool = False, repeats: int = 2) -> dict | None:
+    """The Panda's default scenario (20 s; 2 s with ``quick``) at 1 kHz through
+    :func:`~visadapt.servo.run_servo` with MuJoCo as the plant (inverse-Jacobian-like law):
+    the lowest wall time [s] of ``repeats`` runs of ``run_servo`` (loop start and plant reset
+    included); None without the ``mujoco`` package."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError:
+        return None
+    import gc
+
+    from ..robot import load_robot
+    from ..scenarios.generic import arm_scenario
+    from ..simulation.mujoco_plant import MujocoPlant
+    from .loop import ServoLoop
+    from .run import run_servo
+
+    robot = load_robot("panda")
+    sc = arm_scenario(robot, duration=2.0 if quick else 20.0)
+    walls, res = [], None
+    for _ in range(max(repeats, 1)):
+        servo = ServoLoop.from_scenario(sc, "inverse-jacobian")
+        plant = MujocoPlant(robot, servo.command_kind)
+        gc.collect()
+        res = run_servo(servo, plant, sc.camera, sc.duration, sc.q0, sc.dq0)
+        walls.append(float(res.metadata["wall_time_s"]))
+    wall = min(walls)
+    return {"case": "panda_servo_mujoco", "controller": "inverse-jacobian",
+            "simulated_s": sc.duration, "wall_s": round(wall, 3),
+            "realtime_factor": round(sc.duration / wall, 2), "control_period_s": 0.001,
+            "integrator_step_s": sc.integrator_step, "status": res.status}
+
+
+def format_servo(rows: list[dict]) -> list[str]:
+    """The servo table as text lines."""
+    lines = ["", "servo loop update (Panda, 1 point; 30 Hz camera / a frame every tick)",
+             f"{'controller':>17}  {'compensation':>12}  {'bare loop µs':>12}  {'update µs':>9}  "
+             f"{'overhead µs':>11}  {'frame/tick µs':>13}  {'overhead µs':>11}"]
+    for r in rows:
+        lines.append(f"{r['controller']:>17}  {'on' if r['compensation'] else 'off':>12}  "
+                     f"{r['step_us']:>12.1f}  {r['update_us']:>9.1f}  {r['overhead_us']:>11.1f}  "
+                     f"{r['update_frame_us']:>13.1f}  {r['overhead_frame_us']:>11.1f}")
+    return lines
