@@ -12,11 +12,13 @@ NaN), unless a simulation gives the truth with :meth:`ServoLog.truth`.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ..simulation.recorder import Recorder
+from ..simulation.recorder import Recorder, joint_limit_violation, outside_image
 
-__all__ = ["ServoLog"]
+__all__ = ["ServoLog", "log_result"]
 
 
 class ServoLog:
@@ -117,3 +119,31 @@ class ServoLog:
             rec.x[:], rec.dx[:] = rec.x_meas, rec.dx_meas
         rec.last = n - 1
         return rec
+
+
+def log_result(servo):
+    """A started :class:`~visadapt.servo.ServoLoop`'s log as a
+    :class:`~visadapt.simulation.SimulationResult` (its metadata: the loop's law, robot,
+    timing, limits and counters)."""
+    log, robot = servo.log, servo.robot
+    rec = log.recorder()
+    n = log.rows
+    meta = {
+        "controller": servo.port.name, "robot": getattr(robot, "name", "robot"),
+        "command_kind": servo.command_kind, "mode": "servo", "law_mode": servo.setup.mode,
+        "duration_s": float(rec.t[n - 1]), "control_period_s": servo.control_period,
+        "integrator_step_s": float("nan"), "wall_time_s": servo.wall,
+        "n_features": robot.n_features, "nq": robot.nq, "nv": robot.nv,
+        "joint_names": list(robot.joint_names), "start_time_s": servo.t0,
+        "truth": log.has_truth,
+        "limits": [None if not math.isfinite(v) else float(v) for v in servo.limits],
+        "estimate_sizes": [0 if p is None else int(np.size(p))
+                           for p in servo.controller.split_estimates(servo.est0)],
+        **servo.counters(),
+    }
+    outside = (outside_image(servo.camera, rec.x, robot.n_features) if log.has_truth
+               else np.zeros((n, robot.n_features), dtype=bool))
+    parts = servo.port.split_history(servo.est0, rec.estimates)[1]
+    return rec.result(parts, saturated=np.abs(rec.commands) > servo.limits, outside=outside,
+                      joint_limits=joint_limit_violation(robot.model, rec.q),
+                      status=servo.status, metadata=meta)

@@ -17,6 +17,10 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
   (at most ``max_step``): ``a <- a + (t_k - t_{k-1}) rates_{k-1}``, the simulator's rule;
 * estimates the image velocity, holds or predicts between camera frames, and pauses the
   adaptation while the measurement is missing or stale (:class:`~.measurement.FrameTracker`);
+  in robust mode (``Robustness.predict_image``, the default) every frame is moved forward by
+  the estimated image motion since its capture time and the law gets the model image
+  velocity, with the image observer for a camera slower than the loop: the simulator's
+  latency compensation, the same code (:class:`~visadapt.simulation.prediction.Prediction`);
 * maps a driver's joint names and angles to the model (:class:`~.joints.JointMap`);
 * stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
   controller output leaves its bounds (the simulator's :class:`~visadapt.simulation.guard.Guard`);
@@ -37,12 +41,11 @@ from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, RuntimeFa
 from ..simulation.guard import Abort, Guard
 from ..simulation.port import ControllerPort
 from ..simulation.prediction import Prediction, compensation
-from ..simulation.recorder import joint_limit_violation, outside_image
 from ..simulation.target import Target
 from .build import LawSetup, command_limits
 from .command import ServoCommand
 from .joints import JointMap
-from .log import ServoLog
+from .log import ServoLog, log_result
 from .measurement import FrameTracker
 
 __all__ = ["ServoLoop", "ServoCommand"]
@@ -74,7 +77,8 @@ class ServoLoop:
             False: none; a scalar or one value per joint.
         setup: the law's regressors, estimates, gains (:class:`~.build.LawSetup`); default
             :meth:`LawSetup.nominal` (generic unknowns; the URDF's translations and inertias).
-        velocity_filter, between_frames, stale_after: see :class:`~.measurement.FrameTracker`.
+        velocity_filter, between_frames, stale_after: see :class:`~.measurement.FrameTracker`
+            (``between_frames`` applies without the latency compensation).
         max_step: the longest time step the estimates integrate over [s] (default 10 control
             periods; a stalled loop does not make a jump).
         max_joint_speed [rad/s], max_error_px [px]: :class:`~visadapt.errors.Diverged` above.
@@ -126,10 +130,6 @@ class ServoLoop:
         ``joint_names``; else the configuration, or one angle per DOF when nq != nv)."""
         if self.joints is not None:
             return self.joints.configuration(q)
-        if type(q) is np.ndarray and q.dtype == _F64 and q.shape == self._q_shape:
-            if not math.isfinite(q.dot(q)):
-                raise NonFiniteInput("q")
-            return q  # used within the call only (the log copies it)
         model = self.robot.model
         a = np.asarray(q, dtype=float)
         if a.shape == (model.nq,):
@@ -190,7 +190,7 @@ class ServoLoop:
         self._observer_tau = tau
         self._mask = self._predict.mask if on else 0
         self._times = [0.0] * (self._mask + 1)
-        self._kc, self._t_cap = 0, float(t)
+        self._kc, self._t_cap, self._min_gap = 0, float(t), math.inf
         self.t0 = self._t_last = float(t)
         self._rates = None
         self._missing = False
@@ -333,15 +333,18 @@ class ServoLoop:
 
     def _new_frame(self, t: float, t_cap: float, difference: bool) -> None:
         """Latency compensation: the control instant the new frame was captured at (the
-        latest tick at or before its capture time; this tick's time is ``t``), and at the
-        second frame whether the camera is slower than the loop (the image observer)."""
+        latest tick at or before its capture time; this tick's time is ``t``), and whether
+        the camera is slower than the loop (then the image observer is on, as in the
+        simulator): its shortest frame interval so far is longer than the control period."""
         times, mask, k = self._times, self._mask, self.updates
         tol = 1e-6 * self.control_period
         j = k
         while j > 0 and j > k - mask and times[j & mask] > t_cap + tol:
             j -= 1
-        if self.frames.frames == 2 and self._observer_tau > 0.0:
-            slow = t_cap - self._t_cap > self.control_period * (1.0 + 1e-9)
+        gap = t_cap - self._t_cap
+        if gap < self._min_gap and self._observer_tau > 0.0:  # the camera's period: the
+            self._min_gap = gap  # shortest frame interval (a lost frame only lengthens one)
+            slow = gap > self.control_period * (1.0 + 1e-9)
             self._predict.tau = self._observer_tau if slow else 0.0
         self._kc, self._t_cap = j, t_cap
         self._predict.model_velocity = difference
@@ -369,28 +372,7 @@ class ServoLoop:
         if self.log is None or not self._started or self.log.rows == 0:
             raise InputError("no log: the loop was built with record=False or has not been "
                              "updated since start()")
-        log, robot = self.log, self.robot
-        rec = log.recorder()
-        n = log.rows
-        meta = {
-            "controller": self.port.name, "robot": getattr(robot, "name", "robot"),
-            "command_kind": self.command_kind, "mode": "servo", "law_mode": self.setup.mode,
-            "duration_s": float(rec.t[n - 1]), "control_period_s": self.control_period,
-            "integrator_step_s": float("nan"), "wall_time_s": self.wall,
-            "n_features": robot.n_features, "nq": robot.nq, "nv": robot.nv,
-            "joint_names": list(robot.joint_names), "start_time_s": self.t0,
-            "truth": log.has_truth,
-            "limits": [None if not math.isfinite(v) else float(v) for v in self.limits],
-            "estimate_sizes": [0 if p is None else int(np.size(p))
-                               for p in self.controller.split_estimates(self.est0)],
-            **self.counters(),
-        }
-        outside = (outside_image(self.camera, rec.x, robot.n_features) if log.has_truth
-                   else np.zeros((n, robot.n_features), dtype=bool))
-        parts = self.port.split_history(self.est0, rec.estimates)[1]
-        return rec.result(parts, saturated=np.abs(rec.commands) > self.limits, outside=outside,
-                          joint_limits=joint_limit_violation(robot.model, rec.q),
-                          status=self.status, metadata=meta)
+        return log_result(self)
 
     def save(self, folder: str) -> str:
         """Write the log's ``summary.json`` and ``result.npz`` into ``folder`` (the format of
