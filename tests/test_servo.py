@@ -70,6 +70,34 @@ def test_servo_loop_with_a_slow_late_noisy_camera_is_the_simulator_with_sensor_r
     assert np.abs(off.x - ref.x).max() > 1e-3
 
 
+def test_robust_mode_moves_late_frames_forward_and_observes_a_slow_camera():
+    robot, sc = panda()
+    x0 = sc.camera.project(robot.feature_positions(sc.q0)).ravel()
+    dq = np.full(robot.nv, 0.05)
+    fast = nominal_loop("kinematic", sc.q0, sc.camera)
+    fast.start(sc.q0, x0, t=0.0)
+    for k in range(1, 5):  # a frame at every tick, captured now: stepped on as it is
+        out = fast.update(k * 1e-3, sc.q0, dq, x0 + 0.01 * k)
+        assert np.array_equal(out.x, x0 + 0.01 * k) and out.measurement == "new"
+    for k in range(5, 8):  # no frame: the latest moved on by the estimated image motion
+        held = fast.update(k * 1e-3, sc.q0, dq, None)
+        assert held.measurement == "predicted"
+    assert np.linalg.norm(held.dx) > 1.0  # the model image velocity [px/s], not the filter's
+    assert np.allclose(held.x - (x0 + 0.04), 3e-3 * held.dx, rtol=0.05)
+    # a frame that arrives three ticks after its capture: moved forward by the motion since
+    out = fast.update(8e-3, sc.q0, dq, x0 + 0.05, x_time=5e-3)
+    assert out.measurement == "new"
+    assert np.allclose(out.x - (x0 + 0.05), 3e-3 * out.dx, rtol=0.05)
+    # a 30 Hz camera: the observer blends a new frame in, L = 1 - exp(-33 ms / 50 ms)
+    slow = nominal_loop("kinematic", sc.q0, sc.camera)
+    slow.start(sc.q0, x0, t=0.0)
+    for k in range(1, 33):
+        before = slow.update(k * 1e-3, sc.q0, dq * 0.0, None)
+    new = slow.update(33e-3, sc.q0, dq * 0.0, x0 + 1.0)
+    gain = 1.0 - np.exp(-33e-3 / sc.robust.observer_tau)
+    assert np.allclose(new.x - before.x, gain * (x0 + 1.0 - before.x), atol=1e-9)
+
+
 def _run_nominal(kind, t0, q0, duration=20.0, sensor=None, **kw):
     robot, sc = panda()
     servo = nominal_loop(kind, q0, sc.camera, **kw)

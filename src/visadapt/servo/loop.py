@@ -190,7 +190,7 @@ class ServoLoop:
         self._observer_tau = tau
         self._mask = self._predict.mask if on else 0
         self._times = [0.0] * (self._mask + 1)
-        self._kc, self._t_cap, self._min_gap = 0, float(t), math.inf
+        self._kc, self._t_cap, self._min_gap, self._gap = 0, float(t), math.inf, None
         self.t0 = self._t_last = float(t)
         self._rates = None
         self._missing = False
@@ -273,7 +273,7 @@ class ServoLoop:
         elif self._missing:  # robust mode: the last frame moved forward by its age
             xc, dxc = pred.at(k, q, dq, xd, dt=t - t_last)
         else:
-            xc, dxc = pred.at(k, q, dq, xd, xm, dxm, self._kc, t - t_last)
+            xc, dxc = pred.at(k, q, dq, xd, xm, dxm, self._kc, t - t_last, self._gap)
         try:
             if k:
                 res = self._step(t, q, dq, xc, dxc, xd, dxd, ddxd)
@@ -341,7 +341,7 @@ class ServoLoop:
         j = k
         while j > 0 and j > k - mask and times[j & mask] > t_cap + tol:
             j -= 1
-        gap = t_cap - self._t_cap
+        gap = self._gap = t_cap - self._t_cap
         if gap < self._min_gap and self._observer_tau > 0.0:  # the camera's period: the
             self._min_gap = gap  # shortest frame interval (a lost frame only lengthens one)
             slow = gap > self.control_period * (1.0 + 1e-9)

@@ -116,11 +116,14 @@ class Prediction:
         return dx
 
     def at(self, k: int, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray, x_frame=None,
-           dx_frame=None, k_c: int | None = None, dt: float | None = None):
+           dx_frame=None, k_c: int | None = None, dt: float | None = None,
+           gap: float | None = None):
         """``(x, dx)`` for instant k (``k`` counts up by one from the first call; ``dt`` [s]
         since the previous instant, default the period): the frame ``x_frame`` captured at
         ``k_c`` moved forward by the estimated motion since (latency compensation), or,
-        without a frame (lost), the last frame that arrived moved forward the same way."""
+        without a frame (lost), the last frame that arrived moved forward the same way.
+        ``gap``: a new frame's capture time minus the previous one's [s] (the observer's
+        frame interval; default from the capture instants, in periods)."""
         if dt is None:
             dt = self.period
         self.steps += x_frame is None
@@ -150,8 +153,9 @@ class Prediction:
             pred = self.x + (dt * self.dx if inc is None else inc)
             if new:
                 x = xf if kc == k else base + Ik  # the frame moved forward by its age
-                gap = self.period * max(kc - self._kc_prev, 1)  # frame interval (longer
-                gain = 1.0 - math.exp(-gap / self.tau)  # after lost frames: trusted more)
+                gap = (self.period * max(kc - self._kc_prev, 1) if gap is None  # frame
+                       else max(gap, self.period))  # interval (longer after lost frames:
+                gain = 1.0 - math.exp(-gap / self.tau)  # the new frame is trusted more)
                 x = pred + gain * (x - pred)
             else:
                 x = pred
