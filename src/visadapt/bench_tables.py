@@ -41,10 +41,10 @@ def format_tables(result: dict) -> str:
                      f"({', '.join(cases[:3])}{', ...' if len(cases) > 3 else ''})")
     lines.append("")
     lines.append("simulations")
-    lines.append(f"{'case':>12}  {'controller':>19}  {'simulated s':>11}  {'wall s':>7}  "
+    lines.append(f"{'case':>18}  {'controller':>19}  {'simulated s':>11}  {'wall s':>7}  "
                  f"{'x real time':>11}  status")
     for r in result["simulations"]:
-        lines.append(f"{r['case']:>12}  {r['controller']:>19}  {r['simulated_s']:>11.1f}  "
+        lines.append(f"{r['case']:>18}  {r['controller']:>19}  {r['simulated_s']:>11.1f}  "
                      f"{r['wall_s']:>7.2f}  {r['realtime_factor']:>11.1f}  {r['status']}")
     from .servo.overhead import format_servo
 

@@ -336,11 +336,11 @@ class ServoLoop:
         latest tick at or before its capture time; this tick's time is ``t``), and whether
         the camera is slower than the loop (then the image observer is on, as in the
         simulator): its shortest frame interval so far is longer than the control period."""
-        times, mask, k = self._times, self._mask, self.updates
-        tol = 1e-6 * self.control_period
-        j = k
-        while j > 0 and j > k - mask and times[j & mask] > t_cap + tol:
-            j -= 1
+        k = j = self.updates
+        if t_cap < t:  # captured before this tick: the latest tick at or before the capture
+            times, mask, limit = self._times, self._mask, t_cap + 1e-6 * self.control_period
+            while j > 0 and j > k - mask and times[j & mask] > limit:
+                j -= 1
         gap = self._gap = t_cap - self._t_cap
         if gap < self._min_gap and self._observer_tau > 0.0:  # the camera's period: the
             self._min_gap = gap  # shortest frame interval (a lost frame only lengthens one)

@@ -98,8 +98,8 @@ class FrameTracker:
             return False
         if dx is not None:
             self.dx = np.asarray(dx, dtype=float)
-            if self.dx.shape != (self.size,):
-                raise ShapeError("dx (measured image velocity)", (self.size,), self.dx.shape)
+            if self.dx.shape != self._shape:
+                raise ShapeError("dx (measured image velocity)", self._shape, self.dx.shape)
         elif self.x is not None:
             dt = time - self.time
             if dt != self._dt:  # the filter's weight for this frame interval (cached)

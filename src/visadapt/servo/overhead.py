@@ -117,7 +117,7 @@ def servo_mujoco_row(quick: bool = False, repeats: int = 2) -> dict | None:
     from .loop import ServoLoop
     from .run import run_servo
 
-    robot = load_robot("panda")
+    robot = load_robot("panda", features=[[0.0, 0.0, 0.1]])  # (the bench's panda_1khz case)
     sc = arm_scenario(robot, duration=2.0 if quick else 20.0)
     walls, res = [], None
     for _ in range(max(repeats, 1)):

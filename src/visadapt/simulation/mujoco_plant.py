@@ -186,6 +186,8 @@ class MujocoPlant(Plant):
         self.time_constant = T
         self.mj_model = mujoco_model(robot, self.step)
         self.mj_data = self.mujoco.MjData(self.mj_model)
+        d = self.mj_data  # its arrays, read once (each attribute access builds a new view)
+        self._qpos, self._qvel, self._qfrc = d.qpos, d.qvel, d.qfrc_applied
         self.index = _JointIndex(robot, self.mj_model, self.mujoco)
         if kind == "torque":
             self.limits = _limits(self.model, torque_limits)
@@ -229,14 +231,15 @@ class MujocoPlant(Plant):
             self._n, self._period = self.substeps(period), period
         n = self._n
         if self.kind == "velocity" and self.time_constant == 0.0:  # ideal servo
-            d.qvel[:] = 0.0
-            idx.forces(self._held, d.qvel)
-            mujoco.mj_integratePos(m, d.qpos, d.qvel, period)
+            qvel = self._qvel
+            qvel[:] = 0.0
+            idx.forces(self._held, qvel)
+            mujoco.mj_integratePos(m, self._qpos, qvel, period)
             mujoco.mj_forward(m, d)
         elif self.kind == "torque":
             if not idx.identity:
-                d.qfrc_applied[:] = 0.0
-            idx.forces(self._held, d.qfrc_applied)
+                self._qfrc[:] = 0.0
+            idx.forces(self._held, self._qfrc)
             mujoco.mj_step(m, d, n)
         else:  # computed-torque velocity servo, T ddq + dq = command
             cmd = np.zeros(m.nv)
@@ -244,9 +247,9 @@ class MujocoPlant(Plant):
             for _ in range(n):
                 mujoco.mj_forward(m, d)
                 mujoco.mj_fullM(m, d, self._M)
-                d.qfrc_applied[:] = self._M @ ((cmd - d.qvel) / self.time_constant) + d.qfrc_bias
+                self._qfrc[:] = self._M @ ((cmd - self._qvel) / self.time_constant) + d.qfrc_bias
                 mujoco.mj_step(m, d)
-        self.q, self.dq = idx.from_mujoco(d.qpos, d.qvel)
+        self.q, self.dq = idx.from_mujoco(self._qpos, self._qvel)
 
     def dynamics(self, q, dq) -> tuple[np.ndarray, np.ndarray]:
         """``(M(q) (nv, nv) [kg m^2], bias C(q, dq) dq + g(q) (nv,) [N m])`` of the twin, in

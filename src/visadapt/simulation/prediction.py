@@ -88,7 +88,7 @@ class Prediction:
         self.x = None
         self.dx = None
         self.dx_hat = None  # dx_hat of the latest instant (None: not evaluated)
-        self.frame = None  # (x, dx, k_c as given, x - I(k_c), k_c used) of the latest frame
+        self.frame = None  # [x, dx, k_c as given, x - I(k_c) or None, k_c used]: latest frame
         self.z_hat = None
         self._z2 = None
         self.steps = 0
@@ -146,9 +146,10 @@ class Prediction:
         new = x_frame is not None and (frame is None or k_c != frame[2])
         if new:
             kc = k if (k_c is None or k_c > k) else max(k_c, k - mask)
-            # (x_c - I(k_c): the frame moved forward is then one addition per instant)
-            frame = self.frame = (x_frame, dx_frame, k_c, x_frame - I[kc & mask], kc)
+            frame = self.frame = [x_frame, dx_frame, k_c, None, kc]
         xf, dxf, _, base, kc = frame
+        if base is None and kc != k:  # x_c - I(k_c), once: then one addition per instant
+            base = frame[3] = xf - I[kc & mask]
         if self.tau > 0.0 and self.x is not None:  # observer: predict, blend a new frame in
             pred = self.x + (dt * self.dx if inc is None else inc)
             if new:
