@@ -45,7 +45,8 @@ def format_tables(result: dict) -> str:
                  f"{'x real time':>11}  status")
     for r in result["simulations"]:
         lines.append(f"{r['case']:>18}  {r['controller']:>19}  {r['simulated_s']:>11.1f}  "
-                     f"{r['wall_s']:>7.2f}  {r['realtime_factor']:>11.1f}  {r['status']}")
+                     f"{r['wall_s']:>7.2f}  {r['realtime_factor']:>11.1f}  {r['status']}"
+                     + (f" (CPU {r['cpu_s']:.2f} s)" if "cpu_s" in r else ""))
     from .servo.overhead import format_servo
 
     lines.extend(format_servo(result.get("servo", [])))

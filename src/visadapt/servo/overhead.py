@@ -104,7 +104,9 @@ def servo_mujoco_row(quick: bool = False, repeats: int = 2) -> dict | None:
     """The Panda's default scenario (20 s; 2 s with ``quick``) at 1 kHz through
     :func:`~visadapt.servo.run_servo` with MuJoCo as the plant (inverse-Jacobian-like law):
     the lowest wall time [s] of ``repeats`` runs of ``run_servo`` (loop start and plant reset
-    included); None without the ``mujoco`` package."""
+    included) and the lowest process CPU time ``cpu_s`` [s] (what the run costs when it has
+    a core to itself: on a shared machine the wall time also counts the waits); None without
+    the ``mujoco`` package."""
     try:
         import mujoco  # noqa: F401
     except ImportError:
@@ -119,17 +121,20 @@ def servo_mujoco_row(quick: bool = False, repeats: int = 2) -> dict | None:
 
     robot = load_robot("panda", features=[[0.0, 0.0, 0.1]])  # (the bench's panda_1khz case)
     sc = arm_scenario(robot, duration=2.0 if quick else 20.0)
-    walls, res = [], None
+    walls, cpus, res = [], [], None
     for _ in range(max(repeats, 1)):
         servo = ServoLoop.from_scenario(sc, "inverse-jacobian")
         plant = MujocoPlant(robot, servo.command_kind)
         gc.collect()
+        cpu0 = time.process_time()
         res = run_servo(servo, plant, sc.camera, sc.duration, sc.q0, sc.dq0)
+        cpus.append(time.process_time() - cpu0)
         walls.append(float(res.metadata["wall_time_s"]))
     wall = min(walls)
     return {"case": "panda_servo_mujoco", "controller": "inverse-jacobian",
             "simulated_s": sc.duration, "wall_s": round(wall, 3),
-            "realtime_factor": round(sc.duration / wall, 2), "control_period_s": 0.001,
+            "realtime_factor": round(sc.duration / wall, 2), "cpu_s": round(min(cpus), 3),
+            "control_period_s": 0.001,
             "integrator_step_s": sc.integrator_step, "status": res.status}
 
 
