@@ -213,7 +213,8 @@ class ServoLoop:
             x: a NEW camera frame's image points (2N,) [px], or None when no frame arrived
                 since the last tick (the latest is then held or predicted); NaN entries: the
                 tracker lost the feature (a missing frame: counted, adaptation paused).
-            dx: the tracker's image velocity (2N,) [px/s] (default: filtered difference).
+            dx: the tracker's image velocity (2N,) [px/s] (default: with the latency
+                compensation the model image velocity, else the filtered difference).
             x_time: the frame's capture time [s] on the same clock as ``t`` (default ``t``;
                 give it when the camera's latency is known).
 
