@@ -17,6 +17,10 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
   (at most ``max_step``): ``a <- a + (t_k - t_{k-1}) rates_{k-1}``, the simulator's rule;
 * estimates the image velocity, holds or predicts between camera frames, and pauses the
   adaptation while the measurement is missing or stale (:class:`~.measurement.FrameTracker`);
+  in robust mode (``Robustness.predict_image``, the default) every frame is moved forward by
+  the estimated image motion since its capture time and the law gets the model image
+  velocity, with the image observer for a camera slower than the loop: the simulator's
+  latency compensation, the same code (:class:`~visadapt.simulation.prediction.Prediction`);
 * maps a driver's joint names and angles to the model (:class:`~.joints.JointMap`);
 * stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
   controller output leaves its bounds (the simulator's :class:`~visadapt.simulation.guard.Guard`);
@@ -27,62 +31,26 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
 from __future__ import annotations
 
 import math
-import time
+from time import perf_counter
 
 import numpy as np
+from numpy import ndarray
+from numpy.linalg import LinAlgError
 
-from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, ShapeError
+from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, RuntimeFault, ShapeError
 from ..simulation.guard import Abort, Guard
 from ..simulation.port import ControllerPort
-from ..simulation.recorder import joint_limit_violation, outside_image
+from ..simulation.prediction import Prediction, compensation
 from ..simulation.target import Target
 from .build import LawSetup, command_limits
+from .command import ServoCommand
 from .joints import JointMap
-from .log import ServoLog
+from .log import ServoLog, log_result
 from .measurement import FrameTracker
 
 __all__ = ["ServoLoop", "ServoCommand"]
 
 _F64 = np.dtype(float)
-
-
-class ServoCommand:
-    """What :meth:`ServoLoop.update` returns.
-
-    Attributes:
-        command: the command to send (nv,), model joint order: torques [N m] (``kind ==
-            "torque"``) or joint velocities [rad/s] (``"velocity"``), clipped to the limits.
-        driver_command: the same in the driver's joint order (with ``joint_names``), else None.
-        kind: "torque" or "velocity".
-        clipped: per joint, whether the computed command was beyond its limit (nv,) bool.
-        x, dx: the image points [px] and velocities [px/s] the controller used.
-        x_d: the desired image points [px] at this instant.
-        measurement: "new" (a frame arrived), "held" / "predicted" (between frames), "stale"
-            (the latest good frame is older than ``stale_after``).
-        adapting: whether the estimates integrate this step's rates (not while missing/stale).
-        step: the controller's :class:`~visadapt.controllers.StepResult` (error, z_hat,
-            sigma_min, s, unclipped command, rates).
-    """
-
-    __slots__ = ("command", "driver_command", "kind", "clipped", "x", "dx", "x_d",
-                 "measurement", "adapting", "step")
-
-    def __init__(self, command, driver_command, kind, clipped, x, dx, x_d, measurement,
-                 adapting, step):
-        self.command, self.driver_command, self.kind, self.clipped = (
-            command, driver_command, kind, clipped)
-        self.x, self.dx, self.x_d, self.measurement, self.adapting, self.step = (
-            x, dx, x_d, measurement, adapting, step)
-
-    @property
-    def saturated(self) -> bool:
-        """Whether any joint's command was clipped."""
-        return bool(self.clipped.any())
-
-    @property
-    def error_px(self) -> float:
-        """Norm of the image error |x - x_d| [px] (of the measurement used)."""
-        return float(np.linalg.norm(self.x - self.x_d))
 
 
 class ServoLoop:
@@ -109,7 +77,8 @@ class ServoLoop:
             False: none; a scalar or one value per joint.
         setup: the law's regressors, estimates, gains (:class:`~.build.LawSetup`); default
             :meth:`LawSetup.nominal` (generic unknowns; the URDF's translations and inertias).
-        velocity_filter, between_frames, stale_after: see :class:`~.measurement.FrameTracker`.
+        velocity_filter, between_frames, stale_after: see :class:`~.measurement.FrameTracker`
+            (``between_frames`` applies without the latency compensation).
         max_step: the longest time step the estimates integrate over [s] (default 10 control
             periods; a stalled loop does not make a jump).
         max_joint_speed [rad/s], max_error_px [px]: :class:`~visadapt.errors.Diverged` above.
@@ -137,15 +106,19 @@ class ServoLoop:
         self.command_kind = self.setup.command_kind
         self.target_spec = self.setup.target(target, 2 * robot.n_features)
         self.joints = JointMap(robot, joint_names) if joint_names is not None else None
+        self._plain = self.joints is None
         self.limits = command_limits(robot.model, self.command_kind, limits)
         self._neg_limits = -self.limits
         self._clips = bool(np.isfinite(self.limits).any())
         self._no_clip = np.zeros(robot.nv, dtype=bool)
         self._no_clip.flags.writeable = False
+        self._inv_limits = np.where(np.isfinite(self.limits), 1.0 / self.limits, 0.0)
         self.frames = FrameTracker(2 * robot.n_features, velocity_filter, between_frames,
                                    stale_after)
+        self._between_predict = self.frames.predict
         self.max_step = 10 * Tc if max_step is None else float(max_step)
         self.guard = Guard(max_joint_speed, max_error_px, -math.inf)
+        self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
         self.controller = None
         self._started = False
@@ -157,10 +130,6 @@ class ServoLoop:
         ``joint_names``; else the configuration, or one angle per DOF when nq != nv)."""
         if self.joints is not None:
             return self.joints.configuration(q)
-        if type(q) is np.ndarray and q.dtype == _F64 and q.shape == self._q_shape:
-            if not math.isfinite(q.dot(q)):
-                raise NonFiniteInput("q")
-            return q  # used within the call only (the log copies it)
         model = self.robot.model
         a = np.asarray(q, dtype=float)
         if a.shape == (model.nq,):
@@ -213,6 +182,15 @@ class ServoLoop:
         self.est0 = self.port.start()
         self._est = self.est0.copy()
         self.port.begin(t, q, x, self.target(0.0)[0])
+        self._step, self._set_estimates = self.port.step_unchecked, self.port.set_estimates
+        on, tau = compensation(self.controller)
+        self._predict = Prediction(self.controller, self.control_period, compensate=True,
+                                   tau=tau) if on else None
+        self.frames.predict = self._between_predict and not on  # (compensation predicts)
+        self._observer_tau = tau
+        self._mask = self._predict.mask if on else 0
+        self._times = [0.0] * (self._mask + 1)
+        self._kc, self._t_cap, self._min_gap, self._gap = 0, float(t), math.inf, None
         self.t0 = self._t_last = float(t)
         self._rates = None
         self._missing = False
@@ -235,7 +213,8 @@ class ServoLoop:
             x: a NEW camera frame's image points (2N,) [px], or None when no frame arrived
                 since the last tick (the latest is then held or predicted); NaN entries: the
                 tracker lost the feature (a missing frame: counted, adaptation paused).
-            dx: the tracker's image velocity (2N,) [px/s] (default: filtered difference).
+            dx: the tracker's image velocity (2N,) [px/s] (default: with the latency
+                compensation the model image velocity, else the filtered difference).
             x_time: the frame's capture time [s] on the same clock as ``t`` (default ``t``;
                 give it when the camera's latency is known).
 
@@ -250,50 +229,126 @@ class ServoLoop:
         if not self._started:
             raise NotStarted("servo loop (call start(q, x, t) first)")
         t = float(t)
-        if not (t > self._t_last or (t == self._t_last and self.updates == 0)):
+        t_last = self._t_last
+        if not (t > t_last or (t == t_last and self.updates == 0)):
             raise InputError(f"update times must increase (the first may equal the start "
-                             f"time): t = {t!r} after {self._t_last!r}")
-        wall0 = time.perf_counter()
-        q, dq = self.configuration(q), self.velocity(dq)
+                             f"time): t = {t!r} after {t_last!r}")
+        wall0 = perf_counter()
+        if self._predict is not None:  # the tick times, for the frames' capture instants
+            self._times[self.updates & self._mask] = t
+        # the joint state: float arrays of the model's sizes pass as they are (used within
+        # this call only; the log copies them), anything else is converted and checked
+        if not (self._plain and type(q) is ndarray and q.dtype is _F64
+                and q.shape == self._q_shape):
+            q = self.configuration(q)
+        if not (self._plain and type(dq) is ndarray and dq.dtype is _F64
+                and dq.shape == self._v_shape):
+            dq = self.velocity(dq)
+        vv = dq.dot(dq)
+        if not (vv <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails too)
+            self._check_state(t, q, dq)
         frames, state = self.frames, "held"
         if x is not None:
-            if frames.frame(x, t if x_time is None else float(x_time), dx):
+            t_cap = t if x_time is None else float(x_time)
+            if frames.frame(x, t_cap, dx):
                 self._missing, state = False, "new"
+                if self._predict is not None:
+                    self._new_frame(t, t_cap, dx is None)
             elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
                 self._missing = True
         xm, dxm, fresh = frames.at(t)
         if not fresh:
             state = "stale"
-        elif state == "held" and frames.predict:
+        elif state == "held" and (frames.predict or self._predict is not None):
             state = "predicted"
+        est = self._est
         if self._rates is not None:  # integrate: forward Euler over the elapsed time
-            self._est = self._est + min(t - self._t_last, self.max_step) * self._rates
-            self.port.set_estimates(self._est)
+            est = self._est = est + min(t - t_last, self.max_step) * self._rates
+            self._set_estimates(est)
         self._t_last = t
+        k = self.updates
         xd, dxd, ddxd = self.target(t - self.t0)
+        pred = self._predict
+        if pred is None:
+            xc, dxc = xm, dxm
+        elif self._missing:  # robust mode: the last frame moved forward by its age
+            xc, dxc = pred.at(k, q, dq, xd, dt=t - t_last)
+        else:
+            xc, dxc = pred.at(k, q, dq, xd, xm, dxm, self._kc, t - t_last, self._gap)
         try:
-            if not dq.dot(dq) <= self.guard.max_speed2:  # (q, dq, estimates are finite)
-                self.guard.state(q, dq, self._est)
-            res, cmd, rates = self.port.control(t, q, dq, xm, dxm, xd, dxd, ddxd)
-            self.guard.output(cmd, rates, xm, xd)
+            if k:
+                res = self._step(t, q, dq, xc, dxc, xd, dxd, ddxd)
+                cmd, rates = res.command, res.rates
+            else:  # the first tick through the port: it checks the output's types and sizes
+                res, cmd, rates = self.port.control(t, q, dq, xc, dxc, xd, dxd, ddxd)
+            self.guard.output(cmd, rates, xc, xd)
+        except (RuntimeFault, LinAlgError) as exc:
+            self._abort(t, f"controller {type(exc).__name__}: {exc}")
         except Abort as ab:
-            self.status = f"aborted: {ab.reason} at t = {t - self.t0:.4f} s"
-            raise Diverged(ab.reason, t - self.t0) from None
+            self._abort(t, ab.reason)
+        if pred is not None:
+            pred.step_result(res)
         adapting = fresh and not self._missing
         self._rates = rates if adapting else None
-        if self._clips and not (np.abs(cmd) <= self.limits).all():
+        if self._clips and not self._within_limits(cmd):
             sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
             clipped = sent != cmd
             self.clipped_updates += 1
         else:
             sent, clipped = cmd, self._no_clip
-        if self.log is not None:
-            self.log.row(t - self.t0, q, dq, self._est, xm, dxm, xd, dxd, cmd, res, sent)
-        self.updates += 1
+        log = self.log
+        if log is not None:
+            log.row(t - self.t0, q, dq, est, xm, dxm, xd, dxd, cmd, res, sent)
+        self.updates = k + 1
         driver = self.joints.to_driver(sent) if self.joints is not None else None
-        self.wall += time.perf_counter() - wall0
-        return ServoCommand(sent, driver, self.command_kind, clipped, xm, dxm, xd, state,
+        self.wall += perf_counter() - wall0
+        return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, state,
                             adapting, res)
+
+    def _within_limits(self, cmd: np.ndarray) -> bool:
+        """Whether every |command| <= its limit (the exact test only when a ratio
+        command / limit is within rounding of 1)."""
+        r = (cmd * self._inv_limits).tolist()
+        hi, lo = max(r), min(r)
+        if hi < 0.999999 and lo > -0.999999:
+            return True
+        if hi > 1.000001 or lo < -1.000001:
+            return False
+        return bool((np.abs(cmd) <= self.limits).all())
+
+    def _check_state(self, t: float, q, dq) -> None:
+        """A non-finite q or dq (NonFiniteInput), or the guard's state check (joint speed
+        within bound, finite estimates) as a Diverged."""
+        if not math.isfinite(q.dot(q)):
+            raise NonFiniteInput("q")
+        if not math.isfinite(dq.dot(dq)):
+            raise NonFiniteInput("dq")
+        try:
+            self.guard.state(q, dq, self._est)
+        except Abort as ab:
+            self._abort(t, ab.reason)
+
+    def _abort(self, t: float, reason: str):
+        self.status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
+        raise Diverged(reason, t - self.t0) from None
+
+    def _new_frame(self, t: float, t_cap: float, difference: bool) -> None:
+        """Latency compensation: the control instant the new frame was captured at (the
+        latest tick at or before its capture time; this tick's time is ``t``), and whether
+        the camera is slower than the loop (then the image observer is on, as in the
+        simulator): its shortest frame interval so far is longer than the control period."""
+        k = j = self.updates
+        if t_cap < t:  # captured before this tick: the latest tick at or before the capture
+            times, mask, limit = self._times, self._mask, t_cap + 1e-6 * self.control_period
+            while j > 0 and j > k - mask and times[j & mask] > limit:
+                j -= 1
+        gap = self._gap = t_cap - self._t_cap
+        if gap < self._min_gap and self._observer_tau > 0.0:  # the camera's period: the
+            self._min_gap = gap  # shortest frame interval (a lost frame only lengthens one)
+            slow = gap > self.control_period * (1.0 + 1e-9)
+            self._predict.tau = self._observer_tau if slow else 0.0
+        self._kc, self._t_cap = j, t_cap
+        self._predict.model_velocity = difference
 
     # -- results -------------------------------------------------------------------------------
     @property
@@ -318,28 +373,7 @@ class ServoLoop:
         if self.log is None or not self._started or self.log.rows == 0:
             raise InputError("no log: the loop was built with record=False or has not been "
                              "updated since start()")
-        log, robot = self.log, self.robot
-        rec = log.recorder()
-        n = log.rows
-        meta = {
-            "controller": self.port.name, "robot": getattr(robot, "name", "robot"),
-            "command_kind": self.command_kind, "mode": "servo", "law_mode": self.setup.mode,
-            "duration_s": float(rec.t[n - 1]), "control_period_s": self.control_period,
-            "integrator_step_s": float("nan"), "wall_time_s": self.wall,
-            "n_features": robot.n_features, "nq": robot.nq, "nv": robot.nv,
-            "joint_names": list(robot.joint_names), "start_time_s": self.t0,
-            "truth": log.has_truth,
-            "limits": [None if not math.isfinite(v) else float(v) for v in self.limits],
-            "estimate_sizes": [0 if p is None else int(np.size(p))
-                               for p in self.controller.split_estimates(self.est0)],
-            **self.counters(),
-        }
-        outside = (outside_image(self.camera, rec.x, robot.n_features) if log.has_truth
-                   else np.zeros((n, robot.n_features), dtype=bool))
-        parts = self.port.split_history(self.est0, rec.estimates)[1]
-        return rec.result(parts, saturated=np.abs(rec.commands) > self.limits, outside=outside,
-                          joint_limits=joint_limit_violation(robot.model, rec.q),
-                          status=self.status, metadata=meta)
+        return log_result(self)
 
     def save(self, folder: str) -> str:
         """Write the log's ``summary.json`` and ``result.npz`` into ``folder`` (the format of
