@@ -354,3 +354,21 @@ def test_compiled_feature_kinematics_match_the_reference(robot):
         np.testing.assert_array_equal(A3, A2)
         np.testing.assert_array_equal(JA3, JA2)
         assert dJA3.shape[1] == 0 and dA3.shape[1] == 0
+
+
+def test_stale_kernel_caches_are_pruned(tmp_path):
+    """A kernel-source cache folder unused for STALE_CACHE_AGE goes; a recent one and the
+    current one stay; other names are never touched."""
+    import os
+    import time
+
+    current, old, recent, other = (tmp_path / n for n in ("numba-cur", "numba-old", "numba-new", "keep"))
+    for d in (old, recent, other):
+        d.mkdir()
+        (d / "f.nbi").write_text("x")
+    long_ago = time.time() - _jit.STALE_CACHE_AGE - 10
+    os.utime(old, (long_ago, long_ago))
+    os.utime(other, (long_ago, long_ago))
+    _jit._prune_stale_caches(str(current))
+    assert current.is_dir() and recent.is_dir() and other.is_dir()
+    assert not old.exists()

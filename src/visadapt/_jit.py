@@ -12,7 +12,8 @@ Numba is an optional extra (``pip install visadapt[fast]``), imported on the fir
 for the compiled backend, never at ``import visadapt``. Compiled code is cached on disk in a
 folder named after a hash of the kernel sources (``$NUMBA_CACHE_DIR`` or
 ``~/.cache/visadapt``), so editing any kernel invalidates every cached function that may have
-inlined it (Numba's own cache only tracks the file of the function itself).
+inlined it (Numba's own cache only tracks the file of the function itself); folders of other
+kernel sources unused for 30 days are removed.
 """
 
 from __future__ import annotations
@@ -113,6 +114,36 @@ def _cache_dir() -> str:
     return os.path.join(base, "numba-" + digest.hexdigest()[:16])
 
 
+#: a kernel-source cache folder not used for this long is removed by a new one [s]
+STALE_CACHE_AGE = 30 * 86400.0
+
+
+def _prune_stale_caches(current: str) -> None:
+    """Remove sibling ``numba-<hash>`` folders of ``current`` (other kernel sources: older
+    versions) not used for :data:`STALE_CACHE_AGE`; the current one is touched. Best effort:
+    a folder in use by another installation keeps its recent modification time."""
+    import shutil
+    import time
+
+    parent = os.path.dirname(current)
+    try:
+        os.makedirs(current, exist_ok=True)
+        os.utime(current)
+        entries = os.listdir(parent)
+    except OSError:
+        return
+    now = time.time()
+    for name in entries:
+        path = os.path.join(parent, name)
+        if not name.startswith("numba-") or path == current:
+            continue
+        try:
+            if now - os.stat(path).st_mtime > STALE_CACHE_AGE:
+                shutil.rmtree(path, ignore_errors=True)
+        except OSError:
+            continue
+
+
 def compiled() -> dict[str, types.ModuleType]:
     """The compiled copies of :data:`KERNEL_MODULES`, by module name (built once)."""
     global _COMPILED
@@ -122,7 +153,8 @@ def compiled() -> dict[str, types.ModuleType]:
         raise InputError("the compiled backend needs Numba (pip install visadapt[fast])")
     import numba
 
-    numba.config.CACHE_DIR = _cache_dir()  # read when each dispatcher sets up its cache
+    numba.config.CACHE_DIR = cache = _cache_dir()  # read when each dispatcher sets up its cache
+    _prune_stale_caches(cache)
     copies: dict[str, types.ModuleType] = {}
     for name in KERNEL_MODULES:
         spec = importlib.util.find_spec(name)
