@@ -163,8 +163,14 @@ def gram_inverse(J, damping_sigma, lam_max, rcond):
             G[0, 0], G[0, 1], G[1, 0], G[1, 1] = (d + l2) / det, -b / det, -b / det, (a + l2) / det
             c1, c2 = (b, lmin - a), (lmin - d, b)  # eigenvector candidates for lmin
             n1, n2 = math.hypot(c1[0], c1[1]), math.hypot(c2[0], c2[1])
-            u = np.array([c1[0] / n1, c1[1] / n1]) if n1 >= n2 else np.array([c2[0] / n2, c2[1] / n2])
-            return G, sigma, lam, slope, u, vm(u, J) / sigma
+            u = np.empty(2)
+            if n1 >= n2:
+                u[0], u[1] = c1[0] / n1, c1[1] / n1
+            else:
+                u[0], u[1] = c2[0] / n2, c2[1] / n2
+            v = np.empty(J.shape[1])
+            gevm(v, u, J, 1.0 / sigma, 0.0)
+            return G, sigma, lam, slope, u, v
     elif rows > 2:
         w, V = np.linalg.eigh(JJt)
         if w[0] > rcond * w[-1]:
@@ -172,12 +178,26 @@ def gram_inverse(J, damping_sigma, lam_max, rcond):
             lam, slope = damping(sigma, damping_sigma, lam_max)
             G[:] = mm(V / (w + lam * lam), V.T)
             u = np.ascontiguousarray(V[:, 0])
-            return G, sigma, lam, slope, u, vm(u, J) / sigma
+            v = np.empty(J.shape[1])
+            gevm(v, u, J, 1.0 / sigma, 0.0)
+            return G, sigma, lam, slope, u, v
     U, S, Vt = np.linalg.svd(J, full_matrices=False)  # near rank loss: the accurate route
     sigma = S[-1]
     lam, slope = damping(sigma, damping_sigma, lam_max)
     G[:] = mm(U / (S * S + lam * lam), U.T)
     return G, sigma, lam, slope, np.ascontiguousarray(U[:, -1]), np.ascontiguousarray(Vt[-1])
+
+
+@kernel
+def depth_weighted(z, v, dz, dv):
+    """``z_k v_i + dz_k dv_i`` on each image row i of point k (2N,): the depths (and their
+    rates) times image-space vectors, as eqs. 22-23 need them (``dz`` of size 0: the first
+    term only)."""
+    out = np.empty(v.shape[0])
+    both = dz.shape[0] > 0
+    for i in range(v.shape[0]):
+        out[i] = z[i // 2] * v[i] + (dz[i // 2] * dv[i] if both else 0.0)
+    return out
 
 
 @kernel
@@ -193,7 +213,7 @@ def reference_velocity(J, G, z_hat, dx_d, error, alpha, nu):
     """
     dx_r = dx_d - alpha * error
     y = np.empty(J.shape[0])
-    gemv(y, G, np.repeat(z_hat, 2) * dx_r, 1.0, 0.0)
+    gemv(y, G, depth_weighted(z_hat, dx_r, z_hat[:0], dx_r), 1.0, 0.0)
     if nu.shape[0] == 0:
         dq_r = np.empty(J.shape[1])
         gevm(dq_r, y, J, 1.0, 0.0)
@@ -217,7 +237,7 @@ def reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, s
     adds ``(I - J^+ J) d nu/dt`` (``dnu`` size 0 when off).
     """
     ddq_r = vm(y, dJ)  # dJ^T y, the last term; the bracket follows
-    inner = np.repeat(z_hat, 2) * ddx_r + np.repeat(dz_hat, 2) * dx_r
+    inner = depth_weighted(z_hat, ddx_r, dz_hat, dx_r)
     gemv(inner, dJ, dq_r, -1.0, 1.0)
     gemv(inner, J, ddq_r, -1.0, 1.0)
     if lam > 0.0:
