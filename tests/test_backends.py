@@ -372,3 +372,25 @@ def test_stale_kernel_caches_are_pruned(tmp_path):
     _jit._prune_stale_caches(str(current))
     assert current.is_dir() and recent.is_dir() and other.is_dir()
     assert not old.exists()
+
+
+@pytest.mark.parametrize("coordinates", ["full", "base"])
+def test_compiled_regressor_products_match_assemble(coordinates):
+    """The compiled regressor_products (columns of Y_d formed one at a time) against numpy's
+    assemble-then-multiply, in full and base coordinates of the two-call form."""
+    from visadapt.regressors import slotine_li as sl
+
+    rng = np.random.default_rng(5)
+    n, cols = 7, 70
+    Y1, Y2 = rng.standard_normal((n, cols)), rng.standard_normal((n, cols))
+    kept = np.sort(rng.choice(cols, 43, replace=False)).astype(np.int64)
+    code = sl.FULL if coordinates == "full" else sl.BASE
+    p = cols if coordinates == "full" else kept.size
+    a, s = rng.standard_normal(p), rng.standard_normal(n)
+    args = (Y1, Y2, Y2, False, code, kept, np.zeros((0, 0)), np.zeros(0), a, s)
+    ref = _jit.backend("visadapt.regressors.slotine_li", "numpy").regressor_products(*args)
+    got = _jit.backend("visadapt.regressors.slotine_li", "numba").regressor_products(*args)
+    Y = 2.0 * Y1 - Y2 if coordinates == "full" else (2.0 * Y1 - Y2)[:, kept]
+    for r, g, exact in zip(ref, got, (Y @ a, s @ Y), strict=True):
+        np.testing.assert_allclose(r, exact, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(g, exact, rtol=1e-12, atol=1e-12)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import kernel
-from ..linalg import axpby, gemv, gevm, mm, mv, pack, solve_small, unpack1, unpack2, vm
-from ..regressors.slotine_li import assemble
+from ..linalg import axpby, gemv, gevm, mm, mv, pack, solve_small, unpack1, unpack2
+from ..regressors.slotine_li import regressor_products
 from .robust import add_leak
 
 #: law identifiers of :func:`dynamic_stage`
@@ -85,9 +85,8 @@ def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, law, spli
     K, K1 = unpack2(consts, layout, DS_K), unpack2(consts, layout, DS_K1)
     p = a_d0.shape[0]
     a_d, rates = estimates[:p], rates_out[:p]
-    Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
+    Ya, Yts = regressor_products(Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, s)
     tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu)
-    gemv(tau_out, Y, a_d, 1.0, 1.0)
-    tau_out += tau0
-    gemv(rates, Gamma_d, vm(s, Y), -1.0, 0.0)
+    axpby(tau_out, 1.0, tau_out, 1.0, Ya)
+    gemv(rates, Gamma_d, Yts, -1.0, 0.0)
     add_leak(rates, a_d, a_d0, sigma_mod)

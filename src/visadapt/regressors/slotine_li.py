@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from .._jit import kernel
-from ..linalg import axpby, mm, mv
+from .._jit import compiled_as, kernel
+from ..linalg import axpby, mm, mv, vm
 
 #: weight of the first velocity of the two-call form
 K_TWO_CALL = 1.0 / (2.0 * math.sqrt(2.0))
@@ -64,3 +64,32 @@ def assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0):
     if coordinates == USER:
         return mm(full, T), tau0
     return full, tau0
+
+
+@kernel
+def regressor_products(Y1, Y2, Y3, split, coordinates, kept, T, pi0, a, s):
+    """``(Y_d a + tau0, Y_d^T s)`` for Y_d and tau0 of :func:`assemble` (the torque of
+    estimates a [N m] and the adaptation direction of a sliding vector s, eqs. 28-29)."""
+    Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
+    return mv(Y, a) + tau0, vm(s, Y)
+
+
+@compiled_as(regressor_products)
+def _regressor_products_loops(Y1, Y2, Y3, split, coordinates, kept, T, pi0, a, s):
+    """The compiled form: for the two-call form in full or base coordinates the columns of
+    Y_d = 2 Y1 - Y2 are formed one at a time, never stored (tests/test_backends.py)."""
+    if split or coordinates == USER:
+        Y, tau0 = assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0)
+        return mv(Y, a) + tau0, vm(s, Y)
+    n = Y1.shape[0]
+    p = kept.shape[0] if coordinates == BASE else Y1.shape[1]
+    torque, direction = np.zeros(n), np.empty(p)
+    for j in range(p):
+        c = kept[j] if coordinates == BASE else j
+        aj, acc = a[j], 0.0
+        for i in range(n):
+            y = 2.0 * Y1[i, c] - Y2[i, c]
+            torque[i] += y * aj
+            acc += s[i] * y
+        direction[j] = acc
+    return torque, direction
