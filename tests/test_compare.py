@@ -131,8 +131,9 @@ def test_four_points_torque_laws_converge_below_one_pixel(robot, law):
 
 
 def test_excited_dynamic_gain_only_lowers_gains_and_bounds_the_wrist():
-    """UR5, square marker: the scaled Gamma_d had 1.2e6 on a wrist inertia; bounded at one
-    state per joint it is below 1e4 everywhere and never above the scaled one."""
+    """UR5, square marker: the scaled Gamma_d once had 1.2e6 on a wrist inertia; the scaled
+    gain is now bounded at one state per joint at the source (below 1e4 everywhere), and the
+    task's own joint speed only lowers it further."""
     from visadapt.compare.points import SQUARE_MARKER, excited_dynamic_gain, pose_trajectory
 
     spec = CaseSpec(robot="ur5", features=SQUARE_MARKER, trajectory="circle", duration=2.0)
@@ -141,7 +142,7 @@ def test_excited_dynamic_gain_only_lowers_gains_and_bounds_the_wrist():
     out = excited_dynamic_gain(sc, pose_trajectory(sc.robot, sc.camera, sc.q0, duration=1.0).joint_speed)
     new = np.diag(out.gains.Gamma_d)
     assert np.all(new <= raw) and np.all(new > 0)
-    assert raw.max() > 1e5 and new.max() < 1e4
+    assert raw.max() < 1e4 and new.max() < 1e4
     tj = np.diag(out.gains_for("transpose-jacobian").Gamma_d)
     np.testing.assert_allclose(tj, 0.3 * new)
 

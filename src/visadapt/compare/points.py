@@ -7,12 +7,12 @@ marker by different amounts). The path: ``q_d(t) = q0 + a sin(2 pi t / P + phi_j
 joint j with ``phi_j = 2 pi j / n`` (a = 0.1 rad, P = 6 s by default), sampled every 5 ms and
 interpolated by a cubic spline (x_d, dx_d, ddx_d exact for the spline).
 
-:func:`excited_dynamic_gain` fixes what made the torque laws diverge with 4 points: the scaled
-Gamma_d of :func:`visadapt.scenarios.generic.scaled_gains` is bounded at one typical moving
-state, so a parameter that state hardly excites gets a huge gain (UR5 with a square marker:
-1.2e6 on ``wrist_3_link.Ixx`` against at most 1.4e4 with one point); a pose task rotates the
-wrist, excites it, and the dynamic estimates burst within a second. Bounding every parameter
-also at one state per joint keeps ``Y Gamma_d Y^T <= kappa_d omega_k^2 M`` on all of them.
+:func:`excited_dynamic_gain` re-bounds the scaled Gamma_d at the task's own joint speed:
+:func:`visadapt.scenarios.generic.dynamic_adaptation_gain` bounds every parameter at one
+moving state per joint (a parameter the typical state hardly excites once got a huge gain:
+UR5 with a square marker, 1.2e6 on ``wrist_3_link.Ixx``; a pose task rotates the wrist,
+excites it, and the dynamic estimates burst within a second); a pose task sets that speed
+from its joint-space path instead of the typical image speed.
 """
 
 from __future__ import annotations
@@ -60,17 +60,14 @@ def pose_trajectory(robot, camera, q0, amplitude: float = 0.1, period: float = 6
 
 
 def excited_dynamic_gain(scenario, joint_speed: float):
-    """``scenario`` with Gamma_d of every law bounded also at one moving state per joint.
+    """``scenario`` with Gamma_d of every law bounded also at ``joint_speed`` [rad/s].
 
-    For joint j the state ``dq = zeta = joint_speed e_j``, ``dzeta = alpha dq`` is added to
-    the states of :func:`visadapt.scenarios.generic.dynamic_adaptation_gain` (same rule, the
-    default ``kappa_d`` of ``scaled_gains`` and ``omega_k = min(100, 0.2 / T)``); the new gain
-    is the elementwise minimum, so no parameter is adapted faster than that rule allows on
+    The rule is :func:`visadapt.scenarios.generic.dynamic_adaptation_gain` with its
+    per-joint states at the task's typical joint speed (the default ``kappa_d`` of
+    ``scaled_gains`` and ``omega_k = min(100, 0.2 / T)``); the new gain is the elementwise
+    minimum with the scenario's, so no parameter is adapted faster than that rule allows on
     any joint. Only lowers gains; the transpose law keeps its share
     (:func:`~visadapt.scenarios.generic.per_law_gains`).
-
-    Args:
-        joint_speed: typical joint speed of the task [rad/s].
     """
     import inspect
     from dataclasses import replace
@@ -84,12 +81,9 @@ def excited_dynamic_gain(scenario, joint_speed: float):
     omega_k = min(100.0, 0.2 / sc.control_period)
     M = pin.crba(sc.robot.model, sc.robot.model.createData(), sc.q0)
     M = 0.5 * (M + M.T)
-    G = np.diag(np.asarray(sc.gains.Gamma_d, dtype=float)).copy()
-    for j in range(sc.robot.nv):
-        dq = np.zeros(sc.robot.nv)
-        dq[j] = joint_speed
-        Gj = dynamic_adaptation_gain(sc.dynamics, sc.q0, M, dq, sc.gains.alpha, kappa_d * omega_k**2)
-        G = np.minimum(G, np.diag(Gj))
+    Gj = dynamic_adaptation_gain(sc.dynamics, sc.q0, M, np.zeros(sc.robot.nv), sc.gains.alpha,
+                                 kappa_d * omega_k**2, joint_speed=joint_speed)
+    G = np.minimum(np.diag(np.asarray(sc.gains.Gamma_d, dtype=float)), np.diag(Gj))
     gains = replace(sc.gains, Gamma_d=np.diag(G))
     return sc.with_(gains=gains, gains_by_controller=per_law_gains(gains))
 

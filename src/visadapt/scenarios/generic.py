@@ -145,18 +145,34 @@ def _gain_mass_matrix(robot: RobotModel, q0) -> np.ndarray:
     return 0.5 * (M + M.T)
 
 
-def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2) -> np.ndarray:
+def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
+                            joint_speed: float | None = None) -> np.ndarray:
     """Diagonal Gamma_d with Y Gamma_d Y^T <= rate2 M on the diagonal at typical states.
 
     Linearising ``M ds/dt = -K s + Y_d Da_d``, ``dDa_d/dt = -Gamma_d Y_d^T s`` gives the
     adaptation stiffness ``S = Y_d Gamma_d Y_d^T``; ``M^-1 S`` sets the adaptation modes.
     A scalar Gamma_d would make them fast on light joints (a wrist with M_jj ~ 1e-4 kg m^2
     sees the same gain as the shoulder) and go unstable there, so each parameter gets
-    ``Gamma_ii = rate2 / (p_row * max_j Y_ji^2 / M_jj)`` over a gravity-only state and a
-    typical moving state, p_row the most parameters acting on one joint; then
-    ``S_jj <= rate2 M_jj``: modes at or below sqrt(kappa_d) omega_k.
+    ``Gamma_ii = rate2 / (p_row * max_j Y_ji^2 / M_jj)`` over a gravity-only state, the
+    typical moving state and one moving state per joint (``dq = zeta = joint_speed e_j``,
+    ``dzeta = alpha dq``; ``joint_speed`` default ``max |dq_typ|``), p_row the most
+    parameters acting on one joint; then ``S_jj <= rate2 M_jj``: modes at or below
+    sqrt(kappa_d) omega_k.
+
+    The per-joint states matter: bounded at the typical state alone, a parameter that state
+    hardly excites (a wrist inertia about an axis the task barely turns) got a huge gain
+    (UR5, one point: 1.7e7 on ``wrist_2_link.Izz``; with a square marker 1.2e6 on
+    ``wrist_3_link.Ixx``); camera noise then excites it, its estimate runs away (0.25 ->
+    3400 kg m^2 within 4 s) and the wrist torque with it (the torque stop at 10 x the limit
+    ended 6 of 12 UR5 envelope cells). With them: at most 5.3e3 there.
     """
+    dq_typ = np.asarray(dq_typ, dtype=float)
+    speed = float(np.abs(dq_typ).max()) if joint_speed is None else float(joint_speed)
     states = [(np.zeros_like(dq_typ),) * 3, (dq_typ, dq_typ, alpha * dq_typ)]
+    for j in range(dq_typ.size if speed > 0 else 0):
+        e = np.zeros_like(dq_typ)
+        e[j] = speed
+        states.append((e, e, alpha * e))
     ratio = np.zeros(dynamics.p)
     p_row = 1
     mjj = np.maximum(np.diag(M), 1e-12)
