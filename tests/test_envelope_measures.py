@@ -44,3 +44,83 @@ def test_noisy_camera_no_longer_trips_the_ur5_wrist_torque():
     assert res.status == "ok", res.status
     assert s["peak_command_over_limit"] < 1.0
     assert s["rms_error_last_5s_px"] < 3.0
+
+
+def _trajectory(t):
+    """x_d = [sin t, t^2] (a smooth 1-point reference)."""
+    return (np.array([np.sin(t), t * t]), np.array([np.cos(t), 2 * t]),
+            np.array([-np.sin(t), 2.0]))
+
+
+def test_governor_is_the_reference_itself_until_a_command_nears_the_limit():
+    from visadapt.simulation.governor import ReferenceGovernor
+
+    gov = ReferenceGovernor(_trajectory, [10.0, 10.0], period=0.01, start=0.9)
+    for k in range(50):
+        t = 0.01 * k
+        for a, b in zip(gov(t), _trajectory(t), strict=True):
+            assert np.array_equal(a, b)
+        gov.observe(np.array([8.9, -3.0]))  # below 0.9 x the limit
+    assert gov.describe()["slowed_steps"] == 0
+
+
+def test_governor_slows_under_saturation_with_exact_derivatives_and_resumes():
+    """A command at the limit: the rate falls towards 0 and the reference falls behind;
+    dx_d and ddx_d are the derivatives of the x_d handed out; below the limit it resumes."""
+    from visadapt.simulation.governor import ReferenceGovernor
+
+    T = 0.001
+    gov = ReferenceGovernor(_trajectory, [10.0], period=T, start=0.9)
+    xs, dxs, ddxs = [], [], []
+    for k in range(3000):
+        x, dx, ddx = gov(k * T)
+        xs.append(x)
+        dxs.append(dx)
+        ddxs.append(ddx)
+        gov.observe(np.array([12.0 if k < 1500 else 1.0]))
+    xs, dxs, ddxs = map(np.array, (xs, dxs, ddxs))
+    rec = gov.describe()
+    assert rec["min_rate"] < 0.05 and rec["reference_delay_s"] > 0.8
+    # r is linear over each period and ddx_d at an instant is its left limit: backward
+    # differences over the period before it
+    np.testing.assert_allclose(np.diff(xs, axis=0) / T, 0.5 * (dxs[1:] + dxs[:-1]), atol=1e-3)
+    np.testing.assert_allclose(np.diff(dxs, axis=0) / T, ddxs[1:], atol=0.03)  # O(T r dr)
+    assert gov.r > 0.6  # resuming (tau_up 1 s) once the command fell below the limit
+
+
+def test_governor_cuts_saturation_on_the_xarm7_at_40_percent_limits():
+    """xArm7, inverse-Jacobian, 30 Hz / 1 frame / 0.5 px, effort limits at 40 % (gravity
+    at the start is 37 % of joint 4's): the governor halves the saturated instants of a
+    10 s run and the run still converges; off by default (nothing changes without it)."""
+    from dataclasses import replace
+
+    from visadapt.controllers import Robustness
+
+    assert Robustness().governor == 0.0
+    cell = Cell(robot="xarm7", controller="inverse-jacobian", mode="robust", camera_hz=30.0,
+                latency_frames=1, noise_px=0.5, torque_scale=0.4, duration=10.0)
+    sc, sensors = build(cell)
+    out = {}
+    for g in (0.0, 0.9):
+        res = run(sc.with_(robust=replace(sc.robust, governor=g)), "inverse-jacobian",
+                  sensors=sensors)
+        assert res.status == "ok", res.status
+        out[g] = (res.summary()["torque_saturation_events"], res.metadata["governor"],
+                  res.summary()["rms_error_last_5s_px"])
+    assert out[0.0][1] is None
+    assert out[0.9][1]["min_rate"] < 0.8 and out[0.9][1]["reference_delay_s"] > 0.5
+    assert out[0.9][0] < 0.6 * out[0.0][0], out
+    assert out[0.9][2] < 1.5
+
+
+def test_paper_mode_has_no_governor():
+    from visadapt.controllers import Robustness
+    from visadapt.simulation.simulate import _governed
+
+    class P:
+        kind = "torque"
+        limits = np.array([1.0])
+
+    target = object()
+    assert _governed(target, None, P(), 0.001, None) is target  # paper mode: robust=None
+    assert _governed(target, Robustness(), P(), 0.001, None) is target  # default: off

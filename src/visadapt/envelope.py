@@ -37,7 +37,7 @@ QUICK = ((15.0, 30.0, 60.0), (0, 2), (0.0, 1.0))
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 #: robust measures ``--without`` can switch off (boolean fields of Robustness)
 TOGGLES = ("predict_image", "null_space_damping")
-CSV_COLUMNS = ("robot", "controller", "mode", "row", "camera_hz", "latency_frames", "noise_px",
+CSV_COLUMNS = ("robot", "features", "controller", "mode", "row", "camera_hz", "latency_frames", "noise_px",
                "quantize", "dropout", "burst_s", "torque_scale", "success", "threshold_px",
                "rms_error_last_5s_px", "max_error_px", "status", "aborted_at_s",
                "peak_command_over_limit", "torque_saturation_events", "dropped_frames",
@@ -62,6 +62,7 @@ class Cell:
     duration: float = 20.0
     seed: int = 0
     without: tuple = ()
+    features: str = ""  # --features of `visadapt run` ("3", "x,y,z;..."; "": the default)
 
 
 def success_threshold(noise_px: float) -> float:
@@ -70,17 +71,18 @@ def success_threshold(noise_px: float) -> float:
 
 
 def grid(robot: str, controllers, mode: str, quick: bool = False, duration: float = 20.0,
-         seed: int = 0, without=()) -> list[Cell]:
+         seed: int = 0, without=(), features: str = "") -> list[Cell]:
     """The envelope's cells: the rate x latency x noise grid (``quick``: 15/30/60 Hz x 0, 2
     frames x 0, 1 px) and the extra rows (quantisation, dropouts, burst, torque limits);
     ``duration`` [s] per cell, ``seed`` of the noise, dropouts and wrong estimates;
     ``without``: robust measures switched off (boolean fields of
-    :class:`~visadapt.controllers.robust.Robustness`, for before/after maps)."""
+    :class:`~visadapt.controllers.robust.Robustness`, for before/after maps); ``features``:
+    the feature points as ``visadapt run --features`` takes them ("": the arm's default)."""
     rates, lats, noises = QUICK if quick else (RATES_HZ, LATENCIES, NOISES_PX)
     cells = []
     for c in controllers:
         base = dict(robot=robot, controller=c, mode=mode, duration=duration, seed=seed,
-                    without=tuple(without))
+                    without=tuple(without), features=str(features or ""))
         for hz in rates:
             for lat in lats:
                 for sig in noises:
@@ -99,11 +101,12 @@ def grid(robot: str, controllers, mode: str, quick: bool = False, duration: floa
 def build(cell: Cell):
     """``(scenario, SensorModel)`` of a cell."""
     from . import realism
+    from .cli_run import _features
     from .robot import load_robot
     from .scenarios.generic import arm_scenario
     from .simulation import SensorModel
 
-    robot = load_robot(cell.robot)
+    robot = load_robot(cell.robot, features=_features(cell.features) if cell.features else None)
     sc = arm_scenario(robot, duration=cell.duration, mode=cell.mode, seed=cell.seed)
     if cell.without:
         sc = sc.with_(robust=replace(sc.robust, **{name: False for name in cell.without}))
@@ -259,6 +262,8 @@ def add_parser(sub) -> None:
     p = sub.add_parser("envelope", help="camera rate x latency x noise (+ dropouts, torque "
                        "limits) map of a law (parallel / Dask)")
     p.add_argument("--robot", required=True, help="example-robot-data name or paper_3dof")
+    p.add_argument("--features", default="", metavar="N|x,y,z;...",
+                   help="feature points as for 'visadapt run --features' (default: the arm's)")
     p.add_argument("--controller", default="all", choices=(*LAWS, "all"), help="which law(s)")
     p.add_argument("--mode", choices=("paper", "robust"), default="robust",
                    help="law mode: robust, or paper (the published laws)")
@@ -292,14 +297,21 @@ def cmd_envelope(args) -> int:
     if bad:
         raise InputError(f"--without: unknown measure {bad[0]!r}; valid: {', '.join(TOGGLES)}")
     laws = list(LAWS) if args.controller == "all" else [args.controller]
-    cells = grid(args.robot, laws, args.mode, args.quick, args.duration, args.seed, args.without)
+    if args.features:
+        from .cli_run import _features
+
+        _features(args.features)  # a bad --features is a one-line error before any run
+    cells = grid(args.robot, laws, args.mode, args.quick, args.duration, args.seed, args.without,
+                 args.features)
     tag = "".join(f"_without_{m}" for m in args.without)
+    if args.features:
+        tag += f"_{len(_features(args.features))}pt"
     out = args.out or os.path.join("out", f"envelope_{args.robot}_{args.mode}{tag}")
     os.makedirs(out, exist_ok=True)
     rows = run_envelope(cells, args.workers, args.dask, progress=not args.quiet)
     write_csv(rows, os.path.join(out, "envelope.csv"))
     plot_envelope(rows, os.path.join(out, "envelope.png"),
-                  title=f"{args.robot}, {args.mode} mode, {args.duration:g} s runs, difference "
+                  title=f"{args.robot}{tag}, {args.mode} mode, {args.duration:g} s runs, difference "
                   "velocity; success = no abort and RMS last 5 s < max(1 px, 3 sigma)")
     for s in summarise(rows):
         (g_ok, g_n), (t_ok, t_n) = s["grid"], s["typical"]

@@ -59,6 +59,23 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   everything above 1 x, this stops a runaway command from growing (measured before: 1e8-1e15
   x the limit before the joint-speed abort). A safety stop, not a control law: it changes
   nothing while the commands stay below it.
+* **reference governor** (``governor``, off by default; 0.9 turns it on: torque laws, arms
+  with finite effort limits; :mod:`visadapt.simulation.governor`): when the command,
+  low-passed over 0.05 s (noise spikes pass), passes ``governor`` times its limit, the
+  desired trajectory is time-scaled, ``x_d(theta(t))`` with ``d theta/dt = r`` aiming at 0
+  as the command reaches the limit (time constant 0.2 s: braking harder would itself need
+  torque) and recovering over 1 s; the reference slows down instead of winding up, and
+  resumes where it stopped. Theorem 1 holds for any bounded C^2 reference, which
+  ``x_d(theta(t))`` is (its derivatives ``r x_d'`` and ``r^2 x_d'' + r' x_d'`` are handed to
+  the law exactly), so the argument is unchanged while the torque is not clipped; with the
+  commands below ``governor`` x the limits ``r`` = 1 and the reference is the published
+  one, bit for bit. The clipping itself stays outside the proof; the governor shortens it by
+  removing the reference-driven part of the demand, and cannot help where the pose's
+  gravity alone exceeds the limits. Measured (inverse-Jacobian, 30 Hz / 1 frame / 0.5 px,
+  20 s): xArm7 at 40 % of its limits, saturated instants 347 -> 252, RMS 0.51 -> 0.40 px;
+  UR5 at 25 %, 881 -> 1116, 0.36 -> 0.47 px (gravity-limited poses: the slowed reference
+  lingers where the shoulder's gravity load is at the limit); UR5 at 22 % aborts either
+  way (1.8 s, 2.2 s with it). Mixed, hence off by default.
 """
 
 from __future__ import annotations
@@ -96,6 +113,8 @@ class Robustness:
         observer_tau: time constant of the image observer [s] (0: off).
         torque_stop: the run aborts when a commanded torque exceeds this multiple of its
             effort limit (torque laws, arms with finite limits; 0: off).
+        governor: command / effort-limit ratio in [0, 1) above which the reference slows
+            (reference governor, torque laws with finite limits; 0: off, the default).
     """
 
     ramp_tau: float = 2.0
@@ -113,12 +132,13 @@ class Robustness:
     predict_image: bool = True
     observer_tau: float = 0.05
     torque_stop: float = 10.0
+    governor: float = 0.0
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
-                     "dead_zone", "observer_tau", "torque_stop") + optional:
+                     "dead_zone", "observer_tau", "torque_stop", "governor") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue
@@ -128,6 +148,8 @@ class Robustness:
                 raise InvalidGain(name, f"must be a number, got {value!r}") from None
             if not math.isfinite(v) or v < 0 or (name in ("y_ref_z", "y_ref_perp") and v == 0):
                 raise InvalidGain(name, f"must be a finite number >= 0 (> 0 for y_ref), got {value!r}")
+        if not float(self.governor) < 1.0:
+            raise InvalidGain("governor", f"must be in [0, 1) (0: off), got {self.governor!r}")
         if not 0.0 < float(self.ramp_eps) <= 1.0:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
         for name in ("null_space_damping", "predict_image"):

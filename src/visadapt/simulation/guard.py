@@ -9,7 +9,8 @@ found it to the loop. The checks, in the order the loop makes them at each contr
 2. :meth:`Guard.depth`: every feature point is in front of the camera, ``z > min_depth``;
 3. :meth:`Guard.output`: the controller's command and rates are finite, the image error
    ``|x - x_d| <= max_error_px`` and, when set (:meth:`Guard.stop_torque`, robust mode's
-   ``torque_stop``), every commanded torque within that multiple of its limit.
+   ``torque_stop``), every commanded torque within that multiple of its limit. The command
+   also reaches robust mode's reference governor here (:mod:`visadapt.simulation.governor`).
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ class Guard:
         self.max_err2 = self.max_error_px ** 2
         self.min_depth = float(min_depth)
         self.command_bound = None
+        self.governor = None  # robust mode's reference governor reads each command
 
     def stop_torque(self, limits: np.ndarray, factor: float) -> None:
         """Abort when a commanded torque exceeds ``factor`` x its limit [N m] (a runaway
@@ -96,6 +98,8 @@ class Guard:
         if not math.isfinite(command.dot(command) + rates.dot(rates)) and not (
                 np.isfinite(command).all() and np.isfinite(rates).all()):
             raise Abort("non-finite controller output")
+        if self.governor is not None:
+            self.governor.observe(command)
         bound = self.command_bound
         if bound is not None and (np.abs(command) > bound).any():
             i = int(np.argmax(np.abs(command) / bound))

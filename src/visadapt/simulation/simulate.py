@@ -146,9 +146,11 @@ def simulate(
     sensor = CameraSensor(sensor_model, Tc)
     measure = FeatureMeasurement(robot, camera)
     guard = Guard(max_joint_speed, max_error_px, min_depth)
-    stop = getattr(getattr(controller, "robust", None), "torque_stop", 0.0) or 0.0
+    robust = getattr(controller, "robust", None)
+    stop = getattr(robust, "torque_stop", 0.0) or 0.0
     if plant.kind == "torque" and stop > 0 and hasattr(plant, "limits"):
         guard.stop_torque(plant.limits, stop)  # robust mode: runaway torques end the run
+    target = _governed(target, robust, plant, Tc, guard)
     est0 = port.start()
     record = Recorder(n_periods + 1, Tc, model.nq, model.nv, robot.n_features, est0.size,
                       torque=plant.kind == "torque")
@@ -163,6 +165,22 @@ def simulate(
         loop.progress.close(loop.t)
     return _result(loop, robot, camera, trajectory, mode, sensor_model, (q0, dq0, est0), status,
                    wall)
+
+
+def _governed(target: Target, robust, plant, period: float, guard: Guard) -> Target:
+    """``target`` through robust mode's reference governor (``Robustness.governor`` > 0, a
+    torque plant with finite limits; :mod:`visadapt.simulation.governor`), fed each
+    instant's command by ``guard``; else ``target`` unchanged."""
+    start = getattr(robust, "governor", 0.0) or 0.0
+    lim = getattr(plant, "limits", None)
+    if not (start > 0 and plant.kind == "torque" and lim is not None
+            and np.isfinite(np.asarray(lim, dtype=float)).any()):
+        return target
+    from .governor import ReferenceGovernor
+
+    gov = ReferenceGovernor(target.trajectory, lim, period, start=start)
+    guard.governor = gov
+    return Target(gov, target.size)
 
 
 def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: SensorModel,
@@ -196,6 +214,7 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         "dq0": dq0.tolist(),
         "trajectory": type(trajectory).__name__,
         "estimate_sizes": sizes,
+        "governor": guard.governor.describe() if guard.governor is not None else None,
         "sensor_events": {"frames": loop.sensor.frames, "dropped_frames": loop.sensor.dropped,
                           "measurement_missing_steps": loop.sensor.missing_steps},
         "peak_command_over_limit": _peak_over_limit(plant, record.commands[:n]),
