@@ -44,6 +44,14 @@ from .start_pose import (  # noqa: F401  (re-exported: generic.home_configuratio
 TRANSPOSE_GAMMA_D_SHARE = 0.3
 
 
+#: Speed of the one-joint states of :func:`dynamic_adaptation_gain`, as a share of the
+#: typical state's largest joint speed. One joint alone at the full typical speed bounded the
+#: well-excited parameters too: the any-arm table moved by up to +29 % (Kinova,
+#: transpose-Jacobian 0.636 -> 0.823 px); at half of it every row stays within 10 % of the
+#: previous gains' (or better) and the UR5's 1 px-noise cells still run within the limits.
+JOINT_STATE_SHARE = 0.5
+
+
 def per_law_gains(gains: Gains) -> dict:
     """Per-controller overrides of scaled gains (see :data:`TRANSPOSE_GAMMA_D_SHARE`)."""
     tj = dict(gains.__dict__, Gamma_d=TRANSPOSE_GAMMA_D_SHARE * np.asarray(gains.Gamma_d))
@@ -155,7 +163,8 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
     sees the same gain as the shoulder) and go unstable there, so each parameter gets
     ``Gamma_ii = rate2 / (p_row * max_j Y_ji^2 / M_jj)`` over a gravity-only state, the
     typical moving state and one moving state per joint (``dq = zeta = joint_speed e_j``,
-    ``dzeta = alpha dq``; ``joint_speed`` default ``max |dq_typ|``), p_row the most
+    ``dzeta = alpha dq``; ``joint_speed`` default :data:`JOINT_STATE_SHARE` x
+    ``max |dq_typ|``), p_row the most
     parameters acting on one joint; then ``S_jj <= rate2 M_jj``: modes at or below
     sqrt(kappa_d) omega_k.
 
@@ -164,10 +173,11 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
     (UR5, one point: 1.7e7 on ``wrist_2_link.Izz``; with a square marker 1.2e6 on
     ``wrist_3_link.Ixx``); camera noise then excites it, its estimate runs away (0.25 ->
     3400 kg m^2 within 4 s) and the wrist torque with it (the torque stop at 10 x the limit
-    ended 6 of 12 UR5 envelope cells). With them: at most 5.3e3 there.
+    ended 6 of 12 UR5 envelope cells). With them the largest UR5 entry is 5.3e3.
     """
     dq_typ = np.asarray(dq_typ, dtype=float)
-    speed = float(np.abs(dq_typ).max()) if joint_speed is None else float(joint_speed)
+    speed = (JOINT_STATE_SHARE * float(np.abs(dq_typ).max()) if joint_speed is None
+             else float(joint_speed))
     states = [(np.zeros_like(dq_typ),) * 3, (dq_typ, dq_typ, alpha * dq_typ)]
     for j in range(dq_typ.size if speed > 0 else 0):
         e = np.zeros_like(dq_typ)
