@@ -163,7 +163,7 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
     sees the same gain as the shoulder) and go unstable there, so each parameter gets
     ``Gamma_ii = rate2 / (p_row * max_j Y_ji^2 / M_jj)`` over a gravity-only state, the
     typical moving state and one moving state per joint (``dq = zeta = joint_speed e_j``,
-    ``dzeta = alpha dq``; ``joint_speed`` default :data:`JOINT_STATE_SHARE` x
+    ``dzeta = alpha dq``; ``joint_speed`` [rad/s], default :data:`JOINT_STATE_SHARE` x
     ``max |dq_typ|``), p_row the most
     parameters acting on one joint; then ``S_jj <= rate2 M_jj``: modes at or below
     sqrt(kappa_d) omega_k.
