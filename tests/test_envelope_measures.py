@@ -124,3 +124,17 @@ def test_paper_mode_has_no_governor():
     target = object()
     assert _governed(target, None, P(), 0.001, None) is target  # paper mode: robust=None
     assert _governed(target, Robustness(), P(), 0.001, None) is target  # default: off
+
+
+def test_transpose_law_runs_the_three_point_panda_with_the_defaults():
+    """The 3-point Panda's transpose-Jacobian law aborted at 1.5 s with the defaults (torque
+    stop, joint 6: Gamma_d bounded at the typical state only); with the per-joint bound it
+    runs within the effort limits and the error is closing."""
+    from visadapt.cli_run import _features
+
+    sc = arm_scenario(load_robot("panda", features=_features("3")), duration=8.0)
+    res = run(sc, "transpose-jacobian")
+    s = res.summary()
+    assert res.status == "ok", res.status
+    assert s["torque_saturation_events"] == 0
+    assert s["final_error_px"] < 3.0
