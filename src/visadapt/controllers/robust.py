@@ -59,6 +59,11 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   everything above 1 x, this stops a runaway command from growing (measured before: 1e8-1e15
   x the limit before the joint-speed abort). A safety stop, not a control law: it changes
   nothing while the commands stay below it.
+* **Gamma_d bounded on light or barely excited parameters** (gain sizing, not an option
+  here: :func:`visadapt.scenarios.generic.dynamic_adaptation_gain` bounds every parameter
+  at the typical state and at one moving state per joint). Theorem 1 holds for any
+  constant positive definite Gamma_d, so the argument is untouched; it removes the huge
+  gains (UR5 wrist inertia: 1.7e7) through which camera noise ran the estimates away.
 * **reference governor** (``governor``, off by default; 0.9 turns it on: torque laws, arms
   with finite effort limits; :mod:`visadapt.simulation.governor`): when the command,
   low-passed over 0.05 s (noise spikes pass), passes ``governor`` times its limit, the
