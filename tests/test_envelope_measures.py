@@ -1,0 +1,140 @@
+"""Issue 12's robust measures for real cameras and drives: each one active where it should
+be, converging with it, and absent from paper mode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from visadapt.envelope import Cell, build
+from visadapt.robot import load_robot
+from visadapt.scenarios.base import run
+from visadapt.scenarios.generic import arm_scenario, dynamic_adaptation_gain
+
+
+def test_dynamic_gain_is_bounded_at_one_moving_state_per_joint():
+    """Every parameter's Gamma_d keeps Y Gamma_d Y^T <= kappa_d omega_k^2 M on the diagonal
+    also when a single joint moves (UR5: the typical state alone gave 1.7e7 on a wrist
+    inertia, whose estimate noise then drove to 3400 kg m^2)."""
+    sc = arm_scenario(load_robot("ur5", features=[[0.0, 0.0, 0.1]]), duration=1.0)
+    G = np.diag(sc.gains.Gamma_d)
+    assert G.max() < 1e4 and G.min() > 0
+    M = pin.crba(sc.robot.model, sc.robot.model.createData(), sc.q0)
+    rate2 = 0.3 * 100.0**2
+    for j in range(sc.robot.nv):
+        e = np.zeros(sc.robot.nv)
+        e[j] = 0.1
+        Y = sc.dynamics(sc.q0, e, e, 10.0 * e)
+        S = np.einsum("ji,i,ji->j", Y, G, Y)
+        assert np.all(S <= rate2 * np.diag(M) * (1 + 1e-9))
+    # an explicit joint speed only adds states: never a larger gain
+    Gs = dynamic_adaptation_gain(sc.dynamics, sc.q0, M, np.zeros(sc.robot.nv), 10.0, rate2,
+                                 joint_speed=0.5)
+    assert np.diag(Gs).max() < 1e4
+
+
+def test_noisy_camera_no_longer_trips_the_ur5_wrist_torque():
+    """UR5, inverse-Jacobian, 30 Hz, 2 frames, 1 px noise: the torque stop ended this cell at
+    4.1 s (wrist joint 4 commanded > 10 x its 28 N m); with the bounded Gamma_d it runs
+    within the effort limits."""
+    sc, sensors = build(Cell(robot="ur5", controller="inverse-jacobian", mode="robust",
+                             camera_hz=30.0, latency_frames=2, noise_px=1.0, duration=8.0))
+    res = run(sc, "inverse-jacobian", sensors=sensors)
+    s = res.summary()
+    assert res.status == "ok", res.status
+    assert s["peak_command_over_limit"] < 1.0
+    assert s["rms_error_last_5s_px"] < 3.0
+
+
+def _trajectory(t):
+    """x_d = [sin t, t^2] (a smooth 1-point reference)."""
+    return (np.array([np.sin(t), t * t]), np.array([np.cos(t), 2 * t]),
+            np.array([-np.sin(t), 2.0]))
+
+
+def test_governor_is_the_reference_itself_until_a_command_nears_the_limit():
+    from visadapt.simulation.governor import ReferenceGovernor
+
+    gov = ReferenceGovernor(_trajectory, [10.0, 10.0], period=0.01, start=0.9)
+    for k in range(50):
+        t = 0.01 * k
+        for a, b in zip(gov(t), _trajectory(t), strict=True):
+            assert np.array_equal(a, b)
+        gov.observe(np.array([8.9, -3.0]))  # below 0.9 x the limit
+    assert gov.describe()["slowed_steps"] == 0
+
+
+def test_governor_slows_under_saturation_with_exact_derivatives_and_resumes():
+    """A command at the limit: the rate falls towards 0 and the reference falls behind;
+    dx_d and ddx_d are the derivatives of the x_d handed out; below the limit it resumes."""
+    from visadapt.simulation.governor import ReferenceGovernor
+
+    T = 0.001
+    gov = ReferenceGovernor(_trajectory, [10.0], period=T, start=0.9)
+    xs, dxs, ddxs = [], [], []
+    for k in range(3000):
+        x, dx, ddx = gov(k * T)
+        xs.append(x)
+        dxs.append(dx)
+        ddxs.append(ddx)
+        gov.observe(np.array([12.0 if k < 1500 else 1.0]))
+    xs, dxs, ddxs = map(np.array, (xs, dxs, ddxs))
+    rec = gov.describe()
+    assert rec["min_rate"] < 0.05 and rec["reference_delay_s"] > 0.8
+    # r is linear over each period and ddx_d at an instant is its left limit: backward
+    # differences over the period before it
+    np.testing.assert_allclose(np.diff(xs, axis=0) / T, 0.5 * (dxs[1:] + dxs[:-1]), atol=1e-3)
+    np.testing.assert_allclose(np.diff(dxs, axis=0) / T, ddxs[1:], atol=0.03)  # O(T r dr)
+    assert gov.r > 0.6  # resuming (tau_up 1 s) once the command fell below the limit
+
+
+def test_governor_cuts_saturation_on_the_xarm7_at_40_percent_limits():
+    """xArm7, inverse-Jacobian, 30 Hz / 1 frame / 0.5 px, effort limits at 40 % (gravity
+    at the start is 37 % of joint 4's): the governor halves the saturated instants of a
+    10 s run and the run still converges; off by default (nothing changes without it)."""
+    from dataclasses import replace
+
+    from visadapt.controllers import Robustness
+
+    assert Robustness().governor == 0.0
+    cell = Cell(robot="xarm7", controller="inverse-jacobian", mode="robust", camera_hz=30.0,
+                latency_frames=1, noise_px=0.5, torque_scale=0.4, duration=10.0)
+    sc, sensors = build(cell)
+    out = {}
+    for g in (0.0, 0.9):
+        res = run(sc.with_(robust=replace(sc.robust, governor=g)), "inverse-jacobian",
+                  sensors=sensors)
+        assert res.status == "ok", res.status
+        out[g] = (res.summary()["torque_saturation_events"], res.metadata["governor"],
+                  res.summary()["rms_error_last_5s_px"])
+    assert out[0.0][1] is None
+    assert out[0.9][1]["min_rate"] < 0.8 and out[0.9][1]["reference_delay_s"] > 0.5
+    assert out[0.9][0] < 0.6 * out[0.0][0], out
+    assert out[0.9][2] < 1.5
+
+
+def test_paper_mode_has_no_governor():
+    from visadapt.controllers import Robustness
+    from visadapt.simulation.simulate import _governed
+
+    class P:
+        kind = "torque"
+        limits = np.array([1.0])
+
+    target = object()
+    assert _governed(target, None, P(), 0.001, None) is target  # paper mode: robust=None
+    assert _governed(target, Robustness(), P(), 0.001, None) is target  # default: off
+
+
+def test_transpose_law_runs_the_three_point_panda_with_the_defaults():
+    """The 3-point Panda's transpose-Jacobian law aborted at 1.5 s with the defaults (torque
+    stop, joint 6: Gamma_d bounded at the typical state only); with the per-joint bound it
+    runs within the effort limits and the error is closing."""
+    from visadapt.cli_run import _features
+
+    sc = arm_scenario(load_robot("panda", features=_features("3")), duration=8.0)
+    res = run(sc, "transpose-jacobian")
+    s = res.summary()
+    assert res.status == "ok", res.status
+    assert s["torque_saturation_events"] == 0
+    assert s["final_error_px"] < 3.0
