@@ -138,27 +138,3 @@ def test_transpose_law_runs_the_three_point_panda_with_the_defaults():
     assert res.status == "ok", res.status
     assert s["torque_saturation_events"] == 0
     assert s["final_error_px"] < 3.0
-
-
-def test_gamma_d_is_bounded_around_the_start_configuration_too():
-    """Z1, one point 10 cm ahead: link03.Ixx is hardly excited at the start pose (regressor
-    column 0.006) but 10-100 x more a few tenths of a radian away; bounded at q0 alone its
-    Gamma_d was 2.2e7 and its estimate burst at 38 s of a noisy 120 s run. Bounded over
-    q0 +- 0.3 rad per joint it is below 1e4, and a spread of 0 gives back the old value."""
-    import numpy as np
-
-    from visadapt.robot import load_robot
-    from visadapt.scenarios import generic
-    from visadapt.scenarios.generic import arm_scenario
-
-    sc = arm_scenario(load_robot("z1", features=[[0.0, 0.0, 0.1]]))
-    names = list(sc.dynamics.names)
-    i = names.index("link03.Ixx")
-    G = sc.gains.matrices(sc.robot.nv, 2, sc.dynamics.p, sc.image.m1, sc.image.m2).Gamma_d
-    assert G[i, i] < 1e4
-    M = generic._gain_mass_matrix(sc.robot, sc.q0)
-    dq = np.full(sc.robot.nv, 0.2)
-    wide = generic.dynamic_adaptation_gain(sc.dynamics, sc.q0, M, dq, 10.0, 3e3)
-    narrow = generic.dynamic_adaptation_gain(sc.dynamics, sc.q0, M, dq, 10.0, 3e3, spread=0.0)
-    assert np.all(np.diag(wide) <= np.diag(narrow) * (1 + 1e-12))
-    assert narrow[i, i] > 100 * wide[i, i]

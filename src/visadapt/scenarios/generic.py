@@ -51,10 +51,6 @@ TRANSPOSE_GAMMA_D_SHARE = 0.3
 #: previous gains' (or better) and the UR5's 1 px-noise cells still run within the limits.
 JOINT_STATE_SHARE = 0.5
 
-#: Joint offset [rad] of the configurations around q0 at which Gamma_d is also bounded
-#: (:func:`dynamic_adaptation_gain`).
-CONFIGURATION_SPREAD = 0.3
-
 
 def per_law_gains(gains: Gains) -> dict:
     """Per-controller overrides of scaled gains (see :data:`TRANSPOSE_GAMMA_D_SHARE`)."""
@@ -158,8 +154,7 @@ def _gain_mass_matrix(robot: RobotModel, q0) -> np.ndarray:
 
 
 def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
-                            joint_speed: float | None = None,
-                            spread: float = CONFIGURATION_SPREAD) -> np.ndarray:
+                            joint_speed: float | None = None) -> np.ndarray:
     """Diagonal Gamma_d with Y Gamma_d Y^T <= rate2 M on the diagonal at typical states.
 
     Linearising ``M ds/dt = -K s + Y_d Da_d``, ``dDa_d/dt = -Gamma_d Y_d^T s`` gives the
@@ -179,13 +174,6 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
     ``wrist_3_link.Ixx``); camera noise then excites it, its estimate runs away (0.25 ->
     3400 kg m^2 within 4 s) and the wrist torque with it (the torque stop at 10 x the limit
     ended 6 of 12 UR5 envelope cells). With them the largest UR5 entry is 5.3e3.
-
-    The states are taken at q0 and at the configurations ``q0 +- spread e_j`` [rad] (each
-    joint moved alone), the neighbourhood the task moves through: a parameter the start pose
-    happens not to excite got the same kind of gain (Z1, one point 10 cm ahead: 2.2e7 on
-    ``link03.Ixx``, whose regressor column is 0.006 at q0 and 0.05-0.8 a few tenths of a
-    radian away; its estimate burst to -970 at 38 s of a noisy 120 s run and the torque stop
-    ended it). Any constant positive definite Gamma_d keeps Theorem 1.
     """
     dq_typ = np.asarray(dq_typ, dtype=float)
     speed = (JOINT_STATE_SHARE * float(np.abs(dq_typ).max()) if joint_speed is None
@@ -195,21 +183,13 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
         e = np.zeros_like(dq_typ)
         e[j] = speed
         states.append((e, e, alpha * e))
-    configurations = [np.asarray(q0, dtype=float)]
-    model = dynamics.model
-    for j in range(model.nv if spread > 0 else 0):
-        for sign in (1.0, -1.0):
-            step = np.zeros(model.nv)
-            step[j] = sign * spread
-            configurations.append(pin.integrate(model, configurations[0], step))
     ratio = np.zeros(dynamics.p)
     p_row = 1
     mjj = np.maximum(np.diag(M), 1e-12)
-    for q in configurations:
-        for dq, zeta, dzeta in states:
-            Y = dynamics(q, dq, zeta, dzeta)
-            ratio = np.maximum(ratio, np.max(Y**2 / mjj[:, None], axis=0))
-            p_row = max(p_row, int(np.max(np.count_nonzero(np.abs(Y) > 1e-12, axis=1))))
+    for dq, zeta, dzeta in states:
+        Y = dynamics(q0, dq, zeta, dzeta)
+        ratio = np.maximum(ratio, np.max(Y**2 / mjj[:, None], axis=0))
+        p_row = max(p_row, int(np.max(np.count_nonzero(np.abs(Y) > 1e-12, axis=1))))
     return np.diag(rate2 / (p_row * np.maximum(ratio, 1e-12 * max(ratio.max(), 1e-300))))
 
 
