@@ -168,18 +168,8 @@ def _gemv_loops(out, A, x, alpha, beta):
 @kernel
 def gevm(out: np.ndarray, x: np.ndarray, A: np.ndarray, alpha: float, beta: float) -> None:
     """``out <- alpha x A + beta out`` (x (r,), A (r, c); ``beta = 0`` ignores out; alpha and
-    beta dimensionless)."""
-    if beta == 0.0:
-        np.matmul(x, A, out=out)
-        if alpha != 1.0:
-            out *= alpha
-        return
-    t = x @ A
-    if alpha != 1.0:
-        t *= alpha
-    if beta != 1.0:
-        out *= beta
-    out += t
+    beta dimensionless): :func:`gemv` of A^T (the compiled form loops over A's rows)."""
+    gemv(out, A.T, x, alpha, beta)
 
 
 @compiled_as(gevm)

@@ -44,6 +44,7 @@ from .robust import Robustness
 from .torque import dynamic_constants
 
 _EMPTY = np.zeros(0)
+_NO_POSTURE = np.zeros((2, 0))  # the posture argument of kinematic_stage when it is off
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
 
 
@@ -168,13 +169,8 @@ class Controller:
         self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
         self._k_mean = float(np.trace(self.G.K)) / self.n  # scale of the null-space damping's regularisation
         self._no_velocities = np.zeros((2, 0))
-        if self.uses_dynamics:
-            self._dyn_call = (dynamics.model, dynamics._data)
         # scratch of the step, never returned: the velocities of the regressor calls
         self._velocities = np.empty((2, n)) if self.uses_dynamics else self._no_velocities
-        if self._kinematics is not None:  # the Pinocchio calls of the fused route, bound once
-            fz = kin._fz
-            self._kin_call = (kin.model, kin.data, fz["ee"], fz["lwa"], kin._oMi[fz["ee"]])
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -356,53 +352,45 @@ class Controller:
                     raise ShapeError(name, shape, arr.shape)
         if not math.isfinite(t):
             raise NonFiniteInput("t")
-        result = self._evaluate(float(t), q, dq, x, dx, x_d, dx_d, ddx_d)
-        if self._bad >= 0:  # checked by the kernel, with the evaluation (which changed nothing)
-            raise NonFiniteInput(_INPUTS[self._bad])
-        return result
+        return self._evaluate(float(t), q, dq, x, dx, x_d, dx_d, ddx_d, check=True)
 
-    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
-        """:meth:`step` without the input checks, for callers that guarantee C-contiguous
-        float arrays of the right shapes with finite values (the simulator)."""
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, check: bool = False) -> StepResult:
+        """:meth:`step` without the shape checks, for callers that guarantee C-contiguous
+        float arrays of the right shapes with finite values (the simulator). The first kernel
+        checks finiteness anyway: a non-finite input computes nothing and gives NaN outputs,
+        or, with ``check``, raises :class:`NonFiniteInput` naming it."""
         if not self._started:
             raise NotStarted(self.name)
         torque = self.uses_dynamics
         if self._kinematics is None:  # the generic route: kinematics computed here
             kin = (*self._no_raw, *self.image.kin.fused(q, dq if torque else None))
-        else:  # KinematicRegressor.raw, inlined
-            model, data, ee, lwa, oMee = self._kin_call
-            pin.computeJointJacobians(model, data, q)
-            kin = (pin.computeJointKinematicRegressor(model, data, ee, lwa), oMee.rotation,
-                   *self._no_features)
+        else:
+            kin = (*self.image.kin.raw(q), *self._no_features)
         if self.posture_gain:  # null-space posture term k_n (q_rest - q) and its rate
             posture = np.empty((2, self.n))
             posture[0] = self.posture_gain * pin.difference(self._model, q, self.q_rest)
             posture[1] = -self.posture_gain * dq
         else:
-            posture = self._no_velocities
+            posture = _NO_POSTURE
         est, n, N = self._est, self.n, self.N
         z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
         ddq_r, velocities = (np.empty(n), self._velocities) if torque else (_EMPTY, self._no_velocities)
         rates = np.empty(est.size)
         J = self._J
-        sigma, lam, self._bad = self._law.kinematic_stage(
+        sigma, lam, bad = self._law.kinematic_stage(
             *kin, est, x, dx, x_d, dx_d, ddx_d, q, dq, posture, t - self._t0,
             z_hat, J, error, dq_r, ddq_r, s, rates, velocities, *self._ks_consts)
-        if self.strict and sigma < self.rank_threshold and self._bad < 0:
+        if bad >= 0 and check:
+            raise NonFiniteInput(_INPUTS[bad])
+        if self.strict and sigma < self.rank_threshold and bad < 0:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
         if not torque:
             return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, lam > 0.0)
         tau = np.empty(n)
-        if self._bad >= 0:  # a non-finite input: NaN out, as from the kernel (step raises)
+        if bad >= 0:  # a non-finite input: NaN out, as from the kernel
             tau[:] = rates[:] = np.nan
             return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False)
-        if self._split_gravity:
-            Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)
-        else:  # DynamicRegressor.raw, inlined: the two calls of the polarised form
-            model, data = self._dyn_call
-            Y1 = pin.computeJointTorqueRegressor(model, data, q, velocities[0], ddq_r)
-            Y2 = pin.computeJointTorqueRegressor(model, data, q, velocities[1], ddq_r)
-            Ys = (Y1, Y2, Y2)
+        Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)
         self._torque.dynamic_stage(*Ys, est, s, J, lam * lam * self._k_mean, tau, rates,
                                 *self._ds_consts)
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0)

@@ -230,6 +230,8 @@ class KinematicRegressor:
             BigT[(m + 1) * NM + i, 6 * (j - 1):6 * (j - 1) + 3] = S[3:]
         self._fz = fz = {"BigT": BigT, "csr": csr(BigT), "ee": ee, "n_points": N,
                          "lwa": pin.ReferenceFrame.LOCAL_WORLD_ALIGNED}
+        # raw()'s arguments, bound once (data.oMi[ee] is a live reference into data)
+        self._raw_args = (model, self.data, ee, fz["lwa"], self._oMi[ee])
         # self-check against the reference implementation at a few configurations
         rng = np.random.default_rng(12345)
         for _ in range(3):
@@ -258,11 +260,9 @@ class KinematicRegressor:
     def raw(self, q: np.ndarray):
         """The Pinocchio part of :meth:`fused`: ``(Kr, R_ee)`` at q (check
         :meth:`fused_available` first)."""
-        fz = self._fz
-        model, data = self.model, self.data
+        model, data, ee, lwa, oMee = self._raw_args
         pin.computeJointJacobians(model, data, q)
-        Kr = pin.computeJointKinematicRegressor(model, data, fz["ee"], fz["lwa"])
-        return Kr, self._oMi[fz["ee"]].rotation
+        return pin.computeJointKinematicRegressor(model, data, ee, lwa), oMee.rotation
 
     def fused(self, q: np.ndarray, dq: np.ndarray | None = None):
         """``(A, JA, dJA, dA)`` of :func:`feature_kinematics` at q, along dq (plain numpy;
