@@ -34,3 +34,20 @@ def test_example_scenario_file_loads():
     sc, opts = load_scenario_file(os.path.join(ROOT, "examples", "panda.toml"))
     assert sc.robot.name == "panda" and opts["controllers"] == ["kinematic"]
     assert sc.camera.width == 640 and sc.duration == 20.0
+
+
+@pytest.mark.skipif(not __import__("visadapt")._jit.numba_available(), reason="needs Numba")
+def test_step_profile_reports_its_parts():
+    """scripts/step_profile.py (the README's breakdown) runs, counts allocations in its child
+    process, and its parts are each smaller than the whole step."""
+    import re
+
+    out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "step_profile.py"),
+                          "--robot", "paper_3dof"], capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ, MPLBACKEND="Agg"))
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert int(re.search(r"(\d+) arrays allocated per step", out.stdout).group(1)) > 0
+    us = dict(re.findall(r"^\s+(.+?)\s+([\d.]+) us$", out.stdout, flags=re.M))
+    step = float(us.pop("public step"))
+    assert len(us) == 5 and all(0.0 < float(v) < step for v in us.values()), out.stdout
+    assert "first compiled controller" in out.stdout

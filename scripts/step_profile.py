@@ -1,0 +1,114 @@
+"""Where a compiled controller step spends its time (the README's Performance breakdown).
+
+    python scripts/step_profile.py [--robot panda] [--controller inverse-jacobian]
+
+Prints, for one robust-mode step of the default scenario at its start state: the small
+arrays Numba allocates per step (counted in a child process with ``NUMBA_NRT_STATS=1``,
+which slows every allocation, so the timings run without it), the medians of the step's parts (its
+Pinocchio calls, the two compiled kernels, a compiled no-op taking the first kernel's
+arguments: the cost of the call itself) and, in fresh processes, the start-up split of
+``visadapt paper`` (importing the CLI, building the first compiled controller).
+It reads controller internals: a measuring tool, not an API.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+
+def median_us(fn, n: int = 3000) -> float:
+    times = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times[i] = time.perf_counter() - t0
+    return float(np.median(times) * 1e6)
+
+
+def fresh(code: str) -> float:
+    """Seconds a fresh interpreter spends on ``code`` (the lowest of three)."""
+    runs = []
+    for _ in range(3):
+        out = subprocess.run([sys.executable, "-c", "import time; t0 = time.perf_counter()\n" + code
+                              + "\nprint(time.perf_counter() - t0)"], capture_output=True,
+                             text=True, check=True)
+        runs.append(float(out.stdout.split()[-1]))
+    return min(runs)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", default="panda")
+    ap.add_argument("--controller", default="inverse-jacobian")
+    ap.add_argument("--allocations-only", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+
+    import numba
+    from numba.core.runtime import rtsys
+
+    from visadapt.controllers import law as plain_law
+    from visadapt.robot import load_robot
+    from visadapt.scenarios.generic import arm_scenario
+
+    sc = arm_scenario(load_robot(args.robot))
+    c = sc.controller(args.controller, backend="numba")
+    q, n, N = sc.q0.copy(), c.n, c.N
+    dq = np.full(n, 0.01)
+    x = sc.camera.project(sc.robot.feature_positions(q)).ravel()
+    xd, dx, dxd, ddxd = x + 3.0, np.zeros_like(x), np.ones_like(x), np.zeros_like(x)
+    c.start(0.0, q=q, x=x, x_d=xd)
+    inputs = dict(q=q, dq=dq, x=x, dx=dx, x_d=xd, dx_d=dxd, ddx_d=ddxd)
+    c.step(0.1, **inputs)
+    if args.allocations_only:
+        before = rtsys.get_allocation_stats().alloc
+        c.step(0.1, **inputs)
+        print(rtsys.get_allocation_stats().alloc - before)
+        return 0
+    allocs = subprocess.run([sys.executable, __file__, "--robot", args.robot, "--controller",
+                             args.controller, "--allocations-only"], capture_output=True, text=True,
+                            check=True, env=dict(os.environ, NUMBA_NRT_STATS="1")).stdout.split()[-1]
+
+    kin, torque = c.image.kin, c.uses_dynamics
+    raw = (*kin.raw(q), *c._no_features)
+    est = c.estimates
+    out = (np.empty(N), c._J, np.empty(2 * N), np.empty(n), np.empty(n) if torque else np.zeros(0),
+           np.empty(n), np.empty(est.size), c._velocities)
+    kargs = (*raw, est, x, dx, xd, dxd, ddxd, q, dq, np.zeros((2, 0)), 0.1, *out, *c._ks_consts)
+    names = list(inspect.signature(plain_law.kinematic_stage).parameters)
+    ns: dict = {}
+    exec(f"def noop({', '.join(names)}):\n    return 0.0, 0.0, -1\n", ns)
+    noop = numba.njit(ns["noop"])
+    noop(*kargs)
+    rows = [("public step", median_us(lambda: c.step(0.1, **inputs))),
+            ("Pinocchio: joint Jacobians + kinematic regressor", median_us(lambda: kin.raw(q))),
+            ("first kernel (kinematic_stage)", median_us(lambda: c._law.kinematic_stage(*kargs))),
+            ("  of it the call: a no-op with its arguments", median_us(lambda: noop(*kargs)))]
+    if torque:
+        dq_r, ddq_r, vel = out[3], out[4], out[7]
+        Ys = c.dynamics.raw(q, dq, dq_r, ddq_r, vel)
+        tau, rates = np.empty(n), np.empty(est.size)
+        rows += [("Pinocchio: torque regressors", median_us(lambda: c.dynamics.raw(q, dq, dq_r, ddq_r, vel))),
+                 ("torque kernel (dynamic_stage)",
+                  median_us(lambda: c._torque.dynamic_stage(*Ys, est, out[5], c._J, 0.0, tau, rates,
+                                                            *c._ds_consts)))]
+    print(f"{args.robot}, {args.controller}, robust mode: {allocs} arrays allocated per step")
+    for name, us in rows:
+        print(f"  {name:52s} {us:6.1f} us")
+    imp = fresh("import visadapt.cli")
+    first = fresh("import visadapt.cli\nfrom visadapt.scenarios.paper import paper_scenario\n"
+                  "sc = paper_scenario()\nt1 = time.perf_counter()\nsc.controller('inverse-jacobian')\n"
+                  "t0 = t1")
+    print(f"start-up (fresh processes, lowest of 3): import visadapt.cli {imp:.2f} s, "
+          f"first compiled controller (Numba's first use, cache warm) {first:.2f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
