@@ -247,12 +247,12 @@ class DynamicRegressor:
         ``velocities``: :func:`slotine_li.polarised_velocities` of (dq, zeta) if known."""
         if velocities is None:
             velocities = polarised_velocities(dq, zeta, self.split_gravity, np.empty((2, dq.shape[0])))
-        v1, v2 = velocities
         reg, m, d = pin.computeJointTorqueRegressor, self.model, self._data
-        Y1 = reg(m, d, q, v1, dzeta)  # (each call returns a new array)
+        Y1 = reg(m, d, q, velocities[0], dzeta)  # (each call returns a new array)
         if self.split_gravity:
-            return Y1, reg(m, d, q, v2, self._zero), reg(m, d, q, self._zero, self._zero)
-        Y2 = reg(m, d, q, v2, dzeta)
+            zero = self._zero
+            return Y1, reg(m, d, q, velocities[1], zero), reg(m, d, q, zero, zero)
+        Y2 = reg(m, d, q, velocities[1], dzeta)
         return Y1, Y2, Y2
 
     @property
