@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+import pytest
 
 from visadapt.envelope import Cell, build
 from visadapt.robot import load_robot
@@ -31,6 +32,57 @@ def test_dynamic_gain_is_bounded_at_one_moving_state_per_joint():
     Gs = dynamic_adaptation_gain(sc.dynamics, sc.q0, M, np.zeros(sc.robot.nv), 10.0, rate2,
                                  joint_speed=0.5)
     assert np.diag(Gs).max() < 1e4
+
+
+def test_physical_bounds_hold_every_arm_and_fold_like_the_base_parameters():
+    """|a_i| <= its physical bound for the true arm (by a wide margin), a base parameter's
+    bound is the folded sum of its full parameters', user coordinates have none."""
+    from visadapt.regressors.dynamic import DynamicRegressor
+    from visadapt.regressors.inertial import arm_size, physical_bounds
+
+    robot = load_robot("z1")
+    d = DynamicRegressor(robot.model)
+    b = d.physical_bounds()
+    assert np.all(np.abs(d.true_parameters()) <= 0.2 * b)
+    full = physical_bounds(robot.model, 2.0)
+    M, L = arm_size(robot.model)
+    assert full[:10] == pytest.approx(2.0 * M * L ** np.array([0, 1, 1, 1, 2, 2, 2, 2, 2, 2]))
+    assert d.physical_bounds(2.0) == pytest.approx(np.abs(d.base_map) @ full)
+    user = DynamicRegressor(robot.model, T=np.eye(d.n_full)[:, d.kept[:3]])
+    assert user.physical_bounds() is None
+
+
+def test_a_parameter_no_sizing_state_excites_gets_a_capped_gain(monkeypatch):
+    """Z1, feature 10 cm in front: link03.Ixx's regressor column is ~0.006 at the start
+    pose, so the excitation rule alone gave it Gamma_d = 2.2e7 (3.6e6 x the median,
+    normalised by the squared physical bound); camera noise then swung its estimate by
+    thousands and the torque stop ended the inverse-Jacobian run at 38.4 s. The cap holds it
+    at GAIN_SPREAD x the median and that run stays bounded; other arms are not capped."""
+    import visadapt.scenarios.generic as generic
+
+    cell = Cell(robot="z1", controller="inverse-jacobian", mode="robust", camera_hz=30.0,
+                latency_frames=2, noise_px=1.0, dropout=0.05, duration=40.0,
+                features="0,0,0.1")
+    sc, sensors = build(cell)
+    G = np.diag(sc.gains_for("inverse-jacobian").Gamma_d)
+    b = sc.dynamics.physical_bounds()
+    g = G / b**2
+    i = sc.dynamics.names.index("link03.Ixx")
+    assert g[i] == pytest.approx(generic.GAIN_SPREAD * np.median(g), rel=1e-9)
+    assert np.sum(g >= generic.GAIN_SPREAD * np.median(g) * (1 - 1e-9)) == 1
+    res = run(sc, "inverse-jacobian", sensors=sensors)
+    assert res.status == "ok", res.status
+    assert res.summary()["rms_error_last_5s_px"] < 1.0
+    assert np.abs(res.a_d_hat[:, i]).max() < 10.0
+    monkeypatch.setattr(generic, "GAIN_SPREAD", np.inf)  # the rule off: the old abort
+    sc_off, _ = build(cell)
+    assert np.diag(sc_off.gains_for("inverse-jacobian").Gamma_d)[i] > 1e7
+    res_off = run(sc_off, "inverse-jacobian", sensors=sensors)
+    assert res_off.status.startswith("aborted: commanded torque"), res_off.status
+    panda = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=1.0)
+    monkeypatch.setattr(generic, "GAIN_SPREAD", 1e4)
+    assert np.array_equal(arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]),
+                                       duration=1.0).gains.Gamma_d, panda.gains.Gamma_d)
 
 
 def test_noisy_camera_no_longer_trips_the_ur5_wrist_torque():

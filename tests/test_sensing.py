@@ -204,6 +204,19 @@ def test_torque_stop_aborts_runaway_commands_only_above_the_factor():
     with pytest.raises(Abort, match=r"commanded torque 20\.1 N m at joint 0 above 10 x its "
                                     r"limit 2 N m"):
         g.output(np.array([20.1, 0.0]), np.zeros(1), np.zeros(2), np.zeros(2))
+    assert g.refused_over_limit == pytest.approx(10.05)
+
+
+def test_the_command_the_torque_stop_refuses_never_reaches_the_plant_and_is_reported_apart():
+    sc = _scenario(2.0).with_(mode="robust", torque_limits=np.full(3, 4.0))  # aborts at t = 35 ms
+    res = run(sc, "inverse-jacobian")
+    s = res.summary()
+    assert res.status.startswith("aborted: commanded torque")
+    refused = np.abs(res.tau[-1]) / 4.0
+    assert s["refused_command_over_limit"] == pytest.approx(refused.max()) and refused.max() > 10
+    assert np.isnan(res.tau_applied[-1]).all()  # recorded, not applied
+    applied = np.abs(res.tau[:-1]) / 4.0
+    assert s["peak_command_over_limit"] == pytest.approx(applied.max()) and applied.max() <= 10
 
 
 def test_paper_mode_has_no_torque_stop():

@@ -40,7 +40,8 @@ TOGGLES = ("predict_image", "null_space_damping")
 CSV_COLUMNS = ("robot", "features", "controller", "mode", "row", "camera_hz", "latency_frames", "noise_px",
                "quantize", "dropout", "burst_s", "torque_scale", "success", "threshold_px",
                "rms_error_last_5s_px", "max_error_px", "status", "aborted_at_s",
-               "peak_command_over_limit", "torque_saturation_events", "dropped_frames",
+               "peak_command_over_limit", "refused_command_over_limit",
+               "torque_saturation_events", "dropped_frames",
                "measurement_missing_steps", "without", "wall_time_s")
 
 
@@ -63,6 +64,10 @@ class Cell:
     seed: int = 0
     without: tuple = ()
     features: str = ""  # --features of `visadapt run` ("3", "x,y,z;..."; "": the default)
+
+
+def _nan_if_none(value) -> float:
+    return float("nan") if value is None else float(value)
 
 
 def success_threshold(noise_px: float) -> float:
@@ -130,6 +135,7 @@ def run_cell(cell: Cell) -> dict:
     row.update(success=False, threshold_px=success_threshold(cell.noise_px),
                rms_error_last_5s_px=float("nan"), max_error_px=float("nan"), status="",
                aborted_at_s=float("nan"), peak_command_over_limit=float("nan"),
+               refused_command_over_limit=float("nan"),
                torque_saturation_events=0, dropped_frames=0, measurement_missing_steps=0)
     t0 = time.perf_counter()
     try:
@@ -139,6 +145,7 @@ def run_cell(cell: Cell) -> dict:
         rms = s["rms_error_last_5s_px"]
         row.update(rms_error_last_5s_px=rms, max_error_px=s["max_error_px"], status=res.status,
                    peak_command_over_limit=s["peak_command_over_limit"],
+                   refused_command_over_limit=_nan_if_none(s["refused_command_over_limit"]),
                    torque_saturation_events=s["torque_saturation_events"],
                    dropped_frames=s["dropped_frames"],
                    measurement_missing_steps=s["measurement_missing_steps"])
@@ -188,7 +195,8 @@ def write_csv(rows, path: str) -> str:
 def summarise(rows) -> list[dict]:
     """Per law: grid success (all cells), typical-camera success (30 Hz, 1-2 frames,
     <= 1 px), each extra row's outcome, and the largest commanded torque / limit over all
-    cells (aborted ones included: up to their abort)."""
+    cells that reached the plant (aborted ones included: up to their abort; a command the
+    torque stop refused is the ``refused`` entry: the largest over the cells)."""
     out = []
     for c in [law for law in LAWS if any(r["controller"] == law for r in rows)]:
         rs = [r for r in rows if r["controller"] == c]
@@ -196,12 +204,15 @@ def summarise(rows) -> list[dict]:
         typ = [r for r in g if r["camera_hz"] == 30 and r["latency_frames"] in (1, 2)
                and r["noise_px"] <= 1]
         peak = np.array([r["peak_command_over_limit"] for r in rs], dtype=float)
+        refused = np.array([r.get("refused_command_over_limit", np.nan) for r in rs], dtype=float)
         out.append({
             "controller": c,
             "grid": (sum(r["success"] for r in g), len(g)),
             "typical": (sum(r["success"] for r in typ), len(typ)),
             "extra": {r["row"]: r for r in rs if r["row"] != "grid"},
             "peak_over_limit": float(np.nanmax(peak)) if np.isfinite(peak).any() else None,
+            "refused_over_limit": (float(np.nanmax(refused)) if np.isfinite(refused).any()
+                                   else None),
         })
     return out
 
@@ -318,7 +329,9 @@ def cmd_envelope(args) -> int:
         extra = ", ".join(f"{k}: {'ok' if r['success'] else 'FAIL'} "
                           f"({r['rms_error_last_5s_px']:.3g} px)" for k, r in s["extra"].items())
         peak = "-" if s["peak_over_limit"] is None else f"{s['peak_over_limit']:.2f}"
+        refused = ("" if s["refused_over_limit"] is None
+                   else f" (torque stop refused up to {s['refused_over_limit']:.2f})")
         print(f"{s['controller']:>19}: grid {g_ok}/{g_n} ({100 * g_ok / max(g_n, 1):.0f} %), "
-              f"30 Hz/1-2 fr/<=1 px {t_ok}/{t_n}; {extra}; peak |tau|/limit {peak}")
+              f"30 Hz/1-2 fr/<=1 px {t_ok}/{t_n}; {extra}; peak |tau|/limit {peak}{refused}")
     print(f"wrote {os.path.join(out, 'envelope.csv')} and envelope.png")
     return 0

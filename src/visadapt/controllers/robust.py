@@ -63,7 +63,10 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   here: :func:`visadapt.scenarios.generic.dynamic_adaptation_gain` bounds every parameter
   at the typical state and at one moving state per joint). Theorem 1 holds for any
   constant positive definite Gamma_d, so the argument is untouched; it removes the huge
-  gains (UR5 wrist inertia: 1.7e7) through which camera noise ran the estimates away.
+  gains (UR5 wrist inertia: 1.7e7) through which camera noise ran the estimates away. A
+  parameter that none of those states excites is capped at ``GAIN_SPREAD`` (1e4) x the
+  median parameter's gain, both normalised by the squared physical bound of the parameter
+  (Z1, ``link03.Ixx``: 2.2e7 -> 6e4; its 120 s torque-law runs then stay bounded).
 * **reference governor** (``governor``, off by default; 0.9 turns it on: torque laws, arms
   with finite effort limits; :mod:`visadapt.simulation.governor`): when the command,
   low-passed over 0.05 s (noise spikes pass), passes ``governor`` times its limit, the

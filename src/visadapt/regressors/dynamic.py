@@ -75,6 +75,7 @@ from .inertial import (  # noqa: F401  (re-exported: the parameter helpers' form
     _preference_order,
     body_names,
     dynamic_parameters,
+    physical_bounds,
     slotine_li_reference,
 )
 from .slotine_li import BASE, FULL, USER, assemble, polarised_velocities
@@ -355,6 +356,18 @@ class DynamicRegressor:
         if resid > tol:
             raise ModelNotInFamily(resid, tol, self.names)
         return a
+
+    def physical_bounds(self, mass_margin: float = 1.0) -> np.ndarray | None:
+        """Bound on ``|a_i|`` of every coordinate for any arm of this structure with at most
+        ``mass_margin`` x the model's total mass (:func:`~visadapt.regressors.inertial.physical_bounds`;
+        a base parameter's bound is the sum of ``|coefficient| x bound`` of what it folds),
+        or None for user coordinates (no general bound: they map onto pi, not from it)."""
+        if self.coordinates == "user":
+            return None
+        b = physical_bounds(self.model, mass_margin)
+        if self.split_gravity:
+            b = np.concatenate([b, b])
+        return b if self.base_map is None else np.abs(self.base_map) @ b
 
     def base_expressions(self, tol: float = 1e-9) -> tuple[str, ...]:
         """Readable form of every base parameter, e.g. ``'link2.Izz + 4.41 link3.m'``."""

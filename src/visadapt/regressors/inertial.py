@@ -95,3 +95,36 @@ def _preference_order(model: pin.Model) -> np.ndarray:
         base = 10 * (j - 1)
         order += [base + _IDX[n] for n in local]
     return np.asarray(order, dtype=int)
+
+
+#: power of length in the unit of each of :data:`PARAMETER_NAMES` (kg, kg m, kg m^2)
+_LENGTH_POWER = np.array([0, 1, 1, 1, 2, 2, 2, 2, 2, 2])
+
+
+def arm_size(model) -> tuple[float, float]:
+    """``(M, L)``: the model's total mass [kg] and a length [m] that bounds how far any of
+    its mass lies from any joint origin: the summed joint offsets plus the largest body's
+    root-mean-square distance of its mass from its own joint origin,
+    ``sqrt(|c|^2 + tr(I_c) / (2 m))``."""
+    model = _as_pin_model(model)
+    M = float(sum(model.inertias[j].mass for j in range(1, model.njoints)))
+    chain = float(sum(np.linalg.norm(model.jointPlacements[j].translation)
+                      for j in range(1, model.njoints)))
+    spread = 0.0
+    for j in range(1, model.njoints):
+        Y = model.inertias[j]
+        if Y.mass > 0:
+            c = np.asarray(Y.lever)
+            spread = max(spread, float(np.sqrt(c @ c + np.trace(Y.inertia) / (2.0 * Y.mass))))
+    return M, chain + spread
+
+
+def physical_bounds(model, mass_margin: float = 1.0) -> np.ndarray:
+    """Bound on ``|pi_i|`` (10 per body, :data:`PARAMETER_NAMES` order) for every arm of this
+    kinematic structure with total mass at most ``mass_margin`` x the model's, its mass at
+    most L from each joint origin (:func:`arm_size`): ``|m| <= M``, ``|m c_a| <= M L``,
+    ``|I_ab| <= M L^2`` (about the joint origin, ``|I_ab| <= int |r|^2 dm``)."""
+    M, L = arm_size(model)
+    M *= float(mass_margin)
+    nb = _as_pin_model(model).njoints - 1
+    return np.tile(M * L ** _LENGTH_POWER.astype(float), nb)

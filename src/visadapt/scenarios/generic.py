@@ -51,6 +51,15 @@ TRANSPOSE_GAMMA_D_SHARE = 0.3
 #: previous gains' (or better) and the UR5's 1 px-noise cells still run within the limits.
 JOINT_STATE_SHARE = 0.5
 
+#: Largest ratio of one parameter's normalised gain ``Gamma_ii / b_i^2`` (b_i its physical
+#: bound, :meth:`DynamicRegressor.physical_bounds`) to the median parameter's. A parameter
+#: that none of the sizing states excites gets ``rate2 / ~0``: the Z1's ``link03.Ixx``
+#: (regressor column 0.006 at its start pose) got 2.2e7, 3.6e6 x the median; camera noise
+#: then swung its estimate by thousands of kg m^2 and the torque stop ended its 120 s runs.
+#: On the Panda, UR5, xArm7, Kinova and the 3-point Panda the largest ratio is 175-723, so
+#: 1e4 bounds only such an outlier and leaves every other arm's gains as they were.
+GAIN_SPREAD = 1e4
+
 
 def per_law_gains(gains: Gains) -> dict:
     """Per-controller overrides of scaled gains (see :data:`TRANSPOSE_GAMMA_D_SHARE`)."""
@@ -174,6 +183,10 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
     ``wrist_3_link.Ixx``); camera noise then excites it, its estimate runs away (0.25 ->
     3400 kg m^2 within 4 s) and the wrist torque with it (the torque stop at 10 x the limit
     ended 6 of 12 UR5 envelope cells). With them the largest UR5 entry is 5.3e3.
+
+    A parameter no sizing state excites is then capped at :data:`GAIN_SPREAD` x the median
+    parameter's gain, both normalised by the squared physical bound (base and full
+    coordinates; user coordinates have no bound and are not capped).
     """
     dq_typ = np.asarray(dq_typ, dtype=float)
     speed = (JOINT_STATE_SHARE * float(np.abs(dq_typ).max()) if joint_speed is None
@@ -190,7 +203,12 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
         Y = dynamics(q0, dq, zeta, dzeta)
         ratio = np.maximum(ratio, np.max(Y**2 / mjj[:, None], axis=0))
         p_row = max(p_row, int(np.max(np.count_nonzero(np.abs(Y) > 1e-12, axis=1))))
-    return np.diag(rate2 / (p_row * np.maximum(ratio, 1e-12 * max(ratio.max(), 1e-300))))
+    gain = rate2 / (p_row * np.maximum(ratio, 1e-12 * max(ratio.max(), 1e-300)))
+    bound = dynamics.physical_bounds() if hasattr(dynamics, "physical_bounds") else None
+    if bound is not None and np.all(bound > 0):
+        normalised = gain / bound**2
+        gain = np.minimum(gain, GAIN_SPREAD * float(np.median(normalised)) * bound**2)
+    return np.diag(gain)
 
 
 def perturbed_translations(theta: np.ndarray, rng: np.random.Generator, fraction: float) -> np.ndarray:

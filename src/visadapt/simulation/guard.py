@@ -58,12 +58,15 @@ class Guard:
         self.max_err2 = self.max_error_px ** 2
         self.min_depth = float(min_depth)
         self.command_bound = None
+        #: |command| / limit of the command the torque stop refused (None: none refused)
+        self.refused_over_limit = None
         self.governor = None  # robust mode's reference governor reads each command
 
     def stop_torque(self, limits: np.ndarray, factor: float) -> None:
         """Abort when a commanded torque exceeds ``factor`` x its limit [N m] (a runaway
         command is stopped before it grows further; the plant clips and flags anything
-        between 1x and that). ``factor <= 0`` or no finite limit: off."""
+        between 1x and that). That command is refused: it is recorded but never reaches the
+        plant (:attr:`refused_over_limit`). ``factor <= 0`` or no finite limit: off."""
         lim = np.asarray(limits, dtype=float)
         if factor > 0 and np.isfinite(lim).any():
             self.command_bound = factor * lim
@@ -103,6 +106,7 @@ class Guard:
         bound = self.command_bound
         if bound is not None and (np.abs(command) > bound).any():
             i = int(np.argmax(np.abs(command) / bound))
+            self.refused_over_limit = float(abs(command[i]) / bound[i] * self.command_factor)
             raise Abort(f"commanded torque {command[i]:.4g} N m at joint {i} above "
                         f"{self.command_factor:g} x its limit {bound[i] / self.command_factor:.4g} N m")
         e = x - x_d

@@ -63,6 +63,7 @@ EXTRA_SUMMARY_KEYS = (
     "dropped_frames",
     "measurement_missing_steps",
     "peak_command_over_limit",
+    "refused_command_over_limit",
     "run_id",
 )
 #: Times [s] reported in ``error_px_at`` (only those within the run).
@@ -234,6 +235,8 @@ class SimulationResult:
                 (meta.get("sensor_events") or {}).get("measurement_missing_steps", 0)),
             "peak_command_over_limit": _num(meta["peak_command_over_limit"])
             if meta.get("peak_command_over_limit") is not None else None,
+            "refused_command_over_limit": _num(meta["refused_command_over_limit"])
+            if meta.get("refused_command_over_limit") is not None else None,
         }
         out["run_id"] = meta.get("run_id")  # set by save(); the same in result.npz
         out["status"] = self._outcome(out)

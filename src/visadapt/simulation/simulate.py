@@ -218,7 +218,11 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         "governor": guard.governor.describe() if guard.governor is not None else None,
         "sensor_events": {"frames": loop.sensor.frames, "dropped_frames": loop.sensor.dropped,
                           "measurement_missing_steps": loop.sensor.missing_steps},
-        "peak_command_over_limit": _peak_over_limit(plant, record.commands[:n]),
+        # over the commands handed to the plant: a command the torque stop refused (the
+        # run's last row) is reported on its own
+        "peak_command_over_limit": _peak_over_limit(
+            plant, record.commands[:n - 1 if guard.refused_over_limit is not None else n]),
+        "refused_command_over_limit": guard.refused_over_limit,
     }
     return record.result(
         parts, saturated=plant.clipped(record.commands[:n]),
