@@ -185,6 +185,33 @@ def test_latency_compensation_keeps_a_slow_late_camera_converging():
     assert on["rms_error_last_5s_px"] < 0.7 * off["rms_error_last_5s_px"]
 
 
+def _biased_observer(bias_on):
+    """A 30 Hz camera on a point moving at 40 px/s whose model velocity says 30 px/s: the
+    observer's error after 3 s, and the prediction."""
+    from types import SimpleNamespace
+
+    from visadapt.simulation.prediction import Prediction
+
+    ctrl = SimpleNamespace(step_jacobian=np.array([[30.0, 0.0], [0.0, -12.0]]))
+    pred = Prediction(ctrl, 1e-3, 4000, compensate=True, tau=0.05, bias=bias_on)
+    dq, v_true = np.array([1.0, 1.0]), np.array([40.0, -20.0])
+    for k in range(3000):
+        x_true = v_true * k * 1e-3
+        frame = x_true.copy() if k % 33 == 0 else None
+        x, _ = pred.at(k, np.zeros(2), dq, np.zeros(2), frame, np.zeros(2), k if frame is not None
+                       else None)
+        pred.step_result(SimpleNamespace(z_hat=np.array([1.0])))
+    return x - v_true * 2999e-3, pred
+
+
+def test_the_observer_learns_the_model_velocity_error_and_stops_lagging():
+    lag, off = _biased_observer(False)
+    err, on = _biased_observer(True)
+    assert off.bias is None and np.abs(lag).max() > 0.2  # ~ (10 px/s) x tau, less a frame's hold
+    assert np.allclose(on.bias, [10.0, -8.0], rtol=5e-3)  # true minus model [px/s], 6 BIAS_TAU
+    assert np.abs(err).max() < 0.05 * np.abs(lag).max()
+
+
 def test_bad_observer_time_constant_is_named():
     from visadapt.controllers.robust import Robustness
     from visadapt.errors import InvalidGain

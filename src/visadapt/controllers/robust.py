@@ -54,6 +54,13 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   replaced by an estimate whose error is the filtered noise plus the prediction's model
   error); chosen by measurement: Panda, inverse-Jacobian, 15 Hz / 3 frames / 2 px went from
   6.43 px to 1.98 px RMS with a fixed L = 0.4 (30 Hz / 1 frame / 0.5 px: 0.50 -> 0.59 px).
+  With ``observer_bias`` (on) it has a second state, the error of the model image velocity
+  ``J*^ dq / z_hat`` (estimation errors make it miss part of the true motion, and the
+  filtered point then lags by about that error times observer_tau), learnt from the frames
+  over ``BIAS_TAU`` = 0.5 s: the lag of a steady error vanishes. Outside the proof like the
+  observer itself; with exact estimates the error is zero and the state stays at the
+  filtered noise. Measured: the noise-free latency cells, where the lag is all the error
+  (xArm7, transpose-Jacobian, 30 Hz / 3 frames: 1.12 -> 0.92 px).
 * **torque stop** (``torque_stop`` = 10): a commanded torque above 10 x its effort limit
   ends the run (status ``aborted: commanded torque ...``): the plant already clips and flags
   everything above 1 x, this stops a runaway command from growing (measured before: 1e8-1e15
@@ -124,6 +131,8 @@ class Robustness:
             effort limit (torque laws, arms with finite limits; 0: off).
         governor: command / effort-limit ratio in [0, 1) above which the reference slows
             (reference governor, torque laws with finite limits; 0: off, the default).
+        observer_bias: the image observer also learns the model's image-velocity error
+            (:class:`visadapt.simulation.prediction.Prediction`, ``bias``).
     """
 
     ramp_tau: float = 2.0
@@ -142,6 +151,7 @@ class Robustness:
     observer_tau: float = 0.05
     torque_stop: float = 10.0
     governor: float = 0.0
+    observer_bias: bool = True
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
@@ -161,7 +171,7 @@ class Robustness:
             raise InvalidGain("governor", f"must be in [0, 1) (0: off), got {self.governor!r}")
         if not 0.0 < float(self.ramp_eps) <= 1.0:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
-        for name in ("null_space_damping", "predict_image"):
+        for name in ("null_space_damping", "predict_image", "observer_bias"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
 

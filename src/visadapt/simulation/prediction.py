@@ -23,6 +23,13 @@ __all__ = ["Prediction", "compensation"]
 #: this is moved forward from the oldest kept instant).
 HISTORY = 4096
 
+#: Time constant [s] over which the image observer learns the model's image-velocity error
+#: (``Robustness.observer_bias``). Measured (20 s cells, `visadapt.envelope.build`): 1 s
+#: barely moved the noise-free latency cells, 0.12 s cost the noisy ones (Panda,
+#: inverse-Jacobian, 15 Hz / 3 frames / 2 px: 3.18 -> 5.44 px); 0.5 s took the xArm7's
+#: transpose law at 30 Hz / 3 frames / 0 px from 1.12 to 0.92 px and cost 3 % there.
+BIAS_TAU = 0.5
+
 
 def compensation(controller) -> tuple[bool, float]:
     """(latency compensation, observer time constant [s]) asked for by the controller's
@@ -45,7 +52,7 @@ class Prediction:
       its age (latency plus hold), and the image velocity is ``dx_hat`` (noise-free and
       current, instead of a difference of old noisy frames); with an observer
       (``tau > 0``) a new frame corrects the prediction by ``L = 1 - exp(-gap / tau)`` times
-      the difference.
+      the difference, and (``bias``) also learns the model's image-velocity error from it.
 
     A controller without ``step_jacobian`` (J*^ of its latest step) gets the frame held
     (``dx_hat = 0``).
@@ -65,11 +72,21 @@ class Prediction:
         model_velocity: hand the law ``dx_hat`` instead of the camera's velocity for the
             frames that arrive (a difference camera; a sensor that delivers the true
             velocity keeps it).
+        bias: the observer also estimates the error ``b`` of the model image velocity
+            (with estimation errors ``dx_hat`` misses part of the true motion, and a
+            filtered point lags it by about ``b tau``): the prediction runs at
+            ``dx_hat + b`` and each frame adds ``L nu / BIAS_TAU`` to ``b`` [px/s] (``nu``
+            the frame minus the prediction, :data:`BIAS_TAU`), a second, slower observer
+            state that removes the lag of a steady error. None: as the controller's robust
+            mode asks (``observer_bias``).
     """
 
     def __init__(self, controller, period: float, n_rows: int = 0, compensate: bool = False,
-                 tau: float = 0.0, model_velocity: bool = True):
+                 tau: float = 0.0, model_velocity: bool = True, bias: bool | None = None):
         self.controller = controller
+        if bias is None:
+            bias = bool(getattr(getattr(controller, "robust", None), "observer_bias", False))
+        self.bias_on = bool(bias)
         self.has_jacobian = hasattr(controller, "step_jacobian")
         self.model_velocity = bool(model_velocity)
         self.tau = float(tau)
@@ -92,6 +109,7 @@ class Prediction:
         self.z_hat = None
         self._z2 = None
         self.steps = 0
+        self.bias = None  # the observer's estimate of the model's image-velocity error [px/s]
 
     def measured(self, x: np.ndarray, dx: np.ndarray, k_c: int | None = None) -> None:
         """A frame arrived (no compensation): predictions of lost frames start from it."""
@@ -152,12 +170,18 @@ class Prediction:
             base = frame[3] = xf - I[kc & mask]
         if self.tau > 0.0 and self.x is not None:  # observer: predict, blend a new frame in
             pred = self.x + (dt * self.dx if inc is None else inc)
+            if self.bias is not None:
+                pred = pred + dt * self.bias
             if new:
                 x = xf if kc == k else base + Ik  # the frame moved forward by its age
                 gap = (self.period * max(kc - self._kc_prev, 1) if gap is None  # frame
                        else max(gap, self.period))  # interval (longer after lost frames:
                 gain = 1.0 - math.exp(-gap / self.tau)  # the new frame is trusted more)
-                x = pred + gain * (x - pred)
+                nu = x - pred
+                x = pred + gain * nu
+                if self.bias_on:  # the model's error, learnt over BIAS_TAU
+                    step = (gain / BIAS_TAU) * nu
+                    self.bias = step if self.bias is None else self.bias + step
             else:
                 x = pred
         else:
