@@ -190,3 +190,65 @@ def test_transpose_law_runs_the_three_point_panda_with_the_defaults():
     assert res.status == "ok", res.status
     assert s["torque_saturation_events"] == 0
     assert s["final_error_px"] < 3.0
+
+
+def test_condition_number_bound_raises_only_the_relative_damping_threshold():
+    from visadapt.controllers import Robustness
+    from visadapt.errors import InvalidGain
+
+    rb = Robustness()
+    assert rb.thresholds(10.8, 932.0) == pytest.approx((932.0 / 30.0, 0.3 * 10.8))
+    assert rb.thresholds(307.5, 457.6) == pytest.approx((0.05 * 307.5, 0.3 * 307.5))
+    assert Robustness(damping_cond=0.0).thresholds(10.8, 932.0)[0] == pytest.approx(0.54)
+    assert Robustness(damping_sigma=2.0).thresholds(10.8, 932.0)[0] == 2.0
+    with pytest.raises(InvalidGain, match="damping_cond"):
+        Robustness(damping_cond=-1.0)
+
+
+def _three_point_cell(law, **robust):
+    cell = Cell(robot="panda", controller=law, mode="robust", camera_hz=30.0, latency_frames=2,
+                noise_px=1.0, features="3", duration=20.0)
+    sc, sensors = build(cell)
+    if robust:
+        from dataclasses import replace
+
+        sc = sc.with_(robust=replace(sc.robust, **robust))
+    return run(sc, law, sensors=sensors)
+
+
+def test_three_point_marker_converges_with_its_weak_direction_damped():
+    """3-point Panda, 30 Hz, 2 frames, 1 px: J*^ has sigma 932 ... 10.8 (the marker's scale
+    mode); without the condition-number bound the damping never acts (threshold 0.05 x
+    sigma_0 = 0.54) and noise through the inverse leaves 3.45 px stacked (above the 3 px
+    threshold per point, 1.99 px); with it the weak direction is damped from the start."""
+    on = _three_point_cell("inverse-jacobian")
+    s = on.summary()
+    assert on.status == "ok" and s["damped_steps"] > 0.9 * on.t.size
+    # the bound's damping is by design, not rank loss: the run is "ok", not "degraded"
+    assert s["rank_loss_steps"] == 0 and s["status"] == "ok", s["status"]
+    assert s["rms_error_last_5s_px"] / np.sqrt(3) < 1.0
+    off = _three_point_cell("inverse-jacobian", damping_cond=0.0)
+    so = off.summary()
+    assert so["damped_steps"] == 0
+    assert off.status != "ok" or so["rms_error_last_5s_px"] > 1.5 * s["rms_error_last_5s_px"]
+
+
+def test_one_point_arms_do_not_reach_the_condition_number_bound():
+    """A one-point J*^ (2 x n) has a condition number of 1.2-2: the bound leaves the run as it
+    was (Panda, ideal camera, 3 s: bit-identical)."""
+    from dataclasses import replace
+
+    sc = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=3.0)
+    a = run(sc, "transpose-jacobian")
+    b = run(sc.with_(robust=replace(sc.robust, damping_cond=0.0)), "transpose-jacobian")
+    assert np.array_equal(a.tau, b.tau) and a.summary()["damped_steps"] == 0
+
+
+def test_envelope_success_is_judged_per_feature_point():
+    from visadapt.envelope import run_cell
+
+    row = run_cell(Cell(robot="panda", controller="kinematic", mode="robust", camera_hz=30.0,
+                        latency_frames=2, noise_px=0.0, features="3", duration=6.0))
+    assert row["status"] == "ok"
+    assert row["rms_per_point_px"] == pytest.approx(row["rms_error_last_5s_px"] / np.sqrt(3))
+    assert row["success"] == (row["rms_per_point_px"] < 1.0)

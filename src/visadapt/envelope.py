@@ -8,7 +8,8 @@ latency (0-3 frames) x noise (0, 0.5, 1, 2 px), plus rows for integer quantisati
 random dropouts, a 0.5 s burst of lost frames at 5 s, and torque limits at 50 % and 30 % of the
 URDF's effort limits (these rows at 30 Hz, 1 frame, 0.5 px).
 
-**Success** = no abort and RMS of the true image error over the last 5 s below
+**Success** = no abort and RMS of the true image error over the last 5 s, per feature point
+(``rms_per_point_px``: the stacked error's RMS over sqrt(N); one point: the same), below
 ``max(1 px, 3 x noise sigma)``. The cells run in parallel (local processes or Dask, as
 :mod:`visadapt.sweep`); a failed cell is a row with its status, never a lost map.
 
@@ -20,6 +21,7 @@ writes ``envelope.csv`` and ``envelope.png`` into ``out/envelope_<robot>_<mode>/
 from __future__ import annotations
 
 import csv
+import math
 import os
 import sys
 import time
@@ -39,7 +41,8 @@ LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 TOGGLES = ("predict_image", "null_space_damping")
 CSV_COLUMNS = ("robot", "features", "controller", "mode", "row", "camera_hz", "latency_frames", "noise_px",
                "quantize", "dropout", "burst_s", "torque_scale", "success", "threshold_px",
-               "rms_error_last_5s_px", "max_error_px", "status", "aborted_at_s",
+               "rms_error_last_5s_px", "rms_per_point_px", "max_error_px", "status",
+               "aborted_at_s",
                "peak_command_over_limit", "refused_command_over_limit",
                "torque_saturation_events", "dropped_frames",
                "measurement_missing_steps", "without", "wall_time_s")
@@ -126,14 +129,19 @@ def build(cell: Cell):
 
 
 def run_cell(cell: Cell) -> dict:
-    """Run one cell; never raises (a failure is a row with its status)."""
+    """Run one cell; never raises (a failure is a row with its status). Success is judged on
+    the RMS image error per feature point, ``rms_error_last_5s_px / sqrt(N)`` (the norm of
+    the stacked 2N-vector grows as sqrt(N) for the same error at every point, and the
+    threshold ``3 sigma`` is per point: pixel noise of sigma per coordinate has a norm of
+    about sqrt(2 N) sigma); one point: the two are equal."""
     from .scenarios.base import run
     from .sweep import error_status, finish_row
 
     row = {k: v for k, v in asdict(cell).items() if k in CSV_COLUMNS}
     row["without"] = " ".join(cell.without)
     row.update(success=False, threshold_px=success_threshold(cell.noise_px),
-               rms_error_last_5s_px=float("nan"), max_error_px=float("nan"), status="",
+               rms_error_last_5s_px=float("nan"), rms_per_point_px=float("nan"),
+               max_error_px=float("nan"), status="",
                aborted_at_s=float("nan"), peak_command_over_limit=float("nan"),
                refused_command_over_limit=float("nan"),
                torque_saturation_events=0, dropped_frames=0, measurement_missing_steps=0)
@@ -143,7 +151,9 @@ def run_cell(cell: Cell) -> dict:
         res = run(sc, cell.controller, sensors=sensors)
         s = res.summary()
         rms = s["rms_error_last_5s_px"]
-        row.update(rms_error_last_5s_px=rms, max_error_px=s["max_error_px"], status=res.status,
+        per_point = None if rms is None else rms / math.sqrt(sc.robot.n_features)
+        row.update(rms_error_last_5s_px=rms, rms_per_point_px=_nan_if_none(per_point),
+                   max_error_px=s["max_error_px"], status=res.status,
                    peak_command_over_limit=s["peak_command_over_limit"],
                    refused_command_over_limit=_nan_if_none(s["refused_command_over_limit"]),
                    torque_saturation_events=s["torque_saturation_events"],
@@ -151,8 +161,8 @@ def run_cell(cell: Cell) -> dict:
                    measurement_missing_steps=s["measurement_missing_steps"])
         if res.status != "ok":
             row["aborted_at_s"] = float(res.t[-1]) if res.t.size else 0.0
-        row["success"] = bool(res.status == "ok" and rms is not None
-                              and rms < row["threshold_px"])
+        row["success"] = bool(res.status == "ok" and per_point is not None
+                              and per_point < row["threshold_px"])
     except Exception as exc:  # noqa: BLE001 -- a broken cell must not lose the map
         row["status"] = error_status(exc)
     return finish_row(row, t0)
@@ -247,7 +257,7 @@ def plot_envelope(rows, path: str, title: str = "") -> str:
                 i, j = ys.index((r["latency_frames"], r["noise_px"])), rates.index(r["camera_hz"])
             else:
                 i, j = len(ys) + extras.index(r["row"]), rates.index(30.0) if 30.0 in rates else 0
-            rms = r["rms_error_last_5s_px"]
+            rms = float(r.get("rms_per_point_px", r["rms_error_last_5s_px"]))
             M[i, j] = np.clip(rms, 0.05, 100.0) if np.isfinite(rms) else 100.0
             if not r["success"]:
                 marks.append((j, i, "x" if r["status"] != "ok" else "o"))
@@ -260,7 +270,7 @@ def plot_envelope(rows, path: str, title: str = "") -> str:
         ax.set_yticks(range(len(labels)), labels if ax is axes[0][0] else [], fontsize=7)
         if extras:
             ax.axhline(len(ys) - 0.5, color="w", lw=2)
-    fig.colorbar(im, ax=list(axes[0]), label="RMS last 5 s [px] (x: aborted, o: above "
+    fig.colorbar(im, ax=list(axes[0]), label="RMS last 5 s per point [px] (x: aborted, o: above "
                  "max(1, 3 sigma))", shrink=0.9)
     fig.suptitle(title, fontsize=10)
     fig.savefig(path, dpi=100, bbox_inches="tight")
@@ -323,11 +333,11 @@ def cmd_envelope(args) -> int:
     write_csv(rows, os.path.join(out, "envelope.csv"))
     plot_envelope(rows, os.path.join(out, "envelope.png"),
                   title=f"{args.robot}{tag}, {args.mode} mode, {args.duration:g} s runs, difference "
-                  "velocity; success = no abort and RMS last 5 s < max(1 px, 3 sigma)")
+                  "velocity; success = no abort and RMS last 5 s per point < max(1 px, 3 sigma)")
     for s in summarise(rows):
         (g_ok, g_n), (t_ok, t_n) = s["grid"], s["typical"]
         extra = ", ".join(f"{k}: {'ok' if r['success'] else 'FAIL'} "
-                          f"({r['rms_error_last_5s_px']:.3g} px)" for k, r in s["extra"].items())
+                          f"({r['rms_per_point_px']:.3g} px)" for k, r in s["extra"].items())
         peak = "-" if s["peak_over_limit"] is None else f"{s['peak_over_limit']:.2f}"
         refused = ("" if s["refused_over_limit"] is None
                    else f" (torque stop refused up to {s['refused_over_limit']:.2f})")

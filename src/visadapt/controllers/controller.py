@@ -224,11 +224,14 @@ class Controller:
         self._est = self.initial_estimates.copy()
         self._t0 = 0.0
         rb = self.robust
+        self._rank_loss = None
         if rb is None:
             self._started, self._thresholds = True, (0.0, 0.0)
         else:
             self._started = not rb.needs_start
             self._thresholds = rb.thresholds(0.0) if self._started else None
+            if self._started:
+                self._rank_loss = rb.rank_loss_threshold(0.0)
         self._set_kernel_options()
 
     @property
@@ -246,6 +249,12 @@ class Controller:
         """Robust mode's (damping, rank-guard) thresholds on sigma_min(J*^) [px m/rad]."""
         return self._thresholds
 
+    @property
+    def rank_loss_sigma(self) -> float | None:
+        """sigma_min(J*^) below which damping means rank loss since the start [px m/rad]
+        (:meth:`Robustness.rank_loss_threshold`; None in paper mode or before the start)."""
+        return self._rank_loss
+
     def start(self, t: float = 0.0, *, q, x, x_d) -> None:
         """Fix what depends on the start: t0 = t [s] and, in robust mode, the thresholds
         relative to sigma_min(J*^(q, x, x_d)) at the current estimates.
@@ -259,8 +268,9 @@ class Controller:
         q, x, x_d = self._checked((q, x, x_d), ("q", "x", "x_d"))
         self._t0 = float(t)
         if self.robust is not None:
-            sigma0 = float(np.linalg.svd(self.image_jacobian(q, x, x_d), compute_uv=False)[-1])
-            self._thresholds = self.robust.thresholds(sigma0)
+            sv = np.linalg.svd(self.image_jacobian(q, x, x_d), compute_uv=False)
+            self._thresholds = self.robust.thresholds(float(sv[-1]), float(sv[0]))
+            self._rank_loss = self.robust.rank_loss_threshold(float(sv[-1]))
         self._started = True
         self._set_kernel_options()
 

@@ -281,7 +281,7 @@ def robust_kinematic_rates(da_z, da_perp, Y_star, Y_perp, error, ramp, a_z, a_pe
     if guard_sigma > 0.0 and sigma < guard_sigma:  # d sigma / dt due to the rates alone
         dcz, dcp, _ = weight_rates(Ez, bz_row, Ep, da_z, da_perp)
         dsigma = dot(u, mv(image_jacobian(JA, dcz, dcp, mid), v))
-        g = guard_factor(sigma, dsigma, guard_sigma, 0.5 * damping_sigma)
+        g = guard_factor(sigma, dsigma, guard_sigma, 0.5 * min(damping_sigma, guard_sigma))
         da_z *= g
         da_perp *= g
     return da_z, da_perp

@@ -12,6 +12,17 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   ``lambda = lambda_max (1 - (sigma/sigma_0)^2)^2`` (C^1 in sigma). While active, J*^ dq_r
   no longer equals z_hat x_r-dot exactly, so eq. 27 holds with an extra bounded term: the
   proof covers the undamped region only. eq. 23 stays exact (the rate of lambda is included).
+* **condition-number bound** (``damping_cond`` = 30): with relative thresholds the damping
+  threshold is at least ``sigma_max / damping_cond`` of J*^ at the start, so a direction
+  30 x weaker than the strongest is damped from the start. A one-point arm's J*^ (2 x n) has
+  a condition number of 1.2-1.9 and never reaches it; a multi-point marker seen from afar
+  does: the Panda with three points 15 cm apart at 2.2 m has sigma = 932 ... 10.8 (the
+  marker's scale mode, the points contracting to their centroid), and pixel noise through
+  the undamped inverse (about 2 rad/s of joint speed per pixel in that direction) ended its
+  torque laws at the torque stop. Outside the proof while active (as the damping is); with
+  the transpose law it also regularises the null-space damping (``mu``), which then reaches
+  that direction. Measured (3-point Panda, full grid, 20 s): 37 / 10 / 47 -> 58 / 56 / 60
+  of 64 cells; a threshold of 80 px m/rad (condition 12) was worse again.
 * **rank guard**: below ``guard_sigma`` the kinematic rates are scaled down smoothly when
   they would decrease sigma_min(J*^) further. A state-dependent scaling of Gamma; the
   cross-term cancellation of V2 then fails only while the guard acts.
@@ -115,6 +126,9 @@ class Robustness:
         damping_sigma: sigma_min(J*^) below which the inverse is damped [px m/rad];
             None means relative: ``damping_rel`` times sigma_min at the first step.
         damping_rel: see damping_sigma.
+        damping_cond: with a relative threshold, directions of J*^ weaker than
+            ``sigma_max / damping_cond`` at the start are damped too (a bound on the
+            condition number the inverse acts with; 0: off).
         damping_max: lambda at sigma = 0, as a fraction of the damping threshold.
         guard_sigma: sigma below which the rank guard acts (None: ``guard_rel`` x initial).
         guard_rel: see guard_sigma.
@@ -152,12 +166,14 @@ class Robustness:
     torque_stop: float = 10.0
     governor: float = 0.0
     observer_bias: bool = True
+    damping_cond: float = 30.0
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
-                     "dead_zone", "observer_tau", "torque_stop", "governor") + optional:
+                     "dead_zone", "observer_tau", "torque_stop", "governor",
+                     "damping_cond") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue
@@ -180,11 +196,25 @@ class Robustness:
         :func:`gain_ramp`."""
         return gain_ramp(t, float(self.ramp_tau or 0.0), float(self.ramp_eps))
 
-    def thresholds(self, sigma0: float) -> tuple[float, float]:
-        """(damping threshold, guard threshold) [px m/rad] given sigma_min(J*^) at the start."""
-        d = self.damping_sigma if self.damping_sigma is not None else self.damping_rel * sigma0
+    def thresholds(self, sigma0: float, sigma_max0: float = 0.0) -> tuple[float, float]:
+        """(damping threshold, guard threshold) [px m/rad] given sigma_min(J*^) and
+        sigma_max(J*^) at the start: the damping threshold is ``damping_sigma`` if set, else
+        the larger of ``damping_rel sigma0`` and ``sigma_max0 / damping_cond``."""
+        if self.damping_sigma is not None:
+            d = float(self.damping_sigma)
+        else:
+            d = self.damping_rel * sigma0
+            if self.damping_cond > 0:
+                d = max(d, float(sigma_max0) / float(self.damping_cond))
         g = self.guard_sigma if self.guard_sigma is not None else self.guard_rel * sigma0
         return float(d), float(g)
+
+    def rank_loss_threshold(self, sigma0: float) -> float:
+        """The damping threshold without the condition-number bound [px m/rad]
+        (``damping_sigma``, or ``damping_rel sigma0``): damping below it means J*^ lost rank
+        since the start, damping above it is the bound's deliberate regularisation."""
+        return float(self.damping_sigma if self.damping_sigma is not None
+                     else self.damping_rel * sigma0)
 
     @property
     def needs_start(self) -> bool:

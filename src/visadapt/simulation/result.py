@@ -10,7 +10,8 @@ The summary's ``status`` (:meth:`SimulationResult.outcome`) is one of:
 
 * ``ok``: ran to the end, converged, nothing flagged;
 * ``degraded: <what>``: ran to the end, but with torque saturation, joint-limit violations,
-  features outside the image, pseudo-inverse damping on more than
+  features outside the image, pseudo-inverse damping near rank loss (``rank_loss_steps``:
+  not the condition-number bound's deliberate damping) on more than
   :data:`DEGRADED_DAMPED_FRACTION` of the steps, or (runs of at least
   :data:`CONVERGENCE_MIN_DURATION_S`) an RMS error over the last 5 s above
   :data:`CONVERGED_RMS_PX` + 3 x the pixel noise;
@@ -59,6 +60,7 @@ EXTRA_SUMMARY_KEYS = (
     "timing_mode",
     "law_mode",
     "damped_steps",
+    "rank_loss_steps",
     "task_initial_error_px",
     "dropped_frames",
     "measurement_missing_steps",
@@ -229,6 +231,7 @@ class SimulationResult:
             "timing_mode": meta.get("mode"),  # "sampled" | "continuous" (metadata "mode")
             "law_mode": meta.get("law_mode"),
             "damped_steps": int(np.count_nonzero(self.damped)),
+            "rank_loss_steps": self._rank_loss_steps(),
             "task_initial_error_px": _num(meta.get("task_initial_error_px", float("nan"))),
             "dropped_frames": int((meta.get("sensor_events") or {}).get("dropped_frames", 0)),
             "measurement_missing_steps": int(
@@ -241,6 +244,16 @@ class SimulationResult:
         out["run_id"] = meta.get("run_id")  # set by save(); the same in result.npz
         out["status"] = self._outcome(out)
         return out
+
+    def _rank_loss_steps(self) -> int:
+        """Damped steps with sigma_min(J*^) below the controller's rank-loss threshold
+        (metadata ``rank_loss_sigma``: robust mode's damping threshold without its
+        condition-number bound); every damped step when the run does not record one."""
+        sigma = self.metadata.get("rank_loss_sigma")
+        if sigma is None:
+            return int(np.count_nonzero(self.damped))
+        with np.errstate(invalid="ignore"):
+            return int(np.count_nonzero(self.damped & (self.sigma_min < float(sigma))))
 
     def outcome(self) -> str:
         """"ok", "degraded: <what>", "aborted: <reason>" or "interrupted: ..." (module doc)."""
@@ -256,8 +269,8 @@ class SimulationResult:
             if s[key]:
                 flags.append(f"{s[key]} {what}")
         n = max(self.t.size, 1)
-        if s["damped_steps"] > DEGRADED_DAMPED_FRACTION * n:
-            flags.append(f"{s['damped_steps']} damped steps ({100 * s['damped_steps'] / n:.0f} %)")
+        if s["rank_loss_steps"] > DEGRADED_DAMPED_FRACTION * n:
+            flags.append(f"{s['rank_loss_steps']} damped steps ({100 * s['rank_loss_steps'] / n:.0f} %)")
         noise = (self.metadata.get("sensors") or {}).get("noise_px") or 0.0
         rms = s["rms_error_last_5s_px"]
         limit = CONVERGED_RMS_PX + 3.0 * float(noise)

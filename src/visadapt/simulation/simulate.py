@@ -223,6 +223,7 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         "peak_command_over_limit": _peak_over_limit(
             plant, record.commands[:n - 1 if guard.refused_over_limit is not None else n]),
         "refused_command_over_limit": guard.refused_over_limit,
+        "rank_loss_sigma": getattr(loop.port.controller, "rank_loss_sigma", None),
     }
     return record.result(
         parts, saturated=plant.clipped(record.commands[:n]),
