@@ -269,7 +269,10 @@ class Controller:
         self._t0 = float(t)
         if self.robust is not None:
             sv = np.linalg.svd(self.image_jacobian(q, x, x_d), compute_uv=False)
-            self._thresholds = self.robust.thresholds(float(sv[-1]), float(sv[0]))
+            # the condition-number bound is for a wide J*^ (2N <= n: J*^+ a right inverse);
+            # a tall one (more image rows than joints) is least squares, outside Theorem 1
+            wide = 2 * self.N <= self.n
+            self._thresholds = self.robust.thresholds(float(sv[-1]), float(sv[0]) if wide else 0.0)
             self._rank_loss = self.robust.rank_loss_threshold(float(sv[-1]))
         self._started = True
         self._set_kernel_options()

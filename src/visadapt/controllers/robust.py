@@ -21,8 +21,11 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   the undamped inverse (about 2 rad/s of joint speed per pixel in that direction) ended its
   torque laws at the torque stop. Outside the proof while active (as the damping is); with
   the transpose law it also regularises the null-space damping (``mu``), which then reaches
-  that direction. Measured (3-point Panda, full grid, 20 s): 37 / 10 / 47 -> 58 / 56 / 60
-  of 64 cells; a threshold of 80 px m/rad (condition 12) was worse again.
+  that direction. Measured (3-point Panda, full grid, 20 s, helper-10 at commit 2590142):
+  37 / 10 / 47 -> 58 / 56 / 60 of 64 cells; a threshold of 80 px m/rad (condition 12) was
+  worse again. Only for a wide J*^ (2N <= n): with more image rows than joints (a 4-point
+  marker on a 6- or 7-joint arm, least squares, outside Theorem 1) it damped well-observed
+  noise-free pose tasks (UR5, 4 points: kinematic law 0.249 -> 0.386 px), so it is off there.
 * **rank guard**: below ``guard_sigma`` the kinematic rates are scaled down smoothly when
   they would decrease sigma_min(J*^) further. A state-dependent scaling of Gamma; the
   cross-term cancellation of V2 then fails only while the guard acts.
