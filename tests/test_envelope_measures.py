@@ -252,3 +252,70 @@ def test_envelope_success_is_judged_per_feature_point():
     assert row["status"] == "ok"
     assert row["rms_per_point_px"] == pytest.approx(row["rms_error_last_5s_px"] / np.sqrt(3))
     assert row["success"] == (row["rms_per_point_px"] < 1.0)
+
+
+def _observer_noise(sigma, n=4000, seed=3):
+    """The observer's noise estimate on a point moving exactly as its model says, seen at
+    30 Hz with Gaussian noise sigma [px per coordinate]."""
+    from types import SimpleNamespace
+
+    from visadapt.simulation.prediction import Prediction
+
+    heard = []
+    ctrl = SimpleNamespace(step_jacobian=np.eye(6) * 20.0, set_image_noise=heard.append)
+    pred = Prediction(ctrl, 1e-3, n + 10, compensate=True, tau=0.05, bias=False)
+    rng, dq = np.random.default_rng(seed), np.full(6, 1.0)
+    for k in range(n):
+        frame = (20.0 * k * 1e-3 + sigma * rng.standard_normal(6)) if k % 33 == 0 else None
+        pred.at(k, np.zeros(6), dq, np.zeros(6), frame, np.zeros(6), k if frame is not None
+                else None)
+        pred.step_result(SimpleNamespace(z_hat=np.ones(3)))
+    gain = 1.0 - np.exp(-33e-3 / 0.05)
+    return pred, heard, sigma * np.sqrt(gain / (2.0 - gain))
+
+
+def test_observer_estimates_the_noise_of_the_point_it_hands_the_law():
+    pred, heard, expected = _observer_noise(1.0)
+    assert heard and heard[-1] == pred.noise_px
+    assert np.median(heard[len(heard) // 2:]) == pytest.approx(expected, rel=0.25)
+    quiet, _, _ = _observer_noise(0.0)
+    assert quiet.noise_px < 1e-9  # no noise, an exact model: nothing to hide in a dead zone
+
+
+def test_noise_dead_zone_widens_only_for_a_conditioned_jacobian():
+    import math
+
+    sc3, _ = build(Cell(robot="panda", controller="kinematic", mode="robust", camera_hz=30.0,
+                        latency_frames=2, noise_px=1.0, features="3", duration=1.0))
+    sc1 = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=1.0)
+    for sc, conditioned in ((sc3, True), (sc1, False)):
+        c = sc.controller("kinematic")
+        x0 = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
+        c.start(0.0, q=sc.q0, x=x0, x_d=sc.trajectory(0.0)[0])
+        before = c._ks_consts[-3]
+        c.set_image_noise(0.5)
+        width = sc.robust.noise_dead_zone * math.sqrt(2 * sc.robot.n_features) * 0.5
+        assert c._ks_consts[-3] == (width if conditioned else before)
+        assert before == sc.robust.dead_zone
+
+
+@pytest.mark.slow
+def test_noise_dead_zone_stops_the_noise_driven_drift_of_a_weak_direction():
+    """3-point Panda, kinematic law, 120 s at 30 Hz / 2 frames / 1 px / 5 % dropouts: the
+    depth estimates drift under noise and sigma_min(J*^) collapses (10.6 -> below 1) without
+    the noise dead zone; with it sigma_min stays above 5 and the error bounded."""
+    def long_run(**robust):
+        cell = Cell(robot="panda", controller="kinematic", mode="robust", camera_hz=30.0,
+                    latency_frames=2, noise_px=1.0, dropout=0.05, features="3", duration=120.0)
+        sc, sensors = build(cell)
+        if robust:
+            from dataclasses import replace
+
+            sc = sc.with_(robust=replace(sc.robust, **robust))
+        return run(sc, "kinematic", sensors=sensors)
+
+    on = long_run()
+    assert on.status == "ok" and np.nanmin(on.sigma_min) > 5.0
+    assert on.summary()["rms_error_last_5s_px"] / np.sqrt(3) < 1.5
+    off = long_run(noise_dead_zone=0.0)
+    assert np.nanmin(off.sigma_min) < 1.0

@@ -40,7 +40,7 @@ from ..errors import (
 )
 from .gains import Gains
 from .law import kinematic_constants
-from .robust import Robustness
+from .robust import Robustness, start_thresholds
 from .torque import dynamic_constants
 
 _EMPTY = np.zeros(0)
@@ -224,7 +224,7 @@ class Controller:
         self._est = self.initial_estimates.copy()
         self._t0 = 0.0
         rb = self.robust
-        self._rank_loss = None
+        self._rank_loss, self._conditioned = None, False
         if rb is None:
             self._started, self._thresholds = True, (0.0, 0.0)
         else:
@@ -249,6 +249,16 @@ class Controller:
         """Robust mode's (damping, rank-guard) thresholds on sigma_min(J*^) [px m/rad]."""
         return self._thresholds
 
+    def set_image_noise(self, sigma_px: float) -> None:
+        """The noise [px per coordinate] of the image points the law steps on, as the image
+        observer estimates it: while the condition-number bound acts, the kinematic
+        adaptation's dead zone is ``noise_dead_zone x sqrt(2N) x sigma_px`` (at least
+        ``dead_zone``; robust.py). Nothing otherwise."""
+        rb = self.robust
+        if rb is not None and self._conditioned and rb.noise_dead_zone > 0:
+            w = max(float(rb.dead_zone), rb.noise_dead_zone * math.sqrt(2 * self.N) * sigma_px)
+            self._ks_consts = (*self._ks_consts[:-3], w, *self._ks_consts[-2:])
+
     @property
     def rank_loss_sigma(self) -> float | None:
         """sigma_min(J*^) below which damping means rank loss since the start [px m/rad]
@@ -267,13 +277,10 @@ class Controller:
             raise NonFiniteInput("t")
         q, x, x_d = self._checked((q, x, x_d), ("q", "x", "x_d"))
         self._t0 = float(t)
-        if self.robust is not None:
-            sv = np.linalg.svd(self.image_jacobian(q, x, x_d), compute_uv=False)
-            # the condition-number bound is for a wide J*^ (2N <= n: J*^+ a right inverse);
-            # a tall one (more image rows than joints) is least squares, outside Theorem 1
-            wide = 2 * self.N <= self.n
-            self._thresholds = self.robust.thresholds(float(sv[-1]), float(sv[0]) if wide else 0.0)
-            self._rank_loss = self.robust.rank_loss_threshold(float(sv[-1]))
+        if self.robust is not None:  # the condition-number bound for a wide J*^ only (a
+            # tall one, more image rows than joints, is least squares: outside Theorem 1)
+            self._thresholds, self._rank_loss, self._conditioned = start_thresholds(
+                self.robust, self.image_jacobian(q, x, x_d), 2 * self.N <= self.n)
         self._started = True
         self._set_kernel_options()
 

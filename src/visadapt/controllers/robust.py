@@ -26,6 +26,18 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   worse again. Only for a wide J*^ (2N <= n): with more image rows than joints (a 4-point
   marker on a 6- or 7-joint arm, least squares, outside Theorem 1) it damped well-observed
   noise-free pose tasks (UR5, 4 points: kinematic law 0.249 -> 0.386 px), so it is off there.
+* **noise dead zone** (``noise_dead_zone`` = 1.5, only while the condition-number bound
+  acts): pixel noise biases the depth adaptation (``Y_z(q, x_r-dot)^T Delta x`` holds
+  ``-alpha |Delta x|^2``, whose mean under noise is ``-alpha (|e|^2 + 2 sigma^2)`` per point),
+  so the depth estimates drift steadily; along a weak direction that drift collapsed
+  sigma_min(J*^) (3-point Panda, 30 Hz / 2 frames / 1 px / 5 % dropouts: 10.6 -> 0.55 px
+  m/rad over 100 s, then the torque stop). The image observer estimates the noise from its
+  innovations (``r = (1 - L) c0 - c1``, :class:`visadapt.simulation.prediction.Prediction`)
+  and the dead zone on |Delta x| becomes ``noise_dead_zone x sqrt(2N) x`` the noise of the
+  observer's point. The classic dead-zone argument: outside the zone the error dominates the
+  disturbance and V decreases; inside, adaptation stops (the estimates stay bounded) and the
+  error converges to a residual set of the zone's size. Off for well-conditioned J*^ (one
+  point), where the same drift is harmless.
 * **rank guard**: below ``guard_sigma`` the kinematic rates are scaled down smoothly when
   they would decrease sigma_min(J*^) further. A state-dependent scaling of Gamma; the
   cross-term cancellation of V2 then fails only while the guard acts.
@@ -129,6 +141,9 @@ class Robustness:
         damping_sigma: sigma_min(J*^) below which the inverse is damped [px m/rad];
             None means relative: ``damping_rel`` times sigma_min at the first step.
         damping_rel: see damping_sigma.
+        noise_dead_zone: while the condition-number bound acts, the kinematic adaptation's
+            dead zone is at least this multiple of the noise norm of the image point the law
+            steps on, as the image observer estimates it (0: off).
         damping_cond: with a relative threshold, directions of J*^ weaker than
             ``sigma_max / damping_cond`` at the start are damped too (a bound on the
             condition number the inverse acts with; 0: off).
@@ -170,13 +185,14 @@ class Robustness:
     governor: float = 0.0
     observer_bias: bool = True
     damping_cond: float = 30.0
+    noise_dead_zone: float = 1.5
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
                      "dead_zone", "observer_tau", "torque_stop", "governor",
-                     "damping_cond") + optional:
+                     "damping_cond", "noise_dead_zone") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue
@@ -224,6 +240,17 @@ class Robustness:
         """Whether a threshold is relative to sigma_min at the start (then the controller
         must be started before it steps)."""
         return self.damping_sigma is None or self.guard_sigma is None
+
+
+def start_thresholds(rb: Robustness, J0: np.ndarray, wide: bool):
+    """``((damping, guard) thresholds, rank-loss threshold, conditioned)`` [px m/rad] from
+    J*^ at the start (``wide``: 2N <= n, where the condition-number bound applies;
+    ``conditioned``: the bound raised the damping threshold)."""
+    sv = np.linalg.svd(J0, compute_uv=False)
+    smin, smax = float(sv[-1]), float(sv[0])
+    th = rb.thresholds(smin, smax if wide else 0.0)
+    rank = rb.rank_loss_threshold(smin)
+    return th, rank, bool(rb.damping_sigma is None and th[0] > rank)
 
 
 # -- the measures themselves: kernels (plain numpy here, compiled by visadapt._jit) ----------

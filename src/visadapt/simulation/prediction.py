@@ -30,6 +30,9 @@ HISTORY = 4096
 #: transpose law at 30 Hz / 3 frames / 0 px from 1.12 to 0.92 px and cost 3 % there.
 BIAS_TAU = 0.5
 
+#: Memory [frames] of the innovation moments from which the observer estimates the pixel noise.
+NOISE_FRAMES = 20.0
+
 
 def compensation(controller) -> tuple[bool, float]:
     """(latency compensation, observer time constant [s]) asked for by the controller's
@@ -110,6 +113,26 @@ class Prediction:
         self._z2 = None
         self.steps = 0
         self.bias = None  # the observer's estimate of the model's image-velocity error [px/s]
+        self.noise_px = None  # its estimate of the noise of its point [px per coordinate]
+        self._nu, self._c0, self._c1 = None, 0.0, 0.0
+
+    def _noise(self, nu: np.ndarray, gain: float) -> None:
+        """Estimate the noise from the innovations ``nu`` [px] of the frames blended with gain
+        ``L``: with running means (:data:`NOISE_FRAMES`) ``c0`` of ``nu_k . nu_k`` and ``c1``
+        of ``nu_k . nu_(k-1)``, a steady filter has ``c0 = P + r`` and ``c1 = (1 - L) P - L r``
+        (P the prediction's error variance, r the frame noise's, summed over the 2N
+        coordinates), so ``r = (1 - L) c0 - c1``; the point it hands the law keeps
+        ``L / (2 - L)`` of it. Tells the controller (``set_image_noise``), if it listens."""
+        b = 1.0 / NOISE_FRAMES
+        self._c0 += b * (float(nu.dot(nu)) - self._c0)
+        if self._nu is not None:
+            self._c1 += b * (float(nu.dot(self._nu)) - self._c1)
+        self._nu = nu
+        r = max((1.0 - gain) * self._c0 - self._c1, 0.0) / nu.size
+        self.noise_px = math.sqrt(r * gain / (2.0 - gain))
+        tell = getattr(self.controller, "set_image_noise", None)
+        if tell is not None:
+            tell(self.noise_px)
 
     def measured(self, x: np.ndarray, dx: np.ndarray, k_c: int | None = None) -> None:
         """A frame arrived (no compensation): predictions of lost frames start from it."""
@@ -182,6 +205,7 @@ class Prediction:
                 if self.bias_on:  # the model's error, learnt over BIAS_TAU
                     step = (gain / BIAS_TAU) * nu
                     self.bias = step if self.bias is None else self.bias + step
+                self._noise(nu, gain)
             else:
                 x = pred
         else:
