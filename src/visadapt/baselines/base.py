@@ -25,8 +25,8 @@ from abc import ABC, abstractmethod
 import numpy as np
 
 from .. import _jit
-from ..controllers.controller import StepResult
 from ..controllers.kinematic import KinematicController
+from ..controllers.step_result import StepResult
 from ..errors import NonFiniteInput, ShapeError, as_vector
 
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")

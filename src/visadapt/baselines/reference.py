@@ -13,7 +13,7 @@ from abc import abstractmethod
 
 import numpy as np
 
-from ..controllers.controller import StepResult
+from ..controllers.step_result import StepResult
 from .base import Baseline
 
 

@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 
 from .. import _jit
-from ..controllers.controller import StepResult
+from ..controllers.step_result import StepResult
 from ..controllers.torque import INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN, dynamic_constants
 from ..errors import as_gain, as_vector
 from .base import Baseline

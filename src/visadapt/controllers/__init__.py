@@ -1,10 +1,11 @@
 """The three adaptive laws of the paper."""
 
-from .controller import Controller, StepResult
+from .controller import Controller
 from .gains import GainMatrices, Gains
 from .inverse_jacobian import InverseJacobianController
 from .kinematic import KinematicController
 from .robust import Robustness
+from .step_result import StepResult
 from .transpose_jacobian import TransposeJacobianController
 
 CONTROLLERS = {
