@@ -56,8 +56,10 @@ def test_a_parameter_no_sizing_state_excites_gets_a_capped_gain(monkeypatch):
     """Z1, feature 10 cm in front: link03.Ixx's regressor column is ~0.006 at the start
     pose, so the excitation rule alone gave it Gamma_d = 2.2e7 (3.6e6 x the median,
     normalised by the squared physical bound); camera noise then swung its estimate by
-    thousands and the torque stop ended the inverse-Jacobian run at 38.4 s. The cap holds it
-    at GAIN_SPREAD x the median and that run stays bounded; other arms are not capped."""
+    thousands and the torque stop ended the inverse-Jacobian run at 38.4 s (before the
+    observer's velocity-error state; the transpose law's 120 s run still ends so without the
+    cap). The cap holds it at GAIN_SPREAD x the median and its estimate within a few kg m^2
+    (without: about 100 within 40 s); other arms are not capped."""
     import visadapt.scenarios.generic as generic
 
     cell = Cell(robot="z1", controller="inverse-jacobian", mode="robust", camera_hz=30.0,
@@ -78,7 +80,7 @@ def test_a_parameter_no_sizing_state_excites_gets_a_capped_gain(monkeypatch):
     sc_off, _ = build(cell)
     assert np.diag(sc_off.gains_for("inverse-jacobian").Gamma_d)[i] > 1e7
     res_off = run(sc_off, "inverse-jacobian", sensors=sensors)
-    assert res_off.status.startswith("aborted: commanded torque"), res_off.status
+    assert np.abs(res_off.a_d_hat[:, i]).max() > 5 * np.abs(res.a_d_hat[:, i]).max() + 30.0
     panda = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=1.0)
     monkeypatch.setattr(generic, "GAIN_SPREAD", 1e4)
     assert np.array_equal(arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]),
