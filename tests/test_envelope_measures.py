@@ -219,20 +219,22 @@ def _three_point_cell(law, **robust):
 
 
 def test_three_point_marker_converges_with_its_weak_direction_damped():
-    """3-point Panda, 30 Hz, 2 frames, 1 px: J*^ has sigma 932 ... 10.8 (the marker's scale
-    mode); without the condition-number bound the damping never acts (threshold 0.05 x
-    sigma_0 = 0.54) and noise through the inverse leaves 3.45 px stacked (above the 3 px
-    threshold per point, 1.99 px); with it the weak direction is damped from the start."""
-    on = _three_point_cell("inverse-jacobian")
+    """3-point Panda, transpose law, 30 Hz, 2 frames, 1 px: J*^ has sigma 932 ... 10.8 (the
+    marker's scale mode); without the condition-number bound the damping never acts
+    (threshold 0.05 x sigma_0 = 0.54) and the law's feedback along that direction is
+    sigma_min^2 K1: 6.17 px stacked, 3.56 px per point, above the 3 px threshold, with
+    commands clipped at 1.85 x the limits; with it the weak direction is damped from the
+    start: 2.48 px stacked, 1.43 px per point, within the limits."""
+    on = _three_point_cell("transpose-jacobian")
     s = on.summary()
     assert on.status == "ok" and s["damped_steps"] > 0.9 * on.t.size
     # the bound's damping is by design, not rank loss: the run is "ok", not "degraded"
     assert s["rank_loss_steps"] == 0 and s["status"] == "ok", s["status"]
-    assert s["rms_error_last_5s_px"] / np.sqrt(3) < 1.0
-    off = _three_point_cell("inverse-jacobian", damping_cond=0.0)
+    assert s["rms_error_last_5s_px"] / np.sqrt(3) < 2.0 and s["peak_command_over_limit"] < 1.0
+    off = _three_point_cell("transpose-jacobian", damping_cond=0.0)
     so = off.summary()
     assert so["damped_steps"] == 0
-    assert off.status != "ok" or so["rms_error_last_5s_px"] > 1.5 * s["rms_error_last_5s_px"]
+    assert off.status != "ok" or so["rms_error_last_5s_px"] / np.sqrt(3) > 3.0
 
 
 def test_one_point_arms_do_not_reach_the_condition_number_bound():

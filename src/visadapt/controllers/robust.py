@@ -37,7 +37,10 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   observer's point. The classic dead-zone argument: outside the zone the error dominates the
   disturbance and V decreases; inside, adaptation stops (the estimates stay bounded) and the
   error converges to a residual set of the zone's size. Off for well-conditioned J*^ (one
-  point), where the same drift is harmless.
+  point), where the same drift is harmless. It costs accuracy inside the zone (3-point
+  Panda, inverse-Jacobian, 30 Hz / 2 frames / 1 px, 20 s: 1.33 -> 2.56 px stacked, 0.77 ->
+  1.48 px per point, within the 3 px threshold); a factor of 1.0 (or 0.7) let that law's
+  120 s run abort at the torque stop, 1.5 keeps all three laws bounded.
 * **rank guard**: below ``guard_sigma`` the kinematic rates are scaled down smoothly when
   they would decrease sigma_min(J*^) further. A state-dependent scaling of Gamma; the
   cross-term cancellation of V2 then fails only while the guard acts.
