@@ -323,3 +323,26 @@ def test_noise_dead_zone_stops_the_noise_driven_drift_of_a_weak_direction():
     assert on.summary()["rms_error_last_5s_px"] / np.sqrt(3) < 1.5
     off = long_run(noise_dead_zone=0.0)
     assert np.nanmin(off.sigma_min) < 1.0
+
+
+def test_drives_too_weak_for_the_default_start_get_a_start_they_can_hold():
+    """xArm7 at 30 % of its effort limits: gravity alone at the default start is 37 % of
+    joint 4's limit (every torque law aborted there); the envelope's torque rows start from a
+    pose whose gravity is within GRAVITY_SHARE of the reduced limits. The Panda (25 %) keeps
+    its start."""
+    from visadapt.envelope import run_cell
+    from visadapt.scenarios import start_pose
+    from visadapt.simulation.plant import default_torque_limits
+
+    for name, moved in (("xarm7", True), ("panda", False)):
+        robot = load_robot(name)
+        sc = arm_scenario(robot, duration=1.0)
+        lim = 0.3 * default_torque_limits(robot.model)
+        q0 = start_pose.holdable_start(robot, sc.q0, lim)
+        assert (q0 is not sc.q0) == moved
+        g = pin.computeGeneralizedGravity(robot.model, robot.model.createData(), q0)
+        assert np.all(np.abs(g) <= (start_pose.GRAVITY_SHARE if moved else 1.0) * lim)
+    row = run_cell(Cell(robot="xarm7", controller="transpose-jacobian", mode="robust",
+                        camera_hz=30.0, latency_frames=1, noise_px=0.5, row="torque 30 %",
+                        torque_scale=0.3))
+    assert row["status"] == "ok" and row["success"], row["status"]

@@ -109,21 +109,53 @@ def start_pose_score(robot: RobotModel, q, camera: PinholeCamera | None = None,
 
 
 def home_configuration(robot: RobotModel, seed: int = 0, samples: int = 300,
-                       camera: PinholeCamera | None = None) -> np.ndarray:
+                       camera: PinholeCamera | None = None, max_gravity=None) -> np.ndarray:
     """A start configuration: the known home of a built-in arm (by its built-in name, never a
     file name), or the best :func:`start_pose_score` of ``samples`` seeded random
     configurations within the joint limits (and +-0.7 pi), seen by ``camera`` (default: the
-    default camera placed for each candidate)."""
-    if robot.builtin in HOME and len(HOME[robot.builtin]) == robot.nv:
-        return robot.configuration(HOME[robot.builtin])
-    rng = np.random.default_rng(seed)
+    default camera placed for each candidate). ``max_gravity`` (nv,) [N m]: only poses whose
+    gravity torque stays within it per joint (the known home too); the best-scored sample
+    if none does."""
     data = robot.model.createData()
+    cap = None if max_gravity is None else np.asarray(max_gravity, dtype=float)
+
+    def holds(q):
+        return cap is None or bool(np.all(
+            np.abs(pin.computeGeneralizedGravity(robot.model, data, q)) <= cap))
+
+    if robot.builtin in HOME and len(HOME[robot.builtin]) == robot.nv:
+        home = robot.configuration(HOME[robot.builtin])
+        if holds(home):
+            return home
+    rng = np.random.default_rng(seed)
     best, best_score = robot.neutral(), -np.inf
+    fallback, fallback_score = best, -np.inf
     for _ in range(samples):
         q = robot.random_configuration(rng, spread=0.7 * np.pi)
         score = start_pose_score(robot, q, camera, data=data)
-        if score > best_score:
+        if score > fallback_score:
+            fallback, fallback_score = q, score
+        if score > best_score and holds(q):
             best, best_score = q, score
-    return best
+    return best if best_score > -np.inf else fallback
+
+
+#: Share of reduced torque limits that the gravity of a start pose chosen for them may use
+#: (xArm7 at 30 %, 30 Hz / 1 frame / 0.5 px: with 0.5 the best such pose left the transpose
+#: law at 1.55 px per point, above its 1.5 px threshold; with 0.7 all three laws pass,
+#: 0.30 / 0.41 / 0.33 px).
+GRAVITY_SHARE = 0.7
+
+
+def holdable_start(robot: RobotModel, q0, limits, seed: int = 0):
+    """``q0`` if its gravity torque is within ``limits`` [N m] (nv,) on every joint, else a
+    start pose (:func:`home_configuration`) whose gravity is within :data:`GRAVITY_SHARE` x
+    them: drives scaled down until they cannot hold the default start pose (xArm7 at 30 % of
+    its effort limits: gravity alone is 37 % of joint 4's) start where the arm can stand."""
+    lim = np.asarray(limits, dtype=float)
+    g = pin.computeGeneralizedGravity(robot.model, robot.model.createData(), q0)
+    if np.all(np.abs(g) <= lim):
+        return q0
+    return home_configuration(robot, seed, max_gravity=GRAVITY_SHARE * lim)
 
 
