@@ -126,6 +126,18 @@ def test_bad_realism_flags_are_one_line_errors(flag, match, tmp_path, capsys):
     assert __import__("re").search(match, capsys.readouterr().err)
 
 
+def test_run_with_drives_too_weak_for_the_default_start_starts_where_they_hold(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "o"
+    code = _cli("run", "--robot", "xarm7", "--torque-scale", "0.3", "--controller",
+                "inverse-jacobian", "--duration", "1", "--no-plots", "--out", str(out))
+    assert code == 0
+    assert "starting from a pose the drives can hold" in capsys.readouterr().out
+    s = json.loads((out / "inverse-jacobian" / "summary.json").read_text())
+    assert s["status"].startswith(("ok", "degraded")) and s["peak_command_over_limit"] < 10
+
+
 def test_torque_scale_scales_the_effort_limits_and_refuses_arms_without():
     from visadapt.realism import scale_torque_limits
 
