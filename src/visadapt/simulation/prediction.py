@@ -193,8 +193,8 @@ class Prediction:
             base = frame[3] = xf - I[kc & mask]
         if self.tau > 0.0 and self.x is not None:  # observer: predict, blend a new frame in
             pred = self.x + (dt * self.dx if inc is None else inc)
-            if self.bias is not None:
-                pred = pred + dt * self.bias
+            if self.bias is not None:  # (one period's drift kept: no array per instant)
+                pred += self._bias_T if dt == self.period else dt * self.bias
             if new:
                 x = xf if kc == k else base + Ik  # the frame moved forward by its age
                 gap = (self.period * max(kc - self._kc_prev, 1) if gap is None  # frame
@@ -205,6 +205,7 @@ class Prediction:
                 if self.bias_on:  # the model's error, learnt over BIAS_TAU
                     step = (gain / BIAS_TAU) * nu
                     self.bias = step if self.bias is None else self.bias + step
+                    self._bias_T = self.period * self.bias
                 self._noise(nu, gain)
             else:
                 x = pred
