@@ -358,15 +358,12 @@ class DynamicRegressor:
         return a
 
     def physical_bounds(self, mass_margin: float = 1.0) -> np.ndarray | None:
-        """Bound on ``|a_i|`` of every coordinate for any arm of this structure with at most
-        ``mass_margin`` x the model's total mass (:func:`~visadapt.regressors.inertial.physical_bounds`;
-        a base parameter's bound is the sum of ``|coefficient| x bound`` of what it folds),
-        or None for user coordinates (no general bound: they map onto pi, not from it)."""
+        """Bound on every ``|a_i|`` for any arm of this structure and at most ``mass_margin`` x
+        its mass (:func:`~visadapt.regressors.inertial.physical_bounds`, folded like the base
+        parameters); None for user coordinates (they map onto pi, not from it)."""
         if self.coordinates == "user":
             return None
-        b = physical_bounds(self.model, mass_margin)
-        if self.split_gravity:
-            b = np.concatenate([b, b])
+        b = np.tile(physical_bounds(self.model, mass_margin), 2 if self.split_gravity else 1)
         return b if self.base_map is None else np.abs(self.base_map) @ b
 
     def base_expressions(self, tol: float = 1e-9) -> tuple[str, ...]:
