@@ -50,6 +50,12 @@ def main() -> int:
     ap.add_argument("--allocations-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
 
+    from visadapt._jit import numba_available
+
+    if not numba_available():
+        print("step_profile.py profiles the compiled kernels and needs Numba: "
+              "pip install -e '.[fast]' (scripts/install.sh installs it)", file=sys.stderr)
+        return 2
     import numba
     from numba.core.runtime import rtsys
 

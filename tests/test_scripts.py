@@ -36,15 +36,19 @@ def test_example_scenario_file_loads():
     assert sc.camera.width == 640 and sc.duration == 20.0
 
 
-@pytest.mark.skipif(not __import__("visadapt")._jit.numba_available(), reason="needs Numba")
 def test_step_profile_reports_its_parts():
     """scripts/step_profile.py (the README's breakdown) runs, counts allocations in its child
-    process, and its parts are each smaller than the whole step."""
+    process, and its parts are each smaller than the whole step; without Numba (an optional
+    extra) it says what it needs in one line instead."""
     import re
 
     out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "step_profile.py"),
                           "--robot", "paper_3dof"], capture_output=True, text=True, timeout=300,
                          env=dict(os.environ, MPLBACKEND="Agg"))
+    if not __import__("visadapt")._jit.numba_available():
+        assert out.returncode == 2 and "needs Numba" in out.stderr, out.stderr[-2000:]
+        assert "Traceback" not in out.stderr
+        return
     assert out.returncode == 0, out.stderr[-2000:]
     assert int(re.search(r"(\d+) arrays allocated per step", out.stdout).group(1)) > 0
     us = dict(re.findall(r"^\s+(.+?)\s+([\d.]+) us$", out.stdout, flags=re.M))
