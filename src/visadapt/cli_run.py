@@ -131,21 +131,6 @@ def _features(text: str):
     return [_floats(p, "--features", 3) for p in text.split(";") if p.strip()]
 
 
-def _holdable(robot, q0, scale, seed):
-    """``q0``, or a start the drives at ``scale`` x the URDF's effort limits can hold
-    (:func:`visadapt.scenarios.start_pose.holdable_start`); a bad scale is left to
-    :func:`visadapt.realism.scale_torque_limits` to name."""
-    if scale is None or not (0 < float(scale) <= 10):
-        return q0
-    import numpy as np
-
-    from .scenarios.start_pose import holdable_start
-    from .simulation.plant import default_torque_limits
-
-    lim = default_torque_limits(robot.model)
-    return q0 if not np.isfinite(lim).all() else holdable_start(robot, q0, scale * lim, seed)
-
-
 def cmd_run(args) -> int:
     """``visadapt run``: a scenario file, or any arm with scaled gains and wrong estimates;
     writes one folder per law (and ``--html`` animations). Returns the exit code (0)."""
@@ -172,13 +157,14 @@ def cmd_run(args) -> int:
                                    lock=args.lock, features=features,
                                    package_dirs=args.package_dirs or ())
         from .realism import control_period, integrator_step_for
+        from .scenarios.start_pose import start_for_torque_scale
 
         period = control_period(args.control_hz) or 0.001
         kw = dict(duration=20.0 if args.duration is None else args.duration,
                   mode=args.mode or "robust", seed=args.seed, control_period=period,
                   integrator_step=integrator_step_for(period))
         sc = arm_scenario(robot, **kw)
-        q0 = _holdable(robot, sc.q0, args.torque_scale, args.seed)
+        q0 = start_for_torque_scale(robot, sc.q0, args.torque_scale, args.seed)
         if q0 is not sc.q0:
             print("start pose: the default one's gravity exceeds the scaled effort limits; "
                   "starting from a pose the drives can hold")

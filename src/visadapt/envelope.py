@@ -117,11 +117,9 @@ def build(cell: Cell):
     robot = load_robot(cell.robot, features=_features(cell.features) if cell.features else None)
     sc = arm_scenario(robot, duration=cell.duration, mode=cell.mode, seed=cell.seed)
     if cell.torque_scale != 1.0:  # drives too weak to hold the default start: start elsewhere
-        from .scenarios.start_pose import holdable_start
-        from .simulation.plant import default_torque_limits
+        from .scenarios.start_pose import start_for_torque_scale
 
-        q0 = holdable_start(robot, sc.q0, cell.torque_scale * default_torque_limits(robot.model),
-                            cell.seed)
+        q0 = start_for_torque_scale(robot, sc.q0, cell.torque_scale, cell.seed)
         if q0 is not sc.q0:
             sc = arm_scenario(robot, q0=q0, duration=cell.duration, mode=cell.mode, seed=cell.seed)
     if cell.without:

@@ -194,7 +194,7 @@ class Controller:
         self._est = self.initial_estimates.copy()
         self._t0 = 0.0
         rb = self.robust
-        self._rank_loss, self._conditioned = None, False
+        self._rank_loss = None
         if rb is None:
             self._started, self._thresholds = True, (0.0, 0.0)
         else:
@@ -225,9 +225,10 @@ class Controller:
         adaptation's dead zone is ``noise_dead_zone x sqrt(2N) x sigma_px`` (at least
         ``dead_zone``; robust.py). Nothing otherwise."""
         rb = self.robust
-        if rb is not None and self._conditioned and rb.noise_dead_zone > 0:
+        conditioned = self._rank_loss is not None and self._thresholds[0] > self._rank_loss
+        if conditioned and rb.noise_dead_zone > 0:
             w = max(float(rb.dead_zone), rb.noise_dead_zone * math.sqrt(2 * self.N) * sigma_px)
-            self._ks_consts = (*self._ks_consts[:-3], w, *self._ks_consts[-2:])
+            self._ks_consts = (*self._ks_head, w, *self._ks_tail)
 
     @property
     def rank_loss_sigma(self) -> float | None:
@@ -249,7 +250,7 @@ class Controller:
         self._t0 = float(t)
         if self.robust is not None:  # the condition-number bound for a wide J*^ only (a
             # tall one, more image rows than joints, is least squares: outside Theorem 1)
-            self._thresholds, self._rank_loss, self._conditioned = start_thresholds(
+            self._thresholds, self._rank_loss = start_thresholds(
                 self.robust, self.image_jacobian(q, x, x_d), 2 * self.N <= self.n)
         self._started = True
         self._set_kernel_options()
@@ -272,9 +273,11 @@ class Controller:
         packed = kinematic_constants(BigT=BigT, values=values, Ez=Ez, ez0=ez0, bz_row=bz_row,
                                      Ep=Ep, ep0=ep0, a_z0=a0[self._sl_z], a_perp0=a0[self._sl_perp],
                                      Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp)
-        self._ks_consts = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
-                           self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod,
-                           dead, 1e-6, self._split_gravity)
+        # the dead zone sits between the two (set_image_noise replaces it)
+        self._ks_head = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
+                         self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod)
+        self._ks_tail = (1e-6, self._split_gravity)
+        self._ks_consts = (*self._ks_head, dead, *self._ks_tail)
         if self.uses_dynamics:
             self._ds_consts = (self.law, *dynamic_constants(self.dynamics.assembly, a0[self._sl_d],
                                                             G.K, G.K1, G.Gamma_d),

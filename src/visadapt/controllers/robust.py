@@ -21,9 +21,11 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   the undamped inverse (about 2 rad/s of joint speed per pixel in that direction) ended its
   torque laws at the torque stop. Outside the proof while active (as the damping is); with
   the transpose law it also regularises the null-space damping (``mu``), which then reaches
-  that direction. Measured (3-point Panda, full grid, 20 s, helper-10 at commit 2590142):
-  37 / 10 / 47 -> 58 / 56 / 60 of 64 cells; a threshold of 80 px m/rad (condition 12) was
-  worse again. Only for a wide J*^ (2N <= n): with more image rows than joints (a 4-point
+  that direction. Measured (3-point Panda, `visadapt envelope --robot panda --features 3`,
+  64 grid cells): 37 / 10 / 47 passed before the bound, 63 / 64 / 62 with it and the noise
+  dead zone below. In a sweep of absolute thresholds (``damping_sigma`` 20 / 40 / 80 px m/rad
+  at 30 Hz / 2 frames / 1 px, before the observer's bias state) 30-40 was best: 20 left the
+  transpose law noisy, 80 (condition 12) cost every law. Only for a wide J*^ (2N <= n): with more image rows than joints (a 4-point
   marker on a 6- or 7-joint arm, least squares, outside Theorem 1) it damped well-observed
   noise-free pose tasks (UR5, 4 points: kinematic law 0.249 -> 0.386 px), so it is off there.
 * **noise dead zone** (``noise_dead_zone`` = 1.5, only while the condition-number bound
@@ -144,12 +146,12 @@ class Robustness:
         damping_sigma: sigma_min(J*^) below which the inverse is damped [px m/rad];
             None means relative: ``damping_rel`` times sigma_min at the first step.
         damping_rel: see damping_sigma.
-        noise_dead_zone: while the condition-number bound acts, the kinematic adaptation's
-            dead zone is at least this multiple of the noise norm of the image point the law
-            steps on, as the image observer estimates it (0: off).
         damping_cond: with a relative threshold, directions of J*^ weaker than
             ``sigma_max / damping_cond`` at the start are damped too (a bound on the
             condition number the inverse acts with; 0: off).
+        noise_dead_zone: while the condition-number bound acts, the kinematic adaptation's
+            dead zone is at least this multiple of the noise norm of the image point the law
+            steps on, as the image observer estimates it (0: off).
         damping_max: lambda at sigma = 0, as a fraction of the damping threshold.
         guard_sigma: sigma below which the rank guard acts (None: ``guard_rel`` x initial).
         guard_rel: see guard_sigma.
@@ -222,12 +224,9 @@ class Robustness:
         """(damping threshold, guard threshold) [px m/rad] given sigma_min(J*^) and
         sigma_max(J*^) at the start: the damping threshold is ``damping_sigma`` if set, else
         the larger of ``damping_rel sigma0`` and ``sigma_max0 / damping_cond``."""
-        if self.damping_sigma is not None:
-            d = float(self.damping_sigma)
-        else:
-            d = self.damping_rel * sigma0
-            if self.damping_cond > 0:
-                d = max(d, float(sigma_max0) / float(self.damping_cond))
+        d = self.rank_loss_threshold(sigma0)
+        if self.damping_sigma is None and self.damping_cond > 0:
+            d = max(d, float(sigma_max0) / float(self.damping_cond))
         g = self.guard_sigma if self.guard_sigma is not None else self.guard_rel * sigma0
         return float(d), float(g)
 
@@ -246,14 +245,12 @@ class Robustness:
 
 
 def start_thresholds(rb: Robustness, J0: np.ndarray, wide: bool):
-    """``((damping, guard) thresholds, rank-loss threshold, conditioned)`` [px m/rad] from
-    J*^ at the start (``wide``: 2N <= n, where the condition-number bound applies;
-    ``conditioned``: the bound raised the damping threshold)."""
+    """``((damping, guard) thresholds, rank-loss threshold)`` [px m/rad] from J*^ at the
+    start (``wide``: 2N <= n, where the condition-number bound applies; it acts when the
+    damping threshold exceeds the rank-loss one)."""
     sv = np.linalg.svd(J0, compute_uv=False)
     smin, smax = float(sv[-1]), float(sv[0])
-    th = rb.thresholds(smin, smax if wide else 0.0)
-    rank = rb.rank_loss_threshold(smin)
-    return th, rank, bool(rb.damping_sigma is None and th[0] > rank)
+    return rb.thresholds(smin, smax if wide else 0.0), rb.rank_loss_threshold(smin)
 
 
 # -- the measures themselves: kernels (plain numpy here, compiled by visadapt._jit) ----------

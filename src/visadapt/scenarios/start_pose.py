@@ -147,6 +147,18 @@ def home_configuration(robot: RobotModel, seed: int = 0, samples: int = 300,
 GRAVITY_SHARE = 0.7
 
 
+def start_for_torque_scale(robot: RobotModel, q0, scale, seed: int = 0):
+    """:func:`holdable_start` for drives at ``scale`` x the URDF's effort limits; ``q0``
+    itself when there is nothing to hold against (scale None or outside (0, 10], which
+    :func:`visadapt.realism.scale_torque_limits` names, or limits not all finite)."""
+    if scale is None or not 0 < float(scale) <= 10:
+        return q0
+    from ..simulation.plant import default_torque_limits
+
+    lim = default_torque_limits(robot.model)
+    return holdable_start(robot, q0, float(scale) * lim, seed) if np.isfinite(lim).all() else q0
+
+
 def holdable_start(robot: RobotModel, q0, limits, seed: int = 0):
     """``q0`` if its gravity torque is within ``limits`` [N m] (nv,) on every joint, else a
     start pose (:func:`home_configuration`) whose gravity is within :data:`GRAVITY_SHARE` x

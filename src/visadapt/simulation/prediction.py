@@ -90,6 +90,7 @@ class Prediction:
         if bias is None:
             bias = bool(getattr(getattr(controller, "robust", None), "observer_bias", False))
         self.bias_on = bool(bias)
+        self._tell_noise = getattr(controller, "set_image_noise", None)
         self.has_jacobian = hasattr(controller, "step_jacobian")
         self.model_velocity = bool(model_velocity)
         self.tau = float(tau)
@@ -130,9 +131,8 @@ class Prediction:
         self._nu = nu
         r = max((1.0 - gain) * self._c0 - self._c1, 0.0) / nu.size
         self.noise_px = math.sqrt(r * gain / (2.0 - gain))
-        tell = getattr(self.controller, "set_image_noise", None)
-        if tell is not None:
-            tell(self.noise_px)
+        if self._tell_noise is not None:
+            self._tell_noise(self.noise_px)
 
     def measured(self, x: np.ndarray, dx: np.ndarray, k_c: int | None = None) -> None:
         """A frame arrived (no compensation): predictions of lost frames start from it."""
