@@ -25,7 +25,8 @@ controllers) runs the published laws unchanged; :class:`Robustness` adds, each s
   64 grid cells): 37 / 10 / 47 passed before the bound, 63 / 64 / 62 with it and the noise
   dead zone below. In a sweep of absolute thresholds (``damping_sigma`` 20 / 40 / 80 px m/rad
   at 30 Hz / 2 frames / 1 px, before the observer's bias state) 30-40 was best: 20 left the
-  transpose law noisy, 80 (condition 12) cost every law. Only for a wide J*^ (2N <= n): with more image rows than joints (a 4-point
+  transpose law noisy, 80 (condition 12) cost every law. Only for a wide J*^ (2N <= n):
+  with more image rows than joints (a 4-point
   marker on a 6- or 7-joint arm, least squares, outside Theorem 1) it damped well-observed
   noise-free pose tasks (UR5, 4 points: kinematic law 0.249 -> 0.386 px), so it is off there.
 * **noise dead zone** (``noise_dead_zone`` = 1.5, only while the condition-number bound
