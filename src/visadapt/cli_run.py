@@ -170,6 +170,9 @@ def cmd_run(args) -> int:
                   "starting from a pose the drives can hold")
             sc = arm_scenario(robot, q0=q0, **kw)
         opts = {"controllers": None, "timing": "sampled", "out": None}
+    from .scenarios.points import check_paper_law
+
+    check_paper_law(sc.robot, sc.mode)  # paper mode on points it cannot run: one line, exit 2
     controllers = _controllers(args.controller) if args.controller else (opts["controllers"] or
                                                                          _controllers("all"))
     timing = "continuous" if args.continuous else opts["timing"]
@@ -182,6 +185,7 @@ def cmd_run(args) -> int:
           f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; law mode {sc.mode}, "
           f"timing mode {timing}, "
           f"{sc.duration:g} s, control {1e3 * sc.control_period:g} ms")
+    print(_points_note(sc))
     source = args.robot or args.urdf or getattr(sc.robot, "name", "")
     named_in = ("--ee-frame" if args.ee_frame else
                 "the scenario file" if args.scenario and _scenario_ee_frame(args.scenario) else None)
@@ -213,6 +217,19 @@ def cmd_run(args) -> int:
                           camera_estimated=sc.camera_estimated, host=args.meshcat_host,
                           setup_guard=lambda: args.guard.during("saving"))
     return 0
+
+
+def _points_note(sc) -> str:
+    """One line: the reference and the target the feature points get."""
+    from .scenarios.points import rank_bound
+
+    target = getattr(sc.trajectory, "target", sc.trajectory)
+    kind = {"PoseTrajectory": "the image of a rigid motion (pose)", "Circle": "a pixel circle"}
+    what = kind.get(type(target).__name__, type(target).__name__)
+    ls = sc.mode == "robust" and sc.robust.least_squares
+    ref = (f"least-squares reference (2N = {2 * sc.robot.n_features} > rank {rank_bound(sc.robot)}"
+           " of J*^; outside Theorem 1)" if ls else "eq. 22's reference")
+    return f"target: {what}; {ref}"
 
 
 def html_paths(path: str, controllers: list[str]) -> dict[str, str]:

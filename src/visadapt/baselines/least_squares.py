@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..controllers.robust import least_squares_inverse
 from ..controllers.torque import INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN
 from ..errors import InputError, InvalidGain, as_gain
 from .base import ImageModel
@@ -38,18 +39,7 @@ from .reference import ReferenceLaw
 from .torque_form import TorqueForm
 
 KINDS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
-
-
-def least_squares_inverse(J: np.ndarray, rcond: float, damping: float):
-    """``(J^dagger (n, 2N), smallest kept singular value)`` (module docstring); ``rcond`` and
-    ``damping`` are fractions of sigma_max (dimensionless)."""
-    U, S, Vt = np.linalg.svd(J, full_matrices=False)
-    if S.size == 0 or S[0] <= 0.0:
-        return np.zeros(J.T.shape), 0.0
-    keep = S > rcond * S[0]
-    lam2 = (damping * S[0]) ** 2
-    inv = np.where(keep, S / (S * S + lam2), 0.0)
-    return (Vt.T * inv) @ U.T, float(S[keep][-1])
+__all__ = ["KINDS", "LeastSquaresReference", "least_squares_controller", "least_squares_inverse"]
 
 
 class LeastSquaresReference(ReferenceLaw):

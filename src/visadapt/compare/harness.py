@@ -48,8 +48,8 @@ class CaseSpec:
         features: feature offsets on the tool [m] (None: the default of the arm).
         trajectory: "circle" (the arm's default) or "pose" (a realizable pose motion, for
             several points: :func:`visadapt.compare.points.pose_trajectory`; with 2N > n the
-            scaled Gamma_d is then bounded at every joint,
-            :func:`visadapt.compare.points.excited_dynamic_gain`).
+            scaled Gamma_d is then bounded at every joint at its joint speed,
+            :func:`visadapt.scenarios.generic.dynamic_adaptation_gain`).
     """
 
     robot: str
@@ -95,10 +95,6 @@ def nominal_scenario(spec: CaseSpec):
             traj = pose_trajectory(robot, sc0.camera, q0)
             sc = arm_scenario(robot, camera=sc0.camera, q0=q0, mode=spec.mode,
                               duration=spec.duration, seed=spec.seed, trajectory=traj)
-            if 2 * robot.n_features > robot.nv and spec.mode == "robust":  # scaled gains
-                from .points import excited_dynamic_gain
-
-                sc = excited_dynamic_gain(sc, traj.joint_speed)
         else:
             sc = arm_scenario(robot, mode=spec.mode, duration=spec.duration, seed=spec.seed)
     return with_initial_depth(sc, spec.z_hat0)

@@ -12,7 +12,7 @@ Jacobian), a nominal depth and a lower depth bound (the depth-dividing law and i
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -47,7 +47,13 @@ def _matrices(scenario, law: str):
 
 
 def _paper(kind):
-    return lambda sc: sc.controller(kind)
+    """The paper's law with eq. 22's own reference (the scenario's least-squares option,
+    which the ``-ls`` methods stand for, off)."""
+    def build(sc):
+        if sc.mode == "robust" and sc.robust.least_squares:
+            sc = sc.with_(robust=replace(sc.robust, least_squares=False))
+        return sc.controller(kind)
+    return build
 
 
 def _configured(kind, variant):

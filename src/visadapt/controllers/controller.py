@@ -42,7 +42,7 @@ from .gains import Gains
 from .law import kinematic_constants
 from .robust import Robustness, start_thresholds
 from .step_result import StepResult
-from .torque import dynamic_constants
+from .torque import NULL_SPACE_RANK_REVEALING, dynamic_constants
 
 _EMPTY = np.zeros(0)
 _NO_POSTURE = np.zeros((2, 0))  # the posture argument of kinematic_stage when it is off
@@ -72,6 +72,12 @@ class Controller:
         q_rest: rest configuration of the posture term (nq,) (default: neutral).
         backend: "auto", "numba" or "numpy" (module docstring).
 
+    With ``robust.least_squares`` (2N above the rank of J*^, outside Theorem 1) eq. 22's
+    inverse is the truncated, damped least-squares one
+    (:func:`~visadapt.controllers.robust.least_squares_inverse`), eq. 23 its exact rate
+    (:func:`~visadapt.controllers.robust.least_squares_acceleration`); the damping
+    thresholds and the rank guard are off and the null-space damping solves by eigenvalues.
+
     Raises:
         InvalidGain, ShapeError, InputError: bad gains, estimates or options.
     """
@@ -100,6 +106,7 @@ class Controller:
         if robust is not None and not isinstance(robust, Robustness):
             raise InvalidGain("robust", f"must be a Robustness or None, got {type(robust).__name__}")
         self.robust = robust
+        self.least_squares = bool(robust is not None and robust.least_squares)
         self.strict = bool(strict)
         self.rank_threshold = float(rank_threshold)
         parts = [as_vector(a_d_hat, "a_d_hat", self.p)] if self.uses_dynamics else []
@@ -115,6 +122,9 @@ class Controller:
         self.posture_gain = float(posture_gain)
         if not np.isfinite(self.posture_gain) or self.posture_gain < 0:
             raise InvalidGain("posture_gain", f"must be >= 0, got {posture_gain}")
+        if self.posture_gain and self.least_squares:
+            raise InvalidGain("posture_gain", "the posture option needs eq. 22's reference "
+                              "(n > 2N), not the least-squares one")
         self.q_rest = None
         if self.posture_gain:
             self.q_rest = (pin.neutral(self._model) if q_rest is None
@@ -136,6 +146,8 @@ class Controller:
         self._no_features = (np.zeros((N, K)), np.zeros((N, n, K)), np.zeros((N, 0, K)), np.zeros((N, 0)))
         self._J = np.empty((2 * N, n))  # J*^ of the latest step (read by the torque feedback)
         self._damp_null_space = bool(robust is not None and robust.null_space_damping)
+        if self._damp_null_space and self.least_squares:  # J*^ may be exactly rank deficient
+            self._damp_null_space = NULL_SPACE_RANK_REVEALING
         self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
         self._k_mean = float(np.trace(self.G.K)) / self.n  # scale of the null-space damping's regularisation
         self._no_velocities = np.zeros((2, 0))
@@ -202,6 +214,8 @@ class Controller:
             self._thresholds = rb.thresholds(0.0) if self._started else None
             if self._started:
                 self._rank_loss = rb.rank_loss_threshold(0.0)
+            if self._started and self.least_squares:
+                self._thresholds, self._rank_loss = (0.0, 0.0), None
         self._set_kernel_options()
 
     @property
@@ -248,7 +262,9 @@ class Controller:
             raise NonFiniteInput("t")
         q, x, x_d = self._checked((q, x, x_d), ("q", "x", "x_d"))
         self._t0 = float(t)
-        if self.robust is not None:  # the condition-number bound for a wide J*^ only (a
+        if self.least_squares:  # the inverse's truncation and damping replace the thresholds
+            self._thresholds, self._rank_loss = (0.0, 0.0), None
+        elif self.robust is not None:  # the condition-number bound for a wide J*^ only (a
             # tall one, more image rows than joints, is least squares: outside Theorem 1)
             self._thresholds, self._rank_loss = start_thresholds(
                 self.robust, self.image_jacobian(q, x, x_d), 2 * self.N <= self.n)
@@ -266,6 +282,9 @@ class Controller:
             robust, lam_max, sigma_mod = True, rb.damping_max * damp, float(rb.sigma_mod)
             y_z, y_p, dead = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0), float(rb.dead_zone)
             ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
+        ls = (float(rb.ls_rcond), float(rb.ls_damping)) if self.least_squares else (0.0, 0.0)
+        if self.least_squares and ls[0] <= 0.0:
+            ls = (1e-300, ls[1])  # on, truncating nothing but exact zeros
         self._robust_on, self._sigma_mod = robust, sigma_mod
         a0 = self.initial_estimates
         BigT, indptr, indices, values = self._kin_consts
@@ -275,7 +294,8 @@ class Controller:
                                      Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp)
         # the dead zone sits between the two (set_image_noise replaces it)
         self._ks_head = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
-                         self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod)
+                         self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod,
+                         *ls)
         self._ks_tail = (1e-6, self._split_gravity)
         self._ks_consts = (*self._ks_head, dead, *self._ks_tail)
         if self.uses_dynamics:

@@ -30,7 +30,16 @@ from .._jit import compiled_as, kernel
 from ..linalg import axpby, dot, gemv, gevm, mm, mv, pack, unpack1, unpack2, unpack3, vm
 from ..regressors.kinematic import feature_kinematics
 from ..regressors.slotine_li import polarised_velocities
-from .robust import add_leak, damping, dead_zone_factor, gain_ramp, guard_factor, normalisation
+from .robust import (
+    add_leak,
+    damping,
+    dead_zone_factor,
+    gain_ramp,
+    guard_factor,
+    least_squares_acceleration,
+    least_squares_velocity,
+    normalisation,
+)
 
 #: entries of :func:`kinematic_constants` (the packed constants of :func:`kinematic_stage`)
 (KS_BIGT, KS_VALUES, KS_EZ, KS_EZ0, KS_BZ_ROW, KS_EP, KS_EP0, KS_A_Z0, KS_A_PERP0, KS_GAMMA_Z,
@@ -295,7 +304,8 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, estimates, x, dx, x_d, dx_d, ddx_d
                     posture, t, z_hat_out, J_out, error_out, dq_r_out, ddq_r_out, s_out,
                     rates_out, v_out, consts, layout, indptr, indices, bz0, alpha, with_reference,
                     torque, robust, ramp_tau, ramp_eps, damping_sigma, lam_max, guard_sigma,
-                    y_ref_z, y_ref_perp, sigma_mod, dead_zone, rcond, split_gravity):
+                    y_ref_z, y_ref_perp, sigma_mod, ls_rcond, ls_damping, dead_zone, rcond,
+                    split_gravity):
     """Eqs. 20, 22, 26 and the kinematic adaptation, and for the torque laws eq. 23.
 
     Args (what changes at each step first, the controller's constants after ``v_out``):
@@ -325,7 +335,9 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, estimates, x, dx, x_d, dx_d, ddx_d
         with_reference: the kinematic regressors use dq_r (eqs. 30-31, 39), else dq (37-38).
         torque: compute eq. 23 (torque laws).
         robust, damping_sigma ... dead_zone: robust mode
-            (:class:`~visadapt.controllers.robust.Robustness`).
+            (:class:`~visadapt.controllers.robust.Robustness`); ``ls_rcond > 0``: the
+            least-squares reference of ``least_squares`` with ``ls_rcond``, ``ls_damping``
+            (eq. 23 then by :func:`~visadapt.controllers.robust.least_squares_acceleration`).
         rcond: Gram-matrix conditioning below which the SVD is used.
         split_gravity: the dynamic regressor's form (for the velocities of its calls).
 
@@ -361,8 +373,14 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, estimates, x, dx, x_d, dx_d, ddx_d
     gemv(z_hat, A, cz, 1.0, 0.0)
     z_hat += bz
     J = image_jacobian(JA, cz, cp, mid)
-    G, sigma, lam, slope, u, v = gram_inverse(J, damping_sigma, lam_max, rcond)
-    dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, alpha, nu)
+    if ls_rcond > 0.0:  # the least-squares reference (2N above the rank of J*^)
+        dx_r = dx_d - alpha * error
+        dq_r, sigma = least_squares_velocity(J, z_hat, dx_r, ls_rcond, ls_damping)
+        G, y, lam, slope = np.zeros((0, 0)), np.zeros(0), 0.0, 0.0
+        u, v = np.zeros(J.shape[0]), np.zeros(J.shape[1])
+    else:
+        G, sigma, lam, slope, u, v = gram_inverse(J, damping_sigma, lam_max, rcond)
+        dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, alpha, nu)
     Y_star, Y_perp = kinematic_regressors(A, JA, Ez, bz_row, Ep, dq_r if with_reference else dq,
                                           dx_r, mid)
     da_z, da_perp = kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp)
@@ -384,8 +402,12 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, estimates, x, dx, x_d, dx_d, ddx_d
         gemv(dz_hat, A, dcz, 1.0, 1.0)
         dz_hat += dbz
         ddx_r = ddx_d - alpha * (dx - dx_d)
-        ddq_r_out[:] = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam,
-                                              slope, u, v, dnu)
+        if ls_rcond > 0.0:
+            ddq_r_out[:] = least_squares_acceleration(J, dJ, z_hat, dz_hat, dx_r, ddx_r,
+                                                      ls_rcond, ls_damping)
+        else:
+            ddq_r_out[:] = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ,
+                                                  lam, slope, u, v, dnu)
         polarised_velocities(dq, dq_r, split_gravity, v_out)
     return sigma, lam, bad
 

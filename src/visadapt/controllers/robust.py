@@ -134,7 +134,7 @@ import numpy as np
 
 from .._jit import kernel
 from ..errors import InvalidGain
-from ..linalg import axpby, dot
+from ..linalg import axpby, dot, mm, mv
 
 
 @dataclass(frozen=True)
@@ -171,6 +171,13 @@ class Robustness:
             (reference governor, torque laws with finite limits; 0: off, the default).
         observer_bias: the image observer also learns the model's image-velocity error
             (:class:`visadapt.simulation.prediction.Prediction`, ``bias``).
+        least_squares: the least-squares reference ``dq_r = J*^dagger z_hat dx_r``
+            (:func:`least_squares_inverse`) instead of eq. 22, for 2N above the rank of J*^
+            (outside Theorem 1; the damping and the rank guard are then off: the truncation
+            and damping of the inverse replace them). Set by the scenarios when
+            :func:`visadapt.scenarios.points.needs_least_squares`.
+        ls_rcond, ls_damping: the inverse's truncation and relative damping (fractions of
+            sigma_max, in [0, 1)).
     """
 
     ramp_tau: float = 2.0
@@ -192,13 +199,16 @@ class Robustness:
     observer_bias: bool = True
     damping_cond: float = 30.0
     noise_dead_zone: float = 1.5
+    least_squares: bool = False
+    ls_rcond: float = 1e-6
+    ls_damping: float = 1e-3
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
                      "dead_zone", "observer_tau", "torque_stop", "governor",
-                     "damping_cond", "noise_dead_zone") + optional:
+                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue
@@ -210,9 +220,12 @@ class Robustness:
                 raise InvalidGain(name, f"must be a finite number >= 0 (> 0 for y_ref), got {value!r}")
         if not float(self.governor) < 1.0:
             raise InvalidGain("governor", f"must be in [0, 1) (0: off), got {self.governor!r}")
+        for name in ("ls_rcond", "ls_damping"):
+            if not float(getattr(self, name)) < 1.0:
+                raise InvalidGain(name, f"must be in [0, 1), got {getattr(self, name)!r}")
         if not 0.0 < float(self.ramp_eps) <= 1.0:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
-        for name in ("null_space_damping", "predict_image", "observer_bias"):
+        for name in ("null_space_damping", "predict_image", "observer_bias", "least_squares"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
 
@@ -320,3 +333,50 @@ def guard_factor(sigma: float, dsigma_from_rates: float, guard_sigma: float,
         return 1.0
     u = min(max((sigma - floor) / (guard_sigma - floor), 0.0), 1.0)
     return u * u * (3.0 - 2.0 * u)
+
+
+# -- the least-squares reference (``least_squares``: 2N above the rank of J*^) ---------------
+
+#: time step [s] of the central difference that gives the least-squares reference's rate
+LS_STEP = 1e-5
+
+
+@kernel
+def least_squares_inverse(J, rcond, damping):
+    """``(J^dagger (n, 2N), smallest kept singular value)`` of any J (2N, n):
+    ``V diag(sigma_i / (sigma_i^2 + lambda^2)) U^T`` over ``sigma_i > rcond sigma_1``,
+    ``lambda = damping sigma_1`` (SVD: rank-revealing; an exactly rank-deficient J loses its
+    zero directions, never divides by them). ``dq = J^dagger w`` minimises ``|J dq - w|``;
+    ``J J^dagger`` is the projector onto the range of J (up to the damping)."""
+    U, S, Vt = np.linalg.svd(J, full_matrices=False)
+    if S.shape[0] == 0 or not S[0] > 0.0:
+        return np.zeros((J.shape[1], J.shape[0])), 0.0
+    keep = S > rcond * S[0]
+    lam2 = (damping * S[0]) ** 2
+    inv = np.where(keep, S / (S * S + lam2), 0.0)
+    return mm(Vt.T * inv, U.T), float(S[keep][-1])
+
+
+@kernel
+def least_squares_velocity(J, z_hat, dx_r, rcond, damping):
+    """The least-squares reference ``(dq_r = J^dagger z_hat dx_r (n,) [rad/s], sigma)``
+    (:func:`least_squares_inverse`; z_hat (N,) [m], dx_r (2N,) [px/s])."""
+    Jd, sigma = least_squares_inverse(J, rcond, damping)
+    w = np.empty(dx_r.shape[0])
+    for i in range(dx_r.shape[0]):
+        w[i] = z_hat[i // 2] * dx_r[i]
+    return mv(Jd, w), sigma
+
+
+@kernel
+def least_squares_acceleration(J, dJ, z_hat, dz_hat, dx_r, ddx_r, rcond, damping):
+    """``d/dt dq_r`` [rad/s^2] of :func:`least_squares_velocity` along the rates dJ, dz_hat,
+    ddx_r: a central difference of step :data:`LS_STEP` on inputs that move linearly, so
+    the O(h^2) truncation is the only error (no closed form: the truncated, damped inverse's
+    derivative has terms the pseudo-inverse formula of eq. 23 drops)."""
+    h = LS_STEP
+    plus = least_squares_velocity(J + h * dJ, z_hat + h * dz_hat, dx_r + h * ddx_r, rcond,
+                                  damping)[0]
+    minus = least_squares_velocity(J - h * dJ, z_hat - h * dz_hat, dx_r - h * ddx_r, rcond,
+                                   damping)[0]
+    return (plus - minus) / (2.0 * h)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._jit import kernel
-from ..linalg import axpby, gemv, gevm, mm, mv, pack, solve_small, unpack1, unpack2
+from ..linalg import axpby, gemv, gevm, mm, mv, pack, solve_small, unpack1, unpack2, vm
 from ..regressors.slotine_li import regressor_products
 from .robust import add_leak
 
@@ -31,8 +31,32 @@ def dynamic_constants(assembly, a_d0, K, K1, Gamma_d) -> tuple:
     return (split, coordinates, kept, *pack(T, pi0, a_d0, K, K1, Gamma_d))
 
 
+#: eigenvalues of ``J K J^T`` below this fraction of the largest count as zero
+#: (:func:`null_space_damping` with ``rank_revealing``)
+GRAM_RCOND = 1e-9
+
+#: ``damp_null_space`` values of :func:`dynamic_stage` (False / True: off / exact solve)
+NULL_SPACE_RANK_REVEALING = 2
+
+
 @kernel
-def null_space_damping(J, K, s, mu):
+def symmetric_solve(A, b, rank_revealing):
+    """``A^-1 b`` for a symmetric positive semidefinite A (r, r): the exact solve, or with
+    ``rank_revealing`` the pseudo-inverse by eigenvalues (those below :data:`GRAM_RCOND` x
+    the largest dropped: an exactly singular A, a rank-deficient J*^'s Gram matrix, gives
+    the minimum-norm solution on its range, never a division by zero)."""
+    if not rank_revealing:
+        return solve_small(A, b)
+    w, V = np.linalg.eigh(A)
+    top = max(abs(w[0]), abs(w[-1]))
+    c = vm(b, V)
+    for i in range(w.shape[0]):
+        c[i] = c[i] / w[i] if w[i] > GRAM_RCOND * top else 0.0
+    return mv(V, c)
+
+
+@kernel
+def null_space_damping(J, K, s, mu, rank_revealing=False):
     """Robust mode, transpose-Jacobian law: ``D s`` with ``D = K - K J^T (J K J^T + mu I)^-1 J K``.
 
     With ``mu = 0`` D is symmetric, ``D >= 0`` and ``D J^T = 0``: it damps the part of s outside
@@ -44,7 +68,7 @@ def null_space_damping(J, K, s, mu):
     JKJt = mm(J, KJt)
     for i in range(JKJt.shape[0]):
         JKJt[i, i] += mu
-    gemv(Ks, KJt, solve_small(JKJt, mv(J, Ks)), -1.0, 1.0)  # Ks - K J^T (...)^-1 J K s
+    gemv(Ks, KJt, symmetric_solve(JKJt, mv(J, Ks), rank_revealing), -1.0, 1.0)  # Ks - K J^T (...)^-1 J K s
     return Ks
 
 
@@ -52,14 +76,15 @@ def null_space_damping(J, K, s, mu):
 def feedback(law, s, J, K, K1, damp_null_space, mu):
     """The feedback term of the torque law [N m]: ``-K s`` (eq. 28) or
     ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` with ``mu`` when asked and
-    n > 2N)."""
+    n > 2N; ``damp_null_space`` = :data:`NULL_SPACE_RANK_REVEALING`: by eigenvalues)."""
     tau = np.empty(s.shape[0])
     if law == INVERSE_JACOBIAN:
         gemv(tau, K, s, -1.0, 0.0)
         return tau
     gevm(tau, mv(K1, mv(J, s)), J, -1.0, 0.0)
     if damp_null_space and J.shape[1] > J.shape[0]:
-        axpby(tau, 1.0, tau, -1.0, null_space_damping(J, K, s, mu))
+        axpby(tau, 1.0, tau, -1.0, null_space_damping(
+            J, K, s, mu, damp_null_space == NULL_SPACE_RANK_REVEALING))
     return tau
 
 

@@ -69,11 +69,19 @@ class Scenario:
 
     def controller(self, kind: str, **kwargs) -> Controller:
         """A fresh controller of ``kind`` ("inverse-jacobian", "transpose-jacobian",
-        "kinematic") with this scenario's gains, initial estimates and mode."""
+        "kinematic") with this scenario's gains, initial estimates and mode (robust mode:
+        ``robust``, with its least-squares reference where the scenario set it).
+
+        Raises:
+            SingularGramMatrix: paper mode on feature points whose J*^ cannot have the rank
+                eq. 22 needs (:func:`visadapt.scenarios.points.check_paper_law`)."""
         if kind not in CONTROLLERS:
             raise InputError(f"unknown controller '{kind}'; valid: {', '.join(CONTROLLERS)}")
         if self.mode not in ("paper", "robust"):
             raise InputError(f"unknown mode '{self.mode}'; valid: paper, robust")
+        from .points import check_paper_law
+
+        check_paper_law(self.robot, self.mode)  # SingularGramMatrix: before anything runs
         cls = CONTROLLERS[kind]
         if cls.uses_dynamics:  # a torque law needs usable inertia (NoUsableInertia otherwise)
             self.robot.require_inertia()

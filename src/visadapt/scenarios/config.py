@@ -34,8 +34,10 @@ Every section and key is optional except ``[robot]`` (``name`` or ``urdf``). Exa
     alpha = 5.0
 
     [trajectory]
-    type = "circle"                 # circle | ellipse | minimum-jerk | paper
+    type = "auto"                   # auto | circle | ellipse | minimum-jerk | paper | pose
+                                    # (auto: pose from 3 points on, else circle)
     radius = 40.0                   # [px]; ellipse: radii = [a, b]
+    amplitude = 0.1                 # pose: joint amplitude [rad] (period as well)
     period = 6.0                    # [s]
     start_offset = 40.0             # initial image error [px]
 
@@ -88,6 +90,7 @@ from .fields import (
     _vec,
 )
 from .generic import arm_scenario, default_camera, home_configuration
+from .points import POSE_MIN_POINTS, pose_trajectory
 
 SCHEMA = {
     "robot": {"name", "urdf", "ee_frame", "lock", "features", "q0", "package_dirs"},
@@ -99,7 +102,7 @@ SCHEMA = {
                   "translation_error", "dynamics"},
     "controller": {"kind", "mode", "gains"},
     "trajectory": {"type", "radius", "radii", "period", "start_offset", "center", "goal",
-                   "duration"},
+                   "duration", "amplitude"},
     "run": {"duration", "timing", "control_period", "control_hz", "integrator_step",
             "torque_scale", "out"},
     "sensing": SENSING_KEYS,
@@ -214,7 +217,8 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
     kind = _choice(ctrl, "controller", "kind", (*CONTROLLERS, "all"), "all")
     mode = _choice(ctrl, "controller", "mode", ("paper", "robust"), "robust")
     duration = _num(run_t, "run", "duration", 20.0, positive=True)
-    ttype = _choice(traj_t, "trajectory", "type", ("circle", "ellipse", "minimum-jerk", "paper"), "circle")
+    ttype = _choice(traj_t, "trajectory", "type",
+                    ("auto", "circle", "ellipse", "minimum-jerk", "paper", "pose"), "auto")
     x0 = camera.project(robot.feature_positions(q0), check=False).ravel()
     radius = _num(traj_t, "trajectory", "radius", 40.0, positive=True)
     period = _num(traj_t, "trajectory", "period", 6.0, positive=True)
@@ -239,8 +243,14 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
             if goal is None:
                 raise ScenarioError("trajectory.goal", "required for type 'minimum-jerk'", "[u, v, ...] in px")
             trajectory = MinimumJerk(x0, goal, _num(traj_t, "trajectory", "duration", 3.0, positive=True))
-        elif center is not None:
-            trajectory = Circle(center.reshape(-1, 2), radius, period)
+        elif ttype == "pose":
+            trajectory = pose_trajectory(
+                robot, camera, q0, period=period, duration=max(60.0, duration),
+                amplitude=_num(traj_t, "trajectory", "amplitude", 0.1, positive=True, hi=1.0))
+        elif center is not None or (ttype == "circle" and robot.n_features >= POSE_MIN_POINTS):
+            # (otherwise, "auto" or a one-point circle: arm_scenario's default)
+            c = center if center is not None else x0 + np.tile([offset - radius, 0.0], n2 // 2)
+            trajectory = Circle(c.reshape(-1, 2), radius, period)
     except ScenarioError:
         raise
     except InputError as exc:

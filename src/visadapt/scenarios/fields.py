@@ -63,6 +63,9 @@ def _array(value, name, ndim):
     what = "a list of numbers" if ndim == 1 else "a list of lists of numbers"
     if not ok(value, ndim):
         raise ScenarioError(name, f"must be {what} (finite), got {short(value)}")
+    if ndim == 2 and (not value or not value[0]):
+        raise ScenarioError(name, f"must not be empty, got {short(value)}",
+                            "at least one row of numbers")
     if ndim == 2 and len({len(r) for r in value}) > 1:
         raise ScenarioError(name, f"rows must have equal lengths, got {short(value)}")
     return np.asarray(value, dtype=float).reshape((len(value), -1) if ndim == 2 else (-1,))

@@ -20,6 +20,7 @@ import pinocchio as pin
 
 from ..camera import PinholeCamera
 from ..controllers import Gains, Robustness
+from ..controllers.robust import least_squares_inverse
 from ..errors import InputError, InvalidParameterization
 from ..linalg import right_pinv
 from ..parameters import camera_generic, kinematics_generic, robot_translations
@@ -29,6 +30,7 @@ from ..regressors.image import ImageRegressor
 from ..robot import RobotModel
 from ..trajectories import Blend, Circle
 from .base import Scenario
+from .points import POSE_MIN_POINTS, needs_least_squares, pose_trajectory
 from .start_pose import (  # noqa: F401  (re-exported: generic.home_configuration, ...)
     HOME,
     home_configuration,
@@ -102,11 +104,17 @@ def default_camera(robot: RobotModel, q0, distance: float | None = None, fx: flo
 
 
 def typical_regressor_norms(image: ImageRegressor, q0, x0, a_z, a_perp, v_typ):
-    """(|Y_z*|_F, |Y_perp|_F, z_hat, dq_typ) at q0 for an image speed v_typ (2N,) [px/s]."""
+    """(|Y_z*|_F, |Y_perp|_F, z_hat, dq_typ) at q0 for an image speed v_typ (2N,) [px/s].
+
+    dq_typ is eq. 22's reference for that speed, or the least-squares one (truncated SVD,
+    rank-revealing) when 2N exceeds the rank J*^ can have
+    (:func:`visadapt.scenarios.points.needs_least_squares`)."""
     terms = image.evaluate(q0)
     J = im.J_star(terms, x0, x0, a_z, a_perp)
     z_hat = im.depth(terms, a_z)
-    dq = right_pinv(J) @ (np.repeat(z_hat, 2) * v_typ)
+    inverse = (least_squares_inverse(J, 1e-6, 0.0)[0] if needs_least_squares(image.robot)
+               else right_pinv(J))
+    dq = inverse @ (np.repeat(z_hat, 2) * v_typ)
     Yz = im.Y_z_star(terms, dq, 2 * x0, v_typ)
     Yp = im.Y_z_perp(terms, dq)
     return np.linalg.norm(Yz), np.linalg.norm(Yp), z_hat, dq
@@ -115,7 +123,7 @@ def typical_regressor_norms(image: ImageRegressor, q0, x0, a_z, a_perp, v_typ):
 def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z_hat, a_perp_hat,
                  v_typ: float, alpha: float = 10.0, kappa: float = 0.1, kappa_d: float = 0.3,
                  omega_k: float | None = None, control_period: float = 0.001,
-                 return_norms: bool = False):
+                 return_norms: bool = False, task_joint_speed: float | None = None):
     """Gains scaled to the arm and camera (module docstring).
 
     Args:
@@ -127,6 +135,10 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
         control_period: the controller's sampling period [s].
         return_norms: also return the typical norms (|Y_z*|_F, |Y_perp|_F), the reference of
             robust mode's normalised gradient.
+        task_joint_speed: the task's own peak joint speed [rad/s] where the target is a
+            joint-space motion (:func:`visadapt.scenarios.points.pose_trajectory`): Gamma_d
+            is bounded at one moving state per joint at that speed too
+            (:func:`dynamic_adaptation_gain`); None: not known (a pixel target).
 
     Returns:
         :class:`Gains` (and the norms with ``return_norms``).
@@ -141,7 +153,8 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
         omega_k = min(100.0, 0.2 / float(control_period))
     M = _gain_mass_matrix(robot, q0)
     K = omega_k * M  # M^-1 K = omega_k I at q0: the same bandwidth in every direction
-    Gd = dynamic_adaptation_gain(dynamics, q0, M, dq, alpha, kappa_d * omega_k**2)
+    Gd = dynamic_adaptation_gain(dynamics, q0, M, dq, alpha, kappa_d * omega_k**2,
+                                 task_joint_speed=task_joint_speed)
     # K1 so that the transpose feedback J*^T K1 J*^ has bandwidth omega_k at most in every
     # direction: lambda_max(M^-1 J^T K1 J) = K1 lambda_max(J M^-1 J^T) = omega_k (a light
     # wrist moving the feature would otherwise see a much stiffer loop than the ZOH allows)
@@ -163,7 +176,8 @@ def _gain_mass_matrix(robot: RobotModel, q0) -> np.ndarray:
 
 
 def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
-                            joint_speed: float | None = None) -> np.ndarray:
+                            joint_speed: float | None = None,
+                            task_joint_speed: float | None = None) -> np.ndarray:
     """Diagonal Gamma_d with Y Gamma_d Y^T <= rate2 M on the diagonal at typical states.
 
     Linearising ``M ds/dt = -K s + Y_d Da_d``, ``dDa_d/dt = -Gamma_d Y_d^T s`` gives the
@@ -184,6 +198,14 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
     3400 kg m^2 within 4 s) and the wrist torque with it (the torque stop at 10 x the limit
     ended 6 of 12 UR5 envelope cells). With them the largest UR5 entry is 5.3e3.
 
+    ``task_joint_speed`` [rad/s] (a joint-space target, e.g. a pose trajectory): one more
+    moving state per joint at that speed. Several points make the typical state a poor
+    guide: the reference of a typical image speed hardly turns the wrist, a pose task does
+    (UR5 with a square marker: 1.2e6 on ``wrist_3_link.Ixx``, Panda 3.4e4 on
+    ``panda_link6.Izz``; the dynamic estimates burst within a second and both torque laws
+    aborted on both arms, ``visadapt compare --trajectory pose``). None: no such states
+    (pixel targets; every one-point default is unchanged).
+
     A parameter no sizing state excites is then capped at :data:`GAIN_SPREAD` x the median
     parameter's gain, both normalised by the squared physical bound (base and full
     coordinates; user coordinates have no bound and are not capped).
@@ -192,10 +214,12 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
     speed = (JOINT_STATE_SHARE * float(np.abs(dq_typ).max()) if joint_speed is None
              else float(joint_speed))
     states = [(np.zeros_like(dq_typ),) * 3, (dq_typ, dq_typ, alpha * dq_typ)]
-    for j in range(dq_typ.size if speed > 0 else 0):
-        e = np.zeros_like(dq_typ)
-        e[j] = speed
-        states.append((e, e, alpha * e))
+    speeds = [v for v in (speed, task_joint_speed) if v is not None and v > 0]
+    for v in speeds:
+        for j in range(dq_typ.size):
+            e = np.zeros_like(dq_typ)
+            e[j] = v
+            states.append((e, e, alpha * e))
     ratio = np.zeros(dynamics.p)
     p_row = 1
     mjj = np.maximum(np.diag(M), 1e-12)
@@ -209,6 +233,15 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
         normalised = gain / bound**2
         gain = np.minimum(gain, GAIN_SPREAD * float(np.median(normalised)) * bound**2)
     return np.diag(gain)
+
+
+def task_joint_speed(trajectory) -> float | None:
+    """The peak joint speed [rad/s] a target declares (``joint_speed``, a pose trajectory;
+    behind a :class:`~visadapt.trajectories.Blend` too), or None."""
+    v = getattr(trajectory, "joint_speed", None)
+    if v is None and hasattr(trajectory, "target"):
+        v = getattr(trajectory.target, "joint_speed", None)
+    return float(v) if v is not None and np.isfinite(v) and v > 0 else None
 
 
 def perturbed_translations(theta: np.ndarray, rng: np.random.Generator, fraction: float) -> np.ndarray:
@@ -265,9 +298,15 @@ def arm_scenario(
         dynamics_estimate: "half" (0.5 x true base parameters) or "zero".
         image: an :class:`ImageRegressor` (default generic camera x generic kinematics).
         gains: override the scaled gains.
-        trajectory: a desired trajectory ``t -> (x_d, dx_d, ddx_d)`` instead of the circle
-            (robust mode still blends into it from the start image point).
-        robust: robust-mode options (default :class:`Robustness`).
+        trajectory: a desired trajectory ``t -> (x_d, dx_d, ddx_d)`` instead of the default
+            (robust mode still blends into it from the start image point). The default is
+            the circle for one or two points and, from
+            :data:`~visadapt.scenarios.points.POSE_MIN_POINTS` points on, the image of a
+            rigid motion (:func:`~visadapt.scenarios.points.pose_trajectory`, ``period``).
+            A target with a ``joint_speed`` [rad/s] bounds Gamma_d per joint at it too.
+        robust: robust-mode options (default :class:`Robustness`, with the least-squares
+            reference when 2N exceeds the rank J*^ can have:
+            :func:`~visadapt.scenarios.points.needs_least_squares`).
     """
     if mode not in ("paper", "robust"):
         raise InputError(f"unknown mode '{mode}'; valid: paper, robust")
@@ -298,6 +337,9 @@ def arm_scenario(
     offset = radius_px if start_offset_px is None else float(start_offset_px)
     # circle through x0 + offset: centre so that x_d(0) = x0 + offset along +u (per point)
     centre = x0.reshape(-1, 2) + np.array([offset - radius_px, 0.0])
+    if trajectory is None and robot.n_features >= POSE_MIN_POINTS:  # one the arm can show
+        trajectory = pose_trajectory(robot, camera, q0, period=period,
+                                     duration=max(60.0, float(duration)))
     if trajectory is None:
         trajectory = Circle(centre, radius_px, period)
         v_typ = 2 * np.pi * radius_px / period
@@ -307,11 +349,13 @@ def arm_scenario(
     if mode == "robust":  # the reference starts at the current image point and blends in
         trajectory = Blend(x0, trajectory, duration=blend_time(x0, trajectory, v_typ))
     scaled, norms = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ,
-                                 control_period=control_period, return_norms=True)
+                                 control_period=control_period, return_norms=True,
+                                 task_joint_speed=task_joint_speed(trajectory))
     by_law = {} if gains is not None else per_law_gains(scaled)
     gains = gains or scaled
     if robust is None:
-        robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
+        robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1],
+                            least_squares=needs_least_squares(robot))
     return Scenario(
         name=robot.name, robot=robot, camera=camera, image=image, dynamics=dynamics,
         a_z=a_z, a_zperp=a_perp, a_d=a_d, a_z_hat0=a_z_hat, a_zperp_hat0=a_perp_hat,

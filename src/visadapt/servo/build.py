@@ -152,25 +152,38 @@ class LawSetup:
 
     def build(self, kind: str, q, x, target, control_period: float):
         """``(controller, trajectory)`` for a start at configuration ``q`` with measured image
-        ``x`` [px]: gains scaled there unless given, the robust blend from ``x``."""
-        from ..scenarios.generic import blend_time, per_law_gains, scaled_gains
+        ``x`` [px]: gains scaled there unless given (Gamma_d bounded per joint at a target's
+        ``joint_speed``), the robust blend from ``x``; robust options not given: the
+        least-squares reference where 2N exceeds the rank J*^ can have
+        (:func:`~visadapt.scenarios.points.needs_least_squares`).
 
+        Raises:
+            SingularGramMatrix: paper mode on points eq. 22 cannot run."""
+        from ..scenarios.generic import blend_time, per_law_gains, scaled_gains, task_joint_speed
+        from ..scenarios.points import check_paper_law, needs_least_squares
+
+        robot = self.image.robot
+        check_paper_law(robot, self.mode)  # SingularGramMatrix before the loop runs
         robust = self.mode == "robust"
         v_typ = self.speed(target) if (self.gains is None or (robust and self.blend)) else 0.0
         gains, rb = self.gains, self.robust
         if gains is None:
-            scaled, norms = scaled_gains(self.image.robot, self.image, self.dynamics, q, x,
+            scaled, norms = scaled_gains(robot, self.image, self.dynamics, q, x,
                                          self.a_z_hat, self.a_zperp_hat, v_typ,
-                                         control_period=control_period, return_norms=True)
+                                         control_period=control_period, return_norms=True,
+                                         task_joint_speed=task_joint_speed(target))
             gains = per_law_gains(scaled).get(kind, scaled)
             if rb is None:
-                rb = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
+                rb = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1],
+                                least_squares=needs_least_squares(robot))
         trajectory = target
         if robust and self.blend:
             trajectory = Blend(x, target, duration=blend_time(x, target, v_typ))
         cls = CONTROLLERS[kind]
+        if robust and rb is None:
+            rb = Robustness(least_squares=needs_least_squares(robot))
         kw = dict(gains=gains, a_z_hat=self.a_z_hat, a_zperp_hat=self.a_zperp_hat,
-                  robust=(rb or Robustness()) if robust else None, **self.options)
+                  robust=rb if robust else None, **self.options)
         if cls.uses_dynamics:
             kw.update(dynamics=self.dynamics, a_d_hat=self.a_d_hat)
         return cls(self.image, **kw), trajectory
