@@ -394,3 +394,16 @@ def test_compiled_regressor_products_match_assemble(coordinates):
     for r, g, exact in zip(ref, got, (Y @ a, s @ Y), strict=True):
         np.testing.assert_allclose(r, exact, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(g, exact, rtol=1e-12, atol=1e-12)
+
+
+PANDA_4PT = [[0.0, 0.0, 0.1], [0.15, 0.0, 0.05], [0.0, 0.15, 0.0], [-0.15, 0.0, 0.05]]
+
+
+@pytest.mark.parametrize("law", LAWS)
+def test_backends_agree_with_the_least_squares_reference(law):
+    """Four points on the Panda (J*^ 8 x 7 of rank 6): robust mode's least-squares reference
+    (and its rate by central differences) is the same on both backends."""
+    sc = arm_scenario(load_robot("panda", features=PANDA_4PT))
+    assert sc.robust.least_squares
+    results = run_pair(sc, law, tol=1e-9)
+    assert all(np.all(np.isfinite(r.command)) for r in results)
