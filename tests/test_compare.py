@@ -121,7 +121,7 @@ def test_four_points_converge_below_one_pixel_with_the_least_squares_reference(r
 @pytest.mark.parametrize("law", ["inverse-jacobian-ls", "transpose-jacobian-ls"])
 def test_four_points_torque_laws_converge_below_one_pixel(robot, law):
     """The torque laws on the same 4-point task (1 kHz sampled loop), with Gamma_d bounded at
-    every joint (:func:`visadapt.compare.points.excited_dynamic_gain`)."""
+    every joint at the task's joint speed (``dynamic_adaptation_gain``)."""
     from visadapt.compare.harness import run_method
     from visadapt.compare.points import SQUARE_MARKER
 
@@ -130,19 +130,30 @@ def test_four_points_torque_laws_converge_below_one_pixel(robot, law):
     assert row["status"] == "ok" and row["rms_error_last_5s_px"] < 1.0, row
 
 
-def test_excited_dynamic_gain_only_lowers_gains_and_bounds_the_wrist():
+def test_a_pose_target_only_lowers_gamma_d_and_bounds_the_wrist():
     """UR5, square marker: the scaled Gamma_d once had 1.2e6 on a wrist inertia; the scaled
     gain is now bounded at one state per joint at the source (below 1e4 everywhere), and the
-    task's own joint speed only lowers it further."""
-    from visadapt.compare.points import SQUARE_MARKER, excited_dynamic_gain, pose_trajectory
+    task's own joint speed (a pose target: ``dynamic_adaptation_gain``'s
+    ``task_joint_speed``) only lowers it further."""
+    import copy
+
+    from visadapt.compare.points import SQUARE_MARKER, pose_trajectory
+    from visadapt.scenarios.generic import arm_scenario
 
     spec = CaseSpec(robot="ur5", features=SQUARE_MARKER, trajectory="circle", duration=2.0)
     sc = nominal_scenario(spec)
+    traj = pose_trajectory(sc.robot, sc.camera, sc.q0, duration=1.0)
     raw = np.diag(sc.gains.Gamma_d)
-    out = excited_dynamic_gain(sc, pose_trajectory(sc.robot, sc.camera, sc.q0, duration=1.0).joint_speed)
+    assert raw.max() < 1e4
+    gains_of = lambda t: np.diag(arm_scenario(sc.robot, camera=sc.camera, q0=sc.q0,  # noqa: E731
+                                              duration=2.0, trajectory=t).gains.Gamma_d)
+    bare = copy.copy(traj)
+    bare.joint_speed = float("nan")  # the same target, its joint speed not declared
+    without = gains_of(bare)
+    out = arm_scenario(sc.robot, camera=sc.camera, q0=sc.q0, duration=2.0, trajectory=traj)
     new = np.diag(out.gains.Gamma_d)
-    assert np.all(new <= raw) and np.all(new > 0)
-    assert raw.max() < 1e4 and new.max() < 1e4
+    assert np.all(new <= without * (1 + 1e-12)) and np.all(new > 0) and new.max() < 1e4
+    assert np.any(new < 0.99 * without)
     tj = np.diag(out.gains_for("transpose-jacobian").Gamma_d)
     np.testing.assert_allclose(tj, 0.3 * new)
 
