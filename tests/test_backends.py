@@ -402,8 +402,13 @@ PANDA_4PT = [[0.0, 0.0, 0.1], [0.15, 0.0, 0.05], [0.0, 0.15, 0.0], [-0.15, 0.0, 
 @pytest.mark.parametrize("law", LAWS)
 def test_backends_agree_with_the_least_squares_reference(law):
     """Four points on the Panda (J*^ 8 x 7 of rank 6): robust mode's least-squares reference
-    (and its rate by central differences) is the same on both backends."""
+    and its exact rate (eq. 23) are the same on both backends. The reference agrees to 1e-10;
+    its rate carries the image residual outside the range of J*^ through G, whose condition
+    number is up to 1 / ls_damping^2 = 1e6, so there rounding differences (fused multiply-adds,
+    reassociated sums) grow to about 1e-8 of the largest entry, never more."""
     sc = arm_scenario(load_robot("panda", features=PANDA_4PT))
     assert sc.robust.least_squares
-    results = run_pair(sc, law, tol=1e-9)
+    results = run_pair(sc, law, tol=1e-7)
+    for res in results:
+        assert res.dq_r is not None and not res.damped
     assert all(np.all(np.isfinite(r.command)) for r in results)

@@ -20,6 +20,7 @@ from visadapt.controllers import (
     Robustness,
     TransposeJacobianController,
 )
+from visadapt.controllers.robust import least_squares_inverse
 from visadapt.errors import InvalidGain, NonFiniteInput, RankDeficientJacobian, ShapeError
 from visadapt.regressors import image as im
 from visadapt.regressors.dynamic import DynamicRegressor
@@ -407,3 +408,41 @@ def test_posture_option_keeps_the_task_and_damps_the_null_space_drift():
     np.testing.assert_allclose(J @ res.dq_r, np.repeat(res.z_hat, 2) * dx_r, rtol=1e-10, atol=1e-9)
     with pytest.raises(InvalidGain, match="posture_gain"):
         sc.controller("kinematic", posture_gain=-1.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("law", LAWS, ids=lambda c: c.name)
+def test_eq23_is_exact_with_the_least_squares_reference_on_a_rank_deficient_stack(law, backend):
+    """Four marker corners on the Panda: J*^ is 8 x 7 of rank 6 (exactly: one rigid twist), so
+    eq. 22's Gram matrix is singular. The least-squares reference J*^T (J*^ J*^T + lambda^2 I)^-1
+    (lambda = 1e-3 sigma_1) is smooth, and eq. 23's formula, lambda's rate included, is its
+    exact derivative along the closed-loop flow; the reference equals the minimum-norm
+    least-squares solution (the pseudo-inverse) to the damping's order."""
+    square = [[0.06, 0.06, 0.1], [-0.06, 0.06, 0.1], [-0.06, -0.06, 0.1], [0.06, -0.06, 0.1]]
+    r = robot("panda").with_features(square)
+    cam = camera_for(r)
+    reg = ImageRegressor(r, P.camera_generic(), P.kinematics_generic(r))
+    dyn = DynamicRegressor(r.model)
+    rng = np.random.default_rng(3)
+    a_z, a_p = reg.coordinates(cam.perturbed(rng), P.robot_translations(r) * 1.1)
+    q = r.configuration(PANDA_READY + 0.1 * rng.standard_normal(7))
+    traj = circle(4, cam.project(r.feature_positions(q)).ravel() + 5.0)
+    gains = Gains(alpha=5.0, K=10.0, K1=1e-6, Gamma_d=1.0, Gamma_z=1e-3, Gamma_perp=1e-2)
+    ctrl = law(reg, dyn, gains, a_z_hat=a_z, a_zperp_hat=a_p,
+               a_d_hat=0.5 * dyn.true_parameters(r.model), backend=backend,
+               robust=Robustness(least_squares=True))
+    flow = Flow(r, cam, traj)
+    dq = 0.3 * rng.standard_normal(7)
+    x, dx = flow.measure(q, dq)
+    ctrl.start(0.0, q=q, x=x, x_d=traj(0.0)[0])
+    _, a_zh, a_ph = ctrl.split_estimates()
+    J = im.J_star(reg.evaluate(q), x, traj(0.7)[0], a_zh, a_ph)
+    sv = np.linalg.svd(J, compute_uv=False)
+    assert J.shape == (8, 7) and sv[-1] < 1e-9 * sv[0] < sv[-2]  # rank 6, exactly
+    res, plus, minus, fd = flow_difference(ctrl, flow, traj, 0.7, q, dq, 1e-6)
+    assert np.all(np.isfinite(res.ddq_r)) and np.abs(res.ddq_r).max() > 1e-3
+    assert rel(res.ddq_r, fd) < EQ23_TOL, (rel(res.ddq_r, fd), res.ddq_r, fd)
+    w = np.repeat(res.z_hat, 2) * (traj(0.7)[1] - gains.alpha * (x - traj(0.7)[0]))
+    # the truncated, damped SVD inverse (independently) and the pseudo-inverse to (lambda/sigma_6)^2
+    assert rel(res.dq_r, least_squares_inverse(J, 1e-9, 1e-3)[0] @ w) < 1e-9
+    assert rel(res.dq_r, np.linalg.pinv(J, rcond=1e-9) @ w) < 2.0 * (1e-3 * sv[0] / sv[-2]) ** 2

@@ -73,10 +73,10 @@ class Controller:
         backend: "auto", "numba" or "numpy" (module docstring).
 
     With ``robust.least_squares`` (2N above the rank of J*^, outside Theorem 1) eq. 22's
-    inverse is the truncated, damped least-squares one
-    (:func:`~visadapt.controllers.robust.least_squares_inverse`), eq. 23 its exact rate
-    (:func:`~visadapt.controllers.robust.least_squares_acceleration`); the damping
-    thresholds and the rank guard are off and the null-space damping solves by eigenvalues.
+    inverse is the damped least-squares one
+    (:func:`~visadapt.controllers.robust.least_squares_gram`), eq. 23 its exact rate (the
+    same formula); the damping thresholds and the rank guard are off and the null-space
+    damping solves by eigenvalues.
 
     Raises:
         InvalidGain, ShapeError, InputError: bad gains, estimates or options.
@@ -283,8 +283,6 @@ class Controller:
             y_z, y_p, dead = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0), float(rb.dead_zone)
             ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
         ls = (float(rb.ls_rcond), float(rb.ls_damping)) if self.least_squares else (0.0, 0.0)
-        if self.least_squares and ls[0] <= 0.0:
-            ls = (1e-300, ls[1])  # on, truncating nothing but exact zeros
         self._robust_on, self._sigma_mod = robust, sigma_mod
         a0 = self.initial_estimates
         BigT, indptr, indices, values = self._kin_consts
@@ -395,6 +393,8 @@ class Controller:
             z_hat, J, error, dq_r, ddq_r, s, rates, velocities, *self._ks_consts)
         if bad >= 0 and check:
             raise NonFiniteInput(_INPUTS[bad])
+        if self.least_squares:  # the inverse's own damping: no damped step, no null-space mu
+            lam = 0.0
         if self.strict and sigma < self.rank_threshold and bad < 0:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
         if not torque:

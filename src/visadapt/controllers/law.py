@@ -36,8 +36,7 @@ from .robust import (
     dead_zone_factor,
     gain_ramp,
     guard_factor,
-    least_squares_acceleration,
-    least_squares_velocity,
+    least_squares_gram,
     normalisation,
 )
 
@@ -335,9 +334,9 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, estimates, x, dx, x_d, dx_d, ddx_d
         with_reference: the kinematic regressors use dq_r (eqs. 30-31, 39), else dq (37-38).
         torque: compute eq. 23 (torque laws).
         robust, damping_sigma ... dead_zone: robust mode
-            (:class:`~visadapt.controllers.robust.Robustness`); ``ls_rcond > 0``: the
-            least-squares reference of ``least_squares`` with ``ls_rcond``, ``ls_damping``
-            (eq. 23 then by :func:`~visadapt.controllers.robust.least_squares_acceleration`).
+            (:class:`~visadapt.controllers.robust.Robustness`); ``ls_damping > 0``: the
+            least-squares reference of ``least_squares``
+            (:func:`~visadapt.controllers.robust.least_squares_gram`; eq. 23 unchanged, exact).
         rcond: Gram-matrix conditioning below which the SVD is used.
         split_gravity: the dynamic regressor's form (for the velocities of its calls).
 
@@ -373,14 +372,11 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, estimates, x, dx, x_d, dx_d, ddx_d
     gemv(z_hat, A, cz, 1.0, 0.0)
     z_hat += bz
     J = image_jacobian(JA, cz, cp, mid)
-    if ls_rcond > 0.0:  # the least-squares reference (2N above the rank of J*^)
-        dx_r = dx_d - alpha * error
-        dq_r, sigma = least_squares_velocity(J, z_hat, dx_r, ls_rcond, ls_damping)
-        G, y, lam, slope = np.zeros((0, 0)), np.zeros(0), 0.0, 0.0
-        u, v = np.zeros(J.shape[0]), np.zeros(J.shape[1])
+    if ls_damping > 0.0:  # the least-squares reference (2N above the rank of J*^)
+        J, G, sigma, lam, slope, u, v = least_squares_gram(J, ls_damping, ls_rcond)
     else:
         G, sigma, lam, slope, u, v = gram_inverse(J, damping_sigma, lam_max, rcond)
-        dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, alpha, nu)
+    dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, alpha, nu)
     Y_star, Y_perp = kinematic_regressors(A, JA, Ez, bz_row, Ep, dq_r if with_reference else dq,
                                           dx_r, mid)
     da_z, da_perp = kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp)
@@ -402,12 +398,8 @@ def kinematic_stage(Kr, R_ee, A, JA, dJA, dA, estimates, x, dx, x_d, dx_d, ddx_d
         gemv(dz_hat, A, dcz, 1.0, 1.0)
         dz_hat += dbz
         ddx_r = ddx_d - alpha * (dx - dx_d)
-        if ls_rcond > 0.0:
-            ddq_r_out[:] = least_squares_acceleration(J, dJ, z_hat, dz_hat, dx_r, ddx_r,
-                                                      ls_rcond, ls_damping)
-        else:
-            ddq_r_out[:] = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ,
-                                                  lam, slope, u, v, dnu)
+        ddq_r_out[:] = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam,
+                                              slope, u, v, dnu)
         polarised_velocities(dq, dq_r, split_gravity, v_out)
     return sigma, lam, bad
 

@@ -134,7 +134,7 @@ import numpy as np
 
 from .._jit import kernel
 from ..errors import InvalidGain
-from ..linalg import axpby, dot, mm, mv
+from ..linalg import axpby, dot, gevm, mm, mv, vm
 
 
 @dataclass(frozen=True)
@@ -171,13 +171,15 @@ class Robustness:
             (reference governor, torque laws with finite limits; 0: off, the default).
         observer_bias: the image observer also learns the model's image-velocity error
             (:class:`visadapt.simulation.prediction.Prediction`, ``bias``).
-        least_squares: the least-squares reference ``dq_r = J*^dagger z_hat dx_r``
-            (:func:`least_squares_inverse`) instead of eq. 22, for 2N above the rank of J*^
-            (outside Theorem 1; the damping and the rank guard are then off: the truncation
-            and damping of the inverse replace them). Set by the scenarios when
+        least_squares: the damped least-squares reference ``dq_r = J*^T (J*^ J*^T +
+            lambda^2 I)^-1 z_hat dx_r`` (:func:`least_squares_gram`) instead of eq. 22, for 2N
+            above the rank of J*^ (outside Theorem 1, which assumes full row rank; the damping
+            thresholds and the rank guard are then off: the inverse's own damping replaces
+            them). Set by the scenarios when
             :func:`visadapt.scenarios.points.needs_least_squares`.
-        ls_rcond, ls_damping: the inverse's truncation and relative damping (fractions of
-            sigma_max, in [0, 1)).
+        ls_damping: lambda / sigma_1(J*^) of the least-squares reference, in (0, 1).
+        ls_rcond: singular values below ``ls_rcond sigma_1`` do not count as the reported
+            sigma_min (a diagnostic: the inverse has no threshold), in (0, 1).
     """
 
     ramp_tau: float = 2.0
@@ -221,8 +223,8 @@ class Robustness:
         if not float(self.governor) < 1.0:
             raise InvalidGain("governor", f"must be in [0, 1) (0: off), got {self.governor!r}")
         for name in ("ls_rcond", "ls_damping"):
-            if not float(getattr(self, name)) < 1.0:
-                raise InvalidGain(name, f"must be in [0, 1), got {getattr(self, name)!r}")
+            if not 0.0 < float(getattr(self, name)) < 1.0:
+                raise InvalidGain(name, f"must be in (0, 1), got {getattr(self, name)!r}")
         if not 0.0 < float(self.ramp_eps) <= 1.0:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
         for name in ("null_space_damping", "predict_image", "observer_bias", "least_squares"):
@@ -337,9 +339,6 @@ def guard_factor(sigma: float, dsigma_from_rates: float, guard_sigma: float,
 
 # -- the least-squares reference (``least_squares``: 2N above the rank of J*^) ---------------
 
-#: time step [s] of the central difference that gives the least-squares reference's rate
-LS_STEP = 1e-5
-
 
 @kernel
 def least_squares_inverse(J, rcond, damping):
@@ -347,7 +346,8 @@ def least_squares_inverse(J, rcond, damping):
     ``V diag(sigma_i / (sigma_i^2 + lambda^2)) U^T`` over ``sigma_i > rcond sigma_1``,
     ``lambda = damping sigma_1`` (SVD: rank-revealing; an exactly rank-deficient J loses its
     zero directions, never divides by them). ``dq = J^dagger w`` minimises ``|J dq - w|``;
-    ``J J^dagger`` is the projector onto the range of J (up to the damping)."""
+    ``J J^dagger`` is the projector onto the range of J (up to the damping). The baselines'
+    least-squares reference; the controllers' is :func:`least_squares_gram`."""
     U, S, Vt = np.linalg.svd(J, full_matrices=False)
     if S.shape[0] == 0 or not S[0] > 0.0:
         return np.zeros((J.shape[1], J.shape[0])), 0.0
@@ -358,25 +358,47 @@ def least_squares_inverse(J, rcond, damping):
 
 
 @kernel
-def least_squares_velocity(J, z_hat, dx_r, rcond, damping):
-    """The least-squares reference ``(dq_r = J^dagger z_hat dx_r (n,) [rad/s], sigma)``
-    (:func:`least_squares_inverse`; z_hat (N,) [m], dx_r (2N,) [px/s])."""
-    Jd, sigma = least_squares_inverse(J, rcond, damping)
-    w = np.empty(dx_r.shape[0])
-    for i in range(dx_r.shape[0]):
-        w[i] = z_hat[i // 2] * dx_r[i]
-    return mv(Jd, w), sigma
+def least_squares_gram(J, damping, rcond):
+    """The least-squares reference of any J (2N, n), tall or rank deficient: ``(J_r, G, ...)``
+    with ``G = (J_r J_r^T + lambda^2 I)^-1``, ``lambda = damping sigma_1(J)``.
 
+    J_r is J without its directions of singular value below ``rcond sigma_1``: for a stack of
+    points on one rigid body those are exactly zero (rank(J*^) <= 6) and J carries them only
+    at rounding level (about 1e-13 sigma_1, fourteen orders below the threshold in sigma^2), so
+    J_r = J to rounding and nothing depends on which side of the threshold rounding falls.
+    ``J_r^T G`` is the damped least-squares inverse, ``sigma / (sigma^2 + lambda^2)`` on each
+    kept direction and exactly nothing on the others. ``J_r J_r^T + lambda^2 I`` is regular
+    (condition number at most ``1 + 1 / damping^2``), so along a motion that keeps the rank
+    (the rigid-body structure keeps it) G is smooth and eq. 23's formula
+    (:func:`~visadapt.controllers.law.reference_acceleration`, ``dG = -G (dJ J^T + J dJ^T +
+    2 lambda lambda' I) G``) is the reference's exact rate; lambda follows sigma_1, whose rate
+    is ``u_1^T dJ v_1``.
 
-@kernel
-def least_squares_acceleration(J, dJ, z_hat, dz_hat, dx_r, ddx_r, rcond, damping):
-    """``d/dt dq_r`` [rad/s^2] of :func:`least_squares_velocity` along the rates dJ, dz_hat,
-    ddx_r: a central difference of step :data:`LS_STEP` on inputs that move linearly, so
-    the O(h^2) truncation is the only error (no closed form: the truncated, damped inverse's
-    derivative has terms the pseudo-inverse formula of eq. 23 drops)."""
-    h = LS_STEP
-    plus = least_squares_velocity(J + h * dJ, z_hat + h * dz_hat, dx_r + h * ddx_r, rcond,
-                                  damping)[0]
-    minus = least_squares_velocity(J - h * dJ, z_hat - h * dz_hat, dx_r - h * ddx_r, rcond,
-                                   damping)[0]
-    return (plus - minus) / (2.0 * h)
+    Returns:
+        ``(J_r, G, sigma, lam, slope, u, v)``: sigma the smallest kept singular value (a
+        diagnostic), lam [px m/rad], ``slope = d lambda / d sigma_1 = damping``, (u, v) the
+        top singular pair; the rest as :func:`~visadapt.controllers.law.gram_inverse`.
+    """
+    w, V = np.linalg.eigh(mm(J, J.T))
+    rows, top = w.shape[0], w[-1]
+    u = np.ascontiguousarray(V[:, -1])
+    v = np.zeros(J.shape[1])
+    if not top > 0.0:  # J = 0: no reference
+        return J.copy(), np.zeros((rows, rows)), 0.0, 0.0, 0.0, u, v
+    Jr = J.copy()
+    kept = top
+    for i in range(rows):
+        if w[i] > rcond * rcond * top:
+            kept = min(kept, w[i])
+        else:  # J_r = J - V_i (V_i^T J): this direction removed
+            Vi = np.ascontiguousarray(V[:, i])
+            c = vm(Vi, Jr)
+            for k in range(rows):
+                for j in range(J.shape[1]):
+                    Jr[k, j] -= Vi[k] * c[j]
+            w[i] = 0.0
+    sigma_1 = math.sqrt(top)
+    lam = damping * sigma_1
+    G = mm(V / (w + lam * lam), V.T)
+    gevm(v, u, Jr, 1.0 / sigma_1, 0.0)
+    return Jr, G, math.sqrt(kept), lam, damping, u, v
