@@ -134,7 +134,7 @@ import numpy as np
 
 from .._jit import kernel
 from ..errors import InvalidGain
-from ..linalg import axpby, dot, gevm, mm, mv, vm
+from ..linalg import axpby, dot, gevm, mm, vm
 
 
 @dataclass(frozen=True)
