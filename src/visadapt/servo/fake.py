@@ -108,6 +108,13 @@ class FakeTracker:
         xm, _, t_cap = self.frames(self.driver.time, p.q, p.dq, x, dx)
         return xm, t_cap
 
+    def truth(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(x [px], dx [px/s], z [m])``: the arm's TRUE image and depths now (no noise, no
+        latency; a real tracker has none). ``servo.log.truth(*tracker.truth())`` after an
+        update makes the log's summary judge the true image (``judged_on``)."""
+        p = self.driver.plant
+        return self.measure(p.q, p.dq)
+
     def wait(self) -> tuple[np.ndarray, float]:
         """The first frame (blocks on a real camera)."""
         x, t = self.poll()

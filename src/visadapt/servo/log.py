@@ -7,7 +7,8 @@ runs), and turns the rows into the simulator's :class:`~visadapt.simulation.reco
 :class:`~visadapt.simulation.SimulationResult` on demand (``save(folder)`` writes the usual
 ``summary.json`` and ``result.npz``). Times are since the loop's start [s]. On a real robot
 the true image is unknown: ``x`` is then the measurement the controller used (and ``z`` is
-NaN), unless a simulation gives the truth with :meth:`ServoLog.truth`.
+NaN), unless a simulation gives the truth with :meth:`ServoLog.truth`; the summary's
+``judged_on`` says which ("true image" / "measured image").
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import numpy as np
 
 from ..simulation.recorder import Recorder, joint_limit_violation, outside_image
 
-__all__ = ["ServoLog", "log_result"]
+__all__ = ["ServoLog", "log_result", "judged_status"]
 
 
 class ServoLog:
@@ -50,6 +51,7 @@ class ServoLog:
         self._new_block(0)
         self.rows = 0
         self.has_truth = False
+        self.truth_rows = 0  # calls of truth() (the summary's cache key, with rows)
 
     def _new_block(self, first: int) -> None:
         size = self._capacity if not self._blocks else 2 * self._blocks[-1][1].shape[0]
@@ -81,6 +83,7 @@ class ServoLog:
             self._blocks[-1] = (first, block, true)
         np.concatenate((x, dx, z), out=true[k - first])
         self.has_truth = True
+        self.truth_rows += 1
 
     @property
     def table(self) -> np.ndarray:
@@ -137,6 +140,7 @@ def log_result(servo):
         "joint_names": list(robot.joint_names), "start_time_s": servo.t0,
         "truth": log.has_truth,
         "limits": [None if not math.isfinite(v) else float(v) for v in servo.limits],
+        "task_initial_error_px": _task_error(servo, rec.x[0]),
         "estimate_sizes": [0 if p is None else int(np.size(p))
                            for p in servo.controller.split_estimates(servo.est0)],
         **servo.counters(),
@@ -146,4 +150,28 @@ def log_result(servo):
     parts = servo.port.split_history(servo.est0, rec.estimates)[1]
     return rec.result(parts, saturated=np.abs(rec.commands) > servo.limits, outside=outside,
                       joint_limits=joint_limit_violation(robot.model, rec.q),
-                      status=servo.status, metadata=meta)
+                      status=servo.run_status, metadata=meta)
+
+
+def _task_error(servo, x0) -> float:
+    """|x(0) - task(0)| [px]: the first row's image against the task target (robust mode:
+    behind the blend, which starts at the measured image)."""
+    task = servo.task if servo.task is not None else servo.target
+    return float(np.linalg.norm(x0 - np.asarray(task(0.0)[0], dtype=float)))
+
+
+def judged_status(servo) -> str:
+    """:attr:`ServoLoop.status <visadapt.servo.ServoLoop.status>`: the status of the log's
+    summary (:meth:`~visadapt.simulation.SimulationResult.summary`, the one judge; cached
+    per log length and truth rows). Without a log: "not started" before the start, the
+    abort's status after one, else "not judged: ..." (``record=False``, or no update yet)."""
+    log, run = servo.log, servo.run_status
+    if not servo._started or log is None or log.rows == 0:
+        if run != "ok":
+            return run
+        return ("not judged: record=False keeps no log" if log is None
+                else "not judged: no update yet")
+    key = (log.rows, log.truth_rows, run)
+    if servo._judged is None or servo._judged[0] != key:
+        servo._judged = (key, log_result(servo).summary()["status"])
+    return servo._judged[1]

@@ -25,7 +25,11 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
 * stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
   controller output leaves its bounds (the simulator's :class:`~visadapt.simulation.guard.Guard`);
 * logs every update (:class:`~.log.ServoLog`); :meth:`ServoLoop.save` writes the
-  simulator's ``summary.json`` and ``result.npz``.
+  simulator's ``summary.json`` and ``result.npz``, and :attr:`ServoLoop.status` is that
+  summary's status (one function: :meth:`~visadapt.simulation.SimulationResult.summary`);
+* reports the error against the TASK target (``ServoCommand.error_px``) beside the error
+  against the reference the law tracks (robust mode's blend from the start image into the
+  target: ``ServoCommand.reference_error_px``).
 """
 
 from __future__ import annotations
@@ -42,11 +46,12 @@ from ..simulation.guard import Abort, Guard
 from ..simulation.port import ControllerPort
 from ..simulation.prediction import Prediction, compensation
 from ..simulation.target import Target
+from ..trajectories import Blend
 from .build import LawSetup, command_limits
-from .command import ServoCommand
+from .command import ServoCommand, within_limits
 from .joints import JointMap
-from .log import ServoLog, log_result
-from .measurement import FrameTracker
+from .log import ServoLog, judged_status, log_result
+from .measurement import FrameTracker, check_capture_time
 
 __all__ = ["ServoLoop", "ServoCommand"]
 
@@ -117,12 +122,14 @@ class ServoLoop:
                                    stale_after)
         self._between_predict = self.frames.predict
         self.max_step = 10 * Tc if max_step is None else float(max_step)
+        self._cap_tol = 1e-6 * Tc  # a capture time this far after the tick: its rounding
         self.guard = Guard(max_joint_speed, max_error_px, -math.inf)
         self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
         self.controller = None
         self._started = False
-        self.status = "not started"
+        self.run_status = "not started"
+        self._judged = None
 
     # -- inputs --------------------------------------------------------------------------------
     def configuration(self, q) -> np.ndarray:
@@ -178,6 +185,8 @@ class ServoLoop:
         self.controller, trajectory = self.setup.build(self.kind_name, q, x, self.target_spec,
                                                        self.control_period)
         self.target = Target(trajectory, x.size)
+        # the task target behind robust mode's blend (None: the reference is the task)
+        self.task = trajectory.target if isinstance(trajectory, Blend) else None
         self.port = ControllerPort(self.controller, self.robot.nv)
         self.est0 = self.port.start()
         self._est = self.est0.copy()
@@ -200,7 +209,7 @@ class ServoLoop:
         self.log = ServoLog(self.robot.nq, self.robot.nv, self.robot.n_features,
                             self.est0.size, self.command_kind == "torque") if self.record else None
         self._started = True
-        self.status = "ok"
+        self.run_status, self._judged = "ok", None
 
     # -- the control tick ------------------------------------------------------------------------
     def update(self, t: float, q, dq, x=None, dx=None, *, x_time: float | None = None
@@ -222,7 +231,10 @@ class ServoLoop:
             :class:`ServoCommand`.
 
         Raises:
-            NotStarted: before :meth:`start`. InputError: time not increasing, bad shapes.
+            NotStarted: before :meth:`start`. InputError: time not increasing or not finite,
+                bad shapes. InvalidTiming: ``x_time`` not finite or after ``t`` (a frame
+                captured before the previous frame's is skipped and counted instead:
+                ``counters()["out_of_order_frames"]``).
             Diverged: the joint speed, the image error or the controller's output left its
                 bounds (stop the arm; :meth:`result` keeps the log).
         """
@@ -230,9 +242,13 @@ class ServoLoop:
             raise NotStarted("servo loop (call start(q, x, t) first)")
         t = float(t)
         t_last = self._t_last
-        if not (t > t_last or (t == t_last and self.updates == 0)):
+        if not ((t > t_last or (t == t_last and self.updates == 0)) and t < math.inf):
+            if t == math.inf:
+                raise NonFiniteInput("t")
             raise InputError(f"update times must increase (the first may equal the start "
                              f"time): t = {t!r} after {t_last!r}")
+        if x is not None:
+            t_cap = t if x_time is None else check_capture_time(x_time, t, self._cap_tol)
         wall0 = perf_counter()
         if self._predict is not None:  # the tick times, for the frames' capture instants
             self._times[self.updates & self._mask] = t
@@ -249,7 +265,6 @@ class ServoLoop:
             self._check_state(t, q, dq)
         frames, state = self.frames, "held"
         if x is not None:
-            t_cap = t if x_time is None else float(x_time)
             if frames.frame(x, t_cap, dx):
                 self._missing, state = False, "new"
                 if self._predict is not None:
@@ -290,7 +305,7 @@ class ServoLoop:
             pred.step_result(res)
         adapting = fresh and not self._missing
         self._rates = rates if adapting else None
-        if self._clips and not self._within_limits(cmd):
+        if self._clips and not within_limits(cmd, self._inv_limits, self.limits):
             sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
             clipped = sent != cmd
             self.clipped_updates += 1
@@ -303,18 +318,7 @@ class ServoLoop:
         driver = self.joints.to_driver(sent) if self.joints is not None else None
         self.wall += perf_counter() - wall0
         return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, state,
-                            adapting, res)
-
-    def _within_limits(self, cmd: np.ndarray) -> bool:
-        """Whether every |command| <= its limit (the exact test only when a ratio
-        command / limit is within rounding of 1)."""
-        r = (cmd * self._inv_limits).tolist()
-        hi, lo = max(r), min(r)
-        if hi < 0.999999 and lo > -0.999999:
-            return True
-        if hi > 1.000001 or lo < -1.000001:
-            return False
-        return bool((np.abs(cmd) <= self.limits).all())
+                            adapting, res, self.task, t - self.t0)
 
     def _check_state(self, t: float, q, dq) -> None:
         """A non-finite q or dq (NonFiniteInput), or the guard's state check (joint speed
@@ -329,7 +333,7 @@ class ServoLoop:
             self._abort(t, ab.reason)
 
     def _abort(self, t: float, reason: str):
-        self.status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
+        self.run_status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
         raise Diverged(reason, t - self.t0) from None
 
     def _new_frame(self, t: float, t_cap: float, difference: bool) -> None:
@@ -357,11 +361,20 @@ class ServoLoop:
         return self._est.copy()
 
     def counters(self) -> dict:
-        """Frames received and missed, stale control instants, clipped updates."""
+        """Frames received, missed and out of order (captured before the previous good
+        frame: skipped), stale control instants, clipped updates."""
         f = self.frames
         return {"updates": getattr(self, "updates", 0), "frames": f.frames,
-                "missed_frames": f.missed, "stale_steps": f.stale_steps,
+                "missed_frames": f.missed, "out_of_order_frames": f.out_of_order,
+                "stale_steps": f.stale_steps,
                 "clipped_updates": getattr(self, "clipped_updates", 0)}
+
+    @property
+    def status(self) -> str:
+        """The saved summary's status ("ok", "degraded: ...", "aborted: ..."), judged from
+        the log when read (:func:`~.log.judged_status`; milliseconds for a long log, cached
+        until the next update). ``run_status``: the loop's own, unjudged state."""
+        return judged_status(self)
 
     def result(self):
         """The log as a :class:`~visadapt.simulation.SimulationResult` (one row per update;

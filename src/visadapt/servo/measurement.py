@@ -17,9 +17,12 @@ control instant, an image position and velocity:
 * **between frames**: ``"hold"`` keeps the latest frame (zero-order hold); ``"predict"``
   extrapolates it, ``x = x_k + dx_f (t - t_k)`` (this also makes up for the latency when the
   capture time is given).
-* **missing frames** (a frame that is all or partly NaN) are counted and skipped; so is a
-  frame older than the latest. While the latest good frame is older than ``stale_after`` [s],
-  the measurement is *stale*: the loop pauses adaptation.
+* **missing frames** (a frame that is all or partly NaN) are counted and skipped; a frame
+  captured before the latest good one (out of order) is skipped and counted too
+  (``out_of_order``); one with the latest's capture time is the same frame again (skipped).
+  While the latest good frame is older than ``stale_after`` [s], the measurement is *stale*:
+  the loop pauses adaptation. A capture time that is not finite is an
+  :class:`~visadapt.errors.InvalidTiming` (it would make every later frame look old).
 """
 
 from __future__ import annotations
@@ -28,12 +31,29 @@ import math
 
 import numpy as np
 
-from ..errors import InputError, ShapeError
+from ..errors import InputError, InvalidTiming, ShapeError
 
-__all__ = ["FrameTracker", "HOLD", "PREDICT"]
+__all__ = ["FrameTracker", "HOLD", "PREDICT", "check_capture_time"]
 
 HOLD, PREDICT = "hold", "predict"
 _F64 = np.dtype(float)
+
+
+def check_capture_time(x_time, t: float, tolerance: float = 0.0) -> float:
+    """A frame's capture time ``x_time`` [s] as a float, checked against the tick's time ``t``
+    [s]: finite and not after ``t`` (by more than ``tolerance`` [s], the clocks' rounding).
+
+    Raises:
+        InvalidTiming: one line naming the value and what is valid.
+    """
+    try:
+        t_cap = float(x_time)
+    except (TypeError, ValueError):
+        t_cap = math.nan
+    if not (-math.inf < t_cap <= t + tolerance):  # (NaN fails too)
+        raise InvalidTiming(f"a frame's capture time x_time = {x_time!r} s is not valid: it "
+                            f"must be finite and at or before the tick's time t = {t!r} s")
+    return t_cap
 
 
 class FrameTracker:
@@ -46,8 +66,9 @@ class FrameTracker:
         stale_after: age of the latest good frame [s] beyond which the measurement is stale.
 
     Attributes:
-        frames: good frames received; missed: missing (NaN) frames; stale_steps: control
-            instants with a stale measurement.
+        frames: good frames received; missed: missing (NaN) frames; out_of_order: frames
+            captured before the latest good one (skipped); stale_steps: control instants with
+            a stale measurement.
     """
 
     def __init__(self, size: int, velocity_filter: float = 0.02, between_frames: str = HOLD,
@@ -75,6 +96,7 @@ class FrameTracker:
         self.dx = np.zeros(self.size)
         self.frames = 0
         self.missed = 0
+        self.out_of_order = 0
         self.stale_steps = 0
 
     def frame(self, x, time: float, dx=None) -> bool:
@@ -85,8 +107,11 @@ class FrameTracker:
             whether the frame was new and good.
 
         Raises:
-            ShapeError: a frame of the wrong size.
+            ShapeError: a frame of the wrong size. InvalidTiming: ``time`` not finite.
         """
+        if not (-math.inf < time < math.inf):  # (NaN fails too)
+            raise InvalidTiming(f"a frame's capture time must be a finite number of seconds, "
+                                f"got {time!r}")
         xa = x if (type(x) is np.ndarray and x.dtype == _F64) else np.asarray(x, dtype=float)
         if xa.shape != self._shape:
             raise ShapeError("x (measured image points)", (self.size,), xa.shape)
@@ -94,7 +119,9 @@ class FrameTracker:
             if not np.isfinite(xa).all():
                 self.missed += 1
                 return False
-        if time <= self.time:  # the same frame again, or an older one
+        if time <= self.time:  # the same frame again, or an older one (counted)
+            if time < self.time:
+                self.out_of_order += 1
             return False
         if dx is not None:
             self.dx = np.asarray(dx, dtype=float)

@@ -17,6 +17,12 @@ The summary's ``status`` (:meth:`SimulationResult.outcome`) is one of:
   :data:`CONVERGED_RMS_PX` + 3 x the pixel noise;
 * ``aborted: <reason>``: the loop left its bounds (data kept up to then);
 * ``interrupted: <signal> at t = ...``: stopped by SIGINT / SIGTERM (data kept up to then).
+
+It is judged on the errors of ``x``: the true image in a simulation (the plant's true
+projection; the measured frames, noise included, are ``x_meas``), the measured image in a
+servo loop's log without a truth; the summary's ``judged_on`` says which
+(:meth:`SimulationResult.judged_on`). :attr:`visadapt.servo.ServoLoop.status` is this same
+status, of the loop's log.
 """
 
 from __future__ import annotations
@@ -66,8 +72,13 @@ EXTRA_SUMMARY_KEYS = (
     "measurement_missing_steps",
     "peak_command_over_limit",
     "refused_command_over_limit",
+    "judged_on",
+    "out_of_order_frames",
     "run_id",
 )
+#: ``judged_on``: the errors are of the true image (a simulation: the plant's true
+#: projection) or, without a truth (a servo loop on a real arm), of the measured image.
+TRUE_IMAGE, MEASURED_IMAGE = "true image", "measured image"
 #: Times [s] reported in ``error_px_at`` (only those within the run).
 ERROR_TIMES_S = (1, 5, 10, 30)
 
@@ -240,10 +251,19 @@ class SimulationResult:
             if meta.get("peak_command_over_limit") is not None else None,
             "refused_command_over_limit": _num(meta["refused_command_over_limit"])
             if meta.get("refused_command_over_limit") is not None else None,
+            "judged_on": self.judged_on,
+            "out_of_order_frames": int(meta.get("out_of_order_frames", 0)),
         }
         out["run_id"] = meta.get("run_id")  # set by save(); the same in result.npz
         out["status"] = self._outcome(out)
         return out
+
+    @property
+    def judged_on(self) -> str:
+        """What the errors (and the status) are of: ``"true image"`` (``x`` is the truth: a
+        simulation, or a servo log given it) or ``"measured image"`` (``x`` is what the
+        controller measured, noise included: a servo loop without a truth)."""
+        return TRUE_IMAGE if self.metadata.get("truth", True) else MEASURED_IMAGE
 
     def _rank_loss_steps(self) -> int:
         """Damped steps with sigma_min(J*^) below the controller's rank-loss threshold
@@ -275,8 +295,9 @@ class SimulationResult:
         rms = s["rms_error_last_5s_px"]
         limit = CONVERGED_RMS_PX + 3.0 * float(noise)
         if (s["duration_s"] or 0.0) >= CONVERGENCE_MIN_DURATION_S and (rms is None or rms > limit):
-            flags.append(f"not converged (RMS last 5 s {rms if rms is None else round(rms, 3)} px "
-                         f"> {limit:g} px)")
+            of = "" if s["judged_on"] == TRUE_IMAGE else f" of the {s['judged_on']}"
+            flags.append(f"not converged (RMS last 5 s{of} {rms if rms is None else round(rms, 3)}"
+                         f" px > {limit:g} px)")
         return "degraded: " + ", ".join(flags) if flags else "ok"
 
     # -- files ----------------------------------------------------------------------------------
