@@ -165,10 +165,13 @@ def judged_status(servo) -> str:
     summary (:meth:`~visadapt.simulation.SimulationResult.summary`, the one judge; cached
     per log length and truth rows). Without a log: "not started" before the start, the
     abort's status after one, else "not judged: ..." (``record=False``, or no update yet)."""
-    log, run = servo.log, servo.run_status
-    if not servo._started or log is None or log.rows == 0:
+    run = servo.run_status
+    log = servo.log if servo._started else None
+    if log is None or log.rows == 0:
         if run != "ok":
             return run
+        if not servo._started:
+            return run  # "not started"
         return ("not judged: record=False keeps no log" if log is None
                 else "not judged: no update yet")
     key = (log.rows, log.truth_rows, run)
