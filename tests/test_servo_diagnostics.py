@@ -198,5 +198,6 @@ def test_frame_tracker_counts_out_of_order_and_refuses_non_finite_times():
 def test_update_time_must_be_finite():
     driver, tracker, servo = rig()
     _, pos, vel = driver.read()
-    with pytest.raises(NonFiniteInput, match="'t'"):
-        servo.update(math.inf, pos, vel)
+    for bad in (math.inf, math.nan, -math.inf):
+        with pytest.raises(NonFiniteInput, match="'t'"):
+            servo.update(bad, pos, vel)

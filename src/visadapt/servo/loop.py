@@ -243,7 +243,7 @@ class ServoLoop:
         t = float(t)
         t_last = self._t_last
         if not ((t > t_last or (t == t_last and self.updates == 0)) and t < math.inf):
-            if t == math.inf:
+            if not math.isfinite(t):
                 raise NonFiniteInput("t")
             raise InputError(f"update times must increase (the first may equal the start "
                              f"time): t = {t!r} after {t_last!r}")
