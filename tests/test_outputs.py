@@ -128,21 +128,98 @@ def test_read_only_out(tmp_path, monkeypatch):
         OutputFolder(str(ro / "x")).__enter__()
 
 
-def test_non_empty_folder_refused_then_replaced_with_overwrite(tmp_path):
+def _fake_run(out, command="paper", law="kinematic", marker="old"):
+    """A finished visadapt run of ``command`` in ``out`` (its summary says ``marker``)."""
+    with OutputFolder(str(out), command=command) as o:
+        os.makedirs(o.sub(law))
+        with open(os.path.join(o.sub(law), "summary.json"), "w") as fh:
+            fh.write(json.dumps({"marker": marker}))
+        with open(o.sub("comparison.png"), "wb") as fh:
+            fh.write(b"png")
+
+
+def _marker(out, law="kinematic"):
+    return json.loads((out / law / "summary.json").read_text())["marker"]
+
+
+def test_rerun_of_the_same_command_replaces_the_previous_run(tmp_path, capsys):
     out = tmp_path / "o"
-    with OutputFolder(str(out)) as o:
-        os.makedirs(o.sub("kinematic"))
-        (out / "kinematic" / "summary.json").write_text("{}")
-        (out / "comparison.png").write_bytes(b"png")
-    with pytest.raises(E.OutputError, match="is not empty.*--overwrite"):
-        OutputFolder(str(out)).__enter__()
+    _fake_run(out, marker="first")
+    for n in ("second", "third"):  # rerun twice: each replaces the one before, nothing mixes
+        _fake_run(out, law="inverse-jacobian", marker=n)
+        assert sorted(os.listdir(out)) == ["comparison.png", "inverse-jacobian", "run.json"]
+        assert _marker(out, "inverse-jacobian") == n
+        manifest = json.loads((out / "run.json").read_text())
+        assert manifest["status"] == "finished" and manifest["command"] == "paper"
+        assert manifest["replaced"]["command"] == "paper"
+        assert manifest["replaced"]["status"] == "finished"
+        assert "replacing the previous 'visadapt paper' run" in capsys.readouterr().err
+    assert sorted(os.listdir(tmp_path)) == ["o"]  # no staging folder left behind
     assert not (out / LOCK).exists()
-    with OutputFolder(str(out), overwrite=True):
-        assert sorted(os.listdir(out)) == [LOCK, "run.json"]  # the old run is gone, not mixed
+
+
+def test_rerun_keeps_the_old_result_readable_until_complete(tmp_path):
+    out = tmp_path / "o"
+    _fake_run(out, marker="old")
+    with OutputFolder(str(out), command="paper") as o:
+        assert o.staged and not o.sub("x").startswith(str(out) + os.sep)
+        os.makedirs(o.sub("kinematic"))
+        assert _marker(out) == "old"  # while the new run is written
+        assert json.loads((out / "run.json").read_text())["status"] == "finished"
+        assert (out / LOCK).exists()  # still locked against a second writer
+        (out / "kinematic" / "summary.json").read_text()
+    assert not (out / "kinematic" / "summary.json").exists()  # the new run has no summary
+
+
+@pytest.mark.parametrize("exc, kept", [(E.Interrupted("SIGINT"), True), (RuntimeError("x"), False)])
+def test_interrupted_or_failed_rerun_leaves_the_old_result(tmp_path, capsys, exc, kept):
+    out = tmp_path / "o"
+    _fake_run(out, marker="old")
+    capsys.readouterr()
+    with pytest.raises(type(exc)):
+        with OutputFolder(str(out), command="paper") as o:
+            os.makedirs(o.sub("kinematic"))
+            with open(os.path.join(o.sub("kinematic"), "summary.json"), "w") as fh:
+                fh.write('{"marker": "new"}')
+            raise exc
+    assert _marker(out) == "old" and json.loads((out / "run.json").read_text())["status"] == "finished"
+    assert not (out / LOCK).exists()
+    partial = tmp_path / ".o.visadapt-interrupted"
+    assert partial.exists() == kept and "is unchanged" in capsys.readouterr().err
+    if kept:
+        assert _marker(partial) == "new"
+        assert json.loads((partial / "run.json").read_text())["status"] == "interrupted"
+    assert sorted(os.listdir(tmp_path)) == sorted(["o"] + ([partial.name] if kept else []))
+
+
+def test_foreign_files_and_another_command_are_refused(tmp_path):
+    out = tmp_path / "o"
+    _fake_run(out, command="run", marker="run")
+    with pytest.raises(E.OutputError, match="holds a 'visadapt run' run, not a 'visadapt paper' "
+                                            "run: choose another --out, or add --overwrite"):
+        OutputFolder(str(out), command="paper").__enter__()
+    assert _marker(out) == "run" and not (out / LOCK).exists()
+    with OutputFolder(str(out), overwrite=True, command="paper"):  # --overwrite: replaces it
+        pass
+    assert sorted(os.listdir(out)) == ["run.json"]
+    with pytest.raises(E.OutputError, match="holds a 'visadapt paper' run"):
+        OutputFolder(str(out), command="run").__enter__()
     (out / "notes.txt").write_text("mine")
-    with pytest.raises(E.OutputError, match="did not write.*notes.txt"):
-        OutputFolder(str(out), overwrite=True).__enter__()
+    for overwrite in (False, True):  # files visadapt did not write: refused, even with --overwrite
+        with pytest.raises(E.OutputError, match="did not write.*notes.txt"):
+            OutputFolder(str(out), overwrite=overwrite, command="run").__enter__()
     assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_results_without_run_json_need_overwrite(tmp_path):
+    out = tmp_path / "o" / "kinematic"
+    out.mkdir(parents=True)
+    (out / "summary.json").write_text("{}")
+    with pytest.raises(E.OutputError, match="without a run.json.*--overwrite"):
+        OutputFolder(str(out.parent), command="paper").__enter__()
+    with OutputFolder(str(out.parent), overwrite=True, command="paper"):
+        pass
+    assert sorted(os.listdir(out.parent)) == ["run.json"]
 
 
 def test_lock_refuses_a_live_run_and_takes_over_a_dead_one(tmp_path):

@@ -1,7 +1,9 @@
-"""Command line: ``visadapt paper | run | sweep | bench`` (``visadapt COMMAND --help``).
+"""Command line: ``visadapt paper | run | sweep | envelope | bench | compare``
+(``visadapt COMMAND --help``).
 
 Bad input (a :class:`visadapt.errors.VisadaptError`) prints one line and exits with 2;
-``--debug`` shows the traceback instead.
+``--debug`` shows the traceback instead. The other exit codes (degraded, aborted, lost,
+interrupted) are :mod:`visadapt.outcome`'s.
 """
 
 from __future__ import annotations
@@ -42,39 +44,14 @@ from .cliargs import (
     precheck,
     save_options,
 )
+from .outcome import EPILOG as OUTCOME_EPILOG
 
 DESCRIPTION = ("visadapt: passivity-based adaptive visual servoing (H. Wang) for any URDF arm "
                "with a fixed, uncalibrated camera.")
 EPILOG = ("commands: paper (reproduce the paper), run (any arm or a scenario file), sweep "
           "(robustness map), envelope (camera and drive limits a law survives), bench (timings), "
           "compare (the paper's laws against baselines). 'visadapt COMMAND --help' lists each "
-          "command's options with their defaults.")
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
+          "command's options with their defaults.\n\n" + OUTCOME_EPILOG)
 
 
 # -- commands ---------------------------------------------------------------------------------
@@ -82,7 +59,8 @@ EPILOG = ("commands: paper (reproduce the paper), run (any arm or a scenario fil
 
 def cmd_paper(args) -> int:
     """``visadapt paper``: the paper's 3-DOF case with its gains and estimates (Sec. IV);
-    writes one folder per law into ``--out``. Returns the exit code (0)."""
+    writes one folder per law into ``--out``. Returns the exit code: the worst law's
+    (:mod:`visadapt.outcome`: 0 ok, 3 degraded, 4 aborted)."""
     from .scenarios.paper import paper_scenario
 
     q0 = None if args.q0 is None else _floats(args.q0, "--q0", 3)
@@ -99,13 +77,7 @@ def cmd_paper(args) -> int:
         _run_and_report(sc, controllers, out, "continuous" if args.continuous else "sampled",
                         not args.no_plots, progress=not args.quiet, sensors=sensors,
                         strict=args.strict, guard=args.guard, save_kw=save_options(args))
-    return 0
-
-
-
-
-
-
+    return out.exit_code
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -201,17 +173,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """Entry point of the ``visadapt`` command: returns 0, 2 for bad input (one line on
-    stderr, a :class:`visadapt.errors.VisadaptError`), 128 + signal when interrupted."""
+    """Entry point of the ``visadapt`` command: returns the exit code of
+    :mod:`visadapt.outcome` (0 converged, 2 bad input: one line on stderr, a
+    :class:`visadapt.errors.VisadaptError`; 3 degraded, 4 aborted, 5 a run lost to an error,
+    128 + signal when interrupted)."""
     from .errors import Interrupted, VisadaptError
     from .interrupts import SignalGuard
+    from .outcome import USAGE, signal_code
 
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except VisadaptError as exc:  # a bad flag (OneLineParser): one line, exit 2
         print(f"visadapt: error: {exc}", file=sys.stderr)
-        return 2
+        return USAGE
     with SignalGuard() as guard, one_line_warnings():
         args.guard = guard
         try:
@@ -223,10 +198,10 @@ def main(argv=None) -> int:
             if args.debug:
                 raise
             print(f"visadapt: error: {exc}", file=sys.stderr)
-            return 2
+            return USAGE
         except KeyboardInterrupt:
             print("visadapt: interrupted", file=sys.stderr)
-            return 130
+            return signal_code("SIGINT")
 
 
 def _json_default(obj):  # pragma: no cover - helper for commands writing JSON

@@ -4,7 +4,6 @@ parsing helpers, the camera-realism flags, and running and reporting the laws of
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 from .cliargs import POSITIVE, SEED, nothing
@@ -131,7 +130,8 @@ def _actuation(sc, args, file_run: dict | None = None):
 def _run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",
                     sensors=None, strict=None, guard=None, save_kw=None):
     """Run each law, save it into ``out`` (an entered :class:`visadapt.outputs.OutputFolder`)
-    and print the summary table. Under ``guard`` a SIGINT/SIGTERM stops the law in progress,
+    and print the summary table; each law's status is noted on ``out`` (its exit code,
+    :mod:`visadapt.outcome`). Under ``guard`` a SIGINT/SIGTERM stops the law in progress,
     saves its partial result (status "interrupted: ...") and raises Interrupted."""
     from .interrupts import SignalGuard
     from .scenarios.base import run, true_values
@@ -148,6 +148,7 @@ def _run_and_report(scenario, controllers, out, timing, plots, progress, title_p
         with guard.during("saving") if not interrupted else nothing():
             res.save(folder, **(save_kw or {}))
             summary = res.summary()
+            out.note_status(kind, summary["status"])
             rows.append(summary)
             results[kind] = res
             if plots and not interrupted:
@@ -156,13 +157,13 @@ def _run_and_report(scenario, controllers, out, timing, plots, progress, title_p
                 controller_figures(res, folder, true_values(scenario), title=f"{title_prefix}{kind}:")
         if interrupted:
             print(summary_table(rows))
-            print(f"partial result of {kind} saved in {folder}", file=sys.stderr)
+            print(f"partial result of {kind} saved in {out.partial_path(kind)}", file=sys.stderr)
             guard.check()
     with guard.during("saving"):
         if plots and len(results) > 1:
             from .plots import comparison_figure
 
-            comparison_figure(results, os.path.join(out.path, "comparison.png"))
+            comparison_figure(results, out.sub("comparison.png"))
     print(summary_table(rows))
     print(f"results in {out.path}/<controller>/(summary.json, result.npz"
           + (", *.png)" if plots else ")"))

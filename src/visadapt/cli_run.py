@@ -97,6 +97,7 @@ def _run_plant_or_vision(args, sc, controllers, out, timing):
         with args.guard.during("saving"):
             res.save(out.sub(kind), **save_options(args))
         rows.append(res.summary())
+        out.note_status(kind, rows[-1]["status"])
         results[kind] = res
         acc = res.metadata.get("vision")
         if acc and acc.get("centre_error_px"):
@@ -133,7 +134,8 @@ def _features(text: str):
 
 def cmd_run(args) -> int:
     """``visadapt run``: a scenario file, or any arm with scaled gains and wrong estimates;
-    writes one folder per law (and ``--html`` animations). Returns the exit code (0)."""
+    writes one folder per law (and ``--html`` animations). Returns the exit code: the worst
+    law's (:mod:`visadapt.outcome`: 0 ok, 3 degraded, 4 aborted)."""
     from .errors import InputError
     from .scenarios.config import load_scenario_file
     from .scenarios.generic import arm_scenario
@@ -212,7 +214,7 @@ def cmd_run(args) -> int:
             viz.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
                           camera_estimated=sc.camera_estimated, host=args.meshcat_host,
                           setup_guard=lambda: args.guard.during("saving"))
-    return 0
+    return out.exit_code
 
 
 def html_paths(path: str, controllers: list[str]) -> dict[str, str]:

@@ -31,10 +31,12 @@ def nothing():
 
 
 def output_folder(args, default: str):
-    """The checked, locked output folder (entered by the caller before any simulation)."""
+    """The checked, locked output folder (entered by the caller before any simulation); a
+    rerun of the same command replaces the previous run once complete (:mod:`visadapt.outputs`)."""
     from .outputs import OutputFolder
 
-    return OutputFolder(args.out or default, overwrite=args.overwrite)
+    return OutputFolder(args.out or default, overwrite=args.overwrite,
+                        command=getattr(args, "command", None))
 
 
 def save_options(args) -> dict:
@@ -64,8 +66,10 @@ def add_output_flags(p) -> None:
     subcommand parser ``p``."""
     g = p.add_argument_group("outputs")
     g.add_argument("--overwrite", action="store_true",
-                   help="replace a previous visadapt run in --out (never needed for a new or "
-                        "empty folder; other files are never removed)")
+                   help="also replace a previous visadapt run of another command (or without "
+                        "run.json) in --out; a rerun of the same command replaces its previous "
+                        "run without it, once the new run is complete; files visadapt did not "
+                        "write are never removed")
     g.add_argument("--full-precision", action="store_true",
                    help="result.npz with exact float64 arrays (default: compact float32)")
     g.add_argument("--decimate", type=number(int, lo=1, hi=1_000_000), default=1, metavar="K",

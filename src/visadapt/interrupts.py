@@ -14,7 +14,7 @@ what the program is doing:
   server, still run; Ctrl-C still closes the live viewer normally).
 
 The exit status after an interruption is ``128 + signal number`` (130 for SIGINT, 143 for
-SIGTERM).
+SIGTERM; :func:`visadapt.outcome.signal_code`, the CLI's one table of exit codes).
 """
 
 from __future__ import annotations
@@ -62,8 +62,10 @@ class SignalGuard:
 
     @property
     def exit_code(self) -> int:
-        """128 + the signal number received (the shell's convention)."""
-        return 128 + int(getattr(signal, self.received or "SIGINT"))
+        """128 + the signal number received (the shell's convention, :mod:`visadapt.outcome`)."""
+        from .outcome import signal_code
+
+        return signal_code(self.received)
 
     @contextlib.contextmanager
     def during(self, phase: str):
