@@ -6,9 +6,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .cliargs import POSITIVE, SEED, nothing
+from .cliargs import POSITIVE, SEED, nothing, number
 
 CONTROLLER_CHOICES = ("inverse-jacobian", "transpose-jacobian", "kinematic", "all")
+#: the largest --latency-frames (a camera that late never delivers a frame in a run)
+MAX_LATENCY_FRAMES = 10_000
 
 
 class HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -104,7 +106,8 @@ def _add_sensor_flags(p) -> None:
     g.add_argument("--camera-hz", type=POSITIVE, default=None,
                    help="camera frame rate [Hz], any value (frames timestamped and held; "
                         "default: a frame at every control step)")
-    g.add_argument("--latency-frames", type=int, default=0, help="camera latency [frames]")
+    g.add_argument("--latency-frames", type=number(int, lo=0, hi=MAX_LATENCY_FRAMES), default=0,
+                   help="camera latency [frames]")
     g.add_argument("--velocity", choices=("model", "difference"), default="model",
                    help="image velocity: true model, or filtered difference of measurements")
     g.add_argument("--sensor-seed", type=SEED, default=0, help="seed of the pixel noise")

@@ -7,7 +7,7 @@ import difflib
 import os
 
 from .cli_common import _actuation, _controllers, _floats, _run_and_report, _sensors, summary_table
-from .cliargs import check_html, output_folder, precheck, save_options
+from .cliargs import NONNEGATIVE, POSITIVE, check_html, output_folder, precheck, save_options
 
 
 def robot_name_hint(exc):
@@ -68,9 +68,9 @@ def _add_plant_flags(p) -> None:
                    help="measure through a rendered ArUco marker on the end effector, detected "
                         "by OpenCV (extra 'vision'); uses --camera-hz (default 30) and "
                         "--latency-frames")
-    g.add_argument("--image-noise", type=float, default=0.0,
+    g.add_argument("--image-noise", type=NONNEGATIVE, default=0.0,
                    help="Gaussian noise on the rendered frames [grey levels of 255]")
-    g.add_argument("--marker-side", type=float, default=0.08, help="marker side [m]")
+    g.add_argument("--marker-side", type=POSITIVE, default=0.08, help="marker side [m]")
     g.add_argument("--hide-frames", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of camera frames with the marker hidden (lost frames)")
 

@@ -104,6 +104,7 @@ SEED = number(int, lo=0, hi=2**63 - 1)
 POSITIVE = number(float, lo=0.0, lo_open=True)
 NONNEGATIVE = number(float, lo=0.0)
 FINITE = number(float)
+WORKERS = number(int, lo=1, hi=4096)
 
 
 def check_html(path):

@@ -143,14 +143,7 @@ def run_cell(cell: Cell) -> dict:
     from .scenarios.base import run
     from .sweep import error_status, finish_row
 
-    row = {k: v for k, v in asdict(cell).items() if k in CSV_COLUMNS}
-    row["without"] = " ".join(cell.without)
-    row.update(success=False, threshold_px=success_threshold(cell.noise_px),
-               rms_error_last_5s_px=float("nan"), rms_per_point_px=float("nan"),
-               max_error_px=float("nan"), status="",
-               aborted_at_s=float("nan"), peak_command_over_limit=float("nan"),
-               refused_command_over_limit=float("nan"),
-               torque_saturation_events=0, dropped_frames=0, measurement_missing_steps=0)
+    row = _row(cell)
     t0 = time.perf_counter()
     try:
         sc, sensors = build(cell)
@@ -174,6 +167,28 @@ def run_cell(cell: Cell) -> dict:
     return finish_row(row, t0)
 
 
+def _row(cell: Cell) -> dict:
+    """The CSV row of ``cell`` before it runs (NaN metrics, no success, no status)."""
+    row = {k: v for k, v in asdict(cell).items() if k in CSV_COLUMNS}
+    row["without"] = " ".join(cell.without)
+    row.update(success=False, threshold_px=success_threshold(cell.noise_px),
+               rms_error_last_5s_px=float("nan"), rms_per_point_px=float("nan"),
+               max_error_px=float("nan"), status="",
+               aborted_at_s=float("nan"), peak_command_over_limit=float("nan"),
+               refused_command_over_limit=float("nan"),
+               torque_saturation_events=0, dropped_frames=0, measurement_missing_steps=0)
+    return row
+
+
+def lost_cell(cell: Cell, exc: BaseException) -> dict:
+    """The row of a cell whose task was lost (its worker process crashed)."""
+    from .sweep import error_status, finish_row
+
+    row = _row(cell)
+    row["status"] = error_status(exc)
+    return finish_row(row, time.perf_counter())
+
+
 def run_envelope(cells, workers: int | None = None, dask_address: str | None = None,
                  progress: bool = True) -> list[dict]:
     """Run the cells on local processes (default: all cores) or on a Dask cluster."""
@@ -189,7 +204,7 @@ def run_envelope(cells, workers: int | None = None, dask_address: str | None = N
                   f"{row['row']} -> {'ok' if row['success'] else row['status'][:30]}   ", end="",
                   file=sys.stderr, flush=True)
 
-    rows = map_parallel(run_cell, cells, workers, dask_address, report)
+    rows = map_parallel(run_cell, cells, workers, dask_address, report, lost_cell)
     if progress:
         print(file=sys.stderr)
     order = {c: i for i, c in enumerate(LAWS)}
@@ -286,6 +301,8 @@ def plot_envelope(rows, path: str, title: str = "") -> str:
 
 def add_parser(sub) -> None:
     """Add the ``envelope`` subcommand to the ``visadapt`` subparsers ``sub``."""
+    from .cliargs import FINITE, SEED, WORKERS
+
     p = sub.add_parser("envelope", help="camera rate x latency x noise (+ dropouts, torque "
                        "limits) map of a law (parallel / Dask)")
     p.add_argument("--robot", required=True, help="example-robot-data name or paper_3dof")
@@ -296,11 +313,11 @@ def add_parser(sub) -> None:
                    help="law mode: robust, or paper (the published laws)")
     p.add_argument("--quick", action="store_true",
                    help="15/30/60 Hz x 0, 2 frames x 0, 1 px and three extra rows")
-    p.add_argument("--duration", type=float, default=20.0, help="simulated time per cell [s]")
-    p.add_argument("--seed", type=int, default=0, help="seed of the noise and the estimates")
+    p.add_argument("--duration", type=FINITE, default=20.0, help="simulated time per cell [s]")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the noise and the estimates")
     p.add_argument("--without", nargs="*", default=(), metavar="MEASURE",
                    help=f"robust measures to switch off (before/after maps): {', '.join(TOGGLES)}")
-    p.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    p.add_argument("--workers", type=WORKERS, default=None, help="local processes (default: all cores)")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="address of a running Dask scheduler (default: local processes)")
     p.add_argument("--out", default=None, help="output folder (default: out/envelope_<robot>_<mode>)")
@@ -310,7 +327,8 @@ def add_parser(sub) -> None:
 
 def cmd_envelope(args) -> int:
     """``visadapt envelope``: run the cells, write envelope.csv and envelope.png, print the
-    success per law. Returns the exit code (0)."""
+    success per law. Returns the exit code: 0, or 5 when a cell was lost to an error (not
+    when a law failed in it: that is the map; :mod:`visadapt.outcome`)."""
     from .cli import load_robot_checked
     from .errors import InputError
 
@@ -350,4 +368,6 @@ def cmd_envelope(args) -> int:
         print(f"{s['controller']:>19}: grid {g_ok}/{g_n} ({100 * g_ok / max(g_n, 1):.0f} %), "
               f"30 Hz/1-2 fr/<=1 px {t_ok}/{t_n}; {extra}; peak |tau|/limit {peak}{refused}")
     print(f"wrote {os.path.join(out, 'envelope.csv')} and envelope.png")
-    return 0
+    from .outcome import batch_exit_code
+
+    return batch_exit_code([r["status"] for r in rows], "cells")

@@ -42,7 +42,8 @@ EPILOG = """exit codes (the worst law decides):
   3    degraded: a law's status is 'degraded: ...'
   4    aborted: a law's status is 'aborted: ...' (data kept up to then)
   5    sweep, envelope, compare: a run lost to an error (status 'error: ...')
-  130  interrupted by SIGINT, 143 by SIGTERM (128 + signal; partial results saved)"""
+  130  interrupted by SIGINT (128 + signal; partial results saved)
+  143  interrupted by SIGTERM (128 + signal; partial results saved)"""
 
 
 def signal_code(name: str | None) -> int:

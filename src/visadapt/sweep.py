@@ -27,6 +27,8 @@ CSV_COLUMNS = ("sample", "controller", "mode", "seed", "initial_error_px",
                "rms_error_last_5s_px", "final_error_px", "max_error_px", "min_sigma_Jstar_hat",
                "converged", "status", "wall_time_s")
 CONVERGED_PX = 1.0
+#: most samples per law of one sweep
+MAX_SAMPLES = 100_000
 
 
 @dataclass(frozen=True)
@@ -93,14 +95,20 @@ def build_scenario(spec: SampleSpec):
                         seed=spec.seed, trajectory=nominal)
 
 
+def _row(spec: SampleSpec) -> dict:
+    """The CSV row of ``spec`` before it runs (NaN metrics, not converged, no status)."""
+    nan = float("nan")
+    return {"sample": spec.sample, "controller": spec.controller, "mode": spec.mode,
+            "seed": spec.seed, "initial_error_px": nan, "rms_error_last_5s_px": nan,
+            "final_error_px": nan, "max_error_px": nan, "min_sigma_Jstar_hat": nan,
+            "converged": False, "status": "", "wall_time_s": 0.0}
+
+
 def run_sample(spec: SampleSpec) -> dict:
     """Run one sample; never raises (a failure is a row with its status)."""
     from .scenarios.base import run
 
-    row = {"sample": spec.sample, "controller": spec.controller, "mode": spec.mode,
-           "seed": spec.seed, "initial_error_px": float("nan"), "rms_error_last_5s_px": float("nan"),
-           "final_error_px": float("nan"), "max_error_px": float("nan"),
-           "min_sigma_Jstar_hat": float("nan"), "converged": False, "status": "", "wall_time_s": 0.0}
+    row = _row(spec)
     t0 = time.perf_counter()
     try:
         sc = build_scenario(spec)
@@ -117,6 +125,13 @@ def run_sample(spec: SampleSpec) -> dict:
     except Exception as exc:  # a broken sample must not lose the sweep
         row["status"] = error_status(exc)
     return finish_row(row, t0)
+
+
+def lost_sample(spec: SampleSpec, exc: BaseException) -> dict:
+    """The row of a sample whose task was lost (its worker process crashed)."""
+    row = _row(spec)
+    row["status"] = error_status(exc)
+    return finish_row(row, time.perf_counter())
 
 
 def error_status(exc: BaseException) -> str:
@@ -149,10 +164,12 @@ def _dask_client(Client, address: str, timeout_s: float = 10.0):
 
 
 def map_parallel(fn, items, workers: int | None = None, dask_address: str | None = None,
-                 on_result=None) -> list:
+                 on_result=None, on_error=None) -> list:
     """``[fn(item) for item in items]`` in completion order, on local processes (default:
     all cores; 1: in this process) or on a Dask cluster; ``on_result(row)`` after each.
-    ``fn`` must be importable (it is pickled to the workers) and never raise."""
+    ``fn`` must be importable (it is pickled to the workers) and should never raise; a task
+    that still fails (a crashed worker process: ``BrokenProcessPool``) gives the row
+    ``on_error(item, exc)`` instead (without ``on_error`` the exception propagates)."""
     rows = []
 
     def report(row):
@@ -160,27 +177,38 @@ def map_parallel(fn, items, workers: int | None = None, dask_address: str | None
         if on_result is not None:
             on_result(row)
 
+    def collect(get, item):
+        try:
+            row = get()
+        except Exception as exc:  # noqa: BLE001 -- a lost task is a row, not a lost sweep
+            if on_error is None:
+                raise
+            row = on_error(item, exc)
+        report(row)
+
     if dask_address:
         from distributed import Client, as_completed
 
         client = _dask_client(Client, dask_address)
         with client:
             futures = client.map(fn, items, pure=False)
+            owner = {f.key: item for f, item in zip(futures, items, strict=True)}
             for fut in as_completed(futures):
-                report(fut.result())
+                collect(fut.result, owner[fut.key])
     else:
         workers = workers or os.cpu_count() or 1
         if workers == 1:
             for item in items:
-                report(fn(item))
+                collect(lambda item=item: fn(item), item)
         else:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                for fut in as_completed([pool.submit(fn, s) for s in items]):
-                    report(fut.result())
+                owner = {pool.submit(fn, s): s for s in items}
+                for fut in as_completed(owner):
+                    collect(fut.result, owner[fut])
     return rows
 
 
@@ -197,7 +225,7 @@ def run_sweep(specs, workers: int | None = None, dask_address: str | None = None
                   f"{row['initial_error_px']:.1f} px -> {row['status'][:40]}", end="",
                   file=sys.stderr, flush=True)
 
-    rows = map_parallel(run_sample, specs, workers, dask_address, report)
+    rows = map_parallel(run_sample, specs, workers, dask_address, report, lost_sample)
     if progress:
         print(file=sys.stderr)
     rows.sort(key=lambda r: (r["controller"], r["sample"]))
@@ -319,7 +347,10 @@ def plot_sweep(rows, path: str, title: str = "", bins=None) -> str:
 
 
 def add_parser(sub) -> None:
-    """Add the ``sweep`` subcommand to the ``visadapt`` subparsers ``sub``."""
+    """Add the ``sweep`` subcommand to the ``visadapt`` subparsers ``sub`` (numeric flags
+    checked at parse time: a non-finite or out-of-range value is a one-line error)."""
+    from .cliargs import NONNEGATIVE, POSITIVE, SEED, WORKERS, number
+
     p = sub.add_parser("sweep", help="robustness map over random starts (parallel / Dask)")
     p.add_argument("--robot", default=None, help="example-robot-data name or paper_3dof")
     p.add_argument("--urdf", default=None, help="URDF path (with --ee-frame)")
@@ -333,14 +364,14 @@ def add_parser(sub) -> None:
                    help="which law(s) to sweep")
     p.add_argument("--mode", choices=("paper", "robust"), default="robust",
                    help="law mode: robust, or paper (the published laws)")
-    p.add_argument("--samples", type=int, default=20,
+    p.add_argument("--samples", type=number(int, lo=1, hi=MAX_SAMPLES), default=20,
                    help="random starts per law, initial errors evenly spread on [0, max]")
-    p.add_argument("--max-initial-error", type=float, default=100.0,
+    p.add_argument("--max-initial-error", type=NONNEGATIVE, default=100.0,
                    help="largest initial image error [px]")
-    p.add_argument("--seed", type=int, default=0,
+    p.add_argument("--seed", type=SEED, default=0,
                    help="seed of the start directions and of the wrong initial estimates")
-    p.add_argument("--duration", type=float, default=20.0, help="simulated time per sample [s]")
-    p.add_argument("--workers", type=int, default=None,
+    p.add_argument("--duration", type=POSITIVE, default=20.0, help="simulated time per sample [s]")
+    p.add_argument("--workers", type=WORKERS, default=None,
                    help="local processes (default: all cores)")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786 "
@@ -359,17 +390,14 @@ def default_out(robot: str, mode: str) -> str:
 
 def cmd_sweep(args) -> int:
     """``visadapt sweep``: run the samples, write sweep.csv and sweep.png, print the success
-    table per initial-error bin. Returns the exit code (0)."""
+    table per initial-error bin. Returns the exit code: 0, or 5 when a sample was lost to an
+    error (not when it merely did not converge; :mod:`visadapt.outcome`)."""
     from .errors import InputError
 
     if bool(args.robot) == bool(args.urdf):
         raise InputError("give one of --robot NAME or --urdf PATH (with --ee-frame)")
     if args.urdf and not args.ee_frame:
         raise InputError("--urdf needs --ee-frame NAME")
-    if args.samples < 1:
-        raise InputError(f"--samples must be >= 1, got {args.samples}")
-    if not args.max_initial_error >= 0:
-        raise InputError(f"--max-initial-error must be >= 0, got {args.max_initial_error}")
     robot = args.robot or os.path.abspath(args.urdf)
     from .cli import load_robot_checked
 
@@ -388,4 +416,6 @@ def cmd_sweep(args) -> int:
     for r in success_table(rows, bins):
         print(f"{r['controller']:>20} {r['bin']:>12}  n = {r['n']:3d}  success {100 * r['success']:5.1f} %")
     print(f"wrote {os.path.join(out, 'sweep.csv')} and sweep.png")
-    return 0
+    from .outcome import batch_exit_code
+
+    return batch_exit_code([r["status"] for r in rows], "samples")

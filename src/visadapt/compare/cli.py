@@ -14,6 +14,9 @@ import sys
 
 def add_parser(sub) -> None:
     """Register ``visadapt compare`` on the CLI's subparsers."""
+    from ..cliargs import FINITE, NONNEGATIVE, POSITIVE, SEED, WORKERS, number
+    from ..sweep import MAX_SAMPLES
+
     p = sub.add_parser("compare", help="the paper's laws against the baselines, same scenario")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--paper", action="store_true", help="the paper's 3-DOF case")
@@ -29,16 +32,17 @@ def add_parser(sub) -> None:
                    "(default: the paper's laws and one of each baseline)")
     p.add_argument("--mode", choices=("paper", "robust"), default=None,
                    help="law mode of the scenario (default: paper for --paper, robust for arms)")
-    p.add_argument("--duration", type=float, default=None, help="[s] (30 paper, 20 arms)")
-    p.add_argument("--d-c-hat", type=float, default=None, help="paper arm: initial d_C^ [m]")
-    p.add_argument("--z-hat0", type=float, default=None,
+    p.add_argument("--duration", type=POSITIVE, default=None, help="[s] (30 paper, 20 arms)")
+    p.add_argument("--d-c-hat", type=FINITE, default=None, help="paper arm: initial d_C^ [m]")
+    p.add_argument("--z-hat0", type=FINITE, default=None,
                    help="initial estimated depth of point 1 [m] (shifts the constant depth term)")
     p.add_argument("--trajectory", choices=("circle", "pose"), default="circle",
                    help="circle (default) or pose: a realizable rigid motion (several points)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the wrong initial estimates")
-    p.add_argument("--samples", type=int, default=0, help="seeded random starts (0: none)")
-    p.add_argument("--max-initial-error", type=float, default=60.0, help="[px] of the samples")
-    p.add_argument("--workers", type=int, default=None, help="local processes (all cores)")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the wrong initial estimates")
+    p.add_argument("--samples", type=number(int, lo=0, hi=MAX_SAMPLES), default=0,
+                   help="seeded random starts (0: none)")
+    p.add_argument("--max-initial-error", type=NONNEGATIVE, default=60.0, help="[px] of the samples")
+    p.add_argument("--workers", type=WORKERS, default=None, help="local processes (all cores)")
     p.add_argument("--dask", default=None, help="address of a Dask scheduler")
     p.add_argument("--continuous", action="store_true", help="controller at every RK4 stage")
     p.add_argument("--out", default=None, help="output folder (default out/compare_<robot>)")
@@ -51,17 +55,16 @@ def add_parser(sub) -> None:
 
 def cmd_compare(args) -> int:
     """``visadapt compare``: run the methods on one scenario and write the tables and figures;
-    returns the exit code (0)."""
+    returns the exit code: 0, or 5 when a run was lost to an error (not when a method merely
+    did not converge: that is the comparison; :mod:`visadapt.outcome`)."""
     from ..cli import _features, _sensors
     from ..errors import InputError
     from . import report
-    from .harness import CaseSpec, nominal_scenario, run_method, run_samples, sample_specs
+    from .harness import CaseSpec, _failed, nominal_scenario, run_method, run_samples, sample_specs
     from .methods import DEFAULT_METHODS, METHODS, method, settings
 
     if args.urdf and not args.ee_frame:
         raise InputError("--urdf needs --ee-frame NAME")
-    if args.samples < 0:
-        raise InputError(f"--samples must be >= 0, got {args.samples}")
     if args.paper and args.features:
         raise InputError("--features is for --robot/--urdf (the paper arm has one point)")
     if args.samples and args.trajectory == "pose":
@@ -91,10 +94,15 @@ def cmd_compare(args) -> int:
           file=sys.stderr)
     nominal, results = [], {}
     for n in names:
-        row, res, _ = run_method(sc, n, timing, sensors=sensors)
+        try:
+            row, res, _ = run_method(sc, n, timing, sensors=sensors)
+            results[n] = res
+        except InputError:
+            raise
+        except Exception as exc:  # noqa: BLE001 -- a method that raises is a lost row
+            row = _failed(spec, n, exc)
         row.update(sample=-1, seed=spec.seed)
         nominal.append(row)
-        results[n] = res
         print(f"  {n:34s} RMS5 {row['rms_error_last_5s_px']!s:.8} px  {row['status'][:50]}",
               file=sys.stderr)
     samples = []
@@ -118,4 +126,6 @@ def cmd_compare(args) -> int:
         report.figures(results, out)
     print(text)
     print(f"outputs: {os.path.abspath(out)}", file=sys.stderr)
-    return 0
+    from ..outcome import batch_exit_code
+
+    return batch_exit_code([r["status"] for r in nominal + samples], "runs")

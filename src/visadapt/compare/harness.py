@@ -20,7 +20,6 @@ processes or a Dask cluster, one task per start with every method in it.
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass, field, replace
 
@@ -257,32 +256,21 @@ def sample_specs(base: CaseSpec, samples: int, max_error_px: float, seed: int) -
 def run_samples(specs, names, workers: int | None = None, dask_address: str | None = None,
                 timing: str = "sampled", sensors=None) -> list[dict]:
     """Every spec with every method, on local processes or a Dask cluster (``sensors``: a
-    :class:`~visadapt.simulation.SensorModel` or None, the same for every run)."""
-    rows: list[dict] = []
+    :class:`~visadapt.simulation.SensorModel` or None, the same for every run); rows in the
+    order of ``specs``. A start whose task is lost (a crashed worker) is a failed row per
+    method (status ``error: ...``), never a lost comparison."""
+    from functools import partial
+
+    from ..sweep import map_parallel
+
     if not specs:
-        return rows
-    if dask_address:
-        from distributed import Client
-
-        with Client(dask_address) as client:
-            for part in client.gather(client.map(run_case, specs, names=list(names),
-                                                 timing=timing, sensors=sensors, pure=False)):
-                rows.extend(part)
-        return rows
-    workers = workers or os.cpu_count() or 1
-    if workers == 1:
-        for s in specs:
-            rows.extend(run_case(s, names, timing, sensors=sensors))
-        return rows
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        k = len(specs)
-        for part in pool.map(run_case, specs, [list(names)] * k, [timing] * k, [False] * k,
-                             [sensors] * k):
-            rows.extend(part)
-    return rows
+        return []
+    names = list(names)
+    parts = map_parallel(partial(run_case, names=names, timing=timing, sensors=sensors), specs,
+                         workers, dask_address,
+                         on_error=lambda spec, exc: [_failed(spec, n, exc) for n in names])
+    parts.sort(key=lambda part: part[0]["sample"] if part else -1)
+    return [row for part in parts for row in part]
 
 
 def success_rates(rows) -> dict[str, float]:
