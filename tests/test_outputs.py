@@ -309,6 +309,31 @@ def test_signal_saves_the_partial_result_and_exits_non_zero(tmp_path, sig):
     assert not (out / LOCK).exists()
 
 
+@pytest.mark.slow
+def test_interrupted_rerun_keeps_the_old_result_readable(tmp_path):
+    out = tmp_path / "o"
+    assert main(["paper", "--controller", "inverse-jacobian", "--duration", "1", "--no-plots",
+                 "--quiet", "--out", str(out)]) == 0
+    old = json.loads((out / "inverse-jacobian" / "summary.json").read_text())
+    proc = _start(out)  # a rerun of the same command: no --overwrite needed
+    try:
+        time.sleep(1.0)
+        assert json.loads((out / "inverse-jacobian" / "summary.json").read_text()) == old
+        assert load(str(out / "inverse-jacobian")).status == "ok"  # readable while it runs
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130
+    assert json.loads((out / "inverse-jacobian" / "summary.json").read_text()) == old
+    assert json.loads((out / "run.json").read_text())["status"] == "finished"
+    kept = tmp_path / ".o.visadapt-interrupted"
+    assert f"the previous run in {out} is unchanged" in err and str(kept) in err
+    assert load(str(kept / "inverse-jacobian")).status.startswith("interrupted: SIGINT at t = ")
+    assert not (out / LOCK).exists() and sorted(os.listdir(tmp_path)) == [kept.name, "o"]
+
+
 # -- meshcat ------------------------------------------------------------------------------------
 
 def _listening(port: int) -> list[str]:
