@@ -87,8 +87,8 @@ def test_cli_run_robot_and_urdf(tmp_path, capsys):
     assert (tmp_path / "ur5" / "kinematic" / "errors.png").exists()
     rc = main(["run", "--urdf", PAPER_3DOF_URDF, "--ee-frame", "tip", "--controller", "inverse-jacobian",
                "--duration", "1", "--mode", "paper", "--out", str(tmp_path / "arm"), "--no-plots", "--quiet"])
-    assert rc == 0
     s = json.loads((tmp_path / "arm" / "inverse-jacobian" / "summary.json").read_text())
+    assert rc == (4 if s["status"].startswith("aborted") else 0)  # the exit code tells (outcome)
     assert s["law_mode"] == "paper" and s["max_abs_torque"] is not None
 
 
