@@ -192,7 +192,7 @@ def lost_cell(cell: Cell, exc: BaseException) -> dict:
 def run_envelope(cells, workers: int | None = None, dask_address: str | None = None,
                  progress: bool = True) -> list[dict]:
     """Run the cells on local processes (default: all cores) or on a Dask cluster."""
-    from .sweep import map_parallel
+    from .parallel import map_parallel
 
     total, done = len(cells), [0]
 

@@ -261,7 +261,7 @@ def run_samples(specs, names, workers: int | None = None, dask_address: str | No
     method (status ``error: ...``), never a lost comparison."""
     from functools import partial
 
-    from ..sweep import map_parallel
+    from ..parallel import map_parallel
 
     if not specs:
         return []
