@@ -7,7 +7,7 @@ import difflib
 import os
 
 from .cli_common import _actuation, _controllers, _floats, _run_and_report, _sensors, summary_table
-from .cliargs import check_html, output_folder, precheck, save_options
+from .cliargs import NONNEGATIVE, POSITIVE, check_html, output_folder, precheck, save_options
 
 
 def robot_name_hint(exc):
@@ -68,9 +68,9 @@ def _add_plant_flags(p) -> None:
                    help="measure through a rendered ArUco marker on the end effector, detected "
                         "by OpenCV (extra 'vision'); uses --camera-hz (default 30) and "
                         "--latency-frames")
-    g.add_argument("--image-noise", type=float, default=0.0,
+    g.add_argument("--image-noise", type=NONNEGATIVE, default=0.0,
                    help="Gaussian noise on the rendered frames [grey levels of 255]")
-    g.add_argument("--marker-side", type=float, default=0.08, help="marker side [m]")
+    g.add_argument("--marker-side", type=POSITIVE, default=0.08, help="marker side [m]")
     g.add_argument("--hide-frames", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of camera frames with the marker hidden (lost frames)")
 
@@ -97,6 +97,7 @@ def _run_plant_or_vision(args, sc, controllers, out, timing):
         with args.guard.during("saving"):
             res.save(out.sub(kind), **save_options(args))
         rows.append(res.summary())
+        out.note_status(kind, rows[-1]["status"])
         results[kind] = res
         acc = res.metadata.get("vision")
         if acc and acc.get("centre_error_px"):
@@ -133,7 +134,8 @@ def _features(text: str):
 
 def cmd_run(args) -> int:
     """``visadapt run``: a scenario file, or any arm with scaled gains and wrong estimates;
-    writes one folder per law (and ``--html`` animations). Returns the exit code (0)."""
+    writes one folder per law (and ``--html`` animations). Returns the exit code: the worst
+    law's (:mod:`visadapt.outcome`: 0 ok, 3 degraded, 4 aborted)."""
     from .errors import InputError
     from .scenarios.config import load_scenario_file
     from .scenarios.generic import arm_scenario
@@ -216,7 +218,7 @@ def cmd_run(args) -> int:
             viz.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
                           camera_estimated=sc.camera_estimated, host=args.meshcat_host,
                           setup_guard=lambda: args.guard.during("saving"))
-    return 0
+    return out.exit_code
 
 
 def _points_note(sc) -> str:
