@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from visadapt import plots  # noqa: E402
+from visadapt import plot_estimates, plots  # noqa: E402
 from visadapt.robot import load_robot  # noqa: E402
 from visadapt.scenarios.base import run, true_values  # noqa: E402
 from visadapt.scenarios.generic import arm_scenario  # noqa: E402
@@ -239,3 +239,220 @@ def test_recorded_scene_has_a_colour_key(tmp_path):
                            tmp_path / "b.html").read_text(encoding="utf-8")
     assert "true camera" in page and "where the estimates put it" not in page
     assert "orange: camera where the estimates put it" in viz.legend_text(True)
+
+
+# -- readable estimates, layouts that do not overlap, the task error in robust mode ----------
+
+
+def _extent(artist, renderer):
+    return artist.get_window_extent(renderer)
+
+
+def _overlapping_text(fig) -> list[str]:
+    """Titles, the suptitle and legends that overlap another panel's box or one another, or
+    reach outside the figure (the figure is drawn first: final layout)."""
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    box = fig.bbox
+    axes = [ax for ax in fig.axes if ax.axison]
+    items = []  # (name, bbox, the axes it belongs to)
+    if fig._suptitle is not None and fig._suptitle.get_text():
+        items.append(("suptitle", _extent(fig._suptitle, r), None))
+    for ax in axes:
+        if ax.title.get_text():
+            items.append((f"title {ax.title.get_text()!r}", _extent(ax.title, r), ax))
+        if ax.get_legend() is not None:
+            items.append((f"legend of {ax.get_title()!r}", _extent(ax.get_legend(), r), ax))
+    for leg in fig.legends:
+        items.append(("figure legend", _extent(leg, r), None))
+    bad = []
+    for name, bb, owner in items:
+        if bb.x0 < box.x0 - 1 or bb.x1 > box.x1 + 1 or bb.y0 < box.y0 - 1 or bb.y1 > box.y1 + 1:
+            bad.append(f"{name} outside the figure")
+        for ax in axes:
+            if ax is not owner and bb.overlaps(ax.get_window_extent(r)):
+                bad.append(f"{name} overlaps the panel {ax.get_title()!r}")
+    for i, (n1, b1, _) in enumerate(items):
+        bad += [f"{n1} overlaps {n2}" for n2, b2, _ in items[i + 1:] if b1.overlaps(b2)]
+    return bad
+
+
+def test_the_overlap_check_can_fail():
+    fig, (a, b) = plt.subplots(2, 1, figsize=(4, 3))
+    a.set_title("top")
+    b.set_title("bottom")
+    fig.suptitle("a long suptitle over the top panel's title", y=0.9)
+    assert _overlapping_text(fig)
+    plt.close(fig)
+
+
+@pytest.fixture(scope="module")
+def panda_3s():
+    """A 3 s robust Panda run of the kinematic law (the estimates of every kind but a_d)."""
+    sc = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=3.0)
+    return sc, run(sc, "kinematic")
+
+
+def _fake_estimates(sc, T=50):
+    """A result-like object with the Panda's 98 estimates (the names of `visadapt run`)."""
+    from types import SimpleNamespace
+
+    rng = np.random.default_rng(1)
+    sizes = {"a_z_hat": len(sc.image.names_z), "a_zperp_hat": len(sc.image.names_perp),
+             "a_d_hat": len(sc.dynamics.names)}
+    arrays = {k: rng.standard_normal((T, n)).cumsum(axis=0) for k, n in sizes.items()}
+    meta = {"names_z": list(sc.image.names_z), "names_perp": list(sc.image.names_perp),
+            "names_d": list(sc.dynamics.names)}
+    return SimpleNamespace(t=np.linspace(0.0, 1.0, T), metadata=meta, **arrays)
+
+
+def test_panda_estimates_have_at_most_8_curves_a_panel_one_colour_per_joint_and_no_overlap(panda_3s):
+    sc, _ = panda_3s
+    res = _fake_estimates(sc)
+    assert sum(np.shape(getattr(res, k))[1] for k in ("a_z_hat", "a_zperp_hat", "a_d_hat")) == 98
+    fig = plot_estimates.estimates_figure(plt, res, true_values(sc), "panda:", plots._legend)
+    colour_of = {}  # group (link / translation) -> colour, the same in every panel
+    n_curves = 0
+    for ax in _axes(fig):
+        solid = [ln for ln in ax.get_lines() if ln.get_linestyle() == "-" and np.size(ln.get_xdata())]
+        assert 1 <= len(solid) <= 8, ax.get_title()
+        colours = [matplotlib.colors.to_hex(ln.get_color()) for ln in solid]
+        assert len(set(colours)) == len(colours), f"{ax.get_title()}: colours repeat"
+        for ln, c in zip(solid, colours, strict=True):
+            name = ln.get_label()
+            group = name.split("*", 1)[1] if "*" in name else name.rsplit(".", 1)[0]
+            family = "d" if name in sc.dynamics.names else "image"
+            assert colour_of.setdefault((family, group), c) == c, f"{group} changes colour"
+        n_curves += len(solid)
+    assert n_curves == 98
+    # link k in the colour of joint k (tab10's k-th), as tau_k in torques.png
+    assert colour_of[("d", "panda_link3")] == matplotlib.colors.to_hex("C2")
+    assert _overlapping_text(fig) == []
+    plt.close(fig)
+
+
+def test_paper_estimates_keep_their_four_panels():
+    sc = paper_scenario(duration=0.1)
+    res = run(sc, "inverse-jacobian")
+    fig = plots.build_controller_figures(res, true_values(sc), "paper:")["estimates.png"]
+    panels = [(ax.get_ylabel(), len([ln for ln in ax.get_lines() if ln.get_linestyle() == "-"
+                                     and np.size(ln.get_xdata())])) for ax in _axes(fig)]
+    assert panels == [("â_z (depth) [m]", 3), ("â_z⊥ (image) [px m]", 2),
+                      ("â_d (dynamics) [kg m²]", 6), ("â_d (dynamics) [N m]", 2)]
+    assert _overlapping_text(fig) == []
+    plt.close("all")
+
+
+def test_robust_errors_show_the_task_error_and_the_blended_reference(panda_3s):
+    sc, res = panda_3s
+    e0 = res.metadata["task_initial_error_px"]
+    assert e0 == pytest.approx(40.0, abs=0.5)
+    assert np.linalg.norm(res.x[0] - res.x_d[0]) < 1e-6  # the reference starts at x(0)
+    assert np.linalg.norm(res.x[0] - res.x_d_task[0]) == pytest.approx(e0, rel=1e-9)
+    figs = plots.build_controller_figures(res, true_values(sc), "panda kinematic:")
+    fig = figs["errors.png"]
+    top, bottom = _axes(fig)
+    assert "task error" in top.get_ylabel() and "blended reference" in bottom.get_ylabel()
+    for ax in (top, bottom):
+        labels = {ln.get_label() for ln in ax.get_lines()}
+        assert {"Δx1", "Δx2"} <= labels and any(lb.startswith("blend ends") for lb in labels)
+    first = [float(ln.get_ydata()[0]) for ln in top.get_lines() if ln.get_label().startswith("Δx")]
+    assert np.hypot(*first) == pytest.approx(e0, rel=1e-9)  # the task error, 40 px at t = 0
+    _check_readable("panda/errors.png", fig)
+    assert _overlapping_text(fig) == []
+    texts = {t.get_text() for t in figs["image_path.png"].axes[0].get_legend().get_texts()}
+    assert "blended reference (robust mode)" in texts
+    comparison = plots.build_comparison_figure({"kinematic": res})
+    labels = [ln.get_label() for ln in comparison.axes[0].get_lines()]
+    assert "kinematic: task error" in labels and "kinematic: vs blended reference" in labels
+    plt.close("all")
+
+
+def test_paper_mode_errors_are_one_panel_against_x_d():
+    res = run(paper_scenario(duration=0.1), "kinematic")
+    assert plots.task_trajectory(res) is None and res.x_d_task is res.x_d
+    fig = plots.build_controller_figures(res, None, "paper:")["errors.png"]
+    (ax,) = _axes(fig)
+    assert ax.get_ylabel() == "image error x − x_d [px]"
+    plt.close("all")
+
+
+@pytest.mark.parametrize("compact", [False, True])
+def test_the_task_trajectory_is_saved_and_old_files_still_load(panda_3s, tmp_path, compact):
+    import io
+    import json
+    import zipfile
+
+    from visadapt.simulation import load
+
+    _, res = panda_3s
+    res.save(str(tmp_path / "new"), compact=compact)
+    back = load(str(tmp_path / "new"))
+    assert np.allclose(back.x_d_task, res.x_d_task, atol=1e-3)
+    assert not np.allclose(back.x_d_task, back.x_d)
+    # a file written before x_d_task was stored: it reads as the reference
+    src, old = tmp_path / "new" / "result.npz", tmp_path / "old"
+    old.mkdir()
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(old / "result.npz", "w") as zout:
+        for item in zin.infolist():
+            if not item.filename.startswith("x_d_task"):
+                data = zin.read(item.filename)
+                if item.filename == "layout.npy":
+                    layout = json.loads(str(np.load(src)["layout"]))
+                    for part in ("alias", "shapes"):
+                        layout.get(part, {}).pop("x_d_task", None)
+                    buf = io.BytesIO()
+                    np.save(buf, np.array(json.dumps(layout)))
+                    data = buf.getvalue()
+                zout.writestr(item, data)
+    (old / "summary.json").write_text((tmp_path / "new" / "summary.json").read_text())
+    legacy = load(str(old))
+    assert legacy.x_d_task is legacy.x_d
+
+
+def _envelope_rows(laws):
+    rows = []
+    for c in laws:
+        for hz in (15.0, 30.0, 60.0):
+            for lat in (0, 2):
+                for sig in (0.0, 1.0):
+                    ok = not (c == "transpose-jacobian" and hz == 15.0)
+                    rows.append({"controller": c, "row": "grid", "camera_hz": hz,
+                                 "latency_frames": lat, "noise_px": sig, "success": ok,
+                                 "status": "ok" if ok else "aborted: x", "rms_per_point_px": 0.4,
+                                 "rms_error_last_5s_px": 0.4})
+        for extra in ("burst 0.5 s", "dropout 10 %", "torque 30 %"):
+            rows.append({"controller": c, "row": extra, "camera_hz": 30.0, "latency_frames": 1,
+                         "noise_px": 0.5, "success": True, "status": "ok",
+                         "rms_per_point_px": 0.6, "rms_error_last_5s_px": 0.6})
+    return rows
+
+
+@pytest.mark.parametrize("laws", [("kinematic",),
+                                  ("inverse-jacobian", "transpose-jacobian", "kinematic")])
+def test_envelope_titles_fit_and_do_not_overlap(laws):
+    from visadapt.envelope import build_envelope_figure
+
+    title = ("paper_3dof, robust mode, 20 s runs, difference velocity; success = no abort and "
+             "RMS last 5 s per point < max(1 px, 3 sigma)")
+    fig = build_envelope_figure(_envelope_rows(laws), title)
+    assert [ax.get_title().split("\n")[0] for ax in fig.axes[:len(laws)]] == list(laws)
+    assert _overlapping_text(fig) == []
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    cbar = fig.axes[-1].yaxis.label
+    assert fig.bbox.contains(*_extent(cbar, r).p0) and fig.bbox.contains(*_extent(cbar, r).p1)
+    plt.close(fig)
+
+
+def test_a_vision_run_reports_the_task_initial_error(panda_3s):
+    """`visadapt run --vision` printed "task px 0.00": the servo run did not record the task."""
+    pytest.importorskip("cv2")
+    from visadapt.servo.runs import run_scenario
+
+    sc, _ = panda_3s
+    res = run_scenario(sc.with_(duration=0.2), "kinematic", vision="aruco")
+    s = res.summary()
+    assert s["task_initial_error_px"] == pytest.approx(40.0, abs=0.5)
+    assert s["initial_error_px"] < 1.0  # the blended reference starts at the image
+    assert res.metadata["names_d"] and plots.task_trajectory(res) is not None

@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 __all__ = ["Cell", "grid", "run_cell", "run_envelope", "success_threshold", "write_csv",
-           "plot_envelope", "summarise"]
+           "plot_envelope", "build_envelope_figure", "summarise"]
 
 RATES_HZ = (15.0, 30.0, 60.0, 120.0)
 LATENCIES = (0, 1, 2, 3)
@@ -234,14 +234,29 @@ def summarise(rows) -> list[dict]:
 
 
 def plot_envelope(rows, path: str, title: str = "") -> str:
-    """envelope.png: per law a heatmap of RMS over the last 5 s [px] (log colour), camera rate
-    across, (latency, noise) down; failed cells hatched and marked with x (aborted) or o (RMS
-    above the threshold); the extra rows below the grid. Returns ``path``."""
+    """Write :func:`build_envelope_figure` to ``path`` (envelope.png); returns ``path``."""
+    import matplotlib.pyplot as plt
+
+    fig = build_envelope_figure(rows, title)
+    fig.savefig(path, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def build_envelope_figure(rows, title: str = ""):
+    """The envelope figure, open: per law a heatmap of RMS over the last 5 s per point [px]
+    (log colour), camera rate across, (latency, noise) down; failed cells marked with x
+    (aborted) or o (RMS above the threshold); the extra rows below the grid. The layout is
+    constrained (titles, colour bar and key never overlap) and the title wrapped to the
+    figure's width, for one law or three."""
+    import textwrap
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
+    from matplotlib.lines import Line2D
 
     laws = [c for c in LAWS if any(r["controller"] == c for r in rows)]
     grid_rows = [r for r in rows if r["row"] == "grid"]
@@ -250,8 +265,9 @@ def plot_envelope(rows, path: str, title: str = "") -> str:
     extras = sorted({r["row"] for r in rows if r["row"] != "grid"})
     labels = [f"{lat} fr, {sig:g} px" for lat, sig in ys] + [f"{e} (30 Hz, 1 fr, 0.5 px)"
                                                            for e in extras]
-    fig, axes = plt.subplots(1, len(laws), figsize=(3.6 * len(laws) + 1.5,
-                                                    0.32 * len(labels) + 1.6), squeeze=False)
+    width = 2.6 * len(laws) + 3.6
+    fig, axes = plt.subplots(1, len(laws), figsize=(width, 0.32 * len(labels) + 2.6),
+                             squeeze=False, layout="constrained")
     norm = LogNorm(vmin=0.05, vmax=100.0)
     im = None
     for ax, c in zip(axes[0], laws, strict=True):
@@ -276,12 +292,14 @@ def plot_envelope(rows, path: str, title: str = "") -> str:
         ax.set_yticks(range(len(labels)), labels if ax is axes[0][0] else [], fontsize=7)
         if extras:
             ax.axhline(len(ys) - 0.5, color="w", lw=2)
-    fig.colorbar(im, ax=list(axes[0]), label="RMS last 5 s per point [px] (x: aborted, o: above "
-                 "max(1, 3 sigma))", shrink=0.9)
-    fig.suptitle(title, fontsize=10)
-    fig.savefig(path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    fig.colorbar(im, ax=list(axes[0]), label="RMS last 5 s per point [px]", shrink=0.9)
+    key = [Line2D([], [], ls="none", marker="x", color="red", mew=2, ms=7, label="aborted"),
+           Line2D([], [], ls="none", marker="o", color="red", mew=2, ms=7, mfc="none",
+                  label="RMS above max(1 px, 3 sigma)")]
+    fig.legend(handles=key, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
+    if title:
+        fig.suptitle(textwrap.fill(title, width=max(30, int(width * 12))), fontsize=9)
+    return fig
 
 
 def add_parser(sub) -> None:

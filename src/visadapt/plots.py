@@ -11,30 +11,31 @@ label with its unit, every panel a legend, and no plotted sample lies outside th
 unmarked. A torque axis is cut only when a short spike would flatten everything else (peak
 above :data:`CLIP_FACTOR` x the 99.5th percentile); the cut samples are then drawn as
 triangles on the axis edge and the legend gives the peak. Estimates are named after their
-parameters and grouped by kind and unit, each true value dashed in its estimate's colour.
+parameters and grouped by kind, unit and quantity (at most :data:`MAX_LINES_PER_PANEL` a
+panel, one colour per joint or link: :mod:`visadapt.plot_estimates`), each true value dashed
+in its estimate's colour. In robust mode the reference the law tracks is blended in from x(0)
+(:class:`visadapt.trajectories.Blend`), so ``errors.png`` shows the task error (against the
+task's desired trajectory, ``SimulationResult.x_d_task``) above the error to that reference,
+and ``image_path.png`` and the comparison both.
 matplotlib is imported only when a figure is made.
 """
 
 from __future__ import annotations
 
 import os
-import re
 
 import numpy as np
 
+from .plot_estimates import MAX_LINES_PER_PANEL, estimates_figure, parameter_unit
+
 __all__ = ["controller_figures", "build_controller_figures", "comparison_figure",
-           "build_comparison_figure", "parameter_unit", "CLIP_FACTOR", "MAX_LINES_PER_PANEL"]
+           "build_comparison_figure", "parameter_unit", "task_trajectory", "CLIP_FACTOR", "MAX_LINES_PER_PANEL"]
 
 #: A torque axis is cut (and the cut marked) when the peak |τ| exceeds this many times the
 #: 99.5th percentile of |τ|; otherwise every sample is shown.
 CLIP_FACTOR = 3.0
-#: At most this many estimates share a panel (each with its own colour and legend entry).
-MAX_LINES_PER_PANEL = 10
 #: gid of the markers drawn where samples were cut off an axis
 CLIP_GID = "clipped"
-
-#: units of the paper arm's dynamic parameters a1..a8 (visadapt.scenarios.paper_dynamics)
-_PAPER_AD_UNITS = {f"a{i}": "kg m²" for i in range(1, 7)} | {"a7": "N m", "a8": "N m"}
 
 
 def _plt():
@@ -50,37 +51,6 @@ def _save(fig, path: str) -> str:
     fig.savefig(path, dpi=110, bbox_inches="tight")
     _plt().close(fig)
     return path
-
-
-def parameter_unit(group: str, name: str) -> str:
-    """Unit of one estimated parameter, from its group and name.
-
-    Args:
-        group: "a_z" (depth parameters: products of H's third row with translations, or H[2,3],
-            all in m), "a_zperp" (image parameters: H's first two rows, in px, times
-            translations [m]: px m) or "a_d" (dynamic parameters).
-        name: the parameter's name (``ImageRegressor.names_z`` / ``names_perp``,
-            ``DynamicRegressor.names``): ``"<body>.I.."`` is an inertia [kg m²],
-            ``"<body>.m[xyz]"`` a first moment [kg m], ``"<body>.m"`` a mass [kg]; the paper's
-            a1..a6 are inertias [kg m²], a7 and a8 gravity torques [N m].
-
-    Returns:
-        The unit as text ("m", "px m", "kg m²", "kg m", "kg", "N m"), or "" when unknown.
-    """
-    if group == "a_z":
-        return "m"
-    if group == "a_zperp":
-        return "px m"
-    if name in _PAPER_AD_UNITS:
-        return _PAPER_AD_UNITS[name]
-    leaf = re.sub(r"\[g\]$", "", name).rsplit(".", 1)[-1]
-    if leaf.startswith("I"):
-        return "kg m²"
-    if leaf in ("mx", "my", "mz"):
-        return "kg m"
-    if leaf == "m":
-        return "kg"
-    return ""
 
 
 def _legend(ax, outside: bool = False, **kw):
@@ -113,70 +83,6 @@ def _torque_axis(ax, t, tau, labels):
             label=f"beyond the axis (peak |τ{j + 1}| = {peak:.1f} N m at t = {t[k]:.3f} s)")
 
 
-def _estimate_panels(result, true_values):
-    """(group label, unit, names, estimates (T, k), true values (k,) or None) per panel."""
-    meta = result.metadata or {}
-    groups = [("a_z_hat", "a_z", "â_z (depth)", meta.get("names_z")),
-              ("a_zperp_hat", "a_zperp", "â_z⊥ (image)", meta.get("names_perp")),
-              ("a_d_hat", "a_d", "â_d (dynamics)", meta.get("names_d"))]
-    panels = []
-    for attr, key, label, names in groups:
-        est = np.asarray(getattr(result, attr), dtype=float)
-        if est.ndim != 2 or est.shape[1] == 0 or not np.any(np.isfinite(est)):
-            continue
-        k = est.shape[1]
-        names = list(names) if names is not None and len(names) == k else [f"{key}[{i}]" for i in range(k)]
-        true = None
-        if true_values is not None and true_values.get(key) is not None:
-            true = np.asarray(true_values[key], dtype=float).ravel()
-            true = true if true.size == k else None
-        units = [parameter_unit(key, n) for n in names]
-        for unit in dict.fromkeys(units):  # first-seen order
-            idx = [i for i in range(k) if units[i] == unit]
-            for c in range(0, len(idx), MAX_LINES_PER_PANEL):
-                sel = idx[c:c + MAX_LINES_PER_PANEL]
-                panels.append((label, unit, [names[i] for i in sel], est[:, sel],
-                               None if true is None else true[sel]))
-    return panels
-
-
-def _estimates_figure(plt, result, true_values, title):
-    t = result.t
-    panels = _estimate_panels(result, true_values)
-    if not panels:
-        fig, ax = plt.subplots(figsize=(6.4, 2.0))
-        ax.text(0.5, 0.5, "no estimates recorded", ha="center", va="center")
-        ax.set_axis_off()
-        return fig
-    ncol = 2 if len(panels) > 4 else 1
-    nrow = -(-len(panels) // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(7.8 * ncol, 2.3 * nrow + 0.6), squeeze=False,
-                             sharex=True)
-    colors = plt.get_cmap("tab10").colors
-    for ax, (label, unit, names, est, true) in zip(axes.ravel(order="F"), panels, strict=False):
-        for i, name in enumerate(names):
-            c = colors[i % len(colors)]
-            ax.plot(t, est[:, i], lw=1.0, color=c, label=name)
-            if true is not None and np.isfinite(true[i]):
-                ax.plot([t[0], t[-1]], [true[i], true[i]], "--", lw=0.8, color=c)
-        ax.set_ylabel(f"{label} [{unit}]" if unit else label, fontsize=8)
-        ax.grid(alpha=0.3)
-        if true is not None:
-            ax.plot([], [], "k--", lw=0.8, label="true value (dashed)")
-        _legend(ax, outside=True, fontsize=6)
-    for ax in axes.ravel()[len(panels):]:
-        ax.set_axis_off()
-    for ax in axes[-1, :]:
-        ax.set_xlabel("t [s]")
-    if ncol == 2 and len(panels) % 2:  # the last left-column axis is above an empty cell
-        axes[nrow - 1, 0].xaxis.set_tick_params(labelbottom=True)
-    fig.suptitle(f"{title} parameter estimates (solid) and true values (dashed, same colour)\n"
-                 "only the image error must converge; the estimates need not reach the true "
-                 "values", fontsize=9)
-    fig.tight_layout()
-    return fig
-
-
 def build_controller_figures(result, true_values: dict | None = None, title: str = "") -> dict:
     """The figures of one run, open (file name -> matplotlib Figure); the caller closes them.
 
@@ -193,20 +99,78 @@ def build_controller_figures(result, true_values: dict | None = None, title: str
         "estimates.png"} -> Figure.
     """
     plt = _plt()
-    t = result.t
-    err = result.x - result.x_d
-    N = result.z.shape[1]
-    figs = {}
+    figs = {"errors.png": _errors_figure(plt, result, title),
+            "depth.png": _depth_figure(plt, result, title)}
+    figs.update(_commands_figure(plt, result, title))
+    figs["image_path.png"] = _path_figure(plt, result, title)
+    figs["estimates.png"] = estimates_figure(plt, result, true_values, title, _legend)
+    return figs
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.6))
-    for i in range(err.shape[1]):
-        ax.plot(t, err[:, i], lw=1.0, label=f"Δx{i % 2 + 1}" + (f" (point {i // 2 + 1})" if N > 1 else ""))
-    ax.set(xlabel="t [s]", ylabel="image error x − x_d [px]", title=f"{title} image-space tracking errors")
+
+def task_trajectory(result):
+    """The task's desired image trajectory (T, 2N) [px] when it differs from the reference the
+    law tracked (robust mode's blend from x(0)), else None (paper mode: they are one)."""
+    task = getattr(result, "x_d_task", None)
+    if task is None or np.shape(task) != np.shape(result.x_d):
+        return None
+    with np.errstate(invalid="ignore"):
+        differs = np.abs(np.asarray(task, float) - result.x_d) > 1e-6
+    return np.asarray(task, float) if np.any(differs) else None
+
+
+def _blend_end(result, task) -> float | None:
+    """The first time [s] from which the reference equals the task (the blend's end)."""
+    with np.errstate(invalid="ignore"):
+        apart = np.flatnonzero(np.any(np.abs(task - result.x_d) > 1e-6, axis=1))
+    k = int(apart[-1]) + 1 if apart.size else 0
+    return float(result.t[k]) if k < result.t.size else None
+
+
+def _error_axis(ax, t, err, N, ylabel, title):
+    """Image errors (T, 2N) [px]: per coordinate for N <= 4 points, per point's norm beyond."""
+    if N <= 4:
+        for i in range(err.shape[1]):
+            ax.plot(t, err[:, i], lw=1.0,
+                    label=f"Δx{i % 2 + 1}" + (f" (point {i // 2 + 1})" if N > 1 else ""))
+    else:
+        norms = np.linalg.norm(err.reshape(err.shape[0], N, 2), axis=2)
+        for k in range(N):
+            ax.plot(t, norms[:, k], lw=1.0, label=f"|Δx| (point {k + 1})")
+    ax.set(ylabel=ylabel, title=title)
     ax.grid(alpha=0.3)
-    _legend(ax, ncol=2 if N > 1 else 1)
-    fig.tight_layout()
-    figs["errors.png"] = fig
 
+
+def _errors_figure(plt, result, title):
+    """errors.png: x − x_d (Figs. 2, 5); in robust mode the task error above the error to
+    the blended reference the law tracks."""
+    t, N = result.t, result.z.shape[1]
+    task = task_trajectory(result)
+    ncol = 2 if 1 < N <= 4 else 1
+    if task is None:
+        fig, ax = plt.subplots(figsize=(6.4, 3.6))
+        _error_axis(ax, t, result.x - result.x_d, N, "image error x − x_d [px]",
+                    f"{title} image-space tracking errors")
+        ax.set_xlabel("t [s]")
+        _legend(ax, ncol=ncol)
+        fig.tight_layout()
+        return fig
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.0), sharex=True)
+    _error_axis(top, t, result.x - task, N, "task error x − x_d,task [px]",
+                f"{title} image error against the task's desired trajectory")
+    _error_axis(bottom, t, result.x - result.x_d, N, "x − blended reference [px]",
+                "against the reference the law tracks (blended in from x(0))")
+    end = _blend_end(result, task)
+    for ax in (top, bottom):
+        if end is not None:
+            ax.axvline(end, color="0.4", lw=0.8, ls=":", label=f"blend ends (t = {end:.2f} s)")
+        _legend(ax, ncol=ncol)
+    bottom.set_xlabel("t [s]")
+    fig.tight_layout()
+    return fig
+
+
+def _depth_figure(plt, result, title):
+    t, N = result.t, result.z.shape[1]
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     for k in range(N):
         sfx = f" (point {k + 1})" if N > 1 else ""
@@ -218,15 +182,17 @@ def build_controller_figures(result, true_values: dict | None = None, title: str
     ax.grid(alpha=0.3)
     _legend(ax)
     fig.tight_layout()
-    figs["depth.png"] = fig
+    return fig
 
+
+def _commands_figure(plt, result, title) -> dict:
+    """{"torques.png": ...} (Figs. 4, 7) or, for the kinematic scheme, {"commands.png": ...}."""
+    t = result.t
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     if np.any(np.isfinite(result.tau)):
         n = result.tau.shape[1]
         _torque_axis(ax, t, result.tau, [f"τ{j + 1}" for j in range(n)])
         ax.set(xlabel="t [s]", ylabel="commanded torque [N m]", title=f"{title} control torques")
-        ax.grid(alpha=0.3)
-        _legend(ax, outside=n > 4)
         name = "torques.png"
     else:
         n = result.dq_cmd.shape[1]
@@ -234,32 +200,38 @@ def build_controller_figures(result, true_values: dict | None = None, title: str
             ax.plot(t, result.dq_cmd[:, j], lw=1.0, label=f"q̇r{j + 1}")
         ax.set(xlabel="t [s]", ylabel="joint velocity command [rad/s]",
                title=f"{title} joint velocity commands")
-        ax.grid(alpha=0.3)
-        _legend(ax, outside=n > 4)
         name = "commands.png"
+    ax.grid(alpha=0.3)
+    _legend(ax, outside=n > 4)
     fig.tight_layout()
-    figs[name] = fig
+    return {name: fig}
 
+
+def _path_figure(plt, result, title):
+    """image_path.png: the desired path (the task's), the actual one, their starts; in robust
+    mode also the blended reference."""
+    task = task_trajectory(result)
+    desired = result.x_d if task is None else task
     fig, ax = plt.subplots(figsize=(5.2, 4.8))
-    for k in range(N):
+    for k in range(result.z.shape[1]):
         first = k == 0
-        ax.plot(result.x_d[:, 2 * k], result.x_d[:, 2 * k + 1], "k--", lw=1.0,
-                label="desired x_d" if first else None)
-        ax.plot(result.x[:, 2 * k], result.x[:, 2 * k + 1], lw=1.2, color="C0",
+        u, v = 2 * k, 2 * k + 1
+        ax.plot(desired[:, u], desired[:, v], "k--", lw=1.0, label="desired x_d" if first else None)
+        if task is not None:
+            ax.plot(result.x_d[:, u], result.x_d[:, v], ":", lw=1.2, color="0.5",
+                    label="blended reference (robust mode)" if first else None)
+        ax.plot(result.x[:, u], result.x[:, v], lw=1.2, color="C0",
                 label="actual x" if first else None)
-        ax.plot(result.x[0, 2 * k], result.x[0, 2 * k + 1], "o", ms=5, color="C3",
+        ax.plot(result.x[0, u], result.x[0, v], "o", ms=5, color="C3",
                 label="start x(0)" if first else None)
-        ax.plot(result.x_d[0, 2 * k], result.x_d[0, 2 * k + 1], "x", ms=6, color="k",
+        ax.plot(desired[0, u], desired[0, v], "x", ms=6, color="k",
                 label="desired start x_d(0)" if first else None)
     ax.set(xlabel="u [px]", ylabel="v [px]", title=f"{title} image-plane path")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(alpha=0.3)
-    _legend(ax)
+    _legend(ax, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)  # off the path
     fig.tight_layout()
-    figs["image_path.png"] = fig
-
-    figs["estimates.png"] = _estimates_figure(plt, result, true_values, title)
-    return figs
+    return fig
 
 
 def controller_figures(result, folder: str, true_values: dict | None = None,
@@ -276,12 +248,23 @@ def controller_figures(result, folder: str, true_values: dict | None = None,
 
 def build_comparison_figure(results: dict):
     """Image-error norm |Δx| [px] of several controllers ({name: result}) on one log-scale
-    plot, open; values below 1e-6 px are drawn at 1e-6 px (said in the axis label)."""
+    plot, open; values below 1e-6 px are drawn at 1e-6 px (said in the axis label). In
+    robust mode the task error is solid, the error to the blended reference dashed."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
+    robust = False
     for name, res in results.items():
-        ax.semilogy(res.t, np.maximum(res.error_norm, 1e-6), lw=1.0, label=name)
+        task = task_trajectory(res)
+        norm = res.error_norm if task is None else np.linalg.norm(res.x - task, axis=1)
+        line = ax.semilogy(res.t, np.maximum(norm, 1e-6), lw=1.0,
+                           label=name if task is None else f"{name}: task error")[0]
+        if task is not None:
+            robust = True
+            ax.semilogy(res.t, np.maximum(res.error_norm, 1e-6), lw=0.8, ls="--",
+                        color=line.get_color(), label=f"{name}: vs blended reference")
     ax.axhline(1.0, color="k", lw=0.5, ls=":", label="1 px")
+    if robust:
+        fig.set_size_inches(7.4, 4.0)
     ax.set(xlabel="t [s]", ylabel="|Δx| [px] (floor 1e-6)", title="image error norm")
     ax.grid(alpha=0.3, which="both")
     _legend(ax)

@@ -117,6 +117,16 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
         ctrl = wrap(ctrl)
     result = simulate(scenario.robot, scenario.camera, ctrl, scenario.trajectory, scenario.q0,
                       scenario.dq0, **kw)
+    record_scenario(result, scenario)
+    return result
+
+
+def record_scenario(result, scenario: Scenario) -> None:
+    """Record the scenario and its task in ``result`` (any run of ``scenario``: simulated, on
+    another plant or through a camera): the metadata's ``scenario``, ``law_mode``, parameter
+    names and ``task_initial_error_px`` = |x(q0) − x_d,task(0)| [px] of the true projection,
+    and ``x_d_task`` (T, 2N) [px], the task's desired trajectory at the recorded instants,
+    when robust mode blended the reference in from x(0)."""
     target = getattr(scenario.trajectory, "target", scenario.trajectory)  # behind a Blend
     x0 = scenario.camera.project(scenario.robot.feature_positions(scenario.q0), check=False).ravel()
     result.metadata.update(scenario=scenario.name, law_mode=scenario.mode,
@@ -124,7 +134,11 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
                            names_z=list(scenario.image.names_z),
                            names_perp=list(scenario.image.names_perp),
                            names_d=list(getattr(scenario.dynamics, "names", ())))
-    return result
+    if target is not scenario.trajectory:
+        task = np.full_like(result.x_d, np.nan)
+        for k, t in enumerate(result.t):
+            task[k] = target(float(t))[0]
+        result.x_d_task = task
 
 
 def true_values(scenario: Scenario) -> dict:

@@ -55,7 +55,7 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str |
         :class:`~visadapt.simulation.SimulationResult` (truth from the true projection);
         with vision its metadata holds the detector's measured accuracy (``"vision"``).
     """
-    from ..scenarios.base import run
+    from ..scenarios.base import record_scenario, run
 
     if vision not in VISION:
         raise InputError(f"unknown vision {vision!r}; valid: aruco (or none)")
@@ -84,5 +84,6 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str |
                                     velocity_filter=velocity_filter)
     res = run_servo(servo, the_plant, scenario.camera, scenario.duration, scenario.q0,
                     scenario.dq0, sensor=sensor)
-    res.metadata.update(scenario=scenario.name, vision=sensor.accuracy())
+    record_scenario(res, scenario)  # names, |Δx(0)| and x_d of the task (not of the blend)
+    res.metadata.update(vision=sensor.accuracy())
     return res

@@ -107,7 +107,11 @@ class SimulationResult:
         dq_cmd: joint velocity command (T, nv) [rad/s] (NaN for torque control).
         x, dx: TRUE image points / velocities (T, 2N) [px, px/s].
         x_meas, dx_meas: what the controller received (equal to x, dx with ideal sensors).
-        x_d, dx_d: desired image trajectory (T, 2N) [px, px/s].
+        x_d, dx_d: desired image trajectory (T, 2N) [px, px/s]: the reference the law
+            tracks (in robust mode blended in from x(0), :class:`visadapt.trajectories.Blend`).
+        x_d_task: the task's desired image trajectory (T, 2N) [px], before any blend (what
+            the user asked for; equal to ``x_d`` in paper mode; ``x_d`` when not given, and in
+            files written before it was stored).
         z: true depths (T, N) [m]; z_hat: the controller's estimated depths (T, N) [m].
         estimates: all estimates (T, n_est) at t_k; a_d_hat, a_z_hat, a_zperp_hat: split.
         sigma_min: smallest singular value of J*^ (T,) [px m/rad].
@@ -144,8 +148,13 @@ class SimulationResult:
     saturated: np.ndarray
     outside_image: np.ndarray
     joint_limit_violation: np.ndarray
+    x_d_task: np.ndarray | None = None
     status: str = "ok"
     metadata: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.x_d_task is None:
+            self.x_d_task = self.x_d
 
     # -- derived quantities ---------------------------------------------------------------------
     @property
@@ -333,8 +342,9 @@ class SimulationResult:
         path = os.path.join(folder, RESULT_FILE)
         if not os.path.isfile(path):
             raise RobotFileNotFound(path, what="simulation result")
-        names = [f.name for f in fields(cls) if f.name not in ("status", "metadata")]
-        arrays, meta = read_npz(path, names, os.path.join(folder, SUMMARY_FILE))
+        names = [f.name for f in fields(cls) if f.name not in ("status", "metadata", "x_d_task")]
+        arrays, meta = read_npz(path, names, os.path.join(folder, SUMMARY_FILE),
+                                optional=("x_d_task",))
         metadata = meta["metadata"]
         return cls(status=meta["status"], metadata=metadata, **arrays)
 

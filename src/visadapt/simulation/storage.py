@@ -140,8 +140,10 @@ def npz_bytes(entries: dict, *, status: str, metadata: dict, layout: dict, run_i
     return buf.getvalue()
 
 
-def read_npz(path: str, names, summary_path: str | None = None) -> tuple[dict, dict]:
-    """(arrays by name, meta strings decoded from JSON) of a result file.
+def read_npz(path: str, names, summary_path: str | None = None,
+             optional=()) -> tuple[dict, dict]:
+    """(arrays by name, meta strings decoded from JSON) of a result file; the ``optional``
+    names are read when present (arrays added after older files were written).
 
     Raises:
         ResultFileDamaged: not a readable npz, a missing or malformed array, or a summary
@@ -171,7 +173,7 @@ def read_npz(path: str, names, summary_path: str | None = None) -> tuple[dict, d
     layout = meta.get("layout") or {"format": FULL}
     arrays = {}
     try:
-        for name in names:
+        for name in (*names, *optional):
             if name in raw:
                 arrays[name] = raw[name]
             elif name + _SHUF in raw:
