@@ -306,10 +306,18 @@ def _fake_estimates(sc, T=50):
     return SimpleNamespace(t=np.linspace(0.0, 1.0, T), metadata=meta, **arrays)
 
 
-def test_panda_estimates_have_at_most_8_curves_a_panel_one_colour_per_joint_and_no_overlap(panda_3s):
-    sc, _ = panda_3s
+@pytest.mark.slow  # 6 and 12 s: drawing 16 and 25 panels
+@pytest.mark.parametrize("points", [1, 3])
+def test_panda_estimates_have_at_most_8_curves_a_panel_one_colour_per_joint_and_no_overlap(
+        panda_3s, points):
+    if points == 1:
+        sc = panda_3s[0]
+    else:  # `visadapt run --robot panda --features 3`: 12 translations, 152 estimates
+        features = [[0.0, 0.0, 0.1], [0.15, 0.0, 0.05], [0.0, 0.15, 0.0]]
+        sc = arm_scenario(load_robot("panda", features=features), duration=1.0)
     res = _fake_estimates(sc)
-    assert sum(np.shape(getattr(res, k))[1] for k in ("a_z_hat", "a_zperp_hat", "a_d_hat")) == 98
+    total = sum(np.shape(getattr(res, k))[1] for k in ("a_z_hat", "a_zperp_hat", "a_d_hat"))
+    assert total == (98 if points == 1 else 152)
     fig = plot_estimates.estimates_figure(plt, res, true_values(sc), "panda:", plots._legend)
     colour_of = {}  # group (link / translation) -> colour, the same in every panel
     n_curves = 0
@@ -324,7 +332,14 @@ def test_panda_estimates_have_at_most_8_curves_a_panel_one_colour_per_joint_and_
             family = "d" if name in sc.dynamics.names else "image"
             assert colour_of.setdefault((family, group), c) == c, f"{group} changes colour"
         n_curves += len(solid)
-    assert n_curves == 98
+    assert n_curves == total
+    columns = {}  # the lowest panel of each column shows the time axis
+    for ax in _axes(fig):
+        columns.setdefault(round(ax.get_position().x0, 3), []).append(ax)
+    for col in columns.values():
+        low = min(col, key=lambda a: a.get_position().y0)
+        assert low.get_xlabel() == "t [s]"
+        assert any(t.get_visible() and t.get_text() for t in low.get_xticklabels())
     # link k in the colour of joint k (tab10's k-th), as tau_k in torques.png
     assert colour_of[("d", "panda_link3")] == matplotlib.colors.to_hex("C2")
     assert _overlapping_text(fig) == []

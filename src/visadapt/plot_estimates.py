@@ -72,11 +72,12 @@ def _quantity_group(key: str, name: str) -> tuple[str | None, str]:
 
 def _pack(blocks):
     """Panels of whole blocks (lists of (index, group)): at most MAX_LINES_PER_PANEL curves
-    and no group twice in a panel; a block too large for one panel is cut."""
+    and no group twice in a panel; a block too large for one panel is cut into equal parts."""
     panels, cur = [], []
     for block in blocks:
-        for c in range(0, len(block), MAX_LINES_PER_PANEL):
-            part = block[c:c + MAX_LINES_PER_PANEL]
+        size = -(-len(block) // -(-len(block) // MAX_LINES_PER_PANEL))  # equal parts
+        for c in range(0, len(block), size):
+            part = block[c:c + size]
             groups = {g for _, g in cur}
             if cur and (len(cur) + len(part) > MAX_LINES_PER_PANEL
                         or groups & {g for _, g in part}):
@@ -125,8 +126,9 @@ def estimate_panels(result, true_values) -> list[dict]:
                 idx = [i for i, _ in panel]
                 quantities = dict.fromkeys(parsed[i][0] or names[i] for i in idx)
                 each = " of each link" if key == "a_d" else " × each translation"
-                title = "; ".join(q + (each if any(parsed[i][0] == q for i in idx) else "")
-                                  for q in quantities)
+                structured = {parsed[i][0] for i in idx} - {None}
+                title = "; ".join(q + (each if q in structured else "") for q in quantities)
+                title = title if structured else ""  # unstructured names: the legend says it
                 panels.append(dict(label=label, unit=unit, title=title,
                                    names=[names[i] for i in idx],
                                    groups=[g for _, g in panel],
@@ -136,16 +138,15 @@ def estimate_panels(result, true_values) -> list[dict]:
 
 
 def _colour_keys(plt, panels) -> dict:
-    """(family, group) -> colour: one colour per group, in first-seen order per family."""
+    """(family, group) -> colour: one colour per group, in first-seen order per family
+    (tab10 for up to 10 groups: link k in the colour of joint k, C(k-1))."""
     keys: dict = {}
     for family in ("image", "dynamics"):
         groups = list(dict.fromkeys(g for p in panels if p["family"] == family for g in p["groups"]))
         n = len(groups)
-        if n <= 10:
-            colours = plt.get_cmap("tab10").colors
-        elif n <= 20:
-            colours = plt.get_cmap("tab20").colors
-        else:
+        colours = [*plt.get_cmap("tab10").colors, *plt.get_cmap("Dark2").colors,
+                   *plt.get_cmap("Set1").colors]  # saturated colours, tab10's first
+        if n > len(colours):
             colours = [plt.get_cmap("hsv")(i / n) for i in range(n)]
         keys.update({(family, g): colours[i] for i, g in enumerate(groups)})
     return keys
@@ -163,7 +164,7 @@ def estimates_figure(plt, result, true_values, title: str, legend):
     ncol = 2 if len(panels) > 4 else 1
     nrow = -(-len(panels) // ncol)
     fig, axes = plt.subplots(nrow, ncol, figsize=(7.8 * ncol, 2.3 * nrow + 0.8), squeeze=False,
-                             sharex=True)
+                             sharex=True, layout="constrained")  # room for suptitle, legends
     colour = _colour_keys(plt, panels)
     for ax, p in zip(axes.ravel(order="F"), panels, strict=False):
         for i, name in enumerate(p["names"]):
@@ -177,14 +178,13 @@ def estimates_figure(plt, result, true_values, title: str, legend):
         if p["true"] is not None:
             ax.plot([], [], "k--", lw=0.8, label="true value (dashed)")
         legend(ax, outside=True, fontsize=6)
-    for ax in axes.ravel()[len(panels):]:
+    for ax in axes.ravel(order="F")[len(panels):]:
         ax.set_axis_off()
-    for ax in axes[-1, :]:
-        ax.set_xlabel("t [s]")
-    if ncol == 2 and len(panels) % 2:  # the last left-column axis is above an empty cell
-        axes[nrow - 1, 0].xaxis.set_tick_params(labelbottom=True)
+    for col in range(ncol):  # the lowest panel of each column (above an empty cell or not)
+        used = min(nrow, len(panels) - col * nrow)
+        axes[used - 1, col].xaxis.set_tick_params(labelbottom=True)
+        axes[used - 1, col].set_xlabel("t [s]")
     fig.suptitle(f"{title} parameter estimates (solid) and true values (dashed, same colour)\n"
                  "only the image error must converge; the estimates need not reach the true "
                  "values", fontsize=9)
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.45 / fig.get_figheight()))  # room for it
     return fig
