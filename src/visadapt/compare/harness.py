@@ -203,6 +203,7 @@ def metrics(result, controller=None) -> dict:
 
 def run_method(scenario, name: str, timing: str = "sampled", sensors=None, time_steps=True):
     """Run method ``name`` on ``scenario``; returns ``(row, result, controller)``."""
+    from ..scenarios.base import record_scenario
     from ..simulation import simulate
 
     ctrl = method(name).build(scenario)
@@ -213,10 +214,9 @@ def run_method(scenario, name: str, timing: str = "sampled", sensors=None, time_
                       integrator_step=sc.integrator_step, mode=timing, sensors=sensors,
                       torque_limits=sc.torque_limits)
     wall = time.perf_counter() - t0
-    target = getattr(sc.trajectory, "target", sc.trajectory)  # behind robust mode's blend
-    x0 = sc.camera.project(sc.robot.feature_positions(sc.q0), check=False).ravel()
+    record_scenario(result, sc)  # the task behind robust mode's blend: |Δx(0)|, x_d_task
     row = {"method": name, **metrics(result, ctrl), "wall_time_s": wall,
-           "task_initial_error_px": float(np.linalg.norm(x0 - target(0.0)[0]))}
+           "task_initial_error_px": result.metadata["task_initial_error_px"]}
     row["step_cost_us"] = step_cost_us(ctrl, result) if time_steps else float("nan")
     return row, result, ctrl
 

@@ -64,20 +64,29 @@ def write_settings(settings: dict, path: str) -> str:
 
 
 def figures(results: dict, out: str) -> list[str]:
-    """errors.png (|Delta x| vs t, all methods), depth.png (z^ vs the true z of the first
+    """errors.png (|Delta x| vs t, all methods; in robust mode against the task's desired
+    trajectory, :func:`visadapt.plots.task_trajectory`), depth.png (z^ vs the true z of the first
     point), torques.png (|tau|_inf vs t of the torque methods); returns the paths."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ..plots import task_trajectory
+
     paths = []
     style = _styles(list(results))
     fig, ax = plt.subplots(figsize=(9, 5))
+    blended = False
     for name, res in results.items():
-        ax.semilogy(res.t, np.maximum(res.error_norm, 1e-4), label=name, **style[name])
+        task = task_trajectory(res)
+        norm = res.error_norm if task is None else np.linalg.norm(res.x - task, axis=1)
+        blended |= task is not None
+        ax.semilogy(res.t, np.maximum(norm, 1e-4), label=name, **style[name])
     ax.axhline(SETTLED_PX, color="k", ls=":", lw=0.8)
-    ax.set(xlabel="t [s]", ylabel="|Δx| [px]", title="image error")
+    ax.set(xlabel="t [s]", ylabel="|Δx| [px]" + (" against the task's x_d" if blended else ""),
+           title="image error" + (" (robust mode: the task error, not the error to the blended "
+                                  "reference)" if blended else ""))
     _legend(ax)
     paths.append(_save(fig, out, "errors.png"))
 
