@@ -364,6 +364,8 @@ def test_robust_errors_show_the_task_error_and_the_blended_reference(panda_3s):
     assert e0 == pytest.approx(40.0, abs=0.5)
     assert np.linalg.norm(res.x[0] - res.x_d[0]) < 1e-6  # the reference starts at x(0)
     assert np.linalg.norm(res.x[0] - res.x_d_task[0]) == pytest.approx(e0, rel=1e-9)
+    for k in (0, 1000, 1999, 2000, 2001, res.t.size - 1):  # the blend ends at 2 s
+        assert np.allclose(res.x_d_task[k], sc.trajectory.target(res.t[k])[0], atol=1e-9, rtol=0)
     figs = plots.build_controller_figures(res, true_values(sc), "panda kinematic:")
     fig = figs["errors.png"]
     top, bottom = _axes(fig)

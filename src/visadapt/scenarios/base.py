@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -135,9 +136,11 @@ def record_scenario(result, scenario: Scenario) -> None:
                            names_perp=list(scenario.image.names_perp),
                            names_d=list(getattr(scenario.dynamics, "names", ())))
     if target is not scenario.trajectory:
-        task = np.full_like(result.x_d, np.nan)
-        for k, t in enumerate(result.t):
-            task[k] = target(float(t))[0]
+        blend = scenario.trajectory  # equal to the target from its end on (Blend)
+        end = getattr(blend, "t0", 0.0) + getattr(blend, "duration", math.inf)
+        task = np.array(result.x_d, dtype=float)
+        for k in np.flatnonzero(~(np.asarray(result.t) >= end)):
+            task[k] = target(float(result.t[k]))[0]
         result.x_d_task = task
 
 
