@@ -15,7 +15,7 @@ from visadapt.errors import InputError  # noqa: E402
 from visadapt.scenarios.generic import arm_scenario  # noqa: E402
 from visadapt.servo.runs import run_scenario  # noqa: E402
 from visadapt.vision import ArucoTracker, Marker, MarkerCamera, render  # noqa: E402
-from visadapt.vision.marker import homography  # noqa: E402
+from visadapt.vision.marker import degenerate, homography  # noqa: E402
 from visadapt.vision.sensor import diagonal_centre  # noqa: E402
 
 
@@ -33,6 +33,22 @@ def test_homography_maps_the_four_points_and_the_diagonal_centre_is_projective()
     assert np.allclose(h[:, :2] / h[:, 2:], dst, atol=1e-9)
     c = H @ [5.0, 5.0, 1.0]
     assert np.allclose(diagonal_centre(dst), c[:2] / c[2], atol=1e-9)
+
+
+def test_a_degenerate_quadrilateral_has_no_homography_and_renders_no_tag():
+    """Three corners collinear (a marker seen edge-on: an exactly singular 8 x 8 system),
+    a point repeated or not finite: no homography, the frame is the background, no exception."""
+    square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+    edge_on = np.array([[100.0, 50.0], [160.0, 50.0], [220.0, 50.0], [95.0, 110.0]])
+    line = np.array([[100.0, 50.0], [120.0, 60.0], [140.0, 70.0], [160.0, 80.0]])
+    repeated = np.array([[100.0, 50.0], [100.0, 50.0], [150.0, 120.0], [95.0, 110.0]])
+    assert not degenerate(square)
+    for dst in (edge_on, line, repeated, np.full((4, 2), np.nan)):
+        assert degenerate(dst) and homography(square, dst) is None
+        assert homography(dst, square) is None
+    marker = Marker(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), 0.08)
+    frame = render(marker, line, 320, 240, background=77)
+    assert frame.shape == (240, 320) and (frame == 77).all()
 
 
 def test_marker_faces_the_camera_and_is_detected_to_subpixel_accuracy():

@@ -1,10 +1,13 @@
-"""Small linear-algebra tools shared by the regressors and the controllers."""
+"""Small linear-algebra tools shared by the regressors and the controllers: the kernels
+(:mod:`visadapt._jit`); the rank-revealing pseudo-inverse and column choice live in
+:mod:`visadapt.rank` (re-exported here)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from ._jit import compiled_as, kernel
+from .rank import RANK_RTOL, independent_columns, right_pinv  # noqa: F401 (re-exported)
 
 # skew(a)^T = (a @ SKEW_T).reshape(3, 3), with skew(a) b = a x b
 SKEW_T = np.zeros((3, 9))
@@ -121,17 +124,94 @@ def _mm_loops(A, B):
 
 
 @kernel
-def solve_small(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``A^-1 b`` for a small regular matrix A (r, r): closed form (Cramer) for r = 2, the
-    one-point case of the laws' Gram systems, LAPACK otherwise. A singular 2 x 2 A gives
-    non-finite values instead of ``LinAlgError``."""
-    if A.shape[0] == 2:
+def solve_small(A: np.ndarray, b: np.ndarray, rtol: float = RANK_RTOL) -> np.ndarray:
+    """``A^+ b`` for a small square matrix A (r, r): ``A^-1 b`` when A is regular, else the
+    minimum-norm least-squares solution; the same rule on every CPU and in both backends.
+
+    A is singular to ``rtol`` when Gaussian elimination with complete pivoting meets a pivot
+    of at most ``rtol`` times ``max|A_ij|`` (for r = 2: ``|det A| <= rtol max|A_ij|^2``, the
+    closed form of the one-point Gram systems). Regular A: Cramer's rule (r = 2) or that
+    elimination. Singular A: the SVD solution keeping singular values above ``rtol`` times the
+    largest (zero for a zero matrix); never ``LinAlgError``. Non-finite A: all NaN (non-finite
+    b propagates as in any solve)."""
+    r = A.shape[0]
+    if r == 0:
+        return np.zeros(0)
+    scale = np.abs(A).max()
+    if not scale < np.inf:  # NaN or infinity in A
+        return np.full(r, np.nan)
+    if scale == 0.0:
+        return np.zeros(r)
+    if r == 2:
         det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-        out = np.empty(2)
-        out[0] = (A[1, 1] * b[0] - A[0, 1] * b[1]) / det
-        out[1] = (A[0, 0] * b[1] - A[1, 0] * b[0]) / det
-        return out
-    return np.linalg.solve(A, b)
+        if abs(det) > rtol * scale * scale:
+            out = np.empty(2)
+            out[0] = (A[1, 1] * b[0] - A[0, 1] * b[1]) / det
+            out[1] = (A[0, 0] * b[1] - A[1, 0] * b[0]) / det
+            return out
+        return min_norm_solve(A, b, rtol)
+    x = pivoted_solve(A, b, rtol * scale)
+    return x if x.shape[0] == r else min_norm_solve(A, b, rtol)
+
+
+@kernel
+def pivoted_solve(A: np.ndarray, b: np.ndarray, tol: float) -> np.ndarray:
+    """``A^-1 b`` by Gaussian elimination with complete pivoting (A (r, r), r >= 1; LAPACK's
+    ``dgetc2`` / ``dgesc2``), or an empty vector when a pivot is at most ``tol`` (in A's
+    units): A singular to that tolerance. The compiled form is the same algorithm as loops
+    (the same pivot choices: the last maximum in row-major order)."""
+    from scipy.linalg.lapack import dgesc2, dgetc2
+
+    lu, ipiv, jpiv, _ = dgetc2(A)
+    if not np.abs(np.diag(lu)).min() > tol:
+        return np.zeros(0)
+    x, scale = dgesc2(lu, b, ipiv, jpiv)
+    return x / scale
+
+
+@compiled_as(pivoted_solve)
+def _pivoted_solve_loops(A, b, tol):
+    r = A.shape[0]
+    M, y = A.astype(np.float64), b.astype(np.float64)
+    cols = np.arange(r)
+    for k in range(r):
+        best, pi, pj = -1.0, k, k
+        for i in range(k, r):
+            for j in range(k, r):
+                if abs(M[i, j]) >= best:
+                    best, pi, pj = abs(M[i, j]), i, j
+        if not best > tol:
+            return np.zeros(0)
+        for j in range(r):
+            M[k, j], M[pi, j] = M[pi, j], M[k, j]
+        y[k], y[pi] = y[pi], y[k]
+        for i in range(r):
+            M[i, k], M[i, pj] = M[i, pj], M[i, k]
+        cols[k], cols[pj] = cols[pj], cols[k]
+        for i in range(k + 1, r):
+            lk = M[i, k] / M[k, k]
+            for j in range(k, r):
+                M[i, j] -= lk * M[k, j]
+            y[i] -= lk * y[k]
+    x = np.empty(r)
+    for k in range(r - 1, -1, -1):
+        acc = y[k]
+        for j in range(k + 1, r):
+            acc -= M[k, j] * x[cols[j]]
+        x[cols[k]] = acc / M[k, k]
+    return x
+
+
+@kernel
+def min_norm_solve(A: np.ndarray, b: np.ndarray, rtol: float) -> np.ndarray:
+    """Minimum-norm least-squares ``A^+ b`` by SVD (A (m, n) finite), singular values at most
+    ``rtol`` times the largest taken as zero."""
+    U, S, Vt = np.linalg.svd(A, full_matrices=False)
+    c = vm(b, U)
+    cut = rtol * S[0] if S.shape[0] else 0.0
+    for i in range(S.shape[0]):
+        c[i] = c[i] / S[i] if S[i] > cut else 0.0
+    return vm(c, Vt)
 
 
 # In-place forms: the result goes into ``out`` (a preallocated array or a row of one), so the
@@ -298,50 +378,3 @@ def unpack3(buffer: np.ndarray, layout: np.ndarray, i: int) -> np.ndarray:
     """Entry i of :func:`pack` as a 3-D array (a view)."""
     o, a, b, c = layout[i, 0], layout[i, 1], layout[i, 2], layout[i, 3]
     return buffer[o:o + a * b * c].reshape((a, b, c))
-
-
-def independent_columns(S: np.ndarray, rtol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
-    """Greedy, order-preserving choice of independent columns of a sample matrix.
-
-    Columns are visited in order; a column is kept when its component orthogonal to the
-    columns kept so far exceeds ``rtol`` (dimensionless) times the largest column norm. The order of the
-    columns is therefore a preference order: put the names that should survive first.
-
-    Returns:
-        kept: indices of the kept columns (in order).
-        fold: ``(len(kept), S.shape[1])`` matrix with ``S == S[:, kept] @ fold`` (to rounding),
-            so that for any parameter vector ``a`` over all columns, ``S @ a ==
-            S[:, kept] @ (fold @ a)``: ``fold @ a`` is the base-parameter vector.
-    """
-    S = np.asarray(S, dtype=float)
-    n_cols = S.shape[1]
-    scale = max(float(np.linalg.norm(S, axis=0).max(initial=0.0)), 1e-300)
-    basis = np.zeros((S.shape[0], 0))
-    kept: list[int] = []
-    for j in range(n_cols):
-        col = S[:, j]
-        resid = col - basis @ (basis.T @ col)
-        resid = resid - basis @ (basis.T @ resid)  # re-orthogonalise
-        nrm = np.linalg.norm(resid)
-        if nrm > rtol * scale:
-            basis = np.hstack([basis, (resid / nrm)[:, None]])
-            kept.append(j)
-    kept_arr = np.asarray(kept, dtype=int)
-    fold = np.zeros((len(kept), n_cols))
-    if kept:
-        sol, *_ = np.linalg.lstsq(S[:, kept_arr], S, rcond=None)
-        fold[:] = sol
-        fold[:, kept_arr] = np.eye(len(kept))
-    return kept_arr, fold
-
-
-def right_pinv(A: np.ndarray, damping: float = 0.0) -> np.ndarray:
-    """Right pseudo-inverse A^T (A A^T + damping^2 I)^-1 of a wide matrix (m <= n).
-
-    With ``damping = 0`` this is the standard generalised inverse used in eq. 22.
-    ``damping`` is in the units of A's singular values (for J*^: [px m/rad]).
-    """
-    AAt = A @ A.T
-    if damping:
-        AAt = AAt + damping**2 * np.eye(A.shape[0])
-    return np.linalg.solve(AAt, A).T

@@ -26,6 +26,7 @@ import numpy as np
 
 from .camera import PinholeCamera
 from .errors import InvalidParameterization
+from .rank import RANK_RTOL
 from .robot import RobotModel
 
 AXES = "xyz"
@@ -85,7 +86,7 @@ class AffineParameterization:
             resid = rhs
         else:
             B = self.basis.reshape(self.size, -1).T
-            p, *_ = np.linalg.lstsq(B, rhs, rcond=None)
+            p, *_ = np.linalg.lstsq(B, rhs, rcond=RANK_RTOL)  # rank by a threshold, no raise
             resid = rhs - B @ p
         scale = max(1.0, float(np.abs(value).max(initial=0.0)))
         if np.abs(resid).max(initial=0.0) > rtol * scale:

@@ -66,7 +66,7 @@ from ..errors import (
     as_matrix,
     as_vector,
 )
-from ..linalg import independent_columns
+from ..linalg import RANK_RTOL, independent_columns
 from .inertial import (  # noqa: F401  (re-exported: the parameter helpers' former home)
     _IDX,
     PARAMETER_NAMES,
@@ -350,7 +350,7 @@ class DynamicRegressor:
         S = self._S
         rhs = S @ (pi - self.pi0)
         A = S @ self.T
-        a, *_ = np.linalg.lstsq(A, rhs, rcond=None)
+        a, *_ = np.linalg.lstsq(A, rhs, rcond=RANK_RTOL)  # rank by a threshold, no raise
         scale = max(float(np.linalg.norm(S @ pi)), float(np.linalg.norm(S @ self.pi0)), 1e-300)
         resid = float(np.linalg.norm(A @ a - rhs)) / scale
         if resid > tol:

@@ -21,8 +21,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..rank import RANK_RTOL
 
-__all__ = ["Marker", "render", "homography", "cv2_module"]
+__all__ = ["Marker", "render", "homography", "degenerate", "cv2_module"]
 
 #: tag cells across the black square (ArUco 4x4: 4 data cells + a black border cell each side)
 CELLS = 6
@@ -103,9 +104,27 @@ class Marker:
         return self._texture[0], self._texture[1]
 
 
-def homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+def degenerate(quad: np.ndarray) -> bool:
+    """Whether four points (4, 2) admit no homography: a coordinate not finite, or three of
+    them collinear (twice a triangle's area at most ``RANK_RTOL`` times the squared diagonal
+    of their bounding box), e.g. a marker seen edge-on. Decided by geometry, so the 8 x 8
+    solve of :func:`homography` never meets a matrix that only rounding makes singular."""
+    p = np.asarray(quad, dtype=np.float64)
+    if not np.isfinite(p).all():
+        return True
+    size2 = float((np.ptp(p, axis=0) ** 2).sum())
+    for i, j, k in ((0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)):
+        (ax, ay), (bx, by) = p[j] - p[i], p[k] - p[i]
+        if not abs(ax * by - ay * bx) > RANK_RTOL * size2:
+            return True
+    return False
+
+
+def homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray | None:
     """The 3x3 homography (h33 = 1) taking the four points ``src`` (4, 2) to ``dst`` (4, 2),
-    solved in float64."""
+    solved in float64; ``None`` when either is :func:`degenerate` (no homography exists)."""
+    if degenerate(src) or degenerate(dst):
+        return None
     A, b = np.zeros((8, 8)), np.zeros(8)
     for i, ((x, y), (u, v)) in enumerate(zip(src, dst, strict=True)):
         A[2 * i] = [x, y, 1, 0, 0, 0, -u * x, -u * y]
@@ -125,8 +144,11 @@ def render(marker: Marker, corners_px: np.ndarray, width: int, height: int,
     s = int(supersample)
     dst = np.asarray(corners_px, dtype=np.float64) * s + 0.5 * (s - 1)  # centres at integers
     H = homography(tex_corners, dst)
-    big = cv2.warpPerspective(tex, H, (width * s, height * s), flags=cv2.INTER_LINEAR,
-                              borderMode=cv2.BORDER_CONSTANT, borderValue=int(background))
+    if H is None:  # seen edge-on (or not finite): the tag covers no area of the frame
+        big = np.full((height * s, width * s), int(background), np.uint8)
+    else:
+        big = cv2.warpPerspective(tex, H, (width * s, height * s), flags=cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=int(background))
     frame = big if s == 1 else cv2.resize(big, (width, height), interpolation=cv2.INTER_AREA)
     if noise > 0:
         rng = rng or np.random.default_rng()
