@@ -8,7 +8,7 @@ every marked function there by ``numba.njit`` of itself, so that kernels calling
 the compiled versions; the original modules stay plain Python. Nothing is duplicated by hand
 and nothing is guessed: a caller asks for a backend (:func:`backend`).
 
-Numba is an optional extra (``pip install visadapt[fast]``), imported on the first request
+Numba is an optional extra (``pip install -e '.[fast]'`` in the clone), imported on the first request
 for the compiled backend, never at ``import visadapt``. Compiled code is cached on disk in a
 folder named after a hash of the kernel sources (``$NUMBA_CACHE_DIR`` or
 ``~/.cache/visadapt``), so editing any kernel invalidates every cached function that may have
@@ -92,7 +92,7 @@ def resolve(name: str = "auto") -> str:
     if name == "auto":
         return "numba" if numba_available() else "numpy"
     if name == "numba" and not numba_available():
-        raise InputError("backend 'numba' needs the 'fast' extra (pip install visadapt[fast]) "
+        raise InputError("backend 'numba' needs the 'fast' extra (pip install -e '.[fast]' in the clone) "
                          "and VISADAPT_NUMBA not set to 0")
     return name
 
@@ -150,7 +150,7 @@ def compiled() -> dict[str, types.ModuleType]:
     if _COMPILED is not None:
         return _COMPILED
     if not numba_available():
-        raise InputError("the compiled backend needs Numba (pip install visadapt[fast])")
+        raise InputError("the compiled backend needs Numba (pip install -e '.[fast]' in the clone)")
     import numba
 
     numba.config.CACHE_DIR = cache = _cache_dir()  # read when each dispatcher sets up its cache

@@ -1,6 +1,6 @@
 """MuJoCo as the plant: the same URDF as a rigid-body twin, behind :class:`Plant`.
 
-Optional (``pip install visadapt[mujoco]``, MuJoCo 4): :mod:`mujoco` is imported only when a
+Optional (``pip install -e '.[mujoco]'`` in the clone, MuJoCo 4): :mod:`mujoco` is imported only when a
 :class:`MujocoPlant` is built. The URDF the robot was loaded from is compiled by MuJoCo's own
 URDF importer after these edits, so that the twin has exactly the rigid-body model Pinocchio
 has:
@@ -41,8 +41,8 @@ def _import_mujoco():
     try:
         import mujoco
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise InputError("the MuJoCo plant needs the 'mujoco' package: pip install "
-                         "'visadapt[mujoco]' (or pip install mujoco)") from exc
+        raise InputError("the MuJoCo plant needs the 'mujoco' package: pip install -e "
+                         "'.[mujoco]' in the clone (or bash scripts/install.sh --dev)") from exc
     return mujoco
 
 

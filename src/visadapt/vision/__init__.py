@@ -1,6 +1,6 @@
 """Vision in the loop: a fiducial marker on the end effector, rendered and detected.
 
-Optional (``pip install visadapt[vision]``: OpenCV's contrib build, headless); :mod:`cv2` is
+Optional (``pip install -e '.[vision]'`` in the clone: OpenCV's contrib build, headless); :mod:`cv2` is
 imported only when a marker is rendered or detected. :class:`Marker` is the physical marker
 (a square ArUco tag on a plate, its corners in the end-effector frame) and its image;
 :func:`render` warps it into a camera frame with the homography of the TRUE camera;

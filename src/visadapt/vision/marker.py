@@ -34,8 +34,8 @@ def cv2_module():
     try:
         import cv2
     except ImportError as exc:  # pragma: no cover - depends on the install
-        raise InputError("vision needs OpenCV's contrib build: pip install 'visadapt[vision]' "
-                         "(or pip install opencv-contrib-python-headless)") from exc
+        raise InputError("vision needs OpenCV's contrib build: pip install -e '.[vision]' in the "
+                         "clone (or bash scripts/install.sh --dev)") from exc
     if not hasattr(cv2, "aruco"):  # pragma: no cover
         raise InputError("this OpenCV has no aruco module: install opencv-contrib-python-headless")
     return cv2
