@@ -128,7 +128,7 @@ def solve_small(A: np.ndarray, b: np.ndarray, rtol: float = RANK_RTOL) -> np.nda
     """``A^+ b`` for a small square matrix A (r, r): ``A^-1 b`` when A is regular, else the
     minimum-norm least-squares solution; the same rule on every CPU and in both backends.
 
-    A is singular to ``rtol`` when Gaussian elimination with complete pivoting meets a pivot
+    A is singular to ``rtol`` (dimensionless) when Gaussian elimination with complete pivoting meets a pivot
     of at most ``rtol`` times ``max|A_ij|`` (for r = 2: ``|det A| <= rtol max|A_ij|^2``, the
     closed form of the one-point Gram systems). Regular A: Cramer's rule (r = 2) or that
     elimination. Singular A: the SVD solution keeping singular values above ``rtol`` times the
@@ -157,8 +157,8 @@ def solve_small(A: np.ndarray, b: np.ndarray, rtol: float = RANK_RTOL) -> np.nda
 @kernel
 def pivoted_solve(A: np.ndarray, b: np.ndarray, tol: float) -> np.ndarray:
     """``A^-1 b`` by Gaussian elimination with complete pivoting (A (r, r), r >= 1; LAPACK's
-    ``dgetc2`` / ``dgesc2``), or an empty vector when a pivot is at most ``tol`` (in A's
-    units): A singular to that tolerance. The compiled form is the same algorithm as loops
+    ``dgetc2`` / ``dgesc2``), or an empty vector when a pivot is at most ``tol`` [units of
+    A]: A singular to that tolerance. The compiled form is the same algorithm as loops
     (the same pivot choices: the last maximum in row-major order)."""
     from scipy.linalg.lapack import dgesc2, dgetc2
 
@@ -205,7 +205,7 @@ def _pivoted_solve_loops(A, b, tol):
 @kernel
 def min_norm_solve(A: np.ndarray, b: np.ndarray, rtol: float) -> np.ndarray:
     """Minimum-norm least-squares ``A^+ b`` by SVD (A (m, n) finite), singular values at most
-    ``rtol`` times the largest taken as zero."""
+    ``rtol`` (dimensionless) times the largest taken as zero."""
     U, S, Vt = np.linalg.svd(A, full_matrices=False)
     c = vm(b, U)
     cut = rtol * S[0] if S.shape[0] else 0.0
