@@ -27,7 +27,8 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
                  "joints locked at their neutral position"),
         "features": ("list of [x, y, z]", "[[0, 0, 0]] (the frame's origin; `visadapt run "
                      "--robot` uses [[0, 0, 0.1]])",
-                     "feature points in the end-effector frame [m], one image point each"),
+                     "feature points in the end-effector frame [m], one image point each (at "
+                     "least one: `[]` is refused)"),
         "q0": ("list of numbers", "the arm's home configuration",
                "initial joint angles [rad] (prismatic joints [m]), one per DOF"),
         "package_dirs": ("list of strings", "[]", "folders searched for `package://` meshes"),
@@ -74,7 +75,13 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
     "controller": {
         "kind": ("string", "all", "`inverse-jacobian`, `transpose-jacobian`, `kinematic` or `all`"),
         "mode": ("`robust` or `paper`", "robust", "law mode: robust measures (README *Robust "
-                 "mode*) or the published laws"),
+                 "mode*) or the published laws. With more image rows than J*^ can have rank "
+                 "(2N > min(n, r), r = 6 for three or more non-collinear points, 5 for two or "
+                 "collinear points, 3 for one: the points move with one rigid twist) robust mode "
+                 "uses the damped least-squares reference `q̇_r = Ĵ*^T (Ĵ*^ Ĵ*^T + λ² I)⁻¹ ẑ ẋ_r` "
+                 "(λ = 1e-3 σ_1; outside Theorem 1); paper mode refuses a feature set whose J*^ "
+                 "cannot have the rank eq. 22 divides by (rank bound below min(2N, n), e.g. 4 "
+                 "points on the Panda) with a one-line error naming `--mode robust`"),
         "gains": ("table", "gains scaled to the arm", "overrides of the scaled gains, keys below"),
     },
     "controller.gains": {
@@ -89,10 +96,15 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
                        "parameters (eqs. 31, 38)"),
     },
     "trajectory": {
-        "type": ("string", "circle", "`circle`, `ellipse`, `minimum-jerk` or `paper` (the paper's circle)"),
+        "type": ("string", "auto", "`auto`, `circle`, `ellipse`, `minimum-jerk`, `paper` (the "
+                 "paper's circle) or `pose` (the image of the true arm moving along `q0 + "
+                 "amplitude sin(2πt/period + 2πj/n)` per joint j: a target a rigid motion can "
+                 "produce). `auto` is `pose` from 3 feature points on (a translated pixel circle "
+                 "is not the image of any rigid motion of several points), else `circle`"),
+        "amplitude": ("number", "0.1", "`pose`: joint amplitude [rad], at most 1"),
         "radius": ("number", "40", "circle radius [px]"),
         "radii": ("[a, b]", "[radius, radius]", "ellipse semi-axes [px]"),
-        "period": ("number", "6", "period of the circle or ellipse [s]"),
+        "period": ("number", "6", "period of the circle, ellipse or pose motion [s]"),
         "start_offset": ("number", "radius", "initial image error: distance of x(0) from the "
                          "trajectory's start [px]"),
         "center": ("list of numbers", "derived from x(0) and start_offset", "centre of the "
