@@ -3,6 +3,6 @@
     python scripts/bench.py [--quick] [--json out/bench.json]
 """
 
-from visadapt.bench import main
+from visadapt.cli.bench import main
 
 raise SystemExit(main())

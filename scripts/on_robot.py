@@ -18,12 +18,12 @@ import time
 import numpy as np
 
 from visadapt import load_robot
-from visadapt.scenarios.base import run
-from visadapt.scenarios.generic import arm_scenario
+from visadapt.experiments.bench.servo import servo_overhead
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.servo_runs import run_scenario
 from visadapt.servo import ServoLoop, run_servo
-from visadapt.servo.overhead import servo_overhead
-from visadapt.servo.runs import run_scenario
-from visadapt.simulation.mujoco_plant import MujocoPlant
+from visadapt.sim.mujoco_plant import MujocoPlant
 
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 parser = argparse.ArgumentParser()

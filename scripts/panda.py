@@ -11,9 +11,9 @@ import argparse
 import os
 
 from visadapt import load_robot
-from visadapt.plots import controller_figures
-from visadapt.scenarios.base import run, true_values
-from visadapt.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.base import run, true_values
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.viz.plots import controller_figures
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--points", type=int, choices=(1, 3), default=3)
@@ -36,7 +36,7 @@ for law in ("inverse-jacobian", "transpose-jacobian", "kinematic"):
     print(f"{law:>20}: {s['status']}, RMS last 5 s {s['rms_error_last_5s_px']:.3f} px, "
           f"peak |tau| {s['max_abs_torque']}, saturated steps {s['torque_saturation_events']}")
     if args.html and law == "inverse-jacobian":
-        from visadapt.viz import record_html
+        from visadapt.viz.viewer import record_html
 
         record_html(robot, scenario.camera, result.t, result.q, result.x, result.x_d, args.html,
                     camera_estimated=scenario.camera_estimated)

@@ -6,9 +6,9 @@
 import argparse
 import os
 
-from visadapt.plots import comparison_figure, controller_figures
-from visadapt.scenarios.base import run, true_values
-from visadapt.scenarios.paper import paper_scenario
+from visadapt.experiments.scenarios.base import run, true_values
+from visadapt.experiments.scenarios.paper import paper_scenario
+from visadapt.viz.plots import comparison_figure, controller_figures
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--duration", type=float, default=30.0)

@@ -20,10 +20,10 @@ import time
 
 import numpy as np
 
-from visadapt.controllers import Robustness
-from visadapt.scenarios.base import run
-from visadapt.scenarios.paper import paper_scenario
-from visadapt.simulation import SensorModel
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.paper import paper_scenario
+from visadapt.laws import Robustness
+from visadapt.sim import SensorModel
 
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 PAPER_TIMING = {"control_period": 0.005, "integrator_step": 0.001}

@@ -50,7 +50,7 @@ def main() -> int:
     ap.add_argument("--allocations-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
 
-    from visadapt._jit import numba_available
+    from visadapt._numerics.jit import numba_available
 
     if not numba_available():
         print("step_profile.py profiles the compiled kernels and needs Numba: "
@@ -59,9 +59,9 @@ def main() -> int:
     import numba
     from numba.core.runtime import rtsys
 
-    from visadapt.controllers import law as plain_law
-    from visadapt.robot import load_robot
-    from visadapt.scenarios.generic import arm_scenario
+    from visadapt.experiments.scenarios.generic import arm_scenario
+    from visadapt.laws import law as plain_law
+    from visadapt.model.robot import load_robot
 
     sc = arm_scenario(load_robot(args.robot))
     c = sc.controller(args.controller, backend="numba")
@@ -107,11 +107,11 @@ def main() -> int:
     print(f"{args.robot}, {args.controller}, robust mode: {allocs} arrays allocated per step")
     for name, us in rows:
         print(f"  {name:52s} {us:6.1f} us")
-    imp = fresh("import visadapt.cli")
-    first = fresh("import visadapt.cli\nfrom visadapt.scenarios.paper import paper_scenario\n"
+    imp = fresh("import visadapt.cli.main")
+    first = fresh("import visadapt.cli.main\nfrom visadapt.experiments.scenarios.paper import paper_scenario\n"
                   "sc = paper_scenario()\nt1 = time.perf_counter()\nsc.controller('inverse-jacobian')\n"
                   "t0 = t1")
-    print(f"start-up (fresh processes, lowest of 3): import visadapt.cli {imp:.2f} s, "
+    print(f"start-up (fresh processes, lowest of 3): import visadapt.cli.main {imp:.2f} s, "
           f"first compiled controller (Numba's first use, cache warm) {first:.2f} s")
     return 0
 

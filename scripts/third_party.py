@@ -65,9 +65,9 @@ def main(argv=None) -> int:
     import pybullet_data
 
     from visadapt.errors import VisadaptError
-    from visadapt.robot import load_robot
-    from visadapt.scenarios.base import run
-    from visadapt.scenarios.generic import arm_scenario
+    from visadapt.experiments.scenarios.base import run
+    from visadapt.experiments.scenarios.generic import arm_scenario
+    from visadapt.model.robot import load_robot
 
     data_dir = pybullet_data.getDataPath()
     tmp = tempfile.mkdtemp()

@@ -7,8 +7,8 @@ import functools
 import numpy as np
 import pytest
 
-from visadapt.camera import PinholeCamera
-from visadapt.robot import load_robot
+from visadapt.camera.pinhole import PinholeCamera
+from visadapt.model.robot import load_robot
 
 
 @functools.cache
@@ -25,7 +25,7 @@ def robot(name: str, n_features: int = 1):
 def camera_for(r) -> PinholeCamera:
     """A camera about 1.5 m (scaled to the arm's reach) away, looking at the arm."""
     if r.name == "paper_3dof":
-        from visadapt.scenarios.paper import paper_camera
+        from visadapt.experiments.scenarios.paper import paper_camera
 
         return paper_camera()
     reach = float(np.sum([np.linalg.norm(r.model.jointPlacements[j].translation) for j in r.chain]))
@@ -58,7 +58,8 @@ def user_offset_dynamics(r):
     the base set's kept parameters, pi0 the model's other parameters (nonzero).
 
     Returns ``(DynamicRegressor, true a)``."""
-    from visadapt.regressors.dynamic import DynamicRegressor, dynamic_parameters
+    from visadapt.regressors.dynamic import DynamicRegressor
+    from visadapt.regressors.inertial import dynamic_parameters
 
     base = DynamicRegressor(r.model)
     pi = dynamic_parameters(r.model)

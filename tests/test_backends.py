@@ -1,7 +1,7 @@
 """The two backends of the law kernels agree, and so do the two routes of the kinematics.
 
-``Controller(..., backend="numpy")`` runs the kernels of :mod:`visadapt.controllers.law` as
-plain numpy, ``backend="numba"`` the same source compiled (:mod:`visadapt._jit`). They must
+``Controller(..., backend="numpy")`` runs the kernels of :mod:`visadapt.laws.law` as
+plain numpy, ``backend="numba"`` the same source compiled (:mod:`visadapt._numerics.jit`). They must
 give the same command, estimate rates, reference velocity and acceleration, sigma_min and
 diagnostics to rounding (``TOL`` relative to each field's scale) for every law on every
 case below: paper and robust mode, the paper arm (paper coordinates, user dynamic
@@ -19,14 +19,14 @@ import numpy as np
 import pytest
 from conftest import step_inputs, user_offset_dynamics
 
-from visadapt import _jit
-from visadapt import parameters as P
-from visadapt.controllers import CONTROLLERS, Robustness
+from visadapt._numerics import jit as _jit
+from visadapt.camera.features import FeatureMeasurement
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.paper import paper_scenario
+from visadapt.laws import CONTROLLERS, Robustness
+from visadapt.model.robot import load_robot
+from visadapt.regressors import unknowns as P
 from visadapt.regressors.image import ImageRegressor
-from visadapt.robot import load_robot
-from visadapt.scenarios.generic import arm_scenario
-from visadapt.scenarios.paper import paper_scenario
-from visadapt.simulation import FeatureMeasurement
 
 pytestmark = pytest.mark.skipif(not _jit.numba_available(),
                                 reason="the numba backend needs the 'fast' extra")
@@ -242,7 +242,7 @@ def test_non_fused_route_equals_the_fused_route(cases, name, law, backend):
 
 def test_a_closed_loop_is_the_same_run_on_both_backends(cases):
     """0.5 s of the paper case: numpy and numba controllers give the same trajectory."""
-    from visadapt.simulation import simulate
+    from visadapt.sim import simulate
 
     sc = cases["paper"].with_(duration=0.5)
     runs = []
@@ -261,7 +261,7 @@ def test_a_closed_loop_is_the_same_run_on_both_backends(cases):
 def test_construction_assumes_nothing_about_the_neutral_configuration(tmp_path, law, backend):
     """A 12-DOF chain is singular at its neutral configuration (straight up): building a
     controller (which may warm its kernels up) must not fail there; stepping at q0 works."""
-    from visadapt.bench import chain_urdf
+    from visadapt.experiments.bench.run import chain_urdf
 
     r = load_robot(chain_urdf(12, str(tmp_path)), ee_frame="tool", features=[[0.0, 0.0, 0.1]])
     sc = arm_scenario(r)
@@ -284,7 +284,7 @@ def test_in_place_primitives_match_numpy(alpha, beta):
     A, x, y = rng.standard_normal((5, 4)), rng.standard_normal(4), rng.standard_normal(5)
     results = {}
     for name in BACKENDS:
-        la = _jit.backend("visadapt.linalg", name)
+        la = _jit.backend("visadapt._numerics.linalg", name)
         buf = np.full((3, 5), np.nan if beta == 0.0 else 0.3)
         la.gemv(buf[1], A, x, alpha, beta)
         vbuf = np.full((2, 4), np.nan if beta == 0.0 else 0.3)
@@ -309,7 +309,7 @@ def test_pack_round_trip_and_small_solve():
     parts = (rng.standard_normal((3, 4)), rng.standard_normal(5), np.zeros((0, 0)),
              rng.standard_normal((2, 3, 4)), np.zeros(0))
     for name in BACKENDS:
-        la = _jit.backend("visadapt.linalg", name)
+        la = _jit.backend("visadapt._numerics.linalg", name)
         buf, layout = la.pack(*parts)
         np.testing.assert_array_equal(la.unpack2(buf, layout, 0), parts[0])
         np.testing.assert_array_equal(la.unpack1(buf, layout, 1), parts[1])
@@ -321,7 +321,7 @@ def test_pack_round_trip_and_small_solve():
             b = rng.standard_normal(r)
             np.testing.assert_allclose(la.solve_small(M, b), np.linalg.solve(M, b), rtol=1e-12)
     with pytest.raises(ValueError, match="1-3 dimensional"):
-        _jit.backend("visadapt.linalg", "numpy").pack(np.zeros((1, 1, 1, 1)))
+        _jit.backend("visadapt._numerics.linalg", "numpy").pack(np.zeros((1, 1, 1, 1)))
 
 
 @pytest.mark.parametrize("robot", ["panda-3pt", "ur5-2pt"])

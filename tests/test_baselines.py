@@ -10,11 +10,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from visadapt.baselines import IBVS, Broyden, DepthDividing, TorqueForm, configured
-from visadapt.compare.methods import initial_jacobian, method
 from visadapt.errors import InputError, InvalidGain, NonFiniteInput, ShapeError
-from visadapt.scenarios.paper import paper_scenario
-from visadapt.simulation import simulate
+from visadapt.experiments.baselines import IBVS, Broyden, DepthDividing, TorqueForm, configured
+from visadapt.experiments.compare.methods import initial_jacobian, method
+from visadapt.experiments.scenarios.paper import paper_scenario
+from visadapt.sim import simulate
 
 DURATION = 10.0
 
@@ -48,7 +48,7 @@ def _ok(s, px):
     assert s["rms_error_last_5s_px"] < px, s["rms_error_last_5s_px"]
 
 
-def _failed(s, px=10.0):
+def failed(s, px=10.0):
     assert s["status"].startswith("aborted") or s["rms_error_last_5s_px"] > px, s
 
 
@@ -65,7 +65,7 @@ def test_ibvs_torque_form_converges_with_calibrated_camera_and_dynamics(calibrat
 def test_ibvs_wrong_camera_leaves_an_error_and_negative_depth_diverges(paper, negative):
     s = _run(paper, method("ibvs").build(paper))
     assert not s["status"].startswith("aborted") and 0.5 < s["rms_error_last_5s_px"] < 5.0  # bounded, not zero
-    _failed(_run(negative, method("ibvs").build(negative)))
+    failed(_run(negative, method("ibvs").build(negative)))
     # the true depth (an oracle) removes the sign flip
     assert not _run(negative, method("ibvs-true-depth").build(negative))["status"].startswith("aborted")
 
@@ -78,7 +78,7 @@ def test_depth_dividing_converges_with_positive_depth_estimate(paper):
 def test_depth_dividing_fails_from_negative_depth_and_projection_rescues_it(negative):
     for name in ("depth-dividing", "depth-dividing-torque"):
         s = _run(negative, method(name).build(negative))
-        _failed(s)
+        failed(s)
         assert s["estimated_depth_range_m"][1] < 0.0  # never recovered a positive depth
     s = _run(negative, method("depth-dividing-projected").build(negative))
     _ok(s, 1.5)
@@ -91,7 +91,7 @@ def test_paper_law_converges_where_the_depth_dividing_law_fails(negative):
 
 def test_broyden_converges_from_a_good_jacobian_and_fails_from_a_flipped_one(paper, negative):
     _ok(_run(paper, method("broyden-true-init").build(paper)), 0.2)
-    _failed(_run(negative, method("broyden").build(negative)))
+    failed(_run(negative, method("broyden").build(negative)))
 
 
 def test_calibrated_laws_beat_frozen_ones(paper):

@@ -15,10 +15,11 @@ import pinocchio as pin
 import pytest
 from conftest import user_offset_dynamics
 
-from visadapt import bench
-from visadapt.robot import load_robot
-from visadapt.scenarios.generic import arm_scenario
-from visadapt.scenarios.paper import paper_scenario
+from visadapt.cli import bench as bench_cli
+from visadapt.experiments.bench import run as bench
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.paper import paper_scenario
+from visadapt.model.robot import load_robot
 
 STEP_KEYS = {"robot", "controller", "dof", "features", "median_us", "min_us", "max_us",
              "pinocchio_us", "ratio", "pinocchio_calls"}
@@ -118,7 +119,7 @@ def test_quick_bench_cli_writes_the_json(tmp_path, capsys):
     out = tmp_path / "bench.json"
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command", required=True)
-    bench.add_parser(sub)
+    bench_cli.add_parser(sub)
     args = parser.parse_args(["bench", "--quick", "--quiet", "--json", str(out)])
     assert args.func(args) == 0
     printed = capsys.readouterr().out
@@ -178,7 +179,7 @@ def _has_mujoco() -> bool:
 def test_chain_urdf_is_a_loadable_alternating_chain(tmp_path):
     import pinocchio as pin
 
-    from visadapt.robot import load_robot
+    from visadapt.model.robot import load_robot
 
     robot = load_robot(bench.chain_urdf(5, str(tmp_path)), ee_frame="tool")
     assert robot.nv == 5 and len(robot.chain) == 5

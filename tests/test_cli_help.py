@@ -9,8 +9,10 @@ import os
 import pytest
 
 import visadapt
-from visadapt import cli
-from visadapt.sweep import default_out
+from visadapt.cli import common as cli_common
+from visadapt.cli import main as cli
+from visadapt.cli import run as cli_run
+from visadapt.cli.sweep import default_out
 
 
 def _parsers(parser, path=("visadapt",)):
@@ -89,29 +91,29 @@ def test_robot_typo_suggests_the_close_match(capsys):
 
 
 def test_robot_typo_is_still_the_typed_error():
-    from visadapt.robot import UnknownRobotName
+    from visadapt.model.robot import UnknownRobotName
 
     with pytest.raises(UnknownRobotName) as exc:
-        cli.load_robot_checked("ur55")
+        cli_run.load_robot_checked("ur55")
     assert "ur5" in exc.value.suggestions
     with pytest.raises(UnknownRobotName) as exc:
-        cli.load_robot_checked("zzzzzz")
+        cli_run.load_robot_checked("zzzzzz")
     assert exc.value.suggestions == () and "did you mean" not in str(exc.value)
 
 
 def test_ee_frame_note_says_which_frame_and_why():
-    robot = cli.load_robot_checked("panda")
-    assert cli.ee_frame_note(robot, "panda", None) == (
+    robot = cli_run.load_robot_checked("panda")
+    assert cli_run.ee_frame_note(robot, "panda", None) == (
         "end-effector frame 'panda_hand' (the tool frame known for 'panda')")
-    assert "from --ee-frame" in cli.ee_frame_note(robot, "panda", "--ee-frame")
-    robot = cli.load_robot_checked("paper_3dof")
-    note = cli.ee_frame_note(robot, "no_such_default", None)
+    assert "from --ee-frame" in cli_run.ee_frame_note(robot, "panda", "--ee-frame")
+    robot = cli_run.load_robot_checked("paper_3dof")
+    note = cli_run.ee_frame_note(robot, "no_such_default", None)
     assert f"'{robot.ee_frame}'" in note and "--ee-frame" in note
 
 
 def test_html_paths_one_file_per_law():
-    assert cli.html_paths("a/run.html", ["kinematic"]) == {"kinematic": "a/run.html"}
-    paths = cli.html_paths("a/run.html", ["inverse-jacobian", "kinematic"])
+    assert cli_run.html_paths("a/run.html", ["kinematic"]) == {"kinematic": "a/run.html"}
+    paths = cli_run.html_paths("a/run.html", ["inverse-jacobian", "kinematic"])
     assert paths == {"inverse-jacobian": "a/run_inverse-jacobian.html",
                      "kinematic": "a/run_kinematic.html"}
 
@@ -130,7 +132,7 @@ def test_summary_table_columns_line_up():
              "max_abs_torque": None if name == "kinematic" else [12.0, 321.9],
              "min_sigma_Jstar_hat": 500.0, "wall_time_s": 0.7, "status": "ok"}
             for name in ("inverse-jacobian", "transpose-jacobian", "kinematic")]
-    lines = cli.summary_table(rows).splitlines()
+    lines = cli_common.summary_table(rows).splitlines()
     head = lines[0]
     # every row's "final" entry ends where its header ends
     end = head.index("final px") + len("final px")

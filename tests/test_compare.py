@@ -8,8 +8,8 @@ import json
 import numpy as np
 import pytest
 
-from visadapt.cli import main
-from visadapt.compare.harness import (
+from visadapt.cli.main import main
+from visadapt.experiments.compare.harness import (
     CaseSpec,
     nominal_scenario,
     run_samples,
@@ -18,8 +18,8 @@ from visadapt.compare.harness import (
     success_rates,
     with_initial_depth,
 )
-from visadapt.compare.methods import DEFAULT_METHODS, METHODS, method
-from visadapt.scenarios.paper import paper_scenario
+from visadapt.experiments.compare.methods import DEFAULT_METHODS, METHODS, method
+from visadapt.experiments.scenarios.paper import paper_scenario
 
 
 def test_every_default_method_exists_and_builds_on_the_paper_case():
@@ -107,8 +107,8 @@ def test_four_points_converge_below_one_pixel_with_the_least_squares_reference(r
     """A square marker (4 points, 2N = 8 > n) on the Panda (J*^ 8 x 7 of rank 6) and the UR5
     (8 x 6), realizable pose target, robust mode, 20 s: the kinematic scheme with the
     least-squares reference stays below 1 px RMS over the last 5 s."""
-    from visadapt.compare.harness import run_method
-    from visadapt.compare.points import SQUARE_MARKER
+    from visadapt.experiments.compare.harness import run_method
+    from visadapt.experiments.compare.points import SQUARE_MARKER
 
     sc = nominal_scenario(CaseSpec(robot=robot, features=SQUARE_MARKER, trajectory="pose"))
     assert sc.robot.n_features == 4 and 2 * sc.robot.n_features > sc.robot.nv
@@ -122,8 +122,8 @@ def test_four_points_converge_below_one_pixel_with_the_least_squares_reference(r
 def test_four_points_torque_laws_converge_below_one_pixel(robot, law):
     """The torque laws on the same 4-point task (1 kHz sampled loop), with Gamma_d bounded at
     every joint at the task's joint speed (``dynamic_adaptation_gain``)."""
-    from visadapt.compare.harness import run_method
-    from visadapt.compare.points import SQUARE_MARKER
+    from visadapt.experiments.compare.harness import run_method
+    from visadapt.experiments.compare.points import SQUARE_MARKER
 
     sc = nominal_scenario(CaseSpec(robot=robot, features=SQUARE_MARKER, trajectory="pose"))
     row = run_method(sc, law, time_steps=False)[0]
@@ -137,8 +137,8 @@ def test_a_pose_target_only_lowers_gamma_d_and_bounds_the_wrist():
     ``task_joint_speed``) only lowers it further."""
     import copy
 
-    from visadapt.compare.points import SQUARE_MARKER, pose_trajectory
-    from visadapt.scenarios.generic import arm_scenario
+    from visadapt.experiments.compare.points import SQUARE_MARKER, pose_trajectory
+    from visadapt.experiments.scenarios.generic import arm_scenario
 
     spec = CaseSpec(robot="ur5", features=SQUARE_MARKER, trajectory="circle", duration=2.0)
     sc = nominal_scenario(spec)
@@ -161,8 +161,8 @@ def test_a_pose_target_only_lowers_gamma_d_and_bounds_the_wrist():
 def test_the_paper_kinematic_law_cannot_run_four_points_on_the_panda():
     """J*^ (8 x 7) is rank deficient: eq. 22's (J*^ J*^T)^-1 does not exist and the paper's
     law blows up at once; the least-squares variant is what runs it (test above)."""
-    from visadapt.compare.harness import run_method
-    from visadapt.compare.points import SQUARE_MARKER
+    from visadapt.experiments.compare.harness import run_method
+    from visadapt.experiments.compare.points import SQUARE_MARKER
 
     sc = nominal_scenario(CaseSpec(robot="panda", features=SQUARE_MARKER, trajectory="pose",
                                    duration=2.0))
@@ -173,7 +173,7 @@ def test_the_paper_kinematic_law_cannot_run_four_points_on_the_panda():
 def test_least_squares_reference_is_eq_22_when_j_star_has_full_row_rank():
     """One point on the paper arm: the least-squares laws reproduce the paper's laws (the
     torque form's differentiated reference against eq. 23's closed form)."""
-    from visadapt.compare.harness import run_method
+    from visadapt.experiments.compare.harness import run_method
 
     sc = paper_scenario(duration=3.0)
     for kind in ("kinematic", "inverse-jacobian", "transpose-jacobian"):

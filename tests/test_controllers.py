@@ -12,21 +12,21 @@ import pinocchio as pin
 import pytest
 from conftest import camera_for, robot, step_inputs, user_offset_dynamics
 
-from visadapt import parameters as P
-from visadapt.controllers import (
+from visadapt.errors import InvalidGain, NonFiniteInput, RankDeficientJacobian, ShapeError
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.paper import paper_scenario
+from visadapt.laws import (
     Gains,
     InverseJacobianController,
     KinematicController,
     Robustness,
     TransposeJacobianController,
 )
-from visadapt.controllers.robust import least_squares_inverse
-from visadapt.errors import InvalidGain, NonFiniteInput, RankDeficientJacobian, ShapeError
+from visadapt.laws.robust import least_squares_inverse
 from visadapt.regressors import image as im
+from visadapt.regressors import unknowns as P
 from visadapt.regressors.dynamic import DynamicRegressor
 from visadapt.regressors.image import ImageRegressor
-from visadapt.scenarios.generic import arm_scenario
-from visadapt.scenarios.paper import paper_scenario
 
 BACKENDS = ("numpy", "numba")
 
@@ -273,7 +273,7 @@ def test_torque_law_against_pinocchio_dynamics(setup, law, backend):
 
 def test_energy_balance_with_exact_estimates_and_adaptation_off():
     """V1(t) - V1(0) + int s^T K s dt = 0 (Theorem 1 proof, Delta a_d = 0), continuous-time."""
-    from visadapt.simulation import simulate
+    from visadapt.sim import simulate
 
     sc = paper_scenario()
     gains = Gains(alpha=10.0, K=40.0, Gamma_d=0.0, Gamma_z=0.0, Gamma_perp=0.0)
@@ -383,8 +383,8 @@ def test_strict_rank_mode_raises_in_step_not_at_construction(backend):
 def test_posture_option_keeps_the_task_and_damps_the_null_space_drift():
     """n > 2N: the minimum-norm reference drifts in the null space; the posture term cuts the
     drift and leaves J*^ dq_r = z_hat dx_r (so the closed loop eq. 27) unchanged."""
-    from visadapt.scenarios.base import run
-    from visadapt.scenarios.generic import arm_scenario
+    from visadapt.experiments.scenarios.base import run
+    from visadapt.experiments.scenarios.generic import arm_scenario
 
     r = robot("panda")
     sc = arm_scenario(r, duration=12.0, mode="paper", start_offset_px=0.0, control_period=0.002,

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import visadapt
-from visadapt.scenarios import reference
-from visadapt.scenarios.config import GAIN_KEYS, SCHEMA, load_scenario_file
-from visadapt.simulation.result import EXTRA_SUMMARY_KEYS, SUMMARY_KEYS, SimulationResult
+from visadapt.experiments.scenarios import reference
+from visadapt.experiments.scenarios.config import GAIN_KEYS, SCHEMA, load_scenario_file
+from visadapt.runtime.result import EXTRA_SUMMARY_KEYS, SUMMARY_KEYS, SimulationResult
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
@@ -114,7 +114,7 @@ def test_scenario_reference_names_every_key():
 def test_docs_scenario_md_is_current():
     with open(os.path.join(ROOT, "docs", "scenario.md"), encoding="utf-8") as fh:
         assert fh.read() == reference.markdown(), (
-            "regenerate: python -m visadapt.scenarios.reference docs/scenario.md")
+            "regenerate: python -m visadapt.experiments.scenarios.reference docs/scenario.md")
 
 
 def test_example_scenario_is_commented_and_settles_before_the_last_5_s():
@@ -122,7 +122,7 @@ def test_example_scenario_is_commented_and_settles_before_the_last_5_s():
     text = open(path, encoding="utf-8").read()
     assert sum(1 for line in text.splitlines() if "#" in line) >= 20
     sc, opts = load_scenario_file(path)
-    from visadapt.scenarios.base import run
+    from visadapt.experiments.scenarios.base import run
 
     res = run(sc, opts["controllers"][0])
     s = res.summary()
@@ -142,8 +142,9 @@ def test_api_reference_builds_without_warnings(tmp_path):
     pytest.importorskip("pdoc")
     index = api_reference.build(str(tmp_path))
     assert os.path.isfile(index)
-    for page in ("visadapt/plots.html", "visadapt/simulation/result.html", "visadapt/cli.html",
-                 "visadapt/scenarios/reference.html", "visadapt/controllers/gains.html"):
+    for page in ("visadapt/viz/plots.html", "visadapt/runtime/result.html", "visadapt/cli/main.html",
+                 "visadapt/experiments/scenarios/reference.html", "visadapt/laws/gains.html",
+                 "visadapt/adaptation/modifications.html", "visadapt/camera/features.html"):
         assert (tmp_path / page).is_file(), page
 
 
@@ -158,7 +159,7 @@ def test_api_reference_build_fails_on_a_broken_annotation(tmp_path, monkeypatch)
 
 
 #: packages being rewritten by another engineer (documented there)
-SKIP = ("visadapt.controllers", "visadapt.regressors")
+SKIP = ("visadapt.laws", "visadapt.adaptation", "visadapt.regressors")
 #: public members without a docstring, in files this change may not touch (robot.py)
 UNDOCUMENTED_ELSEWHERE: set[str] = set()
 #: numeric arguments whose docstring names no unit, in files this change may not touch

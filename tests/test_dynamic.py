@@ -9,21 +9,15 @@ import pinocchio as pin
 import pytest
 
 from visadapt.errors import InputError, InvalidParameterization, NonFiniteInput, ShapeError
-from visadapt.regressors.dynamic import (
-    DynamicRegressor,
-    ModelNotInFamily,
-    MultiDofJoint,
-    body_names,
-    dynamic_parameters,
-    slotine_li_reference,
-)
-from visadapt.robot import load_robot
-from visadapt.scenarios.paper_dynamics import (
+from visadapt.experiments.scenarios.paper_dynamics import (
     PAPER_A_D,
     PAPER_A_D_HAT0,
     paper_coordinates,
     paper_dynamic_regressor,
 )
+from visadapt.model.robot import load_robot
+from visadapt.regressors.dynamic import DynamicRegressor, ModelNotInFamily
+from visadapt.regressors.inertial import MultiDofJoint, body_names, dynamic_parameters, slotine_li_reference
 
 TWO_LINK = os.path.join(os.path.dirname(__file__), "data", "two_link.urdf")
 ROBOTS = ("paper_3dof", "panda", "ur5", "two_link")
@@ -267,7 +261,7 @@ def test_paper_fk(robots):
 
 
 def test_paper_urdf_file():
-    from visadapt.robot import PAPER_3DOF_URDF
+    from visadapt.model.robot import PAPER_3DOF_URDF
 
     link = PAPER_3DOF_URDF
     assert os.path.islink(link) and not os.path.isabs(os.readlink(link))

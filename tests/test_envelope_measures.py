@@ -7,10 +7,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from visadapt.envelope import Cell, build
-from visadapt.robot import load_robot
-from visadapt.scenarios.base import run
-from visadapt.scenarios.generic import arm_scenario, dynamic_adaptation_gain
+from visadapt.experiments.envelope import Cell, build
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.laws.tuning import dynamic_adaptation_gain
+from visadapt.model.robot import load_robot
 
 
 def test_dynamic_gain_is_bounded_at_one_moving_state_per_joint():
@@ -60,7 +61,7 @@ def test_a_parameter_no_sizing_state_excites_gets_a_capped_gain(monkeypatch):
     observer's velocity-error state; the transpose law's 120 s run still ends so without the
     cap). The cap holds it at GAIN_SPREAD x the median and its estimate within a few kg m^2
     (without: about 100 within 40 s); other arms are not capped."""
-    import visadapt.scenarios.generic as generic
+    import visadapt.laws.tuning as tuning
 
     cell = Cell(robot="z1", controller="inverse-jacobian", mode="robust", camera_hz=30.0,
                 latency_frames=2, noise_px=1.0, dropout=0.05, duration=40.0,
@@ -70,19 +71,19 @@ def test_a_parameter_no_sizing_state_excites_gets_a_capped_gain(monkeypatch):
     b = sc.dynamics.physical_bounds()
     g = G / b**2
     i = sc.dynamics.names.index("link03.Ixx")
-    assert g[i] == pytest.approx(generic.GAIN_SPREAD * np.median(g), rel=1e-9)
-    assert np.sum(g >= generic.GAIN_SPREAD * np.median(g) * (1 - 1e-9)) == 1
+    assert g[i] == pytest.approx(tuning.GAIN_SPREAD * np.median(g), rel=1e-9)
+    assert np.sum(g >= tuning.GAIN_SPREAD * np.median(g) * (1 - 1e-9)) == 1
     res = run(sc, "inverse-jacobian", sensors=sensors)
     assert res.status == "ok", res.status
     assert res.summary()["rms_error_last_5s_px"] < 1.0
     assert np.abs(res.a_d_hat[:, i]).max() < 10.0
-    monkeypatch.setattr(generic, "GAIN_SPREAD", np.inf)  # the rule off: the old abort
+    monkeypatch.setattr(tuning, "GAIN_SPREAD", np.inf)  # the rule off: the old abort
     sc_off, _ = build(cell)
     assert np.diag(sc_off.gains_for("inverse-jacobian").Gamma_d)[i] > 1e7
     res_off = run(sc_off, "inverse-jacobian", sensors=sensors)
     assert np.abs(res_off.a_d_hat[:, i]).max() > 5 * np.abs(res.a_d_hat[:, i]).max() + 30.0
     panda = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=1.0)
-    monkeypatch.setattr(generic, "GAIN_SPREAD", 1e4)
+    monkeypatch.setattr(tuning, "GAIN_SPREAD", 1e4)
     assert np.array_equal(arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]),
                                        duration=1.0).gains.Gamma_d, panda.gains.Gamma_d)
 
@@ -107,7 +108,7 @@ def _trajectory(t):
 
 
 def test_governor_is_the_reference_itself_until_a_command_nears_the_limit():
-    from visadapt.simulation.governor import ReferenceGovernor
+    from visadapt.sim.governor import ReferenceGovernor
 
     gov = ReferenceGovernor(_trajectory, [10.0, 10.0], period=0.01, start=0.9)
     for k in range(50):
@@ -121,7 +122,7 @@ def test_governor_is_the_reference_itself_until_a_command_nears_the_limit():
 def test_governor_slows_under_saturation_with_exact_derivatives_and_resumes():
     """A command at the limit: the rate falls towards 0 and the reference falls behind;
     dx_d and ddx_d are the derivatives of the x_d handed out; below the limit it resumes."""
-    from visadapt.simulation.governor import ReferenceGovernor
+    from visadapt.sim.governor import ReferenceGovernor
 
     T = 0.001
     gov = ReferenceGovernor(_trajectory, [10.0], period=T, start=0.9)
@@ -148,7 +149,7 @@ def test_governor_cuts_saturation_on_the_xarm7_at_40_percent_limits():
     10 s run and the run still converges; off by default (nothing changes without it)."""
     from dataclasses import replace
 
-    from visadapt.controllers import Robustness
+    from visadapt.laws import Robustness
 
     assert Robustness().governor == 0.0
     cell = Cell(robot="xarm7", controller="inverse-jacobian", mode="robust", camera_hz=30.0,
@@ -168,8 +169,8 @@ def test_governor_cuts_saturation_on_the_xarm7_at_40_percent_limits():
 
 
 def test_paper_mode_has_no_governor():
-    from visadapt.controllers import Robustness
-    from visadapt.simulation.simulate import _governed
+    from visadapt.laws import Robustness
+    from visadapt.sim.simulate import _governed
 
     class P:
         kind = "torque"
@@ -184,9 +185,9 @@ def test_transpose_law_runs_the_three_point_panda_with_the_defaults():
     """The 3-point Panda's transpose-Jacobian law aborted at 1.5 s with the defaults (torque
     stop, joint 6: Gamma_d bounded at the typical state only); with the per-joint bound it
     runs within the effort limits and the error is closing."""
-    from visadapt.cli_run import _features
+    from visadapt.experiments.scenarios.points import feature_points
 
-    sc = arm_scenario(load_robot("panda", features=_features("3")), duration=8.0)
+    sc = arm_scenario(load_robot("panda", features=feature_points("3")), duration=8.0)
     res = run(sc, "transpose-jacobian")
     s = res.summary()
     assert res.status == "ok", res.status
@@ -195,8 +196,8 @@ def test_transpose_law_runs_the_three_point_panda_with_the_defaults():
 
 
 def test_condition_number_bound_raises_only_the_relative_damping_threshold():
-    from visadapt.controllers import Robustness
     from visadapt.errors import InvalidGain
+    from visadapt.laws import Robustness
 
     rb = Robustness()
     assert rb.thresholds(10.8, 932.0) == pytest.approx((932.0 / 30.0, 0.3 * 10.8))
@@ -249,7 +250,7 @@ def test_one_point_arms_do_not_reach_the_condition_number_bound():
 
 
 def test_envelope_success_is_judged_per_feature_point():
-    from visadapt.envelope import run_cell
+    from visadapt.experiments.envelope import run_cell
 
     row = run_cell(Cell(robot="panda", controller="kinematic", mode="robust", camera_hz=30.0,
                         latency_frames=2, noise_px=0.0, features="3", duration=6.0))
@@ -263,7 +264,7 @@ def _observer_noise(sigma, n=4000, seed=3):
     30 Hz with Gaussian noise sigma [px per coordinate]."""
     from types import SimpleNamespace
 
-    from visadapt.simulation.prediction import Prediction
+    from visadapt.runtime.prediction import Prediction
 
     heard = []
     ctrl = SimpleNamespace(step_jacobian=np.eye(6) * 20.0, set_image_noise=heard.append)
@@ -330,9 +331,9 @@ def test_drives_too_weak_for_the_default_start_get_a_start_they_can_hold():
     joint 4's limit (every torque law aborted there); the envelope's torque rows start from a
     pose whose gravity is within GRAVITY_SHARE of the reduced limits. The Panda (25 %) keeps
     its start."""
-    from visadapt.envelope import run_cell
-    from visadapt.scenarios import start_pose
-    from visadapt.simulation.plant import default_torque_limits
+    from visadapt.experiments.envelope import run_cell
+    from visadapt.experiments.scenarios import start_pose
+    from visadapt.sim.plant import default_torque_limits
 
     for name, moved in (("xarm7", True), ("panda", False)):
         robot = load_robot(name)

@@ -1,4 +1,4 @@
-"""Exit codes that tell the truth (visadapt.outcome): 0 converged, 2 bad input, 3 degraded,
+"""Exit codes that tell the truth (visadapt.cli.outcome): 0 converged, 2 bad input, 3 degraded,
 4 aborted, 5 a sweep/envelope/compare run lost to an error, 128 + signal interrupted; and
 non-finite flags are one-line errors at parse time."""
 
@@ -9,8 +9,8 @@ import os
 
 import pytest
 
-from visadapt import outcome
-from visadapt.cli import build_parser, main
+from visadapt.cli import outcome
+from visadapt.cli.main import build_parser, main
 
 
 @pytest.mark.parametrize("status, code", [
@@ -84,7 +84,7 @@ def test_run_command_exits_with_the_worst_law(tmp_path):
 # -- sweep, envelope, compare: a lost run is non-zero, a non-converged one is data -------------
 
 def test_sweep_exits_5_only_when_a_sample_is_lost(tmp_path, monkeypatch, capsys):
-    from visadapt import sweep
+    from visadapt.experiments import sweep
 
     argv = ["sweep", "--robot", "paper_3dof", "--controller", "kinematic", "--samples", "2",
             "--duration", "1", "--workers", "1", "--quiet", "--out", str(tmp_path / "s")]
@@ -107,7 +107,7 @@ def test_sweep_exits_5_only_when_a_sample_is_lost(tmp_path, monkeypatch, capsys)
 
 
 def test_a_crashed_worker_is_a_lost_row_not_a_lost_sweep():
-    from visadapt.sweep import map_parallel
+    from visadapt.experiments.parallel import map_parallel
 
     rows = map_parallel(os._exit, [3, 3], workers=2,
                         on_error=lambda item, exc: {"item": item, "status": f"error: {type(exc).__name__}"})
@@ -115,7 +115,7 @@ def test_a_crashed_worker_is_a_lost_row_not_a_lost_sweep():
 
 
 def test_envelope_exits_5_only_when_a_cell_is_lost(tmp_path, monkeypatch):
-    from visadapt import envelope
+    from visadapt.experiments import envelope
 
     def fake(cell, lose=False):
         row = envelope._row(cell)
@@ -133,7 +133,7 @@ def test_envelope_exits_5_only_when_a_cell_is_lost(tmp_path, monkeypatch):
 
 
 def test_compare_exits_5_only_when_a_run_is_lost(tmp_path, monkeypatch, capsys):
-    from visadapt.compare import harness
+    from visadapt.experiments.compare import harness
 
     argv = ["compare", "--paper", "--methods", "kinematic,transpose-jacobian", "--duration", "1",
             "--no-plots", "--out", str(tmp_path / "c")]

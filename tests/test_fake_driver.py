@@ -7,8 +7,8 @@ import pytest
 
 from visadapt import PinholeCamera, load_robot
 from visadapt.errors import InputError
+from visadapt.experiments.fake import FakeDriver, FakeTracker
 from visadapt.servo import ServoLoop
-from visadapt.servo.fake import FakeDriver, FakeTracker
 
 
 def test_velocity_driver_loop_with_lost_frames_converges_and_logs(tmp_path):
@@ -50,5 +50,5 @@ def test_driver_checks_the_command_size():
     with pytest.raises(InputError, match="one per driver joint"):
         driver.send(np.zeros(7))
     with pytest.raises(InputError, match="kind"):
-        FakeDriver(robot, "torque", plant=__import__("visadapt.simulation", fromlist=["x"])
+        FakeDriver(robot, "torque", plant=__import__("visadapt.sim", fromlist=["x"])
                    .make_plant(robot, "velocity"))

@@ -26,16 +26,16 @@ import numpy as np
 import pytest
 
 from visadapt import errors as E
-from visadapt.camera import PinholeCamera
-from visadapt.cli import main as cli_main
-from visadapt.controllers import Gains, Robustness
+from visadapt.camera.pinhole import PinholeCamera
+from visadapt.cli.main import main as cli_main
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.config import scenario_from_dict
+from visadapt.experiments.scenarios.paper import Q0_HARD, paper_camera, paper_scenario
+from visadapt.laws import Gains, Robustness
+from visadapt.model.robot import load_robot
 from visadapt.regressors.dynamic import DynamicRegressor
-from visadapt.robot import load_robot
-from visadapt.scenarios.base import run
-from visadapt.scenarios.config import scenario_from_dict
-from visadapt.scenarios.paper import Q0_HARD, paper_camera, paper_scenario
-from visadapt.simulation import SensorModel, load, simulate
-from visadapt.trajectories import Circle, Constant, PaperCircle, check_in_image, from_callable
+from visadapt.runtime.trajectories import Circle, Constant, PaperCircle, check_in_image, from_callable
+from visadapt.sim import SensorModel, load, simulate
 
 # -- fixtures shared by the cases -----------------------------------------------------------------
 
@@ -160,7 +160,7 @@ def _(tmp):
 
 @error("scenario-file-missing", E.RobotFileNotFound, r"scenario file not found: '.*none\.toml'")
 def _(tmp):
-    from visadapt.scenarios.config import load_scenario_file
+    from visadapt.experiments.scenarios.config import load_scenario_file
 
     load_scenario_file(os.path.join(tmp, "none.toml"))
 

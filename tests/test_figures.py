@@ -14,12 +14,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from visadapt import plot_estimates, plots  # noqa: E402
-from visadapt.robot import load_robot  # noqa: E402
-from visadapt.scenarios.base import run, true_values  # noqa: E402
-from visadapt.scenarios.generic import arm_scenario  # noqa: E402
-from visadapt.scenarios.paper import paper_scenario  # noqa: E402
-from visadapt.sweep import build_sweep_figure, success_table  # noqa: E402
+from visadapt.experiments.scenarios.base import run, true_values  # noqa: E402
+from visadapt.experiments.scenarios.generic import arm_scenario  # noqa: E402
+from visadapt.experiments.scenarios.paper import paper_scenario  # noqa: E402
+from visadapt.experiments.sweep import build_sweep_figure, success_table  # noqa: E402
+from visadapt.model.robot import load_robot  # noqa: E402
+from visadapt.viz import estimates as plot_estimates  # noqa: E402
+from visadapt.viz import plots
 
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 UNIT = re.compile(r"\[[^\]]+\]")
@@ -227,7 +228,7 @@ def test_sweep_figure_uses_the_console_bins_and_keeps_identical_curves_visible()
 
 
 def test_recorded_scene_has_a_colour_key(tmp_path):
-    from visadapt import viz
+    from visadapt.viz import viewer as viz
 
     robot = load_robot("paper_3dof")
     sc = paper_scenario(duration=0.2)
@@ -400,7 +401,7 @@ def test_the_task_trajectory_is_saved_and_old_files_still_load(panda_3s, tmp_pat
     import json
     import zipfile
 
-    from visadapt.simulation import load
+    from visadapt.sim import load
 
     _, res = panda_3s
     res.save(str(tmp_path / "new"), compact=compact)
@@ -448,7 +449,7 @@ def _envelope_rows(laws):
 @pytest.mark.parametrize("laws", [("kinematic",),
                                   ("inverse-jacobian", "transpose-jacobian", "kinematic")])
 def test_envelope_titles_fit_and_do_not_overlap(laws):
-    from visadapt.envelope import build_envelope_figure
+    from visadapt.experiments.envelope import build_envelope_figure
 
     title = ("paper_3dof, robust mode, 20 s runs, difference velocity; success = no abort and "
              "RMS last 5 s per point < max(1 px, 3 sigma)")
@@ -465,7 +466,7 @@ def test_envelope_titles_fit_and_do_not_overlap(laws):
 def test_a_vision_run_reports_the_task_initial_error(panda_3s):
     """`visadapt run --vision` printed "task px 0.00": the servo run did not record the task."""
     pytest.importorskip("cv2")
-    from visadapt.servo.runs import run_scenario
+    from visadapt.experiments.servo_runs import run_scenario
 
     sc, _ = panda_3s
     res = run_scenario(sc.with_(duration=0.2), "kinematic", vision="aruco")

@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from visadapt.errors import VisadaptError
-from visadapt.robot import load_robot
-from visadapt.scenarios.config import SCHEMA, load_scenario_file, scenario_from_dict
+from visadapt.experiments.scenarios.config import SCHEMA, load_scenario_file, scenario_from_dict
+from visadapt.model.robot import load_robot
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SEED = 13
@@ -213,9 +213,10 @@ def _run_case(kind, case, tmp_path):
 
 def _cli(argv, tmp_path):
     """Parse the flags and run every check that comes before a simulation."""
-    from visadapt.cli import _features, build_parser
-    from visadapt.cliargs import check_html
-    from visadapt.outputs import check_path
+    from visadapt.cli.args import check_html
+    from visadapt.cli.main import build_parser
+    from visadapt.cli.outputs import check_path
+    from visadapt.experiments.scenarios.points import feature_points
 
     err = io.StringIO()
     import contextlib
@@ -223,7 +224,7 @@ def _cli(argv, tmp_path):
     with contextlib.redirect_stderr(err):
         args = build_parser().parse_args(argv)  # a bad flag: InputError (one line, exit 2)
     if getattr(args, "features", None):
-        _features(args.features)
+        feature_points(args.features)
     if getattr(args, "out", None):
         check_path(args.out)
     if getattr(args, "html", None):
@@ -234,11 +235,11 @@ _RESULT = {}
 
 
 def _damaged_npz(seed, tmp_path):
-    from visadapt.simulation import SimulationResult, load
+    from visadapt.sim import SimulationResult, load
 
     if "bytes" not in _RESULT:
-        from visadapt.scenarios.base import run
-        from visadapt.scenarios.paper import paper_scenario
+        from visadapt.experiments.scenarios.base import run
+        from visadapt.experiments.scenarios.paper import paper_scenario
 
         res = run(paper_scenario(duration=0.2), "kinematic")
         folder = res.save(str(tmp_path / "good"), compact=True)

@@ -9,13 +9,13 @@ import textwrap
 import numpy as np
 import pytest
 
-from visadapt.cli import main
+from visadapt.cli.main import main
 from visadapt.errors import InputError, ScenarioError
-from visadapt.robot import PAPER_3DOF_URDF, load_robot
-from visadapt.scenarios.base import run
-from visadapt.scenarios.config import load_scenario_file
-from visadapt.scenarios.generic import arm_scenario, configuration_for_image
-from visadapt.trajectories import check_in_image
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.config import load_scenario_file
+from visadapt.experiments.scenarios.generic import arm_scenario, configuration_for_image
+from visadapt.model.robot import PAPER_3DOF_URDF, load_robot
+from visadapt.runtime.trajectories import check_in_image
 
 ARMS = ["paper_3dof", "panda", "ur5", "ur10", "kinova"]
 

@@ -12,9 +12,9 @@ import pinocchio as pin
 import pytest
 from conftest import camera_for, robot
 
-from visadapt import parameters as P
 from visadapt.errors import InvalidParameterization
 from visadapt.regressors import image as im
+from visadapt.regressors import unknowns as P
 from visadapt.regressors.image import ImageRegressor
 
 RTOL = 1e-9
@@ -181,7 +181,7 @@ def test_J_star_definition_eq20(setup, rng):
 
 
 def test_paper_structure_comes_out_of_the_generic_machinery():
-    from visadapt.scenarios.paper import paper_camera, paper_image_regressor
+    from visadapt.experiments.scenarios.paper import paper_camera, paper_image_regressor
 
     r = robot("paper_3dof")
     reg = paper_image_regressor(r, paper_camera())
@@ -202,7 +202,7 @@ def test_paper_structure_comes_out_of_the_generic_machinery():
 
 def test_paper_regressors_match_closed_form(rng):
     """Against the closed forms of paper_3dof_model.md §3 (w, Z1, Z2, B1, B2)."""
-    from visadapt.scenarios.paper import paper_camera, paper_image_regressor
+    from visadapt.experiments.scenarios.paper import paper_camera, paper_image_regressor
 
     r = robot("paper_3dof")
     reg = paper_image_regressor(r, paper_camera())
@@ -245,7 +245,7 @@ def test_multiple_points_share_parameters(rng):
 
 def test_errors():
     r = robot("paper_3dof")
-    from visadapt.scenarios.paper import paper_camera
+    from visadapt.experiments.scenarios.paper import paper_camera
 
     cam = paper_camera()
     par = P.camera_declared(cam, rotation_known=True)

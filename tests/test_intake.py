@@ -15,10 +15,11 @@ import numpy as np
 import pytest
 
 from visadapt import errors as E
-from visadapt.robot import MimicJointWarning, load_robot
-from visadapt.scenarios.base import run
-from visadapt.scenarios.generic import HOME, arm_scenario, home_configuration, start_pose_score
-from visadapt.urdf import MeshWarning
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.start_pose import HOME, home_configuration, start_pose_score
+from visadapt.model.robot import MimicJointWarning, load_robot
+from visadapt.model.urdf import MeshWarning
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -85,7 +86,7 @@ def test_xacro_is_recognised(tmp_path):
 
 
 def test_validation_does_not_import_yourdfpy_or_trimesh():
-    code = ("import sys, visadapt; from visadapt.robot import load_robot; load_robot('paper_3dof');"
+    code = ("import sys, visadapt; from visadapt.model.robot import load_robot; load_robot('paper_3dof');"
             "print(sorted(m for m in ('yourdfpy', 'trimesh', 'scipy.spatial') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env=dict(os.environ, PYTHONPATH=os.path.join(ROOT, "src")))
@@ -148,7 +149,7 @@ def test_kinematic_law_runs_without_inertia_torque_laws_are_refused(tmp_path, ma
 
 
 def test_cli_refuses_torque_law_without_inertia_before_simulating(tmp_path, capsys):
-    from visadapt.cli import main
+    from visadapt.cli.main import main
 
     path = write(tmp_path, chain_urdf(mass="0", inertia="0", axis="1 0 0"))
     out = tmp_path / "o"  # (massless links: the mass matrix is zero)
@@ -175,7 +176,7 @@ def test_planar_chain_starts_bent_not_stretched(tmp_path):
 
 
 def test_builtin_defaults_by_builtin_name_not_file_name(tmp_path):
-    from visadapt.catalog import erd_urdf
+    from visadapt.model.catalog import erd_urdf
 
     src, _ = erd_urdf("panda")
     copy = tmp_path / "panda.urdf"
@@ -269,7 +270,7 @@ def test_robotics_toolbox_urdfs(rel, inertia):
 def test_start_pose_chosen_for_the_scenario_files_camera():
     """A camera fixed by the file (eye + target) is the one the start pose is chosen for: the
     start image keeps the 60 px margin the desired circle needs."""
-    from visadapt.scenarios.config import scenario_from_dict
+    from visadapt.experiments.scenarios.config import scenario_from_dict
 
     sc, _ = scenario_from_dict({"robot": {"name": "z1", "features": [[0, 0, 0.1]]},
                                 "camera": {"eye": [1.18, -0.23, 1.01], "target": [-0.28, 0.24, 0.56]}})

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from visadapt import _jit
-from visadapt.linalg import RANK_RTOL, independent_columns, right_pinv
+from visadapt._numerics import jit as _jit
+from visadapt._numerics.linalg import RANK_RTOL, independent_columns, right_pinv
 
 NUMBA = _jit.numba_available()
 BACKENDS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
@@ -113,7 +113,7 @@ def _square_singular_cases():
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_solve_small_is_the_minimum_norm_solution_on_singular_input(backend):
-    la = _jit.backend("visadapt.linalg", backend)
+    la = _jit.backend("visadapt._numerics.linalg", backend)
     b_rng = np.random.default_rng(2)
     for name, A in _square_singular_cases().items():
         b = b_rng.standard_normal(A.shape[0])
@@ -126,7 +126,7 @@ def test_solve_small_is_the_minimum_norm_solution_on_singular_input(backend):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_solve_small_regular_and_non_finite_input(backend):
-    la = _jit.backend("visadapt.linalg", backend)
+    la = _jit.backend("visadapt._numerics.linalg", backend)
     rng = np.random.default_rng(4)
     for r in (1, 2, 3, 6, 8):
         M = rng.standard_normal((r, r)) + r * np.eye(r)
@@ -149,7 +149,7 @@ def test_solve_small_backends_agree_on_singular_and_symmetric_input():
     for r in (3, 4, 6):
         B = rng.standard_normal((r, r - 1))
         cases += [B @ B.T, B @ B.T + np.eye(r)]
-    plain, fast = (_jit.backend("visadapt.linalg", n) for n in ("numpy", "numba"))
+    plain, fast = (_jit.backend("visadapt._numerics.linalg", n) for n in ("numpy", "numba"))
     for A in cases:
         b = rng.standard_normal(A.shape[0])
         x0, x1 = plain.solve_small(A, b), fast.solve_small(A, b)
@@ -160,7 +160,7 @@ def test_solve_small_backends_agree_on_singular_and_symmetric_input():
 def test_null_space_damping_at_exact_rank_loss_without_regularisation(backend):
     """The transpose law's damping D s (D = K - K J^T (J K J^T)^+ J K) with mu = 0 on a J*^ that
     lost rank exactly (duplicated rows): finite, D >= 0 and D J^T = 0 still hold."""
-    torque = _jit.backend("visadapt.controllers.torque", backend)
+    torque = _jit.backend("visadapt.laws.torque", backend)
     J = np.array([[1.0, 2, 0, -1, 3, 0, 1], [1.0, 2, 0, -1, 3, 0, 1],
                   [0.0, 1, 4, 2, -2, 1, 0], [2.0, 0, 1, 0, 1, -1, 2]])
     K = np.diag(np.arange(1.0, 8.0))
@@ -187,12 +187,13 @@ def test_independent_columns_on_exactly_dependent_columns():
 @pytest.mark.parametrize("points", [6, 8])
 def test_typical_regressor_norms_of_tall_panda_jacobians(points):
     """The call that raised LinAlgError on some CPUs: the bench's 6- and 8-point Panda J*^
-    (2N x 7, rank 6) through scenarios.generic.typical_regressor_norms."""
-    from visadapt.bench import PANDA_POINTS
-    from visadapt.parameters import camera_generic, kinematics_generic
+    (2N x 7, rank 6) through laws.tuning.typical_regressor_norms."""
+    from visadapt.experiments.bench.run import PANDA_POINTS
+    from visadapt.experiments.scenarios.start_pose import default_camera, home_configuration
+    from visadapt.laws.tuning import typical_regressor_norms
+    from visadapt.model.robot import load_robot
     from visadapt.regressors.image import ImageRegressor
-    from visadapt.robot import load_robot
-    from visadapt.scenarios.generic import default_camera, home_configuration, typical_regressor_norms
+    from visadapt.regressors.unknowns import camera_generic, kinematics_generic
 
     robot = load_robot("panda", features=PANDA_POINTS[:points])
     q0 = home_configuration(robot, 0)

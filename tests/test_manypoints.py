@@ -9,20 +9,15 @@ import numpy as np
 import pytest
 
 from visadapt import load_robot
-from visadapt.controllers.robust import least_squares_inverse
-from visadapt.controllers.torque import null_space_damping, symmetric_solve
 from visadapt.errors import ScenarioError
-from visadapt.scenarios.base import run
-from visadapt.scenarios.config import scenario_from_dict
-from visadapt.scenarios.generic import arm_scenario
-from visadapt.scenarios.points import (
-    PoseTrajectory,
-    SingularGramMatrix,
-    needs_least_squares,
-    paper_law_singular,
-    twist_rank,
-)
-from visadapt.trajectories import Circle
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.config import scenario_from_dict
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.points import PoseTrajectory
+from visadapt.laws.feature_rank import SingularGramMatrix, needs_least_squares, paper_law_singular, twist_rank
+from visadapt.laws.robust import least_squares_inverse
+from visadapt.laws.torque import null_space_damping, symmetric_solve
+from visadapt.runtime.trajectories import Circle
 
 SQUARE = [[0.06, 0.06, 0.1], [-0.06, 0.06, 0.1], [-0.06, -0.06, 0.1], [0.06, -0.06, 0.1]]
 FOUR = [[0.0, 0.0, 0.1], [0.15, 0.0, 0.05], [0.0, 0.15, 0.0], [-0.15, 0.0, 0.05]]
@@ -98,7 +93,7 @@ def test_paper_mode_refuses_four_points_on_the_panda_before_running(panda4):
     sc = panda4.with_(mode="paper")
     with pytest.raises(SingularGramMatrix, match="--mode robust"):
         run(sc, "kinematic")
-    from visadapt import cli
+    from visadapt.cli import main as cli
 
     rc = cli.main(["run", "--robot", "panda", "--features", "4", "--mode", "paper", "--quiet",
                    "--no-plots", "--duration", "1"])
@@ -131,7 +126,7 @@ def test_scenario_files_with_four_points_and_empty_features():
 
 def test_the_servo_loop_with_four_points_is_the_simulator(panda4):
     from visadapt.servo import ServoLoop, run_servo
-    from visadapt.simulation import make_plant
+    from visadapt.sim import make_plant
 
     sc = panda4.with_(duration=2.0)
     ref = run(sc, "kinematic")

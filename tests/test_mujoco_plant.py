@@ -11,12 +11,12 @@ import pytest
 pytest.importorskip("mujoco")
 
 from visadapt import load_robot  # noqa: E402
-from visadapt.cli import main  # noqa: E402
+from visadapt.cli.main import main  # noqa: E402
 from visadapt.errors import InputError  # noqa: E402
-from visadapt.scenarios.base import run  # noqa: E402
-from visadapt.scenarios.generic import arm_scenario  # noqa: E402
+from visadapt.experiments.scenarios.base import run  # noqa: E402
+from visadapt.experiments.scenarios.generic import arm_scenario  # noqa: E402
 from visadapt.servo import ServoLoop, run_servo  # noqa: E402
-from visadapt.simulation.mujoco_plant import MujocoPlant, twin_urdf  # noqa: E402
+from visadapt.sim.mujoco_plant import MujocoPlant, twin_urdf  # noqa: E402
 
 
 @functools.cache

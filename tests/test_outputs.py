@@ -14,15 +14,15 @@ import numpy as np
 import pytest
 
 from visadapt import errors as E
-from visadapt.cli import main
-from visadapt.outputs import LOCK, OutputFolder
-from visadapt.scenarios.base import run
-from visadapt.scenarios.paper import paper_scenario
-from visadapt.simulation import load
+from visadapt.cli.main import main
+from visadapt.cli.outputs import LOCK, OutputFolder
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.paper import paper_scenario
+from visadapt.sim import load
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 ENV = dict(os.environ, PYTHONPATH=os.path.join(ROOT, "src"), MPLBACKEND="Agg")
-CLI = [sys.executable, "-c", "import sys; from visadapt.cli import main; sys.exit(main())"]
+CLI = [sys.executable, "-c", "import sys; from visadapt.cli.main import main; sys.exit(main())"]
 
 
 @pytest.fixture(scope="module")
@@ -355,7 +355,7 @@ def _listening(port: int) -> list[str]:
 @pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="needs Linux /proc")
 def test_meshcat_server_listens_on_loopback_only():
     pytest.importorskip("meshcat")
-    from visadapt import viz
+    from visadapt.viz import viewer as viz
 
     proc, zmq_url = viz.start_server()
     try:

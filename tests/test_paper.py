@@ -9,9 +9,9 @@ import os
 import numpy as np
 import pytest
 
-from visadapt.cli import main
-from visadapt.scenarios.base import run
-from visadapt.scenarios.paper import Q0_HARD, paper_scenario
+from visadapt.cli.main import main
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.paper import Q0_HARD, paper_scenario
 
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 
@@ -90,9 +90,9 @@ def test_cli_paper_end_to_end(tmp_path, capsys):
         folder = out / law
         summary = json.loads((folder / "summary.json").read_text())
         assert summary["status"] == "ok" and summary["controller"] == law
-        from visadapt.simulation import load
+        from visadapt.sim import load
 
-        data = load(str(folder))  # the CLI writes the compact encoding (visadapt.simulation.storage)
+        data = load(str(folder))  # the CLI writes the compact encoding (visadapt.runtime.storage)
         for key in ("t", "q", "dq", "tau", "x", "x_d", "z", "z_hat", "a_d_hat", "a_z_hat",
                     "a_zperp_hat", "sigma_min"):
             assert getattr(data, key).shape[0] == data.t.size > 0

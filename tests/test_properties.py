@@ -4,7 +4,7 @@ Each example is a serial arm with 2 to 7 revolute (or continuous) joints: random
 (axis-aligned or arbitrary unit vectors), random placement offsets and rotations, random
 inertias, a fixed ``tip`` link and 1 to 3 feature points on it. The arm is built as a
 ``yourdfpy.URDF`` object, written to a temporary file with yourdfpy's writer and loaded back
-through :func:`visadapt.robot.load_robot`, so the whole pipeline URDF -> Pinocchio ->
+through :func:`visadapt.model.robot.load_robot`, so the whole pipeline URDF -> Pinocchio ->
 regressors is exercised. A fixed camera looks at the base from 3 x the arm's reach, so every
 feature point has depth >= 2 x reach > 0 in every configuration.
 
@@ -30,12 +30,12 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 from yourdfpy.urdf import Inertial, Joint, Limit, Link, Robot
 
-from visadapt import parameters as P
-from visadapt.camera import PinholeCamera
+from visadapt.camera.pinhole import PinholeCamera
+from visadapt.model.robot import load_robot
 from visadapt.regressors import image as im
+from visadapt.regressors import unknowns as P
 from visadapt.regressors.dynamic import DynamicRegressor
 from visadapt.regressors.image import ImageRegressor
-from visadapt.robot import load_robot
 
 RTOL = 1e-9
 SETTINGS = settings(max_examples=25, deadline=None,

@@ -12,7 +12,7 @@ import shlex
 
 import pytest
 
-from visadapt.cli import build_parser
+from visadapt.cli.main import build_parser
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BLOCK = re.compile(r"^```(\w*)\n(.*?)^```", re.S | re.M)
@@ -90,7 +90,7 @@ def test_shell_blocks_use_real_visadapt_commands():
 @pytest.mark.slow
 @pytest.mark.parametrize("index", range(len(shell_commands())))
 def test_shell_block_command_runs_and_reruns(index, tmp_path, monkeypatch):
-    from visadapt.cli import main
+    from visadapt.cli.main import main
 
     words, args = shell_commands()[index]
     if args.command not in ("paper", "run"):

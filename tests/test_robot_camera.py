@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 from conftest import robot
 
-from visadapt.camera import PinholeCamera
+from visadapt.camera.pinhole import PinholeCamera
 from visadapt.errors import (
     FloatingBase,
     FrameNotFound,
@@ -25,7 +25,7 @@ from visadapt.errors import (
     UnsupportedJoint,
     VisadaptError,
 )
-from visadapt.robot import UnknownRobotName, load_robot
+from visadapt.model.robot import UnknownRobotName, load_robot
 
 LINK = '<link name="{0}"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>'
 

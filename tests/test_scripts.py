@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from visadapt.scenarios.config import load_scenario_file
+from visadapt.experiments.scenarios.config import load_scenario_file
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -45,7 +45,7 @@ def test_step_profile_reports_its_parts():
     out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "step_profile.py"),
                           "--robot", "paper_3dof"], capture_output=True, text=True, timeout=300,
                          env=dict(os.environ, MPLBACKEND="Agg"))
-    if not __import__("visadapt")._jit.numba_available():
+    if not __import__("visadapt._numerics.jit", fromlist=["jit"]).numba_available():
         assert out.returncode == 2 and "needs Numba" in out.stderr, out.stderr[-2000:]
         assert "Traceback" not in out.stderr
         return

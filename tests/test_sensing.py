@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 from visadapt.errors import InputError, InvalidTiming
-from visadapt.scenarios.base import run
-from visadapt.scenarios.paper import paper_scenario
-from visadapt.simulation import SensorModel
-from visadapt.simulation.sensors import CameraSensor
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.paper import paper_scenario
+from visadapt.sim import SensorModel
+from visadapt.sim.sensors import CameraSensor
 
 
 def _scenario(duration=4.0):
@@ -96,7 +96,7 @@ def test_bad_sensor_settings_are_typed_errors(kw, err, match):
 # -- CLI flags and scenario files ------------------------------------------------------------
 
 def _cli(*argv):
-    from visadapt.cli import main
+    from visadapt.cli.main import main
 
     return main(list(argv))
 
@@ -139,7 +139,7 @@ def test_run_with_drives_too_weak_for_the_default_start_starts_where_they_hold(t
 
 
 def test_torque_scale_scales_the_effort_limits_and_refuses_arms_without():
-    from visadapt.realism import scale_torque_limits
+    from visadapt.experiments.realism import scale_torque_limits
 
     sc = scale_torque_limits(_scenario(1.0), 0.3)  # the paper applies none: the URDF's 2000
     assert np.allclose(sc.torque_limits, 600.0)
@@ -149,7 +149,7 @@ def test_torque_scale_scales_the_effort_limits_and_refuses_arms_without():
 
 def test_scenario_file_sensing_section(tmp_path):
     from visadapt.errors import ScenarioError
-    from visadapt.scenarios.config import load_scenario_file
+    from visadapt.experiments.scenarios.config import load_scenario_file
 
     f = tmp_path / "s.toml"
     f.write_text('[robot]\nname = "panda"\n[run]\ncontrol_hz = 500\ntorque_scale = 0.5\n'
@@ -168,8 +168,8 @@ def test_scenario_file_sensing_section(tmp_path):
 # -- robust mode's latency compensation and image observer ------------------------------------
 
 def _arm(duration):
-    from visadapt.robot import load_robot
-    from visadapt.scenarios.generic import arm_scenario
+    from visadapt.experiments.scenarios.generic import arm_scenario
+    from visadapt.model.robot import load_robot
 
     return arm_scenario(load_robot("paper_3dof"), duration=duration)
 
@@ -202,7 +202,7 @@ def _biased_observer(bias_on):
     observer's error after 3 s, and the prediction."""
     from types import SimpleNamespace
 
-    from visadapt.simulation.prediction import Prediction
+    from visadapt.runtime.prediction import Prediction
 
     ctrl = SimpleNamespace(step_jacobian=np.array([[30.0, 0.0], [0.0, -12.0]]))
     pred = Prediction(ctrl, 1e-3, 4000, compensate=True, tau=0.05, bias=bias_on)
@@ -225,8 +225,8 @@ def test_the_observer_learns_the_model_velocity_error_and_stops_lagging():
 
 
 def test_bad_observer_time_constant_is_named():
-    from visadapt.controllers.robust import Robustness
     from visadapt.errors import InvalidGain
+    from visadapt.laws.robust import Robustness
 
     with pytest.raises(InvalidGain, match="observer_tau"):
         Robustness(observer_tau=-1.0)
@@ -235,7 +235,7 @@ def test_bad_observer_time_constant_is_named():
 
 
 def test_torque_stop_aborts_runaway_commands_only_above_the_factor():
-    from visadapt.simulation.guard import Abort, Guard
+    from visadapt.runtime.guard import Abort, Guard
 
     g = Guard(50.0, 1e4, 0.0)
     g.stop_torque(np.array([2.0, np.inf]), 10.0)

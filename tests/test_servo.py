@@ -11,11 +11,12 @@ import pytest
 
 from visadapt import load_robot
 from visadapt.errors import Diverged, InputError, JointNotFound, NotStarted, ShapeError
-from visadapt.scenarios.base import run
-from visadapt.scenarios.generic import arm_scenario
-from visadapt.servo import CameraFrames, FrameTracker, JointMap, ServoLoop, run_servo
-from visadapt.simulation import SensorModel, load, make_plant
-from visadapt.trajectories import Circle
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.runtime.frames import CameraFrames
+from visadapt.runtime.trajectories import Circle
+from visadapt.servo import FrameTracker, JointMap, ServoLoop, run_servo
+from visadapt.sim import SensorModel, load, make_plant
 
 
 @functools.cache

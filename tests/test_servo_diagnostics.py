@@ -12,11 +12,11 @@ import pytest
 
 from visadapt import PinholeCamera, load_robot
 from visadapt.errors import InvalidTiming, NonFiniteInput, VisadaptError
-from visadapt.scenarios.base import run
-from visadapt.scenarios.generic import arm_scenario
+from visadapt.experiments.fake import FakeDriver, FakeTracker
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.runtime.result import MEASURED_IMAGE, TRUE_IMAGE
 from visadapt.servo import FrameTracker, ServoLoop
-from visadapt.servo.fake import FakeDriver, FakeTracker
-from visadapt.simulation.result import MEASURED_IMAGE, TRUE_IMAGE
 
 Q_HOME = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]
 

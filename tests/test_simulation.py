@@ -1,7 +1,7 @@
-"""Tests of visadapt.simulation: integrators, plant, sensors, the simulate loop and results.
+"""Tests of visadapt.sim: integrators, plant, sensors, the simulate loop and results.
 
 The controllers here are test doubles implementing the controller protocol (see
-visadapt.controllers.Controller); they use the TRUE model where they need one.
+visadapt.laws.Controller); they use the TRUE model where they need one.
 """
 
 from __future__ import annotations
@@ -14,14 +14,15 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from visadapt.camera import PinholeCamera
-from visadapt.controllers import StepResult
+from visadapt.camera.features import FeatureMeasurement
+from visadapt.camera.pinhole import PinholeCamera
 from visadapt.errors import InputError, InvalidTiming, RankDeficientJacobian, ShapeError
-from visadapt.robot import RobotModel, load_robot
-from visadapt.simulation import (
+from visadapt.laws import StepResult
+from visadapt.model.robot import RobotModel, load_robot
+from visadapt.runtime.trajectories import Constant, PaperCircle
+from visadapt.sim import (
     EXTRA_SUMMARY_KEYS,
     SUMMARY_KEYS,
-    FeatureMeasurement,
     Plant,
     SensorModel,
     SimulationResult,
@@ -32,7 +33,6 @@ from visadapt.simulation import (
     rk4_step,
     simulate,
 )
-from visadapt.trajectories import Constant, PaperCircle
 
 # -- models -----------------------------------------------------------------------------------
 
@@ -82,7 +82,7 @@ def paper_camera(d_C: float = 6.0, width=None, height=None) -> PinholeCamera:
 
 def test_fixture_matches_shipped_paper_urdf():
     """The hand-built arm used below is the shipped robots/paper_3dof URDF (same ABA, FK)."""
-    from visadapt.robot import PAPER_3DOF_URDF
+    from visadapt.model.robot import PAPER_3DOF_URDF
 
     assert os.path.isfile(PAPER_3DOF_URDF)
     a, b = paper_arm(), load_robot("paper_3dof")
@@ -107,7 +107,7 @@ def ur5_camera():
                                  height=480, fx=500)
 
 
-# -- test controllers (the protocol of visadapt.controllers.Controller) ------------------
+# -- test controllers (the protocol of visadapt.laws.Controller) ------------------
 
 
 class _TestController:

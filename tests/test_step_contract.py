@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 from conftest import robot, step_inputs
 
-from visadapt.controllers import CONTROLLERS, Robustness
+from visadapt.camera.features import FeatureMeasurement
 from visadapt.errors import NonFiniteInput, NotStarted, ShapeError
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.paper import paper_scenario
+from visadapt.laws import CONTROLLERS, Robustness
 from visadapt.regressors import image as im
-from visadapt.scenarios.generic import arm_scenario
-from visadapt.scenarios.paper import paper_scenario
-from visadapt.simulation import FeatureMeasurement
 
 LAWS = tuple(CONTROLLERS)
 BACKENDS = ("numpy", "numba")
@@ -229,8 +229,8 @@ def test_inputs_are_keyword_only(scenarios):
                                           ("y_ref_z", 0.0), ("damping_sigma", -2.0),
                                           ("null_space_damping", 1)])
 def test_robustness_options_are_validated_naming_the_field(field, value):
-    from visadapt.controllers import Robustness
     from visadapt.errors import InvalidGain
+    from visadapt.laws import Robustness
 
     with pytest.raises(InvalidGain, match=field):
         Robustness(**{field: value})

@@ -8,10 +8,10 @@ import csv
 import numpy as np
 import pytest
 
-from visadapt.cli import main
-from visadapt.scenarios.base import run
-from visadapt.scenarios.paper import Q0_HARD, paper_scenario
-from visadapt.sweep import (
+from visadapt.cli.main import main
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.paper import Q0_HARD, paper_scenario
+from visadapt.experiments.sweep import (
     CSV_COLUMNS,
     SampleSpec,
     build_scenario,

@@ -1,4 +1,4 @@
-"""Tests of visadapt.trajectories: values, analytic derivatives, blend continuity, checks."""
+"""Tests of visadapt.runtime.trajectories: values, analytic derivatives, blend continuity, checks."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from visadapt.camera import PinholeCamera
+from visadapt.camera.pinhole import PinholeCamera
 from visadapt.errors import (
     InputError,
     InvalidTiming,
@@ -15,7 +15,7 @@ from visadapt.errors import (
     ShapeError,
     TrajectoryOutsideImage,
 )
-from visadapt.trajectories import (
+from visadapt.runtime.trajectories import (
     Blend,
     Circle,
     Constant,

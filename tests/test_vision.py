@@ -10,10 +10,10 @@ import pytest
 pytest.importorskip("cv2")
 
 from visadapt import load_robot  # noqa: E402
-from visadapt.cli import main  # noqa: E402
+from visadapt.cli.main import main  # noqa: E402
 from visadapt.errors import InputError  # noqa: E402
-from visadapt.scenarios.generic import arm_scenario  # noqa: E402
-from visadapt.servo.runs import run_scenario  # noqa: E402
+from visadapt.experiments.scenarios.generic import arm_scenario  # noqa: E402
+from visadapt.experiments.servo_runs import run_scenario  # noqa: E402
 from visadapt.vision import ArucoTracker, Marker, MarkerCamera, render  # noqa: E402
 from visadapt.vision.marker import degenerate, homography  # noqa: E402
 from visadapt.vision.sensor import diagonal_centre  # noqa: E402

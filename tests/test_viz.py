@@ -1,4 +1,4 @@
-"""Meshcat views (visadapt.viz): lazy import, recorded HTML rendered in headless Chromium,
+"""Meshcat views (visadapt.viz.viewer): lazy import, recorded HTML rendered in headless Chromium,
 and the live server's cleanup.
 
 Chromium is required (CI installs it): without it the screenshot tests fail, they do not skip.
@@ -17,10 +17,10 @@ import pinocchio as pin
 import pytest
 from PIL import Image
 
-from visadapt import viz
-from visadapt.camera import PinholeCamera
+from visadapt.camera.pinhole import PinholeCamera
 from visadapt.errors import ShapeError, VisadaptError
-from visadapt.robot import load_robot
+from visadapt.model.robot import load_robot
+from visadapt.viz import viewer as viz
 
 #: A bent pose per arm, and the feature points (end-effector frame) [m].
 POSES = {
@@ -66,7 +66,7 @@ def _require_browser() -> None:
 
 def test_import_does_not_import_meshcat():
     code = (
-        "import sys, visadapt, visadapt.viz\n"
+        "import sys, visadapt, visadapt.viz.viewer\n"
         "bad = sorted(m for m in sys.modules if m.split('.')[0] == 'meshcat')\n"
         "assert not bad, bad\n"
     )

@@ -5,8 +5,9 @@ parameters, with the camera fixed and uncalibrated. Equation numbers refer to th
 Importing visadapt loads numpy and Pinocchio only (Meshcat, matplotlib load lazily).
 """
 
-from .camera import PinholeCamera
-from .controllers import (
+from .camera.pinhole import PinholeCamera
+from .errors import VisadaptError
+from .laws import (
     Gains,
     InverseJacobianController,
     KinematicController,
@@ -14,9 +15,8 @@ from .controllers import (
     StepResult,
     TransposeJacobianController,
 )
-from .errors import VisadaptError
+from .model.robot import RobotModel, load_robot
 from .regressors.image import ImageRegressor
-from .robot import RobotModel, load_robot
 from .servo import ServoLoop
 
 __version__ = "0.1.0"

@@ -263,7 +263,7 @@ class RuntimeFault(VisadaptError):
 
 class NotStarted(RuntimeFault):
     """A controller whose robust-mode thresholds depend on the start was stepped before
-    :meth:`~visadapt.controllers.Controller.start`."""
+    :meth:`~visadapt.laws.Controller.start`."""
 
     def __init__(self, name: str):
         self.name = name

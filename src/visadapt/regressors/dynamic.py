@@ -17,7 +17,8 @@ h(v / (2√2)) = h(v) / 8, and the same exact identity needs only **two** calls:
 
 (M ζ̇ and g get the weight 2 − 1 = 1, the velocity terms 2 h(q̇+ζ)/8 − h(q̇−ζ)/4). Two calls
 cannot be beaten: one call would need a rank-one quadratic form equal to the indefinite
-rank-two form sym(q̇ ζᵀ). :func:`slotine_li_reference` keeps the three-call form as a check.
+rank-two form sym(q̇ ζᵀ). :func:`~visadapt.regressors.inertial.slotine_li_reference` keeps the
+three-call form as a check.
 
 With ``split_gravity=True`` the regressor is [Y_inertial, Y_gravity] with
 
@@ -31,14 +32,14 @@ Coordinates
   [m, mx, my, mz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz] (first moments m·c and the rotational
   inertia about the *joint frame origin*, in joint-frame axes); names ``"<body>.<p>"``.
 * ``"base"`` (default): an identifiable base set, found numerically: the full regressor is
-  sampled on seeded random (q, q̇, ζ, ζ̇) and :func:`visadapt.linalg.independent_columns`
+  sampled on seeded random (q, q̇, ζ, ζ̇) and :func:`visadapt._numerics.linalg.independent_columns`
   keeps an independent set in a preference order (bodies base to tip; in each body the
   inertia about the joint axis first, then the other inertias, the first moments across the
   axis, along it, and the mass last), so that kept names read like ``"panda_link3.Izz"``.
   The base parameter named after a column is that column's parameter plus the ones folded
   into it (:attr:`DynamicRegressor.base_map`, :meth:`DynamicRegressor.base_expressions`).
 * ``"user"``: a linear family π = T a + π₀ given by the caller (T: ``(n_full, p)``), e.g. the
-  paper's a_d (:mod:`visadapt.scenarios.paper_dynamics`). Then
+  paper's a_d (:mod:`visadapt.experiments.scenarios.paper_dynamics`). Then
   M ζ̇ + C ζ + g = Y_full T a + Y_full π₀: :meth:`DynamicRegressor.compute` gives Y_full T
   and :meth:`DynamicRegressor.compute_with_offset` also the known torque Y_full π₀.
 
@@ -59,6 +60,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+from .._numerics.linalg import RANK_RTOL, independent_columns
 from ..errors import (
     InvalidParameterization,
     NonFiniteInput,
@@ -66,17 +68,14 @@ from ..errors import (
     as_matrix,
     as_vector,
 )
-from ..linalg import RANK_RTOL, independent_columns
-from .inertial import (  # noqa: F401  (re-exported: the parameter helpers' former home)
-    _IDX,
+from .inertial import (
     PARAMETER_NAMES,
     MultiDofJoint,
-    _as_pin_model,
     _preference_order,
     body_names,
     dynamic_parameters,
     physical_bounds,
-    slotine_li_reference,
+    pin_model,
 )
 from .slotine_li import BASE, FULL, USER, assemble, polarised_velocities
 
@@ -103,7 +102,7 @@ class DynamicRegressor:
     """Slotine–Li regressor Y_d(q, q̇, ζ, ζ̇) of a Pinocchio model in chosen coordinates.
 
     Args:
-        model: ``pinocchio.Model`` or :class:`visadapt.robot.RobotModel`; its gravity is used.
+        model: ``pinocchio.Model`` or :class:`visadapt.model.robot.RobotModel`; its gravity is used.
         coordinates: ``"full"``, ``"base"`` or ``"user"``; default ``"user"`` when ``T`` is
             given, else ``"base"``.
         T: ``(n_full, p)`` map of the user coordinates, π = T a + π₀ (``n_full`` = 10 per
@@ -138,7 +137,7 @@ class DynamicRegressor:
         seed: int = 0,
         rtol: float = 1e-9,
     ):
-        self.model = _as_pin_model(model)
+        self.model = pin_model(model)
         for j in range(1, self.model.njoints):
             if self.model.joints[j].nv != 1:
                 jm = self.model.joints[j]
@@ -322,7 +321,7 @@ class DynamicRegressor:
     # -- parameters -------------------------------------------------------------------------------
     def full_parameters(self, model=None) -> np.ndarray:
         """π of ``model`` (default: this regressor's model) in full coordinates."""
-        model = self.model if model is None else _as_pin_model(model)
+        model = self.model if model is None else pin_model(model)
         if model.njoints != self.model.njoints or model.nv != self.nv or model.nq != self.nq:
             raise InvalidParameterization(
                 f"model structure differs from the regressor's (njoints {model.njoints} vs "

@@ -1,7 +1,7 @@
 """Camera x kinematics regressors of Property 1 (eqs. 5-10, 20, 26).
 
 With H(p) = H_0 + sum_j p_j H_j and theta(t) = theta_0 + sum_m t_m Theta_m
-(:mod:`visadapt.parameters`), write P_0 = T_0 = 1. The depth and the depth-rate-independent
+(:mod:`visadapt.regressors.unknowns`), write P_0 = T_0 = 1. The depth and the depth-rate-independent
 Jacobian of feature k are sums over *monomials* P_j T_m:
 
 .. math::
@@ -28,12 +28,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import PinholeCamera
+from .._numerics.linalg import independent_columns
+from ..camera.pinhole import PinholeCamera
 from ..errors import InvalidParameterization
-from ..linalg import independent_columns
-from ..parameters import AffineParameterization, robot_translations
-from ..robot import RobotModel
+from ..model.robot import RobotModel
 from .kinematic import KinematicRegressor
+from .unknowns import AffineParameterization, robot_translations
 
 
 @dataclass(frozen=True)
@@ -85,8 +85,8 @@ class ImageRegressor:
 
     Args:
         robot: arm with feature points.
-        camera: affine parameterisation of H (:func:`visadapt.parameters.camera_generic`,
-            :func:`~visadapt.parameters.camera_declared`, or your own).
+        camera: affine parameterisation of H (:func:`visadapt.regressors.unknowns.camera_generic`,
+            :func:`~visadapt.regressors.unknowns.camera_declared`, or your own).
         kinematics: affine parameterisation of theta (``(n_blocks, 3)``).
         samples: random configurations used to find the base monomials.
         seed: seed of those configurations.

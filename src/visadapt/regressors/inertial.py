@@ -10,7 +10,8 @@ from ..errors import InputError, UnsupportedJoint, UnsupportedRobot
 
 #: Names of the 10 per-body parameters, in ``Inertia.toDynamicParameters()`` order.
 PARAMETER_NAMES = ("m", "mx", "my", "mz", "Ixx", "Ixy", "Iyy", "Ixz", "Iyz", "Izz")
-_IDX = {n: i for i, n in enumerate(PARAMETER_NAMES)}
+#: Index of each name in :data:`PARAMETER_NAMES`.
+PARAMETER_INDEX = {n: i for i, n in enumerate(PARAMETER_NAMES)}
 _AXES = "xyz"
 
 
@@ -32,7 +33,12 @@ class MultiDofJoint(UnsupportedJoint):
         )
 
 
-def _as_pin_model(model) -> pin.Model:
+def pin_model(model) -> pin.Model:
+    """The ``pinocchio.Model`` of a visadapt :class:`~visadapt.model.RobotModel` or of a model.
+
+    Raises:
+        InputError: neither.
+    """
     inner = getattr(model, "model", model)  # RobotModel or pin.Model
     if not isinstance(inner, pin.Model):
         raise InputError(
@@ -43,7 +49,7 @@ def _as_pin_model(model) -> pin.Model:
 
 def body_names(model) -> tuple[str, ...]:
     """Name of the body carried by every joint (its first BODY frame; else the joint name)."""
-    model = _as_pin_model(model)
+    model = pin_model(model)
     names = list(model.names[1:])
     found = [False] * len(names)
     for f in model.frames:
@@ -56,7 +62,7 @@ def body_names(model) -> tuple[str, ...]:
 
 def dynamic_parameters(model) -> np.ndarray:
     """The model's full parameter vector π (10 per body, ``toDynamicParameters`` order)."""
-    model = _as_pin_model(model)
+    model = pin_model(model)
     return np.concatenate(
         [np.asarray(model.inertias[j].toDynamicParameters()) for j in range(1, model.njoints)]
     )
@@ -93,7 +99,7 @@ def _preference_order(model: pin.Model) -> np.ndarray:
             f"m{o1}", f"m{o2}", f"m{a}", "m",
         ]  # fmt: skip
         base = 10 * (j - 1)
-        order += [base + _IDX[n] for n in local]
+        order += [base + PARAMETER_INDEX[n] for n in local]
     return np.asarray(order, dtype=int)
 
 
@@ -106,7 +112,7 @@ def arm_size(model) -> tuple[float, float]:
     its mass lies from any joint origin: the summed joint offsets plus the largest body's
     root-mean-square distance of its mass from its own joint origin,
     ``sqrt(|c|^2 + tr(I_c) / (2 m))``."""
-    model = _as_pin_model(model)
+    model = pin_model(model)
     M = float(sum(model.inertias[j].mass for j in range(1, model.njoints)))
     chain = float(sum(np.linalg.norm(model.jointPlacements[j].translation)
                       for j in range(1, model.njoints)))
@@ -126,5 +132,5 @@ def physical_bounds(model, mass_margin: float = 1.0) -> np.ndarray:
     ``|I_ab| <= M L^2`` (about the joint origin, ``|I_ab| <= int |r|^2 dm``)."""
     M, L = arm_size(model)
     M *= float(mass_margin)
-    nb = _as_pin_model(model).njoints - 1
+    nb = pin_model(model).njoints - 1
     return np.tile(M * L ** _LENGTH_POWER.astype(float), nb)

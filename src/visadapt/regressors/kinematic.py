@@ -1,7 +1,7 @@
 """Feature positions linear in the translations: r_k(q) = W_k(q) theta (architecture §1).
 
 For a fixed set of columns ``Theta = [theta_0, Theta_1, ..., Theta_T]`` (the known part and
-one direction per unknown translation entry, see :mod:`visadapt.parameters`), this module
+one direction per unknown translation entry, see :mod:`visadapt.regressors.unknowns`), this module
 evaluates, for every feature point k,
 
 * ``A_k(q) = W_k(q) Theta``                        (3 x M)        positions [m]
@@ -26,10 +26,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .._jit import compiled_as, kernel
-from ..linalg import SKEW_T, bmatmul, csr, prefix_sums, skew_transposed, smm, suffix_sums
-from ..parameters import translation_blocks
-from ..robot import RobotModel
+from .._numerics.jit import compiled_as, kernel
+from .._numerics.linalg import SKEW_T, bmatmul, csr, prefix_sums, skew_transposed, smm, suffix_sums
+from ..model.robot import RobotModel
+from .unknowns import translation_blocks
 
 
 def skew_stack(v: np.ndarray) -> np.ndarray:

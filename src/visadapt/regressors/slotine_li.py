@@ -17,8 +17,8 @@ import math
 
 import numpy as np
 
-from .._jit import compiled_as, kernel
-from ..linalg import axpby, mm, mv, vm
+from .._numerics.jit import compiled_as, kernel
+from .._numerics.linalg import axpby, mm, mv, vm
 
 #: weight of the first velocity of the two-call form
 K_TWO_CALL = 1.0 / (2.0 * math.sqrt(2.0))

@@ -15,7 +15,7 @@ from .build import LawSetup, command_limits
 from .joints import JointMap
 from .loop import ServoCommand, ServoLoop
 from .measurement import FrameTracker
-from .run import CameraFrames, TrueImage, run_servo
+from .run import run_servo
 
 __all__ = ["ServoLoop", "ServoCommand", "LawSetup", "JointMap", "FrameTracker", "run_servo",
-           "TrueImage", "CameraFrames", "command_limits"]
+           "command_limits"]

@@ -12,9 +12,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..controllers import CONTROLLERS, Gains, Robustness
 from ..errors import InputError, ShapeError
-from ..trajectories import Blend, Constant, from_callable
+from ..laws import CONTROLLERS, Gains, Robustness
+from ..laws.feature_rank import check_paper_law, needs_least_squares
+from ..laws.tuning import blend_time, per_law_gains, scaled_gains, task_joint_speed
+from ..regressors.dynamic import DynamicRegressor
+from ..regressors.image import ImageRegressor
+from ..regressors.unknowns import camera_generic, kinematics_generic
+from ..runtime.trajectories import Blend, Constant, from_callable
 
 __all__ = ["LawSetup", "command_limits"]
 
@@ -55,8 +60,8 @@ class LawSetup:
         image: :class:`~visadapt.regressors.image.ImageRegressor`; dynamics:
             :class:`~visadapt.regressors.dynamic.DynamicRegressor`.
         a_z_hat, a_zperp_hat, a_d_hat: initial estimates.
-        gains: :class:`~visadapt.controllers.Gains`, or None: scaled at the start.
-        robust: :class:`~visadapt.controllers.Robustness` for robust mode, or None: the
+        gains: :class:`~visadapt.laws.Gains`, or None: scaled at the start.
+        robust: :class:`~visadapt.laws.Robustness` for robust mode, or None: the
             default with the normalised-gradient references of the scaled gains.
         blend: robust mode: start the desired trajectory at the measured image and blend.
         typical_speed: typical image speed [px/s] (None: from the target, at least
@@ -93,10 +98,6 @@ class LawSetup:
             options: further :class:`LawSetup` fields (``gains``, ``robust``, ``blend``,
                 ``typical_speed``) or controller arguments.
         """
-        from ..parameters import camera_generic, kinematics_generic
-        from ..regressors.dynamic import DynamicRegressor
-        from ..regressors.image import ImageRegressor
-
         _check_kind(kind, mode)
         image = ImageRegressor(robot, camera_generic(), kinematics_generic(robot))
         a_z, a_perp = image.coordinates(camera)
@@ -128,10 +129,10 @@ class LawSetup:
 
     @staticmethod
     def target(spec, size: int):
-        """A trajectory from a target spec: a :class:`~visadapt.trajectories.Trajectory`,
+        """A trajectory from a target spec: a :class:`~visadapt.runtime.trajectories.Trajectory`,
         a function ``t -> (x_d, dx_d, ddx_d)`` or ``t -> x_d`` (wrapped by
-        :func:`~visadapt.trajectories.from_callable`), or a set-point image (2N,) / (N, 2)
-        [px] (a :class:`~visadapt.trajectories.Constant`)."""
+        :func:`~visadapt.runtime.trajectories.from_callable`), or a set-point image (2N,) / (N, 2)
+        [px] (a :class:`~visadapt.runtime.trajectories.Constant`)."""
         if callable(spec):
             traj = spec if hasattr(spec, "size") else from_callable(spec)
             if traj.size != size:
@@ -155,13 +156,10 @@ class LawSetup:
         ``x`` [px]: gains scaled there unless given (Gamma_d bounded per joint at a target's
         ``joint_speed``), the robust blend from ``x``; robust options not given: the
         least-squares reference where 2N exceeds the rank J*^ can have
-        (:func:`~visadapt.scenarios.points.needs_least_squares`).
+        (:func:`~visadapt.laws.feature_rank.needs_least_squares`).
 
         Raises:
             SingularGramMatrix: paper mode on points eq. 22 cannot run."""
-        from ..scenarios.generic import blend_time, per_law_gains, scaled_gains, task_joint_speed
-        from ..scenarios.points import check_paper_law, needs_least_squares
-
         robot = self.image.robot
         check_paper_law(robot, self.mode)  # SingularGramMatrix before the loop runs
         robust = self.mode == "robust"

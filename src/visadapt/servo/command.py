@@ -25,7 +25,7 @@ class ServoCommand:
         measurement: "new" (a frame arrived), "held" / "predicted" (between frames), "stale"
             (the latest good frame is older than ``stale_after``).
         adapting: whether the estimates integrate this step's rates (not while missing/stale).
-        step: the controller's :class:`~visadapt.controllers.StepResult` (error, z_hat,
+        step: the controller's :class:`~visadapt.laws.StepResult` (error, z_hat,
             sigma_min, s, unclipped command, rates).
     """
 

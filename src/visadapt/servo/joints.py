@@ -23,7 +23,7 @@ class JointMap:
     """Map between a driver's named joints and the model's ``q`` / ``dq``.
 
     Args:
-        robot: the :class:`~visadapt.robot.RobotModel`.
+        robot: the :class:`~visadapt.model.robot.RobotModel`.
         names: the driver's joint names, in the order of its arrays. Every joint of the model
             must appear; names the model does not have (locked joints, fingers) are skipped.
 

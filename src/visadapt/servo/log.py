@@ -3,8 +3,8 @@
 :class:`ServoLog` keeps each update as one row of a float table in blocks (one
 ``np.concatenate`` into the row per update: cheap inside a control loop; when a block is full
 the next one, twice as large, is allocated: nothing recorded is ever copied while the loop
-runs), and turns the rows into the simulator's :class:`~visadapt.simulation.recorder.Recorder` and
-:class:`~visadapt.simulation.SimulationResult` on demand (``save(folder)`` writes the usual
+runs), and turns the rows into the simulator's :class:`~visadapt.runtime.recorder.Recorder` and
+:class:`~visadapt.sim.SimulationResult` on demand (``save(folder)`` writes the usual
 ``summary.json`` and ``result.npz``). Times are since the loop's start [s]. On a real robot
 the true image is unknown: ``x`` is then the measurement the controller used (and ``z`` is
 NaN), unless a simulation gives the truth with :meth:`ServoLog.truth`; the summary's
@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from ..simulation.recorder import Recorder, joint_limit_violation, outside_image
+from ..runtime.recorder import Recorder, joint_limit_violation, outside_image
 
 __all__ = ["ServoLog", "log_result", "judged_status"]
 
@@ -101,7 +101,7 @@ class ServoLog:
         return np.concatenate(parts)
 
     def recorder(self) -> Recorder:
-        """The rows as the simulator's :class:`~visadapt.simulation.recorder.Recorder`."""
+        """The rows as the simulator's :class:`~visadapt.runtime.recorder.Recorder`."""
         nq, nv, N, ne, torque = self.sizes
         n = self.rows
         rec = Recorder(n, 0.0, nq, nv, N, ne, torque=torque)
@@ -126,7 +126,7 @@ class ServoLog:
 
 def log_result(servo):
     """A started :class:`~visadapt.servo.ServoLoop`'s log as a
-    :class:`~visadapt.simulation.SimulationResult` (its metadata: the loop's law, robot,
+    :class:`~visadapt.sim.SimulationResult` (its metadata: the loop's law, robot,
     timing, limits and counters)."""
     log, robot = servo.log, servo.robot
     rec = log.recorder()
@@ -162,7 +162,7 @@ def _task_error(servo, x0) -> float:
 
 def judged_status(servo) -> str:
     """:attr:`ServoLoop.status <visadapt.servo.ServoLoop.status>`: the status of the log's
-    summary (:meth:`~visadapt.simulation.SimulationResult.summary`, the one judge; cached
+    summary (:meth:`~visadapt.sim.SimulationResult.summary`, the one judge; cached
     per log length and truth rows). Without a log: "not started" before the start, the
     abort's status after one, else "not judged: ..." (``record=False``, or no update yet)."""
     run = servo.run_status

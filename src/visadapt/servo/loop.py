@@ -11,8 +11,8 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
 * starts where the arm is: :meth:`ServoLoop.start` takes the measured ``q`` and image at any
   time ``t0``; the controller's gain ramp and the target run on ``t - t0``; in robust mode the
   desired trajectory starts at the measured image and blends into the target (as
-  :func:`~visadapt.scenarios.generic.arm_scenario` does), and unless gains are given they are
-  scaled to the arm at that start (:func:`~visadapt.scenarios.generic.scaled_gains`);
+  :func:`~visadapt.experiments.scenarios.generic.arm_scenario` does), and unless gains are given they are
+  scaled to the arm at that start (:func:`~visadapt.laws.tuning.scaled_gains`);
 * integrates the estimates itself, forward Euler over the measured time between updates
   (at most ``max_step``): ``a <- a + (t_k - t_{k-1}) rates_{k-1}``, the simulator's rule;
 * estimates the image velocity, holds or predicts between camera frames, and pauses the
@@ -20,13 +20,13 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
   in robust mode (``Robustness.predict_image``, the default) every frame is moved forward by
   the estimated image motion since its capture time and the law gets the model image
   velocity, with the image observer for a camera slower than the loop: the simulator's
-  latency compensation, the same code (:class:`~visadapt.simulation.prediction.Prediction`);
+  latency compensation, the same code (:class:`~visadapt.runtime.prediction.Prediction`);
 * maps a driver's joint names and angles to the model (:class:`~.joints.JointMap`);
 * stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
-  controller output leaves its bounds (the simulator's :class:`~visadapt.simulation.guard.Guard`);
+  controller output leaves its bounds (the simulator's :class:`~visadapt.runtime.guard.Guard`);
 * logs every update (:class:`~.log.ServoLog`); :meth:`ServoLoop.save` writes the
   simulator's ``summary.json`` and ``result.npz``, and :attr:`ServoLoop.status` is that
-  summary's status (one function: :meth:`~visadapt.simulation.SimulationResult.summary`);
+  summary's status (one function: :meth:`~visadapt.sim.SimulationResult.summary`);
 * reports the error against the TASK target (``ServoCommand.error_px``) beside the error
   against the reference the law tracks (robust mode's blend from the start image into the
   target: ``ServoCommand.reference_error_px``).
@@ -42,11 +42,11 @@ from numpy import ndarray
 from numpy.linalg import LinAlgError
 
 from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, RuntimeFault, ShapeError
-from ..simulation.guard import Abort, Guard
-from ..simulation.port import ControllerPort
-from ..simulation.prediction import Prediction, compensation
-from ..simulation.target import Target
-from ..trajectories import Blend
+from ..runtime.guard import Abort, Guard
+from ..runtime.port import ControllerPort
+from ..runtime.prediction import Prediction, compensation
+from ..runtime.target import Target
+from ..runtime.trajectories import Blend
 from .build import LawSetup, command_limits
 from .command import ServoCommand, within_limits
 from .joints import JointMap
@@ -62,9 +62,9 @@ class ServoLoop:
     """One adaptive law in the user's control loop (module docstring).
 
     Args:
-        robot: the :class:`~visadapt.robot.RobotModel` (its feature points are what the
+        robot: the :class:`~visadapt.model.robot.RobotModel` (its feature points are what the
             tracker measures, in this order).
-        camera: the NOMINAL camera (:class:`~visadapt.camera.PinholeCamera`): intrinsics and
+        camera: the NOMINAL camera (:class:`~visadapt.camera.pinhole.PinholeCamera`): intrinsics and
             pose in the robot base frame, a guess; the estimates start from it.
         controller: "inverse-jacobian" (torque, eqs. 22-31), "transpose-jacobian" (torque,
             eqs. 35-38) or "kinematic" (joint velocity, eq. 39).
@@ -377,7 +377,7 @@ class ServoLoop:
         return judged_status(self)
 
     def result(self):
-        """The log as a :class:`~visadapt.simulation.SimulationResult` (one row per update;
+        """The log as a :class:`~visadapt.sim.SimulationResult` (one row per update;
         ``x`` is the measurement unless a simulation recorded the truth).
 
         Raises:
@@ -390,14 +390,14 @@ class ServoLoop:
 
     def save(self, folder: str) -> str:
         """Write the log's ``summary.json`` and ``result.npz`` into ``folder`` (the format of
-        a simulation, :meth:`visadapt.simulation.SimulationResult.save`); returns it."""
+        a simulation, :meth:`visadapt.sim.SimulationResult.save`); returns it."""
         return self.result().save(folder)
 
     @classmethod
     def from_scenario(cls, scenario, controller: str, **kwargs) -> ServoLoop:
-        """The loop of a :class:`~visadapt.scenarios.base.Scenario`: its regressors, initial
+        """The loop of a :class:`~visadapt.experiments.scenarios.base.Scenario`: its regressors, initial
         estimates, gains, robust options and (already blended) trajectory, so that closing it
-        around the scenario's plant reproduces :func:`~visadapt.scenarios.base.run`."""
+        around the scenario's plant reproduces :func:`~visadapt.experiments.scenarios.base.run`."""
         setup = LawSetup.from_scenario(scenario, controller)
         kw = dict(target=scenario.trajectory, mode=scenario.mode,
                   control_period=scenario.control_period, setup=setup,

@@ -13,7 +13,7 @@ control instant, an image position and velocity:
 
   with ``Δt`` the time between the two captures and ``τ = velocity_filter`` [s] (0: the raw
   difference); zero until the second frame (the filter of
-  :class:`visadapt.simulation.SensorModel` with ``velocity="difference"``).
+  :class:`visadapt.sim.SensorModel` with ``velocity="difference"``).
 * **between frames**: ``"hold"`` keeps the latest frame (zero-order hold); ``"predict"``
   extrapolates it, ``x = x_k + dx_f (t - t_k)`` (this also makes up for the latency when the
   capture time is given).

@@ -9,7 +9,7 @@ need). Corners are in ArUco's order: top-left, top-right, bottom-right, bottom-l
 Rendering (:func:`render`) is a homography warp of the tag's texture: for a planar marker the
 pinhole projection IS a homography, fixed by the four projected corners, so the warp is exact
 up to resampling; pixel centres are at integer coordinates (OpenCV's convention, the one of
-:meth:`visadapt.camera.PinholeCamera.project` as used here). The frame is rendered at
+:meth:`visadapt.camera.pinhole.PinholeCamera.project` as used here). The frame is rendered at
 ``supersample`` times the resolution and area-averaged down (anti-aliasing). The arm itself is
 not drawn (no occlusions).
 """
@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._numerics.rank import RANK_RTOL
 from ..errors import InputError
-from ..rank import RANK_RTOL
 
 __all__ = ["Marker", "render", "homography", "degenerate", "cv2_module"]
 

@@ -4,7 +4,7 @@
 ``minDistanceToBorder = 0`` (a clean marker near the border is otherwise missed); the marker's
 centre is the intersection of the detected square's diagonals (the exact image of the centre
 under a pinhole projection, unlike the corners' mean). :class:`MarkerCamera` is a
-:class:`~visadapt.servo.CameraFrames` whose frames are rendered (:func:`~.marker.render`, TRUE
+:class:`~visadapt.runtime.frames.CameraFrames` whose frames are rendered (:func:`~.marker.render`, TRUE
 camera) and detected; it keeps every frame's corner and centre error against the true
 projection, and the render and detection times (:meth:`MarkerCamera.accuracy`).
 """
@@ -15,7 +15,7 @@ import time
 
 import numpy as np
 
-from ..servo.run import CameraFrames
+from ..runtime.frames import CameraFrames
 from .marker import Marker, cv2_module, render
 
 __all__ = ["ArucoTracker", "MarkerCamera", "diagonal_centre"]

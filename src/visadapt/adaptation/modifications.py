@@ -1,0 +1,69 @@
+"""The adaptation laws' rate modifications of robust mode, as kernels, and what each does to
+Theorem 1's argument (the measurements behind them: :mod:`visadapt.laws.robust`).
+
+Each changes the estimates' rates ``da/dt`` only, never the reference or the feedback:
+
+* :func:`gain_ramp`: ``Gamma(t) = Gamma (eps + (1 - eps)(1 - exp(-t/tau)))``. Growing gains
+  keep the Lyapunov argument (the extra term ``1/2 Da^T d/dt(Gamma^-1) Da`` is <= 0).
+* :func:`normalisation`: the kinematic rates divided by ``1 + |Y|_F^2 / Y_ref^2``. The V2
+  cross terms then cancel only up to the factor: outside the proof, chosen by measurement.
+* :func:`dead_zone_factor`: the kinematic laws' adaptation stops while ``|Delta x|`` is
+  inside the zone. The classic dead-zone argument: outside it V decreases; inside, the
+  estimates stay bounded and the error converges to a residual set of the zone's size.
+* :func:`add_leak`: sigma-modification ``-rate (a - a0)``. Trades exact convergence for
+  bounded estimates (the error converges to a residual set).
+
+Which are on, and their values: :class:`visadapt.laws.Robustness`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._numerics.jit import kernel
+from .._numerics.linalg import axpby, dot
+
+
+@kernel
+def normalisation(Y: np.ndarray, y_ref: float) -> float:
+    """Normalised-gradient factor ``1 / (1 + |Y|_F^2 / y_ref^2)`` (1 when ``y_ref <= 0``).
+
+    With Gamma scaled so that the adaptation mode sits at sqrt(kappa) alpha for
+    ``|Y| = y_ref``, this caps it there for any image speed."""
+    if y_ref <= 0.0:
+        return 1.0
+    flat = Y.ravel()
+    return 1.0 / (1.0 + dot(flat, flat) / (y_ref * y_ref))
+
+
+@kernel
+def dead_zone_factor(error_norm: float, width: float) -> float:
+    """0 while ``|Delta x| <= width`` [px], rising smoothly (C^1) to 1 at twice it; 1 if off.
+
+    It gates the kinematic laws, whose error signal is Delta x. The dynamic law (eq. 29)
+    is driven by s, not Delta x: gating it on |Delta x| was measured to destabilise the
+    inverse-Jacobian-like law under noise (aborts at 2.6-9.7 s), so it is left ungated."""
+    if width <= 0.0:
+        return 1.0
+    u = min(max(error_norm / width - 1.0, 0.0), 1.0)
+    return u * u * (3.0 - 2.0 * u)
+
+
+@kernel
+def gain_ramp(t: float, tau: float, eps: float) -> float:
+    """Adaptation-gain factor ``eps + (1 - eps)(1 - exp(-t / tau))`` at time t [s] since the
+    start (1 when ``tau <= 0``: off)."""
+    if tau <= 0.0:
+        return 1.0
+    return eps + (1.0 - eps) * (1.0 - math.exp(-max(t, 0.0) / tau))
+
+
+@kernel
+def add_leak(out: np.ndarray, a: np.ndarray, a0: np.ndarray, rate: float) -> None:
+    """sigma-modification: ``out += -rate (a - a0)`` in place [units of a per s] (nothing
+    when the rate is 0)."""
+    if rate > 0.0:
+        axpby(out, 1.0, out, -rate, a)
+        axpby(out, 1.0, out, rate, a0)

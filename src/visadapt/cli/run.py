@@ -1,0 +1,213 @@
+"""``visadapt run``: a scenario file, or any URDF arm with no tuning, on visadapt's plant,
+on MuJoCo or through the rendered marker (:mod:`visadapt.cli.main` registers it)."""
+
+from __future__ import annotations
+
+import difflib
+import os
+
+from ..errors import InputError
+from ..experiments.realism import control_period, integrator_step_for
+from ..experiments.scenarios.config import load_scenario_file
+from ..experiments.scenarios.generic import arm_scenario
+from ..experiments.scenarios.points import feature_points
+from ..experiments.scenarios.start_pose import start_for_torque_scale
+from ..experiments.servo_runs import run_scenario
+from ..laws.feature_rank import check_paper_law, rank_bound
+from ..model.robot import DEFAULT_EE_FRAMES, UnknownRobotName, load_robot
+from ..viz import viewer
+from .args import NONNEGATIVE, POSITIVE, check_html, output_folder, precheck, save_options
+from .common import actuation, controller_names, run_and_report, sensor_settings, summary_table
+
+
+def robot_name_hint(exc):
+    """Shorten a :class:`visadapt.model.robot.UnknownRobotName` message to close matches
+    (``difflib``) and the arms visadapt is tested on, instead of every example-robot-data
+    name; sets ``exc.suggestions`` and returns ``exc`` (same type)."""
+    exc.suggestions = tuple(difflib.get_close_matches(exc.name, exc.available, n=3, cutoff=0.6))
+    tested = [n for n in ("paper_3dof", *DEFAULT_EE_FRAMES) if n in exc.available]
+    hint = ("did you mean " + " or ".join(f"'{s}'" for s in exc.suggestions) + "? "
+            if exc.suggestions else "")
+    exc.args = (f"unknown robot '{exc.name}': {hint}arms visadapt is tested on: "
+                f"{', '.join(tested)} ({len(exc.available)} names in all: "
+                "visadapt.model.robot.robot_names()); or give --urdf PATH",)
+    return exc
+
+
+def load_robot_checked(source: str, **kwargs):
+    """:func:`visadapt.model.robot.load_robot`; a mistyped example-robot-data name raises
+    :class:`visadapt.model.robot.UnknownRobotName` with close matches (:func:`robot_name_hint`)."""
+    try:
+        return load_robot(source, **kwargs)
+    except UnknownRobotName as exc:
+        raise robot_name_hint(exc) from None
+
+
+def _scenario_ee_frame(path: str) -> bool:
+    """Whether the scenario file sets [robot].ee_frame (it was read once already)."""
+    import tomllib
+
+    with open(path, "rb") as fh:
+        return "ee_frame" in tomllib.load(fh).get("robot", {})
+
+
+def ee_frame_note(robot, source: str, named_in: str | None) -> str:
+    """One line naming the end-effector frame the feature points sit on and why it was chosen
+    (``named_in``: where the user named it, e.g. "--ee-frame", or None)."""
+    if named_in:
+        why = f"from {named_in}"
+    elif DEFAULT_EE_FRAMES.get(source) == robot.ee_frame:
+        why = f"the tool frame known for '{source}'"
+    else:
+        why = "no tool frame known for this model: the last frame of the chain; choose with --ee-frame"
+    return f"end-effector frame '{robot.ee_frame}' ({why})"
+
+
+def add_plant_flags(p) -> None:
+    """The ``--plant`` and ``--vision`` flags of ``visadapt run``."""
+    g = p.add_argument_group("plant and vision in the loop (visadapt.servo, visadapt.vision)")
+    g.add_argument("--plant", choices=("pinocchio", "mujoco"), default="pinocchio",
+                   help="the simulated arm: pinocchio (visadapt's plant) or mujoco (the MuJoCo "
+                        "twin of the same URDF, extra 'mujoco')")
+    g.add_argument("--vision", choices=("aruco",), default=None,
+                   help="measure through a rendered ArUco marker on the end effector, detected "
+                        "by OpenCV (extra 'vision'); uses --camera-hz (default 30) and "
+                        "--latency-frames")
+    g.add_argument("--image-noise", type=NONNEGATIVE, default=0.0,
+                   help="Gaussian noise on the rendered frames [grey levels of 255]")
+    g.add_argument("--marker-side", type=POSITIVE, default=0.08, help="marker side [m]")
+    g.add_argument("--hide-frames", type=float, default=0.0, metavar="FRACTION",
+                   help="fraction of camera frames with the marker hidden (lost frames)")
+
+
+def _run_plant_or_vision(args, sc, controllers, out, timing):
+    """``visadapt run --plant/--vision``: each law through :func:`visadapt.experiments.servo_runs.run_scenario`."""
+    if timing != "sampled":
+        raise InputError("--plant mujoco and --vision run the sampled controller (drop --continuous)")
+    if sensor_settings(args) is not None and not args.vision:
+        raise InputError("camera realism flags with --plant mujoco need --vision (or the Pinocchio plant)")
+    if args.vision and (args.noise_px or args.quantize or args.velocity != "model"):
+        raise InputError("with --vision the measurement is the detector's: use --image-noise, "
+                         "not --noise-px/--quantize/--velocity")
+    results, rows = {}, []
+    for kind in controllers:
+        res = run_scenario(sc, kind, plant=args.plant, vision=args.vision,
+                           camera_hz=args.camera_hz or 30.0, latency_frames=args.latency_frames,
+                           noise_px=args.image_noise, marker_side=args.marker_side,
+                           drop=args.hide_frames,
+                           seed=args.sensor_seed, progress=not args.quiet)
+        with args.guard.during("saving"):
+            res.save(out.sub(kind), **save_options(args))
+        rows.append(res.summary())
+        out.note_status(kind, rows[-1]["status"])
+        results[kind] = res
+        acc = res.metadata.get("vision")
+        if acc and acc.get("centre_error_px"):
+            c, k = acc["centre_error_px"], acc["corner_error_px"]
+            print(f"{kind}: detector on {acc['frames']} frames ({acc['lost']} lost): corners "
+                  f"{k['mean']:.3f} / {k['p95']:.3f} / {k['max']:.3f} px, centre {c['mean']:.3f} / "
+                  f"{c['p95']:.3f} / {c['max']:.3f} px (mean / p95 / max), render "
+                  f"{acc['render_ms']:.2f} ms, detect {acc['detect_ms']:.2f} ms")
+    print(summary_table(rows))
+    print(f"results in {out.path}/<controller>/(summary.json, result.npz)")
+    return results
+
+
+def cmd_run(args) -> int:
+    """``visadapt run``: a scenario file, or any arm with scaled gains and wrong estimates;
+    writes one folder per law (and ``--html`` animations). Returns the exit code: the worst
+    law's (:mod:`visadapt.cli.outcome`: 0 ok, 3 degraded, 4 aborted)."""
+    if args.scenario:
+        if args.robot or args.urdf:
+            raise InputError("give --scenario or --robot/--urdf, not both")
+        if args.package_dirs:
+            raise InputError("--package-dirs goes into the scenario file: [robot] package_dirs")
+        sc, opts = load_scenario_file(args.scenario, allow_outside=args.allow_outside_paths)
+        if args.duration is not None or args.mode is not None:
+            sc = sc.with_(duration=sc.duration if args.duration is None else args.duration,
+                          mode=args.mode or sc.mode)
+    else:
+        if bool(args.robot) == bool(args.urdf):
+            raise InputError("give one of --robot NAME, --urdf PATH or --scenario FILE.toml")
+        if args.urdf and not args.ee_frame:
+            raise InputError("--urdf needs --ee-frame NAME (the frame carrying the feature points)")
+        features = feature_points(args.features) if args.features else [[0.0, 0.0, 0.1]]
+        robot = load_robot_checked(args.robot or args.urdf, ee_frame=args.ee_frame,
+                                   lock=args.lock, features=features,
+                                   package_dirs=args.package_dirs or ())
+
+        period = control_period(args.control_hz) or 0.001
+        kw = dict(duration=20.0 if args.duration is None else args.duration,
+                  mode=args.mode or "robust", seed=args.seed, control_period=period,
+                  integrator_step=integrator_step_for(period))
+        sc = arm_scenario(robot, **kw)
+        q0 = start_for_torque_scale(robot, sc.q0, args.torque_scale, args.seed)
+        if q0 is not sc.q0:
+            print("start pose: the default one's gravity exceeds the scaled effort limits; "
+                  "starting from a pose the drives can hold")
+            sc = arm_scenario(robot, q0=q0, **kw)
+        opts = {"controllers": None, "timing": "sampled", "out": None}
+
+    check_paper_law(sc.robot, sc.mode)  # paper mode on points it cannot run: one line, exit 2
+    controllers = controller_names(args.controller) if args.controller else (opts["controllers"] or
+                                                                         controller_names("all"))
+    timing = "continuous" if args.continuous else opts["timing"]
+    sc = actuation(sc, args, opts.get("run_extra"))
+    sensors = sensor_settings(args, opts.get("sensing"))
+    # --vision: the marker camera's frames are timestamped and held at any rate (servo loop)
+    precheck(sc, controllers, sensors=None if args.vision else sensors)
+    html = check_html(args.html)
+    print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
+          f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; law mode {sc.mode}, "
+          f"timing mode {timing}, "
+          f"{sc.duration:g} s, control {1e3 * sc.control_period:g} ms")
+    print(_points_note(sc))
+    source = args.robot or args.urdf or getattr(sc.robot, "name", "")
+    named_in = ("--ee-frame" if args.ee_frame else
+                "the scenario file" if args.scenario and _scenario_ee_frame(args.scenario) else None)
+    print(ee_frame_note(sc.robot, source, named_in))
+    with output_folder(args, opts["out"] or os.path.join("out", sc.name)) as out:
+        if args.plant != "pinocchio" or args.vision:
+            results = _run_plant_or_vision(args, sc, controllers, out, timing)
+        else:
+            results = run_and_report(sc, controllers, out, timing, not args.no_plots,
+                                      progress=not args.quiet, sensors=sensors, guard=args.guard,
+                                      save_kw=save_options(args))
+    if html or args.meshcat:
+        if html:
+            for kind, path in html_paths(html, controllers).items():
+                res = results[kind]
+                with args.guard.during("saving"):
+                    viewer.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, path,
+                                    camera_estimated=sc.camera_estimated)
+                print(f"animation ({kind}): {os.path.abspath(path)}")
+        if args.meshcat:
+            res = results[controllers[0]]
+            print("Meshcat key: " + viewer.legend_text(sc.camera_estimated is not None))
+            print(f"Meshcat: playing {controllers[0]}"
+                  + (f" (the first of {len(controllers)} laws; choose with --controller)"
+                     if len(controllers) > 1 else ""))
+            viewer.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
+                          camera_estimated=sc.camera_estimated, host=args.meshcat_host,
+                          setup_guard=lambda: args.guard.during("saving"))
+    return out.exit_code
+
+
+def _points_note(sc) -> str:
+    """One line: the reference and the target the feature points get."""
+    target = getattr(sc.trajectory, "target", sc.trajectory)
+    kind = {"PoseTrajectory": "the image of a rigid motion (pose)", "Circle": "a pixel circle"}
+    what = kind.get(type(target).__name__, type(target).__name__)
+    ls = sc.mode == "robust" and sc.robust.least_squares
+    ref = (f"least-squares reference (2N = {2 * sc.robot.n_features} > rank {rank_bound(sc.robot)}"
+           " of J*^; outside Theorem 1)" if ls else "eq. 22's reference")
+    return f"target: {what}; {ref}"
+
+
+def html_paths(path: str, controllers: list[str]) -> dict[str, str]:
+    """Where ``--html FILE`` records each law: FILE itself for one law, FILE_<law>.html each
+    for several."""
+    if len(controllers) == 1:
+        return {controllers[0]: path}
+    stem, ext = os.path.splitext(path)
+    return {kind: f"{stem}_{kind}{ext or '.html'}" for kind in controllers}

@@ -1,0 +1,365 @@
+"""Scenario files (TOML) for ``visadapt run --scenario FILE.toml``.
+
+Every section and key is optional except ``[robot]`` (``name`` or ``urdf``). Example::
+
+    [robot]
+    name = "panda"                  # example-robot-data name, "paper_3dof", or: urdf = "arm.urdf"
+    ee_frame = "panda_hand"
+    lock = ["panda_finger_joint1", "panda_finger_joint2"]
+    features = [[0.0, 0.0, 0.1]]    # offsets in the end-effector frame [m]
+    q0 = [0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8]   # one angle per DOF [rad]
+
+    [camera]                        # default: looks at the arm from 1.2 x its reach
+    eye = [1.2, 0.9, 0.9]           # [m]; or rotation = [[...]] and translation = [...]
+    target = [0.4, 0.0, 0.4]
+    fx = 800.0                      # fy, u0, v0, skew, width, height as well
+
+    [unknowns]
+    camera = "generic"              # or "declared" (rotation_known, square_pixels,
+                                    # principal_point_known, skew_known, known_b)
+    kinematics = "generic"          # "known", or a list like ["joint3.x", "panda_hand"]
+
+    [estimates]
+    seed = 0
+    intrinsics_error = 0.2          # fraction
+    position_error = 0.05           # [m]
+    angle_error_deg = 5.0
+    translation_error = 0.1         # fraction
+    dynamics = "half"               # or "zero"
+
+    [controller]
+    kind = "all"                    # inverse-jacobian | transpose-jacobian | kinematic | all
+    mode = "robust"                 # or "paper"
+    [controller.gains]              # optional overrides of the scaled gains
+    alpha = 5.0
+
+    [trajectory]
+    type = "auto"                   # auto | circle | ellipse | minimum-jerk | paper | pose
+                                    # (auto: pose from 3 points on, else circle)
+    radius = 40.0                   # [px]; ellipse: radii = [a, b]
+    amplitude = 0.1                 # pose: joint amplitude [rad] (period as well)
+    period = 6.0                    # [s]
+    start_offset = 40.0             # initial image error [px]
+
+    [run]
+    duration = 20.0
+    timing = "sampled"              # or "continuous"
+    control_period = 0.001
+    integrator_step = 0.001
+    out = "out/panda"               # below this file's folder (default: ./out/<robot>)
+
+Paths (``robot.urdf``, ``robot.package_dirs``, ``run.out``) are resolved against the scenario
+file's folder and must stay below it (``--allow-outside-paths`` lifts that). Every value is
+checked before use (:mod:`visadapt.experiments.scenarios.fields`): a bad one is a
+:class:`~visadapt.errors.ScenarioError` naming the key, what was given and what is valid.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ...camera.pinhole import PinholeCamera
+from ...errors import InputError, RobotFileNotFound, ScenarioError, short
+from ...laws import CONTROLLERS, Gains
+from ...model.robot import MAX_FEATURES, load_robot
+from ...regressors.image import ImageRegressor
+from ...regressors.unknowns import (
+    camera_declared,
+    camera_generic,
+    kinematics_declared,
+    kinematics_generic,
+    kinematics_known,
+)
+from ...runtime.trajectories import Circle, Ellipse, MinimumJerk, PaperCircle
+from ..limits import check_run_size
+from ..realism import SENSING_KEYS, control_period, integrator_step_for, sensor_model
+from .base import Scenario
+from .fields import (
+    MAX_FILE_BYTES,
+    MAX_STRING,
+    _bool,
+    _check_keys,
+    _choice,
+    _mat,
+    _num,
+    _path,
+    _str,
+    _strings,
+    _vec,
+)
+from .generic import arm_scenario
+from .points import POSE_MIN_POINTS, pose_trajectory
+from .start_pose import default_camera, home_configuration
+
+SCHEMA = {
+    "robot": {"name", "urdf", "ee_frame", "lock", "features", "q0", "package_dirs"},
+    "camera": {"eye", "target", "up", "fx", "fy", "u0", "v0", "skew", "width", "height",
+               "rotation", "translation", "distance"},
+    "unknowns": {"camera", "kinematics", "rotation_known", "square_pixels",
+                 "principal_point_known", "skew_known", "known_b"},
+    "estimates": {"seed", "intrinsics_error", "position_error", "angle_error_deg",
+                  "translation_error", "dynamics"},
+    "controller": {"kind", "mode", "gains"},
+    "trajectory": {"type", "radius", "radii", "period", "start_offset", "center", "goal",
+                   "duration", "amplitude"},
+    "run": {"duration", "timing", "control_period", "control_hz", "integrator_step",
+            "torque_scale", "out"},
+    "sensing": SENSING_KEYS,
+}
+GAIN_KEYS = {"alpha", "K", "K1", "Gamma_d", "Gamma_z", "Gamma_perp"}
+
+
+def load_scenario_file(path: str, allow_outside: bool = False) -> tuple[Scenario, dict]:
+    """Read a TOML scenario; returns (scenario, run options {"controllers", "timing", "out"}).
+
+    Paths in the file (``robot.urdf``, ``robot.package_dirs``, ``run.out``) are resolved
+    against the file's folder and must stay below it unless ``allow_outside``.
+    """
+    import tomllib
+
+    if not isinstance(path, str | os.PathLike) or len(str(path)) > MAX_STRING:
+        raise ScenarioError("(file)", f"expected a path, got {short(path)}")
+    if not os.path.isfile(path):
+        raise RobotFileNotFound(path, "scenario file")
+    if os.path.getsize(path) > MAX_FILE_BYTES:
+        raise ScenarioError("(file)", f"larger than {MAX_FILE_BYTES} bytes")
+    try:
+        with open(path, "rb") as fh:
+            text = fh.read(MAX_FILE_BYTES + 1).decode("utf-8")
+        cfg = tomllib.loads(text)
+    except UnicodeDecodeError as exc:
+        raise ScenarioError("(file)", f"not UTF-8 text (byte {exc.start}); TOML is UTF-8") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("(file)", f"not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError("(file)", "not valid TOML: nested too deeply") from None
+    except OSError as exc:
+        raise ScenarioError("(file)", f"cannot be read ({exc.strerror or exc})") from None
+    return scenario_from_dict(cfg, base_dir=os.path.dirname(os.path.abspath(path)),
+                              allow_outside=allow_outside)
+
+
+def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = False
+                       ) -> tuple[Scenario, dict]:
+    """Build a scenario from a parsed scenario table (see the module docstring).
+
+    Every key is checked before use: a bad one raises :class:`ScenarioError` naming the key,
+    what was given and what is valid; paths resolve against ``base_dir`` and stay below it
+    unless ``allow_outside``.
+    """
+    if not isinstance(cfg, dict):
+        raise ScenarioError("(file)", f"must be a table, got {short(cfg)}")
+    for section in cfg:
+        if section not in SCHEMA:
+            raise ScenarioError(short(section, 60)[1:-1], "unknown section",
+                                ", ".join(f"[{s}]" for s in SCHEMA))
+    for section, keys in SCHEMA.items():
+        _check_keys(section, cfg.get(section, {}), keys)
+    rob = cfg.get("robot")
+    if not rob or ("name" in rob) == ("urdf" in rob):
+        raise ScenarioError("robot", "give exactly one of 'name' or 'urdf'",
+                            "name = 'panda' | urdf = 'path/to/arm.urdf'")
+    source = _str(rob, "robot", "name") or _path(rob, "robot", "urdf", base_dir, allow_outside)
+    features = _mat(rob, "robot", "features", (None, 3))
+    if features is not None and not 1 <= features.shape[0] <= MAX_FEATURES:
+        raise ScenarioError("robot.features", f"{features.shape[0]} points", f"1 to {MAX_FEATURES}")
+    pkg = rob.get("package_dirs", [])
+    if not isinstance(pkg, list):
+        raise ScenarioError("robot.package_dirs", f"must be a list of folders, got {short(pkg)}")
+    pkg = [_path({"d": d}, "robot", "package_dirs", base_dir, allow_outside) for d in pkg]
+    robot = load_robot(source, ee_frame=_str(rob, "robot", "ee_frame"),
+                       lock=_strings(rob, "robot", "lock"), features=features, package_dirs=pkg)
+    q0 = _vec(rob, "robot", "q0", robot.nv)
+    cam_t = cfg.get("camera", {})
+    fixed = "rotation" in cam_t or "translation" in cam_t or ("eye" in cam_t and "target" in cam_t)
+    if q0 is not None:
+        q0 = robot.configuration(q0)
+        camera = _camera(cam_t, robot, q0)
+    elif fixed:  # the start pose is chosen for the camera the file places
+        camera = _camera(cam_t, robot, None)
+        q0 = home_configuration(robot, camera=camera)
+    else:
+        q0 = home_configuration(robot)
+        camera = _camera(cam_t, robot, q0)
+
+    unk = cfg.get("unknowns", {})
+    cam_kind = _choice(unk, "unknowns", "camera", ("generic", "declared"), "generic")
+    if cam_kind == "generic":
+        cpar = camera_generic()
+    else:
+        known_b = unk.get("known_b", [])
+        if not isinstance(known_b, list) or not all(
+                isinstance(i, int) and not isinstance(i, bool) and 0 <= i <= 2 for i in known_b):
+            raise ScenarioError("unknowns.known_b", f"got {short(known_b)}",
+                                "a list of entry indices 0, 1, 2 of b")
+        cpar = camera_declared(camera, rotation_known=_bool(unk, "unknowns", "rotation_known", True),
+                               square_pixels=_bool(unk, "unknowns", "square_pixels", False),
+                               principal_point_known=_bool(unk, "unknowns", "principal_point_known", False),
+                               skew_known=_bool(unk, "unknowns", "skew_known", True),
+                               known_b=tuple(known_b))
+    kin = unk.get("kinematics", "generic")
+    if kin == "generic":
+        kpar = kinematics_generic(robot)
+    elif kin == "known":
+        kpar = kinematics_known(robot)
+    elif isinstance(kin, list) and all(isinstance(k, str) and len(k) <= MAX_STRING for k in kin):
+        kpar = kinematics_declared(robot, kin)
+    else:
+        raise ScenarioError("unknowns.kinematics", f"got {short(kin)}",
+                            "'generic', 'known', or a list like ['joint3.x', 'joint4']")
+    image = ImageRegressor(robot, cpar, kpar)
+
+    est = cfg.get("estimates", {})
+    ctrl = cfg.get("controller", {})
+    traj_t = cfg.get("trajectory", {})
+    run_t = cfg.get("run", {})
+    kind = _choice(ctrl, "controller", "kind", (*CONTROLLERS, "all"), "all")
+    mode = _choice(ctrl, "controller", "mode", ("paper", "robust"), "robust")
+    duration = _num(run_t, "run", "duration", 20.0, positive=True)
+    ttype = _choice(traj_t, "trajectory", "type",
+                    ("auto", "circle", "ellipse", "minimum-jerk", "paper", "pose"), "auto")
+    x0 = camera.project(robot.feature_positions(q0), check=False).ravel()
+    radius = _num(traj_t, "trajectory", "radius", 40.0, positive=True)
+    period = _num(traj_t, "trajectory", "period", 6.0, positive=True)
+    offset = _num(traj_t, "trajectory", "start_offset", radius)
+    n2 = 2 * robot.n_features
+    center = _vec(traj_t, "trajectory", "center", None)
+    if center is not None and center.shape not in ((2,), (n2,)):
+        raise ScenarioError("trajectory.center", f"must have {' or '.join(sorted({'2', str(n2)}))} "
+                                                 f"numbers [px], got {center.size}")
+    if center is not None:
+        center = np.tile(center, n2 // 2) if center.size == 2 else center
+    trajectory = None
+    try:
+        if ttype == "paper":
+            trajectory = PaperCircle()
+        elif ttype == "ellipse":
+            radii = _vec(traj_t, "trajectory", "radii", 2, np.array([radius, radius]))
+            c = center if center is not None else x0 + np.tile([offset - radii[0], 0.0], robot.n_features)
+            trajectory = Ellipse(c.reshape(-1, 2), radii, period)
+        elif ttype == "minimum-jerk":
+            goal = _vec(traj_t, "trajectory", "goal", n2)
+            if goal is None:
+                raise ScenarioError("trajectory.goal", "required for type 'minimum-jerk'", "[u, v, ...] in px")
+            trajectory = MinimumJerk(x0, goal, _num(traj_t, "trajectory", "duration", 3.0, positive=True))
+        elif ttype == "pose":
+            trajectory = pose_trajectory(
+                robot, camera, q0, period=period, duration=max(60.0, duration),
+                amplitude=_num(traj_t, "trajectory", "amplitude", 0.1, positive=True, hi=1.0))
+        elif center is not None or (ttype == "circle" and robot.n_features >= POSE_MIN_POINTS):
+            # (otherwise, "auto" or a one-point circle: arm_scenario's default)
+            c = center if center is not None else x0 + np.tile([offset - radius, 0.0], n2 // 2)
+            trajectory = Circle(c.reshape(-1, 2), radius, period)
+    except ScenarioError:
+        raise
+    except InputError as exc:
+        raise ScenarioError("trajectory", str(exc)) from None
+
+    gains = None
+    over = {}
+    if "gains" in ctrl:
+        _check_keys("controller.gains", ctrl["gains"], GAIN_KEYS)
+        over = {k: _gain(ctrl["gains"], k) for k in ctrl["gains"]}
+    seed = _num(est, "estimates", "seed", 0, integer=True, lo=0, hi=2**63 - 1)
+    period, run_extra, sensing = _sensing_and_actuation(cfg, run_t)
+    scenario = arm_scenario(
+        robot, camera=camera, q0=q0, duration=duration, mode=mode,
+        seed=seed, radius_px=radius, period=period, start_offset_px=offset,
+        intrinsics_error=_num(est, "estimates", "intrinsics_error", 0.2, nonnegative=True),
+        position_error=_num(est, "estimates", "position_error", 0.05, nonnegative=True),
+        angle_error_deg=_num(est, "estimates", "angle_error_deg", 5.0, nonnegative=True),
+        translation_error=_num(est, "estimates", "translation_error", 0.1, nonnegative=True),
+        dynamics_estimate=_choice(est, "estimates", "dynamics", ("half", "zero"), "half"),
+        image=image,
+        control_period=period,
+        integrator_step=_num(run_t, "run", "integrator_step", integrator_step_for(period),
+                             positive=True),
+        gains=gains, trajectory=trajectory,
+    )
+    if over:
+        try:
+            gains = Gains(**{**scenario.gains.__dict__, **over})
+            gains.matrices(robot.nv, 2 * robot.n_features, scenario.dynamics.p, image.m1, image.m2)
+        except InputError as exc:
+            raise ScenarioError("controller.gains", str(exc)) from None
+        scenario = scenario.with_(gains=gains)
+    check_run_size(scenario)
+    options = {
+        "controllers": list(CONTROLLERS) if kind == "all" else [kind],
+        "timing": _choice(run_t, "run", "timing", ("sampled", "continuous"), "sampled"),
+        "out": _path(run_t, "run", "out", base_dir, allow_outside),
+        "run_extra": run_extra,
+        "sensing": sensing,
+    }
+    return scenario, options
+
+
+def _sensing_and_actuation(cfg: dict, run_t: dict) -> tuple[float, dict, dict]:
+    """(control period [s], {"torque_scale": ...}, the [sensing] values), checked: bad values
+    are a :class:`ScenarioError` naming the key (see :mod:`visadapt.experiments.realism`)."""
+    if "control_hz" in run_t and "control_period" in run_t:
+        raise ScenarioError("run.control_hz", "give control_hz or control_period, not both")
+    if "control_hz" in run_t:
+        hz = _num(run_t, "run", "control_hz", positive=True)
+        try:
+            period = control_period(hz)
+        except InputError as exc:
+            raise ScenarioError("run.control_hz", str(exc)) from None
+    else:
+        period = _num(run_t, "run", "control_period", 0.001, positive=True)
+    extra = {}
+    if "torque_scale" in run_t:
+        extra["torque_scale"] = _num(run_t, "run", "torque_scale", positive=True, hi=10)
+    sensing = dict(cfg.get("sensing", {}))
+    try:
+        sensor_model(**sensing)
+    except InputError as exc:
+        raise ScenarioError("sensing", str(exc)) from None
+    except TypeError as exc:
+        raise ScenarioError("sensing", f"bad value: {exc}") from None
+    return period, extra, sensing
+
+
+def _camera(cam_t, robot, q0) -> PinholeCamera:
+    """The [camera] table as a camera; ``q0`` (None only for a camera fixed by the file) is
+    the start pose a default camera or target looks at."""
+    fx = _num(cam_t, "camera", "fx", 800.0, positive=True)
+    width = _num(cam_t, "camera", "width", 640.0, positive=True, hi=100_000)
+    height = _num(cam_t, "camera", "height", 480.0, positive=True, hi=100_000)
+    cam_kw = dict(fy=_num(cam_t, "camera", "fy", None, positive=True), u0=_num(cam_t, "camera", "u0"),
+                  v0=_num(cam_t, "camera", "v0"), skew=_num(cam_t, "camera", "skew", 0.0))
+    try:
+        if "rotation" in cam_t or "translation" in cam_t:
+            if "eye" in cam_t:
+                raise ScenarioError("camera", "give either eye/target or rotation/translation")
+            return PinholeCamera(
+                fx=fx, fy=cam_kw["fy"] or fx, u0=width / 2 if cam_kw["u0"] is None else cam_kw["u0"],
+                v0=height / 2 if cam_kw["v0"] is None else cam_kw["v0"], skew=cam_kw["skew"],
+                rotation=_mat(cam_t, "camera", "rotation", (3, 3), np.eye(3)),
+                translation=_vec(cam_t, "camera", "translation", 3, np.zeros(3)),
+                width=width, height=height)
+        if "eye" in cam_t:
+            target = _vec(cam_t, "camera", "target", 3)
+            if target is None:
+                target = robot.feature_positions(q0).mean(axis=0)
+            return PinholeCamera.look_at(_vec(cam_t, "camera", "eye", 3), target,
+                                         _vec(cam_t, "camera", "up", 3, np.array([0.0, 0.0, 1.0])),
+                                         fx=fx, width=width, height=height, **cam_kw)
+        return default_camera(robot, q0, _num(cam_t, "camera", "distance", None, positive=True),
+                              fx=fx, width=int(width), height=int(height))
+    except ScenarioError:
+        raise
+    except InputError as exc:
+        raise ScenarioError("camera", str(exc)) from None
+
+
+def _gain(table, key):
+    """A gain override: a number, a list of numbers (diagonal) or a matrix."""
+    v = table[key]
+    if key == "alpha" or not isinstance(v, list):
+        return _num(table, "controller.gains", key)
+    if v and isinstance(v[0], list):
+        return _mat(table, "controller.gains", key, (None, None))
+    return _vec(table, "controller.gains", key)

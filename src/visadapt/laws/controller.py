@@ -1,0 +1,412 @@
+"""The controller object: validated gains, explicit state, and a pure step.
+
+State and contract
+------------------
+* **State** is the estimates ``[a_d_hat, a_z_hat, a_zperp_hat]`` (:attr:`Controller.estimates`;
+  a_d_hat absent for eq. 39) and what :meth:`Controller.start` fixes once: the start time t0
+  (robust mode's gain ramp runs on ``t - t0``) and, in robust mode with relative thresholds,
+  the damping and rank-guard thresholds from sigma_min(J*^) at the start.
+* :meth:`Controller.step` is a **pure function** of its arguments, the estimates and that
+  start: calling it twice with the same inputs gives the same result, and it changes nothing.
+  It returns the command and the estimate *rates*; **the caller integrates the estimates**
+  (forward Euler at the control period on a real robot, ``a += T * rates``, or together
+  with the plant in a continuous-time simulation) and hands them back with
+  :meth:`Controller.set_estimates`.
+
+Which arithmetic runs is declared by ``backend`` ("numba": the law kernels of
+:mod:`visadapt.laws.law` compiled; "numpy": the same source as plain numpy; "auto":
+numba when installed). Robots whose kinematics are not a plain serial chain take their
+feature kinematics from :meth:`~visadapt.regressors.kinematic.KinematicRegressor.compute`
+(the same layout), the rest is identical.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from .._numerics.jit import backend as kernels
+from .._numerics.jit import resolve as resolve_backend
+from ..errors import (
+    InvalidGain,
+    NonFiniteInput,
+    NotStarted,
+    RankDeficientJacobian,
+    ShapeError,
+    VisadaptError,
+    as_vector,
+)
+from .gains import Gains
+from .law import kinematic_constants
+from .robust import Robustness, start_thresholds
+from .step_result import StepResult
+from .torque import NULL_SPACE_RANK_REVEALING, dynamic_constants
+
+_EMPTY = np.zeros(0)
+_NO_POSTURE = np.zeros((2, 0))  # the posture argument of kinematic_stage when it is off
+_INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
+
+
+class Controller:
+    """Base of the three adaptive laws; a subclass declares which law it is.
+
+    Class attributes a law declares: ``name``, ``command_kind`` ("torque" / "velocity"),
+    ``uses_dynamics``, ``adapts_with_reference`` (the kinematic regressors use dq_r, eqs.
+    30-31 and 39, or dq, eqs. 37-38) and ``law`` (the feedback of
+    :func:`visadapt.laws.torque.feedback`, None for eq. 39).
+
+    Args:
+        image: :class:`visadapt.regressors.image.ImageRegressor` (camera x kinematics).
+        dynamics: :class:`visadapt.regressors.dynamic.DynamicRegressor` (torque laws only).
+        gains: :class:`Gains` (default: the paper's).
+        a_z_hat, a_zperp_hat: initial estimates of a_z (m1,) and a_z_perp (m2,).
+        a_d_hat: initial dynamic estimate (p,) (torque laws only).
+        robust: None for the paper's exact laws (paper mode), or :class:`Robustness`.
+        strict: raise :class:`RankDeficientJacobian` when sigma_min(J*^) < ``rank_threshold``.
+        rank_threshold: sigma_min below which J*^ counts as rank deficient [px m/rad].
+        posture_gain: k_n [1/s] of the redundancy option (n > 2N), off (0) by default: dq_r
+            gains ``(I - J*^+ J*^) k_n (q_rest - q)``, which leaves ``J*^ dq_r = z_hat dx_r``
+            (so eqs. 26-27 and the proofs) unchanged; its time derivative enters eq. 23.
+        q_rest: rest configuration of the posture term (nq,) (default: neutral).
+        backend: "auto", "numba" or "numpy" (module docstring).
+
+    With ``robust.least_squares`` (2N above the rank of J*^, outside Theorem 1) eq. 22's
+    inverse is the damped least-squares one
+    (:func:`~visadapt.laws.robust.least_squares_gram`), eq. 23 its exact rate (the
+    same formula); the damping thresholds and the rank guard are off and the null-space
+    damping solves by eigenvalues.
+
+    Raises:
+        InvalidGain, ShapeError, InputError: bad gains, estimates or options.
+    """
+
+    name = "controller"
+    command_kind = "torque"
+    uses_dynamics = True
+    adapts_with_reference = True
+    law: int | None = None
+
+    def __init__(self, image, dynamics=None, gains: Gains | None = None, *, a_z_hat, a_zperp_hat,
+                 a_d_hat=None, robust: Robustness | None = None, strict: bool = False,
+                 rank_threshold: float = 1e-6, posture_gain: float = 0.0, q_rest=None,
+                 backend: str = "auto"):
+        self.image = image
+        robot = image.robot
+        self._model = robot.model
+        self.n, self.N, self.nq = image.n, image.N, robot.model.nq
+        self.m1, self.m2 = image.m1, image.m2
+        if self.uses_dynamics and dynamics is None:
+            raise ShapeError("dynamics", ("DynamicRegressor",), ("None",))
+        self.dynamics = dynamics if self.uses_dynamics else None
+        self.p = dynamics.p if self.uses_dynamics else 0
+        self.gains = gains or Gains.paper()
+        self.G = self.gains.matrices(self.n, 2 * self.N, self.p, self.m1, self.m2)
+        if robust is not None and not isinstance(robust, Robustness):
+            raise InvalidGain("robust", f"must be a Robustness or None, got {type(robust).__name__}")
+        self.robust = robust
+        self.least_squares = bool(robust is not None and robust.least_squares)
+        self.strict = bool(strict)
+        self.rank_threshold = float(rank_threshold)
+        parts = [as_vector(a_d_hat, "a_d_hat", self.p)] if self.uses_dynamics else []
+        parts += [as_vector(a_z_hat, "a_z_hat", self.m1), as_vector(a_zperp_hat, "a_zperp_hat", self.m2)]
+        self._est = np.concatenate(parts)
+        self.initial_estimates = self._est.copy()
+        self._sl_d = slice(0, self.p)
+        self._sl_z = slice(self.p, self.p + self.m1)
+        self._sl_perp = slice(self.p + self.m1, self.p + self.m1 + self.m2)
+        self._sl_kin = slice(self.p, self.p + self.m1 + self.m2)
+        nI = (2 * self.N,)
+        self._input_shapes = ((self.nq,), (self.n,), nI, nI, nI, nI, nI)
+        self.posture_gain = float(posture_gain)
+        if not np.isfinite(self.posture_gain) or self.posture_gain < 0:
+            raise InvalidGain("posture_gain", f"must be >= 0, got {posture_gain}")
+        if self.posture_gain and self.least_squares:
+            raise InvalidGain("posture_gain", "the posture option needs eq. 22's reference "
+                              "(n > 2N), not the least-squares one")
+        self.q_rest = None
+        if self.posture_gain:
+            self.q_rest = (pin.neutral(self._model) if q_rest is None
+                           else as_vector(q_rest, "q_rest", self.nq).copy())
+        self.backend = resolve_backend(backend)
+        self._law = kernels("visadapt.laws.law", self.backend)
+        self._torque = kernels("visadapt.laws.torque", self.backend)
+        self._ic = image.law_constants().args()
+        kin = image.kin
+        if kin.fused_available():
+            fz = kin._fz
+            self._kinematics = kernels("visadapt.regressors.kinematic", self.backend).feature_kinematics
+            self._kin_consts = (fz["BigT"], *fz["csr"])
+        else:
+            self._kinematics = None
+            self._kin_consts = (np.zeros((0, 0)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+        N, n, K = self.N, self.n, 3 * kin.M
+        self._no_raw = (np.zeros((0, 0)), np.zeros((3, 3)))
+        self._no_features = (np.zeros((N, K)), np.zeros((N, n, K)), np.zeros((N, 0, K)), np.zeros((N, 0)))
+        self._J = np.empty((2 * N, n))  # J*^ of the latest step (read by the torque feedback)
+        self._damp_null_space = bool(robust is not None and robust.null_space_damping)
+        if self._damp_null_space and self.least_squares:  # J*^ may be exactly rank deficient
+            self._damp_null_space = NULL_SPACE_RANK_REVEALING
+        self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
+        self._k_mean = float(np.trace(self.G.K)) / self.n  # scale of the null-space damping's regularisation
+        self._no_velocities = np.zeros((2, 0))
+        # scratch of the step, never returned: the velocities of the regressor calls
+        self._velocities = np.empty((2, n)) if self.uses_dynamics else self._no_velocities
+        self.reset()
+        if self.backend == "numba":
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile the kernels (or load them from Numba's cache) now, not in a control loop:
+        one step on dummy inputs of the run-time types. Compilation precedes execution, so a
+        fault of the dummy step itself (singular J*^ at the neutral pose) does not matter;
+        the step changes no state, the start flags are restored."""
+        q, x = pin.neutral(self._model), np.full(2 * self.N, 1.0)
+        flags = self._started, self.strict
+        self._started, self.strict = True, False
+        try:
+            self._evaluate(0.0, q, np.zeros(self.n), x, x * 0.0, x * 0.5, x * 0.0, x * 0.0)
+        except (np.linalg.LinAlgError, VisadaptError):
+            pass
+        finally:
+            self._started, self.strict = flags
+
+    # -- state -----------------------------------------------------------------------------------
+    @property
+    def estimates(self) -> np.ndarray:
+        """All estimates, stacked [a_d_hat, a_z_hat, a_zperp_hat] (a copy)."""
+        return self._est.copy()
+
+    def set_estimates(self, value) -> None:
+        """Replace the estimates (same layout as :attr:`estimates`).
+
+        Raises:
+            ShapeError, NonFiniteInput: wrong size or non-finite values."""
+        self._est = as_vector(value, "estimates", self._est.size).copy()
+
+    def _set_estimates_trusted(self, value: np.ndarray) -> None:
+        """:meth:`set_estimates` for a caller that passes a finite float array of the right
+        size and does not modify it afterwards (the simulator): no check, no copy."""
+        self._est = value
+
+    def estimate_slices(self) -> tuple[slice, slice, slice]:
+        """Where a_d_hat, a_z_hat, a_zperp_hat sit in :attr:`estimates` (a_d_hat's slice is
+        empty for eq. 39)."""
+        return self._sl_d, self._sl_z, self._sl_perp
+
+    def split_estimates(self, value=None):
+        """(a_d_hat or None, a_z_hat, a_zperp_hat) of ``value`` (default: current)."""
+        v = self._est if value is None else np.asarray(value, dtype=float)
+        a_d = v[self._sl_d] if self.uses_dynamics else None
+        return a_d, v[self._sl_z], v[self._sl_perp]
+
+    def reset(self) -> None:
+        """Back to the initial estimates, not started."""
+        self._est = self.initial_estimates.copy()
+        self._t0 = 0.0
+        rb = self.robust
+        self._rank_loss = None
+        if rb is None:
+            self._started, self._thresholds = True, (0.0, 0.0)
+        else:
+            self._started = not rb.needs_start
+            self._thresholds = rb.thresholds(0.0) if self._started else None
+            if self._started:
+                self._rank_loss = rb.rank_loss_threshold(0.0)
+            if self._started and self.least_squares:
+                self._thresholds, self._rank_loss = (0.0, 0.0), None
+        self._set_kernel_options()
+
+    @property
+    def started(self) -> bool:
+        """Whether :meth:`step` may run (always in paper mode)."""
+        return self._started
+
+    @property
+    def start_time(self) -> float:
+        """t0 of :meth:`start` [s] (0 until started)."""
+        return self._t0
+
+    @property
+    def thresholds(self) -> tuple[float, float] | None:
+        """Robust mode's (damping, rank-guard) thresholds on sigma_min(J*^) [px m/rad]."""
+        return self._thresholds
+
+    def set_image_noise(self, sigma_px: float) -> None:
+        """The noise [px per coordinate] of the image points the law steps on, as the image
+        observer estimates it: while the condition-number bound acts, the kinematic
+        adaptation's dead zone is ``noise_dead_zone x sqrt(2N) x sigma_px`` (at least
+        ``dead_zone``; robust.py). Nothing otherwise."""
+        rb = self.robust
+        conditioned = self._rank_loss is not None and self._thresholds[0] > self._rank_loss
+        if conditioned and rb.noise_dead_zone > 0:
+            w = max(float(rb.dead_zone), rb.noise_dead_zone * math.sqrt(2 * self.N) * sigma_px)
+            self._ks_consts = (*self._ks_head, w, *self._ks_tail)
+
+    @property
+    def rank_loss_sigma(self) -> float | None:
+        """sigma_min(J*^) below which damping means rank loss since the start [px m/rad]
+        (:meth:`Robustness.rank_loss_threshold`; None in paper mode or before the start)."""
+        return self._rank_loss
+
+    def start(self, t: float = 0.0, *, q, x, x_d) -> None:
+        """Fix what depends on the start: t0 = t [s] and, in robust mode, the thresholds
+        relative to sigma_min(J*^(q, x, x_d)) at the current estimates.
+
+        Args:
+            t: start time [s] (the gain ramp runs on t - t0).
+            q: configuration (nq,); x, x_d: measured and desired image points (2N,) [px].
+        """
+        if not np.isfinite(t):
+            raise NonFiniteInput("t")
+        q, x, x_d = self._checked((q, x, x_d), ("q", "x", "x_d"))
+        self._t0 = float(t)
+        if self.least_squares:  # the inverse's truncation and damping replace the thresholds
+            self._thresholds, self._rank_loss = (0.0, 0.0), None
+        elif self.robust is not None:  # the condition-number bound for a wide J*^ only (a
+            # tall one, more image rows than joints, is least squares: outside Theorem 1)
+            self._thresholds, self._rank_loss = start_thresholds(
+                self.robust, self.image_jacobian(q, x, x_d), 2 * self.N <= self.n)
+        self._started = True
+        self._set_kernel_options()
+
+    def _set_kernel_options(self) -> None:
+        """The constant arguments of the law kernels (after every start / reset)."""
+        rb, G = self.robust, self.G
+        if rb is None or self._thresholds is None:
+            robust, damp, lam_max, guard, y_z, y_p, sigma_mod, dead = False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            ramp = (0.0, 1.0)
+        else:
+            damp, guard = self._thresholds
+            robust, lam_max, sigma_mod = True, rb.damping_max * damp, float(rb.sigma_mod)
+            y_z, y_p, dead = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0), float(rb.dead_zone)
+            ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
+        ls = (float(rb.ls_rcond), float(rb.ls_damping)) if self.least_squares else (0.0, 0.0)
+        self._robust_on, self._sigma_mod = robust, sigma_mod
+        a0 = self.initial_estimates
+        BigT, indptr, indices, values = self._kin_consts
+        Ez, ez0, bz_row, bz0, Ep, ep0 = self._ic
+        packed = kinematic_constants(BigT=BigT, values=values, Ez=Ez, ez0=ez0, bz_row=bz_row,
+                                     Ep=Ep, ep0=ep0, a_z0=a0[self._sl_z], a_perp0=a0[self._sl_perp],
+                                     Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp)
+        # the dead zone sits between the two (set_image_noise replaces it)
+        self._ks_head = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
+                         self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod,
+                         *ls)
+        self._ks_tail = (1e-6, self._split_gravity)
+        self._ks_consts = (*self._ks_head, dead, *self._ks_tail)
+        if self.uses_dynamics:
+            self._ds_consts = (self.law, *dynamic_constants(self.dynamics.assembly, a0[self._sl_d],
+                                                            G.K, G.K1, G.Gamma_d),
+                               self._damp_null_space, sigma_mod)
+
+    # -- evaluation ------------------------------------------------------------------------------
+    def _checked(self, arrays, names):
+        sizes = {"q": self.nq, "dq": self.n}
+        out = []
+        for arr, name in zip(arrays, names, strict=True):
+            a = np.ascontiguousarray(arr, dtype=float)
+            size = sizes.get(name, 2 * self.N)
+            if a.shape != (size,):
+                raise ShapeError(name, (size,), a.shape)
+            if not np.all(np.isfinite(a)):
+                raise NonFiniteInput(name)
+            out.append(a)
+        return out
+
+    def features(self, q, dq=None):
+        """Feature kinematics ``(A, JA, dJA, dA)`` at q along dq (law layout, see
+        :mod:`visadapt.laws.law`), with this controller's backend."""
+        if self._kinematics is None:
+            return self.image.kin.fused(q, dq)
+        return self._kinematics(*self.image.kin.raw(q), *self._kin_consts, self.N, self.n,
+                                _EMPTY if dq is None else dq, dq is not None)
+
+    def image_jacobian(self, q, x, x_d, estimates=None) -> np.ndarray:
+        """J*^ (2N, n) [px m/rad] (eq. 20) at q for the current (or given) estimates (the
+        numpy kernels: a one-off evaluation, as in :meth:`start`)."""
+        _, a_z, a_perp = self.split_estimates(estimates)
+        A, JA, _, _ = self.image.kin.fused(np.asarray(q, dtype=float))
+        law = kernels("visadapt.laws.law", "numpy")
+        cz, cp, _ = law.weights(*self._ic, a_z, a_perp)
+        return law.image_jacobian(JA, cz, cp, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))
+
+    @property
+    def step_jacobian(self) -> np.ndarray:
+        """J*^ (2N, n) [px m/rad] of the latest step (at its q, estimates and image point;
+        rewritten in place by the next step: copy it to keep it)."""
+        return self._J
+
+    def step(self, t: float, *, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
+        """One evaluation of the law at time t [s] (pure: see the module docstring).
+
+        Args:
+            t: time [s] (robust mode's gain ramp runs on ``t - t0``, :meth:`start`).
+            q: joint configuration (nq,); dq: joint velocity (nv,) [rad/s].
+            x, dx: measured image points and velocities, stacked (2N,) [px, px/s].
+            x_d, dx_d, ddx_d: desired image trajectory (2N,) [px, px/s, px/s^2].
+
+        Raises:
+            ShapeError, NonFiniteInput: naming the bad argument; NotStarted: robust mode
+            before :meth:`start`; RankDeficientJacobian: strict mode.
+        """
+        asarray = np.ascontiguousarray
+        q, dq, x, dx = asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float)
+        x_d, dx_d, ddx_d = asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float)
+        shape_q, shape_v, shape_x = self._input_shapes[:3]
+        if (q.shape != shape_q or dq.shape != shape_v or x.shape != shape_x or dx.shape != shape_x
+                or x_d.shape != shape_x or dx_d.shape != shape_x or ddx_d.shape != shape_x):
+            for arr, name, shape in zip((q, dq, x, dx, x_d, dx_d, ddx_d), _INPUTS,
+                                        self._input_shapes, strict=True):
+                if arr.shape != shape:
+                    raise ShapeError(name, shape, arr.shape)
+        if not math.isfinite(t):
+            raise NonFiniteInput("t")
+        return self._evaluate(float(t), q, dq, x, dx, x_d, dx_d, ddx_d, check=True)
+
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, check: bool = False) -> StepResult:
+        """:meth:`step` without the shape checks, for callers that guarantee C-contiguous
+        float arrays of the right shapes with finite values (the simulator). The first kernel
+        checks finiteness anyway: a non-finite input computes nothing and gives NaN outputs,
+        or, with ``check``, raises :class:`NonFiniteInput` naming it."""
+        if not self._started:
+            raise NotStarted(self.name)
+        torque = self.uses_dynamics
+        if self._kinematics is None:  # the generic route: kinematics computed here
+            kin = (*self._no_raw, *self.image.kin.fused(q, dq if torque else None))
+        else:
+            kin = (*self.image.kin.raw(q), *self._no_features)
+        if self.posture_gain:  # null-space posture term k_n (q_rest - q) and its rate
+            posture = np.empty((2, self.n))
+            posture[0] = self.posture_gain * pin.difference(self._model, q, self.q_rest)
+            posture[1] = -self.posture_gain * dq
+        else:
+            posture = _NO_POSTURE
+        est, n, N = self._est, self.n, self.N
+        z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
+        ddq_r, velocities = (np.empty(n), self._velocities) if torque else (_EMPTY, self._no_velocities)
+        rates = np.empty(est.size)
+        J = self._J
+        sigma, lam, bad = self._law.kinematic_stage(
+            *kin, est, x, dx, x_d, dx_d, ddx_d, q, dq, posture, t - self._t0,
+            z_hat, J, error, dq_r, ddq_r, s, rates, velocities, *self._ks_consts)
+        if bad >= 0 and check:
+            raise NonFiniteInput(_INPUTS[bad])
+        if self.least_squares:  # the inverse's own damping: no damped step, no null-space mu
+            lam = 0.0
+        if self.strict and sigma < self.rank_threshold and bad < 0:
+            raise RankDeficientJacobian(sigma, self.rank_threshold)
+        if not torque:
+            return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, lam > 0.0)
+        tau = np.empty(n)
+        if bad >= 0:  # a non-finite input: NaN out, as from the kernel
+            tau[:] = rates[:] = np.nan
+            return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False)
+        Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)
+        self._torque.dynamic_stage(*Ys, est, s, J, lam * lam * self._k_mean, tau, rates,
+                                *self._ds_consts)
+        return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0)
+
+    # the simulator's entry point (same positional order as before)
+    _step_trusted = _evaluate

@@ -1,0 +1,117 @@
+"""The torque laws, each written once: eqs. 28-29 (inverse-Jacobian-like) and 35-36
+(transpose-Jacobian), with robust mode's null-space damping of the transpose law.
+
+Kernels as in :mod:`visadapt.laws.law` (plain numpy, compiled by the ``"numba"``
+backend from this source); :func:`dynamic_stage` is the controller's second compiled call,
+after the Pinocchio torque regressors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._numerics.jit import kernel
+from .._numerics.linalg import axpby, gemv, gevm, mm, mv, pack, solve_small, unpack1, unpack2, vm
+from ..adaptation.modifications import add_leak
+from ..regressors.slotine_li import regressor_products
+
+#: law identifiers of :func:`dynamic_stage`
+INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
+
+#: entries of :func:`dynamic_constants` (the packed constants of :func:`dynamic_stage`)
+DS_T, DS_PI0, DS_A_D0, DS_K, DS_K1, DS_GAMMA_D = range(6)
+
+
+def dynamic_constants(assembly, a_d0, K, K1, Gamma_d) -> tuple:
+    """The constant arguments of :func:`dynamic_stage` after ``rates_out``, up to
+    ``damp_null_space``: ``(split, coordinates, kept, consts, layout)`` from the dynamic
+    regressor's ``assembly`` ``(split, coordinates, kept, T, pi0)``, the initial estimate
+    a_d0 (sigma-modification) and the gains K, K1, Gamma_d (packed, ``DS_*`` order)."""
+    split, coordinates, kept, T, pi0 = assembly
+    return (split, coordinates, kept, *pack(T, pi0, a_d0, K, K1, Gamma_d))
+
+
+#: eigenvalues of ``J K J^T`` below this fraction of the largest count as zero
+#: (:func:`null_space_damping` with ``rank_revealing``)
+GRAM_RCOND = 1e-9
+
+#: ``damp_null_space`` values of :func:`dynamic_stage` (False / True: off / exact solve)
+NULL_SPACE_RANK_REVEALING = 2
+
+
+@kernel
+def symmetric_solve(A, b, rank_revealing):
+    """``A^-1 b`` for a symmetric positive semidefinite A (r, r): the exact solve, or with
+    ``rank_revealing`` the pseudo-inverse by eigenvalues (those below :data:`GRAM_RCOND` x
+    the largest dropped: an exactly singular A, a rank-deficient J*^'s Gram matrix, gives
+    the minimum-norm solution on its range, never a division by zero)."""
+    if not rank_revealing:
+        return solve_small(A, b)
+    w, V = np.linalg.eigh(A)
+    top = max(abs(w[0]), abs(w[-1]))
+    c = vm(b, V)
+    for i in range(w.shape[0]):
+        c[i] = c[i] / w[i] if w[i] > GRAM_RCOND * top else 0.0
+    return mv(V, c)
+
+
+@kernel
+def null_space_damping(J, K, s, mu, rank_revealing=False):
+    """Robust mode, transpose-Jacobian law: ``D s`` with ``D = K - K J^T (J K J^T + mu I)^-1 J K``.
+
+    With ``mu = 0`` D is symmetric, ``D >= 0`` and ``D J^T = 0``: it damps the part of s outside
+    the row space of J*^ and keeps ``dV1/dt = -s^T (J^T K1 J + D) s <= 0``. ``mu > 0`` (while
+    the pseudo-inverse is damped, ``mu = lambda^2 tr(K)/n``) keeps the solve regular at rank
+    loss; then ``D = (K^-1 + J^T J / mu)^-1`` (Woodbury), still ``>= 0``: V1-dot stays <= 0."""
+    Ks = mv(K, s)
+    KJt = mm(K, J.T)
+    JKJt = mm(J, KJt)
+    for i in range(JKJt.shape[0]):
+        JKJt[i, i] += mu
+    gemv(Ks, KJt, symmetric_solve(JKJt, mv(J, Ks), rank_revealing), -1.0, 1.0)  # Ks - K J^T (...)^-1 J K s
+    return Ks
+
+
+@kernel
+def feedback(law, s, J, K, K1, damp_null_space, mu):
+    """The feedback term of the torque law [N m]: ``-K s`` (eq. 28) or
+    ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` with ``mu`` when asked and
+    n > 2N; ``damp_null_space`` = :data:`NULL_SPACE_RANK_REVEALING`: by eigenvalues)."""
+    tau = np.empty(s.shape[0])
+    if law == INVERSE_JACOBIAN:
+        gemv(tau, K, s, -1.0, 0.0)
+        return tau
+    gevm(tau, mv(K1, mv(J, s)), J, -1.0, 0.0)
+    if damp_null_space and J.shape[1] > J.shape[0]:
+        axpby(tau, 1.0, tau, -1.0, null_space_damping(
+            J, K, s, mu, damp_null_space == NULL_SPACE_RANK_REVEALING))
+    return tau
+
+
+@kernel
+def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, law, split, coordinates,
+                  kept, consts, layout, damp_null_space, sigma_mod):
+    """The torque and the dynamic adaptation, eqs. 28-29 (inverse-Jacobian-like) or 35-36
+    (transpose-Jacobian):
+
+    .. math::
+        \\tau = \\text{feedback} + Y_d(q, \\dot q, \\dot q_r, \\ddot q_r) \\hat a_d,\\qquad
+        \\dot{\\hat a}_d = -\\Gamma_d Y_d^T s
+
+    Y_d comes from the Pinocchio regressors (:mod:`visadapt.regressors.slotine_li`), plus the
+    known torque of user coordinates with an offset; sigma-modification when ``sigma_mod > 0``;
+    ``mu`` regularises the null-space damping (:func:`null_space_damping`). ``estimates``
+    and ``rates_out`` are the whole vectors ``[a_d, ...]``: this reads a_d (p,) and writes
+    tau (n,) [N m] into ``tau_out`` and da_d into ``rates_out[:p]``; the controller's
+    constants follow (:func:`dynamic_constants`).
+    """
+    T, pi0 = unpack2(consts, layout, DS_T), unpack1(consts, layout, DS_PI0)
+    a_d0, Gamma_d = unpack1(consts, layout, DS_A_D0), unpack2(consts, layout, DS_GAMMA_D)
+    K, K1 = unpack2(consts, layout, DS_K), unpack2(consts, layout, DS_K1)
+    p = a_d0.shape[0]
+    a_d, rates = estimates[:p], rates_out[:p]
+    Ya, Yts = regressor_products(Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, s)
+    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu)
+    axpby(tau_out, 1.0, tau_out, 1.0, Ya)
+    gemv(rates, Gamma_d, Yts, -1.0, 0.0)
+    add_leak(rates, a_d, a_d0, sigma_mod)

@@ -1,0 +1,138 @@
+"""Fixed-step classical Runge-Kutta (RK4) on the configuration manifold.
+
+The state is a configuration ``q`` (size nq, on the manifold) plus a vector ``y`` (e.g. the
+joint velocity and the estimates). The stages move ``q`` with ``pin.integrate`` along tangent
+increments, so models with ``nq != nv`` (continuous joints stored as (cos, sin)) work:
+
+.. math::  q_2 = q \\oplus \\tfrac{h}{2} k_1,\\ q_3 = q \\oplus \\tfrac{h}{2} k_2,\\
+           q_4 = q \\oplus h k_3,\\quad q^+ = q \\oplus \\tfrac{h}{6}(k_1 + 2k_2 + 2k_3 + k_4)
+
+For the joints visadapt supports (revolute, bounded or continuous) the configuration groups
+are commutative, so this is the classical fourth-order method in joint angles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import pinocchio as pin
+
+from .._numerics.jit import compiled, kernel, numba_available
+
+__all__ = ["rk4_step", "rk4_held_torque"]
+
+Derivative = Callable[[float, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def rk4_step(model: pin.Model, f: Derivative, t: float, q: np.ndarray, y: np.ndarray, h: float,
+             k1: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One RK4 step of ``dq = f_q(t, q, y)`` (tangent, size nv), ``dy = f_y(t, q, y)``.
+
+    Args:
+        model: Pinocchio model of ``q`` (for ``pin.integrate``).
+        f: ``f(t, q, y) -> (f_q, f_y)``.
+        t: time [s]; q: configuration (nq,); y: vector state; h: step [s].
+        k1: ``f(t, q, y)`` if already evaluated (e.g. to record it).
+
+    Returns:
+        ``(q, y)`` at ``t + h`` (new arrays).
+    """
+    integrate = pin.integrate
+    h2 = 0.5 * h
+    a1, b1 = f(t, q, y) if k1 is None else k1
+    a2, b2 = f(t + h2, integrate(model, q, h2 * a1), y + h2 * b1)
+    a3, b3 = f(t + h2, integrate(model, q, h2 * a2), y + h2 * b2)
+    a4, b4 = f(t + h, integrate(model, q, h * a3), y + h * b3)
+    h6 = h / 6.0
+    q_new = integrate(model, q, h6 * (a1 + 2.0 * (a2 + a3) + a4))
+    y_new = y + h6 * (b1 + 2.0 * (b2 + b3) + b4)
+    return q_new, y_new
+
+
+def rk4_held_torque(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray,
+                    tau: np.ndarray, h: float, n_steps: int,
+                    vector_space: bool | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``n_steps`` RK4 steps of the rigid-body dynamics under a constant torque (ZOH).
+
+    ``dq = v``, ``dv = aba(q, v, tau)``; the lean inner loop of the sampled simulation
+    (4 ABA calls per step, no closures).
+
+    Args:
+        model, data: the true model and a reusable data.
+        q: configuration (nq,); v: joint velocity (nv,) [rad/s]; tau: held torque [N m].
+        h: step [s]; n_steps: number of steps.
+        vector_space: :func:`is_vector_space` of the model if known (None: evaluated here).
+
+    Returns:
+        ``(q, v)`` after ``n_steps * h`` seconds (new arrays).
+    """
+    if numba_available() and (vector_space if vector_space is not None
+                                   else is_vector_space(model)):
+        return _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps)
+    aba = pin.aba
+    integrate = pin.integrate
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    for _ in range(n_steps):
+        a1 = aba(model, data, q, v, tau)
+        v2 = v + h2 * a1
+        a2 = aba(model, data, integrate(model, q, h2 * v), v2, tau)
+        v3 = v + h2 * a2
+        a3 = aba(model, data, integrate(model, q, h2 * v2), v3, tau)
+        v4 = v + h * a3
+        a4 = aba(model, data, integrate(model, q, h * v3), v4, tau)
+        q = integrate(model, q, h6 * (v + 2.0 * (v2 + v3) + v4))
+        v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+    return q, v
+
+
+def is_vector_space(model: pin.Model) -> bool:
+    """Whether ``pin.integrate(model, q, dv) == q + dv`` (every joint 1-DOF with nq == nv:
+    revolute with limits, prismatic), so the RK4 stages can be formed without it."""
+    return model.nq == model.nv and all(
+        model.joints[j].nq == 1 and model.joints[j].nv == 1 for j in range(1, model.njoints))
+
+
+@kernel
+def _rk4_stage(stage, h, q, v, a, qs, vs, qacc, aacc, q_out, v_out):
+    """One stage of the classical RK4 (see :func:`rk4_held_torque`), given the stage's
+    acceleration ``a``: the next stage's (qs, vs) and the running weighted sums; stage 4
+    writes the step's result into (q_out, v_out)."""
+    n = q.shape[0]
+    h2 = 0.5 * h
+    for i in range(n):
+        if stage == 1:
+            qacc[i] = v[i]
+            aacc[i] = a[i]
+            qs[i] = q[i] + h2 * v[i]
+            vs[i] = v[i] + h2 * a[i]
+        elif stage == 2:
+            qacc[i] += 2.0 * vs[i]
+            aacc[i] += 2.0 * a[i]
+            qs[i] = q[i] + h2 * vs[i]
+            vs[i] = v[i] + h2 * a[i]
+        elif stage == 3:
+            qacc[i] += 2.0 * vs[i]
+            aacc[i] += 2.0 * a[i]
+            qs[i] = q[i] + h * vs[i]
+            vs[i] = v[i] + h * a[i]
+        else:
+            q_out[i] = q[i] + (h / 6.0) * (qacc[i] + vs[i])
+            v_out[i] = v[i] + (h / 6.0) * (aacc[i] + a[i])
+
+
+def _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps):
+    """:func:`rk4_held_torque` for vector-space configurations, stage sums compiled."""
+    aba = pin.aba
+    stage = compiled()["visadapt.sim.integrators"]._rk4_stage
+    n = v.shape[0]
+    qs, vs, qacc, aacc = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for _ in range(n_steps):
+        q_new, v_new = np.empty(n), np.empty(n)
+        stage(1, h, q, v, aba(model, data, q, v, tau), qs, vs, qacc, aacc, q_new, v_new)
+        stage(2, h, q, v, aba(model, data, qs, vs, tau), qs, vs, qacc, aacc, q_new, v_new)
+        stage(3, h, q, v, aba(model, data, qs, vs, tau), qs, vs, qacc, aacc, q_new, v_new)
+        stage(4, h, q, v, aba(model, data, qs, vs, tau), qs, vs, qacc, aacc, q_new, v_new)
+        q, v = q_new, v_new
+    return q, v

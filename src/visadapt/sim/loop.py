@@ -1,0 +1,249 @@
+"""The closed loop's time loop: at each control instant the phases, in this order,
+
+* **measure**: the plant's joint state, the camera's true image measurement and the target,
+  then what the (possibly imperfect) camera delivers;
+* **check**: the bounds (:class:`~visadapt.runtime.guard.Guard`) after each phase whose
+  output they bound;
+* **control**: one controller step (:class:`~visadapt.runtime.port.ControllerPort`);
+* **hold**: the plant holds the command (saturated) until the next instant;
+* **integrate**: the estimates (forward Euler, sampled mode) and the plant over the period;
+* **record**: each phase's output goes to the :class:`~visadapt.runtime.recorder.Recorder`
+  as soon as it exists, so an aborted instant keeps what it produced before the abort.
+
+**A missing measurement** (the camera lost the frame: ``x`` and ``dx`` NaN, see
+:class:`~visadapt.sim.sensors.CameraSensor`) is a normal input, never an error:
+:class:`~visadapt.runtime.prediction.Prediction` stands in for the camera from the
+estimated model (``x`` integrated with ``dx_i = (J*^ dq)_i / z_hat_i``, the law's own J*^
+and depths of its latest step), the controller steps on the
+prediction, and the estimate rates are zeroed (adaptation pauses: no gradient step on an
+error nobody measured). Each such instant is counted (``measurement_missing_steps``).
+
+In ``"continuous"`` mode the measure, check and control phases run inside every RK4 stage
+(:class:`_ClosedLoop`), which integrates ``[q, dq, estimates]`` with the plant's model.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..camera.features import FeatureMeasurement
+from ..runtime.guard import Abort, Guard
+from ..runtime.port import ControllerPort
+from ..runtime.prediction import Prediction
+from ..runtime.recorder import Recorder
+from ..runtime.target import Target
+from .integrators import rk4_step
+from .plant import Plant, SimulatedPlant
+from .sensors import CameraSensor
+
+__all__ = ["Loop", "Prediction", "Progress", "run_loop"]
+
+
+class Progress:
+    """A minimal progress bar on stderr, refreshed at most every 0.25 s.
+
+    Args:
+        total: the simulated duration [s].
+    """
+
+    def __init__(self, total: float, width: int = 30):
+        self.total = total
+        self.width = width
+        self.start = time.perf_counter()
+        self.last = -1.0
+
+    def update(self, t: float, force: bool = False) -> None:
+        """Show simulated time ``t`` [s]."""
+        now = time.perf_counter()
+        if not force and now - self.last < 0.25:
+            return
+        self.last = now
+        frac = min(max(t / self.total, 0.0), 1.0)
+        fill = int(round(frac * self.width))
+        bar = "#" * fill + "." * (self.width - fill)
+        sys.stderr.write(f"\rsimulate [{bar}] {100 * frac:5.1f}%  t = {t:.2f}/{self.total:.2f} s"
+                         f"  ({now - self.start:.1f} s)")
+        sys.stderr.flush()
+
+    def close(self, t: float) -> None:
+        """Show ``t`` [s] and end the line."""
+        self.update(t, force=True)
+        sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+@dataclass
+class Loop:
+    """The parts of one run and the loop's clock.
+
+    Attributes:
+        period: control period [s] (sampled) / recording period (continuous).
+        integrator_step: RK4 step of the continuous closed loop [s].
+        substeps: RK4 steps per period (continuous mode).
+        n_periods: number of control periods K (instants ``0 .. K``).
+        t: start of the current control period [s].
+        t_eval: latest controller evaluation inside an RK4 stage (continuous mode) [s].
+    """
+
+    plant: Plant
+    port: ControllerPort
+    guard: Guard
+    record: Recorder
+    measure: FeatureMeasurement
+    sensor: CameraSensor
+    target: Target
+    period: float
+    integrator_step: float
+    substeps: int
+    n_periods: int
+    progress: Progress | None = None
+    prediction: Prediction | None = None
+    t: float = 0.0
+    t_eval: float = 0.0
+
+
+def run_loop(loop: Loop, mode: str, estimates: np.ndarray) -> str:
+    """Run ``loop`` from the plant's current state and the initial ``estimates``.
+
+    Returns:
+        the status: ``"ok"``, or ``"aborted: <reason> at t = <t> s"`` (the controller then
+        keeps the last recorded estimates).
+    """
+    with np.errstate(all="ignore"):
+        try:
+            (_sampled if mode == "sampled" else _continuous)(loop, estimates.copy())
+        except Abort as ab:
+            rec = loop.record
+            last = rec.last
+            if last >= 0 and np.isfinite(rec.estimates[last]).all():
+                loop.port.set_estimates(rec.estimates[last].copy())
+            return f"aborted: {ab.reason} at t = {max(loop.t, loop.t_eval):.4f} s"
+    return "ok"
+
+
+def _sampled(lp: Loop, est: np.ndarray) -> None:
+    """The digital controller: one step per instant, zero-order hold, forward-Euler estimates."""
+    plant, port, guard, rec = lp.plant, lp.port, lp.guard, lp.record
+    measure, sensor, target = lp.measure, lp.sensor, lp.target
+    Tc, last, bar = lp.period, lp.n_periods, lp.progress
+    # the phases as local names (this loop runs every few ms of simulated time)
+    control, set_estimates, hold, advance = port.control, port.set_estimates, plant.hold, \
+        plant.advance
+    check_state, check_depth, check_output = guard.state, guard.depth, guard.output
+    rec_state, rec_measurement, rec_delivered, rec_output, rec_applied = (
+        rec.state, rec.measurement, rec.delivered, rec.output, rec.applied)
+    ideal = sensor.ideal
+    predict = lp.prediction
+    compensate = predict.compensate
+    for k in range(last + 1):
+        t = k * Tc
+        lp.t = t
+        q, dq = plant.q, plant.dq  # measure: the joint state
+        rec_state(k, q, dq, est)
+        check_state(q, dq, est)
+        x, dx, z = measure(q, dq)  # measure: the true image and the target
+        xd, dxd, ddxd = target(t)
+        rec_measurement(k, x, dx, z, xd, dxd)
+        check_depth(z)
+        xm, dxm = sensor(k, x, dx)  # measure: what the camera delivers
+        rec_delivered(k, xm, dxm)
+        if ideal:
+            res, cmd, rates = control(t, q, dq, xm, dxm, xd, dxd, ddxd)  # control
+        else:
+            arrived = np.isfinite(xm).all() and np.isfinite(dxm).all()
+            if compensate:  # robust mode: every frame moved forward by its age
+                xp, dxp = (predict.at(k, q, dq, xd, xm, dxm, sensor.delivered_k) if arrived
+                           else predict.at(k, q, dq, xd))
+            elif arrived:
+                predict.measured(xm, dxm, sensor.delivered_k)
+                xp, dxp = xm, dxm
+            else:
+                xp, dxp = predict(q, dq, xd)
+            res, cmd, rates = control(t, q, dq, xp, dxp, xd, dxd, ddxd)  # control
+            predict.step_result(res)
+            if not arrived:  # no measurement: adaptation paused
+                rates = np.zeros_like(rates)
+        rec_output(k, cmd, res)
+        check_output(cmd, rates, x, xd)
+        rec_applied(k, hold(cmd))  # hold
+        if k == last:
+            break
+        est = est + Tc * rates  # integrate: estimates, forward Euler
+        set_estimates(est)
+        advance(Tc)  # integrate: the plant under the held command
+        if bar is not None:
+            bar.update(t)
+
+
+class _ClosedLoop:
+    """The continuous-time closed loop ``f(t, q, y) -> (dq, dy)`` for :func:`rk4_step`, with
+    ``y = [dq, estimates]``, or ``y = estimates`` when the joint velocity is the command (ideal
+    velocity servo: ``dq`` is then the command of the previous evaluation, which breaks the
+    algebraic loop ``dq = command(dq)``).
+
+    Attributes:
+        command: the latest command (ideal servo: the joint velocity) [rad/s].
+        out: the latest evaluation's ``(x, dx, z, x_d, dx_d, result, command, rates)``.
+    """
+
+    def __init__(self, lp: Loop, plant: SimulatedPlant, dq0: np.ndarray):
+        self.lp = lp
+        self.plant = plant
+        self.nv = dq0.size
+        self.has_v = plant.velocity_is_state
+        self.off = self.nv if self.has_v else 0
+        self.command = dq0.copy()
+        self.out = None
+
+    def state(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(dq, estimates)`` of the integrated vector ``y``."""
+        return (y[:self.nv] if self.has_v else self.command), y[self.off:]
+
+    def __call__(self, t: float, q: np.ndarray, y: np.ndarray):
+        lp = self.lp
+        lp.t_eval = t
+        dq, est = self.state(y)
+        lp.port.set_estimates(est)
+        x, dx, z = lp.measure(q, dq)  # measure
+        lp.guard.depth(z)  # check
+        xd, dxd, ddxd = lp.target(t)
+        res, cmd, rates = lp.port.control(t, q, dq, x, dx, xd, dxd, ddxd)  # control
+        self.out = (x, dx, z, xd, dxd, res, cmd, rates)
+        if self.has_v:
+            return dq, np.concatenate((self.plant.acceleration(q, dq, cmd), rates))
+        self.command = cmd
+        return cmd, rates
+
+
+def _continuous(lp: Loop, est0: np.ndarray) -> None:
+    """The continuous-time closed loop, recorded every period; RK4 of ``[q, dq, estimates]``."""
+    plant, guard, rec = lp.plant, lp.guard, lp.record
+    f = _ClosedLoop(lp, plant, plant.dq)
+    y = np.concatenate((plant.dq, est0)) if f.has_v else est0
+    q, model, h, substeps = plant.q, plant.model, lp.integrator_step, lp.substeps
+    Tc, last, bar = lp.period, lp.n_periods, lp.progress
+    for k in range(last + 1):
+        t = k * Tc
+        lp.t = t
+        dq, est = f.state(y)
+        rec.state(k, q, dq, est)
+        guard.state(q, dq, est)
+        k1 = f(t, q, y)  # measure, check and control at the instant
+        x, dx, z, xd, dxd, res, cmd, rates = f.out
+        rec.measurement(k, x, dx, z, xd, dxd)
+        rec.delivered(k, x, dx)
+        rec.output(k, cmd, res)
+        guard.output(cmd, rates, x, xd)
+        rec.applied(k, plant.hold(cmd))  # hold (for the record: RK4 saturates per stage)
+        if k == last:
+            break
+        q, y = rk4_step(model, f, t, q, y, h, k1=k1)  # integrate
+        for i in range(1, substeps):
+            q, y = rk4_step(model, f, t + i * h, q, y, h)
+        if bar is not None:
+            bar.update(t)
+    lp.port.set_estimates(y[f.off:].copy())
