@@ -91,7 +91,7 @@ def test_robot_typo_suggests_the_close_match(capsys):
 
 
 def test_robot_typo_is_still_the_typed_error():
-    from visadapt.model.robot import UnknownRobotName
+    from visadapt.model.catalog import UnknownRobotName
 
     with pytest.raises(UnknownRobotName) as exc:
         cli_run.load_robot_checked("ur55")

@@ -261,7 +261,7 @@ def test_paper_fk(robots):
 
 
 def test_paper_urdf_file():
-    from visadapt.model.robot import PAPER_3DOF_URDF
+    from visadapt.model.catalog import PAPER_3DOF_URDF
 
     link = PAPER_3DOF_URDF
     assert os.path.islink(link) and not os.path.isabs(os.readlink(link))

@@ -14,7 +14,8 @@ from visadapt.errors import InputError, ScenarioError
 from visadapt.experiments.scenarios.base import run
 from visadapt.experiments.scenarios.config import load_scenario_file
 from visadapt.experiments.scenarios.generic import arm_scenario, configuration_for_image
-from visadapt.model.robot import PAPER_3DOF_URDF, load_robot
+from visadapt.model.catalog import PAPER_3DOF_URDF
+from visadapt.model.robot import load_robot
 from visadapt.runtime.trajectories import check_in_image
 
 ARMS = ["paper_3dof", "panda", "ur5", "ur10", "kinova"]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from visadapt._numerics import jit as _jit
-from visadapt._numerics.linalg import RANK_RTOL, independent_columns, right_pinv
+from visadapt._numerics.rank import RANK_RTOL, independent_columns, right_pinv
 
 NUMBA = _jit.numba_available()
 BACKENDS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(

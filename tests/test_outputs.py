@@ -355,9 +355,9 @@ def _listening(port: int) -> list[str]:
 @pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="needs Linux /proc")
 def test_meshcat_server_listens_on_loopback_only():
     pytest.importorskip("meshcat")
-    from visadapt.viz import viewer as viz
+    from visadapt.viz import server
 
-    proc, zmq_url = viz.start_server()
+    proc, zmq_url = server.start_server()
     try:
         import meshcat
 
@@ -367,7 +367,7 @@ def test_meshcat_server_listens_on_loopback_only():
         addrs = _listening(port)
         assert addrs and all(a == "0100007F" for a in addrs), addrs  # 127.0.0.1, nothing else
     finally:
-        viz.stop_server(proc)
+        server.stop_server(proc)
     assert proc.poll() is not None
 
 

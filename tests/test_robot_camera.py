@@ -25,7 +25,8 @@ from visadapt.errors import (
     UnsupportedJoint,
     VisadaptError,
 )
-from visadapt.model.robot import UnknownRobotName, load_robot
+from visadapt.model.catalog import UnknownRobotName
+from visadapt.model.robot import load_robot
 
 LINK = '<link name="{0}"><inertial><mass value="1"/><inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/></inertial></link>'
 

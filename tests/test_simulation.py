@@ -82,7 +82,7 @@ def paper_camera(d_C: float = 6.0, width=None, height=None) -> PinholeCamera:
 
 def test_fixture_matches_shipped_paper_urdf():
     """The hand-built arm used below is the shipped robots/paper_3dof URDF (same ABA, FK)."""
-    from visadapt.model.robot import PAPER_3DOF_URDF
+    from visadapt.model.catalog import PAPER_3DOF_URDF
 
     assert os.path.isfile(PAPER_3DOF_URDF)
     a, b = paper_arm(), load_robot("paper_3dof")

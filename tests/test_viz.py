@@ -20,6 +20,8 @@ from PIL import Image
 from visadapt.camera.pinhole import PinholeCamera
 from visadapt.errors import ShapeError, VisadaptError
 from visadapt.model.robot import load_robot
+from visadapt.viz import scene as viz_scene
+from visadapt.viz import screenshot
 from visadapt.viz import viewer as viz
 
 #: A bent pose per arm, and the feature points (end-effector frame) [m].
@@ -59,8 +61,8 @@ def _screen(view, points, size):
 
 def _require_browser() -> None:
     try:
-        viz.find_browser()
-    except viz.BrowserNotFound as exc:
+        screenshot.find_browser()
+    except screenshot.BrowserNotFound as exc:
         pytest.fail(f"{exc}. The viz tests need headless Chromium (CI installs it).")
 
 
@@ -77,7 +79,7 @@ def test_import_does_not_import_meshcat():
 
 def test_frames_subsample_to_fps():
     t = np.arange(0.0, 1.0005, 0.001)
-    idx = viz._frames(t, 30)
+    idx = viz_scene._frames(t, 30)
     assert len(idx) == 31 and idx[0] == 0 and np.all(np.diff(idx) > 0)
     assert np.allclose(t[idx], np.arange(31) / 30, atol=1e-3)
 
@@ -99,7 +101,7 @@ def test_recorded_scene_shows_the_robot(name, tmp_path):
                                camera_estimated=est, show_robot=show)
         page = html.read_text(encoding="utf-8")
         assert "<script src=" not in page and "MeshCat.Viewer" in page  # self-contained
-        png = viz.screenshot_html(html, tmp_path / f"{show}.png", size=SIZE)
+        png = screenshot.screenshot_html(html, tmp_path / f"{show}.png", size=SIZE)
         shots[show] = np.asarray(Image.open(png).convert("RGB"), dtype=int)
     with_robot, without = shots[True], shots[False]
     assert with_robot.shape == (SIZE[1], SIZE[0], 3)
@@ -111,7 +113,7 @@ def test_recorded_scene_shows_the_robot(name, tmp_path):
 
     # where the arm stands (its joints at the last frame, as meshcat projects them), the two
     # shots differ; elsewhere they do not
-    scene = viz.Scene(robot, camera)  # same defaults as record_html: same view
+    scene = viz_scene.Scene(robot, camera)  # same defaults as record_html: same view
     scene.set_view()
     data = robot.model.createData()
     pin.forwardKinematics(robot.model, data, q[-1])
@@ -131,8 +133,8 @@ def test_screenshot_without_browser(monkeypatch, tmp_path):
     monkeypatch.setenv("PATH", str(tmp_path))
     monkeypatch.delenv("VISADAPT_BROWSER", raising=False)
     (tmp_path / "page.html").write_text("<html></html>")
-    with pytest.raises(viz.BrowserNotFound) as info:
-        viz.screenshot_html(tmp_path / "page.html", tmp_path / "page.png")
+    with pytest.raises(screenshot.BrowserNotFound) as info:
+        screenshot.screenshot_html(tmp_path / "page.html", tmp_path / "page.png")
     assert isinstance(info.value, VisadaptError) and "chromium" in str(info.value).lower()
 
 

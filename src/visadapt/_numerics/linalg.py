@@ -1,13 +1,13 @@
 """Small linear-algebra tools shared by the regressors and the controllers: the kernels
 (:mod:`visadapt._numerics.jit`); the rank-revealing pseudo-inverse and column choice live in
-:mod:`visadapt._numerics.rank` (re-exported here)."""
+:mod:`visadapt._numerics.rank`."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from .jit import compiled_as, kernel
-from .rank import RANK_RTOL, independent_columns, right_pinv  # noqa: F401 (re-exported)
+from .rank import RANK_RTOL
 
 # skew(a)^T = (a @ SKEW_T).reshape(3, 3), with skew(a) b = a x b
 SKEW_T = np.zeros((3, 9))

@@ -8,8 +8,6 @@ import os
 import sys
 
 from ..errors import InputError
-from ..experiments.bench.run import run_bench
-from ..experiments.bench.tables import format_tables
 
 
 def add_parser(subparsers) -> None:
@@ -24,6 +22,9 @@ def add_parser(subparsers) -> None:
 
 def cmd_bench(args) -> int:
     """``visadapt bench``: run the bench, print the tables (and write them as JSON); exit 0."""
+    from ..experiments.bench.run import run_bench
+    from ..experiments.bench.tables import format_tables
+
     def say(msg):
         sys.stderr.write(msg + "\n")
         sys.stderr.flush()

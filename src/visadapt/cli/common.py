@@ -7,9 +7,6 @@ import argparse
 import sys
 
 from ..errors import InputError
-from ..experiments import realism
-from ..experiments.scenarios.base import run, true_values
-from ..viz.plots import comparison_figure, controller_figures
 from .args import POSITIVE, SEED, nothing, number
 from .interrupts import SignalGuard
 
@@ -82,6 +79,8 @@ def summary_table(rows: list[dict]) -> str:
 def sensor_settings(args, file_sensing: dict | None = None):
     """SensorModel from the camera and lost-frame flags (:mod:`visadapt.experiments.realism`); a scenario
     file's ``[sensing]`` values fill in the flags left at their defaults."""
+    from ..experiments import realism
+
     f = dict(file_sensing or {})
 
     def pick(flag, key, default):
@@ -118,6 +117,8 @@ def add_sensor_flags(p) -> None:
 def actuation(sc, args, file_run: dict | None = None):
     """``sc`` with ``--control-hz`` (or the file's ``[run] control_hz``) and
     ``--torque-scale`` (``[run] torque_scale``) applied (:mod:`visadapt.experiments.realism`)."""
+    from ..experiments import realism
+
     f = file_run or {}
     hz = args.control_hz if getattr(args, "control_hz", None) is not None else f.get("control_hz")
     period = realism.control_period(hz)
@@ -135,6 +136,9 @@ def run_and_report(scenario, controllers, out, timing, plots, progress, title_pr
     and print the summary table; each law's status is noted on ``out`` (its exit code,
     :mod:`visadapt.cli.outcome`). Under ``guard`` a SIGINT/SIGTERM stops the law in progress,
     saves its partial result (status "interrupted: ...") and raises Interrupted."""
+    from ..experiments.scenarios.base import run, true_values
+    from ..viz.plots import comparison_figure, controller_figures
+
     guard = guard or SignalGuard()
     results, rows = {}, []
     ctrl_kw = {} if strict is None else {"strict": True, "rank_threshold": strict}

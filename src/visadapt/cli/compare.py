@@ -12,10 +12,6 @@ import platform
 import sys
 
 from ..errors import InputError
-from ..experiments.compare import harness, report
-from ..experiments.compare.methods import DEFAULT_METHODS, METHODS, method, settings
-from ..experiments.scenarios.points import feature_points
-from ..experiments.sweep import MAX_SAMPLES
 from .args import FINITE, NONNEGATIVE, POSITIVE, SEED, WORKERS, number
 from .common import add_sensor_flags, sensor_settings
 from .outcome import batch_exit_code
@@ -23,6 +19,8 @@ from .outcome import batch_exit_code
 
 def add_parser(sub) -> None:
     """Register ``visadapt compare`` on the CLI's subparsers."""
+    from ..experiments.sweep import MAX_SAMPLES
+
     p = sub.add_parser("compare", help="the paper's laws against the baselines, same scenario")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--paper", action="store_true", help="the paper's 3-DOF case")
@@ -61,6 +59,10 @@ def cmd_compare(args) -> int:
     """``visadapt compare``: run the methods on one scenario and write the tables and figures;
     returns the exit code: 0, or 5 when a run was lost to an error (not when a method merely
     did not converge: that is the comparison; :mod:`visadapt.cli.outcome`)."""
+    from ..experiments.compare import harness, report
+    from ..experiments.compare.methods import DEFAULT_METHODS, METHODS, method, settings
+    from ..experiments.scenarios.points import feature_points
+
     if args.urdf and not args.ee_frame:
         raise InputError("--urdf needs --ee-frame NAME")
     if args.paper and args.features:

@@ -15,7 +15,6 @@ import sys
 
 from .. import __version__
 from ..errors import Interrupted, VisadaptError
-from ..experiments.scenarios.paper import paper_scenario
 from .args import (
     FINITE,
     POSITIVE,
@@ -61,6 +60,8 @@ def cmd_paper(args) -> int:
     """``visadapt paper``: the paper's 3-DOF case with its gains and estimates (Sec. IV);
     writes one folder per law into ``--out``. Returns the exit code: the worst law's
     (:mod:`visadapt.cli.outcome`: 0 ok, 3 degraded, 4 aborted)."""
+    from ..experiments.scenarios.paper import paper_scenario
+
     q0 = None if args.q0 is None else parse_floats(args.q0, "--q0", 3)
     sc = paper_scenario(q0=q0, duration=args.duration, mode=args.mode, d_c_hat=args.d_c_hat)
     print(f"paper case: a_z = {list(sc.image.names_z)}, a_z_perp = {list(sc.image.names_perp)}, "
@@ -80,7 +81,7 @@ def cmd_paper(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``visadapt`` argument parser with its subcommands (every flag documented,
-    ``tests/test_cli_help.py``); bad flags are one typed line (:class:`cliargs.OneLineParser`)."""
+    ``tests/test_cli_help.py``); bad flags are one typed line (:class:`.args.OneLineParser`)."""
     p = OneLineParser(prog="visadapt", description=DESCRIPTION, epilog=EPILOG,
                       formatter_class=HelpFormatter)
     p.add_argument("--version", action="version", version=f"visadapt {__version__}",

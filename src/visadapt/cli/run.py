@@ -7,21 +7,15 @@ import difflib
 import os
 
 from ..errors import InputError
-from ..experiments.realism import control_period, integrator_step_for
-from ..experiments.scenarios.config import load_scenario_file
-from ..experiments.scenarios.generic import arm_scenario
-from ..experiments.scenarios.points import feature_points
-from ..experiments.scenarios.start_pose import start_for_torque_scale
-from ..experiments.servo_runs import run_scenario
 from ..laws.feature_rank import check_paper_law, rank_bound
-from ..model.robot import DEFAULT_EE_FRAMES, UnknownRobotName, load_robot
-from ..viz import viewer
+from ..model.catalog import DEFAULT_EE_FRAMES, UnknownRobotName
+from ..model.robot import load_robot
 from .args import NONNEGATIVE, POSITIVE, check_html, output_folder, precheck, save_options
 from .common import actuation, controller_names, run_and_report, sensor_settings, summary_table
 
 
 def robot_name_hint(exc):
-    """Shorten a :class:`visadapt.model.robot.UnknownRobotName` message to close matches
+    """Shorten a :class:`visadapt.model.catalog.UnknownRobotName` message to close matches
     (``difflib``) and the arms visadapt is tested on, instead of every example-robot-data
     name; sets ``exc.suggestions`` and returns ``exc`` (same type)."""
     exc.suggestions = tuple(difflib.get_close_matches(exc.name, exc.available, n=3, cutoff=0.6))
@@ -30,13 +24,13 @@ def robot_name_hint(exc):
             if exc.suggestions else "")
     exc.args = (f"unknown robot '{exc.name}': {hint}arms visadapt is tested on: "
                 f"{', '.join(tested)} ({len(exc.available)} names in all: "
-                "visadapt.model.robot.robot_names()); or give --urdf PATH",)
+                "visadapt.model.catalog.robot_names()); or give --urdf PATH",)
     return exc
 
 
 def load_robot_checked(source: str, **kwargs):
     """:func:`visadapt.model.robot.load_robot`; a mistyped example-robot-data name raises
-    :class:`visadapt.model.robot.UnknownRobotName` with close matches (:func:`robot_name_hint`)."""
+    :class:`visadapt.model.catalog.UnknownRobotName` with close matches (:func:`robot_name_hint`)."""
     try:
         return load_robot(source, **kwargs)
     except UnknownRobotName as exc:
@@ -82,6 +76,8 @@ def add_plant_flags(p) -> None:
 
 def _run_plant_or_vision(args, sc, controllers, out, timing):
     """``visadapt run --plant/--vision``: each law through :func:`visadapt.experiments.servo_runs.run_scenario`."""
+    from ..experiments.servo_runs import run_scenario
+
     if timing != "sampled":
         raise InputError("--plant mujoco and --vision run the sampled controller (drop --continuous)")
     if sensor_settings(args) is not None and not args.vision:
@@ -117,6 +113,13 @@ def cmd_run(args) -> int:
     """``visadapt run``: a scenario file, or any arm with scaled gains and wrong estimates;
     writes one folder per law (and ``--html`` animations). Returns the exit code: the worst
     law's (:mod:`visadapt.cli.outcome`: 0 ok, 3 degraded, 4 aborted)."""
+    from ..experiments.realism import control_period, integrator_step_for
+    from ..experiments.scenarios.config import load_scenario_file
+    from ..experiments.scenarios.generic import arm_scenario
+    from ..experiments.scenarios.points import feature_points
+    from ..experiments.scenarios.start_pose import start_for_torque_scale
+    from ..viz import viewer
+
     if args.scenario:
         if args.robot or args.urdf:
             raise InputError("give --scenario or --robot/--urdf, not both")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from .._numerics.linalg import right_pinv
+from .._numerics.rank import right_pinv
 from ..model.robot import RobotModel
 from ..regressors import image as im
 from ..regressors.image import ImageRegressor

@@ -35,13 +35,11 @@ from ..errors import (
     as_vector,
     short,
 )
-from .catalog import (  # noqa: F401  (re-exported: visadapt.robot.PAPER_3DOF_URDF, ...)
+from .catalog import (
     DEFAULT_EE_FRAMES,
     DEFAULT_LOCKED,
     PAPER_3DOF_URDF,
-    UnknownRobotName,
     erd_urdf,
-    robot_names,
 )
 from .inertia import inertia_problem
 from .urdf import geometry_text, read_urdf

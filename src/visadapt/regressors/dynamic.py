@@ -32,7 +32,7 @@ Coordinates
   [m, mx, my, mz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz] (first moments m·c and the rotational
   inertia about the *joint frame origin*, in joint-frame axes); names ``"<body>.<p>"``.
 * ``"base"`` (default): an identifiable base set, found numerically: the full regressor is
-  sampled on seeded random (q, q̇, ζ, ζ̇) and :func:`visadapt._numerics.linalg.independent_columns`
+  sampled on seeded random (q, q̇, ζ, ζ̇) and :func:`visadapt._numerics.rank.independent_columns`
   keeps an independent set in a preference order (bodies base to tip; in each body the
   inertia about the joint axis first, then the other inertias, the first moments across the
   axis, along it, and the mass last), so that kept names read like ``"panda_link3.Izz"``.
@@ -60,7 +60,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from .._numerics.linalg import RANK_RTOL, independent_columns
+from .._numerics.rank import RANK_RTOL, independent_columns
 from ..errors import (
     InvalidParameterization,
     NonFiniteInput,

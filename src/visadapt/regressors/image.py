@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._numerics.linalg import independent_columns
+from .._numerics.rank import independent_columns
 from ..camera.pinhole import PinholeCamera
 from ..errors import InvalidParameterization
 from ..model.robot import RobotModel

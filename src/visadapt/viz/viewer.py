@@ -30,15 +30,7 @@ import numpy as np
 
 from ..errors import ShapeError
 from ..runtime.storage import atomic_write
-from .scene import COLORS, LABELS, Scene, _frames, _HtmlWindow, _meshcat, _nice  # noqa: F401  (re-exported)
-from .screenshot import (  # noqa: F401  (re-exported: visadapt.viz.screenshot_html, ...)
-    BROWSERS,
-    CHROMIUM_FLAGS,
-    BrowserNotFound,
-    ScreenshotFailed,
-    find_browser,
-    screenshot_html,
-)
+from .scene import COLORS, LABELS, Scene, _meshcat
 from .server import start_server, stop_server
 
 
