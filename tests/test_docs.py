@@ -211,3 +211,37 @@ def test_numeric_arguments_have_units_in_the_docstring():
         if numeric and not UNIT.search(obj.__doc__ or ""):
             no_unit.add(full)
     assert no_unit <= NO_UNIT_ELSEWHERE, sorted(no_unit - NO_UNIT_ELSEWHERE)
+
+
+# -- history in git, not in docstrings ----------------------------------------------------
+
+SRC = os.path.join(ROOT, "src", "visadapt")
+# a commit named as such ("commit 1a2b3c4", "at 1a2b3c4", "1a2b3c4..5d6e7f8") or an issue
+HISTORY = re.compile(r"\b(?:commits?|at|since|before|after|re-?run at)\s+[0-9a-f]{7,40}\b"
+                     r"|\b[0-9a-f]{7,40}\s*(?:\.\.|-)\s*[0-9a-f]{7,40}\b"
+                     r"|\bissues?\s+#?\d+", re.I)
+
+
+def _module_docstrings():
+    import ast
+
+    for folder, _, files in os.walk(SRC):
+        for name in sorted(files):
+            if name.endswith(".py"):
+                path = os.path.join(folder, name)
+                with open(path, encoding="utf-8") as fh:
+                    yield os.path.relpath(path, ROOT), ast.get_docstring(ast.parse(fh.read())) or ""
+
+
+def test_no_module_docstring_cites_a_commit_or_an_issue():
+    found = {path: HISTORY.findall(doc) for path, doc in _module_docstrings()}
+    assert len(found) > 100
+    assert not {p: hits for p, hits in found.items() if hits}
+
+
+def test_the_history_check_can_fail():
+    for text in ("measured at commit 70a7523", "re-run at 5feb378", "maps at 7dee7c8-5feb378",
+                 "since issue 12", "(issue #13)"):
+        assert HISTORY.search(text), text
+    for text in ("a 64-bit seed", "the deadbeef marker", "issued commands", "1e-6 at 30 Hz"):
+        assert not HISTORY.search(text), text

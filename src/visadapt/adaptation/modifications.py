@@ -1,5 +1,5 @@
 """The adaptation laws' rate modifications of robust mode, as kernels, and what each does to
-Theorem 1's argument (the measurements behind them: :mod:`visadapt.laws.robust`).
+Theorem 1's argument (derivations and the measurements behind them: ``docs/robust.md``).
 
 Each changes the estimates' rates ``da/dt`` only, never the reference or the feedback:
 

@@ -1,128 +1,33 @@
 """Robust mode: measures that keep J*^ well conditioned and the adaptation bounded.
 
-The paper's Theorem 1 assumes J*^ keeps full row rank; with large initial errors or large
-adaptation gains the kinematic estimates can drive J*^ towards rank loss within tens of
-milliseconds, and q_r-dot = J*^+ z_hat x_r-dot explodes. Paper mode (``robust=None`` in the
-controllers) runs the published laws unchanged; :class:`Robustness` adds, each switchable:
+Theorem 1 assumes J*^ keeps full row rank; with large initial errors or large adaptation
+gains the kinematic estimates can drive J*^ towards rank loss within tens of milliseconds,
+and q_r-dot = J*^+ z_hat x_r-dot explodes. Paper mode (``robust=None`` in the controllers)
+runs the published laws unchanged; :class:`Robustness` adds, each switchable (proof status:
+which step of Theorem 1's argument the measure keeps or leaves):
 
-* **gain ramp** ``Gamma(t) = Gamma (eps + (1 - eps)(1 - exp(-t/tau)))``: growing gains keep
-  the Lyapunov argument (the extra term 1/2 Da^T d/dt(Gamma^-1) Da is <= 0) and stop the
-  large initial error from slamming the estimates.
-* **damped pseudo-inverse** below ``damping_sigma``: ``A^T (A A^T + lambda^2)^-1`` with
-  ``lambda = lambda_max (1 - (sigma/sigma_0)^2)^2`` (C^1 in sigma). While active, J*^ dq_r
-  no longer equals z_hat x_r-dot exactly, so eq. 27 holds with an extra bounded term: the
-  proof covers the undamped region only. eq. 23 stays exact (the rate of lambda is included).
-* **condition-number bound** (``damping_cond`` = 30): with relative thresholds the damping
-  threshold is at least ``sigma_max / damping_cond`` of J*^ at the start, so a direction
-  30 x weaker than the strongest is damped from the start. A one-point arm's J*^ (2 x n) has
-  a condition number of 1.2-1.9 and never reaches it; a multi-point marker seen from afar
-  does: the Panda with three points 15 cm apart at 2.2 m has sigma = 932 ... 10.8 (the
-  marker's scale mode, the points contracting to their centroid), and pixel noise through
-  the undamped inverse (about 2 rad/s of joint speed per pixel in that direction) ended its
-  torque laws at the torque stop. Outside the proof while active (as the damping is); with
-  the transpose law it also regularises the null-space damping (``mu``), which then reaches
-  that direction. Measured (3-point Panda, `visadapt envelope --robot panda --features 3`,
-  64 grid cells): 37 / 10 / 47 passed before the bound, 63 / 64 / 62 with it and the noise
-  dead zone below. In a sweep of absolute thresholds (``damping_sigma`` 20 / 40 / 80 px m/rad
-  at 30 Hz / 2 frames / 1 px, before the observer's bias state) 30-40 was best: 20 left the
-  transpose law noisy, 80 (condition 12) cost every law. Only for a wide J*^ (2N <= n):
-  with more image rows than joints (a 4-point
-  marker on a 6- or 7-joint arm, least squares, outside Theorem 1) it damped well-observed
-  noise-free pose tasks (UR5, 4 points: kinematic law 0.249 -> 0.386 px), so it is off there.
-* **noise dead zone** (``noise_dead_zone`` = 1.5, only while the condition-number bound
-  acts): pixel noise biases the depth adaptation (``Y_z(q, x_r-dot)^T Delta x`` holds
-  ``-alpha |Delta x|^2``, whose mean under noise is ``-alpha (|e|^2 + 2 sigma^2)`` per point),
-  so the depth estimates drift steadily; along a weak direction that drift collapsed
-  sigma_min(J*^) (3-point Panda, 30 Hz / 2 frames / 1 px / 5 % dropouts: 10.6 -> 0.55 px
-  m/rad over 100 s, then the torque stop). The image observer estimates the noise from its
-  innovations (``r = (1 - L) c0 - c1``, :class:`visadapt.runtime.prediction.Prediction`)
-  and the dead zone on |Delta x| becomes ``noise_dead_zone x sqrt(2N) x`` the noise of the
-  observer's point. The classic dead-zone argument: outside the zone the error dominates the
-  disturbance and V decreases; inside, adaptation stops (the estimates stay bounded) and the
-  error converges to a residual set of the zone's size. Off for well-conditioned J*^ (one
-  point), where the same drift is harmless. It costs accuracy inside the zone (3-point
-  Panda, inverse-Jacobian, 30 Hz / 2 frames / 1 px, 20 s: 1.33 -> 2.56 px stacked, 0.77 ->
-  1.48 px per point, within the 3 px threshold); a factor of 1.0 (or 0.7) let that law's
-  120 s run abort at the torque stop, 1.5 keeps all three laws bounded.
-* **rank guard**: below ``guard_sigma`` the kinematic rates are scaled down smoothly when
-  they would decrease sigma_min(J*^) further. A state-dependent scaling of Gamma; the
-  cross-term cancellation of V2 then fails only while the guard acts.
-* **normalised gradient**: the kinematic rates are divided by ``1 + |Y|_F^2 / Y_ref^2``
-  with Y_ref the regressor norm the gains were scaled at; the adaptation bandwidth then stays
-  below sqrt(kappa) alpha however fast the image moves (large initial errors make |Y| and
-  Delta x large together). The V2 cross terms then cancel only up to the factor: outside the
-  proof, chosen by measurement (sweeps).
-* **null-space damping** (transpose-Jacobian law, n > 2N): ``-D s`` with
-  ``D = K - K J^T (J K J^T)^-1 J K``; eq. 35's feedback acts only in the row space of J*^,
-  so the rest of s was undamped. Proof-preserving (V1-dot stays -s^T(...)s <= 0).
-* **sigma-modification** (leakage towards the initial estimate, all laws) and a **dead
-  zone** on |Delta x| (the kinematic laws): classic robustness to noise and unmodelled dynamics; off by default. Both
-  trade exact convergence for boundedness (errors converge to a residual set).
-* **latency compensation** (``predict_image``, on; applied by the loop,
-  :class:`visadapt.sim.loop.Prediction`, and only when the camera is not ideal: with
-  the ideal sensor nothing changes). A real camera's frame is ``latency + hold`` old while
-  the joint encoders are current. Each frame is moved forward by the estimated image motion
-  since its capture, ``x = x_c + sum T (J*^ dq)_i / z_hat_i`` over the instants since
-  capture, and the image velocity handed to the law is ``(J*^ dq)_i / z_hat_i`` (current and
-  noise-free) instead of a difference of old, noisy frames (a sensor that delivers the true
-  velocity keeps it: with the paper's estimates the substitution made the inverse-Jacobian
-  law abort under 1 px noise). Theorem 1 assumes x and x-dot
-  measured now: with exact estimates the compensation restores that exactly (the
-  compensated x is x(t) and J*^ dq / z_hat is x-dot), so the argument holds as published;
-  with estimation errors the substitution error is bounded by ``|Delta J*| |dq| x age`` and
-  vanishes as the estimates converge, i.e. a bounded, decaying perturbation of eqs. 27 and 33
-  (the proof covers the perturbation-free case; boundedness under it is by measurement,
-  ``visadapt envelope``). Frames lost at random or in a burst are bridged the same way
-  (adaptation pauses: the rates are zeroed, which is Gamma = 0 for that instant, so V-dot
-  keeps its sign). Measured (Panda, robust, 20 s, difference velocity): 15 Hz / 2 frames /
-  1 px went from a joint-speed abort (inverse-Jacobian, all three laws) to 1.39 px RMS.
-* **image observer** (``observer_tau`` = 0.05 s, 0 = off): with latency compensation the
-  point is predicted every instant (``x += T dx_hat``) and a new frame corrects it by
-  ``L = 1 - exp(-gap / observer_tau)`` times the difference, gap the time since the previous
-  frame (the same bandwidth, about 1/observer_tau, at any camera rate; pixel noise averaged
-  over about (2 - L)/L frames: L = 0.74 at 15 Hz, 0.15 at 120 Hz). Only for a camera slower
-  than the control loop: with a frame at every instant its model bias cost more than it
-  saved (paper case, kinematic law, dead zone, 1 px noise: 0.53 -> 2.56 px RMS). Outside the proof (x is
-  replaced by an estimate whose error is the filtered noise plus the prediction's model
-  error); chosen by measurement: Panda, inverse-Jacobian, 15 Hz / 3 frames / 2 px went from
-  6.43 px to 1.98 px RMS with a fixed L = 0.4 (30 Hz / 1 frame / 0.5 px: 0.50 -> 0.59 px).
-  With ``observer_bias`` (on) it has a second state, the error of the model image velocity
-  ``J*^ dq / z_hat`` (estimation errors make it miss part of the true motion, and the
-  filtered point then lags by about that error times observer_tau), learnt from the frames
-  over ``BIAS_TAU`` = 0.5 s: the lag of a steady error vanishes. Outside the proof like the
-  observer itself; with exact estimates the error is zero and the state stays at the
-  filtered noise. Measured: the noise-free latency cells, where the lag is all the error
-  (xArm7, transpose-Jacobian, 30 Hz / 3 frames: 1.12 -> 0.92 px).
-* **torque stop** (``torque_stop`` = 10): a commanded torque above 10 x its effort limit
-  ends the run (status ``aborted: commanded torque ...``): the plant already clips and flags
-  everything above 1 x, this stops a runaway command from growing (measured before: 1e8-1e15
-  x the limit before the joint-speed abort). A safety stop, not a control law: it changes
-  nothing while the commands stay below it.
-* **Gamma_d bounded on light or barely excited parameters** (gain sizing, not an option
-  here: :func:`visadapt.laws.tuning.dynamic_adaptation_gain` bounds every parameter
-  at the typical state and at one moving state per joint). Theorem 1 holds for any
-  constant positive definite Gamma_d, so the argument is untouched; it removes the huge
-  gains (UR5 wrist inertia: 1.7e7) through which camera noise ran the estimates away. A
-  parameter that none of those states excites is capped at ``GAIN_SPREAD`` (1e4) x the
-  median parameter's gain, both normalised by the squared physical bound of the parameter
-  (Z1, ``link03.Ixx``: 2.2e7 -> 6e4; its 120 s torque-law runs then stay bounded).
-* **reference governor** (``governor``, off by default; 0.9 turns it on: torque laws, arms
-  with finite effort limits; :mod:`visadapt.sim.governor`): when the command,
-  low-passed over 0.05 s (noise spikes pass), passes ``governor`` times its limit, the
-  desired trajectory is time-scaled, ``x_d(theta(t))`` with ``d theta/dt = r`` aiming at 0
-  as the command reaches the limit (time constant 0.2 s: braking harder would itself need
-  torque) and recovering over 1 s; the reference slows down instead of winding up, and
-  resumes where it stopped. Theorem 1 holds for any bounded C^2 reference, which
-  ``x_d(theta(t))`` is (its derivatives ``r x_d'`` and ``r^2 x_d'' + r' x_d'`` are handed to
-  the law exactly), so the argument is unchanged while the torque is not clipped; with the
-  commands below ``governor`` x the limits ``r`` = 1 and the reference is the published
-  one, bit for bit. The clipping itself stays outside the proof; the governor shortens it by
-  removing the reference-driven part of the demand, and cannot help where the pose's
-  gravity alone exceeds the limits. Measured (inverse-Jacobian, 30 Hz / 1 frame / 0.5 px,
-  20 s): xArm7 at 40 % of its limits, saturated instants 347 -> 252, RMS 0.51 -> 0.40 px;
-  UR5 at 25 %, 881 -> 1116, 0.36 -> 0.47 px (gravity-limited poses: the slowed reference
-  lingers where the shoulder's gravity load is at the limit); UR5 at 22 % aborts either
-  way (1.8 s, 2.2 s with it). Mixed, hence off by default.
+* gain ramp (``ramp_tau``, ``ramp_eps``): keeps the proof (growing gains add a term <= 0);
+* damped pseudo-inverse (``damping_sigma``, ``damping_rel``, ``damping_max``): leaves
+  V2-dot <= 0 (eq. 27 gains a bounded term) while active; eq. 23 stays exact;
+* condition-number bound (``damping_cond``): as the damping, while active;
+* noise dead zone (``noise_dead_zone``): the classic dead-zone argument (a residual set);
+* rank guard (``guard_sigma``, ``guard_rel``): leaves the V2 cross-term cancellation while
+  active;
+* normalised gradient (``y_ref_z``, ``y_ref_perp``): leaves the V2 cross-term cancellation
+  (up to the factor);
+* null-space damping (``null_space_damping``): keeps V1-dot <= 0;
+* sigma-modification, dead zone (``sigma_mod``, ``dead_zone``): a residual set, not 0;
+* latency compensation (``predict_image``, applied by the loop): exact with exact
+  estimates, a bounded decaying perturbation otherwise;
+* image observer (``observer_tau``, ``observer_bias``, applied by the loop): outside the
+  proof (x replaced by an estimate);
+* torque stop (``torque_stop``): a safety stop, nothing changes below it;
+* reference governor (``governor``): keeps the proof while the torque is not clipped;
+* least-squares reference (``least_squares``, for 2N above the rank of J*^): outside
+  Theorem 1 (which assumes full row rank).
+
+Each measure's derivation, the measurements behind its defaults and the commands that
+reproduce them: ``docs/robust.md``.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """The image point the controller steps on when the camera's frame is old or missing: the
-latency compensation and the image observer of robust mode (issue 12), in one place for the
+latency compensation and the image observer of robust mode (``docs/robust.md``), in one place for the
 simulator's loop (:mod:`visadapt.sim.loop`) and the user's
 :class:`~visadapt.servo.ServoLoop`.
 
