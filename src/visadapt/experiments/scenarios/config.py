@@ -63,7 +63,7 @@ import numpy as np
 from ...camera.pinhole import PinholeCamera
 from ...errors import InputError, RobotFileNotFound, ScenarioError, short
 from ...laws import CONTROLLERS, Gains
-from ...model.robot import MAX_FEATURES, load_robot
+from ...model.robot import MAX_FEATURES, RobotModel, load_robot
 from ...regressors.image import ImageRegressor
 from ...regressors.unknowns import (
     camera_declared,
@@ -72,7 +72,6 @@ from ...regressors.unknowns import (
     kinematics_generic,
     kinematics_known,
 )
-from ...runtime.trajectories import Circle, Ellipse, MinimumJerk, PaperCircle
 from ..limits import check_run_size
 from ..realism import SENSING_KEYS, control_period, integrator_step_for, sensor_model
 from .base import Scenario
@@ -90,8 +89,8 @@ from .fields import (
     _vec,
 )
 from .generic import arm_scenario
-from .points import POSE_MIN_POINTS, pose_trajectory
 from .start_pose import default_camera, home_configuration
+from .trajectory_table import trajectory_table
 
 SCHEMA = {
     "robot": {"name", "urdf", "ee_frame", "lock", "features", "q0", "package_dirs"},
@@ -149,6 +148,46 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
     what was given and what is valid; paths resolve against ``base_dir`` and stay below it
     unless ``allow_outside``.
     """
+    _check_sections(cfg)
+    robot = _robot(cfg.get("robot"), base_dir, allow_outside)
+    q0, camera = _start_and_camera(cfg.get("robot"), cfg.get("camera", {}), robot)
+    image = _image_regressor(cfg.get("unknowns", {}), robot, camera)
+    est = cfg.get("estimates", {})
+    ctrl = cfg.get("controller", {})
+    run_t = cfg.get("run", {})
+    kind = _choice(ctrl, "controller", "kind", (*CONTROLLERS, "all"), "all")
+    mode = _choice(ctrl, "controller", "mode", ("paper", "robust"), "robust")
+    duration = _num(run_t, "run", "duration", 20.0, positive=True)
+    trajectory, radius, offset = trajectory_table(cfg.get("trajectory", {}), robot, camera, q0, duration)
+    over = _gain_overrides(ctrl)
+    seed = _num(est, "estimates", "seed", 0, integer=True, lo=0, hi=2**63 - 1)
+    ctrl_period, run_extra, sensing = _sensing_and_actuation(cfg, run_t)
+    scenario = arm_scenario(
+        robot, camera=camera, q0=q0, duration=duration, mode=mode,
+        # period: the control period, as this function has always passed it (the file's
+        # trajectory.period reaches only the trajectories built above)
+        seed=seed, radius_px=radius, period=ctrl_period, start_offset_px=offset,
+        **_estimate_errors(est),
+        image=image,
+        control_period=ctrl_period,
+        integrator_step=_num(run_t, "run", "integrator_step", integrator_step_for(ctrl_period),
+                             positive=True),
+        gains=None, trajectory=trajectory,
+    )
+    scenario = _with_gain_overrides(scenario, over)
+    check_run_size(scenario)
+    options = {
+        "controllers": list(CONTROLLERS) if kind == "all" else [kind],
+        "timing": _choice(run_t, "run", "timing", ("sampled", "continuous"), "sampled"),
+        "out": _path(run_t, "run", "out", base_dir, allow_outside),
+        "run_extra": run_extra,
+        "sensing": sensing,
+    }
+    return scenario, options
+
+
+def _check_sections(cfg) -> None:
+    """Refuse a file that is not a table, an unknown section or an unknown key."""
     if not isinstance(cfg, dict):
         raise ScenarioError("(file)", f"must be a table, got {short(cfg)}")
     for section in cfg:
@@ -157,7 +196,10 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
                                 ", ".join(f"[{s}]" for s in SCHEMA))
     for section, keys in SCHEMA.items():
         _check_keys(section, cfg.get(section, {}), keys)
-    rob = cfg.get("robot")
+
+
+def _robot(rob, base_dir: str, allow_outside: bool) -> RobotModel:
+    """The [robot] table's arm: a built-in name or a URDF, its features, locks and meshes."""
     if not rob or ("name" in rob) == ("urdf" in rob):
         raise ScenarioError("robot", "give exactly one of 'name' or 'urdf'",
                             "name = 'panda' | urdf = 'path/to/arm.urdf'")
@@ -169,22 +211,27 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
     if not isinstance(pkg, list):
         raise ScenarioError("robot.package_dirs", f"must be a list of folders, got {short(pkg)}")
     pkg = [_path({"d": d}, "robot", "package_dirs", base_dir, allow_outside) for d in pkg]
-    robot = load_robot(source, ee_frame=_str(rob, "robot", "ee_frame"),
-                       lock=_strings(rob, "robot", "lock"), features=features, package_dirs=pkg)
+    return load_robot(source, ee_frame=_str(rob, "robot", "ee_frame"),
+                      lock=_strings(rob, "robot", "lock"), features=features, package_dirs=pkg)
+
+
+def _start_and_camera(rob, cam_t, robot: RobotModel) -> tuple[np.ndarray, PinholeCamera]:
+    """``(q0, camera)``: the file's start pose, or the one chosen for the camera it places,
+    or the home pose with a default camera looking at it."""
     q0 = _vec(rob, "robot", "q0", robot.nv)
-    cam_t = cfg.get("camera", {})
     fixed = "rotation" in cam_t or "translation" in cam_t or ("eye" in cam_t and "target" in cam_t)
     if q0 is not None:
         q0 = robot.configuration(q0)
-        camera = _camera(cam_t, robot, q0)
-    elif fixed:  # the start pose is chosen for the camera the file places
+        return q0, _camera(cam_t, robot, q0)
+    if fixed:  # the start pose is chosen for the camera the file places
         camera = _camera(cam_t, robot, None)
-        q0 = home_configuration(robot, camera=camera)
-    else:
-        q0 = home_configuration(robot)
-        camera = _camera(cam_t, robot, q0)
+        return home_configuration(robot, camera=camera), camera
+    q0 = home_configuration(robot)
+    return q0, _camera(cam_t, robot, q0)
 
-    unk = cfg.get("unknowns", {})
+
+def _image_regressor(unk, robot: RobotModel, camera: PinholeCamera) -> ImageRegressor:
+    """The [unknowns] table: which camera and kinematic parameters are estimated."""
     cam_kind = _choice(unk, "unknowns", "camera", ("generic", "declared"), "generic")
     if cam_kind == "generic":
         cpar = camera_generic()
@@ -209,91 +256,40 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
     else:
         raise ScenarioError("unknowns.kinematics", f"got {short(kin)}",
                             "'generic', 'known', or a list like ['joint3.x', 'joint4']")
-    image = ImageRegressor(robot, cpar, kpar)
+    return ImageRegressor(robot, cpar, kpar)
 
-    est = cfg.get("estimates", {})
-    ctrl = cfg.get("controller", {})
-    traj_t = cfg.get("trajectory", {})
-    run_t = cfg.get("run", {})
-    kind = _choice(ctrl, "controller", "kind", (*CONTROLLERS, "all"), "all")
-    mode = _choice(ctrl, "controller", "mode", ("paper", "robust"), "robust")
-    duration = _num(run_t, "run", "duration", 20.0, positive=True)
-    ttype = _choice(traj_t, "trajectory", "type",
-                    ("auto", "circle", "ellipse", "minimum-jerk", "paper", "pose"), "auto")
-    x0 = camera.project(robot.feature_positions(q0), check=False).ravel()
-    radius = _num(traj_t, "trajectory", "radius", 40.0, positive=True)
-    period = _num(traj_t, "trajectory", "period", 6.0, positive=True)
-    offset = _num(traj_t, "trajectory", "start_offset", radius)
-    n2 = 2 * robot.n_features
-    center = _vec(traj_t, "trajectory", "center", None)
-    if center is not None and center.shape not in ((2,), (n2,)):
-        raise ScenarioError("trajectory.center", f"must have {' or '.join(sorted({'2', str(n2)}))} "
-                                                 f"numbers [px], got {center.size}")
-    if center is not None:
-        center = np.tile(center, n2 // 2) if center.size == 2 else center
-    trajectory = None
-    try:
-        if ttype == "paper":
-            trajectory = PaperCircle()
-        elif ttype == "ellipse":
-            radii = _vec(traj_t, "trajectory", "radii", 2, np.array([radius, radius]))
-            c = center if center is not None else x0 + np.tile([offset - radii[0], 0.0], robot.n_features)
-            trajectory = Ellipse(c.reshape(-1, 2), radii, period)
-        elif ttype == "minimum-jerk":
-            goal = _vec(traj_t, "trajectory", "goal", n2)
-            if goal is None:
-                raise ScenarioError("trajectory.goal", "required for type 'minimum-jerk'", "[u, v, ...] in px")
-            trajectory = MinimumJerk(x0, goal, _num(traj_t, "trajectory", "duration", 3.0, positive=True))
-        elif ttype == "pose":
-            trajectory = pose_trajectory(
-                robot, camera, q0, period=period, duration=max(60.0, duration),
-                amplitude=_num(traj_t, "trajectory", "amplitude", 0.1, positive=True, hi=1.0))
-        elif center is not None or (ttype == "circle" and robot.n_features >= POSE_MIN_POINTS):
-            # (otherwise, "auto" or a one-point circle: arm_scenario's default)
-            c = center if center is not None else x0 + np.tile([offset - radius, 0.0], n2 // 2)
-            trajectory = Circle(c.reshape(-1, 2), radius, period)
-    except ScenarioError:
-        raise
-    except InputError as exc:
-        raise ScenarioError("trajectory", str(exc)) from None
 
-    gains = None
-    over = {}
-    if "gains" in ctrl:
-        _check_keys("controller.gains", ctrl["gains"], GAIN_KEYS)
-        over = {k: _gain(ctrl["gains"], k) for k in ctrl["gains"]}
-    seed = _num(est, "estimates", "seed", 0, integer=True, lo=0, hi=2**63 - 1)
-    period, run_extra, sensing = _sensing_and_actuation(cfg, run_t)
-    scenario = arm_scenario(
-        robot, camera=camera, q0=q0, duration=duration, mode=mode,
-        seed=seed, radius_px=radius, period=period, start_offset_px=offset,
+def _gain_overrides(ctrl) -> dict:
+    """The [controller.gains] table, checked: ``{name: value}``."""
+    if "gains" not in ctrl:
+        return {}
+    _check_keys("controller.gains", ctrl["gains"], GAIN_KEYS)
+    return {k: _gain(ctrl["gains"], k) for k in ctrl["gains"]}
+
+
+def _estimate_errors(est) -> dict:
+    """The [estimates] table's errors of the initial estimates, as :func:`arm_scenario`
+    arguments."""
+    return dict(
         intrinsics_error=_num(est, "estimates", "intrinsics_error", 0.2, nonnegative=True),
         position_error=_num(est, "estimates", "position_error", 0.05, nonnegative=True),
         angle_error_deg=_num(est, "estimates", "angle_error_deg", 5.0, nonnegative=True),
         translation_error=_num(est, "estimates", "translation_error", 0.1, nonnegative=True),
         dynamics_estimate=_choice(est, "estimates", "dynamics", ("half", "zero"), "half"),
-        image=image,
-        control_period=period,
-        integrator_step=_num(run_t, "run", "integrator_step", integrator_step_for(period),
-                             positive=True),
-        gains=gains, trajectory=trajectory,
     )
-    if over:
-        try:
-            gains = Gains(**{**scenario.gains.__dict__, **over})
-            gains.matrices(robot.nv, 2 * robot.n_features, scenario.dynamics.p, image.m1, image.m2)
-        except InputError as exc:
-            raise ScenarioError("controller.gains", str(exc)) from None
-        scenario = scenario.with_(gains=gains)
-    check_run_size(scenario)
-    options = {
-        "controllers": list(CONTROLLERS) if kind == "all" else [kind],
-        "timing": _choice(run_t, "run", "timing", ("sampled", "continuous"), "sampled"),
-        "out": _path(run_t, "run", "out", base_dir, allow_outside),
-        "run_extra": run_extra,
-        "sensing": sensing,
-    }
-    return scenario, options
+
+
+def _with_gain_overrides(scenario: Scenario, over: dict) -> Scenario:
+    """The scenario with the file's gains over the scaled ones (checked against its sizes)."""
+    if not over:
+        return scenario
+    robot, image = scenario.robot, scenario.image
+    try:
+        gains = Gains(**{**scenario.gains.__dict__, **over})
+        gains.matrices(robot.nv, 2 * robot.n_features, scenario.dynamics.p, image.m1, image.m2)
+    except InputError as exc:
+        raise ScenarioError("controller.gains", str(exc)) from None
+    return scenario.with_(gains=gains)
 
 
 def _sensing_and_actuation(cfg: dict, run_t: dict) -> tuple[float, dict, dict]:
