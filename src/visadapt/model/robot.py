@@ -10,7 +10,6 @@ frame [m].
 from __future__ import annotations
 
 import os
-import re
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
@@ -24,11 +23,9 @@ from ..errors import (
     FrameNotFound,
     InputError,
     InvalidURDF,
-    JointNotFound,
     NonFiniteInput,
     NoUsableInertia,
     ResourceLimit,
-    RobotFileNotFound,
     ShapeError,
     TooFewJoints,
     UnsupportedJoint,
@@ -37,11 +34,9 @@ from ..errors import (
 )
 from .catalog import (
     DEFAULT_EE_FRAMES,
-    DEFAULT_LOCKED,
-    PAPER_3DOF_URDF,
-    erd_urdf,
 )
 from .inertia import inertia_problem
+from .loading import display_name, joints_to_lock, resolve_source
 from .urdf import geometry_text, read_urdf
 
 REVOLUTE_JOINTS = frozenset(
@@ -240,27 +235,6 @@ def _check_features(features) -> np.ndarray:
     return arr.copy()
 
 
-def _package_dirs(package_dirs) -> tuple[str, ...]:
-    if isinstance(package_dirs, str | os.PathLike):
-        package_dirs = (package_dirs,)
-    try:
-        dirs = tuple(package_dirs)
-    except TypeError:
-        raise InputError(f"package_dirs must be a list of folders, got {short(package_dirs)}") from None
-    for d in dirs:
-        if not isinstance(d, str | os.PathLike) or len(str(d)) > 4096:
-            raise InputError(f"package_dirs: {short(d)} is not a folder path")
-        if not os.path.isdir(d):
-            raise InputError(f"package_dirs: {short(str(d))} is not an existing folder")
-    return tuple(os.path.abspath(d) for d in dirs)
-
-
-def _display_name(text: str) -> str:
-    """A name safe as a folder name: letters, digits, '_', '-', '.', at most 64 characters."""
-    clean = re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("._")[:64]
-    return clean or "robot"
-
-
 def load_robot(
     source: str = "paper_3dof",
     ee_frame: str | None = None,
@@ -295,88 +269,27 @@ def load_robot(
         RobotFileNotFound, InvalidURDF (XacroFile), UnknownRobotName, FrameNotFound,
         JointNotFound, FloatingBase, TooFewJoints, UnsupportedJoint, InputError.
     """
-    if not isinstance(source, str | os.PathLike):
-        raise InputError(f"robot: expected a URDF path or a robot name, got {short(source)}")
-    source = str(source)
-    if len(source) > 4096:
-        raise InputError(f"robot: name or path of {len(source)} characters; at most 4096")
-    pkg = _package_dirs(package_dirs)
-    looks_like_path = (source.endswith((".urdf", ".xacro", ".xml")) or os.sep in source
-                       or source.startswith("."))
-    builtin = None
-    if source == "paper_3dof":
-        urdf, builtin = PAPER_3DOF_URDF, "paper_3dof"
-    elif looks_like_path:
-        if not os.path.isfile(source):
-            raise RobotFileNotFound(source)
-        urdf = os.path.abspath(source)
-        pkg = pkg or (os.path.dirname(urdf),)
-    else:
-        urdf, erd_pkg = erd_urdf(source)
-        pkg, builtin = pkg + erd_pkg, source
-    info = read_urdf(urdf)
-    try:
-        full = pin.buildModelFromXML(info.text)
-    except (RuntimeError, ValueError) as exc:
-        raise InvalidURDF(urdf, str(exc).strip().splitlines()[0] if str(exc) else "rejected") from exc
-
-    for j in range(1, full.njoints):
-        kind = full.joints[j].shortname()
-        if kind in FLOATING_JOINTS and full.parents[j] == 0:
-            raise FloatingBase(kind)
-    joint_names = list(full.names[1:])
+    urdf, pkg, builtin = resolve_source(source, package_dirs)
+    info, full = _full_model(urdf)
     auto = lock is None
-    if auto:
-        lock = DEFAULT_LOCKED.get(builtin, ())
-    elif isinstance(lock, str) or not all(isinstance(j, str) for j in _iter(lock, "lock")):
-        raise InputError(f"lock must be a list of joint names, got {short(lock)}")
-    lock = list(dict.fromkeys(lock))
-    for jn in lock:
-        if jn not in joint_names:
-            raise JointNotFound(jn, joint_names)
-    mimic = [jn for jn in info.mimic if jn in joint_names and jn not in lock]
-    lock += mimic
-
-    frame_names = [f.name for f in full.frames]
-    if ee_frame is None:
-        ee_frame = DEFAULT_EE_FRAMES.get(builtin)
-        if ee_frame is None or ee_frame not in frame_names:
-            free = [j for j in range(1, full.njoints) if full.names[j] not in lock]
-            last = free[-1] if free else full.njoints - 1
-            ee_frame = [f.name for f in full.frames if f.parentJoint == last][-1]
-    if not isinstance(ee_frame, str) or ee_frame not in frame_names:
-        raise FrameNotFound(ee_frame if isinstance(ee_frame, str) else short(ee_frame), frame_names)
-    chain = {full.names[j] for j in full.supports[full.frames[frame_index(full, ee_frame)].parentJoint]}
-    on_chain = [jn for jn in mimic if jn in chain]
-    if on_chain:
-        raise UnsupportedJoint(on_chain[0], f"mimic (follows '{info.mimic[on_chain[0]]}') on the "
-                               "end-effector chain; only independent")
-    off_chain = [jn for jn in joint_names if auto and jn not in chain and jn not in lock]
+    lock, mimic = joints_to_lock(list(full.names[1:]), lock, builtin, info.mimic)
+    ee_frame = _ee_frame(full, ee_frame, builtin, lock)
+    off_chain = _off_chain(full, ee_frame, mimic, info.mimic, lock, auto)
     lock += off_chain
     if mimic or off_chain:
         parts = ([f"mimic joints {mimic} (they follow other joints)"] if mimic else []) + (
             [f"joints {off_chain} (they do not move '{ee_frame}')"] if off_chain else [])
         warnings.warn("locked at q_lock: " + " and ".join(parts) + "; pass lock=[...] / --lock to "
                       "choose the locked joints", MimicJointWarning, stacklevel=2)
-    lock_ids = [full.getJointId(jn) for jn in lock]
-    q_ref = pin.neutral(full) if q_lock is None else as_vector(q_lock, "q_lock", full.nq)
-    model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
-
-    if builtin == "paper_3dof":
-        model.gravity.linear = np.array([0.0, 0.0, -9.8])  # the paper's g (a7, a8 use 9.8)
-    if model.nv < 2:
-        raise TooFewJoints(model.nv)
-    if model.nv > MAX_DOF:
-        raise ResourceLimit("the number of degrees of freedom", model.nv, MAX_DOF,
-                            "lock joints that do not move the features")
+    model, q_ref = _reduced_model(full, lock, q_lock, builtin)
     if name is not None and not isinstance(name, str):
         raise InputError(f"name must be a string, got {short(name)}")
     robot = RobotModel(
         model=model,
         ee_frame=ee_frame,
         features=_check_features(np.zeros(3) if features is None else features),
-        name=_display_name(name or builtin or info.robot_name
-                           or os.path.splitext(os.path.basename(urdf))[0]),
+        name=display_name(name or builtin or info.robot_name
+                          or os.path.splitext(os.path.basename(urdf))[0]),
         urdf_path=urdf,
         package_dirs=pkg,
         locked_joints=tuple(lock),
@@ -392,8 +305,57 @@ def load_robot(
     return robot
 
 
-def _iter(value, what):
+def _full_model(urdf: str):
+    """``(URDF info, full Pinocchio model)``; a floating base is refused."""
+    info = read_urdf(urdf)
     try:
-        return list(value)
-    except TypeError:
-        raise InputError(f"{what} must be a list of joint names, got {short(value)}") from None
+        full = pin.buildModelFromXML(info.text)
+    except (RuntimeError, ValueError) as exc:
+        raise InvalidURDF(urdf, str(exc).strip().splitlines()[0] if str(exc) else "rejected") from exc
+    for j in range(1, full.njoints):
+        kind = full.joints[j].shortname()
+        if kind in FLOATING_JOINTS and full.parents[j] == 0:
+            raise FloatingBase(kind)
+    return info, full
+
+
+def _ee_frame(full: pin.Model, ee_frame, builtin: str | None, lock: list[str]) -> str:
+    """The frame carrying the features: the one asked for, else the built-in arm's tool frame,
+    else the last frame on the last joint not locked."""
+    frame_names = [f.name for f in full.frames]
+    if ee_frame is None:
+        ee_frame = DEFAULT_EE_FRAMES.get(builtin)
+        if ee_frame is None or ee_frame not in frame_names:
+            free = [j for j in range(1, full.njoints) if full.names[j] not in lock]
+            last = free[-1] if free else full.njoints - 1
+            ee_frame = [f.name for f in full.frames if f.parentJoint == last][-1]
+    if not isinstance(ee_frame, str) or ee_frame not in frame_names:
+        raise FrameNotFound(ee_frame if isinstance(ee_frame, str) else short(ee_frame), frame_names)
+    return ee_frame
+
+
+def _off_chain(full: pin.Model, ee_frame: str, mimic: list[str], follows: dict, lock: list[str],
+               auto: bool) -> list[str]:
+    """The joints off the end-effector chain, to lock too when the locks are the default
+    (``auto``); a mimic joint on the chain is refused."""
+    chain = {full.names[j] for j in full.supports[full.frames[frame_index(full, ee_frame)].parentJoint]}
+    on_chain = [jn for jn in mimic if jn in chain]
+    if on_chain:
+        raise UnsupportedJoint(on_chain[0], f"mimic (follows '{follows[on_chain[0]]}') on the "
+                               "end-effector chain; only independent")
+    return [jn for jn in full.names[1:] if auto and jn not in chain and jn not in lock]
+
+
+def _reduced_model(full: pin.Model, lock: list[str], q_lock, builtin: str | None):
+    """``(model with the locked joints at q_lock, q_lock)``, its size checked."""
+    lock_ids = [full.getJointId(jn) for jn in lock]
+    q_ref = pin.neutral(full) if q_lock is None else as_vector(q_lock, "q_lock", full.nq)
+    model = pin.buildReducedModel(full, lock_ids, q_ref) if lock_ids else full
+    if builtin == "paper_3dof":
+        model.gravity.linear = np.array([0.0, 0.0, -9.8])  # the paper's g (a7, a8 use 9.8)
+    if model.nv < 2:
+        raise TooFewJoints(model.nv)
+    if model.nv > MAX_DOF:
+        raise ResourceLimit("the number of degrees of freedom", model.nv, MAX_DOF,
+                            "lock joints that do not move the features")
+    return model, q_ref
