@@ -88,7 +88,7 @@ from .fields import (
     _strings,
     _vec,
 )
-from .generic import arm_scenario
+from .generic import EstimateErrors, arm_scenario
 from .start_pose import default_camera, home_configuration
 from .trajectory_table import trajectory_table
 
@@ -270,13 +270,13 @@ def _gain_overrides(ctrl) -> dict:
 def _estimate_errors(est) -> dict:
     """The [estimates] table's errors of the initial estimates, as :func:`arm_scenario`
     arguments."""
-    return dict(
-        intrinsics_error=_num(est, "estimates", "intrinsics_error", 0.2, nonnegative=True),
-        position_error=_num(est, "estimates", "position_error", 0.05, nonnegative=True),
-        angle_error_deg=_num(est, "estimates", "angle_error_deg", 5.0, nonnegative=True),
-        translation_error=_num(est, "estimates", "translation_error", 0.1, nonnegative=True),
-        dynamics_estimate=_choice(est, "estimates", "dynamics", ("half", "zero"), "half"),
-    )
+    return dict(errors=EstimateErrors(
+        intrinsics=_num(est, "estimates", "intrinsics_error", 0.2, nonnegative=True),
+        position=_num(est, "estimates", "position_error", 0.05, nonnegative=True),
+        angle_deg=_num(est, "estimates", "angle_error_deg", 5.0, nonnegative=True),
+        translation=_num(est, "estimates", "translation_error", 0.1, nonnegative=True),
+        dynamics=_choice(est, "estimates", "dynamics", ("half", "zero"), "half"),
+    ))
 
 
 def _with_gain_overrides(scenario: Scenario, over: dict) -> Scenario:

@@ -8,6 +8,8 @@ scaled to the arm and camera (:func:`visadapt.laws.tuning.scaled_gains`).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pinocchio as pin
 
@@ -44,6 +46,25 @@ def _scaled(p, rng, fraction):
     return p * (1.0 + fraction * rng.choice([-1.0, 1.0], size=p.shape))
 
 
+@dataclass(frozen=True)
+class EstimateErrors:
+    """How wrong :func:`arm_scenario`'s initial estimates are.
+
+    Attributes:
+        intrinsics: relative error of the camera intrinsics (fraction).
+        position: error of the camera position [m].
+        angle_deg: error of the camera orientation [deg].
+        translation: relative error of every link translation (fraction).
+        dynamics: "half" (0.5 x the true base parameters) or "zero".
+    """
+
+    intrinsics: float = 0.2
+    position: float = 0.05
+    angle_deg: float = 5.0
+    translation: float = 0.1
+    dynamics: str = "half"
+
+
 def arm_scenario(
     robot: RobotModel,
     camera: PinholeCamera | None = None,
@@ -54,11 +75,7 @@ def arm_scenario(
     radius_px: float = 40.0,
     period: float = 6.0,
     start_offset_px: float | None = None,
-    intrinsics_error: float = 0.2,
-    position_error: float = 0.05,
-    angle_error_deg: float = 5.0,
-    translation_error: float = 0.1,
-    dynamics_estimate: str = "half",
+    errors: EstimateErrors = EstimateErrors(),
     image=None,
     control_period: float = 0.001,
     integrator_step: float = 0.001,
@@ -75,9 +92,7 @@ def arm_scenario(
         radius_px, period: the desired circle around the start image point [px, s].
         start_offset_px: initial image error: the circle's start is this far from x(q0)
             (default: the radius, i.e. the circle is centred on x(q0)).
-        intrinsics_error, position_error, angle_error_deg: camera estimate errors
-            (fraction, m, deg); translation_error: fraction on every link translation.
-        dynamics_estimate: "half" (0.5 x true base parameters) or "zero".
+        errors: how wrong the initial estimates are (:class:`EstimateErrors`).
         image: an :class:`ImageRegressor` (default generic camera x generic kinematics).
         gains: override the scaled gains.
         trajectory: a desired trajectory ``t -> (x_d, dx_d, ddx_d)`` instead of the default
@@ -100,34 +115,15 @@ def arm_scenario(
     image = image or ImageRegressor(robot, camera_generic(), kinematics_generic(robot))
     dynamics = DynamicRegressor(robot.model)
     a_z, a_perp = image.coordinates(camera)
-    camera_hat = camera.perturbed(rng, intrinsics_error, position_error, angle_error_deg)
-    theta = robot_translations(robot)
-    theta_hat = perturbed_translations(theta, rng, translation_error)
-    p_hat = _estimate(image.camera, camera_hat.H)
-    t_hat = _estimate(image.kinematics, theta_hat)
-    if p_hat is None:  # a declared camera structure cannot hold a wrong pose: perturb its unknowns
-        camera_hat = None
-    a_z_hat, a_perp_hat = image.base_values(
-        p_hat if p_hat is not None else _scaled(image.camera.coordinates(camera.H), rng, intrinsics_error),
-        t_hat if t_hat is not None else _scaled(image.kinematics.coordinates(theta), rng, translation_error))
+    camera_hat, a_z_hat, a_perp_hat = _kinematic_estimates(robot, camera, image, rng, errors)
     a_d = dynamics.true_parameters(robot.model)
-    if dynamics_estimate not in ("half", "zero"):
-        raise InputError(f"dynamics_estimate must be 'half' or 'zero', got '{dynamics_estimate}'")
-    a_d_hat = 0.5 * a_d if dynamics_estimate == "half" else np.zeros_like(a_d)
+    if errors.dynamics not in ("half", "zero"):
+        raise InputError(f"dynamics_estimate must be 'half' or 'zero', got '{errors.dynamics}'")
+    a_d_hat = 0.5 * a_d if errors.dynamics == "half" else np.zeros_like(a_d)
 
     x0 = camera.project(robot.feature_positions(q0)).ravel()
-    offset = radius_px if start_offset_px is None else float(start_offset_px)
-    # circle through x0 + offset: centre so that x_d(0) = x0 + offset along +u (per point)
-    centre = x0.reshape(-1, 2) + np.array([offset - radius_px, 0.0])
-    if trajectory is None and robot.n_features >= POSE_MIN_POINTS:  # one the arm can show
-        trajectory = pose_trajectory(robot, camera, q0, period=period,
-                                     duration=max(60.0, float(duration)))
-    if trajectory is None:
-        trajectory = Circle(centre, radius_px, period)
-        v_typ = 2 * np.pi * radius_px / period
-    else:
-        samples = np.array([trajectory(t)[1] for t in np.linspace(0.0, duration, 200)])
-        v_typ = max(float(np.abs(samples).max()), 1.0)
+    trajectory, v_typ = _desired_trajectory(robot, camera, q0, x0, duration, radius_px, period,
+                                            start_offset_px, trajectory)
     if mode == "robust":  # the reference starts at the current image point and blends in
         trajectory = Blend(x0, trajectory, duration=blend_time(x0, trajectory, v_typ))
     scaled, norms = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ,
@@ -146,6 +142,39 @@ def arm_scenario(
         camera_estimated=camera_hat, duration=duration, control_period=control_period,
         integrator_step=integrator_step, mode=mode, robust=robust, torque_limits=None,
     )
+
+
+def _kinematic_estimates(robot, camera, image, rng, errors: EstimateErrors):
+    """``(estimated camera or None, a_z_hat, a_zperp_hat)``: a wrong camera and wrong link
+    translations in the image regressor's coordinates (a declared structure that cannot hold
+    a wrong pose gets its unknowns perturbed instead, and no estimated camera)."""
+    camera_hat = camera.perturbed(rng, errors.intrinsics, errors.position, errors.angle_deg)
+    theta = robot_translations(robot)
+    theta_hat = perturbed_translations(theta, rng, errors.translation)
+    p_hat = _estimate(image.camera, camera_hat.H)
+    t_hat = _estimate(image.kinematics, theta_hat)
+    if p_hat is None:  # a declared camera structure cannot hold a wrong pose: perturb its unknowns
+        camera_hat = None
+    a_z_hat, a_perp_hat = image.base_values(
+        p_hat if p_hat is not None else _scaled(image.camera.coordinates(camera.H), rng, errors.intrinsics),
+        t_hat if t_hat is not None else _scaled(image.kinematics.coordinates(theta), rng, errors.translation))
+    return camera_hat, a_z_hat, a_perp_hat
+
+
+def _desired_trajectory(robot, camera, q0, x0, duration, radius_px, period, start_offset_px,
+                        trajectory):
+    """``(task trajectory, typical image speed [px/s])``: the one given, else the circle
+    around x0 (one or two points) or the image of a rigid motion (more)."""
+    offset = radius_px if start_offset_px is None else float(start_offset_px)
+    # circle through x0 + offset: centre so that x_d(0) = x0 + offset along +u (per point)
+    centre = x0.reshape(-1, 2) + np.array([offset - radius_px, 0.0])
+    if trajectory is None and robot.n_features >= POSE_MIN_POINTS:  # one the arm can show
+        trajectory = pose_trajectory(robot, camera, q0, period=period,
+                                     duration=max(60.0, float(duration)))
+    if trajectory is None:
+        return Circle(centre, radius_px, period), 2 * np.pi * radius_px / period
+    samples = np.array([trajectory(t)[1] for t in np.linspace(0.0, duration, 200)])
+    return trajectory, max(float(np.abs(samples).max()), 1.0)
 
 
 def configuration_for_image(robot: RobotModel, camera: PinholeCamera, x_target, q_init,
