@@ -97,22 +97,10 @@ def read_urdf(path: str) -> UrdfInfo:
 
 def check_urdf_text(text: str, path: str = "<string>") -> UrdfInfo:
     """Check URDF ``text`` (see :func:`read_urdf`); ``path`` is only used in messages."""
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        if _XACRO.search(text):
-            raise XacroFile(path) from None
-        raise InvalidURDF(path, f"not well-formed XML ({exc})") from None
-    except (ValueError, RecursionError) as exc:  # e.g. entity expansion refused
-        raise InvalidURDF(path, f"XML rejected ({type(exc).__name__})") from None
-    if _is_xacro(root):
-        raise XacroFile(path)
-    if root.tag != "robot":
-        raise InvalidURDF(path, f"root element is <{_short(root.tag, 40)[1:-1]}>, expected <robot>")
+    root = _robot_root(text, path)
 
     def bad(reason):
         return InvalidURDF(path, reason)
-
     links = []
     for el in root.findall("link"):
         name = _name(el, "link", bad)
@@ -130,52 +118,9 @@ def check_urdf_text(text: str, path: str = "<string>") -> UrdfInfo:
         name = _name(el, "joint", bad)
         if name in joints:
             raise bad(f"joint '{name}' is defined twice")
-        jtype = el.get("type")
-        if jtype not in JOINT_TYPES:
-            raise bad(f"does not contain a valid URDF model: joint '{name}' has type {_short(jtype)}; "
-                      f"valid: {', '.join(JOINT_TYPES)}")
-        ends = []
-        for role in ("parent", "child"):
-            sub = el.find(role)
-            link = None if sub is None else sub.get("link")
-            if link is None:
-                raise bad(f"joint '{name}' has no <{role} link=...>")
-            if link not in link_set:
-                raise bad(f"joint '{name}' names unknown {role} link {_short(link)}")
-            ends.append(link)
-        joints[name] = (jtype, ends[0], ends[1])
-        what = f"joint '{name}'"
-        _origin(el, what, bad)
-        axis = el.find("axis")
-        if axis is not None:
-            xyz = _floats(axis.get("xyz", "1 0 0"), 3, f"{what} <axis xyz>", bad)
-            if jtype in MOVING and math.sqrt(sum(v * v for v in xyz)) < 1e-9:
-                raise bad(f"{what} has a zero axis (it moves nothing); give a nonzero <axis xyz>")
-        lim = el.find("limit")
-        if lim is not None:
-            vals = {k: _float(lim.get(k), f"{what} <limit {k}>", bad)
-                    for k in ("lower", "upper", "effort", "velocity") if lim.get(k) is not None}
-            if jtype in ("revolute", "prismatic") and vals.get("lower", 0) > vals.get("upper", 0):
-                raise bad(f"{what}: <limit lower> {vals['lower']} > upper {vals['upper']}")
-            for k in ("effort", "velocity"):
-                if vals.get(k, 0.0) < 0:
-                    raise bad(f"{what}: <limit {k}> is negative ({vals[k]}); must be >= 0")
-        elif jtype in ("revolute", "prismatic"):
-            raise bad(f"{what} ({jtype}) has no <limit>; give lower, upper, effort and velocity "
-                      "(or make it 'continuous')")
-        for tag in ("dynamics", "calibration", "safety_controller"):
-            sub = el.find(tag)
-            if sub is not None:
-                for k, v in sub.attrib.items():
-                    _float(v, f"{what} <{tag} {k}>", bad)
-        mim = el.find("mimic")
-        if mim is not None:
-            leader = mim.get("joint")
-            if not leader:
-                raise bad(f"{what} has a <mimic> without joint=...")
-            for k in ("multiplier", "offset"):
-                if mim.get(k) is not None:
-                    _float(mim.get(k), f"{what} <mimic {k}>", bad)
+        joints[name] = _joint(el, name, link_set, bad)
+        leader = _mimic_leader(el, f"joint '{name}'", bad)
+        if leader is not None:
             mimic[name] = leader
     for follower, leader in mimic.items():
         if leader not in joints:
@@ -188,6 +133,83 @@ def check_urdf_text(text: str, path: str = "<string>") -> UrdfInfo:
             masses[el.get("name")] = m
     return UrdfInfo(path=path, text=text, robot_name=root.get("name") or "", links=tuple(links),
                     joints=joints, mimic=mimic, masses=masses)
+
+
+def _robot_root(text: str, path: str):
+    """The parsed ``<robot>`` element; xacro and XML that is not a URDF are refused."""
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        if _XACRO.search(text):
+            raise XacroFile(path) from None
+        raise InvalidURDF(path, f"not well-formed XML ({exc})") from None
+    except (ValueError, RecursionError) as exc:  # e.g. entity expansion refused
+        raise InvalidURDF(path, f"XML rejected ({type(exc).__name__})") from None
+    if _is_xacro(root):
+        raise XacroFile(path)
+    if root.tag != "robot":
+        raise InvalidURDF(path, f"root element is <{_short(root.tag, 40)[1:-1]}>, expected <robot>")
+    return root
+
+
+def _joint(el, name: str, link_set: set, bad) -> tuple[str, str, str]:
+    """``(type, parent link, child link)`` of a ``<joint>``, with every attribute checked."""
+    jtype = el.get("type")
+    if jtype not in JOINT_TYPES:
+        raise bad(f"does not contain a valid URDF model: joint '{name}' has type {_short(jtype)}; "
+                  f"valid: {', '.join(JOINT_TYPES)}")
+    ends = []
+    for role in ("parent", "child"):
+        sub = el.find(role)
+        link = None if sub is None else sub.get("link")
+        if link is None:
+            raise bad(f"joint '{name}' has no <{role} link=...>")
+        if link not in link_set:
+            raise bad(f"joint '{name}' names unknown {role} link {_short(link)}")
+        ends.append(link)
+    what = f"joint '{name}'"
+    _origin(el, what, bad)
+    axis = el.find("axis")
+    if axis is not None:
+        xyz = _floats(axis.get("xyz", "1 0 0"), 3, f"{what} <axis xyz>", bad)
+        if jtype in MOVING and math.sqrt(sum(v * v for v in xyz)) < 1e-9:
+            raise bad(f"{what} has a zero axis (it moves nothing); give a nonzero <axis xyz>")
+    _check_limit(el.find("limit"), jtype, what, bad)
+    for tag in ("dynamics", "calibration", "safety_controller"):
+        sub = el.find(tag)
+        if sub is not None:
+            for k, v in sub.attrib.items():
+                _float(v, f"{what} <{tag} {k}>", bad)
+    return jtype, ends[0], ends[1]
+
+
+def _check_limit(lim, jtype: str, what: str, bad) -> None:
+    """A joint's ``<limit>`` (required for revolute and prismatic joints), checked."""
+    if lim is not None:
+        vals = {k: _float(lim.get(k), f"{what} <limit {k}>", bad)
+                for k in ("lower", "upper", "effort", "velocity") if lim.get(k) is not None}
+        if jtype in ("revolute", "prismatic") and vals.get("lower", 0) > vals.get("upper", 0):
+            raise bad(f"{what}: <limit lower> {vals['lower']} > upper {vals['upper']}")
+        for k in ("effort", "velocity"):
+            if vals.get(k, 0.0) < 0:
+                raise bad(f"{what}: <limit {k}> is negative ({vals[k]}); must be >= 0")
+    elif jtype in ("revolute", "prismatic"):
+        raise bad(f"{what} ({jtype}) has no <limit>; give lower, upper, effort and velocity "
+                  "(or make it 'continuous')")
+
+
+def _mimic_leader(el, what: str, bad) -> str | None:
+    """The joint a ``<mimic>`` joint follows (None: not a mimic joint)."""
+    mim = el.find("mimic")
+    if mim is None:
+        return None
+    leader = mim.get("joint")
+    if not leader:
+        raise bad(f"{what} has a <mimic> without joint=...")
+    for k in ("multiplier", "offset"):
+        if mim.get(k) is not None:
+            _float(mim.get(k), f"{what} <mimic {k}>", bad)
+    return leader
 
 
 def _is_xacro(root) -> bool:
