@@ -9,9 +9,9 @@ How it is computed
 ``pin.computeJointTorqueRegressor(model, data, q, v, a)`` gives Y(q, v, a) with
 Y π = M a + h(v) + g, h(v) = C(q, v) v, and π the 10 parameters of every body. The Christoffel
 form is a symmetric bilinear map B(v, w) = C(q, v) w, h(v) = B(v, v), hence
-C(q, q̇) ζ = ¼ [h(q̇ + ζ) − h(q̇ − ζ)]. architecture.md §4 writes this with three calls
-(``Y(q, 0, ζ̇) + ¼ [Y(q, q̇ + ζ, 0) − Y(q, q̇ − ζ, 0)]``). Because h is quadratic,
-h(v / (2√2)) = h(v) / 8, and the same exact identity needs only **two** calls:
+C(q, q̇) ζ = ¼ [h(q̇ + ζ) − h(q̇ − ζ)]: three calls, ``Y(q, 0, ζ̇) + ¼ [Y(q, q̇ + ζ, 0) −
+Y(q, q̇ − ζ, 0)]``. Because h is quadratic, h(v / (2√2)) = h(v) / 8, and the same exact
+identity needs only **two** calls:
 
     Y_d = 2 Y(q, (q̇ + ζ) / (2√2), ζ̇) − Y(q, (q̇ − ζ) / 2, ζ̇)
 
@@ -166,13 +166,10 @@ class DynamicRegressor:
         self.full_names: tuple[str, ...] = tuple(base_names)
         self.n_full = len(self.full_names)
 
-        nv = self.nv
-        self._zero = np.zeros(nv)
-        n10 = 10 * nb
-
+        self._zero = np.zeros(self.nv)
         # samples for the base search and the least squares of true_parameters
         if n_samples is None:
-            n_samples = int(math.ceil(3.0 * self.n_full / nv)) + 10
+            n_samples = int(math.ceil(3.0 * self.n_full / self.nv)) + 10
         if int(n_samples) < 1:
             raise InvalidParameterization(f"n_samples must be >= 1, got {n_samples}")
         self._rtol = float(rtol)
@@ -185,41 +182,10 @@ class DynamicRegressor:
         if coordinates == "full":
             self.names = self.full_names
         elif coordinates == "base":
-            order = _preference_order(self.model)
-            if self.split_gravity:
-                order = np.concatenate([order, order + n10])
-            kept_o, fold_o = independent_columns(self._S[:, order], rtol=self._rtol)
-            self.kept = order[kept_o]
-            fold = np.zeros((len(kept_o), self.n_full))
-            fold[:, order] = fold_o
-            self.base_map = fold
+            self.kept, self.base_map = self._base_coordinates()
             self.names = tuple(self.full_names[i] for i in self.kept)
         else:
-            T_arr = np.asarray(T, dtype=float)
-            if T_arr.ndim != 2 or T_arr.shape[0] != self.n_full or T_arr.shape[1] < 1:
-                raise ShapeError("T", (self.n_full, -1), T_arr.shape)
-            self.T = np.ascontiguousarray(as_matrix(T_arr, "T", T_arr.shape))
-            p = self.T.shape[1]
-            self.pi0 = np.zeros(self.n_full) if pi0 is None else as_vector(pi0, "pi0", self.n_full)
-            if names is None:
-                names = [f"a{i + 1}" for i in range(p)]
-            names = tuple(str(n) for n in names)
-            if len(names) != p:
-                raise InvalidParameterization(f"{p} user coordinates but {len(names)} names")
-            self.names = names
-            SU = self._S @ self.T
-            kept, _ = independent_columns(SU, rtol=self._rtol)
-            if len(kept) < p:
-                dep = [names[i] for i in range(p) if i not in set(kept.tolist())]
-                hint = (
-                    "" if self.split_gravity else
-                    "; if some coordinates enter only gravity, use split_gravity=True"
-                )  # fmt: skip
-                verb = "is a combination" if len(dep) == 1 else "are combinations"
-                raise InvalidParameterization(
-                    f"user coordinates are not independent on this model: "
-                    f"{', '.join(dep)} {verb} of the others{hint}"
-                )
+            self.T, self.pi0, self.names = self._user_coordinates(T, pi0, names)
             self._has_offset = bool(np.any(self.pi0 != 0.0))
         self.n_params = len(self.names)
         if coordinates != "user":
@@ -229,6 +195,39 @@ class DynamicRegressor:
             _NO_INT if self.kept is None else np.ascontiguousarray(self.kept, dtype=np.int64),
             _NO_MATRIX if self.T is None else self.T,
             self.pi0 if self._has_offset else _NO_VECTOR)
+
+    def _base_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(kept columns, base_map)``: an independent set of the sampled full regressor's
+        columns in the preference order, and how the others fold into them."""
+        order = _preference_order(self.model)
+        if self.split_gravity:
+            order = np.concatenate([order, order + 10 * self.n_bodies])
+        kept_o, fold_o = independent_columns(self._S[:, order], rtol=self._rtol)
+        fold = np.zeros((len(kept_o), self.n_full))
+        fold[:, order] = fold_o
+        return order[kept_o], fold
+
+    def _user_coordinates(self, T, pi0, names) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+        """``(T, pi0, names)`` of user coordinates pi = T a + pi0, checked: independent on the
+        sampled regressor."""
+        T_arr = np.asarray(T, dtype=float)
+        if T_arr.ndim != 2 or T_arr.shape[0] != self.n_full or T_arr.shape[1] < 1:
+            raise ShapeError("T", (self.n_full, -1), T_arr.shape)
+        T = np.ascontiguousarray(as_matrix(T_arr, "T", T_arr.shape))
+        p = T.shape[1]
+        pi0 = np.zeros(self.n_full) if pi0 is None else as_vector(pi0, "pi0", self.n_full)
+        names = tuple(str(n) for n in ([f"a{i + 1}" for i in range(p)] if names is None else names))
+        if len(names) != p:
+            raise InvalidParameterization(f"{p} user coordinates but {len(names)} names")
+        kept, _ = independent_columns(self._S @ T, rtol=self._rtol)
+        if len(kept) < p:
+            dep = [names[i] for i in range(p) if i not in set(kept.tolist())]
+            hint = "" if self.split_gravity else "; if some coordinates enter only gravity, use split_gravity=True"
+            verb = "is a combination" if len(dep) == 1 else "are combinations"
+            raise InvalidParameterization(
+                f"user coordinates are not independent on this model: {', '.join(dep)} {verb} of the "
+                f"others{hint}")
+        return T, pi0, names
 
     # -- evaluation -------------------------------------------------------------------------------
     def _check(self, q, dq, zeta, dzeta):
