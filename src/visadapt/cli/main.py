@@ -89,6 +89,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--debug", action="store_true", help="show tracebacks instead of one-line errors")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    _add_paper(sub)
+    _add_run(sub)
+    add_sweep(sub)
+    add_envelope(sub)
+    add_bench(sub)
+    add_compare(sub)
+    for sp in sub.choices.values():  # defaults in every subcommand's help
+        sp.formatter_class = HelpFormatter
+    return p
+
+
+def _add_paper(sub) -> None:
+    """``visadapt paper``: the paper's simulation, with its flags."""
     pp = sub.add_parser("paper", help="reproduce the paper's simulation (Figs. 2-7)")
     pp.add_argument("--controller", choices=CONTROLLER_CHOICES, default="all",
                     help="which law(s) to run: one, or all three")
@@ -111,6 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_output_flags(pp)
     pp.set_defaults(func=cmd_paper)
 
+
+def _add_run(sub) -> None:
+    """``visadapt run``: a scenario file, or any URDF arm with no tuning."""
     pr = sub.add_parser("run", help="run a scenario file, or any URDF arm with no tuning")
     pr.add_argument("--scenario", metavar="FILE.toml",
                     help="scenario file (TOML): every key is listed in docs/scenario.md; "
@@ -154,14 +170,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_output_flags(pr)
     add_plant_flags(pr)
     pr.set_defaults(func=cmd_run)
-
-    add_sweep(sub)
-    add_envelope(sub)
-    add_bench(sub)
-    add_compare(sub)
-    for sp in sub.choices.values():  # defaults in every subcommand's help
-        sp.formatter_class = HelpFormatter
-    return p
 
 
 def main(argv=None) -> int:

@@ -113,44 +113,7 @@ def cmd_run(args) -> int:
     """``visadapt run``: a scenario file, or any arm with scaled gains and wrong estimates;
     writes one folder per law (and ``--html`` animations). Returns the exit code: the worst
     law's (:mod:`visadapt.cli.outcome`: 0 ok, 3 degraded, 4 aborted)."""
-    from ..experiments.realism import control_period, integrator_step_for
-    from ..experiments.scenarios.config import load_scenario_file
-    from ..experiments.scenarios.generic import arm_scenario
-    from ..experiments.scenarios.points import feature_points
-    from ..experiments.scenarios.start_pose import start_for_torque_scale
-    from ..viz import viewer
-
-    if args.scenario:
-        if args.robot or args.urdf:
-            raise InputError("give --scenario or --robot/--urdf, not both")
-        if args.package_dirs:
-            raise InputError("--package-dirs goes into the scenario file: [robot] package_dirs")
-        sc, opts = load_scenario_file(args.scenario, allow_outside=args.allow_outside_paths)
-        if args.duration is not None or args.mode is not None:
-            sc = sc.with_(duration=sc.duration if args.duration is None else args.duration,
-                          mode=args.mode or sc.mode)
-    else:
-        if bool(args.robot) == bool(args.urdf):
-            raise InputError("give one of --robot NAME, --urdf PATH or --scenario FILE.toml")
-        if args.urdf and not args.ee_frame:
-            raise InputError("--urdf needs --ee-frame NAME (the frame carrying the feature points)")
-        features = feature_points(args.features) if args.features else [[0.0, 0.0, 0.1]]
-        robot = load_robot_checked(args.robot or args.urdf, ee_frame=args.ee_frame,
-                                   lock=args.lock, features=features,
-                                   package_dirs=args.package_dirs or ())
-
-        period = control_period(args.control_hz) or 0.001
-        kw = dict(duration=20.0 if args.duration is None else args.duration,
-                  mode=args.mode or "robust", seed=args.seed, control_period=period,
-                  integrator_step=integrator_step_for(period))
-        sc = arm_scenario(robot, **kw)
-        q0 = start_for_torque_scale(robot, sc.q0, args.torque_scale, args.seed)
-        if q0 is not sc.q0:
-            print("start pose: the default one's gravity exceeds the scaled effort limits; "
-                  "starting from a pose the drives can hold")
-            sc = arm_scenario(robot, q0=q0, **kw)
-        opts = {"controllers": None, "timing": "sampled", "out": None}
-
+    sc, opts = _scenario_from_file(args) if args.scenario else _scenario_for_arm(args)
     check_paper_law(sc.robot, sc.mode)  # paper mode on points it cannot run: one line, exit 2
     controllers = controller_names(args.controller) if args.controller else (opts["controllers"] or
                                                                          controller_names("all"))
@@ -177,23 +140,76 @@ def cmd_run(args) -> int:
                                       progress=not args.quiet, sensors=sensors, guard=args.guard,
                                       save_kw=save_options(args))
     if html or args.meshcat:
-        if html:
-            for kind, path in html_paths(html, controllers).items():
-                res = results[kind]
-                with args.guard.during("saving"):
-                    viewer.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, path,
-                                    camera_estimated=sc.camera_estimated)
-                print(f"animation ({kind}): {os.path.abspath(path)}")
-        if args.meshcat:
-            res = results[controllers[0]]
-            print("Meshcat key: " + viewer.legend_text(sc.camera_estimated is not None))
-            print(f"Meshcat: playing {controllers[0]}"
-                  + (f" (the first of {len(controllers)} laws; choose with --controller)"
-                     if len(controllers) > 1 else ""))
-            viewer.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
-                          camera_estimated=sc.camera_estimated, host=args.meshcat_host,
-                          setup_guard=lambda: args.guard.during("saving"))
+        _show(args, sc, results, controllers, html)
     return out.exit_code
+
+
+def _scenario_from_file(args):
+    """``(scenario, run options)`` of ``--scenario FILE.toml``, with ``--duration`` and
+    ``--mode`` over the file's."""
+    from ..experiments.scenarios.config import load_scenario_file
+
+    if args.robot or args.urdf:
+        raise InputError("give --scenario or --robot/--urdf, not both")
+    if args.package_dirs:
+        raise InputError("--package-dirs goes into the scenario file: [robot] package_dirs")
+    sc, opts = load_scenario_file(args.scenario, allow_outside=args.allow_outside_paths)
+    if args.duration is not None or args.mode is not None:
+        sc = sc.with_(duration=sc.duration if args.duration is None else args.duration,
+                      mode=args.mode or sc.mode)
+    return sc, opts
+
+
+def _scenario_for_arm(args):
+    """``(scenario, run options)`` of ``--robot NAME`` or ``--urdf PATH``: scaled gains, wrong
+    estimates, and a start pose the drives can hold under ``--torque-scale``."""
+    from ..experiments.realism import control_period, integrator_step_for
+    from ..experiments.scenarios.generic import arm_scenario
+    from ..experiments.scenarios.points import feature_points
+    from ..experiments.scenarios.start_pose import start_for_torque_scale
+
+    if bool(args.robot) == bool(args.urdf):
+        raise InputError("give one of --robot NAME, --urdf PATH or --scenario FILE.toml")
+    if args.urdf and not args.ee_frame:
+        raise InputError("--urdf needs --ee-frame NAME (the frame carrying the feature points)")
+    features = feature_points(args.features) if args.features else [[0.0, 0.0, 0.1]]
+    robot = load_robot_checked(args.robot or args.urdf, ee_frame=args.ee_frame,
+                               lock=args.lock, features=features,
+                               package_dirs=args.package_dirs or ())
+
+    period = control_period(args.control_hz) or 0.001
+    kw = dict(duration=20.0 if args.duration is None else args.duration,
+              mode=args.mode or "robust", seed=args.seed, control_period=period,
+              integrator_step=integrator_step_for(period))
+    sc = arm_scenario(robot, **kw)
+    q0 = start_for_torque_scale(robot, sc.q0, args.torque_scale, args.seed)
+    if q0 is not sc.q0:
+        print("start pose: the default one's gravity exceeds the scaled effort limits; "
+              "starting from a pose the drives can hold")
+        sc = arm_scenario(robot, q0=q0, **kw)
+    return sc, {"controllers": None, "timing": "sampled", "out": None}
+
+
+def _show(args, sc, results, controllers, html) -> None:
+    """``--html`` recordings (one per law) and the ``--meshcat`` live view of the first law."""
+    from ..viz import viewer
+
+    if html:
+        for kind, path in html_paths(html, controllers).items():
+            res = results[kind]
+            with args.guard.during("saving"):
+                viewer.record_html(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d, path,
+                                   camera_estimated=sc.camera_estimated)
+            print(f"animation ({kind}): {os.path.abspath(path)}")
+    if args.meshcat:
+        res = results[controllers[0]]
+        print("Meshcat key: " + viewer.legend_text(sc.camera_estimated is not None))
+        print(f"Meshcat: playing {controllers[0]}"
+              + (f" (the first of {len(controllers)} laws; choose with --controller)"
+                 if len(controllers) > 1 else ""))
+        viewer.show_live(sc.robot, sc.camera, res.t, res.q, res.x, res.x_d,
+                         camera_estimated=sc.camera_estimated, host=args.meshcat_host,
+                         setup_guard=lambda: args.guard.during("saving"))
 
 
 def _points_note(sc) -> str:
