@@ -47,7 +47,7 @@ class ImageModel:
         self._core = KinematicController(image, a_z_hat=np.zeros(image.m1),
                                          a_zperp_hat=np.zeros(image.m2), backend=backend)
         self.backend = self._core.backend
-        self.law = jit.backend("visadapt.laws.law", self.backend)
+        self.kernels = jit.backend("visadapt.laws.law", self.backend)
         self.constants = image.law_constants().args()
 
     def features(self, q, dq=None):
@@ -56,7 +56,7 @@ class ImageModel:
 
     def weights(self, a_z, a_perp):
         """``(cz, cp, bz)`` of the model for parameters a_z, a_perp."""
-        return self.law.weights(*self.constants, np.ascontiguousarray(a_z, dtype=float),
+        return self.kernels.weights(*self.constants, np.ascontiguousarray(a_z, dtype=float),
                                 np.ascontiguousarray(a_perp, dtype=float))
 
     def depth(self, A, w) -> np.ndarray:
@@ -66,14 +66,14 @@ class ImageModel:
     def interaction(self, JA, w, x) -> np.ndarray:
         """``J_perp - X J_z`` (2N, n) [px m/rad] at image points x (2N,) [px]: eq. 20's
         kernel with the current point instead of the mid-point (classical servoing)."""
-        return self.law.image_jacobian(JA, w[0], w[1], np.ascontiguousarray(x, dtype=float))
+        return self.kernels.image_jacobian(JA, w[0], w[1], np.ascontiguousarray(x, dtype=float))
 
     def regressors(self, A, JA, xi, phi, mid):
         """``(Y_z*, Y_perp)`` of :func:`visadapt.laws.law.kinematic_regressors`:
         ``Y_z* a_z = phi (z - z0) + mid (J_z - J0) xi`` and ``Y_perp a_perp = (J_perp - Jp0) xi``
         row-wise, for joint velocity xi (n,) and image vectors phi, mid (2N,)."""
         c = self.constants
-        return self.law.kinematic_regressors(A, JA, c[0], c[2], c[4], np.ascontiguousarray(xi, float),
+        return self.kernels.kinematic_regressors(A, JA, c[0], c[2], c[4], np.ascontiguousarray(xi, float),
                                              np.ascontiguousarray(phi, float),
                                              np.ascontiguousarray(mid, float))
 

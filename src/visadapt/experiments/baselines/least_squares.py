@@ -82,7 +82,7 @@ class LeastSquaresReference(ReferenceLaw):
         m = self.model
         JA = m.features(q)[1]
         w = m.weights(est[:self.m1], est[self.m1:])
-        return m.law.image_jacobian(JA, w[0], w[1], 0.5 * (x + x_d))
+        return m.kernels.image_jacobian(JA, w[0], w[1], 0.5 * (x + x_d))
 
     def reference(self, t, q, dq, x, dx, x_d, dx_d, est):
         """The law's reference (see :meth:`Baseline.reference`): joint reference velocity [rad/s],
@@ -93,18 +93,18 @@ class LeastSquaresReference(ReferenceLaw):
         w = m.weights(a_z, a_perp)
         z_hat = m.depth(A, w)
         mid = 0.5 * (x + x_d)
-        J = m.law.image_jacobian(JA, w[0], w[1], mid)
+        J = m.kernels.image_jacobian(JA, w[0], w[1], mid)
         Jd, sigma = least_squares_inverse(J, self.rcond, self.damping)
         error = x - x_d
         dx_r = dx_d - self.alpha * error
         dq_r = Jd @ (np.repeat(z_hat, 2) * dx_r)
         Y_star, Y_perp = m.regressors(A, JA, dq_r if self.with_reference else dq, dx_r, mid)
-        da_z, da_perp = m.law.kinematic_rates(Y_star, Y_perp, error, self.Gamma_z, self.Gamma_perp)
+        da_z, da_perp = m.kernels.kinematic_rates(Y_star, Y_perp, error, self.Gamma_z, self.Gamma_perp)
         rb = self.robust
         if rb is not None:
             c = m.constants
             a0 = self.initial_estimates
-            da_z, da_perp = m.law.robust_kinematic_rates(
+            da_z, da_perp = m.kernels.robust_kinematic_rates(
                 da_z, da_perp, Y_star, Y_perp, error, rb.ramp(t - self._t0), a_z, a_perp,
                 np.ascontiguousarray(a0[:m1]), np.ascontiguousarray(a0[m1:]),
                 float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0), float(rb.sigma_mod),
@@ -128,7 +128,7 @@ def least_squares_controller(kind: str, image, dynamics=None, *, gains, a_z_hat,
         return ref
     n, p = image.n, dynamics.p
     G = gains.matrices(n, 2 * image.N, p, image.m1, image.m2)
-    law = INVERSE_JACOBIAN if kind == "inverse-jacobian" else TRANSPOSE_JACOBIAN
-    return TorqueForm(ref, dynamics, a_d_hat=a_d_hat, K=G.K, Gamma_d=G.Gamma_d, law=law,
+    feedback = INVERSE_JACOBIAN if kind == "inverse-jacobian" else TRANSPOSE_JACOBIAN
+    return TorqueForm(ref, dynamics, a_d_hat=a_d_hat, K=G.K, Gamma_d=G.Gamma_d, feedback=feedback,
                       K1=as_gain(gains.K1, "K1", 2 * image.N), name=f"{kind}-ls",
                       ramp=None if robust is None else robust.ramp)

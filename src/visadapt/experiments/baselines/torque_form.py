@@ -47,7 +47,7 @@ class TorqueForm(Baseline):
         K: sliding gain (n, n) or scalar [N m s/rad].
         Gamma_d: dynamic adaptation gain (p, p) or scalar (0: computed torque, no adaptation).
         name: the controller's name (default ``inner.name + "-torque"``).
-        law: the feedback of :func:`visadapt.laws.torque.feedback`: ``INVERSE_JACOBIAN``
+        feedback: the feedback of :func:`visadapt.laws.torque.feedback`: ``INVERSE_JACOBIAN``
             (``-K s``, default) or ``TRANSPOSE_JACOBIAN`` (``-J*^T K1 J*^ s``, eq. 35; the
             inner law must then offer ``star_jacobian(q, x, x_d, est)``).
         K1: eq. 35's gain (2N, 2N) or scalar (transpose feedback only).
@@ -60,7 +60,7 @@ class TorqueForm(Baseline):
     uses_dynamics = True
 
     def __init__(self, inner, dynamics, *, a_d_hat, K, Gamma_d=0.0, name: str | None = None,
-                 law: int = INVERSE_JACOBIAN, K1=0.0, ramp=None):
+                 feedback: int = INVERSE_JACOBIAN, K1=0.0, ramp=None):
         self.inner, self.dynamics = inner, dynamics
         self.N, self.n, self.nq = inner.N, inner.n, inner.nq
         self.p = dynamics.p
@@ -69,15 +69,15 @@ class TorqueForm(Baseline):
         self.Gamma_d = as_gain(Gamma_d, "Gamma_d", self.p, allow_zero=True)
         self._model = dynamics.model
         backend = getattr(getattr(inner, "model", None), "backend", "auto")
-        self._law = jit.backend("visadapt.laws.torque", backend)
+        self._kernels = jit.backend("visadapt.laws.torque", backend)
         self._init_estimates(np.concatenate([as_vector(a_d_hat, "a_d_hat", self.p),
                                              inner.estimates]))
-        self.law = int(law)
+        self.feedback = int(feedback)
         self.ramp = ramp
-        if self.law not in (INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN):
-            raise InputError(f"law must be INVERSE_JACOBIAN or TRANSPOSE_JACOBIAN, got {law!r}")
+        if self.feedback not in (INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN):
+            raise InputError(f"feedback must be INVERSE_JACOBIAN or TRANSPOSE_JACOBIAN, got {feedback!r}")
         self._J0 = np.zeros((2 * self.N, self.n))
-        self._K1 = (as_gain(K1, "K1", 2 * self.N) if self.law == TRANSPOSE_JACOBIAN
+        self._K1 = (as_gain(K1, "K1", 2 * self.N) if self.feedback == TRANSPOSE_JACOBIAN
                     else np.zeros((2 * self.N, 2 * self.N)))
         self._ds_consts = dynamic_constants(dynamics.assembly, self.initial_estimates[:self.p],
                                             self.K, self._K1, self.Gamma_d)
@@ -107,10 +107,10 @@ class TorqueForm(Baseline):
         tau, rates = np.empty(self.n), np.empty(est.size)
         rates[p:] = rates_in
         dyn = self.dynamics
-        J = (self.inner.star_jacobian(q, x, x_d, inner_est) if self.law == TRANSPOSE_JACOBIAN
+        J = (self.inner.star_jacobian(q, x, x_d, inner_est) if self.feedback == TRANSPOSE_JACOBIAN
              else self._J0)
-        self._law.dynamic_stage(*dyn.raw(q, dq, dq_r, ddq_r), est, s, J, 0.0, tau, rates,
-                                self.law, *self._ds_consts, False, 0.0)
+        self._kernels.dynamic_stage(*dyn.raw(q, dq, dq_r, ddq_r), est, s, J, 0.0, tau, rates,
+                                self.feedback, *self._ds_consts, False, 0.0)
         if self.ramp is not None:
             rates[:p] *= self.ramp(t - self._t0)
         return StepResult(tau, rates, x - x_d, z_hat, sigma, s, dq_r, ddq_r)

@@ -69,14 +69,14 @@ def _configured(kind, variant):
 def _ibvs(depth, torque=False):
     def build(sc):
         G = _matrices(sc, "kinematic")
-        law = IBVS(sc.image, a_z_hat=sc.a_z_hat0, a_zperp_hat=sc.a_zperp_hat0, alpha=G.alpha,
+        controller = IBVS(sc.image, a_z_hat=sc.a_z_hat0, a_zperp_hat=sc.a_zperp_hat0, alpha=G.alpha,
                    depth=depth, a_z_true=sc.a_z)
         if depth == "true":
-            law.name = "ibvs-true-depth"
+            controller.name = "ibvs-true-depth"
         if not torque:
-            return law
+            return controller
         Gt = _matrices(sc, "inverse-jacobian")
-        return TorqueForm(law, sc.dynamics, a_d_hat=sc.a_d_hat0, K=Gt.K, Gamma_d=0.0)
+        return TorqueForm(controller, sc.dynamics, a_d_hat=sc.a_d_hat0, K=Gt.K, Gamma_d=0.0)
     return build
 
 
@@ -84,14 +84,14 @@ def _depth_dividing(projected, torque=False):
     def build(sc):
         G = _matrices(sc, "kinematic")
         z0 = true_depths(sc)
-        law = DepthDividing(sc.image, a_z_hat=sc.a_z_hat0, a_zperp_hat=sc.a_zperp_hat0,
+        controller = DepthDividing(sc.image, a_z_hat=sc.a_z_hat0, a_zperp_hat=sc.a_zperp_hat0,
                             alpha=G.alpha, Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp,
                             depth_scale=float(np.mean(z0)),
                             z_min=Z_MIN_FRACTION * float(np.min(z0)) if projected else None)
         if not torque:
-            return law
+            return controller
         Gt = _matrices(sc, "inverse-jacobian")
-        return TorqueForm(law, sc.dynamics, a_d_hat=sc.a_d_hat0, K=Gt.K, Gamma_d=Gt.Gamma_d)
+        return TorqueForm(controller, sc.dynamics, a_d_hat=sc.a_d_hat0, K=Gt.K, Gamma_d=Gt.Gamma_d)
     return build
 
 
@@ -108,9 +108,9 @@ def initial_jacobian(sc, true: bool = False) -> np.ndarray:
 def _broyden(true):
     def build(sc):
         G = _matrices(sc, "kinematic")
-        law = Broyden(initial_jacobian(sc, true), sc.robot.nq, alpha=G.alpha)
-        law.name = "broyden-true-init" if true else "broyden"
-        return law
+        controller = Broyden(initial_jacobian(sc, true), sc.robot.nq, alpha=G.alpha)
+        controller.name = "broyden-true-init" if true else "broyden"
+        return controller
     return build
 
 
