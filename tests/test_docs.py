@@ -217,8 +217,9 @@ def test_numeric_arguments_have_units_in_the_docstring():
 
 SRC = os.path.join(ROOT, "src", "visadapt")
 # a commit named as such ("commit 1a2b3c4", "at 1a2b3c4", "1a2b3c4..5d6e7f8") or an issue
-HISTORY = re.compile(r"\b(?:commits?|at|since|before|after|re-?run at)\s+[0-9a-f]{7,40}\b"
-                     r"|\b[0-9a-f]{7,40}\s*(?:\.\.|-)\s*[0-9a-f]{7,40}\b"
+HASH = r"(?=[0-9a-f]*[a-f])[0-9a-f]{7,40}\b"  # a hex word with a letter (not a plain number)
+HISTORY = re.compile(rf"\b(?:commits?|at|since|before|after|sources of)\s+{HASH}"
+                     rf"|\b{HASH}\s*(?:\.\.|-)\s*{HASH}"
                      r"|\bissues?\s+#?\d+", re.I)
 
 
@@ -239,9 +240,24 @@ def test_no_module_docstring_cites_a_commit_or_an_issue():
     assert not {p: hits for p, hits in found.items() if hits}
 
 
+def test_no_doc_cites_a_commit_or_a_work_session():
+    docs = [os.path.join(ROOT, "README.md")] + [
+        os.path.join(ROOT, "docs", n) for n in sorted(os.listdir(os.path.join(ROOT, "docs")))
+        if n.endswith(".md")]
+    found = {}
+    for path in docs:
+        with open(path, encoding="utf-8") as fh:
+            text = fh.read()
+        hits = HISTORY.findall(text) + re.findall(r"\bsession's\b|\bwork session\b", text)
+        if hits:
+            found[os.path.relpath(path, ROOT)] = hits
+    assert not found
+
+
 def test_the_history_check_can_fail():
     for text in ("measured at commit 70a7523", "re-run at 5feb378", "maps at 7dee7c8-5feb378",
                  "since issue 12", "(issue #13)"):
         assert HISTORY.search(text), text
-    for text in ("a 64-bit seed", "the deadbeef marker", "issued commands", "1e-6 at 30 Hz"):
+    for text in ("a 64-bit seed", "the deadbeef marker", "issued commands", "1e-6 at 30 Hz",
+                 "at 1000000 steps"):
         assert not HISTORY.search(text), text
