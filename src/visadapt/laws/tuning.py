@@ -1,11 +1,13 @@
 """Gains scaled to the arm and camera, so that any URDF arm runs with no hand tuning.
 
-Gain scaling (adaptation_notes.md, confirmed by our sweeps): linearising the kinematic loop
+Gain scaling (chosen by the random-start sweeps of the README): linearising the kinematic loop
 ``z dDx/dt = -alpha z Dx + Y Da``, ``dDa/dt = -Gamma Y^T Dx`` gives an adaptation mode at
 ``omega^2 = |Y|^2 Gamma / z``; choosing ``Gamma = kappa z alpha^2 / |Y|_F^2`` places it at
 ``sqrt(kappa) alpha`` whatever the arm, the camera or the number of parameters. The same
 reasoning on ``M ds/dt = -K s + Y_d Da_d`` gives ``Gamma_d = kappa_d K^2 / (M |Y_d|_F^2)``.
 Regressor norms are taken at q(0) with the initial estimates and a typical image speed.
+Proof status: Theorem 1 holds for any constant positive definite gains, so the scaling keeps
+it (``docs/robust.md``, the Gamma_d bound).
 Used by the scenarios (:mod:`visadapt.experiments.scenarios.generic`) and by the servo loop on
 a real arm (:class:`visadapt.servo.LawSetup`).
 """

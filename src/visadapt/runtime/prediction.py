@@ -9,6 +9,11 @@ model the image motion since the frame was captured is ``I(k) - I(k_c)``,
 time between instants ``k-1`` and ``k``; J*^ of eq. 20 and the depths z_hat as the latest
 controller step computed them, at that step's configuration, estimates and image point: no
 kinematics is recomputed here).
+
+Proof status (``docs/robust.md``): with exact estimates the compensated point and velocity are
+x(t) and x-dot, and Theorem 1 holds as published; with estimation errors the substitution is
+a bounded perturbation that decays as the estimates converge. The observer replaces x by an
+estimate: outside the proof, chosen by measurement.
 """
 
 from __future__ import annotations
