@@ -166,6 +166,17 @@ def test_scenario_file_round_trip(tmp_path):
     assert json.loads((tmp_path / "o" / "kinematic" / "summary.json").read_text())["status"] == "ok"
 
 
+def test_scenario_file_default_trajectory_takes_the_files_period():
+    # the default circle (one point, no type) moves at trajectory.period (default 6 s), not at
+    # the control period
+    from visadapt.experiments.scenarios.config import scenario_from_dict
+
+    for table, period in (({}, 6.0), ({"period": 4.0}, 4.0), ({"type": "circle", "period": 5.0}, 5.0)):
+        sc, _ = scenario_from_dict({"robot": {"name": "panda"}, "trajectory": table,
+                                    "run": {"control_period": 0.002}})
+        assert sc.trajectory.target.period == period, table
+
+
 @pytest.mark.parametrize(
     "patch, key, message",
     [

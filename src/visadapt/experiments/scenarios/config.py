@@ -158,15 +158,13 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
     kind = _choice(ctrl, "controller", "kind", (*CONTROLLERS, "all"), "all")
     mode = _choice(ctrl, "controller", "mode", ("paper", "robust"), "robust")
     duration = _num(run_t, "run", "duration", 20.0, positive=True)
-    trajectory, radius, offset = trajectory_table(cfg.get("trajectory", {}), robot, camera, q0, duration)
+    trajectory, radius, period, offset = trajectory_table(cfg.get("trajectory", {}), robot, camera, q0, duration)
     over = _gain_overrides(ctrl)
     seed = _num(est, "estimates", "seed", 0, integer=True, lo=0, hi=2**63 - 1)
     ctrl_period, run_extra, sensing = _sensing_and_actuation(cfg, run_t)
     scenario = arm_scenario(
         robot, camera=camera, q0=q0, duration=duration, mode=mode,
-        # period: the control period, as this function has always passed it (the file's
-        # trajectory.period reaches only the trajectories built above)
-        seed=seed, radius_px=radius, period=ctrl_period, start_offset_px=offset,
+        seed=seed, radius_px=radius, period=period, start_offset_px=offset,
         **_estimate_errors(est),
         image=image,
         control_period=ctrl_period,

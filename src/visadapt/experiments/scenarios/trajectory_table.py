@@ -14,7 +14,7 @@ from .points import POSE_MIN_POINTS, pose_trajectory
 
 
 def trajectory_table(traj_t, robot: RobotModel, camera: PinholeCamera, q0, duration: float):
-    """``(trajectory, radius [px], start offset [px])`` of the [trajectory] table; the
+    """``(trajectory, radius [px], period [s], start offset [px])`` of the [trajectory] table; the
     trajectory is None where :func:`arm_scenario`'s default applies ("auto", a one-point
     circle)."""
     ttype = _choice(traj_t, "trajectory", "type",
@@ -26,7 +26,7 @@ def trajectory_table(traj_t, robot: RobotModel, camera: PinholeCamera, q0, durat
     center = _center(traj_t, 2 * robot.n_features)
     try:
         return _build_trajectory(ttype, traj_t, robot, camera, q0, duration, x0, radius,
-                                 period, offset, center), radius, offset
+                                 period, offset, center), radius, period, offset
     except ScenarioError:
         raise
     except InputError as exc:
