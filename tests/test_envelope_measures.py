@@ -177,8 +177,12 @@ def test_paper_mode_has_no_governor():
         limits = np.array([1.0])
 
     target = object()
-    assert _governed(target, None, P(), 0.001, None) is target  # paper mode: robust=None
-    assert _governed(target, Robustness(), P(), 0.001, None) is target  # default: off
+    from visadapt.runtime.options import LoopOptions
+
+    paper = LoopOptions.robust(None)
+    assert _governed(target, paper.governor, P(), 0.001, None) is target  # paper mode
+    default = LoopOptions.robust(Robustness())
+    assert _governed(target, default.governor, P(), 0.001, None) is target  # default: off
 
 
 def test_transpose_law_runs_the_three_point_panda_with_the_defaults():
@@ -267,14 +271,16 @@ def _observer_noise(sigma, n=4000, seed=3):
     from visadapt.runtime.prediction import Prediction
 
     heard = []
-    ctrl = SimpleNamespace(step_jacobian=np.eye(6) * 20.0, set_image_noise=heard.append)
-    pred = Prediction(ctrl, 1e-3, n + 10, compensate=True, tau=0.05, bias=False)
+    step = SimpleNamespace(z_hat=np.ones(3), J_hat=np.eye(6) * 20.0)
+    pred = Prediction(1e-3, n + 10, compensate=True, tau=0.05, bias=False)
     rng, dq = np.random.default_rng(seed), np.full(6, 1.0)
     for k in range(n):
         frame = (20.0 * k * 1e-3 + sigma * rng.standard_normal(6)) if k % 33 == 0 else None
         pred.at(k, np.zeros(6), dq, np.zeros(6), frame, np.zeros(6), k if frame is not None
                 else None)
-        pred.step_result(SimpleNamespace(z_hat=np.ones(3)))
+        if frame is not None and pred.noise_px is not None:
+            heard.append(pred.noise_px)
+        pred.step_result(step)
     gain = 1.0 - np.exp(-33e-3 / 0.05)
     return pred, heard, sigma * np.sqrt(gain / (2.0 - gain))
 
@@ -296,11 +302,12 @@ def test_noise_dead_zone_widens_only_for_a_conditioned_jacobian():
     for sc, conditioned in ((sc3, True), (sc1, False)):
         c = sc.controller("kinematic")
         x0 = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
-        c.start(0.0, q=sc.q0, x=x0, x_d=sc.trajectory(0.0)[0])
-        before = c._ks_consts[-3]
-        c.set_image_noise(0.5)
+        state = c.begin(0.0, q=sc.q0, x=x0, x_d=sc.trajectory(0.0)[0])
+        before = c.dead_zone(state)
+        noisy = state.with_image_noise(0.5)
         width = sc.robust.noise_dead_zone * math.sqrt(2 * sc.robot.n_features) * 0.5
-        assert c._ks_consts[-3] == (width if conditioned else before)
+        assert c.dead_zone(noisy) == (width if conditioned else before)
+        assert c._options(noisy)[0][-3] == c.dead_zone(noisy)  # the kernel's argument
         assert before == sc.robust.dead_zone
 
 

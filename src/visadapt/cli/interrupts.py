@@ -105,7 +105,7 @@ class _Watched:
 
     def __getattr__(self, name):
         attr = getattr(self._ctrl, name)
-        if name in ("step", "_step_trusted"):
+        if name in ("step", "step_unchecked"):
             guard = self._guard
 
             def step(*args, **kwargs):

@@ -41,12 +41,14 @@ from ..errors import (
 from .gains import Gains
 from .law import kinematic_constants
 from .robust import Robustness, start_thresholds
+from .state import ControllerState, Measurement, Reference
 from .step_result import StepResult
 from .torque import NULL_SPACE_RANK_REVEALING, dynamic_constants
 
 _EMPTY = np.zeros(0)
 _NO_POSTURE = np.zeros((2, 0))  # the posture argument of kinematic_stage when it is off
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
+_KEYWORDS = frozenset(_INPUTS)
 
 
 class Controller:
@@ -111,8 +113,7 @@ class Controller:
         self.rank_threshold = float(rank_threshold)
         parts = [as_vector(a_d_hat, "a_d_hat", self.p)] if self.uses_dynamics else []
         parts += [as_vector(a_z_hat, "a_z_hat", self.m1), as_vector(a_zperp_hat, "a_zperp_hat", self.m2)]
-        self._est = np.concatenate(parts)
-        self.initial_estimates = self._est.copy()
+        self.initial_estimates = np.concatenate(parts)
         self._sl_d = slice(0, self.p)
         self._sl_z = slice(self.p, self.p + self.m1)
         self._sl_perp = slice(self.p + self.m1, self.p + self.m1 + self.m2)
@@ -153,6 +154,7 @@ class Controller:
         self._no_velocities = np.zeros((2, 0))
         # scratch of the step, never returned: the velocities of the regressor calls
         self._velocities = np.empty((2, n)) if self.uses_dynamics else self._no_velocities
+        self._options_key, self._options_value = None, None
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -161,34 +163,130 @@ class Controller:
         """Compile the kernels (or load them from Numba's cache) now, not in a control loop:
         one step on dummy inputs of the run-time types. Compilation precedes execution, so a
         fault of the dummy step itself (singular J*^ at the neutral pose) does not matter;
-        the step changes no state, the start flags are restored."""
+        the step changes nothing."""
         q, x = pin.neutral(self._model), np.full(2 * self.N, 1.0)
-        flags = self._started, self.strict
-        self._started, self.strict = True, False
+        state = self.initial_state()._replace(started=True)
+        strict, self.strict = self.strict, False
         try:
-            self._evaluate(0.0, q, np.zeros(self.n), x, x * 0.0, x * 0.5, x * 0.0, x * 0.0)
+            self._evaluate_state(state, 0.0, q, np.zeros(self.n), x, x * 0.0, x * 0.5, x * 0.0,
+                                 x * 0.0)
         except (np.linalg.LinAlgError, VisadaptError):
             pass
         finally:
-            self._started, self.strict = flags
+            self.strict = strict
 
-    # -- state -----------------------------------------------------------------------------------
+    # -- state: values ---------------------------------------------------------------------------
+    def initial_state(self, estimates=None) -> ControllerState:
+        """The state before the start: the initial (or given) estimates; in robust mode with
+        relative thresholds not started (:meth:`begin` fixes them), else ready to step.
+
+        Raises:
+            ShapeError, NonFiniteInput: bad ``estimates``."""
+        est = self.initial_estimates if estimates is None else as_vector(
+            estimates, "estimates", self.initial_estimates.size)
+        est = est.copy()
+        est.flags.writeable = False
+        rb = self.robust
+        if rb is None:
+            return ControllerState(est, 0.0, True, (0.0, 0.0), None, None)
+        if rb.needs_start:
+            return ControllerState(est, 0.0, False, None, None, None)
+        if self.least_squares:
+            return ControllerState(est, 0.0, True, (0.0, 0.0), None, None)
+        return ControllerState(est, 0.0, True, rb.thresholds(0.0), rb.rank_loss_threshold(0.0),
+                               None)
+
+    def begin(self, t: float = 0.0, *, q, x, x_d, state: ControllerState | None = None
+              ) -> ControllerState:
+        """The started state: t0 = t [s] and, in robust mode, the thresholds relative to
+        sigma_min(J*^(q, x, x_d)) at the state's estimates (default :meth:`initial_state`).
+
+        Args:
+            t: start time [s] (the gain ramp runs on t - t0).
+            q: configuration (nq,); x, x_d: measured and desired image points (2N,) [px].
+        """
+        if not np.isfinite(t):
+            raise NonFiniteInput("t")
+        state = self.initial_state() if state is None else state
+        q, x, x_d = self._checked((q, x, x_d), ("q", "x", "x_d"))
+        thresholds, rank_loss = state.thresholds or (0.0, 0.0), state.rank_loss
+        if self.least_squares:  # the inverse's truncation and damping replace the thresholds
+            thresholds, rank_loss = (0.0, 0.0), None
+        elif self.robust is not None:  # the condition-number bound for a wide J*^ only (a
+            # tall one, more image rows than joints, is least squares: outside Theorem 1)
+            thresholds, rank_loss = start_thresholds(
+                self.robust, self.image_jacobian(q, x, x_d, state.estimates), 2 * self.N <= self.n)
+        return state._replace(t0=float(t), started=True, thresholds=thresholds,
+                              rank_loss=rank_loss, noise_px=None)
+
+    def dead_zone(self, state: ControllerState) -> float:
+        """The kinematic adaptation's dead zone [px] in ``state``: ``dead_zone``, widened
+        while the condition-number bound acts to ``noise_dead_zone x sqrt(2N) x noise_px``
+        (robust.py; 0 in paper mode)."""
+        rb = self.robust
+        if rb is None or state.thresholds is None:
+            return 0.0
+        width = float(rb.dead_zone)
+        conditioned = state.rank_loss is not None and state.thresholds[0] > state.rank_loss
+        if conditioned and rb.noise_dead_zone > 0 and state.noise_px is not None:
+            width = max(width, rb.noise_dead_zone * math.sqrt(2 * self.N) * state.noise_px)
+        return width
+
+    def _options(self, state: ControllerState):
+        """The constant arguments of the law kernels for ``state`` (derived from its
+        thresholds and dead zone, memoised: they change at the start only, and with the
+        observer's noise estimate)."""
+        key = (state.thresholds, state.rank_loss, state.noise_px)
+        if key != self._options_key:
+            self._options_key, self._options_value = key, self._kernel_options(state)
+        return self._options_value
+
+    def _kernel_options(self, state: ControllerState):
+        """``(kinematic_stage constants, dynamic_stage constants, sigma_mod)`` of ``state``."""
+        rb, G = self.robust, self.G
+        if rb is None or state.thresholds is None:
+            robust, damp, lam_max, guard, y_z, y_p, sigma_mod = False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+            ramp = (0.0, 1.0)
+        else:
+            damp, guard = state.thresholds
+            robust, lam_max, sigma_mod = True, rb.damping_max * damp, float(rb.sigma_mod)
+            y_z, y_p = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0)
+            ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
+        ls = (float(rb.ls_rcond), float(rb.ls_damping)) if self.least_squares else (0.0, 0.0)
+        a0 = self.initial_estimates
+        BigT, indptr, indices, values = self._kin_consts
+        Ez, ez0, bz_row, bz0, Ep, ep0 = self._ic
+        packed = kinematic_constants(BigT=BigT, values=values, Ez=Ez, ez0=ez0, bz_row=bz_row,
+                                     Ep=Ep, ep0=ep0, a_z0=a0[self._sl_z], a_perp0=a0[self._sl_perp],
+                                     Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp)
+        ks = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
+              self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod,
+              *ls, self.dead_zone(state), 1e-6, self._split_gravity)
+        ds = None
+        if self.uses_dynamics:
+            ds = (self.law, *dynamic_constants(self.dynamics.assembly, a0[self._sl_d],
+                                               G.K, G.K1, G.Gamma_d),
+                  self._damp_null_space, sigma_mod)
+        return ks, ds
+
+    # -- state: the object's own copy (the former mutating interface, on the values) -------------
+    @property
+    def state(self) -> ControllerState:
+        """The state the keyword form of :meth:`step` uses (:meth:`start`, :meth:`reset`,
+        :meth:`set_estimates` replace it)."""
+        return self._state
+
     @property
     def estimates(self) -> np.ndarray:
         """All estimates, stacked [a_d_hat, a_z_hat, a_zperp_hat] (a copy)."""
-        return self._est.copy()
+        return np.array(self._state.estimates)
 
     def set_estimates(self, value) -> None:
         """Replace the estimates (same layout as :attr:`estimates`).
 
         Raises:
             ShapeError, NonFiniteInput: wrong size or non-finite values."""
-        self._est = as_vector(value, "estimates", self._est.size).copy()
-
-    def _set_estimates_trusted(self, value: np.ndarray) -> None:
-        """:meth:`set_estimates` for a caller that passes a finite float array of the right
-        size and does not modify it afterwards (the simulator): no check, no copy."""
-        self._est = value
+        self._state = self._state.with_estimates(value)
 
     def estimate_slices(self) -> tuple[slice, slice, slice]:
         """Where a_d_hat, a_z_hat, a_zperp_hat sit in :attr:`estimates` (a_d_hat's slice is
@@ -197,109 +295,43 @@ class Controller:
 
     def split_estimates(self, value=None):
         """(a_d_hat or None, a_z_hat, a_zperp_hat) of ``value`` (default: current)."""
-        v = self._est if value is None else np.asarray(value, dtype=float)
+        v = self._state.estimates if value is None else np.asarray(value, dtype=float)
         a_d = v[self._sl_d] if self.uses_dynamics else None
         return a_d, v[self._sl_z], v[self._sl_perp]
 
     def reset(self) -> None:
         """Back to the initial estimates, not started."""
-        self._est = self.initial_estimates.copy()
-        self._t0 = 0.0
-        rb = self.robust
-        self._rank_loss = None
-        if rb is None:
-            self._started, self._thresholds = True, (0.0, 0.0)
-        else:
-            self._started = not rb.needs_start
-            self._thresholds = rb.thresholds(0.0) if self._started else None
-            if self._started:
-                self._rank_loss = rb.rank_loss_threshold(0.0)
-            if self._started and self.least_squares:
-                self._thresholds, self._rank_loss = (0.0, 0.0), None
-        self._set_kernel_options()
+        self._state = self.initial_state()
 
     @property
     def started(self) -> bool:
         """Whether :meth:`step` may run (always in paper mode)."""
-        return self._started
+        return self._state.started
 
     @property
     def start_time(self) -> float:
         """t0 of :meth:`start` [s] (0 until started)."""
-        return self._t0
+        return self._state.t0
 
     @property
     def thresholds(self) -> tuple[float, float] | None:
         """Robust mode's (damping, rank-guard) thresholds on sigma_min(J*^) [px m/rad]."""
-        return self._thresholds
+        return self._state.thresholds
 
     def set_image_noise(self, sigma_px: float) -> None:
-        """The noise [px per coordinate] of the image points the law steps on, as the image
-        observer estimates it: while the condition-number bound acts, the kinematic
-        adaptation's dead zone is ``noise_dead_zone x sqrt(2N) x sigma_px`` (at least
-        ``dead_zone``; robust.py). Nothing otherwise."""
-        rb = self.robust
-        conditioned = self._rank_loss is not None and self._thresholds[0] > self._rank_loss
-        if conditioned and rb.noise_dead_zone > 0:
-            w = max(float(rb.dead_zone), rb.noise_dead_zone * math.sqrt(2 * self.N) * sigma_px)
-            self._ks_consts = (*self._ks_head, w, *self._ks_tail)
+        """The noise [px per coordinate] of the image points the law steps on
+        (:meth:`ControllerState.with_image_noise` of :attr:`state`; :meth:`dead_zone`)."""
+        self._state = self._state.with_image_noise(sigma_px)
 
     @property
     def rank_loss_sigma(self) -> float | None:
         """sigma_min(J*^) below which damping means rank loss since the start [px m/rad]
         (:meth:`Robustness.rank_loss_threshold`; None in paper mode or before the start)."""
-        return self._rank_loss
+        return self._state.rank_loss
 
     def start(self, t: float = 0.0, *, q, x, x_d) -> None:
-        """Fix what depends on the start: t0 = t [s] and, in robust mode, the thresholds
-        relative to sigma_min(J*^(q, x, x_d)) at the current estimates.
-
-        Args:
-            t: start time [s] (the gain ramp runs on t - t0).
-            q: configuration (nq,); x, x_d: measured and desired image points (2N,) [px].
-        """
-        if not np.isfinite(t):
-            raise NonFiniteInput("t")
-        q, x, x_d = self._checked((q, x, x_d), ("q", "x", "x_d"))
-        self._t0 = float(t)
-        if self.least_squares:  # the inverse's truncation and damping replace the thresholds
-            self._thresholds, self._rank_loss = (0.0, 0.0), None
-        elif self.robust is not None:  # the condition-number bound for a wide J*^ only (a
-            # tall one, more image rows than joints, is least squares: outside Theorem 1)
-            self._thresholds, self._rank_loss = start_thresholds(
-                self.robust, self.image_jacobian(q, x, x_d), 2 * self.N <= self.n)
-        self._started = True
-        self._set_kernel_options()
-
-    def _set_kernel_options(self) -> None:
-        """The constant arguments of the law kernels (after every start / reset)."""
-        rb, G = self.robust, self.G
-        if rb is None or self._thresholds is None:
-            robust, damp, lam_max, guard, y_z, y_p, sigma_mod, dead = False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-            ramp = (0.0, 1.0)
-        else:
-            damp, guard = self._thresholds
-            robust, lam_max, sigma_mod = True, rb.damping_max * damp, float(rb.sigma_mod)
-            y_z, y_p, dead = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0), float(rb.dead_zone)
-            ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
-        ls = (float(rb.ls_rcond), float(rb.ls_damping)) if self.least_squares else (0.0, 0.0)
-        self._robust_on, self._sigma_mod = robust, sigma_mod
-        a0 = self.initial_estimates
-        BigT, indptr, indices, values = self._kin_consts
-        Ez, ez0, bz_row, bz0, Ep, ep0 = self._ic
-        packed = kinematic_constants(BigT=BigT, values=values, Ez=Ez, ez0=ez0, bz_row=bz_row,
-                                     Ep=Ep, ep0=ep0, a_z0=a0[self._sl_z], a_perp0=a0[self._sl_perp],
-                                     Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp)
-        # the dead zone sits between the two (set_image_noise replaces it)
-        self._ks_head = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
-                         self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod,
-                         *ls)
-        self._ks_tail = (1e-6, self._split_gravity)
-        self._ks_consts = (*self._ks_head, dead, *self._ks_tail)
-        if self.uses_dynamics:
-            self._ds_consts = (self.law, *dynamic_constants(self.dynamics.assembly, a0[self._sl_d],
-                                                            G.K, G.K1, G.Gamma_d),
-                               self._damp_null_space, sigma_mod)
+        """:meth:`begin` on :attr:`state`, kept as the new :attr:`state`."""
+        self._state = self.begin(t, q=q, x=x, x_d=x_d, state=self._state)
 
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):
@@ -334,23 +366,50 @@ class Controller:
 
     @property
     def step_jacobian(self) -> np.ndarray:
-        """J*^ (2N, n) [px m/rad] of the latest step (at its q, estimates and image point;
-        rewritten in place by the next step: copy it to keep it)."""
+        """J*^ (2N, n) [px m/rad] of the latest keyword-form :meth:`step` (the pure form
+        returns it as ``StepResult.J_hat``)."""
         return self._J
 
-    def step(self, t: float, *, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
-        """One evaluation of the law at time t [s] (pure: see the module docstring).
+    def step(self, *args, **kwargs) -> StepResult:
+        """One evaluation of the law: ``step(state, measurement, reference)``, pure.
 
         Args:
-            t: time [s] (robust mode's gain ramp runs on ``t - t0``, :meth:`start`).
-            q: joint configuration (nq,); dq: joint velocity (nv,) [rad/s].
-            x, dx: measured image points and velocities, stacked (2N,) [px, px/s].
-            x_d, dx_d, ddx_d: desired image trajectory (2N,) [px, px/s, px/s^2].
+            state: :class:`~visadapt.laws.state.ControllerState` (:meth:`initial_state`,
+                :meth:`begin`; the caller integrates: ``state.advance(rates, dt)``).
+            measurement: :class:`~visadapt.laws.state.Measurement` ``(t, q, dq, x, dx)``:
+                time [s] (the gain ramp runs on ``t - t0``), configuration (nq,), joint
+                velocity (nv,) [rad/s], image points and velocities (2N,) [px, px/s].
+            reference: :class:`~visadapt.laws.state.Reference` ``(x_d, dx_d, ddx_d)``
+                (2N,) [px, px/s, px/s^2].
+
+        The keyword form ``step(t, *, q, dq, x, dx, x_d, dx_d, ddx_d)`` steps on
+        :attr:`state` (the object's own copy, :meth:`start` / :meth:`set_estimates`).
 
         Raises:
             ShapeError, NonFiniteInput: naming the bad argument; NotStarted: robust mode
-            before :meth:`start`; RankDeficientJacobian: strict mode.
+            before :meth:`begin`; RankDeficientJacobian: strict mode.
         """
+        if len(args) == 3 and not kwargs and isinstance(args[0], ControllerState):
+            state, (t, q, dq, x, dx), (x_d, dx_d, ddx_d) = args
+            return self._checked_step(state, t, q, dq, x, dx, x_d, dx_d, ddx_d)
+        if not args and "t" in kwargs:
+            kwargs = dict(kwargs)
+            args = (kwargs.pop("t"),)
+        if len(args) != 1 or kwargs.keys() != _KEYWORDS:
+            raise TypeError("step(state, measurement, reference) or step(t, *, q, dq, x, dx, "
+                            "x_d, dx_d, ddx_d)")
+        res = self._checked_step(self._state, args[0], kwargs["q"], kwargs["dq"], kwargs["x"],
+                                 kwargs["dx"], kwargs["x_d"], kwargs["dx_d"], kwargs["ddx_d"])
+        self._J = res.J_hat
+        return res
+
+    def step_unchecked(self, state: ControllerState, measurement: Measurement,
+                       reference: Reference) -> StepResult:
+        """:meth:`step` for a caller that guarantees C-contiguous float arrays of the right
+        shapes (the loops, after one checked step); a non-finite input gives NaN outputs."""
+        return self._evaluate_state(state, *measurement, *reference)
+
+    def _checked_step(self, state, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
         asarray = np.ascontiguousarray
         q, dq, x, dx = asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float)
         x_d, dx_d, ddx_d = asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float)
@@ -363,15 +422,16 @@ class Controller:
                     raise ShapeError(name, shape, arr.shape)
         if not math.isfinite(t):
             raise NonFiniteInput("t")
-        return self._evaluate(float(t), q, dq, x, dx, x_d, dx_d, ddx_d, check=True)
+        return self._evaluate_state(state, float(t), q, dq, x, dx, x_d, dx_d, ddx_d, check=True)
 
-    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, check: bool = False) -> StepResult:
-        """:meth:`step` without the shape checks, for callers that guarantee C-contiguous
-        float arrays of the right shapes with finite values (the simulator). The first kernel
-        checks finiteness anyway: a non-finite input computes nothing and gives NaN outputs,
-        or, with ``check``, raises :class:`NonFiniteInput` naming it."""
-        if not self._started:
+    def _evaluate_state(self, state, t, q, dq, x, dx, x_d, dx_d, ddx_d,
+                        check: bool = False) -> StepResult:
+        """The law on trusted inputs. The first kernel checks finiteness anyway: a non-finite
+        input computes nothing and gives NaN outputs, or, with ``check``, raises
+        :class:`NonFiniteInput` naming it."""
+        if not state.started:
             raise NotStarted(self.name)
+        ks_consts, ds_consts = self._options(state)
         torque = self.uses_dynamics
         if self._kinematics is None:  # the generic route: kinematics computed here
             kin = (*self._no_raw, *self.image.kin.fused(q, dq if torque else None))
@@ -383,14 +443,14 @@ class Controller:
             posture[1] = -self.posture_gain * dq
         else:
             posture = _NO_POSTURE
-        est, n, N = self._est, self.n, self.N
+        est, n, N = state.estimates, self.n, self.N
         z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
         ddq_r, velocities = (np.empty(n), self._velocities) if torque else (_EMPTY, self._no_velocities)
         rates = np.empty(est.size)
-        J = self._J
+        J = np.empty((2 * N, n))
         sigma, lam, bad = self._law.kinematic_stage(
-            *kin, est, x, dx, x_d, dx_d, ddx_d, q, dq, posture, t - self._t0,
-            z_hat, J, error, dq_r, ddq_r, s, rates, velocities, *self._ks_consts)
+            *kin, est, x, dx, x_d, dx_d, ddx_d, q, dq, posture, t - state.t0,
+            z_hat, J, error, dq_r, ddq_r, s, rates, velocities, *ks_consts)
         if bad >= 0 and check:
             raise NonFiniteInput(_INPUTS[bad])
         if self.least_squares:  # the inverse's own damping: no damped step, no null-space mu
@@ -398,15 +458,26 @@ class Controller:
         if self.strict and sigma < self.rank_threshold and bad < 0:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
         if not torque:
-            return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, lam > 0.0)
+            return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, lam > 0.0, J)
         tau = np.empty(n)
         if bad >= 0:  # a non-finite input: NaN out, as from the kernel
             tau[:] = rates[:] = np.nan
-            return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False)
+            return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False, J)
         Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)
         self._torque.dynamic_stage(*Ys, est, s, J, lam * lam * self._k_mean, tau, rates,
-                                *self._ds_consts)
-        return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0)
+                                   *ds_consts)
+        return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0, J)
 
-    # the simulator's entry point (same positional order as before)
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, check: bool = False) -> StepResult:
+        """The keyword-form step on trusted inputs, on :attr:`state`."""
+        res = self._evaluate_state(self._state, t, q, dq, x, dx, x_d, dx_d, ddx_d, check)
+        self._J = res.J_hat
+        return res
+
+    # the simulator's former entry points (same positional order as before)
     _step_trusted = _evaluate
+
+    def _set_estimates_trusted(self, value: np.ndarray) -> None:
+        """:meth:`set_estimates` without the check and the copy (``value`` is not modified
+        afterwards by the caller)."""
+        self._state = self._state._replace(estimates=value)

@@ -1,8 +1,8 @@
 """The control phase: every call the closed loop makes to the controller, in one place.
 
-The simulator reads a controller only through :class:`ControllerPort`: its command kind and
-name, its estimates (read once at the start, written after each update), one control step per
-control instant (or RK4 stage), and the split of the recorded estimates into
+Both loops read a controller only through :class:`ControllerPort`: its command kind and
+name, its initial state and the start, one pure control step per control instant (or RK4
+stage) on the state the loop threads, and the split of the recorded estimates into
 ``(a_d, a_z, a_zperp)`` for the result. A change of the controller protocol is made here.
 """
 
@@ -11,23 +11,29 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import RuntimeFault, ShapeError
+from ..laws.state import ControllerState, Measurement, Reference
 from .guard import Abort
 
 __all__ = ["ControllerPort"]
 
 
 class ControllerPort:
-    """The simulator's side of the controller protocol (see :mod:`visadapt.laws.controller`).
+    """The loops' side of the controller protocol (see :mod:`visadapt.laws.controller`).
+
+    The loop threads the law's :class:`~visadapt.laws.state.ControllerState` (the estimates
+    live there, nowhere else): :meth:`initial_state`, :meth:`begin` at the first control
+    instant, :meth:`control` each instant; it integrates the rates itself
+    (``state.advance(rates, dt)``).
 
     Args:
-        controller: object with ``command_kind`` ("torque" / "velocity"), ``name``,
-            ``estimates``, ``set_estimates(v)``, ``split_estimates(v)`` and
-            ``step(t, *, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult``; optionally
-            ``start(t, *, q, x, x_d)`` (called once, at the first control instant, with its
-            measurement), ``estimate_slices()`` and the unchecked ``_step_trusted`` /
-            ``_set_estimates_trusted`` (used when offered: the loop guarantees float arrays
-            of the right shapes, a finite state and estimates, and points in front of the
-            camera).
+        controller: a law with the state interface (``initial_state()``,
+            ``begin(t, *, q, x, x_d, state)``, pure ``step(state, measurement, reference)``
+            and ``step_unchecked``, ``split_estimates(v)``, ``estimate_slices()``, ``name``,
+            ``command_kind``: :class:`~visadapt.laws.controller.Controller` and the
+            baselines), or an object of the keyword protocol (``estimates``,
+            ``set_estimates(v)``, ``step(t, *, q, dq, x, dx, x_d, dx_d, ddx_d)``, optionally
+            ``start(t, *, q, x, x_d)``): the port then hands it the state's estimates before
+            each step (its own copy; an adapter for controllers written outside visadapt).
         nv: joint velocity size (the command's).
     """
 
@@ -36,41 +42,59 @@ class ControllerPort:
         self.nv = nv
         self.kind = getattr(controller, "command_kind", None)
         self.name = getattr(controller, "name", type(controller).__name__)
-        trusted = getattr(controller, "_step_trusted", None)
-        self._step = trusted or (lambda t, q, dq, x, dx, x_d, dx_d, ddx_d: controller.step(
-            t, q=q, dq=dq, x=x, dx=dx, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d))
-        self._unstarted = callable(getattr(controller, "start", None))
-        self._set = (getattr(controller, "_set_estimates_trusted", None)
-                     or controller.set_estimates)
-        #: the step without the port's checks (a caller that checked one step's output
-        #: types and sizes with :meth:`control` and catches the controller's faults)
-        self.step_unchecked = self._step
-        self.set_estimates = self._set  # (the method below, one call less in the loops)
+        self.pure = callable(getattr(controller, "initial_state", None))
+        if self.pure:
+            self.step_unchecked = self._pure_step
+        else:
+            self.step_unchecked = self._keyword_step
         self.n_estimates = 0
 
-    def start(self) -> np.ndarray:
-        """Read the initial estimates (flat, copied) and write them back through the public
-        setter (which validates them)."""
-        est0 = np.array(self.controller.estimates, dtype=float).ravel()
-        self.n_estimates = est0.size
-        self.controller.set_estimates(est0.copy())
-        return est0
+    def _pure_step(self, state, t, q, dq, x, dx, x_d, dx_d, ddx_d):
+        return self.controller.step_unchecked(state, Measurement(t, q, dq, x, dx),
+                                              Reference(x_d, dx_d, ddx_d))
 
-    def begin(self, t: float, q, x, x_d) -> None:
-        """Start the controller now, at time ``t`` [s] with the measured configuration ``q``
-        and image ``x`` and the target ``x_d`` [px] (instead of at the first control step);
-        a controller without ``start`` needs none."""
-        if self._unstarted:
-            self.controller.start(t, q=q, x=x, x_d=x_d)
-            self._unstarted = False
+    def _keyword_step(self, state, t, q, dq, x, dx, x_d, dx_d, ddx_d):
+        ctrl = self.controller
+        ctrl.set_estimates(state.estimates)
+        return ctrl.step(t, q=q, dq=dq, x=x, dx=dx, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d)
 
-    def set_estimates(self, estimates: np.ndarray) -> None:
-        """Give the controller its (integrated) estimates."""
-        self._set(estimates)
+    def initial_state(self) -> ControllerState:
+        """The law's state before the start (its initial estimates, flat)."""
+        if self.pure:
+            state = self.controller.initial_state()
+        else:
+            est0 = np.array(self.controller.estimates, dtype=float).ravel()
+            self.controller.set_estimates(est0.copy())  # (validates them)
+            est0.flags.writeable = False
+            state = ControllerState(est0)
+        self.n_estimates = state.estimates.size
+        return state
 
-    def control(self, t, q, dq, x, dx, x_d, dx_d, ddx_d):
-        """One control step at time ``t`` [s]: joint state q [rad], dq [rad/s], measured image
-        x [px], dx [px/s], target x_d, dx_d, ddx_d [px, px/s, px/s^2].
+    def begin(self, state: ControllerState, t: float, q, x, x_d) -> ControllerState:
+        """The state started at time ``t`` [s] on the measured configuration ``q``, image
+        ``x`` and the target ``x_d`` [px] (the first control instant and its measurement).
+
+        Raises:
+            Abort: the law's start raised a RuntimeFault or a ``LinAlgError``."""
+        try:
+            if self.pure:
+                return self.controller.begin(t, q=q, x=x, x_d=x_d, state=state)
+            if callable(getattr(self.controller, "start", None)):
+                self.controller.start(t, q=q, x=x, x_d=x_d)
+        except (RuntimeFault, np.linalg.LinAlgError) as exc:
+            raise Abort(f"controller {type(exc).__name__}: {exc}") from None
+        return state._replace(t0=float(t), started=True)
+
+    def finish(self, state: ControllerState) -> None:
+        """Leave the run's final estimates in the controller object's own copy (its
+        keyword-form API: ``controller.estimates`` after a run)."""
+        setter = getattr(self.controller, "set_estimates", None)
+        if setter is not None and np.isfinite(state.estimates).all():
+            setter(np.array(state.estimates))
+
+    def control(self, state, t, q, dq, x, dx, x_d, dx_d, ddx_d):
+        """One control step at time ``t`` [s] on ``state``: joint state q [rad], dq [rad/s],
+        measured image x [px], dx [px/s], target x_d, dx_d, ddx_d [px, px/s, px/s^2].
 
         Returns:
             ``(result, command (nv,), rates (n_estimates,))``: the controller's
@@ -82,10 +106,7 @@ class ControllerPort:
             ShapeError: a command or rates of the wrong size.
         """
         try:
-            if self._unstarted:  # the start is the first control instant and its measurement
-                self.controller.start(t, q=q, x=x, x_d=x_d)
-                self._unstarted = False
-            res = self._step(t, q, dq, x, dx, x_d, dx_d, ddx_d)
+            res = self.step_unchecked(state, t, q, dq, x, dx, x_d, dx_d, ddx_d)
         except (RuntimeFault, np.linalg.LinAlgError) as exc:
             raise Abort(f"controller {type(exc).__name__}: {exc}") from None
         cmd = np.asarray(res.command, dtype=float)

@@ -7,8 +7,11 @@ The joint encoders are current; the camera's frame is not. With the controller's
 model the image motion since the frame was captured is ``I(k) - I(k_c)``,
 ``I(k) = I(k-1) + dt_k dx_hat(k-1)``, ``dx_hat_i(k) = (J*^ dq(k))_i / z_hat_i`` (``dt_k`` the
 time between instants ``k-1`` and ``k``; J*^ of eq. 20 and the depths z_hat as the latest
-controller step computed them, at that step's configuration, estimates and image point: no
-kinematics is recomputed here).
+controller step returned them (``StepResult.J_hat``, ``z_hat``), at that step's configuration,
+estimates and image point: no kinematics is recomputed here). The observer reads nothing of
+the controller and writes nothing into it: its noise estimate :attr:`Prediction.noise_px` is
+an output the loop hands the law in its state
+(:meth:`~visadapt.laws.state.ControllerState.with_image_noise`).
 """
 
 from __future__ import annotations
@@ -34,13 +37,11 @@ BIAS_TAU = 0.5
 NOISE_FRAMES = 20.0
 
 
-def compensation(controller) -> tuple[bool, float]:
-    """(latency compensation, observer time constant [s]) asked for by the controller's
-    robust mode (:class:`visadapt.laws.robust.Robustness` ``predict_image``,
-    ``observer_tau``)."""
-    rb = getattr(controller, "robust", None)
-    on = bool(rb is not None and getattr(rb, "predict_image", False))
-    return on, float(getattr(rb, "observer_tau", 0.0)) if on else 0.0
+def compensation(options) -> tuple[bool, float]:
+    """(latency compensation, observer time constant [s]) of the loop's
+    :class:`~visadapt.runtime.options.LoopOptions`."""
+    on = bool(options.predict_image)
+    return on, float(options.observer_tau) if on else 0.0
 
 
 class Prediction:
@@ -57,11 +58,10 @@ class Prediction:
       (``tau > 0``) a new frame corrects the prediction by ``L = 1 - exp(-gap / tau)`` times
       the difference, and (``bias``) also learns the model's image-velocity error from it.
 
-    A controller without ``step_jacobian`` (J*^ of its latest step) gets the frame held
+    A step without J*^ (``StepResult.J_hat`` None: a baseline) gets the frame held
     (``dx_hat = 0``).
 
     Args:
-        controller: the controller (``step_jacobian`` read after each step when offered).
         period: control period [s] (the step of :meth:`__call__` and the observer's frame
             interval unit).
         n_rows: number of control instants of the run (sizes the history; 0: the default
@@ -80,18 +80,12 @@ class Prediction:
             filtered point lags it by about ``b tau``): the prediction runs at
             ``dx_hat + b`` and each frame adds ``L nu / BIAS_TAU`` to ``b`` [px/s] (``nu``
             the frame minus the prediction, :data:`BIAS_TAU`), a second, slower observer
-            state that removes the lag of a steady error. None: as the controller's robust
-            mode asks (``observer_bias``).
+            state that removes the lag of a steady error (``LoopOptions.observer_bias``).
     """
 
-    def __init__(self, controller, period: float, n_rows: int = 0, compensate: bool = False,
-                 tau: float = 0.0, model_velocity: bool = True, bias: bool | None = None):
-        self.controller = controller
-        if bias is None:
-            bias = bool(getattr(getattr(controller, "robust", None), "observer_bias", False))
+    def __init__(self, period: float, n_rows: int = 0, compensate: bool = False,
+                 tau: float = 0.0, model_velocity: bool = True, bias: bool = False):
         self.bias_on = bool(bias)
-        self._tell_noise = getattr(controller, "set_image_noise", None)
-        self.has_jacobian = hasattr(controller, "step_jacobian")
         self.model_velocity = bool(model_velocity)
         self.tau = float(tau)
         self.period = float(period)
@@ -112,6 +106,7 @@ class Prediction:
         self.frame = None  # [x, dx, k_c as given, x - I(k_c) or None, k_c used]: latest frame
         self.z_hat = None
         self._z2 = None
+        self._J = None  # J*^ of the latest step
         self.steps = 0
         self.bias = None  # the observer's estimate of the model's image-velocity error [px/s]
         self.noise_px = None  # its estimate of the noise of its point [px per coordinate]
@@ -123,7 +118,7 @@ class Prediction:
         of ``nu_k . nu_(k-1)``, a steady filter has ``c0 = P + r`` and ``c1 = (1 - L) P - L r``
         (P the prediction's error variance, r the frame noise's, summed over the 2N
         coordinates), so ``r = (1 - L) c0 - c1``; the point it hands the law keeps
-        ``L / (2 - L)`` of it. Tells the controller (``set_image_noise``), if it listens."""
+        ``L / (2 - L)`` of it (:attr:`noise_px`, read by the loop)."""
         b = 1.0 / NOISE_FRAMES
         self._c0 += b * (float(nu.dot(nu)) - self._c0)
         if self._nu is not None:
@@ -131,16 +126,14 @@ class Prediction:
         self._nu = nu
         r = max((1.0 - gain) * self._c0 - self._c1, 0.0) / nu.size
         self.noise_px = math.sqrt(r * gain / (2.0 - gain))
-        if self._tell_noise is not None:
-            self._tell_noise(self.noise_px)
 
     def measured(self, x: np.ndarray, dx: np.ndarray, k_c: int | None = None) -> None:
         """A frame arrived (no compensation): predictions of lost frames start from it."""
         self.x, self.dx = x, dx
 
     def step_result(self, res) -> None:
-        """After each controller step: keep its depths (the prediction's scale; J*^ is read
-        from the controller, which keeps the latest step's)."""
+        """After each controller step: keep its J*^ and depths (the prediction's model)."""
+        self._J = res.J_hat
         z = res.z_hat
         self._z2 = z.repeat(2)
         self.z_hat = z
@@ -150,9 +143,9 @@ class Prediction:
         """``dx_hat = (J*^ dq)_i / z_hat_i`` [px/s] of the latest step's J*^ and depths (None
         when it cannot be evaluated: no step yet, a depth <= 0). Finite: dq is checked by
         the loop, and J*^ by the output guard (the command is computed from it)."""
-        if self.z_hat is None or not (self.has_jacobian and self._z_ok):
+        if self.z_hat is None or self._J is None or not self._z_ok:
             return None
-        dx = self.controller.step_jacobian.dot(dq)
+        dx = self._J.dot(dq)
         dx /= self._z2
         return dx
 

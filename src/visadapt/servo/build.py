@@ -19,6 +19,7 @@ from ..laws.tuning import blend_time, per_law_gains, scaled_gains, task_joint_sp
 from ..regressors.dynamic import DynamicRegressor
 from ..regressors.image import ImageRegressor
 from ..regressors.unknowns import camera_generic, kinematics_generic
+from ..runtime.options import LoopOptions
 from ..runtime.trajectories import Blend, Constant, from_callable
 
 __all__ = ["LawSetup", "command_limits"]
@@ -152,7 +153,7 @@ class LawSetup:
         return max(v, MIN_TYPICAL_SPEED)
 
     def build(self, kind: str, q, x, target, control_period: float):
-        """``(controller, trajectory)`` for a start at configuration ``q`` with measured image
+        """``(controller, trajectory, loop options)`` for a start at configuration ``q`` with measured image
         ``x`` [px]: gains scaled there unless given (Gamma_d bounded per joint at a target's
         ``joint_speed``), the robust blend from ``x``; robust options not given: the
         least-squares reference where 2N exceeds the rank J*^ can have
@@ -184,7 +185,7 @@ class LawSetup:
                   robust=rb if robust else None, **self.options)
         if cls.uses_dynamics:
             kw.update(dynamics=self.dynamics, a_d_hat=self.a_d_hat)
-        return cls(self.image, **kw), trajectory
+        return cls(self.image, **kw), trajectory, LoopOptions.robust(rb if robust else None)
 
 
 def _check_kind(kind: str, mode: str) -> None:

@@ -13,11 +13,14 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
   desired trajectory starts at the measured image and blends into the target (as
   :func:`~visadapt.experiments.scenarios.generic.arm_scenario` does), and unless gains are given they are
   scaled to the arm at that start (:func:`~visadapt.laws.tuning.scaled_gains`);
-* integrates the estimates itself, forward Euler over the measured time between updates
-  (at most ``max_step``): ``a <- a + (t_k - t_{k-1}) rates_{k-1}``, the simulator's rule;
+* holds the law's state (:attr:`ServoLoop.state`, a
+  :class:`~visadapt.laws.state.ControllerState`: the estimates live there only) and
+  integrates it, forward Euler over the measured time between updates (at most
+  ``max_step``): ``a <- a + (t_k - t_{k-1}) rates_{k-1}``; the sense and adapt phases are
+  the simulator's functions (:mod:`visadapt.runtime.phases`);
 * estimates the image velocity, holds or predicts between camera frames, and pauses the
   adaptation while the measurement is missing or stale (:class:`~.measurement.FrameTracker`);
-  in robust mode (``Robustness.predict_image``, the default) every frame is moved forward by
+  in robust mode (``LoopOptions.predict_image``, the default) every frame is moved forward by
   the estimated image motion since its capture time and the law gets the model image
   velocity, with the image observer for a camera slower than the loop: the simulator's
   latency compensation, the same code (:class:`~visadapt.runtime.prediction.Prediction`);
@@ -43,6 +46,7 @@ from numpy.linalg import LinAlgError
 
 from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, RuntimeFault, ShapeError
 from ..runtime.guard import Abort, Guard
+from ..runtime.phases import adapt, sense
 from ..runtime.port import ControllerPort
 from ..runtime.prediction import Prediction, compensation
 from ..runtime.target import Target
@@ -127,6 +131,7 @@ class ServoLoop:
         self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
         self.controller = None
+        self.state = None  # the law's state (start)
         self._started = False
         self.run_status = "not started"
         self._judged = None
@@ -182,19 +187,19 @@ class ServoLoop:
             raise NonFiniteInput("x (the start needs a measured image)")
         self.frames.reset()
         self.frames.frame(x, t)
-        self.controller, trajectory = self.setup.build(self.kind_name, q, x, self.target_spec,
-                                                       self.control_period)
+        self.controller, trajectory, self.loop_options = self.setup.build(
+            self.kind_name, q, x, self.target_spec, self.control_period)
         self.target = Target(trajectory, x.size)
         # the task target behind robust mode's blend (None: the reference is the task)
         self.task = trajectory.target if isinstance(trajectory, Blend) else None
         self.port = ControllerPort(self.controller, self.robot.nv)
-        self.est0 = self.port.start()
-        self._est = self.est0.copy()
-        self.port.begin(t, q, x, self.target(0.0)[0])
-        self._step, self._set_estimates = self.port.step_unchecked, self.port.set_estimates
-        on, tau = compensation(self.controller)
-        self._predict = Prediction(self.controller, self.control_period, compensate=True,
-                                   tau=tau) if on else None
+        state = self.port.initial_state()
+        self.est0 = np.array(state.estimates)
+        self.state = self.port.begin(state, t, q, x, self.target(0.0)[0])
+        self._step = self.port.step_unchecked
+        on, tau = compensation(self.loop_options)
+        self._predict = Prediction(self.control_period, compensate=True, tau=tau,
+                                   bias=self.loop_options.observer_bias) if on else None
         self.frames.predict = self._between_predict and not on  # (compensation predicts)
         self._observer_tau = tau
         self._mask = self._predict.mask if on else 0
@@ -263,39 +268,40 @@ class ServoLoop:
         vv = dq.dot(dq)
         if not (vv <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails too)
             self._check_state(t, q, dq)
-        frames, state = self.frames, "held"
+        frames, seen = self.frames, "held"
         if x is not None:
             if frames.frame(x, t_cap, dx):
-                self._missing, state = False, "new"
+                self._missing, seen = False, "new"
                 if self._predict is not None:
                     self._new_frame(t, t_cap, dx is None)
             elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
                 self._missing = True
         xm, dxm, fresh = frames.at(t)
         if not fresh:
-            state = "stale"
-        elif state == "held" and (frames.predict or self._predict is not None):
-            state = "predicted"
-        est = self._est
-        if self._rates is not None:  # integrate: forward Euler over the elapsed time
-            est = self._est = est + min(t - t_last, self.max_step) * self._rates
-            self._set_estimates(est)
+            seen = "stale"
+        elif seen == "held" and (frames.predict or self._predict is not None):
+            seen = "predicted"
+        state = self.state
+        if self._rates is not None:  # adapt: forward Euler over the elapsed time
+            state = self.state = adapt(state, self._rates, min(t - t_last, self.max_step))
         self._t_last = t
         k = self.updates
         xd, dxd, ddxd = self.target(t - self.t0)
         pred = self._predict
         if pred is None:
             xc, dxc = xm, dxm
-        elif self._missing:  # robust mode: the last frame moved forward by its age
-            xc, dxc = pred.at(k, q, dq, xd, dt=t - t_last)
+        elif self._missing:  # sense (robust mode): the last frame moved forward by its age
+            xc, dxc, state = sense(pred, state, k, q, dq, xd, dt=t - t_last)
         else:
-            xc, dxc = pred.at(k, q, dq, xd, xm, dxm, self._kc, t - t_last, self._gap)
+            xc, dxc, state = sense(pred, state, k, q, dq, xd, xm, dxm, self._kc, t - t_last,
+                                   self._gap)
+        self.state = state
         try:
             if k:
-                res = self._step(t, q, dq, xc, dxc, xd, dxd, ddxd)
+                res = self._step(state, t, q, dq, xc, dxc, xd, dxd, ddxd)
                 cmd, rates = res.command, res.rates
             else:  # the first tick through the port: it checks the output's types and sizes
-                res, cmd, rates = self.port.control(t, q, dq, xc, dxc, xd, dxd, ddxd)
+                res, cmd, rates = self.port.control(state, t, q, dq, xc, dxc, xd, dxd, ddxd)
             self.guard.output(cmd, rates, xc, xd)
         except (RuntimeFault, LinAlgError) as exc:
             self._abort(t, f"controller {type(exc).__name__}: {exc}")
@@ -313,11 +319,11 @@ class ServoLoop:
             sent, clipped = cmd, self._no_clip
         log = self.log
         if log is not None:
-            log.row(t - self.t0, q, dq, est, xm, dxm, xd, dxd, cmd, res, sent)
+            log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
         self.updates = k + 1
         driver = self.joints.to_driver(sent) if self.joints is not None else None
         self.wall += perf_counter() - wall0
-        return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, state,
+        return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, seen,
                             adapting, res, self.task, t - self.t0)
 
     def _check_state(self, t: float, q, dq) -> None:
@@ -328,7 +334,7 @@ class ServoLoop:
         if not math.isfinite(dq.dot(dq)):
             raise NonFiniteInput("dq")
         try:
-            self.guard.state(q, dq, self._est)
+            self.guard.state(q, dq, self.state.estimates)
         except Abort as ab:
             self._abort(t, ab.reason)
 
@@ -358,7 +364,7 @@ class ServoLoop:
     @property
     def estimates(self) -> np.ndarray:
         """The current estimates [a_d_hat, a_z_hat, a_zperp_hat] (a copy)."""
-        return self._est.copy()
+        return np.array(self.state.estimates)
 
     def counters(self) -> dict:
         """Frames received, missed and out of order (captured before the previous good

@@ -18,8 +18,13 @@ and depths of its latest step), the controller steps on the
 prediction, and the estimate rates are zeroed (adaptation pauses: no gradient step on an
 error nobody measured). Each such instant is counted (``measurement_missing_steps``).
 
+The law's state (:class:`~visadapt.laws.state.ControllerState`: the estimates live there only)
+is a value the loop threads from one instant to the next; the sense and adapt phases are
+the functions of :mod:`visadapt.runtime.phases` the deployment loop runs too.
+
 In ``"continuous"`` mode the measure, check and control phases run inside every RK4 stage
-(:class:`_ClosedLoop`), which integrates ``[q, dq, estimates]`` with the plant's model.
+(:class:`_ClosedLoop`), which integrates ``[q, dq, estimates]`` with the plant's model; each
+stage steps the law on a state with that stage's estimates.
 """
 
 from __future__ import annotations
@@ -31,7 +36,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera.features import FeatureMeasurement
+from ..laws.state import ControllerState
 from ..runtime.guard import Abort, Guard
+from ..runtime.phases import adapt, sense
 from ..runtime.port import ControllerPort
 from ..runtime.prediction import Prediction
 from ..runtime.recorder import Recorder
@@ -106,43 +113,46 @@ class Loop:
     t_eval: float = 0.0
 
 
-def run_loop(loop: Loop, mode: str, estimates: np.ndarray) -> str:
-    """Run ``loop`` from the plant's current state and the initial ``estimates``.
+def run_loop(loop: Loop, mode: str, state: ControllerState) -> tuple[str, ControllerState]:
+    """Run ``loop`` from the plant's current state and the law's initial ``state``.
 
     Returns:
-        the status: ``"ok"``, or ``"aborted: <reason> at t = <t> s"`` (the controller then
-        keeps the last recorded estimates).
+        ``(status, final state)``: the status ``"ok"``, or ``"aborted: <reason> at t = <t>
+        s"`` (the final state then holds the last recorded estimates).
     """
+    box = [state]
     with np.errstate(all="ignore"):
         try:
-            (_sampled if mode == "sampled" else _continuous)(loop, estimates.copy())
+            (_sampled if mode == "sampled" else _continuous)(loop, box)
         except Abort as ab:
             rec = loop.record
             last = rec.last
             if last >= 0 and np.isfinite(rec.estimates[last]).all():
-                loop.port.set_estimates(rec.estimates[last].copy())
-            return f"aborted: {ab.reason} at t = {max(loop.t, loop.t_eval):.4f} s"
-    return "ok"
+                box[0] = box[0].with_estimates(rec.estimates[last])
+            return f"aborted: {ab.reason} at t = {max(loop.t, loop.t_eval):.4f} s", box[0]
+    return "ok", box[0]
 
 
-def _sampled(lp: Loop, est: np.ndarray) -> None:
-    """The digital controller: one step per instant, zero-order hold, forward-Euler estimates."""
+def _sampled(lp: Loop, box: list) -> None:
+    """The digital controller: one step per instant, zero-order hold, forward-Euler estimates.
+    ``box[0]``: the law's state, kept current (the caller reads it after an abort)."""
     plant, port, guard, rec = lp.plant, lp.port, lp.guard, lp.record
     measure, sensor, target = lp.measure, lp.sensor, lp.target
     Tc, last, bar = lp.period, lp.n_periods, lp.progress
     # the phases as local names (this loop runs every few ms of simulated time)
-    control, set_estimates, hold, advance = port.control, port.set_estimates, plant.hold, \
-        plant.advance
+    control, hold, advance = port.control, plant.hold, plant.advance
     check_state, check_depth, check_output = guard.state, guard.depth, guard.output
     rec_state, rec_measurement, rec_delivered, rec_output, rec_applied = (
         rec.state, rec.measurement, rec.delivered, rec.output, rec.applied)
     ideal = sensor.ideal
     predict = lp.prediction
     compensate = predict.compensate
+    state = box[0]
     for k in range(last + 1):
         t = k * Tc
         lp.t = t
         q, dq = plant.q, plant.dq  # measure: the joint state
+        est = state.estimates
         rec_state(k, q, dq, est)
         check_state(q, dq, est)
         x, dx, z = measure(q, dq)  # measure: the true image and the target
@@ -151,29 +161,33 @@ def _sampled(lp: Loop, est: np.ndarray) -> None:
         check_depth(z)
         xm, dxm = sensor(k, x, dx)  # measure: what the camera delivers
         rec_delivered(k, xm, dxm)
+        arrived = True
         if ideal:
-            res, cmd, rates = control(t, q, dq, xm, dxm, xd, dxd, ddxd)  # control
-        else:
+            xp, dxp = xm, dxm
+        else:  # sense
             arrived = np.isfinite(xm).all() and np.isfinite(dxm).all()
             if compensate:  # robust mode: every frame moved forward by its age
-                xp, dxp = (predict.at(k, q, dq, xd, xm, dxm, sensor.delivered_k) if arrived
-                           else predict.at(k, q, dq, xd))
+                xp, dxp, state = (sense(predict, state, k, q, dq, xd, xm, dxm, sensor.delivered_k)
+                                  if arrived else sense(predict, state, k, q, dq, xd))
             elif arrived:
                 predict.measured(xm, dxm, sensor.delivered_k)
                 xp, dxp = xm, dxm
             else:
                 xp, dxp = predict(q, dq, xd)
-            res, cmd, rates = control(t, q, dq, xp, dxp, xd, dxd, ddxd)  # control
+        if k == 0:  # the start: the first control instant and its measurement
+            state = box[0] = port.begin(state, t, q, xp, xd)
+        res, cmd, rates = control(state, t, q, dq, xp, dxp, xd, dxd, ddxd)  # control
+        if not ideal:
             predict.step_result(res)
             if not arrived:  # no measurement: adaptation paused
                 rates = np.zeros_like(rates)
+        box[0] = state
         rec_output(k, cmd, res)
-        check_output(cmd, rates, x, xd)
+        check_output(cmd, rates, x, xd)  # guard
         rec_applied(k, hold(cmd))  # hold
         if k == last:
             break
-        est = est + Tc * rates  # integrate: estimates, forward Euler
-        set_estimates(est)
+        state = box[0] = adapt(state, rates, Tc)  # adapt: estimates, forward Euler
         advance(Tc)  # integrate: the plant under the held command
         if bar is not None:
             bar.update(t)
@@ -183,14 +197,16 @@ class _ClosedLoop:
     """The continuous-time closed loop ``f(t, q, y) -> (dq, dy)`` for :func:`rk4_step`, with
     ``y = [dq, estimates]``, or ``y = estimates`` when the joint velocity is the command (ideal
     velocity servo: ``dq`` is then the command of the previous evaluation, which breaks the
-    algebraic loop ``dq = command(dq)``).
+    algebraic loop ``dq = command(dq)``). Each stage steps the law on the state with that
+    stage's estimates (a new value: nothing is written into the controller).
 
     Attributes:
+        state: the law's state (its estimates replaced at each stage).
         command: the latest command (ideal servo: the joint velocity) [rad/s].
         out: the latest evaluation's ``(x, dx, z, x_d, dx_d, result, command, rates)``.
     """
 
-    def __init__(self, lp: Loop, plant: SimulatedPlant, dq0: np.ndarray):
+    def __init__(self, lp: Loop, plant: SimulatedPlant, dq0: np.ndarray, state: ControllerState):
         self.lp = lp
         self.plant = plant
         self.nv = dq0.size
@@ -198,20 +214,25 @@ class _ClosedLoop:
         self.off = self.nv if self.has_v else 0
         self.command = dq0.copy()
         self.out = None
+        self.state = state
+        self.begun = False
 
-    def state(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def split(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(dq, estimates)`` of the integrated vector ``y``."""
         return (y[:self.nv] if self.has_v else self.command), y[self.off:]
 
     def __call__(self, t: float, q: np.ndarray, y: np.ndarray):
         lp = self.lp
         lp.t_eval = t
-        dq, est = self.state(y)
-        lp.port.set_estimates(est)
+        dq, est = self.split(y)
+        state = self.state = self.state._replace(estimates=est)
         x, dx, z = lp.measure(q, dq)  # measure
         lp.guard.depth(z)  # check
         xd, dxd, ddxd = lp.target(t)
-        res, cmd, rates = lp.port.control(t, q, dq, x, dx, xd, dxd, ddxd)  # control
+        if not self.begun:  # the start: the first control instant and its measurement
+            state = self.state = lp.port.begin(state, t, q, x, xd)
+            self.begun = True
+        res, cmd, rates = lp.port.control(state, t, q, dq, x, dx, xd, dxd, ddxd)  # control
         self.out = (x, dx, z, xd, dxd, res, cmd, rates)
         if self.has_v:
             return dq, np.concatenate((self.plant.acceleration(q, dq, cmd), rates))
@@ -219,20 +240,22 @@ class _ClosedLoop:
         return cmd, rates
 
 
-def _continuous(lp: Loop, est0: np.ndarray) -> None:
+def _continuous(lp: Loop, box: list) -> None:
     """The continuous-time closed loop, recorded every period; RK4 of ``[q, dq, estimates]``."""
     plant, guard, rec = lp.plant, lp.guard, lp.record
-    f = _ClosedLoop(lp, plant, plant.dq)
+    f = _ClosedLoop(lp, plant, plant.dq, box[0])
+    est0 = np.array(box[0].estimates)
     y = np.concatenate((plant.dq, est0)) if f.has_v else est0
     q, model, h, substeps = plant.q, plant.model, lp.integrator_step, lp.substeps
     Tc, last, bar = lp.period, lp.n_periods, lp.progress
     for k in range(last + 1):
         t = k * Tc
         lp.t = t
-        dq, est = f.state(y)
+        dq, est = f.split(y)
         rec.state(k, q, dq, est)
         guard.state(q, dq, est)
         k1 = f(t, q, y)  # measure, check and control at the instant
+        box[0] = f.state
         x, dx, z, xd, dxd, res, cmd, rates = f.out
         rec.measurement(k, x, dx, z, xd, dxd)
         rec.delivered(k, x, dx)
@@ -244,6 +267,7 @@ def _continuous(lp: Loop, est0: np.ndarray) -> None:
         q, y = rk4_step(model, f, t, q, y, h, k1=k1)  # integrate
         for i in range(1, substeps):
             q, y = rk4_step(model, f, t + i * h, q, y, h)
+        box[0] = f.state
         if bar is not None:
             bar.update(t)
-    lp.port.set_estimates(y[f.off:].copy())
+    box[0] = f.state.with_estimates(y[f.off:].copy())

@@ -32,6 +32,7 @@ import numpy as np
 from ..camera.features import FeatureMeasurement
 from ..errors import InputError, InvalidTiming, as_vector
 from ..runtime.guard import Guard
+from ..runtime.options import LoopOptions
 from ..runtime.port import ControllerPort
 from ..runtime.prediction import Prediction, compensation
 from ..runtime.recorder import Recorder, joint_limit_violation, outside_image
@@ -94,6 +95,7 @@ def simulate(
     max_error_px: float = 1.0e4,
     min_depth: float = 0.0,
     plant: Plant | None = None,
+    loop: LoopOptions | None = None,
 ) -> SimulationResult:
     """Run ``controller`` on the true ``robot`` seen by the true ``camera``.
 
@@ -128,6 +130,9 @@ def simulate(
             applies its own limits and, in sampled mode, its own integration:
             ``torque_limits`` and ``servo_time_constant`` must stay at their defaults.
             ``robot`` remains the arm the camera sees.
+        loop: the loop's own options (:class:`~visadapt.runtime.options.LoopOptions`:
+            latency compensation, image observer, torque stop, governor); default all off
+            (a scenario's run passes robust mode's, ``Scenario.loop_options``).
 
     Returns:
         :class:`SimulationResult` with one row per control instant ``0, T, ..., K T``.
@@ -149,32 +154,33 @@ def simulate(
     sensor = CameraSensor(sensor_model, Tc)
     measure = FeatureMeasurement(robot, camera)
     guard = Guard(max_joint_speed, max_error_px, min_depth)
-    robust = getattr(controller, "robust", None)
-    stop = getattr(robust, "torque_stop", 0.0) or 0.0
+    options = LoopOptions() if loop is None else loop
+    stop = options.torque_stop
     if plant.kind == "torque" and stop > 0 and hasattr(plant, "limits"):
         guard.stop_torque(plant.limits, stop)  # robust mode: runaway torques end the run
-    target = _governed(target, robust, plant, Tc, guard)
-    est0 = port.start()
+    target = _governed(target, options.governor, plant, Tc, guard)
+    state0 = port.initial_state()
+    est0 = np.array(state0.estimates)
     record = Recorder(n_periods + 1, Tc, model.nq, model.nv, robot.n_features, est0.size,
                       torque=plant.kind == "torque")
     plant.reset(q0, dq0)
-    loop = Loop(plant, port, guard, record, measure, sensor, target, Tc, h, substeps, n_periods,
+    run = Loop(plant, port, guard, record, measure, sensor, target, Tc, h, substeps, n_periods,
                 Progress(n_periods * Tc) if progress else None,
-                _prediction(controller, Tc, n_periods, sensor))
+                _prediction(options, Tc, n_periods, sensor))
     wall0 = time.perf_counter()
-    status = run_loop(loop, mode, est0)
+    status, state = run_loop(run, mode, state0)
     wall = time.perf_counter() - wall0
-    if loop.progress is not None:
-        loop.progress.close(loop.t)
-    return _result(loop, robot, camera, trajectory, mode, sensor_model, (q0, dq0, est0), status,
-                   wall)
+    port.finish(state)
+    if run.progress is not None:
+        run.progress.close(run.t)
+    return _result(run, robot, camera, trajectory, mode, sensor_model, (q0, dq0, est0), status,
+                   wall, state)
 
 
-def _governed(target: Target, robust, plant, period: float, guard: Guard) -> Target:
-    """``target`` through robust mode's reference governor (``Robustness.governor`` > 0, a
+def _governed(target: Target, start: float, plant, period: float, guard: Guard) -> Target:
+    """``target`` through the reference governor (``LoopOptions.governor`` = ``start`` > 0, a
     torque plant with finite limits; :mod:`visadapt.sim.governor`), fed each
     instant's command by ``guard``; else ``target`` unchanged."""
-    start = getattr(robust, "governor", 0.0) or 0.0
     lim = getattr(plant, "limits", None)
     if not (start > 0 and plant.kind == "torque" and lim is not None
             and np.isfinite(np.asarray(lim, dtype=float)).any()):
@@ -186,7 +192,7 @@ def _governed(target: Target, robust, plant, period: float, guard: Guard) -> Tar
 
 
 def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: SensorModel,
-            start: tuple, status: str, wall: float) -> SimulationResult:
+            start: tuple, status: str, wall: float, state) -> SimulationResult:
     """The run's :class:`SimulationResult`: the records, the estimates split by the
     controller's layout, the per-row flags and the metadata. ``start`` is ``(q0, dq0,
     estimates0)``; ``wall`` the loop's wall time [s]."""
@@ -224,7 +230,7 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         "peak_command_over_limit": _peak_over_limit(
             plant, record.commands[:n - 1 if guard.refused_over_limit is not None else n]),
         "refused_command_over_limit": guard.refused_over_limit,
-        "rank_loss_sigma": getattr(loop.port.controller, "rank_loss_sigma", None),
+        "rank_loss_sigma": state.rank_loss,
     }
     return record.result(
         parts, saturated=plant.clipped(record.commands[:n]),
@@ -233,16 +239,18 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         metadata=metadata)
 
 
-def _prediction(controller, Tc: float, n_periods: int, sensor: CameraSensor) -> Prediction:
-    """The loop's :class:`Prediction`: latency compensation as the controller's robust mode
-    asks; the observer only for a camera slower than the control loop (a frame at every
+def _prediction(options: LoopOptions, Tc: float, n_periods: int, sensor: CameraSensor
+                ) -> Prediction:
+    """The loop's :class:`Prediction`: latency compensation as the loop options ask; the
+    observer only for a camera slower than the control loop (a frame at every
     instant is averaged by the law's own bandwidth: the observer's model bias was measured
     to cost more there, e.g. paper case, kinematic law, 1 px noise: 0.53 -> 2.56 px RMS); the
     model image velocity only for a difference camera (a true-velocity sensor keeps it)."""
-    on, tau = compensation(controller)
+    on, tau = compensation(options)
     slow = sensor.frame_time > Tc * (1.0 + 1e-9)
-    return Prediction(controller, Tc, n_periods + 1, on, tau if slow else 0.0,
-                      model_velocity=sensor.model.velocity == "difference")
+    return Prediction(Tc, n_periods + 1, on, tau if slow else 0.0,
+                      model_velocity=sensor.model.velocity == "difference",
+                      bias=options.observer_bias)
 
 
 def _peak_over_limit(plant, commands: np.ndarray) -> float | None:

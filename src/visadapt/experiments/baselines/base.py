@@ -27,6 +27,7 @@ import numpy as np
 from ..._numerics import jit
 from ...errors import NonFiniteInput, ShapeError, as_vector
 from ...laws.kinematic import KinematicController
+from ...laws.state import ControllerState
 from ...laws.step_result import StepResult
 
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
@@ -100,7 +101,7 @@ class Baseline(ABC):
 
     Subclasses set ``name``, ``command_kind``, ``n`` (joint velocities), ``nq``, ``N`` and
     call :meth:`_init_estimates`; they implement ``_evaluate(t, q, dq, x, dx, x_d, dx_d,
-    ddx_d) -> StepResult`` (pure) and may override :meth:`split_estimates`.
+    ddx_d, est) -> StepResult`` (pure) and may override :meth:`split_estimates`.
     """
 
     name = "baseline"
@@ -142,13 +143,42 @@ class Baseline(ABC):
             raise NonFiniteInput("t")
         self._t0 = float(t)
 
-    def step(self, t: float, *, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
-        """One evaluation at time t [s]: q (nq,) [rad], dq (n,) [rad/s], image x, dx and
-        target x_d, dx_d, ddx_d (2N,) [px, px/s, px/s^2]. Pure (changes nothing).
+    # -- the state interface of visadapt.laws.Controller ----------------------------------------
+    def initial_state(self, estimates=None) -> ControllerState:
+        """The state before the start: the initial (or given) estimates (a baseline needs no
+        start to step)."""
+        est = np.array(self.initial_estimates if estimates is None else
+                       as_vector(estimates, "estimates", self.initial_estimates.size))
+        est.flags.writeable = False
+        return ControllerState(est)
+
+    def begin(self, t: float = 0.0, *, q, x, x_d, state: ControllerState | None = None
+              ) -> ControllerState:
+        """The started state: t0 = t [s] (:meth:`start` records it for the gain ramps)."""
+        self.start(t, q=q, x=x, x_d=x_d)
+        state = self.initial_state() if state is None else state
+        return state._replace(t0=float(t), started=True)
+
+    def step_unchecked(self, state: ControllerState, measurement, reference) -> StepResult:
+        """The step on trusted inputs (the loops), on ``state``'s estimates."""
+        return self._evaluate(*measurement, *reference, state.estimates)
+
+    def step(self, *args, **kwargs) -> StepResult:
+        """``step(state, measurement, reference)`` (pure, as :meth:`Controller.step`) or the
+        keyword form ``step(t, *, q, dq, x, dx, x_d, dx_d, ddx_d)`` on the object's own
+        estimates: time t [s], q (nq,) [rad], dq (n,) [rad/s], image x, dx and target x_d,
+        dx_d, ddx_d (2N,) [px, px/s, px/s^2]. Pure (changes nothing).
 
         Raises:
             ShapeError, NonFiniteInput: naming the bad argument.
         """
+        if len(args) == 3 and not kwargs and isinstance(args[0], ControllerState):
+            state, (t, q, dq, x, dx), (x_d, dx_d, ddx_d) = args
+            est = state.estimates
+        else:
+            (t,), est = args, self._est
+            q, dq, x, dx = kwargs["q"], kwargs["dq"], kwargs["x"], kwargs["dx"]
+            x_d, dx_d, ddx_d = kwargs["x_d"], kwargs["dx_d"], kwargs["ddx_d"]
         nI = 2 * self.N
         args = []
         for arr, name, size in zip((q, dq, x, dx, x_d, dx_d, ddx_d), _INPUTS,
@@ -161,8 +191,9 @@ class Baseline(ABC):
             args.append(a)
         if not np.isfinite(t):
             raise NonFiniteInput("t")
-        return self._evaluate(float(t), *args)
+        return self._evaluate(float(t), *args, est)
 
     @abstractmethod
-    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
-        """The law at time t [s] on checked inputs (pure); each baseline writes its own."""
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, est=None) -> StepResult:
+        """The law at time t [s] on checked inputs and the estimates ``est`` (default: the
+        object's own) (pure); each baseline writes its own."""

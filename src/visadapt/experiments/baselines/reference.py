@@ -27,8 +27,9 @@ class ReferenceLaw(Baseline):
         """``(dq_r (n,) [rad/s], rates (like est), z_hat (N,) [m], sigma_min)`` for the
         estimates ``est`` at time t [s]; pure."""
 
-    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
-        dq_r, rates, z_hat, sigma = self.reference(t, q, dq, x, dx, x_d, dx_d, self._est)
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, est=None) -> StepResult:
+        est = self._est if est is None else est
+        dq_r, rates, z_hat, sigma = self.reference(t, q, dq, x, dx, x_d, dx_d, est)
         return StepResult(dq_r.copy(), rates, x - x_d, z_hat, sigma, dq - dq_r, dq_r)
 
     _step_trusted = _evaluate

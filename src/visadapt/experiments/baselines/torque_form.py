@@ -93,8 +93,8 @@ class TorqueForm(Baseline):
         super().start(t, q=q, x=x, x_d=x_d)
         self.inner.start(t, q=q, x=x, x_d=x_d)
 
-    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
-        p, est = self.p, self._est
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, est=None) -> StepResult:
+        p, est = self.p, (self._est if est is None else est)
         inner_est = est[p:]
         ref = self.inner.reference
         dq_r, rates_in, z_hat, sigma = ref(t, q, dq, x, dx, x_d, dx_d, inner_est)

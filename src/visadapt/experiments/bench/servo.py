@@ -7,6 +7,7 @@ import time
 
 import numpy as np
 
+from ...laws.state import Measurement, Reference
 from ...model.robot import load_robot
 from ...servo.loop import ServoLoop
 from ...servo.run import run_servo
@@ -22,7 +23,7 @@ def servo_overhead(scenario, kind: str = "inverse-jacobian", steps: int = 2000,
     the latency compensation):
 
     * ``step_us``: a bare loop on the controller: the target, the public ``step`` and
-      ``set_estimates`` (what a loop on the public API must do);
+      ``state.advance`` (what a loop on the public API must do);
     * ``trusted_step_us``: the simulator's unchecked step alone;
     * ``update_us``: :meth:`ServoLoop.update` fed by a camera that delivers a new frame every
       ``frame_every`` ticks (33: a 30 Hz camera in a 1 kHz loop) and ``update_frame_us``
@@ -44,17 +45,18 @@ def servo_overhead(scenario, kind: str = "inverse-jacobian", steps: int = 2000,
     ctrl = servo.controller
     xd, dxd, ddxd = servo.target(0.0)
     dx = np.zeros_like(x)
-    est = ctrl.estimates
+    state = servo.state
     clock = time.perf_counter_ns
 
     def bare(i):  # what a loop on the controller alone must do: target, step, integrate
         t = 1e-3 * i
-        x_d, dx_d, ddx_d = servo.target(t)
-        out = ctrl.step(t, q=q, dq=dq, x=x, dx=dx, x_d=x_d, dx_d=dx_d, ddx_d=ddx_d)
-        ctrl.set_estimates(est + 1e-3 * out.rates)
+        out = ctrl.step(state, Measurement(t, q, dq, x, dx), Reference(*servo.target(t)))
+        state.advance(out.rates, 1e-3)
+
+    ref = Reference(xd, dxd, ddxd)
 
     def trusted(i):
-        ctrl._step_trusted(1e-3 * i, q, dq, x, dx, xd, dxd, ddxd)
+        ctrl.step_unchecked(state, Measurement(1e-3 * i, q, dq, x, dx), ref)
 
     def update(i):
         servo.update(1e-3 * i, q, dq, None if i % frame_every else frames[i % 7])

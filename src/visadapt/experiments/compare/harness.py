@@ -27,6 +27,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...model.robot import load_robot
+from ...runtime.options import LoopOptions
 from ...sim import simulate
 from ..baselines.base import ImageModel
 from ..parallel import map_parallel
@@ -194,6 +195,12 @@ def metrics(result, controller=None) -> dict:
     }
 
 
+def loop_options(ctrl) -> LoopOptions:
+    """The loop a method runs in: robust mode's for a law configured with robust options
+    (the paper's laws and the least-squares baseline: their ``robust``), else all off."""
+    return LoopOptions.robust(getattr(ctrl, "robust", None))
+
+
 def run_method(scenario, name: str, timing: str = "sampled", sensors=None, time_steps=True):
     """Run method ``name`` on ``scenario``; returns ``(row, result, controller)``."""
     ctrl = method(name).build(scenario)
@@ -202,7 +209,7 @@ def run_method(scenario, name: str, timing: str = "sampled", sensors=None, time_
     result = simulate(sc.robot, sc.camera, ctrl, sc.trajectory, sc.q0, sc.dq0,
                       duration=sc.duration, control_period=sc.control_period,
                       integrator_step=sc.integrator_step, mode=timing, sensors=sensors,
-                      torque_limits=sc.torque_limits)
+                      torque_limits=sc.torque_limits, loop=loop_options(ctrl))
     wall = time.perf_counter() - t0
     record_scenario(result, sc)  # the task behind robust mode's blend: |Δx(0)|, x_d_task
     row = {"method": name, **metrics(result, ctrl), "wall_time_s": wall,

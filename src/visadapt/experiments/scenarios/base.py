@@ -13,6 +13,7 @@ from ...laws import CONTROLLERS, Controller, Gains, Robustness
 from ...laws.feature_rank import check_paper_law
 from ...model.robot import RobotModel
 from ...regressors.image import ImageRegressor
+from ...runtime.options import LoopOptions
 from ...sim import simulate
 
 
@@ -70,6 +71,13 @@ class Scenario:
         ``gains_by_controller`` if any, else the shared ``gains``."""
         return self.gains_by_controller.get(controller, self.gains)
 
+    @property
+    def loop_options(self) -> LoopOptions:
+        """The loop's own options (:class:`~visadapt.runtime.options.LoopOptions`): robust
+        mode's latency compensation, observer, torque stop and governor; all off in paper
+        mode."""
+        return LoopOptions.robust(self.robust if self.mode == "robust" else None)
+
     def controller(self, kind: str, **kwargs) -> Controller:
         """A fresh controller of ``kind`` ("inverse-jacobian", "transpose-jacobian",
         "kinematic") with this scenario's gains, initial estimates and mode (robust mode:
@@ -118,7 +126,7 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
     """
     kw = dict(duration=scenario.duration, control_period=scenario.control_period,
               integrator_step=scenario.integrator_step, mode=timing, progress=progress,
-              torque_limits=scenario.torque_limits)
+              torque_limits=scenario.torque_limits, loop=scenario.loop_options)
     kw.update(simulate_kwargs)
     ctrl = scenario.controller(controller, **(controller_options or {}))
     if wrap is not None:
