@@ -49,6 +49,7 @@ _EMPTY = np.zeros(0)
 _NO_POSTURE = np.zeros((2, 0))  # the posture argument of kinematic_stage when it is off
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
 _KEYWORDS = frozenset(_INPUTS)
+_UNSET = object()
 
 
 class Controller:
@@ -154,7 +155,8 @@ class Controller:
         self._no_velocities = np.zeros((2, 0))
         # scratch of the step, never returned: the velocities of the regressor calls
         self._velocities = np.empty((2, n)) if self.uses_dynamics else self._no_velocities
-        self._options_key, self._options_value = None, None
+        self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
+        self._base_key, self._base = _UNSET, None
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -238,11 +240,23 @@ class Controller:
         observer's noise estimate)."""
         key = (state.thresholds, state.rank_loss, state.noise_px)
         if key != self._options_key:
-            self._options_key, self._options_value = key, self._kernel_options(state)
+            self._options_value = self._kernel_options(state)
+        self._options_key = key
         return self._options_value
 
     def _kernel_options(self, state: ControllerState):
-        """``(kinematic_stage constants, dynamic_stage constants, sigma_mod)`` of ``state``."""
+        """``(kinematic_stage constants, dynamic_stage constants)`` of ``state``: those of
+        its thresholds (:meth:`_threshold_options`, kept while they stay) with its dead zone
+        between the two parts."""
+        base_key = (state.thresholds, state.rank_loss)
+        if base_key != self._base_key:
+            self._base_key, self._base = base_key, self._threshold_options(state)
+        head, tail, ds = self._base
+        return (*head, self.dead_zone(state), *tail), ds
+
+    def _threshold_options(self, state: ControllerState):
+        """``(kinematic_stage constants before the dead zone, after it, dynamic_stage
+        constants)`` of ``state``'s thresholds."""
         rb, G = self.robust, self.G
         if rb is None or state.thresholds is None:
             robust, damp, lam_max, guard, y_z, y_p, sigma_mod = False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
@@ -259,15 +273,14 @@ class Controller:
         packed = kinematic_constants(BigT=BigT, values=values, Ez=Ez, ez0=ez0, bz_row=bz_row,
                                      Ep=Ep, ep0=ep0, a_z0=a0[self._sl_z], a_perp0=a0[self._sl_perp],
                                      Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp)
-        ks = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
-              self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod,
-              *ls, self.dead_zone(state), 1e-6, self._split_gravity)
+        head = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
+                self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod, *ls)
         ds = None
         if self.uses_dynamics:
             ds = (self.law, *dynamic_constants(self.dynamics.assembly, a0[self._sl_d],
                                                G.K, G.K1, G.Gamma_d),
                   self._damp_null_space, sigma_mod)
-        return ks, ds
+        return head, (1e-6, self._split_gravity), ds
 
     # -- state: the object's own copy (the former mutating interface, on the values) -------------
     @property
@@ -370,7 +383,7 @@ class Controller:
         returns it as ``StepResult.J_hat``)."""
         return self._J
 
-    def step(self, *args, **kwargs) -> StepResult:
+    def step(self, state=None, measurement=None, reference=None, **keywords) -> StepResult:
         """One evaluation of the law: ``step(state, measurement, reference)``, pure.
 
         Args:
@@ -389,27 +402,10 @@ class Controller:
             ShapeError, NonFiniteInput: naming the bad argument; NotStarted: robust mode
             before :meth:`begin`; RankDeficientJacobian: strict mode.
         """
-        if len(args) == 3 and not kwargs and isinstance(args[0], ControllerState):
-            state, (t, q, dq, x, dx), (x_d, dx_d, ddx_d) = args
-            return self._checked_step(state, t, q, dq, x, dx, x_d, dx_d, ddx_d)
-        if not args and "t" in kwargs:
-            kwargs = dict(kwargs)
-            args = (kwargs.pop("t"),)
-        if len(args) != 1 or kwargs.keys() != _KEYWORDS:
-            raise TypeError("step(state, measurement, reference) or step(t, *, q, dq, x, dx, "
-                            "x_d, dx_d, ddx_d)")
-        res = self._checked_step(self._state, args[0], kwargs["q"], kwargs["dq"], kwargs["x"],
-                                 kwargs["dx"], kwargs["x_d"], kwargs["dx_d"], kwargs["ddx_d"])
-        self._J = res.J_hat
-        return res
-
-    def step_unchecked(self, state: ControllerState, measurement: Measurement,
-                       reference: Reference) -> StepResult:
-        """:meth:`step` for a caller that guarantees C-contiguous float arrays of the right
-        shapes (the loops, after one checked step); a non-finite input gives NaN outputs."""
-        return self._evaluate_state(state, *measurement, *reference)
-
-    def _checked_step(self, state, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
+        if keywords or not isinstance(state, ControllerState):
+            return self._keyword_step(state, measurement, reference, keywords)
+        t, q, dq, x, dx = measurement
+        x_d, dx_d, ddx_d = reference
         asarray = np.ascontiguousarray
         q, dq, x, dx = asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float)
         x_d, dx_d, ddx_d = asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float)
@@ -424,6 +420,27 @@ class Controller:
             raise NonFiniteInput("t")
         return self._evaluate_state(state, float(t), q, dq, x, dx, x_d, dx_d, ddx_d, check=True)
 
+    def _keyword_step(self, t, measurement, reference, keywords) -> StepResult:
+        """The keyword form of :meth:`step`, on :attr:`state`."""
+        if t is None and "t" in keywords:
+            keywords = dict(keywords)
+            t = keywords.pop("t")
+        if (t is None or measurement is not None or reference is not None
+                or keywords.keys() != _KEYWORDS):
+            raise TypeError("step(state, measurement, reference) or step(t, *, q, dq, x, dx, "
+                            "x_d, dx_d, ddx_d)")
+        k = keywords
+        res = self.step(self._state, Measurement(t, k["q"], k["dq"], k["x"], k["dx"]),
+                        Reference(k["x_d"], k["dx_d"], k["ddx_d"]))
+        self._J = res.J_hat
+        return res
+
+    def step_unchecked(self, state: ControllerState, measurement: Measurement,
+                       reference: Reference) -> StepResult:
+        """:meth:`step` for a caller that guarantees C-contiguous float arrays of the right
+        shapes (the loops, after one checked step); a non-finite input gives NaN outputs."""
+        return self._evaluate_state(state, *measurement, *reference)
+
     def _evaluate_state(self, state, t, q, dq, x, dx, x_d, dx_d, ddx_d,
                         check: bool = False) -> StepResult:
         """The law on trusted inputs. The first kernel checks finiteness anyway: a non-finite
@@ -431,7 +448,11 @@ class Controller:
         :class:`NonFiniteInput` naming it."""
         if not state.started:
             raise NotStarted(self.name)
-        ks_consts, ds_consts = self._options(state)
+        key = self._options_key  # (the memo of _options, inline: this runs every step)
+        if state.thresholds is key[0] and state.rank_loss is key[1] and state.noise_px is key[2]:
+            ks_consts, ds_consts = self._options_value
+        else:
+            ks_consts, ds_consts = self._options(state)
         torque = self.uses_dynamics
         if self._kinematics is None:  # the generic route: kinematics computed here
             kin = (*self._no_raw, *self.image.kin.fused(q, dq if torque else None))

@@ -44,6 +44,7 @@ import numpy as np
 
 from ..._numerics import jit
 from ...camera.features import FeatureMeasurement
+from ...laws.state import Measurement, Reference
 from ...model.robot import load_robot
 from ..scenarios.base import run
 from ..scenarios.generic import arm_scenario
@@ -149,7 +150,8 @@ def _time_calls(fn, repeat: int, warmup: int) -> list[float]:
 
 
 def started_controller(scenario, law: str, backend: str = "auto", t: float = 0.0):
-    """``scenario.controller(law, backend=backend)`` started at t on q(0) and its image."""
+    """``scenario.controller(law, backend=backend)`` started at t on q(0) and its image
+    (its own state: :attr:`Controller.state`)."""
     ctrl = scenario.controller(law, backend=backend)
     x0 = FeatureMeasurement(scenario.robot, scenario.camera)(
         np.asarray(scenario.q0, dtype=float), np.zeros(scenario.robot.nv))[0]
@@ -158,11 +160,14 @@ def started_controller(scenario, law: str, backend: str = "auto", t: float = 0.0
 
 
 def time_step(scenario, law: str, repeat: int, warmup: int = 200, backend: str = "auto"):
-    """(median, min, max) [µs] of ``scenario.controller(law, backend=backend).step`` on
-    :func:`step_inputs`."""
+    """(median, min, max) [µs] of the public, checked, pure
+    ``Controller.step(state, measurement, reference)`` on :func:`step_inputs`."""
     ctrl = started_controller(scenario, law, backend)
     t, inputs = step_inputs(scenario)
-    ts = _time_calls(lambda: ctrl.step(t, **inputs), repeat, warmup)
+    state = ctrl.state
+    m = Measurement(t, inputs["q"], inputs["dq"], inputs["x"], inputs["dx"])
+    r = Reference(inputs["x_d"], inputs["dx_d"], inputs["ddx_d"])
+    ts = _time_calls(lambda: ctrl.step(state, m, r), repeat, warmup)
     return statistics.median(ts), min(ts), max(ts)
 
 
