@@ -145,7 +145,7 @@ class _TestController:
 
     def step(self, t, *, q, dq, x, dx, x_d, dx_d, ddx_d):
         """The controller protocol: keyword-only inputs (the simulator's port calls this:
-        no ``_step_trusted`` here)."""
+        the keyword protocol: no state interface here)."""
         self.calls.append(t)
         cmd = self.command(t, q, dq, x, dx, x_d)
         zero = np.zeros(self.n)

@@ -2,16 +2,20 @@
 
 State and contract
 ------------------
-* **State** is the estimates ``[a_d_hat, a_z_hat, a_zperp_hat]`` (:attr:`Controller.estimates`;
-  a_d_hat absent for eq. 39) and what :meth:`Controller.start` fixes once: the start time t0
-  (robust mode's gain ramp runs on ``t - t0``) and, in robust mode with relative thresholds,
-  the damping and rank-guard thresholds from sigma_min(J*^) at the start.
-* :meth:`Controller.step` is a **pure function** of its arguments, the estimates and that
-  start: calling it twice with the same inputs gives the same result, and it changes nothing.
-  It returns the command and the estimate *rates*; **the caller integrates the estimates**
-  (forward Euler at the control period on a real robot, ``a += T * rates``, or together
-  with the plant in a continuous-time simulation) and hands them back with
-  :meth:`Controller.set_estimates`.
+* **State** is a value, :class:`~visadapt.laws.state.ControllerState`: the estimates
+  ``[a_d_hat, a_z_hat, a_zperp_hat]`` (a_d_hat absent for eq. 39), the start time t0 (robust
+  mode's gain ramp runs on ``t - t0``), robust mode's damping and rank-guard thresholds from
+  sigma_min(J*^) at the start, and the image observer's noise level (the dead zone's).
+  :meth:`Controller.initial_state` and :meth:`Controller.begin` make it; nothing in the
+  controller changes it.
+* :meth:`Controller.step` ``(state, measurement, reference)`` is a **pure function**: the
+  same inputs give the same result, and it changes nothing. It returns the command, the
+  estimate *rates* and J*^; **the caller integrates the estimates** (forward Euler at the
+  control period on a real robot, ``state.advance(rates, T)``, or together with the plant in
+  a continuous-time simulation, ``state.with_estimates(a)``).
+* The keyword form (:meth:`Controller.start`, ``step(t, *, q, ...)``,
+  :meth:`Controller.set_estimates`) works on the object's own copy, :attr:`Controller.state`,
+  for a quick try; the loops never use it.
 
 Which arithmetic runs is declared by ``backend`` ("numba": the law kernels of
 :mod:`visadapt.laws.law` compiled; "numpy": the same source as plain numpy; "auto":
@@ -146,7 +150,6 @@ class Controller:
         N, n, K = self.N, self.n, 3 * kin.M
         self._no_raw = (np.zeros((0, 0)), np.zeros((3, 3)))
         self._no_features = (np.zeros((N, K)), np.zeros((N, n, K)), np.zeros((N, 0, K)), np.zeros((N, 0)))
-        self._J = np.empty((2 * N, n))  # J*^ of the latest step (read by the torque feedback)
         self._damp_null_space = bool(robust is not None and robust.null_space_damping)
         if self._damp_null_space and self.least_squares:  # J*^ may be exactly rank deficient
             self._damp_null_space = NULL_SPACE_RANK_REVEALING
@@ -331,11 +334,6 @@ class Controller:
         """Robust mode's (damping, rank-guard) thresholds on sigma_min(J*^) [px m/rad]."""
         return self._state.thresholds
 
-    def set_image_noise(self, sigma_px: float) -> None:
-        """The noise [px per coordinate] of the image points the law steps on
-        (:meth:`ControllerState.with_image_noise` of :attr:`state`; :meth:`dead_zone`)."""
-        self._state = self._state.with_image_noise(sigma_px)
-
     @property
     def rank_loss_sigma(self) -> float | None:
         """sigma_min(J*^) below which damping means rank loss since the start [px m/rad]
@@ -376,12 +374,6 @@ class Controller:
         law = kernels("visadapt.laws.law", "numpy")
         cz, cp, _ = law.weights(*self._ic, a_z, a_perp)
         return law.image_jacobian(JA, cz, cp, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))
-
-    @property
-    def step_jacobian(self) -> np.ndarray:
-        """J*^ (2N, n) [px m/rad] of the latest keyword-form :meth:`step` (the pure form
-        returns it as ``StepResult.J_hat``)."""
-        return self._J
 
     def step(self, state=None, measurement=None, reference=None, **keywords) -> StepResult:
         """One evaluation of the law: ``step(state, measurement, reference)``, pure.
@@ -430,10 +422,8 @@ class Controller:
             raise TypeError("step(state, measurement, reference) or step(t, *, q, dq, x, dx, "
                             "x_d, dx_d, ddx_d)")
         k = keywords
-        res = self.step(self._state, Measurement(t, k["q"], k["dq"], k["x"], k["dx"]),
-                        Reference(k["x_d"], k["dx_d"], k["ddx_d"]))
-        self._J = res.J_hat
-        return res
+        return self.step(self._state, Measurement(t, k["q"], k["dq"], k["x"], k["dx"]),
+                         Reference(k["x_d"], k["dx_d"], k["ddx_d"]))
 
     def step_unchecked(self, state: ControllerState, measurement: Measurement,
                        reference: Reference) -> StepResult:
@@ -488,17 +478,3 @@ class Controller:
         self._torque.dynamic_stage(*Ys, est, s, J, lam * lam * self._k_mean, tau, rates,
                                    *ds_consts)
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0, J)
-
-    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, check: bool = False) -> StepResult:
-        """The keyword-form step on trusted inputs, on :attr:`state`."""
-        res = self._evaluate_state(self._state, t, q, dq, x, dx, x_d, dx_d, ddx_d, check)
-        self._J = res.J_hat
-        return res
-
-    # the simulator's former entry points (same positional order as before)
-    _step_trusted = _evaluate
-
-    def _set_estimates_trusted(self, value: np.ndarray) -> None:
-        """:meth:`set_estimates` without the check and the copy (``value`` is not modified
-        afterwards by the caller)."""
-        self._state = self._state._replace(estimates=value)

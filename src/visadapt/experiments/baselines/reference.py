@@ -32,9 +32,6 @@ class ReferenceLaw(Baseline):
         dq_r, rates, z_hat, sigma = self.reference(t, q, dq, x, dx, x_d, dx_d, est)
         return StepResult(dq_r.copy(), rates, x - x_d, z_hat, sigma, dq - dq_r, dq_r)
 
-    _step_trusted = _evaluate
-    _set_estimates_trusted = Baseline.set_estimates
-
 
 def finite_or_zero(v: np.ndarray) -> np.ndarray:
     """v with non-finite entries replaced by zeros (a reference through a zero depth)."""

@@ -114,6 +114,3 @@ class TorqueForm(Baseline):
         if self.ramp is not None:
             rates[:p] *= self.ramp(t - self._t0)
         return StepResult(tau, rates, x - x_d, z_hat, sigma, s, dq_r, ddq_r)
-
-    _step_trusted = _evaluate
-    _set_estimates_trusted = Baseline.set_estimates
