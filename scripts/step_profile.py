@@ -84,9 +84,10 @@ def main() -> int:
     kin, torque = c.image.kin, c.uses_dynamics
     raw = (*kin.raw(q), *c._no_features)
     est = c.estimates
-    out = (np.empty(N), c._J, np.empty(2 * N), np.empty(n), np.empty(n) if torque else np.zeros(0),
+    ks_consts, ds_consts = c._options(c.state)  # the kernels' constants of the state
+    out = (np.empty(N), np.empty((2 * N, n)), np.empty(2 * N), np.empty(n), np.empty(n) if torque else np.zeros(0),
            np.empty(n), np.empty(est.size), c._velocities)
-    kargs = (*raw, est, x, dx, xd, dxd, ddxd, q, dq, np.zeros((2, 0)), 0.1, *out, *c._ks_consts)
+    kargs = (*raw, est, x, dx, xd, dxd, ddxd, q, dq, np.zeros((2, 0)), 0.1, *out, *ks_consts)
     names = list(inspect.signature(plain_law.kinematic_stage).parameters)
     ns: dict = {}
     exec(f"def noop({', '.join(names)}):\n    return 0.0, 0.0, -1\n", ns)
@@ -102,8 +103,8 @@ def main() -> int:
         tau, rates = np.empty(n), np.empty(est.size)
         rows += [("Pinocchio: torque regressors", median_us(lambda: c.dynamics.raw(q, dq, dq_r, ddq_r, vel))),
                  ("torque kernel (dynamic_stage)",
-                  median_us(lambda: c._torque.dynamic_stage(*Ys, est, out[5], c._J, 0.0, tau, rates,
-                                                            *c._ds_consts)))]
+                  median_us(lambda: c._torque.dynamic_stage(*Ys, est, out[5], out[1], 0.0, tau, rates,
+                                                            *ds_consts)))]
     print(f"{args.robot}, {args.controller}, robust mode: {allocs} arrays allocated per step")
     for name, us in rows:
         print(f"  {name:52s} {us:6.1f} us")

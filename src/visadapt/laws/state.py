@@ -8,8 +8,6 @@ continuous-time simulation, ``state.with_estimates(a)`` at each integrator stage
 a state is ever written in place; each change is a new state.
 """
 
-from __future__ import annotations
-
 from typing import NamedTuple
 
 import numpy as np
@@ -49,7 +47,7 @@ class ControllerState(NamedTuple):
     rank_loss: float | None = None
     noise_px: float | None = None
 
-    def with_estimates(self, estimates) -> ControllerState:
+    def with_estimates(self, estimates) -> "ControllerState":
         """The same state with other estimates (same size; checked finite, copied).
 
         Raises:
@@ -57,12 +55,12 @@ class ControllerState(NamedTuple):
         a = _frozen(as_vector(estimates, "estimates", self.estimates.size).copy())
         return self._replace(estimates=a)
 
-    def advance(self, rates: np.ndarray, dt: float) -> ControllerState:
+    def advance(self, rates: np.ndarray, dt: float) -> "ControllerState":
         """Forward Euler over ``dt`` [s]: estimates ``a + dt * rates`` (no check: the loops
         check the rates with their output guard)."""
         return self._replace(estimates=_frozen(self.estimates + dt * rates))
 
-    def with_image_noise(self, sigma_px: float | None) -> ControllerState:
+    def with_image_noise(self, sigma_px: float | None) -> "ControllerState":
         """The same state with the image observer's noise estimate [px per coordinate]."""
         return self._replace(noise_px=None if sigma_px is None else float(sigma_px))
 

@@ -27,8 +27,9 @@ def sense(predict: Prediction, state: ControllerState, k: int, q, dq, x_d, x_fra
           gap: float | None = None):
     """``(x, dx, state)`` at instant ``k`` with the latency compensation: the frame
     ``x_frame`` captured at instant ``k_c`` (None: no frame, lost) moved forward by the
-    estimated motion since (:meth:`Prediction.at`), and ``state`` with the observer's latest
-    noise estimate (the law's dead zone reads it there)."""
+    estimated motion since (:meth:`Prediction.at`; ``dt`` [s] since the previous instant,
+    ``gap`` [s] the frame interval), and ``state`` with the observer's latest noise estimate
+    [px] (the law's dead zone reads it there)."""
     if x_frame is None:
         x, dx = predict.at(k, q, dq, x_d, dt=dt)
     else:
