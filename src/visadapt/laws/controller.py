@@ -159,6 +159,7 @@ class Controller:
         # scratch of the step, never returned: the velocities of the regressor calls
         self._velocities = np.empty((2, n)) if self.uses_dynamics else self._no_velocities
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
+        self._J_shape = (2 * N, n)
         self._base_key, self._base = _UNSET, None
         self.reset()
         if self.backend == "numba":
@@ -438,8 +439,8 @@ class Controller:
         :class:`NonFiniteInput` naming it."""
         if not state.started:
             raise NotStarted(self.name)
-        key = self._options_key  # (the memo of _options, inline: this runs every step)
-        if state.thresholds is key[0] and state.rank_loss is key[1] and state.noise_px is key[2]:
+        th, rl, nz = self._options_key  # (the memo of _options, inline: this runs every step)
+        if state.thresholds is th and state.rank_loss is rl and state.noise_px is nz:
             ks_consts, ds_consts = self._options_value
         else:
             ks_consts, ds_consts = self._options(state)
@@ -458,7 +459,7 @@ class Controller:
         z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
         ddq_r, velocities = (np.empty(n), self._velocities) if torque else (_EMPTY, self._no_velocities)
         rates = np.empty(est.size)
-        J = np.empty((2 * N, n))
+        J = np.empty(self._J_shape)
         sigma, lam, bad = self._law.kinematic_stage(
             *kin, est, x, dx, x_d, dx_d, ddx_d, q, dq, posture, t - state.t0,
             z_hat, J, error, dq_r, ddq_r, s, rates, velocities, *ks_consts)
