@@ -27,12 +27,10 @@ class ReferenceLaw(Baseline):
         """``(dq_r (n,) [rad/s], rates (like est), z_hat (N,) [m], sigma_min)`` for the
         estimates ``est`` at time t [s]; pure."""
 
-    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
-        dq_r, rates, z_hat, sigma = self.reference(t, q, dq, x, dx, x_d, dx_d, self._est)
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, est=None) -> StepResult:
+        est = self._est if est is None else est
+        dq_r, rates, z_hat, sigma = self.reference(t, q, dq, x, dx, x_d, dx_d, est)
         return StepResult(dq_r.copy(), rates, x - x_d, z_hat, sigma, dq - dq_r, dq_r)
-
-    _step_trusted = _evaluate
-    _set_estimates_trusted = Baseline.set_estimates
 
 
 def finite_or_zero(v: np.ndarray) -> np.ndarray:

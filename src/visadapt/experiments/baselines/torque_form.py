@@ -93,8 +93,8 @@ class TorqueForm(Baseline):
         super().start(t, q=q, x=x, x_d=x_d)
         self.inner.start(t, q=q, x=x, x_d=x_d)
 
-    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d) -> StepResult:
-        p, est = self.p, self._est
+    def _evaluate(self, t, q, dq, x, dx, x_d, dx_d, ddx_d, est=None) -> StepResult:
+        p, est = self.p, (self._est if est is None else est)
         inner_est = est[p:]
         ref = self.inner.reference
         dq_r, rates_in, z_hat, sigma = ref(t, q, dq, x, dx, x_d, dx_d, inner_est)
@@ -114,6 +114,3 @@ class TorqueForm(Baseline):
         if self.ramp is not None:
             rates[:p] *= self.ramp(t - self._t0)
         return StepResult(tau, rates, x - x_d, z_hat, sigma, s, dq_r, ddq_r)
-
-    _step_trusted = _evaluate
-    _set_estimates_trusted = Baseline.set_estimates
