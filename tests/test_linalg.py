@@ -15,9 +15,9 @@ import pytest
 from visadapt._numerics import jit as _jit
 from visadapt._numerics.rank import RANK_RTOL, independent_columns, right_pinv
 
-NUMBA = _jit.numba_available()
-BACKENDS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
-    not NUMBA, reason="the numba backend needs the 'fast' extra"))]
+#: both backends, always: the test extras install numba (the 'fast' extra), so a missing
+#: compiled backend fails here instead of passing by skipping
+BACKENDS = ["numpy", "numba"]
 
 
 def interaction_matrix(points, depth=1.0):
@@ -141,7 +141,6 @@ def test_solve_small_regular_and_non_finite_input(backend):
     assert np.isnan(la.solve_small(np.full((3, 3), np.nan), np.ones(3))).all()
 
 
-@pytest.mark.skipif(not NUMBA, reason="the numba backend needs the 'fast' extra")
 def test_solve_small_backends_agree_on_singular_and_symmetric_input():
     """Symmetric matrices tie in |A_ij| = |A_ji|: both backends must pick the same pivots."""
     rng = np.random.default_rng(8)

@@ -88,13 +88,16 @@ def test_shell_blocks_use_real_visadapt_commands():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("index", range(len(shell_commands())))
+def simulating_commands():
+    """The README's ``paper`` and ``run`` commands (the others are parsed above)."""
+    return [c for c in shell_commands() if c[1].command in ("paper", "run")]
+
+
+@pytest.mark.parametrize("index", range(len(simulating_commands())))
 def test_shell_block_command_runs_and_reruns(index, tmp_path, monkeypatch):
     from visadapt.cli.main import main
 
-    words, args = shell_commands()[index]
-    if args.command not in ("paper", "run"):
-        pytest.skip("only paper and run commands are run here")
+    words, args = simulating_commands()[index]
     for extra in (("--plant",), ("--vision",)):
         if any(w in words for w in extra):
             pytest.importorskip("mujoco" if extra[0] == "--plant" else "cv2")
