@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..camera.features import FeatureMeasurement
+from ..drivers.protocol import DriverBase, DriverClosed
 from ..errors import InputError
 from ..runtime.frames import CameraFrames
 from ..servo.joints import JointMap
@@ -25,8 +26,8 @@ from ..sim import make_plant
 __all__ = ["FakeDriver", "FakeTracker"]
 
 
-class FakeDriver:
-    """A simulated arm behind a driver's interface.
+class FakeDriver(DriverBase):
+    """A simulated arm behind the :class:`~visadapt.drivers.Driver` protocol.
 
     Args:
         robot: the TRUE robot (its inertias drive the plant).
@@ -39,8 +40,12 @@ class FakeDriver:
 
     Attributes:
         joint_names: the names of the arrays ``read`` returns and ``send`` takes.
-        period: 1 / rate [s].
+        period: 1 / rate [s]. command_kind: ``kind``.
+        compensates_gravity: False (the plant's gravity acts; the law's model keeps it).
     """
+
+    name = "fake arm"
+    compensates_gravity = False
 
     def __init__(self, robot, kind: str = "torque", rate: float = 1000.0, q0=None, plant=None,
                  joint_names=None, clock0: float = 1000.0):
@@ -57,15 +62,29 @@ class FakeDriver:
         self.plant.reset(q0.copy(), np.zeros(robot.nv))
         self.time = float(clock0)
         self.sent = 0
+        self.stopped = False
+
+    @property
+    def command_kind(self) -> str:
+        """"torque" or "velocity" (the driver's ``kind``)."""
+        return self.kind
+
+    def stop(self) -> None:
+        """Stop the arm: later ``read``/``send`` raise DriverClosed (idempotent)."""
+        self.stopped = True
 
     def read(self) -> tuple[float, np.ndarray, np.ndarray]:
         """``(t [s], positions [rad], velocities [rad/s])`` in the driver's joint order."""
+        if self.stopped:
+            raise DriverClosed(self.name)
         p = self.plant
         return self.time, self._map.from_configuration(p.q), self._map.to_driver(p.dq)
 
     def send(self, command) -> None:
         """Apply ``command`` (driver order: N m or rad/s; extra joints ignored) for one
         period, then return (a real driver returns at once and ``read`` waits)."""
+        if self.stopped:
+            raise DriverClosed(self.name)
         cmd = np.asarray(command, dtype=float)
         if cmd.shape != (len(self.joint_names),):
             raise InputError(f"send: expected {len(self.joint_names)} values (one per driver "

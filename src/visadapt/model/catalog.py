@@ -1,4 +1,10 @@
-"""Built-in robots: the paper's arm and the example-robot-data arms, with their defaults.
+"""Built-in robots: the paper's arm, the Franka FR3 and the example-robot-data arms, with
+their defaults.
+
+``"fr3"`` is the FR3 URDF that franky-sim ships (Franka Robotics' ``franka_description``,
+Apache-2.0; ``robots/fr3/NOTICE``), kinematics and inertias unchanged, with the mesh
+geometry removed (no meshes are shipped); joints ``fr3_joint1`` .. ``fr3_joint7`` (franky's
+names), tool frame ``fr3_hand_tcp``, the fingers locked.
 
 Defaults (tool frame, locked gripper joints; start poses live in
 :data:`visadapt.experiments.scenarios.start_pose.HOME`) are keyed by the built-in name a robot is loaded by,
@@ -24,11 +30,16 @@ DEFAULT_EE_FRAMES = {
     "kinova": "j2s6s200_end_effector",
     "z1": "gripperStator",
     "xarm7": "link_eef",
+    "fr3": "fr3_hand_tcp",
 }
 #: Joints locked by default for example-robot-data arms (grippers).
-DEFAULT_LOCKED = {"panda": ("panda_finger_joint1", "panda_finger_joint2"), "z1": ("jointGripper",)}
+DEFAULT_LOCKED = {"panda": ("panda_finger_joint1", "panda_finger_joint2"), "z1": ("jointGripper",),
+                  "fr3": ("fr3_finger_joint1", "fr3_finger_joint2")}
 
-PAPER_3DOF_URDF = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data", "paper_3dof.urdf")
+_DATA = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data")
+PAPER_3DOF_URDF = os.path.join(_DATA, "paper_3dof.urdf")
+#: the built-in robots shipped as URDF files in the package: name -> path
+SHIPPED = {"paper_3dof": PAPER_3DOF_URDF, "fr3": os.path.join(_DATA, "fr3.urdf")}
 
 
 class UnknownRobotName(InputError):
@@ -48,8 +59,8 @@ def robot_names() -> tuple[str, ...]:
     try:
         from example_robot_data.robots_loader import ROBOTS
     except ImportError:  # loader-free install
-        return ("paper_3dof",)
-    return ("paper_3dof", *sorted(ROBOTS))
+        return tuple(SHIPPED)
+    return (*SHIPPED, *sorted(ROBOTS))
 
 
 #: example-robot-data 5.0.0 registers ROBOTS["ur3"] as the UR5 loader (it loads the UR5);

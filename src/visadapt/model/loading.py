@@ -7,12 +7,13 @@ import os
 import re
 
 from ..errors import InputError, JointNotFound, RobotFileNotFound, short
-from .catalog import DEFAULT_LOCKED, PAPER_3DOF_URDF, erd_urdf
+from .catalog import DEFAULT_LOCKED, SHIPPED, erd_urdf
 
 
 def resolve_source(source, package_dirs) -> tuple[str, tuple[str, ...], str | None]:
-    """``(URDF path, package folders, built-in name or None)`` of a URDF path, ``"paper_3dof"``
-    or an example-robot-data name; a URDF's own folder resolves ``package://`` by default."""
+    """``(URDF path, package folders, built-in name or None)`` of a URDF path, a shipped
+    built-in (``"paper_3dof"``, ``"fr3"``) or an example-robot-data name; a URDF's own folder resolves
+    ``package://`` by default."""
     if not isinstance(source, str | os.PathLike):
         raise InputError(f"robot: expected a URDF path or a robot name, got {short(source)}")
     source = str(source)
@@ -21,8 +22,8 @@ def resolve_source(source, package_dirs) -> tuple[str, tuple[str, ...], str | No
     pkg = package_folders(package_dirs)
     looks_like_path = (source.endswith((".urdf", ".xacro", ".xml")) or os.sep in source
                        or source.startswith("."))
-    if source == "paper_3dof":
-        return PAPER_3DOF_URDF, pkg, "paper_3dof"
+    if source in SHIPPED:
+        return SHIPPED[source], pkg, source
     if looks_like_path:
         if not os.path.isfile(source):
             raise RobotFileNotFound(source)

@@ -1,0 +1,1 @@
+../../../robots/fr3/fr3.urdf

@@ -1,0 +1,183 @@
+"""A Franka arm (FR3, Panda) through franky (pip ``franky-control``, extra ``franka``).
+
+:class:`FrankyDriver` is a :class:`~visadapt.drivers.protocol.Driver`:
+
+* ``read()`` blocks until the robot's next 1 kHz state (its clock: ``RobotState.time``, in
+  seconds since the robot's controller started; not the wall clock, not the camera's) and
+  returns the 7 arm joints (``fr3_joint1`` .. ``fr3_joint7``).
+* ``send(command)`` streams the command. The motion starts on the first ``send``, so build
+  and :meth:`~visadapt.servo.ServoLoop.start` the servo loop BEFORE it: the torque motion's
+  watchdog ends the motion when no torque arrives for ``signal_timeout`` (50 ms).
+  ``"torque"`` mode: a ``SimpleTorqueMotion`` (``set_torque`` each tick; libfranka adds
+  gravity, so ``compensates_gravity`` is True). ``"velocity"`` mode: franky 2.0 has no
+  streaming joint-velocity motion, so a ``JointImpedanceTrackingMotion`` tracks the
+  reference ``q_ref += v T`` with ``dq_ref = v`` (``q_ref`` kept within ``max_lead`` of the
+  measured ``q``).
+* franky reports a dead motion only through ``poll_motion()``: ``set_torque`` on a motion
+  that a reflex or the watchdog ended is silently ignored. Every ``read`` and ``send`` polls
+  the motion and raises :class:`~visadapt.drivers.protocol.RobotFault` with franky's reason
+  instead; after a fault nothing more is sent.
+* ``stop()`` ends the motion (``robot.stop()``, then waits for it); idempotent, never raises;
+  runs on leaving a ``with`` block however it is left.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..errors import InputError, ShapeError
+from .protocol import DriverBase, DriverClosed, RobotFault
+
+__all__ = ["FrankyDriver", "FR3_JOINTS", "FRANKA_TORQUE_RATE"]
+
+FR3_JOINTS = [f"fr3_joint{i}" for i in range(1, 8)]
+#: libfranka's torque rate limit [N m/s] (1 N m per 1 ms cycle)
+FRANKA_TORQUE_RATE = 1000.0
+
+
+def _franky():
+    try:
+        import franky
+    except ImportError as exc:  # pragma: no cover - depends on the install
+        raise InputError("the franky driver needs franky: pip install 'visadapt[franka]'"
+                         ) from exc
+    return franky
+
+
+class FrankyDriver(DriverBase):
+    """A Franka arm behind franky (module docstring).
+
+    Args:
+        host: the robot's (FCI) address, e.g. "172.16.0.2", or franky-sim's loopback one.
+        mode: "torque" (N m, gravity compensated by the robot) or "velocity" (rad/s).
+        realtime: enforce libfranka's real-time check (True on the robot's PC with a
+            real-time kernel; False for a simulator or a desktop).
+        signal_timeout: the torque motion's watchdog [s] (franky's default 50 ms).
+        state_timeout: ``read`` raises RobotFault when no new state arrives for this [s].
+        max_lead: velocity mode: the largest reference lead over the measured q [rad].
+        robot: an existing ``franky.Robot`` (then ``host`` only names it in messages).
+    """
+
+    period = 0.001
+    compensates_gravity = True
+
+    def __init__(self, host: str, mode: str = "torque", *, realtime: bool = False,
+                 signal_timeout: float = 0.05, state_timeout: float = 0.5,
+                 max_lead: float = 0.05, robot=None):
+        if mode not in ("torque", "velocity"):
+            raise InputError(f"franky driver mode {mode!r}: valid are 'torque', 'velocity'")
+        self.franky = fr = _franky()
+        self.name = f"Franka at {host}"
+        self.command_kind = mode
+        self.joint_names = list(FR3_JOINTS)
+        self.signal_timeout, self.state_timeout = float(signal_timeout), float(state_timeout)
+        self.max_lead = float(max_lead)
+        try:
+            rt = fr.RealtimeConfig.Enforce if realtime else fr.RealtimeConfig.Ignore
+            self.robot = robot if robot is not None else fr.Robot(host, realtime_config=rt)
+            self.robot.recover_from_errors()
+        except Exception as exc:  # franky's exceptions are not one class
+            raise RobotFault(self.name, f"cannot connect: {type(exc).__name__}: {exc}"
+                             ) from None
+        self.motion = None
+        self._fault: str | None = None
+        self._closed = False
+        self._t_last = -math.inf
+        self._q = np.zeros(7)
+        self._q_ref = None
+        self.sent = 0
+
+    # -- faults ------------------------------------------------------------------------------
+    def _check(self) -> None:
+        if self._closed:
+            raise DriverClosed(self.name)
+        if self._fault is not None:
+            raise RobotFault(self.name, self._fault)
+        if self.motion is None:
+            return
+        try:
+            finished = self.robot.poll_motion()
+        except Exception as exc:
+            finished, why = True, f"{type(exc).__name__}: {exc}"
+        else:
+            why = "the motion ended by itself"
+        if finished:
+            self._fault, self.motion = why, None
+            raise RobotFault(self.name, why)
+
+    # -- the protocol --------------------------------------------------------------------------
+    def read(self) -> tuple[float, np.ndarray, np.ndarray]:
+        """``(t [s] robot clock, q (7,) [rad], dq (7,) [rad/s])`` of the next state."""
+        self._check()
+        deadline = time.monotonic() + self.state_timeout
+        while True:
+            s = self.robot.state
+            t = s.time.to_sec()
+            if t > self._t_last:
+                break
+            if time.monotonic() > deadline:
+                self._fault = f"no robot state for {self.state_timeout:g} s"
+                raise RobotFault(self.name, self._fault)
+            time.sleep(5e-5)
+        self._t_last = t
+        self._q = np.array(s.q, dtype=float)
+        return t, self._q.copy(), np.array(s.dq, dtype=float)
+
+    def send(self, command) -> None:
+        """Stream one command (7,) [N m or rad/s]; starts the motion on the first call."""
+        self._check()
+        cmd = np.asarray(command, dtype=float)
+        if cmd.shape != (7,):
+            raise ShapeError("command (one per joint of " + ", ".join(self.joint_names) + ")",
+                             (7,), cmd.shape)
+        if not np.isfinite(cmd).all():
+            self.stop()
+            raise RobotFault(self.name, f"non-finite command {cmd.tolist()} (stopped)")
+        try:
+            if self.motion is None:
+                self._start(cmd)
+            elif self.command_kind == "torque":
+                self.motion.set_torque(cmd)
+            else:
+                self._track(cmd)
+        except RobotFault:
+            raise
+        except Exception as exc:
+            self._fault = f"{type(exc).__name__}: {exc}"
+            self.stop()
+            raise RobotFault(self.name, self._fault) from None
+        self.sent += 1
+
+    def _start(self, cmd: np.ndarray) -> None:
+        fr = self.franky
+        if self.command_kind == "torque":
+            self.motion = fr.SimpleTorqueMotion(initial_torque=cmd,
+                                                signal_timeout=self.signal_timeout)
+        else:
+            self._q_ref = self._q.copy()
+            self.motion = fr.JointImpedanceTrackingMotion()
+            self._track(cmd)
+        self.robot.move(self.motion, asynchronous=True)
+
+    def _track(self, v: np.ndarray) -> None:
+        q_ref = self._q_ref + v * self.period
+        np.clip(q_ref, self._q - self.max_lead, self._q + self.max_lead, out=q_ref)
+        self._q_ref = q_ref
+        self.motion.set_reference(self.franky.JointReference(q=q_ref, dq=v))
+
+    def stop(self) -> None:
+        """End the motion and wait for it (at most 1 s); idempotent, never raises."""
+        if self._closed:
+            return
+        self._closed = True
+        motion, self.motion = self.motion, None
+        if motion is not None:
+            try:
+                self.robot.stop()
+                self.robot.join_motion(timeout=1.0)
+            except Exception:  # the motion may already be dead: stopping is what matters
+                pass
+        self.robot = None  # closes the connection (libfranka allows one client)

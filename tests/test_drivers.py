@@ -1,0 +1,125 @@
+"""The Driver protocol, the fake arm behind it, the built-in FR3 and the franky driver
+against franky-sim (libfranka's protocol on MuJoCo's FR3, over loopback)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from visadapt import load_robot
+from visadapt.drivers import Driver, DriverBase, DriverClosed, RobotFault, check_driver
+from visadapt.errors import InputError, ShapeError
+from visadapt.experiments.fake import FakeDriver
+
+
+def test_fake_driver_is_a_driver_and_stops_on_an_exception():
+    robot = load_robot("paper_3dof")
+    driver = FakeDriver(robot, "velocity")
+    check_driver(driver)
+    assert isinstance(driver, Driver)
+    assert driver.command_kind == "velocity" and driver.compensates_gravity is False
+    with pytest.raises(RuntimeError, match="user code failed"), driver:
+        driver.read()
+        raise RuntimeError("user code failed")
+    assert driver.stopped
+    with pytest.raises(DriverClosed):
+        driver.read()
+    with pytest.raises(DriverClosed):
+        driver.send(np.zeros(len(driver.joint_names)))
+    driver.stop()  # idempotent
+
+
+class _Half(DriverBase):
+    joint_names, period, command_kind = ["a", "b"], 0.001, "current"
+
+    def read(self):
+        return 0.0, np.zeros(2), np.zeros(2)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({}, "lacks send, stop, compensates_gravity"),
+    ({"send": print, "stop": print, "compensates_gravity": True}, "command_kind 'current'"),
+    ({"send": print, "stop": print, "compensates_gravity": True, "command_kind": "torque",
+      "period": -1.0}, "period -1.0"),
+    ({"send": print, "stop": print, "compensates_gravity": True, "command_kind": "torque",
+      "joint_names": ["a", "a"]}, "distinct names"),
+])
+def test_check_driver_names_what_is_wrong(change, match):
+    d = _Half()
+    for k, v in change.items():
+        setattr(d, k, v)
+    with pytest.raises(InputError, match=match):
+        check_driver(d)
+
+
+def test_builtin_fr3_has_franky_joint_names_and_the_tcp():
+    robot = load_robot("fr3")
+    assert robot.joint_names == tuple(f"fr3_joint{i}" for i in range(1, 8))
+    assert robot.ee_frame == "fr3_hand_tcp"
+    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+    assert np.allclose(lo[3], -3.077) and np.allclose(hi[5], 4.6216)
+    assert np.allclose(robot.model.effortLimit, [87] * 4 + [12] * 3)
+
+
+# -- franky against franky-sim ------------------------------------------------------------------
+
+franky_sim = pytest.importorskip("franky_sim")
+pytest.importorskip("franky")
+
+
+@pytest.fixture(scope="module")
+def sim_host():
+    from franky_sim import SimulationServer
+    from franky_sim.mujoco_simulator import MujocoSimulator
+
+    sim = MujocoSimulator()
+    sim.init()
+    sim.add_robot()
+    server = SimulationServer(sim)
+    server.init()
+    server.run_async()
+    yield sim.robots[0].hostname
+    server.cleanup()
+
+
+def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim_host):
+    from visadapt.drivers.franky import FrankyDriver
+
+    with FrankyDriver(sim_host, "torque") as d:
+        check_driver(d)
+        assert d.compensates_gravity and d.joint_names[0] == "fr3_joint1"
+        t0, q0, _ = d.read()
+        for _ in range(100):
+            t, q, dq = d.read()
+            d.send(np.zeros(7))
+        assert t - t0 == pytest.approx(0.1, abs=0.003)  # the robot's clock, 1 kHz
+        assert np.abs(q - q0).max() < 1e-2  # gravity compensated by the robot
+        with pytest.raises(ShapeError):
+            d.send(np.zeros(6))
+        time.sleep(0.15)  # longer than the 50 ms signal timeout
+        with pytest.raises(RobotFault, match="TorqueSignalTimeout"):
+            d.read()
+        with pytest.raises(RobotFault):  # latched: nothing more is sent
+            d.send(np.zeros(7))
+    with pytest.raises(DriverClosed):
+        d.read()
+
+
+def test_franky_velocity_moves_the_joint_and_stops(sim_host):
+    from visadapt.drivers.franky import FrankyDriver
+
+    with FrankyDriver(sim_host, "velocity") as d:
+        _, q0, _ = d.read()
+        v = np.zeros(7)
+        v[0] = 0.2
+        for _ in range(400):
+            d.read()
+            d.send(v)
+        _, q1, _ = d.read()
+        assert 0.03 < q1[0] - q0[0] < 0.1 and np.abs(q1[1:] - q0[1:]).max() < 0.01
+        with pytest.raises(RobotFault, match="non-finite"):
+            d.send(np.full(7, np.nan))
+    with pytest.raises(InputError, match="valid are 'torque', 'velocity'"):
+        FrankyDriver(sim_host, "position")
