@@ -63,6 +63,7 @@ class FrankyDriver(DriverBase):
 
     period = 0.001
     compensates_gravity = True
+    torque_rate = FRANKA_TORQUE_RATE  # [N m/s], libfranka's limit (the supervisor keeps to it)
 
     def __init__(self, host: str, mode: str = "torque", *, realtime: bool = False,
                  signal_timeout: float = 0.05, state_timeout: float = 0.5,
