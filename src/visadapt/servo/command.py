@@ -26,18 +26,21 @@ class ServoCommand:
             (the latest good frame is older than ``stale_after``).
         adapting: whether the estimates integrate this step's rates (not while missing/stale).
         step: the controller's :class:`~visadapt.laws.StepResult` (error, z_hat,
-            sigma_min, s, unclipped command, rates).
+            sigma_min, s, unclipped command, rates); None once stopped.
+        stopped: why the supervisor stopped the arm (``command`` is then its safe command,
+            latched until :meth:`~visadapt.servo.ServoLoop.reset`), or None.
     """
 
     __slots__ = ("command", "driver_command", "kind", "clipped", "x", "dx", "x_d",
-                 "measurement", "adapting", "step", "_task", "_t")
+                 "measurement", "adapting", "step", "stopped", "_task", "_t")
 
     def __init__(self, command, driver_command, kind, clipped, x, dx, x_d, measurement,
-                 adapting, step, task=None, t_rel: float = 0.0):
+                 adapting, step, task=None, t_rel: float = 0.0, stopped=None):
         self.command, self.driver_command, self.kind, self.clipped = (
             command, driver_command, kind, clipped)
         self.x, self.dx, self.x_d, self.measurement, self.adapting, self.step = (
             x, dx, x_d, measurement, adapting, step)
+        self.stopped = stopped
         self._task, self._t = task, t_rel  # the task trajectory (None: x_d), time since start
 
     @property

@@ -56,6 +56,7 @@ from .command import ServoCommand, within_limits
 from .joints import JointMap
 from .log import ServoLog, judged_status, log_result
 from .measurement import FrameTracker, check_capture_time
+from .safety import LoopSafety, driver_model
 
 __all__ = ["ServoLoop", "ServoCommand"]
 
@@ -90,8 +91,16 @@ class ServoLoop:
             (``between_frames`` applies without the latency compensation).
         max_step: the longest time step the estimates integrate over [s] (default 10 control
             periods; a stalled loop does not make a jump).
-        max_joint_speed [rad/s], max_error_px [px]: :class:`~visadapt.errors.Diverged` above.
+        max_joint_speed [rad/s], max_error_px [px]: :class:`~visadapt.errors.Diverged` above
+            (default: from the limits with the supervisor, else 50 rad/s and 1e4 px).
         record: keep the log (:meth:`result`, :meth:`save`).
+        driver: a :class:`~visadapt.drivers.Driver`: the control period, the joint names and
+            the command kind are the driver's (a law it cannot take is refused), and the law
+            runs on a copy of ``robot`` without gravity when the robot compensates it.
+        safety: the :class:`~.supervisor.Supervisor` (limits, latched stop, frame gating,
+            torque rate; :mod:`~.supervisor`): None: on with a driver, off without; True /
+            False; or a Supervisor. Once it stops, every update returns its safe command
+            (``ServoCommand.stopped`` says why) until :meth:`reset`.
 
     Raises:
         InputError, ShapeError: bad arguments (naming them and what is valid).
@@ -101,8 +110,12 @@ class ServoLoop:
                  mode: str = "robust", control_period: float = 0.001, joint_names=None,
                  limits=None, setup: LawSetup | None = None, velocity_filter: float = 0.02,
                  between_frames: str = "hold", stale_after: float = 0.25,
-                 max_step: float | None = None, max_joint_speed: float = 50.0,
-                 max_error_px: float = 1.0e4, record: bool = True):
+                 max_step: float | None = None, max_joint_speed: float | None = None,
+                 max_error_px: float | None = None, record: bool = True, driver=None,
+                 safety=None):
+        if driver is not None:
+            robot = driver_model(robot, driver)
+            control_period, joint_names = driver.period, list(driver.joint_names)
         Tc = float(control_period)
         if not (math.isfinite(Tc) and Tc > 0):
             raise InputError(f"control_period must be a positive number of seconds, got "
@@ -113,6 +126,14 @@ class ServoLoop:
         self.setup.check(robot, controller, mode)
         self.kind_name = controller
         self.command_kind = self.setup.command_kind
+        self.driver = driver
+        if safety is None:
+            safety = driver is not None
+        self.safety = None if safety is False else LoopSafety(
+            robot, camera, self.command_kind, driver, None if safety is True else safety)
+        if self.safety is not None and driver is not None:
+            from .supervisor import refuse_setup
+            refuse_setup(camera, law_kind=self.command_kind, driver=driver)
         self.target_spec = self.setup.target(target, 2 * robot.n_features)
         self.joints = JointMap(robot, joint_names) if joint_names is not None else None
         self._plain = self.joints is None
@@ -127,7 +148,9 @@ class ServoLoop:
         self._between_predict = self.frames.predict
         self.max_step = 10 * Tc if max_step is None else float(max_step)
         self._cap_tol = 1e-6 * Tc  # a capture time this far after the tick: its rounding
-        self.guard = Guard(max_joint_speed, max_error_px, -math.inf)
+        speed, err = self.safety.thresholds() if self.safety is not None else (50.0, 1.0e4)
+        self.guard = Guard(speed if max_joint_speed is None else max_joint_speed,
+                           err if max_error_px is None else max_error_px, -math.inf)
         self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
         self.controller = None
@@ -185,8 +208,11 @@ class ServoLoop:
             raise ShapeError("x (measured image points)", (2 * self.robot.n_features,), x.shape)
         if not np.isfinite(x).all():
             raise NonFiniteInput("x (the start needs a measured image)")
+        if self.safety is not None:
+            self.safety.start(t, q, self.target_spec(0.0)[0])
         self.frames.reset()
         self.frames.frame(x, t)
+        self._x_used = x
         self.controller, trajectory, self.loop_options = self.setup.build(
             self.kind_name, q, x, self.target_spec, self.control_period)
         self.target = Target(trajectory, x.size)
@@ -265,10 +291,15 @@ class ServoLoop:
         if not (self._plain and type(dq) is ndarray and dq.dtype is _F64
                 and dq.shape == self._v_shape):
             dq = self.velocity(dq)
+        safety = self.safety
+        if safety is not None and safety.stopped is not None:
+            return self._stopped(t, q, dq)
         vv = dq.dot(dq)
         if not (vv <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails too)
             self._check_state(t, q, dq)
         frames, seen = self.frames, "held"
+        if x is not None and safety is not None and not safety.frame(t_cap, x, self._x_used):
+            x = None  # an outlier: dropped (counted)
         if x is not None:
             if frames.frame(x, t_cap, dx):
                 self._missing, seen = False, "new"
@@ -285,15 +316,16 @@ class ServoLoop:
         if self._rates is not None:  # adapt: forward Euler over the elapsed time
             state = self.state = adapt(state, self._rates, min(t - t_last, self.max_step))
         self._t_last = t
+        dt = min(t - t_last, self.frames.stale_after)  # the compensation: capped
         k = self.updates
         xd, dxd, ddxd = self.target(t - self.t0)
         pred = self._predict
         if pred is None:
             xc, dxc = xm, dxm
         elif self._missing:  # sense (robust mode): the last frame moved forward by its age
-            xc, dxc, state = sense(pred, state, k, q, dq, xd, dt=t - t_last)
+            xc, dxc, state = sense(pred, state, k, q, dq, xd, dt=dt)
         else:
-            xc, dxc, state = sense(pred, state, k, q, dq, xd, xm, dxm, self._kc, t - t_last,
+            xc, dxc, state = sense(pred, state, k, q, dq, xd, xm, dxm, self._kc, dt,
                                    self._gap)
         self.state = state
         try:
@@ -317,6 +349,14 @@ class ServoLoop:
             self.clipped_updates += 1
         else:
             sent, clipped = cmd, self._no_clip
+        if safety is not None:
+            sent, limited = safety.command(t, q, dq, sent)
+            if limited:
+                clipped = sent != cmd
+                if safety.stopped is not None and self.run_status == "ok":
+                    self.run_status = (f"aborted: safety stop: {safety.stopped} at t = "
+                                       f"{t - self.t0:.4f} s")
+        self._x_used = xc
         log = self.log
         if log is not None:
             log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
@@ -324,7 +364,29 @@ class ServoLoop:
         driver = self.joints.to_driver(sent) if self.joints is not None else None
         self.wall += perf_counter() - wall0
         return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, seen,
-                            adapting, res, self.task, t - self.t0)
+                            adapting, res, self.task, t - self.t0,
+                            None if safety is None else safety.stopped)
+
+    def _stopped(self, t: float, q, dq) -> ServoCommand:
+        """A tick after a stop: the supervisor's safe command, nothing else runs."""
+        self._t_last = t
+        sent, _ = self.safety.command(t, q, dq, np.zeros(self.robot.nv))
+        reason = self.safety.stopped
+        if self.run_status == "ok":
+            self.run_status = f"aborted: safety stop: {reason} at t = {t - self.t0:.4f} s"
+        self.updates += 1
+        xm, dxm, _ = self.frames.at(t)
+        xd = self.target(t - self.t0)[0]
+        driver = self.joints.to_driver(sent) if self.joints is not None else None
+        return ServoCommand(sent, driver, self.command_kind, np.ones(self.robot.nv, bool), xm,
+                            dxm, xd, "stale", False, None, self.task, t - self.t0, reason)
+
+    def reset(self, q, x, t: float) -> None:
+        """Clear a latched safety stop and start again from the measured ``q``, ``x`` at
+        ``t`` (:meth:`start`): the arm must be inside its limits, the frame good."""
+        if self.safety is not None and self.safety.state is not None:
+            self.safety.reset(t, self.configuration(q))
+        self.start(q, x, t)
 
     def _check_state(self, t: float, q, dq) -> None:
         """A non-finite q or dq (NonFiniteInput), or the guard's state check (joint speed
@@ -340,6 +402,8 @@ class ServoLoop:
 
     def _abort(self, t: float, reason: str):
         self.run_status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
+        if self.safety is not None:  # latched: later updates return the safe command
+            self.safety.latch(reason)
         raise Diverged(reason, t - self.t0) from None
 
     def _new_frame(self, t: float, t_cap: float, difference: bool) -> None:
@@ -373,7 +437,8 @@ class ServoLoop:
         return {"updates": getattr(self, "updates", 0), "frames": f.frames,
                 "missed_frames": f.missed, "out_of_order_frames": f.out_of_order,
                 "stale_steps": f.stale_steps,
-                "clipped_updates": getattr(self, "clipped_updates", 0)}
+                "clipped_updates": getattr(self, "clipped_updates", 0),
+                **(self.safety.counters() if self.safety is not None else {})}
 
     @property
     def status(self) -> str:

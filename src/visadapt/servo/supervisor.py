@@ -243,7 +243,7 @@ class Supervisor:
         else:
             sent = np.clip(cmd, -lim.effort, lim.effort)
             if math.isfinite(lim.torque_rate):
-                step = lim.torque_rate * max(t - state.t, 0.0)
+                step = lim.torque_rate * max(t - state.t, 0.0) * (1.0 - 1e-12)
                 sent = np.clip(sent, state.last - step, state.last + step)
         limited = not np.array_equal(sent, law)
         return sent, limited, replace(state, last=sent, t=float(t),
