@@ -70,7 +70,7 @@ pytest.importorskip("franky")
 
 
 @pytest.fixture(scope="module")
-def sim_host():
+def sim():
     from franky_sim import SimulationServer
     from franky_sim.mujoco_simulator import MujocoSimulator
 
@@ -80,14 +80,14 @@ def sim_host():
     server = SimulationServer(sim)
     server.init()
     server.run_async()
-    yield sim.robots[0].hostname
+    yield sim.robots[0]
     server.cleanup()
 
 
-def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim_host):
+def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim):
     from visadapt.drivers.franky import FrankyDriver
 
-    with FrankyDriver(sim_host, "torque") as d:
+    with FrankyDriver(sim.hostname, "torque") as d:
         check_driver(d)
         assert d.compensates_gravity and d.joint_names[0] == "fr3_joint1"
         t0, q0, _ = d.read()
@@ -107,10 +107,10 @@ def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim_host):
         d.read()
 
 
-def test_franky_velocity_moves_the_joint_and_stops(sim_host):
+def test_franky_velocity_moves_the_joint_and_stops(sim):
     from visadapt.drivers.franky import FrankyDriver
 
-    with FrankyDriver(sim_host, "velocity") as d:
+    with FrankyDriver(sim.hostname, "velocity") as d:
         _, q0, _ = d.read()
         v = np.zeros(7)
         v[0] = 0.2
@@ -122,4 +122,60 @@ def test_franky_velocity_moves_the_joint_and_stops(sim_host):
         with pytest.raises(RobotFault, match="non-finite"):
             d.send(np.full(7, np.nan))
     with pytest.raises(InputError, match="valid are 'torque', 'velocity'"):
-        FrankyDriver(sim_host, "position")
+        FrankyDriver(sim.hostname, "position")
+
+
+Q_SIM = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])  # franky-sim's start pose
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("law", ["inverse-jacobian", "transpose-jacobian", "kinematic"])
+def test_servo_loop_on_franky_sim_converges_within_the_torque_rate(sim, law):
+    """The FR3 URDF franky-sim ships (gravity on: the driver's gravity-free copy is the
+    loop's), a 30 Hz camera one frame late with 0.5 px noise computed from the simulator's
+    TRUE joint state, a camera guess 5 cm and 10 % fx off, a 36 px step."""
+    import os
+
+    from visadapt import PinholeCamera
+    from visadapt.camera.features import FeatureMeasurement
+    from visadapt.drivers.franky import FrankyDriver
+    from visadapt.runtime.frames import CameraFrames
+    from visadapt.servo import ServoLoop
+
+    urdf = os.path.join(os.path.dirname(franky_sim.__file__), "assets", "fr3.urdf")
+    with pytest.warns(UserWarning, match="locked"):
+        robot = load_robot(urdf, ee_frame="fr3_hand_tcp", features=[[0.0, 0.0, 0.0]])
+    p0 = robot.feature_positions(Q_SIM)[0]
+    true_cam = PinholeCamera.look_at(eye=p0 + [0.9, 0.3, 0.5], target=p0, fx=800)
+    guess = PinholeCamera.look_at(eye=p0 + [0.95, 0.3, 0.5], target=p0, fx=880)
+    measure = FeatureMeasurement(robot, true_cam)
+    frames = CameraFrames(30.0, 1, 0.5, 0.0, seed=1)
+
+    def camera(t):
+        s = sim._get_state()  # the simulator's true joint state, not the driver's reading
+        q, dq = np.array(s.q), np.array(s.dq)
+        x, dx, _ = measure(q, dq)
+        return x, frames(t, q, dq, x, dx)
+
+    kind = "velocity" if law == "kinematic" else "torque"
+    with FrankyDriver(sim.hostname, kind) as driver:
+        t, q, _ = driver.read()
+        _, (x0, _, _) = camera(t)
+        goal = x0 + np.array([30.0, -20.0])
+        servo = ServoLoop(robot, guess, law, target=goal, driver=driver)
+        assert servo.robot.model.gravity.linear.tolist() == [0.0, 0.0, 0.0]
+        assert robot.model.gravity.linear[2] == pytest.approx(-9.81)  # the user's: untouched
+        servo.start(q, x0, t=t)
+        sent, times, err = [], [], []
+        while t < servo.t0 + 6.0:
+            t, q, dq = driver.read()
+            x, (xm, _, t_cap) = camera(t)
+            out = servo.update(t, q, dq, xm, x_time=t_cap)
+            driver.send(out.driver_command)
+            sent.append(out.command.copy())
+            times.append(t)
+            err.append(np.linalg.norm(x - goal))
+    assert out.stopped is None and servo.status == "ok"
+    assert np.mean(err[-1000:]) < 1.5  # px, on the TRUE image, the last second
+    rate = np.abs(np.diff(sent, axis=0)).max(axis=1) / np.diff(times)
+    assert rate.max() <= 1000.0  # N m/s (or rad/s^2 for the kinematic law)
