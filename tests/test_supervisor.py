@@ -126,12 +126,17 @@ def test_outliers_are_dropped_counted_and_a_run_of_them_stops(fr3):
     assert not ok and st2.outliers == 4  # a lost marker is not an outlier
 
 
-def test_the_tracker_lost_watchdog(fr3):
+def test_the_tracker_lost_and_the_stalled_loop_watchdogs(fr3):
     sup = Supervisor(Limits.from_model(fr3.model), "velocity", lost_after=0.5)
     st = sup.start(0.0, Q0)
     _, st = sup.frame(st, 0.2, np.ones(2), None)
-    assert sup.check(st, 0.69, Q0, np.zeros(7)).stopped is None
+    for t in np.arange(0.01, 0.695, 0.01):  # ticks every 10 ms, no frame after 0.2 s
+        st = sup.check(st, t, Q0, np.zeros(7))
+        _, _, st = sup.command(st, t, Q0, np.zeros(7), np.zeros(7))
+    assert st.stopped is None
     assert "tracker lost" in sup.check(st, 0.71, Q0, np.zeros(7)).stopped
+    # an update 0.6 s after the previous one: the user's loop stalled
+    assert "control loop stalled" in sup.check(st, 0.69 + 0.6, Q0, np.zeros(7)).stopped
 
 
 def test_impossible_setups_are_refused(fr3):

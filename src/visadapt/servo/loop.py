@@ -154,6 +154,7 @@ class ServoLoop:
         self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
         self.controller = None
+        self.log = None  # (start)
         self.state = None  # the law's state (start)
         self._started = False
         self.run_status = "not started"

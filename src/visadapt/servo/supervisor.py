@@ -20,6 +20,7 @@ It checks, per update:
 * **Effort**: torques clipped to ``effort_i`` [N m]; velocity commands to ``velocity_i``.
 * **Torque rate**: ``|tau_k - tau_{k-1}| <= rate dt`` (Franka: 1000 N m/s); a torque step a
   new frame causes is spread over the next ticks (the command is smoothed between frames).
+* **Stalls**: no update for ``lost_after`` [s] (the user's loop paused): a stop.
 * **Frames**: each frame is gated against the prediction: points farther than ``gate_px``
   [px] from where the loop expected them are an outlier, dropped and counted; ``outlier_run``
   outliers in a row (the prediction, not the frame, is wrong) stop the arm. No good frame
@@ -158,7 +159,8 @@ class Supervisor:
 
     # -- set-up --------------------------------------------------------------------------------
     def start(self, t: float, q: np.ndarray, last=None) -> SupervisorState:
-        """A fresh state at time ``t`` [s]; refuses a start inside the margin of a limit."""
+        """A fresh state at time ``t`` [s] (the last command: the safe one at rest); refuses
+        a start inside the margin of a limit."""
         bad = np.flatnonzero((q < self._lo) | (q > self._hi))
         if bad.size:
             i = int(bad[0])
@@ -166,7 +168,7 @@ class Supervisor:
                 f"start: joint {i} at {q[i]:.4f} rad is within {self.limits.margin:g} rad of "
                 f"its limits [{self.limits.lower[i]:.4f}, {self.limits.upper[i]:.4f}] (move "
                 "it inside first)")
-        last = np.zeros(q.shape) if last is None else np.array(last, dtype=float)
+        last = self.safe(q, np.zeros(q.shape)) if last is None else np.array(last, dtype=float)
         return SupervisorState(None, last, float(t), float(t))
 
     def reset(self, state: SupervisorState, t: float, q: np.ndarray) -> SupervisorState:
@@ -196,7 +198,8 @@ class Supervisor:
     # -- commands ------------------------------------------------------------------------------
     def check(self, state: SupervisorState, t: float, q, dq) -> SupervisorState:
         """The stop conditions of the measured state at ``t`` [s]: braking position within
-        the margin, a joint faster than its limit, no frame for ``lost_after``."""
+        the margin, a joint faster than its limit, no frame or no update for
+        ``lost_after`` (a stalled control loop: the robot has been without commands)."""
         if state.stopped is not None:
             return state
         why = None
@@ -212,6 +215,8 @@ class Supervisor:
             i = int(fast[0])
             why = (f"joint {i} at {dq[i]:.3f} rad/s, beyond its velocity limit "
                    f"{self.limits.velocity[i]:.3f} rad/s")
+        elif t - state.t > self.lost_after:
+            why = f"no update for {t - state.t:.3f} s (the control loop stalled)"
         elif t - state.t_frame > self.lost_after:
             why = f"no good camera frame for {t - state.t_frame:.3f} s (tracker lost)"
         return state if why is None else replace(state, stopped=why)
