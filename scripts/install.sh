@@ -3,7 +3,8 @@
 # version pinned by constraints.txt (the environment CI tests). Safe to re-run: an existing
 # venv is reused and pip changes only what is missing or differs from the pins.
 #
-#   bash scripts/install.sh         the runtime: visadapt and numba (the compiled hot path)
+#   bash scripts/install.sh         the runtime: visadapt and numba (the compiled hot path,
+#                                   compiled once here by 'visadapt warmup')
 #   bash scripts/install.sh --dev   + the test extras: dev, mujoco, vision, Debian's chromium
 #
 # The venv is .venv in the clone, or $VENV (e.g. VENV=/tmp/v bash scripts/install.sh).
@@ -14,7 +15,7 @@ dev=0
 for arg in "$@"; do
   case "$arg" in
     --dev) dev=1 ;;
-    -h|--help) sed -n '2,9p' "$0" | cut -c3-; exit 0 ;;
+    -h|--help) sed -n '2,10p' "$0" | cut -c3-; exit 0 ;;
     *) echo "install.sh: unknown option '$arg'; valid: --dev, --help" >&2; exit 2 ;;
   esac
 done
@@ -29,4 +30,6 @@ fi
 if [ "$dev" = 1 ]; then extras="dev,fast,mujoco,vision"; what="runtime + test extras"
 else extras="fast"; what="runtime"; fi
 "$VENV/bin/python" -m pip install -q -c constraints.txt -e ".[$extras]"
+# the laws' compiled kernels into the cache now, so that no control loop compiles them
+"$VENV/bin/visadapt" warmup
 echo "visadapt ($what) installed in $VENV: run $VENV/bin/visadapt, or 'source $VENV/bin/activate' then visadapt"

@@ -57,6 +57,7 @@ from .joints import JointMap
 from .log import ServoLog, judged_status, log_result
 from .measurement import FrameTracker, check_capture_time
 from .safety import LoopSafety, driver_model
+from .warmup import warm_law
 
 __all__ = ["ServoLoop", "ServoCommand"]
 
@@ -154,11 +155,20 @@ class ServoLoop:
         self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
         self.controller = None
+        self.warm_seconds, self.compiled_kernels = self._warm(robot)
         self.log = None  # (start)
         self.state = None  # the law's state (start)
         self._started = False
         self.run_status = "not started"
         self._judged = None
+
+    def _warm(self, robot) -> tuple[float, bool]:
+        """The law's compiled kernels loaded now, so that :meth:`start` takes milliseconds
+        (a :class:`~.warmup.CompileWarning` if they had to be compiled)."""
+        lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+        q = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+        x = np.asarray(self.target_spec(0.0)[0], dtype=float)
+        return warm_law(self.setup, self.kind_name, q, x, self.target_spec, self.control_period)
 
     # -- inputs --------------------------------------------------------------------------------
     def configuration(self, q) -> np.ndarray:
