@@ -14,7 +14,7 @@ from visadapt.cli.main import main  # noqa: E402
 from visadapt.errors import InputError  # noqa: E402
 from visadapt.experiments.scenarios.generic import arm_scenario  # noqa: E402
 from visadapt.experiments.servo_runs import run_scenario  # noqa: E402
-from visadapt.vision import ArucoTracker, Marker, MarkerCamera, render  # noqa: E402
+from visadapt.vision import Marker, MarkerCamera, MarkerDetector, render  # noqa: E402
 from visadapt.vision.marker import degenerate, homography  # noqa: E402
 from visadapt.vision.sensor import diagonal_centre  # noqa: E402
 
@@ -72,7 +72,7 @@ def test_a_marker_outside_the_frame_is_lost_and_counted():
     marker = Marker(np.zeros(3), np.array([1.0, 0, 0]), np.array([0, 1.0, 0]), 0.08)
     frame = render(marker, np.array([[-200.0, -200], [-150, -200], [-150, -150], [-200, -150]]),
                    640, 480)
-    assert frame.shape == (480, 640) and ArucoTracker().corners(frame) is None
+    assert frame.shape == (480, 640) and MarkerDetector().find(frame) is None
     cam = MarkerCamera(robot, sc.camera, sc.q0)
     cam.reset()
     q_away = robot.configuration(robot.angles(sc.q0) + np.r_[2.5, np.zeros(robot.nv - 1)])

@@ -1,10 +1,11 @@
-"""The marker: a square ArUco tag on the end effector, and its image through a pinhole camera.
+"""The marker: a square ArUco or AprilTag on the end effector, and its image through a pinhole camera.
 
 Geometry: the black square of side ``side`` [m] is centred on a point ``centre`` of the
 end-effector frame (the robot's feature point), in the plane spanned by the unit vectors
 ``e_u`` (the tag image's +column direction) and ``e_v`` (+row direction), seen from the side
 of ``-(e_u x e_v)``. A white margin of one tag cell surrounds it (the quiet zone detectors
-need). Corners are in ArUco's order: top-left, top-right, bottom-right, bottom-left.
+need). Corners are in the detector's order (:mod:`~visadapt.vision.detect`): top-left,
+top-right, bottom-right, bottom-left.
 
 Rendering (:func:`render`) is a homography warp of the tag's texture: for a planar marker the
 pinhole projection IS a homography, fixed by the four projected corners, so the warp is exact
@@ -21,35 +22,21 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._numerics.rank import RANK_RTOL
-from ..errors import InputError
+from .detect import dictionary_name, load_cv2, opencv_dictionary
 
-__all__ = ["Marker", "render", "homography", "degenerate", "cv2_module"]
-
-#: tag cells across the black square (ArUco 4x4: 4 data cells + a black border cell each side)
-CELLS = 6
-
-
-def cv2_module():
-    """OpenCV, imported on first use (the ``vision`` extra)."""
-    try:
-        import cv2
-    except ImportError as exc:  # pragma: no cover - depends on the install
-        raise InputError("vision needs OpenCV's contrib build: pip install -e '.[vision]' in the "
-                         "clone (or bash scripts/install.sh --dev)") from exc
-    if not hasattr(cv2, "aruco"):  # pragma: no cover
-        raise InputError("this OpenCV has no aruco module: install opencv-contrib-python-headless")
-    return cv2
+__all__ = ["Marker", "render", "homography", "degenerate"]
 
 
 @dataclass(frozen=True, eq=False)
 class Marker:
-    """A square ArUco marker on the end effector.
+    """A square fiducial marker (ArUco or AprilTag) on the end effector.
 
     Attributes:
         centre: the marker's centre in the end-effector frame (3,) [m].
         e_u, e_v: its in-plane unit axes in the end-effector frame (tag columns, rows).
         side: the black square's side [m].
-        dictionary: OpenCV's predefined dictionary name; marker_id: the tag's id.
+        dictionary: the detector's dictionary name (:data:`~.detect.DICTIONARIES`, e.g.
+            ``"4x4_50"``, ``"apriltag_36h11"``); marker_id: the tag's id.
         cell_px: texture pixels per tag cell.
     """
 
@@ -57,10 +44,13 @@ class Marker:
     e_u: np.ndarray
     e_v: np.ndarray
     side: float = 0.08
-    dictionary: str = "DICT_4X4_50"
+    dictionary: str = "4x4_50"
     marker_id: int = 0
     cell_px: int = 16
     _texture: list = field(default_factory=list, repr=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "dictionary", dictionary_name(self.dictionary))
 
     @classmethod
     def facing(cls, robot, camera, q, side: float = 0.08, point: int = 0, **kw) -> Marker:
@@ -82,8 +72,13 @@ class Marker:
         e_v = np.cross(-n_out, e_u)
         return cls(c, e_u, e_v, float(side), **kw)
 
+    @property
+    def cells(self) -> int:
+        """Tag cells across the black square: the data cells plus a border cell each side."""
+        return int(opencv_dictionary(self.dictionary).markerSize) + 2
+
     def corners(self) -> np.ndarray:
-        """The black square's corners (4, 3) in the end-effector frame [m], ArUco order."""
+        """The black square's corners (4, 3) in the end-effector frame [m], the detector's order."""
         h = 0.5 * self.side
         c, u, v = self.centre, self.e_u, self.e_v
         return np.array([c - h * u - h * v, c + h * u - h * v, c + h * u + h * v,
@@ -91,15 +86,15 @@ class Marker:
 
     def texture(self) -> tuple[np.ndarray, np.ndarray]:
         """``(image, corners)``: the tag with its white margin (uint8, grey) and the black
-        square's corners in its pixel coordinates (4, 2), ArUco order."""
+        square's corners in its pixel coordinates (4, 2), the detector's order."""
         if not self._texture:
-            cv2 = cv2_module()
-            d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
-            c = self.cell_px
-            tag = cv2.aruco.generateImageMarker(d, self.marker_id, CELLS * c)
-            img = np.full(((CELLS + 2) * c,) * 2, 255, np.uint8)
+            cv2 = load_cv2()
+            d = opencv_dictionary(self.dictionary)
+            c, cells = self.cell_px, self.cells
+            tag = cv2.aruco.generateImageMarker(d, self.marker_id, cells * c)
+            img = np.full(((cells + 2) * c,) * 2, 255, np.uint8)
             img[c:-c, c:-c] = tag
-            lo, hi = c - 0.5, (CELLS + 1) * c - 0.5  # pixel edges, centres at integers
+            lo, hi = c - 0.5, (cells + 1) * c - 0.5  # pixel edges, centres at integers
             self._texture.extend([img, np.array([[lo, lo], [hi, lo], [hi, hi], [lo, hi]])])
         return self._texture[0], self._texture[1]
 
@@ -137,9 +132,9 @@ def render(marker: Marker, corners_px: np.ndarray, width: int, height: int,
            supersample: int = 2, background: int = 128, noise: float = 0.0,
            rng: np.random.Generator | None = None) -> np.ndarray:
     """A grey camera frame (height, width) uint8 showing ``marker`` whose black square's
-    corners project to ``corners_px`` (4, 2) [px] (ArUco order), with Gaussian ``noise``
+    corners project to ``corners_px`` (4, 2) [px] (the detector's order), with Gaussian ``noise``
     [grey levels] added."""
-    cv2 = cv2_module()
+    cv2 = load_cv2()
     tex, tex_corners = marker.texture()
     s = int(supersample)
     dst = np.asarray(corners_px, dtype=np.float64) * s + 0.5 * (s - 1)  # centres at integers

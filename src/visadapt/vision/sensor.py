@@ -1,7 +1,6 @@
 """Detecting the marker, and the camera of a simulated run that renders and detects it.
 
-:class:`ArucoTracker` wraps ``cv2.aruco.ArucoDetector`` with sub-pixel corner refinement and
-``minDistanceToBorder = 0`` (a clean marker near the border is otherwise missed); the marker's
+The frames are detected by :class:`~visadapt.vision.detect.MarkerDetector`; the marker's
 centre is the intersection of the detected square's diagonals (the exact image of the centre
 under a pinhole projection, unlike the corners' mean). :class:`MarkerCamera` is a
 :class:`~visadapt.runtime.frames.CameraFrames` whose frames are rendered (:func:`~.marker.render`, TRUE
@@ -16,9 +15,10 @@ import time
 import numpy as np
 
 from ..runtime.frames import CameraFrames
-from .marker import Marker, cv2_module, render
+from .detect import MarkerDetector
+from .marker import Marker, render
 
-__all__ = ["ArucoTracker", "MarkerCamera", "diagonal_centre"]
+__all__ = ["MarkerCamera", "diagonal_centre"]
 
 
 def diagonal_centre(corners: np.ndarray) -> np.ndarray:
@@ -28,37 +28,6 @@ def diagonal_centre(corners: np.ndarray) -> np.ndarray:
     cross = r[0] * s[1] - r[1] * s[0]
     t = ((q[0] - p[0]) * s[1] - (q[1] - p[1]) * s[0]) / cross
     return p + t * r
-
-
-class ArucoTracker:
-    """Find one ArUco marker in grey frames.
-
-    Args:
-        dictionary: OpenCV predefined dictionary name; marker_id: the tag to report.
-        refine: "subpix" (default), "none" or "apriltag" corner refinement.
-    """
-
-    def __init__(self, dictionary: str = "DICT_4X4_50", marker_id: int = 0,
-                 refine: str = "subpix"):
-        cv2 = cv2_module()
-        params = cv2.aruco.DetectorParameters()
-        params.cornerRefinementMethod = {"subpix": cv2.aruco.CORNER_REFINE_SUBPIX,
-                                         "none": cv2.aruco.CORNER_REFINE_NONE,
-                                         "apriltag": cv2.aruco.CORNER_REFINE_APRILTAG}[refine]
-        params.minDistanceToBorder = 0
-        d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
-        self.detector = cv2.aruco.ArucoDetector(d, params)
-        self.marker_id = int(marker_id)
-
-    def corners(self, frame: np.ndarray) -> np.ndarray | None:
-        """The marker's corners (4, 2) [px] (TL, TR, BR, BL), or None if not found."""
-        found, ids, _ = self.detector.detectMarkers(frame)
-        if ids is None or len(ids) == 0:
-            return None
-        for c, i in zip(found, np.asarray(ids).ravel(), strict=True):
-            if int(i) == self.marker_id:
-                return np.asarray(c, dtype=float).reshape(4, 2)
-        return None
 
 
 class MarkerCamera(CameraFrames):
@@ -72,17 +41,20 @@ class MarkerCamera(CameraFrames):
         noise: Gaussian image noise [grey levels]; supersample: render anti-aliasing.
         drop: fraction of frames in which the marker is hidden (an occlusion: the frame is
             not rendered and counts as lost; never the first); seed: noise and drop seed.
+        refine, dictionary: the detector's corner refinement and the marker's dictionary
+            (:mod:`~visadapt.vision.detect`).
     """
 
     def __init__(self, robot, camera, q_mount, side: float = 0.08, rate: float = 30.0,
                  latency_frames: int = 1, noise: float = 0.0, supersample: int = 2,
-                 drop: float = 0.0, seed: int = 0, refine: str = "subpix"):
+                 drop: float = 0.0, seed: int = 0, refine: str = "subpix",
+                 dictionary: str = "4x4_50"):
         super().__init__(rate, latency_frames, drop=drop, seed=seed)
         self.robot, self.camera = robot, camera
-        self.marker = Marker.facing(robot, camera, q_mount, side)
+        self.marker = Marker.facing(robot, camera, q_mount, side, dictionary=dictionary)
         self.corner_robot = robot.with_features(self.marker.corners())
         self._data = robot.model.createData()
-        self.tracker = ArucoTracker(self.marker.dictionary, self.marker.marker_id, refine)
+        self.detector = MarkerDetector(self.marker.dictionary, refine)
         self.noise, self.supersample = float(noise), int(supersample)
         self.width, self.height = int(camera.width), int(camera.height)
 
@@ -107,7 +79,7 @@ class MarkerCamera(CameraFrames):
         frame = render(self.marker, truth, self.width, self.height, self.supersample,
                        noise=self.noise, rng=self.rng)
         t1 = time.perf_counter()
-        corners = self.tracker.corners(frame)
+        corners = self.detector.find(frame, self.marker.marker_id)
         self.times_ms.append((1e3 * (t1 - t0), 1e3 * (time.perf_counter() - t1)))
         if corners is None:
             self.lost += 1
@@ -131,7 +103,7 @@ class MarkerCamera(CameraFrames):
                     "max": float(a.max())}
 
         times = np.asarray(self.times_ms).reshape(-1, 2)
-        return {"detector": "aruco " + self.marker.dictionary, "frames": len(times) + self.hidden,
+        return {"detector": self.marker.dictionary, "frames": len(times) + self.hidden,
                 "lost": self.lost, "hidden": self.hidden, "corner_error_px": stats(self.corner_errors),
                 "centre_error_px": stats(self.centre_errors),
                 "render_ms": float(np.median(times[:, 0])) if times.size else None,
