@@ -149,15 +149,15 @@ def test_governor_cuts_saturation_on_the_xarm7_at_40_percent_limits():
     10 s run and the run still converges; off by default (nothing changes without it)."""
     from dataclasses import replace
 
-    from visadapt.laws import Robustness
+    from visadapt.runtime.options import LoopOptions
 
-    assert Robustness().governor == 0.0
+    assert LoopOptions.robust().governor == 0.0
     cell = Cell(robot="xarm7", controller="inverse-jacobian", mode="robust", camera_hz=30.0,
                 latency_frames=1, noise_px=0.5, torque_scale=0.4, duration=10.0)
     sc, sensors = build(cell)
     out = {}
     for g in (0.0, 0.9):
-        res = run(sc.with_(robust=replace(sc.robust, governor=g)), "inverse-jacobian",
+        res = run(sc.with_(loop=replace(sc.loop, governor=g)), "inverse-jacobian",
                   sensors=sensors)
         assert res.status == "ok", res.status
         out[g] = (res.summary()["torque_saturation_events"], res.metadata["governor"],
@@ -169,7 +169,6 @@ def test_governor_cuts_saturation_on_the_xarm7_at_40_percent_limits():
 
 
 def test_paper_mode_has_no_governor():
-    from visadapt.laws import Robustness
     from visadapt.sim.simulate import _governed
 
     class P:
@@ -179,9 +178,9 @@ def test_paper_mode_has_no_governor():
     target = object()
     from visadapt.runtime.options import LoopOptions
 
-    paper = LoopOptions.robust(None)
+    paper = LoopOptions()
     assert _governed(target, paper.governor, P(), 0.001, None) is target  # paper mode
-    default = LoopOptions.robust(Robustness())
+    default = LoopOptions.robust()
     assert _governed(target, default.governor, P(), 0.001, None) is target  # default: off
 
 

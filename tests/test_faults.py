@@ -34,6 +34,7 @@ from visadapt.experiments.scenarios.paper import Q0_HARD, paper_camera, paper_sc
 from visadapt.laws import Gains, Robustness
 from visadapt.model.robot import load_robot
 from visadapt.regressors.dynamic import DynamicRegressor
+from visadapt.runtime.options import LoopOptions
 from visadapt.runtime.trajectories import Circle, Constant, PaperCircle, check_in_image, from_callable
 from visadapt.sim import SensorModel, load, simulate
 
@@ -747,7 +748,8 @@ def test_catalogue_size():
 # the documented measures of docs/reliability.md's long run (measured before issue 12's latency
 # compensation, which is off here: with the paper's estimates it was measured worse on this
 # run, inverse-Jacobian RMS over the last 30 s 2.88 px against 1.39-1.42 px)
-LONG_RUN_ROBUST = Robustness(ramp_tau=0.0, sigma_mod=0.5, dead_zone=2.0, predict_image=False)
+LONG_RUN_ROBUST = Robustness(ramp_tau=0.0, sigma_mod=0.5, dead_zone=2.0)
+LONG_RUN_LOOP = LoopOptions.robust(predict_image=False)
 LONG_RUNS = [
     # (law, robust measures + velocity filter [s], max after 10 s [px], RMS last 30 s [px])
     # measured over seeds 0-2: max 1.70-1.87, RMS 0.80-0.82
@@ -778,7 +780,7 @@ def test_long_run_under_camera_imperfections(law, velocity_filter, max_bound, rm
     sc = paper(120.0)
     sensor = dict(LONG_RUN_SENSOR)
     if velocity_filter is not None:
-        sc = sc.with_(mode="robust", robust=LONG_RUN_ROBUST)
+        sc = sc.with_(mode="robust", robust=LONG_RUN_ROBUST, loop=LONG_RUN_LOOP)
         sensor["velocity_filter"] = velocity_filter
     res = run(sc, law, sensors=SensorModel(**sensor), **CAMERA_60HZ)
     assert res.status == "ok", res.status

@@ -179,7 +179,7 @@ def test_latency_compensation_is_inactive_with_the_ideal_camera():
 
     sc = _arm(1.0)
     a = run(sc, "inverse-jacobian")
-    b = run(sc.with_(robust=replace(sc.robust, predict_image=False, observer_tau=0.0)),
+    b = run(sc.with_(loop=replace(sc.loop, predict_image=False, observer_tau=0.0)),
             "inverse-jacobian")
     assert np.array_equal(a.tau, b.tau) and np.array_equal(a.x, b.x)
 
@@ -190,7 +190,7 @@ def test_latency_compensation_keeps_a_slow_late_camera_converging():
     sc = _arm(20.0)
     sm = SensorModel(frame_period=1 / 15, latency_frames=2, noise_px=1.0, velocity="difference")
     on = run(sc, "kinematic", sensors=sm).summary()
-    off = run(sc.with_(robust=replace(sc.robust, predict_image=False)), "kinematic",
+    off = run(sc.with_(loop=replace(sc.loop, predict_image=False)), "kinematic",
               sensors=sm).summary()
     assert on["status"] == "ok", on["status"]
     assert on["rms_error_last_5s_px"] < 3.0  # the envelope's success: < max(1, 3 sigma)
@@ -226,12 +226,14 @@ def test_the_observer_learns_the_model_velocity_error_and_stops_lagging():
 
 def test_bad_observer_time_constant_is_named():
     from visadapt.errors import InvalidGain
-    from visadapt.laws.robust import Robustness
+    from visadapt.runtime.options import LoopOptions
 
     with pytest.raises(InvalidGain, match="observer_tau"):
-        Robustness(observer_tau=-1.0)
+        LoopOptions.robust(observer_tau=-1.0)
     with pytest.raises(InvalidGain, match="predict_image"):
-        Robustness(predict_image=1)
+        LoopOptions(predict_image=1)
+    with pytest.raises(InvalidGain, match="governor"):
+        LoopOptions.robust(governor=1.0)
 
 
 def test_torque_stop_aborts_runaway_commands_only_above_the_factor():

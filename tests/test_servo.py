@@ -52,7 +52,7 @@ def test_servo_loop_with_a_slow_late_noisy_camera_is_the_simulator_with_sensor_r
     velocity) is the servo loop fed timestamped frames: the same numbers."""
     robot, sc = panda()
     # robust mode: the latency compensation and the image observer (issue 12) on in both
-    assert sc.robust.predict_image and sc.robust.observer_tau > 0
+    assert sc.loop.predict_image and sc.loop.observer_tau > 0
     sc = sc.with_(duration=3.0)
     sensors = SensorModel(noise_px=0.3, frame_period=0.04, latency_frames=1,
                           velocity="difference", velocity_filter=0.01)
@@ -66,7 +66,7 @@ def test_servo_loop_with_a_slow_late_noisy_camera_is_the_simulator_with_sensor_r
     assert np.abs(res.x - ref.x).max() < 1e-9
     assert servo.counters()["frames"] == 75  # the start frame and the 74 delivered by 3 s
     # the measures act: without them the simulator's run is another one
-    off = run(sc.with_(robust=replace(sc.robust, predict_image=False, observer_tau=0.0)),
+    off = run(sc.with_(loop=replace(sc.loop, predict_image=False, observer_tau=0.0)),
               "inverse-jacobian", sensors=sensors)
     assert np.abs(off.x - ref.x).max() > 1e-3
 
@@ -95,7 +95,7 @@ def test_robust_mode_moves_late_frames_forward_and_observes_a_slow_camera():
     for k in range(1, 33):
         before = slow.update(k * 1e-3, sc.q0, dq * 0.0, None)
     new = slow.update(33e-3, sc.q0, dq * 0.0, x0 + 1.0)
-    gain = 1.0 - np.exp(-33e-3 / sc.robust.observer_tau)
+    gain = 1.0 - np.exp(-33e-3 / sc.loop.observer_tau)
     assert np.allclose(new.x - before.x, gain * (x0 + 1.0 - before.x), atol=1e-9)
 
 

@@ -46,8 +46,11 @@ LATENCIES = (0, 1, 2, 3)
 NOISES_PX = (0.0, 0.5, 1.0, 2.0)
 QUICK = ((15.0, 30.0, 60.0), (0, 2), (0.0, 1.0))
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
-#: robust measures ``--without`` can switch off (boolean fields of Robustness)
-TOGGLES = ("predict_image", "null_space_damping")
+#: robust measures ``--without`` can switch off: the loop's latency compensation
+#: (:class:`~visadapt.runtime.options.LoopOptions`) and the law's null-space damping
+#: (:class:`~visadapt.laws.robust.Robustness`)
+LOOP_TOGGLES = ("predict_image",)
+TOGGLES = (*LOOP_TOGGLES, "null_space_damping")
 CSV_COLUMNS = ("robot", "features", "controller", "mode", "row", "camera_hz", "latency_frames", "noise_px",
                "quantize", "dropout", "burst_s", "torque_scale", "success", "threshold_px",
                "rms_error_last_5s_px", "rms_per_point_px", "max_error_px", "status",
@@ -92,8 +95,7 @@ def grid(robot: str, controllers, mode: str, quick: bool = False, duration: floa
     """The envelope's cells: the rate x latency x noise grid (``quick``: 15/30/60 Hz x 0, 2
     frames x 0, 1 px) and the extra rows (quantisation, dropouts, burst, torque limits);
     ``duration`` [s] per cell, ``seed`` of the noise, dropouts and wrong estimates;
-    ``without``: robust measures switched off (boolean fields of
-    :class:`~visadapt.laws.robust.Robustness`, for before/after maps); ``features``:
+    ``without``: robust measures switched off (:data:`TOGGLES`, for before/after maps); ``features``:
     the feature points as ``visadapt run --features`` takes them ("": the arm's default)."""
     rates, lats, noises = QUICK if quick else (RATES_HZ, LATENCIES, NOISES_PX)
     cells = []
@@ -125,7 +127,10 @@ def build(cell: Cell):
         if q0 is not sc.q0:
             sc = arm_scenario(robot, q0=q0, duration=cell.duration, mode=cell.mode, seed=cell.seed)
     if cell.without:
-        sc = sc.with_(robust=replace(sc.robust, **{name: False for name in cell.without}))
+        off = {name: False for name in cell.without}
+        sc = sc.with_(loop=replace(sc.loop, **{k: v for k, v in off.items() if k in LOOP_TOGGLES}),
+                      robust=replace(sc.robust, **{k: v for k, v in off.items()
+                                                   if k not in LOOP_TOGGLES}))
     if cell.torque_scale != 1.0:
         sc = realism.scale_torque_limits(sc, cell.torque_scale)
     sensors = SensorModel(noise_px=cell.noise_px, quantize=cell.quantize,

@@ -17,14 +17,11 @@ which step of Theorem 1's argument the measure keeps or leaves):
   (up to the factor);
 * null-space damping (``null_space_damping``): keeps V1-dot <= 0;
 * sigma-modification, dead zone (``sigma_mod``, ``dead_zone``): a residual set, not 0;
-* latency compensation (``predict_image``, applied by the loop): exact with exact
-  estimates, a bounded decaying perturbation otherwise;
-* image observer (``observer_tau``, ``observer_bias``, applied by the loop): outside the
-  proof (x replaced by an estimate);
-* torque stop (``torque_stop``): a safety stop, nothing changes below it;
-* reference governor (``governor``): keeps the proof while the torque is not clipped;
 * least-squares reference (``least_squares``, for 2N above the rank of J*^): outside
   Theorem 1 (which assumes full row rank).
+
+The loop's own measures (latency compensation, image observer, torque stop, reference
+governor) are options of the loop, not of the law: :class:`visadapt.runtime.options.LoopOptions`.
 
 Each measure's derivation, the measurements behind its defaults and the commands that
 reproduce them: ``docs/robust.md``.
@@ -68,15 +65,6 @@ class Robustness:
             (None: off); :func:`visadapt.laws.tuning.scaled_gains` reports them.
         null_space_damping: transpose-Jacobian law only: add -D s, D = K - K J^T (J K J^T)^-1
             J K (n > 2N), which keeps the V1 argument (see TransposeJacobianController).
-        predict_image: latency compensation of every camera frame and the model image
-            velocity (applied by the simulator's loop; a real servo loop does the same).
-        observer_tau: time constant of the image observer [s] (0: off).
-        torque_stop: the run aborts when a commanded torque exceeds this multiple of its
-            effort limit (torque laws, arms with finite limits; 0: off).
-        governor: command / effort-limit ratio in [0, 1) above which the reference slows
-            (reference governor, torque laws with finite limits; 0: off, the default).
-        observer_bias: the image observer also learns the model's image-velocity error
-            (:class:`visadapt.runtime.prediction.Prediction`, ``bias``).
         least_squares: the damped least-squares reference ``dq_r = J*^T (J*^ J*^T +
             lambda^2 I)^-1 z_hat dx_r`` (:func:`least_squares_gram`) instead of eq. 22, for 2N
             above the rank of J*^ (outside Theorem 1, which assumes full row rank; the damping
@@ -100,11 +88,6 @@ class Robustness:
     y_ref_z: float | None = None
     y_ref_perp: float | None = None
     null_space_damping: bool = True
-    predict_image: bool = True
-    observer_tau: float = 0.05
-    torque_stop: float = 10.0
-    governor: float = 0.0
-    observer_bias: bool = True
     damping_cond: float = 30.0
     noise_dead_zone: float = 1.5
     least_squares: bool = False
@@ -115,7 +98,7 @@ class Robustness:
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
-                     "dead_zone", "observer_tau", "torque_stop", "governor",
+                     "dead_zone",
                      "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
@@ -126,14 +109,12 @@ class Robustness:
                 raise InvalidGain(name, f"must be a number, got {value!r}") from None
             if not math.isfinite(v) or v < 0 or (name in ("y_ref_z", "y_ref_perp") and v == 0):
                 raise InvalidGain(name, f"must be a finite number >= 0 (> 0 for y_ref), got {value!r}")
-        if not float(self.governor) < 1.0:
-            raise InvalidGain("governor", f"must be in [0, 1) (0: off), got {self.governor!r}")
         for name in ("ls_rcond", "ls_damping"):
             if not 0.0 < float(getattr(self, name)) < 1.0:
                 raise InvalidGain(name, f"must be in (0, 1), got {getattr(self, name)!r}")
         if not 0.0 < float(self.ramp_eps) <= 1.0:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
-        for name in ("null_space_damping", "predict_image", "observer_bias", "least_squares"):
+        for name in ("null_space_damping", "least_squares"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
 

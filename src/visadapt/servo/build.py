@@ -64,6 +64,8 @@ class LawSetup:
         gains: :class:`~visadapt.laws.Gains`, or None: scaled at the start.
         robust: :class:`~visadapt.laws.Robustness` for robust mode, or None: the
             default with the normalised-gradient references of the scaled gains.
+        loop: robust mode's loop options (:class:`~visadapt.runtime.options.LoopOptions`),
+            or None: :meth:`LoopOptions.robust`; paper mode runs the paper's loop (all off).
         blend: robust mode: start the desired trajectory at the measured image and blend.
         typical_speed: typical image speed [px/s] (None: from the target, at least
             :data:`MIN_TYPICAL_SPEED`).
@@ -79,6 +81,7 @@ class LawSetup:
     a_d_hat: np.ndarray | None
     gains: Gains | None = None
     robust: Robustness | None = None
+    loop: LoopOptions | None = None
     blend: bool = True
     typical_speed: float | None = None
     options: dict = field(default_factory=dict)
@@ -96,8 +99,8 @@ class LawSetup:
         Args:
             a_d_hat: the dynamic estimate (default: the URDF's inertias, in the base
                 parameters of Pinocchio's torque regressor).
-            options: further :class:`LawSetup` fields (``gains``, ``robust``, ``blend``,
-                ``typical_speed``) or controller arguments.
+            options: further :class:`LawSetup` fields (``gains``, ``robust``, ``loop``,
+                ``blend``, ``typical_speed``) or controller arguments.
         """
         _check_kind(kind, mode)
         image = ImageRegressor(robot, camera_generic(), kinematics_generic(robot))
@@ -105,19 +108,19 @@ class LawSetup:
         dynamics = DynamicRegressor(robot.model)
         if a_d_hat is None:
             a_d_hat = dynamics.true_parameters(robot.model)
-        fields_ = {k: options.pop(k) for k in ("gains", "robust", "blend", "typical_speed")
+        fields_ = {k: options.pop(k) for k in ("gains", "robust", "loop", "blend", "typical_speed")
                    if k in options}
         return cls(kind, mode, image, dynamics, a_z, a_perp, np.asarray(a_d_hat, float),
                    options=options, **fields_)
 
     @classmethod
     def from_scenario(cls, scenario, kind: str) -> LawSetup:
-        """A scenario's regressors, initial estimates, gains and robust options; its
+        """A scenario's regressors, initial estimates, gains, robust options and loop; its
         trajectory is already blended (``blend=False``)."""
         _check_kind(kind, scenario.mode)
         return cls(kind, scenario.mode, scenario.image, scenario.dynamics, scenario.a_z_hat0,
                    scenario.a_zperp_hat0, scenario.a_d_hat0, gains=scenario.gains_for(kind),
-                   robust=scenario.robust, blend=False)
+                   robust=scenario.robust, loop=scenario.loop, blend=False)
 
     def check(self, robot, kind: str, mode: str) -> None:
         """The setup is for ``robot``, law ``kind`` and ``mode``."""
@@ -185,7 +188,8 @@ class LawSetup:
                   robust=rb if robust else None, **self.options)
         if cls.uses_dynamics:
             kw.update(dynamics=self.dynamics, a_d_hat=self.a_d_hat)
-        return cls(self.image, **kw), trajectory, LoopOptions.robust(rb if robust else None)
+        loop = (self.loop or LoopOptions.robust()) if robust else LoopOptions()
+        return cls(self.image, **kw), trajectory, loop
 
 
 def _check_kind(kind: str, mode: str) -> None:

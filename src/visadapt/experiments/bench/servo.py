@@ -94,7 +94,7 @@ def servo_rows(quick: bool = False) -> list[dict]:
 
 
     sc = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]))
-    plain = sc.with_(robust=replace(sc.robust, predict_image=False))
+    plain = sc.with_(loop=replace(sc.loop, predict_image=False))
     rows = []
     for kind in ("inverse-jacobian", "kinematic"):
         for compensation, scen in ((True, sc), (False, plain)):

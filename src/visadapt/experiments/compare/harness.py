@@ -195,10 +195,11 @@ def metrics(result, controller=None) -> dict:
     }
 
 
-def loop_options(ctrl) -> LoopOptions:
-    """The loop a method runs in: robust mode's for a law configured with robust options
-    (the paper's laws and the least-squares baseline: their ``robust``), else all off."""
-    return LoopOptions.robust(getattr(ctrl, "robust", None))
+def loop_options(scenario, name: str) -> LoopOptions:
+    """The loop method ``name`` runs in on ``scenario``: the scenario's for the paper's laws
+    and their variants (:attr:`~visadapt.experiments.compare.methods.Method.scenario_loop`),
+    the plain loop (all off) for the baselines."""
+    return scenario.loop_options if method(name).scenario_loop else LoopOptions()
 
 
 def run_method(scenario, name: str, timing: str = "sampled", sensors=None, time_steps=True):
@@ -209,7 +210,7 @@ def run_method(scenario, name: str, timing: str = "sampled", sensors=None, time_
     result = simulate(sc.robot, sc.camera, ctrl, sc.trajectory, sc.q0, sc.dq0,
                       duration=sc.duration, control_period=sc.control_period,
                       integrator_step=sc.integrator_step, mode=timing, sensors=sensors,
-                      torque_limits=sc.torque_limits, loop=loop_options(ctrl))
+                      torque_limits=sc.torque_limits, loop=loop_options(sc, name))
     wall = time.perf_counter() - t0
     record_scenario(result, sc)  # the task behind robust mode's blend: |Δx(0)|, x_d_task
     row = {"method": name, **metrics(result, ctrl), "wall_time_s": wall,

@@ -28,12 +28,18 @@ Z_MIN_FRACTION = 0.5
 
 @dataclass(frozen=True)
 class Method:
-    """One method: what it is, the a priori knowledge it uses, and how to build it."""
+    """One method: what it is, the a priori knowledge it uses, and how to build it.
+
+    ``scenario_loop``: the method runs in the scenario's loop
+    (:attr:`~visadapt.experiments.scenarios.base.Scenario.loop_options`: robust mode's
+    latency compensation, observer and torque stop), as the paper's laws and their variants
+    do; the baselines run in the plain loop (all off)."""
 
     name: str
     description: str
     assumes: str
     build: object  # (scenario) -> controller
+    scenario_loop: bool = False
 
 
 def true_depths(scenario) -> np.ndarray:
@@ -127,11 +133,11 @@ def _least_squares(kind):
 def _registry() -> dict[str, Method]:
     m = {}
     for k in PAPER_LAWS:
-        m[k] = Method(k, f"the paper's {k} law (eqs. 22-31 / 35-38 / 39)", "-", _paper(k))
+        m[k] = Method(k, f"the paper's {k} law (eqs. 22-31 / 35-38 / 39)", "-", _paper(k), True)
         m[f"{k}-frozen"] = Method(f"{k}-frozen", f"{k}, adaptation off (Gamma = 0)", "-",
-                                  _configured(k, "frozen"))
+                                  _configured(k, "frozen"), True)
         m[f"{k}-calibrated"] = Method(f"{k}-calibrated", f"{k} with the true parameters",
-                                      "true a_z, a_z_perp, a_d", _configured(k, "calibrated"))
+                                      "true a_z, a_z_perp, a_d", _configured(k, "calibrated"), True)
     m["ibvs"] = Method("ibvs", "classical IBVS, estimated Jacobian and depth (Espiau 1992)", "-",
                        _ibvs("estimated"))
     m["ibvs-true-depth"] = Method("ibvs-true-depth", "classical IBVS with the true depth",
@@ -156,7 +162,7 @@ def _registry() -> dict[str, Method]:
                                     "true J(q0), measured dx", _broyden(True))
     for k in PAPER_LAWS:
         m[f"{k}-ls"] = Method(f"{k}-ls", f"{k} with a least-squares reference (2N > n; "
-                              "outside Theorem 1)", "-", _least_squares(k))
+                              "outside Theorem 1)", "-", _least_squares(k), True)
     return m
 
 

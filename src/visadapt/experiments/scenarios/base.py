@@ -35,7 +35,11 @@ class Scenario:
         q0, dq0: initial joint configuration (nq,) and velocity (nv,).
         duration, control_period, integrator_step: [s].
         mode: "paper" (published laws) or "robust" (:class:`Robustness` on).
-        robust: robust-mode options (used when mode == "robust").
+        robust: the law's robust-mode options (used when mode == "robust").
+        loop: the loop's robust-mode options (:class:`~visadapt.runtime.options.LoopOptions`,
+            used when mode == "robust"; paper mode runs the paper's loop, all off).
+        torque_limits: the plant's effort limits as :func:`visadapt.sim.simulate` takes them
+            (None: the URDF's where finite).
     """
 
     name: str
@@ -60,6 +64,7 @@ class Scenario:
     integrator_step: float = 0.001
     mode: str = "paper"
     robust: Robustness = field(default_factory=Robustness)
+    loop: LoopOptions = field(default_factory=LoopOptions.robust)
     torque_limits: np.ndarray | None = None
 
     def with_(self, **changes) -> Scenario:
@@ -73,10 +78,9 @@ class Scenario:
 
     @property
     def loop_options(self) -> LoopOptions:
-        """The loop's own options (:class:`~visadapt.runtime.options.LoopOptions`): robust
-        mode's latency compensation, observer, torque stop and governor; all off in paper
-        mode."""
-        return LoopOptions.robust(self.robust if self.mode == "robust" else None)
+        """The loop this scenario runs in: ``loop`` in robust mode (latency compensation,
+        observer, torque stop, governor), the paper's loop (all off) in paper mode."""
+        return self.loop if self.mode == "robust" else LoopOptions()
 
     def controller(self, kind: str, **kwargs) -> Controller:
         """A fresh controller of ``kind`` ("inverse-jacobian", "transpose-jacobian",

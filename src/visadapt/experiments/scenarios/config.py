@@ -41,6 +41,13 @@ Every section and key is optional except ``[robot]`` (``name`` or ``urdf``). Exa
     period = 6.0                    # [s]
     start_offset = 40.0             # initial image error [px]
 
+    [loop]                          # robust mode's loop (paper mode: refused)
+    predict_image = true            # latency compensation of every frame
+    observer_tau = 0.05             # image observer time constant [s] (0: off)
+    observer_bias = true
+    torque_stop = 10.0              # x the effort limits (0: off)
+    governor = 0.0                  # reference governor (0: off)
+
     [run]
     duration = 20.0
     timing = "sampled"              # or "continuous"
@@ -72,6 +79,7 @@ from ...regressors.unknowns import (
     kinematics_generic,
     kinematics_known,
 )
+from ...runtime.options import LoopOptions
 from ..limits import check_run_size
 from ..realism import SENSING_KEYS, control_period, integrator_step_for, sensor_model
 from .base import Scenario
@@ -106,6 +114,7 @@ SCHEMA = {
     "run": {"duration", "timing", "control_period", "control_hz", "integrator_step",
             "torque_scale", "out"},
     "sensing": SENSING_KEYS,
+    "loop": {"predict_image", "observer_tau", "observer_bias", "torque_stop", "governor"},
 }
 GAIN_KEYS = {"alpha", "K", "K1", "Gamma_d", "Gamma_z", "Gamma_perp"}
 
@@ -173,6 +182,7 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         gains=None, trajectory=trajectory,
     )
     scenario = _with_gain_overrides(scenario, over)
+    scenario = _with_loop(scenario, cfg.get("loop", {}))
     check_run_size(scenario)
     options = {
         "controllers": list(CONTROLLERS) if kind == "all" else [kind],
@@ -193,7 +203,11 @@ def _check_sections(cfg) -> None:
             raise ScenarioError(short(section, 60)[1:-1], "unknown section",
                                 ", ".join(f"[{s}]" for s in SCHEMA))
     for section, keys in SCHEMA.items():
-        _check_keys(section, cfg.get(section, {}), keys)
+        table = cfg.get(section, {})
+        for key in SCHEMA["loop"] & set(table if isinstance(table, dict) else ()) - keys:
+            raise ScenarioError(f"{section}.{key}", "an option of the loop, not of "
+                                f"[{section}]", f"[loop] {key} = ...")
+        _check_keys(section, table, keys)
 
 
 def _robot(rob, base_dir: str, allow_outside: bool) -> RobotModel:
@@ -288,6 +302,27 @@ def _with_gain_overrides(scenario: Scenario, over: dict) -> Scenario:
     except InputError as exc:
         raise ScenarioError("controller.gains", str(exc)) from None
     return scenario.with_(gains=gains)
+
+
+def _with_loop(scenario: Scenario, table: dict) -> Scenario:
+    """The scenario with the [loop] table's options (robust mode's loop; a [loop] key in
+    paper mode is refused: the paper's loop has none of them)."""
+    if not table:
+        return scenario
+    if scenario.mode != "robust":
+        key = next(iter(table))
+        raise ScenarioError(f"loop.{key}", "paper mode runs the paper's loop (all off)",
+                            "[loop] keys with [controller] mode = 'robust'")
+    values = {}
+    for key in ("predict_image", "observer_bias"):
+        if key in table:
+            values[key] = _bool(table, "loop", key, True)
+    for key in ("observer_tau", "torque_stop", "governor"):
+        if key in table:
+            values[key] = _num(table, "loop", key, nonnegative=True)
+    if not values.get("governor", 0.0) < 1.0:
+        raise ScenarioError("loop.governor", f"got {values['governor']}", "a number in [0, 1)")
+    return scenario.with_(loop=LoopOptions.robust(**values))
 
 
 def _sensing_and_actuation(cfg: dict, run_t: dict) -> tuple[float, dict, dict]:

@@ -125,6 +125,24 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
         "torque_scale": ("number in (0, 10]", "1", "scale of the URDF's effort limits (0.3: 30 %)"),
         "out": ("string", "out/<scenario name>", "output folder (relative to the working folder)"),
     },
+    "loop": {
+        "predict_image": ("bool", "true", "latency compensation: every camera frame is moved "
+                          "forward by the estimated image motion since its capture, and the law "
+                          "gets the model image velocity (exact with exact estimates, a bounded "
+                          "decaying perturbation otherwise)"),
+        "observer_tau": ("number >= 0", "0.05", "time constant of the image observer that "
+                         "blends each new frame in (with `predict_image`, for a camera slower "
+                         "than the loop; outside Theorem 1: x is replaced by an estimate) [s]; "
+                         "0: off"),
+        "observer_bias": ("bool", "true", "the observer also learns the model's image-velocity "
+                          "error"),
+        "torque_stop": ("number >= 0", "10", "the run stops when a torque command exceeds this "
+                        "many times its effort limit (torque laws, arms with finite limits); "
+                        "0: off"),
+        "governor": ("number in [0, 1)", "0", "reference governor: above this fraction of an "
+                     "effort limit the desired trajectory slows (torque laws, finite limits; "
+                     "keeps the proof while no torque is clipped); 0: off"),
+    },
     "sensing": {
         "camera_hz": ("number", "-", "camera frame rate [Hz], any value (frames timestamped, "
                       "held; default: a frame every control period)"),
@@ -153,6 +171,11 @@ def markdown() -> str:
         "`visadapt run --scenario FILE.toml` reads these sections and keys; every one is",
         "optional except `[robot]` (`name` or `urdf`). An unknown key is an error that names",
         "the valid ones. A commented example: `examples/panda.toml`.",
+        "",
+        "The law's options sit in `[controller]`, the options of the loop around it in `[loop]`:",
+        "a loop key in another section is an error that names `[loop]`. `[loop]` is robust",
+        "mode's (the defaults below); in paper mode, which runs the paper's loop with all of",
+        "them off, a `[loop]` key is refused.",
         "",
     ]
     for section, keys in KEYS.items():
