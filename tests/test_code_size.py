@@ -13,13 +13,12 @@ MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 80
 MAX_PARAMETERS = 16
 
-#: Packages still being reworked (the laws' explicit state, the loops and the kernels of the
-#: house, issue 20 items 2-4): not checked yet. Their offenders today: ``laws/law.py`` and
+#: Packages still being reworked: not checked yet. Their offenders today: ``laws/law.py`` and
 #: ``laws/controller.py`` (> 400 lines), ``law.kinematic_stage`` (103 lines, 46 parameters),
 #: ``law.robust_kinematic_rates`` (24 parameters), ``torque.dynamic_stage`` (17 parameters),
-#: ``servo/loop.py`` (> 400 lines), ``ServoLoop.update`` (107 lines), ``sim.simulate.simulate``
-#: (93 lines, 18 parameters). Remove a package from this set once it passes.
-REWORKED = frozenset({"laws", "adaptation", "runtime", "servo", "sim", "_numerics"})
+#: ``sim.simulate.simulate`` (99 lines, 19 parameters). Remove a package from this set once
+#: it passes.
+REWORKED = frozenset({"laws", "sim"})
 
 
 def _package(path: Path) -> str:

@@ -272,16 +272,16 @@ def _observer_noise(sigma, n=4000, seed=3):
     heard = []
     step = SimpleNamespace(z_hat=np.ones(3), J_hat=np.eye(6) * 20.0)
     pred = Prediction(1e-3, n + 10, compensate=True, tau=0.05, bias=False)
+    obs = pred.initial()
     rng, dq = np.random.default_rng(seed), np.full(6, 1.0)
     for k in range(n):
         frame = (20.0 * k * 1e-3 + sigma * rng.standard_normal(6)) if k % 33 == 0 else None
-        pred.at(k, np.zeros(6), dq, np.zeros(6), frame, np.zeros(6), k if frame is not None
-                else None)
-        if frame is not None and pred.noise_px is not None:
-            heard.append(pred.noise_px)
-        pred.step_result(step)
+        _, _, obs = pred.at(obs, k, dq, frame, np.zeros(6), k if frame is not None else None)
+        if frame is not None and obs.noise_px is not None:
+            heard.append(obs.noise_px)
+        obs = pred.with_step(obs, step)
     gain = 1.0 - np.exp(-33e-3 / 0.05)
-    return pred, heard, sigma * np.sqrt(gain / (2.0 - gain))
+    return obs, heard, sigma * np.sqrt(gain / (2.0 - gain))
 
 
 def test_observer_estimates_the_noise_of_the_point_it_hands_the_law():

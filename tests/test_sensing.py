@@ -206,14 +206,14 @@ def _biased_observer(bias_on):
 
     J = np.array([[30.0, 0.0], [0.0, -12.0]])
     pred = Prediction(1e-3, 4000, compensate=True, tau=0.05, bias=bias_on)
+    obs = pred.initial()
     dq, v_true = np.array([1.0, 1.0]), np.array([40.0, -20.0])
     for k in range(3000):
         x_true = v_true * k * 1e-3
         frame = x_true.copy() if k % 33 == 0 else None
-        x, _ = pred.at(k, np.zeros(2), dq, np.zeros(2), frame, np.zeros(2), k if frame is not None
-                       else None)
-        pred.step_result(SimpleNamespace(z_hat=np.array([1.0]), J_hat=J))
-    return x - v_true * 2999e-3, pred
+        x, _, obs = pred.at(obs, k, dq, frame, np.zeros(2), k if frame is not None else None)
+        obs = pred.with_step(obs, SimpleNamespace(z_hat=np.array([1.0]), J_hat=J))
+    return x - v_true * 2999e-3, obs
 
 
 def test_the_observer_learns_the_model_velocity_error_and_stops_lagging():

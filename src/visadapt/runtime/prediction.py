@@ -8,9 +8,14 @@ model the image motion since the frame was captured is ``I(k) - I(k_c)``,
 ``I(k) = I(k-1) + dt_k dx_hat(k-1)``, ``dx_hat_i(k) = (J*^ dq(k))_i / z_hat_i`` (``dt_k`` the
 time between instants ``k-1`` and ``k``; J*^ of eq. 20 and the depths z_hat as the latest
 controller step returned them (``StepResult.J_hat``, ``z_hat``), at that step's configuration,
-estimates and image point: no kinematics is recomputed here). The observer reads nothing of
-the controller and writes nothing into it: its noise estimate :attr:`Prediction.noise_px` is
-an output the loop hands the law in its state
+estimates and image point: no kinematics is recomputed here).
+
+Two parts, as a law and its state: :class:`Prediction` is the configuration (frozen: the
+period, the compensation, the observer), :class:`Observer` the state (a value: the latest
+point, frame, bias and noise moments, and the model of the latest step). Each instant the
+loop hands the state in and gets the next one back (:meth:`Prediction.at`,
+:meth:`Prediction.with_step`); nothing reads the controller, nothing writes into it. The
+noise estimate :attr:`Observer.noise_px` is an output the loop hands the law in its state
 (:meth:`~visadapt.laws.state.ControllerState.with_image_noise`).
 
 Proof status (``docs/robust.md``): with exact estimates the compensated point and velocity are
@@ -19,21 +24,21 @@ a bounded perturbation that decays as the estimates converge. The observer repla
 estimate: outside the proof, chosen by measurement.
 """
 
-from __future__ import annotations
-
 import math
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["Prediction", "compensation"]
+__all__ = ["Frame", "Observer", "Prediction", "compensation"]
 
 #: Instants of image motion kept for frames that arrive late (a frame captured earlier than
 #: this is moved forward from the oldest kept instant).
 HISTORY = 4096
 
 #: Time constant [s] over which the image observer learns the model's image-velocity error
-#: (``Robustness.observer_bias``). Measured (20 s cells, `visadapt.experiments.envelope.build`): 1 s
-#: barely moved the noise-free latency cells, 0.12 s cost the noisy ones (Panda,
+#: (``LoopOptions.observer_bias``). Measured (20 s cells, `visadapt.experiments.envelope.build`):
+#: 1 s barely moved the noise-free latency cells, 0.12 s cost the noisy ones (Panda,
 #: inverse-Jacobian, 15 Hz / 3 frames / 2 px: 3.18 -> 5.44 px); 0.5 s took the xArm7's
 #: transpose law at 30 Hz / 3 frames / 0 px from 1.12 to 0.92 px and cost 3 % there.
 BIAS_TAU = 0.5
@@ -49,14 +54,76 @@ def compensation(options) -> tuple[bool, float]:
     return on, float(options.observer_tau) if on else 0.0
 
 
+class Frame(NamedTuple):
+    """The latest camera frame the observer moves forward.
+
+    Attributes:
+        x, dx: the frame's image points [px] and velocity [px/s] as delivered.
+        k_given: its capture instant as the loop gave it (None: now).
+        base: ``x - I(k_c)`` [px] (None until first needed): the frame moved forward to
+            instant k is ``base + I(k)``.
+        k_c: the capture instant used (within the history).
+    """
+
+    x: np.ndarray
+    dx: np.ndarray
+    k_given: int | None
+    base: np.ndarray | None
+    k_c: int
+
+
+class Observer(NamedTuple):
+    """The prediction's state after an instant: a value the loop threads (module docstring).
+
+    Attributes:
+        k: the latest instant (-1: none yet).
+        x, dx: the point [px] and velocity [px/s] handed to the law at ``k``.
+        dx_hat: the model image velocity at ``k`` [px/s] (None: not evaluated).
+        frame: the latest :class:`Frame` (None: none yet).
+        k_prev: the capture instant of the frame before it.
+        bias: the estimate of the model's image-velocity error [px/s] (None: not learnt).
+        noise_px: the noise estimate of the point handed to the law [px per coordinate].
+        nu, c0, c1: the latest innovation [px] and the running innovation moments [px^2].
+        J, z_hat: J*^ (2N, n) and the depths z_hat (N,) [m] of the latest controller step
+            (the prediction's model; None before the first).
+        tau: the observer time constant in force [s] (0: off; the servo loop turns it on
+            when the camera proves slower than the loop).
+        model_velocity: hand the law ``dx_hat`` for the frames that arrive (a difference
+            camera) instead of the camera's own velocity.
+        history: the estimated image motion ``I(k)``, one row per instant in a ring of
+            ``mask + 1`` rows (row ``k & mask``). Append-only: instant k writes its row once
+            and a state reads rows up to its own ``k`` only, so earlier values stay valid
+            (a buffer, not copied per instant).
+    """
+
+    k: int = -1
+    x: np.ndarray | None = None
+    dx: np.ndarray | None = None
+    dx_hat: np.ndarray | None = None
+    frame: Frame | None = None
+    k_prev: int = 0
+    bias: np.ndarray | None = None
+    noise_px: float | None = None
+    nu: np.ndarray | None = None
+    c0: float = 0.0
+    c1: float = 0.0
+    J: np.ndarray | None = None
+    z_hat: np.ndarray | None = None
+    tau: float = 0.0
+    model_velocity: bool = True
+    history: list | None = None
+
+
+@dataclass(frozen=True)
 class Prediction:
-    """The measurement the law steps on (module docstring).
+    """The measurement the law steps on (module docstring): the configuration; the state is
+    an :class:`Observer` each method takes and returns.
 
     * **lost frame** (every mode): ``x = x_c + I(k) - I(k_c)`` from the last frame that
       arrived (captured at instant ``k_c``), ``dx = dx_hat``; the loop zeroes the estimate
       rates (adaptation pauses).
-    * **latency compensation** (``compensate``: robust mode's
-      :attr:`~visadapt.laws.robust.Robustness.predict_image`): the same for every
+    * **latency compensation** (``compensate``: the loop's
+      :attr:`~visadapt.runtime.options.LoopOptions.predict_image`): the same for every
       frame, also the ones that arrive, so the controller sees the frame moved forward by
       its age (latency plus hold), and the image velocity is ``dx_hat`` (noise-free and
       current, instead of a difference of old noisy frames); with an observer
@@ -66,20 +133,20 @@ class Prediction:
     A step without J*^ (``StepResult.J_hat`` None: a baseline) gets the frame held
     (``dx_hat = 0``).
 
-    Args:
-        period: control period [s] (the step of :meth:`__call__` and the observer's frame
+    Attributes:
+        period: control period [s] (the step of :meth:`hold` and the observer's frame
             interval unit).
         n_rows: number of control instants of the run (sizes the history; 0: the default
             :data:`HISTORY`).
         compensate: apply latency compensation to every frame.
-        tau: observer time constant [s] (with ``compensate``; 0: off): the point is
-            predicted ``x <- x + dt dx_hat`` every instant and a new frame corrects it by
-            ``L = 1 - exp(-gap / tau)`` times the difference to the compensated frame, gap
-            the time since the previous frame's capture (pixel noise is averaged over about
-            ``(2 - L) / L`` frames; the same bandwidth at any camera rate).
-        model_velocity: hand the law ``dx_hat`` instead of the camera's velocity for the
-            frames that arrive (a difference camera; a sensor that delivers the true
-            velocity keeps it).
+        tau: observer time constant [s] at the start (with ``compensate``; 0: off): the
+            point is predicted ``x <- x + dt dx_hat`` every instant and a new frame corrects
+            it by ``L = 1 - exp(-gap / tau)`` times the difference to the compensated frame,
+            gap the time since the previous frame's capture (pixel noise is averaged over
+            about ``(2 - L) / L`` frames; the same bandwidth at any camera rate).
+        model_velocity: at the start, hand the law ``dx_hat`` instead of the camera's
+            velocity for the frames that arrive (a difference camera; a sensor that delivers
+            the true velocity keeps it).
         bias: the observer also estimates the error ``b`` of the model image velocity
             (with estimation errors ``dx_hat`` misses part of the true motion, and a
             filtered point lags it by about ``b tau``): the prediction runs at
@@ -88,144 +155,135 @@ class Prediction:
             state that removes the lag of a steady error (``LoopOptions.observer_bias``).
     """
 
-    def __init__(self, period: float, n_rows: int = 0, compensate: bool = False,
-                 tau: float = 0.0, model_velocity: bool = True, bias: bool = False):
-        self.bias_on = bool(bias)
-        self.model_velocity = bool(model_velocity)
-        self.tau = float(tau)
-        self.period = float(period)
-        self.compensate = bool(compensate)
-        need = int(n_rows) + 2 if n_rows else HISTORY  # a power of two at least that
-        #: the history's size minus one (instant k is row ``k & mask``)
-        self.mask = (1 << (need - 1).bit_length()) - 1
-        self._I = None
-        self.reset()
+    period: float
+    n_rows: int = 0
+    compensate: bool = False
+    tau: float = 0.0
+    model_velocity: bool = True
+    bias: bool = False
 
-    def reset(self) -> None:
-        """Forget the frames, the image motion and the latest step."""
-        self._kc_prev = 0
-        self._k = -1  # latest instant of at()
-        self.x = None
-        self.dx = None
-        self.dx_hat = None  # dx_hat of the latest instant (None: not evaluated)
-        self.frame = None  # [x, dx, k_c as given, x - I(k_c) or None, k_c used]: latest frame
-        self.z_hat = None
-        self._z2 = None
-        self._J = None  # J*^ of the latest step
-        self.steps = 0
-        self.bias = None  # the observer's estimate of the model's image-velocity error [px/s]
-        self.noise_px = None  # its estimate of the noise of its point [px per coordinate]
-        self._nu, self._c0, self._c1 = None, 0.0, 0.0
+    #: the history's size minus one (instant k is row ``k & mask``; a power of two less one)
+    mask: int = field(init=False, repr=False)
 
-    def _noise(self, nu: np.ndarray, gain: float) -> None:
-        """Estimate the noise from the innovations ``nu`` [px] of the frames blended with gain
-        ``L``: with running means (:data:`NOISE_FRAMES`) ``c0`` of ``nu_k . nu_k`` and ``c1``
-        of ``nu_k . nu_(k-1)``, a steady filter has ``c0 = P + r`` and ``c1 = (1 - L) P - L r``
-        (P the prediction's error variance, r the frame noise's, summed over the 2N
-        coordinates), so ``r = (1 - L) c0 - c1``; the point it hands the law keeps
-        ``L / (2 - L)`` of it (:attr:`noise_px`, read by the loop)."""
-        b = 1.0 / NOISE_FRAMES
-        self._c0 += b * (float(nu.dot(nu)) - self._c0)
-        if self._nu is not None:
-            self._c1 += b * (float(nu.dot(self._nu)) - self._c1)
-        self._nu = nu
-        r = max((1.0 - gain) * self._c0 - self._c1, 0.0) / nu.size
-        self.noise_px = math.sqrt(r * gain / (2.0 - gain))
+    def __post_init__(self):
+        need = int(self.n_rows) + 2 if self.n_rows else HISTORY
+        object.__setattr__(self, "mask", (1 << (need - 1).bit_length()) - 1)
 
-    def measured(self, x: np.ndarray, dx: np.ndarray, k_c: int | None = None) -> None:
+    def initial(self) -> Observer:
+        """The state before the first instant: no frame, no model, the configured observer."""
+        return Observer(tau=float(self.tau), model_velocity=bool(self.model_velocity))
+
+    @staticmethod
+    def with_step(obs: Observer, res) -> Observer:
+        """After each controller step: its J*^ and depths become the prediction's model."""
+        return obs._replace(J=res.J_hat, z_hat=res.z_hat)
+
+    @staticmethod
+    def measured(obs: Observer, x: np.ndarray, dx: np.ndarray) -> Observer:
         """A frame arrived (no compensation): predictions of lost frames start from it."""
-        self.x, self.dx = x, dx
+        return obs._replace(x=x, dx=dx)
 
-    def step_result(self, res) -> None:
-        """After each controller step: keep its J*^ and depths (the prediction's model)."""
-        self._J = res.J_hat
-        z = res.z_hat
-        self._z2 = z.repeat(2)
-        self.z_hat = z
-        self._z_ok = min(z.tolist()) > 0.0
+    def hold(self, obs: Observer, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, Observer]:
+        """``(x, dx, state)`` for an instant without a frame (no latency compensation):
+        ``x`` advanced one period at the last velocity, ``dx = dx_hat``."""
+        x = obs.x + self.period * obs.dx
+        dx = _velocity(obs.J, obs.z_hat, dq)
+        if dx is None:
+            dx = np.zeros_like(x)
+        return x, dx, obs._replace(x=x, dx=dx)
 
-    def _velocity(self, dq) -> np.ndarray | None:
-        """``dx_hat = (J*^ dq)_i / z_hat_i`` [px/s] of the latest step's J*^ and depths (None
-        when it cannot be evaluated: no step yet, a depth <= 0). Finite: dq is checked by
-        the loop, and J*^ by the output guard (the command is computed from it)."""
-        if self.z_hat is None or self._J is None or not self._z_ok:
-            return None
-        dx = self._J.dot(dq)
-        dx /= self._z2
-        return dx
-
-    def at(self, k: int, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray, x_frame=None,
-           dx_frame=None, k_c: int | None = None, dt: float | None = None,
-           gap: float | None = None):
-        """``(x, dx)`` for instant k (``k`` counts up by one from the first call; ``dt`` [s]
-        since the previous instant, default the period): the frame ``x_frame`` captured at
-        ``k_c`` moved forward by the estimated motion since (latency compensation), or,
-        without a frame (lost), the last frame that arrived moved forward the same way.
-        ``gap``: a new frame's capture time minus the previous one's [s] (the observer's
-        frame interval; default from the capture instants, in periods)."""
-        if dt is None:
-            dt = self.period
-        self.steps += x_frame is None
-        # I(k) = I(k-1) + dt dx_hat(k-1): the estimated image motion, one array per instant
-        I, mask, prev = self._I, self.mask, self._k
-        if I is None or I[0].size != x_d.size:
-            I = self._I = [np.zeros(x_d.size) for _ in range(mask + 1)]
-        Ik = I[k & mask]
-        inc = None  # dt dx_hat(k-1) [px]
-        if k != prev:
-            if prev < 0:
-                Ik[:] = 0.0
-            elif self.dx_hat is None:
-                Ik[:] = I[prev & mask]
-            else:
-                inc = dt * self.dx_hat
-                np.add(I[prev & mask], inc, out=Ik)
-            self._k = k
-        frame = self.frame
-        new = x_frame is not None and (frame is None or k_c != frame[2])
+    def at(self, obs: Observer, k: int, dq: np.ndarray, x_frame=None, dx_frame=None,
+           k_c: int | None = None, dt: float | None = None, gap: float | None = None
+           ) -> tuple[np.ndarray, np.ndarray, Observer]:
+        """``(x, dx, state)`` for instant k (``k`` counts up by one from the first call;
+        ``dt`` [s] since the previous instant, default the period; the first call needs a
+        frame): the frame ``x_frame`` captured at ``k_c`` moved forward by the estimated
+        motion since (latency compensation), or, without a frame (lost), the last frame that
+        arrived moved forward the same way. ``gap``: a new frame's capture time minus the
+        previous one's [s] (the observer's frame interval; default from the capture
+        instants, in periods)."""
+        dt = self.period if dt is None else dt
+        mask = self.mask
+        frame = obs.frame
+        new = x_frame is not None and (frame is None or k_c != frame.k_given)
         if new:
             kc = k if (k_c is None or k_c > k) else max(k_c, k - mask)
-            frame = self.frame = [x_frame, dx_frame, k_c, None, kc]
-        xf, dxf, _, base, kc = frame
-        if base is None and kc != k:  # x_c - I(k_c), once: then one addition per instant
-            base = frame[3] = xf - I[kc & mask]
-        if self.tau > 0.0 and self.x is not None:  # observer: predict, blend a new frame in
-            pred = self.x + (dt * self.dx if inc is None else inc)
-            if self.bias is not None:  # (one period's drift kept: no array per instant)
-                pred += self._bias_T if dt == self.period else dt * self.bias
+            frame = Frame(x_frame, dx_frame, k_c, None, kc)
+        history, inc = self._motion(obs, k, dt, frame.x.size)
+        if frame.base is None and frame.k_c != k:  # x_c - I(k_c), once: then one addition
+            frame = frame._replace(base=frame.x - history[frame.k_c & mask])
+        moved = frame.x if frame.k_c == k else frame.base + history[k & mask]  # (its age)
+        bias, noise = obs.bias, (obs.noise_px, obs.nu, obs.c0, obs.c1)
+        if obs.tau > 0.0 and obs.x is not None:  # observer: predict, blend a new frame in
+            pred = obs.x + (dt * obs.dx if inc is None else inc)
+            if bias is not None:
+                pred = pred + dt * bias
+            x = pred
             if new:
-                x = xf if kc == k else base + Ik  # the frame moved forward by its age
-                gap = (self.period * max(kc - self._kc_prev, 1) if gap is None  # frame
-                       else max(gap, self.period))  # interval (longer after lost frames:
-                gain = 1.0 - math.exp(-gap / self.tau)  # the new frame is trusted more)
-                nu = x - pred
-                x = pred + gain * nu
-                if self.bias_on:  # the model's error, learnt over BIAS_TAU
-                    step = (gain / BIAS_TAU) * nu
-                    self.bias = step if self.bias is None else self.bias + step
-                    self._bias_T = self.period * self.bias
-                self._noise(nu, gain)
-            else:
-                x = pred
+                x, bias, noise = self._blend(obs, pred, moved, frame.k_c, gap)
         else:
-            x = xf if kc == k else base + Ik  # the frame moved forward by its age
-        if new:
-            self._kc_prev = kc
-        dx = self.dx_hat = self._velocity(dq)
-        if dx is None:
-            dx = np.zeros_like(x)
-        self.x, self.dx = x, dx
-        if self.z_hat is None or (not self.model_velocity and x_frame is not None):
-            return x, dxf  # the camera's own velocity (first step, or a true-velocity sensor)
-        return x, dx
+            x = moved
+        dx_hat = _velocity(obs.J, obs.z_hat, dq)
+        dx = np.zeros_like(x) if dx_hat is None else dx_hat
+        out = Observer(k, x, dx, dx_hat, frame, frame.k_c if new else obs.k_prev, bias, *noise,
+                       obs.J, obs.z_hat, obs.tau, obs.model_velocity, history)
+        if obs.z_hat is None or (not obs.model_velocity and x_frame is not None):
+            return x, frame.dx, out  # the camera's own velocity (first step, true velocity)
+        return x, dx, out
 
-    def __call__(self, q: np.ndarray, dq: np.ndarray, x_d: np.ndarray):
-        """``(x, dx)`` predicted for an instant without a frame (no latency compensation):
-        ``x`` advanced one period at the last velocity, ``dx = dx_hat``."""
-        self.steps += 1
-        x = self.x + self.period * self.dx
-        dx = self._velocity(dq)
-        if dx is None:
-            dx = np.zeros_like(x)
-        self.x, self.dx = x, dx
-        return x, dx
+    def _motion(self, obs: Observer, k: int, dt: float, size: int):
+        """``(history, dt dx_hat(k-1) or None)``: ``I(k) = I(k-1) + dt dx_hat(k-1)`` written
+        into row k (once per instant)."""
+        history, mask, prev = obs.history, self.mask, obs.k
+        if history is None or history[0].size != size:
+            history = [np.zeros(size) for _ in range(mask + 1)]
+        inc = None
+        if k != prev:
+            Ik = history[k & mask]
+            if prev < 0:
+                Ik[:] = 0.0
+            elif obs.dx_hat is None:
+                Ik[:] = history[prev & mask]
+            else:
+                inc = dt * obs.dx_hat
+                np.add(history[prev & mask], inc, out=Ik)
+        return history, inc
+
+    def _blend(self, obs: Observer, pred, moved, kc: int, gap):
+        """``(x, bias, noise moments)``: a new frame (``moved``: it, moved forward by its
+        age) blended into the prediction ``pred`` with ``L = 1 - exp(-gap / tau)``; the bias
+        and noise estimates learn from the innovation ``nu = moved - pred``."""
+        gap = (self.period * max(kc - obs.k_prev, 1) if gap is None  # the frame interval
+               else max(gap, self.period))  # (longer after lost frames: trusted more)
+        gain = 1.0 - math.exp(-gap / obs.tau)
+        nu = moved - pred
+        bias = obs.bias
+        if self.bias:  # the model's error, learnt over BIAS_TAU
+            step = (gain / BIAS_TAU) * nu
+            bias = step if bias is None else bias + step
+        return pred + gain * nu, bias, _noise(obs, nu, gain)
+
+
+def _noise(obs: Observer, nu: np.ndarray, gain: float) -> tuple:
+    """The noise estimate from the innovations ``nu`` [px] of the frames blended with gain
+    ``L``: with running means (:data:`NOISE_FRAMES`) ``c0`` of ``nu_k . nu_k`` and ``c1`` of
+    ``nu_k . nu_(k-1)``, a steady filter has ``c0 = P + r`` and ``c1 = (1 - L) P - L r`` (P
+    the prediction's error variance, r the frame noise's, summed over the 2N coordinates),
+    so ``r = (1 - L) c0 - c1``; the point it hands the law keeps ``L / (2 - L)`` of it
+    (:attr:`Observer.noise_px`, read by the loop). Returns ``(noise_px, nu, c0, c1)``."""
+    b = 1.0 / NOISE_FRAMES
+    c0 = obs.c0 + b * (float(nu.dot(nu)) - obs.c0)
+    c1 = obs.c1 if obs.nu is None else obs.c1 + b * (float(nu.dot(obs.nu)) - obs.c1)
+    r = max((1.0 - gain) * c0 - c1, 0.0) / nu.size
+    return math.sqrt(r * gain / (2.0 - gain)), nu, c0, c1
+
+
+def _velocity(J, z, dq) -> np.ndarray | None:
+    """``dx_hat = (J*^ dq)_i / z_hat_i`` [px/s] of the latest step's J*^ and depths z (None
+    when it cannot be evaluated: no step yet, a depth <= 0). Finite: dq is checked by the
+    loop, and J*^ by the output guard (the command is computed from it)."""
+    if z is None or J is None or not min(z.tolist()) > 0.0:
+        return None
+    dx = J.dot(dq)
+    dx /= z.repeat(2)
+    return dx

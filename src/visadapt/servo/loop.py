@@ -23,7 +23,7 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
   in robust mode (``LoopOptions.predict_image``, the default) every frame is moved forward by
   the estimated image motion since its capture time and the law gets the model image
   velocity, with the image observer for a camera slower than the loop: the simulator's
-  latency compensation, the same code (:class:`~visadapt.runtime.prediction.Prediction`);
+  latency compensation, the same code (:mod:`visadapt.runtime.prediction`);
 * maps a driver's joint names and angles to the model (:class:`~.joints.JointMap`);
 * stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
   controller output leaves its bounds (the simulator's :class:`~visadapt.runtime.guard.Guard`);
@@ -46,13 +46,14 @@ from numpy.linalg import LinAlgError
 
 from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, RuntimeFault, ShapeError
 from ..runtime.guard import Abort, Guard
-from ..runtime.phases import adapt, sense
+from ..runtime.phases import adapt
 from ..runtime.port import ControllerPort
-from ..runtime.prediction import Prediction, compensation
+from ..runtime.prediction import compensation
 from ..runtime.target import Target
 from ..runtime.trajectories import Blend
 from .build import LawSetup, command_limits
 from .command import ServoCommand, within_limits
+from .compensation import LatencyCompensation
 from .joints import JointMap
 from .log import ServoLog, judged_status, log_result
 from .measurement import FrameTracker, check_capture_time
@@ -198,13 +199,9 @@ class ServoLoop:
         self.state = self.port.begin(state, t, q, x, self.target(0.0)[0])
         self._step = self.port.step_unchecked
         on, tau = compensation(self.loop_options)
-        self._predict = Prediction(self.control_period, compensate=True, tau=tau,
-                                   bias=self.loop_options.observer_bias) if on else None
+        self._comp = LatencyCompensation(self.control_period, tau, self.loop_options.observer_bias,
+                                         t) if on else None
         self.frames.predict = self._between_predict and not on  # (compensation predicts)
-        self._observer_tau = tau
-        self._mask = self._predict.mask if on else 0
-        self._times = [0.0] * (self._mask + 1)
-        self._kc, self._t_cap, self._min_gap, self._gap = 0, float(t), math.inf, None
         self.t0 = self._t_last = float(t)
         self._rates = None
         self._missing = False
@@ -252,49 +249,23 @@ class ServoLoop:
                 raise NonFiniteInput("t")
             raise InputError(f"update times must increase (the first may equal the start "
                              f"time): t = {t!r} after {t_last!r}")
-        if x is not None:
-            t_cap = t if x_time is None else check_capture_time(x_time, t, self._cap_tol)
+        t_cap = None if x is None else (t if x_time is None
+                                        else check_capture_time(x_time, t, self._cap_tol))
         wall0 = perf_counter()
-        if self._predict is not None:  # the tick times, for the frames' capture instants
-            self._times[self.updates & self._mask] = t
-        # the joint state: float arrays of the model's sizes pass as they are (used within
-        # this call only; the log copies them), anything else is converted and checked
-        if not (self._plain and type(q) is ndarray and q.dtype is _F64
-                and q.shape == self._q_shape):
-            q = self.configuration(q)
-        if not (self._plain and type(dq) is ndarray and dq.dtype is _F64
-                and dq.shape == self._v_shape):
-            dq = self.velocity(dq)
-        vv = dq.dot(dq)
-        if not (vv <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails too)
-            self._check_state(t, q, dq)
-        frames, seen = self.frames, "held"
-        if x is not None:
-            if frames.frame(x, t_cap, dx):
-                self._missing, seen = False, "new"
-                if self._predict is not None:
-                    self._new_frame(t, t_cap, dx is None)
-            elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
-                self._missing = True
-        xm, dxm, fresh = frames.at(t)
-        if not fresh:
-            seen = "stale"
-        elif seen == "held" and (frames.predict or self._predict is not None):
-            seen = "predicted"
+        comp = self._comp
+        if comp is not None:  # the tick times, for the frames' capture instants
+            comp.tick(self.updates, t)
+        q, dq = self._joint_state(t, q, dq)
+        xm, dxm, fresh, seen = self._measure(t, x, dx, t_cap)
         state = self.state
         if self._rates is not None:  # adapt: forward Euler over the elapsed time
             state = self.state = adapt(state, self._rates, min(t - t_last, self.max_step))
         self._t_last = t
         k = self.updates
         xd, dxd, ddxd = self.target(t - self.t0)
-        pred = self._predict
-        if pred is None:
-            xc, dxc = xm, dxm
-        elif self._missing:  # sense (robust mode): the last frame moved forward by its age
-            xc, dxc, state = sense(pred, state, k, q, dq, xd, dt=t - t_last)
-        else:
-            xc, dxc, state = sense(pred, state, k, q, dq, xd, xm, dxm, self._kc, t - t_last,
-                                   self._gap)
+        xc, dxc = xm, dxm
+        if comp is not None:  # sense: the frame moved forward by its age
+            xc, dxc, state = comp.sense(state, k, dq, xm, dxm, t - t_last, self._missing)
         self.state = state
         try:
             if k:
@@ -307,24 +278,59 @@ class ServoLoop:
             self._abort(t, f"controller {type(exc).__name__}: {exc}")
         except Abort as ab:
             self._abort(t, ab.reason)
-        if pred is not None:
-            pred.step_result(res)
+        if comp is not None:
+            comp.observe(res)
         adapting = fresh and not self._missing
         self._rates = rates if adapting else None
-        if self._clips and not within_limits(cmd, self._inv_limits, self.limits):
-            sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
-            clipped = sent != cmd
-            self.clipped_updates += 1
-        else:
-            sent, clipped = cmd, self._no_clip
-        log = self.log
-        if log is not None:
-            log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
+        sent, clipped = self._limited(cmd)
+        if self.log is not None:
+            self.log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
         self.updates = k + 1
         driver = self.joints.to_driver(sent) if self.joints is not None else None
         self.wall += perf_counter() - wall0
         return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, seen,
                             adapting, res, self.task, t - self.t0)
+
+    def _joint_state(self, t: float, q, dq):
+        """The model's ``(q, dq)`` of the measured joint state, checked: float arrays of the
+        model's sizes pass as they are (used within this call only; the log copies them),
+        anything else is converted; a non-finite or too fast state stops here."""
+        if not (self._plain and type(q) is ndarray and q.dtype is _F64
+                and q.shape == self._q_shape):
+            q = self.configuration(q)
+        if not (self._plain and type(dq) is ndarray and dq.dtype is _F64
+                and dq.shape == self._v_shape):
+            dq = self.velocity(dq)
+        if not (dq.dot(dq) <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails)
+            self._check_state(t, q, dq)
+        return q, dq
+
+    def _measure(self, t: float, x, dx, t_cap):
+        """``(x, dx, fresh, seen)``: the tracker's image at tick ``t`` after a new frame ``x``
+        (None: none) captured at ``t_cap``; ``seen`` says whether it is "new", "held",
+        "predicted" or "stale"; a lost frame (NaN) marks the measurement missing."""
+        frames, seen = self.frames, "held"
+        if x is not None:
+            if frames.frame(x, t_cap, dx):
+                self._missing, seen = False, "new"
+                if self._comp is not None:
+                    self._comp.frame(self.updates, t, t_cap, dx is None)
+            elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
+                self._missing = True
+        xm, dxm, fresh = frames.at(t)
+        if not fresh:
+            seen = "stale"
+        elif seen == "held" and (frames.predict or self._comp is not None):
+            seen = "predicted"
+        return xm, dxm, fresh, seen
+
+    def _limited(self, cmd):
+        """``(sent, clipped)``: the command within the limits and which joints were clipped."""
+        if self._clips and not within_limits(cmd, self._inv_limits, self.limits):
+            sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
+            self.clipped_updates += 1
+            return sent, sent != cmd
+        return cmd, self._no_clip
 
     def _check_state(self, t: float, q, dq) -> None:
         """A non-finite q or dq (NonFiniteInput), or the guard's state check (joint speed
@@ -341,24 +347,6 @@ class ServoLoop:
     def _abort(self, t: float, reason: str):
         self.run_status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
         raise Diverged(reason, t - self.t0) from None
-
-    def _new_frame(self, t: float, t_cap: float, difference: bool) -> None:
-        """Latency compensation: the control instant the new frame was captured at (the
-        latest tick at or before its capture time; this tick's time is ``t``), and whether
-        the camera is slower than the loop (then the image observer is on, as in the
-        simulator): its shortest frame interval so far is longer than the control period."""
-        k = j = self.updates
-        if t_cap < t:  # captured before this tick: the latest tick at or before the capture
-            times, mask, limit = self._times, self._mask, t_cap + 1e-6 * self.control_period
-            while j > 0 and j > k - mask and times[j & mask] > limit:
-                j -= 1
-        gap = self._gap = t_cap - self._t_cap
-        if gap < self._min_gap and self._observer_tau > 0.0:  # the camera's period: the
-            self._min_gap = gap  # shortest frame interval (a lost frame only lengthens one)
-            slow = gap > self.control_period * (1.0 + 1e-9)
-            self._predict.tau = self._observer_tau if slow else 0.0
-        self._kc, self._t_cap = j, t_cap
-        self._predict.model_velocity = difference
 
     # -- results -------------------------------------------------------------------------------
     @property

@@ -12,15 +12,16 @@
 
 **A missing measurement** (the camera lost the frame: ``x`` and ``dx`` NaN, see
 :class:`~visadapt.sim.sensors.CameraSensor`) is a normal input, never an error:
-:class:`~visadapt.runtime.prediction.Prediction` stands in for the camera from the
+:mod:`visadapt.runtime.prediction` stands in for the camera from the
 estimated model (``x`` integrated with ``dx_i = (J*^ dq)_i / z_hat_i``, the law's own J*^
 and depths of its latest step), the controller steps on the
 prediction, and the estimate rates are zeroed (adaptation pauses: no gradient step on an
 error nobody measured). Each such instant is counted (``measurement_missing_steps``).
 
 The law's state (:class:`~visadapt.laws.state.ControllerState`: the estimates live there only)
-is a value the loop threads from one instant to the next; the sense and adapt phases are
-the functions of :mod:`visadapt.runtime.phases` the deployment loop runs too.
+and the observer's (:class:`~visadapt.runtime.prediction.Observer`) are values the loop
+threads from one instant to the next; the sense, observe and adapt phases are the functions
+of :mod:`visadapt.runtime.phases` the deployment loop runs too.
 
 In ``"continuous"`` mode the measure, check and control phases run inside every RK4 stage
 (:class:`_ClosedLoop`), which integrates ``[q, dq, estimates]`` with the plant's model; each
@@ -38,7 +39,7 @@ import numpy as np
 from ..camera.features import FeatureMeasurement
 from ..laws.state import ControllerState
 from ..runtime.guard import Abort, Guard
-from ..runtime.phases import adapt, sense
+from ..runtime.phases import adapt, observe, sense
 from ..runtime.port import ControllerPort
 from ..runtime.prediction import Prediction
 from ..runtime.recorder import Recorder
@@ -47,7 +48,7 @@ from .integrators import rk4_step
 from .plant import Plant, SimulatedPlant
 from .sensors import CameraSensor
 
-__all__ = ["Loop", "Prediction", "Progress", "run_loop"]
+__all__ = ["Loop", "Progress", "run_loop"]
 
 
 class Progress:
@@ -147,6 +148,7 @@ def _sampled(lp: Loop, box: list) -> None:
     ideal = sensor.ideal
     predict = lp.prediction
     compensate = predict.compensate
+    obs = None if ideal else predict.initial()  # the observer's state, threaded as the law's
     state = box[0]
     for k in range(last + 1):
         t = k * Tc
@@ -167,18 +169,19 @@ def _sampled(lp: Loop, box: list) -> None:
         else:  # sense
             arrived = np.isfinite(xm).all() and np.isfinite(dxm).all()
             if compensate:  # robust mode: every frame moved forward by its age
-                xp, dxp, state = (sense(predict, state, k, q, dq, xd, xm, dxm, sensor.delivered_k)
-                                  if arrived else sense(predict, state, k, q, dq, xd))
+                xp, dxp, obs, state = (sense(predict, obs, state, k, dq, xm, dxm,
+                                             sensor.delivered_k)
+                                       if arrived else sense(predict, obs, state, k, dq))
             elif arrived:
-                predict.measured(xm, dxm, sensor.delivered_k)
+                obs = predict.measured(obs, xm, dxm)
                 xp, dxp = xm, dxm
             else:
-                xp, dxp = predict(q, dq, xd)
+                xp, dxp, obs = predict.hold(obs, dq)
         if k == 0:  # the start: the first control instant and its measurement
             state = box[0] = port.begin(state, t, q, xp, xd)
         res, cmd, rates = control(state, t, q, dq, xp, dxp, xd, dxd, ddxd)  # control
         if not ideal:
-            predict.step_result(res)
+            obs = observe(obs, res)
             if not arrived:  # no measurement: adaptation paused
                 rates = np.zeros_like(rates)
         box[0] = state
