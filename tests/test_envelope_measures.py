@@ -276,10 +276,10 @@ def _observer_noise(sigma, n=4000, seed=3):
     rng, dq = np.random.default_rng(seed), np.full(6, 1.0)
     for k in range(n):
         frame = (20.0 * k * 1e-3 + sigma * rng.standard_normal(6)) if k % 33 == 0 else None
-        _, _, obs = pred.at(obs, k, dq, frame, np.zeros(6), k if frame is not None else None)
+        _, _, obs = pred.at(obs, step, k, dq, frame, np.zeros(6),
+                            k if frame is not None else None)
         if frame is not None and obs.noise_px is not None:
             heard.append(obs.noise_px)
-        obs = pred.with_step(obs, step)
     gain = 1.0 - np.exp(-33e-3 / 0.05)
     return obs, heard, sigma * np.sqrt(gain / (2.0 - gain))
 

@@ -8,8 +8,8 @@ same values:
   forward by its age with the latency compensation, or predicted without one) and the
   observer's noise estimate handed to the law's state;
 * **control**: :meth:`ControllerPort.control <visadapt.runtime.port.ControllerPort.control>`
-  (the first instant, checked) / ``step_unchecked``, one pure step of the law on the state,
-  and :func:`observe`: the step's J*^ and depths become the observer's model;
+  (the first instant, checked) / ``step_unchecked``, one pure step of the law on the state
+  (its result, J*^ and depths, is the next sense phase's model);
 * **guard**: :meth:`Guard.output <visadapt.runtime.guard.Guard.output>` on its output;
 * **adapt**: :func:`adapt`, forward Euler of the estimates over the elapsed time (the rates
   zeroed, adaptation paused, while the measurement is missing).
@@ -17,6 +17,7 @@ same values:
 Every phase takes values and returns values: the law's state
 (:class:`~visadapt.laws.state.ControllerState`) and the observer's
 (:class:`~visadapt.runtime.prediction.Observer`) go in and their successors come out.
+The loops keep nothing else between instants but the latest step's result.
 """
 
 from __future__ import annotations
@@ -24,28 +25,24 @@ from __future__ import annotations
 from ..laws.state import ControllerState
 from .prediction import Observer, Prediction
 
-__all__ = ["adapt", "observe", "sense"]
+__all__ = ["adapt", "sense"]
 
 
-def sense(predict: Prediction, obs: Observer, state: ControllerState, k: int, dq, x_frame=None,
-          dx_frame=None, k_c: int | None = None, dt: float | None = None,
+def sense(predict: Prediction, obs: Observer, model, state: ControllerState, k: int, dq,
+          x_frame=None, dx_frame=None, k_c: int | None = None, dt: float | None = None,
           gap: float | None = None):
     """``(x, dx, observer, state)`` at instant ``k`` with the latency compensation: the frame
-    ``x_frame`` captured at instant ``k_c`` (None: no frame, lost) moved forward by the
-    estimated motion since (:meth:`Prediction.at`; ``dt`` [s] since the previous instant,
-    ``gap`` [s] the frame interval), the observer's next state, and ``state`` with the
-    observer's latest noise estimate [px] (the law's dead zone reads it there)."""
-    x, dx, obs = predict.at(obs, k, dq, x_frame, dx_frame, k_c, dt, gap)
+    ``x_frame`` [px] captured at instant ``k_c`` (None: no frame, lost) moved forward by the
+    motion the latest step ``model`` (its J*^ and depths; None before the first) predicts
+    from the joint velocity ``dq`` [rad/s] (:meth:`Prediction.at`; ``dt`` [s] since the
+    previous instant, ``gap`` [s] the frame interval), the observer's next state, and
+    ``state`` with the observer's latest noise estimate [px] (the law's dead zone reads it
+    there)."""
+    x, dx, obs = predict.at(obs, model, k, dq, x_frame, dx_frame, k_c, dt, gap)
     noise = obs.noise_px
     if noise is not None and noise != state.noise_px:
         state = state.with_image_noise(noise)
     return x, dx, obs, state
-
-
-def observe(obs: Observer | None, res) -> Observer | None:
-    """The observer after a controller step: the step's J*^ and depths are its model
-    (:meth:`Prediction.with_step`); None (no observer) stays None."""
-    return None if obs is None else Prediction.with_step(obs, res)
 
 
 def adapt(state: ControllerState, rates, dt: float) -> ControllerState:

@@ -12,9 +12,9 @@ estimates and image point: no kinematics is recomputed here).
 
 Two parts, as a law and its state: :class:`Prediction` is the configuration (frozen: the
 period, the compensation, the observer), :class:`Observer` the state (a value: the latest
-point, frame, bias and noise moments, and the model of the latest step). Each instant the
-loop hands the state in and gets the next one back (:meth:`Prediction.at`,
-:meth:`Prediction.with_step`); nothing reads the controller, nothing writes into it. The
+point, frame, bias and noise moments). Each instant the loop hands in the state and the
+latest step's result (the model: J*^ and z_hat) and gets the next state back
+(:meth:`Prediction.at`); nothing reads the controller, nothing writes into it. The
 noise estimate :attr:`Observer.noise_px` is an output the loop hands the law in its state
 (:meth:`~visadapt.laws.state.ControllerState.with_image_noise`).
 
@@ -83,9 +83,9 @@ class Observer(NamedTuple):
         k_prev: the capture instant of the frame before it.
         bias: the estimate of the model's image-velocity error [px/s] (None: not learnt).
         noise_px: the noise estimate of the point handed to the law [px per coordinate].
+        drift: ``period * bias`` [px], the bias's drift over one period (kept: no array
+            per instant).
         nu, c0, c1: the latest innovation [px] and the running innovation moments [px^2].
-        J, z_hat: J*^ (2N, n) and the depths z_hat (N,) [m] of the latest controller step
-            (the prediction's model; None before the first).
         tau: the observer time constant in force [s] (0: off; the servo loop turns it on
             when the camera proves slower than the loop).
         model_velocity: hand the law ``dx_hat`` for the frames that arrive (a difference
@@ -103,12 +103,11 @@ class Observer(NamedTuple):
     frame: Frame | None = None
     k_prev: int = 0
     bias: np.ndarray | None = None
+    drift: np.ndarray | None = None
     noise_px: float | None = None
     nu: np.ndarray | None = None
     c0: float = 0.0
     c1: float = 0.0
-    J: np.ndarray | None = None
-    z_hat: np.ndarray | None = None
     tau: float = 0.0
     model_velocity: bool = True
     history: list | None = None
@@ -130,8 +129,9 @@ class Prediction:
       (``tau > 0``) a new frame corrects the prediction by ``L = 1 - exp(-gap / tau)`` times
       the difference, and (``bias``) also learns the model's image-velocity error from it.
 
-    A step without J*^ (``StepResult.J_hat`` None: a baseline) gets the frame held
-    (``dx_hat = 0``).
+    The model is the latest controller step's result (``model``: its ``J_hat`` and
+    ``z_hat``; None before the first step); a step without J*^ (``J_hat`` None: a baseline)
+    gets the frame held (``dx_hat = 0``).
 
     Attributes:
         period: control period [s] (the step of :meth:`hold` and the observer's frame
@@ -174,28 +174,26 @@ class Prediction:
         return Observer(tau=float(self.tau), model_velocity=bool(self.model_velocity))
 
     @staticmethod
-    def with_step(obs: Observer, res) -> Observer:
-        """After each controller step: its J*^ and depths become the prediction's model."""
-        return obs._replace(J=res.J_hat, z_hat=res.z_hat)
-
-    @staticmethod
     def measured(obs: Observer, x: np.ndarray, dx: np.ndarray) -> Observer:
         """A frame arrived (no compensation): predictions of lost frames start from it."""
         return obs._replace(x=x, dx=dx)
 
-    def hold(self, obs: Observer, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray, Observer]:
+    def hold(self, obs: Observer, model, dq: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, Observer]:
         """``(x, dx, state)`` for an instant without a frame (no latency compensation):
-        ``x`` advanced one period at the last velocity, ``dx = dx_hat``."""
+        ``x`` advanced one period at the last velocity, ``dx = dx_hat`` of ``model``."""
         x = obs.x + self.period * obs.dx
-        dx = _velocity(obs.J, obs.z_hat, dq)
+        dx = _velocity(model, dq)
         if dx is None:
             dx = np.zeros_like(x)
         return x, dx, obs._replace(x=x, dx=dx)
 
-    def at(self, obs: Observer, k: int, dq: np.ndarray, x_frame=None, dx_frame=None,
+    def at(self, obs: Observer, model, k: int, dq: np.ndarray, x_frame=None, dx_frame=None,
            k_c: int | None = None, dt: float | None = None, gap: float | None = None
            ) -> tuple[np.ndarray, np.ndarray, Observer]:
-        """``(x, dx, state)`` for instant k (``k`` counts up by one from the first call;
+        """``(x, dx, state)`` for instant k after the step ``model`` (the latest
+        :class:`~visadapt.laws.step_result.StepResult`, None before the first; ``dq``
+        [rad/s]; ``k`` counts up by one from the first call;
         ``dt`` [s] since the previous instant, default the period; the first call needs a
         frame): the frame ``x_frame`` captured at ``k_c`` moved forward by the estimated
         motion since (latency compensation), or, without a frame (lost), the last frame that
@@ -213,21 +211,22 @@ class Prediction:
         if frame.base is None and frame.k_c != k:  # x_c - I(k_c), once: then one addition
             frame = frame._replace(base=frame.x - history[frame.k_c & mask])
         moved = frame.x if frame.k_c == k else frame.base + history[k & mask]  # (its age)
-        bias, noise = obs.bias, (obs.noise_px, obs.nu, obs.c0, obs.c1)
+        bias, drift, noise = obs.bias, obs.drift, (obs.noise_px, obs.nu, obs.c0, obs.c1)
         if obs.tau > 0.0 and obs.x is not None:  # observer: predict, blend a new frame in
             pred = obs.x + (dt * obs.dx if inc is None else inc)
             if bias is not None:
-                pred = pred + dt * bias
+                pred += drift if dt == self.period else dt * bias
             x = pred
             if new:
                 x, bias, noise = self._blend(obs, pred, moved, frame.k_c, gap)
+                drift = None if bias is None else self.period * bias
         else:
             x = moved
-        dx_hat = _velocity(obs.J, obs.z_hat, dq)
+        dx_hat = _velocity(model, dq)
         dx = np.zeros_like(x) if dx_hat is None else dx_hat
-        out = Observer(k, x, dx, dx_hat, frame, frame.k_c if new else obs.k_prev, bias, *noise,
-                       obs.J, obs.z_hat, obs.tau, obs.model_velocity, history)
-        if obs.z_hat is None or (not obs.model_velocity and x_frame is not None):
+        out = Observer(k, x, dx, dx_hat, frame, frame.k_c if new else obs.k_prev, bias, drift,
+                       *noise, obs.tau, obs.model_velocity, history)
+        if model is None or (not obs.model_velocity and x_frame is not None):
             return x, frame.dx, out  # the camera's own velocity (first step, true velocity)
         return x, dx, out
 
@@ -278,11 +277,14 @@ def _noise(obs: Observer, nu: np.ndarray, gain: float) -> tuple:
     return math.sqrt(r * gain / (2.0 - gain)), nu, c0, c1
 
 
-def _velocity(J, z, dq) -> np.ndarray | None:
-    """``dx_hat = (J*^ dq)_i / z_hat_i`` [px/s] of the latest step's J*^ and depths z (None
-    when it cannot be evaluated: no step yet, a depth <= 0). Finite: dq is checked by the
-    loop, and J*^ by the output guard (the command is computed from it)."""
-    if z is None or J is None or not min(z.tolist()) > 0.0:
+def _velocity(model, dq) -> np.ndarray | None:
+    """``dx_hat = (J*^ dq)_i / z_hat_i`` [px/s] of the latest step's J*^ and depths (None
+    when it cannot be evaluated: no step yet, no J*^, a depth <= 0). Finite: dq is checked by
+    the loop, and J*^ by the output guard (the command is computed from it)."""
+    if model is None:
+        return None
+    J, z = model.J_hat, model.z_hat
+    if J is None or not min(z.tolist()) > 0.0:
         return None
     dx = J.dot(dq)
     dx /= z.repeat(2)

@@ -5,9 +5,8 @@ camera gives a capture time. :class:`LatencyCompensation` keeps the times of the
 ticks, maps a capture time to the latest tick at or before it (the instant ``k_c`` the
 frame is moved forward from), measures the camera's frame interval (the image observer
 runs only for a camera slower than the loop, as in the simulator) and threads the
-observer's state (:class:`~visadapt.runtime.prediction.Observer`, a value) through the
-shared phases :func:`~visadapt.runtime.phases.sense` and
-:func:`~visadapt.runtime.phases.observe`.
+observer's state (:class:`~visadapt.runtime.prediction.Observer`, a value) and the latest
+step's result (its model) through the shared phase :func:`~visadapt.runtime.phases.sense`.
 
 Proof status: as the simulator's compensation (``docs/robust.md``): exact with exact
 estimates, a bounded decaying perturbation otherwise; the observer is outside the proof.
@@ -17,7 +16,7 @@ from __future__ import annotations
 
 import math
 
-from ..runtime.phases import observe, sense
+from ..runtime.phases import sense
 from ..runtime.prediction import Prediction
 
 __all__ = ["LatencyCompensation"]
@@ -35,7 +34,7 @@ class LatencyCompensation:
 
     Attributes:
         predict: the :class:`~visadapt.runtime.prediction.Prediction` (configuration).
-        observer: its state after the latest tick.
+        observer: its state after the latest tick; model: the latest step's result.
         k_c: the latest frame's capture instant; gap: its capture time minus the previous
             frame's [s] (None before the second); min_gap: the shortest frame interval [s].
     """
@@ -43,7 +42,7 @@ class LatencyCompensation:
     def __init__(self, period: float, tau: float, bias: bool, t0: float):
         self.period, self.tau = float(period), float(tau)
         self.predict = Prediction(self.period, compensate=True, tau=self.tau, bias=bias)
-        self.observer = self.predict.initial()
+        self.observer, self.model = self.predict.initial(), None
         self.times = [0.0] * (self.predict.mask + 1)
         self.k_c, self.t_cap, self.min_gap, self.gap = 0, float(t0), math.inf, None
 
@@ -78,12 +77,13 @@ class LatencyCompensation:
         (``missing``) the last one, ``dt`` [s] after the previous tick; ``state`` with the
         observer's noise estimate (:func:`~visadapt.runtime.phases.sense`)."""
         if missing:
-            x, dx, self.observer, state = sense(self.predict, self.observer, state, k, dq, dt=dt)
+            x, dx, self.observer, state = sense(self.predict, self.observer, self.model, state,
+                                                k, dq, dt=dt)
         else:
-            x, dx, self.observer, state = sense(self.predict, self.observer, state, k, dq, x, dx,
-                                                self.k_c, dt, self.gap)
+            x, dx, self.observer, state = sense(self.predict, self.observer, self.model, state,
+                                                k, dq, x, dx, self.k_c, dt, self.gap)
         return x, dx, state
 
     def observe(self, res) -> None:
-        """After the controller step: its J*^ and depths are the observer's model."""
-        self.observer = observe(self.observer, res)
+        """After the controller step: its J*^ and depths are the next tick's model."""
+        self.model = res

@@ -20,8 +20,9 @@ error nobody measured). Each such instant is counted (``measurement_missing_step
 
 The law's state (:class:`~visadapt.laws.state.ControllerState`: the estimates live there only)
 and the observer's (:class:`~visadapt.runtime.prediction.Observer`) are values the loop
-threads from one instant to the next; the sense, observe and adapt phases are the functions
-of :mod:`visadapt.runtime.phases` the deployment loop runs too.
+threads from one instant to the next (with the latest step's result, the prediction's model);
+the sense and adapt phases are the functions of :mod:`visadapt.runtime.phases` the deployment
+loop runs too.
 
 In ``"continuous"`` mode the measure, check and control phases run inside every RK4 stage
 (:class:`_ClosedLoop`), which integrates ``[q, dq, estimates]`` with the plant's model; each
@@ -39,7 +40,7 @@ import numpy as np
 from ..camera.features import FeatureMeasurement
 from ..laws.state import ControllerState
 from ..runtime.guard import Abort, Guard
-from ..runtime.phases import adapt, observe, sense
+from ..runtime.phases import adapt, sense
 from ..runtime.port import ControllerPort
 from ..runtime.prediction import Prediction
 from ..runtime.recorder import Recorder
@@ -149,6 +150,7 @@ def _sampled(lp: Loop, box: list) -> None:
     predict = lp.prediction
     compensate = predict.compensate
     obs = None if ideal else predict.initial()  # the observer's state, threaded as the law's
+    res = None  # the latest step's result: the prediction's model (J*^, z_hat)
     state = box[0]
     for k in range(last + 1):
         t = k * Tc
@@ -169,21 +171,19 @@ def _sampled(lp: Loop, box: list) -> None:
         else:  # sense
             arrived = np.isfinite(xm).all() and np.isfinite(dxm).all()
             if compensate:  # robust mode: every frame moved forward by its age
-                xp, dxp, obs, state = (sense(predict, obs, state, k, dq, xm, dxm,
+                xp, dxp, obs, state = (sense(predict, obs, res, state, k, dq, xm, dxm,
                                              sensor.delivered_k)
-                                       if arrived else sense(predict, obs, state, k, dq))
+                                       if arrived else sense(predict, obs, res, state, k, dq))
             elif arrived:
                 obs = predict.measured(obs, xm, dxm)
                 xp, dxp = xm, dxm
             else:
-                xp, dxp, obs = predict.hold(obs, dq)
+                xp, dxp, obs = predict.hold(obs, res, dq)
         if k == 0:  # the start: the first control instant and its measurement
             state = box[0] = port.begin(state, t, q, xp, xd)
         res, cmd, rates = control(state, t, q, dq, xp, dxp, xd, dxd, ddxd)  # control
-        if not ideal:
-            obs = observe(obs, res)
-            if not arrived:  # no measurement: adaptation paused
-                rates = np.zeros_like(rates)
+        if not (ideal or arrived):  # no measurement: adaptation paused
+            rates = np.zeros_like(rates)
         box[0] = state
         rec_output(k, cmd, res)
         check_output(cmd, rates, x, xd)  # guard
