@@ -149,15 +149,15 @@ def test_governor_cuts_saturation_on_the_xarm7_at_40_percent_limits():
     10 s run and the run still converges; off by default (nothing changes without it)."""
     from dataclasses import replace
 
-    from visadapt.laws import Robustness
+    from visadapt.runtime.options import LoopOptions
 
-    assert Robustness().governor == 0.0
+    assert LoopOptions.robust().governor == 0.0
     cell = Cell(robot="xarm7", controller="inverse-jacobian", mode="robust", camera_hz=30.0,
                 latency_frames=1, noise_px=0.5, torque_scale=0.4, duration=10.0)
     sc, sensors = build(cell)
     out = {}
     for g in (0.0, 0.9):
-        res = run(sc.with_(robust=replace(sc.robust, governor=g)), "inverse-jacobian",
+        res = run(sc.with_(loop=replace(sc.loop, governor=g)), "inverse-jacobian",
                   sensors=sensors)
         assert res.status == "ok", res.status
         out[g] = (res.summary()["torque_saturation_events"], res.metadata["governor"],
@@ -169,7 +169,6 @@ def test_governor_cuts_saturation_on_the_xarm7_at_40_percent_limits():
 
 
 def test_paper_mode_has_no_governor():
-    from visadapt.laws import Robustness
     from visadapt.sim.simulate import _governed
 
     class P:
@@ -179,9 +178,9 @@ def test_paper_mode_has_no_governor():
     target = object()
     from visadapt.runtime.options import LoopOptions
 
-    paper = LoopOptions.robust(None)
+    paper = LoopOptions()
     assert _governed(target, paper.governor, P(), 0.001, None) is target  # paper mode
-    default = LoopOptions.robust(Robustness())
+    default = LoopOptions.robust()
     assert _governed(target, default.governor, P(), 0.001, None) is target  # default: off
 
 
@@ -273,16 +272,16 @@ def _observer_noise(sigma, n=4000, seed=3):
     heard = []
     step = SimpleNamespace(z_hat=np.ones(3), J_hat=np.eye(6) * 20.0)
     pred = Prediction(1e-3, n + 10, compensate=True, tau=0.05, bias=False)
+    obs = pred.initial()
     rng, dq = np.random.default_rng(seed), np.full(6, 1.0)
     for k in range(n):
         frame = (20.0 * k * 1e-3 + sigma * rng.standard_normal(6)) if k % 33 == 0 else None
-        pred.at(k, np.zeros(6), dq, np.zeros(6), frame, np.zeros(6), k if frame is not None
-                else None)
-        if frame is not None and pred.noise_px is not None:
-            heard.append(pred.noise_px)
-        pred.step_result(step)
+        _, _, obs = pred.at(obs, step, k, dq, frame, np.zeros(6),
+                            k if frame is not None else None)
+        if frame is not None and obs.noise_px is not None:
+            heard.append(obs.noise_px)
     gain = 1.0 - np.exp(-33e-3 / 0.05)
-    return pred, heard, sigma * np.sqrt(gain / (2.0 - gain))
+    return obs, heard, sigma * np.sqrt(gain / (2.0 - gain))
 
 
 def test_observer_estimates_the_noise_of_the_point_it_hands_the_law():
