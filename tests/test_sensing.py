@@ -179,7 +179,7 @@ def test_latency_compensation_is_inactive_with_the_ideal_camera():
 
     sc = _arm(1.0)
     a = run(sc, "inverse-jacobian")
-    b = run(sc.with_(robust=replace(sc.robust, predict_image=False, observer_tau=0.0)),
+    b = run(sc.with_(loop=replace(sc.loop, predict_image=False, observer_tau=0.0)),
             "inverse-jacobian")
     assert np.array_equal(a.tau, b.tau) and np.array_equal(a.x, b.x)
 
@@ -190,7 +190,7 @@ def test_latency_compensation_keeps_a_slow_late_camera_converging():
     sc = _arm(20.0)
     sm = SensorModel(frame_period=1 / 15, latency_frames=2, noise_px=1.0, velocity="difference")
     on = run(sc, "kinematic", sensors=sm).summary()
-    off = run(sc.with_(robust=replace(sc.robust, predict_image=False)), "kinematic",
+    off = run(sc.with_(loop=replace(sc.loop, predict_image=False)), "kinematic",
               sensors=sm).summary()
     assert on["status"] == "ok", on["status"]
     assert on["rms_error_last_5s_px"] < 3.0  # the envelope's success: < max(1, 3 sigma)
@@ -206,14 +206,14 @@ def _biased_observer(bias_on):
 
     J = np.array([[30.0, 0.0], [0.0, -12.0]])
     pred = Prediction(1e-3, 4000, compensate=True, tau=0.05, bias=bias_on)
+    obs, step = pred.initial(), SimpleNamespace(z_hat=np.array([1.0]), J_hat=J)
     dq, v_true = np.array([1.0, 1.0]), np.array([40.0, -20.0])
     for k in range(3000):
         x_true = v_true * k * 1e-3
         frame = x_true.copy() if k % 33 == 0 else None
-        x, _ = pred.at(k, np.zeros(2), dq, np.zeros(2), frame, np.zeros(2), k if frame is not None
-                       else None)
-        pred.step_result(SimpleNamespace(z_hat=np.array([1.0]), J_hat=J))
-    return x - v_true * 2999e-3, pred
+        x, _, obs = pred.at(obs, step, k, dq, frame, np.zeros(2),
+                            k if frame is not None else None)
+    return x - v_true * 2999e-3, obs
 
 
 def test_the_observer_learns_the_model_velocity_error_and_stops_lagging():
@@ -226,12 +226,14 @@ def test_the_observer_learns_the_model_velocity_error_and_stops_lagging():
 
 def test_bad_observer_time_constant_is_named():
     from visadapt.errors import InvalidGain
-    from visadapt.laws.robust import Robustness
+    from visadapt.runtime.options import LoopOptions
 
     with pytest.raises(InvalidGain, match="observer_tau"):
-        Robustness(observer_tau=-1.0)
+        LoopOptions.robust(observer_tau=-1.0)
     with pytest.raises(InvalidGain, match="predict_image"):
-        Robustness(predict_image=1)
+        LoopOptions(predict_image=1)
+    with pytest.raises(InvalidGain, match="governor"):
+        LoopOptions.robust(governor=1.0)
 
 
 def test_torque_stop_aborts_runaway_commands_only_above_the_factor():

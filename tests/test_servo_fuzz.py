@@ -144,7 +144,7 @@ def build(law, seed, *, driver_kind=None, names=None, nominal=None, target=None,
                      gravity=gravity, lost_after=0.3)
     goal = x0 + np.array([15.0, -10.0]) if target is None else target(x0)
     setup = law_setup(law) if nominal is None and driver_kind is None else None
-    servo = ServoLoop(robot, nominal or cam, law, target=goal, driver=driver, safety=sup,
+    servo = ServoLoop(robot, nominal or cam, law, target=goal, driver=driver, limits=sup,
                       setup=setup)
     return driver, tracker, servo, sup
 

@@ -41,10 +41,10 @@ def test_a_cold_cache_is_reported(monkeypatch):
     files = iter([set(), {"kernel.nbi"}])
     monkeypatch.setattr(wu, "_cache_files", lambda: next(files))
     with pytest.warns(wu.CompileWarning, match="run 'visadapt warmup'"):
-        _, did = wu.warm_law(setup, "kinematic", q0, x0, setup.target(x0, 2), 0.001)
+        _, did = wu.warm_law(setup, "kinematic", setup.target(x0, 2), 0.001, q0, x0)
     assert did
     files = iter([{"a"}, {"a"}])
     monkeypatch.setattr(wu, "_WARM", set())
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert wu.warm_law(setup, "kinematic", q0, x0, setup.target(x0, 2), 0.001)[1] is False
+        assert wu.warm_law(setup, "kinematic", setup.target(x0, 2), 0.001, q0, x0)[1] is False

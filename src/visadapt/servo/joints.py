@@ -10,13 +10,56 @@ order.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import InputError, JointNotFound, ShapeError
+from ..errors import InputError, JointNotFound, NonFiniteInput, ShapeError
 
-__all__ = ["JointMap"]
+__all__ = ["JointMap", "measured_configuration", "measured_velocity"]
+
+_F64 = np.dtype(float)
+
+
+def measured_configuration(robot, joints, q) -> np.ndarray:
+    """The model configuration (nq,) of a measured ``q``: driver angles through ``joints``
+    (a :class:`JointMap`), else the configuration itself, or one angle per DOF (nv,) when
+    nq != nv.
+
+    Raises:
+        ShapeError, NonFiniteInput."""
+    if joints is not None:
+        return joints.configuration(q)
+    model = robot.model
+    a = np.asarray(q, dtype=float)
+    if a.shape == (model.nq,):
+        out = a  # used within the call only (the log copies it)
+    elif model.nq != model.nv and a.shape == (model.nv,):
+        out = robot.configuration(a)
+    else:
+        raise ShapeError("q", (model.nq,), a.shape)
+    if not math.isfinite(out.dot(out)):
+        raise NonFiniteInput("q")
+    return out
+
+
+def measured_velocity(robot, joints, dq) -> np.ndarray:
+    """The model's ``dq`` (nv,) [rad/s] of a measured joint velocity (through ``joints``).
+
+    Raises:
+        ShapeError, NonFiniteInput."""
+    if joints is not None:
+        out = joints.velocity(dq)
+    elif type(dq) is np.ndarray and dq.dtype == _F64 and dq.shape == (robot.nv,):
+        out = dq
+    else:
+        out = np.asarray(dq, dtype=float)
+        if out.shape != (robot.nv,):
+            raise ShapeError("dq", (robot.nv,), out.shape)
+    if not math.isfinite(out.dot(out)):
+        raise NonFiniteInput("dq")
+    return out
 
 
 class JointMap:

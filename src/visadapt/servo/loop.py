@@ -9,22 +9,19 @@ when the camera has delivered a new frame, the measured image points; it returns
 to send (clipped to the limits, flagged) and the diagnostics. The loop
 
 * starts where the arm is: :meth:`ServoLoop.start` takes the measured ``q`` and image at any
-  time ``t0``; the controller's gain ramp and the target run on ``t - t0``; in robust mode the
-  desired trajectory starts at the measured image and blends into the target (as
-  :func:`~visadapt.experiments.scenarios.generic.arm_scenario` does), and unless gains are given they are
+  time ``t0``; the gain ramp and the target run on ``t - t0``; in robust mode the desired
+  trajectory blends from the measured image into the target, and unless given the gains are
   scaled to the arm at that start (:func:`~visadapt.laws.tuning.scaled_gains`);
-* holds the law's state (:attr:`ServoLoop.state`, a
-  :class:`~visadapt.laws.state.ControllerState`: the estimates live there only) and
-  integrates it, forward Euler over the measured time between updates (at most
-  ``max_step``): ``a <- a + (t_k - t_{k-1}) rates_{k-1}``; the sense and adapt phases are
-  the simulator's functions (:mod:`visadapt.runtime.phases`);
+* holds the law's state (:attr:`ServoLoop.state`, a :class:`~visadapt.laws.state.ControllerState`)
+  and integrates it by forward Euler over the measured time between updates (at most
+  ``max_step``); the sense and adapt phases are the simulator's (:mod:`visadapt.runtime.phases`);
 * estimates the image velocity, holds or predicts between camera frames, and pauses the
   adaptation while the measurement is missing or stale (:class:`~.measurement.FrameTracker`);
-  in robust mode (``LoopOptions.predict_image``, the default) every frame is moved forward by
-  the estimated image motion since its capture time and the law gets the model image
-  velocity, with the image observer for a camera slower than the loop: the simulator's
-  latency compensation, the same code (:class:`~visadapt.runtime.prediction.Prediction`);
-* maps a driver's joint names and angles to the model (:class:`~.joints.JointMap`);
+  in robust mode (``LoopOptions.predict_image``) every frame is moved forward by the estimated
+  image motion since its capture time (at most ``stale_after``): the simulator's latency
+  compensation and image observer, the same code (:mod:`visadapt.runtime.prediction`);
+* maps a driver's joint names and angles to the model (:class:`~.joints.JointMap`); with a
+  :class:`~visadapt.drivers.Driver`, runs the safety supervisor (:mod:`~.supervisor`);
 * stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
   controller output leaves its bounds (the simulator's :class:`~visadapt.runtime.guard.Guard`);
 * logs every update (:class:`~.log.ServoLog`); :meth:`ServoLoop.save` writes the
@@ -46,15 +43,16 @@ from numpy.linalg import LinAlgError
 
 from ..errors import Diverged, InputError, NonFiniteInput, NotStarted, RuntimeFault, ShapeError
 from ..runtime.guard import Abort, Guard
-from ..runtime.phases import adapt, sense
+from ..runtime.phases import adapt
 from ..runtime.port import ControllerPort
-from ..runtime.prediction import Prediction, compensation
+from ..runtime.prediction import compensation
 from ..runtime.target import Target
 from ..runtime.trajectories import Blend
 from .build import LawSetup, command_limits
 from .command import ServoCommand, within_limits
-from .joints import JointMap
-from .log import ServoLog, judged_status, log_result
+from .compensation import LatencyCompensation
+from .joints import JointMap, measured_configuration, measured_velocity
+from .log import ServoLog, counters, judged_status, log_result
 from .measurement import FrameTracker, check_capture_time
 from .safety import LoopSafety, driver_model
 from .warmup import warm_law
@@ -85,23 +83,19 @@ class ServoLoop:
             nq != nv) and ``dq`` (nv,).
         limits: command limits: None: the URDF's (``effort`` [N m] for torque laws,
             ``velocity`` [rad/s] for the kinematic law; non-positive or missing: none);
-            False: none; a scalar or one value per joint.
+            False: none; a scalar or one value per joint; or a :class:`~.supervisor.Supervisor`
+            that runs (with a ``driver``: one from the URDF and the driver unless False).
         setup: the law's regressors, estimates, gains (:class:`~.build.LawSetup`); default
             :meth:`LawSetup.nominal` (generic unknowns; the URDF's translations and inertias).
         velocity_filter, between_frames, stale_after: see :class:`~.measurement.FrameTracker`
             (``between_frames`` applies without the latency compensation).
         max_step: the longest time step the estimates integrate over [s] (default 10 control
             periods; a stalled loop does not make a jump).
-        max_joint_speed [rad/s], max_error_px [px]: :class:`~visadapt.errors.Diverged` above
-            (default: from the limits with the supervisor, else 50 rad/s and 1e4 px).
+        diverged: ``(max joint speed [rad/s], max image error [px])``: Diverged above (default:
+            :func:`~.supervisor.diverged_thresholds`; without a supervisor 50 rad/s, 1e4 px).
         record: keep the log (:meth:`result`, :meth:`save`).
-        driver: a :class:`~visadapt.drivers.Driver`: the control period, the joint names and
-            the command kind are the driver's (a law it cannot take is refused), and the law
-            runs on a copy of ``robot`` without gravity when the robot compensates it.
-        safety: the :class:`~.supervisor.Supervisor` (limits, latched stop, frame gating,
-            torque rate; :mod:`~.supervisor`): None: on with a driver, off without; True /
-            False; or a Supervisor. Once it stops, every update returns its safe command
-            (``ServoCommand.stopped`` says why) until :meth:`reset`.
+        driver: a :class:`~visadapt.drivers.Driver`: its period, joint names and command kind (a
+            law it cannot take is refused); a gravity-free model copy if the robot compensates.
 
     Raises:
         InputError, ShapeError: bad arguments (naming them and what is valid).
@@ -111,9 +105,8 @@ class ServoLoop:
                  mode: str = "robust", control_period: float = 0.001, joint_names=None,
                  limits=None, setup: LawSetup | None = None, velocity_filter: float = 0.02,
                  between_frames: str = "hold", stale_after: float = 0.25,
-                 max_step: float | None = None, max_joint_speed: float | None = None,
-                 max_error_px: float | None = None, record: bool = True, driver=None,
-                 safety=None):
+                 max_step: float | None = None, diverged=None, record: bool = True,
+                 driver=None):
         if driver is not None:
             robot = driver_model(robot, driver)
             control_period, joint_names = driver.period, list(driver.joint_names)
@@ -127,17 +120,11 @@ class ServoLoop:
         self.setup.check(robot, controller, mode)
         self.kind_name = controller
         self.command_kind = self.setup.command_kind
-        self.driver = driver
-        if safety is None:
-            safety = driver is not None
-        self.safety = None if safety is False else LoopSafety(
-            robot, camera, self.command_kind, driver, None if safety is True else safety)
-        if self.safety is not None and driver is not None:
-            from .supervisor import refuse_setup
-            refuse_setup(camera, law_kind=self.command_kind, driver=driver)
         self.target_spec = self.setup.target(target, 2 * robot.n_features)
         self.joints = JointMap(robot, joint_names) if joint_names is not None else None
         self._plain = self.joints is None
+        self.safety = LoopSafety.of(robot, camera, self.command_kind, driver, limits)
+        limits = self.safety.command_limits() if self.safety is not None else limits
         self.limits = command_limits(robot.model, self.command_kind, limits)
         self._neg_limits = -self.limits
         self._clips = bool(np.isfinite(self.limits).any())
@@ -149,58 +136,25 @@ class ServoLoop:
         self._between_predict = self.frames.predict
         self.max_step = 10 * Tc if max_step is None else float(max_step)
         self._cap_tol = 1e-6 * Tc  # a capture time this far after the tick: its rounding
-        speed, err = self.safety.thresholds() if self.safety is not None else (50.0, 1.0e4)
-        self.guard = Guard(speed if max_joint_speed is None else max_joint_speed,
-                           err if max_error_px is None else max_error_px, -math.inf)
+        speed, err = diverged or (self.safety.thresholds() if self.safety else (50.0, 1e4))
+        self.guard = Guard(speed, err, -math.inf)
         self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
-        self.controller = None
-        self.warm_seconds, self.compiled_kernels = self._warm(robot)
-        self.log = None  # (start)
+        self.controller = self.log = None
+        self.warm_seconds, self.compiled_kernels = warm_law(self.setup, controller,
+                                                            self.target_spec, Tc)
         self.state = None  # the law's state (start)
-        self._started = False
-        self.run_status = "not started"
-        self._judged = None
-
-    def _warm(self, robot) -> tuple[float, bool]:
-        """The law's compiled kernels loaded now, so that :meth:`start` takes milliseconds
-        (a :class:`~.warmup.CompileWarning` if they had to be compiled)."""
-        lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
-        q = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
-        x = np.asarray(self.target_spec(0.0)[0], dtype=float)
-        return warm_law(self.setup, self.kind_name, q, x, self.target_spec, self.control_period)
+        self._started, self.run_status, self._judged = False, "not started", None
 
     # -- inputs --------------------------------------------------------------------------------
     def configuration(self, q) -> np.ndarray:
         """The model configuration (nq,) of a measured ``q`` (driver angles with
         ``joint_names``; else the configuration, or one angle per DOF when nq != nv)."""
-        if self.joints is not None:
-            return self.joints.configuration(q)
-        model = self.robot.model
-        a = np.asarray(q, dtype=float)
-        if a.shape == (model.nq,):
-            out = a  # used within the call only (the log copies it)
-        elif model.nq != model.nv and a.shape == (model.nv,):
-            out = self.robot.configuration(a)
-        else:
-            raise ShapeError("q", (model.nq,), a.shape)
-        if not math.isfinite(out.dot(out)):
-            raise NonFiniteInput("q")
-        return out
+        return measured_configuration(self.robot, self.joints, q)
 
     def velocity(self, dq) -> np.ndarray:
         """The model's ``dq`` (nv,) [rad/s] of a measured joint velocity."""
-        if self.joints is not None:
-            out = self.joints.velocity(dq)
-        elif type(dq) is np.ndarray and dq.dtype == _F64 and dq.shape == self._v_shape:
-            out = dq
-        else:
-            out = np.asarray(dq, dtype=float)
-            if out.shape != (self.robot.nv,):
-                raise ShapeError("dq", (self.robot.nv,), out.shape)
-        if not math.isfinite(out.dot(out)):
-            raise NonFiniteInput("dq")
-        return out
+        return measured_velocity(self.robot, self.joints, dq)
 
     # -- start ---------------------------------------------------------------------------------
     def start(self, q, x, t: float = 0.0) -> None:
@@ -235,13 +189,9 @@ class ServoLoop:
         self.state = self.port.begin(state, t, q, x, self.target(0.0)[0])
         self._step = self.port.step_unchecked
         on, tau = compensation(self.loop_options)
-        self._predict = Prediction(self.control_period, compensate=True, tau=tau,
-                                   bias=self.loop_options.observer_bias) if on else None
+        self._comp = LatencyCompensation(self.control_period, tau, self.loop_options.observer_bias,
+                                         t) if on else None
         self.frames.predict = self._between_predict and not on  # (compensation predicts)
-        self._observer_tau = tau
-        self._mask = self._predict.mask if on else 0
-        self._times = [0.0] * (self._mask + 1)
-        self._kc, self._t_cap, self._min_gap, self._gap = 0, float(t), math.inf, None
         self.t0 = self._t_last = float(t)
         self._rates = None
         self._missing = False
@@ -289,55 +239,26 @@ class ServoLoop:
                 raise NonFiniteInput("t")
             raise InputError(f"update times must increase (the first may equal the start "
                              f"time): t = {t!r} after {t_last!r}")
-        if x is not None:
-            t_cap = t if x_time is None else check_capture_time(x_time, t, self._cap_tol)
+        t_cap = None if x is None else (t if x_time is None
+                                        else check_capture_time(x_time, t, self._cap_tol))
         wall0 = perf_counter()
-        if self._predict is not None:  # the tick times, for the frames' capture instants
-            self._times[self.updates & self._mask] = t
-        # the joint state: float arrays of the model's sizes pass as they are (used within
-        # this call only; the log copies them), anything else is converted and checked
-        if not (self._plain and type(q) is ndarray and q.dtype is _F64
-                and q.shape == self._q_shape):
-            q = self.configuration(q)
-        if not (self._plain and type(dq) is ndarray and dq.dtype is _F64
-                and dq.shape == self._v_shape):
-            dq = self.velocity(dq)
-        safety = self.safety
-        if safety is not None and safety.stopped is not None:
-            return self._stopped(t, q, dq)
-        vv = dq.dot(dq)
-        if not (vv <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails too)
-            self._check_state(t, q, dq)
-        frames, seen = self.frames, "held"
-        if x is not None and safety is not None and not safety.frame(t_cap, x, self._x_used):
-            x = None  # an outlier: dropped (counted)
-        if x is not None:
-            if frames.frame(x, t_cap, dx):
-                self._missing, seen = False, "new"
-                if self._predict is not None:
-                    self._new_frame(t, t_cap, dx is None)
-            elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
-                self._missing = True
-        xm, dxm, fresh = frames.at(t)
-        if not fresh:
-            seen = "stale"
-        elif seen == "held" and (frames.predict or self._predict is not None):
-            seen = "predicted"
+        comp = self._comp
+        if comp is not None:  # the tick times, for the frames' capture instants
+            comp.tick(self.updates, t)
+        q, dq = self._joint_state(t, q, dq)
+        if self.safety is not None and self.safety.stopped is not None:
+            return self.safety.hold(self, t, q, dq)
+        xm, dxm, fresh, seen = self._measure(t, x, dx, t_cap)
         state = self.state
         if self._rates is not None:  # adapt: forward Euler over the elapsed time
             state = self.state = adapt(state, self._rates, min(t - t_last, self.max_step))
         self._t_last = t
-        dt = min(t - t_last, self.frames.stale_after)  # the compensation: capped
         k = self.updates
         xd, dxd, ddxd = self.target(t - self.t0)
-        pred = self._predict
-        if pred is None:
-            xc, dxc = xm, dxm
-        elif self._missing:  # sense (robust mode): the last frame moved forward by its age
-            xc, dxc, state = sense(pred, state, k, q, dq, xd, dt=dt)
-        else:
-            xc, dxc, state = sense(pred, state, k, q, dq, xd, xm, dxm, self._kc, dt,
-                                   self._gap)
+        xc, dxc = xm, dxm
+        if comp is not None:  # sense: the frame moved forward by its age
+            xc, dxc, state = comp.sense(state, k, dq, xm, dxm,  # (age capped: stale_after)
+                                        min(t - t_last, self.frames.stale_after), self._missing)
         self.state = state
         try:
             if k:
@@ -350,54 +271,66 @@ class ServoLoop:
             self._abort(t, f"controller {type(exc).__name__}: {exc}")
         except Abort as ab:
             self._abort(t, ab.reason)
-        if pred is not None:
-            pred.step_result(res)
+        if comp is not None:
+            comp.observe(res)
         adapting = fresh and not self._missing
         self._rates = rates if adapting else None
-        if self._clips and not within_limits(cmd, self._inv_limits, self.limits):
-            sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
-            clipped = sent != cmd
-            self.clipped_updates += 1
-        else:
-            sent, clipped = cmd, self._no_clip
-        if safety is not None:
-            sent, limited = safety.command(t, q, dq, sent)
-            if limited:
-                clipped = sent != cmd
-                if safety.stopped is not None and self.run_status == "ok":
-                    self.run_status = (f"aborted: safety stop: {safety.stopped} at t = "
-                                       f"{t - self.t0:.4f} s")
+        sent, clipped = self._limited(cmd, t, q, dq)
         self._x_used = xc
-        log = self.log
-        if log is not None:
-            log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
+        if self.log is not None:
+            self.log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
         self.updates = k + 1
         driver = self.joints.to_driver(sent) if self.joints is not None else None
         self.wall += perf_counter() - wall0
         return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, seen,
-                            adapting, res, self.task, t - self.t0,
-                            None if safety is None else safety.stopped)
+                            adapting, res, self.task, t - self.t0, self.safety and self.safety.stopped)
 
-    def _stopped(self, t: float, q, dq) -> ServoCommand:
-        """A tick after a stop: the supervisor's safe command, nothing else runs."""
-        self._t_last = t
-        sent, _ = self.safety.command(t, q, dq, np.zeros(self.robot.nv))
-        reason = self.safety.stopped
-        if self.run_status == "ok":
-            self.run_status = f"aborted: safety stop: {reason} at t = {t - self.t0:.4f} s"
-        self.updates += 1
-        xm, dxm, _ = self.frames.at(t)
-        xd = self.target(t - self.t0)[0]
-        driver = self.joints.to_driver(sent) if self.joints is not None else None
-        return ServoCommand(sent, driver, self.command_kind, np.ones(self.robot.nv, bool), xm,
-                            dxm, xd, "stale", False, None, self.task, t - self.t0, reason)
+    def _joint_state(self, t: float, q, dq):
+        """The model's ``(q, dq)`` of the measured joint state, checked: float arrays of the
+        model's sizes pass as they are (used within this call only; the log copies them),
+        anything else is converted; a non-finite or too fast state stops here."""
+        if not (self._plain and type(q) is ndarray and q.dtype is _F64
+                and q.shape == self._q_shape):
+            q = self.configuration(q)
+        if not (self._plain and type(dq) is ndarray and dq.dtype is _F64
+                and dq.shape == self._v_shape):
+            dq = self.velocity(dq)
+        if not (dq.dot(dq) <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails)
+            self._check_state(t, q, dq)
+        return q, dq
 
-    def reset(self, q, x, t: float) -> None:
-        """Clear a latched safety stop and start again from the measured ``q``, ``x`` at
-        ``t`` (:meth:`start`): the arm must be inside its limits, the frame good."""
-        if self.safety is not None and self.safety.state is not None:
-            self.safety.reset(t, self.configuration(q))
-        self.start(q, x, t)
+    def _measure(self, t: float, x, dx, t_cap):
+        """``(x, dx, fresh, seen)``: the tracker's image at tick ``t`` after a new frame ``x``
+        (None: none) captured at ``t_cap``; ``seen`` says whether it is "new", "held",
+        "predicted" or "stale"; a lost frame (NaN) marks the measurement missing."""
+        frames, seen = self.frames, "held"
+        if x is not None and self.safety and not self.safety.frame(t_cap, x, self._x_used):
+            x = None  # an outlier: dropped (counted)
+        if x is not None:
+            if frames.frame(x, t_cap, dx):
+                self._missing, seen = False, "new"
+                if self._comp is not None:
+                    self._comp.frame(self.updates, t, t_cap, dx is None)
+            elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
+                self._missing = True
+        xm, dxm, fresh = frames.at(t)
+        if not fresh:
+            seen = "stale"
+        elif seen == "held" and (frames.predict or self._comp is not None):
+            seen = "predicted"
+        return xm, dxm, fresh, seen
+
+    def _limited(self, cmd, t: float, q, dq):
+        """``(sent, clipped)``: the command within the limits (and the supervisor's) and
+        which joints were clipped."""
+        sent, clipped = cmd, self._no_clip
+        if self._clips and not within_limits(cmd, self._inv_limits, self.limits):
+            sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
+            self.clipped_updates += 1
+            clipped = sent != cmd
+        if self.safety is not None:
+            return self.safety.command(self, t, q, dq, cmd, sent, clipped)
+        return sent, clipped
 
     def _check_state(self, t: float, q, dq) -> None:
         """A non-finite q or dq (NonFiniteInput), or the guard's state check (joint speed
@@ -417,23 +350,11 @@ class ServoLoop:
             self.safety.latch(reason)
         raise Diverged(reason, t - self.t0) from None
 
-    def _new_frame(self, t: float, t_cap: float, difference: bool) -> None:
-        """Latency compensation: the control instant the new frame was captured at (the
-        latest tick at or before its capture time; this tick's time is ``t``), and whether
-        the camera is slower than the loop (then the image observer is on, as in the
-        simulator): its shortest frame interval so far is longer than the control period."""
-        k = j = self.updates
-        if t_cap < t:  # captured before this tick: the latest tick at or before the capture
-            times, mask, limit = self._times, self._mask, t_cap + 1e-6 * self.control_period
-            while j > 0 and j > k - mask and times[j & mask] > limit:
-                j -= 1
-        gap = self._gap = t_cap - self._t_cap
-        if gap < self._min_gap and self._observer_tau > 0.0:  # the camera's period: the
-            self._min_gap = gap  # shortest frame interval (a lost frame only lengthens one)
-            slow = gap > self.control_period * (1.0 + 1e-9)
-            self._predict.tau = self._observer_tau if slow else 0.0
-        self._kc, self._t_cap = j, t_cap
-        self._predict.model_velocity = difference
+    def reset(self, q, x, t: float) -> None:
+        """Clear a latched safety stop and :meth:`start` again from ``q``, ``x`` at ``t``."""
+        if self.safety is not None and self.safety.state is not None:
+            self.safety.reset(t, self.configuration(q))
+        self.start(q, x, t)
 
     # -- results -------------------------------------------------------------------------------
     @property
@@ -442,20 +363,14 @@ class ServoLoop:
         return np.array(self.state.estimates)
 
     def counters(self) -> dict:
-        """Frames received, missed and out of order (captured before the previous good
-        frame: skipped), stale control instants, clipped updates."""
-        f = self.frames
-        return {"updates": getattr(self, "updates", 0), "frames": f.frames,
-                "missed_frames": f.missed, "out_of_order_frames": f.out_of_order,
-                "stale_steps": f.stale_steps,
-                "clipped_updates": getattr(self, "clipped_updates", 0),
-                **(self.safety.counters() if self.safety is not None else {})}
+        """Frames received, missed, out of order and dropped as outliers, stale control
+        instants, clipped and supervisor-limited updates (:func:`~.log.counters`)."""
+        return counters(self)
 
     @property
     def status(self) -> str:
-        """The saved summary's status ("ok", "degraded: ...", "aborted: ..."), judged from
-        the log when read (:func:`~.log.judged_status`; milliseconds for a long log, cached
-        until the next update). ``run_status``: the loop's own, unjudged state."""
+        """The saved summary's status ("ok", "degraded: ...", "aborted: ..."), judged from the
+        log when read (:func:`~.log.judged_status`, cached); ``run_status``: the loop's own."""
         return judged_status(self)
 
     def result(self):
@@ -465,10 +380,7 @@ class ServoLoop:
         Raises:
             InputError: ``record=False``, or nothing recorded yet.
         """
-        if self.log is None or not self._started or self.log.rows == 0:
-            raise InputError("no log: the loop was built with record=False or has not been "
-                             "updated since start()")
-        return log_result(self)
+        return log_result(self, checked=True)
 
     def save(self, folder: str) -> str:
         """Write the log's ``summary.json`` and ``result.npz`` into ``folder`` (the format of
@@ -477,9 +389,8 @@ class ServoLoop:
 
     @classmethod
     def from_scenario(cls, scenario, controller: str, **kwargs) -> ServoLoop:
-        """The loop of a :class:`~visadapt.experiments.scenarios.base.Scenario`: its regressors, initial
-        estimates, gains, robust options and (already blended) trajectory, so that closing it
-        around the scenario's plant reproduces :func:`~visadapt.experiments.scenarios.base.run`."""
+        """The loop of a :class:`~visadapt.experiments.scenarios.base.Scenario` (its set-up and blended
+        trajectory): closed around its plant it reproduces :func:`~visadapt.experiments.scenarios.base.run`."""
         setup = LawSetup.from_scenario(scenario, controller)
         kw = dict(target=scenario.trajectory, mode=scenario.mode,
                   control_period=scenario.control_period, setup=setup,

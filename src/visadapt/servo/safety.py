@@ -16,7 +16,8 @@ from dataclasses import replace
 import numpy as np
 import pinocchio as pin
 
-from ..drivers.protocol import check_driver
+from ..drivers.protocol import UnsupportedCommand, check_driver
+from .command import ServoCommand
 from .supervisor import Limits, Supervisor, diverged_thresholds, refuse_setup
 
 __all__ = ["LoopSafety", "driver_model"]
@@ -55,6 +56,27 @@ class LoopSafety:
         self.supervisor = supervisor
         self.state = None
 
+    @classmethod
+    def of(cls, robot, camera, kind: str, driver, limits) -> LoopSafety | None:
+        """The safety of a :class:`~visadapt.servo.ServoLoop` built with ``driver`` and
+        ``limits``: a Supervisor given as ``limits`` runs; with a driver one is built unless
+        ``limits`` is False; else none. A law whose command kind the driver lacks is
+        refused (:class:`~visadapt.drivers.UnsupportedCommand`)."""
+        if driver is not None:
+            refuse_setup(camera, law_kind=kind, driver=driver)
+        if isinstance(limits, Supervisor):
+            if limits.kind != kind:
+                raise UnsupportedCommand(kind, limits.kind, "the supervisor")
+            return cls(robot, camera, kind, driver, limits)
+        if driver is None or limits is False:
+            return None
+        return cls(robot, camera, kind, driver)
+
+    def command_limits(self) -> np.ndarray:
+        """The supervisor's command limits (nv,): effort [N m] or velocity [rad/s]."""
+        lim = self.supervisor.limits
+        return lim.effort if self.kind == "torque" else lim.velocity
+
     def thresholds(self) -> tuple[float, float]:
         """The Diverged bounds (joint speed [rad/s], image error [px]) from the limits."""
         w, h = self.camera.width or 1e4, self.camera.height or 1e4
@@ -79,12 +101,31 @@ class LoopSafety:
         _, self.state = self.supervisor.frame(self.state, t_cap, x, x_pred)
         return self.state.outliers == before
 
-    def command(self, t: float, q, dq, cmd) -> tuple[np.ndarray, bool]:
-        """``(what to send, whether it is not the law's command)`` at ``t`` [s]."""
+    def command(self, servo, t: float, q, dq, cmd, sent, clipped):
+        """``(what to send, clipped per joint)`` at ``t`` [s] for the law's ``cmd`` (``sent``
+        already within the command limits); a new stop sets the loop's ``run_status``."""
         sup = self.supervisor
         self.state = sup.check(self.state, t, q, dq)
-        sent, limited, self.state = sup.command(self.state, t, q, dq, cmd)
-        return sent, limited
+        out, limited, self.state = sup.command(self.state, t, q, dq, sent)
+        if not limited:
+            return sent, clipped
+        if self.state.stopped is not None and servo.run_status == "ok":
+            servo.run_status = (f"aborted: safety stop: {self.state.stopped} at t = "
+                                f"{t - servo.t0:.4f} s")
+        return out, out != cmd
+
+    def hold(self, servo, t: float, q, dq) -> ServoCommand:
+        """A tick of ``servo`` after a stop: the safe command, nothing else runs."""
+        servo._t_last = t
+        sent, _, self.state = self.supervisor.command(self.state, t, q, dq, np.zeros(len(dq)))
+        if servo.run_status == "ok":
+            servo.run_status = f"aborted: safety stop: {self.stopped} at t = {t - servo.t0:.4f} s"
+        servo.updates += 1
+        xm, dxm, _ = servo.frames.at(t)
+        xd = servo.target(t - servo.t0)[0]
+        driver = servo.joints.to_driver(sent) if servo.joints is not None else None
+        return ServoCommand(sent, driver, self.kind, np.ones(len(dq), bool), xm, dxm, xd,
+                            "stale", False, None, servo.task, t - servo.t0, self.stopped)
 
     def latch(self, reason: str) -> None:
         """Latch a stop (a Diverged, a controller fault)."""

@@ -48,22 +48,27 @@ def _cache_files() -> set[str]:
         return set()
 
 
-def warm_law(setup, kind: str, q, x, target, control_period: float, *, warn: bool = True
-             ) -> tuple[float, bool]:
+def warm_law(setup, kind: str, target, control_period: float, q=None, x=None, *,
+             warn: bool = True) -> tuple[float, bool]:
     """Load (or compile) the kernels of law ``kind`` now: one controller built from
-    ``setup`` at configuration ``q`` and image ``x`` [px] (its constructor steps once on
-    dummy inputs). Returns ``(seconds, compiled)``; warns (:class:`CompileWarning`) when it
-    compiled and ``warn``. Nothing to do without Numba."""
+    ``setup`` at configuration ``q`` (default: mid-limits) and image ``x`` [px] (default:
+    the target's start), its constructor stepping once on dummy inputs. Returns
+    ``(seconds, compiled)``; warns (:class:`CompileWarning`) when it compiled and ``warn``.
+    Nothing to do without Numba, or when this process loaded the law's kernels already."""
     if resolve(setup.options.get("backend", "auto")) != "numba":
         return 0.0, False
     key = (kind, setup.mode, setup.image.robot.n_features > 1)
     if key in _WARM:  # loaded in this process already
         return 0.0, False
+    if q is None:
+        lo, hi = setup.image.robot.model.lowerPositionLimit, setup.image.robot.model.upperPositionLimit
+        q = np.where(np.isfinite(lo) & np.isfinite(hi), 0.5 * (lo + hi), 0.0)
+    x = np.asarray(target(0.0)[0] if x is None else x, dtype=float)
     t0 = time.perf_counter()
     compiled()  # sets Numba's cache folder
     before = _cache_files()
     try:
-        setup.build(kind, q, np.asarray(x, dtype=float), target, control_period)
+        setup.build(kind, q, x, target, control_period)
     except (VisadaptError, LinAlgError):  # a set-up start() refuses: compiled all the same
         pass
     seconds = time.perf_counter() - t0
@@ -106,7 +111,7 @@ def warmup(robots=("paper_3dof", "fr3")) -> list[dict]:
                     except VisadaptError:  # e.g. the paper's law on too many points
                         continue
                     target = setup.target(x + 5.0, x.size)
-                    s, did = warm_law(setup, law, q, x, target, 0.001, warn=False)
+                    s, did = warm_law(setup, law, target, 0.001, q, x, warn=False)
                     rows.append({"robot": name, "points": len(features), "law": law,
                                  "mode": mode, "seconds": s, "compiled": did})
     return rows
