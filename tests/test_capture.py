@@ -1,0 +1,84 @@
+"""Live cameras: VideoSource on a video file the test renders, the marker tracker's poll(),
+and the camera-to-robot clock map."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+pytest.importorskip("cv2")
+
+from visadapt.errors import InputError  # noqa: E402
+from visadapt.vision.capture import ClockMap, MarkerTracker, VideoSource  # noqa: E402
+from visadapt.vision.detect import MarkerDetector  # noqa: E402
+from visadapt.vision.marker import Marker, render  # noqa: E402
+
+FPS, N, W, H = 30.0, 24, 320, 240
+BLANK = 12  # a frame without the marker (occluded)
+
+
+def corners_at(i: int) -> np.ndarray:
+    """The tag's true corners in frame ``i`` [px]: a 60 px square moving right and down."""
+    c = np.array([100.0 + 3.1 * i, 90.0 + 1.7 * i])
+    return c + np.array([[-30.0, -30.0], [30.0, -30.0], [30.0, 30.0], [-30.0, 30.0]])
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    import cv2
+
+    path = str(tmp_path_factory.mktemp("cam") / "marker.mkv")
+    marker = Marker(centre=np.zeros(3), e_u=np.array([1.0, 0, 0]), e_v=np.array([0, 1.0, 0]),
+                    marker_id=7)
+    out = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"FFV1"), FPS, (W, H), False)
+    assert out.isOpened()
+    for i in range(N):
+        frame = render(marker, corners_at(i), W, H)
+        out.write(np.full_like(frame, 128) if i == BLANK else frame)
+    out.release()
+    return path
+
+
+def test_a_video_file_is_tracked_with_capture_times_on_the_file_clock(video):
+    with VideoSource(video, clock="file", t0=100.0, realtime=True) as src:
+        tracker = MarkerTracker(src, MarkerDetector("4x4_50"), 7, points="corners")
+        x0, t_first = tracker.wait()
+        seen = {round((t_first - 100.0) * FPS): x0}
+        while not src.ended or src.frames > len(seen) + src.dropped:
+            x, t = tracker.poll()
+            if x is not None:
+                seen[round((t - 100.0) * FPS)] = x
+            if src.ended and x is None:
+                break
+    assert src.frames == N and len(seen) >= N - src.dropped - 1 and len(seen) > N // 2
+    for i, x in seen.items():
+        if i == BLANK:
+            assert np.isnan(x).all()
+            assert tracker.lost == 1
+        else:
+            assert np.abs(x.reshape(4, 2) - corners_at(i)).max() < 0.5  # px, sub-pixel
+    centre = MarkerTracker(VideoSource(video, clock="file"), MarkerDetector("4x4_50"), 7)
+    xc, t = centre.wait()
+    centre.source.stop()
+    assert xc.shape == (2,) and t == pytest.approx(0.0)
+    assert np.allclose(xc, corners_at(0).mean(axis=0), atol=0.5)
+
+
+def test_a_source_that_cannot_open_and_a_marker_never_seen_are_typed_errors(video, tmp_path):
+    with pytest.raises(InputError, match="cannot be opened"):
+        VideoSource(str(tmp_path / "nope.mkv"))
+    with pytest.raises(InputError, match="valid are 'monotonic', 'file'"):
+        VideoSource(video, clock="robot")
+    with VideoSource(video, clock="file") as src, pytest.raises(InputError, match="marker 3"):
+        MarkerTracker(src, MarkerDetector("4x4_50"), 3).wait(timeout=2.0)
+
+
+def test_the_clock_map_fits_a_robot_clock_running_slow():
+    cm = ClockMap(window=50)
+    with pytest.raises(InputError, match="no \\(robot, camera\\) time pair"):
+        cm(0.0)
+    for k in range(200):  # the robot's clock runs at 0.9 of the wall's, offset by 1000 s
+        m = 5.0 + 0.001 * k
+        cm.add(1000.0 + 0.9 * (m - 5.0), m)
+    assert cm.b == pytest.approx(0.9, rel=1e-6)
+    assert cm(5.5) == pytest.approx(1000.45, abs=1e-6)
