@@ -34,7 +34,8 @@ def test_the_parser_walk_finds_every_command_and_many_flags():
     paths = {p for p, _ in _parsers(cli.build_parser())}
     assert paths == {("visadapt",), ("visadapt", "paper"), ("visadapt", "run"),
                      ("visadapt", "sweep"), ("visadapt", "envelope"), ("visadapt", "bench"),
-                     ("visadapt", "compare"), ("visadapt", "warmup")}
+                     ("visadapt", "compare"), ("visadapt", "servo"),
+                     ("visadapt", "warmup")}
     assert len(list(_options())) > 50
 
 

@@ -179,3 +179,11 @@ def test_servo_loop_on_franky_sim_converges_within_the_torque_rate(sim, law):
     assert np.mean(err[-1000:]) < 1.5  # px, on the TRUE image, the last second
     rate = np.abs(np.diff(sent, axis=0)).max(axis=1) / np.diff(times)
     assert rate.max() <= 1000.0  # N m/s (or rad/s^2 for the kinematic law)
+
+
+def test_franky_without_a_robot_is_a_typed_connection_error():
+    from visadapt.drivers import CannotConnect
+    from visadapt.drivers.franky import FrankyDriver
+
+    with pytest.raises(CannotConnect, match="cannot connect"):
+        FrankyDriver("127.0.0.254")

@@ -1,4 +1,4 @@
-"""Command line: ``visadapt paper | run | sweep | envelope | bench | compare | warmup``
+"""Command line: ``visadapt paper | run | sweep | envelope | bench | compare | servo | warmup``
 (``visadapt COMMAND --help``).
 
 Bad input (a :class:`visadapt.errors.VisadaptError`) prints one line and exits with 2;
@@ -43,6 +43,7 @@ from .interrupts import SignalGuard
 from .outcome import EPILOG as OUTCOME_EPILOG
 from .outcome import USAGE, signal_code
 from .run import add_plant_flags, cmd_run
+from .servo import add_parser as add_servo
 from .sweep import add_parser as add_sweep
 from .warmup import add_parser as add_warmup
 
@@ -50,8 +51,8 @@ DESCRIPTION = ("visadapt: passivity-based adaptive visual servoing (H. Wang) for
                "with a fixed, uncalibrated camera.")
 EPILOG = ("commands: paper (reproduce the paper), run (any arm or a scenario file), sweep "
           "(robustness map), envelope (camera and drive limits a law survives), bench (timings), "
-          "compare (the paper's laws against baselines), warmup (compile the kernels once after "
-          "installing). 'visadapt COMMAND --help' lists each "
+          "compare (the paper's laws against baselines), servo (a law on a real arm), warmup "
+          "(compile the kernels once after installing). 'visadapt COMMAND --help' lists each "
           "command's options with their defaults.\n\n" + OUTCOME_EPILOG)
 
 
@@ -97,6 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_envelope(sub)
     add_bench(sub)
     add_compare(sub)
+    add_servo(sub)
     add_warmup(sub)
     for sp in sub.choices.values():  # defaults in every subcommand's help
         sp.formatter_class = HelpFormatter

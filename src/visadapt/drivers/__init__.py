@@ -4,5 +4,5 @@ adapters (:class:`~visadapt.drivers.franky.FrankyDriver` for Franka arms, import
 
 from .protocol import COMMAND_KINDS, Driver, DriverBase, DriverClosed, RobotFault, UnsupportedCommand, check_driver
 
-__all__ = ["Driver", "DriverBase", "RobotFault", "DriverClosed", "UnsupportedCommand",
+__all__ = ["Driver", "DriverBase", "RobotFault", "CannotConnect", "DriverClosed", "UnsupportedCommand",
            "check_driver", "COMMAND_KINDS"]

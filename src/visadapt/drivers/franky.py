@@ -29,7 +29,7 @@ import time
 import numpy as np
 
 from ..errors import InputError, ShapeError
-from .protocol import DriverBase, DriverClosed, RobotFault
+from .protocol import CannotConnect, DriverBase, DriverClosed, RobotFault
 
 __all__ = ["FrankyDriver", "FR3_JOINTS", "FRANKA_TORQUE_RATE"]
 
@@ -81,8 +81,7 @@ class FrankyDriver(DriverBase):
             self.robot = robot if robot is not None else fr.Robot(host, realtime_config=rt)
             self.robot.recover_from_errors()
         except Exception as exc:  # franky's exceptions are not one class
-            raise RobotFault(self.name, f"cannot connect: {type(exc).__name__}: {exc}"
-                             ) from None
+            raise CannotConnect(self.name, f"{type(exc).__name__}: {exc}") from None
         self.motion = None
         self._fault: str | None = None
         self._closed = False

@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import InputError, RuntimeFault
 
-__all__ = ["Driver", "DriverBase", "RobotFault", "DriverClosed", "UnsupportedCommand",
+__all__ = ["Driver", "DriverBase", "RobotFault", "CannotConnect", "DriverClosed", "UnsupportedCommand",
            "check_driver", "COMMAND_KINDS"]
 
 #: the command kinds a driver may take: joint torques [N m], joint velocities [rad/s]
@@ -55,6 +55,15 @@ class RobotFault(RuntimeFault):
     def __init__(self, robot: str, reason: str):
         self.robot, self.reason = robot, reason
         super().__init__(f"{robot}: {reason} (the arm has stopped; nothing more is sent)")
+
+
+class CannotConnect(RuntimeFault):
+    """The robot cannot be reached or refused the connection (nothing was moved)."""
+
+    def __init__(self, robot: str, reason: str):
+        self.robot, self.reason = robot, reason
+        super().__init__(f"{robot}: cannot connect: {reason} (check the address, the network "
+                         "and that the robot accepts external control)")
 
 
 class DriverClosed(RuntimeFault):

@@ -21,7 +21,7 @@ from ..camera.features import FeatureMeasurement
 from ..errors import Diverged, InputError
 from ..runtime.frames import TrueImage
 
-__all__ = ["run_servo"]
+__all__ = ["run_servo", "drive"]
 
 
 def run_servo(servo, plant, camera, duration: float, q0, dq0=None, *, t0: float = 0.0,
@@ -78,3 +78,58 @@ def run_servo(servo, plant, camera, duration: float, q0, dq0=None, *, t0: float 
     res.metadata.update(plant=plant.describe(), sensors=sensor.describe(),
                         wall_time_s=time.perf_counter() - wall0, servo_wall_time_s=servo.wall)
     return res
+
+
+def drive(servo, driver, tracker, duration: float, *, send: bool = True, clock=None,
+          on_tick=None):
+    """Run ``servo`` on a real (or protocol-simulated) arm for ``duration`` [s] of the
+    robot's clock: the loop a user would write, with the safety order right.
+
+    The first frame with the marker is waited for, the loop is started on it (kernels are
+    loaded when the loop was built, so the start takes milliseconds), and only then is the
+    first command sent (a Franka's torque watchdog starts with the motion). Every tick:
+    ``driver.read()``, ``tracker.poll()``, ``servo.update``, ``driver.send`` (not with
+    ``send=False``: a dry run, everything but moving). After a safety stop the safe command
+    is sent until the arm has been at rest (every joint below 0.01 rad/s) for 0.2 s. The
+    driver is stopped on every exit (end, Diverged, a robot fault, Ctrl+C); the loop's log
+    is kept.
+
+    Args:
+        servo: a :class:`~visadapt.servo.ServoLoop` built with ``driver=driver``.
+        driver: a :class:`~visadapt.drivers.Driver`; tracker: ``poll() -> (x, t_cap)`` and
+            ``wait()`` (e.g. :class:`visadapt.vision.capture.MarkerTracker`).
+        clock: a :class:`visadapt.vision.capture.ClockMap` fed ``(robot time, now)`` every
+            tick (the tracker maps its capture times through it), or None. A mapped capture
+            time up to 0.1 s after the tick's time is the map's error (the frame was grabbed
+            before it was polled): it is taken as the tick's time; later is InvalidTiming.
+        on_tick: ``on_tick(out)`` after each update (a viewer, a progress line), or None.
+
+    Returns:
+        the last :class:`~visadapt.servo.ServoCommand` (None if the loop never ran).
+    """
+    out = rest = None
+    with driver:
+        t, q, _ = driver.read()
+        if clock is not None:
+            clock.add(t)
+        x, _ = tracker.wait()
+        t, q, _ = driver.read()
+        servo.start(q, x, t=t)
+        end = servo.t0 + float(duration)
+        while t < end:
+            t, q, dq = driver.read()
+            if clock is not None:
+                clock.add(t)
+            x, t_cap = tracker.poll()
+            if clock is not None and t_cap is not None and t < t_cap < t + 0.1:
+                t_cap = t  # grabbed since the read: at or before now (the map's error)
+            out = servo.update(t, q, dq, x, x_time=t_cap)
+            if send:
+                driver.send(out.driver_command)
+            if on_tick is not None:
+                on_tick(out)
+            if out.stopped is not None:  # the safe command until the arm is at rest
+                rest = rest if rest is not None and float(np.abs(dq).max()) < 0.01 else t
+                if not send or t - rest > 0.2:
+                    break
+    return out

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..errors import InputError
 from .detect import MarkerDetector, load_cv2
+from .sensor import diagonal_centre
 
 __all__ = ["VideoSource", "MarkerTracker", "ClockMap"]
 
@@ -159,7 +160,8 @@ class MarkerTracker:
         detector: a :class:`~visadapt.vision.detect.MarkerDetector` (dictionary, sub-pixel
             corners, undistortion with the nominal intrinsics).
         marker_id: the tag's id.
-        points: "centre" (one feature point: the corners' mean; the model's single feature)
+        points: "centre" (one feature point: where the diagonals cross, the image of the
+            square's centre under perspective; the model's single feature)
             or "corners" (four points, the detector's order; the model's features in it).
         clock: a :class:`ClockMap` (or any ``camera time -> robot time``); None: the
             capture times stay on the camera clock.
@@ -186,7 +188,7 @@ class MarkerTracker:
             self.lost += 1
             x = np.full(self.size, np.nan)
         else:
-            x = corners.mean(axis=0) if self.points == "centre" else corners.ravel()
+            x = diagonal_centre(corners) if self.points == "centre" else corners.ravel()
         return x, (self.clock(t_cap) if self.clock is not None else t_cap)
 
     def wait(self, timeout: float = 5.0) -> tuple[np.ndarray, float]:
