@@ -2,7 +2,16 @@
 adapters (:class:`~visadapt.drivers.franky.FrankyDriver` for Franka arms, imported from
 ``visadapt.drivers.franky`` so that franky is needed only when used)."""
 
-from .protocol import COMMAND_KINDS, Driver, DriverBase, DriverClosed, RobotFault, UnsupportedCommand, check_driver
+from .protocol import (
+    COMMAND_KINDS,
+    CannotConnect,
+    Driver,
+    DriverBase,
+    DriverClosed,
+    RobotFault,
+    UnsupportedCommand,
+    check_driver,
+)
 
-__all__ = ["Driver", "DriverBase", "RobotFault", "CannotConnect", "DriverClosed", "UnsupportedCommand",
-           "check_driver", "COMMAND_KINDS"]
+__all__ = ["Driver", "DriverBase", "RobotFault", "CannotConnect", "DriverClosed",
+           "UnsupportedCommand", "check_driver", "COMMAND_KINDS"]

@@ -351,7 +351,8 @@ class ServoLoop:
         raise Diverged(reason, t - self.t0) from None
 
     def reset(self, q, x, t: float) -> None:
-        """Clear a latched safety stop and :meth:`start` again from ``q``, ``x`` at ``t``."""
+        """Clear a latched safety stop and :meth:`start` again from ``q`` [rad], ``x`` [px]
+        at ``t`` [s]."""
         if self.safety is not None and self.safety.state is not None:
             self.safety.reset(t, self.configuration(q))
         self.start(q, x, t)

@@ -83,8 +83,9 @@ class LoopSafety:
         return diverged_thresholds(self.supervisor.limits, w, h, self.robot.n_features)
 
     def start(self, t: float, q, target_points) -> None:
-        """Refuse what cannot be done from ``q`` (the camera guess must see the marker, the
-        target lie in the image, the arm be inside its limits), then a fresh state."""
+        """Refuse what cannot be done from ``q`` [rad] at ``t`` [s] (the camera guess must
+        see the marker, the target lie in the image, the arm be inside its limits), then a
+        fresh state."""
         refuse_setup(self.camera, target_points=target_points,
                      marker_points=self.robot.feature_positions(q))
         self.state = self.supervisor.start(t, np.asarray(q, dtype=float))
@@ -95,8 +96,9 @@ class LoopSafety:
         return self.state.stopped if self.state is not None else None
 
     def frame(self, t_cap: float, x, x_pred) -> bool:
-        """Gate a frame against the prediction; False: an outlier, to drop (a frame with
-        lost points passes: the loop counts it as missed)."""
+        """Gate a frame ``x`` [px] captured at ``t_cap`` [s] against the prediction
+        ``x_pred`` [px]; False: an outlier, to drop (a frame with lost points passes: the
+        loop counts it as missed)."""
         before = self.state.outliers
         _, self.state = self.supervisor.frame(self.state, t_cap, x, x_pred)
         return self.state.outliers == before
@@ -115,7 +117,8 @@ class LoopSafety:
         return out, out != cmd
 
     def hold(self, servo, t: float, q, dq) -> ServoCommand:
-        """A tick of ``servo`` after a stop: the safe command, nothing else runs."""
+        """A tick of ``servo`` at ``t`` [s] after a stop: the safe command, nothing else
+        runs."""
         servo._t_last = t
         sent, _, self.state = self.supervisor.command(self.state, t, q, dq, np.zeros(len(dq)))
         if servo.run_status == "ok":
@@ -132,7 +135,7 @@ class LoopSafety:
         self.state = self.supervisor.stop(self.state, reason)
 
     def reset(self, t: float, q) -> None:
-        """Clear the latched stop (the counters stay)."""
+        """Clear the latched stop at ``t`` [s], the arm at ``q`` [rad] (the counters stay)."""
         self.state = self.supervisor.reset(self.state, t, np.asarray(q, dtype=float))
 
     def counters(self) -> dict:

@@ -172,7 +172,8 @@ class Supervisor:
         return SupervisorState(None, last, float(t), float(t))
 
     def reset(self, state: SupervisorState, t: float, q: np.ndarray) -> SupervisorState:
-        """Clear a latched stop (the arm at rest, inside its limits); keeps the counters."""
+        """Clear a latched stop at ``t`` [s] (the arm at rest at ``q`` [rad], inside its
+        limits); keeps the counters."""
         fresh = self.start(t, q, state.last)
         return replace(fresh, outliers=state.outliers)
 

@@ -127,7 +127,8 @@ class ClockMap:
         self.a, self.b = 0.0, 1.0
 
     def add(self, t_robot: float, t_mono: float | None = None) -> None:
-        """One pair read together (``t_mono``: now by default); O(1)."""
+        """One pair ``t_robot`` [s], ``t_mono`` [s] read together (``t_mono``: now by
+        default); O(1)."""
         m = time.monotonic() if t_mono is None else float(t_mono)
         r = float(t_robot)
         if self._ref is None:
