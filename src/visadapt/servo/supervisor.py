@@ -32,7 +32,8 @@ The state is a value (:class:`SupervisorState`, frozen): every call returns a ne
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -102,9 +103,8 @@ def diverged_thresholds(limits: Limits, width: float, height: float, n_points: i
     return speed, math.hypot(width, height) * math.sqrt(n_points)
 
 
-@dataclass(frozen=True, eq=False)
-class SupervisorState:
-    """The supervisor's state (a value).
+class SupervisorState(NamedTuple):
+    """The supervisor's state (a value: an immutable tuple; ``_replace`` makes the next).
 
     Attributes:
         stopped: why the arm was stopped (None: servoing). The stop is latched.
@@ -154,6 +154,11 @@ class Supervisor:
         self.gate_px, self.outlier_run = float(gate_px), int(outlier_run)
         self.lost_after, self.tolerance = float(lost_after), float(tolerance)
         self._vmax = limits.velocity * (1.0 + self.tolerance)
+        self._inv_2brake = 0.5 / limits.brake
+        self._2brake = 2.0 * limits.brake
+        self._gate2 = self.gate_px ** 2
+        self._neg_cap = -(limits.effort if kind == "torque" else limits.velocity)
+        self._rated = math.isfinite(limits.torque_rate)
         self._lo = limits.lower + limits.margin
         self._hi = limits.upper - limits.margin
 
@@ -175,7 +180,7 @@ class Supervisor:
         """Clear a latched stop at ``t`` [s] (the arm at rest at ``q`` [rad], inside its
         limits); keeps the counters."""
         fresh = self.start(t, q, state.last)
-        return replace(fresh, outliers=state.outliers)
+        return fresh._replace(outliers=state.outliers)
 
     # -- frames --------------------------------------------------------------------------------
     def frame(self, state: SupervisorState, t_cap: float, x, x_pred) -> tuple[bool, SupervisorState]:
@@ -183,18 +188,21 @@ class Supervisor:
         ``x_pred`` (2N,) [px] (None: accept). Returns ``(accepted, state)``; NaN points (a
         lost marker) are neither accepted nor outliers."""
         x = np.asarray(x, dtype=float)
-        if not np.isfinite(x).all():
+        if not math.isfinite(x.dot(x)):
             return False, state
         if x_pred is not None:
-            d = np.abs(x - x_pred).reshape(-1, 2)
-            if float(np.hypot(d[:, 0], d[:, 1]).max()) > self.gate_px:
+            d = x - x_pred
+            d *= d
+            if float((d[0::2] + d[1::2]).max()) > self._gate2:
                 run = state.run + 1
-                st = replace(state, outliers=state.outliers + 1, run=run)
+                st = state._replace(outliers=state.outliers + 1, run=run)
                 if run >= self.outlier_run and st.stopped is None:
-                    st = replace(st, stopped=f"{run} frames in a row more than "
-                                 f"{self.gate_px:g} px from the prediction")
+                    st = st._replace(stopped=f"{run} frames in a row more than "
+                                     f"{self.gate_px:g} px from the prediction")
                 return False, st
-        return True, replace(state, t_frame=max(state.t_frame, float(t_cap)), run=0)
+        t_cap = float(t_cap)
+        return True, state._replace(t_frame=t_cap if t_cap > state.t_frame else state.t_frame,
+                                    run=0)
 
     # -- commands ------------------------------------------------------------------------------
     def check(self, state: SupervisorState, t: float, q, dq) -> SupervisorState:
@@ -203,10 +211,17 @@ class Supervisor:
         ``lost_after`` (a stalled control loop: the robot has been without commands)."""
         if state.stopped is not None:
             return state
+        ad = np.abs(dq)
+        q_brake = dq * ad
+        q_brake *= self._inv_2brake
+        q_brake += q
+        over = max(float((self._lo - q_brake).max()), float((q_brake - self._hi).max()))
+        if (over <= 0.0 and float((ad - self._vmax).max()) <= 0.0 and t - state.t <= self.lost_after
+                and t - state.t_frame <= self.lost_after):
+            return state  # (the fast path: every check passed)
         why = None
-        q_brake = q + dq * np.abs(dq) / (2.0 * self.limits.brake)
         out = np.flatnonzero((q_brake < self._lo) | (q_brake > self._hi))
-        fast = np.flatnonzero(np.abs(dq) > self._vmax)
+        fast = np.flatnonzero(ad > self._vmax)
         if out.size:
             i = int(out[0])
             why = (f"joint {i} would brake to {q_brake[i]:.4f} rad, within "
@@ -220,11 +235,11 @@ class Supervisor:
             why = f"no update for {t - state.t:.3f} s (the control loop stalled)"
         elif t - state.t_frame > self.lost_after:
             why = f"no good camera frame for {t - state.t_frame:.3f} s (tracker lost)"
-        return state if why is None else replace(state, stopped=why)
+        return state if why is None else state._replace(stopped=why)
 
     def stop(self, state: SupervisorState, reason: str) -> SupervisorState:
         """Latch a stop for ``reason`` (kept if one is latched already)."""
-        return state if state.stopped is not None else replace(state, stopped=reason)
+        return state if state.stopped is not None else state._replace(stopped=reason)
 
     def safe(self, q, dq) -> np.ndarray:
         """The safe command: zero velocity, or ``g_hat(q) - D dq`` [N m]."""
@@ -240,29 +255,34 @@ class Supervisor:
         state)`` (``limited``: what is sent is not the law's command); call :meth:`check`
         first."""
         lim, law = self.limits, cmd
-        if state.stopped is not None or not np.isfinite(cmd).all():
+        if state.stopped is not None or not math.isfinite(cmd.dot(cmd)):
             if state.stopped is None:
-                state = replace(state, stopped="non-finite command from the law")
+                state = state._replace(stopped="non-finite command from the law")
             cmd = self.safe(q, dq)
         if self.kind == "velocity":
-            sent = self._brake_velocity(q, np.clip(cmd, -lim.velocity, lim.velocity))
+            sent = self._brake_velocity(q, np.minimum(np.maximum(cmd, self._neg_cap), lim.velocity))
         else:
-            sent = np.clip(cmd, -lim.effort, lim.effort)
-            if math.isfinite(lim.torque_rate):
+            sent = np.minimum(np.maximum(cmd, self._neg_cap), lim.effort)
+            if self._rated:
                 step = lim.torque_rate * max(t - state.t, 0.0) * (1.0 - 1e-12)
-                sent = np.clip(sent, state.last - step, state.last + step)
-        limited = not np.array_equal(sent, law)
-        return sent, limited, replace(state, last=sent, t=float(t),
-                                      limited=state.limited + limited)
+                last = state.last
+                np.minimum(np.maximum(sent, last - step, out=sent), last + step, out=sent)
+        limited = not (sent == law).all()
+        return sent, limited, state._replace(last=sent, t=float(t),
+                                             limited=state.limited + limited)
 
     def _brake_velocity(self, q, v):
         """Scale each joint's speed toward a limit down to what brakes within the margin."""
-        lim = self.limits
-        room_hi = np.maximum(self._hi - q, 0.0)
-        room_lo = np.maximum(q - self._lo, 0.0)
-        vmax_hi = np.sqrt(2.0 * lim.brake * room_hi)
-        vmax_lo = np.sqrt(2.0 * lim.brake * room_lo)
-        return np.minimum(np.maximum(v, -vmax_lo), vmax_hi)
+        hi = self._hi - q
+        lo = self._lo - q  # (negative inside)
+        np.maximum(hi, 0.0, out=hi)
+        np.minimum(lo, 0.0, out=lo)
+        hi *= self._2brake
+        lo *= -self._2brake
+        np.sqrt(hi, out=hi)
+        np.sqrt(lo, out=lo)
+        np.maximum(v, -lo, out=v)
+        return np.minimum(v, hi, out=v)
 
 
 def refuse_setup(camera, *, target_points=None, marker_points=None, law_kind=None,
