@@ -60,8 +60,9 @@ def test_a_video_file_is_tracked_with_capture_times_on_the_file_clock(video):
     centre = MarkerTracker(VideoSource(video, clock="file"), MarkerDetector("4x4_50"), 7)
     xc, t = centre.wait()
     centre.source.stop()
-    assert xc.shape == (2,) and t == pytest.approx(0.0)
-    assert np.allclose(xc, corners_at(0).mean(axis=0), atol=0.5)
+    i = round(t * FPS)  # the newest frame when polled (the thread reads ahead)
+    assert xc.shape == (2,) and t == pytest.approx(i / FPS, abs=1e-6) and i != BLANK
+    assert np.allclose(xc, corners_at(i).mean(axis=0), atol=0.5)
 
 
 def test_a_source_that_cannot_open_and_a_marker_never_seen_are_typed_errors(video, tmp_path):

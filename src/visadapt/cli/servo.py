@@ -55,7 +55,8 @@ def add_parser(subparsers) -> None:
                    help="the image size [px]")
     p.add_argument("--dist", type=float, nargs="*", default=None, metavar="K",
                    help="OpenCV distortion coefficients of the camera guess (k1 k2 p1 p2 k3)")
-    p.add_argument("--law", choices=LAWS, default="kinematic", help="the law")
+    p.add_argument("--law", choices=LAWS, default="kinematic",
+                   help="the law: kinematic (joint velocities) or a torque law")
     p.add_argument("--step", type=float, nargs=2, default=(30.0, -20.0), metavar=("DU", "DV"),
                    help="the target: the start image moved by this [px]")
     p.add_argument("--duration", type=POSITIVE, default=20.0, help="run time [s], robot clock")
