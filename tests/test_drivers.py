@@ -187,3 +187,12 @@ def test_franky_without_a_robot_is_a_typed_connection_error():
 
     with pytest.raises(CannotConnect, match="cannot connect"):
         FrankyDriver("127.0.0.254")
+
+
+def test_a_driver_missing_a_model_joint_names_both_lists():
+    from visadapt.errors import JointNotFound
+    from visadapt.servo import JointMap
+
+    robot = load_robot("paper_3dof")
+    with pytest.raises(JointNotFound, match="not among the driver's joints \\['a', 'b', 'c'\\]"):
+        JointMap(robot, ["a", "b", "c"])

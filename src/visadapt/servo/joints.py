@@ -83,7 +83,11 @@ class JointMap:
         self.model_names = tuple(model.names[1:])
         missing = [n for n in self.model_names if n not in names]
         if missing:
-            raise JointNotFound(missing[0], names)
+            err = JointNotFound(missing[0], names)
+            err.args = (f"the model's joint {missing[0]!r} is not among the driver's joints "
+                        f"{list(names)} (the model's: {list(self.model_names)}; give the "
+                        "driver's names for every model joint)",)
+            raise err
         self.n_driver = len(names)
         self.nq, self.nv = model.nq, model.nv
         # per model joint: index in the driver's arrays, q index, v index, continuous?
