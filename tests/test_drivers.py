@@ -196,3 +196,32 @@ def test_a_driver_missing_a_model_joint_names_both_lists():
     robot = load_robot("paper_3dof")
     with pytest.raises(JointNotFound, match="not among the driver's joints \\['a', 'b', 'c'\\]"):
         JointMap(robot, ["a", "b", "c"])
+
+
+def test_drive_runs_the_loop_in_the_safe_order_and_stops_the_arm_on_a_stop():
+    from visadapt import PinholeCamera
+    from visadapt.experiments.fake import FakeTracker
+    from visadapt.servo import ServoLoop
+    from visadapt.servo.run import drive
+
+    robot = load_robot("paper_3dof")
+    q0 = np.array([1.0, 0.8, -1.0])
+    p0 = robot.feature_positions(q0)[0]
+    cam = PinholeCamera.look_at(eye=p0 + [1.5, 0.4, 0.6], target=p0, fx=800)
+    driver = FakeDriver(robot, "velocity", rate=250.0, q0=q0)
+    tracker = FakeTracker(driver, cam, rate=50.0, latency_frames=1)
+    x0 = cam.project(robot.feature_positions(q0)).ravel()
+    servo = ServoLoop(robot, cam, "kinematic", target=x0 + [10.0, -5.0], driver=driver)
+    assert servo.control_period == driver.period and servo.safety is not None
+    out = drive(servo, driver, tracker, 1.0)
+    assert out.stopped is None and driver.stopped and driver.sent == servo.updates
+    assert servo.counters()["frames"] >= 49
+    # occluded from now on: the tracker-lost stop, the safe command, then the arm is stopped
+    driver2 = FakeDriver(robot, "velocity", rate=250.0, q0=q0)
+    lost = FakeTracker(driver2, cam, rate=50.0)
+    lost.poll = lambda: (np.full(2, np.nan), driver2.time)
+    lost.wait = lambda: (x0, driver2.time)
+    servo2 = ServoLoop(robot, cam, "kinematic", target=x0 + [10.0, -5.0], driver=driver2)
+    out = drive(servo2, driver2, lost, 5.0)
+    assert "tracker lost" in out.stopped and not out.command.any() and driver2.stopped
+    assert servo2.status.startswith("aborted: safety stop")

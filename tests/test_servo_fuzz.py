@@ -221,6 +221,8 @@ def inject(kind, k, at, rng, driver, t, q, dq, x, t_cap):
         t_cap = float("nan")
     elif kind == "occlusion" and k >= at and x is not None:
         x = np.full_like(x, np.nan)
+    elif kind == "occlusion_at_start" and x is not None:
+        x = np.full_like(x, np.nan)
     elif kind == "outlier" and x is not None and at <= k and not hasattr(driver, "_hit"):
         driver._hit = True
         x = x + np.array([200.0, 0.0])
@@ -242,6 +244,7 @@ EXPECT = {
     "backwards": InputError, "nan_time": NonFiniteInput, "pause": "stop:control loop stalled",
     "future_capture": InvalidTiming, "nan_capture": InputError,
     "occlusion": "stop:tracker lost", "outlier_burst": "stop:in a row",
+    "occlusion_at_start": "stop:tracker lost",
     "wrong_shape_q": ShapeError, "wrong_shape_dq": ShapeError, "nan_q": NonFiniteInput,
     "wrong_names": JointNotFound, "camera_behind": InputError, "camera_off_image": InputError,
     "target_outside": TrajectoryOutsideImage, "target_beyond_limits": "limit",

@@ -311,8 +311,8 @@ class ServoLoop:
                 self._missing, seen = False, "new"
                 if self._comp is not None:
                     self._comp.frame(self.updates, t, t_cap, dx is None)
-            elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
-                self._missing = True
+            elif frames.missed and self.updates and not np.isfinite(np.asarray(x, float)).all():
+                self._missing = True  # (on the first tick the start frame is still held)
         xm, dxm, fresh = frames.at(t)
         if not fresh:
             seen = "stale"
