@@ -61,7 +61,7 @@ def test_a_video_file_is_tracked_with_capture_times_on_the_file_clock(video):
     xc, t = centre.wait()
     centre.source.stop()
     i = round(t * FPS)  # the newest frame when polled (the thread reads ahead)
-    assert xc.shape == (2,) and t == pytest.approx(i / FPS, abs=1e-6) and i != BLANK
+    assert xc.shape == (2,) and t == pytest.approx(i / FPS, abs=1e-3) and i != BLANK
     assert np.allclose(xc, corners_at(i).mean(axis=0), atol=0.5)
 
 

@@ -29,8 +29,6 @@ It checks, per update:
 The state is a value (:class:`SupervisorState`, frozen): every call returns a new one.
 """
 
-from __future__ import annotations
-
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -65,7 +63,7 @@ class Limits:
 
     @classmethod
     def from_model(cls, model, driver=None, margin: float = 0.05, brake: float = 5.0,
-                   torque_rate: float | None = None) -> Limits:
+                   torque_rate: float | None = None) -> "Limits":
         """The URDF's limits (a Pinocchio model's ``lower/upperPositionLimit``,
         ``velocityLimit``, ``effortLimit``; non-positive or absurd values: none) and the
         driver's torque rate (its ``torque_rate`` [N m/s] attribute, if any)."""
