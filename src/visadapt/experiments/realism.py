@@ -35,6 +35,18 @@ def _number(value) -> float:
         return float("nan")
 
 
+def _real(name: str, value, valid: str) -> float:
+    """``float(value)`` for a setting called ``name``.
+
+    Raises:
+        InputError: not a real number (booleans and strings included); ``valid`` says what is.
+    """
+    number = _number(value)
+    if isinstance(value, (bool, str)) or math.isnan(number):
+        raise InputError(f"{name} must be {valid}, got {value!r}")
+    return number
+
+
 def parse_burst(text) -> tuple[float, float] | None:
     """``"START,DURATION"`` [s] (or a 2-sequence) -> ``(start, duration)``; None stays None.
 
@@ -71,12 +83,15 @@ def sensor_model(*, noise_px=0.0, quantize=False, camera_hz=None, latency_frames
     if isinstance(latency_frames, float) and latency_frames.is_integer():
         latency_frames = int(latency_frames)
     burst = parse_burst(dropout_burst)
-    kw = dict(noise_px=float(noise_px), quantize=bool(quantize),
+    kw = dict(noise_px=_real("noise_px", noise_px, "a number of pixels >= 0"),
+              quantize=bool(quantize),
               frame_period=None if camera_hz is None else 1.0 / float(camera_hz),
-              latency_frames=latency_frames, velocity=velocity, dropout=float(dropout),
+              latency_frames=latency_frames, velocity=velocity,
+              dropout=_real("dropout", dropout, "a fraction in [0, 1)"),
               dropout_burst=burst, seed=seed)
     if velocity_filter is not None:
-        kw["velocity_filter"] = float(velocity_filter)
+        kw["velocity_filter"] = _real("velocity_filter", velocity_filter,
+                                      "a time constant in seconds")
     model = SensorModel(**kw)
     return None if model.ideal else model
 
