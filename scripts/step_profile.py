@@ -65,7 +65,7 @@ def main() -> int:
 
     sc = arm_scenario(load_robot(args.robot))
     c = sc.controller(args.controller, backend="numba")
-    q, n, N = sc.q0.copy(), c.n, c.N
+    q, n = sc.q0.copy(), c.n
     dq = np.full(n, 0.01)
     x = sc.camera.project(sc.robot.feature_positions(q)).ravel()
     xd, dx, dxd, ddxd = x + 3.0, np.zeros_like(x), np.ones_like(x), np.zeros_like(x)
@@ -82,12 +82,13 @@ def main() -> int:
                             check=True, env=dict(os.environ, NUMBA_NRT_STATS="1")).stdout.split()[-1]
 
     kin, torque = c.image.kin, c.uses_dynamics
-    raw = (*kin.raw(q), *c._no_features)
+    layout = c._layout
     est = c.estimates
-    ks_consts, ds_consts = c._options(c.state)  # the kernels' constants of the state
-    out = (np.empty(N), np.empty((2 * N, n)), np.empty(2 * N), np.empty(n), np.empty(n) if torque else np.zeros(0),
-           np.empty(n), np.empty(est.size), c._velocities)
-    kargs = (*raw, est, x, dx, xd, dxd, ddxd, q, dq, np.zeros((2, 0)), 0.1, *out, *ks_consts)
+    ks_options, ds_consts = c._options(c.state)  # the kernels' options of the state
+    out = np.empty(layout.out_size)
+    views = layout.outputs(out)  # z_hat, J, error, dq_r, ddq_r, s, rates, velocities
+    kargs = (*kin.raw(q), c._no_optional, est, q, dq, x, dx, xd, dxd, ddxd, 0.1, out,
+             layout.consts, layout.ints, ks_options)
     names = list(inspect.signature(plain_law.kinematic_stage).parameters)
     ns: dict = {}
     exec(f"def noop({', '.join(names)}):\n    return 0.0, 0.0, -1\n", ns)
@@ -98,12 +99,12 @@ def main() -> int:
             ("first kernel (kinematic_stage)", median_us(lambda: c._law.kinematic_stage(*kargs))),
             ("  of it the call: a no-op with its arguments", median_us(lambda: noop(*kargs)))]
     if torque:
-        dq_r, ddq_r, vel = out[3], out[4], out[7]
+        dq_r, ddq_r, vel = views[3], views[4], views[7]
         Ys = c.dynamics.raw(q, dq, dq_r, ddq_r, vel)
         tau, rates = np.empty(n), np.empty(est.size)
         rows += [("Pinocchio: torque regressors", median_us(lambda: c.dynamics.raw(q, dq, dq_r, ddq_r, vel))),
                  ("torque kernel (dynamic_stage)",
-                  median_us(lambda: c._torque.dynamic_stage(*Ys, est, out[5], out[1], 0.0, tau, rates,
+                  median_us(lambda: c._torque.dynamic_stage(*Ys, est, views[5], views[1], 0.0, tau, rates,
                                                             *ds_consts)))]
     print(f"{args.robot}, {args.controller}, robust mode: {allocs} arrays allocated per step")
     for name, us in rows:

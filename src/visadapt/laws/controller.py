@@ -43,14 +43,14 @@ from ..errors import (
     as_vector,
 )
 from .gains import Gains
-from .law import kinematic_constants
 from .robust import Robustness, start_thresholds
+from .stage_records import DA, DJA, JA, POSTURE, StageLayout, stage_options
+from .stage_records import A as FEATURES_A
 from .state import ControllerState, Measurement, Reference
 from .step_result import StepResult
 from .torque import NULL_SPACE_RANK_REVEALING, dynamic_constants
 
 _EMPTY = np.zeros(0)
-_NO_POSTURE = np.zeros((2, 0))  # the posture argument of kinematic_stage when it is off
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
 _KEYWORDS = frozenset(_INPUTS)
 _UNSET = object()
@@ -147,19 +147,15 @@ class Controller:
         else:
             self._kinematics = None
             self._kin_consts = (np.zeros((0, 0)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
-        N, n, K = self.N, self.n, 3 * kin.M
         self._no_raw = (np.zeros((0, 0)), np.zeros((3, 3)))
-        self._no_features = (np.zeros((N, K)), np.zeros((N, n, K)), np.zeros((N, 0, K)), np.zeros((N, 0)))
         self._damp_null_space = bool(robust is not None and robust.null_space_damping)
         if self._damp_null_space and self.least_squares:  # J*^ may be exactly rank deficient
             self._damp_null_space = NULL_SPACE_RANK_REVEALING
         self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
         self._k_mean = float(np.trace(self.G.K)) / self.n  # scale of the null-space damping's regularisation
-        self._no_velocities = np.zeros((2, 0))
-        # scratch of the step, never returned: the velocities of the regressor calls
-        self._velocities = np.empty((2, n)) if self.uses_dynamics else self._no_velocities
+        self._layout = self._stage_layout()
+        self._no_optional = np.zeros(0)
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
-        self._J_shape = (2 * N, n)
         self._base_key, self._base = _UNSET, None
         self.reset()
         if self.backend == "numba":
@@ -249,42 +245,41 @@ class Controller:
         return self._options_value
 
     def _kernel_options(self, state: ControllerState):
-        """``(kinematic_stage constants, dynamic_stage constants)`` of ``state``: those of
-        its thresholds (:meth:`_threshold_options`, kept while they stay) with its dead zone
-        between the two parts."""
+        """``(kinematic_stage options, dynamic_stage constants)`` of ``state``
+        (:func:`~visadapt.laws.stage_records.stage_options`; the dynamic constants kept
+        while its thresholds stay)."""
         base_key = (state.thresholds, state.rank_loss)
         if base_key != self._base_key:
-            self._base_key, self._base = base_key, self._threshold_options(state)
-        head, tail, ds = self._base
-        return (*head, self.dead_zone(state), *tail), ds
+            self._base_key, self._base = base_key, self._dynamic_constants(state)
+        return stage_options(self, state).array(), self._base
 
-    def _threshold_options(self, state: ControllerState):
-        """``(kinematic_stage constants before the dead zone, after it, dynamic_stage
-        constants)`` of ``state``'s thresholds."""
-        rb, G = self.robust, self.G
-        if rb is None or state.thresholds is None:
-            robust, damp, lam_max, guard, y_z, y_p, sigma_mod = False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-            ramp = (0.0, 1.0)
-        else:
-            damp, guard = state.thresholds
-            robust, lam_max, sigma_mod = True, rb.damping_max * damp, float(rb.sigma_mod)
-            y_z, y_p = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0)
-            ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
-        ls = (float(rb.ls_rcond), float(rb.ls_damping)) if self.least_squares else (0.0, 0.0)
-        a0 = self.initial_estimates
+    def _stage_layout(self) -> StageLayout:
+        """The constant records of :func:`~visadapt.laws.law.kinematic_stage` (built once)."""
+        N, n, a0, G = self.N, self.n, self.initial_estimates, self.G
         BigT, indptr, indices, values = self._kin_consts
-        Ez, ez0, bz_row, bz0, Ep, ep0 = self._ic
-        packed = kinematic_constants(BigT=BigT, values=values, Ez=Ez, ez0=ez0, bz_row=bz_row,
-                                     Ep=Ep, ep0=ep0, a_z0=a0[self._sl_z], a_perp0=a0[self._sl_perp],
-                                     Gamma_z=G.Gamma_z, Gamma_perp=G.Gamma_perp)
-        head = (*packed, indptr, indices, bz0, G.alpha, self.adapts_with_reference,
-                self.uses_dynamics, robust, *ramp, damp, lam_max, guard, y_z, y_p, sigma_mod, *ls)
-        ds = None
-        if self.uses_dynamics:
-            ds = (self.law, *dynamic_constants(self.dynamics.assembly, a0[self._sl_d],
-                                               G.K, G.K1, G.Gamma_d),
-                  self._damp_null_space, sigma_mod)
-        return head, (1e-6, self._split_gravity), ds
+        Ez, ez0, bz_row, _, Ep, ep0 = self._ic
+        K = Ez.shape[0]  # the image model's weights per point (cz (K,))
+        torque = self.uses_dynamics
+        nt = n if torque else 0
+        outputs = ((N,), (2 * N, n), (2 * N,), (n,), (nt,), (n,), (a0.size,), (2, nt))
+        generic = self._kinematics is None  # the feature kinematics come from Python
+        features = ((N, K), (N, n, K), (N, nt, K), (N, K if torque else 0)) if generic else ((0, 0), (0, 0, 0),
+                                                                             (0, 0, 0), (0, 0))
+        posture = (2, n) if self.posture_gain else (2, 0)
+        arrays = (BigT, values, Ez, ez0, bz_row, Ep, ep0, a0[self._sl_z], a0[self._sl_perp],
+                  G.Gamma_z, G.Gamma_perp)
+        return StageLayout(arrays, indptr, indices, outputs, (*features, posture))
+
+    def _dynamic_constants(self, state: ControllerState):
+        """The constant arguments of :func:`~visadapt.laws.torque.dynamic_stage` after its
+        outputs (None for eq. 39)."""
+        if not self.uses_dynamics:
+            return None
+        robust = self.robust is not None and state.thresholds is not None
+        G, a0 = self.G, self.initial_estimates
+        return dynamic_constants(self.dynamics.assembly, a0[self._sl_d], G.K, G.K1, G.Gamma_d,
+                                 self.law, self._damp_null_space,
+                                 float(self.robust.sigma_mod) if robust else 0.0)
 
     # -- state: the object's own copy (the former mutating interface, on the values) -------------
     @property
@@ -372,7 +367,7 @@ class Controller:
         numpy kernels: a one-off evaluation, as in :meth:`start`)."""
         _, a_z, a_perp = self.split_estimates(estimates)
         A, JA, _, _ = self.image.kin.fused(np.asarray(q, dtype=float))
-        law = kernels("visadapt.laws.law", "numpy")
+        law = kernels("visadapt.laws.image_model", "numpy")
         cz, cp, _ = law.weights(*self._ic, a_z, a_perp)
         return law.image_jacobian(JA, cz, cp, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))
 
@@ -441,28 +436,31 @@ class Controller:
             raise NotStarted(self.name)
         th, rl, nz = self._options_key  # (the memo of _options, inline: this runs every step)
         if state.thresholds is th and state.rank_loss is rl and state.noise_px is nz:
-            ks_consts, ds_consts = self._options_value
+            ks_options, ds_consts = self._options_value
         else:
-            ks_consts, ds_consts = self._options(state)
-        torque = self.uses_dynamics
+            ks_options, ds_consts = self._options(state)
+        torque, layout = self.uses_dynamics, self._layout
+        optional = self._no_optional
         if self._kinematics is None:  # the generic route: kinematics computed here
-            kin = (*self._no_raw, *self.image.kin.fused(q, dq if torque else None))
+            Kr, R_ee = self._no_raw
+            optional = np.empty(layout.optional_size)
+            for entry, arr in zip((FEATURES_A, JA, DJA, DA),
+                                  self.image.kin.fused(q, dq if torque else None), strict=True):
+                layout.optional(optional, entry)[...] = arr
         else:
-            kin = (*self.image.kin.raw(q), *self._no_features)
+            Kr, R_ee = self.image.kin.raw(q)
         if self.posture_gain:  # null-space posture term k_n (q_rest - q) and its rate
-            posture = np.empty((2, self.n))
+            if optional is self._no_optional:
+                optional = np.empty(layout.optional_size)
+            posture = layout.optional(optional, POSTURE)
             posture[0] = self.posture_gain * pin.difference(self._model, q, self.q_rest)
             posture[1] = -self.posture_gain * dq
-        else:
-            posture = _NO_POSTURE
-        est, n, N = state.estimates, self.n, self.N
-        z_hat, error, dq_r, s = np.empty(N), np.empty(2 * N), np.empty(n), np.empty(n)
-        ddq_r, velocities = (np.empty(n), self._velocities) if torque else (_EMPTY, self._no_velocities)
-        rates = np.empty(est.size)
-        J = np.empty(self._J_shape)
+        est, n = state.estimates, self.n
+        out = np.empty(layout.out_size)
+        z_hat, J, error, dq_r, ddq_r, s, rates, velocities = layout.outputs(out)
         sigma, lam, bad = self._law.kinematic_stage(
-            *kin, est, x, dx, x_d, dx_d, ddx_d, q, dq, posture, t - state.t0,
-            z_hat, J, error, dq_r, ddq_r, s, rates, velocities, *ks_consts)
+            Kr, R_ee, optional, est, q, dq, x, dx, x_d, dx_d, ddx_d, t - state.t0, out,
+            layout.consts, layout.ints, ks_options)
         if bad >= 0 and check:
             raise NonFiniteInput(_INPUTS[bad])
         if self.least_squares:  # the inverse's own damping: no damped step, no null-space mu
@@ -475,7 +473,7 @@ class Controller:
         if bad >= 0:  # a non-finite input: NaN out, as from the kernel
             tau[:] = rates[:] = np.nan
             return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False, J)
-        Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)
+        Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)  # (velocities: scratch)
         self._torque.dynamic_stage(*Ys, est, s, J, lam * lam * self._k_mean, tau, rates,
                                    *ds_consts)
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0, J)

@@ -214,14 +214,14 @@ def least_squares_gram(J, damping, rcond):
     kept direction and exactly nothing on the others. ``J_r J_r^T + lambda^2 I`` is regular
     (condition number at most ``1 + 1 / damping^2``), so along a motion that keeps the rank
     (the rigid-body structure keeps it) G is smooth and eq. 23's formula
-    (:func:`~visadapt.laws.law.reference_acceleration`, ``dG = -G (dJ J^T + J dJ^T +
+    (:func:`~visadapt.laws.reference.reference_acceleration`, ``dG = -G (dJ J^T + J dJ^T +
     2 lambda lambda' I) G``) is the reference's exact rate; lambda follows sigma_1, whose rate
     is ``u_1^T dJ v_1``.
 
     Returns:
         ``(J_r, G, sigma, lam, slope, u, v)``: sigma the smallest kept singular value (a
         diagnostic), lam [px m/rad], ``slope = d lambda / d sigma_1 = damping``, (u, v) the
-        top singular pair; the rest as :func:`~visadapt.laws.law.gram_inverse`.
+        top singular pair; the rest as :func:`~visadapt.laws.reference.gram_inverse`.
     """
     w, V = np.linalg.eigh(mm(J, J.T))
     rows, top = w.shape[0], w[-1]

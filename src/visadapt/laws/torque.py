@@ -18,17 +18,24 @@ from ..regressors.slotine_li import regressor_products
 #: law identifiers of :func:`dynamic_stage`
 INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
 
-#: entries of :func:`dynamic_constants` (the packed constants of :func:`dynamic_stage`)
+#: entries of the packed constant arrays of :func:`dynamic_stage` (:func:`dynamic_constants`)
 DS_T, DS_PI0, DS_A_D0, DS_K, DS_K1, DS_GAMMA_D = range(6)
+#: entries of its options vector: the law, the null-space damping, sigma-modification [1/s]
+OPT_LAW, OPT_DAMP_NULL_SPACE, OPT_SIGMA_MOD = range(3)
 
 
-def dynamic_constants(assembly, a_d0, K, K1, Gamma_d) -> tuple:
-    """The constant arguments of :func:`dynamic_stage` after ``rates_out``, up to
-    ``damp_null_space``: ``(split, coordinates, kept, consts, layout)`` from the dynamic
-    regressor's ``assembly`` ``(split, coordinates, kept, T, pi0)``, the initial estimate
-    a_d0 (sigma-modification) and the gains K, K1, Gamma_d (packed, ``DS_*`` order)."""
+def dynamic_constants(assembly, a_d0, K, K1, Gamma_d, law: int, damp_null_space: int = 0,
+                      sigma_mod: float = 0.0) -> tuple:
+    """The constant arguments of :func:`dynamic_stage` after ``rates_out``:
+    ``(split, coordinates, kept, consts, layout, options)`` from the dynamic regressor's
+    ``assembly`` ``(split, coordinates, kept, T, pi0)``, the initial estimate a_d0
+    (sigma-modification) and the gains K, K1, Gamma_d (packed, ``DS_*`` order), and the
+    options vector (``OPT_*``: the law, :data:`INVERSE_JACOBIAN` or
+    :data:`TRANSPOSE_JACOBIAN`; the null-space damping, off, on or
+    :data:`NULL_SPACE_RANK_REVEALING`; sigma_mod [1/s])."""
     split, coordinates, kept, T, pi0 = assembly
-    return (split, coordinates, kept, *pack(T, pi0, a_d0, K, K1, Gamma_d))
+    options = np.array([law, int(damp_null_space), sigma_mod], dtype=float)
+    return (split, coordinates, kept, *pack(T, pi0, a_d0, K, K1, Gamma_d), options)
 
 
 #: eigenvalues of ``J K J^T`` below this fraction of the largest count as zero
@@ -89,8 +96,8 @@ def feedback(law, s, J, K, K1, damp_null_space, mu):
 
 
 @kernel
-def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, law, split, coordinates,
-                  kept, consts, layout, damp_null_space, sigma_mod):
+def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, split, coordinates,
+                  kept, consts, layout, options):
     """The torque and the dynamic adaptation, eqs. 28-29 (inverse-Jacobian-like) or 35-36
     (transpose-Jacobian):
 
@@ -103,7 +110,7 @@ def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, law, spli
     ``mu`` regularises the null-space damping (:func:`null_space_damping`). ``estimates``
     and ``rates_out`` are the whole vectors ``[a_d, ...]``: this reads a_d (p,) and writes
     tau (n,) [N m] into ``tau_out`` and da_d into ``rates_out[:p]``; the controller's
-    constants follow (:func:`dynamic_constants`).
+    constants and options follow (:func:`dynamic_constants`).
     """
     T, pi0 = unpack2(consts, layout, DS_T), unpack1(consts, layout, DS_PI0)
     a_d0, Gamma_d = unpack1(consts, layout, DS_A_D0), unpack2(consts, layout, DS_GAMMA_D)
@@ -111,7 +118,7 @@ def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, law, spli
     p = a_d0.shape[0]
     a_d, rates = estimates[:p], rates_out[:p]
     Ya, Yts = regressor_products(Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, s)
-    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu)
-    axpby(tau_out, 1.0, tau_out, 1.0, Ya)
-    gemv(rates, Gamma_d, Yts, -1.0, 0.0)
-    add_leak(rates, a_d, a_d0, sigma_mod)
+    law, damp_null_space = int(options[OPT_LAW]), int(options[OPT_DAMP_NULL_SPACE])
+    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu) + Ya  # eqs. 28 / 35
+    gemv(rates, Gamma_d, Yts, -1.0, 0.0)  # eqs. 29 / 36
+    add_leak(rates, a_d, a_d0, options[OPT_SIGMA_MOD])

@@ -7,7 +7,7 @@ A baseline is an object with the contract of :class:`visadapt.laws.Controller`
 estimates), so the simulator, the scenarios and the comparison drive it unchanged.
 
 :class:`ImageModel` evaluates the estimated camera x kinematics model with the law kernels of
-:mod:`visadapt.laws.law` (``weights``, ``image_jacobian``, ``kinematic_regressors``):
+:mod:`visadapt.laws.image_model` (``weights``, ``image_jacobian``, ``kinematic_regressors``):
 nothing of the image model is written again here. For feature point k (eqs. 4-10):
 
 .. math::
@@ -48,7 +48,8 @@ class ImageModel:
         self._core = KinematicController(image, a_z_hat=np.zeros(image.m1),
                                          a_zperp_hat=np.zeros(image.m2), backend=backend)
         self.backend = self._core.backend
-        self.kernels = jit.backend("visadapt.laws.law", self.backend)
+        self.kernels = jit.backend("visadapt.laws.image_model", self.backend)
+        self.rates = jit.backend("visadapt.laws.estimate_rates", self.backend)
         self.constants = image.law_constants().args()
 
     def features(self, q, dq=None):
@@ -70,7 +71,7 @@ class ImageModel:
         return self.kernels.image_jacobian(JA, w[0], w[1], np.ascontiguousarray(x, dtype=float))
 
     def regressors(self, A, JA, xi, phi, mid):
-        """``(Y_z*, Y_perp)`` of :func:`visadapt.laws.law.kinematic_regressors`:
+        """``(Y_z*, Y_perp)`` of :func:`visadapt.laws.image_model.kinematic_regressors`:
         ``Y_z* a_z = phi (z - z0) + mid (J_z - J0) xi`` and ``Y_perp a_perp = (J_perp - Jp0) xi``
         row-wise, for joint velocity xi (n,) and image vectors phi, mid (2N,)."""
         c = self.constants

@@ -19,7 +19,7 @@ model can produce (a *realizable* target, e.g. the image of a rigid pose traject
 estimates consistent with it). Convergence is therefore shown by measurement only.
 
 Everything else is the paper's: eqs. 30-31 (or 37-38 for the transpose law: xi = dq) with
-the regressors of :func:`visadapt.laws.law.kinematic_regressors`, robust mode's
+the regressors of :func:`visadapt.laws.image_model.kinematic_regressors`, robust mode's
 gain ramp, normalised gradient, sigma-modification and dead zone when the scenario's mode is
 robust (its damping and rank guard are replaced by the truncation and damping above), and
 for the torque laws eq. 28 / 35 and eq. 29 through
@@ -99,17 +99,17 @@ class LeastSquaresReference(ReferenceLaw):
         dx_r = dx_d - self.alpha * error
         dq_r = Jd @ (np.repeat(z_hat, 2) * dx_r)
         Y_star, Y_perp = m.regressors(A, JA, dq_r if self.with_reference else dq, dx_r, mid)
-        da_z, da_perp = m.kernels.kinematic_rates(Y_star, Y_perp, error, self.Gamma_z, self.Gamma_perp)
+        da_z, da_perp = m.rates.kinematic_rates(Y_star, Y_perp, error, self.Gamma_z, self.Gamma_perp)
         rb = self.robust
         if rb is not None:
             c = m.constants
             a0 = self.initial_estimates
-            da_z, da_perp = m.kernels.robust_kinematic_rates(
-                da_z, da_perp, Y_star, Y_perp, error, rb.ramp(t - self._t0), a_z, a_perp,
-                np.ascontiguousarray(a0[:m1]), np.ascontiguousarray(a0[m1:]),
-                float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0), float(rb.sigma_mod),
-                float(rb.dead_zone), 0.0, 0.0, sigma, np.zeros(2 * self.N), np.zeros(self.n),
-                JA, c[0], c[2], c[4], mid)
+            measures = (float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0),
+                        float(rb.sigma_mod), float(rb.dead_zone), 0.0, 0.0)  # no rank guard
+            da_z, da_perp = m.rates.robust_kinematic_rates(
+                (da_z, da_perp), (Y_star, Y_perp), error, rb.ramp(t - self._t0), (a_z, a_perp),
+                (np.ascontiguousarray(a0[:m1]), np.ascontiguousarray(a0[m1:])), measures,
+                (sigma, np.zeros(2 * self.N), np.zeros(self.n)), (JA, c[0], c[2], c[4], mid))
         return dq_r, np.concatenate([da_z, da_perp]), z_hat, sigma
 
 

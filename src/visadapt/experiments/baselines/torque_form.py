@@ -80,7 +80,7 @@ class TorqueForm(Baseline):
         self._K1 = (as_gain(K1, "K1", 2 * self.N) if self.feedback == TRANSPOSE_JACOBIAN
                     else np.zeros((2 * self.N, 2 * self.N)))
         self._ds_consts = dynamic_constants(dynamics.assembly, self.initial_estimates[:self.p],
-                                            self.K, self._K1, self.Gamma_d)
+                                            self.K, self._K1, self.Gamma_d, self.feedback)
 
     def estimate_slices(self):
         """Where a_d_hat and the inner law's estimates sit in :attr:`estimates`."""
@@ -110,7 +110,7 @@ class TorqueForm(Baseline):
         J = (self.inner.star_jacobian(q, x, x_d, inner_est) if self.feedback == TRANSPOSE_JACOBIAN
              else self._J0)
         self._kernels.dynamic_stage(*dyn.raw(q, dq, dq_r, ddq_r), est, s, J, 0.0, tau, rates,
-                                self.feedback, *self._ds_consts, False, 0.0)
+                                    *self._ds_consts)
         if self.ramp is not None:
             rates[:p] *= self.ramp(t - self._t0)
         return StepResult(tau, rates, x - x_d, z_hat, sigma, s, dq_r, ddq_r)

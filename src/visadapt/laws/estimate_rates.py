@@ -1,0 +1,76 @@
+"""The kinematic estimates' adaptation: eqs. 30-31 (inverse-Jacobian-like law), 37-38
+(transpose-Jacobian law), 39 (kinematic law), and robust mode's measures on it.
+
+One step, one function: :func:`kinematic_rates` is the paper's gradient law,
+:func:`robust_kinematic_rates` applies robust mode's modifications to its output (the
+place where a further modification of the rates goes). Kernels as in
+:mod:`visadapt.laws.image_model`.
+
+Proof: the paper's rates make the cross term of V2-dot vanish (Theorem 1, step 2); each
+modification's effect on that step is listed in :mod:`visadapt.laws.robust`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._numerics.jit import kernel
+from .._numerics.linalg import dot, gemv, mv, vm
+from ..adaptation.modifications import add_leak, dead_zone_factor, normalisation
+from .image_model import image_jacobian, weight_rates
+from .robust import guard_factor
+
+
+@kernel
+def kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp):
+    """``(da_z, da_perp)``, eqs. 30-31 (xi = dq_r), 37-38 (xi = dq) and 39:
+
+    .. math::
+        \\dot{\\hat a}_z = -\\Gamma_z Y_z^{*T} \\Delta x,\\qquad
+        \\dot{\\hat a}_z^\\perp = \\Gamma_z^\\perp Y_z^{\\perp T} \\Delta x
+    """
+    da_z, da_perp = np.empty(Gamma_z.shape[0]), np.empty(Gamma_perp.shape[0])
+    gemv(da_z, Gamma_z, vm(error, Y_star), -1.0, 0.0)
+    gemv(da_perp, Gamma_perp, vm(error, Y_perp), 1.0, 0.0)
+    return da_z, da_perp
+
+
+@kernel
+def robust_kinematic_rates(rates, regressors, error, ramp, estimates, initial, measures,
+                           smallest, model):
+    """Robust mode on the kinematic rates (:mod:`visadapt.laws.robust`), in order: gain ramp
+    x dead zone, normalised gradient, sigma-modification, rank guard.
+
+    Args:
+        rates: ``(da_z, da_perp)`` of :func:`kinematic_rates` (updated in place).
+        regressors: ``(Y_z*, Y_perp)``; error: Delta x (2N,) [px].
+        ramp: the gain ramp's factor in [eps, 1].
+        estimates, initial: ``(a_z, a_perp)`` now and at the start (sigma-modification).
+        measures: ``(y_ref_z, y_ref_perp, sigma_mod [1/s], dead_zone [px], guard_sigma,
+            damping_sigma [px m/rad])`` (0: that measure off).
+        smallest: ``(sigma_min(J*^), u, v)``, its singular pair.
+        model: ``(JA, Ez, bz_row, Ep, mid)`` of :mod:`visadapt.laws.image_model` (the rank
+            guard's d sigma / dt).
+
+    Returns:
+        ``(da_z, da_perp)``.
+    """
+    da_z, da_perp = rates
+    Y_star, Y_perp = regressors
+    y_ref_z, y_ref_perp, sigma_mod, dead_zone, guard_sigma, damping_sigma = measures
+    sigma, u, v = smallest
+    f = ramp * dead_zone_factor(math.sqrt(dot(error, error)), dead_zone)
+    da_z *= f * normalisation(Y_star, y_ref_z)
+    add_leak(da_z, estimates[0], initial[0], sigma_mod)
+    da_perp *= f * normalisation(Y_perp, y_ref_perp)
+    add_leak(da_perp, estimates[1], initial[1], sigma_mod)
+    if guard_sigma > 0.0 and sigma < guard_sigma:  # d sigma / dt due to the rates alone
+        JA, Ez, bz_row, Ep, mid = model
+        dcz, dcp, _ = weight_rates(Ez, bz_row, Ep, da_z, da_perp)
+        dsigma = dot(u, mv(image_jacobian(JA, dcz, dcp, mid), v))
+        g = guard_factor(sigma, dsigma, guard_sigma, 0.5 * min(damping_sigma, guard_sigma))
+        da_z *= g
+        da_perp *= g
+    return da_z, da_perp
