@@ -13,12 +13,10 @@ MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 80
 MAX_PARAMETERS = 16
 
-#: Packages still being reworked: not checked yet. Their offenders today: ``laws/law.py`` and
-#: ``laws/controller.py`` (> 400 lines), ``law.kinematic_stage`` (103 lines, 46 parameters),
-#: ``law.robust_kinematic_rates`` (24 parameters), ``torque.dynamic_stage`` (17 parameters),
+#: Packages still being reworked: not checked yet. Their offender today:
 #: ``sim.simulate.simulate`` (99 lines, 19 parameters). Remove a package from this set once
 #: it passes.
-REWORKED = frozenset({"laws", "sim"})
+REWORKED = frozenset({"sim"})
 
 
 def _package(path: Path) -> str:

@@ -1,6 +1,9 @@
 """Small linear-algebra tools shared by the regressors and the controllers: the kernels
 (:mod:`visadapt._numerics.jit`); the rank-revealing pseudo-inverse and column choice live in
-:mod:`visadapt._numerics.rank`."""
+:mod:`visadapt._numerics.rank`. Arithmetic only: nothing here is a law or changes a proof.
+The in-place BLAS-style forms (``gemv``, ``gevm``, ``axpby``) exist because each avoids an
+array allocation per call in the compiled kernels; the law's own lines use plain
+expressions where that costs nothing measurable."""
 
 from __future__ import annotations
 

@@ -13,15 +13,12 @@ State and contract
   estimate *rates* and J*^; **the caller integrates the estimates** (forward Euler at the
   control period on a real robot, ``state.advance(rates, T)``, or together with the plant in
   a continuous-time simulation, ``state.with_estimates(a)``).
-* The keyword form (:meth:`Controller.start`, ``step(t, *, q, ...)``,
-  :meth:`Controller.set_estimates`) works on the object's own copy, :attr:`Controller.state`,
-  for a quick try; the loops never use it.
+* The keyword form works on the object's own copy of the state (:mod:`.own_state`).
 
 Which arithmetic runs is declared by ``backend`` ("numba": the law kernels of
-:mod:`visadapt.laws.law` compiled; "numpy": the same source as plain numpy; "auto":
-numba when installed). Robots whose kinematics are not a plain serial chain take their
-feature kinematics from :meth:`~visadapt.regressors.kinematic.KinematicRegressor.compute`
-(the same layout), the rest is identical.
+:mod:`visadapt.laws.law` compiled; "numpy": the same source as plain numpy; "auto": numba
+when installed). Robots whose kinematics are not a plain serial chain take their feature
+kinematics from :meth:`~visadapt.regressors.kinematic.KinematicRegressor.compute`.
 """
 
 from __future__ import annotations
@@ -43,6 +40,7 @@ from ..errors import (
     as_vector,
 )
 from .gains import Gains
+from .own_state import OwnState
 from .robust import Robustness, start_thresholds
 from .stage_records import DA, DJA, JA, POSTURE, StageLayout, stage_options
 from .stage_records import A as FEATURES_A
@@ -52,11 +50,10 @@ from .torque import NULL_SPACE_RANK_REVEALING, dynamic_constants
 
 _EMPTY = np.zeros(0)
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
-_KEYWORDS = frozenset(_INPUTS)
 _UNSET = object()
 
 
-class Controller:
+class Controller(OwnState):
     """Base of the three adaptive laws; a subclass declares which law it is.
 
     Class attributes a law declares: ``name``, ``command_kind`` ("torque" / "velocity"),
@@ -235,23 +232,16 @@ class Controller:
         return width
 
     def _options(self, state: ControllerState):
-        """The constant arguments of the law kernels for ``state`` (derived from its
-        thresholds and dead zone, memoised: they change at the start only, and with the
-        observer's noise estimate)."""
+        """``(kinematic_stage options, dynamic_stage constants)`` for ``state``
+        (:func:`~visadapt.laws.stage_records.stage_options`), memoised: they change at the
+        start only, and the options with the observer's noise estimate."""
         key = (state.thresholds, state.rank_loss, state.noise_px)
         if key != self._options_key:
-            self._options_value = self._kernel_options(state)
+            if key[:2] != self._base_key:
+                self._base_key, self._base = key[:2], self._dynamic_constants(state)
+            self._options_value = stage_options(self, state).array(), self._base
         self._options_key = key
         return self._options_value
-
-    def _kernel_options(self, state: ControllerState):
-        """``(kinematic_stage options, dynamic_stage constants)`` of ``state``
-        (:func:`~visadapt.laws.stage_records.stage_options`; the dynamic constants kept
-        while its thresholds stay)."""
-        base_key = (state.thresholds, state.rank_loss)
-        if base_key != self._base_key:
-            self._base_key, self._base = base_key, self._dynamic_constants(state)
-        return stage_options(self, state).array(), self._base
 
     def _stage_layout(self) -> StageLayout:
         """The constant records of :func:`~visadapt.laws.law.kinematic_stage` (built once)."""
@@ -280,65 +270,6 @@ class Controller:
         return dynamic_constants(self.dynamics.assembly, a0[self._sl_d], G.K, G.K1, G.Gamma_d,
                                  self.law, self._damp_null_space,
                                  float(self.robust.sigma_mod) if robust else 0.0)
-
-    # -- state: the object's own copy (the former mutating interface, on the values) -------------
-    @property
-    def state(self) -> ControllerState:
-        """The state the keyword form of :meth:`step` uses (:meth:`start`, :meth:`reset`,
-        :meth:`set_estimates` replace it)."""
-        return self._state
-
-    @property
-    def estimates(self) -> np.ndarray:
-        """All estimates, stacked [a_d_hat, a_z_hat, a_zperp_hat] (a copy)."""
-        return np.array(self._state.estimates)
-
-    def set_estimates(self, value) -> None:
-        """Replace the estimates (same layout as :attr:`estimates`).
-
-        Raises:
-            ShapeError, NonFiniteInput: wrong size or non-finite values."""
-        self._state = self._state.with_estimates(value)
-
-    def estimate_slices(self) -> tuple[slice, slice, slice]:
-        """Where a_d_hat, a_z_hat, a_zperp_hat sit in :attr:`estimates` (a_d_hat's slice is
-        empty for eq. 39)."""
-        return self._sl_d, self._sl_z, self._sl_perp
-
-    def split_estimates(self, value=None):
-        """(a_d_hat or None, a_z_hat, a_zperp_hat) of ``value`` (default: current)."""
-        v = self._state.estimates if value is None else np.asarray(value, dtype=float)
-        a_d = v[self._sl_d] if self.uses_dynamics else None
-        return a_d, v[self._sl_z], v[self._sl_perp]
-
-    def reset(self) -> None:
-        """Back to the initial estimates, not started."""
-        self._state = self.initial_state()
-
-    @property
-    def started(self) -> bool:
-        """Whether :meth:`step` may run (always in paper mode)."""
-        return self._state.started
-
-    @property
-    def start_time(self) -> float:
-        """t0 of :meth:`start` [s] (0 until started)."""
-        return self._state.t0
-
-    @property
-    def thresholds(self) -> tuple[float, float] | None:
-        """Robust mode's (damping, rank-guard) thresholds on sigma_min(J*^) [px m/rad]."""
-        return self._state.thresholds
-
-    @property
-    def rank_loss_sigma(self) -> float | None:
-        """sigma_min(J*^) below which damping means rank loss since the start [px m/rad]
-        (:meth:`Robustness.rank_loss_threshold`; None in paper mode or before the start)."""
-        return self._state.rank_loss
-
-    def start(self, t: float = 0.0, *, q, x, x_d) -> None:
-        """:meth:`begin` on :attr:`state`, kept as the new :attr:`state`."""
-        self._state = self.begin(t, q=q, x=x, x_d=x_d, state=self._state)
 
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):
@@ -407,19 +338,6 @@ class Controller:
         if not math.isfinite(t):
             raise NonFiniteInput("t")
         return self._evaluate_state(state, float(t), q, dq, x, dx, x_d, dx_d, ddx_d, check=True)
-
-    def _keyword_step(self, t, measurement, reference, keywords) -> StepResult:
-        """The keyword form of :meth:`step`, on :attr:`state`."""
-        if t is None and "t" in keywords:
-            keywords = dict(keywords)
-            t = keywords.pop("t")
-        if (t is None or measurement is not None or reference is not None
-                or keywords.keys() != _KEYWORDS):
-            raise TypeError("step(state, measurement, reference) or step(t, *, q, dq, x, dx, "
-                            "x_d, dx_d, ddx_d)")
-        k = keywords
-        return self.step(self._state, Measurement(t, k["q"], k["dq"], k["x"], k["dx"]),
-                         Reference(k["x_d"], k["dx_d"], k["ddx_d"]))
 
     def step_unchecked(self, state: ControllerState, measurement: Measurement,
                        reference: Reference) -> StepResult:

@@ -93,22 +93,17 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     Args:
         Kr, R_ee: the Pinocchio kinematic regressor and end-effector rotation of
             :func:`~visadapt.regressors.kinematic.feature_kinematics` (Kr of size 0: the
-            feature kinematics A, JA, dJA, dA are in ``optional`` instead).
-        optional: the optional inputs (:class:`StageLayout`): the feature kinematics of a
-            robot without the fused route, the posture velocity nu and its rate (2, n)
-            ((2, 0): off).
+            feature kinematics A, JA, dJA, dA are in ``optional``, with the posture velocity
+            nu and its rate (2, n) ((2, 0): off); :class:`~.stage_records.StageLayout`).
         estimates: ``[a_d, a_z, a_perp]`` (p + m1 + m2,) (a_d absent, p = 0, for eq. 39).
         q: configuration (nq,) (only checked here); dq: joint velocity (n,) [rad/s].
-        x, dx: measured image points [px] and velocities [px/s] (2N,).
-        x_d, dx_d, ddx_d: desired image trajectory [px, px/s, px/s^2] (2N,).
-        t: time since the start [s] (the gain ramp).
-        out: the output buffer (:meth:`StageLayout.outputs`): z_hat (N,) [m], J*^ (2N, n),
-            Delta x (2N,) [px], dq_r, ddq_r (torque laws), s = dq - dq_r (n,), the rates
-            (of which this writes the kinematic part ``[da_z, da_perp]``) and the velocities
-            (2, n) of the dynamic regressor calls
-            (:func:`~visadapt.regressors.slotine_li.polarised_velocities`).
-        consts, ints, options: :class:`StageLayout` ``consts``, ``ints`` and
-            :meth:`StageOptions.array`.
+        x, dx: image points [px] and velocities [px/s]; x_d, dx_d, ddx_d: the desired ones
+            [px, px/s, px/s^2] (2N,). t: time since the start [s] (the gain ramp).
+        out: written (:meth:`~.stage_records.StageLayout.outputs`): z_hat (N,) [m], J*^
+            (2N, n), Delta x (2N,) [px], dq_r, ddq_r (torque laws), s = dq - dq_r (n,), the
+            kinematic part of the rates, the velocities (2, n) of the dynamic regressor calls.
+        consts, ints, options: the controller's records (:class:`~.stage_records.StageLayout`,
+            :class:`~.stage_records.StageOptions`).
 
     Returns:
         ``(sigma_min(J*^), lambda, bad)``: bad is :func:`first_non_finite` of the inputs (-1:
@@ -124,14 +119,7 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     p = estimates.shape[0] - m1 - m2
     a_z, a_perp = estimates[p:p + m1], estimates[p + m1:]
     torque = options[TORQUE] != 0.0
-    if Kr.shape[0] > 0:
-        A_, JA_, dJA, dA = feature_kinematics(
-            Kr, R_ee, unpack2(consts, table, BIG_T), unpack1(ints, table, INDPTR),
-            unpack1(ints, table, INDICES), unpack1(consts, table, VALUES), z_hat.shape[0],
-            dq.shape[0], dq, torque)
-    else:
-        A_, JA_ = unpack2(optional, table, A), unpack3(optional, table, JA)
-        dJA, dA = unpack3(optional, table, DJA), unpack2(optional, table, DA)
+    A_, JA_, dJA, dA = features(Kr, R_ee, optional, consts, ints, table, dq, torque)
     Ez, bz_row, Ep = unpack2(consts, table, EZ), unpack1(consts, table, BZ_ROW), unpack3(consts, table, EP)
     cz, cp, bz = weights(Ez, unpack1(consts, table, EZ0), bz_row, options[BZ0], Ep,
                          unpack2(consts, table, EP0), a_z, a_perp)
@@ -173,6 +161,21 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
             J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u, v, posture[1])
         polarised_velocities(dq, dq_r, options[SPLIT_GRAVITY] != 0.0, unpack2(out, table, VELOCITIES))
     return sigma, lam, bad
+
+
+@kernel
+def features(Kr, R_ee, optional, consts, ints, table, dq, with_rate):
+    """The feature kinematics ``(A, JA, dJA, dA)`` (:mod:`visadapt.laws.image_model`'s
+    layout): from the Pinocchio kinematic regressor Kr (the fused route,
+    :func:`~visadapt.regressors.kinematic.feature_kinematics`, along dq [rad/s] with their
+    rates when ``with_rate``), or, Kr of size 0, as the caller computed them (``optional``)."""
+    if Kr.shape[0] > 0:
+        return feature_kinematics(
+            Kr, R_ee, unpack2(consts, table, BIG_T), unpack1(ints, table, INDPTR),
+            unpack1(ints, table, INDICES), unpack1(consts, table, VALUES), table[Z_HAT, 1],
+            dq.shape[0], dq, with_rate)
+    return (unpack2(optional, table, A), unpack3(optional, table, JA),
+            unpack3(optional, table, DJA), unpack2(optional, table, DA))
 
 
 @kernel

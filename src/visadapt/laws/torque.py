@@ -4,6 +4,11 @@
 Kernels as in :mod:`visadapt.laws.law` (plain numpy, compiled by the ``"numba"``
 backend from this source); :func:`dynamic_stage` is the controller's second compiled call,
 after the Pinocchio torque regressors.
+
+Proof: eqs. 28-29 / 35-36 are what makes V1-dot <= 0 in Theorem 1 (the dynamic adaptation
+cancels the parameter error term); the null-space damping keeps V1-dot <= 0 (its D is
+positive semidefinite); sigma-modification leaves a residual set instead of V1-dot <= 0
+(``docs/robust.md``).
 """
 
 from __future__ import annotations
