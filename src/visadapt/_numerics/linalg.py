@@ -1,9 +1,10 @@
 """Small linear-algebra tools shared by the regressors and the controllers: the kernels
 (:mod:`visadapt._numerics.jit`); the rank-revealing pseudo-inverse and column choice live in
 :mod:`visadapt._numerics.rank`. Arithmetic only: nothing here is a law or changes a proof.
-The in-place BLAS-style forms (``gemv``, ``gevm``, ``axpby``) exist because each avoids an
-array allocation per call in the compiled kernels; the law's own lines use plain
-expressions where that costs nothing measurable."""
+The in-place BLAS-style forms (``gemv``, ``gevm``, ``axpby``) write into an existing array,
+so a compiled kernel allocates nothing for them; :func:`visadapt.laws.law.kinematic_stage`
+writes its own lines as plain expressions (its call measured no slower), the other kernels
+still use these forms."""
 
 from __future__ import annotations
 

@@ -122,7 +122,9 @@ class StageLayout:
         self.ints = np.concatenate([table.ravel(), np.asarray(indptr, np.int64),
                                     np.asarray(indices, np.int64)])
         self.table = table
-        self._views = [self._view(e) for e in OUTPUTS]
+        # (start, stop, shape or None for a vector): a slice, reshaped only where 2-D
+        self._views = [(a, b, shape if len(shape) > 1 else None)
+                       for a, b, shape in (self._view(e) for e in OUTPUTS)]
         self._optional = {e: self._view(e) for e in (A, JA, DJA, DA, POSTURE)}
 
     def _view(self, entry: int):
@@ -134,7 +136,7 @@ class StageLayout:
     def outputs(self, out: np.ndarray) -> list:
         """The output arrays of ``out`` (views): z_hat, J*^, Delta x, dq_r, ddq_r, s, rates,
         velocities."""
-        return [out[a:b].reshape(shape) if len(shape) > 1 else out[a:b]
+        return [out[a:b] if shape is None else out[a:b].reshape(shape)
                 for a, b, shape in self._views]
 
     def optional(self, buffer: np.ndarray, entry: int) -> np.ndarray:
