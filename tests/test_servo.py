@@ -247,7 +247,7 @@ def test_servo_errors_name_the_problem():
     with pytest.raises(ShapeError, match="target trajectory"):
         ServoLoop(robot, sc.camera, "kinematic", target=lambda t: np.zeros(4))
     with pytest.raises(Diverged, match="image error"):
-        bad = nominal_loop("kinematic", sc.q0, sc.camera, max_error_px=5.0)
+        bad = nominal_loop("kinematic", sc.q0, sc.camera, diverged=(50.0, 5.0))
         bad.start(sc.q0, x0)
         bad.update(0.001, sc.q0, dq, x0 + 100.0)
     assert bad.status.startswith("aborted: image error")

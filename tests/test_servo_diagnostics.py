@@ -98,7 +98,7 @@ def test_status_is_the_saved_summarys(tmp_path):
 
 
 def test_aborted_status_is_the_summarys(tmp_path):
-    driver, tracker, servo = rig(max_error_px=5.0, offset=(0.0, 0.0))
+    driver, tracker, servo = rig(diverged=(50.0, 5.0), offset=(0.0, 0.0))
     drive(driver, tracker, servo, 0.008)
     t, pos, vel = driver.read()
     with pytest.raises(VisadaptError, match="image error"):

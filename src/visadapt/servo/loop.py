@@ -9,22 +9,19 @@ when the camera has delivered a new frame, the measured image points; it returns
 to send (clipped to the limits, flagged) and the diagnostics. The loop
 
 * starts where the arm is: :meth:`ServoLoop.start` takes the measured ``q`` and image at any
-  time ``t0``; the controller's gain ramp and the target run on ``t - t0``; in robust mode the
-  desired trajectory starts at the measured image and blends into the target (as
-  :func:`~visadapt.experiments.scenarios.generic.arm_scenario` does), and unless gains are given they are
+  time ``t0``; the gain ramp and the target run on ``t - t0``; in robust mode the desired
+  trajectory blends from the measured image into the target, and unless given the gains are
   scaled to the arm at that start (:func:`~visadapt.laws.tuning.scaled_gains`);
-* holds the law's state (:attr:`ServoLoop.state`, a
-  :class:`~visadapt.laws.state.ControllerState`: the estimates live there only) and
-  integrates it, forward Euler over the measured time between updates (at most
-  ``max_step``): ``a <- a + (t_k - t_{k-1}) rates_{k-1}``; the sense and adapt phases are
-  the simulator's functions (:mod:`visadapt.runtime.phases`);
+* holds the law's state (:attr:`ServoLoop.state`, a :class:`~visadapt.laws.state.ControllerState`)
+  and integrates it by forward Euler over the measured time between updates (at most
+  ``max_step``); the sense and adapt phases are the simulator's (:mod:`visadapt.runtime.phases`);
 * estimates the image velocity, holds or predicts between camera frames, and pauses the
   adaptation while the measurement is missing or stale (:class:`~.measurement.FrameTracker`);
-  in robust mode (``LoopOptions.predict_image``, the default) every frame is moved forward by
-  the estimated image motion since its capture time and the law gets the model image
-  velocity, with the image observer for a camera slower than the loop: the simulator's
-  latency compensation, the same code (:mod:`visadapt.runtime.prediction`);
-* maps a driver's joint names and angles to the model (:class:`~.joints.JointMap`);
+  in robust mode (``LoopOptions.predict_image``) every frame is moved forward by the estimated
+  image motion since its capture time (at most ``stale_after``): the simulator's latency
+  compensation and image observer, the same code (:mod:`visadapt.runtime.prediction`);
+* maps a driver's joint names and angles to the model (:class:`~.joints.JointMap`); with a
+  :class:`~visadapt.drivers.Driver`, runs the safety supervisor (:mod:`~.supervisor`);
 * stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
   controller output leaves its bounds (the simulator's :class:`~visadapt.runtime.guard.Guard`);
 * logs every update (:class:`~.log.ServoLog`); :meth:`ServoLoop.save` writes the
@@ -54,9 +51,11 @@ from ..runtime.trajectories import Blend
 from .build import LawSetup, command_limits
 from .command import ServoCommand, within_limits
 from .compensation import LatencyCompensation
-from .joints import JointMap
-from .log import ServoLog, judged_status, log_result
+from .joints import JointMap, measured_configuration, measured_velocity
+from .log import ServoLog, counters, judged_status, log_result
 from .measurement import FrameTracker, check_capture_time
+from .safety import LoopSafety, driver_model
+from .warmup import warm_law
 
 __all__ = ["ServoLoop", "ServoCommand"]
 
@@ -84,15 +83,19 @@ class ServoLoop:
             nq != nv) and ``dq`` (nv,).
         limits: command limits: None: the URDF's (``effort`` [N m] for torque laws,
             ``velocity`` [rad/s] for the kinematic law; non-positive or missing: none);
-            False: none; a scalar or one value per joint.
+            False: none; a scalar or one value per joint; or a :class:`~.supervisor.Supervisor`
+            that runs (with a ``driver``: one from the URDF and the driver unless False).
         setup: the law's regressors, estimates, gains (:class:`~.build.LawSetup`); default
             :meth:`LawSetup.nominal` (generic unknowns; the URDF's translations and inertias).
         velocity_filter, between_frames, stale_after: see :class:`~.measurement.FrameTracker`
             (``between_frames`` applies without the latency compensation).
         max_step: the longest time step the estimates integrate over [s] (default 10 control
             periods; a stalled loop does not make a jump).
-        max_joint_speed [rad/s], max_error_px [px]: :class:`~visadapt.errors.Diverged` above.
+        diverged: ``(max joint speed [rad/s], max image error [px])``: Diverged above (default:
+            :func:`~.supervisor.diverged_thresholds`; without a supervisor 50 rad/s, 1e4 px).
         record: keep the log (:meth:`result`, :meth:`save`).
+        driver: a :class:`~visadapt.drivers.Driver`: its period, joint names and command kind (a
+            law it cannot take is refused); a gravity-free model copy if the robot compensates.
 
     Raises:
         InputError, ShapeError: bad arguments (naming them and what is valid).
@@ -102,8 +105,11 @@ class ServoLoop:
                  mode: str = "robust", control_period: float = 0.001, joint_names=None,
                  limits=None, setup: LawSetup | None = None, velocity_filter: float = 0.02,
                  between_frames: str = "hold", stale_after: float = 0.25,
-                 max_step: float | None = None, max_joint_speed: float = 50.0,
-                 max_error_px: float = 1.0e4, record: bool = True):
+                 max_step: float | None = None, diverged=None, record: bool = True,
+                 driver=None):
+        if driver is not None:
+            robot = driver_model(robot, driver)
+            control_period, joint_names = driver.period, list(driver.joint_names)
         Tc = float(control_period)
         if not (math.isfinite(Tc) and Tc > 0):
             raise InputError(f"control_period must be a positive number of seconds, got "
@@ -117,6 +123,8 @@ class ServoLoop:
         self.target_spec = self.setup.target(target, 2 * robot.n_features)
         self.joints = JointMap(robot, joint_names) if joint_names is not None else None
         self._plain = self.joints is None
+        self.safety = LoopSafety.of(robot, camera, self.command_kind, driver, limits)
+        limits = self.safety.command_limits() if self.safety is not None else limits
         self.limits = command_limits(robot.model, self.command_kind, limits)
         self._neg_limits = -self.limits
         self._clips = bool(np.isfinite(self.limits).any())
@@ -128,46 +136,25 @@ class ServoLoop:
         self._between_predict = self.frames.predict
         self.max_step = 10 * Tc if max_step is None else float(max_step)
         self._cap_tol = 1e-6 * Tc  # a capture time this far after the tick: its rounding
-        self.guard = Guard(max_joint_speed, max_error_px, -math.inf)
+        speed, err = diverged or (self.safety.thresholds() if self.safety else (50.0, 1e4))
+        self.guard = Guard(speed, err, -math.inf)
         self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
-        self.controller = None
+        self.controller = self.log = None
+        self.warm_seconds, self.compiled_kernels = warm_law(self.setup, controller,
+                                                            self.target_spec, Tc)
         self.state = None  # the law's state (start)
-        self._started = False
-        self.run_status = "not started"
-        self._judged = None
+        self._started, self.run_status, self._judged = False, "not started", None
 
     # -- inputs --------------------------------------------------------------------------------
     def configuration(self, q) -> np.ndarray:
         """The model configuration (nq,) of a measured ``q`` (driver angles with
         ``joint_names``; else the configuration, or one angle per DOF when nq != nv)."""
-        if self.joints is not None:
-            return self.joints.configuration(q)
-        model = self.robot.model
-        a = np.asarray(q, dtype=float)
-        if a.shape == (model.nq,):
-            out = a  # used within the call only (the log copies it)
-        elif model.nq != model.nv and a.shape == (model.nv,):
-            out = self.robot.configuration(a)
-        else:
-            raise ShapeError("q", (model.nq,), a.shape)
-        if not math.isfinite(out.dot(out)):
-            raise NonFiniteInput("q")
-        return out
+        return measured_configuration(self.robot, self.joints, q)
 
     def velocity(self, dq) -> np.ndarray:
         """The model's ``dq`` (nv,) [rad/s] of a measured joint velocity."""
-        if self.joints is not None:
-            out = self.joints.velocity(dq)
-        elif type(dq) is np.ndarray and dq.dtype == _F64 and dq.shape == self._v_shape:
-            out = dq
-        else:
-            out = np.asarray(dq, dtype=float)
-            if out.shape != (self.robot.nv,):
-                raise ShapeError("dq", (self.robot.nv,), out.shape)
-        if not math.isfinite(out.dot(out)):
-            raise NonFiniteInput("dq")
-        return out
+        return measured_velocity(self.robot, self.joints, dq)
 
     # -- start ---------------------------------------------------------------------------------
     def start(self, q, x, t: float = 0.0) -> None:
@@ -186,8 +173,11 @@ class ServoLoop:
             raise ShapeError("x (measured image points)", (2 * self.robot.n_features,), x.shape)
         if not np.isfinite(x).all():
             raise NonFiniteInput("x (the start needs a measured image)")
+        if self.safety is not None:
+            self.safety.start(t, q, self.target_spec(0.0)[0])
         self.frames.reset()
         self.frames.frame(x, t)
+        self._x_used = x
         self.controller, trajectory, self.loop_options = self.setup.build(
             self.kind_name, q, x, self.target_spec, self.control_period)
         self.target = Target(trajectory, x.size)
@@ -256,6 +246,8 @@ class ServoLoop:
         if comp is not None:  # the tick times, for the frames' capture instants
             comp.tick(self.updates, t)
         q, dq = self._joint_state(t, q, dq)
+        if self.safety is not None and self.safety.stopped is not None:
+            return self.safety.hold(self, t, q, dq)
         xm, dxm, fresh, seen = self._measure(t, x, dx, t_cap)
         state = self.state
         if self._rates is not None:  # adapt: forward Euler over the elapsed time
@@ -265,7 +257,8 @@ class ServoLoop:
         xd, dxd, ddxd = self.target(t - self.t0)
         xc, dxc = xm, dxm
         if comp is not None:  # sense: the frame moved forward by its age
-            xc, dxc, state = comp.sense(state, k, dq, xm, dxm, t - t_last, self._missing)
+            xc, dxc, state = comp.sense(state, k, dq, xm, dxm,  # (age capped: stale_after)
+                                        min(t - t_last, self.frames.stale_after), self._missing)
         self.state = state
         try:
             if k:
@@ -282,14 +275,15 @@ class ServoLoop:
             comp.observe(res)
         adapting = fresh and not self._missing
         self._rates = rates if adapting else None
-        sent, clipped = self._limited(cmd)
+        sent, clipped = self._limited(cmd, t, q, dq)
+        self._x_used = xc
         if self.log is not None:
             self.log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
         self.updates = k + 1
         driver = self.joints.to_driver(sent) if self.joints is not None else None
         self.wall += perf_counter() - wall0
         return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, seen,
-                            adapting, res, self.task, t - self.t0)
+                            adapting, res, self.task, t - self.t0, self.safety and self.safety.stopped)
 
     def _joint_state(self, t: float, q, dq):
         """The model's ``(q, dq)`` of the measured joint state, checked: float arrays of the
@@ -310,13 +304,15 @@ class ServoLoop:
         (None: none) captured at ``t_cap``; ``seen`` says whether it is "new", "held",
         "predicted" or "stale"; a lost frame (NaN) marks the measurement missing."""
         frames, seen = self.frames, "held"
+        if x is not None and self.safety and not self.safety.frame(t_cap, x, self._x_used):
+            x = None  # an outlier: dropped (counted)
         if x is not None:
             if frames.frame(x, t_cap, dx):
                 self._missing, seen = False, "new"
                 if self._comp is not None:
                     self._comp.frame(self.updates, t, t_cap, dx is None)
-            elif frames.missed and not np.isfinite(np.asarray(x, dtype=float)).all():
-                self._missing = True
+            elif frames.missed and self.updates and not np.isfinite(np.asarray(x, float)).all():
+                self._missing = True  # (on the first tick the start frame is still held)
         xm, dxm, fresh = frames.at(t)
         if not fresh:
             seen = "stale"
@@ -324,13 +320,17 @@ class ServoLoop:
             seen = "predicted"
         return xm, dxm, fresh, seen
 
-    def _limited(self, cmd):
-        """``(sent, clipped)``: the command within the limits and which joints were clipped."""
+    def _limited(self, cmd, t: float, q, dq):
+        """``(sent, clipped)``: the command within the limits (and the supervisor's) and
+        which joints were clipped."""
+        sent, clipped = cmd, self._no_clip
         if self._clips and not within_limits(cmd, self._inv_limits, self.limits):
             sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
             self.clipped_updates += 1
-            return sent, sent != cmd
-        return cmd, self._no_clip
+            clipped = sent != cmd
+        if self.safety is not None:
+            return self.safety.command(self, t, q, dq, cmd, sent, clipped)
+        return sent, clipped
 
     def _check_state(self, t: float, q, dq) -> None:
         """A non-finite q or dq (NonFiniteInput), or the guard's state check (joint speed
@@ -346,7 +346,16 @@ class ServoLoop:
 
     def _abort(self, t: float, reason: str):
         self.run_status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
+        if self.safety is not None:  # latched: later updates return the safe command
+            self.safety.latch(reason)
         raise Diverged(reason, t - self.t0) from None
+
+    def reset(self, q, x, t: float) -> None:
+        """Clear a latched safety stop and :meth:`start` again from ``q`` [rad], ``x`` [px]
+        at ``t`` [s]."""
+        if self.safety is not None and self.safety.state is not None:
+            self.safety.reset(t, self.configuration(q))
+        self.start(q, x, t)
 
     # -- results -------------------------------------------------------------------------------
     @property
@@ -355,19 +364,14 @@ class ServoLoop:
         return np.array(self.state.estimates)
 
     def counters(self) -> dict:
-        """Frames received, missed and out of order (captured before the previous good
-        frame: skipped), stale control instants, clipped updates."""
-        f = self.frames
-        return {"updates": getattr(self, "updates", 0), "frames": f.frames,
-                "missed_frames": f.missed, "out_of_order_frames": f.out_of_order,
-                "stale_steps": f.stale_steps,
-                "clipped_updates": getattr(self, "clipped_updates", 0)}
+        """Frames received, missed, out of order and dropped as outliers, stale control
+        instants, clipped and supervisor-limited updates (:func:`~.log.counters`)."""
+        return counters(self)
 
     @property
     def status(self) -> str:
-        """The saved summary's status ("ok", "degraded: ...", "aborted: ..."), judged from
-        the log when read (:func:`~.log.judged_status`; milliseconds for a long log, cached
-        until the next update). ``run_status``: the loop's own, unjudged state."""
+        """The saved summary's status ("ok", "degraded: ...", "aborted: ..."), judged from the
+        log when read (:func:`~.log.judged_status`, cached); ``run_status``: the loop's own."""
         return judged_status(self)
 
     def result(self):
@@ -377,10 +381,7 @@ class ServoLoop:
         Raises:
             InputError: ``record=False``, or nothing recorded yet.
         """
-        if self.log is None or not self._started or self.log.rows == 0:
-            raise InputError("no log: the loop was built with record=False or has not been "
-                             "updated since start()")
-        return log_result(self)
+        return log_result(self, checked=True)
 
     def save(self, folder: str) -> str:
         """Write the log's ``summary.json`` and ``result.npz`` into ``folder`` (the format of
@@ -389,9 +390,8 @@ class ServoLoop:
 
     @classmethod
     def from_scenario(cls, scenario, controller: str, **kwargs) -> ServoLoop:
-        """The loop of a :class:`~visadapt.experiments.scenarios.base.Scenario`: its regressors, initial
-        estimates, gains, robust options and (already blended) trajectory, so that closing it
-        around the scenario's plant reproduces :func:`~visadapt.experiments.scenarios.base.run`."""
+        """The loop of a :class:`~visadapt.experiments.scenarios.base.Scenario` (its set-up and blended
+        trajectory): closed around its plant it reproduces :func:`~visadapt.experiments.scenarios.base.run`."""
         setup = LawSetup.from_scenario(scenario, controller)
         kw = dict(target=scenario.trajectory, mode=scenario.mode,
                   control_period=scenario.control_period, setup=setup,

@@ -1,0 +1,227 @@
+"""The Driver protocol, the fake arm behind it, the built-in FR3 and the franky driver
+against franky-sim (libfranka's protocol on MuJoCo's FR3, over loopback)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from visadapt import load_robot
+from visadapt.drivers import Driver, DriverBase, DriverClosed, RobotFault, check_driver
+from visadapt.errors import InputError, ShapeError
+from visadapt.experiments.fake import FakeDriver
+
+
+def test_fake_driver_is_a_driver_and_stops_on_an_exception():
+    robot = load_robot("paper_3dof")
+    driver = FakeDriver(robot, "velocity")
+    check_driver(driver)
+    assert isinstance(driver, Driver)
+    assert driver.command_kind == "velocity" and driver.compensates_gravity is False
+    with pytest.raises(RuntimeError, match="user code failed"), driver:
+        driver.read()
+        raise RuntimeError("user code failed")
+    assert driver.stopped
+    with pytest.raises(DriverClosed):
+        driver.read()
+    with pytest.raises(DriverClosed):
+        driver.send(np.zeros(len(driver.joint_names)))
+    driver.stop()  # idempotent
+
+
+class _Half(DriverBase):
+    joint_names, period, command_kind = ["a", "b"], 0.001, "current"
+
+    def read(self):
+        return 0.0, np.zeros(2), np.zeros(2)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({}, "lacks send, stop, compensates_gravity"),
+    ({"send": print, "stop": print, "compensates_gravity": True}, "command_kind 'current'"),
+    ({"send": print, "stop": print, "compensates_gravity": True, "command_kind": "torque",
+      "period": -1.0}, "period -1.0"),
+    ({"send": print, "stop": print, "compensates_gravity": True, "command_kind": "torque",
+      "joint_names": ["a", "a"]}, "distinct names"),
+])
+def test_check_driver_names_what_is_wrong(change, match):
+    d = _Half()
+    for k, v in change.items():
+        setattr(d, k, v)
+    with pytest.raises(InputError, match=match):
+        check_driver(d)
+
+
+def test_builtin_fr3_has_franky_joint_names_and_the_tcp():
+    robot = load_robot("fr3")
+    assert robot.joint_names == tuple(f"fr3_joint{i}" for i in range(1, 8))
+    assert robot.ee_frame == "fr3_hand_tcp"
+    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+    assert np.allclose(lo[3], -3.077) and np.allclose(hi[5], 4.6216)
+    assert np.allclose(robot.model.effortLimit, [87] * 4 + [12] * 3)
+
+
+# -- franky against franky-sim ------------------------------------------------------------------
+
+franky_sim = pytest.importorskip("franky_sim")
+pytest.importorskip("franky")
+
+
+@pytest.fixture(scope="module")
+def sim():
+    from franky_sim import SimulationServer
+    from franky_sim.mujoco_simulator import MujocoSimulator
+
+    sim = MujocoSimulator()
+    sim.init()
+    sim.add_robot()
+    server = SimulationServer(sim)
+    server.init()
+    server.run_async()
+    yield sim.robots[0]
+    server.cleanup()
+
+
+def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim):
+    from visadapt.drivers.franky import FrankyDriver
+
+    with FrankyDriver(sim.hostname, "torque") as d:
+        check_driver(d)
+        assert d.compensates_gravity and d.joint_names[0] == "fr3_joint1"
+        t0, q0, _ = d.read()
+        for _ in range(100):
+            t, q, dq = d.read()
+            d.send(np.zeros(7))
+        assert t - t0 == pytest.approx(0.1, abs=0.003)  # the robot's clock, 1 kHz
+        assert np.abs(q - q0).max() < 1e-2  # gravity compensated by the robot
+        with pytest.raises(ShapeError):
+            d.send(np.zeros(6))
+        time.sleep(0.15)  # longer than the 50 ms signal timeout
+        with pytest.raises(RobotFault, match="TorqueSignalTimeout"):
+            d.read()
+        with pytest.raises(RobotFault):  # latched: nothing more is sent
+            d.send(np.zeros(7))
+    with pytest.raises(DriverClosed):
+        d.read()
+
+
+def test_franky_velocity_moves_the_joint_and_stops(sim):
+    from visadapt.drivers.franky import FrankyDriver
+
+    with FrankyDriver(sim.hostname, "velocity") as d:
+        _, q0, _ = d.read()
+        v = np.zeros(7)
+        v[0] = 0.2
+        for _ in range(400):
+            d.read()
+            d.send(v)
+        _, q1, _ = d.read()
+        assert 0.03 < q1[0] - q0[0] < 0.1 and np.abs(q1[1:] - q0[1:]).max() < 0.01
+        with pytest.raises(RobotFault, match="non-finite"):
+            d.send(np.full(7, np.nan))
+    with pytest.raises(InputError, match="valid are 'torque', 'velocity'"):
+        FrankyDriver(sim.hostname, "position")
+
+
+Q_SIM = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])  # franky-sim's start pose
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("law", ["inverse-jacobian", "transpose-jacobian", "kinematic"])
+def test_servo_loop_on_franky_sim_converges_within_the_torque_rate(sim, law):
+    """The FR3 URDF franky-sim ships (gravity on: the driver's gravity-free copy is the
+    loop's), a 30 Hz camera one frame late with 0.5 px noise computed from the simulator's
+    TRUE joint state, a camera guess 5 cm and 10 % fx off, a 36 px step."""
+    import os
+
+    from visadapt import PinholeCamera
+    from visadapt.camera.features import FeatureMeasurement
+    from visadapt.drivers.franky import FrankyDriver
+    from visadapt.runtime.frames import CameraFrames
+    from visadapt.servo import ServoLoop
+
+    urdf = os.path.join(os.path.dirname(franky_sim.__file__), "assets", "fr3.urdf")
+    with pytest.warns(UserWarning, match="locked"):
+        robot = load_robot(urdf, ee_frame="fr3_hand_tcp", features=[[0.0, 0.0, 0.0]])
+    p0 = robot.feature_positions(Q_SIM)[0]
+    true_cam = PinholeCamera.look_at(eye=p0 + [0.9, 0.3, 0.5], target=p0, fx=800)
+    guess = PinholeCamera.look_at(eye=p0 + [0.95, 0.3, 0.5], target=p0, fx=880)
+    measure = FeatureMeasurement(robot, true_cam)
+    frames = CameraFrames(30.0, 1, 0.5, 0.0, seed=1)
+
+    def camera(t):
+        s = sim._get_state()  # the simulator's true joint state, not the driver's reading
+        q, dq = np.array(s.q), np.array(s.dq)
+        x, dx, _ = measure(q, dq)
+        return x, frames(t, q, dq, x, dx)
+
+    kind = "velocity" if law == "kinematic" else "torque"
+    with FrankyDriver(sim.hostname, kind) as driver:
+        t, q, _ = driver.read()
+        _, (x0, _, _) = camera(t)
+        goal = x0 + np.array([30.0, -20.0])
+        servo = ServoLoop(robot, guess, law, target=goal, driver=driver)
+        assert servo.robot.model.gravity.linear.tolist() == [0.0, 0.0, 0.0]
+        assert robot.model.gravity.linear[2] == pytest.approx(-9.81)  # the user's: untouched
+        servo.start(q, x0, t=t)
+        sent, times, err = [], [], []
+        while t < servo.t0 + 6.0:
+            t, q, dq = driver.read()
+            x, (xm, _, t_cap) = camera(t)
+            out = servo.update(t, q, dq, xm, x_time=t_cap)
+            driver.send(out.driver_command)
+            sent.append(out.command.copy())
+            times.append(t)
+            err.append(np.linalg.norm(x - goal))
+    assert out.stopped is None and servo.status == "ok"
+    assert np.mean(err[-1000:]) < 1.5  # px, on the TRUE image, the last second
+    rate = np.abs(np.diff(sent, axis=0)).max(axis=1) / np.diff(times)
+    assert rate.max() <= 1000.0  # N m/s (or rad/s^2 for the kinematic law)
+
+
+def test_franky_without_a_robot_is_a_typed_connection_error():
+    from visadapt.drivers import CannotConnect
+    from visadapt.drivers.franky import FrankyDriver
+
+    with pytest.raises(CannotConnect, match="cannot connect"):
+        FrankyDriver("127.0.0.254")
+
+
+def test_a_driver_missing_a_model_joint_names_both_lists():
+    from visadapt.errors import JointNotFound
+    from visadapt.servo import JointMap
+
+    robot = load_robot("paper_3dof")
+    with pytest.raises(JointNotFound, match="not among the driver's joints \\['a', 'b', 'c'\\]"):
+        JointMap(robot, ["a", "b", "c"])
+
+
+def test_drive_runs_the_loop_in_the_safe_order_and_stops_the_arm_on_a_stop():
+    from visadapt import PinholeCamera
+    from visadapt.experiments.fake import FakeTracker
+    from visadapt.servo import ServoLoop
+    from visadapt.servo.run import drive
+
+    robot = load_robot("paper_3dof")
+    q0 = np.array([1.0, 0.8, -1.0])
+    p0 = robot.feature_positions(q0)[0]
+    cam = PinholeCamera.look_at(eye=p0 + [1.5, 0.4, 0.6], target=p0, fx=800)
+    driver = FakeDriver(robot, "velocity", rate=250.0, q0=q0)
+    tracker = FakeTracker(driver, cam, rate=50.0, latency_frames=1)
+    x0 = cam.project(robot.feature_positions(q0)).ravel()
+    servo = ServoLoop(robot, cam, "kinematic", target=x0 + [10.0, -5.0], driver=driver)
+    assert servo.control_period == driver.period and servo.safety is not None
+    out = drive(servo, driver, tracker, 1.0)
+    assert out.stopped is None and driver.stopped and driver.sent == servo.updates
+    assert servo.counters()["frames"] >= 49
+    # occluded from now on: the tracker-lost stop, the safe command, then the arm is stopped
+    driver2 = FakeDriver(robot, "velocity", rate=250.0, q0=q0)
+    lost = FakeTracker(driver2, cam, rate=50.0)
+    lost.poll = lambda: (np.full(2, np.nan), driver2.time)
+    lost.wait = lambda: (x0, driver2.time)
+    servo2 = ServoLoop(robot, cam, "kinematic", target=x0 + [10.0, -5.0], driver=driver2)
+    out = drive(servo2, driver2, lost, 5.0)
+    assert "tracker lost" in out.stopped and not out.command.any() and driver2.stopped
+    assert servo2.status.startswith("aborted: safety stop")
