@@ -27,12 +27,13 @@ import pytest
 SRC = Path(__file__).resolve().parents[1] / "src" / "visadapt"
 
 MATH = ("_numerics", "model", "camera", "regressors", "adaptation", "laws")
-LOOPS_AND_ABOVE = ("runtime", "servo", "sim", "vision", "viz", "experiments", "cli")
+LOOPS_AND_ABOVE = ("runtime", "servo", "drivers", "sim", "vision", "viz", "experiments", "cli")
 #: what each package must never import (besides the rules for the math and the CLI)
 NEVER = {
-    "runtime": ("servo", "sim", "vision", "viz", "experiments", "cli"),
+    "runtime": ("servo", "drivers", "sim", "vision", "viz", "experiments", "cli"),
+    "drivers": ("runtime", "servo", "sim", "vision", "viz", "experiments", "cli"),
     "servo": ("sim", "vision", "viz", "experiments", "cli"),
-    "sim": ("servo", "vision", "viz", "experiments", "cli"),
+    "sim": ("servo", "drivers", "vision", "viz", "experiments", "cli"),
     "vision": ("servo", "sim", "viz", "experiments", "cli"),
     "viz": ("servo", "sim", "vision", "experiments", "cli"),
 }
