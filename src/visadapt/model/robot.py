@@ -321,12 +321,17 @@ def _full_model(urdf: str):
 
 def _ee_frame(full: pin.Model, ee_frame, builtin: str | None, lock: list[str]) -> str:
     """The frame carrying the features: the one asked for, else the built-in arm's tool frame,
-    else the last frame on the last joint not locked."""
+    else the last frame on the last revolute joint not locked when it ends a chain of two or
+    more (a gripper's prismatic fingers after it are then off the chain, and locked), else
+    the last frame on the last joint not locked."""
     frame_names = [f.name for f in full.frames]
     if ee_frame is None:
         ee_frame = DEFAULT_EE_FRAMES.get(builtin)
         if ee_frame is None or ee_frame not in frame_names:
             free = [j for j in range(1, full.njoints) if full.names[j] not in lock]
+            revolute = [j for j in free if full.joints[j].shortname() in REVOLUTE_JOINTS]
+            if revolute and len(full.supports[revolute[-1]]) > 2:  # an arm of >= 2 joints
+                free = revolute
             last = free[-1] if free else full.njoints - 1
             ee_frame = [f.name for f in full.frames if f.parentJoint == last][-1]
     if not isinstance(ee_frame, str) or ee_frame not in frame_names:
