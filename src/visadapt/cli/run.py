@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import difflib
 import os
+from dataclasses import replace
 
 from ..errors import InputError
 from ..laws.feature_rank import check_paper_law, rank_bound
@@ -12,6 +13,7 @@ from ..model.catalog import DEFAULT_EE_FRAMES, UnknownRobotName
 from ..model.robot import load_robot
 from .args import NONNEGATIVE, POSITIVE, check_html, output_folder, precheck, save_options
 from .common import actuation, controller_names, run_and_report, sensor_settings, summary_table
+from .vision_out import detector_line, save_frames, video_writer
 
 
 def robot_name_hint(exc):
@@ -63,47 +65,98 @@ def add_plant_flags(p) -> None:
     g.add_argument("--plant", choices=("pinocchio", "mujoco"), default="pinocchio",
                    help="the simulated arm: pinocchio (visadapt's plant) or mujoco (the MuJoCo "
                         "twin of the same URDF, extra 'mujoco')")
-    g.add_argument("--vision", choices=("aruco",), default=None,
-                   help="measure through a rendered ArUco marker on the end effector, detected "
-                        "by OpenCV (extra 'vision'); uses --camera-hz (default 30) and "
-                        "--latency-frames")
+    g.add_argument("--vision", choices=("aruco", "apriltag"), default=None,
+                   help="measure through a rendered marker on the end effector, detected by "
+                        "OpenCV (ArUco 4x4_50 or AprilTag 36h11; extra 'vision'); uses "
+                        "--camera-hz (default 30) and --latency-frames")
+    g.add_argument("--render", choices=("tag", "robot"), default=None,
+                   help="with --vision: 'tag' warps the tag alone onto a blank frame (fast); "
+                        "'robot' renders the arm, the marker and a floor with MuJoCo (the arm "
+                        "can hide the marker); default tag")
+    g.add_argument("--dictionary", default=None, metavar="NAME",
+                   help="the marker's dictionary (default 4x4_50 for aruco, apriltag_36h11 "
+                        "for apriltag; e.g. 6x6_250)")
     g.add_argument("--image-noise", type=NONNEGATIVE, default=0.0,
                    help="Gaussian noise on the rendered frames [grey levels of 255]")
     g.add_argument("--marker-side", type=POSITIVE, default=0.08, help="marker side [m]")
+    g.add_argument("--marker-standoff", type=float, default=None, metavar="M",
+                   help="the marker's centre M [m] from the feature point towards the camera "
+                        "(default 0.12 with --render robot: clear of the hand; 0 with tag)")
+    g.add_argument("--exposure", type=NONNEGATIVE, default=0.0, metavar="S",
+                   help="--render robot: motion blur over an exposure of S seconds")
+    g.add_argument("--exposure-noise", type=NONNEGATIVE, default=0.0, metavar="FRACTION",
+                   help="--render robot: per-frame gain noise (relative std), seeded")
     g.add_argument("--hide-frames", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of camera frames with the marker hidden (lost frames)")
+    g.add_argument("--video", default=None, metavar="FILE.mp4",
+                   help="with --vision: write the rendered frames (one file per law: "
+                        "FILE_<law>.mp4 with several)")
 
 
-def _run_plant_or_vision(args, sc, controllers, out, timing):
+def vision_from_args(args, file_settings=None):
+    """The run's :class:`~visadapt.vision.VisionSettings`: the scenario file's ``[vision]``
+    table (or the defaults of ``--vision``) with the flags given over it; None without vision."""
+    from ..vision import VisionSettings
+
+    marker_features = getattr(args, "features", None) == "marker"
+    if not args.vision and file_settings is None:
+        for flag, value in (("--render", args.render), ("--video", args.video),
+                            ("--dictionary", args.dictionary), ("--features marker", marker_features)):
+            if value:
+                raise InputError(f"{flag} needs --vision aruco|apriltag")
+        return None
+    base = file_settings or VisionSettings(detector=args.vision)
+    over = {}
+    if args.vision and args.vision != base.detector:
+        over.update(detector=args.vision, dictionary=None)
+    flags = {"render": (args.render, None), "dictionary": (args.dictionary, None),
+             "noise": (args.image_noise, 0.0), "marker_side": (args.marker_side, 0.08),
+             "standoff": (args.marker_standoff, None), "exposure": (args.exposure, 0.0),
+             "exposure_noise": (args.exposure_noise, 0.0), "camera_hz": (args.camera_hz, None),
+             "drop": (args.hide_frames, 0.0), "seed": (args.sensor_seed, 0)}
+    over.update({k: v for k, (v, default) in flags.items() if v != default})
+    if file_settings is None or args.latency_frames:
+        over["latency_frames"] = args.latency_frames
+    if marker_features:
+        over["features"] = "marker"
+    return replace(base, **over)
+
+
+def _run_plant_or_vision(args, sc, controllers, out, timing, vision=None, marker=None):
     """``visadapt run --plant/--vision``: each law through :func:`visadapt.experiments.servo_runs.run_scenario`."""
     from ..experiments.servo_runs import run_scenario
 
     if timing != "sampled":
         raise InputError("--plant mujoco and --vision run the sampled controller (drop --continuous)")
-    if sensor_settings(args) is not None and not args.vision:
+    if sensor_settings(args) is not None and vision is None:
         raise InputError("camera realism flags with --plant mujoco need --vision (or the Pinocchio plant)")
-    if args.vision and (args.noise_px or args.quantize or args.velocity != "model"):
+    if vision is not None and (args.noise_px or args.quantize or args.velocity != "model"):
         raise InputError("with --vision the measurement is the detector's: use --image-noise, "
                          "not --noise-px/--quantize/--velocity")
+    videos = html_paths(args.video, controllers) if args.video else {}
     results, rows = {}, []
     for kind in controllers:
-        res = run_scenario(sc, kind, plant=args.plant, vision=args.vision,
-                           camera_hz=args.camera_hz or 30.0, latency_frames=args.latency_frames,
-                           noise_px=args.image_noise, marker_side=args.marker_side,
-                           drop=args.hide_frames,
-                           seed=args.sensor_seed, progress=not args.quiet)
+        writer = video_writer(videos[kind], sc.camera, vision.camera_hz) if kind in videos else None
+        try:
+            res = run_scenario(sc, kind, plant=args.plant, vision=vision, marker=marker,
+                               on_frame=writer, progress=not args.quiet)
+        except BaseException:
+            if writer is not None:
+                writer.discard()
+            raise
+        if writer is not None:
+            writer.close()
         with args.guard.during("saving"):
             res.save(out.sub(kind), **save_options(args))
+            if vision is not None:
+                save_frames(res, out.sub(kind))
         rows.append(res.summary())
         out.note_status(kind, rows[-1]["status"])
         results[kind] = res
-        acc = res.metadata.get("vision")
-        if acc and acc.get("centre_error_px"):
-            c, k = acc["centre_error_px"], acc["corner_error_px"]
-            print(f"{kind}: detector on {acc['frames']} frames ({acc['lost']} lost): corners "
-                  f"{k['mean']:.3f} / {k['p95']:.3f} / {k['max']:.3f} px, centre {c['mean']:.3f} / "
-                  f"{c['p95']:.3f} / {c['max']:.3f} px (mean / p95 / max), render "
-                  f"{acc['render_ms']:.2f} ms, detect {acc['detect_ms']:.2f} ms")
+        if vision is not None:
+            print(f"{kind}: " + detector_line(res.metadata["vision"]))
+        if writer is not None:
+            print(f"video ({kind}): {os.path.abspath(videos[kind])} ({writer.frames} frames)")
     print(summary_table(rows))
     print(f"results in {out.path}/<controller>/(summary.json, result.npz)")
     return results
@@ -114,6 +167,12 @@ def cmd_run(args) -> int:
     writes one folder per law (and ``--html`` animations). Returns the exit code: the worst
     law's (:mod:`visadapt.cli.outcome`: 0 ok, 3 degraded, 4 aborted)."""
     sc, opts = _scenario_from_file(args) if args.scenario else _scenario_for_arm(args)
+    vision = opts["vision"] if args.scenario else vision_from_args(args)
+    marker = opts.get("marker")
+    if vision is not None and marker is None:
+        from ..experiments.servo_runs import marker_scenario
+
+        sc, marker = marker_scenario(sc, vision, opts.get("rebuild"))
     check_paper_law(sc.robot, sc.mode)  # paper mode on points it cannot run: one line, exit 2
     controllers = controller_names(args.controller) if args.controller else (opts["controllers"] or
                                                                          controller_names("all"))
@@ -121,7 +180,7 @@ def cmd_run(args) -> int:
     sc = actuation(sc, args, opts.get("run_extra"))
     sensors = sensor_settings(args, opts.get("sensing"))
     # --vision: the marker camera's frames are timestamped and held at any rate (servo loop)
-    precheck(sc, controllers, sensors=None if args.vision else sensors)
+    precheck(sc, controllers, sensors=None if vision else sensors)
     html = check_html(args.html)
     print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
           f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; law mode {sc.mode}, "
@@ -133,8 +192,8 @@ def cmd_run(args) -> int:
                 "the scenario file" if args.scenario and _scenario_ee_frame(args.scenario) else None)
     print(ee_frame_note(sc.robot, source, named_in))
     with output_folder(args, opts["out"] or os.path.join("out", sc.name)) as out:
-        if args.plant != "pinocchio" or args.vision:
-            results = _run_plant_or_vision(args, sc, controllers, out, timing)
+        if args.plant != "pinocchio" or vision is not None:
+            results = _run_plant_or_vision(args, sc, controllers, out, timing, vision, marker)
         else:
             results = run_and_report(sc, controllers, out, timing, not args.no_plots,
                                       progress=not args.quiet, sensors=sensors, guard=args.guard,
@@ -153,7 +212,8 @@ def _scenario_from_file(args):
         raise InputError("give --scenario or --robot/--urdf, not both")
     if args.package_dirs:
         raise InputError("--package-dirs goes into the scenario file: [robot] package_dirs")
-    sc, opts = load_scenario_file(args.scenario, allow_outside=args.allow_outside_paths)
+    sc, opts = load_scenario_file(args.scenario, allow_outside=args.allow_outside_paths,
+                                  vision=lambda file_settings: vision_from_args(args, file_settings))
     if args.duration is not None or args.mode is not None:
         sc = sc.with_(duration=sc.duration if args.duration is None else args.duration,
                       mode=args.mode or sc.mode)
@@ -172,7 +232,8 @@ def _scenario_for_arm(args):
         raise InputError("give one of --robot NAME, --urdf PATH or --scenario FILE.toml")
     if args.urdf and not args.ee_frame:
         raise InputError("--urdf needs --ee-frame NAME (the frame carrying the feature points)")
-    features = feature_points(args.features) if args.features else [[0.0, 0.0, 0.1]]
+    marker = args.features == "marker"  # the marker's corners, placed once the camera is known
+    features = feature_points(args.features) if args.features and not marker else [[0.0, 0.0, 0.1]]
     robot = load_robot_checked(args.robot or args.urdf, ee_frame=args.ee_frame,
                                lock=args.lock, features=features,
                                package_dirs=args.package_dirs or ())
@@ -187,7 +248,8 @@ def _scenario_for_arm(args):
         print("start pose: the default one's gravity exceeds the scaled effort limits; "
               "starting from a pose the drives can hold")
         sc = arm_scenario(robot, q0=q0, **kw)
-    return sc, {"controllers": None, "timing": "sampled", "out": None}
+    return sc, {"controllers": None, "timing": "sampled", "out": None,
+                "rebuild": lambda r: arm_scenario(r, camera=sc.camera, q0=sc.q0, **kw)}
 
 
 def _show(args, sc, results, controllers, html) -> None:

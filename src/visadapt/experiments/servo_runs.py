@@ -2,15 +2,21 @@
 
 * ``plant="mujoco"`` without vision: the simulator (:func:`visadapt.experiments.scenarios.base.run`)
   with :class:`~visadapt.sim.mujoco_plant.MujocoPlant` in place of the Pinocchio plant.
-* ``vision="aruco"``: the scenario's law in a :class:`~visadapt.servo.ServoLoop` (its
-  estimates, gains and trajectory), closed by :func:`~visadapt.servo.run_servo` around the
-  plant, fed by :class:`visadapt.vision.MarkerCamera`: an ArUco marker on the end effector
-  centred on the feature point, rendered with the TRUE camera every camera frame and
-  detected by OpenCV; the loop gets the detected centre, late by the latency, and estimates
-  the image velocity itself (:class:`~visadapt.servo.FrameTracker`).
+* ``vision="aruco"`` or ``"apriltag"`` (or :class:`~visadapt.vision.VisionSettings`): the
+  scenario's law in a :class:`~visadapt.servo.ServoLoop` (its estimates, gains and
+  trajectory), closed by :func:`~visadapt.servo.run_servo` around the plant, fed by
+  :class:`visadapt.vision.MarkerCamera`: a marker on the end effector, rendered with the TRUE
+  camera every camera frame (the tag alone, or the MuJoCo scene with the arm) and detected by
+  OpenCV; the loop gets the detected centre or corners, late by the latency, and estimates
+  the image velocity itself (:class:`~visadapt.servo.FrameTracker`). A frame without the
+  marker is missing (NaN): the loop's prediction carries it and adaptation waits.
+* :func:`marker_scenario`: the scenario whose feature points are the marker's corners
+  (``features="marker"``) or its centre moved off the feature point (a standoff).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 from ..errors import InputError
 from ..laws import CONTROLLERS
@@ -18,13 +24,14 @@ from ..servo.loop import ServoLoop
 from ..servo.run import run_servo
 from ..sim import make_plant
 from ..sim.mujoco_plant import MujocoPlant
-from ..vision import MarkerCamera
+from ..vision import MarkerCamera, VisionSettings
 from .scenarios.base import record_scenario, run
 
-__all__ = ["PLANTS", "VISION", "make_any_plant", "run_scenario"]
+__all__ = ["PLANTS", "VISION", "make_any_plant", "run_scenario", "marker_scenario",
+           "vision_settings"]
 
 PLANTS = ("pinocchio", "mujoco")
-VISION = (None, "aruco")
+VISION = (None, "aruco", "apriltag")
 
 
 def make_any_plant(name: str, robot, kind: str, torque_limits=None,
@@ -38,28 +45,63 @@ def make_any_plant(name: str, robot, kind: str, torque_limits=None,
     raise InputError(f"unknown plant {name!r}; valid: {', '.join(PLANTS)}")
 
 
-def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str | None = None,
-                 camera_hz: float = 30.0, latency_frames: int = 1, noise_px: float = 0.0,
-                 marker_side: float = 0.08, between_frames: str = "predict",
-                 velocity_filter: float = 0.15, drop: float = 0.0, seed: int = 0,
-                 progress: bool = False):
+def vision_settings(vision, **camera) -> VisionSettings | None:
+    """The :class:`~visadapt.vision.VisionSettings` of ``vision`` (None, a detector name
+    "aruco" / "apriltag", or settings) with the keyword overrides ``camera`` (its fields)."""
+    if vision is None:
+        return None
+    if isinstance(vision, VisionSettings):
+        return replace(vision, **camera) if camera else vision
+    if vision not in VISION[1:]:
+        raise InputError(f"unknown vision {vision!r}; valid: {', '.join(VISION[1:])} (or none)")
+    return VisionSettings(detector=vision, **camera)
+
+
+def marker_scenario(scenario, settings: VisionSettings, rebuild=None):
+    """``(scenario, marker)``: the marker mounted on ``scenario``'s arm (its first feature
+    point, facing the camera at q0) and the scenario whose feature points are what
+    ``settings`` measures (rebuilt by ``rebuild(robot)`` -> Scenario, default
+    :func:`~visadapt.experiments.scenarios.generic.arm_scenario` with the scenario's camera,
+    start, duration, mode and rates, when the feature points change)."""
+    from .scenarios.generic import arm_scenario
+
+    marker = settings.marker_for(scenario.robot, scenario.camera, scenario.q0)
+    if not settings.changes_features():
+        return scenario, marker
+    robot = settings.robot_for(scenario.robot, marker)
+    if rebuild is None:
+        def rebuild(r):
+            return arm_scenario(r, camera=scenario.camera, q0=scenario.q0,
+                                duration=scenario.duration, mode=scenario.mode,
+                                control_period=scenario.control_period,
+                                integrator_step=scenario.integrator_step)
+    return rebuild(robot), marker
+
+
+def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
+                 between_frames: str = "predict", velocity_filter: float = 0.15,
+                 progress: bool = False, marker=None, on_frame=None, **camera):
     """Run ``scenario`` with law ``kind`` on ``plant``, through ``vision`` (module docstring).
 
     Args:
-        camera_hz, latency_frames, noise_px: the camera (vision only): frame rate [Hz],
-            latency [frames], Gaussian image noise added to the rendered frame [grey levels
-            of 255].
-        marker_side: the marker's side [m] (black square; a white margin of one cell).
-        drop: fraction of frames with the marker hidden (vision only; lost frames).
+        vision: None (the plain simulator), "aruco", "apriltag" or
+            :class:`~visadapt.vision.VisionSettings`; ``camera``: overrides of its fields
+            (``camera_hz`` [Hz], ``latency_frames``, ``noise`` [grey levels], ``marker_side``
+            [m], ``render`` "tag" / "robot", ``features`` "centre" / "marker", ``drop``,
+            ``seed``, ...).
+        marker: the :class:`~visadapt.vision.Marker` (default: mounted facing the camera at
+            q0 on the feature point; with ``features="marker"`` the scenario's feature points
+            must be its corners: see :func:`marker_scenario`).
+        on_frame: called with every rendered frame (a video writer).
         between_frames, velocity_filter: the loop's handling of the frames (see
             :class:`~visadapt.servo.FrameTracker`).
 
     Returns:
         :class:`~visadapt.sim.SimulationResult` (truth from the true projection);
-        with vision its metadata holds the detector's measured accuracy (``"vision"``).
+        with vision its metadata holds the detector's measured accuracy (``"vision"``) and
+        the camera's per-frame records (``vision_frames``, not saved in summary.json).
     """
-    if vision not in VISION:
-        raise InputError(f"unknown vision {vision!r}; valid: aruco (or none)")
+    settings = vision_settings(vision, **camera)
     robot = scenario.robot
 
     if kind not in CONTROLLERS:
@@ -67,20 +109,34 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str |
     cmd_kind = CONTROLLERS[kind].command_kind
     the_plant = make_any_plant(plant, robot, cmd_kind, scenario.torque_limits,
                                scenario.integrator_step)
-    if vision is None:
+    if settings is None:
         if plant == "pinocchio":
             return run(scenario, kind, progress=progress)
         return run(scenario, kind, progress=progress, plant=the_plant)
 
-    if robot.n_features != 1:
-        raise InputError("vision runs track one marker: give the robot one feature point "
-                         f"(it has {robot.n_features})")
-    sensor = MarkerCamera(robot, scenario.camera, scenario.q0, side=marker_side, rate=camera_hz,
-                          latency_frames=latency_frames, noise=noise_px, drop=drop, seed=seed)
+    n_points = 4 if settings.features == "marker" else 1
+    if robot.n_features != n_points:
+        raise InputError(f"vision runs measuring the marker's {settings.features} track "
+                         f"{n_points} feature point(s) (the robot has {robot.n_features}; "
+                         "see marker_scenario)")
+    if marker is None:
+        if settings.changes_features():
+            raise InputError("this vision setting moves the feature points: build the scenario "
+                             "with marker_scenario(scenario, settings) and pass its marker")
+        marker = settings.marker_for(robot, scenario.camera, scenario.q0)
+    sensor = MarkerCamera(robot, scenario.camera, marker, rate=settings.camera_hz,
+                          latency_frames=settings.latency_frames, noise=settings.noise,
+                          drop=settings.drop, seed=settings.seed, refine=settings.refine,
+                          render=settings.render, features=settings.features,
+                          scene=settings.scene(), on_frame=on_frame)
     servo = ServoLoop.from_scenario(scenario, kind, between_frames=between_frames,
                                     velocity_filter=velocity_filter)
-    res = run_servo(servo, the_plant, scenario.camera, scenario.duration, scenario.q0,
-                    scenario.dq0, sensor=sensor)
+    try:
+        res = run_servo(servo, the_plant, scenario.camera, scenario.duration, scenario.q0,
+                        scenario.dq0, sensor=sensor)
+    finally:
+        sensor.close()
     record_scenario(res, scenario)  # names, |Δx(0)| and x_d of the task (not of the blend)
-    res.metadata.update(vision=sensor.accuracy())
+    res.metadata.update(vision=sensor.accuracy(), vision_settings=settings.to_dict())
+    res.vision_frames = sensor.frames()
     return res

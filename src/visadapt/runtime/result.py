@@ -264,6 +264,13 @@ class SimulationResult:
             "judged_on": self.judged_on,
             "out_of_order_frames": int(meta.get("out_of_order_frames", 0)),
         }
+        vision = meta.get("vision")
+        if vision:  # a rendered camera: its missing frames and the detector against truth
+            out.update(lost_frames=int(vision.get("lost", 0)),
+                       occluded_frames=int(vision.get("occluded", 0)),
+                       detector_corner_error_px=vision.get("corner_error_px"),
+                       render_ms_per_frame=vision.get("render_ms"),
+                       detect_ms_per_frame=vision.get("detect_ms"))
         out["run_id"] = meta.get("run_id")  # set by save(); the same in result.npz
         out["status"] = self._outcome(out)
         return out

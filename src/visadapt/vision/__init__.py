@@ -7,11 +7,15 @@ imported only when a marker is rendered or detected. :class:`Marker` is the phys
 :class:`MarkerDetector` finds ArUco or AprilTag markers with ``cv2.aruco.ArucoDetector``
 (sub-pixel corners, optional undistortion);
 :class:`MarkerCamera` is the camera of a simulated run: it renders and detects every frame
-and reports the marker's centre (or NaN when it is not found), late by its latency.
+and reports the marker's centre or corners (NaN when it is missing), late by its latency;
+:class:`VisionSettings` the checked options of such a run. :mod:`.render` draws the arm's
+scene with MuJoCo (imported only for ``render="robot"``).
 """
 
 from .detect import Detection, MarkerDetector, UnknownDictionary
 from .marker import Marker, render
 from .sensor import MarkerCamera
+from .settings import VisionSettings
 
-__all__ = ["Marker", "render", "MarkerDetector", "Detection", "UnknownDictionary", "MarkerCamera"]
+__all__ = ["Marker", "render", "MarkerDetector", "Detection", "UnknownDictionary", "MarkerCamera",
+           "VisionSettings"]

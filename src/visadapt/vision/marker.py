@@ -53,8 +53,10 @@ class Marker:
         object.__setattr__(self, "dictionary", dictionary_name(self.dictionary))
 
     @classmethod
-    def facing(cls, robot, camera, q, side: float = 0.08, point: int = 0, **kw) -> Marker:
-        """A marker of side ``side`` [m] centred on feature ``point`` of ``robot``, mounted so
+    def facing(cls, robot, camera, q, side: float = 0.08, point: int = 0,
+               standoff: float = 0.0, **kw) -> Marker:
+        """A marker of side ``side`` [m] centred on feature ``point`` of ``robot`` moved
+        ``standoff`` [m] towards the camera (e.g. clear of a gripper's fingers), mounted so
         that at configuration ``q`` [rad] it faces ``camera`` squarely, upright in its image."""
         import pinocchio as pin
 
@@ -70,7 +72,7 @@ class Marker:
         e_u = x_cam - n_out * (x_cam @ n_out)
         e_u /= np.linalg.norm(e_u)
         e_v = np.cross(-n_out, e_u)
-        return cls(c, e_u, e_v, float(side), **kw)
+        return cls(c + float(standoff) * n_out, e_u, e_v, float(side), **kw)
 
     @property
     def cells(self) -> int:

@@ -1,11 +1,25 @@
-"""Detecting the marker, and the camera of a simulated run that renders and detects it.
+"""The camera of a simulated run: every frame rendered from the TRUE camera and detected.
 
-The frames are detected by :class:`~visadapt.vision.detect.MarkerDetector`; the marker's
-centre is the intersection of the detected square's diagonals (the exact image of the centre
-under a pinhole projection, unlike the corners' mean). :class:`MarkerCamera` is a
-:class:`~visadapt.runtime.frames.CameraFrames` whose frames are rendered (:func:`~.marker.render`, TRUE
-camera) and detected; it keeps every frame's corner and centre error against the true
-projection, and the render and detection times (:meth:`MarkerCamera.accuracy`).
+:class:`MarkerCamera` is a :class:`~visadapt.runtime.frames.CameraFrames` (its own clock,
+latency, seeded) whose :meth:`~MarkerCamera.capture` renders a frame at the arm's state and
+detects the marker in it (:class:`~visadapt.vision.detect.MarkerDetector`). Two renderers:
+
+* ``"tag"``: the tag alone warped onto a blank frame (:func:`~.marker.render`, fast; the arm
+  is not drawn, nothing can hide the marker);
+* ``"robot"``: the scene MuJoCo renders (:class:`~visadapt.vision.render.SceneRenderer`: the
+  arm's meshes, the marker, a floor), where the arm can hide the marker.
+
+Two measurements (``features``): ``"centre"``, the marker's centre, the intersection of the
+detected square's diagonals (the exact image of the centre under a pinhole projection, unlike
+the corners' mean); ``"marker"``, the four corners in the detector's order (8,) [px], for a
+robot whose feature points are the marker's corners (:meth:`~.marker.Marker.corners`).
+
+A frame without the marker (not found, or hidden by the ``drop`` fraction) is missing: the
+measurement is NaN and the loop predicts over it. Missing frames are classified by truth:
+``occluded`` when something of the scene lies between the camera and a corner (ray casts,
+``"robot"`` only), else lost for another reason (out of the image, edge-on, too small,
+blurred). Every frame keeps the true projected corners, the detected ones (NaN when missing),
+and the render and detection times (:meth:`MarkerCamera.frames`, :meth:`MarkerCamera.accuracy`).
 """
 
 from __future__ import annotations
@@ -14,11 +28,17 @@ import time
 
 import numpy as np
 
+from ..errors import InputError
 from ..runtime.frames import CameraFrames
 from .detect import MarkerDetector
 from .marker import Marker, render
 
-__all__ = ["MarkerCamera", "diagonal_centre"]
+__all__ = ["MarkerCamera", "diagonal_centre", "RENDERERS", "MEASUREMENTS", "FRAME_STATES"]
+
+RENDERERS = ("tag", "robot")
+MEASUREMENTS = ("centre", "marker")
+#: per-frame state codes: detected, not detected, hidden by the arm, hidden by ``drop``
+FRAME_STATES = ("detected", "lost", "occluded", "dropped")
 
 
 def diagonal_centre(corners: np.ndarray) -> np.ndarray:
@@ -30,89 +50,176 @@ def diagonal_centre(corners: np.ndarray) -> np.ndarray:
     return p + t * r
 
 
+def _stats(a) -> dict | None:
+    a = np.asarray(a, dtype=float).ravel()
+    a = a[np.isfinite(a)]
+    if not a.size:
+        return None
+    return {"mean": float(a.mean()), "p95": float(np.percentile(a, 95)), "max": float(a.max())}
+
+
 class MarkerCamera(CameraFrames):
-    """A simulated camera that renders the end-effector marker and detects it.
+    """A simulated camera that renders the end-effector marker and detects it (module docstring).
 
     Args:
-        robot: the true robot (one feature point: the marker's centre).
+        robot: the true robot: one feature point at the marker's centre (``features="centre"``)
+            or its four corners (``"marker"``).
         camera: the TRUE camera (with ``width`` and ``height``).
-        q_mount: the configuration at which the marker faces the camera squarely.
-        side: the marker's black square [m]; rate [Hz], latency_frames: the camera.
-        noise: Gaussian image noise [grey levels]; supersample: render anti-aliasing.
-        drop: fraction of frames in which the marker is hidden (an occlusion: the frame is
-            not rendered and counts as lost; never the first); seed: noise and drop seed.
-        refine, dictionary: the detector's corner refinement and the marker's dictionary
-            (:mod:`~visadapt.vision.detect`).
+        marker: the :class:`~.marker.Marker` (or a configuration ``q`` [rad] at which a marker
+            of side ``side`` centred on the feature point faces the camera squarely).
+        side: the marker's black square [m] (only when ``marker`` is a configuration).
+        rate [Hz], latency_frames: the camera. noise: Gaussian image noise [grey levels].
+        drop: fraction of frames in which the marker is hidden (never the first); seed.
+        refine: the detector's corner refinement; render: "tag" or "robot";
+        features: "centre" or "marker"; supersample: the tag warp's anti-aliasing;
+        scene: keyword arguments of :class:`~visadapt.vision.render.SceneRenderer`
+            (``exposure_noise``, ``exposure`` [s], ``shadows``, ``floor``).
+        on_frame: called with every rendered frame (H, W) uint8 (e.g. a video writer).
     """
 
-    def __init__(self, robot, camera, q_mount, side: float = 0.08, rate: float = 30.0,
-                 latency_frames: int = 1, noise: float = 0.0, supersample: int = 2,
-                 drop: float = 0.0, seed: int = 0, refine: str = "subpix",
-                 dictionary: str = "4x4_50"):
+    def __init__(self, robot, camera, marker, side: float = 0.08, rate: float = 30.0,
+                 latency_frames: int = 1, noise: float = 0.0, drop: float = 0.0, seed: int = 0,
+                 refine: str = "subpix", render: str = "tag", features: str = "centre",
+                 supersample: int = 2, scene: dict | None = None, on_frame=None):
         super().__init__(rate, latency_frames, drop=drop, seed=seed)
+        if render not in RENDERERS:
+            raise InputError(f"unknown renderer {render!r}; valid: {', '.join(RENDERERS)}")
+        if features not in MEASUREMENTS:
+            raise InputError(f"unknown marker measurement {features!r}; valid: "
+                             f"{', '.join(MEASUREMENTS)}")
         self.robot, self.camera = robot, camera
-        self.marker = Marker.facing(robot, camera, q_mount, side, dictionary=dictionary)
-        self.corner_robot = robot.with_features(self.marker.corners())
+        if not isinstance(marker, Marker):
+            marker = Marker.facing(robot, camera, marker, side)
+        self.marker, self.render_kind, self.features = marker, render, features
+        self.n_out = 4 if features == "marker" else 1
+        if robot.n_features != self.n_out:
+            raise InputError(f"features={features!r} needs a robot with {self.n_out} feature "
+                             f"point(s) (the marker's {'corners' if self.n_out == 4 else 'centre'})"
+                             f", it has {robot.n_features}")
+        self.corner_robot = robot.with_features(marker.corners())
         self._data = robot.model.createData()
-        self.detector = MarkerDetector(self.marker.dictionary, refine)
+        self.detector = MarkerDetector(marker.dictionary, refine)
         self.noise, self.supersample = float(noise), int(supersample)
         self.width, self.height = int(camera.width), int(camera.height)
+        self.scene = None
+        if render == "robot":
+            from .render import SceneRenderer
+
+            self.scene = SceneRenderer(robot, camera, marker, seed=seed, pixel_noise=noise,
+                                       **(scene or {}))
+        self.on_frame = on_frame
+        self._dq = None
 
     def reset(self) -> None:
-        """Restart the clock, the noise and the statistics."""
+        """Restart the clock, the noise and the records."""
         super().reset()
-        self.corner_errors, self.centre_errors, self.times_ms, self.lost = [], [], [], 0
-        self.side_px = None  # the marker's mean side in the first detected frame [px]
-        self.hidden = 0
+        if self.scene is not None:
+            self.scene.reset()
+        self._truth, self._found, self._times, self._state = [], [], [], []
+
+    def __call__(self, t, q, dq, x, dx):
+        """As :meth:`CameraFrames.__call__` (the joint velocity kept for motion blur)."""
+        self._dq = dq
+        return super().__call__(t, q, dq, x, dx)
+
+    def _frame(self, q, truth) -> np.ndarray:
+        """Render the frame at ``q`` whose marker corners project to ``truth`` (4, 2)."""
+        if self.scene is None:
+            return render(self.marker, truth, self.width, self.height, self.supersample,
+                          noise=self.noise, rng=self.rng)
+        blur = 0.0
+        if self.scene.exposure > 0 and self._dq is not None:  # the corners' image motion
+            ahead = self.corner_robot.feature_positions(self.robot.configuration(
+                self.robot.angles(q) + self.scene.exposure * np.asarray(self._dq)), self._data)
+            moved = self.camera.project(ahead, check=False)
+            blur = float(np.nanmax(np.linalg.norm(moved - truth, axis=1)))
+        return self.scene.render(q, self._dq, blur)
 
     def capture(self, q, x_true) -> np.ndarray:
-        """Render the frame at ``q``, detect the marker; its centre (2,) [px] or NaN."""
-        hidden = self.drop and self._queue_started and self.rng.random() < self.drop
+        """Render the frame at ``q`` and detect the marker: its centre (2,) or corners (8,)
+        [px], NaN when it is missing."""
+        missing = np.full(2 * self.n_out, np.nan)
+        world = self.corner_robot.feature_positions(q, self._data)
+        truth = self.camera.project(world, check=False)
+        if self.camera.depth(world).min() <= 0:
+            truth[:] = np.nan  # behind the camera: no image
+        dropped = self.drop and self._queue_started and self.rng.random() < self.drop
         self._queue_started = True
-        if hidden:
-            self.lost += 1
-            self.hidden += 1
-            return np.full(2, np.nan)
-        truth = self.camera.project(self.corner_robot.feature_positions(q, self._data),
-                                    check=False)
+        self._truth.append(truth)
+        if dropped:
+            self._record(None, (np.nan, np.nan), "dropped")
+            return missing
         t0 = time.perf_counter()
-        frame = render(self.marker, truth, self.width, self.height, self.supersample,
-                       noise=self.noise, rng=self.rng)
+        frame = self._frame(q, truth)
         t1 = time.perf_counter()
         corners = self.detector.find(frame, self.marker.marker_id)
-        self.times_ms.append((1e3 * (t1 - t0), 1e3 * (time.perf_counter() - t1)))
+        times = (1e3 * (t1 - t0), 1e3 * (time.perf_counter() - t1))
+        if self.on_frame is not None:
+            self.on_frame(frame)
         if corners is None:
-            self.lost += 1
-            return np.full(2, np.nan)
-        if self.side_px is None:
-            self.side_px = float(np.linalg.norm(np.roll(truth, -1, axis=0) - truth, axis=1).mean())
-        centre = diagonal_centre(corners)
-        self.corner_errors.append(np.linalg.norm(corners - truth, axis=1))
-        self.centre_errors.append(float(np.linalg.norm(centre - np.asarray(x_true)[:2])))
-        return centre
+            hidden = self.scene is not None and np.isfinite(truth).all() and \
+                self.scene.hidden(q, world)
+            self._record(None, times, "occluded" if hidden else "lost")
+            return missing
+        self._record(corners, times, "detected")
+        if self.features == "marker":
+            return corners.ravel().copy()
+        return diagonal_centre(corners)
+
+    def _record(self, corners, times, state: str) -> None:
+        self._found.append(np.full((4, 2), np.nan) if corners is None else corners)
+        self._times.append(times)
+        self._state.append(FRAME_STATES.index(state))
+
+    def frames(self) -> dict:
+        """Per frame (in capture order): ``truth`` and ``detected`` corners (F, 4, 2) [px]
+        (NaN: missing), ``render_ms`` and ``detect_ms`` (F,) (NaN: not rendered), ``state``
+        (F,) int (an index of :data:`FRAME_STATES`)."""
+        times = np.asarray(self._times, dtype=float).reshape(-1, 2)
+        return {"truth": np.asarray(self._truth, float).reshape(-1, 4, 2),
+                "detected": np.asarray(self._found, float).reshape(-1, 4, 2),
+                "render_ms": times[:, 0], "detect_ms": times[:, 1],
+                "state": np.asarray(self._state, dtype=np.int8)}
 
     def accuracy(self) -> dict:
-        """The detector's measured accuracy over the run's frames: corner and centre errors
-        against the true projection [px] (mean, p95, max); frames captured, lost (hidden or
-        not detected) and hidden; median render and detection times [ms]."""
-        def stats(a):
-            a = np.asarray(a, dtype=float).ravel()
-            if not a.size:
-                return None
-            return {"mean": float(a.mean()), "p95": float(np.percentile(a, 95)),
-                    "max": float(a.max())}
+        """The run's detector accuracy against the true projection [px]: corner error over all
+        corners and per corner (mean, p95, max), centre error; frames captured, lost (every
+        missing frame), occluded (hidden by the arm), hidden (the ``drop`` fraction); render
+        and detection times per frame [ms] (median, p95, max)."""
+        f = self.frames()
+        err = np.linalg.norm(f["detected"] - f["truth"], axis=2)  # (F, 4), NaN when missing
+        ok = f["state"] == 0
+        centre_err = [np.linalg.norm(diagonal_centre(d) - diagonal_centre(t))
+                      for d, t in zip(f["detected"][ok], f["truth"][ok], strict=True)]
 
-        times = np.asarray(self.times_ms).reshape(-1, 2)
-        return {"detector": self.marker.dictionary, "frames": len(times) + self.hidden,
-                "lost": self.lost, "hidden": self.hidden, "corner_error_px": stats(self.corner_errors),
-                "centre_error_px": stats(self.centre_errors),
-                "render_ms": float(np.median(times[:, 0])) if times.size else None,
-                "detect_ms": float(np.median(times[:, 1])) if times.size else None,
-                "marker_side_m": self.marker.side, "marker_side_px_first_frame": self.side_px}
+        def timing(a):
+            a = a[np.isfinite(a)]
+            return None if not a.size else {"median": float(np.median(a)),
+                                             "p95": float(np.percentile(a, 95)),
+                                             "max": float(a.max())}
+
+        side = np.linalg.norm(np.roll(f["truth"], -1, axis=1) - f["truth"], axis=2).mean(axis=1)
+        counts = np.bincount(f["state"], minlength=len(FRAME_STATES))
+        return {"detector": self.marker.dictionary, "render": self.render_kind,
+                "features": self.features, "frames": int(f["state"].size),
+                "lost": int(counts[1:].sum()), "occluded": int(counts[2]),
+                "hidden": int(counts[3]), "corner_error_px": _stats(err),
+                "per_corner_error_px": [_stats(err[:, i]) for i in range(4)],
+                "centre_error_px": _stats(centre_err),
+                "render_ms": timing(f["render_ms"]), "detect_ms": timing(f["detect_ms"]),
+                "marker_side_m": self.marker.side,
+                "marker_side_px_first_frame": float(side[0]) if side.size else None}
 
     def describe(self) -> dict:
-        """JSON-ready description for the run metadata (rate [Hz], latency [frames], noise [px], marker side [m])."""
+        """JSON-ready description for the run metadata (rate [Hz], latency [frames], noise
+        [grey levels], renderer, measurement, marker side [m])."""
         out = super().describe()
-        out.update(kind="rendered ArUco marker", image_noise=self.noise,
-                   supersample=self.supersample)
+        out.update(kind=f"rendered {self.marker.dictionary} marker ({self.render_kind})",
+                   image_noise=self.noise, supersample=self.supersample,
+                   features=self.features, marker_side_m=self.marker.side)
         return out
+
+    def close(self) -> None:
+        """Free the renderer's offscreen context (``"robot"``)."""
+        if self.scene is not None:
+            self.scene.close()

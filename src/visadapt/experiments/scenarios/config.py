@@ -78,6 +78,7 @@ from .base import Scenario
 from .fields import (
     MAX_FILE_BYTES,
     MAX_STRING,
+    VISION_KEYS,
     _bool,
     _check_keys,
     _choice,
@@ -87,6 +88,7 @@ from .fields import (
     _str,
     _strings,
     _vec,
+    vision_table,
 )
 from .generic import EstimateErrors, arm_scenario
 from .start_pose import default_camera, home_configuration
@@ -106,15 +108,17 @@ SCHEMA = {
     "run": {"duration", "timing", "control_period", "control_hz", "integrator_step",
             "torque_scale", "out"},
     "sensing": SENSING_KEYS,
+    "vision": VISION_KEYS,
 }
 GAIN_KEYS = {"alpha", "K", "K1", "Gamma_d", "Gamma_z", "Gamma_perp"}
 
 
-def load_scenario_file(path: str, allow_outside: bool = False) -> tuple[Scenario, dict]:
+def load_scenario_file(path: str, allow_outside: bool = False, vision=None) -> tuple[Scenario, dict]:
     """Read a TOML scenario; returns (scenario, run options {"controllers", "timing", "out"}).
 
     Paths in the file (``robot.urdf``, ``robot.package_dirs``, ``run.out``) are resolved
-    against the file's folder and must stay below it unless ``allow_outside``.
+    against the file's folder and must stay below it unless ``allow_outside``; ``vision``:
+    see :func:`scenario_from_dict`.
     """
     import tomllib
 
@@ -137,20 +141,27 @@ def load_scenario_file(path: str, allow_outside: bool = False) -> tuple[Scenario
     except OSError as exc:
         raise ScenarioError("(file)", f"cannot be read ({exc.strerror or exc})") from None
     return scenario_from_dict(cfg, base_dir=os.path.dirname(os.path.abspath(path)),
-                              allow_outside=allow_outside)
+                              allow_outside=allow_outside, vision=vision)
 
 
-def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = False
-                       ) -> tuple[Scenario, dict]:
+def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = False,
+                       vision=None) -> tuple[Scenario, dict]:
     """Build a scenario from a parsed scenario table (see the module docstring).
 
     Every key is checked before use: a bad one raises :class:`ScenarioError` naming the key,
     what was given and what is valid; paths resolve against ``base_dir`` and stay below it
-    unless ``allow_outside``.
+    unless ``allow_outside``. The [vision] table (passed through ``vision(settings)`` when
+    given, e.g. to apply command-line flags) mounts the marker on the first feature point at
+    q0; its measurement's feature points (the marker's corners or centre) replace the robot's.
     """
     _check_sections(cfg)
     robot = _robot(cfg.get("robot"), base_dir, allow_outside)
     q0, camera = _start_and_camera(cfg.get("robot"), cfg.get("camera", {}), robot)
+    settings = vision_table(cfg.get("vision"))
+    settings = vision(settings) if vision is not None else settings
+    marker = None if settings is None else settings.marker_for(robot, camera, q0)
+    if settings is not None and settings.changes_features():
+        robot = settings.robot_for(robot, marker)
     image = _image_regressor(cfg.get("unknowns", {}), robot, camera)
     est = cfg.get("estimates", {})
     ctrl = cfg.get("controller", {})
@@ -180,6 +191,8 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         "out": _path(run_t, "run", "out", base_dir, allow_outside),
         "run_extra": run_extra,
         "sensing": sensing,
+        "vision": settings,
+        "marker": marker,
     }
     return scenario, options
 

@@ -140,3 +140,41 @@ def _choice(table, section, key, valid, default):
     return v
 
 
+
+
+#: keys of a scenario file's [vision] section (:class:`visadapt.vision.VisionSettings` fields)
+VISION_KEYS = {"detector", "dictionary", "refine", "render", "features", "camera_hz",
+               "latency_frames", "noise", "exposure", "exposure_noise", "marker_side",
+               "marker_id", "standoff", "drop", "seed"}
+
+
+def vision_table(table):
+    """The [vision] section as :class:`visadapt.vision.VisionSettings` (None when absent); a
+    bad value is a :class:`ScenarioError` naming the key."""
+    from ...errors import InputError
+    from ...vision.settings import DETECTORS, VisionSettings
+
+    if table is None:
+        return None
+    sec = "vision"
+    kw = {"detector": _choice(table, sec, "detector", tuple(DETECTORS), "aruco")}
+    for key in ("dictionary", "refine", "render", "features"):
+        if key in table:
+            kw[key] = _str(table, sec, key)
+    for key in ("camera_hz", "marker_side"):
+        if key in table:
+            kw[key] = _num(table, sec, key, positive=True)
+    for key in ("noise", "exposure", "exposure_noise"):
+        if key in table:
+            kw[key] = _num(table, sec, key, nonnegative=True)
+    for key in ("latency_frames", "marker_id", "seed"):
+        if key in table:
+            kw[key] = _num(table, sec, key, integer=True, lo=0, hi=2**31 - 1)
+    if "standoff" in table:
+        kw["standoff"] = _num(table, sec, "standoff")
+    if "drop" in table:
+        kw["drop"] = _num(table, sec, "drop", lo=0.0, hi=0.99)
+    try:
+        return VisionSettings(**kw)
+    except InputError as exc:
+        raise ScenarioError("vision", str(exc)) from None
