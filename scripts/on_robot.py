@@ -71,7 +71,7 @@ for law in LAWS:
     print(f"vision {law:18s} RMS last 5 s {row['rms_px']:.3f} px, max {row['max_px']:.2f} px "
           f"({res.status[:7]}); corners {c['mean']:.3f}/{c['p95']:.3f}/{c['max']:.3f} px, centre "
           f"{k['mean']:.3f}/{k['p95']:.3f}/{k['max']:.3f} px (mean/p95/max), {acc['lost']} lost, "
-          f"render {acc['render_ms']:.2f} ms, detect {acc['detect_ms']:.2f} ms; marker "
+          f"render {acc['render_ms']['median']:.2f} ms, detect {acc['detect_ms']['median']:.2f} ms; marker "
           f"{acc['marker_side_px_first_frame']:.1f} px wide at the start")
 for law in ("inverse-jacobian", "kinematic"):
     o = servo_overhead(sc, law)

@@ -76,7 +76,8 @@ def test_a_marker_outside_the_frame_is_lost_and_counted():
     cam = MarkerCamera(robot, sc.camera, sc.q0)
     cam.reset()
     q_away = robot.configuration(robot.angles(sc.q0) + np.r_[2.5, np.zeros(robot.nv - 1)])
-    assert np.isnan(cam.capture(q_away, np.zeros(2))).all() and cam.lost == 1
+    assert np.isnan(cam.capture(q_away, np.zeros(2))).all()
+    assert cam.accuracy()["lost"] == 1 and cam.accuracy()["occluded"] == 0
 
 
 @pytest.mark.slow
@@ -93,7 +94,7 @@ def test_panda_converges_through_the_detector_at_30_hz_with_one_frame_latency(ki
 
 def test_vision_needs_one_feature_point_and_cli_flags_are_checked(tmp_path):
     robot3 = load_robot("panda", features=[[0, 0, 0.1], [0.1, 0, 0.05]])
-    with pytest.raises(InputError, match="one feature point"):
+    with pytest.raises(InputError, match="track 1 feature point"):
         run_scenario(arm_scenario(robot3, duration=1.0), "kinematic", vision="aruco")
     rc = main(["run", "--robot", "panda", "--vision", "aruco", "--noise-px", "1",
                "--out", str(tmp_path), "--quiet", "--no-plots"])
@@ -106,7 +107,7 @@ def test_cli_vision_run(tmp_path, capsys):
                "--quiet", "--no-plots", "--out", str(tmp_path)])
     assert rc == 0
     out = capsys.readouterr().out
-    assert "detector on 31 frames (0 lost)" in out and (tmp_path / "kinematic" / "result.npz").exists()
+    assert "detector on 31 frames (0 lost, 0 occluded)" in out and (tmp_path / "kinematic" / "result.npz").exists()
 
 
 def test_cli_vision_on_the_mujoco_plant(tmp_path):

@@ -36,10 +36,13 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["SceneRenderer", "MAX_BLUR_SAMPLES", "mujoco_camera_quat"]
+__all__ = ["SceneRenderer", "MAX_BLUR_SAMPLES", "MESH_CELL", "mujoco_camera_quat", "simplified"]
 
 #: most renders averaged for one motion-blurred frame
 MAX_BLUR_SAMPLES = 8
+#: the arm's meshes are simplified by vertex clustering in cubes of this side [m] (the
+#: rendering time on a CPU grows with the triangles; the surface moves by less than this)
+MESH_CELL = 0.008
 #: the marker plate's thickness [m] (its +z face is the marker's plane)
 PLATE = 0.002
 
@@ -67,7 +70,25 @@ def mujoco_camera_quat(camera) -> np.ndarray:
     return _quat(camera.rotation.T @ np.diag([1.0, -1.0, -1.0]))
 
 
-def _add_geometry(spec, mujoco, obj, k: int):
+def simplified(verts: np.ndarray, faces: np.ndarray, cell: float):
+    """A mesh ``(verts (V, 3) [m], faces (F, 3))`` simplified by vertex clustering: vertices
+    in one cube of side ``cell`` [m] merged to their mean, collapsed triangles dropped (the
+    surface moves by less than a cell; ``cell <= 0`` returns the mesh as it is)."""
+    if cell <= 0 or not len(faces):
+        return verts, faces
+    key = np.floor(verts / cell).astype(np.int64)
+    _, inv = np.unique(key, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    count = np.bincount(inv)
+    merged = np.zeros((count.size, 3))
+    np.add.at(merged, inv, verts)
+    merged /= count[:, None]
+    f = inv[faces]
+    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    return merged, f[keep].astype(np.int32)
+
+
+def _add_geometry(spec, mujoco, obj, k: int, cell: float):
     """One Pinocchio ``GeometryObject`` as a mocap body (a mesh or a primitive)."""
     import coal
 
@@ -78,8 +99,8 @@ def _add_geometry(spec, mujoco, obj, k: int):
     if isinstance(geo, coal.BVHModelBase):
         faces = np.array([[t[0], t[1], t[2]] for t in (geo.tri_indices(i) for i in
                                                        range(geo.num_tris))], dtype=np.int32)
-        verts = np.asarray(geo.vertices(), dtype=np.float64)
-        if not len(faces):
+        verts, faces = simplified(np.asarray(geo.vertices(), dtype=np.float64), faces, cell)
+        if len(faces) < 4:
             return body
         spec.add_mesh(name=f"m{k}", uservert=verts.ravel(), userface=faces.ravel())
         body.add_geom(type=G.mjGEOM_MESH, meshname=f"m{k}", **kw)
@@ -151,11 +172,12 @@ class SceneRenderer:
         floor: draw the floor (z = 0); shadows: a shadow-casting light (slow).
         exposure_noise: relative std of a per-frame gain; pixel_noise: Gaussian noise [grey
             levels]; exposure: motion-blur exposure time [s] (0: none); seed: their seed.
+        mesh_cell: the meshes' simplification cell [m] (:func:`simplified`; 0: as loaded).
     """
 
     def __init__(self, robot, camera, marker, *, floor: bool = True, shadows: bool = False,
                  exposure_noise: float = 0.0, pixel_noise: float = 0.0, exposure: float = 0.0,
-                 seed: int = 0):
+                 seed: int = 0, mesh_cell: float = MESH_CELL):
         import pinocchio as pin
 
         if camera.width is None or camera.height is None:
@@ -172,7 +194,7 @@ class SceneRenderer:
         spec = mujoco.MjSpec()
         spec.compiler.inertiafromgeom = mujoco.mjtInertiaFromGeom.mjINERTIAFROMGEOM_FALSE
         for k, obj in enumerate(self.geometry.geometryObjects):
-            _add_geometry(spec, mujoco, obj, k)
+            _add_geometry(spec, mujoco, obj, k, mesh_cell)
         _add_marker(spec, mujoco, marker)
         _add_world(spec, mujoco, camera, floor, shadows)
         try:

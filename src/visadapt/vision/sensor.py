@@ -81,6 +81,7 @@ class MarkerCamera(CameraFrames):
                  latency_frames: int = 1, noise: float = 0.0, drop: float = 0.0, seed: int = 0,
                  refine: str = "subpix", render: str = "tag", features: str = "centre",
                  supersample: int = 2, scene: dict | None = None, on_frame=None):
+        self.scene = None
         super().__init__(rate, latency_frames, drop=drop, seed=seed)
         if render not in RENDERERS:
             raise InputError(f"unknown renderer {render!r}; valid: {', '.join(RENDERERS)}")
@@ -101,12 +102,12 @@ class MarkerCamera(CameraFrames):
         self.detector = MarkerDetector(marker.dictionary, refine)
         self.noise, self.supersample = float(noise), int(supersample)
         self.width, self.height = int(camera.width), int(camera.height)
-        self.scene = None
         if render == "robot":
             from .render import SceneRenderer
 
             self.scene = SceneRenderer(robot, camera, marker, seed=seed, pixel_noise=noise,
                                        **(scene or {}))
+            self.scene.reset()
         self.on_frame = on_frame
         self._dq = None
 
