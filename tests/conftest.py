@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import functools
+import os
 
 import numpy as np
 import pytest
 
 from visadapt.camera.pinhole import PinholeCamera
 from visadapt.model.robot import load_robot
+
+# MuJoCo's headless OpenGL, whichever test imports mujoco first (rendered scenes need it)
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 
 @functools.cache

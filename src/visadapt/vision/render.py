@@ -36,7 +36,8 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["SceneRenderer", "MAX_BLUR_SAMPLES", "MESH_CELL", "mujoco_camera_quat", "simplified"]
+__all__ = ["SceneRenderer", "MAX_BLUR_SAMPLES", "MESH_CELL", "mujoco_camera_quat", "simplified",
+           "prepare_gl"]
 
 #: most renders averaged for one motion-blurred frame
 MAX_BLUR_SAMPLES = 8
@@ -47,8 +48,14 @@ MESH_CELL = 0.008
 PLATE = 0.002
 
 
-def _import_mujoco():
+def prepare_gl() -> None:
+    """Choose MuJoCo's headless OpenGL (``MUJOCO_GL=egl``) unless the variable is set; it
+    takes effect only if :mod:`mujoco` is imported after this."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def _import_mujoco():
+    prepare_gl()
     try:
         import mujoco
     except ImportError as exc:  # pragma: no cover - depends on the install
@@ -203,7 +210,11 @@ class SceneRenderer:
             raise InputError(f"MuJoCo could not build the scene of '{robot.name}': {exc}") from exc
         self.mj_data = mujoco.MjData(self.model)
         self.width, self.height = int(camera.width), int(camera.height)
-        self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+        try:
+            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+        except Exception as exc:  # mujoco.FatalError: no OpenGL context
+            raise InputError("MuJoCo has no offscreen OpenGL here: set MUJOCO_GL=egl (or osmesa) "
+                             f"before mujoco is first imported ({exc})") from None
         self.n_geometry = len(self.geometry.geometryObjects)
         self.marker_geom = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, "marker")
         R = np.column_stack([marker.e_u, -marker.e_v, np.cross(marker.e_u, -marker.e_v)])

@@ -16,8 +16,8 @@ robot whose feature points are the marker's corners (:meth:`~.marker.Marker.corn
 
 A frame without the marker (not found, or hidden by the ``drop`` fraction) is missing: the
 measurement is NaN and the loop predicts over it. Missing frames are classified by truth:
-``occluded`` when something of the scene lies between the camera and a corner (ray casts,
-``"robot"`` only), else lost for another reason (out of the image, edge-on, too small,
+``occluded`` when something of the scene lies between the camera and a corner (ray casts on
+the true state, every frame, ``"robot"`` only), else lost for another reason (out of the image, edge-on, too small,
 blurred). Every frame keeps the true projected corners, the detected ones (NaN when missing),
 and the render and detection times (:meth:`MarkerCamera.frames`, :meth:`MarkerCamera.accuracy`).
 """
@@ -117,6 +117,7 @@ class MarkerCamera(CameraFrames):
         if self.scene is not None:
             self.scene.reset()
         self._truth, self._found, self._times, self._state = [], [], [], []
+        self._covered = []
 
     def __call__(self, t, q, dq, x, dx):
         """As :meth:`CameraFrames.__call__` (the joint velocity kept for motion blur)."""
@@ -147,6 +148,7 @@ class MarkerCamera(CameraFrames):
         dropped = self.drop and self._queue_started and self.rng.random() < self.drop
         self._queue_started = True
         self._truth.append(truth)
+        self._covered.append(False)
         if dropped:
             self._record(None, (np.nan, np.nan), "dropped")
             return missing
@@ -157,10 +159,11 @@ class MarkerCamera(CameraFrames):
         times = (1e3 * (t1 - t0), 1e3 * (time.perf_counter() - t1))
         if self.on_frame is not None:
             self.on_frame(frame)
+        covered = (self.scene is not None and bool(np.isfinite(truth).all())
+                   and self.scene.hidden(q, world))
+        self._covered[-1] = covered
         if corners is None:
-            hidden = self.scene is not None and np.isfinite(truth).all() and \
-                self.scene.hidden(q, world)
-            self._record(None, times, "occluded" if hidden else "lost")
+            self._record(None, times, "occluded" if covered else "lost")
             return missing
         self._record(corners, times, "detected")
         if self.features == "marker":
@@ -175,17 +178,20 @@ class MarkerCamera(CameraFrames):
     def frames(self) -> dict:
         """Per frame (in capture order): ``truth`` and ``detected`` corners (F, 4, 2) [px]
         (NaN: missing), ``render_ms`` and ``detect_ms`` (F,) (NaN: not rendered), ``state``
-        (F,) int (an index of :data:`FRAME_STATES`)."""
+        (F,) int (an index of :data:`FRAME_STATES`), ``covered`` (F,) bool: something of the
+        scene between the camera and a corner (``"robot"``; ray casts on the true state)."""
         times = np.asarray(self._times, dtype=float).reshape(-1, 2)
         return {"truth": np.asarray(self._truth, float).reshape(-1, 4, 2),
                 "detected": np.asarray(self._found, float).reshape(-1, 4, 2),
                 "render_ms": times[:, 0], "detect_ms": times[:, 1],
-                "state": np.asarray(self._state, dtype=np.int8)}
+                "state": np.asarray(self._state, dtype=np.int8),
+                "covered": np.asarray(self._covered, dtype=bool)}
 
     def accuracy(self) -> dict:
         """The run's detector accuracy against the true projection [px]: corner error over all
         corners and per corner (mean, p95, max), centre error; frames captured, lost (every
-        missing frame), occluded (hidden by the arm), hidden (the ``drop`` fraction); render
+        missing frame), occluded (not found and covered by the arm), hidden (the ``drop``
+        fraction), covered (the arm between the camera and a corner) and of them found; render
         and detection times per frame [ms] (median, p95, max)."""
         f = self.frames()
         err = np.linalg.norm(f["detected"] - f["truth"], axis=2)  # (F, 4), NaN when missing
@@ -204,7 +210,9 @@ class MarkerCamera(CameraFrames):
         return {"detector": self.marker.dictionary, "render": self.render_kind,
                 "features": self.features, "frames": int(f["state"].size),
                 "lost": int(counts[1:].sum()), "occluded": int(counts[2]),
-                "hidden": int(counts[3]), "corner_error_px": _stats(err),
+                "hidden": int(counts[3]), "covered": int(f["covered"].sum()),
+                "covered_but_detected": int((f["covered"] & ok).sum()),
+                "corner_error_px": _stats(err),
                 "per_corner_error_px": [_stats(err[:, i]) for i in range(4)],
                 "centre_error_px": _stats(centre_err),
                 "render_ms": timing(f["render_ms"]), "detect_ms": timing(f["detect_ms"]),
