@@ -94,7 +94,7 @@ def test_panda_converges_through_the_detector_at_30_hz_with_one_frame_latency(ki
 
 def test_vision_needs_one_feature_point_and_cli_flags_are_checked(tmp_path):
     robot3 = load_robot("panda", features=[[0, 0, 0.1], [0.1, 0, 0.05]])
-    with pytest.raises(InputError, match="track 1 feature point"):
+    with pytest.raises(InputError, match="centre: one feature point"):
         run_scenario(arm_scenario(robot3, duration=1.0), "kinematic", vision="aruco")
     rc = main(["run", "--robot", "panda", "--vision", "aruco", "--noise-px", "1",
                "--out", str(tmp_path), "--quiet", "--no-plots"])
@@ -129,3 +129,78 @@ def test_hidden_frames_are_lost_counted_and_the_loop_holds(tmp_path):
     # the loop counts the lost frames delivered by the end (one frame of latency)
     assert acc["lost"] - 1 <= meta["missed_frames"] <= acc["lost"]
     assert res.summary()["final_error_px"] < 2.0
+
+
+def test_apriltag_marker_corners_as_features_through_the_tag_warp():
+    """`features="marker"`: the four corners are the measurement (8,), in the detector's order,
+    for AprilTag 36h11 too; the scenario's feature points are the marker's corners."""
+    from visadapt.experiments.servo_runs import marker_scenario
+    from visadapt.vision import VisionSettings
+
+    robot, sc = panda()
+    settings = VisionSettings(detector="apriltag", features="marker", latency_frames=0)
+    sc4, marker = marker_scenario(sc.with_(duration=1.0), settings)
+    assert sc4.robot.n_features == 4 and np.allclose(sc4.robot.features, marker.corners())
+    assert marker.dictionary == "apriltag_36h11" and marker.cells == 8
+    cam = MarkerCamera(sc4.robot, sc4.camera, marker, features="marker", latency_frames=0)
+    cam.reset()
+    x = sc4.camera.project(sc4.robot.feature_positions(sc4.q0)).ravel()
+    meas = cam.capture(sc4.q0, x)
+    assert meas.shape == (8,) and np.abs(meas - x).max() < 0.6
+    frames = cam.frames()
+    assert frames["truth"].shape == (1, 4, 2) and np.allclose(frames["truth"].ravel(), x)
+    with pytest.raises(InputError, match="track the marker's 4 corners.*marker_scenario"):
+        run_scenario(sc.with_(duration=0.1), "kinematic", vision=settings)
+    with pytest.raises(InputError, match="moves the feature points"):
+        run_scenario(sc.with_(duration=0.1), "kinematic", vision="aruco", render="robot")
+
+
+def test_scenario_file_vision_table(tmp_path):
+    from visadapt.errors import ScenarioError
+    from visadapt.experiments.scenarios.config import load_scenario_file
+
+    sc, opts = load_scenario_file("examples/ur5_occlusion.toml")
+    v, marker = opts["vision"], opts["marker"]
+    assert v.render == "robot" and v.features == "marker" and v.camera_hz == 30.0
+    assert sc.robot.n_features == 4 and np.allclose(sc.robot.features, marker.corners())
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[robot]\nname = "ur5"\n[vision]\nrender = "photo"\n')
+    with pytest.raises(ScenarioError, match="vision.*photo.*tag, robot"):
+        load_scenario_file(str(bad))
+    bad.write_text('[robot]\nname = "ur5"\n[vision]\ndictionary = "9x9_1"\n')
+    with pytest.raises(ScenarioError, match="unknown marker dictionary"):
+        load_scenario_file(str(bad))
+
+
+@pytest.mark.slow
+def test_cli_rendered_scene_with_marker_corners_writes_frames_and_video(tmp_path, capsys):
+    """`--render robot --features marker --video`: the arm drawn by MuJoCo, four corners as
+    features; the summary counts lost and occluded frames, vision_frames.npz holds the truth
+    beside the detector's corners, the clip has every frame."""
+    cv2 = pytest.importorskip("cv2")
+    pytest.importorskip("mujoco")
+    video = tmp_path / "clip.mp4"
+    rc = main(["run", "--robot", "panda", "--vision", "aruco", "--render", "robot",
+               "--features", "marker", "--camera-hz", "30", "--latency-frames", "1",
+               "--controller", "kinematic", "--duration", "1", "--quiet", "--no-plots",
+               "--out", str(tmp_path / "out"), "--video", str(video)])
+    assert rc == 0
+    assert "detector on 31 frames (0 lost, 0 occluded)" in capsys.readouterr().out
+    import json
+
+    folder = tmp_path / "out" / "kinematic"
+    s = json.loads((folder / "summary.json").read_text())
+    assert s["lost_frames"] == 0 and s["occluded_frames"] == 0
+    assert s["detector_corner_error_px"]["max"] < 1.0 and s["render_ms_per_frame"]["median"] > 0
+    f = np.load(folder / "vision_frames.npz")
+    assert f["truth"].shape == f["detected"].shape == (31, 4, 2) and (f["state"] == 0).all()
+    assert np.linalg.norm(f["detected"] - f["truth"], axis=2).max() < 1.0
+    cap = cv2.VideoCapture(str(video))
+    assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 31
+
+
+def test_cli_vision_flags_need_vision(tmp_path):
+    for extra in (["--render", "robot"], ["--features", "marker"], ["--video", "x.mp4"]):
+        rc = main(["run", "--robot", "panda", "--duration", "0.1", "--quiet", "--no-plots",
+                   "--out", str(tmp_path), *extra])
+        assert rc == 2, extra

@@ -120,9 +120,10 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
 
     n_points = 4 if settings.features == "marker" else 1
     if robot.n_features != n_points:
-        raise InputError(f"vision runs measuring the marker's {settings.features} track "
-                         f"{n_points} feature point(s) (the robot has {robot.n_features}; "
-                         "see marker_scenario)")
+        what = "4 corners: four feature points" if n_points == 4 else "centre: one feature point"
+        raise InputError(f"vision runs with features={settings.features!r} track the marker's "
+                         f"{what}; the robot has {robot.n_features} (build the scenario with "
+                         "marker_scenario)")
     if marker is None:
         if settings.changes_features():
             raise InputError("this vision setting moves the feature points: build the scenario "

@@ -139,6 +139,29 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
                           "s is lost [s]"),
         "seed": ("integer", "0", "seed of the noise and the dropouts"),
     },
+    "vision": {
+        "detector": ("`aruco` or `apriltag`", "aruco", "measure through a rendered marker "
+                     "on the end effector, detected by OpenCV (see docs/vision.md)"),
+        "dictionary": ("string", "4x4_50 (aruco), apriltag_36h11 (apriltag)",
+                       "the marker's dictionary, e.g. `6x6_250`"),
+        "refine": ("`subpix`, `contour`, `apriltag` or `none`", "subpix",
+                   "the detector's corner refinement"),
+        "render": ("`tag` or `robot`", "tag", "the tag warped alone (fast), or the MuJoCo "
+                   "scene with the arm (the arm can hide the marker)"),
+        "features": ("`centre` or `marker`", "centre", "the marker's centre (one point) or "
+                     "its four corners (the detector's order) as the feature points"),
+        "camera_hz": ("number > 0", "30", "camera frame rate [Hz]"),
+        "latency_frames": ("integer >= 0", "1", "the frame delivered is k frames old"),
+        "noise": ("number >= 0", "0", "Gaussian noise on the rendered frames [grey levels]"),
+        "exposure": ("number >= 0", "0", "`robot`: motion blur over this exposure [s]"),
+        "exposure_noise": ("number >= 0", "0", "`robot`: per-frame gain noise (relative std)"),
+        "marker_side": ("number > 0", "0.08", "the marker's black square [m]"),
+        "marker_id": ("integer >= 0", "0", "the tag's id in its dictionary"),
+        "standoff": ("number", "0.12 (robot), 0 (tag)", "the marker's centre this far from "
+                     "the first feature point towards the camera [m]"),
+        "drop": ("number in [0, 1)", "0", "fraction of frames with the marker hidden"),
+        "seed": ("integer", "0", "seed of the noise, the exposure noise and the drops"),
+    },
 }
 
 
