@@ -24,6 +24,12 @@ if [ "$dev" = 1 ] && ! command -v chromium >/dev/null 2>&1; then
   $SUDO apt-get update -q
   $SUDO apt-get install -y -q chromium
 fi
+if [ "$dev" = 1 ] && ! { ldconfig -p | grep -q 'libEGL.so.1' && ls /usr/lib/*/dri/swrast_dri.so >/dev/null 2>&1; }; then
+  # Mesa's EGL and its CPU driver render MuJoCo scenes offscreen (MUJOCO_GL=egl, --render robot).
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO apt-get update -q
+  $SUDO apt-get install -y -q libegl1 libegl-mesa0 libgl1-mesa-dri
+fi
 [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install -q -c constraints.txt pip
 if [ "$dev" = 1 ]; then extras="dev,fast,mujoco,vision"; what="runtime + test extras"

@@ -204,3 +204,34 @@ def test_cli_vision_flags_need_vision(tmp_path):
         rc = main(["run", "--robot", "panda", "--duration", "0.1", "--quiet", "--no-plots",
                    "--out", str(tmp_path), *extra])
         assert rc == 2, extra
+
+
+@pytest.mark.slow
+def test_the_laws_ride_through_the_forearm_covering_the_marker():
+    """The UR5 occlusion scenario (kinematic law, 15 Hz, 14 s): the forearm covers the marker
+    mid-task; every frame without a detection is one the arm covers (counted exactly, as
+    occluded), the loop misses them (within the latency), its estimates stand still while
+    the measurement is missing, and it tracks again after the occlusion."""
+    from visadapt.experiments.scenarios.config import load_scenario_file
+    from visadapt.experiments.servo_runs import run_scenario as run_vision
+
+    sc, opts = load_scenario_file("examples/ur5_occlusion.toml")
+    settings = opts["vision"]
+    res = run_vision(sc.with_(duration=14.0), "kinematic", vision=settings, camera_hz=15.0,
+                     marker=opts["marker"])
+    f, acc, s = res.vision_frames, res.metadata["vision"], res.summary()
+    missing = f["state"] != 0
+    assert 20 <= missing.sum() == s["lost_frames"] == s["occluded_frames"] == acc["occluded"]
+    assert (f["covered"][missing]).all() and (f["state"][missing] == 2).all()
+    t_frames = np.arange(f["state"].size) / 15.0
+    assert 7.0 < t_frames[missing].min() and t_frames[missing].max() < 12.0
+    assert acc["lost"] - 1 <= res.metadata["missed_frames"] <= acc["lost"]
+    # from the delivery of the first missing frame (one frame late) to the next good one
+    j = np.flatnonzero(missing)
+    first, last = j.min(), j.max()
+    assert np.array_equal(j, np.arange(first, last + 1))  # one occlusion, no other loss
+    paused = (res.t > (first + 1) / 15.0 + 0.002) & (res.t < (last + 2) / 15.0 - 0.002)
+    est = res.estimates[paused]
+    assert paused.sum() > 1000 and np.array_equal(est, np.broadcast_to(est[0], est.shape))
+    e = res.error_norm
+    assert res.status == "ok" and e[res.t >= 13.0].max() < 3.0
