@@ -97,3 +97,22 @@ def test_bad_render_settings_are_refused():
         VisionSettings(exposure=0.01)
     with pytest.raises(InputError, match="does not belong"):
         VisionSettings(detector="apriltag", dictionary="4x4_50")
+
+
+def test_motion_blur_and_exposure_noise_are_seeded_and_change_the_frame():
+    robot, sc, cam, marker, scene = panda_scene()
+    still = scene.render(sc.q0)
+    dq = np.zeros(robot.nv)
+    dq[0] = 1.0  # [rad/s]
+    try:
+        scene.exposure, scene.exposure_noise = 0.02, 0.05
+        scene.reset()
+        a = scene.render(sc.q0, dq, blur_px=6.0)
+        scene.reset()
+        b = scene.render(sc.q0, dq, blur_px=6.0)
+        c = scene.render(sc.q0, dq, blur_px=6.0)
+    finally:
+        scene.exposure, scene.exposure_noise = 0.0, 0.0
+    assert np.array_equal(a, b) and not np.array_equal(b, c)  # seeded: the gain per frame
+    assert np.abs(a.astype(int) - still).max() > 30  # the moving arm smears
+    assert np.array_equal(scene.render(sc.q0), still)
