@@ -116,3 +116,17 @@ def test_motion_blur_and_exposure_noise_are_seeded_and_change_the_frame():
     assert np.array_equal(a, b) and not np.array_equal(b, c)  # seeded: the gain per frame
     assert np.abs(a.astype(int) - still).max() > 30  # the moving arm smears
     assert np.array_equal(scene.render(sc.q0), still)
+
+
+@pytest.mark.slow
+def test_the_vision_bench_script_runs(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, os.path.join(root, "scripts", "vision_bench.py"), "2"],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    rows = [r for r in out.stdout.splitlines() if r.startswith("| panda") or r.startswith("| ur5")]
+    assert len(rows) == 5 and all("| 0 |" in r for r in rows)  # nothing lost
