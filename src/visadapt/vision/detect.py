@@ -8,7 +8,8 @@ One detector for every image the package sees (a rendered frame or a live camera
   ``"DICT_4X4_50"`` spelling is accepted too), an unknown one raising
   :class:`UnknownDictionary` with the valid names;
 * sub-pixel corner refinement (``"subpix"``, default: ``cv2.cornerSubPix`` on the square's
-  corners; ``"contour"``, ``"apriltag"`` or ``"none"`` as OpenCV offers them), with
+  corners, its window at most 4 px and 0.7 of a tag cell so that it stays on the border;
+  ``"contour"``, ``"apriltag"`` or ``"none"`` as OpenCV offers them), with
   ``minDistanceToBorder = 0`` (a clean marker that touches the image border is otherwise
   missed);
 * optional undistortion of the detected corners with nominal intrinsics ``K`` (3, 3) [px] and
@@ -49,6 +50,10 @@ DICTIONARIES = {
     **{f"apriltag_{f}": f"DICT_APRILTAG_{f}" for f in ("16h5", "25h9", "36h10", "36h11")},
 }
 
+#: the sub-pixel refinement window's half-size: at most this many pixels ...
+REFINE_WINDOW_PX = 4
+#: ... and at most this fraction of a tag cell (the window stays on the square's border)
+REFINE_WINDOW_CELLS = 0.7
 #: corner refinement methods: visadapt's name -> OpenCV's ``CORNER_REFINE_*`` suffix
 REFINEMENTS = {"subpix": "SUBPIX", "contour": "CONTOUR", "apriltag": "APRILTAG", "none": "NONE"}
 
@@ -150,6 +155,11 @@ class MarkerDetector:
         params = cv2.aruco.DetectorParameters()
         params.cornerRefinementMethod = getattr(cv2.aruco, "CORNER_REFINE_" + REFINEMENTS[refine])
         params.minDistanceToBorder = 0
+        # the refinement window: 0.7 of a tag cell, at most 4 px (OpenCV's default, 0.3 cell
+        # and 5 px, reaches into the tag's inner cells of a 36h11 tag 40 px wide: 0.45 px
+        # mean corner error instead of 0.2; scripts/vision_bench.py measures it)
+        params.cornerRefinementWinSize = REFINE_WINDOW_PX
+        params.relativeCornerRefinmentWinSize = REFINE_WINDOW_CELLS
         self._cv2 = cv2
         self._detector = cv2.aruco.ArucoDetector(opencv_dictionary(self.dictionary), params)
 
