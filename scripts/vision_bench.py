@@ -3,6 +3,11 @@ true projection: the Panda and the UR5 scenes (MuJoCo, ``--render robot``) and t
 (``--render tag``), ArUco 4x4_50 and AprilTag 36h11, over random poses near the start.
 
     python scripts/vision_bench.py [frames]      (default 60 frames per case)
+    python scripts/vision_bench.py --floor       the loop's floor without vision
+
+``--floor``: the same marker-corner scenarios (Panda ArUco, UR5 AprilTag, the UR5 occlusion
+file) through the servo loop fed the TRUE image at 30 Hz, one frame late (no rendering, no
+detector, no occlusion): what the camera's timing alone leaves of the RMS error.
 """
 
 from __future__ import annotations
@@ -52,7 +57,42 @@ def bench(name: str, detector: str, kind: str, frames: int) -> dict:
             "corner_max_px": float(e.max())}
 
 
+def floor() -> None:
+    from visadapt.experiments.scenarios.base import record_scenario
+    from visadapt.experiments.scenarios.config import load_scenario_file
+    from visadapt.experiments.servo_runs import make_any_plant, marker_scenario
+    from visadapt.laws import CONTROLLERS
+    from visadapt.runtime.frames import CameraFrames
+    from visadapt.servo.loop import ServoLoop
+    from visadapt.servo.run import run_servo
+
+    root = __file__.rsplit("/scripts/", 1)[0]
+    cases = []
+    for name, detector in (("panda", "aruco"), ("ur5", "apriltag")):
+        robot = load_robot(name, features=[[0.0, 0.0, 0.1]])
+        settings = VisionSettings(detector=detector, render="robot", features="marker")
+        cases.append((f"{name} {detector}", marker_scenario(arm_scenario(robot), settings)[0]))
+    cases.append(("ur5_occlusion.toml", load_scenario_file(f"{root}/examples/ur5_occlusion.toml")[0]))
+    print("| scenario | law | RMS last 5 s px | status |")
+    print("|---|---|---|---|")
+    for label, sc in cases:
+        for kind in CONTROLLERS:
+            plant = make_any_plant("pinocchio", sc.robot, CONTROLLERS[kind].command_kind,
+                                   sc.torque_limits, sc.integrator_step)
+            servo = ServoLoop.from_scenario(sc, kind, between_frames="predict",
+                                            velocity_filter=0.15)
+            res = run_servo(servo, plant, sc.camera, sc.duration, sc.q0, sc.dq0,
+                            sensor=CameraFrames(30.0, 1))
+            record_scenario(res, sc)
+            s = res.summary()
+            print(f"| {label} | {kind} | {s['rms_error_last_5s_px']:.3f} | {s['status']} |",
+                  flush=True)
+
+
 def main() -> None:
+    if sys.argv[1:] == ["--floor"]:
+        floor()
+        return
     frames = int(sys.argv[1]) if len(sys.argv) > 1 else 60
     print("| case | render ms | detect ms | lost | corner error mean / p95 / max px |")
     print("|---|---|---|---|---|")
