@@ -41,6 +41,13 @@ Every section and key is optional except ``[robot]`` (``name`` or ``urdf``). Exa
     period = 6.0                    # [s]
     start_offset = 40.0             # initial image error [px]
 
+    [loop]                          # robust mode's loop (paper mode: refused)
+    predict_image = true            # latency compensation of every frame
+    observer_tau = 0.05             # image observer time constant [s] (0: off)
+    observer_bias = true
+    torque_stop = 10.0              # x the effort limits (0: off)
+    governor = 0.0                  # reference governor (0: off)
+
     [run]
     duration = 20.0
     timing = "sampled"              # or "continuous"
@@ -72,6 +79,7 @@ from ...regressors.unknowns import (
     kinematics_generic,
     kinematics_known,
 )
+from ...runtime.options import LoopOptions
 from ..limits import check_run_size
 from ..realism import SENSING_KEYS, control_period, integrator_step_for, sensor_model
 from .base import Scenario
@@ -88,7 +96,7 @@ from .fields import (
     _str,
     _strings,
     _vec,
-    vision_table,
+    vision_robot,
 )
 from .generic import EstimateErrors, arm_scenario
 from .start_pose import default_camera, home_configuration
@@ -109,6 +117,7 @@ SCHEMA = {
             "torque_scale", "out"},
     "sensing": SENSING_KEYS,
     "vision": VISION_KEYS,
+    "loop": {"predict_image", "observer_tau", "observer_bias", "torque_stop", "governor"},
 }
 GAIN_KEYS = {"alpha", "K", "K1", "Gamma_d", "Gamma_z", "Gamma_perp"}
 
@@ -117,8 +126,7 @@ def load_scenario_file(path: str, allow_outside: bool = False, vision=None) -> t
     """Read a TOML scenario; returns (scenario, run options {"controllers", "timing", "out"}).
 
     Paths in the file (``robot.urdf``, ``robot.package_dirs``, ``run.out``) are resolved
-    against the file's folder and must stay below it unless ``allow_outside``; ``vision``:
-    see :func:`scenario_from_dict`.
+    against the file's folder and must stay below it unless ``allow_outside``.
     """
     import tomllib
 
@@ -150,18 +158,12 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
 
     Every key is checked before use: a bad one raises :class:`ScenarioError` naming the key,
     what was given and what is valid; paths resolve against ``base_dir`` and stay below it
-    unless ``allow_outside``. The [vision] table (passed through ``vision(settings)`` when
-    given, e.g. to apply command-line flags) mounts the marker on the first feature point at
-    q0; its measurement's feature points (the marker's corners or centre) replace the robot's.
+    unless ``allow_outside``; [vision] and ``vision``: :func:`.fields.vision_robot`.
     """
     _check_sections(cfg)
     robot = _robot(cfg.get("robot"), base_dir, allow_outside)
     q0, camera = _start_and_camera(cfg.get("robot"), cfg.get("camera", {}), robot)
-    settings = vision_table(cfg.get("vision"))
-    settings = vision(settings) if vision is not None else settings
-    marker = None if settings is None else settings.marker_for(robot, camera, q0)
-    if settings is not None and settings.changes_features():
-        robot = settings.robot_for(robot, marker)
+    settings, marker, robot = vision_robot(cfg.get("vision"), vision, robot, camera, q0)
     image = _image_regressor(cfg.get("unknowns", {}), robot, camera)
     est = cfg.get("estimates", {})
     ctrl = cfg.get("controller", {})
@@ -184,6 +186,7 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         gains=None, trajectory=trajectory,
     )
     scenario = _with_gain_overrides(scenario, over)
+    scenario = _with_loop(scenario, cfg.get("loop", {}))
     check_run_size(scenario)
     options = {
         "controllers": list(CONTROLLERS) if kind == "all" else [kind],
@@ -191,8 +194,7 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         "out": _path(run_t, "run", "out", base_dir, allow_outside),
         "run_extra": run_extra,
         "sensing": sensing,
-        "vision": settings,
-        "marker": marker,
+        "vision": settings, "marker": marker,
     }
     return scenario, options
 
@@ -206,7 +208,11 @@ def _check_sections(cfg) -> None:
             raise ScenarioError(short(section, 60)[1:-1], "unknown section",
                                 ", ".join(f"[{s}]" for s in SCHEMA))
     for section, keys in SCHEMA.items():
-        _check_keys(section, cfg.get(section, {}), keys)
+        table = cfg.get(section, {})
+        for key in SCHEMA["loop"] & set(table if isinstance(table, dict) else ()) - keys:
+            raise ScenarioError(f"{section}.{key}", "an option of the loop, not of "
+                                f"[{section}]", f"[loop] {key} = ...")
+        _check_keys(section, table, keys)
 
 
 def _robot(rob, base_dir: str, allow_outside: bool) -> RobotModel:
@@ -301,6 +307,27 @@ def _with_gain_overrides(scenario: Scenario, over: dict) -> Scenario:
     except InputError as exc:
         raise ScenarioError("controller.gains", str(exc)) from None
     return scenario.with_(gains=gains)
+
+
+def _with_loop(scenario: Scenario, table: dict) -> Scenario:
+    """The scenario with the [loop] table's options (robust mode's loop; a [loop] key in
+    paper mode is refused: the paper's loop has none of them)."""
+    if not table:
+        return scenario
+    if scenario.mode != "robust":
+        key = next(iter(table))
+        raise ScenarioError(f"loop.{key}", "paper mode runs the paper's loop (all off)",
+                            "[loop] keys with [controller] mode = 'robust'")
+    values = {}
+    for key in ("predict_image", "observer_bias"):
+        if key in table:
+            values[key] = _bool(table, "loop", key, True)
+    for key in ("observer_tau", "torque_stop", "governor"):
+        if key in table:
+            values[key] = _num(table, "loop", key, nonnegative=True)
+    if not values.get("governor", 0.0) < 1.0:
+        raise ScenarioError("loop.governor", f"got {values['governor']}", "a number in [0, 1)")
+    return scenario.with_(loop=LoopOptions.robust(**values))
 
 
 def _sensing_and_actuation(cfg: dict, run_t: dict) -> tuple[float, dict, dict]:

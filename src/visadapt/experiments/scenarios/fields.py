@@ -178,3 +178,16 @@ def vision_table(table):
         return VisionSettings(**kw)
     except InputError as exc:
         raise ScenarioError("vision", str(exc)) from None
+
+
+def vision_robot(table, hook, robot, camera, q0):
+    """``(settings, marker, robot)`` of a scenario's [vision] table: the settings (passed
+    through ``hook(settings)`` when given, e.g. to apply command-line flags; None without
+    vision), the marker mounted on the first feature point facing ``camera`` at ``q0``, and
+    the robot with the feature points the measurement delivers (its corners or centre)."""
+    settings = vision_table(table)
+    settings = hook(settings) if hook is not None else settings
+    if settings is None:
+        return None, None, robot
+    marker = settings.marker_for(robot, camera, q0)
+    return settings, marker, settings.robot_for(robot, marker) if settings.changes_features() else robot
