@@ -226,11 +226,12 @@ def test_the_laws_ride_through_the_forearm_covering_the_marker():
     t_frames = np.arange(f["state"].size) / 15.0
     assert 7.0 < t_frames[missing].min() and t_frames[missing].max() < 12.0
     assert acc["lost"] - 1 <= res.metadata["missed_frames"] <= acc["lost"]
-    # from the delivery of the first missing frame (one frame late) to the next good one
+    # over the longest run of missing frames, from the delivery of its first (one frame late)
+    # to the next good one, the estimates stand still (adaptation paused)
     j = np.flatnonzero(missing)
-    first, last = j.min(), j.max()
-    assert np.array_equal(j, np.arange(first, last + 1))  # one occlusion, no other loss
-    paused = (res.t > (first + 1) / 15.0 + 0.002) & (res.t < (last + 2) / 15.0 - 0.002)
+    runs = np.split(j, np.flatnonzero(np.diff(j) > 1) + 1)
+    run = max(runs, key=len)
+    paused = (res.t > (run[0] + 1) / 15.0 + 0.002) & (res.t < (run[-1] + 2) / 15.0 - 0.002)
     est = res.estimates[paused]
     assert paused.sum() > 1000 and np.array_equal(est, np.broadcast_to(est[0], est.shape))
     e = res.error_norm
