@@ -10,13 +10,56 @@ order.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
-from ..errors import InputError, JointNotFound, ShapeError
+from ..errors import InputError, JointNotFound, NonFiniteInput, ShapeError
 
-__all__ = ["JointMap"]
+__all__ = ["JointMap", "measured_configuration", "measured_velocity"]
+
+_F64 = np.dtype(float)
+
+
+def measured_configuration(robot, joints, q) -> np.ndarray:
+    """The model configuration (nq,) of a measured ``q``: driver angles through ``joints``
+    (a :class:`JointMap`), else the configuration itself, or one angle per DOF (nv,) when
+    nq != nv.
+
+    Raises:
+        ShapeError, NonFiniteInput."""
+    if joints is not None:
+        return joints.configuration(q)
+    model = robot.model
+    a = np.asarray(q, dtype=float)
+    if a.shape == (model.nq,):
+        out = a  # used within the call only (the log copies it)
+    elif model.nq != model.nv and a.shape == (model.nv,):
+        out = robot.configuration(a)
+    else:
+        raise ShapeError("q", (model.nq,), a.shape)
+    if not math.isfinite(out.dot(out)):
+        raise NonFiniteInput("q")
+    return out
+
+
+def measured_velocity(robot, joints, dq) -> np.ndarray:
+    """The model's ``dq`` (nv,) [rad/s] of a measured joint velocity (through ``joints``).
+
+    Raises:
+        ShapeError, NonFiniteInput."""
+    if joints is not None:
+        out = joints.velocity(dq)
+    elif type(dq) is np.ndarray and dq.dtype == _F64 and dq.shape == (robot.nv,):
+        out = dq
+    else:
+        out = np.asarray(dq, dtype=float)
+        if out.shape != (robot.nv,):
+            raise ShapeError("dq", (robot.nv,), out.shape)
+    if not math.isfinite(out.dot(out)):
+        raise NonFiniteInput("dq")
+    return out
 
 
 class JointMap:
@@ -40,7 +83,11 @@ class JointMap:
         self.model_names = tuple(model.names[1:])
         missing = [n for n in self.model_names if n not in names]
         if missing:
-            raise JointNotFound(missing[0], names)
+            err = JointNotFound(missing[0], names)
+            err.args = (f"the model's joint {missing[0]!r} is not among the driver's joints "
+                        f"{list(names)} (the model's: {list(self.model_names)}; give the "
+                        "driver's names for every model joint)",)
+            raise err
         self.n_driver = len(names)
         self.nq, self.nv = model.nq, model.nv
         # per model joint: index in the driver's arrays, q index, v index, continuous?

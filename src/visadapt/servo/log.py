@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from ..errors import InputError
 from ..runtime.recorder import Recorder, joint_limit_violation, outside_image
 
 __all__ = ["ServoLog", "log_result", "judged_status"]
@@ -124,10 +125,25 @@ class ServoLog:
         return rec
 
 
-def log_result(servo):
+def counters(servo) -> dict:
+    """A :class:`~visadapt.servo.ServoLoop`'s counters: frames received, missed, out of
+    order (captured before the previous good frame: skipped), stale control instants,
+    clipped updates; with the supervisor, outlier frames dropped and limited updates."""
+    f = servo.frames
+    return {"updates": getattr(servo, "updates", 0), "frames": f.frames,
+            "missed_frames": f.missed, "out_of_order_frames": f.out_of_order,
+            "stale_steps": f.stale_steps,
+            "clipped_updates": getattr(servo, "clipped_updates", 0),
+            **(servo.safety.counters() if servo.safety is not None else {})}
+
+
+def log_result(servo, checked: bool = False):
     """A started :class:`~visadapt.servo.ServoLoop`'s log as a
     :class:`~visadapt.sim.SimulationResult` (its metadata: the loop's law, robot,
-    timing, limits and counters)."""
+    timing, limits and counters); ``checked``: InputError without a log or a row."""
+    if checked and (servo.log is None or not servo._started or servo.log.rows == 0):
+        raise InputError("no log: the loop was built with record=False or has not been "
+                         "updated since start()")
     log, robot = servo.log, servo.robot
     rec = log.recorder()
     n = log.rows
