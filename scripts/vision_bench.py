@@ -20,7 +20,7 @@ import numpy as np
 from visadapt import load_robot
 from visadapt.experiments.scenarios.generic import arm_scenario
 from visadapt.vision import MarkerDetector, VisionSettings, render
-from visadapt.vision.render import SceneRenderer
+from visadapt.vision.scene import SceneRenderer
 
 
 def bench(name: str, detector: str, kind: str, frames: int) -> dict:

@@ -108,7 +108,7 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
         raise InputError(f"unknown controller {kind!r}; valid: {', '.join(CONTROLLERS)}")
     cmd_kind = CONTROLLERS[kind].command_kind
     if settings is not None and settings.render == "robot":
-        from ..vision.render import prepare_gl
+        from ..vision.scene import prepare_gl
 
         prepare_gl()  # before the MuJoCo plant imports mujoco
     the_plant = make_any_plant(plant, robot, cmd_kind, scenario.torque_limits,

@@ -8,7 +8,7 @@ imported only when a marker is rendered or detected. :class:`Marker` is the phys
 (sub-pixel corners, optional undistortion);
 :class:`MarkerCamera` is the camera of a simulated run: it renders and detects every frame
 and reports the marker's centre or corners (NaN when it is missing), late by its latency;
-:class:`VisionSettings` the checked options of such a run. :mod:`.render` draws the arm's
+:class:`VisionSettings` the checked options of such a run. :mod:`.scene` draws the arm's
 scene with MuJoCo (imported only for ``render="robot"``).
 """
 

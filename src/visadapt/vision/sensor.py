@@ -6,7 +6,7 @@ detects the marker in it (:class:`~visadapt.vision.detect.MarkerDetector`). Two 
 
 * ``"tag"``: the tag alone warped onto a blank frame (:func:`~.marker.render`, fast; the arm
   is not drawn, nothing can hide the marker);
-* ``"robot"``: the scene MuJoCo renders (:class:`~visadapt.vision.render.SceneRenderer`: the
+* ``"robot"``: the scene MuJoCo renders (:class:`~visadapt.vision.scene.SceneRenderer`: the
   arm's meshes, the marker, a floor), where the arm can hide the marker.
 
 Two measurements (``features``): ``"centre"``, the marker's centre, the intersection of the
@@ -72,7 +72,7 @@ class MarkerCamera(CameraFrames):
         drop: fraction of frames in which the marker is hidden (never the first); seed.
         refine: the detector's corner refinement; render: "tag" or "robot";
         features: "centre" or "marker"; supersample: the tag warp's anti-aliasing;
-        scene: keyword arguments of :class:`~visadapt.vision.render.SceneRenderer`
+        scene: keyword arguments of :class:`~visadapt.vision.scene.SceneRenderer`
             (``exposure_noise``, ``exposure`` [s], ``shadows``, ``floor``).
         on_frame: called with every rendered frame (H, W) uint8 (e.g. a video writer).
     """
@@ -103,7 +103,7 @@ class MarkerCamera(CameraFrames):
         self.noise, self.supersample = float(noise), int(supersample)
         self.width, self.height = int(camera.width), int(camera.height)
         if render == "robot":
-            from .render import SceneRenderer
+            from .scene import SceneRenderer
 
             self.scene = SceneRenderer(robot, camera, marker, seed=seed, pixel_noise=noise,
                                        **(scene or {}))

@@ -121,7 +121,7 @@ class VisionSettings:
         return self.features == "marker" or self.marker_standoff != 0.0
 
     def scene(self) -> dict:
-        """The :class:`~visadapt.vision.render.SceneRenderer` options of these settings."""
+        """The :class:`~visadapt.vision.scene.SceneRenderer` options of these settings."""
         return {"exposure": self.exposure, "exposure_noise": self.exposure_noise}
 
     def to_dict(self) -> dict:

@@ -16,7 +16,7 @@ from visadapt import load_robot  # noqa: E402
 from visadapt.errors import InputError  # noqa: E402
 from visadapt.experiments.scenarios.generic import arm_scenario  # noqa: E402
 from visadapt.vision import MarkerCamera, MarkerDetector, VisionSettings  # noqa: E402
-from visadapt.vision.render import SceneRenderer, simplified  # noqa: E402
+from visadapt.vision.scene import SceneRenderer, simplified  # noqa: E402
 
 
 @functools.cache
