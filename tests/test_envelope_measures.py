@@ -11,6 +11,7 @@ from visadapt.experiments.envelope import Cell, build
 from visadapt.experiments.scenarios.base import run
 from visadapt.experiments.scenarios.generic import arm_scenario
 from visadapt.laws.tuning import dynamic_adaptation_gain
+from visadapt.laws.stage_records import DEAD_ZONE
 from visadapt.model.robot import load_robot
 
 
@@ -306,7 +307,7 @@ def test_noise_dead_zone_widens_only_for_a_conditioned_jacobian():
         noisy = state.with_image_noise(0.5)
         width = sc.robust.noise_dead_zone * math.sqrt(2 * sc.robot.n_features) * 0.5
         assert c.dead_zone(noisy) == (width if conditioned else before)
-        assert c._options(noisy)[0][-3] == c.dead_zone(noisy)  # the kernel's argument
+        assert c._options(noisy)[0][DEAD_ZONE] == c.dead_zone(noisy)  # the kernel's argument
         assert before == sc.robust.dead_zone
 
 
