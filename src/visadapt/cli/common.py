@@ -131,11 +131,12 @@ def actuation(sc, args, file_run: dict | None = None):
 
 
 def run_and_report(scenario, controllers, out, timing, plots, progress, title_prefix="",
-                    sensors=None, strict=None, guard=None, save_kw=None):
+                    sensors=None, strict=None, guard=None, save_kw=None, run_kw=None):
     """Run each law, save it into ``out`` (an entered :class:`visadapt.cli.outputs.OutputFolder`)
     and print the summary table; each law's status is noted on ``out`` (its exit code,
     :mod:`visadapt.cli.outcome`). Under ``guard`` a SIGINT/SIGTERM stops the law in progress,
-    saves its partial result (status "interrupted: ...") and raises Interrupted."""
+    saves its partial result (status "interrupted: ...") and raises Interrupted. ``run_kw``:
+    more keyword arguments of :func:`visadapt.sim.simulate` (e.g. ``servo_time_constant``)."""
     from ..experiments.scenarios.base import run, true_values
     from ..viz.plots import comparison_figure, controller_figures
 
@@ -145,7 +146,7 @@ def run_and_report(scenario, controllers, out, timing, plots, progress, title_pr
     for kind in controllers:
         with guard.during("simulating"):
             res = run(scenario, kind, timing=timing, progress=progress, sensors=sensors,
-                      controller_options=ctrl_kw, wrap=guard.wrap)
+                      controller_options=ctrl_kw, wrap=guard.wrap, **(run_kw or {}))
         interrupted = guard.mark(res)
         folder = out.sub(kind)
         with guard.during("saving") if not interrupted else nothing():

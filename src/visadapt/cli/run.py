@@ -10,7 +10,16 @@ from ..errors import InputError
 from ..laws.feature_rank import check_paper_law, rank_bound
 from ..model.catalog import DEFAULT_EE_FRAMES, UnknownRobotName
 from ..model.robot import load_robot
-from .args import NONNEGATIVE, POSITIVE, check_html, output_folder, precheck, save_options
+from .args import (
+    NONNEGATIVE,
+    POSITIVE,
+    SEED,
+    check_html,
+    number,
+    output_folder,
+    precheck,
+    save_options,
+)
 from .common import actuation, controller_names, run_and_report, sensor_settings, summary_table
 
 
@@ -72,9 +81,45 @@ def add_plant_flags(p) -> None:
     g.add_argument("--marker-side", type=POSITIVE, default=0.08, help="marker side [m]")
     g.add_argument("--hide-frames", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of camera frames with the marker hidden (lost frames)")
+    g = p.add_argument_group("what a real arm has and the model lacks (visadapt.sim.imperfections)")
+    g.add_argument("--plant-damping", type=NONNEGATIVE, default=None, metavar="N_M_S",
+                   help="viscous damping of every joint [N m s/rad] (--plant mujoco)")
+    g.add_argument("--plant-armature", type=NONNEGATIVE, default=None, metavar="KG_M2",
+                   help="rotor inertia added to every joint [kg m^2] (--plant mujoco)")
+    g.add_argument("--plant-friction", type=NONNEGATIVE, default=None, metavar="N_M",
+                   help="dry (Coulomb) friction of every joint [N m] (--plant mujoco)")
+    g.add_argument("--plant-inertia-error", type=number(float, lo=0.0, hi=0.9), default=None,
+                   metavar="FRACTION", help="every body's mass and inertia scaled by a seeded "
+                   "random factor in [1 - F, 1 + F] (--plant mujoco)")
+    g.add_argument("--plant-seed", type=SEED, default=None, help="seed of --plant-inertia-error")
+    g.add_argument("--servo-lag", type=NONNEGATIVE, default=None, metavar="SECONDS",
+                   help="time constant of the velocity servo executing the kinematic law's "
+                        "commands [s] (0: ideal; either plant)")
 
 
-def _run_plant_or_vision(args, sc, controllers, out, timing):
+_IMPERFECTION_FLAGS = {"damping": "plant_damping", "armature": "plant_armature",
+                       "friction": "plant_friction", "inertia_error": "plant_inertia_error",
+                       "seed": "plant_seed", "servo_lag": "servo_lag"}
+
+
+def plant_imperfections(args, file_plant: dict | None = None):
+    """The :class:`~visadapt.sim.imperfections.PlantImperfections` of the ``--plant-*`` and
+    ``--servo-lag`` flags over the scenario file's ``[plant]`` values; the mechanical ones
+    need ``--plant mujoco`` (a typed error otherwise)."""
+    from ..sim.imperfections import PlantImperfections
+
+    values = dict(file_plant or {})
+    for key, flag in _IMPERFECTION_FLAGS.items():
+        if getattr(args, flag, None) is not None:
+            values[key] = getattr(args, flag)
+    imp = PlantImperfections(**values)
+    if imp.mechanical and args.plant != "mujoco":
+        raise InputError("--plant-damping/-armature/-friction/-inertia-error (or the file's "
+                         "[plant] values) are options of the MuJoCo plant: add --plant mujoco")
+    return imp
+
+
+def _run_plant_or_vision(args, sc, controllers, out, timing, imperfections):
     """``visadapt run --plant/--vision``: each law through :func:`visadapt.experiments.servo_runs.run_scenario`."""
     from ..experiments.servo_runs import run_scenario
 
@@ -91,7 +136,8 @@ def _run_plant_or_vision(args, sc, controllers, out, timing):
                            camera_hz=args.camera_hz or 30.0, latency_frames=args.latency_frames,
                            noise_px=args.image_noise, marker_side=args.marker_side,
                            drop=args.hide_frames,
-                           seed=args.sensor_seed, progress=not args.quiet)
+                           seed=args.sensor_seed, progress=not args.quiet,
+                           imperfections=imperfections)
         with args.guard.during("saving"):
             res.save(out.sub(kind), **save_options(args))
         rows.append(res.summary())
@@ -123,6 +169,7 @@ def cmd_run(args) -> int:
     # --vision: the marker camera's frames are timestamped and held at any rate (servo loop)
     precheck(sc, controllers, sensors=None if args.vision else sensors)
     html = check_html(args.html)
+    imperfections = plant_imperfections(args, opts.get("plant"))
     print(f"{sc.name}: n = {sc.robot.nv} DOF, {sc.robot.n_features} feature point(s), "
           f"m1 = {sc.image.m1}, m2 = {sc.image.m2}, p = {sc.dynamics.p}; law mode {sc.mode}, "
           f"timing mode {timing}, "
@@ -134,11 +181,12 @@ def cmd_run(args) -> int:
     print(ee_frame_note(sc.robot, source, named_in))
     with output_folder(args, opts["out"] or os.path.join("out", sc.name)) as out:
         if args.plant != "pinocchio" or args.vision:
-            results = _run_plant_or_vision(args, sc, controllers, out, timing)
+            results = _run_plant_or_vision(args, sc, controllers, out, timing, imperfections)
         else:
             results = run_and_report(sc, controllers, out, timing, not args.no_plots,
                                       progress=not args.quiet, sensors=sensors, guard=args.guard,
-                                      save_kw=save_options(args))
+                                      save_kw=save_options(args),
+                                      run_kw={"servo_time_constant": imperfections.servo_lag})
     if html or args.meshcat:
         _show(args, sc, results, controllers, html)
     return out.exit_code

@@ -17,6 +17,7 @@ from ..laws import CONTROLLERS
 from ..servo.loop import ServoLoop
 from ..servo.run import run_servo
 from ..sim import make_plant
+from ..sim.imperfections import PlantImperfections
 from ..sim.mujoco_plant import MujocoPlant
 from ..vision import MarkerCamera
 from .scenarios.base import record_scenario, run
@@ -28,13 +29,20 @@ VISION = (None, "aruco")
 
 
 def make_any_plant(name: str, robot, kind: str, torque_limits=None,
-                   integrator_step: float = 0.001, servo_time_constant: float = 0.0):
+                   integrator_step: float = 0.001, servo_time_constant: float = 0.0,
+                   imperfections: PlantImperfections | None = None):
     """The plant called ``name`` ("pinocchio" or "mujoco") for command ``kind``, integrated at
-    ``integrator_step`` [s] (``servo_time_constant`` [s]: the velocity servo's lag)."""
+    ``integrator_step`` [s] (``servo_time_constant`` [s]: the velocity servo's lag, or
+    ``imperfections.servo_lag`` if that is set; the mechanical ``imperfections`` need MuJoCo)."""
+    imp = imperfections or PlantImperfections()
+    lag = imp.servo_lag or servo_time_constant
     if name == "pinocchio":
-        return make_plant(robot, kind, torque_limits, servo_time_constant, integrator_step)
+        if imp.mechanical:
+            raise InputError("joint damping, armature, friction and inertia errors are options "
+                             "of the MuJoCo plant: add --plant mujoco")
+        return make_plant(robot, kind, torque_limits, lag, integrator_step)
     if name == "mujoco":
-        return MujocoPlant(robot, kind, torque_limits, servo_time_constant, integrator_step)
+        return MujocoPlant(robot, kind, torque_limits, lag, integrator_step, imp)
     raise InputError(f"unknown plant {name!r}; valid: {', '.join(PLANTS)}")
 
 
@@ -42,7 +50,7 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str |
                  camera_hz: float = 30.0, latency_frames: int = 1, noise_px: float = 0.0,
                  marker_side: float = 0.08, between_frames: str = "predict",
                  velocity_filter: float = 0.15, drop: float = 0.0, seed: int = 0,
-                 progress: bool = False):
+                 progress: bool = False, imperfections: PlantImperfections | None = None):
     """Run ``scenario`` with law ``kind`` on ``plant``, through ``vision`` (module docstring).
 
     Args:
@@ -53,6 +61,8 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str |
         drop: fraction of frames with the marker hidden (vision only; lost frames).
         between_frames, velocity_filter: the loop's handling of the frames (see
             :class:`~visadapt.servo.FrameTracker`).
+        imperfections: the plant's damping, armature, friction, inertia errors and servo
+            lag (:class:`~visadapt.sim.imperfections.PlantImperfections`).
 
     Returns:
         :class:`~visadapt.sim.SimulationResult` (truth from the true projection);
@@ -66,10 +76,11 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision: str |
         raise InputError(f"unknown controller {kind!r}; valid: {', '.join(CONTROLLERS)}")
     cmd_kind = CONTROLLERS[kind].command_kind
     the_plant = make_any_plant(plant, robot, cmd_kind, scenario.torque_limits,
-                               scenario.integrator_step)
+                               scenario.integrator_step, imperfections=imperfections)
     if vision is None:
         if plant == "pinocchio":
-            return run(scenario, kind, progress=progress)
+            lag = imperfections.servo_lag if imperfections is not None else 0.0
+            return run(scenario, kind, progress=progress, servo_time_constant=lag)
         return run(scenario, kind, progress=progress, plant=the_plant)
 
     if robot.n_features != 1:

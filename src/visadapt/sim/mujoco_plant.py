@@ -20,6 +20,10 @@ constant T: a computed-torque inner loop ``tau = M (command - dq) / T + bias`` c
 the start of every MuJoCo step and held over it, i.e. ``T ddq + dq = command`` as in
 :class:`~visadapt.sim.plant.VelocityPlant` but discrete at the step rate
 (``dq += (h/T)(command - dq)`` per step h).
+
+``imperfections`` (:class:`~visadapt.sim.imperfections.PlantImperfections`) then adds what
+a real arm has and the model lacks: joint damping, armature, dry friction, seeded inertia
+errors (their servo lag is this plant's ``servo_time_constant``).
 """
 
 from __future__ import annotations
@@ -29,6 +33,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from ..errors import InputError, InvalidTiming
+from .imperfections import PlantImperfections, apply_imperfections
 from .plant import Plant, _limits
 
 __all__ = ["MujocoPlant", "mujoco_model"]
@@ -166,10 +171,13 @@ class MujocoPlant(Plant):
             scalar or one value per joint [N m].
         servo_time_constant: velocity plant: T [s] (0: ideal servo).
         integrator_step: MuJoCo's RK4 step [s]; control periods must be multiples of it.
+        imperfections: damping, armature, friction, inertia errors of the twin
+            (:class:`~visadapt.sim.imperfections.PlantImperfections`; None: none).
     """
 
     def __init__(self, robot, kind: str = "torque", torque_limits=None,
-                 servo_time_constant: float = 0.0, integrator_step: float = 0.001):
+                 servo_time_constant: float = 0.0, integrator_step: float = 0.001,
+                 imperfections: PlantImperfections | None = None):
         if kind not in ("torque", "velocity"):
             raise InputError(f"plant kind must be 'torque' or 'velocity', got {kind!r}")
         T = float(servo_time_constant)
@@ -185,7 +193,10 @@ class MujocoPlant(Plant):
                                 f"constant {T} s")
         self.time_constant = T
         self.mj_model = mujoco_model(robot, self.step)
+        self.imperfections = imperfections or PlantImperfections()
+        apply_imperfections(self.mj_model, self.imperfections, self.mujoco)
         self.mj_data = self.mujoco.MjData(self.mj_model)
+        self.mujoco.mj_setConst(self.mj_model, self.mj_data)
         d = self.mj_data  # its arrays, read once (each attribute access builds a new view)
         self._qpos, self._qvel, self._qfrc = d.qpos, d.qvel, d.qfrc_applied
         self.index = _JointIndex(robot, self.mj_model, self.mujoco)
@@ -293,4 +304,6 @@ class MujocoPlant(Plant):
             out["torque_limits"] = lim
         else:
             out["servo_time_constant_s"] = self.time_constant
+        if self.imperfections.mechanical:
+            out["imperfections"] = self.imperfections.describe()
         return out

@@ -48,6 +48,12 @@ Every section and key is optional except ``[robot]`` (``name`` or ``urdf``). Exa
     integrator_step = 0.001
     out = "out/panda"               # below this file's folder (default: ./out/<robot>)
 
+    [plant]                         # what the real arm has (visadapt.sim.imperfections)
+    damping = 0.0                   # [N m s/rad]; armature [kg m^2], friction [N m] as well
+    inertia_error = 0.3             # masses and inertias off by a seeded factor in [0.7, 1.3]
+    seed = 0
+    servo_lag = 0.2                 # velocity servo time constant [s]
+
 Paths (``robot.urdf``, ``robot.package_dirs``, ``run.out``) are resolved against the scenario
 file's folder and must stay below it (``--allow-outside-paths`` lifts that). Every value is
 checked before use (:mod:`visadapt.experiments.scenarios.fields`): a bad one is a
@@ -106,6 +112,7 @@ SCHEMA = {
     "run": {"duration", "timing", "control_period", "control_hz", "integrator_step",
             "torque_scale", "out"},
     "sensing": SENSING_KEYS,
+    "plant": {"damping", "armature", "friction", "inertia_error", "seed", "servo_lag"},
 }
 GAIN_KEYS = {"alpha", "K", "K1", "Gamma_d", "Gamma_z", "Gamma_perp"}
 
@@ -180,8 +187,20 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         "out": _path(run_t, "run", "out", base_dir, allow_outside),
         "run_extra": run_extra,
         "sensing": sensing,
+        "plant": _plant_table(cfg.get("plant", {})),
     }
     return scenario, options
+
+
+def _plant_table(table) -> dict:
+    """The [plant] values, checked (:class:`~visadapt.sim.imperfections.PlantImperfections`)."""
+    out = {k: _num(table, "plant", k, nonnegative=True) for k in
+           ("damping", "armature", "friction", "servo_lag") if k in table}
+    if "inertia_error" in table:
+        out["inertia_error"] = _num(table, "plant", "inertia_error", lo=0.0, hi=0.9)
+    if "seed" in table:
+        out["seed"] = _num(table, "plant", "seed", integer=True, lo=0, hi=2**63 - 1)
+    return out
 
 
 def _check_sections(cfg) -> None:
