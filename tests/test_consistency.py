@@ -32,6 +32,21 @@ def _gain(p, seed):
     return np.diag(10.0 ** rng.uniform(-2, 3, p)) + 0.1 * A @ A.T  # SPD, badly scaled
 
 
+def test_the_small_eigen_solver_and_cholesky_agree_with_lapack():
+    from visadapt.adaptation.small_solvers import positive_definite, symmetric_eigen4
+
+    rng = np.random.default_rng(1)
+    lam, V = np.empty(4), np.empty((4, 4))
+    for _ in range(20):
+        A = rng.standard_normal((4, 4))
+        A = A + A.T
+        symmetric_eigen4(A, lam, V)
+        assert np.allclose(lam, np.linalg.eigvalsh(A), atol=1e-12)
+        assert np.allclose(A @ V, V * lam, atol=1e-11) and np.allclose(V.T @ V, np.eye(4), atol=1e-12)
+        low = np.linalg.eigvalsh(A)[0]
+        assert positive_definite(A, -low + 1e-9) and not positive_definite(A, -low - 1e-9)
+
+
 def test_pseudo_inertia_is_the_second_moment_of_point_masses():
     rng = np.random.default_rng(0)
     r, m = rng.standard_normal((5, 3)), rng.uniform(0.1, 1.0, 5)
@@ -57,11 +72,9 @@ def test_the_urdf_is_inside_and_inconsistent_estimates_are_outside():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("backend", ["numpy", "numba"])
-def test_projection_lands_inside_and_never_moves_away_from_the_set(backend):
-    if backend == "numba":
-        pytest.importorskip("numba")
-    dyn, cs = panda_set(backend)
+def test_projection_lands_inside_and_never_moves_away_from_the_set():
+    pytest.importorskip("numba")  # (far outside: hundreds of cuts, slow in plain Python)
+    dyn, cs = panda_set("numba")
     truth = dyn.true_parameters()
     rng = np.random.default_rng(3)
     for trial in range(3):
@@ -112,3 +125,56 @@ def test_base_coordinates_are_refused():
     robot = load_robot("ur5", features=[[0.0, 0.0, 0.1]])
     with pytest.raises(InvalidParameterization, match="full coordinates"):
         ConsistentSet(DynamicRegressor(robot.model))
+
+
+def test_robust_torque_laws_keep_their_estimates_consistent_and_paper_mode_does_not_project():
+    from visadapt.experiments.scenarios.generic import arm_scenario
+
+    robot = load_robot("panda", features=[[0.0, 0.0, 0.1]])
+    sc = arm_scenario(robot, duration=1.0, dynamic_coordinates="full")
+    assert sc.dynamics.coordinates == "full" and sc.dynamics.names[9] == "panda_link1.Izz"
+    ctrl = sc.controller("transpose-jacobian")
+    state = ctrl.initial_state()
+    assert ctrl.consistent is not None and state.project is not None
+    rates = np.zeros(state.estimates.size)
+    rates[9] = -10.0  # panda_link1.Izz driven far below zero
+    after = state.advance(rates, 0.1)
+    a_d = after.estimates[:ctrl.p]
+    assert ctrl.consistent.contains(a_d) and not ctrl.consistent.contains((state.estimates + 0.1 * rates)[:ctrl.p])
+    assert np.array_equal(after.estimates[ctrl.p:], state.estimates[ctrl.p:])  # kinematic part untouched
+    paper = arm_scenario(robot, duration=1.0, mode="paper",
+                         dynamic_coordinates="full").controller("transpose-jacobian")
+    assert paper.dynamics.coordinates == "full" and paper.consistent is None
+    assert paper.initial_state().project is None
+
+
+def test_full_coordinate_gains_are_sized_over_the_workspace_not_the_start():
+    import pinocchio as pin
+
+    from visadapt.laws.tuning import dynamic_adaptation_gain, sizing_configurations
+
+    robot = load_robot("z1", features=[[0.0, 0.0, 0.1]])
+    dyn = DynamicRegressor(robot.model, coordinates="full")
+    data = robot.model.createData()
+    poses = [(q, pin.crba(robot.model, data, q).copy()) for q in sizing_configurations(robot)]
+    dq = np.full(robot.nv, 0.2)
+    gains = []
+    for q0 in sizing_configurations(robot, n=2, seed=5):
+        M = pin.crba(robot.model, data, q0).copy()
+        gains.append(np.diag(dynamic_adaptation_gain(dyn, q0, M, dq, 10.0, 3e3, poses=poses)))
+        at_start = np.diag(dynamic_adaptation_gain(dyn, q0, M, dq, 10.0, 3e3))
+        assert not np.allclose(at_start, gains[-1])  # the start pose alone: another metric
+    assert np.array_equal(gains[0], gains[1])
+
+
+def test_a_scenario_file_chooses_full_dynamic_coordinates():
+    from visadapt.errors import ScenarioError
+    from visadapt.experiments.scenarios.config import scenario_from_dict
+
+    sc, _ = scenario_from_dict({"robot": {"name": "ur5"}, "unknowns": {"dynamics": "full"},
+                                "run": {"duration": 1.0}})
+    assert sc.dynamics.coordinates == "full" and sc.dynamics.p == 60
+    base, _ = scenario_from_dict({"robot": {"name": "ur5"}, "run": {"duration": 1.0}})
+    assert base.dynamics.coordinates == "base"
+    with pytest.raises(ScenarioError, match="unknowns.dynamics"):
+        scenario_from_dict({"robot": {"name": "ur5"}, "unknowns": {"dynamics": "all"}})

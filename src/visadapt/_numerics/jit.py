@@ -31,6 +31,7 @@ from ..errors import InputError
 KERNEL_MODULES = (
     "visadapt._numerics.linalg",
     "visadapt.adaptation.modifications",
+    "visadapt.adaptation.small_solvers",
     "visadapt.adaptation.consistency",
     "visadapt.laws.robust",
     "visadapt.regressors.kinematic",

@@ -46,12 +46,18 @@ from __future__ import annotations
 import numpy as np
 
 from .._numerics.jit import kernel
+from .small_solvers import nonnegative_qp, positive_definite, symmetric_eigen4
 
-__all__ = ["ConsistentSet", "body_violation", "project_consistent", "pseudo_inertia"]
+__all__ = ["ConsistentSet", "body_violation", "consistent_set", "project_bodies",
+           "project_consistent", "pseudo_inertia"]
 
 #: Half-spaces at most per projection. An estimate one Euler step outside C needs one per
 #: violated body; the iteration stops as soon as every constraint holds to the tolerance.
 MAX_CUTS = 400
+#: The same for one body alone (a gain that couples no two bodies, :func:`project_bodies`).
+MAX_CUTS_BODY = 200
+#: Cuts tried first per body (an estimate one Euler step outside needs one or two).
+FEW_CUTS = 6
 
 #: Relative tolerance of "holds": ``lambda_min(J) >= -TOL * scale`` (scale: the body's
 #: ``m_max L^2`` [kg m^2]); the same for the two bounds.
@@ -97,6 +103,23 @@ def body_violation(pi: np.ndarray, m_max: float, L2: float, J: np.ndarray) -> fl
 
 
 @kernel
+def _inside(x: np.ndarray, m_max: np.ndarray, L2: np.ndarray, tol: float) -> bool:
+    """Whether every body of ``x`` meets its three constraints to ``tol`` x ``m_max L^2``."""
+    J = np.empty((4, 4))
+    for b in range(m_max.size):
+        lo = 10 * b
+        scale = m_max[b] * L2[b]
+        if x[lo] > m_max[b] * (1.0 + tol):
+            return False
+        if L2[b] * x[lo] - 0.5 * (x[lo + 4] + x[lo + 6] + x[lo + 9]) < -tol * scale:
+            return False
+        pseudo_inertia(x[lo:lo + 10], J)
+        if not positive_definite(J, tol * scale):
+            return False
+    return True
+
+
+@kernel
 def _violated_rows(x: np.ndarray, m_max: np.ndarray, L2: np.ndarray, tol: float,
                    G: np.ndarray, c: np.ndarray, k: int) -> int:
     """Append to ``G x >= c`` (rows from ``k`` on) every constraint ``x`` violates by more
@@ -104,12 +127,14 @@ def _violated_rows(x: np.ndarray, m_max: np.ndarray, L2: np.ndarray, tol: float,
     negative eigenvalue of J, the mass bound, the size bound. Returns the new row count
     (``k``: every constraint holds; no more rows than ``G`` has)."""
     J = np.empty((4, 4))
+    V = np.empty((4, 4))
+    lam = np.empty(4)
     row = np.empty(10)
     for b in range(m_max.size):
         lo = 10 * b
         scale = m_max[b] * L2[b]
         pseudo_inertia(x[lo:lo + 10], J)
-        lam, V = np.linalg.eigh(J)
+        symmetric_eigen4(J, lam, V)
         for n in range(4):  # v^T J(x) v >= 0 at each eigenvector of a negative eigenvalue
             if lam[n] < -tol * scale and k < c.size:
                 _eigen_row(V[:, n].copy(), row)
@@ -129,42 +154,6 @@ def _violated_rows(x: np.ndarray, m_max: np.ndarray, L2: np.ndarray, tol: float,
 
 
 @kernel
-def _dual_nnls(H: np.ndarray, r: np.ndarray, k: int, lam: np.ndarray) -> None:
-    """``lam[:k] >= 0`` minimising ``1/2 lam^T H lam - r^T lam`` (H = H[:k, :k] positive
-    semi-definite), by the active-set method of Lawson & Hanson, in place."""
-    lam[:k] = 0.0
-    free = np.zeros(k, dtype=np.bool_)
-    Hk = H[:k, :k].copy()
-    scale = max(1.0, np.abs(Hk).max())
-    for _ in range(3 * k + 10):
-        w = r[:k] - Hk @ lam[:k]
-        j, wmax = -1, 1e-13 * scale
-        for i in range(k):
-            if not free[i] and w[i] > wmax:
-                j, wmax = i, w[i]
-        if j < 0:
-            return
-        free[j] = True
-        for _inner in range(k + 1):
-            idx = np.nonzero(free)[0]
-            Hf = Hk[idx][:, idx] + 1e-14 * scale * np.eye(idx.size)
-            z = np.linalg.solve(Hf, r[idx])
-            if np.all(z > 0.0):
-                lam[:k] = 0.0
-                lam[idx] = z
-                break
-            t = 1.0  # step from lam towards z until a free multiplier reaches 0
-            for n in range(idx.size):
-                if z[n] <= 0.0:
-                    t = min(t, lam[idx[n]] / (lam[idx[n]] - z[n]))
-            for n in range(idx.size):
-                lam[idx[n]] += t * (z[n] - lam[idx[n]])
-                if lam[idx[n]] <= 1e-300:
-                    lam[idx[n]] = 0.0
-                    free[idx[n]] = False
-
-
-@kernel
 def project_consistent(x: np.ndarray, gamma: np.ndarray, m_max: np.ndarray, L2: np.ndarray,
                        max_cuts: int, tol: float) -> int:
     """Project the full-coordinate estimate ``x`` (10 n_b,) onto the consistent set in the
@@ -175,6 +164,8 @@ def project_consistent(x: np.ndarray, gamma: np.ndarray, m_max: np.ndarray, L2: 
     half-spaces (a polyhedron containing the set: each step keeps the non-expansive
     inequality of the module docstring), until every constraint holds to ``tol`` x the
     body's ``m_max L^2``. Returns the number of half-spaces used (0: ``x`` was inside)."""
+    if _inside(x, m_max, L2, tol):  # (the common case: no allocation)
+        return 0
     p = x.size
     y = x.copy()
     G = np.zeros((max_cuts, p))  # the half-spaces G[i] . x >= c[i]
@@ -195,11 +186,32 @@ def project_consistent(x: np.ndarray, gamma: np.ndarray, m_max: np.ndarray, L2: 
             for j in range(max(i, k), k_new):
                 H[i, j] = H[j, i] = G[i] @ GG[j]
         k = k_new
-        _dual_nnls(H, r, k, lam)
+        nonnegative_qp(H, r, k, lam)
         x[:] = y
         for i in range(k):
             x += lam[i] * GG[i]
     return k
+
+
+@kernel
+def project_bodies(x: np.ndarray, blocks: np.ndarray, m_max: np.ndarray, L2: np.ndarray,
+                   max_cuts: int, tol: float) -> int:
+    """:func:`project_consistent` for a gain without coupling between bodies (``blocks``
+    (n_b, 10, 10): the diagonal blocks of Gamma; a diagonal Gamma_d is one): then the
+    projection separates into one 10-parameter projection per body (the same point, at a
+    fraction of the cost). Returns the half-spaces used over all bodies."""
+    used = 0
+    for b in range(m_max.size):
+        xb, mb, lb = x[10 * b:10 * b + 10], m_max[b:b + 1], L2[b:b + 1]
+        if _inside(xb, mb, lb, tol):
+            continue
+        y = xb.copy()  # a few cuts first (small arrays); all of them if that is not enough
+        n = project_consistent(xb, blocks[b], mb, lb, min(FEW_CUTS, max_cuts), tol)
+        if n >= FEW_CUTS and not _inside(xb, mb, lb, tol):
+            xb[:] = y
+            n = project_consistent(xb, blocks[b], mb, lb, max_cuts, tol)
+        used += n
+    return used
 
 
 class ConsistentSet:
@@ -234,7 +246,8 @@ class ConsistentSet:
         nb = dynamics.p // 10
         self.m_max = np.full(nb, float(mass_margin) * M)
         self.L2 = np.full(nb, L * L)
-        self._project = kernels(__name__, backend).project_consistent
+        k = kernels(__name__, backend)
+        self._project, self._project_bodies = k.project_consistent, k.project_bodies
 
     def violation(self, a) -> np.ndarray:
         """Each body's :func:`body_violation` of the estimate ``a`` (10 n_b,) [kg m^2]."""
@@ -247,10 +260,36 @@ class ConsistentSet:
         """Whether every body of ``a`` meets its constraints to ``tol`` x ``m_max L^2``."""
         return bool(np.all(self.violation(a) <= tol * self.m_max * self.L2))
 
+    def project_in_place(self, a: np.ndarray, gamma: np.ndarray) -> int:
+        """Project the float64 array ``a`` (10 n_b,) in place (``gamma``: a C-contiguous
+        float64 (p, p) gain, or its (n_b, 10, 10) diagonal blocks when it couples no two
+        bodies, :meth:`gain_blocks`); returns the number of half-spaces used (0: inside)."""
+        if gamma.ndim == 3:
+            return self._project_bodies(a, gamma, self.m_max, self.L2, MAX_CUTS_BODY, TOL)
+        return self._project(a, gamma, self.m_max, self.L2, MAX_CUTS, TOL)
+
+    def gain_blocks(self, gamma) -> np.ndarray:
+        """``gamma`` (p, p) as its (n_b, 10, 10) diagonal blocks when it couples no two
+        bodies (then :meth:`project_in_place` projects body by body), else ``gamma``
+        itself (C-contiguous float64)."""
+        g = np.ascontiguousarray(gamma, dtype=float)
+        nb = self.m_max.size
+        blocks = np.array([g[10 * b:10 * b + 10, 10 * b:10 * b + 10] for b in range(nb)])
+        mask = np.kron(np.eye(nb), np.ones((10, 10))) > 0
+        return blocks if not np.any(g[~mask]) else g
+
     def project(self, a, gamma) -> np.ndarray:
         """``a`` projected onto the set in the ``gamma^-1`` metric (a new array; ``gamma``
         the (p, p) symmetric positive definite adaptation gain)."""
         x = np.array(a, dtype=float)
-        self._project(x, np.ascontiguousarray(gamma, dtype=float), self.m_max, self.L2,
-                      MAX_CUTS, TOL)
+        self.project_in_place(x, self.gain_blocks(gamma))
         return x
+
+
+def consistent_set(dynamics, backend: str = "auto") -> ConsistentSet | None:
+    """The :class:`ConsistentSet` of ``dynamics`` when it is in full coordinates without
+    ``split_gravity`` (the coordinates robust mode's torque laws adapt in), else None (base
+    and user coordinates mix bodies: no per-body pseudo-inertia to keep PSD)."""
+    if dynamics is None or getattr(dynamics, "coordinates", None) != "full" or dynamics.split_gravity:
+        return None
+    return ConsistentSet(dynamics, backend=backend)

@@ -33,6 +33,7 @@ import pinocchio as pin
 
 from .._numerics.jit import backend as kernels
 from .._numerics.jit import resolve as resolve_backend
+from ..adaptation.consistency import consistent_set
 from ..errors import (
     InvalidGain,
     NonFiniteInput,
@@ -161,6 +162,8 @@ class Controller:
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
         self._J_shape = (2 * N, n)
         self._base_key, self._base = _UNSET, None
+        self.consistent = consistent_set(self.dynamics, self.backend) if robust is not None else None
+        self._Gamma_d = None if self.consistent is None else self.consistent.gain_blocks(self.G.Gamma_d)
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -191,6 +194,18 @@ class Controller:
         est = self.initial_estimates if estimates is None else as_vector(
             estimates, "estimates", self.initial_estimates.size)
         est = est.copy()
+        if self.consistent is not None:  # (an inconsistent initial estimate: projected too)
+            self._project_dynamics(est)
+            return self._initial_state(est)._replace(project=self._project_dynamics)
+        return self._initial_state(est)
+
+    def _project_dynamics(self, estimates: np.ndarray) -> None:
+        """Robust mode: the dynamic part of ``estimates`` (float64, written in place)
+        projected onto the physically consistent set in the Gamma_d^-1 metric
+        (:mod:`visadapt.adaptation.consistency`: keeps V-dot <= 0)."""
+        self.consistent.project_in_place(estimates[self._sl_d], self._Gamma_d)
+
+    def _initial_state(self, est) -> ControllerState:
         est.flags.writeable = False
         rb = self.robust
         if rb is None:

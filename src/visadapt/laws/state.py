@@ -38,6 +38,9 @@ class ControllerState(NamedTuple):
         noise_px: the noise [px per coordinate] of the image points the law steps on, as
             the loop's image observer estimates it (None: not estimated); the kinematic
             adaptation's dead zone widens with it while the condition-number bound acts.
+        project: the estimates' projection onto the set they are known to lie in, applied
+            in place by :meth:`advance` after each Euler step (robust mode's physically
+            consistent dynamic estimates, :mod:`visadapt.adaptation.consistency`; None: none).
     """
 
     estimates: np.ndarray
@@ -46,6 +49,7 @@ class ControllerState(NamedTuple):
     thresholds: tuple[float, float] | None = (0.0, 0.0)
     rank_loss: float | None = None
     noise_px: float | None = None
+    project: object = None
 
     def with_estimates(self, estimates) -> "ControllerState":
         """The same state with other estimates (same size; checked finite, copied).
@@ -56,9 +60,12 @@ class ControllerState(NamedTuple):
         return self._replace(estimates=a)
 
     def advance(self, rates: np.ndarray, dt: float) -> "ControllerState":
-        """Forward Euler over ``dt`` [s]: estimates ``a + dt * rates`` (no check: the loops
-        check the rates with their output guard)."""
-        return self._replace(estimates=_frozen(self.estimates + dt * rates))
+        """Forward Euler over ``dt`` [s]: estimates ``a + dt * rates``, then :attr:`project`
+        (no check: the loops check the rates with their output guard)."""
+        a = self.estimates + dt * rates
+        if self.project is not None:
+            self.project(a)
+        return self._replace(estimates=_frozen(a))
 
     def with_image_noise(self, sigma_px: float | None) -> "ControllerState":
         """The same state with the image observer's noise estimate [px per coordinate]."""

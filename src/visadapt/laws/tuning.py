@@ -48,6 +48,21 @@ JOINT_STATE_SHARE = 0.5
 #: 1e4 bounds only such an outlier and leaves every other arm's gains as they were.
 GAIN_SPREAD = 1e4
 
+#: Configurations :func:`dynamic_adaptation_gain` is sized over in full coordinates: this
+#: many seeded random configurations within the joint limits (:func:`sizing_configurations`),
+#: not the start pose. Sized at the start pose alone one parameter's gain differed by up to
+#: 5.1e4 x between six starts of the Panda and 1.5e4 x of the Z1; sized over these, by at
+#: most 27 x and 38 x, what is left being the task's joint speed at the start (``docs/robust.md``,
+#: "Gamma_d from the arm, not from the start pose").
+SIZING_POSES = 16
+
+
+def sizing_configurations(robot: RobotModel, n: int = SIZING_POSES, seed: int = 0) -> list:
+    """``n`` seeded random configurations (nq,) within ``robot``'s joint limits (and
+    within +-pi [rad]): where the dynamic adaptation gain is sized."""
+    rng = np.random.default_rng(seed)
+    return [robot.random_configuration(rng) for _ in range(n)]
+
 
 def per_law_gains(gains: Gains) -> dict:
     """Per-controller overrides of scaled gains (see :data:`TRANSPOSE_GAMMA_D_SHARE`)."""
@@ -113,8 +128,11 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
         omega_k = min(100.0, 0.2 / float(control_period))
     M = _gain_mass_matrix(robot, q0)
     K = omega_k * M  # M^-1 K = omega_k I at q0: the same bandwidth in every direction
+    poses = None  # full coordinates: sized over the workspace, the same for every start
+    if getattr(dynamics, "coordinates", None) == "full" and robot.inertia_problem is None:
+        poses = [(q, _gain_mass_matrix(robot, q)) for q in sizing_configurations(robot)]
     Gd = dynamic_adaptation_gain(dynamics, q0, M, dq, alpha, kappa_d * omega_k**2,
-                                 task_joint_speed=task_joint_speed)
+                                 task_joint_speed=task_joint_speed, poses=poses)
     # K1 so that the transpose feedback J*^T K1 J*^ has bandwidth omega_k at most in every
     # direction: lambda_max(M^-1 J^T K1 J) = K1 lambda_max(J M^-1 J^T) = omega_k (a light
     # wrist moving the feature would otherwise see a much stiffer loop than the ZOH allows)
@@ -137,7 +155,8 @@ def _gain_mass_matrix(robot: RobotModel, q0) -> np.ndarray:
 
 def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
                             joint_speed: float | None = None,
-                            task_joint_speed: float | None = None) -> np.ndarray:
+                            task_joint_speed: float | None = None,
+                            poses: list | None = None) -> np.ndarray:
     """Diagonal Gamma_d with Y Gamma_d Y^T <= rate2 M on the diagonal at typical states.
 
     Linearising ``M ds/dt = -K s + Y_d Da_d``, ``dDa_d/dt = -Gamma_d Y_d^T s`` gives the
@@ -169,6 +188,10 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
     A parameter no sizing state excites is then capped at :data:`GAIN_SPREAD` x the median
     parameter's gain, both normalised by the squared physical bound (base and full
     coordinates; user coordinates have no bound and are not capped).
+
+    ``poses``: ``[(q, M(q)), ...]`` to size over instead of ``(q0, M)``
+    (:func:`sizing_configurations`: the same gain for every start); the states above are
+    taken at each of them, ``S_jj <= rate2 M_jj(q)`` at each.
     """
     dq_typ = np.asarray(dq_typ, dtype=float)
     speed = (JOINT_STATE_SHARE * float(np.abs(dq_typ).max()) if joint_speed is None
@@ -182,11 +205,12 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
             states.append((e, e, alpha * e))
     ratio = np.zeros(dynamics.p)
     p_row = 1
-    mjj = np.maximum(np.diag(M), 1e-12)
-    for dq, zeta, dzeta in states:
-        Y = dynamics(q0, dq, zeta, dzeta)
-        ratio = np.maximum(ratio, np.max(Y**2 / mjj[:, None], axis=0))
-        p_row = max(p_row, int(np.max(np.count_nonzero(np.abs(Y) > 1e-12, axis=1))))
+    for q, Mq in poses or [(q0, M)]:
+        mjj = np.maximum(np.diag(Mq), 1e-12)
+        for dq, zeta, dzeta in states:
+            Y = dynamics(q, dq, zeta, dzeta)
+            ratio = np.maximum(ratio, np.max(Y**2 / mjj[:, None], axis=0))
+            p_row = max(p_row, int(np.max(np.count_nonzero(np.abs(Y) > 1e-12, axis=1))))
     gain = rate2 / (p_row * np.maximum(ratio, 1e-12 * max(ratio.max(), 1e-300)))
     bound = dynamics.physical_bounds() if hasattr(dynamics, "physical_bounds") else None
     if bound is not None and np.all(bound > 0):

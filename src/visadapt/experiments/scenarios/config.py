@@ -18,6 +18,7 @@ Every section and key is optional except ``[robot]`` (``name`` or ``urdf``). Exa
     camera = "generic"              # or "declared" (rotation_known, square_pixels,
                                     # principal_point_known, skew_known, known_b)
     kinematics = "generic"          # "known", or a list like ["joint3.x", "panda_hand"]
+    dynamics = "base"               # or "full": 10 per body, kept physically consistent
 
     [estimates]
     seed = 0
@@ -103,7 +104,7 @@ SCHEMA = {
     "camera": {"eye", "target", "up", "fx", "fy", "u0", "v0", "skew", "width", "height",
                "rotation", "translation", "distance"},
     "unknowns": {"camera", "kinematics", "rotation_known", "square_pixels",
-                 "principal_point_known", "skew_known", "known_b"},
+                 "principal_point_known", "skew_known", "known_b", "dynamics"},
     "estimates": {"seed", "intrinsics_error", "position_error", "angle_error_deg",
                   "translation_error", "dynamics"},
     "controller": {"kind", "mode", "gains"},
@@ -174,6 +175,8 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         seed=seed, radius_px=radius, period=period, start_offset_px=offset,
         **_estimate_errors(est),
         image=image,
+        dynamic_coordinates=_choice(cfg.get("unknowns", {}), "unknowns", "dynamics",
+                                    ("base", "full"), "base"),
         control_period=ctrl_period,
         integrator_step=_num(run_t, "run", "integrator_step", integrator_step_for(ctrl_period),
                              positive=True),

@@ -82,6 +82,7 @@ def arm_scenario(
     gains: Gains | None = None,
     trajectory=None,
     robust: Robustness | None = None,
+    dynamic_coordinates: str = "base",
 ) -> Scenario:
     """A ready scenario for any arm (defaults: generic unknowns, robust mode, 1 kHz control).
 
@@ -101,6 +102,11 @@ def arm_scenario(
             :data:`~visadapt.experiments.scenarios.points.POSE_MIN_POINTS` points on, the image of a
             rigid motion (:func:`~visadapt.experiments.scenarios.points.pose_trajectory`, ``period``).
             A target with a ``joint_speed`` [rad/s] bounds Gamma_d per joint at it too.
+        dynamic_coordinates: the dynamic unknowns' coordinates
+            (:class:`~visadapt.regressors.dynamic.DynamicRegressor`): "base" (default) or
+            "full" (10 per body; robust mode's torque laws then keep them physically
+            consistent, :mod:`visadapt.adaptation.consistency`, with Gamma_d sized over
+            :func:`~visadapt.laws.tuning.sizing_configurations`, not at the start pose).
         robust: robust-mode options (default :class:`Robustness`, with the least-squares
             reference when 2N exceeds the rank J*^ can have:
             :func:`~visadapt.laws.feature_rank.needs_least_squares`).
@@ -113,7 +119,7 @@ def arm_scenario(
         q0 = robot.configuration(q0)
     camera = camera or default_camera(robot, q0)
     image = image or ImageRegressor(robot, camera_generic(), kinematics_generic(robot))
-    dynamics = DynamicRegressor(robot.model)
+    dynamics = DynamicRegressor(robot.model, coordinates=dynamic_coordinates)
     a_z, a_perp = image.coordinates(camera)
     camera_hat, a_z_hat, a_perp_hat = _kinematic_estimates(robot, camera, image, rng, errors)
     a_d = dynamics.true_parameters(robot.model)
