@@ -18,7 +18,6 @@ Every section and key is optional except ``[robot]`` (``name`` or ``urdf``). Exa
     camera = "generic"              # or "declared" (rotation_known, square_pixels,
                                     # principal_point_known, skew_known, known_b)
     kinematics = "generic"          # "known", or a list like ["joint3.x", "panda_hand"]
-    dynamics = "base"               # or "full": 10 per body, kept physically consistent
 
     [estimates]
     seed = 0
@@ -55,12 +54,6 @@ Every section and key is optional except ``[robot]`` (``name`` or ``urdf``). Exa
     control_period = 0.001
     integrator_step = 0.001
     out = "out/panda"               # below this file's folder (default: ./out/<robot>)
-
-    [plant]                         # what the real arm has (visadapt.sim.imperfections)
-    damping = 0.0                   # [N m s/rad]; armature [kg m^2], friction [N m] as well
-    inertia_error = 0.3             # masses and inertias off by a seeded factor in [0.7, 1.3]
-    seed = 0
-    servo_lag = 0.2                 # velocity servo time constant [s]
 
 Paths (``robot.urdf``, ``robot.package_dirs``, ``run.out``) are resolved against the scenario
 file's folder and must stay below it (``--allow-outside-paths`` lifts that). Every value is
@@ -102,6 +95,8 @@ from .fields import (
     _str,
     _strings,
     _vec,
+    dynamic_coordinates,
+    plant_table,
 )
 from .generic import EstimateErrors, arm_scenario
 from .start_pose import default_camera, home_configuration
@@ -184,8 +179,7 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         seed=seed, radius_px=radius, period=period, start_offset_px=offset,
         **_estimate_errors(est),
         image=image,
-        dynamic_coordinates=_choice(cfg.get("unknowns", {}), "unknowns", "dynamics",
-                                    ("base", "full"), "base"),
+        dynamic_coordinates=dynamic_coordinates(cfg.get("unknowns", {})),
         control_period=ctrl_period,
         integrator_step=_num(run_t, "run", "integrator_step", integrator_step_for(ctrl_period),
                              positive=True),
@@ -200,20 +194,10 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         "out": _path(run_t, "run", "out", base_dir, allow_outside),
         "run_extra": run_extra,
         "sensing": sensing,
-        "plant": _plant_table(cfg.get("plant", {})),
+        "plant": plant_table(cfg.get("plant", {})),
     }
     return scenario, options
 
-
-def _plant_table(table) -> dict:
-    """The [plant] values, checked (:class:`~visadapt.sim.imperfections.PlantImperfections`)."""
-    out = {k: _num(table, "plant", k, nonnegative=True) for k in
-           ("damping", "armature", "friction", "servo_lag") if k in table}
-    if "inertia_error" in table:
-        out["inertia_error"] = _num(table, "plant", "inertia_error", lo=0.0, hi=0.9)
-    if "seed" in table:
-        out["seed"] = _num(table, "plant", "seed", integer=True, lo=0, hi=2**63 - 1)
-    return out
 
 
 def _check_sections(cfg) -> None:

@@ -140,3 +140,17 @@ def _choice(table, section, key, valid, default):
     return v
 
 
+def plant_table(table) -> dict:
+    """The [plant] values, checked (:class:`~visadapt.sim.imperfections.PlantImperfections`)."""
+    out = {k: _num(table, "plant", k, nonnegative=True) for k in
+           ("damping", "armature", "friction", "servo_lag") if k in table}
+    if "inertia_error" in table:
+        out["inertia_error"] = _num(table, "plant", "inertia_error", lo=0.0, hi=0.9)
+    if "seed" in table:
+        out["seed"] = _num(table, "plant", "seed", integer=True, lo=0, hi=2**63 - 1)
+    return out
+
+
+def dynamic_coordinates(unknowns) -> str:
+    """The [unknowns] ``dynamics`` value: "base" (default) or "full" (ten per body)."""
+    return _choice(unknowns, "unknowns", "dynamics", ("base", "full"), "base")
