@@ -61,6 +61,10 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
         "principal_point_known": ("bool", "false", "declared camera: u0, v0 known"),
         "skew_known": ("bool", "true", "declared camera: the skew is known"),
         "known_b": ("list of integers", "[]", "declared camera: indices of known entries of b"),
+        "dynamics": ("`base` or `full`", "base", "the torque laws' dynamic unknowns: the base "
+                     "parameters, or ten per body (`<body>.m, .mx, .my, .mz, .Ixx, .Ixy, .Iyy, "
+                     ".Ixz, .Iyz, .Izz`), which robust mode keeps physically consistent "
+                     "(docs/robust.md)"),
     },
     "estimates": {
         "seed": ("integer", "0", "seed of the wrong initial estimates"),
@@ -142,6 +146,20 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
         "governor": ("number in [0, 1)", "0", "reference governor: above this fraction of an "
                      "effort limit the desired trajectory slows (torque laws, finite limits; "
                      "keeps the proof while no torque is clipped); 0: off"),
+    },
+    "plant": {  # (flags --plant-damping, ... , --servo-lag of visadapt run override them)
+        "damping": ("number >= 0", "0", "viscous damping of every joint [N m s/rad] "
+                    "(`--plant mujoco`; flag `--plant-damping`)"),
+        "armature": ("number >= 0", "0", "rotor inertia added to every joint [kg m^2] "
+                     "(`--plant mujoco`; flag `--plant-armature`)"),
+        "friction": ("number >= 0", "0", "dry (Coulomb) friction of every joint [N m] "
+                     "(`--plant mujoco`; flag `--plant-friction`)"),
+        "inertia_error": ("number in [0, 0.9]", "0", "every body's mass and inertia about its "
+                          "centre of mass scaled by its own seeded factor in [1 - f, 1 + f] "
+                          "(`--plant mujoco`; flag `--plant-inertia-error`)"),
+        "seed": ("integer >= 0", "0", "seed of `inertia_error` (flag `--plant-seed`)"),
+        "servo_lag": ("number >= 0", "0", "time constant of the velocity servo executing the "
+                      "kinematic law's commands [s] (either plant; flag `--servo-lag`)"),
     },
     "sensing": {
         "camera_hz": ("number", "-", "camera frame rate [Hz], any value (frames timestamped, "
