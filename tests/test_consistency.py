@@ -128,10 +128,10 @@ def test_base_coordinates_are_refused():
 
 
 def test_robust_torque_laws_keep_their_estimates_consistent_and_paper_mode_does_not_project():
-    from visadapt.experiments.scenarios.generic import arm_scenario
+    from visadapt.experiments.scenarios.generic import EstimateErrors, arm_scenario
 
     robot = load_robot("panda", features=[[0.0, 0.0, 0.1]])
-    sc = arm_scenario(robot, duration=1.0, dynamic_coordinates="full")
+    sc = arm_scenario(robot, duration=1.0, errors=EstimateErrors(coordinates="full"))
     assert sc.dynamics.coordinates == "full" and sc.dynamics.names[9] == "panda_link1.Izz"
     ctrl = sc.controller("transpose-jacobian")
     state = ctrl.initial_state()
@@ -143,7 +143,7 @@ def test_robust_torque_laws_keep_their_estimates_consistent_and_paper_mode_does_
     assert ctrl.consistent.contains(a_d) and not ctrl.consistent.contains((state.estimates + 0.1 * rates)[:ctrl.p])
     assert np.array_equal(after.estimates[ctrl.p:], state.estimates[ctrl.p:])  # kinematic part untouched
     paper = arm_scenario(robot, duration=1.0, mode="paper",
-                         dynamic_coordinates="full").controller("transpose-jacobian")
+                         errors=EstimateErrors(coordinates="full")).controller("transpose-jacobian")
     assert paper.dynamics.coordinates == "full" and paper.consistent is None
     assert paper.initial_state().project is None
 

@@ -76,8 +76,9 @@ class PlantImperfections:
 
 
 def inertia_factors(n_bodies: int, error: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """``(mass factors, inertia factors)``, each (n_bodies,) in ``[1 - error, 1 + error]``,
-    drawn uniformly from ``seed`` (the same seed gives the same arm)."""
+    """``(mass factors, inertia factors)``, each (n_bodies,) in ``[1 - error, 1 + error]``
+    (``error`` a fraction; the factors dimensionless), drawn uniformly from ``seed`` (the
+    same seed gives the same arm)."""
     rng = np.random.default_rng(seed)
     u = rng.uniform(-error, error, size=(2, n_bodies))
     return 1.0 + u[0], 1.0 + u[1]

@@ -177,9 +177,8 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
     scenario = arm_scenario(
         robot, camera=camera, q0=q0, duration=duration, mode=mode,
         seed=seed, radius_px=radius, period=period, start_offset_px=offset,
-        **_estimate_errors(est),
+        **_estimate_errors(est, cfg.get("unknowns", {})),
         image=image,
-        dynamic_coordinates=dynamic_coordinates(cfg.get("unknowns", {})),
         control_period=ctrl_period,
         integrator_step=_num(run_t, "run", "integrator_step", integrator_step_for(ctrl_period),
                              positive=True),
@@ -285,15 +284,16 @@ def _gain_overrides(ctrl) -> dict:
     return {k: _gain(ctrl["gains"], k) for k in ctrl["gains"]}
 
 
-def _estimate_errors(est) -> dict:
-    """The [estimates] table's errors of the initial estimates, as :func:`arm_scenario`
-    arguments."""
+def _estimate_errors(est, unk) -> dict:
+    """The [estimates] table's errors of the initial estimates (and [unknowns] dynamics,
+    their coordinates), as :func:`arm_scenario` arguments."""
     return dict(errors=EstimateErrors(
         intrinsics=_num(est, "estimates", "intrinsics_error", 0.2, nonnegative=True),
         position=_num(est, "estimates", "position_error", 0.05, nonnegative=True),
         angle_deg=_num(est, "estimates", "angle_error_deg", 5.0, nonnegative=True),
         translation=_num(est, "estimates", "translation_error", 0.1, nonnegative=True),
         dynamics=_choice(est, "estimates", "dynamics", ("half", "zero"), "half"),
+        coordinates=dynamic_coordinates(unk),
     ))
 
 

@@ -55,7 +55,12 @@ class EstimateErrors:
         position: error of the camera position [m].
         angle_deg: error of the camera orientation [deg].
         translation: relative error of every link translation (fraction).
-        dynamics: "half" (0.5 x the true base parameters) or "zero".
+        dynamics: "half" (0.5 x the true parameters) or "zero".
+        coordinates: the dynamic unknowns' coordinates
+            (:class:`~visadapt.regressors.dynamic.DynamicRegressor`): "base" or "full" (10
+            per body; robust mode's torque laws then keep them physically consistent,
+            :mod:`visadapt.adaptation.consistency`, with Gamma_d sized over
+            :func:`~visadapt.laws.tuning.sizing_configurations`, not at the start pose).
     """
 
     intrinsics: float = 0.2
@@ -63,6 +68,7 @@ class EstimateErrors:
     angle_deg: float = 5.0
     translation: float = 0.1
     dynamics: str = "half"
+    coordinates: str = "base"
 
 
 def arm_scenario(
@@ -82,7 +88,6 @@ def arm_scenario(
     gains: Gains | None = None,
     trajectory=None,
     robust: Robustness | None = None,
-    dynamic_coordinates: str = "base",
 ) -> Scenario:
     """A ready scenario for any arm (defaults: generic unknowns, robust mode, 1 kHz control).
 
@@ -102,11 +107,6 @@ def arm_scenario(
             :data:`~visadapt.experiments.scenarios.points.POSE_MIN_POINTS` points on, the image of a
             rigid motion (:func:`~visadapt.experiments.scenarios.points.pose_trajectory`, ``period``).
             A target with a ``joint_speed`` [rad/s] bounds Gamma_d per joint at it too.
-        dynamic_coordinates: the dynamic unknowns' coordinates
-            (:class:`~visadapt.regressors.dynamic.DynamicRegressor`): "base" (default) or
-            "full" (10 per body; robust mode's torque laws then keep them physically
-            consistent, :mod:`visadapt.adaptation.consistency`, with Gamma_d sized over
-            :func:`~visadapt.laws.tuning.sizing_configurations`, not at the start pose).
         robust: robust-mode options (default :class:`Robustness`, with the least-squares
             reference when 2N exceeds the rank J*^ can have:
             :func:`~visadapt.laws.feature_rank.needs_least_squares`).
@@ -119,7 +119,7 @@ def arm_scenario(
         q0 = robot.configuration(q0)
     camera = camera or default_camera(robot, q0)
     image = image or ImageRegressor(robot, camera_generic(), kinematics_generic(robot))
-    dynamics = DynamicRegressor(robot.model, coordinates=dynamic_coordinates)
+    dynamics = DynamicRegressor(robot.model, coordinates=errors.coordinates)
     a_z, a_perp = image.coordinates(camera)
     camera_hat, a_z_hat, a_perp_hat = _kinematic_estimates(robot, camera, image, rng, errors)
     a_d = dynamics.true_parameters(robot.model)
