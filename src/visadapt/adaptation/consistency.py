@@ -176,6 +176,8 @@ def project_consistent(x: np.ndarray, gamma: np.ndarray, m_max: np.ndarray, L2: 
     lam = np.zeros(max_cuts)
     k = 0
     while k < max_cuts:
+        if k > 0 and _inside(x, m_max, L2, tol):  # (the cheap test first)
+            break
         k_new = _violated_rows(x, m_max, L2, tol, G, c, k)
         if k_new == k:
             break
@@ -186,7 +188,10 @@ def project_consistent(x: np.ndarray, gamma: np.ndarray, m_max: np.ndarray, L2: 
             for j in range(max(i, k), k_new):
                 H[i, j] = H[j, i] = G[i] @ GG[j]
         k = k_new
-        nonnegative_qp(H, r, k, lam)
+        if k == 1:  # one half-space: its projection in closed form
+            lam[0] = max(r[0], 0.0) / H[0, 0] if H[0, 0] > 0.0 else 0.0
+        else:
+            nonnegative_qp(H, r, k, lam)
         x[:] = y
         for i in range(k):
             x += lam[i] * GG[i]

@@ -45,7 +45,7 @@ def symmetric_eigen4(A: np.ndarray, lam: np.ndarray, V: np.ndarray) -> None:
         for p in range(3):
             for q in range(p + 1, 4):
                 off += B[p, q] * B[p, q]
-        if np.sqrt(off) <= 1e-15 * scale:
+        if np.sqrt(off) <= 1e-13 * scale:  # (eigenvalues then exact to ~1e-26 scale^2 / gap)
             break
         for p in range(3):
             for q in range(p + 1, 4):
