@@ -134,18 +134,20 @@ def test_robust_torque_laws_keep_their_estimates_consistent_and_paper_mode_does_
     sc = arm_scenario(robot, duration=1.0, errors=EstimateErrors(coordinates="full"))
     assert sc.dynamics.coordinates == "full" and sc.dynamics.names[9] == "panda_link1.Izz"
     ctrl = sc.controller("transpose-jacobian")
-    state = ctrl.initial_state()
-    assert ctrl.consistent is not None and state.project is not None
+    x0 = sc.camera.project(robot.feature_positions(sc.q0)).ravel()
+    state = ctrl.begin(0.0, q=sc.q0, x=x0, x_d=x0)
+    assert ctrl.initial_state().project is None and state.project is not None
+    cs = state.project.set
     rates = np.zeros(state.estimates.size)
     rates[9] = -10.0  # panda_link1.Izz driven far below zero
     after = state.advance(rates, 0.1)
     a_d = after.estimates[:ctrl.p]
-    assert ctrl.consistent.contains(a_d) and not ctrl.consistent.contains((state.estimates + 0.1 * rates)[:ctrl.p])
+    assert cs.contains(a_d) and not cs.contains((state.estimates + 0.1 * rates)[:ctrl.p])
     assert np.array_equal(after.estimates[ctrl.p:], state.estimates[ctrl.p:])  # kinematic part untouched
     paper = arm_scenario(robot, duration=1.0, mode="paper",
                          errors=EstimateErrors(coordinates="full")).controller("transpose-jacobian")
-    assert paper.dynamics.coordinates == "full" and paper.consistent is None
-    assert paper.initial_state().project is None
+    assert paper.dynamics.coordinates == "full"
+    assert paper.begin(0.0, q=sc.q0, x=x0, x_d=x0).project is None
 
 
 def test_full_coordinate_gains_are_sized_over_the_workspace_not_the_start():

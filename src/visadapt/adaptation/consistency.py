@@ -49,7 +49,7 @@ from .._numerics.jit import kernel
 from .small_solvers import nonnegative_qp, positive_definite, symmetric_eigen4
 
 __all__ = ["ConsistentSet", "body_violation", "consistent_set", "project_bodies",
-           "project_consistent", "pseudo_inertia"]
+           "project_consistent", "projector", "pseudo_inertia"]
 
 #: Half-spaces at most per projection. An estimate one Euler step outside C needs one per
 #: violated body; the iteration stops as soon as every constraint holds to the tolerance.
@@ -298,3 +298,20 @@ def consistent_set(dynamics, backend: str = "auto") -> ConsistentSet | None:
     if dynamics is None or getattr(dynamics, "coordinates", None) != "full" or dynamics.split_gravity:
         return None
     return ConsistentSet(dynamics, backend=backend)
+
+
+def projector(robust, dynamics, gamma, part: slice, backend: str = "auto"):
+    """Robust mode's projection of the dynamic estimates for a controller: a callable that
+    projects ``estimates[part]`` (float64, in place) onto :func:`consistent_set` of
+    ``dynamics`` in the ``gamma^-1`` metric (``gamma``: Gamma_d, (p, p)); its ``.set`` is the
+    :class:`ConsistentSet`. None in paper mode (``robust`` None) or without such a set."""
+    cs = consistent_set(dynamics, backend) if robust is not None else None
+    if cs is None:
+        return None
+    blocks = cs.gain_blocks(gamma)
+
+    def project(estimates: np.ndarray) -> None:
+        cs.project_in_place(estimates[part], blocks)
+
+    project.set = cs
+    return project

@@ -30,7 +30,7 @@ import pinocchio as pin
 
 from .._numerics.jit import backend as kernels
 from .._numerics.jit import resolve as resolve_backend
-from ..adaptation.consistency import consistent_set
+from ..adaptation.consistency import projector
 from ..errors import (
     InvalidGain,
     NonFiniteInput,
@@ -155,8 +155,7 @@ class Controller(OwnState):
         self._no_optional = np.zeros(0)
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
         self._base_key, self._base = _UNSET, None
-        self.consistent = consistent_set(self.dynamics, self.backend) if robust is not None else None
-        self._Gamma_d = None if self.consistent is None else self.consistent.gain_blocks(self.G.Gamma_d)
+        self._project = projector(robust, self.dynamics, self.G.Gamma_d, self._sl_d, self.backend)
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -187,18 +186,6 @@ class Controller(OwnState):
         est = self.initial_estimates if estimates is None else as_vector(
             estimates, "estimates", self.initial_estimates.size)
         est = est.copy()
-        if self.consistent is not None:  # (an inconsistent initial estimate: projected too)
-            self._project_dynamics(est)
-            return self._initial_state(est)._replace(project=self._project_dynamics)
-        return self._initial_state(est)
-
-    def _project_dynamics(self, estimates: np.ndarray) -> None:
-        """Robust mode: the dynamic part of ``estimates`` (float64, written in place)
-        projected onto the physically consistent set in the Gamma_d^-1 metric
-        (:mod:`visadapt.adaptation.consistency`: keeps V-dot <= 0)."""
-        self.consistent.project_in_place(estimates[self._sl_d], self._Gamma_d)
-
-    def _initial_state(self, est) -> ControllerState:
         est.flags.writeable = False
         rb = self.robust
         if rb is None:
@@ -231,7 +218,7 @@ class Controller(OwnState):
             thresholds, rank_loss = start_thresholds(
                 self.robust, self.image_jacobian(q, x, x_d, state.estimates), 2 * self.N <= self.n)
         return state._replace(t0=float(t), started=True, thresholds=thresholds,
-                              rank_loss=rank_loss, noise_px=None)
+                              rank_loss=rank_loss, noise_px=None, project=self._project)
 
     def dead_zone(self, state: ControllerState) -> float:
         """The kinematic adaptation's dead zone [px] in ``state``: ``dead_zone``, widened
