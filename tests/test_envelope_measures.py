@@ -10,8 +10,8 @@ import pytest
 from visadapt.experiments.envelope import Cell, build
 from visadapt.experiments.scenarios.base import run
 from visadapt.experiments.scenarios.generic import arm_scenario
-from visadapt.laws.tuning import dynamic_adaptation_gain
 from visadapt.laws.stage_records import DEAD_ZONE
+from visadapt.laws.tuning import dynamic_adaptation_gain
 from visadapt.model.robot import load_robot
 
 

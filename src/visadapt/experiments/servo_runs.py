@@ -23,6 +23,7 @@ from ..laws import CONTROLLERS
 from ..servo.loop import ServoLoop
 from ..servo.run import run_servo
 from ..sim import make_plant
+from ..sim.imperfections import PlantImperfections
 from ..sim.mujoco_plant import MujocoPlant
 from ..vision import MarkerCamera, VisionSettings
 from .scenarios.base import record_scenario, run
@@ -35,13 +36,20 @@ VISION = (None, "aruco", "apriltag")
 
 
 def make_any_plant(name: str, robot, kind: str, torque_limits=None,
-                   integrator_step: float = 0.001, servo_time_constant: float = 0.0):
+                   integrator_step: float = 0.001, servo_time_constant: float = 0.0,
+                   imperfections: PlantImperfections | None = None):
     """The plant called ``name`` ("pinocchio" or "mujoco") for command ``kind``, integrated at
-    ``integrator_step`` [s] (``servo_time_constant`` [s]: the velocity servo's lag)."""
+    ``integrator_step`` [s] (``servo_time_constant`` [s]: the velocity servo's lag, or
+    ``imperfections.servo_lag`` if that is set; the mechanical ``imperfections`` need MuJoCo)."""
+    imp = imperfections or PlantImperfections()
+    lag = imp.servo_lag or servo_time_constant
     if name == "pinocchio":
-        return make_plant(robot, kind, torque_limits, servo_time_constant, integrator_step)
+        if imp.mechanical:
+            raise InputError("joint damping, armature, friction and inertia errors are options "
+                             "of the MuJoCo plant: add --plant mujoco")
+        return make_plant(robot, kind, torque_limits, lag, integrator_step)
     if name == "mujoco":
-        return MujocoPlant(robot, kind, torque_limits, servo_time_constant, integrator_step)
+        return MujocoPlant(robot, kind, torque_limits, lag, integrator_step, imp)
     raise InputError(f"unknown plant {name!r}; valid: {', '.join(PLANTS)}")
 
 
@@ -80,7 +88,8 @@ def marker_scenario(scenario, settings: VisionSettings, rebuild=None):
 
 def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
                  between_frames: str = "predict", velocity_filter: float = 0.15,
-                 progress: bool = False, marker=None, on_frame=None, **camera):
+                 progress: bool = False, marker=None, on_frame=None,
+                 imperfections: PlantImperfections | None = None, **camera):
     """Run ``scenario`` with law ``kind`` on ``plant``, through ``vision`` (module docstring).
 
     Args:
@@ -95,6 +104,8 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
         on_frame: called with every rendered frame (a video writer).
         between_frames, velocity_filter: the loop's handling of the frames (see
             :class:`~visadapt.servo.FrameTracker`).
+        imperfections: the plant's damping, armature, friction, inertia errors and servo
+            lag (:class:`~visadapt.sim.imperfections.PlantImperfections`).
 
     Returns:
         :class:`~visadapt.sim.SimulationResult` (truth from the true projection);
@@ -112,10 +123,11 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
 
         prepare_gl()  # before the MuJoCo plant imports mujoco
     the_plant = make_any_plant(plant, robot, cmd_kind, scenario.torque_limits,
-                               scenario.integrator_step)
+                               scenario.integrator_step, imperfections=imperfections)
     if settings is None:
         if plant == "pinocchio":
-            return run(scenario, kind, progress=progress)
+            lag = imperfections.servo_lag if imperfections is not None else 0.0
+            return run(scenario, kind, progress=progress, servo_time_constant=lag)
         return run(scenario, kind, progress=progress, plant=the_plant)
 
     n_points = 4 if settings.features == "marker" else 1

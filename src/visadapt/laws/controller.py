@@ -30,6 +30,7 @@ import pinocchio as pin
 
 from .._numerics.jit import backend as kernels
 from .._numerics.jit import resolve as resolve_backend
+from ..adaptation.consistency import projector
 from ..errors import (
     InvalidGain,
     NonFiniteInput,
@@ -154,6 +155,7 @@ class Controller(OwnState):
         self._no_optional = np.zeros(0)
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
         self._base_key, self._base = _UNSET, None
+        self._project = projector(robust, self.dynamics, self.G.Gamma_d, self._sl_d, self.backend)
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -216,7 +218,7 @@ class Controller(OwnState):
             thresholds, rank_loss = start_thresholds(
                 self.robust, self.image_jacobian(q, x, x_d, state.estimates), 2 * self.N <= self.n)
         return state._replace(t0=float(t), started=True, thresholds=thresholds,
-                              rank_loss=rank_loss, noise_px=None)
+                              rank_loss=rank_loss, noise_px=None, project=self._project)
 
     def dead_zone(self, state: ControllerState) -> float:
         """The kinematic adaptation's dead zone [px] in ``state``: ``dead_zone``, widened

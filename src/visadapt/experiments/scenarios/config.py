@@ -79,7 +79,6 @@ from ...regressors.unknowns import (
     kinematics_generic,
     kinematics_known,
 )
-from ...runtime.options import LoopOptions
 from ..limits import check_run_size
 from ..realism import SENSING_KEYS, control_period, integrator_step_for, sensor_model
 from .base import Scenario
@@ -96,6 +95,9 @@ from .fields import (
     _str,
     _strings,
     _vec,
+    dynamic_coordinates,
+    loop_table,
+    plant_table,
     vision_robot,
 )
 from .generic import EstimateErrors, arm_scenario
@@ -107,7 +109,7 @@ SCHEMA = {
     "camera": {"eye", "target", "up", "fx", "fy", "u0", "v0", "skew", "width", "height",
                "rotation", "translation", "distance"},
     "unknowns": {"camera", "kinematics", "rotation_known", "square_pixels",
-                 "principal_point_known", "skew_known", "known_b"},
+                 "principal_point_known", "skew_known", "known_b", "dynamics"},
     "estimates": {"seed", "intrinsics_error", "position_error", "angle_error_deg",
                   "translation_error", "dynamics"},
     "controller": {"kind", "mode", "gains"},
@@ -117,6 +119,7 @@ SCHEMA = {
             "torque_scale", "out"},
     "sensing": SENSING_KEYS,
     "vision": VISION_KEYS,
+    "plant": {"damping", "armature", "friction", "inertia_error", "seed", "servo_lag"},
     "loop": {"predict_image", "observer_tau", "observer_bias", "torque_stop", "governor"},
 }
 GAIN_KEYS = {"alpha", "K", "K1", "Gamma_d", "Gamma_z", "Gamma_perp"}
@@ -178,7 +181,7 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
     scenario = arm_scenario(
         robot, camera=camera, q0=q0, duration=duration, mode=mode,
         seed=seed, radius_px=radius, period=period, start_offset_px=offset,
-        **_estimate_errors(est),
+        **_estimate_errors(est, cfg.get("unknowns", {})),
         image=image,
         control_period=ctrl_period,
         integrator_step=_num(run_t, "run", "integrator_step", integrator_step_for(ctrl_period),
@@ -186,7 +189,8 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         gains=None, trajectory=trajectory,
     )
     scenario = _with_gain_overrides(scenario, over)
-    scenario = _with_loop(scenario, cfg.get("loop", {}))
+    loop = loop_table(cfg.get("loop", {}), scenario.mode)
+    scenario = scenario if loop is None else scenario.with_(loop=loop)
     check_run_size(scenario)
     options = {
         "controllers": list(CONTROLLERS) if kind == "all" else [kind],
@@ -195,6 +199,7 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         "run_extra": run_extra,
         "sensing": sensing,
         "vision": settings, "marker": marker,
+        "plant": plant_table(cfg.get("plant", {})),
     }
     return scenario, options
 
@@ -284,15 +289,16 @@ def _gain_overrides(ctrl) -> dict:
     return {k: _gain(ctrl["gains"], k) for k in ctrl["gains"]}
 
 
-def _estimate_errors(est) -> dict:
-    """The [estimates] table's errors of the initial estimates, as :func:`arm_scenario`
-    arguments."""
+def _estimate_errors(est, unk) -> dict:
+    """The [estimates] table's errors of the initial estimates (and [unknowns] dynamics,
+    their coordinates), as :func:`arm_scenario` arguments."""
     return dict(errors=EstimateErrors(
         intrinsics=_num(est, "estimates", "intrinsics_error", 0.2, nonnegative=True),
         position=_num(est, "estimates", "position_error", 0.05, nonnegative=True),
         angle_deg=_num(est, "estimates", "angle_error_deg", 5.0, nonnegative=True),
         translation=_num(est, "estimates", "translation_error", 0.1, nonnegative=True),
         dynamics=_choice(est, "estimates", "dynamics", ("half", "zero"), "half"),
+        coordinates=dynamic_coordinates(unk),
     ))
 
 
@@ -307,27 +313,6 @@ def _with_gain_overrides(scenario: Scenario, over: dict) -> Scenario:
     except InputError as exc:
         raise ScenarioError("controller.gains", str(exc)) from None
     return scenario.with_(gains=gains)
-
-
-def _with_loop(scenario: Scenario, table: dict) -> Scenario:
-    """The scenario with the [loop] table's options (robust mode's loop; a [loop] key in
-    paper mode is refused: the paper's loop has none of them)."""
-    if not table:
-        return scenario
-    if scenario.mode != "robust":
-        key = next(iter(table))
-        raise ScenarioError(f"loop.{key}", "paper mode runs the paper's loop (all off)",
-                            "[loop] keys with [controller] mode = 'robust'")
-    values = {}
-    for key in ("predict_image", "observer_bias"):
-        if key in table:
-            values[key] = _bool(table, "loop", key, True)
-    for key in ("observer_tau", "torque_stop", "governor"):
-        if key in table:
-            values[key] = _num(table, "loop", key, nonnegative=True)
-    if not values.get("governor", 0.0) < 1.0:
-        raise ScenarioError("loop.governor", f"got {values['governor']}", "a number in [0, 1)")
-    return scenario.with_(loop=LoopOptions.robust(**values))
 
 
 def _sensing_and_actuation(cfg: dict, run_t: dict) -> tuple[float, dict, dict]:

@@ -191,3 +191,40 @@ def vision_robot(table, hook, robot, camera, q0):
         return None, None, robot
     marker = settings.marker_for(robot, camera, q0)
     return settings, marker, settings.robot_for(robot, marker) if settings.changes_features() else robot
+def plant_table(table) -> dict:
+    """The [plant] values, checked (:class:`~visadapt.sim.imperfections.PlantImperfections`)."""
+    out = {k: _num(table, "plant", k, nonnegative=True) for k in
+           ("damping", "armature", "friction", "servo_lag") if k in table}
+    if "inertia_error" in table:
+        out["inertia_error"] = _num(table, "plant", "inertia_error", lo=0.0, hi=0.9)
+    if "seed" in table:
+        out["seed"] = _num(table, "plant", "seed", integer=True, lo=0, hi=2**63 - 1)
+    return out
+
+
+def dynamic_coordinates(unknowns) -> str:
+    """The [unknowns] ``dynamics`` value: "base" (default) or "full" (ten per body)."""
+    return _choice(unknowns, "unknowns", "dynamics", ("base", "full"), "base")
+
+
+def loop_table(table: dict, mode: str):
+    """The [loop] table as robust mode's :class:`~visadapt.runtime.options.LoopOptions` (None
+    when empty); a [loop] key in paper mode is refused: the paper's loop has none of them."""
+    from ...runtime.options import LoopOptions
+
+    if not table:
+        return None
+    if mode != "robust":
+        key = next(iter(table))
+        raise ScenarioError(f"loop.{key}", "paper mode runs the paper's loop (all off)",
+                            "[loop] keys with [controller] mode = 'robust'")
+    values = {}
+    for key in ("predict_image", "observer_bias"):
+        if key in table:
+            values[key] = _bool(table, "loop", key, True)
+    for key in ("observer_tau", "torque_stop", "governor"):
+        if key in table:
+            values[key] = _num(table, "loop", key, nonnegative=True)
+    if not values.get("governor", 0.0) < 1.0:
+        raise ScenarioError("loop.governor", f"got {values['governor']}", "a number in [0, 1)")
+    return LoopOptions.robust(**values)

@@ -1,0 +1,182 @@
+"""Projection of full-coordinate dynamic estimates onto the physically consistent set."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from visadapt import load_robot
+from visadapt.adaptation.consistency import (
+    MAX_CUTS,
+    TOL,
+    ConsistentSet,
+    project_consistent,
+    pseudo_inertia,
+)
+from visadapt.errors import InvalidParameterization
+from visadapt.regressors.dynamic import DynamicRegressor
+
+
+@functools.cache
+def panda_set(backend="numpy"):
+    robot = load_robot("panda", features=[[0.0, 0.0, 0.1]])
+    dyn = DynamicRegressor(robot.model, coordinates="full")
+    return dyn, ConsistentSet(dyn, backend=backend)
+
+
+def _gain(p, seed):
+    rng = np.random.default_rng(seed)
+    A = rng.standard_normal((p, p))
+    return np.diag(10.0 ** rng.uniform(-2, 3, p)) + 0.1 * A @ A.T  # SPD, badly scaled
+
+
+def test_the_small_eigen_solver_and_cholesky_agree_with_lapack():
+    from visadapt.adaptation.small_solvers import positive_definite, symmetric_eigen4
+
+    rng = np.random.default_rng(1)
+    lam, V = np.empty(4), np.empty((4, 4))
+    for _ in range(20):
+        A = rng.standard_normal((4, 4))
+        A = A + A.T
+        symmetric_eigen4(A, lam, V)
+        assert np.allclose(lam, np.linalg.eigvalsh(A), atol=1e-12)
+        assert np.allclose(A @ V, V * lam, atol=1e-11) and np.allclose(V.T @ V, np.eye(4), atol=1e-12)
+        low = np.linalg.eigvalsh(A)[0]
+        assert positive_definite(A, -low + 1e-9) and not positive_definite(A, -low - 1e-9)
+
+
+def test_pseudo_inertia_is_the_second_moment_of_point_masses():
+    rng = np.random.default_rng(0)
+    r, m = rng.standard_normal((5, 3)), rng.uniform(0.1, 1.0, 5)
+    I = sum(mi * (ri @ ri * np.eye(3) - np.outer(ri, ri)) for mi, ri in zip(m, r, strict=True))
+    h = (m[:, None] * r).sum(0)
+    pi = np.r_[m.sum(), h, I[0, 0], I[0, 1], I[1, 1], I[0, 2], I[1, 2], I[2, 2]]
+    J = np.empty((4, 4))
+    pseudo_inertia(pi, J)
+    expect = sum(mi * np.outer(np.r_[ri, 1.0], np.r_[ri, 1.0]) for mi, ri in zip(m, r, strict=True))
+    assert np.allclose(J, expect, atol=1e-12)
+
+
+def test_the_urdf_is_inside_and_inconsistent_estimates_are_outside():
+    dyn, cs = panda_set()
+    truth = dyn.true_parameters()
+    assert cs.contains(truth) and cs.contains(0.5 * truth) and cs.contains(np.zeros(dyn.p))
+    bad = truth.copy()
+    bad[10 + 9] = -0.5  # panda_link2.Izz < 0
+    heavy = truth.copy()
+    heavy[20] = 2 * cs.m_max[2]
+    assert not cs.contains(bad) and not cs.contains(heavy)
+    assert not cs.contains(-truth)
+
+
+@pytest.mark.slow
+def test_projection_lands_inside_and_never_moves_away_from_the_set():
+    pytest.importorskip("numba")  # (far outside: hundreds of cuts, slow in plain Python)
+    dyn, cs = panda_set("numba")
+    truth = dyn.true_parameters()
+    rng = np.random.default_rng(3)
+    for trial in range(3):
+        full = _gain(dyn.p, trial)
+        for gamma in (np.diag(np.diag(full)), full):  # the laws' diagonal gain, and any SPD one
+            W = np.linalg.inv(gamma)
+            y = truth + rng.standard_normal(dyn.p) * np.abs(truth).max() * 0.5  # far outside
+            assert not cs.contains(y)
+            x = cs.project(y, gamma)
+            if gamma is not full:  # (a full gain couples the bodies: slower, capped cutting)
+                assert cs.contains(x, tol=1e-8)
+            assert cs.violation(x).max() < 0.1 * cs.violation(y).max()
+            # projection theorem: |x - a|_W^2 <= |y - a|_W^2 - |x - y|_W^2 for a in the set
+            step = x - y
+            for a in (truth, 0.5 * truth, np.zeros(dyn.p)):  # any member, not only the URDF
+                assert (x - a) @ W @ (x - a) <= (y - a) @ W @ (y - a) - 0.999 * step @ W @ step
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_one_step_outside_is_projected_back_with_one_cut_per_body(backend):
+    if backend == "numba":
+        pytest.importorskip("numba")
+    dyn, cs = panda_set(backend)
+    truth = dyn.true_parameters()
+    rng = np.random.default_rng(4)
+    gamma = _gain(dyn.p, 7)
+    W = np.linalg.inv(gamma)
+    d = rng.standard_normal(dyn.p) * np.abs(truth).max()
+    lo, hi = 0.0, 1.0  # the boundary along d, by bisection
+    for _ in range(60):
+        lo, hi = ((lo + hi) / 2, hi) if cs.contains(truth + (lo + hi) / 2 * d) else (lo, (lo + hi) / 2)
+    y = truth + 1.01 * hi * d
+    x = cs.project(y, gamma)
+    assert cs.contains(x) and not cs.contains(y)
+    assert np.linalg.norm(x - y) < 0.05 * np.linalg.norm(hi * d)
+    assert (x - truth) @ W @ (x - truth) < (y - truth) @ W @ (y - truth)
+    x = np.array(y)
+    assert 1 <= project_consistent(x, gamma, cs.m_max, cs.L2, MAX_CUTS, TOL) <= 2
+
+
+def test_an_estimate_inside_is_left_as_it_is():
+    dyn, cs = panda_set()
+    a = 0.7 * dyn.true_parameters()
+    assert np.array_equal(cs.project(a, _gain(dyn.p, 9)), a)
+
+
+def test_base_coordinates_are_refused():
+    robot = load_robot("ur5", features=[[0.0, 0.0, 0.1]])
+    with pytest.raises(InvalidParameterization, match="full coordinates"):
+        ConsistentSet(DynamicRegressor(robot.model))
+
+
+def test_robust_torque_laws_keep_their_estimates_consistent_and_paper_mode_does_not_project():
+    from visadapt.experiments.scenarios.generic import EstimateErrors, arm_scenario
+
+    robot = load_robot("panda", features=[[0.0, 0.0, 0.1]])
+    sc = arm_scenario(robot, duration=1.0, errors=EstimateErrors(coordinates="full"))
+    assert sc.dynamics.coordinates == "full" and sc.dynamics.names[9] == "panda_link1.Izz"
+    ctrl = sc.controller("transpose-jacobian")
+    x0 = sc.camera.project(robot.feature_positions(sc.q0)).ravel()
+    state = ctrl.begin(0.0, q=sc.q0, x=x0, x_d=x0)
+    assert ctrl.initial_state().project is None and state.project is not None
+    cs = state.project.set
+    rates = np.zeros(state.estimates.size)
+    rates[9] = -10.0  # panda_link1.Izz driven far below zero
+    after = state.advance(rates, 0.1)
+    a_d = after.estimates[:ctrl.p]
+    assert cs.contains(a_d) and not cs.contains((state.estimates + 0.1 * rates)[:ctrl.p])
+    assert np.array_equal(after.estimates[ctrl.p:], state.estimates[ctrl.p:])  # kinematic part untouched
+    paper = arm_scenario(robot, duration=1.0, mode="paper",
+                         errors=EstimateErrors(coordinates="full")).controller("transpose-jacobian")
+    assert paper.dynamics.coordinates == "full"
+    assert paper.begin(0.0, q=sc.q0, x=x0, x_d=x0).project is None
+
+
+def test_full_coordinate_gains_are_sized_over_the_workspace_not_the_start():
+    import pinocchio as pin
+
+    from visadapt.laws.tuning import dynamic_adaptation_gain, sizing_configurations
+
+    robot = load_robot("z1", features=[[0.0, 0.0, 0.1]])
+    dyn = DynamicRegressor(robot.model, coordinates="full")
+    data = robot.model.createData()
+    poses = [(q, pin.crba(robot.model, data, q).copy()) for q in sizing_configurations(robot)]
+    dq = np.full(robot.nv, 0.2)
+    gains = []
+    for q0 in sizing_configurations(robot, n=2, seed=5):
+        M = pin.crba(robot.model, data, q0).copy()
+        gains.append(np.diag(dynamic_adaptation_gain(dyn, q0, M, dq, 10.0, 3e3, poses=poses)))
+        at_start = np.diag(dynamic_adaptation_gain(dyn, q0, M, dq, 10.0, 3e3))
+        assert not np.allclose(at_start, gains[-1])  # the start pose alone: another metric
+    assert np.array_equal(gains[0], gains[1])
+
+
+def test_a_scenario_file_chooses_full_dynamic_coordinates():
+    from visadapt.errors import ScenarioError
+    from visadapt.experiments.scenarios.config import scenario_from_dict
+
+    sc, _ = scenario_from_dict({"robot": {"name": "ur5"}, "unknowns": {"dynamics": "full"},
+                                "run": {"duration": 1.0}})
+    assert sc.dynamics.coordinates == "full" and sc.dynamics.p == 60
+    base, _ = scenario_from_dict({"robot": {"name": "ur5"}, "run": {"duration": 1.0}})
+    assert base.dynamics.coordinates == "base"
+    with pytest.raises(ScenarioError, match="unknowns.dynamics"):
+        scenario_from_dict({"robot": {"name": "ur5"}, "unknowns": {"dynamics": "all"}})
