@@ -10,8 +10,8 @@ and a rerun replaces the previous run only once the new one is complete.
   over);
 * a new or empty folder is written in place;
 * a folder holding a previous visadapt run (controller sub-folders holding only
-  ``summary.json``, ``result.npz`` and ``*.png``; ``comparison.png``; ``run.json``) *of the
-  same command* (``run.json``'s ``command``) is replaced: the new run is written into the
+  ``summary.json``, ``result.npz``, ``vision_frames.npz`` and ``*.png``; ``comparison.png``;
+  ``run.json``) *of the same command* (``run.json``'s ``command``) is replaced: the new run is written into the
   hidden sibling ``.<name>.visadapt-new`` and swapped in when complete (one atomic
   ``renameat2(RENAME_EXCHANGE)`` on Linux, else two renames), so the old result stays
   readable until then; a note on stderr and ``run.json``'s ``replaced`` say what was
@@ -41,7 +41,7 @@ from .outcome import exit_code
 LOCK = ".visadapt.lock"
 MANIFEST = "run.json"
 CONTROLLER_DIRS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
-_OWN_FILES = ("summary.json", "result.npz")
+_OWN_FILES = ("summary.json", "result.npz", "vision_frames.npz")
 MAX_PATH = 4096
 STAGING = ".visadapt-new"
 KEPT = ".visadapt-interrupted"
