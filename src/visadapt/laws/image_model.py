@@ -23,19 +23,18 @@ from __future__ import annotations
 import numpy as np
 
 from .._numerics.jit import kernel
-from .._numerics.linalg import axpby, dot, gemv, gevm
+from .._numerics.linalg import dot, mv, vm
 
 
 @kernel
 def weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp):
     """The image model's weights ``(cz (K,), cp (2, K), bz)`` for parameters a_z, a_perp
     (true or estimated): ``cz = Ez a_z + ez0``, ``cp[r] = Ep[r] a_perp + ep0[r]``,
-    ``bz = bz_row . a_z + bz0``."""
-    cz = ez0.copy()
-    gemv(cz, Ez, a_z, 1.0, 1.0)
-    cp = ep0.copy()
-    gemv(cp[0], Ep[0], a_perp, 1.0, 1.0)
-    gemv(cp[1], Ep[1], a_perp, 1.0, 1.0)
+    ``bz = bz_row . a_z + bz0`` (eqs. 6-7: the depth and its Jacobian are linear in a_z)."""
+    cz = mv(Ez, a_z) + ez0
+    cp = np.empty((2, Ep.shape[1]))
+    for r in range(2):
+        cp[r] = mv(Ep[r], a_perp) + ep0[r]
     return cz, cp, dot(bz_row, a_z) + bz0
 
 
@@ -43,28 +42,24 @@ def weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp):
 def weight_rates(Ez, bz_row, Ep, da_z, da_perp):
     """The rates ``(dcz, dcp, dbz)`` of :func:`weights` due to estimate rates da_z, da_perp
     (the weights are affine in the estimates)."""
-    dcz = np.empty(Ez.shape[0])
-    gemv(dcz, Ez, da_z, 1.0, 0.0)
     dcp = np.empty((2, Ep.shape[1]))
-    gemv(dcp[0], Ep[0], da_perp, 1.0, 0.0)
-    gemv(dcp[1], Ep[1], da_perp, 1.0, 0.0)
-    return dcz, dcp, dot(bz_row, da_z)
+    for r in range(2):
+        dcp[r] = mv(Ep[r], da_perp)
+    return mv(Ez, da_z), dcp, dot(bz_row, da_z)
 
 
 @kernel
 def image_jacobian(JA, cz, cp, mid):
     """``J* = J_z_perp - 1/2 (x + x_d) J_z`` (2N, n) [px m/rad] (eq. 20), rows
-    ``JA_k @ (cp[r] - mid_kr cz)`` with ``mid = (x + x_d) / 2``; with estimated weights J*^,
-    with weight *rates* the part of d/dt J*^ due to the estimate rates."""
-    N, n = JA.shape[0], JA.shape[1]
-    J = np.empty((2 * N, n))
-    Jz = np.empty(n)
+    ``JA_k @ cp[r] - mid_kr JA_k @ cz`` with ``mid = (x + x_d) / 2``; with estimated weights
+    J*^, with weight *rates* the part of d/dt J*^ due to the estimate rates."""
+    N = JA.shape[0]
+    J = np.empty((2 * N, JA.shape[1]))
     for k in range(N):
-        gemv(Jz, JA[k], cz, 1.0, 0.0)  # J_z,k
+        J_z = mv(JA[k], cz)  # J_z,k (eq. 6)
         for r in range(2):
-            row = J[2 * k + r]
-            gemv(row, JA[k], cp[r], 1.0, 0.0)  # J_z_perp,k[r]
-            axpby(row, 1.0, row, -mid[2 * k + r], Jz)
+            i = 2 * k + r
+            J[i] = mv(JA[k], cp[r]) - mid[i] * J_z  # J_z_perp,k[r] - mid_i J_z,k (eq. 20)
     return J
 
 
@@ -73,16 +68,12 @@ def image_jacobian_rate(JA, dJA, cz, cp, dcz, dcp, mid, dmid):
     """d/dt J*^ (2N, n) along the motion and the estimate rates (the weights' rates dcz, dcp),
     with ``dmid = (dx + dx_d) / 2``; eq. 23 needs it."""
     dJ = image_jacobian(dJA, cz, cp, mid)  # the motion's part
-    n = JA.shape[1]
-    Jz, dJz = np.empty(n), np.empty(n)
     for k in range(JA.shape[0]):
-        gemv(Jz, JA[k], cz, 1.0, 0.0)
-        gemv(dJz, JA[k], dcz, 1.0, 0.0)
+        J_z, dJ_z = mv(JA[k], cz), mv(JA[k], dcz)
         for r in range(2):
-            row = dJ[2 * k + r]
-            gemv(row, JA[k], dcp[r], 1.0, 1.0)  # the estimate rates' part
-            axpby(row, 1.0, row, -mid[2 * k + r], dJz)
-            axpby(row, 1.0, row, -dmid[2 * k + r], Jz)  # d/dt of the midpoint
+            i = 2 * k + r
+            # the estimate rates' part, then d/dt of the midpoint
+            dJ[i] = dJ[i] + mv(JA[k], dcp[r]) - mid[i] * dJ_z - dmid[i] * J_z
     return dJ
 
 
@@ -95,17 +86,15 @@ def kinematic_regressors(A, JA, Ez, bz_row, Ep, xi, dx_r, mid):
         \\qquad J^\\perp_z(q) \\xi = J^\\perp_0 \\xi + Y^\\perp_z(q, \\xi) a^\\perp_z
 
     with xi the joint velocity of the law (dq_r: eqs. 30-31, 39; dq: eqs. 37-38)."""
-    N, K, m1 = A.shape[0], A.shape[1], Ez.shape[1]
-    Y_star = np.empty((2 * N, m1))
+    N = A.shape[0]
+    Y_star = np.empty((2 * N, Ez.shape[1]))
     Y_perp = np.empty((2 * N, Ep.shape[2]))
-    XJ, in_depth, in_rate = np.empty(K), np.empty(m1), np.empty(m1)
     for k in range(N):
-        gevm(XJ, xi, JA[k], 1.0, 0.0)  # d/dt of the positions along xi (K,)
-        gevm(in_depth, A[k], Ez, 1.0, 0.0)  # z_k = z0_k + in_depth @ a_z
-        axpby(in_depth, 1.0, in_depth, 1.0, bz_row)
-        gevm(in_rate, XJ, Ez, 1.0, 0.0)  # J_z,k xi = J0 xi + in_rate @ a_z
+        dA_xi = vm(xi, JA[k])  # d/dt of the positions along xi (K,)
+        Y_depth = vm(A[k], Ez) + bz_row  # z_k = z0_k + Y_depth @ a_z (eq. 6)
+        Y_rate = vm(dA_xi, Ez)  # J_z,k xi = J0 xi + Y_rate @ a_z (eq. 7)
         for r in range(2):
             i = 2 * k + r
-            axpby(Y_star[i], dx_r[i], in_depth, mid[i], in_rate)
-            gevm(Y_perp[i], XJ, Ep[r], 1.0, 0.0)
+            Y_star[i] = dx_r[i] * Y_depth + mid[i] * Y_rate  # eq. 26
+            Y_perp[i] = vm(dA_xi, Ep[r])  # eq. 10
     return Y_star, Y_perp

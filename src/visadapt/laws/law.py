@@ -34,7 +34,7 @@ from ..regressors.kinematic import feature_kinematics
 from ..regressors.slotine_li import polarised_velocities
 from .estimate_rates import kinematic_rates, robust_kinematic_rates
 from .image_model import image_jacobian, image_jacobian_rate, kinematic_regressors, weight_rates, weights
-from .reference import gram_inverse, reference_acceleration, reference_velocity
+from .reference import gram_inverse, posture_acceleration, reference_acceleration, reference_velocity, with_posture
 from .robust import least_squares_gram
 from .stage_records import (
     A_PERP0,
@@ -76,6 +76,7 @@ from .stage_records import (
     TORQUE,
     VALUES,
     VELOCITIES,
+    WITH_POSTURE,
     WITH_REFERENCE,
     Y_REF_PERP,
     Y_REF_Z,
@@ -94,7 +95,8 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
         Kr, R_ee: the Pinocchio kinematic regressor and end-effector rotation of
             :func:`~visadapt.regressors.kinematic.feature_kinematics` (Kr of size 0: the
             feature kinematics A, JA, dJA, dA are in ``optional``, with the posture velocity
-            nu and its rate (2, n) ((2, 0): off); :class:`~.stage_records.StageLayout`).
+            nu and its rate (2, n), read when the options' posture flag is on;
+            :class:`~.stage_records.StageLayout`).
         estimates: ``[a_d, a_z, a_perp]`` (p + m1 + m2,) (a_d absent, p = 0, for eq. 39).
         q: configuration (nq,) (only checked here); dq: joint velocity (n,) [rad/s].
         x, dx: image points [px] and velocities [px/s]; x_d, dx_d, ddx_d: the desired ones
@@ -132,8 +134,10 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     else:
         G, sigma, lam, slope, u, v = gram_inverse(J, options[DAMPING_SIGMA], options[LAM_MAX],
                                                   options[RCOND])
-    posture = unpack2(optional, table, POSTURE)
-    dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, options[ALPHA], posture[0])  # eq. 22
+    dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, options[ALPHA])  # eq. 22
+    posture = options[WITH_POSTURE] != 0.0
+    if posture:
+        y, dq_r = with_posture(J, G, y, unpack2(optional, table, POSTURE)[0])
     xi = dq_r if options[WITH_REFERENCE] != 0.0 else dq
     Y_star, Y_perp = kinematic_regressors(A_, JA_, Ez, bz_row, Ep, xi, dx_r, mid)  # eq. 26
     da_z, da_perp = kinematic_rates(Y_star, Y_perp, error, unpack2(consts, table, GAMMA_Z),
@@ -157,8 +161,10 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
         dJ = image_jacobian_rate(JA_, dJA, cz, cp, dcz, dcp, mid, 0.5 * (dx + dx_d))
         dz_hat = mv(dA, cz) + mv(A_, dcz) + dbz
         ddx_r = ddx_d - options[ALPHA] * (dx - dx_d)
-        unpack1(out, table, DDQ_R)[:] = reference_acceleration(
-            J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u, v, posture[1])
+        ddq_r = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u, v)
+        if posture:
+            ddq_r = ddq_r + posture_acceleration(J, G, unpack2(optional, table, POSTURE)[1])
+        unpack1(out, table, DDQ_R)[:] = ddq_r
         polarised_velocities(dq, dq_r, options[SPLIT_GRAVITY] != 0.0, unpack2(out, table, VELOCITIES))
     return sigma, lam, bad
 

@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .._numerics.jit import kernel
-from .._numerics.linalg import axpby, dot, gemv, gevm, mm, mv, vm
+from .._numerics.linalg import dot, mm, mv, vm
 from .robust import damping
 
 
@@ -30,7 +30,8 @@ def gram_inverse(J, damping_sigma, lam_max, rcond):
     ``damping_sigma <= 0``).
 
     Returns:
-        ``(G, sigma_min, lambda, dlambda/dsigma, u_min, v_min)`` with ``J v = sigma u``.
+        ``(G, sigma_min, lambda, dlambda/dsigma, u_min, v_min)`` with
+        ``J v_min = sigma_min u_min``.
     """
     rows = J.shape[0]
     JJt = mm(J, J.T)
@@ -47,24 +48,20 @@ def gram_inverse(J, damping_sigma, lam_max, rcond):
             G[0, 0], G[0, 1], G[1, 0], G[1, 1] = (d + l2) / det, -b / det, -b / det, (a + l2) / det
             c1, c2 = (b, lmin - a), (lmin - d, b)  # eigenvector candidates for lmin
             n1, n2 = math.hypot(c1[0], c1[1]), math.hypot(c2[0], c2[1])
-            u = np.empty(2)
+            u_min = np.empty(2)
             if n1 >= n2:
-                u[0], u[1] = c1[0] / n1, c1[1] / n1
+                u_min[0], u_min[1] = c1[0] / n1, c1[1] / n1
             else:
-                u[0], u[1] = c2[0] / n2, c2[1] / n2
-            v = np.empty(J.shape[1])
-            gevm(v, u, J, 1.0 / sigma, 0.0)
-            return G, sigma, lam, slope, u, v
+                u_min[0], u_min[1] = c2[0] / n2, c2[1] / n2
+            return G, sigma, lam, slope, u_min, vm(u_min, J) * (1.0 / sigma)
     elif rows > 2:
         w, V = np.linalg.eigh(JJt)
         if w[0] > rcond * w[-1]:
             sigma = math.sqrt(w[0])
             lam, slope = damping(sigma, damping_sigma, lam_max)
             G[:] = mm(V / (w + lam * lam), V.T)
-            u = np.ascontiguousarray(V[:, 0])
-            v = np.empty(J.shape[1])
-            gevm(v, u, J, 1.0 / sigma, 0.0)
-            return G, sigma, lam, slope, u, v
+            u_min = np.ascontiguousarray(V[:, 0])
+            return G, sigma, lam, slope, u_min, vm(u_min, J) * (1.0 / sigma)
     U, S, Vt = np.linalg.svd(J, full_matrices=False)  # near rank loss: the accurate route
     sigma = S[-1]
     lam, slope = damping(sigma, damping_sigma, lam_max)
@@ -73,61 +70,54 @@ def gram_inverse(J, damping_sigma, lam_max, rcond):
 
 
 @kernel
-def depth_weighted(z, v, dz, dv):
-    """``z_k v_i + dz_k dv_i`` on each image row i of point k (2N,): the depths (and their
-    rates) times image-space vectors, as eqs. 22-23 need them (``dz`` of size 0: the first
-    term only)."""
-    out = np.empty(v.shape[0])
-    both = dz.shape[0] > 0
-    for i in range(v.shape[0]):
-        out[i] = z[i // 2] * v[i] + (dz[i // 2] * dv[i] if both else 0.0)
-    return out
+def depth_scaled(z, w):
+    """``z_hat w`` (2N,): the depths z (N,) [m] times an image-space vector w (2N,), each
+    point's depth on its two rows (eq. 22's ``z_hat dx_r``)."""
+    return np.repeat(z, 2) * w
 
 
 @kernel
-def reference_velocity(J, G, z_hat, dx_d, error, alpha, nu):
+def reference_velocity(J, G, z_hat, dx_d, error, alpha):
     """eq. 22: ``dx_r = dx_d - alpha Delta x``, ``dq_r = J*^+ z_hat dx_r`` [rad/s].
 
-    ``J*^+ = J^T G`` (the damped inverse in robust mode). With the posture option
-    (``nu`` (n,), size 0 when off) ``dq_r`` gains ``(I - J^+ J) nu``, which leaves
-    ``J*^ dq_r = z_hat dx_r`` (eqs. 26-27) unchanged.
+    ``J*^+ = J^T G`` (the damped inverse in robust mode).
 
     Returns:
-        ``(dx_r, y, dq_r)`` with ``dq_r = J^T y (+ nu)``: y is what eq. 23 needs again.
+        ``(dx_r, y, dq_r)`` with ``dq_r = J^T y``: y is what eq. 23 needs again.
     """
     dx_r = dx_d - alpha * error
-    y = np.empty(J.shape[0])
-    gemv(y, G, depth_weighted(z_hat, dx_r, z_hat[:0], dx_r), 1.0, 0.0)
-    if nu.shape[0] == 0:
-        dq_r = np.empty(J.shape[1])
-        gevm(dq_r, y, J, 1.0, 0.0)
-        return dx_r, y, dq_r
-    gemv(y, G, mv(J, nu), -1.0, 1.0)  # J^T (y - G J nu) + nu
-    dq_r = nu.copy()
-    gevm(dq_r, y, J, 1.0, 1.0)
-    return dx_r, y, dq_r
+    y = mv(G, depth_scaled(z_hat, dx_r))
+    return dx_r, y, vm(y, J)
 
 
 @kernel
-def reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u, v, dnu):
+def with_posture(J, G, y, nu):
+    """The posture option: eq. 22's ``(y, dq_r = J^T y)`` plus ``(I - J^+ J) nu`` (nu (n,)
+    [rad/s]), as ``(y - G J nu, J^T (y - G J nu) + nu)``; it leaves ``J*^ dq_r = z_hat dx_r``
+    (eqs. 26-27) unchanged."""
+    y_nu = y - mv(G, mv(J, nu))
+    return y_nu, vm(y_nu, J) + nu
+
+
+@kernel
+def reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u_min, v_min):
     """eq. 23, the joint reference acceleration [rad/s^2], exact with the estimate rates:
 
     .. math::
         \\ddot q_r = \\hat J^{*+}[\\hat z \\ddot x_r + \\dot{\\hat z} \\dot x_r - \\dot{\\hat J}^* \\dot q_r]
                    + (I - \\hat J^{*+} \\hat J^*) \\dot{\\hat J}^{*T} \\hat J^{*+T} \\dot q_r
 
-    written with ``J^{+T} dq_r = y`` as ``J^T G [v' - dJ dq_r - J dJ^T y] + dJ^T y``. The
-    damped inverse adds the rate of lambda (``d sigma/dt = u^T dJ v``); the posture option
-    adds ``(I - J^+ J) d nu/dt`` (``dnu`` size 0 when off).
+    written with ``J^{+T} dq_r = y`` as ``J^T G [z ddx_r + dz dx_r - dJ dq_r - J dJ^T y] +
+    dJ^T y``. The damped inverse adds the rate of lambda (``d sigma/dt = u_min^T dJ v_min``).
     """
-    ddq_r = vm(y, dJ)  # dJ^T y, the last term; the bracket follows
-    inner = depth_weighted(z_hat, ddx_r, dz_hat, dx_r)
-    gemv(inner, dJ, dq_r, -1.0, 1.0)
-    gemv(inner, J, ddq_r, -1.0, 1.0)
+    dJt_y = vm(y, dJ)  # dJ^T y, the last term; the bracket follows
+    inner = depth_scaled(z_hat, ddx_r) + depth_scaled(dz_hat, dx_r) - mv(dJ, dq_r) - mv(J, dJt_y)
     if lam > 0.0:
-        axpby(inner, 1.0, inner, -2.0 * lam * slope * dot(u, mv(dJ, v)), y)
-    gevm(ddq_r, mv(G, inner), J, 1.0, 1.0)
-    if dnu.shape[0] > 0:
-        axpby(ddq_r, 1.0, ddq_r, 1.0, dnu)
-        gevm(ddq_r, mv(G, mv(J, dnu)), J, -1.0, 1.0)
-    return ddq_r
+        inner = inner - 2.0 * lam * slope * dot(u_min, mv(dJ, v_min)) * y
+    return vm(mv(G, inner), J) + dJt_y
+
+
+@kernel
+def posture_acceleration(J, G, dnu):
+    """The posture option's part of eq. 23: ``(I - J^+ J) d nu/dt`` (dnu (n,) [rad/s^2])."""
+    return dnu - vm(mv(G, mv(J, dnu)), J)
