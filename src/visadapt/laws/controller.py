@@ -133,7 +133,7 @@ class Controller(OwnState):
             self.q_rest = (pin.neutral(self._model) if q_rest is None
                            else as_vector(q_rest, "q_rest", self.nq).copy())
         self.backend = resolve_backend(backend)
-        self._law = kernels("visadapt.laws.law", self.backend)
+        self._stage_kernels = kernels("visadapt.laws.law", self.backend)
         self._torque = kernels("visadapt.laws.torque", self.backend)
         self._ic = image.law_constants().args()
         kin = image.kin
@@ -248,13 +248,13 @@ class Controller(OwnState):
         N, n, a0, G = self.N, self.n, self.initial_estimates, self.G
         BigT, indptr, indices, values = self._kin_consts
         Ez, ez0, bz_row, _, Ep, ep0 = self._ic
-        K = Ez.shape[0]  # the image model's weights per point (cz (K,))
+        n_weights = Ez.shape[0]  # the image model's weights per point (cz (K,))
         torque = self.uses_dynamics
         nt = n if torque else 0
         outputs = ((N,), (2 * N, n), (2 * N,), (n,), (nt,), (n,), (a0.size,), (2, nt))
         generic = self._kinematics is None  # the feature kinematics come from Python
-        features = ((N, K), (N, n, K), (N, nt, K), (N, K if torque else 0)) if generic else ((0, 0), (0, 0, 0),
-                                                                             (0, 0, 0), (0, 0))
+        features = (((N, n_weights), (N, n, n_weights), (N, nt, n_weights), (N, n_weights if torque else 0))
+                    if generic else ((0, 0), (0, 0, 0), (0, 0, 0), (0, 0)))
         posture = (2, n) if self.posture_gain else (2, 0)
         arrays = (BigT, values, Ez, ez0, bz_row, Ep, ep0, a0[self._sl_z], a0[self._sl_perp],
                   G.Gamma_z, G.Gamma_perp)
@@ -298,9 +298,9 @@ class Controller(OwnState):
         numpy kernels: a one-off evaluation, as in :meth:`start`)."""
         _, a_z, a_perp = self.split_estimates(estimates)
         A, JA, _, _ = self.image.kin.fused(np.asarray(q, dtype=float))
-        law = kernels("visadapt.laws.image_model", "numpy")
-        cz, cp, _ = law.weights(*self._ic, a_z, a_perp)
-        return law.image_jacobian(JA, cz, cp, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))
+        image_model = kernels("visadapt.laws.image_model", "numpy")
+        cz, cp, _ = image_model.weights(*self._ic, a_z, a_perp)
+        return image_model.image_jacobian(JA, cz, cp, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))
 
     def step(self, state=None, measurement=None, reference=None, **keywords) -> StepResult:
         """One evaluation of the law: ``step(state, measurement, reference)``, pure.
@@ -376,7 +376,7 @@ class Controller(OwnState):
         est, n = state.estimates, self.n
         out = np.empty(layout.out_size)
         z_hat, J, error, dq_r, ddq_r, s, rates, velocities = layout.outputs(out)
-        sigma, lam, bad = self._law.kinematic_stage(
+        sigma, lam, bad = self._stage_kernels.kinematic_stage(
             Kr, R_ee, optional, est, q, dq, x, dx, x_d, dx_d, ddx_d, t - state.t0, out,
             layout.consts, layout.ints, ks_options)
         if bad >= 0 and check:
