@@ -2,9 +2,10 @@
 (:mod:`visadapt._numerics.jit`); the rank-revealing pseudo-inverse and column choice live in
 :mod:`visadapt._numerics.rank`. Arithmetic only: nothing here is a law or changes a proof.
 The in-place BLAS-style forms (``gemv``, ``gevm``, ``axpby``) write into an existing array,
-so a compiled kernel allocates nothing for them; :func:`visadapt.laws.law.kinematic_stage`
-writes its own lines as plain expressions (its call measured no slower), the other kernels
-still use these forms."""
+so a compiled kernel allocates nothing for them. :mod:`visadapt.laws.law`,
+:mod:`visadapt.laws.image_model` and :mod:`visadapt.laws.reference` write plain expressions
+with :func:`mv`, :func:`vm`, :func:`mm` instead (the one-point Panda step measured within 3 % of the
+in-place forms, while Numba's ``@`` on these small arrays was about 15 % slower)."""
 
 from __future__ import annotations
 
