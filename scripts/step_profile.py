@@ -96,7 +96,7 @@ def main() -> int:
     noop(*kargs)
     rows = [("public step", median_us(lambda: c.step(0.1, **inputs))),
             ("Pinocchio: joint Jacobians + kinematic regressor", median_us(lambda: kin.raw(q))),
-            ("first kernel (kinematic_stage)", median_us(lambda: c._law.kinematic_stage(*kargs))),
+            ("first kernel (kinematic_stage)", median_us(lambda: c._stage_kernels.kinematic_stage(*kargs))),
             ("  of it the call: a no-op with its arguments", median_us(lambda: noop(*kargs)))]
     if torque:
         dq_r, ddq_r, vel = views[3], views[4], views[7]

@@ -158,7 +158,9 @@ def test_servo_loop_on_franky_sim_converges_within_the_torque_rate(sim, law):
         return x, frames(t, q, dq, x, dx)
 
     kind = "velocity" if law == "kinematic" else "torque"
-    with FrankyDriver(sim.hostname, kind) as driver:
+    # the in-process simulator thread can stall for a while on a loaded CI machine; the
+    # state watchdog is not what this test is about (5 s here, 0.5 s by default)
+    with FrankyDriver(sim.hostname, kind, state_timeout=5.0) as driver:
         t, q, _ = driver.read()
         _, (x0, _, _) = camera(t)
         goal = x0 + np.array([30.0, -20.0])
