@@ -129,6 +129,7 @@ Q_SIM = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])  # franky-sim's start
 
 
 @pytest.mark.slow
+@pytest.mark.realtime  # beside another test worker on 2 cores the loop stalls past the watchdogs
 @pytest.mark.parametrize("law", ["inverse-jacobian", "transpose-jacobian", "kinematic"])
 def test_servo_loop_on_franky_sim_converges_within_the_torque_rate(sim, law):
     """The FR3 URDF franky-sim ships (gravity on: the driver's gravity-free copy is the
