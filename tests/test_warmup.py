@@ -48,3 +48,13 @@ def test_a_cold_cache_is_reported(monkeypatch):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert wu.warm_law(setup, "kinematic", setup.target(x0, 2), 0.001, q0, x0)[1] is False
+
+
+def test_cache_files_sees_the_files_in_sub_folders(tmp_path, monkeypatch):
+    import numba
+
+    monkeypatch.setattr(numba.config, "CACHE_DIR", str(tmp_path))
+    (tmp_path / "kernels-abc" / "law").mkdir(parents=True)
+    before = wu._cache_files()
+    (tmp_path / "kernels-abc" / "law" / "stage.nbi").write_bytes(b"")
+    assert wu._cache_files() - before == {str(tmp_path / "kernels-abc" / "law" / "stage.nbi")}

@@ -39,13 +39,13 @@ class CompileWarning(UserWarning):
 
 
 def _cache_files() -> set[str]:
+    """Every file under Numba's cache folder (its index and data files sit in sub-folders)."""
     import numba
 
     folder = numba.config.CACHE_DIR
-    try:
-        return set(os.listdir(folder)) if folder else set()
-    except OSError:
+    if not folder:
         return set()
+    return {os.path.join(root, name) for root, _, names in os.walk(folder) for name in names}
 
 
 def warm_law(setup, kind: str, target, control_period: float, q=None, x=None, *,
