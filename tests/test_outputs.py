@@ -272,10 +272,10 @@ def _start(out, *extra):
     proc = subprocess.Popen([*CLI, "paper", "--controller", "inverse-jacobian", "--duration", "3000",
                              "--out", str(out), "--no-plots", *extra], env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
-    deadline = time.time() + 120
+    deadline, seen = time.time() + 120, ""
     while time.time() < deadline:  # the progress bar shows the simulation is running
-        line = proc.stderr.read(20)
-        if "simulate" in line:
+        seen += proc.stderr.read(1)  # one character at a time: the word can't straddle two reads
+        if "simulate" in seen[-len("simulate"):]:
             return proc
         if proc.poll() is not None:
             break
