@@ -98,9 +98,13 @@ def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim):
         assert np.abs(q - q0).max() < 1e-2  # gravity compensated by the robot
         with pytest.raises(ShapeError):
             d.send(np.zeros(6))
-        time.sleep(0.15)  # longer than the 50 ms signal timeout
+        # nothing sent for longer than the 50 ms signal timeout, on the robot's clock, which
+        # runs slower than the wall's on a loaded machine: wait for it, at most 20 s of wall
+        deadline = time.monotonic() + 20.0
         with pytest.raises(RobotFault, match="TorqueSignalTimeout"):
-            d.read()
+            while time.monotonic() < deadline:
+                time.sleep(0.05)
+                d.read()
         with pytest.raises(RobotFault):  # latched: nothing more is sent
             d.send(np.zeros(7))
     with pytest.raises(DriverClosed):

@@ -172,7 +172,7 @@ def test_null_space_damping_at_exact_rank_loss_without_regularisation(backend):
 
 def test_independent_columns_on_exactly_dependent_columns():
     """Zero, duplicated and combined columns are folded onto the kept ones, exactly singular
-    sample matrices included (lstsq on full-column-rank kept columns only)."""
+    sample matrices included (the fold solves on full-column-rank kept columns only)."""
     base = np.array([[1.0, 0, 2], [0.0, 1, 1], [1.0, 1, 0], [2.0, -1, 1]])
     S = np.column_stack([base[:, 0], np.zeros(4), base[:, 1], base[:, 0], base[:, 2],
                          base[:, 0] - 2 * base[:, 2]])
@@ -181,6 +181,22 @@ def test_independent_columns_on_exactly_dependent_columns():
     np.testing.assert_allclose(S[:, kept] @ fold, S, atol=1e-12)
     kept0, fold0 = independent_columns(np.zeros((3, 2)))
     assert kept0.size == 0 and fold0.shape == (0, 2)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_independent_columns_fold_is_the_least_squares_fold(seed):
+    """The triangular-solve fold equals the general least-squares (SVD) fold on seeded
+    rank-deficient sample matrices whose columns span six decades, wide ones included."""
+    rng = np.random.default_rng(seed)
+    rows, rank, cols = [(40, 7, 25), (12, 9, 30), (60, 20, 20)][seed % 3]
+    S = rng.standard_normal((rows, rank)) @ rng.standard_normal((rank, cols))
+    S *= 10.0 ** rng.uniform(-3, 3, cols)
+    S[:, rng.integers(cols)] = 0.0
+    kept, fold = independent_columns(S)
+    assert kept.size == np.linalg.matrix_rank(S)
+    reference, *_ = np.linalg.lstsq(S[:, kept], S, rcond=None)
+    np.testing.assert_allclose(fold, reference, rtol=1e-9, atol=1e-9 * np.abs(reference).max())
+    np.testing.assert_allclose(S[:, kept] @ fold, S, atol=1e-9 * np.abs(S).max())
 
 
 @pytest.mark.parametrize("points", [6, 8])

@@ -5,6 +5,7 @@ exactly singular matrix exactly singular: ranks are decided by a relative thresh
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 #: Relative threshold of the rank-revealing solves (dimensionless): a singular value
 #: (:func:`right_pinv`) or an elimination pivot (:func:`visadapt._numerics.linalg.solve_small`) at
@@ -28,23 +29,29 @@ def independent_columns(S: np.ndarray, rtol: float = 1e-9) -> tuple[np.ndarray, 
             S[:, kept] @ (fold @ a)``: ``fold @ a`` is the base-parameter vector.
     """
     S = np.asarray(S, dtype=float)
-    n_cols = S.shape[1]
+    n_rows, n_cols = S.shape
     scale = max(float(np.linalg.norm(S, axis=0).max(initial=0.0)), 1e-300)
-    basis = np.zeros((S.shape[0], 0))
+    Q = np.zeros((n_rows, min(n_rows, n_cols)))  # orthonormal basis of the kept columns
     kept: list[int] = []
     for j in range(n_cols):
-        col = S[:, j]
-        resid = col - basis @ (basis.T @ col)
+        if len(kept) == Q.shape[1]:
+            break  # the kept columns span the whole column space
+        basis = Q[:, : len(kept)]
+        resid = S[:, j] - basis @ (basis.T @ S[:, j])
         resid = resid - basis @ (basis.T @ resid)  # re-orthogonalise
         nrm = np.linalg.norm(resid)
         if nrm > rtol * scale:
-            basis = np.hstack([basis, (resid / nrm)[:, None]])
+            Q[:, len(kept)] = resid / nrm
             kept.append(j)
     kept_arr = np.asarray(kept, dtype=int)
     fold = np.zeros((len(kept), n_cols))
     if kept:
-        sol, *_ = np.linalg.lstsq(S[:, kept_arr], S, rcond=None)
-        fold[:] = sol
+        # S[:, kept] = Q R with R = Q^T S[:, kept] upper triangular (Gram-Schmidt), so the
+        # least-squares fold S ~ S[:, kept] @ fold is R^-1 Q^T S: one triangular solve, where a
+        # general least-squares solve (SVD) cost ~80 % of an 8-point image regressor's build
+        Q = Q[:, : len(kept)]
+        R = np.triu(Q.T @ S[:, kept_arr])
+        fold[:] = solve_triangular(R, Q.T @ S, lower=False)
         fold[:, kept_arr] = np.eye(len(kept))
     return kept_arr, fold
 
