@@ -32,10 +32,10 @@ def median_us(fn, n: int = 3000) -> float:
     return float(np.median(times) * 1e6)
 
 
-def fresh(code: str) -> float:
-    """Seconds a fresh interpreter spends on ``code`` (the lowest of three)."""
+def fresh(code: str, repeats: int = 3) -> float:
+    """Seconds a fresh interpreter spends on ``code`` (the lowest of ``repeats``)."""
     runs = []
-    for _ in range(3):
+    for _ in range(repeats):
         out = subprocess.run([sys.executable, "-c", "import time; t0 = time.perf_counter()\n" + code
                               + "\nprint(time.perf_counter() - t0)"], capture_output=True,
                              text=True, check=True)
@@ -47,6 +47,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="panda")
     ap.add_argument("--controller", default="inverse-jacobian")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="fresh processes per start-up figure (the lowest is printed)")
     ap.add_argument("--allocations-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
 
@@ -109,11 +111,11 @@ def main() -> int:
     print(f"{args.robot}, {args.controller}, robust mode: {allocs} arrays allocated per step")
     for name, us in rows:
         print(f"  {name:52s} {us:6.1f} us")
-    imp = fresh("import visadapt.cli.main")
+    imp = fresh("import visadapt.cli.main", args.repeats)
     first = fresh("import visadapt.cli.main\nfrom visadapt.experiments.scenarios.paper import paper_scenario\n"
                   "sc = paper_scenario()\nt1 = time.perf_counter()\nsc.controller('inverse-jacobian')\n"
-                  "t0 = t1")
-    print(f"start-up (fresh processes, lowest of 3): import visadapt.cli.main {imp:.2f} s, "
+                  "t0 = t1", args.repeats)
+    print(f"start-up (fresh processes, lowest of {args.repeats}): import visadapt.cli.main {imp:.2f} s, "
           f"first compiled controller (Numba's first use, cache warm) {first:.2f} s")
     return 0
 

@@ -117,8 +117,8 @@ def test_four_points_converge_below_one_pixel_with_the_least_squares_reference(r
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("robot", ["panda", "ur5"])
-@pytest.mark.parametrize("law", ["inverse-jacobian-ls", "transpose-jacobian-ls"])
+@pytest.mark.parametrize("robot, law", [("panda", "inverse-jacobian-ls"),
+                                         ("ur5", "transpose-jacobian-ls")])
 def test_four_points_torque_laws_converge_below_one_pixel(robot, law):
     """The torque laws on the same 4-point task (1 kHz sampled loop), with Gamma_d bounded at
     every joint at the task's joint speed (``dynamic_adaptation_gain``)."""

@@ -313,12 +313,13 @@ def test_noise_dead_zone_widens_only_for_a_conditioned_jacobian():
 
 @pytest.mark.slow
 def test_noise_dead_zone_stops_the_noise_driven_drift_of_a_weak_direction():
-    """3-point Panda, kinematic law, 120 s at 30 Hz / 2 frames / 1 px / 5 % dropouts: the
-    depth estimates drift under noise and sigma_min(J*^) collapses (10.6 -> below 1) without
-    the noise dead zone; with it sigma_min stays above 5 and the error bounded."""
+    """3-point Panda, kinematic law, 70 s at 30 Hz / 2 frames / 1 px / 5 % dropouts: the
+    depth estimates drift under noise and sigma_min(J*^) collapses (10.6 -> below 1 at 55 s,
+    0.0075 by 60 s) without the noise dead zone; with it sigma_min stays above 5 (10.2) and
+    the error bounded."""
     def long_run(**robust):
         cell = Cell(robot="panda", controller="kinematic", mode="robust", camera_hz=30.0,
-                    latency_frames=2, noise_px=1.0, dropout=0.05, features="3", duration=120.0)
+                    latency_frames=2, noise_px=1.0, dropout=0.05, features="3", duration=70.0)
         sc, sensors = build(cell)
         if robust:
             from dataclasses import replace

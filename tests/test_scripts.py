@@ -16,16 +16,16 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 @pytest.mark.parametrize("script, args", [
     ("paper_3dof.py", ["--duration", "1"]),
     ("panda.py", ["--duration", "1", "--points", "1"]),
-    ("bench.py", ["--quick", "--quiet"]),
+    ("bench.py", ["--help"]),  # the bench itself: test_bench.py's --quick run, in-process
 ])
 def test_script_runs(tmp_path, script, args):
-    extra = ["--out", str(tmp_path / "out")] if script != "bench.py" else ["--json", str(tmp_path / "b.json")]
+    extra = ["--out", str(tmp_path / "out")] if script != "bench.py" else []
     env = dict(os.environ, MPLBACKEND="Agg")
     out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", script), *args, *extra],
                          capture_output=True, text=True, timeout=300, env=env, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     if script == "bench.py":
-        assert (tmp_path / "b.json").exists()
+        assert "--quick" in out.stdout and "--json" in out.stdout
     else:
         assert "inverse-jacobian" in out.stdout
 
@@ -43,7 +43,7 @@ def test_step_profile_reports_its_parts():
     import re
 
     out = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "step_profile.py"),
-                          "--robot", "paper_3dof"], capture_output=True, text=True, timeout=300,
+                          "--robot", "paper_3dof", "--repeats", "1"], capture_output=True, text=True, timeout=300,
                          env=dict(os.environ, MPLBACKEND="Agg"))
     if not __import__("visadapt._numerics.jit", fromlist=["jit"]).numba_available():
         assert out.returncode == 2 and "needs Numba" in out.stderr, out.stderr[-2000:]

@@ -31,17 +31,17 @@ def independent_columns(S: np.ndarray, rtol: float = 1e-9) -> tuple[np.ndarray, 
     S = np.asarray(S, dtype=float)
     n_rows, n_cols = S.shape
     scale = max(float(np.linalg.norm(S, axis=0).max(initial=0.0)), 1e-300)
-    Q = np.zeros((n_rows, min(n_rows, n_cols)))  # orthonormal basis of the kept columns
+    Qt = np.zeros((min(n_rows, n_cols), n_rows))  # orthonormal basis of the kept columns, by row
     kept: list[int] = []
     for j in range(n_cols):
-        if len(kept) == Q.shape[1]:
+        if len(kept) == Qt.shape[0]:
             break  # the kept columns span the whole column space
-        basis = Q[:, : len(kept)]
-        resid = S[:, j] - basis @ (basis.T @ S[:, j])
-        resid = resid - basis @ (basis.T @ resid)  # re-orthogonalise
+        basis = Qt[: len(kept)]
+        resid = S[:, j] - basis.T @ (basis @ S[:, j])
+        resid = resid - basis.T @ (basis @ resid)  # re-orthogonalise
         nrm = np.linalg.norm(resid)
         if nrm > rtol * scale:
-            Q[:, len(kept)] = resid / nrm
+            Qt[len(kept)] = resid / nrm
             kept.append(j)
     kept_arr = np.asarray(kept, dtype=int)
     fold = np.zeros((len(kept), n_cols))
@@ -49,9 +49,9 @@ def independent_columns(S: np.ndarray, rtol: float = 1e-9) -> tuple[np.ndarray, 
         # S[:, kept] = Q R with R = Q^T S[:, kept] upper triangular (Gram-Schmidt), so the
         # least-squares fold S ~ S[:, kept] @ fold is R^-1 Q^T S: one triangular solve, where a
         # general least-squares solve (SVD) cost ~80 % of an 8-point image regressor's build
-        Q = Q[:, : len(kept)]
-        R = np.triu(Q.T @ S[:, kept_arr])
-        fold[:] = solve_triangular(R, Q.T @ S, lower=False)
+        Qt = Qt[: len(kept)]
+        R = np.triu(Qt @ S[:, kept_arr])
+        fold[:] = solve_triangular(R, Qt @ S, lower=False)
         fold[:, kept_arr] = np.eye(len(kept))
     return kept_arr, fold
 
