@@ -29,31 +29,46 @@ def test_servo_refuses_a_camera_that_does_not_exist(capsys):
     assert code == 2 and "not a device index, an existing video file" in capsys.readouterr().err
 
 
-@pytest.mark.slow
-def test_servo_dry_run_on_franky_sim_moves_nothing_and_saves_the_run(tmp_path):
-    pytest.importorskip("franky_sim")
-    pytest.importorskip("franky")
+Q_SIM = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])  # franky-sim's start pose
+
+
+def _marker_video(path, seconds: float = 3.0):
+    """A 30 fps video of marker 7 where the FR3's tool is at ``Q_SIM``, seen by a camera
+    0.6 m away; returns ``(eye, target)`` of that camera [m]."""
     import cv2
-    from franky_sim import SimulationServer
-    from franky_sim.mujoco_simulator import MujocoSimulator
 
     from visadapt import PinholeCamera, load_robot
     from visadapt.vision.marker import Marker, render
 
-    q_sim = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])
     robot = load_robot("fr3", features=[[0.0, 0.0, 0.0]])
-    p0 = robot.feature_positions(q_sim)[0]
+    p0 = robot.feature_positions(Q_SIM)[0]
     eye, target = p0 + [0.6, 0.2, 0.4], p0
     cam = PinholeCamera.look_at(eye=eye, target=target, fx=800, width=640, height=480)
-    marker = Marker.facing(robot, cam, q_sim, side=0.04, marker_id=7)
-    corners = cam.project(robot.with_features(marker.corners()).feature_positions(q_sim))
-    video = str(tmp_path / "camera.mkv")
-    out = cv2.VideoWriter(video, cv2.VideoWriter_fourcc(*"FFV1"), 30.0, (640, 480), False)
+    marker = Marker.facing(robot, cam, Q_SIM, side=0.04, marker_id=7)
+    corners = cam.project(robot.with_features(marker.corners()).feature_positions(Q_SIM))
+    out = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"FFV1"), 30.0, (640, 480), False)
     frame = render(marker, corners, 640, 480)
-    for _ in range(90):
+    for _ in range(int(30 * seconds)):
         out.write(frame)
     out.release()
+    return eye, target
 
+
+def _servo_args(host, video, eye, target, *extra):
+    return ["servo", "--driver", "franky", "--host", host, "--camera", str(video), "--marker",
+            "aruco:4x4_50:7:0.04", "--camera-eye", *map(str, eye), "--camera-target",
+            *map(str, target), "--fx", "800", "--law", "kinematic", *extra]
+
+
+@pytest.mark.slow
+def test_servo_dry_run_on_franky_sim_moves_nothing_and_saves_the_run(tmp_path):
+    pytest.importorskip("franky_sim")
+    pytest.importorskip("franky")
+    from franky_sim import SimulationServer
+    from franky_sim.mujoco_simulator import MujocoSimulator
+
+    video = tmp_path / "camera.mkv"
+    eye, target = _marker_video(video)
     sim = MujocoSimulator()
     sim.init()
     sim_robot = sim.add_robot()
@@ -61,11 +76,8 @@ def test_servo_dry_run_on_franky_sim_moves_nothing_and_saves_the_run(tmp_path):
     server.init()
     server.run_async()
     try:
-        code = main(["servo", "--driver", "franky", "--host", sim_robot.hostname, "--camera",
-                     video, "--marker", "aruco:4x4_50:7:0.04", "--camera-eye", *map(str, eye),
-                     "--camera-target", *map(str, target), "--fx", "800", "--law",
-                     "kinematic", "--duration", "0.5", "--dry-run", "--out",
-                     str(tmp_path / "run")])
+        code = main(_servo_args(sim_robot.hostname, video, eye, target, "--duration", "0.5",
+                                "--dry-run", "--out", str(tmp_path / "run")))
         q_after = np.array(sim_robot._get_state().q)
     finally:
         server.cleanup()
@@ -73,4 +85,40 @@ def test_servo_dry_run_on_franky_sim_moves_nothing_and_saves_the_run(tmp_path):
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["status"] == "ok" and summary["robot"] == "fr3"
     assert summary["task_initial_error_px"] == pytest.approx(np.hypot(30.0, 20.0), abs=2.0)
-    assert np.abs(q_after - q_sim).max() < 2e-3  # nothing was sent
+    assert np.abs(q_after - Q_SIM).max() < 2e-3  # nothing was sent
+
+
+@pytest.mark.slow
+def test_servo_dry_run_with_a_live_meshcat_view_draws_without_holding_the_loop(
+        tmp_path, monkeypatch, capsys):
+    """``--meshcat`` on an arm at rest behind the Driver protocol (a fake arm whose clock
+    runs at 1 kHz of wall time, as a real driver's read blocks) and a recorded video."""
+    import time
+
+    import visadapt.cli.servo as cli_servo
+    from visadapt import load_robot
+    from visadapt.experiments.fake import FakeDriver
+
+    class RestingArm(FakeDriver):  # a dry run sends nothing: the clock runs on by itself
+        def read(self):
+            self._due = getattr(self, "_due", time.perf_counter()) + self.period
+            while time.perf_counter() < self._due:
+                pass
+            self.time += self.period
+            return super().read()
+
+    def resting_arm(args, kind):
+        return RestingArm(load_robot("fr3"), kind, q0=Q_SIM)
+
+    monkeypatch.setattr(cli_servo, "_driver", resting_arm)
+    video = tmp_path / "camera.mkv"
+    eye, target = _marker_video(video, 10.0)  # (the loop's set-up may take seconds)
+    code = main(_servo_args("fake", video, eye, target, "--duration", "1.0", "--dry-run",
+                            "--meshcat", "--out", str(tmp_path / "run")))
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "Meshcat view at http://127.0.0.1:" in text
+    drawn, offered = map(int, text.split("Meshcat drew ")[1].split(" states")[0].split(" of "))
+    assert 8 <= offered <= 11 and 1 <= drawn <= offered  # 10 Hz over 1 s
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["robot"] == "fr3"

@@ -14,6 +14,7 @@ result.npz), whatever ends the run.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 
@@ -63,6 +64,11 @@ def add_parser(subparsers) -> None:
     p.add_argument("--dry-run", action="store_true",
                    help="everything but sending: no motion is started")
     p.add_argument("--out", default=None, help="save the result into this folder")
+    p.add_argument("--meshcat", action="store_true",
+                   help="a live Meshcat view of the arm and the image points (10 Hz, drawn in "
+                        "another process: the control loop never waits for it)")
+    p.add_argument("--meshcat-host", default="127.0.0.1",
+                   help="the address the Meshcat web server listens on (default: this machine)")
     p.set_defaults(func=cmd_servo)
 
 
@@ -104,8 +110,8 @@ def cmd_servo(args) -> int:
 
     dictionary, marker_id, side = parse_marker(args.marker)
     out = args.out
-    robot = load_robot_checked(args.urdf, ee_frame=args.ee_frame,
-                               features=marker_features(args.points, side))
+    robot_kw = dict(ee_frame=args.ee_frame, features=marker_features(args.points, side))
+    robot = load_robot_checked(args.urdf, **robot_kw)
     w, h = args.image
     guess = PinholeCamera.look_at(eye=args.camera_eye, target=args.camera_target, fx=args.fx,
                                   width=w, height=h)
@@ -114,16 +120,25 @@ def cmd_servo(args) -> int:
                               dist_coeffs=args.dist or None)
     camera = _camera(args.camera)  # (what can be checked, before the robot is touched)
     kind = args.mode or ("velocity" if args.law == "kinematic" else "torque")
-    driver = _driver(args, kind)
     clock = ClockMap()
-    with VideoSource(camera, latency=args.camera_latency,
-                     realtime=isinstance(camera, str) and os.path.isfile(camera)) as source:
+    with contextlib.ExitStack() as stack:  # (the view closes however the run ends)
+        view = stack.enter_context(_live_view(args, robot_kw, guess)) if args.meshcat else None
+        driver = _driver(args, kind)
+        source = stack.enter_context(VideoSource(
+            camera, latency=args.camera_latency,
+            realtime=isinstance(camera, str) and os.path.isfile(camera)))
         tracker = MarkerTracker(source, detector, marker_id, points=args.points, clock=clock)
         x0 = _first_image(driver, tracker, clock)
         servo = ServoLoop(robot, guess, args.law, target=x0 + np.tile(args.step, len(x0) // 2),
                           driver=driver)
+        on_tick = None
+        if view is not None:
+            def on_tick(out, t, q):  # (one comparison a tick; the copy at the view's rate)
+                if t >= view.due:
+                    view.offer(t, servo.configuration(q), out.x, out.x_task)
         try:
-            drive(servo, driver, tracker, args.duration, send=not args.dry_run, clock=clock)
+            drive(servo, driver, tracker, args.duration, send=not args.dry_run, clock=clock,
+                  on_tick=on_tick)
         finally:
             if out is not None and servo.log is not None and servo.log.rows:
                 servo.save(out)
@@ -131,10 +146,21 @@ def cmd_servo(args) -> int:
     c = servo.counters()
     print(f"visadapt servo: {args.law} on {driver.name}{' (dry run)' if args.dry_run else ''}: "
           f"{status}; {c['updates']} updates, {c['frames']} frames, "
-          f"{c.get('outlier_frames', 0)} outliers" + (f"; saved in {out}" if out else ""))
+          f"{c.get('outlier_frames', 0)} outliers" + (f"; saved in {out}" if out else "")
+          + (f"; Meshcat drew {view.drawn} of {view.offered} states" if view is not None else ""))
     if args.dry_run:  # nothing moved: "not converged" is expected, a stop is not
         return 4 if servo.safety.stopped else 0
     return status_code(status)
+
+
+def _live_view(args, robot_kw, guess):
+    """The ``--meshcat`` view (started before the arm is touched; its URL printed)."""
+    from ..viz.live import LiveView
+
+    view = LiveView((args.urdf, robot_kw), guess, host=args.meshcat_host)
+    print(f"visadapt servo: Meshcat view at {view.url} (the camera drawn is the guess)",
+          flush=True)
+    return view
 
 
 def _driver(args, kind: str):

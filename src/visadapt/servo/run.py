@@ -102,7 +102,9 @@ def drive(servo, driver, tracker, duration: float, *, send: bool = True, clock=N
             tick (the tracker maps its capture times through it), or None. A mapped capture
             time up to 0.1 s after the tick's time is the map's error (the frame was grabbed
             before it was polled): it is taken as the tick's time; later is InvalidTiming.
-        on_tick: ``on_tick(out)`` after each update (a viewer, a progress line), or None.
+        on_tick: ``on_tick(out, t, q)`` after each update and send, with the tick's robot
+            time [s] and the driver's joint angles [rad] (a viewer, a progress line; it
+            must return at once), or None.
 
     Returns:
         the last :class:`~visadapt.servo.ServoCommand` (None if the loop never ran).
@@ -127,7 +129,7 @@ def drive(servo, driver, tracker, duration: float, *, send: bool = True, clock=N
             if send:
                 driver.send(out.driver_command)
             if on_tick is not None:
-                on_tick(out)
+                on_tick(out, t, q)
             if out.stopped is not None:  # the safe command until the arm is at rest
                 rest = rest if rest is not None and float(np.abs(dq).max()) < 0.01 else t
                 if not send or t - rest > 0.2:
