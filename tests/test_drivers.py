@@ -184,6 +184,41 @@ def test_servo_loop_on_franky_sim_converges_within_the_torque_rate(sim, law):
     assert rate.max() <= 1000.0  # N m/s (or rad/s^2 for the kinematic law)
 
 
+class _FrozenRobot:
+    """A franky ``Robot`` whose state stops coming (a cable pulled, the server hung)."""
+
+    class state:  # noqa: N801 - franky's attribute
+        q = dq = [0.0] * 7
+
+        class time:  # noqa: N801
+            @staticmethod
+            def to_sec():
+                return 12.0
+
+    def recover_from_errors(self):
+        pass
+
+    def poll_motion(self):
+        return False
+
+
+def test_franky_state_watchdog_fires_when_no_new_state_arrives():
+    from visadapt.drivers.franky import FrankyDriver
+
+    d = FrankyDriver("frozen", state_timeout=0.05, robot=_FrozenRobot())
+    t, q, _ = d.read()  # the first state is new
+    assert t == 12.0 and q.shape == (7,)
+    t0 = time.monotonic()
+    with pytest.raises(RobotFault, match="no robot state for 0.05 s"):
+        d.read()  # the same state again: no new one within the timeout
+    assert 0.05 <= time.monotonic() - t0 < 1.0
+    with pytest.raises(RobotFault, match="no robot state"):  # latched: nothing is sent
+        d.send(np.zeros(7))
+    d.stop()
+    with pytest.raises(DriverClosed):
+        d.read()
+
+
 def test_franky_without_a_robot_is_a_typed_connection_error():
     from visadapt.drivers import CannotConnect
     from visadapt.drivers.franky import FrankyDriver
@@ -228,3 +263,26 @@ def test_drive_runs_the_loop_in_the_safe_order_and_stops_the_arm_on_a_stop():
     out = drive(servo2, driver2, lost, 5.0)
     assert "tracker lost" in out.stopped and not out.command.any() and driver2.stopped
     assert servo2.status.startswith("aborted: safety stop")
+
+
+@pytest.mark.realtime  # (a 1 kHz loop: beside another test worker it measures the other worker)
+def test_bench_row_times_update_inside_the_1khz_loop_on_franky_sim(sim):
+    from visadapt.experiments.bench.realtime import format_realtime, franky_row
+
+    row = franky_row(sim, "kinematic", 0.3)
+    assert row["status"] == "ok" and 250 <= row["ticks"] <= 320  # 1 kHz robot clock
+    assert 0 < row["median_us"] <= row["p99_us"] <= row["max_us"]
+    assert 0 < row["cpu_median_us"] <= row["cpu_p99_us"]
+    line = format_realtime([row])[-1]
+    assert "kinematic" in line and f"median {row['median_us']:>6.1f} µs" in line
+
+
+def test_bench_row_says_so_without_franky_sim(monkeypatch):
+    import sys
+
+    from visadapt.experiments.bench.realtime import MISSING, format_realtime, franky_rows
+
+    monkeypatch.setitem(sys.modules, "franky_sim", None)  # (import franky_sim: ImportError)
+    rows = franky_rows(quick=True)
+    assert rows == [{"case": "franky_sim_1khz", "skipped": MISSING}]
+    assert "franky-sim or franky not installed" in format_realtime(rows)[-1]

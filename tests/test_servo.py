@@ -220,6 +220,22 @@ def test_driver_joint_names_with_continuous_joints_and_extras():
         JointMap(kinova, [*names, names[1]])
 
 
+def test_a_target_outside_the_image_is_refused_at_construction_without_a_driver():
+    from visadapt.errors import TrajectoryOutsideImage
+
+    robot, sc = panda()
+    cam = sc.camera
+    assert cam.width and cam.height  # (a bounded image: there is an outside)
+    x0 = cam.project(robot.feature_positions(sc.q0)).ravel()
+    for target in (x0 + [cam.width, 0.0], lambda t: (x0 + [0.0, -x0[1] - 5.0], 0 * x0, 0 * x0)):
+        with pytest.raises(TrajectoryOutsideImage) as err:
+            ServoLoop(robot, cam, "kinematic", target=target)
+        msg = str(err.value)
+        assert "\n" not in msg and "leaves the image at t = 0.000 s" in msg
+        assert f"0 <= u <= {cam.width}" in msg
+    ServoLoop(robot, cam, "kinematic", target=x0 + [10.0, 0.0])  # inside: accepted
+
+
 def test_servo_errors_name_the_problem():
     robot, sc = panda()
     servo = nominal_loop("kinematic", sc.q0, sc.camera)

@@ -60,16 +60,16 @@ def drive(driver, tracker, servo, seconds, truth=False):
 
 
 def test_error_px_is_against_the_task_target_and_the_blend_is_its_own_field():
-    far = (334.0, 0.0)  # a set-point out of the 640 px image
+    far = (300.0, 0.0)  # a far set-point, at u = 616 px in the 640 px image
     driver, tracker, servo = rig(offset=far)
     out = drive(driver, tracker, servo, 0.02)
     # robust mode: the reference starts at x(0) and blends slowly into the target
     assert out.reference_error_px < 1.0
     assert np.allclose(out.x_task, servo.target_spec(0.0)[0])
-    assert abs(out.error_px - 334.0) < 2.0  # the arm is ~334 px from what the user asked
+    assert abs(out.error_px - 300.0) < 2.0  # the arm is ~300 px from what the user asked
     assert out.error_px == pytest.approx(np.linalg.norm(out.x - out.x_task))
     assert out.reference_error_px == pytest.approx(np.linalg.norm(out.x - out.x_d))
-    assert servo.result().summary()["task_initial_error_px"] == pytest.approx(334.0, abs=1e-6)
+    assert servo.result().summary()["task_initial_error_px"] == pytest.approx(300.0, abs=1e-6)
     # paper mode tracks the task itself: the two errors are one
     driver, tracker, paper = rig(mode="paper")
     out = drive(driver, tracker, paper, 0.008)

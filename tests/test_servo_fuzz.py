@@ -1,6 +1,6 @@
 """A seeded fuzz of ServoLoop's public API on a fake arm behind the Driver protocol:
 every case is a misuse or a fault a lab sees (time backwards, pauses, jitter, future or NaN
-capture times, occlusion, outliers, wrong shapes and names, wrong camera guesses, call
+capture times, frames out of order, occlusion, outliers, wrong shapes and names, wrong camera guesses, call
 order, save errors, targets outside the image or beyond the limits, a wrong command kind).
 
 The oracle judges each case twice: UNSAFE (a command beyond a limit or the torque rate, a
@@ -226,6 +226,9 @@ def inject(kind, k, at, rng, driver, t, q, dq, x, t_cap):
     elif kind == "outlier" and x is not None and at <= k and not hasattr(driver, "_hit"):
         driver._hit = True
         x = x + np.array([200.0, 0.0])
+    elif kind == "out_of_order" and x is not None and at <= k and not hasattr(driver, "_late"):
+        driver._late = True  # a frame captured before the previous one (a reordering queue)
+        t_cap = t_cap - 0.1
     elif kind == "outlier_burst" and k >= at and x is not None:
         x = x + np.array([0.0, 150.0])
     elif kind == "wrong_shape_q" and k == at:
@@ -241,6 +244,7 @@ def inject(kind, k, at, rng, driver, t, q, dq, x, t_cap):
 #: each case's fault -> what reporting it means (see :func:`silent`)
 EXPECT = {
     "clean": "clean", "jitter": "clean", "outlier": "outlier_frames",
+    "out_of_order": "out_of_order_frames",
     "backwards": InputError, "nan_time": NonFiniteInput, "pause": "stop:control loop stalled",
     "future_capture": InvalidTiming, "nan_capture": InputError,
     "occlusion": "stop:tracker lost", "outlier_burst": "stop:in a row",

@@ -54,7 +54,7 @@ from .compensation import LatencyCompensation
 from .joints import JointMap, measured_configuration, measured_velocity
 from .log import ServoLog, counters, judged_status, log_result
 from .measurement import FrameTracker, check_capture_time
-from .safety import LoopSafety, driver_model
+from .safety import LoopSafety, driver_model, refuse_setup
 from .warmup import warm_law
 
 __all__ = ["ServoLoop", "ServoCommand"]
@@ -98,7 +98,8 @@ class ServoLoop:
             law it cannot take is refused); a gravity-free model copy if the robot compensates.
 
     Raises:
-        InputError, ShapeError: bad arguments (naming them and what is valid).
+        InputError, ShapeError: bad arguments (naming them and what is valid); a target
+            outside the image at t = 0 (TrajectoryOutsideImage).
     """
 
     def __init__(self, robot, camera, controller: str = "inverse-jacobian", *, target,
@@ -112,8 +113,7 @@ class ServoLoop:
             control_period, joint_names = driver.period, list(driver.joint_names)
         Tc = float(control_period)
         if not (math.isfinite(Tc) and Tc > 0):
-            raise InputError(f"control_period must be a positive number of seconds, got "
-                             f"{control_period!r}")
+            raise InputError(f"control_period must be a positive number of seconds, got {control_period!r}")
         self.robot, self.camera, self.control_period = robot, camera, Tc
         self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
         self.setup = setup or LawSetup.nominal(robot, camera, controller, mode=mode)
@@ -121,6 +121,7 @@ class ServoLoop:
         self.kind_name = controller
         self.command_kind = self.setup.command_kind
         self.target_spec = self.setup.target(target, 2 * robot.n_features)
+        refuse_setup(camera, target_points=self.target_spec(0.0)[0])  # (outside the image)
         self.joints = JointMap(robot, joint_names) if joint_names is not None else None
         self._plain = self.joints is None
         self.safety = LoopSafety.of(robot, camera, self.command_kind, driver, limits)
@@ -140,10 +141,9 @@ class ServoLoop:
         self.guard = Guard(speed, err, -math.inf)
         self._max_speed2 = self.guard.max_speed2
         self.record = bool(record)
-        self.controller = self.log = None
+        self.controller = self.log = self.state = None  # (the law's state: start)
         self.warm_seconds, self.compiled_kernels = warm_law(self.setup, controller,
                                                             self.target_spec, Tc)
-        self.state = None  # the law's state (start)
         self._started, self.run_status, self._judged = False, "not started", None
 
     # -- inputs --------------------------------------------------------------------------------

@@ -108,7 +108,7 @@ class LoopSafety:
         already within the command limits); a new stop sets the loop's ``run_status``."""
         sup = self.supervisor
         self.state = sup.check(self.state, t, q, dq)
-        out, limited, self.state = sup.command(self.state, t, q, dq, sent)
+        out, limited, self.state = sup.command(self.state, t, q, dq, sent, clipped=True)
         if not limited:
             return sent, clipped
         if self.state.stopped is not None and servo.run_status == "ok":

@@ -156,9 +156,23 @@ class Supervisor:
         self._2brake = 2.0 * limits.brake
         self._gate2 = self.gate_px ** 2
         self._neg_cap = -(limits.effort if kind == "torque" else limits.velocity)
+        self._cap = limits.effort if kind == "torque" else limits.velocity
         self._rated = math.isfinite(limits.torque_rate)
+        self._rate = limits.torque_rate * (1.0 - 1e-12)  # [N m/s] (kept strictly within)
         self._lo = limits.lower + limits.margin
         self._hi = limits.upper - limits.margin
+        # the allowed positions [lo, hi] as |q - centre| <= half [rad] (a one-sided limit: an
+        # other side 1e6 rad away; none: half = inf), so one vector test checks both sides;
+        # |q - centre| <= free: no joint needs braking even at its velocity limit
+        lo = np.where(np.isfinite(self._lo), self._lo, self._hi - 2e6)
+        hi = np.where(np.isfinite(self._hi), self._hi, self._lo + 2e6)
+        none = ~(np.isfinite(lo) & np.isfinite(hi))
+        self._centre = np.where(none, 0.0, 0.5 * (lo + hi))
+        self._half = np.where(none, np.inf, 0.5 * (hi - lo))
+        self._free = self._half - limits.velocity ** 2 * self._inv_2brake
+        n = limits.effort.size  # a scratch buffer: [braking position excess, speed excess]
+        self._buf = np.empty(2 * n)
+        self._pos, self._spd = self._buf[:n], self._buf[n:]
 
     # -- set-up --------------------------------------------------------------------------------
     def start(self, t: float, q: np.ndarray, last=None) -> SupervisorState:
@@ -209,14 +223,22 @@ class Supervisor:
         ``lost_after`` (a stalled control loop: the robot has been without commands)."""
         if state.stopped is not None:
             return state
+        pos, spd = self._pos, self._spd  # (one buffer: one max over both tests)
+        np.abs(dq, out=spd)
+        np.multiply(dq, spd, out=pos)
+        pos *= self._inv_2brake
+        pos += q  # the braking position
+        pos -= self._centre
+        np.abs(pos, out=pos)
+        pos -= self._half  # > 0: within the margin of a limit
+        spd -= self._vmax  # > 0: beyond the velocity limit
+        if (self._buf.max() <= 0.0 and t - state.t <= self.lost_after
+                and t - state.t_frame <= self.lost_after):
+            return state  # (the fast path: every check passed; NaN fails it)
         ad = np.abs(dq)
         q_brake = dq * ad
         q_brake *= self._inv_2brake
         q_brake += q
-        over = max(float((self._lo - q_brake).max()), float((q_brake - self._hi).max()))
-        if (over <= 0.0 and float((ad - self._vmax).max()) <= 0.0 and t - state.t <= self.lost_after
-                and t - state.t_frame <= self.lost_after):
-            return state  # (the fast path: every check passed)
         why = None
         out = np.flatnonzero((q_brake < self._lo) | (q_brake > self._hi))
         fast = np.flatnonzero(ad > self._vmax)
@@ -246,28 +268,32 @@ class Supervisor:
         tau = -self.damping * dq
         return tau + self.gravity(q) if self.gravity is not None else tau
 
-    def command(self, state: SupervisorState, t: float, q, dq, cmd
+    def command(self, state: SupervisorState, t: float, q, dq, cmd, *, clipped: bool = False
                 ) -> tuple[np.ndarray, bool, SupervisorState]:
         """What to send at ``t`` [s] for the law's command ``cmd`` (nv,): the safe command
-        once stopped (latched), else ``cmd`` within the limits. Returns ``(sent, limited,
-        state)`` (``limited``: what is sent is not the law's command); call :meth:`check`
-        first."""
-        lim, law = self.limits, cmd
+        once stopped (latched), else ``cmd`` within the limits (``clipped``: ``cmd`` is
+        within the effort or velocity limits already, as the servo loop's is). Returns
+        ``(sent, limited, state)`` (``limited``: what is sent is not the law's command);
+        call :meth:`check` first."""
+        law = cmd
         if state.stopped is not None or not math.isfinite(cmd.dot(cmd)):
             if state.stopped is None:
                 state = state._replace(stopped="non-finite command from the law")
-            cmd = self.safe(q, dq)
+            cmd, clipped = self.safe(q, dq), False
+        sent = cmd if clipped else np.minimum(np.maximum(cmd, self._neg_cap), self._cap)
         if self.kind == "velocity":
-            sent = self._brake_velocity(q, np.minimum(np.maximum(cmd, self._neg_cap), lim.velocity))
-        else:
-            sent = np.minimum(np.maximum(cmd, self._neg_cap), lim.effort)
-            if self._rated:
-                step = lim.torque_rate * max(t - state.t, 0.0) * (1.0 - 1e-12)
-                last = state.last
-                np.minimum(np.maximum(sent, last - step, out=sent), last + step, out=sent)
-        limited = not (sent == law).all()
-        return sent, limited, state._replace(last=sent, t=float(t),
-                                             limited=state.limited + limited)
+            if (np.abs(q - self._centre) - self._free).max() > 0.0:  # near a limit: brake
+                sent = self._brake_velocity(q, sent if sent is not law else sent.copy())
+        elif self._rated:  # the torque rate: |sent - last| <= rate dt
+            step, last = self._rate * max(t - state.t, 0.0), state.last
+            d = sent - last
+            np.abs(d, out=d)
+            if d.max() > step:
+                sent = np.minimum(np.maximum(sent, last - step), last + step)
+        limited = sent is not law and not (sent == law).all()
+        return sent, limited, SupervisorState(state.stopped, sent.copy() if sent is law else sent,
+                                              float(t), state.t_frame, state.outliers, state.run,
+                                              state.limited + limited)
 
     def _brake_velocity(self, q, v):
         """Scale each joint's speed toward a limit down to what brakes within the margin."""

@@ -22,6 +22,9 @@ Tables:
   through the servo loop with MuJoCo as the plant (with the ``mujoco`` extra);
 * servo: what :meth:`~visadapt.servo.ServoLoop.update` adds over a bare loop on the
   controller (:func:`~visadapt.experiments.bench.servo.servo_overhead`);
+* realtime: the update inside a 1 kHz loop on franky-sim in the same process, through the
+  franky driver and the supervisor (:mod:`~visadapt.experiments.bench.realtime`; stated as
+  skipped without franky-sim);
 * scaling: step time against the DOF (synthetic chains, 2 to 12) and against the number of
   feature points (Panda, 1 to 8, and the 12-DOF chain, 1 to 3). ``full_row_rank`` is False
   when 2N > min(n, 6): points on one rigid body move with its 6 velocities, so J*^ has rank
@@ -50,6 +53,7 @@ from ..scenarios.base import run
 from ..scenarios.generic import arm_scenario
 from ..scenarios.paper import paper_scenario
 from .pinocchio import count_pinocchio_calls, pinocchio_baseline
+from .realtime import franky_rows
 from .servo import servo_mujoco_row, servo_rows
 from .tables import format_tables
 
@@ -287,6 +291,10 @@ def run_bench(quick: bool = False, progress=None) -> dict:
             say(f"servo loop + MuJoCo, panda 1 kHz: {row['wall_s']:.2f} s wall")
         out["servo"] = servo_rows(quick)
         say("servo overhead: " + ", ".join(f"{r['overhead_us']:.1f}" for r in out["servo"]) + " µs")
+        out["realtime"] = franky_rows(quick)
+        say("1 kHz loop on franky-sim: " + "; ".join(
+            r.get("skipped") or f"{r['controller']} {r['median_us']:.1f} µs median, "
+            f"{r['p99_us']:.1f} µs p99" for r in out["realtime"]))
 
         srep = 200 if quick else 1500
         dofs = (2, 7, 12) if quick else tuple(range(2, 13))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .realtime import format_realtime
 from .servo import format_servo
 
 __all__ = ["format_tables"]
@@ -51,6 +52,8 @@ def format_tables(result: dict) -> str:
                      + (f" (CPU {r['cpu_s']:.2f} s)" if "cpu_s" in r else ""))
 
     lines.extend(format_servo(result.get("servo", [])))
+    if "realtime" in result:
+        lines.extend(format_realtime(result["realtime"]))
     step_table("scaling with the DOF (synthetic chains, 1 point)", result["scaling_dof"])
     step_table("scaling with the feature points", result["scaling_features"],
                extra=(("rank ok", "full_row_rank", 7),))

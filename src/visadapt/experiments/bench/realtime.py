@@ -1,0 +1,133 @@
+"""The servo loop's update inside a 1 kHz robot loop (``visadapt bench`` material).
+
+A user's loop on a Franka reads the state (blocking until the next 1 kHz cycle), calls
+:meth:`~visadapt.servo.ServoLoop.update` and sends the command. Here the robot is franky-sim
+(pip ``franky-sim``: libfranka's network protocol served by MuJoCo's FR3) running IN THE SAME
+PROCESS, over loopback, behind :class:`~visadapt.drivers.franky.FrankyDriver` (pip
+``franky-control``), so the update competes with the simulator's thread for the interpreter
+as it would with a camera thread on a cell. The camera is computed from the simulator's
+true joint state (30 Hz, one frame late, 0.5 px noise; a camera guess 5 cm and 10 % fx off,
+a 30 px step). Only the ``update`` call is timed: its wall time (``time.perf_counter_ns``),
+whose median and 99th percentile are what a control period must hold, and the CPU time of
+the calling thread (``time.thread_time_ns``: without the time other processes took the core,
+what a quiet machine would show, less the cache effects). The target (issue's bench row): at
+most 60 µs median and 200 µs p99 on a quiet machine.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+__all__ = ["franky_rows", "format_realtime", "MISSING"]
+
+#: the reason the table gives when franky-sim or franky is not installed
+MISSING = ("franky-sim or franky not installed (pip install franky-sim franky-control): "
+           "no 1 kHz loop row")
+Q_SIM = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])  # franky-sim's start pose [rad]
+
+
+def _server():
+    """franky-sim's simulator and server, started in this process: ``(robot, server)``."""
+    from franky_sim import SimulationServer
+    from franky_sim.mujoco_simulator import MujocoSimulator
+
+    sim = MujocoSimulator()
+    sim.init()
+    robot = sim.add_robot()
+    server = SimulationServer(sim)
+    server.init()
+    server.run_async()
+    return robot, server
+
+
+def franky_row(sim_robot, law: str, seconds: float) -> dict:
+    """One law for ``seconds`` [s] of the robot's clock against franky-sim's ``sim_robot``:
+    the update's median, p99 and max wall time and its median and p99 CPU time [µs] (the
+    first tick, the port's checked one, left out), the ticks, the robot-clock periods over
+    1.5 ms (``late_ticks``), the status and the true image error over the last second [px]."""
+    from ...camera.features import FeatureMeasurement
+    from ...camera.pinhole import PinholeCamera
+    from ...drivers.franky import FrankyDriver
+    from ...errors import Diverged, RuntimeFault
+    from ...model.robot import load_robot
+    from ...runtime.frames import CameraFrames
+    from ...servo.loop import ServoLoop
+
+    robot = load_robot("fr3", features=[[0.0, 0.0, 0.0]])
+    p0 = robot.feature_positions(Q_SIM)[0]
+    true_cam = PinholeCamera.look_at(eye=p0 + [0.9, 0.3, 0.5], target=p0, fx=800)
+    guess = PinholeCamera.look_at(eye=p0 + [0.95, 0.3, 0.5], target=p0, fx=880)
+    measure = FeatureMeasurement(robot, true_cam)
+    frames = CameraFrames(30.0, 1, 0.5, 0.0, seed=1)
+    kind = "velocity" if law == "kinematic" else "torque"
+    clock, cpu = time.perf_counter_ns, time.thread_time_ns
+    times, cpus, ticks, err = [], [], [], []
+    with FrankyDriver(sim_robot.hostname, kind, state_timeout=5.0) as driver:
+        t, q, _ = driver.read()
+        s = sim_robot._get_state()  # the simulator's true state (the camera's truth)
+        x, dx, _ = measure(np.array(s.q), np.array(s.dq))
+        goal = x + np.array([30.0, -20.0])
+        servo = ServoLoop(robot, guess, law, target=goal, driver=driver)
+        servo.start(q, x, t=t)
+        fault = None
+        try:
+            while t < servo.t0 + seconds:
+                t, q, dq = driver.read()
+                s = sim_robot._get_state()
+                qs, dqs = np.array(s.q), np.array(s.dq)
+                x, dx, _ = measure(qs, dqs)
+                xm, _, t_cap = frames(t, qs, dqs, x, dx)
+                c0, t0 = cpu(), clock()
+                out = servo.update(t, q, dq, xm, x_time=t_cap)
+                times.append(clock() - t0)
+                cpus.append(cpu() - c0)
+                driver.send(out.driver_command)
+                ticks.append(t)
+                err.append(float(np.linalg.norm(x - goal)))
+        except (RuntimeFault, Diverged) as exc:  # (a stall on a loaded machine: reported)
+            fault = f"{type(exc).__name__}: {exc}"
+    us, cpu_us = np.array(times[1:]) * 1e-3, np.array(cpus[1:]) * 1e-3
+    n_last = max(1, int(round(1.0 / servo.control_period)))
+    return {"case": "franky_sim_1khz", "controller": law, "robot": "fr3", "seconds": seconds,
+            "ticks": len(times), "median_us": round(float(np.median(us)), 1),
+            "p99_us": round(float(np.percentile(us, 99)), 1),
+            "max_us": round(float(us.max()), 1),
+            "cpu_median_us": round(float(np.median(cpu_us)), 1),
+            "cpu_p99_us": round(float(np.percentile(cpu_us, 99)), 1),
+            "late_ticks": int((np.diff(ticks) > 1.5e-3).sum()), "status": fault or servo.status,
+            "error_last_s_px": round(float(np.mean(err[-n_last:])), 2),
+            "target": "<= 60 us median, <= 200 us p99 (quiet machine)"}
+
+
+def franky_rows(quick: bool = False) -> list[dict]:
+    """The bench's 1 kHz loop table: the inverse-Jacobian-like (torque) and kinematic
+    (velocity) laws, 10 s each (``quick``: the torque law, 1 s); ``[{"case": ...,
+    "skipped": MISSING}]`` without franky-sim and franky."""
+    try:
+        import franky  # noqa: F401
+        import franky_sim  # noqa: F401
+    except ImportError:
+        return [{"case": "franky_sim_1khz", "skipped": MISSING}]
+    laws = ("inverse-jacobian",) if quick else ("inverse-jacobian", "kinematic")
+    sim_robot, server = _server()
+    try:
+        return [franky_row(sim_robot, law, 1.0 if quick else 10.0) for law in laws]
+    finally:
+        server.cleanup()
+
+
+def format_realtime(rows: list[dict]) -> list[str]:
+    """The 1 kHz loop table as text lines."""
+    lines = ["", "update inside a 1 kHz loop (franky + franky-sim in this process, FR3, "
+             "30 Hz camera); target <= 60 µs median, <= 200 µs p99 on a quiet machine"]
+    for r in rows:
+        if "skipped" in r:
+            lines.append(f"  {r['skipped']}")
+            continue
+        lines.append(f"{r['controller']:>17}  {r['seconds']:>4.0f} s  median {r['median_us']:>6.1f} "
+                     f"µs  p99 {r['p99_us']:>7.1f} µs  max {r['max_us']:>8.1f} µs  (CPU "
+                     f"{r['cpu_median_us']:>6.1f} / {r['cpu_p99_us']:>6.1f} µs)  late ticks "
+                     f"{r['late_ticks']:>4}  {r['error_last_s_px']:>5.2f} px  {r['status']}")
+    return lines
