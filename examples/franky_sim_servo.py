@@ -25,12 +25,11 @@ import numpy as np
 
 def main(law: str = "kinematic", duration: float = 15.0) -> dict:
     import franky_sim
-    from franky_sim import SimulationServer
-    from franky_sim.mujoco_simulator import MujocoSimulator
 
     from visadapt import PinholeCamera, load_robot
     from visadapt.camera.features import FeatureMeasurement
     from visadapt.drivers.franky import FrankyDriver
+    from visadapt.experiments.bench.realtime import franky_sim_server
     from visadapt.runtime.frames import CameraFrames
     from visadapt.servo import ServoLoop
 
@@ -45,12 +44,7 @@ def main(law: str = "kinematic", duration: float = 15.0) -> dict:
     measure = FeatureMeasurement(robot, true_cam)
     frames = CameraFrames(30.0, 1, 0.5, 0.0, seed=1)
 
-    sim = MujocoSimulator()
-    sim.init()
-    sim_robot = sim.add_robot()
-    server = SimulationServer(sim)
-    server.init()
-    server.run_async()
+    sim_robot, server = franky_sim_server()  # (in this process, on loopback)
 
     def camera(t):
         s = sim_robot._get_state()  # the simulator's true state

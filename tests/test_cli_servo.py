@@ -64,17 +64,11 @@ def _servo_args(host, video, eye, target, *extra):
 def test_servo_dry_run_on_franky_sim_moves_nothing_and_saves_the_run(tmp_path):
     pytest.importorskip("franky_sim")
     pytest.importorskip("franky")
-    from franky_sim import SimulationServer
-    from franky_sim.mujoco_simulator import MujocoSimulator
+    from visadapt.experiments.bench.realtime import franky_sim_server
 
     video = tmp_path / "camera.mkv"
     eye, target = _marker_video(video)
-    sim = MujocoSimulator()
-    sim.init()
-    sim_robot = sim.add_robot()
-    server = SimulationServer(sim)
-    server.init()
-    server.run_async()
+    sim_robot, server = franky_sim_server()
     try:
         code = main(_servo_args(sim_robot.hostname, video, eye, target, "--duration", "0.5",
                                 "--dry-run", "--out", str(tmp_path / "run")))

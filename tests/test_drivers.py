@@ -71,16 +71,10 @@ pytest.importorskip("franky")
 
 @pytest.fixture(scope="module")
 def sim():
-    from franky_sim import SimulationServer
-    from franky_sim.mujoco_simulator import MujocoSimulator
+    from visadapt.experiments.bench.realtime import franky_sim_server
 
-    sim = MujocoSimulator()
-    sim.init()
-    sim.add_robot()
-    server = SimulationServer(sim)
-    server.init()
-    server.run_async()
-    yield sim.robots[0]
+    robot, server = franky_sim_server()
+    yield robot
     server.cleanup()
 
 

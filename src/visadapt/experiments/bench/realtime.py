@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-__all__ = ["franky_rows", "format_realtime", "MISSING"]
+__all__ = ["franky_rows", "franky_row", "franky_sim_server", "format_realtime", "MISSING"]
 
 #: the reason the table gives when franky-sim or franky is not installed
 MISSING = ("franky-sim or franky not installed (pip install franky-sim franky-control): "
@@ -28,8 +28,10 @@ MISSING = ("franky-sim or franky not installed (pip install franky-sim franky-co
 Q_SIM = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])  # franky-sim's start pose [rad]
 
 
-def _server():
-    """franky-sim's simulator and server, started in this process: ``(robot, server)``."""
+def franky_sim_server():
+    """franky-sim's simulator and server, started in this process: ``(robot, server)``
+    (``robot.hostname``: the loopback address a franky client connects to; stop the server
+    with ``server.cleanup()``)."""
     from franky_sim import SimulationServer
     from franky_sim.mujoco_simulator import MujocoSimulator
 
@@ -111,7 +113,7 @@ def franky_rows(quick: bool = False) -> list[dict]:
     except ImportError:
         return [{"case": "franky_sim_1khz", "skipped": MISSING}]
     laws = ("inverse-jacobian",) if quick else ("inverse-jacobian", "kinematic")
-    sim_robot, server = _server()
+    sim_robot, server = franky_sim_server()
     try:
         return [franky_row(sim_robot, law, 1.0 if quick else 10.0) for law in laws]
     finally:
