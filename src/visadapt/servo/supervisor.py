@@ -162,14 +162,12 @@ class Supervisor:
         self._lo = limits.lower + limits.margin
         self._hi = limits.upper - limits.margin
         # the allowed positions [lo, hi] as |q - centre| <= half [rad] (a one-sided limit: an
-        # other side 1e6 rad away; none: half = inf), so one vector test checks both sides;
-        # |q - centre| <= free: no joint needs braking even at its velocity limit
+        # other side 1e6 rad away; none: half = inf), so one vector test checks both sides
         lo = np.where(np.isfinite(self._lo), self._lo, self._hi - 2e6)
         hi = np.where(np.isfinite(self._hi), self._hi, self._lo + 2e6)
         none = ~(np.isfinite(lo) & np.isfinite(hi))
         self._centre = np.where(none, 0.0, 0.5 * (lo + hi))
         self._half = np.where(none, np.inf, 0.5 * (hi - lo))
-        self._free = self._half - limits.velocity ** 2 * self._inv_2brake
         n = limits.effort.size  # a scratch buffer: [braking position excess, speed excess]
         self._buf = np.empty(2 * n)
         self._pos, self._spd = self._buf[:n], self._buf[n:]
@@ -281,8 +279,16 @@ class Supervisor:
                 state = state._replace(stopped="non-finite command from the law")
             cmd, clipped = self.safe(q, dq), False
         sent = cmd if clipped else np.minimum(np.maximum(cmd, self._neg_cap), self._cap)
-        if self.kind == "velocity":
-            if (np.abs(q - self._centre) - self._free).max() > 0.0:  # near a limit: brake
+        if self.kind == "velocity":  # brake only if v^2 / (2 a) > the nearest margin's distance
+            near = self._pos
+            np.subtract(q, self._centre, out=near)
+            np.abs(near, out=near)
+            near -= self._half  # (minus that distance)
+            reach = self._spd
+            np.multiply(sent, sent, out=reach)
+            reach *= self._inv_2brake
+            reach += near
+            if reach.max() > 0.0:
                 sent = self._brake_velocity(q, sent if sent is not law else sent.copy())
         elif self._rated:  # the torque rate: |sent - last| <= rate dt
             step, last = self._rate * max(t - state.t, 0.0), state.last

@@ -11,7 +11,8 @@ a 30 px step). Only the ``update`` call is timed: its wall time (``time.perf_cou
 whose median and 99th percentile are what a control period must hold, and the CPU time of
 the calling thread (``time.thread_time_ns``: without the time other processes took the core,
 what a quiet machine would show, less the cache effects). The target (issue's bench row): at
-most 60 µs median and 200 µs p99 on a quiet machine.
+most 60 µs median and 200 µs p99 on a quiet machine. The table alone:
+``python -m visadapt.experiments.bench.realtime [--quick]``.
 """
 
 from __future__ import annotations
@@ -133,3 +134,9 @@ def format_realtime(rows: list[dict]) -> list[str]:
                      f"{r['cpu_median_us']:>6.1f} / {r['cpu_p99_us']:>6.1f} µs)  late ticks "
                      f"{r['late_ticks']:>4}  {r['error_last_s_px']:>5.2f} px  {r['status']}")
     return lines
+
+
+if __name__ == "__main__":  # pragma: no cover - ``python -m visadapt.experiments.bench.realtime``
+    import sys
+
+    print("\n".join(format_realtime(franky_rows(quick="--quick" in sys.argv[1:]))).lstrip())
