@@ -83,3 +83,53 @@ def test_the_clock_map_fits_a_robot_clock_running_slow():
         cm.add(1000.0 + 0.9 * (m - 5.0), m)
     assert cm.b == pytest.approx(0.9, rel=1e-6)
     assert cm(5.5) == pytest.approx(1000.45, abs=1e-6)
+
+
+@pytest.mark.slow
+def test_an_apriltag_on_the_arm_is_tracked_live_in_a_mujoco_rendered_video(tmp_path):
+    """MuJoCo's offscreen renderer (``MUJOCO_GL=egl``) films an AprilTag 36h11 on the arm's
+    tool while joint 1 turns; the video file is played through VideoSource at its frame rate
+    and the tracker finds the tag's corners and centre where the camera projects them."""
+    pytest.importorskip("mujoco")
+    import time
+
+    import cv2
+
+    from visadapt import PinholeCamera, load_robot
+    from visadapt.vision.scene import SceneRenderer, prepare_gl
+
+    prepare_gl()
+    robot = load_robot("paper_3dof")
+    q0 = np.array([1.0, 0.8, -1.0])
+    p0 = robot.feature_positions(q0)[0]
+    cam = PinholeCamera.look_at(eye=p0 + [0.5, 0.2, 0.3], target=p0, fx=500, width=W,
+                                height=H)
+    marker = Marker.facing(robot, cam, q0, side=0.06, standoff=0.12,  # (clear of the tool ball)
+                           dictionary="apriltag_36h11", marker_id=3)
+    corners = robot.with_features(marker.corners())
+    qs = [q0 + [0.003 * i, 0.0, 0.0] for i in range(8)]
+    scene = SceneRenderer(robot, cam, marker, floor=False)
+    path = str(tmp_path / "tag.mkv")
+    out = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"FFV1"), FPS, (W, H), False)
+    for q in qs:
+        out.write(scene.render(q))
+    out.release()
+    scene.close()
+    for points in ("corners", "centre"):
+        seen = {}
+        with VideoSource(path, clock="file", realtime=True) as src:
+            tracker = MarkerTracker(src, MarkerDetector("apriltag_36h11"), 3, points=points)
+            deadline = time.monotonic() + 10.0
+            while time.monotonic() < deadline:
+                x, t = tracker.poll()
+                if x is not None:
+                    seen[round(t * FPS)] = x
+                elif src.ended:
+                    break
+                time.sleep(0.002)
+        assert len(seen) >= 4 and tracker.lost == 0
+        for i, x in seen.items():
+            truth = cam.project(corners.feature_positions(qs[i]))
+            if points == "centre":
+                truth = cam.project(robot.with_features([marker.centre]).feature_positions(qs[i]))
+            assert np.abs(np.reshape(x, (-1, 2)) - truth).max() < 1.0  # px
