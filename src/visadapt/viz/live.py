@@ -108,7 +108,8 @@ class LiveView:
         return self._proc.is_alive()
 
     def close(self, timeout: float = 5.0) -> None:
-        """Stop the drawing process and its server (idempotent)."""
+        """Stop the drawing process and its server, waiting at most ``timeout`` [s] before
+        killing it (idempotent)."""
         self._stop.set()
         self._proc.join(timeout)
         if self._proc.is_alive():
