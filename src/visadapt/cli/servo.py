@@ -121,9 +121,9 @@ def cmd_servo(args) -> int:
     camera = _camera(args.camera)  # (what can be checked, before the robot is touched)
     kind = args.mode or ("velocity" if args.law == "kinematic" else "torque")
     clock = ClockMap()
-    with contextlib.ExitStack() as stack:  # (the view closes however the run ends)
+    with contextlib.ExitStack() as stack:  # (the view closes, the arm stops, however it ends)
         view = stack.enter_context(_live_view(args, robot_kw, guess)) if args.meshcat else None
-        driver = _driver(args, kind)
+        driver = stack.enter_context(_driver(args, kind))  # (a refused set-up stops it too)
         source = stack.enter_context(VideoSource(
             camera, latency=args.camera_latency,
             realtime=isinstance(camera, str) and os.path.isfile(camera)))
