@@ -164,6 +164,8 @@ def test_quick_bench_cli_writes_the_json(tmp_path, capsys):
         assert abs(r["overhead_us"] - (r["update_us"] - r["step_us"])) < 0.02
     assert "servo loop update" in printed
 
+    assert data["realtime"] == [{"case": "franky_sim_1khz", "skipped": bench.QUICK_SKIP}]
+    assert "python -m visadapt.experiments.bench.realtime" in printed  # said, not silently absent
     assert sorted({r["dof"] for r in data["scaling_dof"]}) == [2, 7, 12]
     assert {r["features"] for r in data["scaling_features"] if r["robot"] == "panda"} == {1, 3, 8}
 

@@ -24,7 +24,7 @@ Tables:
   controller (:func:`~visadapt.experiments.bench.servo.servo_overhead`);
 * realtime: the update inside a 1 kHz loop on franky-sim in the same process, through the
   franky driver and the supervisor (:mod:`~visadapt.experiments.bench.realtime`; stated as
-  skipped without franky-sim);
+  skipped without franky-sim, and under ``--quick``);
 * scaling: step time against the DOF (synthetic chains, 2 to 12) and against the number of
   feature points (Panda, 1 to 8, and the 12-DOF chain, 1 to 3). ``full_row_rank`` is False
   when 2N > min(n, 6): points on one rigid body move with its 6 velocities, so J*^ has rank
@@ -56,6 +56,10 @@ from .pinocchio import count_pinocchio_calls, pinocchio_baseline
 from .realtime import franky_rows
 from .servo import servo_mujoco_row, servo_rows
 from .tables import format_tables
+
+#: the realtime row under ``--quick``
+QUICK_SKIP = ("skipped by --quick: python -m visadapt.experiments.bench.realtime times the 1 kHz "
+              "loop alone")
 
 __all__ = ["run_bench", "chain_urdf", "format_tables", "pinocchio_baseline",
            "count_pinocchio_calls", "step_inputs"]
@@ -291,7 +295,8 @@ def run_bench(quick: bool = False, progress=None) -> dict:
             say(f"servo loop + MuJoCo, panda 1 kHz: {row['wall_s']:.2f} s wall")
         out["servo"] = servo_rows(quick)
         say("servo overhead: " + ", ".join(f"{r['overhead_us']:.1f}" for r in out["servo"]) + " µs")
-        out["realtime"] = franky_rows(quick)
+        # a 1 kHz loop is only worth timing alone (python -m visadapt.experiments.bench.realtime)
+        out["realtime"] = [{"case": "franky_sim_1khz", "skipped": QUICK_SKIP}] if quick else franky_rows()
         say("1 kHz loop on franky-sim: " + "; ".join(
             r.get("skipped") or f"{r['controller']} {r['median_us']:.1f} µs median, "
             f"{r['p99_us']:.1f} µs p99" for r in out["realtime"]))
