@@ -137,9 +137,13 @@ def lam_of(sigma, threshold, lam_max):
     return lam_max * max(0.0, 1.0 - (sigma / threshold) ** 2) ** 2
 
 
-def flow_difference(ctrl, flow, traj, t, q, dq, h=1e-6):
-    """(result at t, at t + h, at t - h, central difference of dq_r) along the closed-loop
-    flow: q moves with dq, the estimates with their rates at t, x with the true camera."""
+def flow_difference(ctrl, flow, traj, t, q, dq, h=1e-4):
+    """(result at t, at t + h/2, at t - h/2, derivative of dq_r) along the closed-loop flow: q
+    moves with dq, the estimates with their rates at t, x with the true camera. The derivative
+    is Richardson's extrapolation (4 D(h/2) - D(h)) / 3 of two central differences D: its
+    truncation error is O(h^4), so h can be large enough that rounding (amplified by the
+    pseudo-inverse's condition) stays near 1e-8 relative on every CPU; a plain central
+    difference at h = 1e-6 sat at 1.1e-6 on the 3-point Panda."""
     est = ctrl.estimates
     model = flow.r.model
 
@@ -149,10 +153,16 @@ def flow_difference(ctrl, flow, traj, t, q, dq, h=1e-6):
         return ctrl.step(tt, **step_inputs(qq, dq, x, dx, traj(tt)))
 
     res = at(t, q, est)
-    plus = at(t + h, pin.integrate(model, q, h * dq), est + h * res.rates)
-    minus = at(t - h, pin.integrate(model, q, -h * dq), est - h * res.rates)
+
+    def central(k):
+        plus = at(t + k, pin.integrate(model, q, k * dq), est + k * res.rates)
+        minus = at(t - k, pin.integrate(model, q, -k * dq), est - k * res.rates)
+        return plus, minus, (plus.dq_r - minus.dq_r) / (2 * k)
+
+    _, _, wide = central(h)
+    plus, minus, narrow = central(h / 2)
     ctrl.set_estimates(est)
-    return res, plus, minus, (plus.dq_r - minus.dq_r) / (2 * h)
+    return res, plus, minus, (4.0 * narrow - wide) / 3.0
 
 
 EQ23_TOL = 1e-6
@@ -169,7 +179,7 @@ def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setu
     robust-damped: the damped inverse at a realistic sigma_min (threshold 1.5 sigma, lambda_max
     0.5 of it, so lambda ~ 0.23 sigma), where the rate of lambda matters: without it the
     check fails (the term is rebuilt here from the reference image model and removed)."""
-    h = 1e-6
+    h = 1e-4
     s = setup
     rng = np.random.default_rng(7)
     t = 0.7
@@ -203,7 +213,7 @@ def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setu
     y = G @ (np.repeat(res.z_hat, 2) * (dx_d - s.gains.alpha * (x - x_d)))
     assert rel(res.dq_r, J.T @ y) < 1e-10
     # the lambda-dot term of eq. 23: -2 lambda lambda' J^T G y; without it the check fails
-    dlam = (lam_of(plus.sigma_min, d, lam_max) - lam_of(minus.sigma_min, d, lam_max)) / (2 * h)
+    dlam = (lam_of(plus.sigma_min, d, lam_max) - lam_of(minus.sigma_min, d, lam_max)) / h  # at +-h/2
     term = -2.0 * lam * dlam * (J.T @ (G @ y))
     assert rel(res.ddq_r - term, fd) > 10 * EQ23_TOL, (rel(res.ddq_r - term, fd), term)
 
@@ -439,7 +449,7 @@ def test_eq23_is_exact_with_the_least_squares_reference_on_a_rank_deficient_stac
     J = im.J_star(reg.evaluate(q), x, traj(0.7)[0], a_zh, a_ph)
     sv = np.linalg.svd(J, compute_uv=False)
     assert J.shape == (8, 7) and sv[-1] < 1e-9 * sv[0] < sv[-2]  # rank 6, exactly
-    res, plus, minus, fd = flow_difference(ctrl, flow, traj, 0.7, q, dq, 1e-6)
+    res, plus, minus, fd = flow_difference(ctrl, flow, traj, 0.7, q, dq)
     assert np.all(np.isfinite(res.ddq_r)) and np.abs(res.ddq_r).max() > 1e-3
     assert rel(res.ddq_r, fd) < EQ23_TOL, (rel(res.ddq_r, fd), res.ddq_r, fd)
     w = np.repeat(res.z_hat, 2) * (traj(0.7)[1] - gains.alpha * (x - traj(0.7)[0]))

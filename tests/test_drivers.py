@@ -3,6 +3,7 @@ against franky-sim (libfranka's protocol on MuJoCo's FR3, over loopback)."""
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -78,6 +79,50 @@ def sim():
     server.cleanup()
 
 
+def _realtime_threads() -> list[int]:
+    """Threads of this process under a real-time scheduling policy (Linux)."""
+    if not hasattr(os, "sched_getscheduler") or not os.path.isdir("/proc/self/task"):
+        return []
+    found = []
+    for name in os.listdir("/proc/self/task"):
+        try:
+            if os.sched_getscheduler(int(name)) in (os.SCHED_FIFO, os.SCHED_RR):
+                found.append(int(name))
+        except OSError:
+            continue
+    return found
+
+
+def test_normal_priority_threads_moves_a_fifo_thread_back():
+    """A thread raised to SCHED_FIFO (as libfranka raises its own) is put back to SCHED_OTHER."""
+    import threading
+
+    if not hasattr(os, "sched_setscheduler"):
+        pytest.skip("no POSIX scheduler calls here")
+    from visadapt.drivers.franky import normal_priority_threads
+
+    raised, release = threading.Event(), threading.Event()
+
+    def worker():
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except OSError:
+            pass
+        raised.set()
+        release.wait(5.0)
+
+    th = threading.Thread(target=worker, daemon=True)
+    th.start()
+    raised.wait(5.0)
+    try:
+        if not _realtime_threads():
+            pytest.skip("not allowed to raise a thread's priority here")
+        assert normal_priority_threads() == 1 and _realtime_threads() == []
+    finally:
+        release.set()
+        th.join()
+
+
 def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim):
     from visadapt.drivers.franky import FrankyDriver
 
@@ -88,7 +133,9 @@ def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim):
         for _ in range(100):
             t, q, dq = d.read()
             d.send(np.zeros(7))
-        assert t - t0 == pytest.approx(0.1, abs=0.003)  # the robot's clock, 1 kHz
+        # the robot's clock, 1 kHz: each read a newer state (a loaded machine may skip some)
+        assert t - t0 >= 0.1 - 1e-9 and abs((t - t0) * 1000 - round((t - t0) * 1000)) < 1e-6
+        assert _realtime_threads() == []  # libfranka's SCHED_FIFO 99 threads put back
         assert np.abs(q - q0).max() < 1e-2  # gravity compensated by the robot
         with pytest.raises(ShapeError):
             d.send(np.zeros(6))

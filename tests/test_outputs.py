@@ -283,6 +283,20 @@ def _start(out, *extra):
     raise AssertionError("the run did not start")
 
 
+def _pause(proc):
+    """Stop the run where it is (SIGSTOP): a 3000 s run may finish in ~30 s, and under load the
+    checks between start and signal could outlast it."""
+    assert proc.poll() is None, "the run ended before the test could signal it"
+    proc.send_signal(signal.SIGSTOP)
+
+
+def _resume(proc, sig):
+    """Deliver ``sig`` to the stopped run, then let it continue: it acts on the signal in the
+    middle of its simulation."""
+    proc.send_signal(sig)
+    proc.send_signal(signal.SIGCONT)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_saves_the_partial_result_and_exits_non_zero(tmp_path, sig):
@@ -290,11 +304,12 @@ def test_signal_saves_the_partial_result_and_exits_non_zero(tmp_path, sig):
     proc = _start(out)
     try:
         time.sleep(1.0)
+        _pause(proc)  # mid-simulation, however slow the machine: the signal below lands there
         second = subprocess.run([*CLI, "paper", "--duration", "1", "--out", str(out), "--quiet",
                                  "--no-plots", "--overwrite"], env=ENV, capture_output=True, text=True,
                                 timeout=120)
         assert second.returncode == 2 and "another visadapt run" in second.stderr
-        proc.send_signal(sig)
+        _resume(proc, sig)
         proc.wait(timeout=60)
     finally:
         if proc.poll() is None:
@@ -318,9 +333,10 @@ def test_interrupted_rerun_keeps_the_old_result_readable(tmp_path):
     proc = _start(out)  # a rerun of the same command: no --overwrite needed
     try:
         time.sleep(1.0)
+        _pause(proc)
         assert json.loads((out / "inverse-jacobian" / "summary.json").read_text()) == old
         assert load(str(out / "inverse-jacobian")).status == "ok"  # readable while it runs
-        proc.send_signal(signal.SIGINT)
+        _resume(proc, signal.SIGINT)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:

@@ -19,11 +19,19 @@
   instead; after a fault nothing more is sent.
 * ``stop()`` ends the motion (``robot.stop()``, then waits for it); idempotent, never raises;
   runs on leaving a ``with`` block however it is left.
+* Scheduling: libfranka raises its control threads to ``SCHED_FIFO`` priority 99 whenever it
+  is allowed to (as root, or with an rtprio limit), even under ``RealtimeConfig.Ignore``. On
+  a machine that also runs the camera, the servo loop and (with franky-sim) the simulator,
+  two such threads starve everything else of the CPU. With ``realtime=False`` the driver
+  puts the process's real-time threads back to ``SCHED_OTHER`` during the motion's first
+  100 ms (Linux); ``realtime=True`` keeps libfranka's priorities and enforces its check (the
+  robot's PC with a real-time kernel).
 """
 
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -31,11 +39,29 @@ import numpy as np
 from ..errors import InputError, ShapeError
 from .protocol import CannotConnect, DriverBase, DriverClosed, RobotFault
 
-__all__ = ["FrankyDriver", "FR3_JOINTS", "FRANKA_TORQUE_RATE"]
+__all__ = ["FrankyDriver", "FR3_JOINTS", "FRANKA_TORQUE_RATE", "normal_priority_threads"]
 
 FR3_JOINTS = [f"fr3_joint{i}" for i in range(1, 8)]
 #: libfranka's torque rate limit [N m/s] (1 N m per 1 ms cycle)
 FRANKA_TORQUE_RATE = 1000.0
+
+
+def normal_priority_threads() -> int:
+    """Put every thread of this process that runs under a real-time policy (``SCHED_FIFO``,
+    ``SCHED_RR``) back to ``SCHED_OTHER``; returns how many it moved (0 where Linux's
+    ``/proc/self/task`` or the scheduler calls are missing)."""
+    if not (hasattr(os, "sched_getscheduler") and os.path.isdir("/proc/self/task")):
+        return 0
+    moved = 0
+    for name in os.listdir("/proc/self/task"):
+        try:
+            tid = int(name)
+            if os.sched_getscheduler(tid) in (os.SCHED_FIFO, os.SCHED_RR):
+                os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+                moved += 1
+        except (OSError, ValueError):  # the thread ended meanwhile, or not ours to change
+            continue
+    return moved
 
 
 def _franky():
@@ -53,8 +79,9 @@ class FrankyDriver(DriverBase):
     Args:
         host: the robot's (FCI) address, e.g. "172.16.0.2", or franky-sim's loopback one.
         mode: "torque" (N m, gravity compensated by the robot) or "velocity" (rad/s).
-        realtime: enforce libfranka's real-time check (True on the robot's PC with a
-            real-time kernel; False for a simulator or a desktop).
+        realtime: enforce libfranka's real-time check and keep its real-time thread
+            priorities (True on the robot's PC with a real-time kernel); False (a simulator,
+            a desktop): its threads run at normal priority (module docstring).
         signal_timeout: the torque motion's watchdog [s] (franky's default 50 ms).
         state_timeout: ``read`` raises RobotFault when no new state arrives for this [s].
         max_lead: velocity mode: the largest reference lead over the measured q [rad].
@@ -76,6 +103,7 @@ class FrankyDriver(DriverBase):
         self.joint_names = list(FR3_JOINTS)
         self.signal_timeout, self.state_timeout = float(signal_timeout), float(state_timeout)
         self.max_lead = float(max_lead)
+        self.realtime = bool(realtime)
         try:
             rt = fr.RealtimeConfig.Enforce if realtime else fr.RealtimeConfig.Ignore
             self.robot = robot if robot is not None else fr.Robot(host, realtime_config=rt)
@@ -150,6 +178,8 @@ class FrankyDriver(DriverBase):
             self.stop()
             raise RobotFault(self.name, self._fault) from None
         self.sent += 1
+        if not self.realtime and self.sent <= 100 and self.sent % 5 == 1:
+            normal_priority_threads()  # libfranka's threads raise their priority as they start
 
     def _start(self, cmd: np.ndarray) -> None:
         fr = self.franky
