@@ -13,17 +13,6 @@ MAX_MODULE_LINES = 400
 MAX_FUNCTION_LINES = 80
 MAX_PARAMETERS = 16
 
-#: Packages still being reworked: not checked yet. Their offender today:
-#: ``sim.simulate.simulate`` (99 lines, 19 parameters). Remove a package from this set once
-#: it passes.
-REWORKED = frozenset({"sim"})
-
-
-def _package(path: Path) -> str:
-    parts = path.relative_to(SRC).parts
-    return parts[0] if len(parts) > 1 else ""
-
-
 def _parameters(fn: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
     a = fn.args
     names = [p.arg for p in a.posonlyargs + a.args + a.kwonlyargs]
@@ -50,15 +39,9 @@ def oversized(path: Path, source: str) -> list[str]:
 
 def test_modules_and_functions_a_reader_can_hold():
     paths = sorted(SRC.rglob("*.py"))
-    checked = [p for p in paths if _package(p) not in REWORKED]
-    assert len(checked) > 60
-    found = [line for p in checked for line in oversized(p, p.read_text(encoding="utf-8"))]
+    assert len(paths) > 60
+    found = [line for p in paths for line in oversized(p, p.read_text(encoding="utf-8"))]
     assert not found, "\n".join(found)
-
-
-def test_the_reworked_packages_exist():
-    # a renamed package must leave this list, not hide from the check
-    assert REWORKED <= {p.name for p in SRC.iterdir() if (p / "__init__.py").is_file()}
 
 
 def test_the_size_check_can_fail():

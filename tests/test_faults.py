@@ -36,7 +36,7 @@ from visadapt.model.robot import load_robot
 from visadapt.regressors.dynamic import DynamicRegressor
 from visadapt.runtime.options import LoopOptions
 from visadapt.runtime.trajectories import Circle, Constant, PaperCircle, check_in_image, from_callable
-from visadapt.sim import SensorModel, load, simulate
+from visadapt.sim import SensorModel, VelocityPlant, load, simulate
 
 # -- fixtures shared by the cases -----------------------------------------------------------------
 
@@ -431,7 +431,8 @@ def _(tmp):
 @error("timing-servo-lag-vs-step", E.InvalidTiming, r"integrator_step 0\.001 s must not exceed "
        r"the servo time constant 0\.0005 s")
 def _(tmp):
-    run(paper(1.0), "kinematic", servo_time_constant=0.0005)
+    sc = paper(1.0)
+    run(sc, "kinematic", plant=VelocityPlant(sc.robot, 0.0005, sc.integrator_step))
 
 
 @error("timing-trajectory-period", E.InvalidTiming, r"'period' must be a positive finite number "

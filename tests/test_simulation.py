@@ -23,6 +23,7 @@ from visadapt.runtime.trajectories import Constant, PaperCircle
 from visadapt.sim import (
     EXTRA_SUMMARY_KEYS,
     SUMMARY_KEYS,
+    Bounds,
     Plant,
     SensorModel,
     SimulationResult,
@@ -249,7 +250,7 @@ def test_passive_energy_conserved(ur5):
     dq0 = 3.0 * rng.uniform(-1, 1, 6)
     cam = PinholeCamera.look_at(eye=[3, 3, 3], target=[0, 0, 0.3])
     res = simulate(robot, cam, ZeroTorque(6), Constant(np.zeros(6)), q0, dq0, duration=2.0,
-                   torque_limits=False, max_error_px=1e9)
+                   torque_limits=False, bounds=Bounds(max_error_px=1e9))
     assert res.status == "ok"
     data = model.createData()
     E = np.array([0.5 * v @ pin.crba(model, data, q) @ v for q, v in zip(res.q, res.dq,
@@ -378,12 +379,13 @@ def test_velocity_servo_lag():
     cmd = np.array([0.2, -0.1, 0.3])
     ctrl = OpenLoopVelocity(3, lambda t: cmd)
     res = simulate(robot, paper_camera(), ctrl, PaperCircle(), Q0_PAPER, duration=0.5,
-                   control_period=0.005, integrator_step=0.001, servo_time_constant=0.1)
+                   control_period=0.005, integrator_step=0.001,
+                   plant=VelocityPlant(robot, time_constant=0.1, integrator_step=0.001))
     k = res.at(0.1)
     np.testing.assert_allclose(res.dq[k], cmd * (1 - np.exp(-1.0)), rtol=1e-8)
+    assert res.metadata["plant"]["servo_time_constant_s"] == 0.1
     with pytest.raises(InvalidTiming):
-        simulate(robot, paper_camera(), ctrl, PaperCircle(), Q0_PAPER, duration=0.1,
-                 servo_time_constant=0.0005)
+        VelocityPlant(robot, time_constant=0.0005, integrator_step=0.001)
 
 
 # -- the plant as a part: any Plant can take the Pinocchio plant's place ---------------------
@@ -536,7 +538,7 @@ def test_abort_joint_speed_keeps_data(tmp_path):
 
     robot = paper_arm()
     res = simulate(robot, paper_camera(), Kick(3), PaperCircle(), Q0_PAPER, duration=2.0,
-                   torque_limits=False, max_joint_speed=20.0)
+                   torque_limits=False, bounds=Bounds(max_joint_speed=20.0))
     assert res.status.startswith("aborted: joint speed")
     assert 0.1 < res.t[-1] < 0.3
     n = res.t.size
@@ -575,7 +577,7 @@ def test_abort_feature_behind_camera(tmp_path):
     robot = paper_arm()
     ctrl = OpenLoopVelocity(3, lambda t: np.array([1.0, 0.0, 0.0]))
     res = simulate(robot, paper_camera(d_C=0.5), ctrl, PaperCircle(), Q0_PAPER, duration=5.0,
-                   max_error_px=1e12)
+                   bounds=Bounds(max_error_px=1e12))
     assert res.status.startswith("aborted: feature point 0 at or behind the camera"), res.status
     assert res.z[-1, 0] <= 0 < res.z[-2, 0]
     _check_saved(res, tmp_path)
@@ -584,7 +586,7 @@ def test_abort_feature_behind_camera(tmp_path):
 def test_abort_image_error():
     robot = paper_arm()
     res = simulate(robot, paper_camera(), ZeroTorque(3), PaperCircle(), Q0_PAPER, duration=3.0,
-                   max_error_px=20.0)
+                   bounds=Bounds(max_error_px=20.0))
     assert res.status.startswith("aborted: image error")
     assert res.error_norm[-1] > 20.0 >= res.error_norm[-2]
 
@@ -594,14 +596,14 @@ def test_aborted_instant_keeps_what_its_phases_produced():
     robot = paper_arm()
     behind = simulate(robot, paper_camera(d_C=0.5),
                       OpenLoopVelocity(3, lambda t: np.array([1.0, 0.0, 0.0])), PaperCircle(),
-                      Q0_PAPER, duration=5.0, max_error_px=1e12)
+                      Q0_PAPER, duration=5.0, bounds=Bounds(max_error_px=1e12))
     last = {name: arr[-1] for name, arr in behind.arrays().items()}
     assert behind.status.startswith("aborted: feature point")
     assert np.isfinite(last["q"]).all() and np.isfinite(last["z"]).all()  # measured
     assert np.isnan(last["x_meas"]).all() and np.isnan(last["dq_cmd"]).all()  # never delivered
     assert np.isnan(last["sigma_min"]) and np.isfinite(behind.dq_cmd[-2]).all()
     err = simulate(robot, paper_camera(), ZeroTorque(3), PaperCircle(), Q0_PAPER, duration=3.0,
-                   max_error_px=20.0)
+                   bounds=Bounds(max_error_px=20.0))
     assert err.status.startswith("aborted: image error")
     assert np.isfinite(err.tau[-1]).all() and np.isnan(err.tau_applied[-1]).all()  # not held
 

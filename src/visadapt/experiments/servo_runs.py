@@ -124,11 +124,8 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
         prepare_gl()  # before the MuJoCo plant imports mujoco
     the_plant = make_any_plant(plant, robot, cmd_kind, scenario.torque_limits,
                                scenario.integrator_step, imperfections=imperfections)
-    if settings is None:
-        if plant == "pinocchio":
-            lag = imperfections.servo_lag if imperfections is not None else 0.0
-            return run(scenario, kind, progress=progress, servo_time_constant=lag)
-        return run(scenario, kind, progress=progress, plant=the_plant)
+    if settings is None:  # the plant holds the scenario's torque limits and the servo lag
+        return run(scenario, kind, progress=progress, plant=the_plant, torque_limits=None)
 
     n_points = 4 if settings.features == "marker" else 1
     if robot.n_features != n_points:

@@ -19,11 +19,12 @@ from .plant import (
     make_plant,
 )
 from .sensors import CameraSensor, SensorModel
-from .simulate import check_timing, simulate
+from .simulate import Bounds, check_timing, simulate
 
 __all__ = [
     "simulate",
     "check_timing",
+    "Bounds",
     "SimulationResult",
     "load",
     "SUMMARY_KEYS",

@@ -26,6 +26,7 @@ control, hold, integrate, record and check (:mod:`.loop`).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -43,7 +44,7 @@ from .loop import Loop, Progress, run_loop
 from .plant import Plant, SimulatedPlant, make_plant
 from .sensors import CameraSensor, SensorModel
 
-__all__ = ["simulate", "check_timing"]
+__all__ = ["simulate", "check_timing", "Bounds"]
 
 MODES = ("sampled", "continuous")
 
@@ -76,6 +77,26 @@ def check_timing(duration: float, control_period: float, integrator_step: float)
     return n_periods, steps
 
 
+@dataclass(frozen=True)
+class Bounds:
+    """When a simulated run stops with status ``"aborted: ..."`` (:class:`~visadapt.runtime.guard.Guard`).
+
+    Attributes:
+        max_joint_speed: abort when ``max |dq|`` exceeds it [rad/s] (> 0).
+        max_error_px: abort when ``|x - x_d|`` exceeds it [px] (> 0).
+        min_depth: abort when a feature depth is at or below it [m].
+    """
+
+    max_joint_speed: float = 50.0
+    max_error_px: float = 1.0e4
+    min_depth: float = 0.0
+
+    def guard(self) -> Guard:
+        """A fresh :class:`~visadapt.runtime.guard.Guard` of these bounds (it checks them:
+        :class:`~visadapt.errors.InputError` for a non-positive speed or error bound)."""
+        return Guard(self.max_joint_speed, self.max_error_px, self.min_depth)
+
+
 def simulate(
     robot,
     camera,
@@ -89,13 +110,10 @@ def simulate(
     mode: str = "sampled",
     sensors: SensorModel | None = None,
     torque_limits=None,
-    servo_time_constant: float = 0.0,
-    progress: bool = False,
-    max_joint_speed: float = 50.0,
-    max_error_px: float = 1.0e4,
-    min_depth: float = 0.0,
+    bounds: Bounds | None = None,
     plant: Plant | None = None,
     loop: LoopOptions | None = None,
+    progress: bool = False,
 ) -> SimulationResult:
     """Run ``controller`` on the true ``robot`` seen by the true ``camera``.
 
@@ -115,24 +133,21 @@ def simulate(
         sensors: camera realism (:class:`SensorModel`); ``None``: ideal. Sampled mode only.
         torque_limits: ``None``: ``model.effortLimit`` where finite; ``False``: none; or a
             scalar / per-joint array [N m]. Commands beyond them are clipped and counted.
-        servo_time_constant: velocity servo lag T [s] for the kinematic scheme (0: ideal).
-            With the ideal servo, ``dq`` passed to the controller (and recorded) is the
-            joint velocity just before the instant: the previous held command (sampled), or
-            the command of the previous RK4 stage (continuous; this breaks the algebraic
-            loop ``dq = command(dq)``, exact for laws whose command does not use ``dq``).
-        progress: print a progress bar on stderr.
-        max_joint_speed: abort when ``max |dq|`` exceeds it [rad/s].
-        max_error_px: abort when ``|x - x_d|`` exceeds it [px].
-        min_depth: abort when a feature depth is at or below it [m].
+        bounds: when the run aborts (:class:`Bounds`; default ``Bounds()``).
         plant: the arm to drive instead of the Pinocchio plant of ``robot`` (a
             :class:`~visadapt.sim.plant.Plant` of the controller's command kind; a
-            :class:`~visadapt.sim.plant.SimulatedPlant` in continuous mode). It then
-            applies its own limits and, in sampled mode, its own integration:
-            ``torque_limits`` and ``servo_time_constant`` must stay at their defaults.
-            ``robot`` remains the arm the camera sees.
+            :class:`~visadapt.sim.plant.SimulatedPlant` in continuous mode), e.g. a
+            :class:`~visadapt.sim.plant.VelocityPlant` with a servo lag. It applies its own
+            limits and, in sampled mode, its own integration: ``torque_limits`` must stay
+            ``None``. ``robot`` remains the arm the camera sees. With the built-in ideal
+            velocity servo, ``dq`` passed to the controller (and recorded) is the joint
+            velocity just before the instant: the previous held command (sampled), or the
+            command of the previous RK4 stage (continuous; this breaks the algebraic loop
+            ``dq = command(dq)``, exact for laws whose command does not use ``dq``).
         loop: the loop's own options (:class:`~visadapt.runtime.options.LoopOptions`:
             latency compensation, image observer, torque stop, governor); default all off
             (a scenario's run passes robust mode's, ``Scenario.loop_options``).
+        progress: print a progress bar on stderr.
 
     Returns:
         :class:`SimulationResult` with one row per control instant ``0, T, ..., K T``.
@@ -144,37 +159,46 @@ def simulate(
     if mode not in MODES:
         raise InputError(f"mode must be one of {MODES}, got {mode!r}")
     n_periods, substeps = check_timing(duration, control_period, integrator_step)
-    Tc, h = float(control_period), float(integrator_step)
-    model = robot.model
+    timing = (n_periods, substeps, float(control_period), float(integrator_step))
     q0, dq0 = _initial_state(robot, q0, dq0)
     target = Target(trajectory, 2 * robot.n_features)
-    port = ControllerPort(controller, model.nv)
-    plant = _plant(plant, robot, port.kind, mode, torque_limits, servo_time_constant, h)
-    sensor_model = _sensor_model(sensors, mode)
-    sensor = CameraSensor(sensor_model, Tc)
-    measure = FeatureMeasurement(robot, camera)
-    guard = Guard(max_joint_speed, max_error_px, min_depth)
-    options = LoopOptions() if loop is None else loop
-    stop = options.torque_stop
-    if plant.kind == "torque" and stop > 0 and hasattr(plant, "limits"):
-        guard.stop_torque(plant.limits, stop)  # robust mode: runaway torques end the run
-    target = _governed(target, options.governor, plant, Tc, guard)
+    port = ControllerPort(controller, robot.model.nv)
+    plant = _plant(plant, robot, port.kind, mode, torque_limits, timing[3])
     state0 = port.initial_state()
+    run = _assemble(robot, camera, port, target, timing, plant, _sensor_model(sensors, mode),
+                    Bounds() if bounds is None else bounds, LoopOptions() if loop is None else loop,
+                    progress)
     est0 = np.array(state0.estimates)
-    record = Recorder(n_periods + 1, Tc, model.nq, model.nv, robot.n_features, est0.size,
-                      torque=plant.kind == "torque")
-    plant.reset(q0, dq0)
-    run = Loop(plant, port, guard, record, measure, sensor, target, Tc, h, substeps, n_periods,
-                Progress(n_periods * Tc) if progress else None,
-                _prediction(options, Tc, n_periods, sensor))
+    run.plant.reset(q0, dq0)
     wall0 = time.perf_counter()
     status, state = run_loop(run, mode, state0)
     wall = time.perf_counter() - wall0
-    port.finish(state)
+    run.port.finish(state)
     if run.progress is not None:
         run.progress.close(run.t)
-    return _result(run, robot, camera, trajectory, mode, sensor_model, (q0, dq0, est0), status,
-                   wall, state)
+    return _result(run, robot, camera, trajectory, mode, (q0, dq0, est0), status, wall, state)
+
+
+def _assemble(robot, camera, port: ControllerPort, target: Target, timing: tuple, plant: Plant,
+              sensor_model: SensorModel, bounds: Bounds, options: LoopOptions,
+              progress: bool) -> Loop:
+    """The run's parts (:class:`~visadapt.sim.loop.Loop`): camera sensor and measurement,
+    guard (with robust mode's torque stop and governor from ``options``), recorder and
+    prediction (``port`` gave its initial state). ``timing`` is ``(control periods,
+    integrator steps per period, control period [s], integrator step [s])``
+    (:func:`check_timing`)."""
+    n_periods, substeps, Tc, h = timing
+    sensor = CameraSensor(sensor_model, Tc)
+    guard = bounds.guard()
+    if plant.kind == "torque" and options.torque_stop > 0 and hasattr(plant, "limits"):
+        guard.stop_torque(plant.limits, options.torque_stop)  # runaway torques end the run
+    target = _governed(target, options.governor, plant, Tc, guard)
+    model = robot.model
+    record = Recorder(n_periods + 1, Tc, model.nq, model.nv, robot.n_features,
+                      port.n_estimates, torque=plant.kind == "torque")
+    return Loop(plant, port, guard, record, FeatureMeasurement(robot, camera), sensor, target, Tc,
+                h, substeps, n_periods, Progress(n_periods * Tc) if progress else None,
+                _prediction(options, Tc, n_periods, sensor))
 
 
 def _governed(target: Target, start: float, plant, period: float, guard: Guard) -> Target:
@@ -191,8 +215,8 @@ def _governed(target: Target, start: float, plant, period: float, guard: Guard) 
     return Target(gov, target.size)
 
 
-def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: SensorModel,
-            start: tuple, status: str, wall: float, state) -> SimulationResult:
+def _result(loop: Loop, robot, camera, trajectory, mode: str, start: tuple, status: str,
+            wall: float, state) -> SimulationResult:
     """The run's :class:`SimulationResult`: the records, the estimates split by the
     controller's layout, the per-row flags and the metadata. ``start`` is ``(q0, dq0,
     estimates0)``; ``wall`` the loop's wall time [s]."""
@@ -214,7 +238,7 @@ def _result(loop: Loop, robot, camera, trajectory, mode: str, sensor_model: Sens
         "nv": model.nv,
         "joint_names": list(getattr(robot, "joint_names", ())),
         "plant": plant.describe(),
-        "sensors": sensor_model.to_dict(),
+        "sensors": loop.sensor.model.to_dict(),
         "max_joint_speed": guard.max_speed,
         "max_error_px": guard.max_error_px,
         "min_depth": guard.min_depth,
@@ -278,18 +302,18 @@ def _initial_state(robot, q0, dq0) -> tuple[np.ndarray, np.ndarray]:
     return q0, dq0
 
 
-def _plant(plant, robot, kind, mode, torque_limits, servo_time_constant, h) -> Plant:
-    """The given ``plant`` after checks, or the Pinocchio plant of ``robot`` for ``kind``."""
+def _plant(plant, robot, kind, mode, torque_limits, h) -> Plant:
+    """The given ``plant`` after checks, or the Pinocchio plant of ``robot`` for ``kind``
+    (an ideal velocity servo)."""
     if plant is None:
-        return make_plant(robot, kind, torque_limits, servo_time_constant, h)
+        return make_plant(robot, kind, torque_limits, 0.0, h)
     if not isinstance(plant, Plant):
         raise InputError(f"plant must be a visadapt.sim.Plant, got {type(plant).__name__}")
     if plant.kind != kind:
         raise InputError(f"plant kind {plant.kind!r} does not match the controller's "
                          f"command_kind {kind!r}")
-    if torque_limits is not None or servo_time_constant != 0.0:
-        raise InputError("with a plant, leave torque_limits and servo_time_constant at their "
-                         "defaults (the plant applies its own)")
+    if torque_limits is not None:
+        raise InputError("with a plant, leave torque_limits at None (the plant applies its own)")
     if mode == "continuous" and not isinstance(plant, SimulatedPlant):
         raise InputError("mode='continuous' needs a SimulatedPlant (a continuous-time model)")
     return plant
