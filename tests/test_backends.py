@@ -275,33 +275,19 @@ def test_construction_assumes_nothing_about_the_neutral_configuration(tmp_path, 
 
 # -- the compiled-only sources (compiled_as) against their numpy definitions ------------------
 
-@pytest.mark.parametrize("beta", [0.0, 1.0, -0.7])
-@pytest.mark.parametrize("alpha", [1.0, -1.0, 2.5])
-def test_in_place_primitives_match_numpy(alpha, beta):
-    """gemv / gevm / axpby: the loop forms Numba runs write exactly what the numpy forms do,
-    into a row of a larger array too, ignoring old values (NaN) when beta = 0."""
+def test_products_match_numpy():
+    """mv / vm / mm / dot: the loop forms Numba runs give what ``@`` gives, on a row of a
+    larger array and a transposed (non-contiguous) matrix too."""
     rng = np.random.default_rng(7)
-    A, x, y = rng.standard_normal((5, 4)), rng.standard_normal(4), rng.standard_normal(5)
-    results = {}
+    A, B, x, y = (rng.standard_normal((5, 4)), rng.standard_normal((4, 3)),
+                  rng.standard_normal((2, 4)), rng.standard_normal(5))
     for name in BACKENDS:
         la = _jit.backend("visadapt._numerics.linalg", name)
-        buf = np.full((3, 5), np.nan if beta == 0.0 else 0.3)
-        la.gemv(buf[1], A, x, alpha, beta)
-        vbuf = np.full((2, 4), np.nan if beta == 0.0 else 0.3)
-        la.gevm(vbuf[0], y, A, alpha, beta)
-        z = y.copy()
-        la.axpby(z, 1.0, z, alpha, y)  # out is x: the in-place update
-        w = np.empty(5)
-        la.axpby(w, alpha, y, beta, y)
-        results[name] = (buf[1].copy(), vbuf[0].copy(), z, w)
-        base = 0.0 if beta == 0.0 else beta * 0.3
-        np.testing.assert_allclose(buf[1], alpha * (A @ x) + base, rtol=1e-13, atol=1e-13)
-        np.testing.assert_allclose(vbuf[0], alpha * (y @ A) + base, rtol=1e-13, atol=1e-13)
-        np.testing.assert_allclose(z, (1.0 + alpha) * y, rtol=1e-13)
-        np.testing.assert_allclose(w, (alpha + beta) * y, rtol=1e-13, atol=1e-15)
-        assert np.all(np.isnan(buf[0])) or beta != 0.0  # the other rows untouched
-    for a, b in zip(*results.values(), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(la.mv(A, x[1]), A @ x[1], rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(la.vm(y, A), y @ A, rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(la.mv(A.T, y), A.T @ y, rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(la.mm(A, B), A @ B, rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(la.dot(x[0], x[1]), x[0] @ x[1], rtol=1e-13, atol=1e-14)
 
 
 def test_pack_round_trip_and_small_solve():

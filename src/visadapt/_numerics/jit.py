@@ -30,6 +30,7 @@ from ..errors import InputError
 #: Modules whose :func:`kernel` functions make up the compiled backend (callees first).
 KERNEL_MODULES = (
     "visadapt._numerics.linalg",
+    "visadapt._numerics.absent",
     "visadapt.adaptation.modifications",
     "visadapt.adaptation.small_solvers",
     "visadapt.adaptation.consistency",

@@ -1,11 +1,10 @@
 """Small linear-algebra tools shared by the regressors and the controllers: the kernels
 (:mod:`visadapt._numerics.jit`); the rank-revealing pseudo-inverse and column choice live in
 :mod:`visadapt._numerics.rank`. Arithmetic only: nothing here is a law or changes a proof.
-The in-place BLAS-style forms (``gemv``, ``gevm``, ``axpby``) write into an existing array,
-so a compiled kernel allocates nothing for them. :mod:`visadapt.laws.law`,
-:mod:`visadapt.laws.image_model` and :mod:`visadapt.laws.reference` write plain expressions
-with :func:`mv`, :func:`vm`, :func:`mm` instead (the one-point Panda step measured within 3 % of the
-in-place forms, while Numba's ``@`` on these small arrays was about 15 % slower)."""
+The laws write plain expressions (``x - x_d``, ``-mv(K, s)``) with the named products
+:func:`mv`, :func:`vm`, :func:`mm`: plain ``@`` here, hand loops when compiled, because
+Numba's ``@`` on these small arrays made the one-point Panda step about 15 % slower (the
+loops are the measured hot path; ``python scripts/step_profile.py`` times the step)."""
 
 from __future__ import annotations
 
@@ -217,71 +216,6 @@ def min_norm_solve(A: np.ndarray, b: np.ndarray, rtol: float) -> np.ndarray:
     for i in range(S.shape[0]):
         c[i] = c[i] / S[i] if S[i] > cut else 0.0
     return vm(c, Vt)
-
-
-# In-place forms: the result goes into ``out`` (a preallocated array or a row of one), so the
-# compiled laws allocate only what they return. Plain numpy here, loops for Numba.
-
-
-@kernel
-def gemv(out: np.ndarray, A: np.ndarray, x: np.ndarray, alpha: float, beta: float) -> None:
-    """``out <- alpha A x + beta out`` (``beta = 0``: out's old values are ignored; alpha and
-    beta dimensionless, the units are those of A x)."""
-    if beta == 0.0:
-        np.matmul(A, x, out=out)
-        if alpha != 1.0:
-            out *= alpha
-        return
-    t = A @ x
-    if alpha != 1.0:
-        t *= alpha
-    if beta != 1.0:
-        out *= beta
-    out += t
-
-
-@compiled_as(gemv)
-def _gemv_loops(out, A, x, alpha, beta):
-    r, c = A.shape
-    for i in range(r):
-        acc = 0.0
-        for j in range(c):
-            acc += A[i, j] * x[j]
-        out[i] = alpha * acc + (beta * out[i] if beta != 0.0 else 0.0)
-
-
-@kernel
-def gevm(out: np.ndarray, x: np.ndarray, A: np.ndarray, alpha: float, beta: float) -> None:
-    """``out <- alpha x A + beta out`` (x (r,), A (r, c); ``beta = 0`` ignores out; alpha and
-    beta dimensionless): :func:`gemv` of A^T (the compiled form loops over A's rows)."""
-    gemv(out, A.T, x, alpha, beta)
-
-
-@compiled_as(gevm)
-def _gevm_loops(out, x, A, alpha, beta):
-    r, c = A.shape
-    for j in range(c):
-        out[j] = beta * out[j] if beta != 0.0 else 0.0
-    for i in range(r):
-        xi = alpha * x[i]
-        for j in range(c):
-            out[j] += xi * A[i, j]
-
-
-@kernel
-def axpby(out: np.ndarray, a: float, x: np.ndarray, b: float, y: np.ndarray) -> None:
-    """``out <- a x + b y`` (elementwise; out may be x or y; a and b carry the units between
-    x, y and out, dimensionless when they agree)."""
-    if out is x and a == 1.0:  # the common update out += b y
-        out += b * y
-    else:
-        out[:] = a * x + b * y
-
-
-@compiled_as(axpby)
-def _axpby_loops(out, a, x, b, y):
-    for i in range(out.shape[0]):
-        out[i] = a * x[i] + b * y[i]
 
 
 @kernel

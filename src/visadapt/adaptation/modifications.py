@@ -23,7 +23,7 @@ import math
 import numpy as np
 
 from .._numerics.jit import kernel
-from .._numerics.linalg import axpby, dot
+from .._numerics.linalg import dot
 
 
 @kernel
@@ -65,5 +65,4 @@ def add_leak(out: np.ndarray, a: np.ndarray, a0: np.ndarray, rate: float) -> Non
     """sigma-modification: ``out += -rate (a - a0)`` in place [units of a per s] (nothing
     when the rate is 0)."""
     if rate > 0.0:
-        axpby(out, 1.0, out, -rate, a)
-        axpby(out, 1.0, out, rate, a0)
+        out -= rate * (a - a0)

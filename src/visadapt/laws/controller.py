@@ -28,6 +28,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
+from .._numerics.absent import absent
 from .._numerics.jit import backend as kernels
 from .._numerics.jit import resolve as resolve_backend
 from ..adaptation.consistency import projector
@@ -49,7 +50,6 @@ from .state import ControllerState, Measurement, Reference
 from .step_result import StepResult
 from .torque import NULL_SPACE_RANK_REVEALING, dynamic_constants
 
-_EMPTY = np.zeros(0)
 _INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
 _UNSET = object()
 
@@ -59,7 +59,7 @@ class Controller(OwnState):
 
     Class attributes a law declares: ``name``, ``command_kind`` ("torque" / "velocity"),
     ``uses_dynamics``, ``adapts_with_reference`` (the kinematic regressors use dq_r, eqs.
-    30-31 and 39, or dq, eqs. 37-38) and ``law`` (the feedback of
+    30-31 and 39, or dq, eqs. 37-38) and ``torque_law`` (the feedback of
     :func:`visadapt.laws.torque.feedback`, None for eq. 39).
 
     Args:
@@ -91,7 +91,7 @@ class Controller(OwnState):
     command_kind = "torque"
     uses_dynamics = True
     adapts_with_reference = True
-    law: int | None = None
+    torque_law: int | None = None
 
     def __init__(self, image, dynamics=None, gains: Gains | None = None, *, a_z_hat, a_zperp_hat,
                  a_d_hat=None, robust: Robustness | None = None, strict: bool = False,
@@ -107,7 +107,7 @@ class Controller(OwnState):
         self.dynamics = dynamics if self.uses_dynamics else None
         self.p = dynamics.p if self.uses_dynamics else 0
         self.gains = gains or Gains.paper()
-        self.G = self.gains.matrices(self.n, 2 * self.N, self.p, self.m1, self.m2)
+        self.gain_matrices = self.gains.matrices(self.n, 2 * self.N, self.p, self.m1, self.m2)
         if robust is not None and not isinstance(robust, Robustness):
             raise InvalidGain("robust", f"must be a Robustness or None, got {type(robust).__name__}")
         self.robust = robust
@@ -144,18 +144,18 @@ class Controller(OwnState):
             self._kin_consts = (fz["BigT"], *fz["csr"])
         else:
             self._kinematics = None
-            self._kin_consts = (np.zeros((0, 0)), np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
-        self._no_raw = (np.zeros((0, 0)), np.zeros((3, 3)))
+            self._kin_consts = (absent(2), absent(1, np.int64), absent(1, np.int64), absent())
+        self._no_raw = (absent(2), np.zeros((3, 3)))  # Kr absent: the generic route
         self._damp_null_space = bool(robust is not None and robust.null_space_damping)
         if self._damp_null_space and self.least_squares:  # J*^ may be exactly rank deficient
             self._damp_null_space = NULL_SPACE_RANK_REVEALING
         self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
-        self._k_mean = float(np.trace(self.G.K)) / self.n  # scale of the null-space damping's regularisation
+        self._k_mean = float(np.trace(self.gain_matrices.K)) / self.n  # the null-space regularisation scale
         self._layout = self._stage_layout()
-        self._no_optional = np.zeros(0)
+        self._no_optional = absent()
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
         self._base_key, self._base = _UNSET, None
-        self._project = projector(robust, self.dynamics, self.G.Gamma_d, self._sl_d, self.backend)
+        self._project = projector(robust, self.dynamics, self.gain_matrices.Gamma_d, self._sl_d, self.backend)
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -247,10 +247,10 @@ class Controller(OwnState):
 
     def _stage_layout(self) -> StageLayout:
         """The constant records of :func:`~visadapt.laws.law.kinematic_stage` (built once)."""
-        N, n, a0, G = self.N, self.n, self.initial_estimates, self.G
+        N, n, a0, gm = self.N, self.n, self.initial_estimates, self.gain_matrices
         BigT, indptr, indices, values = self._kin_consts
         Ez, ez0, bz_row, _, Ep, ep0 = self._ic
-        n_weights = Ez.shape[0]  # the image model's weights per point (cz (K,))
+        n_weights = Ez.shape[0]  # the image model's weights per point (cz (n_w,))
         torque = self.uses_dynamics
         nt = n if torque else 0
         outputs = ((N,), (2 * N, n), (2 * N,), (n,), (nt,), (n,), (a0.size,), (2, nt))
@@ -259,7 +259,7 @@ class Controller(OwnState):
                     if generic else ((0, 0), (0, 0, 0), (0, 0, 0), (0, 0)))
         posture = (2, n) if self.posture_gain else (2, 0)
         arrays = (BigT, values, Ez, ez0, bz_row, Ep, ep0, a0[self._sl_z], a0[self._sl_perp],
-                  G.Gamma_z, G.Gamma_perp)
+                  gm.Gamma_z, gm.Gamma_perp)
         return StageLayout(arrays, indptr, indices, outputs, (*features, posture))
 
     def _dynamic_constants(self, state: ControllerState):
@@ -268,9 +268,9 @@ class Controller(OwnState):
         if not self.uses_dynamics:
             return None
         robust = self.robust is not None and state.thresholds is not None
-        G, a0 = self.G, self.initial_estimates
-        return dynamic_constants(self.dynamics.assembly, a0[self._sl_d], G.K, G.K1, G.Gamma_d,
-                                 self.law, self._damp_null_space,
+        gm, a0 = self.gain_matrices, self.initial_estimates
+        return dynamic_constants(self.dynamics.assembly, a0[self._sl_d], gm.K, gm.K1, gm.Gamma_d,
+                                 self.torque_law, self._damp_null_space,
                                  float(self.robust.sigma_mod) if robust else 0.0)
 
     # -- evaluation ------------------------------------------------------------------------------
@@ -293,7 +293,7 @@ class Controller(OwnState):
         if self._kinematics is None:
             return self.image.kin.fused(q, dq)
         return self._kinematics(*self.image.kin.raw(q), *self._kin_consts, self.N, self.n,
-                                _EMPTY if dq is None else dq, dq is not None)
+                                absent() if dq is None else dq, dq is not None)
 
     def image_jacobian(self, q, x, x_d, estimates=None) -> np.ndarray:
         """J*^ (2N, n) [px m/rad] (eq. 20) at q for the current (or given) estimates (the

@@ -14,10 +14,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from .._numerics.jit import kernel
-from .._numerics.linalg import dot, gemv, mv, vm
+from .._numerics.linalg import dot, mv, vm
 from ..adaptation.modifications import add_leak, dead_zone_factor, normalisation
 from .image_model import image_jacobian, weight_rates
 from .robust import guard_factor
@@ -31,9 +29,8 @@ def kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp):
         \\dot{\\hat a}_z = -\\Gamma_z Y_z^{*T} \\Delta x,\\qquad
         \\dot{\\hat a}_z^\\perp = \\Gamma_z^\\perp Y_z^{\\perp T} \\Delta x
     """
-    da_z, da_perp = np.empty(Gamma_z.shape[0]), np.empty(Gamma_perp.shape[0])
-    gemv(da_z, Gamma_z, vm(error, Y_star), -1.0, 0.0)
-    gemv(da_perp, Gamma_perp, vm(error, Y_perp), 1.0, 0.0)
+    da_z = -mv(Gamma_z, vm(error, Y_star))  # eqs. 30, 37, 39: -Gamma_z Y_z*^T Delta x
+    da_perp = mv(Gamma_perp, vm(error, Y_perp))  # eqs. 31, 38: Gamma_perp Y_perp^T Delta x
     return da_z, da_perp
 
 
@@ -50,7 +47,7 @@ def robust_kinematic_rates(rates, regressors, error, ramp, estimates, initial, m
         estimates, initial: ``(a_z, a_perp)`` now and at the start (sigma-modification).
         measures: ``(y_ref_z, y_ref_perp, sigma_mod [1/s], dead_zone [px], guard_sigma,
             damping_sigma [px m/rad])`` (0: that measure off).
-        smallest: ``(sigma_min(J*^), u, v)``, its singular pair.
+        smallest: ``(sigma_min(J*^), u_min, v_min)``, its singular pair.
         model: ``(JA, Ez, bz_row, Ep, mid)`` of :mod:`visadapt.laws.image_model` (the rank
             guard's d sigma / dt).
 
@@ -60,7 +57,7 @@ def robust_kinematic_rates(rates, regressors, error, ramp, estimates, initial, m
     da_z, da_perp = rates
     Y_star, Y_perp = regressors
     y_ref_z, y_ref_perp, sigma_mod, dead_zone, guard_sigma, damping_sigma = measures
-    sigma, u, v = smallest
+    sigma, u_min, v_min = smallest
     f = ramp * dead_zone_factor(math.sqrt(dot(error, error)), dead_zone)
     da_z *= f * normalisation(Y_star, y_ref_z)
     add_leak(da_z, estimates[0], initial[0], sigma_mod)
@@ -69,7 +66,7 @@ def robust_kinematic_rates(rates, regressors, error, ramp, estimates, initial, m
     if guard_sigma > 0.0 and sigma < guard_sigma:  # d sigma / dt due to the rates alone
         JA, Ez, bz_row, Ep, mid = model
         dcz, dcp, _ = weight_rates(Ez, bz_row, Ep, da_z, da_perp)
-        dsigma = dot(u, mv(image_jacobian(JA, dcz, dcp, mid), v))
+        dsigma = dot(u_min, mv(image_jacobian(JA, dcz, dcp, mid), v_min))
         g = guard_factor(sigma, dsigma, guard_sigma, 0.5 * min(damping_sigma, guard_sigma))
         da_z *= g
         da_perp *= g

@@ -1,10 +1,10 @@
 """The image model with the estimates, as the compiled law evaluates it: eqs. 5-10, 20, 26.
 
 Kernels (:func:`visadapt._numerics.jit.kernel`: plain numpy, compiled from this source by
-the ``"numba"`` backend). Layout (N feature points, n joints, K = 3M): positions ``A``
-(N, K), Jacobians ``JA`` (N, n, K) with ``d/dt A_k = dq @ JA_k`` and their time derivatives
-``dJA`` (N, n, K), from :func:`visadapt.regressors.kinematic.feature_kinematics`; the image
-model's weights ``cz (K,)``, ``cp (2, K)``, ``bz``
+the ``"numba"`` backend). Layout (N feature points, n joints, n_w = 3M): positions ``A``
+(N, n_w), Jacobians ``JA`` (N, n, n_w) with ``d/dt A_k = dq @ JA_k`` and their time derivatives
+``dJA`` (N, n, n_w), from :func:`visadapt.regressors.kinematic.feature_kinematics`; the image
+model's weights ``cz (n_w,)``, ``cp (2, n_w)``, ``bz``
 (:meth:`visadapt.regressors.image.ImageRegressor.law_constants`) give for feature k
 
 .. math::
@@ -28,7 +28,7 @@ from .._numerics.linalg import dot, mv, vm
 
 @kernel
 def weights(Ez, ez0, bz_row, bz0, Ep, ep0, a_z, a_perp):
-    """The image model's weights ``(cz (K,), cp (2, K), bz)`` for parameters a_z, a_perp
+    """The image model's weights ``(cz (n_w,), cp (2, n_w), bz)`` for parameters a_z, a_perp
     (true or estimated): ``cz = Ez a_z + ez0``, ``cp[r] = Ep[r] a_perp + ep0[r]``,
     ``bz = bz_row . a_z + bz0`` (eqs. 6-7: the depth and its Jacobian are linear in a_z)."""
     cz = mv(Ez, a_z) + ez0
@@ -90,7 +90,7 @@ def kinematic_regressors(A, JA, Ez, bz_row, Ep, xi, dx_r, mid):
     Y_star = np.empty((2 * N, Ez.shape[1]))
     Y_perp = np.empty((2 * N, Ep.shape[2]))
     for k in range(N):
-        dA_xi = vm(xi, JA[k])  # d/dt of the positions along xi (K,)
+        dA_xi = vm(xi, JA[k])  # d/dt of the positions along xi (n_w,)
         Y_depth = vm(A[k], Ez) + bz_row  # z_k = z0_k + Y_depth @ a_z (eq. 6)
         Y_rate = vm(dA_xi, Ez)  # J_z,k xi = J0 xi + Y_rate @ a_z (eq. 7)
         for r in range(2):

@@ -26,4 +26,4 @@ class InverseJacobianController(Controller):
     command_kind = "torque"
     uses_dynamics = True
     adapts_with_reference = True
-    law = INVERSE_JACOBIAN
+    torque_law = INVERSE_JACOBIAN

@@ -27,6 +27,7 @@ import math
 
 import numpy as np
 
+from .._numerics.absent import is_absent
 from .._numerics.jit import compiled_as, kernel
 from .._numerics.linalg import mv, unpack1, unpack2, unpack3
 from ..adaptation.modifications import gain_ramp
@@ -93,7 +94,7 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
 
     Args:
         Kr, R_ee: the Pinocchio kinematic regressor and end-effector rotation of
-            :func:`~visadapt.regressors.kinematic.feature_kinematics` (Kr of size 0: the
+            :func:`~visadapt.regressors.kinematic.feature_kinematics` (Kr absent: the
             feature kinematics A, JA, dJA, dA are in ``optional``, with the posture velocity
             nu and its rate (2, n), read when the options' posture flag is on;
             :class:`~.stage_records.StageLayout`).
@@ -130,9 +131,9 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     z_hat[:] = mv(A_, cz) + bz  # eq. 6
     J = image_jacobian(JA_, cz, cp, mid)  # eq. 20
     if options[LS_DAMPING] > 0.0:  # the least-squares reference (2N above the rank of J*^)
-        J, G, sigma, lam, slope, u, v = least_squares_gram(J, options[LS_DAMPING], options[LS_RCOND])
+        J, G, sigma, lam, slope, u_lam, v_lam = least_squares_gram(J, options[LS_DAMPING], options[LS_RCOND])
     else:
-        G, sigma, lam, slope, u, v = gram_inverse(J, options[DAMPING_SIGMA], options[LAM_MAX],
+        G, sigma, lam, slope, u_lam, v_lam = gram_inverse(J, options[DAMPING_SIGMA], options[LAM_MAX],
                                                   options[RCOND])
     dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, options[ALPHA])  # eq. 22
     posture = options[WITH_POSTURE] != 0.0
@@ -149,7 +150,7 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
             (da_z, da_perp), (Y_star, Y_perp), error,
             gain_ramp(t, options[RAMP_TAU], options[RAMP_EPS]), (a_z, a_perp),
             (unpack1(consts, table, A_Z0), unpack1(consts, table, A_PERP0)), measures,
-            (sigma, u, v), (JA_, Ez, bz_row, Ep, mid))
+            (sigma, u_lam, v_lam), (JA_, Ez, bz_row, Ep, mid))
     J_out[:] = J
     unpack1(out, table, DQ_R)[:] = dq_r
     unpack1(out, table, S)[:] = dq - dq_r
@@ -161,7 +162,7 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
         dJ = image_jacobian_rate(JA_, dJA, cz, cp, dcz, dcp, mid, 0.5 * (dx + dx_d))
         dz_hat = mv(dA, cz) + mv(A_, dcz) + dbz
         ddx_r = ddx_d - options[ALPHA] * (dx - dx_d)
-        ddq_r = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u, v)
+        ddq_r = reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u_lam, v_lam)
         if posture:
             ddq_r = ddq_r + posture_acceleration(J, G, unpack2(optional, table, POSTURE)[1])
         unpack1(out, table, DDQ_R)[:] = ddq_r
@@ -174,8 +175,9 @@ def features(Kr, R_ee, optional, consts, ints, table, dq, with_rate):
     """The feature kinematics ``(A, JA, dJA, dA)`` (:mod:`visadapt.laws.image_model`'s
     layout): from the Pinocchio kinematic regressor Kr (the fused route,
     :func:`~visadapt.regressors.kinematic.feature_kinematics`, along dq [rad/s] with their
-    rates when ``with_rate``), or, Kr of size 0, as the caller computed them (``optional``)."""
-    if Kr.shape[0] > 0:
+    rates when ``with_rate``), or, Kr absent (:mod:`visadapt._numerics.absent`), as the caller
+    computed them (``optional``)."""
+    if not is_absent(Kr):
         return feature_kinematics(
             Kr, R_ee, unpack2(consts, table, BIG_T), unpack1(ints, table, INDPTR),
             unpack1(ints, table, INDICES), unpack1(consts, table, VALUES), table[Z_HAT, 1],

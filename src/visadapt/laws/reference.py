@@ -100,7 +100,7 @@ def with_posture(J, G, y, nu):
 
 
 @kernel
-def reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u_min, v_min):
+def reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, slope, u_lam, v_lam):
     """eq. 23, the joint reference acceleration [rad/s^2], exact with the estimate rates:
 
     .. math::
@@ -108,12 +108,14 @@ def reference_acceleration(J, G, y, dq_r, z_hat, dz_hat, dx_r, ddx_r, dJ, lam, s
                    + (I - \\hat J^{*+} \\hat J^*) \\dot{\\hat J}^{*T} \\hat J^{*+T} \\dot q_r
 
     written with ``J^{+T} dq_r = y`` as ``J^T G [z ddx_r + dz dx_r - dJ dq_r - J dJ^T y] +
-    dJ^T y``. The damped inverse adds the rate of lambda (``d sigma/dt = u_min^T dJ v_min``).
+    dJ^T y``. The damped inverse adds the rate of lambda = lambda(sigma) (``d sigma/dt =
+    u_lam^T dJ v_lam``, with (u_lam, v_lam) the singular pair of the sigma lambda follows:
+    sigma_min for eq. 22's damping, sigma_1 for the least-squares reference).
     """
     dJt_y = vm(y, dJ)  # dJ^T y, the last term; the bracket follows
     inner = depth_scaled(z_hat, ddx_r) + depth_scaled(dz_hat, dx_r) - mv(dJ, dq_r) - mv(J, dJt_y)
     if lam > 0.0:
-        inner = inner - 2.0 * lam * slope * dot(u_min, mv(dJ, v_min)) * y
+        inner = inner - 2.0 * lam * slope * dot(u_lam, mv(dJ, v_lam)) * y
     return vm(mv(G, inner), J) + dJt_y
 
 

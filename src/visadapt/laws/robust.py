@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._numerics.jit import kernel
-from .._numerics.linalg import gevm, mm, vm
+from .._numerics.linalg import mm, vm
 from ..adaptation.modifications import gain_ramp
 from ..errors import InvalidGain
 
@@ -104,10 +104,11 @@ class Robustness:
             if value is None and name in optional:
                 continue
             try:
-                v = float(value)
+                number = float(value)
             except (TypeError, ValueError):
                 raise InvalidGain(name, f"must be a number, got {value!r}") from None
-            if not math.isfinite(v) or v < 0 or (name in ("y_ref_z", "y_ref_perp") and v == 0):
+            if not math.isfinite(number) or number < 0 or (name in ("y_ref_z", "y_ref_perp")
+                                                           and number == 0):
                 raise InvalidGain(name, f"must be a finite number >= 0 (> 0 for y_ref), got {value!r}")
         for name in ("ls_rcond", "ls_damping"):
             if not 0.0 < float(getattr(self, name)) < 1.0:
@@ -185,10 +186,10 @@ def guard_factor(sigma: float, dsigma_from_rates: float, guard_sigma: float,
 
 
 @kernel
-def least_squares_inverse(J, rcond, damping):
+def least_squares_inverse(J, rcond, ls_damping):
     """``(J^dagger (n, 2N), smallest kept singular value)`` of any J (2N, n):
     ``V diag(sigma_i / (sigma_i^2 + lambda^2)) U^T`` over ``sigma_i > rcond sigma_1``,
-    ``lambda = damping sigma_1`` (SVD: rank-revealing; an exactly rank-deficient J loses its
+    ``lambda = ls_damping sigma_1`` (SVD: rank-revealing; an exactly rank-deficient J loses its
     zero directions, never divides by them). ``dq = J^dagger w`` minimises ``|J dq - w|``;
     ``J J^dagger`` is the projector onto the range of J (up to the damping). The baselines'
     least-squares reference; the controllers' is :func:`least_squares_gram`."""
@@ -196,15 +197,15 @@ def least_squares_inverse(J, rcond, damping):
     if S.shape[0] == 0 or not S[0] > 0.0:
         return np.zeros((J.shape[1], J.shape[0])), 0.0
     keep = S > rcond * S[0]
-    lam2 = (damping * S[0]) ** 2
+    lam2 = (ls_damping * S[0]) ** 2
     inv = np.where(keep, S / (S * S + lam2), 0.0)
     return mm(Vt.T * inv, U.T), float(S[keep][-1])
 
 
 @kernel
-def least_squares_gram(J, damping, rcond):
+def least_squares_gram(J, ls_damping, rcond):
     """The least-squares reference of any J (2N, n), tall or rank deficient: ``(J_r, G, ...)``
-    with ``G = (J_r J_r^T + lambda^2 I)^-1``, ``lambda = damping sigma_1(J)``.
+    with ``G = (J_r J_r^T + lambda^2 I)^-1``, ``lambda = ls_damping sigma_1(J)``.
 
     J_r is J without its directions of singular value below ``rcond sigma_1``: for a stack of
     points on one rigid body those are exactly zero (rank(J*^) <= 6) and J carries them only
@@ -212,7 +213,7 @@ def least_squares_gram(J, damping, rcond):
     J_r = J to rounding and nothing depends on which side of the threshold rounding falls.
     ``J_r^T G`` is the damped least-squares inverse, ``sigma / (sigma^2 + lambda^2)`` on each
     kept direction and exactly nothing on the others. ``J_r J_r^T + lambda^2 I`` is regular
-    (condition number at most ``1 + 1 / damping^2``), so along a motion that keeps the rank
+    (condition number at most ``1 + 1 / ls_damping^2``), so along a motion that keeps the rank
     (the rigid-body structure keeps it) G is smooth and eq. 23's formula
     (:func:`~visadapt.laws.reference.reference_acceleration`, ``dG = -G (dJ J^T + J dJ^T +
     2 lambda lambda' I) G``) is the reference's exact rate; lambda follows sigma_1, whose rate
@@ -220,15 +221,14 @@ def least_squares_gram(J, damping, rcond):
 
     Returns:
         ``(J_r, G, sigma, lam, slope, u, v)``: sigma the smallest kept singular value (a
-        diagnostic), lam [px m/rad], ``slope = d lambda / d sigma_1 = damping``, (u, v) the
+        diagnostic), lam [px m/rad], ``slope = d lambda / d sigma_1 = ls_damping``, (u, v) the
         top singular pair; the rest as :func:`~visadapt.laws.reference.gram_inverse`.
     """
     w, V = np.linalg.eigh(mm(J, J.T))
     rows, top = w.shape[0], w[-1]
     u = np.ascontiguousarray(V[:, -1])
-    v = np.zeros(J.shape[1])
     if not top > 0.0:  # J = 0: no reference
-        return J.copy(), np.zeros((rows, rows)), 0.0, 0.0, 0.0, u, v
+        return J.copy(), np.zeros((rows, rows)), 0.0, 0.0, 0.0, u, np.zeros(J.shape[1])
     Jr = J.copy()
     kept = top
     for i in range(rows):
@@ -242,7 +242,7 @@ def least_squares_gram(J, damping, rcond):
                     Jr[k, j] -= Vi[k] * c[j]
             w[i] = 0.0
     sigma_1 = math.sqrt(top)
-    lam = damping * sigma_1
+    lam = ls_damping * sigma_1
     G = mm(V / (w + lam * lam), V.T)
-    gevm(v, u, Jr, 1.0 / sigma_1, 0.0)
-    return Jr, G, math.sqrt(kept), lam, damping, u, v
+    v = vm(u, Jr) / sigma_1  # J_r v_1 = sigma_1 u_1
+    return Jr, G, math.sqrt(kept), lam, ls_damping, u, v

@@ -132,7 +132,7 @@ class StageLayout:
 
     def _view(self, entry: int):
         """``(start, stop, shape)`` of an entry in its buffer."""
-        o, *dims = (int(v) for v in self.table[entry])
+        o, *dims = (int(d) for d in self.table[entry])
         shape = tuple(dims[:NDIM[entry]])
         return o, o + int(np.prod(shape)), shape
 
@@ -154,7 +154,7 @@ def stage_options(controller, state) -> StageOptions:
     mode, with the damping and rank-guard thresholds fixed at the start and the dead zone
     the observer's noise level sets (:meth:`~visadapt.laws.controller.Controller.dead_zone`).
     Paper mode (or before the start): every measure off."""
-    rb, G = controller.robust, controller.G
+    rb, gm = controller.robust, controller.gain_matrices
     if rb is None or state.thresholds is None:
         robust, damp, lam_max, guard, y_z, y_p, sigma_mod = False, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
         ramp = (0.0, 1.0)
@@ -165,7 +165,7 @@ def stage_options(controller, state) -> StageOptions:
         ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
     ls = (float(rb.ls_rcond), float(rb.ls_damping)) if controller.least_squares else (0.0, 0.0)
     return StageOptions(
-        alpha=float(G.alpha), with_reference=controller.adapts_with_reference,
+        alpha=float(gm.alpha), with_reference=controller.adapts_with_reference,
         torque=controller.uses_dynamics, robust=robust, ramp_tau=ramp[0], ramp_eps=ramp[1],
         damping_sigma=float(damp), lam_max=float(lam_max), guard_sigma=float(guard),
         y_ref_z=y_z, y_ref_perp=y_p, sigma_mod=sigma_mod, ls_rcond=ls[0], ls_damping=ls[1],

@@ -16,30 +16,30 @@ from __future__ import annotations
 import numpy as np
 
 from .._numerics.jit import kernel
-from .._numerics.linalg import axpby, gemv, gevm, mm, mv, pack, solve_small, unpack1, unpack2, vm
+from .._numerics.linalg import mm, mv, pack, solve_small, unpack1, unpack2, vm
 from ..adaptation.modifications import add_leak
 from ..regressors.slotine_li import regressor_products
 
-#: law identifiers of :func:`dynamic_stage`
+#: torque-law identifiers of :func:`dynamic_stage`
 INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
 
 #: entries of the packed constant arrays of :func:`dynamic_stage` (:func:`dynamic_constants`)
 DS_T, DS_PI0, DS_A_D0, DS_K, DS_K1, DS_GAMMA_D = range(6)
-#: entries of its options vector: the law, the null-space damping, sigma-modification [1/s]
-OPT_LAW, OPT_DAMP_NULL_SPACE, OPT_SIGMA_MOD = range(3)
+#: entries of its options vector: the torque law, the null-space damping, sigma-modification [1/s]
+OPT_TORQUE_LAW, OPT_DAMP_NULL_SPACE, OPT_SIGMA_MOD = range(3)
 
 
-def dynamic_constants(assembly, a_d0, K, K1, Gamma_d, law: int, damp_null_space: int = 0,
+def dynamic_constants(assembly, a_d0, K, K1, Gamma_d, torque_law: int, damp_null_space: int = 0,
                       sigma_mod: float = 0.0) -> tuple:
     """The constant arguments of :func:`dynamic_stage` after ``rates_out``:
     ``(split, coordinates, kept, consts, layout, options)`` from the dynamic regressor's
     ``assembly`` ``(split, coordinates, kept, T, pi0)``, the initial estimate a_d0
     (sigma-modification) and the gains K, K1, Gamma_d (packed, ``DS_*`` order), and the
-    options vector (``OPT_*``: the law, :data:`INVERSE_JACOBIAN` or
+    options vector (``OPT_*``: the torque law, :data:`INVERSE_JACOBIAN` or
     :data:`TRANSPOSE_JACOBIAN`; the null-space damping, off, on or
     :data:`NULL_SPACE_RANK_REVEALING`; sigma_mod [1/s])."""
     split, coordinates, kept, T, pi0 = assembly
-    options = np.array([law, int(damp_null_space), sigma_mod], dtype=float)
+    options = np.array([torque_law, int(damp_null_space), sigma_mod], dtype=float)
     return (split, coordinates, kept, *pack(T, pi0, a_d0, K, K1, Gamma_d), options)
 
 
@@ -80,23 +80,19 @@ def null_space_damping(J, K, s, mu, rank_revealing=False):
     JKJt = mm(J, KJt)
     for i in range(JKJt.shape[0]):
         JKJt[i, i] += mu
-    gemv(Ks, KJt, symmetric_solve(JKJt, mv(J, Ks), rank_revealing), -1.0, 1.0)  # Ks - K J^T (...)^-1 J K s
-    return Ks
+    return Ks - mv(KJt, symmetric_solve(JKJt, mv(J, Ks), rank_revealing))  # D s
 
 
 @kernel
-def feedback(law, s, J, K, K1, damp_null_space, mu):
+def feedback(torque_law, s, J, K, K1, damp_null_space, mu):
     """The feedback term of the torque law [N m]: ``-K s`` (eq. 28) or
     ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` with ``mu`` when asked and
     n > 2N; ``damp_null_space`` = :data:`NULL_SPACE_RANK_REVEALING`: by eigenvalues)."""
-    tau = np.empty(s.shape[0])
-    if law == INVERSE_JACOBIAN:
-        gemv(tau, K, s, -1.0, 0.0)
-        return tau
-    gevm(tau, mv(K1, mv(J, s)), J, -1.0, 0.0)
+    if torque_law == INVERSE_JACOBIAN:
+        return -mv(K, s)  # eq. 28
+    tau = -vm(mv(K1, mv(J, s)), J)  # eq. 35: -J*^T K1 J*^ s
     if damp_null_space and J.shape[1] > J.shape[0]:
-        axpby(tau, 1.0, tau, -1.0, null_space_damping(
-            J, K, s, mu, damp_null_space == NULL_SPACE_RANK_REVEALING))
+        tau -= null_space_damping(J, K, s, mu, damp_null_space == NULL_SPACE_RANK_REVEALING)
     return tau
 
 
@@ -123,7 +119,7 @@ def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, split, co
     p = a_d0.shape[0]
     a_d, rates = estimates[:p], rates_out[:p]
     Ya, Yts = regressor_products(Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, s)
-    law, damp_null_space = int(options[OPT_LAW]), int(options[OPT_DAMP_NULL_SPACE])
-    tau_out[:] = feedback(law, s, J, K, K1, damp_null_space, mu) + Ya  # eqs. 28 / 35
-    gemv(rates, Gamma_d, Yts, -1.0, 0.0)  # eqs. 29 / 36
+    torque_law, damp_null_space = int(options[OPT_TORQUE_LAW]), int(options[OPT_DAMP_NULL_SPACE])
+    tau_out[:] = feedback(torque_law, s, J, K, K1, damp_null_space, mu) + Ya  # eqs. 28 / 35
+    rates[:] = -mv(Gamma_d, Yts)  # eqs. 29 / 36: -Gamma_d Y_d^T s
     add_leak(rates, a_d, a_d0, options[OPT_SIGMA_MOD])

@@ -28,4 +28,4 @@ class TransposeJacobianController(Controller):
     command_kind = "torque"
     uses_dynamics = True
     adapts_with_reference = False
-    law = TRANSPOSE_JACOBIAN
+    torque_law = TRANSPOSE_JACOBIAN

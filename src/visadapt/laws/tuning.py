@@ -119,8 +119,8 @@ def scaled_gains(robot: RobotModel, image: ImageRegressor, dynamics, q0, x0, a_z
         :class:`Gains` (and the norms with ``return_norms``).
     """
     n2 = 2 * robot.n_features
-    v = np.full(n2, float(v_typ))
-    nz, npp, z_hat, dq = typical_regressor_norms(image, q0, x0, a_z_hat, a_perp_hat, v)
+    dx_typ = np.full(n2, float(v_typ))  # a typical image velocity [px/s]
+    nz, npp, z_hat, dq = typical_regressor_norms(image, q0, x0, a_z_hat, a_perp_hat, dx_typ)
     z = float(np.abs(z_hat).mean())
     Gz = kappa * z * alpha**2 / max(nz**2, 1e-300)
     Gp = kappa * z * alpha**2 / max(npp**2, 1e-300)
@@ -197,11 +197,11 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
     speed = (JOINT_STATE_SHARE * float(np.abs(dq_typ).max()) if joint_speed is None
              else float(joint_speed))
     states = [(np.zeros_like(dq_typ),) * 3, (dq_typ, dq_typ, alpha * dq_typ)]
-    speeds = [v for v in (speed, task_joint_speed) if v is not None and v > 0]
-    for v in speeds:
+    speeds = [w for w in (speed, task_joint_speed) if w is not None and w > 0]
+    for w in speeds:  # joint speeds [rad/s]
         for j in range(dq_typ.size):
             e = np.zeros_like(dq_typ)
-            e[j] = v
+            e[j] = w
             states.append((e, e, alpha * e))
     ratio = np.zeros(dynamics.p)
     p_row = 1
@@ -222,7 +222,7 @@ def dynamic_adaptation_gain(dynamics, q0, M, dq_typ, alpha, rate2,
 def task_joint_speed(trajectory) -> float | None:
     """The peak joint speed [rad/s] a target declares (``joint_speed``, a pose trajectory;
     behind a :class:`~visadapt.runtime.trajectories.Blend` too), or None."""
-    v = getattr(trajectory, "joint_speed", None)
-    if v is None and hasattr(trajectory, "target"):
-        v = getattr(trajectory.target, "joint_speed", None)
-    return float(v) if v is not None and np.isfinite(v) and v > 0 else None
+    w = getattr(trajectory, "joint_speed", None)
+    if w is None and hasattr(trajectory, "target"):
+        w = getattr(trajectory.target, "joint_speed", None)
+    return float(w) if w is not None and np.isfinite(w) and w > 0 else None

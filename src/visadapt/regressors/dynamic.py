@@ -60,6 +60,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
+from .._numerics.absent import absent
 from .._numerics.rank import RANK_RTOL, independent_columns
 from ..errors import (
     InvalidParameterization,
@@ -78,10 +79,6 @@ from .inertial import (
     pin_model,
 )
 from .slotine_li import BASE, FULL, USER, assemble, polarised_velocities
-
-_NO_INT = np.zeros(0, dtype=np.int64)
-_NO_MATRIX = np.zeros((0, 0))
-_NO_VECTOR = np.zeros(0)
 
 
 class ModelNotInFamily(InvalidParameterization):
@@ -192,9 +189,9 @@ class DynamicRegressor:
             self._has_offset = False
         self._assembly = (
             self.split_gravity, {"full": FULL, "base": BASE, "user": USER}[coordinates],
-            _NO_INT if self.kept is None else np.ascontiguousarray(self.kept, dtype=np.int64),
-            _NO_MATRIX if self.T is None else self.T,
-            self.pi0 if self._has_offset else _NO_VECTOR)
+            absent(1, np.int64) if self.kept is None else np.ascontiguousarray(self.kept, dtype=np.int64),
+            absent(2) if self.T is None else self.T,
+            self.pi0 if self._has_offset else absent())
 
     def _base_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
         """``(kept columns, base_map)``: an independent set of the sampled full regressor's
@@ -309,8 +306,8 @@ class DynamicRegressor:
     def full_regressor(self, q, dq, zeta, dzeta) -> np.ndarray:
         """The regressor in full (possibly split) coordinates, ``(nv, n_full)``."""
         q, dq, zeta, dzeta = self._check(q, dq, zeta, dzeta)
-        return assemble(*self.raw(q, dq, zeta, dzeta), self.split_gravity, FULL, _NO_INT,
-                        _NO_MATRIX, _NO_VECTOR)[0]
+        return assemble(*self.raw(q, dq, zeta, dzeta), self.split_gravity, FULL, absent(1, np.int64),
+                        absent(2), absent())[0]
 
     @property
     def has_offset(self) -> bool:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .._numerics.absent import absent
 from .._numerics.jit import compiled_as, kernel
 from .._numerics.linalg import SKEW_T, bmatmul, csr, prefix_sums, skew_transposed, smm, suffix_sums
 from ..model.robot import RobotModel
@@ -53,9 +54,9 @@ def feature_kinematics(Kr, R_ee, BigT, indptr, indices, values, n_points, n_join
             with_rate: compute the time derivatives along dq.
 
     Returns:
-        ``(A, JA, dJA, dA)``: positions A (N, K) [m], Jacobians JA (N, n, K) [m/rad] with
-        ``d/dt A_k = dq @ JA_k``, their time derivatives dJA (N, n, K) and ``dA = dq @ JA``
-        (N, K) (both empty without ``with_rate``). ``K = 3 M`` and the flat index is
+        ``(A, JA, dJA, dA)``: positions A (N, n_w) [m], Jacobians JA (N, n, n_w) [m/rad] with
+        ``d/dt A_k = dq @ JA_k``, their time derivatives dJA (N, n, n_w) and ``dA = dq @ JA``
+        (N, n_w) (both empty without ``with_rate``). ``n_w = 3 M`` and the flat index is
         ``column * 3 + xyz``. The time variation uses
         ``d/dt JA_i = omega_i x JA_i + axis_i x sum_{j > i} dq_j JA_j`` with
         ``omega_i = sum_{j <= i} dq_j axis_j`` (serial chain).
@@ -67,21 +68,21 @@ def feature_kinematics(Kr, R_ee, BigT, indptr, indices, values, n_points, n_join
     rawT[Q0:] = R_ee.T
     out = smm(BigT, indptr, indices, values, rawT)
     NM = (out.shape[0] - m) // (m + 1)  # N * M rows per joint, and for A
-    K = 3 * NM // n_points
+    n_w = 3 * NM // n_points
     L = np.ascontiguousarray(out[:m * NM]).reshape((m, NM, 3))
-    A = np.ascontiguousarray(out[m * NM:(m + 1) * NM]).reshape((n_points, K))
+    A = np.ascontiguousarray(out[m * NM:(m + 1) * NM]).reshape((n_points, n_w))
     axes = np.ascontiguousarray(out[(m + 1) * NM:])
     ST = skew_transposed(axes)  # rows: L @ S(axis)^T = axis x L
     JAm = bmatmul(L, ST)  # (m, N M, 3): joint i moves everything placed after it
-    JA = np.ascontiguousarray(JAm.reshape((m, n_points, K)).transpose(1, 0, 2))
+    JA = np.ascontiguousarray(JAm.reshape((m, n_points, n_w)).transpose(1, 0, 2))
     if not with_rate:
-        return A, JA, np.empty((n_points, 0, K)), np.empty((n_points, 0))
+        return A, JA, np.empty((n_points, 0, n_w)), np.empty((n_points, 0))
     W = (dq.reshape((m, 1)) * JAm.reshape((m, NM * 3)))
     U = suffix_sums(W).reshape((m + 1, NM, 3))  # sum_{j > i} dq_j JA_j; last row: JA dq
     STw = skew_transposed(prefix_sums(dq.reshape((m, 1)) * axes))  # S(omega_i)^T
     dJAm = bmatmul(JAm, STw) + bmatmul(np.ascontiguousarray(U[:m]), ST)
-    dJA = np.ascontiguousarray(dJAm.reshape((m, n_points, K)).transpose(1, 0, 2))
-    return A, JA, dJA, np.ascontiguousarray(U[m]).reshape((n_points, K))
+    dJA = np.ascontiguousarray(dJAm.reshape((m, n_points, n_w)).transpose(1, 0, 2))
+    return A, JA, dJA, np.ascontiguousarray(U[m]).reshape((n_points, n_w))
 
 
 
@@ -104,9 +105,9 @@ def _feature_kinematics_loops(Kr, R_ee, BigT, indptr, indices, values, n_points,
                     out[i, c] += v * R_ee[c, p - Q0]
     NM = (rows - m) // (m + 1)
     M = NM // n_points
-    K = 3 * M
-    A = np.empty((n_points, K))
-    JA = np.empty((n_points, m, K))
+    n_w = 3 * M
+    A = np.empty((n_points, n_w))
+    JA = np.empty((n_points, m, n_w))
     for r in range(NM):
         k, f = r // M, 3 * (r % M)
         for c in range(3):
@@ -121,20 +122,20 @@ def _feature_kinematics_loops(Kr, R_ee, BigT, indptr, indices, values, n_points,
             JA[k, i, f + 1] = a2 * l0 - a0 * l2
             JA[k, i, f + 2] = a0 * l1 - a1 * l0
     if not with_rate:
-        return A, JA, np.empty((n_points, 0, K)), np.empty((n_points, 0))
+        return A, JA, np.empty((n_points, 0, n_w)), np.empty((n_points, 0))
     omega = np.empty((m, 3))  # omega_i = sum_{j <= i} dq_j axis_j
     for c in range(3):
         acc = 0.0
         for i in range(m):
             acc += dq[i] * ax[i, c]
             omega[i, c] = acc
-    dJA = np.empty((n_points, m, K))
-    U = np.zeros((n_points, K))  # running sum_{j > i} dq_j JA_j; at the end JA dq
+    dJA = np.empty((n_points, m, n_w))
+    U = np.zeros((n_points, n_w))  # running sum_{j > i} dq_j JA_j; at the end JA dq
     for i in range(m - 1, -1, -1):
         w0, w1, w2 = omega[i, 0], omega[i, 1], omega[i, 2]
         a0, a1, a2 = ax[i, 0], ax[i, 1], ax[i, 2]
         for k in range(n_points):
-            for f in range(0, K, 3):
+            for f in range(0, n_w, 3):
                 j0, j1, j2 = JA[k, i, f], JA[k, i, f + 1], JA[k, i, f + 2]
                 u0, u1, u2 = U[k, f], U[k, f + 1], U[k, f + 2]
                 dJA[k, i, f] = w1 * j2 - w2 * j1 + a1 * u2 - a2 * u1
@@ -144,9 +145,6 @@ def _feature_kinematics_loops(Kr, R_ee, BigT, indptr, indices, values, n_points,
                 U[k, f + 1] = u1 + dq[i] * j1
                 U[k, f + 2] = u2 + dq[i] * j2
     return A, JA, dJA, U
-
-
-_EMPTY = np.zeros(0)
 
 
 class KinematicRegressor:
@@ -268,7 +266,7 @@ class KinematicRegressor:
         """``(A, JA, dJA, dA)`` of :func:`feature_kinematics` at q, along dq (plain numpy;
         the controllers call the kernel of their backend on :meth:`raw`). Falls back to
         :meth:`compute` in that layout for robots :meth:`fused_available` rejects."""
-        dq_ = _EMPTY if dq is None else dq
+        dq_ = absent() if dq is None else dq
         if self.fused_available():
             fz = self._fz
             Kr, R_ee = self.raw(q)

@@ -17,8 +17,9 @@ import math
 
 import numpy as np
 
+from .._numerics.absent import is_absent
 from .._numerics.jit import compiled_as, kernel
-from .._numerics.linalg import axpby, mm, mv, vm
+from .._numerics.linalg import mm, mv, vm
 
 #: weight of the first velocity of the two-call form
 K_TWO_CALL = 1.0 / (2.0 * math.sqrt(2.0))
@@ -33,8 +34,8 @@ def polarised_velocities(dq, zeta, split, out):
     returned: ``k (dq + zeta)`` and ``(dq - zeta) / 2`` with ``k = 1 / (2 sqrt 2)`` (two-call
     form) or ``1/2`` (split gravity) [rad/s]."""
     k = 0.5 if split else K_TWO_CALL
-    axpby(out[0], k, dq, k, zeta)
-    axpby(out[1], 0.5, dq, -0.5, zeta)
+    out[0, :] = k * dq + k * zeta  # k (dq + zeta)
+    out[1, :] = 0.5 * dq - 0.5 * zeta  # (dq - zeta) / 2
     return out
 
 
@@ -47,8 +48,8 @@ def assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0):
             (n, 10 n_bodies); Y3: ``Y(q, 0, 0)`` when split (else unused).
         split: gravity columns split off; coordinates: FULL, BASE (columns ``kept``) or
             USER (``pi = T a + pi0``).
-        kept: int64 column indices (BASE); T (n_full, p) and pi0 (n_full,) (USER; pi0 of size
-            0 when zero).
+        kept: int64 column indices (BASE); T (n_full, p) and pi0 (n_full,) (USER; pi0 absent,
+            :mod:`visadapt._numerics.absent`, when zero); kept and T absent when unused.
 
     Returns:
         Y_d (n, p) with ``Y_d a + tau0 = M dzeta + C(q, dq) zeta + g`` [N m], and the known
@@ -58,7 +59,7 @@ def assemble(Y1, Y2, Y3, split, coordinates, kept, T, pi0):
         full = np.hstack((Y1 - Y2, Y3))
     else:
         full = 2.0 * Y1 - Y2
-    tau0 = mv(full, pi0) if pi0.shape[0] > 0 else np.zeros(full.shape[0])
+    tau0 = np.zeros(full.shape[0]) if is_absent(pi0) else mv(full, pi0)
     if coordinates == BASE:
         return np.ascontiguousarray(full[:, kept]), tau0
     if coordinates == USER:
