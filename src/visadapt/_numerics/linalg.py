@@ -60,9 +60,9 @@ def _smm_loops(dense, indptr, indices, values, B):
     out = np.zeros((dense.shape[0], c))
     for i in range(dense.shape[0]):
         for t in range(indptr[i], indptr[i + 1]):
-            v, p = values[t], indices[t]
+            value, p = values[t], indices[t]
             for j in range(c):
-                out[i, j] += v * B[p, j]
+                out[i, j] += value * B[p, j]
     return out
 
 

@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 
 from .._numerics.jit import kernel
+
+# mv/vm/mm: hand loops when compiled (Numba's @ measured ~15 % slower per Panda step)
 from .._numerics.linalg import dot, mv, vm
 from ..adaptation.modifications import add_leak, dead_zone_factor, normalisation
 from .image_model import image_jacobian, weight_rates

@@ -23,6 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._numerics.jit import kernel
+
+# mv/vm/mm: hand loops when compiled (Numba's @ measured ~15 % slower per Panda step)
 from .._numerics.linalg import dot, mv, vm
 
 

@@ -16,6 +16,8 @@ import math
 import numpy as np
 
 from .._numerics.jit import kernel
+
+# mv/vm/mm: hand loops when compiled (Numba's @ measured ~15 % slower per Panda step)
 from .._numerics.linalg import dot, mm, mv, vm
 from .robust import damping
 

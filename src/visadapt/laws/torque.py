@@ -16,6 +16,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._numerics.jit import kernel
+
+# mv/vm/mm: hand loops when compiled (Numba's @ measured ~15 % slower per Panda step)
 from .._numerics.linalg import mm, mv, pack, solve_small, unpack1, unpack2, vm
 from ..adaptation.modifications import add_leak
 from ..regressors.slotine_li import regressor_products

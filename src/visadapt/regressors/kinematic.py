@@ -96,13 +96,13 @@ def _feature_kinematics_loops(Kr, R_ee, BigT, indptr, indices, values, n_points,
     out = np.zeros((rows, 3))  # BigT @ [Kr[:3].T; R_ee.T]
     for i in range(rows):
         for t in range(indptr[i], indptr[i + 1]):
-            v, p = values[t], indices[t]
+            value, p = values[t], indices[t]
             if p < Q0:
                 for c in range(3):
-                    out[i, c] += v * Kr[c, p]
+                    out[i, c] += value * Kr[c, p]
             else:
                 for c in range(3):
-                    out[i, c] += v * R_ee[c, p - Q0]
+                    out[i, c] += value * R_ee[c, p - Q0]
     NM = (rows - m) // (m + 1)
     M = NM // n_points
     n_w = 3 * M

@@ -19,6 +19,8 @@ import numpy as np
 
 from .._numerics.absent import is_absent
 from .._numerics.jit import compiled_as, kernel
+
+# mv/vm/mm: hand loops when compiled (Numba's @ measured ~15 % slower per Panda step)
 from .._numerics.linalg import mm, mv, vm
 
 #: weight of the first velocity of the two-call form
