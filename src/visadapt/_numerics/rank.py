@@ -5,6 +5,7 @@ exactly singular matrix exactly singular: ranks are decided by a relative thresh
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 #: Relative threshold of the rank-revealing solves (dimensionless): a singular value
 #: (:func:`right_pinv`) or an elimination pivot (:func:`visadapt._numerics.linalg.solve_small`) at
@@ -28,23 +29,29 @@ def independent_columns(S: np.ndarray, rtol: float = 1e-9) -> tuple[np.ndarray, 
             S[:, kept] @ (fold @ a)``: ``fold @ a`` is the base-parameter vector.
     """
     S = np.asarray(S, dtype=float)
-    n_cols = S.shape[1]
+    n_rows, n_cols = S.shape
     scale = max(float(np.linalg.norm(S, axis=0).max(initial=0.0)), 1e-300)
-    basis = np.zeros((S.shape[0], 0))
+    Qt = np.zeros((min(n_rows, n_cols), n_rows))  # orthonormal basis of the kept columns, by row
     kept: list[int] = []
     for j in range(n_cols):
-        col = S[:, j]
-        resid = col - basis @ (basis.T @ col)
-        resid = resid - basis @ (basis.T @ resid)  # re-orthogonalise
+        if len(kept) == Qt.shape[0]:
+            break  # the kept columns span the whole column space
+        basis = Qt[: len(kept)]
+        resid = S[:, j] - basis.T @ (basis @ S[:, j])
+        resid = resid - basis.T @ (basis @ resid)  # re-orthogonalise
         nrm = np.linalg.norm(resid)
         if nrm > rtol * scale:
-            basis = np.hstack([basis, (resid / nrm)[:, None]])
+            Qt[len(kept)] = resid / nrm
             kept.append(j)
     kept_arr = np.asarray(kept, dtype=int)
     fold = np.zeros((len(kept), n_cols))
     if kept:
-        sol, *_ = np.linalg.lstsq(S[:, kept_arr], S, rcond=None)
-        fold[:] = sol
+        # S[:, kept] = Q R with R = Q^T S[:, kept] upper triangular (Gram-Schmidt), so the
+        # least-squares fold S ~ S[:, kept] @ fold is R^-1 Q^T S: one triangular solve, where a
+        # general least-squares solve (SVD) cost ~80 % of an 8-point image regressor's build
+        Qt = Qt[: len(kept)]
+        R = np.triu(Qt @ S[:, kept_arr])
+        fold[:] = solve_triangular(R, Qt @ S, lower=False)
         fold[:, kept_arr] = np.eye(len(kept))
     return kept_arr, fold
 
