@@ -266,8 +266,14 @@ def load_robot(
     :class:`UnsupportedJoint`.
 
     Raises:
-        RobotFileNotFound, InvalidURDF (XacroFile), UnknownRobotName, FrameNotFound,
-        JointNotFound, FloatingBase, TooFewJoints, UnsupportedJoint, InputError.
+        RobotFileNotFound: no file at the given path.
+        InvalidURDF: the URDF text is malformed (``XacroFile``: an unexpanded xacro).
+        UnknownRobotName: a name that is neither a built-in arm nor a file.
+        FrameNotFound: the end-effector frame is not in the model.
+        JointNotFound: a joint to lock is not in the model.
+        UnsupportedRobot: a floating base (``FloatingBase``), too few joints
+            (``TooFewJoints``) or an unsupported joint (``UnsupportedJoint``).
+        InputError: any other bad argument.
     """
     urdf, pkg, builtin = resolve_source(source, package_dirs)
     info, full = _full_model(urdf)

@@ -114,7 +114,7 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
         "center": ("list of numbers", "derived from x(0) and start_offset", "centre of the "
                    "circle or ellipse, [u, v] per point [px]"),
         "goal": ("list of numbers", "— (required for minimum-jerk)", "final image points "
-                 "[u, v, ...] [px]"),
+                 "(u, v, ...) [px]"),
         "duration": ("number", "3", "duration of the minimum-jerk motion [s]"),
     },
     "run": {
