@@ -21,9 +21,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def build(out: str) -> subprocess.CompletedProcess:
     """Run ``mkdocs build --strict`` into ``out``; returns the finished process (its
     ``returncode`` is 0 on success, its ``stderr`` holds MkDocs' log)."""
-    env = dict(os.environ)
+    env = dict(os.environ, NO_MKDOCS_2_WARNING="1")
     env["PYTHONPATH"] = os.pathsep.join([os.path.join(ROOT, "src"), env.get("PYTHONPATH", "")])
-    return subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--quiet",
+    return subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict",
                            "--config-file", os.path.join(ROOT, "mkdocs.yml"),
                            "--site-dir", os.path.abspath(out)],
                           cwd=ROOT, env=env, capture_output=True, text=True, check=False)
