@@ -1,6 +1,7 @@
 """Documentation that can go stale is checked: CITATION.cff against the CFF 1.2.0 schema,
-the README's BibTeX and output contract, docs/scenario.md against the code, the commented
-example scenario, the API reference build (pdoc) and the docstrings it is made from."""
+the README's BibTeX, the output contract (docs/outputs.md), docs/scenario.md against the code,
+the commented example scenario, the docstrings the API reference is made from, and that no
+doc cites a commit, an issue or a work session (the site build itself: tests/test_site.py)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ import json
 import os
 import pkgutil
 import re
-import sys
 
 import numpy as np
 import pytest
@@ -22,8 +22,7 @@ from visadapt.runtime.result import EXTRA_SUMMARY_KEYS, SUMMARY_KEYS, Simulation
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 README = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
-sys.path.insert(0, os.path.join(ROOT, "scripts"))
-import api_reference  # noqa: E402
+OUTPUTS = open(os.path.join(ROOT, "docs", "outputs.md"), encoding="utf-8").read()
 
 # -- citation -------------------------------------------------------------------------------
 
@@ -83,7 +82,7 @@ def test_readme_bibtex_matches_the_cff():
 
 
 def _section(title):
-    m = re.search(rf"^## {re.escape(title)}\n(.*?)(?=^## )", README, re.S | re.M)
+    m = re.search(rf"^## {re.escape(title)}\n(.*?)(?=^## |\Z)", OUTPUTS, re.S | re.M)
     assert m, title
     return m.group(1)
 
@@ -135,28 +134,7 @@ def test_example_scenario_is_commented_and_settles_before_the_last_5_s():
     assert "0.279 px" in text and f"{s['rms_error_last_5s_px']:.3f} px" in text
 
 
-# -- API reference --------------------------------------------------------------------------
-
-
-def test_api_reference_builds_without_warnings(tmp_path):
-    pytest.importorskip("pdoc")
-    index = api_reference.build(str(tmp_path))
-    assert os.path.isfile(index)
-    for page in ("visadapt/viz/plots.html", "visadapt/runtime/result.html", "visadapt/cli/main.html",
-                 "visadapt/experiments/scenarios/reference.html", "visadapt/laws/gains.html",
-                 "visadapt/adaptation/modifications.html", "visadapt/camera/features.html"):
-        assert (tmp_path / page).is_file(), page
-
-
-def test_api_reference_build_fails_on_a_broken_annotation(tmp_path, monkeypatch):
-    pytest.importorskip("pdoc")
-    (tmp_path / "brokendoc.py").write_text(
-        '"""A module."""\n\ndef f(x: "1 +") -> None:\n    """Bad annotation."""\n')
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setattr(api_reference, "modules", lambda: ["brokendoc"])
-    with pytest.raises(RuntimeError, match="pdoc warnings"):
-        api_reference.build(str(tmp_path / "out"))
-
+# -- docstrings of the API reference ------------------------------------------------------
 
 #: packages being rewritten by another engineer (documented there)
 SKIP = ("visadapt.laws", "visadapt.adaptation", "visadapt.regressors")
@@ -240,18 +218,44 @@ def test_no_module_docstring_cites_a_commit_or_an_issue():
     assert not {p: hits for p, hits in found.items() if hits}
 
 
+#: work-session talk: a helper's name, "re-measured after ...", "at an earlier commit", a session
+SESSION = re.compile(r"\bsession's\b|\bwork session\b|\bhelper[- ]?\d+|\bre-measured after\b"
+                     r"|\bat an earlier commit\b|\bthis issue\b", re.I)
+
+
+def doc_files():
+    """README.md and every markdown page under docs/."""
+    yield os.path.join(ROOT, "README.md")
+    for folder, _, names in os.walk(os.path.join(ROOT, "docs")):
+        for name in sorted(names):
+            if name.endswith(".md"):
+                yield os.path.join(folder, name)
+
+
+def history_in(text: str) -> list[str]:
+    """What in ``text`` cites a commit, an issue or a work session."""
+    return HISTORY.findall(text) + SESSION.findall(text)
+
+
 def test_no_doc_cites_a_commit_or_a_work_session():
-    docs = [os.path.join(ROOT, "README.md")] + [
-        os.path.join(ROOT, "docs", n) for n in sorted(os.listdir(os.path.join(ROOT, "docs")))
-        if n.endswith(".md")]
     found = {}
-    for path in docs:
+    paths = list(doc_files())
+    assert len(paths) >= 14
+    for path in paths:
         with open(path, encoding="utf-8") as fh:
-            text = fh.read()
-        hits = HISTORY.findall(text) + re.findall(r"\bsession's\b|\bwork session\b", text)
+            hits = history_in(fh.read())
         if hits:
             found[os.path.relpath(path, ROOT)] = hits
     assert not found
+
+
+def test_the_doc_history_check_can_fail():
+    for text in ("the 3-point cause, found by helper-10's diagnosis", "re-measured after the fix",
+                 "it read 0.77 px at an earlier commit", "in this session's runs",
+                 "measured at commit 70a7523", "since issue 12", "without this issue's observer"):
+        assert history_in(text), text
+    for text in ("the servo loop's session of 20 s", "a helper function", "measured with the fix"):
+        assert not history_in(text), text
 
 
 def test_the_history_check_can_fail():
