@@ -155,7 +155,7 @@ def test_shell_commands_parse_and_write_into_their_own_folders():
 
     parser = build_parser()
     folders = []
-    for block, argv in _commands():
+    for _block, argv in _commands():
         args = parser.parse_args(argv)  # flags stay real: a renamed one fails here
         folders.append(_out_folder(args))
     folders = [f for f in folders if f is not None]
