@@ -72,7 +72,8 @@ def paper() -> str:
 
 ARMS = [("paper_3dof (generic unknowns)", ["--robot", "paper_3dof"]),
         ("panda (fingers locked)", ["--robot", "panda"]),
-        ("panda, 3 points (15 cm apart, `--features 3`)", ["--robot", "panda", "--features", "3"]),
+        ("panda, 3 points (15 cm apart, `--features 3`; the pose target, 24 px initial error)",
+         ["--robot", "panda", "--features", "3"]),
         ("ur3", ["--robot", "ur3"]), ("ur5", ["--robot", "ur5"]), ("ur10", ["--robot", "ur10"]),
         ("kinova (continuous joints, nq = 9, nv = 6)", ["--robot", "kinova"]),
         ("z1 (gripper locked)", ["--robot", "z1"]), ("xarm7", ["--robot", "xarm7"])]
