@@ -1,4 +1,4 @@
-"""The numbers of the README's "On your robot" section, measured.
+"""The numbers of docs/servo.md's physics-engine and detector tables, measured.
 
 1. MuJoCo twin vs Pinocchio: mass matrix and bias forces on random states (relative error);
 2. per arm and law, the default 20 s scenario on visadapt's plant and on MuJoCo (through the

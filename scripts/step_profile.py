@@ -1,4 +1,4 @@
-"""Where a compiled controller step spends its time (the README's Performance breakdown).
+"""Where a compiled controller step spends its time (the breakdown of docs/performance.md).
 
     python scripts/step_profile.py [--robot panda] [--controller inverse-jacobian]
 

@@ -116,7 +116,7 @@ def _add_paper(sub) -> None:
                     "(default: timing mode 'sampled', 5 ms zero-order hold, RK4 1 ms)")
     pp.add_argument("--mode", choices=("paper", "robust"), default="paper",
                     help="law mode: paper = the published laws; robust = the measures of "
-                    "README 'Robust mode'")
+                    "docs/robust.md")
     pp.add_argument("--q0", default=None,
                     help="initial joint angles 'q1,q2,q3' [rad] (default: the paper's pi/3,pi/4,-pi/3)")
     pp.add_argument("--d-c-hat", type=FINITE, default=3.2, help="initial estimate of d_C [m]")

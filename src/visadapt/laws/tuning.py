@@ -1,6 +1,6 @@
 """Gains scaled to the arm and camera, so that any URDF arm runs with no hand tuning.
 
-Gain scaling (chosen by the random-start sweeps of the README): linearising the kinematic loop
+Gain scaling (chosen by the random-start sweeps of docs/envelope.md): linearising the kinematic loop
 ``z dDx/dt = -alpha z Dx + Y Da``, ``dDa/dt = -Gamma Y^T Dx`` gives an adaptation mode at
 ``omega^2 = |Y|^2 Gamma / z``; choosing ``Gamma = kappa z alpha^2 / |Y|_F^2`` places it at
 ``sqrt(kappa) alpha`` whatever the arm, the camera or the number of parameters. The same

@@ -1,6 +1,6 @@
 """The adaptive laws on the user's own robot: a servo loop for their control loop.
 
-Example (a simulated arm stands in for the driver; see the README, "On your robot")::
+Example (a simulated arm stands in for the driver; see docs/servo.md)::
 
     from visadapt.servo import ServoLoop
     servo = ServoLoop(robot, nominal_camera, "kinematic", target=x_goal, control_period=0.002)

@@ -78,8 +78,8 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
     },
     "controller": {
         "kind": ("string", "all", "`inverse-jacobian`, `transpose-jacobian`, `kinematic` or `all`"),
-        "mode": ("`robust` or `paper`", "robust", "law mode: robust measures (README *Robust "
-                 "mode*) or the published laws. With more image rows than J*^ can have rank "
+        "mode": ("`robust` or `paper`", "robust", "law mode: robust measures (docs/robust.md) "
+                 "or the published laws. With more image rows than J*^ can have rank "
                  "(2N > min(n, r), r = 6 for three or more non-collinear points, 5 for two or "
                  "collinear points, 3 for one: the points move with one rigid twist) robust mode "
                  "uses the damped least-squares reference `q̇_r = Ĵ*^T (Ĵ*^ Ĵ*^T + λ² I)⁻¹ ẑ ẋ_r` "
