@@ -35,10 +35,14 @@ def _table(header, rows) -> str:
     return "\n".join([_row(header), "|" + "---|" * len(header), *(_row(r) for r in rows)]) + "\n"
 
 
-def _cli(argv) -> int:
+def _cli(argv, ok=(0, 3, 4)) -> int:
+    """``visadapt ARGV`` in this process; stops on a refused command (exit code not in ``ok``)."""
     from visadapt.cli.main import main
 
-    return main([*argv, "--quiet"])
+    code = main(argv)
+    if code not in ok:
+        raise SystemExit(f"doc_tables: 'visadapt {' '.join(argv)}' exited with {code}")
+    return code
 
 
 def _runs(argv) -> dict:
@@ -46,7 +50,7 @@ def _runs(argv) -> dict:
     from visadapt.sim import load
 
     with tempfile.TemporaryDirectory() as tmp:
-        _cli([*argv, "--controller", "all", "--no-plots", "--out", tmp])
+        _cli([*argv, "--controller", "all", "--no-plots", "--quiet", "--out", tmp])
         return {law: load(os.path.join(tmp, law)) for law in LAWS}
 
 
@@ -190,7 +194,7 @@ COMPARE = {
 def compare(section: str) -> str:
     """`visadapt compare ARGS` (``COMPARE[section]``): the table.md it writes."""
     with tempfile.TemporaryDirectory() as tmp:
-        _cli(["compare", *COMPARE[section], "--out", tmp])
+        _cli(["compare", *COMPARE[section], "--out", tmp], ok=(0,))
         with open(os.path.join(tmp, "table.md"), encoding="utf-8") as fh:
             return fh.read().strip() + "\n"
 
