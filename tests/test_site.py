@@ -92,3 +92,18 @@ def test_a_broken_link_fails_the_strict_build(tmp_path):
                            "--site-dir", str(tmp_path / "site")], cwd=tmp_path,
                           capture_output=True, text=True, check=False)
     assert done.returncode != 0 and "math.md" in done.stderr
+
+
+def test_a_docstring_griffe_cannot_read_fails_the_strict_build(tmp_path):
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "src").mkdir()
+    (tmp_path / "src" / "brokendoc.py").write_text(
+        '"""A module."""\n\n\ndef f(x):\n    """Do it.\n\n    Raises:\n        ValueError, KeyError.\n    """\n')
+    (tmp_path / "docs" / "index.md").write_text("# API\n\n::: brokendoc.f\n")
+    (tmp_path / "mkdocs.yml").write_text(
+        "site_name: t\nstrict: true\nplugins:\n  - mkdocstrings:\n      handlers:\n"
+        "        python:\n          paths: [src]\n          options:\n            docstring_style: google\n")
+    done = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict",
+                           "--site-dir", str(tmp_path / "site")], cwd=tmp_path,
+                          capture_output=True, text=True, check=False)
+    assert done.returncode != 0 and "brokendoc.py" in done.stderr
