@@ -129,3 +129,18 @@ def test_scenario_plant_section_and_cli_flags(tmp_path, capsys):
     rc = main(["run", "--robot", "ur5", "--controller", "kinematic", "--duration", "0.2",
                "--quiet", "--no-plots", "--out", str(tmp_path / "b"), "--plant-friction", "1"])
     assert rc == 2 and "add --plant mujoco" in capsys.readouterr().err
+
+
+def test_cli_servo_lag_reaches_the_kinematic_law_on_the_pinocchio_plant(tmp_path):
+    """``visadapt run --servo-lag T`` (the default Pinocchio plant): the kinematic law drives a
+    lagged velocity servo, the torque law its torque plant, both recorded in the result."""
+    from visadapt.cli.main import main
+    from visadapt.sim import load
+
+    rc = main(["run", "--robot", "paper_3dof", "--controller", "all",
+               "--duration", "0.3", "--servo-lag", "0.05", "--no-plots", "--quiet",
+               "--out", str(tmp_path)])
+    assert rc in (0, 3)
+    lagged = load(str(tmp_path / "kinematic")).metadata["plant"]
+    assert lagged == {"kind": "velocity", "servo_time_constant_s": 0.05}
+    assert load(str(tmp_path / "inverse-jacobian")).metadata["plant"]["kind"] == "torque"

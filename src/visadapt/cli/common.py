@@ -136,7 +136,7 @@ def run_and_report(scenario, controllers, out, timing, plots, progress, title_pr
     and print the summary table; each law's status is noted on ``out`` (its exit code,
     :mod:`visadapt.cli.outcome`). Under ``guard`` a SIGINT/SIGTERM stops the law in progress,
     saves its partial result (status "interrupted: ...") and raises Interrupted. ``run_kw``:
-    more keyword arguments of :func:`visadapt.sim.simulate` (e.g. ``servo_time_constant``)."""
+    more keyword arguments of :func:`visadapt.experiments.scenarios.base.run` (e.g. ``servo_lag``)."""
     from ..experiments.scenarios.base import run, true_values
     from ..viz.plots import comparison_figure, controller_figures
 

@@ -246,7 +246,7 @@ def cmd_run(args) -> int:
             results = run_and_report(sc, controllers, out, timing, not args.no_plots,
                                       progress=not args.quiet, sensors=sensors, guard=args.guard,
                                       save_kw=save_options(args),
-                                      run_kw={"servo_time_constant": imperfections.servo_lag})
+                                      run_kw={"servo_lag": imperfections.servo_lag})
     if html or args.meshcat:
         _show(args, sc, results, controllers, html)
     return out.exit_code

@@ -15,6 +15,7 @@ from ...model.robot import RobotModel
 from ...regressors.image import ImageRegressor
 from ...runtime.options import LoopOptions
 from ...sim import simulate
+from ...sim.plant import VelocityPlant
 
 
 @dataclass(frozen=True, eq=False)
@@ -112,7 +113,8 @@ class Scenario:
 
 
 def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: bool = False,
-        controller_options: dict | None = None, wrap=None, **simulate_kwargs):
+        controller_options: dict | None = None, wrap=None, servo_lag: float = 0.0,
+        **simulate_kwargs):
     """Simulate ``scenario`` with a fresh ``controller`` ("inverse-jacobian", ...).
 
     Args:
@@ -122,6 +124,8 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
             rank_threshold=...``).
         wrap: ``controller -> controller`` applied before simulating (e.g. the CLI's
             :meth:`visadapt.cli.interrupts.SignalGuard.wrap`).
+        servo_lag: a velocity law's joint servo lag T [s] (a
+            :class:`~visadapt.sim.plant.VelocityPlant`; 0: ideal); a torque law ignores it.
         simulate_kwargs: passed to :func:`visadapt.sim.simulate` (e.g. ``sensors``,
             ``duration``).
 
@@ -135,6 +139,8 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
     ctrl = scenario.controller(controller, **(controller_options or {}))
     if wrap is not None:
         ctrl = wrap(ctrl)
+    if servo_lag > 0 and getattr(ctrl, "command_kind", None) == "velocity":
+        kw.setdefault("plant", VelocityPlant(scenario.robot, servo_lag, scenario.integrator_step))
     result = simulate(scenario.robot, scenario.camera, ctrl, scenario.trajectory, scenario.q0,
                       scenario.dq0, **kw)
     record_scenario(result, scenario)
