@@ -220,6 +220,28 @@ def test_driver_joint_names_with_continuous_joints_and_extras():
         JointMap(kinova, [*names, names[1]])
 
 
+def test_driver_joint_names_without_continuous_joints_or_extras_map_by_one_gather():
+    panda = load_robot("panda")
+    names = list(reversed(panda.joint_names))  # (the driver's order: the model's, reversed)
+    jm = JointMap(panda, names)
+    pos = np.arange(panda.nv, dtype=float) / 10
+    q = jm.configuration(pos)
+    assert np.array_equal(q, pos[::-1]) and q is not pos
+    pos_list = jm.configuration(list(pos))  # (a list, or integers, is converted)
+    assert np.array_equal(pos_list, q) and np.array_equal(jm.configuration(range(panda.nv)),
+                                                          np.arange(panda.nv)[::-1])
+    assert np.array_equal(jm.from_configuration(q), pos)
+    cmd = np.arange(panda.nv, dtype=float)
+    out = jm.to_driver(cmd)
+    assert np.array_equal(out, cmd[::-1])
+    out[0] = -1.0  # (a new array: the caller's command is untouched)
+    assert cmd[-1] == panda.nv - 1
+    with pytest.raises(ShapeError, match="driver positions"):
+        jm.configuration(pos[1:])
+    with pytest.raises(ShapeError, match="command"):
+        jm.to_driver(cmd[1:])
+
+
 def test_a_target_outside_the_image_is_refused_at_construction_without_a_driver():
     from visadapt.errors import TrajectoryOutsideImage
 

@@ -109,10 +109,22 @@ class JointMap:
         self._cont_q, self._cont_v = np.array(cont_q, int), np.array(cont_v, int)
         self._plain_q, self._plain_v = np.array(plain_q, int), np.array(plain_v, int)
         self.extra = tuple(n for n in names if n not in self.model_names)
+        # without continuous joints q is one gather of the driver's positions; a driver with
+        # exactly the model's joints gets a command by one gather of the model's (per tick)
+        self._q_index = None
+        if not cont_q:
+            self._q_index = np.empty(self.nq, dtype=int)
+            self._q_index[self._plain_q] = self._driver_index[self._plain_v]
+        self._to_index = None
+        if self.n_driver == self.nv:
+            self._to_index = np.empty(self.nv, dtype=int)
+            self._to_index[self._driver_index] = np.arange(self.nv)
+        self._shape = (self.n_driver,)
 
     def _driver(self, values, what: str) -> np.ndarray:
-        a = np.asarray(values, dtype=float)
-        if a.shape != (self.n_driver,):
+        a = values if type(values) is np.ndarray and values.dtype is _F64 else \
+            np.asarray(values, dtype=float)
+        if a.shape != self._shape:
             raise ShapeError(f"driver {what}", (self.n_driver,), a.shape)
         return a
 
@@ -123,6 +135,8 @@ class JointMap:
     def configuration(self, positions) -> np.ndarray:
         """The model configuration ``q`` (nq,) from the driver's positions [rad]
         (continuous joints as ``(cos θ, sin θ)``)."""
+        if self._q_index is not None:  # (no continuous joint: one gather, a new array)
+            return self._driver(positions, "positions")[self._q_index]
         theta = self.angles(positions)
         q = np.empty(self.nq)
         q[self._plain_q] = theta[self._plain_v]
@@ -141,6 +155,8 @@ class JointMap:
         c = np.asarray(command, dtype=float)
         if c.shape != (self.nv,):
             raise ShapeError("command", (self.nv,), c.shape)
+        if self._to_index is not None:  # (no extra joint: ``fill`` is not used)
+            return c[self._to_index]
         out = np.full(self.n_driver, float(fill))
         out[self._driver_index] = c
         return out
