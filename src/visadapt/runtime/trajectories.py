@@ -297,10 +297,14 @@ class Blend(Trajectory):
         if s >= 1.0:
             return xt, dxt, ddxt
         p, dp, ddp = quintic(s)
-        e = xt - self.x_start
-        x = self.x_start + p * e
-        dx = p * dxt + (dp / T) * e
-        ddx = p * ddxt + (2.0 * dp / T) * dxt + (ddp / (T * T)) * e
+        e = xt - self.x_start  # (in place below: the same sums in the same order, fewer arrays)
+        x = e * p
+        x += self.x_start
+        dx = dxt * p
+        dx += e * (dp / T)
+        ddx = ddxt * p
+        ddx += dxt * (2.0 * dp / T)
+        ddx += e * (ddp / (T * T))
         return x, dx, ddx
 
 
