@@ -81,7 +81,8 @@ class FrankyDriver(DriverBase):
         mode: "torque" (N m, gravity compensated by the robot) or "velocity" (rad/s).
         realtime: enforce libfranka's real-time check and keep its real-time thread
             priorities (True on the robot's PC with a real-time kernel); False (a simulator,
-            a desktop): its threads run at normal priority (module docstring).
+            a desktop): its threads run at normal priority (module docstring), unless
+            ``normal_priority=False`` keeps the priorities libfranka gave them.
         signal_timeout: the torque motion's watchdog [s] (franky's default 50 ms).
         state_timeout: ``read`` raises RobotFault when no new state arrives for this [s].
         max_lead: velocity mode: the largest reference lead over the measured q [rad].
@@ -94,7 +95,7 @@ class FrankyDriver(DriverBase):
 
     def __init__(self, host: str, mode: str = "torque", *, realtime: bool = False,
                  signal_timeout: float = 0.05, state_timeout: float = 0.5,
-                 max_lead: float = 0.05, robot=None):
+                 max_lead: float = 0.05, robot=None, normal_priority: bool = True):
         if mode not in ("torque", "velocity"):
             raise InputError(f"franky driver mode {mode!r}: valid are 'torque', 'velocity'")
         self.franky = fr = _franky()
@@ -104,6 +105,7 @@ class FrankyDriver(DriverBase):
         self.signal_timeout, self.state_timeout = float(signal_timeout), float(state_timeout)
         self.max_lead = float(max_lead)
         self.realtime = bool(realtime)
+        self.normal_priority = bool(normal_priority) and not self.realtime
         try:
             rt = fr.RealtimeConfig.Enforce if realtime else fr.RealtimeConfig.Ignore
             self.robot = robot if robot is not None else fr.Robot(host, realtime_config=rt)
@@ -178,7 +180,7 @@ class FrankyDriver(DriverBase):
             self.stop()
             raise RobotFault(self.name, self._fault) from None
         self.sent += 1
-        if not self.realtime and self.sent <= 100 and self.sent % 5 == 1:
+        if self.normal_priority and self.sent <= 100 and self.sent % 5 == 1:
             normal_priority_threads()  # libfranka's threads raise their priority as they start
 
     def _start(self, cmd: np.ndarray) -> None:

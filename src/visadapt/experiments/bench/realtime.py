@@ -10,9 +10,10 @@ true joint state (30 Hz, one frame late, 0.5 px noise; a camera guess 5 cm and 1
 a 30 px step). Only the ``update`` call is timed: its wall time (``time.perf_counter_ns``),
 whose median and 99th percentile are what a control period must hold, and the CPU time of
 the calling thread (``time.thread_time_ns``: without the time other processes took the core,
-what a quiet machine would show, less the cache effects). The target (issue's bench row): at
+what a quiet machine would show, less the cache effects). The target: at
 most 60 µs median and 200 µs p99 on a quiet machine. The table alone:
-``python -m visadapt.experiments.bench.realtime [--quick]``.
+``python -m visadapt.experiments.bench.realtime [--quick] [--libfranka-priorities]``
+(the latter keeps libfranka's real-time thread priorities, as on the robot's PC).
 """
 
 from __future__ import annotations
@@ -45,11 +46,12 @@ def franky_sim_server():
     return robot, server
 
 
-def franky_row(sim_robot, law: str, seconds: float) -> dict:
+def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True) -> dict:
     """One law for ``seconds`` [s] of the robot's clock against franky-sim's ``sim_robot``:
     the update's median, p99 and max wall time and its median and p99 CPU time [µs] (the
     first tick, the port's checked one, left out), the ticks, the robot-clock periods over
-    1.5 ms (``late_ticks``), the status and the true image error over the last second [px]."""
+    1.5 ms (``late_ticks``), the status and the true image error over the last second [px].
+    ``normal_priority=False`` keeps libfranka's ``SCHED_FIFO`` threads (as on the robot's PC)."""
     from ...camera.features import FeatureMeasurement
     from ...camera.pinhole import PinholeCamera
     from ...drivers.franky import FrankyDriver
@@ -67,7 +69,8 @@ def franky_row(sim_robot, law: str, seconds: float) -> dict:
     kind = "velocity" if law == "kinematic" else "torque"
     clock, cpu = time.perf_counter_ns, time.thread_time_ns
     times, cpus, ticks, err = [], [], [], []
-    with FrankyDriver(sim_robot.hostname, kind, state_timeout=5.0) as driver:
+    with FrankyDriver(sim_robot.hostname, kind, state_timeout=5.0,
+                      normal_priority=normal_priority) as driver:
         t, q, _ = driver.read()
         s = sim_robot._get_state()  # the simulator's true state (the camera's truth)
         x, dx, _ = measure(np.array(s.q), np.array(s.dq))
@@ -104,7 +107,7 @@ def franky_row(sim_robot, law: str, seconds: float) -> dict:
             "target": "<= 60 us median, <= 200 us p99 (quiet machine)"}
 
 
-def franky_rows(quick: bool = False) -> list[dict]:
+def franky_rows(quick: bool = False, normal_priority: bool = True) -> list[dict]:
     """The bench's 1 kHz loop table: the inverse-Jacobian-like (torque) and kinematic
     (velocity) laws, 10 s each (``quick``: the torque law, 1 s); ``[{"case": ...,
     "skipped": MISSING}]`` without franky-sim and franky."""
@@ -116,7 +119,8 @@ def franky_rows(quick: bool = False) -> list[dict]:
     laws = ("inverse-jacobian",) if quick else ("inverse-jacobian", "kinematic")
     sim_robot, server = franky_sim_server()
     try:
-        return [franky_row(sim_robot, law, 1.0 if quick else 10.0) for law in laws]
+        return [franky_row(sim_robot, law, 1.0 if quick else 10.0, normal_priority)
+                for law in laws]
     finally:
         server.cleanup()
 
@@ -139,4 +143,6 @@ def format_realtime(rows: list[dict]) -> list[str]:
 if __name__ == "__main__":  # pragma: no cover - ``python -m visadapt.experiments.bench.realtime``
     import sys
 
-    print("\n".join(format_realtime(franky_rows(quick="--quick" in sys.argv[1:]))).lstrip())
+    args = sys.argv[1:]
+    rows = franky_rows(quick="--quick" in args, normal_priority="--libfranka-priorities" not in args)
+    print("\n".join(format_realtime(rows)).lstrip())
