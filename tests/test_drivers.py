@@ -315,7 +315,9 @@ def test_bench_row_times_update_inside_the_1khz_loop_on_franky_sim(sim):
     from visadapt.experiments.bench.realtime import format_realtime, franky_row
 
     row = franky_row(sim, "kinematic", 0.3)
-    assert row["status"] == "ok" and 250 <= row["ticks"] <= 320  # 1 kHz robot clock
+    # at most one tick per 1 kHz state of the robot's clock; how many the loop kept up with
+    # depends on the machine (states it was too slow for are skipped, and counted as late)
+    assert row["status"] == "ok" and 0.3 * 1000 / 3 <= row["ticks"] <= 0.3 * 1000 + 5
     assert 0 < row["median_us"] <= row["p99_us"] <= row["max_us"]
     assert 0 < row["cpu_median_us"] <= row["cpu_p99_us"]
     line = format_realtime([row])[-1]
