@@ -93,34 +93,38 @@ def _realtime_threads() -> list[int]:
     return found
 
 
-def test_normal_priority_threads_moves_a_fifo_thread_back():
-    """A thread raised to SCHED_FIFO (as libfranka raises its own) is put back to SCHED_OTHER."""
-    import threading
+def test_normal_priority_threads_moves_only_the_real_time_threads_back(monkeypatch):
+    """Every SCHED_FIFO / SCHED_RR thread of the process is put back to SCHED_OTHER, the others
+    are left alone, and a thread that ends (or refuses) meanwhile is passed over. The
+    scheduler is replaced by a record of five threads, so the check runs the same whether or
+    not this process may raise a priority (on a real motion: the franky torque test below)."""
+    import visadapt.drivers.franky as franky_driver
 
-    if not hasattr(os, "sched_setscheduler"):
-        pytest.skip("no POSIX scheduler calls here")
-    from visadapt.drivers.franky import normal_priority_threads
+    FIFO, RR, OTHER = 1, 2, 0
+    policy = {11: FIFO, 12: OTHER, 13: RR, 14: FIFO, 15: OTHER}
+    set_calls = []
 
-    raised, release = threading.Event(), threading.Event()
+    def getscheduler(tid):
+        if tid == 14:
+            raise ProcessLookupError(tid)  # ended between listdir and the call
+        return policy[tid]
 
-    def worker():
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
-        except OSError:
-            pass
-        raised.set()
-        release.wait(5.0)
+    def setscheduler(tid, pol, param):
+        set_calls.append((tid, pol, param.sched_priority))
+        policy[tid] = pol
 
-    th = threading.Thread(target=worker, daemon=True)
-    th.start()
-    raised.wait(5.0)
-    try:
-        if not _realtime_threads():
-            pytest.skip("not allowed to raise a thread's priority here")
-        assert normal_priority_threads() == 1 and _realtime_threads() == []
-    finally:
-        release.set()
-        th.join()
+    monkeypatch.setattr(franky_driver.os, "listdir", lambda path: [str(t) for t in policy] + ["x"])
+    monkeypatch.setattr(franky_driver.os.path, "isdir", lambda path: True)
+    monkeypatch.setattr(franky_driver.os, "sched_getscheduler", getscheduler, raising=False)
+    monkeypatch.setattr(franky_driver.os, "sched_setscheduler", setscheduler, raising=False)
+    monkeypatch.setattr(franky_driver.os, "SCHED_FIFO", FIFO, raising=False)
+    monkeypatch.setattr(franky_driver.os, "SCHED_RR", RR, raising=False)
+    monkeypatch.setattr(franky_driver.os, "SCHED_OTHER", OTHER, raising=False)
+    assert franky_driver.normal_priority_threads() == 2
+    assert set_calls == [(11, OTHER, 0), (13, OTHER, 0)]
+    assert policy == {11: OTHER, 12: OTHER, 13: OTHER, 14: FIFO, 15: OTHER}
+    monkeypatch.setattr(franky_driver.os.path, "isdir", lambda path: False)  # no /proc
+    assert franky_driver.normal_priority_threads() == 0
 
 
 def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim):
