@@ -236,14 +236,17 @@ def test_lock_refuses_a_live_run_and_takes_over_a_dead_one(tmp_path):
     assert not (out / LOCK).exists()
 
 
-def test_bad_out_fails_before_any_simulation(tmp_path, capsys):
+def test_bad_out_fails_before_any_simulation(tmp_path, capsys, monkeypatch):
+    import visadapt.cli.main as cli_main
+
+    ran = []
+    monkeypatch.setattr(cli_main, "run_and_report", lambda *a, **k: ran.append(a))
     f = tmp_path / "file"
     f.write_text("x")
-    t0 = time.perf_counter()
     rc = main(["paper", "--duration", "30", "--out", str(f), "--quiet", "--no-plots"])
     err = capsys.readouterr()
     assert rc == 2 and "is a file" in err.err and "controller" not in err.out
-    assert time.perf_counter() - t0 < 5.0
+    assert ran == []  # refused before the runs start
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 import os
-import time
 
 import numpy as np
 import pinocchio as pin
@@ -688,15 +687,13 @@ def test_progress_bar(capsys):
     assert "simulate [" in err and "100.0%" in err
 
 
-def test_paper_case_speed():
-    """30 s, 3 DOF, 5 ms control, 1 ms RK4 (120k ABA calls): well under 2 s here."""
+def test_paper_case_runs_the_full_grid():
+    """30 s, 3 DOF, 5 ms control, 1 ms RK4: every sample recorded. Its speed is a benchmark
+    row (`scripts/bench.py`, "simulation paper"), not a timed test."""
     robot = paper_arm()
-    ctrl = ZeroTorque(3)
-    t0 = time.perf_counter()
-    res = simulate(robot, paper_camera(), ctrl, PaperCircle(), Q0_PAPER, duration=30.0)
-    wall = time.perf_counter() - t0
+    res = simulate(robot, paper_camera(), ZeroTorque(3), PaperCircle(), Q0_PAPER, duration=30.0)
     assert res.status == "ok" and res.t.size == 6001
-    assert wall < 4.0, wall  # generous for slow CI machines; ~0.8 s measured
+    np.testing.assert_allclose(np.diff(res.t), 0.005, atol=1e-12)
 
 
 # -- sensors ----------------------------------------------------------------------------------

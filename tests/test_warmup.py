@@ -3,7 +3,6 @@ milliseconds, and a cold cache is reported."""
 
 from __future__ import annotations
 
-import time
 import warnings
 
 import numpy as np
@@ -24,14 +23,34 @@ def _rig():
     return robot, cam, q0, cam.project(robot.feature_positions(q0)).ravel()
 
 
-def test_start_takes_milliseconds_once_the_loop_is_built():
+def test_start_and_update_compile_nothing_once_the_loop_is_built():
+    """The kernels load when the loop is built; start() and update() then compile nothing
+    (checked with Numba's compile events, not a clock: speed lives in the benchmarks)."""
+    from numba.core import event
+
     robot, cam, q0, x0 = _rig()
     ServoLoop(robot, cam, "transpose-jacobian", target=x0 + 5.0)  # loads the kernels
     servo = ServoLoop(robot, cam, "transpose-jacobian", target=x0 + 5.0)
     assert servo.warm_seconds == 0.0  # loaded in this process already
-    t0 = time.perf_counter()
-    servo.start(q0, x0, t=0.0)
-    assert time.perf_counter() - t0 < 0.25  # 10-30 ms measured on a loaded machine
+    with event.install_recorder("numba:compile") as compiled:
+        servo.start(q0, x0, t=0.0)
+        cmd = servo.update(0.005, q0, np.zeros(3), x0)
+    assert compiled.buffer == []
+    assert cmd.kind == "torque" and np.all(np.isfinite(cmd.command))
+
+
+def test_the_compile_check_above_sees_a_compile():
+    """The recorder the test above relies on does record a kernel compiled on first call."""
+    import numba
+    from numba.core import event
+
+    @numba.njit
+    def fresh(x):
+        return x + 1.0
+
+    with event.install_recorder("numba:compile") as compiled:
+        fresh(1.0)
+    assert len(compiled.buffer) > 0
 
 
 def test_a_cold_cache_is_reported(monkeypatch):
