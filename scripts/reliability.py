@@ -1,6 +1,8 @@
 """Measure the fault-tolerance table of docs/reliability.md (paper case, three controllers).
 
     python scripts/reliability.py [--duration 30] [--seeds 3] [--out out/reliability.md]
+    python scripts/reliability.py --long [--seeds 3]     the 120 s runs (paper mode against
+                                                         sigma-mod + dead zone + 0.1 s filter)
 
 Every run is the paper case in paper mode (published laws, gains and initial estimates) with
 one camera imperfection. Reported per controller: how many seeded runs stayed up (status
@@ -26,33 +28,34 @@ from visadapt.laws import Robustness
 from visadapt.sim import SensorModel
 
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
+LAW_HEADER = ("inverse-Jacobian", "transpose-Jacobian", "kinematic")
 PAPER_TIMING = {"control_period": 0.005, "integrator_step": 0.001}
 CAMERA_60HZ_TIMING = {"control_period": 1 / 240, "integrator_step": 1 / 960}
 
 #: (label, sensor keyword arguments (seed added when noisy), timing, robust-mode options)
 CONDITIONS = [
-    ("ideal camera", {}, PAPER_TIMING, None),
+    ("ideal", {}, PAPER_TIMING, None),
     ("noise 0.5 px", {"noise_px": 0.5}, PAPER_TIMING, None),
     ("noise 1 px", {"noise_px": 1.0}, PAPER_TIMING, None),
     ("quantised to integer px", {"quantize": True}, PAPER_TIMING, None),
-    ("difference velocity (200 Hz)", {"velocity": "difference"}, PAPER_TIMING, None),
+    ("difference velocity (200 Hz, no noise)", {"velocity": "difference"}, PAPER_TIMING, None),
     ("60 Hz camera, latency 0", {"frame_period": 1 / 60}, CAMERA_60HZ_TIMING, None),
     ("60 Hz camera, latency 1 frame", {"frame_period": 1 / 60, "latency_frames": 1},
      CAMERA_60HZ_TIMING, None),
     ("60 Hz camera, latency 3 frames", {"frame_period": 1 / 60, "latency_frames": 3},
      CAMERA_60HZ_TIMING, None),
-    ("60 Hz, difference velocity", {"frame_period": 1 / 60, "velocity": "difference"},
+    ("60 Hz camera, difference velocity", {"frame_period": 1 / 60, "velocity": "difference"},
      CAMERA_60HZ_TIMING, None),
     ("noise 0.5 px + difference velocity", {"noise_px": 0.5, "velocity": "difference"},
      PAPER_TIMING, None),
     ("0.5 px + 60 Hz + 1 frame + difference", {"noise_px": 0.5, "frame_period": 1 / 60,
                                                "latency_frames": 1, "velocity": "difference"},
      CAMERA_60HZ_TIMING, None),
-    ("noise 1 px, sigma-mod 0.5 /s", {"noise_px": 1.0}, PAPER_TIMING,
+    ("noise 1 px, σ-modification 0.5 /s", {"noise_px": 1.0}, PAPER_TIMING,
      {"ramp_tau": 0.0, "sigma_mod": 0.5}),
     ("noise 1 px, dead zone 2 px", {"noise_px": 1.0}, PAPER_TIMING,
      {"ramp_tau": 0.0, "dead_zone": 2.0}),
-    ("0.5 px + 60 Hz + 1 frame + difference (0.1 s filter), sigma-mod + dead zone",
+    ("0.5 px + 60 Hz + 1 frame + difference with a 0.1 s velocity filter, σ-mod 0.5 /s + dead zone 2 px",
      {"noise_px": 0.5, "frame_period": 1 / 60, "latency_frames": 1, "velocity": "difference",
       "velocity_filter": 0.1}, CAMERA_60HZ_TIMING,
      {"ramp_tau": 0.0, "sigma_mod": 0.5, "dead_zone": 2.0}),
@@ -86,40 +89,100 @@ def measure(duration: float, seeds: int):
     return rows
 
 
+#: the sub-heading row above the first condition with robust measures
+ROBUST_HEADING = '*robust measures (mode "robust", `Robustness(ramp_tau=0, ...)`)*'
+
+
+def _cell(n_ok: int, n: int, rms, mx, abort) -> str:
+    if rms is None:
+        return f"aborts at {abort:.1f} s" if n == 1 else f"aborts ({n_ok}/{n}), earliest {abort:.1f} s"
+    out = f"{rms:.2f} / {mx:.2f}"
+    if n > 1 or n_ok < n:
+        out += f" ({n_ok}/{n}" + (f", earliest abort {abort:.1f} s)" if abort else ")")
+    return out
+
+
+def _table(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+
+
 def markdown(rows) -> str:
-    head = "| camera | " + " | ".join(LAWS) + " |"
-    lines = [head, "|" + " --- |" * (len(LAWS) + 1)]
-    for label, cells in rows:
-        out = []
-        for law in LAWS:
-            n_ok, n, rms, mx, abort = cells[law]
-            if rms is None:
-                out.append(f"aborted ({n - n_ok}/{n}), first at {abort:.1f} s")
+    """The camera table of docs/reliability.md: RMS over the last 10 s / max after 10 s [px]."""
+    out, robust_seen = [], False
+    for (label, cells), (_, _, _, robust) in zip(rows, CONDITIONS, strict=True):
+        if robust is not None and not robust_seen:
+            out.append([ROBUST_HEADING, *([""] * len(LAWS))])
+            robust_seen = True
+        out.append([label, *(_cell(*cells[law]) for law in LAWS)])
+    return _table(["camera", *LAW_HEADER], out)
+
+
+LONG_SENSOR = {"noise_px": 0.5, "frame_period": 1 / 60, "latency_frames": 1, "velocity": "difference"}
+LONG_ROBUST = {"ramp_tau": 0.0, "sigma_mod": 0.5, "dead_zone": 2.0}
+
+
+def long_run(seeds: int = 3, duration: float = 120.0) -> dict:
+    """The 120 s runs of the paper case under ``LONG_SENSOR`` (seeds ``0..seeds-1``), paper mode
+    and robust mode with ``LONG_ROBUST`` and a 0.1 s velocity filter (no latency
+    compensation): ``{(law, robust): [(ok, abort_time, max_after_10s, rms_last_30s)]}``."""
+    from visadapt.runtime.options import LoopOptions
+
+    base = paper_scenario(duration=duration)
+    robust_sc = base.with_(mode="robust", robust=Robustness(**LONG_ROBUST),
+                           loop=LoopOptions.robust(predict_image=False))
+    out = {}
+    for law in LAWS:
+        for robust, sc in ((False, base), (True, robust_sc)):
+            runs = []
+            for seed in range(seeds):
+                extra = {"velocity_filter": 0.1} if robust else {}
+                res = run(sc, law, sensors=SensorModel(seed=seed, **LONG_SENSOR, **extra), **CAMERA_60HZ_TIMING)
+                en, t = res.error_norm, res.t
+                runs.append((res.ok, float(t[-1]), float(en[t >= 10.0 - 1e-9].max()),
+                             float(np.sqrt(np.mean(en[t >= t[-1] - 30.0 - 1e-9] ** 2)))))
+            out[(law, robust)] = runs
+    return out
+
+
+def _span(values, digits: int = 2) -> str:
+    lo, hi = f"{min(values):.{digits}f}", f"{max(values):.{digits}f}"
+    return lo if lo == hi else f"{lo}-{hi}"
+
+
+def long_markdown(result: dict) -> str:
+    """The long-run table of docs/reliability.md (ranges over the seeds)."""
+    rows = []
+    for law, name in zip(LAWS, LAW_HEADER, strict=True):
+        cells = []
+        for robust in (False, True):
+            runs = result[(law, robust)]
+            if not all(r[0] for r in runs):
+                cells.append(f"aborts at {_span([r[1] for r in runs if not r[0]])} s"
+                             + ("" if not any(r[0] for r in runs) else
+                                f" ({sum(not r[0] for r in runs)}/{len(runs)})"))
             else:
-                s = f"{rms:.2f} / {mx:.2f}"
-                if n > 1 or n_ok < n:
-                    s += f" ({n_ok}/{n} ok" + (f", abort at {abort:.1f} s)" if abort else ")")
-                out.append(s)
-        lines.append(f"| {label} | " + " | ".join(out) + " |")
-    return "\n".join(lines)
+                cells.append(f"max after 10 s {_span([r[2] for r in runs])} px, RMS last 30 s "
+                             f"{_span([r[3] for r in runs])} px")
+        rows.append([name, *cells])
+    return _table(["law", "paper mode", "σ-mod 0.5 /s + dead zone 2 px + 0.1 s velocity filter"], rows)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--duration", type=float, default=30.0)
     parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--long", action="store_true", help="the 120 s runs instead")
     parser.add_argument("--out", default=os.path.join("out", "reliability.md"))
     args = parser.parse_args()
     t0 = time.perf_counter()
-    table = markdown(measure(args.duration, args.seeds))
+    table = long_markdown(long_run(args.seeds)) if args.long else markdown(measure(args.duration, args.seeds))
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write(table + "\n")
     print(table)
-    print(f"({time.perf_counter() - t0:.0f} s wall; cells: RMS over the last 10 s / max after "
-          f"10 s [px], worst over the seeds that stayed up)")
+    print(f"({time.perf_counter() - t0:.0f} s wall)")
 
 
 if __name__ == "__main__":
     main()
-

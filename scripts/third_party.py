@@ -57,53 +57,74 @@ def inertia_free_variants(data_dir: str, folder: str) -> list[tuple[str, str]]:
     return out
 
 
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--duration", type=float, default=20.0)
-    ap.add_argument("--only", default=None)
-    args = ap.parse_args(argv)
+def cases() -> list[tuple[str, str, str | None]]:
+    """``(label, URDF path, end-effector frame or None)`` of every case; the inertia-free
+    variants are written into a fresh temporary folder."""
     import pybullet_data
 
+    data_dir = pybullet_data.getDataPath()
+    out = [(f, os.path.join(data_dir, f), ee) for f, ee in CASES]
+    out += [(os.path.basename(p), p, ee) for p, ee in inertia_free_variants(data_dir, tempfile.mkdtemp())]
+    try:
+        import rtbdata
+    except ImportError:
+        return out
+    rtb = os.path.join(os.path.dirname(rtbdata.__file__), "xacro")
+    return out + [("rtb:" + os.path.basename(f), os.path.join(rtb, f), None) for f in RTB_CASES]
+
+
+def measure(duration: float = 20.0, only: str | None = None):
+    """One dict per case and law (``label``, ``law``; ``n``, ``summary`` and ``wall_s`` of a run,
+    or ``error``: the typed error's class and message; ``law`` is None when the URDF did not
+    load), as each run ends."""
     from visadapt.errors import VisadaptError
     from visadapt.experiments.scenarios.base import run
     from visadapt.experiments.scenarios.generic import arm_scenario
     from visadapt.model.robot import load_robot
 
-    data_dir = pybullet_data.getDataPath()
-    tmp = tempfile.mkdtemp()
-    cases = [(os.path.join(data_dir, f), ee) for f, ee in CASES] + inertia_free_variants(data_dir, tmp)
-    try:
-        import rtbdata
-
-        rtb = os.path.join(os.path.dirname(rtbdata.__file__), "xacro")
-        cases += [(os.path.join(rtb, f), None) for f in RTB_CASES]
-    except ImportError:
-        rtb = None
-    for path, ee in cases:
-        label = (os.path.relpath(path, data_dir) if path.startswith(data_dir) else
-                 "rtb:" + os.path.basename(path) if rtb and path.startswith(rtb) else os.path.basename(path))
-        if args.only and args.only not in label:
+    for label, path, ee in cases():
+        if only and only not in label:
             continue
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 robot = load_robot(path, ee_frame=ee, features=[[0.0, 0.0, 0.1]])
-            sc = arm_scenario(robot, duration=args.duration)
+            sc = arm_scenario(robot, duration=duration)
         except VisadaptError as exc:
-            print(f"{label:36s} {'(load)':20s} error: {exc}", flush=True)
+            yield {"label": label, "law": None, "error": (type(exc).__name__, str(exc))}
             continue
         for law in LAWS:
             t0 = time.perf_counter()
             try:
                 res = run(sc, law)
             except VisadaptError as exc:
-                print(f"{label:36s} {law:20s} n={robot.nv} {type(exc).__name__}: {exc}", flush=True)
+                yield {"label": label, "law": law, "n": robot.nv, "error": (type(exc).__name__, str(exc))}
                 continue
-            s = res.summary()
-            rms = s["rms_error_last_5s_px"]
-            print(f"{label:36s} {law:20s} n={robot.nv} rms5={rms if rms is None else round(rms, 3)} px "
-                  f"status={s['status']} damped={s['damped_steps']} sat={s['torque_saturation_events']} "
-                  f"jl={s['joint_limit_violations']} wall={time.perf_counter() - t0:.1f}s", flush=True)
+            yield {"label": label, "law": law, "n": robot.nv, "summary": res.summary(),
+                   "wall_s": time.perf_counter() - t0}
+
+
+def line(r: dict) -> str:
+    """The printed line of one :func:`measure` row."""
+    if r["law"] is None:
+        return f"{r['label']:36s} {'(load)':20s} error: {r['error'][1]}"
+    head = f"{r['label']:36s} {r['law']:20s} n={r['n']}"
+    if "error" in r:
+        return f"{head} {r['error'][0]}: {r['error'][1]}"
+    s = r["summary"]
+    rms = s["rms_error_last_5s_px"]
+    return (f"{head} rms5={rms if rms is None else round(rms, 3)} px status={s['status']} "
+            f"damped={s['damped_steps']} sat={s['torque_saturation_events']} "
+            f"jl={s['joint_limit_violations']} wall={r['wall_s']:.1f}s")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--only", default=None)
+    args = ap.parse_args(argv)
+    for r in measure(args.duration, args.only):
+        print(line(r), flush=True)
     return 0
 
 

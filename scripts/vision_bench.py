@@ -22,6 +22,10 @@ from visadapt.experiments.scenarios.generic import arm_scenario
 from visadapt.vision import MarkerDetector, VisionSettings, render
 from visadapt.vision.scene import SceneRenderer
 
+#: (robot, detector, render) of the frame table
+CASES = (("panda", "aruco", "robot"), ("panda", "apriltag", "robot"), ("ur5", "apriltag", "robot"),
+         ("panda", "aruco", "tag"), ("panda", "apriltag", "tag"))
+
 
 def bench(name: str, detector: str, kind: str, frames: int) -> dict:
     robot = load_robot(name, features=[[0.0, 0.0, 0.1]])
@@ -57,7 +61,9 @@ def bench(name: str, detector: str, kind: str, frames: int) -> dict:
             "corner_max_px": float(e.max())}
 
 
-def floor() -> None:
+def floor_rows():
+    """The true-image runs of ``--floor``: one dict (``scenario``, ``law``, ``summary``) per
+    scenario and law, as each run ends."""
     from visadapt.experiments.scenarios.base import record_scenario
     from visadapt.experiments.scenarios.config import load_scenario_file
     from visadapt.experiments.servo_runs import make_any_plant, marker_scenario
@@ -73,8 +79,6 @@ def floor() -> None:
         settings = VisionSettings(detector=detector, render="robot", features="marker")
         cases.append((f"{name} {detector}", marker_scenario(arm_scenario(robot), settings)[0]))
     cases.append(("ur5_occlusion.toml", load_scenario_file(f"{root}/examples/ur5_occlusion.toml")[0]))
-    print("| scenario | law | RMS last 5 s px | status |")
-    print("|---|---|---|---|")
     for label, sc in cases:
         for kind in CONTROLLERS:
             plant = make_any_plant("pinocchio", sc.robot, CONTROLLERS[kind].command_kind,
@@ -84,9 +88,16 @@ def floor() -> None:
             res = run_servo(servo, plant, sc.camera, sc.duration, sc.q0, sc.dq0,
                             sensor=CameraFrames(30.0, 1))
             record_scenario(res, sc)
-            s = res.summary()
-            print(f"| {label} | {kind} | {s['rms_error_last_5s_px']:.3f} | {s['status']} |",
-                  flush=True)
+            yield {"scenario": label, "law": kind, "summary": res.summary()}
+
+
+def floor() -> None:
+    print("| scenario | law | RMS last 5 s px | status |")
+    print("|---|---|---|---|")
+    for r in floor_rows():
+        s = r["summary"]
+        print(f"| {r['scenario']} | {r['law']} | {s['rms_error_last_5s_px']:.3f} | {s['status']} |",
+              flush=True)
 
 
 def main() -> None:
@@ -96,9 +107,7 @@ def main() -> None:
     frames = int(sys.argv[1]) if len(sys.argv) > 1 else 60
     print("| case | render ms | detect ms | lost | corner error mean / p95 / max px |")
     print("|---|---|---|---|---|")
-    for name, detector, kind in (("panda", "aruco", "robot"), ("panda", "apriltag", "robot"),
-                                 ("ur5", "apriltag", "robot"), ("panda", "aruco", "tag"),
-                                 ("panda", "apriltag", "tag")):
+    for name, detector, kind in CASES:
         r = bench(name, detector, kind, frames)
         print(f"| {r['case']} | {r['render_ms']:.1f} | {r['detect_ms']:.1f} | {r['lost']} | "
               f"{r['corner_mean_px']:.3f} / {r['corner_p95_px']:.3f} / {r['corner_max_px']:.3f} |",

@@ -1,0 +1,96 @@
+"""Tables of the parallel campaigns, ``visadapt sweep`` and ``visadapt envelope`` (in this
+process, one worker), from the ``sweep.csv`` and ``envelope.csv`` they write."""
+
+from __future__ import annotations
+
+from .common import LAW_HEADER, LAWS, bold, cli_file, csv_rows, percent, table
+
+#: (row label, --robot, --mode)
+SWEEPS = [("paper arm, paper mode (paper gains)", "paper_3dof", "paper"),
+          ("paper arm, robust", "paper_3dof", "robust"),
+          ("Panda, paper mode (scaled gains, no robust measures)", "panda", "paper"),
+          ("Panda, robust", "panda", "robust")]
+SWEEP_ARGS = ["--samples", "20", "--max-initial-error", "100"]
+#: the success target of docs/envelope.md; a cell below it says where its starts failed
+TARGET = 0.95
+BASIN_PX = 25.0
+
+
+def _sweep_cell(rows: list[dict]) -> str:
+    ok, n = sum(r["converged"] for r in rows), len(rows)
+    cell = bold(percent(ok, n), ok >= TARGET * n)
+    if ok < TARGET * n:
+        low = [r for r in rows if r["initial_error_px"] < BASIN_PX]
+        high = [r for r in rows if r["initial_error_px"] >= BASIN_PX]
+        cell += (f" ({sum(r['converged'] for r in low)}/{len(low)} below {BASIN_PX:.0f} px, "
+                 f"{sum(r['converged'] for r in high)}/{len(high)} above)")
+    return cell
+
+
+def sweep() -> str:
+    """`visadapt sweep --robot R --mode M --samples 20 --max-initial-error 100` per row of ``SWEEPS``."""
+    out = []
+    for label, robot, mode in SWEEPS:
+        rows = csv_rows(cli_file(["sweep", "--robot", robot, "--mode", mode, "--controller", "all",
+                                  *SWEEP_ARGS, "--workers", "1", "--quiet"], "sweep.csv", ok=(0,)))
+        out.append([label, *(_sweep_cell([r for r in rows if r["controller"] == law]) for law in LAWS)])
+    return table(["arm, mode", *LAW_HEADER], out)
+
+
+#: (row label, --robot, --mode, --features, --quick)
+ENVELOPES = [("Panda, paper", "panda", "paper", "", False),
+             ("paper arm (generic unknowns), paper", "paper_3dof", "paper", "", True),
+             ("paper arm (generic unknowns), robust", "paper_3dof", "robust", "", False),
+             ("Panda, robust", "panda", "robust", "", False),
+             ("UR5, robust", "ur5", "robust", "", False),
+             ("Kinova, robust", "kinova", "robust", "", False),
+             ("xArm7, robust", "xarm7", "robust", "", False),
+             ("Z1, robust", "z1", "robust", "", False),
+             ("Panda, 3 points, robust", "panda", "robust", "3", False)]
+EXTRA_ROWS = ("dropout 10 %", "burst 0.5 s", "torque 30 %", "torque 50 %", "quantised")
+
+
+def envelope_rows(robot: str, mode: str, features: str, quick: bool) -> list[dict]:
+    """The rows of the ``envelope.csv`` that ``visadapt envelope`` writes for one arm and mode."""
+    argv = ["envelope", "--robot", robot, "--mode", mode, "--controller", "all", "--workers", "1", "--quiet"]
+    argv += (["--features", features] if features else []) + (["--quick"] if quick else [])
+    return csv_rows(cli_file(argv, "envelope.csv", ok=(0,)))
+
+
+def _extra_cell(r: dict | None) -> str:
+    if r is None:
+        return ""
+    if str(r["status"]).startswith("aborted"):
+        return f"aborts ({r['aborted_at_s']:.2f} s)"
+    return f"{r['rms_per_point_px']:.2f} px" + ("" if r["success"] else " ✗")
+
+
+def _ratio(value: float) -> str:
+    return f"{value:.2f}" if value < 100 else f"{value:.1e}".replace("e+", "e")
+
+
+def envelope_table_rows(label: str, mode: str, quick: bool, rows: list[dict]) -> list[list]:
+    """The table's rows of one arm and mode (a row per law) from its ``envelope.csv`` rows."""
+    from visadapt.experiments.envelope import summarise
+
+    robust = mode == "robust"
+    out = []
+    for s in summarise(rows):
+        (g_ok, g_n), (t_ok, t_n) = s["grid"], s["typical"]
+        peak = "-" if s["peak_over_limit"] is None else _ratio(s["peak_over_limit"])
+        if s["refused_over_limit"] is not None:
+            peak += f" (refused {_ratio(s['refused_over_limit'])})"
+        out.append([bold(label, robust), LAW_HEADER[LAWS.index(s["controller"])],
+                    ("`--quick`: " if quick else "") + bold(f"{g_ok}/{g_n} ({percent(g_ok, g_n)})", robust),
+                    bold(f"{t_ok}/{t_n}", robust), *(_extra_cell(s["extra"].get(k)) for k in EXTRA_ROWS),
+                    peak])
+    return out
+
+
+def envelope() -> str:
+    """`visadapt envelope --robot R [--features 3] [--quick]` per row of ``ENVELOPES``."""
+    rows = []
+    for label, robot, mode, features, quick in ENVELOPES:
+        rows += envelope_table_rows(label, mode, quick, envelope_rows(robot, mode, features, quick))
+    return table(["arm, mode", "law", "grid", "30 Hz, 1-2 fr, <= 1 px", "10 % dropouts", "0.5 s burst",
+                  "torque 30 %", "torque 50 %", "quantised", "peak \\|τ\\|/limit"], rows)
