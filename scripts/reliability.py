@@ -102,20 +102,22 @@ def _cell(n_ok: int, n: int, rms, mx, abort) -> str:
     return out
 
 
-def _table(header, rows) -> str:
+def markdown(header, rows) -> str:
+    """A markdown table of ``header`` and ``rows``."""
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
 
 
-def markdown(rows) -> str:
-    """The camera table of docs/reliability.md: RMS over the last 10 s / max after 10 s [px]."""
+def camera_rows(rows) -> tuple[list, list]:
+    """``(header, rows)`` of the camera table of docs/reliability.md (cells: RMS over the
+    last 10 s / max after 10 s [px]) from :func:`measure`'s rows."""
     out, robust_seen = [], False
     for (label, cells), (_, _, _, robust) in zip(rows, CONDITIONS, strict=True):
         if robust is not None and not robust_seen:
             out.append([ROBUST_HEADING, *([""] * len(LAWS))])
             robust_seen = True
         out.append([label, *(_cell(*cells[law]) for law in LAWS)])
-    return _table(["camera", *LAW_HEADER], out)
+    return ["camera", *LAW_HEADER], out
 
 
 LONG_SENSOR = {"noise_px": 0.5, "frame_period": 1 / 60, "latency_frames": 1, "velocity": "difference"}
@@ -139,7 +141,10 @@ def long_run(seeds: int = 3, duration: float = 120.0) -> dict:
                 extra = {"velocity_filter": 0.1} if robust else {}
                 res = run(sc, law, sensors=SensorModel(seed=seed, **LONG_SENSOR, **extra), **CAMERA_60HZ_TIMING)
                 en, t = res.error_norm, res.t
-                runs.append((res.ok, float(t[-1]), float(en[t >= 10.0 - 1e-9].max()),
+                if not res.ok:  # (aborted: its time is the result)
+                    runs.append((False, float(t[-1]), None, None))
+                    continue
+                runs.append((True, float(t[-1]), float(en[t >= 10.0 - 1e-9].max()),
                              float(np.sqrt(np.mean(en[t >= t[-1] - 30.0 - 1e-9] ** 2)))))
             out[(law, robust)] = runs
     return out
@@ -150,8 +155,9 @@ def _span(values, digits: int = 2) -> str:
     return lo if lo == hi else f"{lo}-{hi}"
 
 
-def long_markdown(result: dict) -> str:
-    """The long-run table of docs/reliability.md (ranges over the seeds)."""
+def long_rows(result: dict) -> tuple[list, list]:
+    """``(header, rows)`` of the long-run table of docs/reliability.md (ranges over the seeds)
+    from :func:`long_run`'s result."""
     rows = []
     for law, name in zip(LAWS, LAW_HEADER, strict=True):
         cells = []
@@ -165,7 +171,7 @@ def long_markdown(result: dict) -> str:
                 cells.append(f"max after 10 s {_span([r[2] for r in runs])} px, RMS last 30 s "
                              f"{_span([r[3] for r in runs])} px")
         rows.append([name, *cells])
-    return _table(["law", "paper mode", "σ-mod 0.5 /s + dead zone 2 px + 0.1 s velocity filter"], rows)
+    return ["law", "paper mode", "σ-mod 0.5 /s + dead zone 2 px + 0.1 s velocity filter"], rows
 
 
 def main() -> None:
@@ -176,7 +182,8 @@ def main() -> None:
     parser.add_argument("--out", default=os.path.join("out", "reliability.md"))
     args = parser.parse_args()
     t0 = time.perf_counter()
-    table = long_markdown(long_run(args.seeds)) if args.long else markdown(measure(args.duration, args.seeds))
+    made = long_rows(long_run(args.seeds)) if args.long else camera_rows(measure(args.duration, args.seeds))
+    table = markdown(*made)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write(table + "\n")

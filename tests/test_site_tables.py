@@ -1,11 +1,12 @@
 """Numbers that cannot drift: every table of measured numbers in README.md and docs/ sits
-between a ``<!-- table: ... -->`` marker naming what wrote it and ``<!-- /table -->``.
+between ``<!-- table: scripts/doc_tables.py SECTION; ... -->`` and ``<!-- /table -->``, and
+the script's section runs the command the page names and formats its output into the table.
 
-* ``scripts/doc_tables.py SECTION``: the script knows the section; the cheap ones (``paper``)
-  are re-made here and must equal the committed table; the others say on which machine and
-  when they were made;
-* any other marker names a ``visadapt`` command or a ``python scripts/...`` script that exists,
-  and says on which machine (or that the numbers are deterministic) and when."""
+* every marker names a section the script knows, every section has exactly one table on its
+  page, and that table has the section's header and a cell for every column;
+* the cheap sections (``doc_tables.CHEAP``: deterministic, seconds) are re-made here and must
+  equal the committed table; the others say on which machine (or that they are
+  deterministic) and when they were made."""
 
 from __future__ import annotations
 
@@ -23,6 +24,9 @@ import doc_tables  # noqa: E402
 OPEN = re.compile(r"^<!-- table: ([^;\n]*?)(?:; ([^\n]*?))? -->$")
 #: a cell that is a measurement: a value with a unit of the runs, a percentage, a success count
 MEASURED = re.compile(r"^[-\d.e]+ ?(px|µs|us|ms|s|N m|%)(\W|$)|^\d+/\d+ \(")
+#: a header that gives the unit of its column's bare numbers (``median [µs]``, ``render ms``)
+UNIT_HEADER = re.compile(r"\[(px|µs|us|ms|s)\]| (px|µs|ms)$")
+NUMBER = re.compile(r"^-?\d+(\.\d+)?$")
 MADE = re.compile(r"(made on .+|deterministic .+), (made )?\d{4}-\d{2}-\d{2}$")
 
 
@@ -30,6 +34,11 @@ def doc_files():
     yield os.path.join(ROOT, "README.md")
     for folder, _, names in os.walk(os.path.join(ROOT, "docs")):
         yield from (os.path.join(folder, n) for n in sorted(names) if n.endswith(".md"))
+
+
+def cells(line: str) -> list[str]:
+    """The cells of a markdown table row (``\\|`` is a character of a cell)."""
+    return [c.strip() for c in line.replace("\\|", "\0").strip().strip("|").split("|")]
 
 
 def tables(text: str) -> list[dict]:
@@ -51,35 +60,35 @@ def tables(text: str) -> list[dict]:
     return found
 
 
+def measured(table: dict) -> bool:
+    """Whether ``table`` holds measured numbers: a cell with a unit of the runs, or bare
+    numbers under a header that gives their unit."""
+    head = cells(table["rows"][0])
+    body = [c.strip(" *") for row in table["rows"][2:] for c in cells(row)]
+    return (any(MEASURED.search(c) for c in body)
+            or (any(UNIT_HEADER.search(h) for h in head) and any(NUMBER.match(c) for c in body)))
+
+
 def problems(table: dict) -> list[str]:
     """Why a table breaks the rule (empty when it keeps it)."""
-    cells = [c.strip(" *") for row in table["rows"][2:] for c in row.replace("\\|", "").split("|")]
-    measured = any(MEASURED.search(c) for c in cells)
     marker = table["marker"]
     if marker is None:
-        return ["measured numbers without a <!-- table: ... --> marker"] if measured else []
+        return ["measured numbers without a <!-- table: ... --> marker"] if measured(table) else []
     out = [] if table["closed"] else ["no <!-- /table --> after it"]
-    width = table["rows"][0].replace("\\|", "").count("|")
+    width = len(cells(table["rows"][0]))
     out += [f"row {k} has another column count" for k, row in enumerate(table["rows"])
-            if row.replace("\\|", "").count("|") != width]
+            if len(cells(row)) != width]
     words = shlex.split(marker.group(1))
-    if words[:2] == ["scripts/doc_tables.py"] + words[1:2] and len(words) == 2:
-        if words[1] not in doc_tables.SECTIONS:
-            out.append(f"scripts/doc_tables.py knows no section {words[1]!r}")
-        if words[1] not in doc_tables.CHEAP and not MADE.search(marker.group(2) or ""):
-            out.append("an expensive table that does not say on which machine and when")
-        return out
-    if words[0] == "python":
-        if not os.path.isfile(os.path.join(ROOT, words[1])):
-            out.append(f"no script {words[1]}")
-    elif words[0] != "visadapt":
-        out.append(f"{marker.group(1)!r} is neither scripts/doc_tables.py, a script nor visadapt")
-    if not MADE.search(marker.group(2) or ""):
-        out.append("does not say on which machine and when")
+    if len(words) != 2 or words[0] != "scripts/doc_tables.py":
+        return [*out, f"{marker.group(1)!r} is not 'scripts/doc_tables.py SECTION'"]
+    if words[1] not in doc_tables.SECTIONS:
+        out.append(f"scripts/doc_tables.py knows no section {words[1]!r}")
+    elif words[1] not in doc_tables.CHEAP and not MADE.search(marker.group(2) or ""):
+        out.append("an expensive table that does not say on which machine and when")
     return out
 
 
-def test_every_measured_table_names_what_wrote_it():
+def test_every_measured_table_is_written_by_a_section():
     found, marked = {}, 0
     for path in doc_files():
         with open(path, encoding="utf-8") as fh:
@@ -87,7 +96,7 @@ def test_every_measured_table_names_what_wrote_it():
                 marked += table["marker"] is not None
                 for problem in problems(table):
                     found.setdefault(f"{os.path.relpath(path, ROOT)}:{table['line']}", []).append(problem)
-    assert marked >= 20
+    assert marked == len(doc_tables.SECTIONS)
     assert not found
 
 
@@ -95,18 +104,35 @@ def test_the_table_check_can_fail():
     bad = tables("text\n| law | RMS |\n|---|---|\n| kinematic | 0.441 px |\n\nmore\n"
                  "<!-- table: scripts/doc_tables.py no-such-section -->\n| a | b |\n|---|---|\n| 1 | 2 |\n"
                  "<!-- /table -->\n<!-- table: scripts/doc_tables.py arms -->\n| a |\n|---|\n| 1 % |\n"
-                 "<!-- /table -->\n<!-- table: python scripts/nope.py; made on X, 2026-01-01 -->\n"
-                 "| a | b |\n|---|---|\n| 1 | 2 | 3 |\n")
-    assert [bool(problems(t)) for t in bad] == [True, True, True, True]
-    good = tables("<!-- table: visadapt bench; made on AMD EPYC KVM (2 cores), 2026-12-23 -->\n"
-                  "| a | b |\n|---|---|\n| 1 µs | 2 |\n<!-- /table -->\n")
-    assert problems(good[0]) == []
+                 "<!-- /table -->\n<!-- table: python scripts/third_party.py; made on X, 2026-01-01 -->\n"
+                 "| a | b |\n|---|---|\n| 1 | 2 | 3 |\n\n| law | median [µs] |\n|---|---|\n| kinematic | 251 |\n"
+                 "\n<!-- table: scripts/doc_tables.py sweep; made on X, 2026-01-01 -->\n| a |\n|---|\n| 1 % |\n")
+    assert [problems(t) != [] for t in bad] == [True, True, True, True, True, True]
+    good = tables("<!-- table: scripts/doc_tables.py bench-steps; made on AMD EPYC KVM (2 cores), 2026-12-23 -->\n"
+                  "| a | b \\| c |\n|---|---|\n| 1 µs | 2 |\n<!-- /table -->\n\n| key | meaning |\n|---|---|\n"
+                  "| `rate` | 30 Hz |\n")
+    assert [problems(t) for t in good] == [[], []]
 
 
-def test_doc_tables_knows_every_section_it_writes():
-    for name, (page, fn) in doc_tables.SECTIONS.items():
-        assert callable(fn) and os.path.isfile(os.path.join(ROOT, page)), name
-        doc_tables.committed(name)  # exactly one table of that section on its page
+def _header(section: str) -> tuple:
+    fn = doc_tables.SECTIONS[section][1]
+    if section in doc_tables.simulations.COMPARE:  # visadapt compare's table.md
+        from visadapt.experiments.compare.report import TABLE_HEAD
+
+        return tuple(TABLE_HEAD)
+    return fn.header
+
+
+@pytest.mark.parametrize("section", list(doc_tables.SECTIONS))
+def test_each_section_has_one_table_with_its_header(section):
+    page, fn = doc_tables.SECTIONS[section]
+    assert callable(fn) and os.path.isfile(os.path.join(ROOT, page))
+    lines = doc_tables.committed(section).rstrip("\n").split("\n")  # exactly one on its page
+    header = _header(section)
+    assert tuple(cells(lines[0])) == tuple(h.replace("\\|", "\0") for h in header), (
+        f"regenerate: python scripts/doc_tables.py {section} --write")
+    assert re.match(r"^\|( ?-+ ?\|)+$", lines[1]) and len(lines) > 2
+    assert all(len(cells(row)) == len(header) for row in lines[2:])
 
 
 @pytest.mark.slow

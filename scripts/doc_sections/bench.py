@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import functools
 
-from .common import LAW_HEADER, LAWS, bold, cli_file, json_of, table
+from .common import LAW_HEADER, LAWS, bold, cli_file, header, json_of, table
 
 STEP_ROBOTS = {"paper_3dof": "paper arm (3 DOF)", "ur5": "UR5", "panda": "Panda, 1 point",
                "panda_3pt": "Panda, 3 points", "chain12": "12-DOF chain"}
@@ -23,6 +23,8 @@ def _us(value: float) -> str:
     return f"{value:.1f} µs" if value < 100 else f"{value:.0f} µs"
 
 
+@header("robot", *LAW_HEADER, "Pinocchio (torque laws / kinematic)",
+                  "numpy backend, inverse-Jacobian")
 def bench_steps() -> str:
     """`visadapt bench`: the step table (median of `Controller.step`, ratio to the Pinocchio calls)."""
     steps = {(r["robot"], r["controller"]): r for r in bench_json()["steps"]}
@@ -37,10 +39,11 @@ def bench_steps() -> str:
         numpy_us = by_law[LAWS[0]].get("numpy_median_us")
         cells.append("-" if numpy_us is None else _us(numpy_us))
         rows.append([label, *cells])
-    return table(["robot", *LAW_HEADER, "Pinocchio (torque laws / kinematic)",
-                  "numpy backend, inverse-Jacobian"], rows)
+    return table(bench_steps.header, rows)
 
 
+@header("law", "latency compensation + observer", "bare loop", "`update`", "overhead",
+                  "overhead, a frame every tick")
 def bench_servo() -> str:
     """`visadapt bench`: the servo loop update table (`"servo"` of its JSON)."""
     rows = []
@@ -50,14 +53,14 @@ def bench_servo() -> str:
         rows.append([law, "on (robust default)" if on else "off (`predict_image=False`)",
                      _us(r["step_us"]), _us(r["update_us"]), bold(_us(r["overhead_us"]), on),
                      _us(r["overhead_frame_us"])])
-    return table(["law", "latency compensation + observer", "bare loop", "`update`", "overhead",
-                  "overhead, a frame every tick"], rows)
+    return table(bench_servo.header, rows)
 
 
 SIMULATIONS = {"paper_3dof": "the paper case, 30 s (5 ms controller, 1 ms RK4)",
                "panda_1khz": "Panda, 20 s at 1 kHz", "panda_servo_mujoco": "Panda, 20 s, servo loop + MuJoCo"}
 
 
+@header("simulation", "law", "wall time", "x real time", "CPU time", "status")
 def bench_simulations() -> str:
     """`visadapt bench`: the simulation table (wall time of whole runs)."""
     rows = []
@@ -65,12 +68,13 @@ def bench_simulations() -> str:
         cpu = r.get("cpu_s")
         rows.append([SIMULATIONS.get(r["case"], r["case"]), r["controller"], f"{r['wall_s']:.2f} s",
                      f"{r['realtime_factor']:.1f}x", "-" if cpu is None else f"{cpu:.2f} s", r["status"]])
-    return table(["simulation", "law", "wall time", "x real time", "CPU time", "status"], rows)
+    return table(bench_simulations.header, rows)
 
 
+@header("n", *LAW_HEADER)
 def bench_scaling() -> str:
     """`visadapt bench`: step time against the DOF (synthetic chains, one point)."""
     by = {}
     for r in bench_json()["scaling_dof"]:
         by.setdefault(r["dof"], {})[r["controller"]] = r["median_us"]
-    return table(["n", *LAW_HEADER], [[n, *(_us(cells[law]) for law in LAWS)] for n, cells in sorted(by.items())])
+    return table(bench_scaling.header, [[n, *(_us(cells[law]) for law in LAWS)] for n, cells in sorted(by.items())])

@@ -3,7 +3,7 @@ process, one worker), from the ``sweep.csv`` and ``envelope.csv`` they write."""
 
 from __future__ import annotations
 
-from .common import LAW_HEADER, LAWS, bold, cli_file, csv_rows, percent, table
+from .common import LAW_HEADER, LAWS, bold, cli_file, csv_rows, header, percent, table
 
 #: (row label, --robot, --mode)
 SWEEPS = [("paper arm, paper mode (paper gains)", "paper_3dof", "paper"),
@@ -27,6 +27,7 @@ def _sweep_cell(rows: list[dict]) -> str:
     return cell
 
 
+@header("arm, mode", *LAW_HEADER)
 def sweep() -> str:
     """`visadapt sweep --robot R --mode M --samples 20 --max-initial-error 100` per row of ``SWEEPS``."""
     out = []
@@ -34,7 +35,7 @@ def sweep() -> str:
         rows = csv_rows(cli_file(["sweep", "--robot", robot, "--mode", mode, "--controller", "all",
                                   *SWEEP_ARGS, "--workers", "1", "--quiet"], "sweep.csv", ok=(0,)))
         out.append([label, *(_sweep_cell([r for r in rows if r["controller"] == law]) for law in LAWS)])
-    return table(["arm, mode", *LAW_HEADER], out)
+    return table(sweep.header, out)
 
 
 #: (row label, --robot, --mode, --features, --quick)
@@ -87,10 +88,11 @@ def envelope_table_rows(label: str, mode: str, quick: bool, rows: list[dict]) ->
     return out
 
 
+@header("arm, mode", "law", "grid", "30 Hz, 1-2 fr, <= 1 px", "10 % dropouts", "0.5 s burst",
+                  "torque 30 %", "torque 50 %", "quantised", "peak \\|τ\\|/limit")
 def envelope() -> str:
     """`visadapt envelope --robot R [--features 3] [--quick]` per row of ``ENVELOPES``."""
     rows = []
     for label, robot, mode, features, quick in ENVELOPES:
         rows += envelope_table_rows(label, mode, quick, envelope_rows(robot, mode, features, quick))
-    return table(["arm, mode", "law", "grid", "30 Hz, 1-2 fr, <= 1 px", "10 % dropouts", "0.5 s burst",
-                  "torque 30 %", "torque 50 %", "quantised", "peak \\|τ\\|/limit"], rows)
+    return table(envelope.header, rows)

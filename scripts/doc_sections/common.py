@@ -15,6 +15,15 @@ LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 LAW_HEADER = ("inverse-Jacobian", "transpose-Jacobian", "kinematic")
 
 
+def header(*names):
+    """Mark a section function with the header of the table it makes (``fn.header``: the test
+    checks the committed table's header against it without running the section)."""
+    def mark(fn):
+        fn.header = names
+        return fn
+    return mark
+
+
 def row(cells) -> str:
     return "| " + " | ".join(str(c) for c in cells) + " |"
 

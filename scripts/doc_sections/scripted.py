@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import shlex
 
-from .common import LAW_HEADER, LAWS, px, script, table
+from .common import LAW_HEADER, LAWS, header, px, script, table
 from .simulations import runs
 
 #: what a URDF's row says beyond its file name
@@ -24,6 +24,7 @@ def _urdf_cell(r: dict) -> str:
     return px(s["rms_error_last_5s_px"]) + ("" if s["status"] == "ok" else f" ({s['status']})")
 
 
+@header("URDF", "n", *LAW_HEADER)
 def third_party() -> str:
     """`python scripts/third_party.py`: every law on each third-party URDF, 20 s."""
     by = {}
@@ -38,19 +39,28 @@ def third_party() -> str:
             continue
         cells = {r["law"]: _urdf_cell(r) for r in found}
         rows.append([name, found[0]["n"], *(cells[law] for law in LAWS)])
-    return table(["URDF", "n", *LAW_HEADER], rows)
+    return table(third_party.header, rows)
 
 
+def _script_table(fn, made) -> str:
+    head, rows = made
+    if tuple(head) != fn.header:
+        raise SystemExit(f"doc_tables: the script's header {head} is not the page's {fn.header}")
+    return table(fn.header, rows)
+
+
+@header("camera", *LAW_HEADER)
 def reliability() -> str:
     """`python scripts/reliability.py`: the paper case under each camera imperfection."""
     rel = script("scripts/reliability.py")
-    return rel.markdown(rel.measure(30.0, 3)) + "\n"
+    return _script_table(reliability, rel.camera_rows(rel.measure(30.0, 3)))
 
 
+@header("law", "paper mode", "σ-mod 0.5 /s + dead zone 2 px + 0.1 s velocity filter")
 def reliability_long() -> str:
     """`python scripts/reliability.py --long`: 120 s, 3 seeds, paper mode and robust measures."""
     rel = script("scripts/reliability.py")
-    return rel.long_markdown(rel.long_run(3)) + "\n"
+    return _script_table(reliability_long, rel.long_rows(rel.long_run(3)))
 
 
 VISION_FRAMES = 60
@@ -58,6 +68,7 @@ DETECTORS = {"aruco": "ArUco 4x4_50", "apriltag": "AprilTag 36h11"}
 ROBOTS = {"panda": "Panda", "ur5": "UR5"}
 
 
+@header("case", "render ms", "detect ms", "lost", "corner error mean / p95 / max px")
 def vision_frames() -> str:
     """`python scripts/vision_bench.py 60`: render and detection time, corner error."""
     bench = script("scripts/vision_bench.py")
@@ -67,7 +78,7 @@ def vision_frames() -> str:
         rows.append([f"{ROBOTS[name]}, {DETECTORS[detector]}, `--render {kind}`", f"{r['render_ms']:.1f}",
                      f"{r['detect_ms']:.1f}", r["lost"],
                      f"{r['corner_mean_px']:.3f} / {r['corner_p95_px']:.3f} / {r['corner_max_px']:.3f}"])
-    return table(["case", "render ms", "detect ms", "lost", "corner error mean / p95 / max px"], rows)
+    return table(vision_frames.header, rows)
 
 
 #: the closed-loop vision runs of docs/vision.md: (row label, `visadapt run` arguments with
@@ -96,6 +107,8 @@ def _floor_cell(s: dict) -> str:
     return f"{s['rms_error_last_5s_px']:.3f}" + ("" if status == "ok" else f" ({status})")
 
 
+@header("scenario", "law", "RMS last 5 s px, `--render robot`", "status", "lost / occluded",
+                  "RMS, `--render tag`", "RMS, true image (`--floor`)", "wall s robot / tag")
 def vision_loop() -> str:
     """The five `visadapt run` commands of docs/vision.md and `python scripts/vision_bench.py --floor`."""
     from .common import ROOT
@@ -111,5 +124,4 @@ def vision_loop() -> str:
             wall = (f"{s['wall_time_s']:.0f} / {tag.summary()['wall_time_s']:.0f}" if tag else "-")
             rows.append([label, law, _loop_rms(res), s["status"], f"{s['lost_frames']} / {s['occluded_frames']}",
                          _loop_rms(tag) if tag else "-", _floor_cell(floor[(floor_name, law)]), wall])
-    return table(["scenario", "law", "RMS last 5 s px, `--render robot`", "status", "lost / occluded",
-                  "RMS, `--render tag`", "RMS, true image (`--floor`)", "wall s robot / tag"], rows)
+    return table(vision_loop.header, rows)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 import tempfile
 
-from .common import LAW_HEADER, LAWS, cli, cli_file, px, table
+from .common import LAW_HEADER, LAWS, cli, cli_file, header, px, table
 
 
 def runs(argv) -> dict:
@@ -25,6 +25,7 @@ def rms_cells(results: dict) -> list[str]:
     return [px(results[law].summary()["rms_error_last_5s_px"]) for law in LAWS]
 
 
+@header("law", "final error", "RMS last 5 s", "max error", "max abs torque", "min σ(Ĵ*)")
 def paper() -> str:
     """`visadapt paper` (paper mode, 30 s): the three laws' summaries."""
     results = runs(["paper"])
@@ -38,8 +39,7 @@ def paper() -> str:
                      px(s["max_error_px"], 2),
                      "(velocity command)" if torque is None else f"{max(torque):.1f} N m",
                      f"{s['min_sigma_Jstar_hat']:.0f}"])
-    return table(["law", "final error", "RMS last 5 s", "max error", "max abs torque",
-                  "min σ(Ĵ*)"], rows)
+    return table(paper.header, rows)
 
 
 ARMS = [("paper_3dof (generic unknowns)", ["--robot", "paper_3dof"]),
@@ -56,6 +56,7 @@ def _percent_range(values) -> str:
     return f"{lo} %" if lo == hi else f"{lo}-{hi} %"
 
 
+@header("arm", "n", "m1 / m2 / p", *LAW_HEADER, "peak torque / limit")
 def arms() -> str:
     """`visadapt run --robot R [--features 3] --controller all` (robust mode, 20 s) per arm."""
     rows = []
@@ -66,13 +67,14 @@ def arms() -> str:
         peaks = [res[law].summary()["peak_command_over_limit"] for law in LAWS[:2]]
         rows.append([label, first.dq.shape[1], sizes, *rms_cells(res),
                      _percent_range([p for p in peaks if p is not None]) if any(peaks) else "-"])
-    return table(["arm", "n", "m1 / m2 / p", *LAW_HEADER, "peak torque / limit"], rows)
+    return table(arms.header, rows)
 
 
+@header("points", *LAW_HEADER)
 def panda_features() -> str:
     """`visadapt run --robot panda --features N` (robust mode, 20 s), N = 4, 6, 8."""
     rows = [[n, *rms_cells(runs(["run", "--robot", "panda", "--features", str(n)]))] for n in (4, 6, 8)]
-    return table(["points", *LAW_HEADER], rows)
+    return table(panda_features.header, rows)
 
 
 LONG_RUN = ["--duration", "120", "--noise-px", "1", "--camera-hz", "30", "--latency-frames", "2",
@@ -83,6 +85,7 @@ LONG_ARMS = [("paper arm", ["--robot", "paper_3dof"]), ("Panda", ["--robot", "pa
              ("Panda, 3 points", ["--robot", "panda", "--features", "3"])]
 
 
+@header("arm", *LAW_HEADER, "status")
 def long_run() -> str:
     """120 s at 30 Hz, 2 frames late, 1 px noise, 5 % dropouts, per arm (``LONG_RUN``)."""
     rows = []
@@ -96,7 +99,7 @@ def long_run() -> str:
             cells.append(px(s["rms_error_last_5s_px"]) + per_point)
         statuses = sorted({res[law].status.split(":")[0] for law in LAWS})
         rows.append([label, *cells, " / ".join(statuses)])
-    return table(["arm", *LAW_HEADER, "status"], rows)
+    return table(long_run.header, rows)
 
 
 MARKER_4 = "0.06,0.06,0.1;-0.06,0.06,0.1;-0.06,-0.06,0.1;0.06,-0.06,0.1"
