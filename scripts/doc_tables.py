@@ -4,6 +4,9 @@
     python scripts/doc_tables.py SECTION [...]          # print the tables
     python scripts/doc_tables.py SECTION [...] --write  # and replace them in their pages
 
+``--write`` also rewrites the table's marker: on which machine (CPU, cores, the load average
+while the section ran) and when, or for ``NO_TIMINGS`` sections that they are deterministic.
+
 A table in ``docs/`` sits between ``<!-- table: scripts/doc_tables.py SECTION ... -->`` and
 ``<!-- /table -->``. Each section (the package ``scripts/doc_sections``) runs the command its
 page names (``visadapt paper``, ``run``, ``compare``, ``sweep``, ``envelope``, ``bench`` in
@@ -19,8 +22,11 @@ from __future__ import annotations
 import os
 import re
 import sys
+import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+os.environ.setdefault("MUJOCO_GL", "egl")  # the vision sections render offscreen (before mujoco loads)
+os.environ.setdefault("MPLBACKEND", "Agg")
 
 from doc_sections import bench, campaigns, robot, scripted, simulations  # noqa: E402
 from doc_sections.common import ROOT  # noqa: E402
@@ -62,6 +68,34 @@ SECTIONS = {
 }
 #: deterministic and seconds: re-made by the test suite
 CHEAP = ("paper",)
+#: tables without a timing: the same on any machine (their marker says so)
+NO_TIMINGS = ("reliability", "reliability-long")
+
+
+def machine() -> str:
+    """``AMD EPYC KVM (2 cores``: the CPU's model name, ``KVM`` under a hypervisor, the cores."""
+    name, virtual = "unknown CPU", False
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as fh:
+            for line in fh:
+                if line.startswith("model name") and name == "unknown CPU":
+                    name = line.split(":", 1)[1].strip()
+                virtual = virtual or (line.startswith("flags") and " hypervisor" in line)
+    except OSError:
+        pass
+    return f"{name}{' KVM' if virtual and 'KVM' not in name else ''} ({os.cpu_count()} cores"
+
+
+def made(section: str, loads: tuple[float, float]) -> str | None:
+    """The marker's second part: ``made on MACHINE (N cores, load A-B), DATE`` (None for the
+    ``CHEAP`` sections: the test re-makes them, their marker names no machine)."""
+    if section in CHEAP:
+        return None
+    day = time.strftime("%Y-%m-%d", time.gmtime())
+    if section in NO_TIMINGS:
+        return f"deterministic (no timings), made {day}"
+    lo, hi = sorted(f"{v:.1f}" for v in loads)
+    return f"made on {machine()}, load {lo if lo == hi else lo + '-' + hi}), {day}"
 
 
 def committed(section: str) -> str:
@@ -74,14 +108,20 @@ def committed(section: str) -> str:
     return found[0]
 
 
-def write(section: str, table: str) -> None:
-    """Replace the table of ``section`` in its page (atomically)."""
+def write(section: str, table: str, note: str | None = None) -> None:
+    """Replace the table of ``section`` in its page (atomically); ``note``: the marker's new
+    second part (:func:`made`)."""
     page, _ = SECTIONS[section]
     path = os.path.join(ROOT, page)
     with open(path, encoding="utf-8") as fh:
         text = fh.read()
-    text = MARKER.sub(lambda m: m.group(1) + table + m.group(4) if m.group(2) == section else m.group(0),
-                      text)
+    def replace(m):
+        if m.group(2) != section:
+            return m.group(0)
+        marker = m.group(1) if note is None else f"<!-- table: scripts/doc_tables.py {section}; {note} -->\n"
+        return marker + table + m.group(4)
+
+    text = MARKER.sub(replace, text)
     with open(path + ".tmp", "w", encoding="utf-8") as fh:
         fh.write(text)
     os.replace(path + ".tmp", path)
@@ -100,10 +140,11 @@ def main(argv=None) -> int:
         print(f"doc_tables: unknown section {unknown[0]!r}; valid: {', '.join(SECTIONS)}", file=sys.stderr)
         return 2
     for name in names:
+        before = os.getloadavg()[0]
         table = SECTIONS[name][1]()
         print(f"{name}:\n{table}", flush=True)
         if update:
-            write(name, table)
+            write(name, table, made(name, (before, os.getloadavg()[0])))
     return 0
 
 
