@@ -58,8 +58,6 @@ SECTIONS = {
     "franky-sim": ("docs/on_robot.md", robot.franky_sim),
     "realtime": ("docs/on_robot.md", robot.realtime),
     "bench-steps": ("docs/performance.md", bench.bench_steps),
-    "bench-scaling": ("docs/performance.md", bench.bench_scaling),
-    "bench-simulations": ("docs/performance.md", bench.bench_simulations),
     "bench-servo": ("docs/performance.md", bench.bench_servo),
     "reliability": ("docs/reliability.md", scripted.reliability),
     "reliability-long": ("docs/reliability.md", scripted.reliability_long),

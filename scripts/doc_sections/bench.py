@@ -1,5 +1,5 @@
-"""Tables of ``visadapt bench --json FILE`` (one run shared by the step, servo loop and
-simulation tables of docs/performance.md)."""
+"""Tables of ``visadapt bench --json FILE`` (one run shared by the step and servo loop tables
+of docs/performance.md)."""
 
 from __future__ import annotations
 
@@ -54,27 +54,3 @@ def bench_servo() -> str:
                      _us(r["step_us"]), _us(r["update_us"]), bold(_us(r["overhead_us"]), on),
                      _us(r["overhead_frame_us"])])
     return table(bench_servo.header, rows)
-
-
-SIMULATIONS = {"paper_3dof": "the paper case, 30 s (5 ms controller, 1 ms RK4)",
-               "panda_1khz": "Panda, 20 s at 1 kHz", "panda_servo_mujoco": "Panda, 20 s, servo loop + MuJoCo"}
-
-
-@header("simulation", "law", "wall time", "x real time", "CPU time", "status")
-def bench_simulations() -> str:
-    """`visadapt bench`: the simulation table (wall time of whole runs)."""
-    rows = []
-    for r in bench_json()["simulations"]:
-        cpu = r.get("cpu_s")
-        rows.append([SIMULATIONS.get(r["case"], r["case"]), r["controller"], f"{r['wall_s']:.2f} s",
-                     f"{r['realtime_factor']:.1f}x", "-" if cpu is None else f"{cpu:.2f} s", r["status"]])
-    return table(bench_simulations.header, rows)
-
-
-@header("n", *LAW_HEADER)
-def bench_scaling() -> str:
-    """`visadapt bench`: step time against the DOF (synthetic chains, one point)."""
-    by = {}
-    for r in bench_json()["scaling_dof"]:
-        by.setdefault(r["dof"], {})[r["controller"]] = r["median_us"]
-    return table(bench_scaling.header, [[n, *(_us(cells[law]) for law in LAWS)] for n, cells in sorted(by.items())])

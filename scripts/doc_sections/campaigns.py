@@ -38,23 +38,29 @@ def sweep() -> str:
     return table(sweep.header, out)
 
 
-#: (row label, --robot, --mode, --features, --quick)
-ENVELOPES = [("Panda, paper", "panda", "paper", "", False),
-             ("paper arm (generic unknowns), paper", "paper_3dof", "paper", "", True),
-             ("paper arm (generic unknowns), robust", "paper_3dof", "robust", "", False),
-             ("Panda, robust", "panda", "robust", "", False),
-             ("UR5, robust", "ur5", "robust", "", False),
-             ("Kinova, robust", "kinova", "robust", "", False),
-             ("xArm7, robust", "xarm7", "robust", "", False),
-             ("Z1, robust", "z1", "robust", "", False),
-             ("Panda, 3 points, robust", "panda", "robust", "3", False)]
-EXTRA_ROWS = ("dropout 10 %", "burst 0.5 s", "torque 30 %", "torque 50 %", "quantised")
+#: (row label, --robot, --mode, --features)
+ENVELOPES = [("Panda, paper", "panda", "paper", ""),
+             ("paper arm (generic unknowns), paper", "paper_3dof", "paper", ""),
+             ("paper arm (generic unknowns), robust", "paper_3dof", "robust", ""),
+             ("Panda, robust", "panda", "robust", ""),
+             ("UR5, robust", "ur5", "robust", ""),
+             ("Kinova, robust", "kinova", "robust", ""),
+             ("xArm7, robust", "xarm7", "robust", ""),
+             ("Z1, robust", "z1", "robust", ""),
+             ("Panda, 3 points, robust", "panda", "robust", "3")]
+#: the table is the ``--quick`` map (15/30/60 Hz x 0, 2 frames x 0, 1 px; the dropout, burst
+#: and 30 % torque rows): the full map of every arm takes over an hour on a loaded 2-core
+#: machine; False runs the full map (207 cells per arm and mode) with all five extra rows
+QUICK = True
+EXTRA_ROWS = ("dropout 10 %", "burst 0.5 s", "torque 30 %") + (() if QUICK else ("torque 50 %", "quantised"))
+EXTRA_HEADER = {"dropout 10 %": "10 % dropouts", "burst 0.5 s": "0.5 s burst", "torque 30 %": "torque 30 %",
+                "torque 50 %": "torque 50 %", "quantised": "quantised"}
 
 
-def envelope_rows(robot: str, mode: str, features: str, quick: bool) -> list[dict]:
+def envelope_rows(robot: str, mode: str, features: str) -> list[dict]:
     """The rows of the ``envelope.csv`` that ``visadapt envelope`` writes for one arm and mode."""
     argv = ["envelope", "--robot", robot, "--mode", mode, "--controller", "all", "--workers", "1", "--quiet"]
-    argv += (["--features", features] if features else []) + (["--quick"] if quick else [])
+    argv += (["--features", features] if features else []) + (["--quick"] if QUICK else [])
     return csv_rows(cli_file(argv, "envelope.csv", ok=(0,)))
 
 
@@ -70,7 +76,7 @@ def _ratio(value: float) -> str:
     return f"{value:.2f}" if value < 100 else f"{value:.1e}".replace("e+", "e")
 
 
-def envelope_table_rows(label: str, mode: str, quick: bool, rows: list[dict]) -> list[list]:
+def envelope_table_rows(label: str, mode: str, rows: list[dict]) -> list[list]:
     """The table's rows of one arm and mode (a row per law) from its ``envelope.csv`` rows."""
     from visadapt.experiments.envelope import summarise
 
@@ -82,17 +88,16 @@ def envelope_table_rows(label: str, mode: str, quick: bool, rows: list[dict]) ->
         if s["refused_over_limit"] is not None:
             peak += f" (refused {_ratio(s['refused_over_limit'])})"
         out.append([bold(label, robust), LAW_HEADER[LAWS.index(s["controller"])],
-                    ("`--quick`: " if quick else "") + bold(f"{g_ok}/{g_n} ({percent(g_ok, g_n)})", robust),
-                    bold(f"{t_ok}/{t_n}", robust), *(_extra_cell(s["extra"].get(k)) for k in EXTRA_ROWS),
-                    peak])
+                    bold(f"{g_ok}/{g_n} ({percent(g_ok, g_n)})", robust), bold(f"{t_ok}/{t_n}", robust),
+                    *(_extra_cell(s["extra"].get(k)) for k in EXTRA_ROWS), peak])
     return out
 
 
-@header("arm, mode", "law", "grid", "30 Hz, 1-2 fr, <= 1 px", "10 % dropouts", "0.5 s burst",
-                  "torque 30 %", "torque 50 %", "quantised", "peak \\|τ\\|/limit")
+@header("arm, mode", "law", "grid", "30 Hz, 1-2 fr, <= 1 px", *(EXTRA_HEADER[k] for k in EXTRA_ROWS),
+        "peak \\|τ\\|/limit")
 def envelope() -> str:
-    """`visadapt envelope --robot R [--features 3] [--quick]` per row of ``ENVELOPES``."""
+    """`visadapt envelope --robot R [--features 3] --quick` per row of ``ENVELOPES``."""
     rows = []
-    for label, robot, mode, features, quick in ENVELOPES:
-        rows += envelope_table_rows(label, mode, quick, envelope_rows(robot, mode, features, quick))
+    for label, robot, mode, features in ENVELOPES:
+        rows += envelope_table_rows(label, mode, envelope_rows(robot, mode, features))
     return table(envelope.header, rows)
