@@ -142,3 +142,26 @@ def test_cheap_tables_equal_what_the_script_writes(section, tmp_path, monkeypatc
     monkeypatch.setenv("MPLBACKEND", "Agg")
     assert doc_tables.committed(section) == doc_tables.SECTIONS[section][1](), (
         f"regenerate: python scripts/doc_tables.py {section} --write")
+
+
+#: prose that quotes a column of a section's table: (file, section, column, rows whose first
+#: cell contains this ("" = all)); the quote is the column's values joined by " / "
+QUOTES = [("README.md", "paper", "final error", ""),
+          ("docs/getting-started.md", "paper", "final error", "")]
+
+
+def quote(section: str, column: str, rows: str) -> str:
+    """The committed values of ``column`` (rows whose first cell holds ``rows``) as prose
+    quotes them: ``0.050 / 0.098 / 0.075 px`` (the unit once, at the end)."""
+    lines = doc_tables.committed(section).rstrip("\n").split("\n")
+    k = cells(lines[0]).index(column)
+    values = [cells(r)[k].strip("*") for r in lines[2:] if rows in cells(r)[0]]
+    unit = values[0].split(" ", 1)[1] if " " in values[0] else ""
+    return " / ".join(v.split(" ", 1)[0] for v in values) + (f" {unit}" if unit else "")
+
+
+@pytest.mark.parametrize("path,section,column,rows", QUOTES)
+def test_prose_quotes_the_table(path, section, column, rows):
+    with open(os.path.join(ROOT, path), encoding="utf-8") as fh:
+        text = " ".join(fh.read().split())
+    assert quote(section, column, rows) in text, f"{path} no longer quotes the {section} table's {column!r}"
