@@ -43,11 +43,11 @@ ENVELOPES = [("Panda, paper", "panda", "paper", ""),
              ("paper arm (generic unknowns), paper", "paper_3dof", "paper", ""),
              ("paper arm (generic unknowns), robust", "paper_3dof", "robust", ""),
              ("Panda, robust", "panda", "robust", ""),
+             ("Panda, 3 points, robust", "panda", "robust", "3"),
+             ("xArm7, robust", "xarm7", "robust", ""),
              ("UR5, robust", "ur5", "robust", ""),
              ("Kinova, robust", "kinova", "robust", ""),
-             ("xArm7, robust", "xarm7", "robust", ""),
-             ("Z1, robust", "z1", "robust", ""),
-             ("Panda, 3 points, robust", "panda", "robust", "3")]
+             ("Z1, robust", "z1", "robust", "")]
 #: the table is the ``--quick`` map (15/30/60 Hz x 0, 2 frames x 0, 1 px; the dropout, burst
 #: and 30 % torque rows): the full map of every arm takes over an hour on a loaded 2-core
 #: machine; False runs the full map (207 cells per arm and mode) with all five extra rows
