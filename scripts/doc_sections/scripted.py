@@ -7,7 +7,7 @@ from __future__ import annotations
 import shlex
 
 from .common import LAW_HEADER, LAWS, header, px, script, table
-from .simulations import runs
+from .simulations import summaries
 
 #: what a URDF's row says beyond its file name
 URDF_NOTES = {"franka_panda/panda.urdf": "fingers locked: mimic / off the chain",
@@ -95,11 +95,8 @@ VISION_RUNS = [
 ]
 
 
-def _loop_rms(res) -> str:
-    s = res.summary()
-    if s["status"].startswith("aborted"):
-        return f"(aborted at {res.t[-1]:.2f} s)"
-    return f"{s['rms_error_last_5s_px']:.3f}"
+def _loop_rms(s: dict) -> str:
+    return "(aborted)" if s["status"].startswith("aborted") else f"{s['rms_error_last_5s_px']:.3f}"
 
 
 def _floor_cell(s: dict) -> str:
@@ -116,12 +113,11 @@ def vision_loop() -> str:
     floor = {(r["scenario"], r["law"]): r["summary"] for r in script("scripts/vision_bench.py").floor_rows()}
     rows = []
     for label, robot_args, tag_args, floor_name in VISION_RUNS:
-        robot_runs = runs(["run", *shlex.split(robot_args.replace("examples/", ROOT + "/examples/"))])
-        tag_runs = runs(["run", *shlex.split(tag_args)]) if tag_args else {}
-        for law, res in robot_runs.items():
-            s = res.summary()
+        robot_runs = summaries(["run", *shlex.split(robot_args.replace("examples/", ROOT + "/examples/"))])
+        tag_runs = summaries(["run", *shlex.split(tag_args)]) if tag_args else {}
+        for law, s in robot_runs.items():
             tag = tag_runs.get(law)
-            wall = (f"{s['wall_time_s']:.0f} / {tag.summary()['wall_time_s']:.0f}" if tag else "-")
-            rows.append([label, law, _loop_rms(res), s["status"], f"{s['lost_frames']} / {s['occluded_frames']}",
+            wall = f"{s['wall_time_s']:.0f} / {tag['wall_time_s']:.0f}" if tag else "-"
+            rows.append([label, law, _loop_rms(s), s["status"], f"{s['lost_frames']} / {s['occluded_frames']}",
                          _loop_rms(tag) if tag else "-", _floor_cell(floor[(floor_name, law)]), wall])
     return table(vision_loop.header, rows)

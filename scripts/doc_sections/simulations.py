@@ -3,6 +3,7 @@ the summaries of the runs each command saves."""
 
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 
@@ -18,6 +19,20 @@ def runs(argv) -> dict:
         law = [] if "--controller" in argv else ["--controller", "all"]
         cli([*argv, *law, "--no-plots", "--quiet", "--out", tmp])
         return {law: load(os.path.join(tmp, law)) for law in LAWS if os.path.isdir(os.path.join(tmp, law))}
+
+
+def summaries(argv) -> dict:
+    """``visadapt ARGV`` as :func:`runs`: {law: the summary.json it wrote}."""
+    with tempfile.TemporaryDirectory() as tmp:
+        law = [] if "--controller" in argv else ["--controller", "all"]
+        cli([*argv, *law, "--no-plots", "--quiet", "--out", tmp])
+        found = {}
+        for name in LAWS:
+            path = os.path.join(tmp, name, "summary.json")
+            if os.path.isfile(path):
+                with open(path, encoding="utf-8") as fh:
+                    found[name] = json.load(fh)
+        return found
 
 
 def rms_cells(results: dict) -> list[str]:
