@@ -165,3 +165,62 @@ def test_prose_quotes_the_table(path, section, column, rows):
     with open(os.path.join(ROOT, path), encoding="utf-8") as fh:
         text = " ".join(fh.read().split())
     assert quote(section, column, rows) in text, f"{path} no longer quotes the {section} table's {column!r}"
+
+
+def test_the_1khz_section_formats_the_bench_rows(monkeypatch):
+    from visadapt.experiments.bench import realtime
+
+    def rows(quick=False, normal_priority=True):
+        cpu = 354.4 if normal_priority else 265.0
+        return [{"controller": law, "median_us": 579.2, "p99_us": 1857.0, "max_us": 4524.4,
+                 "cpu_median_us": cpu, "late_ticks": 506, "error_last_s_px": 0.123}
+                for law in ("inverse-jacobian", "kinematic")]
+
+    monkeypatch.setattr(realtime, "franky_rows", rows)
+    lines = doc_tables.robot.realtime().rstrip("\n").split("\n")
+    assert tuple(cells(lines[0])) == doc_tables.robot.realtime.header
+    assert cells(lines[2]) == ["inverse-jacobian", "normal", "579", "1857", "4524", "354", "506", "0.12"]
+    assert cells(lines[5])[:2] == ["kinematic", "libfranka's"] and cells(lines[5])[5] == "265"
+    monkeypatch.setattr(realtime, "franky_rows", lambda **kw: [{"case": "franky_sim_1khz", "skipped": "no franky"}])
+    with pytest.raises(SystemExit, match="no franky"):
+        doc_tables.robot.realtime()
+
+
+def test_the_bench_sections_format_its_json(monkeypatch):
+    def step(robot, law, us):
+        return {"robot": robot, "controller": law, "median_us": us, "ratio": us / 7.3,
+                "pinocchio_us": 7.3 if law != "kinematic" else 1.2, "numpy_median_us": 180.4}
+
+    steps = [step(r, law, 24.3) for r in doc_tables.bench.STEP_ROBOTS
+             for law in ("inverse-jacobian", "transpose-jacobian", "kinematic")]
+    servo = [{"controller": "kinematic", "compensation": False, "step_us": 26.0, "update_us": 31.2,
+              "overhead_us": 5.2, "overhead_frame_us": 8.2}]
+    monkeypatch.setattr(doc_tables.bench, "bench_json", lambda: {"steps": steps, "servo": servo})
+    lines = doc_tables.bench.bench_steps().rstrip("\n").split("\n")
+    assert len(lines) == 2 + len(doc_tables.bench.STEP_ROBOTS)
+    panda = next(cells(r) for r in lines if r.startswith("| Panda, 1 point"))
+    assert panda[1:] == ["**24.3 µs** (3.33x)", "**24.3 µs** (3.33x)", "**24.3 µs**", "7.3 / 1.2 µs", "180 µs"]
+    assert cells(doc_tables.bench.bench_servo().split("\n")[2]) == [
+        "kinematic", "off (`predict_image=False`)", "26.0 µs", "31.2 µs", "5.2 µs", "8.2 µs"]
+
+
+def test_the_campaign_sections_format_their_csv_rows():
+    campaigns = doc_tables.campaigns
+    text = "controller,initial_error_px,converged\n" + "".join(
+        f"kinematic,{e},{e < 25}\n" for e in (0.0, 10.0, 20.0, 30.0, 60.0))
+    rows = doc_tables.campaigns.csv_rows(text)
+    assert campaigns._sweep_cell(rows) == "60 % (3/3 below 25 px, 0/2 above)"
+    assert campaigns._sweep_cell([r for r in rows if r["converged"]]) == "**100 %**"
+
+    def cell(row, success=True, rms=0.5, status="ok", hz=30.0, lat=2.0, noise=0.0):
+        return {"controller": "inverse-jacobian", "row": row, "camera_hz": hz, "latency_frames": lat,
+                "noise_px": noise, "success": success, "rms_per_point_px": rms, "status": status,
+                "aborted_at_s": 0.05 if status != "ok" else None, "peak_command_over_limit": 0.97,
+                "refused_command_over_limit": None}
+
+    csv_like = [cell("grid"), cell("grid", success=False, rms=1.2, hz=15.0, lat=3.0),
+                cell("dropout 10 %", rms=0.531), cell("burst 0.5 s", success=False, status="aborted: x"),
+                cell("torque 30 %", success=False, rms=1.5)]
+    (out,) = campaigns.envelope_table_rows("Panda, robust", "robust", csv_like)
+    assert out[:4] == ["**Panda, robust**", "inverse-Jacobian", "**1/2 (50 %)**", "**1/1**"]
+    assert out[4:7] == ["0.53 px", "aborts (0.05 s)", "1.50 px ✗"] and out[-1] == "0.97"
