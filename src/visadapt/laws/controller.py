@@ -42,6 +42,7 @@ from ..errors import (
     as_vector,
 )
 from .gains import Gains
+from .joint_limits import NullSpaceVelocity
 from .own_state import OwnState
 from .robust import Robustness, start_thresholds
 from .stage_records import DA, DJA, JA, POSTURE, StageLayout, stage_options
@@ -74,7 +75,9 @@ class Controller(OwnState):
         posture_gain: k_n [1/s] of the redundancy option (n > 2N), off (0) by default: dq_r
             gains ``(I - J*^+ J*^) k_n (q_rest - q)``, which leaves ``J*^ dq_r = z_hat dx_r``
             (so eqs. 26-27 and the proofs) unchanged; its time derivative enters eq. 23.
-        q_rest: rest configuration of the posture term (nq,) (default: neutral).
+        q_rest: rest configuration of the posture term (nq,) (default: neutral). Robust
+            mode adds its joint-limit term to the same null-space velocity
+            (:mod:`visadapt.laws.joint_limits`).
         backend: "auto", "numba" or "numpy" (module docstring).
 
     With ``robust.least_squares`` (2N above the rank of J*^, outside Theorem 1) eq. 22's
@@ -123,17 +126,16 @@ class Controller(OwnState):
         self._sl_kin = slice(self.p, self.p + self.m1 + self.m2)
         nI = (2 * self.N,)
         self._input_shapes = ((self.nq,), (self.n,), nI, nI, nI, nI, nI)
-        self.posture_gain = float(posture_gain)
-        if not np.isfinite(self.posture_gain) or self.posture_gain < 0:
-            raise InvalidGain("posture_gain", f"must be >= 0, got {posture_gain}")
+        self.backend = resolve_backend(backend)
+        limits = robust is not None and not self.least_squares  # robust mode's limit term
+        self.null_space = NullSpaceVelocity(
+            self._model, posture_gain, q_rest, robust.limit_band if limits else 0.0,
+            robust.limit_rate if limits else 0.0,
+            kernels("visadapt.laws.joint_limits", self.backend).limit_velocity)
+        self.posture_gain, self.q_rest = self.null_space.posture_gain, self.null_space.q_rest
         if self.posture_gain and self.least_squares:
             raise InvalidGain("posture_gain", "the posture option needs eq. 22's reference "
                               "(n > 2N), not the least-squares one")
-        self.q_rest = None
-        if self.posture_gain:
-            self.q_rest = (pin.neutral(self._model) if q_rest is None
-                           else as_vector(q_rest, "q_rest", self.nq).copy())
-        self.backend = resolve_backend(backend)
         self._stage_kernels = kernels("visadapt.laws.law", self.backend)
         self._torque = kernels("visadapt.laws.torque", self.backend)
         self._ic = image.law_constants().args()
@@ -257,7 +259,7 @@ class Controller(OwnState):
         generic = self._kinematics is None  # the feature kinematics come from Python
         features = (((N, n_weights), (N, n, n_weights), (N, nt, n_weights), (N, n_weights if torque else 0))
                     if generic else ((0, 0), (0, 0, 0), (0, 0, 0), (0, 0)))
-        posture = (2, n) if self.posture_gain else (2, 0)
+        posture = (2, n) if self.null_space.active else (2, 0)
         arrays = (BigT, values, Ez, ez0, bz_row, Ep, ep0, a0[self._sl_z], a0[self._sl_perp],
                   gm.Gamma_z, gm.Gamma_perp)
         return StageLayout(arrays, indptr, indices, outputs, (*features, posture))
@@ -369,12 +371,10 @@ class Controller(OwnState):
                 layout.optional(optional, entry)[...] = arr
         else:
             Kr, R_ee = self.image.kin.raw(q)
-        if self.posture_gain:  # null-space posture term k_n (q_rest - q) and its rate
+        if self.null_space.active:  # the null-space velocity nu and its rate (joint_limits.py)
             if optional is self._no_optional:
                 optional = np.empty(layout.optional_size)
-            posture = layout.optional(optional, POSTURE)
-            posture[0] = self.posture_gain * pin.difference(self._model, q, self.q_rest)
-            posture[1] = -self.posture_gain * dq
+            self.null_space.fill(layout.optional(optional, POSTURE), q, dq)
         est, n = state.estimates, self.n
         out = np.empty(layout.out_size)
         z_hat, J, error, dq_r, ddq_r, s, rates, velocities = layout.outputs(out)

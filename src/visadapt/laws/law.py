@@ -33,10 +33,11 @@ from .._numerics.linalg import mv, unpack1, unpack2, unpack3
 from ..adaptation.modifications import gain_ramp
 from ..regressors.kinematic import feature_kinematics
 from ..regressors.slotine_li import polarised_velocities
-from .estimate_rates import kinematic_rates, robust_kinematic_rates
-from .image_model import image_jacobian, image_jacobian_rate, kinematic_regressors, weight_rates, weights
-from .reference import gram_inverse, posture_acceleration, reference_acceleration, reference_velocity, with_posture
-from .robust import least_squares_gram
+from .estimate_rates import robust_kinematic_rates
+from .gradient import kinematic_gradient
+from .image_model import image_jacobian_rate, weight_rates, weights
+from .noise_bias import noise_bias
+from .reference import posture_acceleration, reference_acceleration
 from .stage_records import (
     A_PERP0,
     A_Z0,
@@ -62,15 +63,12 @@ from .stage_records import (
     INDPTR,
     JA,
     JACOBIAN,
-    LAM_MAX,
-    LS_DAMPING,
-    LS_RCOND,
     N_ENTRIES,
+    NOISE_SIGMA,
     POSTURE,
     RAMP_EPS,
     RAMP_TAU,
     RATES,
-    RCOND,
     ROBUST,
     SIGMA_MOD,
     SPLIT_GRAVITY,
@@ -78,7 +76,6 @@ from .stage_records import (
     VALUES,
     VELOCITIES,
     WITH_POSTURE,
-    WITH_REFERENCE,
     Y_REF_PERP,
     Y_REF_Z,
     Z_HAT,
@@ -126,23 +123,18 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     Ez, bz_row, Ep = unpack2(consts, table, EZ), unpack1(consts, table, BZ_ROW), unpack3(consts, table, EP)
     cz, cp, bz = weights(Ez, unpack1(consts, table, EZ0), bz_row, options[BZ0], Ep,
                          unpack2(consts, table, EP0), a_z, a_perp)
-    error[:] = x - x_d  # Delta x
-    mid = 0.5 * (x + x_d)
     z_hat[:] = mv(A_, cz) + bz  # eq. 6
-    J = image_jacobian(JA_, cz, cp, mid)  # eq. 20
-    if options[LS_DAMPING] > 0.0:  # the least-squares reference (2N above the rank of J*^)
-        J, G, sigma, lam, slope, u_lam, v_lam = least_squares_gram(J, options[LS_DAMPING], options[LS_RCOND])
-    else:
-        G, sigma, lam, slope, u_lam, v_lam = gram_inverse(J, options[DAMPING_SIGMA], options[LAM_MAX],
-                                                  options[RCOND])
-    dx_r, y, dq_r = reference_velocity(J, G, z_hat, dx_d, error, options[ALPHA])  # eq. 22
+    gains = (unpack2(consts, table, GAMMA_Z), unpack2(consts, table, GAMMA_PERP))
+    (err, mid, J, G, sigma, lam, slope, u_lam, v_lam, dx_r, y, dq_r, Y_star, Y_perp, da_z,
+     da_perp) = kinematic_gradient(x, x_d, dx_d, dq, z_hat, A_, JA_, cz, cp, (Ez, bz_row, Ep),
+                                   gains, optional, table, options)
+    error[:] = err
+    if options[NOISE_SIGMA] > 0.0:  # robust mode: the image noise's bias removed
+        b_z, b_perp = noise_bias(options[NOISE_SIGMA], (da_z, da_perp), x, x_d, dx_d, dq, z_hat,
+                                 A_, JA_, cz, cp, (Ez, bz_row, Ep), gains, optional, table, options)
+        da_z -= b_z
+        da_perp -= b_perp
     posture = options[WITH_POSTURE] != 0.0
-    if posture:
-        y, dq_r = with_posture(J, G, y, unpack2(optional, table, POSTURE)[0])
-    xi = dq_r if options[WITH_REFERENCE] != 0.0 else dq
-    Y_star, Y_perp = kinematic_regressors(A_, JA_, Ez, bz_row, Ep, xi, dx_r, mid)  # eq. 26
-    da_z, da_perp = kinematic_rates(Y_star, Y_perp, error, unpack2(consts, table, GAMMA_Z),
-                                    unpack2(consts, table, GAMMA_PERP))
     if options[ROBUST] != 0.0:
         measures = (options[Y_REF_Z], options[Y_REF_PERP], options[SIGMA_MOD], options[DEAD_ZONE],
                     options[GUARD_SIGMA], options[DAMPING_SIGMA])

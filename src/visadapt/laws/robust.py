@@ -18,7 +18,11 @@ which step of Theorem 1's argument the measure keeps or leaves):
 * null-space damping (``null_space_damping``): keeps V1-dot <= 0;
 * sigma-modification, dead zone (``sigma_mod``, ``dead_zone``): a residual set, not 0;
 * least-squares reference (``least_squares``, for 2N above the rank of J*^): outside
-  Theorem 1 (which assumes full row rank).
+  Theorem 1 (which assumes full row rank);
+* noise-bias correction (``noise_bias``): removes the image noise's mean from the kinematic
+  rates (:mod:`visadapt.laws.noise_bias`): V2's cross terms cancel in expectation;
+* joint-limit term (``limit_band``, ``limit_rate``): a saturated limit-avoidance velocity in
+  the null space of J*^ (:mod:`visadapt.laws.joint_limits`): keeps V1 and V2.
 
 The loop's own measures (latency compensation, image observer, torque stop, reference
 governor) are options of the loop, not of the law: :class:`visadapt.runtime.options.LoopOptions`.
@@ -74,6 +78,11 @@ class Robustness:
         ls_damping: lambda / sigma_1(J*^) of the least-squares reference, in (0, 1).
         ls_rcond: singular values below ``ls_rcond sigma_1`` do not count as the reported
             sigma_min (a diagnostic: the inverse has no threshold), in (0, 1).
+        noise_bias: subtract the image noise's bias (the observer's noise estimate) from the
+            kinematic rates (:mod:`visadapt.laws.noise_bias`).
+        limit_band: fraction of each joint's range, inside each URDF limit, where the
+            joint-limit term acts (0: off), in [0, 0.5).
+        limit_rate: that term's rate k [1/s]; its speed is at most ``k limit_band range``.
     """
 
     ramp_tau: float = 2.0
@@ -93,13 +102,17 @@ class Robustness:
     least_squares: bool = False
     ls_rcond: float = 1e-6
     ls_damping: float = 1e-3
+    noise_bias: bool = True
+    limit_band: float = 0.1
+    limit_rate: float = 1.0
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
                      "dead_zone",
-                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping") + optional:
+                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping", "limit_band",
+                     "limit_rate") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue
@@ -115,7 +128,9 @@ class Robustness:
                 raise InvalidGain(name, f"must be in (0, 1), got {getattr(self, name)!r}")
         if not 0.0 < float(self.ramp_eps) <= 1.0:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
-        for name in ("null_space_damping", "least_squares"):
+        if not float(self.limit_band) < 0.5:
+            raise InvalidGain("limit_band", f"must be in [0, 0.5), got {self.limit_band!r}")
+        for name in ("null_space_damping", "least_squares", "noise_bias"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
 

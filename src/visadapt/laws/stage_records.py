@@ -40,8 +40,10 @@ class StageOptions(NamedTuple):
         rcond: Gram-matrix conditioning below which the SVD is used.
         split_gravity: the dynamic regressor's form (the velocities of its calls).
         bz0: the constant of the depth model (:class:`~visadapt.regressors.image.LawImageConstants`).
-        with_posture: the posture option is on (its velocity and rate are the optional input
-            ``POSTURE`` (2, n)).
+        with_posture: a null-space velocity is on (the posture option, the joint-limit term:
+            its velocity and rate are the optional input ``POSTURE`` (2, n)).
+        noise_sigma: the image noise [px per coordinate] whose bias is removed from the
+            kinematic rates (:mod:`visadapt.laws.noise_bias`; 0: off).
     """
 
     alpha: float
@@ -63,6 +65,7 @@ class StageOptions(NamedTuple):
     split_gravity: bool
     bz0: float
     with_posture: bool
+    noise_sigma: float
 
     def array(self) -> np.ndarray:
         """The options as the float vector :func:`kinematic_stage` reads."""
@@ -71,7 +74,7 @@ class StageOptions(NamedTuple):
 
 (ALPHA, WITH_REFERENCE, TORQUE, ROBUST, RAMP_TAU, RAMP_EPS, DAMPING_SIGMA, LAM_MAX, GUARD_SIGMA,
  Y_REF_Z, Y_REF_PERP, SIGMA_MOD, LS_RCOND, LS_DAMPING, DEAD_ZONE, RCOND, SPLIT_GRAVITY,
- BZ0, WITH_POSTURE) = range(19)
+ BZ0, WITH_POSTURE, NOISE_SIGMA) = range(20)
 
 #: entries of the layout table: the constant arrays (float buffer), the sparse pattern (int
 #: buffer), the outputs (output buffer) and the optional inputs (optional buffer)
@@ -171,4 +174,5 @@ def stage_options(controller, state) -> StageOptions:
         y_ref_z=y_z, y_ref_perp=y_p, sigma_mod=sigma_mod, ls_rcond=ls[0], ls_damping=ls[1],
         dead_zone=controller.dead_zone(state), rcond=1e-6,
         split_gravity=controller._split_gravity, bz0=float(controller._ic[3]),
-        with_posture=bool(controller.posture_gain))
+        with_posture=controller.null_space.active,
+        noise_sigma=float(state.noise_px or 0.0) if robust and rb.noise_bias else 0.0)

@@ -1,0 +1,131 @@
+"""Joint limits respected by redundancy resolution: a saturated limit-avoidance velocity in
+the null space of J*^, and the null-space velocity the law steps on.
+
+For every joint with finite URDF position limits ``[lo, hi]`` (range ``r = hi - lo``) a band
+of width ``b = band r`` inside each limit is where the term acts; ``d`` is how deep the
+joint is in it (``d = q - (hi - b)`` or ``(lo + b) - q``, 0 outside the bands). The
+velocity is the negative gradient of the criterion (Liegeois' gradient projection with a
+barrier that is flat in the middle of the range)
+
+    H(q) = sum_i (nu_max,i^2 / k) log cosh(k d_i / nu_max,i),
+    nu_i = -dH/dq_i = -+ nu_max,i tanh(k d_i / nu_max,i),   nu_max,i = k b_i,
+
+quadratic (a spring of rate k [1/s]) near the band's edge and saturated at ``k b_i`` [rad/s]
+at the limit: bounded by construction, C^1 in q, zero in the middle of the range (so it
+changes nothing on a motion that stays away from the limits). Its rate along dq is
+``dnu_i = -k sech^2(k d_i / nu_max,i) dd_i/dt``. The law adds ``(I - J*^+ J*^) nu`` to
+dq_r (:func:`visadapt.laws.reference.with_posture`) and the rate of that to eq. 23.
+
+Proof. Undamped, ``J*^ (I - J*^+ J*^) = 0``: ``J*^ dq_r = z_hat dx_r`` holds as without
+the term, so eqs. 26-27 and V2 (step 2) are untouched; the torque laws' V1 holds for any
+dq_r whose exact rate enters ddq_r (step 1), and nu and dnu are bounded for bounded dq
+(steps 3-4). Along the term H decreases: ``dH/dt = grad H . (J*^+ z_hat dx_r) - nu^T (I -
+J*^+ J*^) nu`` and the projector is positive semi-definite, so only the task's own motion can
+push a joint towards its limit. While the inverse is damped (robust mode's damped
+pseudo-inverse) the term leaks ``lambda^2 G J*^ nu`` into the task: as that measure, left
+while active. With n = 2N (a square J*^) the null space is empty: the projected term is 0
+and the limits are not defended (the task alone fixes q); with the least-squares reference
+(2N above the rank of J*^) it is off.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from .._numerics.jit import kernel
+from ..errors import InvalidGain, as_vector
+
+__all__ = ["limit_velocity", "limit_criterion", "NullSpaceVelocity"]
+
+
+@kernel
+def limit_velocity(q, dq, lo, hi, band, rate):
+    """``(nu, dnu)`` (each (k,)) of the limit term (module docstring) for joints at q [rad]
+    moving at dq [rad/s] with limits lo, hi [rad], ``band`` the fraction of each range where
+    it acts and ``rate`` k [1/s]."""
+    nu, dnu = np.zeros(q.shape[0]), np.zeros(q.shape[0])
+    for i in range(q.shape[0]):
+        b = band * (hi[i] - lo[i])
+        top = rate * b  # nu_max
+        d_hi, d_lo = q[i] - (hi[i] - b), (lo[i] + b) - q[i]
+        if d_hi > 0.0:
+            t = math.tanh(rate * d_hi / top)
+            nu[i] = -top * t
+            dnu[i] = -rate * (1.0 - t * t) * dq[i]
+        elif d_lo > 0.0:
+            t = math.tanh(rate * d_lo / top)
+            nu[i] = top * t
+            dnu[i] = -rate * (1.0 - t * t) * dq[i]
+    return nu, dnu
+
+
+def limit_criterion(q, lo, hi, band: float, rate: float) -> float:
+    """``H(q)`` of the module docstring [rad^2/s]: ``limit_velocity``'s nu is ``-dH/dq``."""
+    q, lo, hi = (np.asarray(a, dtype=float) for a in (q, lo, hi))
+    b = band * (hi - lo)
+    top = rate * b
+    d = np.maximum(np.maximum(q - (hi - b), (lo + b) - q), 0.0)
+    return float(np.sum(top**2 / rate * np.log(np.cosh(rate * d / top))))
+
+
+def _bounded_joints(model):
+    """(q indices, v indices, lo, hi) of the 1-to-1 joints with finite position limits."""
+    iq, iv = [], []
+    for j in range(1, model.njoints):
+        jm = model.joints[j]
+        if jm.nq == jm.nv:
+            iq.extend(range(jm.idx_q, jm.idx_q + jm.nq))
+            iv.extend(range(jm.idx_v, jm.idx_v + jm.nv))
+    iq, iv = np.asarray(iq, dtype=np.int64), np.asarray(iv, dtype=np.int64)
+    lo = np.asarray(model.lowerPositionLimit, dtype=float)[iq]
+    hi = np.asarray(model.upperPositionLimit, dtype=float)[iq]
+    keep = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+    return iq[keep], iv[keep], lo[keep], hi[keep]
+
+
+class NullSpaceVelocity:
+    """The velocity nu (n,) a law projects into the null space of J*^, and its rate: the
+    posture option ``k_n (q_rest - q)`` plus robust mode's limit term (module docstring).
+
+    Args:
+        model: the Pinocchio model; posture_gain: k_n [1/s] (0: off); q_rest: its rest
+            configuration (nq,) (default: neutral); band, rate: the limit term's
+            (``Robustness.limit_band``, ``limit_rate``; band 0: off).
+        limit_fn: the compiled :func:`limit_velocity` (the controller's backend).
+    """
+
+    def __init__(self, model, posture_gain: float = 0.0, q_rest=None, band: float = 0.0,
+                 rate: float = 0.0, limit_fn=limit_velocity):
+        self.model = model
+        self.posture_gain = float(posture_gain)
+        if not np.isfinite(self.posture_gain) or self.posture_gain < 0:
+            raise InvalidGain("posture_gain", f"must be >= 0, got {posture_gain}")
+        self.q_rest = None
+        if self.posture_gain:
+            self.q_rest = (pin.neutral(model) if q_rest is None
+                           else as_vector(q_rest, "q_rest", model.nq).copy())
+        self.iq, self.iv, self.lo, self.hi = _bounded_joints(model)
+        self.band, self.rate = float(band), float(rate)
+        self.limits = bool(self.band > 0 and self.rate > 0 and self.iq.size)
+        self._limit_fn = limit_fn
+
+    @property
+    def active(self) -> bool:
+        """Whether any null-space velocity is on."""
+        return bool(self.posture_gain) or self.limits
+
+    def fill(self, out: np.ndarray, q: np.ndarray, dq: np.ndarray) -> None:
+        """Write ``(nu, dnu)`` at q [rad] along dq [rad/s] into ``out`` (2, n)."""
+        if self.posture_gain:
+            out[0] = self.posture_gain * pin.difference(self.model, q, self.q_rest)
+            out[1] = -self.posture_gain * dq
+        else:
+            out[:] = 0.0
+        if self.limits:
+            nu, dnu = self._limit_fn(q[self.iq], dq[self.iv], self.lo, self.hi, self.band,
+                                     self.rate)
+            out[0, self.iv] += nu
+            out[1, self.iv] += dnu
