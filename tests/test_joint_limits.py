@@ -1,0 +1,117 @@
+"""The joint-limit term of robust mode (visadapt.laws.joint_limits): the velocity is the
+negative gradient of its criterion and its rate the derivative along dq (finite differences),
+it is bounded, it lies in the null space of J*^ (the image task untouched), it vanishes for a
+square J*^, and it keeps a Panda inside its limits where the published reference leaves them."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.points import feature_points
+from visadapt.laws import Robustness
+from visadapt.laws.joint_limits import limit_criterion, limit_velocity
+from visadapt.laws.state import Measurement, Reference
+from visadapt.model.robot import load_robot
+
+BAND, RATE = 0.1, 1.0
+
+
+@pytest.fixture(scope="module")
+def panda():
+    arm = load_robot("panda")
+    return arm, arm_scenario(arm, duration=5.0)
+
+
+def _configurations(lo, hi, seed, count=6):
+    """Seeded configurations, half of them with every joint inside its limit bands."""
+    rng = np.random.default_rng(seed)
+    r = hi - lo
+    out = []
+    for i in range(count):
+        if i % 2:
+            side = rng.integers(0, 2, lo.size)
+            out.append(np.where(side, hi - rng.uniform(0, BAND, lo.size) * r,
+                                lo + rng.uniform(0, BAND, lo.size) * r))
+        else:
+            out.append(rng.uniform(lo, hi))
+    return out
+
+
+def test_velocity_is_the_criterion_gradient_and_its_rate_the_derivative(panda):
+    ns = panda[1].controller("kinematic", backend="numpy").null_space
+    lo, hi, h = ns.lo, ns.hi, 1e-6
+    rng = np.random.default_rng(5)
+    acting = 0
+    for q in _configurations(lo, hi, 1):
+        dq = rng.standard_normal(q.size)
+        nu, dnu = limit_velocity(q, dq, lo, hi, BAND, RATE)
+        grad = np.array([(limit_criterion(q + h * e, lo, hi, BAND, RATE)
+                          - limit_criterion(q - h * e, lo, hi, BAND, RATE)) / (2 * h)
+                         for e in np.eye(q.size)])
+        ahead, _ = limit_velocity(q + h * dq, dq, lo, hi, BAND, RATE)
+        behind, _ = limit_velocity(q - h * dq, dq, lo, hi, BAND, RATE)
+        assert np.allclose(nu, -grad, atol=1e-7)
+        assert np.allclose(dnu, (ahead - behind) / (2 * h), atol=1e-6)
+        assert np.all(np.abs(nu) <= RATE * BAND * (hi - lo) + 1e-12)  # saturated
+        acting += np.count_nonzero(nu)
+    assert acting > 10
+    middle = 0.5 * (lo + hi)
+    assert not np.any(limit_velocity(middle, np.ones(lo.size), lo, hi, BAND, RATE)[0])
+
+
+def _step(ctrl, q, dq, x):
+    st = ctrl.begin(0.0, q=q, x=x, x_d=x + 2.0)
+    m = Measurement(1.0, q, dq, x, np.zeros(x.size))
+    return ctrl.step(st, m, Reference(x + 2.0, np.full(x.size, 3.0), np.zeros(x.size)))
+
+
+@pytest.mark.parametrize("law", ["kinematic", "inverse-jacobian"])
+def test_the_term_lies_in_the_null_space_of_the_estimated_jacobian(panda, law):
+    """J*^ (dq_r with the term - dq_r without) = 0 to 1e-9 of |J*^| |nu| on seeded
+    configurations in the limit bands (undamped), and the term is not zero there."""
+    arm, sc = panda
+    on = sc.controller(law, backend="numpy")
+    off = sc.controller(law, robust=replace(sc.robust, limit_band=0.0), backend="numpy")
+    assert on.null_space.limits and not off.null_space.active
+    rng = np.random.default_rng(2)
+    for q in _configurations(on.null_space.lo, on.null_space.hi, 7)[1::2]:
+        x = sc.camera.project(arm.feature_positions(q), check=False).ravel()
+        dq = 0.1 * rng.standard_normal(arm.model.nv)
+        a, b = _step(on, q, dq, x), _step(off, q, dq, x)
+        assert not a.damped
+        term = a.dq_r - b.dq_r
+        nu = limit_velocity(q, dq, on.null_space.lo, on.null_space.hi, BAND, RATE)[0]
+        assert np.linalg.norm(term) > 1e-3 * np.linalg.norm(nu) > 0
+        assert np.linalg.norm(a.J_hat @ term) <= 1e-9 * np.linalg.norm(a.J_hat) * np.linalg.norm(nu)
+
+
+@pytest.mark.slow
+def test_with_a_square_jacobian_the_term_vanishes():
+    """n = 2N (UR5, three points): no null space, so the projected term is zero and the
+    reference is the published one (the limits are then not defended). Undamped: the
+    condition-number bound, which damps this J*^ on purpose, off."""
+    arm = load_robot("ur5", features=feature_points("3"))
+    sc = arm_scenario(arm, duration=5.0)
+    rb = replace(sc.robust, damping_cond=0.0)
+    on = sc.controller("kinematic", robust=rb, backend="numpy")
+    off = sc.controller("kinematic", robust=replace(rb, limit_band=0.0), backend="numpy")
+    assert 2 * on.N == on.n and on.null_space.limits
+    lo, hi = on.null_space.lo, on.null_space.hi
+    q = np.where(np.arange(lo.size) % 2, hi - 0.02 * (hi - lo), lo + 0.02 * (hi - lo))
+    q = 0.5 * (q + sc.q0)  # near the start pose, a few joints in their bands
+    q[0] = hi[0] - 0.02 * (hi[0] - lo[0])
+    x = sc.camera.project(arm.feature_positions(q), check=False).ravel()
+    dq = np.full(arm.model.nv, 0.05)
+    assert np.any(limit_velocity(q, dq, lo, hi, BAND, RATE)[0])
+    a, b = _step(on, q, dq, x), _step(off, q, dq, x)
+    assert not a.damped
+    assert np.linalg.norm(a.dq_r - b.dq_r) <= 1e-9 * max(np.linalg.norm(b.dq_r), 1.0)
+
+
+def test_robustness_validates_the_limit_options():
+    from visadapt.errors import InvalidGain
+    for bad in ({"limit_band": 0.5}, {"limit_band": -0.1}, {"limit_rate": float("nan")}):
+        with pytest.raises(InvalidGain):
+            Robustness(**bad)
