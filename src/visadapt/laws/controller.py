@@ -223,15 +223,14 @@ class Controller(OwnState):
                               rank_loss=rank_loss, noise_px=None, project=self._project)
 
     def dead_zone(self, state: ControllerState) -> float:
-        """The kinematic adaptation's dead zone [px] in ``state``: ``dead_zone``, widened
-        while the condition-number bound acts to ``noise_dead_zone x sqrt(2N) x noise_px``
-        (robust.py; 0 in paper mode)."""
+        """The kinematic adaptation's dead zone [px] in ``state``: ``dead_zone``, widened to
+        ``noise_dead_zone x sqrt(2N) x noise_px`` (the observer's noise estimate; robust.py;
+        0 in paper mode)."""
         rb = self.robust
         if rb is None or state.thresholds is None:
             return 0.0
         width = float(rb.dead_zone)
-        conditioned = state.rank_loss is not None and state.thresholds[0] > state.rank_loss
-        if conditioned and rb.noise_dead_zone > 0 and state.noise_px is not None:
+        if rb.noise_dead_zone > 0 and state.noise_px is not None:  # always (noise_bias.py)
             width = max(width, rb.noise_dead_zone * math.sqrt(2 * self.N) * state.noise_px)
         return width
 

@@ -102,7 +102,7 @@ class Robustness:
     least_squares: bool = False
     ls_rcond: float = 1e-6
     ls_damping: float = 1e-3
-    noise_bias: bool = True
+    noise_bias: bool = False
     limit_band: float = 0.1
     limit_rate: float = 1.0
 
