@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from visadapt.experiments.scenarios.base import run
 from visadapt.experiments.scenarios.generic import arm_scenario
 from visadapt.experiments.scenarios.points import feature_points
 from visadapt.laws import Robustness
@@ -15,7 +16,7 @@ from visadapt.laws.joint_limits import limit_criterion, limit_velocity
 from visadapt.laws.state import Measurement, Reference
 from visadapt.model.robot import load_robot
 
-BAND, RATE = 0.1, 1.0
+BAND, RATE = 0.1, 10.0  # the default band, the scenarios' alpha [1/s]
 
 
 @pytest.fixture(scope="module")
@@ -75,6 +76,7 @@ def test_the_term_lies_in_the_null_space_of_the_estimated_jacobian(panda, law):
     on = sc.controller(law, backend="numpy")
     off = sc.controller(law, robust=replace(sc.robust, limit_band=0.0), backend="numpy")
     assert on.null_space.limits and not off.null_space.active
+    assert on.null_space.rate == on.gains.alpha == RATE
     rng = np.random.default_rng(2)
     for q in _configurations(on.null_space.lo, on.null_space.hi, 7)[1::2]:
         x = sc.camera.project(arm.feature_positions(q), check=False).ravel()
@@ -112,6 +114,27 @@ def test_with_a_square_jacobian_the_term_vanishes():
 
 def test_robustness_validates_the_limit_options():
     from visadapt.errors import InvalidGain
-    for bad in ({"limit_band": 0.5}, {"limit_band": -0.1}, {"limit_rate": float("nan")}):
+    for bad in ({"limit_band": 0.5}, {"limit_band": -0.1}, {"limit_band": float("nan")}):
         with pytest.raises(InvalidGain):
             Robustness(**bad)
+
+
+@pytest.mark.slow
+def test_a_panda_started_in_a_limit_band_stays_inside():
+    """Kinematic law, the default circle, joint 2 started 0.06 rad (1.8 % of its range) from
+    its lower limit: the published reference takes it past the limit within 10 s; with the
+    term it stays inside, no nearer than it started, and the tracking is unchanged."""
+    arm = load_robot("panda")
+    sc = arm_scenario(arm, duration=10.0)
+    q0 = sc.q0.copy()
+    q0[1] = -1.70
+    lo = arm.model.lowerPositionLimit
+    out = {}
+    for band in (0.0, BAND):
+        s = arm_scenario(arm, duration=10.0, q0=q0)
+        r = run(s.with_(robust=replace(s.robust, limit_band=band)), "kinematic")
+        out[band] = (int(r.joint_limit_violation.sum()), float(np.min(r.q[:, 1] - lo[1])),
+                     r.summary()["rms_error_last_5s_px"])
+    assert out[0.0][0] > 100 and out[0.0][1] < 0
+    assert out[BAND][0] == 0 and out[BAND][1] >= 0.9 * (q0[1] - lo[1])
+    assert out[BAND][2] < 1.1 * out[0.0][2]

@@ -1,6 +1,7 @@
-"""The image noise's bias on the kinematic rates (visadapt.laws.noise_bias): the formula the
-law subtracts against a seeded Monte-Carlo average of the published rate at a fixed state,
-and the depth drift it removes at a held set-point."""
+"""Image noise without drift. The noise's bias on the kinematic rates
+(visadapt.laws.noise_bias, opt-in): the formula the law subtracts against a seeded
+Monte-Carlo average of the published rate at a fixed state. The noise dead zone (on by
+default, one point included): the depth drift it removes at a held set-point."""
 
 from dataclasses import replace
 
@@ -18,7 +19,7 @@ from visadapt.sim.sensors import SensorModel
 SIGMA = 0.5  # px per coordinate
 #: every other robust-mode measure off, so the rates are the published ones (minus the bias)
 BARE = Robustness(ramp_tau=0.0, guard_rel=0.0, noise_dead_zone=0.0, limit_band=0.0,
-                  damping_rel=1e-6, damping_cond=0.0)
+                  damping_rel=1e-6, damping_cond=0.0, noise_bias=True)
 
 
 @pytest.fixture(scope="module")
@@ -85,3 +86,32 @@ def test_no_noise_estimate_or_paper_mode_means_no_correction(panda):
         m = Measurement(1.0, panda[1].q0, np.zeros(7), x, np.zeros(2))
         ref = Reference(x + 1.0, np.zeros(2), np.zeros(2))
         assert np.array_equal(c.step(st, m, ref).rates, c.step(st.with_image_noise(SIGMA), m, ref).rates)
+
+
+def _held_depths(zone: float, duration: float = 10.0):
+    """Depth estimate z_hat (T,) [m] and t of the Panda's kinematic law holding a set-point
+    20 px from its start image, 30 Hz, one frame late, 0.5 px noise (seeded)."""
+    arm = load_robot("panda")
+    sc = arm_scenario(arm, duration=duration)
+    x0 = sc.camera.project(arm.feature_positions(sc.q0), check=False).ravel()
+    sc = arm_scenario(arm, duration=duration, trajectory=Constant(x0 + np.array([20.0, 0.0])))
+    sc = sc.with_(robust=replace(sc.robust, noise_dead_zone=zone))
+    res = run(sc, "kinematic", sensors=SensorModel(noise_px=SIGMA, frame_period=1 / 30,
+                                                    latency_frames=1))
+    assert res.status == "ok"
+    return res.t, res.z_hat[:, 0]
+
+
+@pytest.mark.slow
+def test_the_noise_dead_zone_removes_the_depth_drift_of_a_held_set_point():
+    """One point (where the dead zone used to be off): without it the depth estimate climbs
+    steadily (the bias -alpha 2 sigma^2 per point of Y_z^T Delta x); with it, it holds. The
+    drift rate over 3-10 s, least squares."""
+    rates = {}
+    for zone in (0.0, Robustness().noise_dead_zone):
+        t, z = _held_depths(zone)
+        w = t >= 3.0
+        rates[zone] = np.polyfit(t[w], z[w], 1)[0]  # m/s
+    plain, held = rates[0.0], rates[Robustness().noise_dead_zone]
+    assert plain > 0.02  # m/s: the drift (about 0.04 m/s measured)
+    assert abs(held) < 0.1 * plain

@@ -11,8 +11,12 @@ barrier that is flat in the middle of the range)
     nu_i = -dH/dq_i = -+ nu_max,i tanh(k d_i / nu_max,i),   nu_max,i = k b_i,
 
 quadratic (a spring of rate k [1/s]) near the band's edge and saturated at ``k b_i`` [rad/s]
-at the limit: bounded by construction, C^1 in q, zero in the middle of the range (so it
-changes nothing on a motion that stays away from the limits). Its rate along dq is
+(``0.76 k b_i`` at the limit itself): bounded by construction, C^1 in q, zero in the middle of the range (so it
+changes nothing on a motion that stays away from the limits). k is the image gain alpha of
+eq. 22 (the task's own rate: a joint pushed into the band at speed v settles about
+``b atanh(v / (k b)) ~ v / alpha`` deep, so the margin left is ``b - v / alpha`` for null-space
+drifts slower than ``0.76 alpha b``); b the one number, ``Robustness.limit_band`` (0.1).
+Its rate along dq is
 ``dnu_i = -k sech^2(k d_i / nu_max,i) dd_i/dt``. The law adds ``(I - J*^+ J*^) nu`` to
 dq_r (:func:`visadapt.laws.reference.with_posture`) and the rate of that to eq. 23.
 
@@ -93,7 +97,7 @@ class NullSpaceVelocity:
     Args:
         model: the Pinocchio model; posture_gain: k_n [1/s] (0: off); q_rest: its rest
             configuration (nq,) (default: neutral); band, rate: the limit term's
-            (``Robustness.limit_band``, ``limit_rate``; band 0: off).
+            (``Robustness.limit_band``, 0: off; the image gain alpha [1/s]).
         limit_fn: the compiled :func:`limit_velocity` (the controller's backend).
     """
 

@@ -21,7 +21,7 @@ which step of Theorem 1's argument the measure keeps or leaves):
   Theorem 1 (which assumes full row rank);
 * noise-bias correction (``noise_bias``): removes the image noise's mean from the kinematic
   rates (:mod:`visadapt.laws.noise_bias`): V2's cross terms cancel in expectation;
-* joint-limit term (``limit_band``, ``limit_rate``): a saturated limit-avoidance velocity in
+* joint-limit term (``limit_band``): a saturated limit-avoidance velocity in
   the null space of J*^ (:mod:`visadapt.laws.joint_limits`): keeps V1 and V2.
 
 The loop's own measures (latency compensation, image observer, torque stop, reference
@@ -81,8 +81,8 @@ class Robustness:
         noise_bias: subtract the image noise's bias (the observer's noise estimate) from the
             kinematic rates (:mod:`visadapt.laws.noise_bias`).
         limit_band: fraction of each joint's range, inside each URDF limit, where the
-            joint-limit term acts (0: off), in [0, 0.5).
-        limit_rate: that term's rate k [1/s]; its speed is at most ``k limit_band range``.
+            joint-limit term acts (0: off), in [0, 0.5); its rate is the image gain alpha
+            (:mod:`visadapt.laws.joint_limits`).
     """
 
     ramp_tau: float = 2.0
@@ -104,15 +104,13 @@ class Robustness:
     ls_damping: float = 1e-3
     noise_bias: bool = False
     limit_band: float = 0.1
-    limit_rate: float = 1.0
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
                      "dead_zone",
-                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping", "limit_band",
-                     "limit_rate") + optional:
+                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping", "limit_band") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue
