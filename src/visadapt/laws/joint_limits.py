@@ -46,24 +46,39 @@ __all__ = ["limit_velocity", "limit_criterion", "NullSpaceVelocity"]
 
 
 @kernel
+def joint_limit_term(q, dq, lo, hi, band, rate):
+    """``(nu, dnu)`` of one joint at q [rad] moving at dq [rad/s], limits lo, hi [rad]
+    (module docstring; ``band`` the fraction of the range, ``rate`` k [1/s])."""
+    b = band * (hi - lo)
+    top = rate * b  # nu_max
+    d_hi, d_lo = q - (hi - b), (lo + b) - q
+    if d_hi > 0.0:
+        t = math.tanh(rate * d_hi / top)
+        return -top * t, -rate * (1.0 - t * t) * dq
+    if d_lo > 0.0:
+        t = math.tanh(rate * d_lo / top)
+        return top * t, -rate * (1.0 - t * t) * dq
+    return 0.0, 0.0
+
+
+@kernel
 def limit_velocity(q, dq, lo, hi, band, rate):
-    """``(nu, dnu)`` (each (k,)) of the limit term (module docstring) for joints at q [rad]
-    moving at dq [rad/s] with limits lo, hi [rad], ``band`` the fraction of each range where
-    it acts and ``rate`` k [1/s]."""
+    """``(nu, dnu)`` (each (k,)) of the limit term for joints at q (k,) [rad] moving at dq
+    [rad/s] (:func:`joint_limit_term` per joint)."""
     nu, dnu = np.zeros(q.shape[0]), np.zeros(q.shape[0])
     for i in range(q.shape[0]):
-        b = band * (hi[i] - lo[i])
-        top = rate * b  # nu_max
-        d_hi, d_lo = q[i] - (hi[i] - b), (lo[i] + b) - q[i]
-        if d_hi > 0.0:
-            t = math.tanh(rate * d_hi / top)
-            nu[i] = -top * t
-            dnu[i] = -rate * (1.0 - t * t) * dq[i]
-        elif d_lo > 0.0:
-            t = math.tanh(rate * d_lo / top)
-            nu[i] = top * t
-            dnu[i] = -rate * (1.0 - t * t) * dq[i]
+        nu[i], dnu[i] = joint_limit_term(q[i], dq[i], lo[i], hi[i], band, rate)
     return nu, dnu
+
+
+@kernel
+def add_limit_velocity(out, q, dq, iq, iv, lo, hi, band, rate):
+    """``out[0] += nu``, ``out[1] += dnu`` (out (2, n)) for the bounded joints: q index
+    ``iq[i]``, v index ``iv[i]`` (the law's step: one call, no temporaries)."""
+    for i in range(iq.shape[0]):
+        nu, dnu = joint_limit_term(q[iq[i]], dq[iv[i]], lo[i], hi[i], band, rate)
+        out[0, iv[i]] += nu
+        out[1, iv[i]] += dnu
 
 
 def limit_criterion(q, lo, hi, band: float, rate: float) -> float:
@@ -98,11 +113,11 @@ class NullSpaceVelocity:
         model: the Pinocchio model; posture_gain: k_n [1/s] (0: off); q_rest: its rest
             configuration (nq,) (default: neutral); band, rate: the limit term's
             (``Robustness.limit_band``, 0: off; the image gain alpha [1/s]).
-        limit_fn: the compiled :func:`limit_velocity` (the controller's backend).
+        limit_fn: the compiled :func:`add_limit_velocity` (the controller's backend).
     """
 
     def __init__(self, model, posture_gain: float = 0.0, q_rest=None, band: float = 0.0,
-                 rate: float = 0.0, limit_fn=limit_velocity):
+                 rate: float = 0.0, limit_fn=add_limit_velocity):
         self.model = model
         self.posture_gain = float(posture_gain)
         if not np.isfinite(self.posture_gain) or self.posture_gain < 0:
@@ -129,7 +144,4 @@ class NullSpaceVelocity:
         else:
             out[:] = 0.0
         if self.limits:
-            nu, dnu = self._limit_fn(q[self.iq], dq[self.iv], self.lo, self.hi, self.band,
-                                     self.rate)
-            out[0, self.iv] += nu
-            out[1, self.iv] += dnu
+            self._limit_fn(out, q, dq, self.iq, self.iv, self.lo, self.hi, self.band, self.rate)
