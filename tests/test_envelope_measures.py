@@ -293,20 +293,22 @@ def test_observer_estimates_the_noise_of_the_point_it_hands_the_law():
     assert quiet.noise_px < 1e-9  # no noise, an exact model: nothing to hide in a dead zone
 
 
-def test_noise_dead_zone_widens_only_for_a_conditioned_jacobian():
+def test_noise_dead_zone_widens_with_the_observer_noise_for_any_jacobian():
+    """The zone is noise_dead_zone x sqrt(2N) x the observer's noise, for a conditioned
+    (3-point) and a well-conditioned (1-point) J*^ alike; no estimate, no widening."""
     import math
 
     sc3, _ = build(Cell(robot="panda", controller="kinematic", mode="robust", camera_hz=30.0,
                         latency_frames=2, noise_px=1.0, features="3", duration=1.0))
     sc1 = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=1.0)
-    for sc, conditioned in ((sc3, True), (sc1, False)):
+    for sc in (sc3, sc1):
         c = sc.controller("kinematic")
         x0 = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
         state = c.begin(0.0, q=sc.q0, x=x0, x_d=sc.trajectory(0.0)[0])
         before = c.dead_zone(state)
         noisy = state.with_image_noise(0.5)
         width = sc.robust.noise_dead_zone * math.sqrt(2 * sc.robot.n_features) * 0.5
-        assert c.dead_zone(noisy) == (width if conditioned else before)
+        assert c.dead_zone(noisy) == width > before
         assert c._options(noisy)[0][DEAD_ZONE] == c.dead_zone(noisy)  # the kernel's argument
         assert before == sc.robust.dead_zone
 
