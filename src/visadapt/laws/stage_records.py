@@ -65,7 +65,7 @@ class StageOptions(NamedTuple):
     split_gravity: bool
     bz0: float
     with_posture: bool
-    noise_sigma: float
+    noise_sigma: float = 0.0
 
     def array(self) -> np.ndarray:
         """The options as the float vector :func:`kinematic_stage` reads."""
