@@ -131,7 +131,7 @@ class Controller(OwnState):
         self.null_space = NullSpaceVelocity(
             self._model, posture_gain, q_rest, robust.limit_band if limits else 0.0,
             float(self.gain_matrices.alpha),
-            kernels("visadapt.laws.joint_limits", self.backend).add_limit_velocity)
+            kernels("visadapt.laws.joint_limits", self.backend).add_limit_velocity, robot.chain)
         self.posture_gain, self.q_rest = self.null_space.posture_gain, self.null_space.q_rest
         if self.posture_gain and self.least_squares:
             raise InvalidGain("posture_gain", "the posture option needs eq. 22's reference "

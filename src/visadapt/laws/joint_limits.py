@@ -1,7 +1,7 @@
 """Joint limits respected by redundancy resolution: a saturated limit-avoidance velocity in
 the null space of J*^, and the null-space velocity the law steps on.
 
-For every joint with finite URDF position limits ``[lo, hi]`` (range ``r = hi - lo``) a band
+For every joint of the end-effector chain with finite URDF position limits ``[lo, hi]`` (range ``r = hi - lo``) a band
 of width ``b = band r`` inside each limit is where the term acts; ``d`` is how deep the
 joint is in it (``d = q - (hi - b)`` or ``(lo + b) - q``, 0 outside the bands). The
 velocity is the negative gradient of the criterion (Liegeois' gradient projection with a
@@ -90,10 +90,11 @@ def limit_criterion(q, lo, hi, band: float, rate: float) -> float:
     return float(np.sum(top**2 / rate * np.log(np.cosh(rate * d / top))))
 
 
-def _bounded_joints(model):
-    """(q indices, v indices, lo, hi) of the 1-to-1 joints with finite position limits."""
+def _bounded_joints(model, chain):
+    """(q indices, v indices, lo, hi) of the 1-to-1 joints of ``chain`` (joint ids) with
+    finite position limits."""
     iq, iv = [], []
-    for j in range(1, model.njoints):
+    for j in chain:
         jm = model.joints[j]
         if jm.nq == jm.nv:
             iq.extend(range(jm.idx_q, jm.idx_q + jm.nq))
@@ -114,10 +115,13 @@ class NullSpaceVelocity:
             configuration (nq,) (default: neutral); band, rate: the limit term's
             (``Robustness.limit_band``, 0: off; the image gain alpha [1/s]).
         limit_fn: the compiled :func:`add_limit_velocity` (the controller's backend).
+        chain: the joints the limit term acts on (default: all); the controllers give the
+            end-effector chain, the joints that move the features (a gripper's finger is
+            not the image task's to move).
     """
 
     def __init__(self, model, posture_gain: float = 0.0, q_rest=None, band: float = 0.0,
-                 rate: float = 0.0, limit_fn=add_limit_velocity):
+                 rate: float = 0.0, limit_fn=add_limit_velocity, chain=None):
         self.model = model
         self.posture_gain = float(posture_gain)
         if not np.isfinite(self.posture_gain) or self.posture_gain < 0:
@@ -126,7 +130,8 @@ class NullSpaceVelocity:
         if self.posture_gain:
             self.q_rest = (pin.neutral(model) if q_rest is None
                            else as_vector(q_rest, "q_rest", model.nq).copy())
-        self.iq, self.iv, self.lo, self.hi = _bounded_joints(model)
+        self.iq, self.iv, self.lo, self.hi = _bounded_joints(
+            model, range(1, model.njoints) if chain is None else chain)
         self.band, self.rate = float(band), float(rate)
         self.limits = bool(self.band > 0 and self.rate > 0 and self.iq.size)
         self._limit_fn = limit_fn
