@@ -147,7 +147,8 @@ def test_cheap_tables_equal_what_the_script_writes(section, tmp_path, monkeypatc
 #: prose that quotes a column of a section's table: (file, section, column, rows whose first
 #: cell contains this ("" = all)); the quote is the column's values joined by " / "
 QUOTES = [("README.md", "paper", "final error", ""),
-          ("docs/getting-started.md", "paper", "final error", "")]
+          ("docs/getting-started.md", "paper", "final error", ""),
+          ("docs/envelope.md", "envelope", "torque 30 %", "xArm7")]
 
 
 def quote(section: str, column: str, rows: str) -> str:

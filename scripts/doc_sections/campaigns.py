@@ -45,9 +45,10 @@ ENVELOPES = [("Panda, paper", "panda", "paper", ""),
              ("Panda, robust", "panda", "robust", ""),
              ("Panda, 3 points, robust", "panda", "robust", "3"),
              ("xArm7, robust", "xarm7", "robust", ""),
-             ("UR5, robust", "ur5", "robust", ""),
-             ("Kinova, robust", "kinova", "robust", ""),
-             ("Z1, robust", "z1", "robust", "")]
+             ("UR5, robust", "ur5", "robust", "")]
+#: arms the committed table leaves out (their quick maps take 6-14 min each on a loaded
+#: 2-core machine); append them to ``ENVELOPES`` to run them too
+NOT_IN_TABLE = [("Kinova, robust", "kinova", "robust", ""), ("Z1, robust", "z1", "robust", "")]
 #: the table is the ``--quick`` map (15/30/60 Hz x 0, 2 frames x 0, 1 px; the dropout, burst
 #: and 30 % torque rows): the full map of every arm takes over an hour on a loaded 2-core
 #: machine; False runs the full map (207 cells per arm and mode) with all five extra rows
