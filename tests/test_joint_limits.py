@@ -87,6 +87,10 @@ def test_the_term_lies_in_the_null_space_of_the_estimated_jacobian(panda, law):
         nu = limit_velocity(q, dq, on.null_space.lo, on.null_space.hi, BAND, RATE)[0]
         assert np.linalg.norm(term) > 1e-3 * np.linalg.norm(nu) > 0
         assert np.linalg.norm(a.J_hat @ term) <= 1e-9 * np.linalg.norm(a.J_hat) * np.linalg.norm(nu)
+    x0 = sc.camera.project(arm.feature_positions(sc.q0), check=False).ravel()
+    assert not on.null_space.acting(sc.q0)  # the middle of every range: skipped, bit for bit
+    a, b = _step(on, sc.q0, np.full(arm.model.nv, 0.1), x0), _step(off, sc.q0, np.full(arm.model.nv, 0.1), x0)
+    assert np.array_equal(a.command, b.command) and np.array_equal(a.rates, b.rates)
 
 
 @pytest.mark.slow

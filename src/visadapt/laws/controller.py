@@ -45,7 +45,7 @@ from .gains import Gains
 from .joint_limits import NullSpaceVelocity
 from .own_state import OwnState
 from .robust import Robustness, start_thresholds
-from .stage_records import DA, DJA, JA, POSTURE, StageLayout, stage_options
+from .stage_records import DA, DJA, JA, POSTURE, WITH_POSTURE, StageLayout, stage_options
 from .stage_records import A as FEATURES_A
 from .state import ControllerState, Measurement, Reference
 from .step_result import StepResult
@@ -242,7 +242,8 @@ class Controller(OwnState):
         if key != self._options_key:
             if key[:2] != self._base_key:
                 self._base_key, self._base = key[:2], self._dynamic_constants(state)
-            self._options_value = stage_options(self, state).array(), self._base
+            on = stage_options(self, state).array()  # and without nu (0: no joint in its band)
+            self._options_value = on, self._base, np.where(np.arange(on.size) == WITH_POSTURE, 0.0, on)
         self._options_key = key
         return self._options_value
 
@@ -357,9 +358,9 @@ class Controller(OwnState):
             raise NotStarted(self.name)
         th, rl, nz = self._options_key  # (the memo of _options, inline: this runs every step)
         if state.thresholds is th and state.rank_loss is rl and state.noise_px is nz:
-            ks_options, ds_consts = self._options_value
+            ks_options, ds_consts, resting = self._options_value
         else:
-            ks_options, ds_consts = self._options(state)
+            ks_options, ds_consts, resting = self._options(state)
         torque, layout = self.uses_dynamics, self._layout
         optional = self._no_optional
         if self._kinematics is None:  # the generic route: kinematics computed here
@@ -370,10 +371,11 @@ class Controller(OwnState):
                 layout.optional(optional, entry)[...] = arr
         else:
             Kr, R_ee = self.image.kin.raw(q)
-        if self.null_space.active:  # the null-space velocity nu and its rate (joint_limits.py)
-            if optional is self._no_optional:
-                optional = np.empty(layout.optional_size)
+        if self.null_space.acting(q):  # nu and its rate, the optional input POSTURE (joint_limits.py)
+            optional = np.empty(layout.optional_size) if optional is self._no_optional else optional
             self.null_space.fill(layout.optional(optional, POSTURE), q, dq)
+        else:  # nu = 0: the stage skips it
+            ks_options = resting
         est, n = state.estimates, self.n
         out = np.empty(layout.out_size)
         z_hat, J, error, dq_r, ddq_r, s, rates, velocities = layout.outputs(out)

@@ -135,11 +135,25 @@ class NullSpaceVelocity:
         self.band, self.rate = float(band), float(rate)
         self.limits = bool(self.band > 0 and self.rate > 0 and self.iq.size)
         self._limit_fn = limit_fn
+        inner = self.band * (self.hi - self.lo)  # the bands' inner edges
+        self._edges = list(zip(self.iq.tolist(), (self.lo + inner).tolist(),
+                               (self.hi - inner).tolist(), strict=True)) if self.limits else []
 
     @property
     def active(self) -> bool:
         """Whether any null-space velocity is on."""
         return bool(self.posture_gain) or self.limits
+
+    def acting(self, q: np.ndarray) -> bool:
+        """Whether nu can be nonzero at q [rad]: the posture option is on, or a joint is in
+        its limit band (in the middle of every range the law skips the term: it is 0)."""
+        if self.posture_gain:
+            return True
+        values = q.tolist()
+        for i, low, high in self._edges:
+            if not low <= values[i] <= high:
+                return True
+        return False
 
     def fill(self, out: np.ndarray, q: np.ndarray, dq: np.ndarray) -> None:
         """Write ``(nu, dnu)`` at q [rad] along dq [rad/s] into ``out`` (2, n)."""
