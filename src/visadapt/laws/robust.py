@@ -57,9 +57,9 @@ class Robustness:
         damping_cond: with a relative threshold, directions of J*^ weaker than
             ``sigma_max / damping_cond`` at the start are damped too (a bound on the
             condition number the inverse acts with; 0: off).
-        noise_dead_zone: while the condition-number bound acts, the kinematic adaptation's
-            dead zone is at least this multiple of the noise norm of the image point the law
-            steps on, as the image observer estimates it (0: off).
+        noise_dead_zone: the kinematic adaptation's dead zone is at least this multiple of
+            the noise norm (sqrt(2N) sigma) of the image point the law steps on, as the image
+            observer estimates it, for any J*^ (0: off).
         damping_max: lambda at sigma = 0, as a fraction of the damping threshold.
         guard_sigma: sigma below which the rank guard acts (None: ``guard_rel`` x initial).
         guard_rel: see guard_sigma.

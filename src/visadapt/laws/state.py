@@ -37,7 +37,7 @@ class ControllerState(NamedTuple):
             [px m/rad] (None: paper mode, least squares, or before the start).
         noise_px: the noise [px per coordinate] of the image points the law steps on, as
             the loop's image observer estimates it (None: not estimated); the kinematic
-            adaptation's dead zone widens with it while the condition-number bound acts.
+            adaptation's dead zone widens with it.
         project: the estimates' projection onto the set they are known to lie in, applied
             in place by :meth:`advance` after each Euler step (robust mode's physically
             consistent dynamic estimates, :mod:`visadapt.adaptation.consistency`; None: none).
