@@ -3,6 +3,7 @@ damaged files give typed errors, compact results, Meshcat on 127.0.0.1."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -52,6 +53,19 @@ def test_compact_round_trip_within_float32(short_run, tmp_path):
             np.testing.assert_array_equal(got, arr, err_msg=name)
     np.testing.assert_array_equal(back.t, short_run.t)  # time stays exact
     assert back.summary()["status"] == short_run.summary()["status"]
+
+
+def test_a_saved_non_finite_metadata_value_summarises_after_loading(short_run, tmp_path):
+    """A NaN in the metadata is saved as null; the loaded result summarises it as null again
+    (the vision runs' ``integrator_step_s`` raised a TypeError here)."""
+    res = dataclasses.replace(short_run, metadata={**short_run.metadata,
+                                                   "integrator_step_s": float("nan")})
+    assert res.summary()["integrator_step_s"] is None
+    back = load(res.save(str(tmp_path / "n")))
+    assert back.metadata["integrator_step_s"] is None
+    got, want = back.summary(), res.summary()
+    assert got["integrator_step_s"] is None
+    assert got["rms_error_last_5s_px"] == pytest.approx(want["rms_error_last_5s_px"], rel=1e-12)
 
 
 def test_decimated_save_keeps_times_right(short_run, tmp_path):

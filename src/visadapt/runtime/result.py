@@ -95,7 +95,9 @@ SUMMARY_FILE = "summary.json"
 
 
 def _num(value):
-    """A JSON-safe float (None for NaN/inf)."""
+    """A JSON-safe float (None for NaN/inf, and for None: a non-finite value saved before)."""
+    if value is None:
+        return None
     v = float(value)
     return v if math.isfinite(v) else None
 
