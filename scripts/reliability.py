@@ -48,14 +48,12 @@ CONDITIONS = [
     ("0.5 px + 60 Hz + 1 frame + difference", {"noise_px": 0.5, "frame_period": 1 / 60,
                                                "latency_frames": 1, "velocity": "difference"},
      CAMERA_60HZ_TIMING, None),
-    ("noise 1 px, sigma-mod 0.5 /s", {"noise_px": 1.0}, PAPER_TIMING,
-     {"ramp_tau": 0.0, "sigma_mod": 0.5}),
     ("noise 1 px, dead zone 2 px", {"noise_px": 1.0}, PAPER_TIMING,
      {"ramp_tau": 0.0, "dead_zone": 2.0}),
-    ("0.5 px + 60 Hz + 1 frame + difference (0.1 s filter), sigma-mod + dead zone",
+    ("0.5 px + 60 Hz + 1 frame + difference (0.1 s filter), dead zone",
      {"noise_px": 0.5, "frame_period": 1 / 60, "latency_frames": 1, "velocity": "difference",
       "velocity_filter": 0.1}, CAMERA_60HZ_TIMING,
-     {"ramp_tau": 0.0, "sigma_mod": 0.5, "dead_zone": 2.0}),
+     {"ramp_tau": 0.0, "dead_zone": 2.0}),
 ]
 
 

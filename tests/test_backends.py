@@ -7,7 +7,7 @@ diagnostics to rounding (``TOL`` relative to each field's scale) for every law o
 case below: paper and robust mode, the paper arm (paper coordinates, user dynamic
 coordinates with split gravity), the Panda with 1 and 3 points, the UR5, the Kinova
 (continuous joints: nq = 9 != nv = 6), user dynamic coordinates with a known offset
-pi0 != 0, and each robust measure active (damping, rank guard, sigma-modification) and the
+pi0 != 0, and each robust measure active (damping, rank guard, switching leakage) and the
 posture option. Robots whose kinematics are not a plain serial chain take the non-fused
 route (``KinematicRegressor.fused_available()`` False); forcing that route on a serial arm
 must give the fused route's step.
@@ -20,6 +20,7 @@ import pytest
 from conftest import step_inputs, user_offset_dynamics
 
 from visadapt._numerics import jit as _jit
+from visadapt.adaptation.parameter_sets import KinematicBox
 from visadapt.camera.features import FeatureMeasurement
 from visadapt.experiments.scenarios.generic import arm_scenario
 from visadapt.experiments.scenarios.paper import paper_scenario
@@ -170,10 +171,15 @@ def test_backends_agree_with_the_rank_guard_active(cases, name, law):
 
 @pytest.mark.parametrize("law", LAWS)
 @pytest.mark.parametrize("name", ["paper", "panda", "ur5-user-pi0"])
-def test_backends_agree_with_sigma_modification(cases, name, law):
+def test_backends_agree_with_the_switching_leakage_active(cases, name, law):
     sc = cases[name]
-    leaky = run_pair(sc, law, robust=Robustness(sigma_mod=0.5, damping_sigma=0.0, guard_sigma=0.0))
-    plain = run_pair(sc, law, robust=Robustness(damping_sigma=0.0, guard_sigma=0.0))
+    c = sc.controller(law, backend="numpy")
+    a0, m1 = c.initial_estimates[c.p:], c.m1
+    r = 0.001 * np.abs(a0) + 1e-12  # a box far inside the states' 10 % offsets: the leak acts
+    box = KinematicBox(a0[:m1] - r[:m1], a0[:m1] + r[:m1], a0[m1:] - r[m1:], a0[m1:] + r[m1:])
+    rb = Robustness(damping_sigma=0.0, guard_sigma=0.0)
+    leaky = run_pair(sc, law, robust=rb, parameter_set=box)
+    plain = run_pair(sc, law, robust=rb, parameter_set=None)
     for a, b in zip(leaky, plain, strict=True):  # the estimates are off their start: it leaks
         assert not np.allclose(a.rates, b.rates, rtol=1e-9, atol=0.0)
 

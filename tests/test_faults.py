@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from visadapt import errors as E
+from visadapt.adaptation.parameter_sets import KinematicBox
 from visadapt.camera.pinhole import PinholeCamera
 from visadapt.cli.main import main as cli_main
 from visadapt.experiments.scenarios.base import run
@@ -676,7 +677,7 @@ def _(tmp):
     return run(paper(), "kinematic", sensors=SensorModel(**LONG_RUN_SENSOR), **CAMERA_60HZ)
 
 
-# sigma-modification and dead zone under 1 px noise (paper mode drifts into rank loss) -----------
+# leakage and dead zone under 1 px noise (paper mode drifts into rank loss) -----------------------
 
 NOISE_1PX = SensorModel(noise_px=1.0, seed=0)
 
@@ -705,9 +706,19 @@ def _robust(**options):
     return paper(20.0).with_(mode="robust", robust=Robustness(ramp_tau=0.0, **options))
 
 
-@outcome("sigma-modification-noisy-kinematic", _robust_check(3.0))  # 1.35 px
+def _bounded_paper(sc):
+    """``sc`` with a parameter box holding its initial estimates and the truth, widened by 10 %
+    of the truth (the projection and the switching leakage on)."""
+    a0 = np.concatenate([sc.a_z_hat0, sc.a_zperp_hat0])
+    a = np.concatenate([sc.a_z, sc.a_zperp])
+    lo, hi = np.minimum(a0, a) - 0.1 * np.abs(a), np.maximum(a0, a) + 0.1 * np.abs(a)
+    m1 = sc.a_z.size
+    return sc.with_(parameter_set=KinematicBox(lo[:m1], hi[:m1], lo[m1:], hi[m1:]))
+
+
+@outcome("bounded-estimates-noisy-kinematic", _robust_check(3.0))
 def _(tmp):
-    return run(_robust(sigma_mod=0.5), "kinematic", sensors=NOISE_1PX)
+    return run(_bounded_paper(_robust()), "kinematic", sensors=NOISE_1PX)
 
 
 @outcome("dead-zone-noisy-kinematic", _robust_check(3.0))  # 1.26 px
@@ -715,9 +726,9 @@ def _(tmp):
     return run(_robust(dead_zone=2.0), "kinematic", sensors=NOISE_1PX)
 
 
-@outcome("sigma-modification-noisy-inverse-jacobian", _robust_check(3.0))  # 1.32 px
+@outcome("bounded-estimates-noisy-inverse-jacobian", _robust_check(3.0))
 def _(tmp):
-    return run(_robust(sigma_mod=0.5), "inverse-jacobian", sensors=NOISE_1PX)
+    return run(_bounded_paper(_robust()), "inverse-jacobian", sensors=NOISE_1PX)
 
 
 @outcome("dead-zone-noisy-inverse-jacobian", _robust_check(3.0))  # 1.18 px
@@ -749,13 +760,13 @@ def test_catalogue_size():
 # the documented measures of docs/reliability.md's long run (measured before issue 12's latency
 # compensation, which is off here: with the paper's estimates it was measured worse on this
 # run, inverse-Jacobian RMS over the last 30 s 2.88 px against 1.39-1.42 px)
-LONG_RUN_ROBUST = Robustness(ramp_tau=0.0, sigma_mod=0.5, dead_zone=2.0)
+LONG_RUN_ROBUST = Robustness(ramp_tau=0.0, dead_zone=2.0)
 LONG_RUN_LOOP = LoopOptions.robust(predict_image=False)
 LONG_RUNS = [
     # (law, robust measures + velocity filter [s], max after 10 s [px], RMS last 30 s [px])
     # measured over seeds 0-2: max 1.70-1.87, RMS 0.80-0.82
     pytest.param("kinematic", None, 4.0, 1.6, id="paper-kinematic"),
-    # sigma-mod 0.5 /s, dead zone 2 px and a 0.1 s velocity filter: max 3.16-3.27, RMS 1.39-1.42
+    # bounded estimates, dead zone 2 px and a 0.1 s velocity filter
     pytest.param("inverse-jacobian", 0.1, 6.5, 2.8, id="robust-inverse-jacobian"),
     # max 2.41-2.45, RMS 1.59-1.63
     pytest.param("transpose-jacobian", 0.1, 5.0, 3.2, id="robust-transpose-jacobian"),
@@ -781,7 +792,7 @@ def test_long_run_under_camera_imperfections(law, velocity_filter, max_bound, rm
     sc = paper(120.0)
     sensor = dict(LONG_RUN_SENSOR)
     if velocity_filter is not None:
-        sc = sc.with_(mode="robust", robust=LONG_RUN_ROBUST, loop=LONG_RUN_LOOP)
+        sc = _bounded_paper(sc.with_(mode="robust", robust=LONG_RUN_ROBUST, loop=LONG_RUN_LOOP))
         sensor["velocity_filter"] = velocity_filter
     res = run(sc, law, sensors=SensorModel(**sensor), **CAMERA_60HZ)
     assert res.status == "ok", res.status

@@ -184,6 +184,29 @@ class InvalidParameterization(InputError):
     """An unknown-parameter declaration cannot be built or applied."""
 
 
+class InvalidTolerance(InputError):
+    """A declared tolerance of the camera or the kinematics is not a valid number."""
+
+    def __init__(self, name: str, reason: str):
+        self.name = name
+        super().__init__(f"invalid tolerance '{name}': {reason}")
+
+
+class UncertifiedStart(InputError):
+    """Robust mode cannot certify that J* keeps full row rank for every camera and arm within
+    the declared tolerances at the task's poses (:mod:`visadapt.laws.rank_certificate`): the
+    start is refused."""
+
+    def __init__(self, sigma: float, bound: float, where: str):
+        self.sigma = float(sigma)
+        self.bound = float(bound)
+        super().__init__(
+            f"cannot certify the start: sigma_min(J*) falls to {self.sigma:.3g} px m/rad, below "
+            f"the rank-loss bound {self.bound:.3g} px m/rad, for a camera and arm within the declared "
+            f"tolerances at {where}; tighten the tolerances (visadapt.adaptation.parameter_sets.Tolerances) "
+            "or start and aim farther from a singular configuration")
+
+
 class PointBehindCamera(InputError):
     """A feature point is at or behind the camera's image plane (depth <= 0)."""
 

@@ -32,6 +32,8 @@ KERNEL_MODULES = (
     "visadapt._numerics.linalg",
     "visadapt._numerics.absent",
     "visadapt.adaptation.modifications",
+    "visadapt.adaptation.leakage",
+    "visadapt.adaptation.parameter_sets",
     "visadapt.adaptation.small_solvers",
     "visadapt.adaptation.consistency",
     "visadapt.laws.robust",

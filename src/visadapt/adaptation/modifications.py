@@ -10,8 +10,8 @@ Each changes the estimates' rates ``da/dt`` only, never the reference or the fee
 * :func:`dead_zone_factor`: the kinematic laws' adaptation stops while ``|Delta x|`` is
   inside the zone. The classic dead-zone argument: outside it V decreases; inside, the
   estimates stay bounded and the error converges to a residual set of the zone's size.
-* :func:`add_leak`: sigma-modification ``-rate (a - a0)``. Trades exact convergence for
-  bounded estimates (the error converges to a residual set).
+
+Leakage (switching-sigma, zero inside the parameter set's radius) is :mod:`.leakage`.
 
 Which are on, and their values: :class:`visadapt.laws.Robustness`.
 """
@@ -58,11 +58,3 @@ def gain_ramp(t: float, tau: float, eps: float) -> float:
     if tau <= 0.0:
         return 1.0
     return eps + (1.0 - eps) * (1.0 - math.exp(-max(t, 0.0) / tau))
-
-
-@kernel
-def add_leak(out: np.ndarray, a: np.ndarray, a0: np.ndarray, rate: float) -> None:
-    """sigma-modification: ``out += -rate (a - a0)`` in place [units of a per s] (nothing
-    when the rate is 0)."""
-    if rate > 0.0:
-        out -= rate * (a - a0)

@@ -31,7 +31,6 @@ import pinocchio as pin
 from .._numerics.absent import absent
 from .._numerics.jit import backend as kernels
 from .._numerics.jit import resolve as resolve_backend
-from ..adaptation.consistency import projector
 from ..errors import (
     InvalidGain,
     NonFiniteInput,
@@ -41,8 +40,10 @@ from ..errors import (
     VisadaptError,
     as_vector,
 )
+from .bounded import bounds
 from .gains import Gains
 from .own_state import OwnState
+from .rank_certificate import certify
 from .robust import Robustness, start_thresholds
 from .stage_records import DA, DJA, JA, POSTURE, StageLayout, stage_options
 from .stage_records import A as FEATURES_A
@@ -76,6 +77,8 @@ class Controller(OwnState):
             (so eqs. 26-27 and the proofs) unchanged; its time derivative enters eq. 23.
         q_rest: rest configuration of the posture term (nq,) (default: neutral).
         backend: "auto", "numba" or "numpy" (module docstring).
+        parameter_set: robust mode: a :class:`~visadapt.adaptation.parameter_sets.KinematicBox`
+            to project the kinematic estimates onto and certify the start over (:mod:`.bounded`).
 
     With ``robust.least_squares`` (2N above the rank of J*^, outside Theorem 1) eq. 22's
     inverse is the damped least-squares one
@@ -96,7 +99,7 @@ class Controller(OwnState):
     def __init__(self, image, dynamics=None, gains: Gains | None = None, *, a_z_hat, a_zperp_hat,
                  a_d_hat=None, robust: Robustness | None = None, strict: bool = False,
                  rank_threshold: float = 1e-6, posture_gain: float = 0.0, q_rest=None,
-                 backend: str = "auto"):
+                 backend: str = "auto", parameter_set=None):
         self.image = image
         robot = image.robot
         self._model = robot.model
@@ -155,22 +158,19 @@ class Controller(OwnState):
         self._no_optional = absent()
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
         self._base_key, self._base = _UNSET, None
-        self._project = projector(robust, self.dynamics, self.gain_matrices.Gamma_d, self._sl_d, self.backend)
+        self.parameter_set, self.leak_kinematic, self._leak_dynamic, self._project = bounds(self, parameter_set)
         self.reset()
         if self.backend == "numba":
             self._warm_up()
 
     def _warm_up(self) -> None:
-        """Compile the kernels (or load them from Numba's cache) now, not in a control loop:
-        one step on dummy inputs of the run-time types. Compilation precedes execution, so a
-        fault of the dummy step itself (singular J*^ at the neutral pose) does not matter;
-        the step changes nothing."""
+        """Compile the kernels (or load them from Numba's cache) now, not in a control loop: one
+        step on dummy inputs (a fault of the step itself does not matter; it changes nothing)."""
         q, x = pin.neutral(self._model), np.full(2 * self.N, 1.0)
         state = self.initial_state()._replace(started=True)
         strict, self.strict = self.strict, False
         try:
-            self._evaluate_state(state, 0.0, q, np.zeros(self.n), x, x * 0.0, x * 0.5, x * 0.0,
-                                 x * 0.0)
+            self._evaluate_state(state, 0.0, q, np.zeros(self.n), x, 0 * x, 0.5 * x, 0 * x, 0 * x)
         except (np.linalg.LinAlgError, VisadaptError):
             pass
         finally:
@@ -194,13 +194,13 @@ class Controller(OwnState):
             return ControllerState(est, 0.0, False, None, None, None)
         if self.least_squares:
             return ControllerState(est, 0.0, True, (0.0, 0.0), None, None)
-        return ControllerState(est, 0.0, True, rb.thresholds(0.0), rb.rank_loss_threshold(0.0),
-                               None)
+        return ControllerState(est, 0.0, True, rb.thresholds(0.0), rb.rank_loss_threshold(0.0), None)
 
     def begin(self, t: float = 0.0, *, q, x, x_d, state: ControllerState | None = None
               ) -> ControllerState:
         """The started state: t0 = t [s] and, in robust mode, the thresholds relative to
-        sigma_min(J*^(q, x, x_d)) at the state's estimates (default :meth:`initial_state`).
+        sigma_min(J*^(q, x, x_d)) at the state's estimates (default :meth:`initial_state`) and,
+        with a parameter set, its rank certificate (else :class:`~visadapt.errors.UncertifiedStart`).
 
         Args:
             t: start time [s] (the gain ramp runs on t - t0).
@@ -217,6 +217,8 @@ class Controller(OwnState):
             # tall one, more image rows than joints, is least squares: outside Theorem 1)
             thresholds, rank_loss = start_thresholds(
                 self.robust, self.image_jacobian(q, x, x_d, state.estimates), 2 * self.N <= self.n)
+            if self.parameter_set is not None:  # UncertifiedStart: refused before any step
+                certify(self, self.parameter_set, (q, x, x_d), rank_loss)
         return state._replace(t0=float(t), started=True, thresholds=thresholds,
                               rank_loss=rank_loss, noise_px=None, project=self._project)
 
@@ -263,15 +265,14 @@ class Controller(OwnState):
         return StageLayout(arrays, indptr, indices, outputs, (*features, posture))
 
     def _dynamic_constants(self, state: ControllerState):
-        """The constant arguments of :func:`~visadapt.laws.torque.dynamic_stage` after its
-        outputs (None for eq. 39)."""
+        """The constant arguments of :func:`~visadapt.laws.torque.dynamic_stage` (None: eq. 39)."""
         if not self.uses_dynamics:
             return None
         robust = self.robust is not None and state.thresholds is not None
         gm, a0 = self.gain_matrices, self.initial_estimates
         return dynamic_constants(self.dynamics.assembly, a0[self._sl_d], gm.K, gm.K1, gm.Gamma_d,
                                  self.torque_law, self._damp_null_space,
-                                 float(self.robust.sigma_mod) if robust else 0.0)
+                                 self._leak_dynamic if robust else (0.0, 0.0))
 
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):

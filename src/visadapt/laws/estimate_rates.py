@@ -18,7 +18,8 @@ from .._numerics.jit import kernel
 
 # mv/vm/mm: hand loops when compiled (Numba's @ measured ~15 % slower per Panda step)
 from .._numerics.linalg import dot, mv, vm
-from ..adaptation.modifications import add_leak, dead_zone_factor, normalisation
+from ..adaptation.leakage import add_switching_leak
+from ..adaptation.modifications import dead_zone_factor, normalisation
 from .image_model import image_jacobian, weight_rates
 from .robust import guard_factor
 
@@ -37,18 +38,21 @@ def kinematic_rates(Y_star, Y_perp, error, Gamma_z, Gamma_perp):
 
 
 @kernel
-def robust_kinematic_rates(rates, regressors, error, ramp, estimates, initial, measures,
+def robust_kinematic_rates(rates, regressors, error, ramp, estimates, leak, measures,
                            smallest, model):
     """Robust mode on the kinematic rates (:mod:`visadapt.laws.robust`), in order: gain ramp
-    x dead zone, normalised gradient, sigma-modification, rank guard.
+    x dead zone, normalised gradient, switching-sigma leakage, rank guard.
 
     Args:
         rates: ``(da_z, da_perp)`` of :func:`kinematic_rates` (updated in place).
         regressors: ``(Y_z*, Y_perp)``; error: Delta x (2N,) [px].
         ramp: the gain ramp's factor in [eps, 1].
-        estimates, initial: ``(a_z, a_perp)`` now and at the start (sigma-modification).
-        measures: ``(y_ref_z, y_ref_perp, sigma_mod [1/s], dead_zone [px], guard_sigma,
-            damping_sigma [px m/rad])`` (0: that measure off).
+        estimates: ``(a_z, a_perp)`` now.
+        leak: ``((a_z0, a_perp0), (Gamma_z, Gamma_perp), (sigma0 [1/s], M0_z, M0_perp))``:
+            the switching-sigma leakage towards the initial estimates
+            (:func:`~visadapt.adaptation.leakage.add_switching_leak`; radius 0: off).
+        measures: ``(y_ref_z, y_ref_perp, dead_zone [px], guard_sigma, damping_sigma
+            [px m/rad])`` (0: that measure off).
         smallest: ``(sigma_min(J*^), u_min, v_min)``, its singular pair.
         model: ``(JA, Ez, bz_row, Ep, mid)`` of :mod:`visadapt.laws.image_model` (the rank
             guard's d sigma / dt).
@@ -58,13 +62,14 @@ def robust_kinematic_rates(rates, regressors, error, ramp, estimates, initial, m
     """
     da_z, da_perp = rates
     Y_star, Y_perp = regressors
-    y_ref_z, y_ref_perp, sigma_mod, dead_zone, guard_sigma, damping_sigma = measures
+    y_ref_z, y_ref_perp, dead_zone, guard_sigma, damping_sigma = measures
+    (a_z0, a_perp0), (Gamma_z, Gamma_perp), (sigma0, radius_z, radius_perp) = leak
     sigma, u_min, v_min = smallest
     f = ramp * dead_zone_factor(math.sqrt(dot(error, error)), dead_zone)
     da_z *= f * normalisation(Y_star, y_ref_z)
-    add_leak(da_z, estimates[0], initial[0], sigma_mod)
+    add_switching_leak(da_z, estimates[0], a_z0, Gamma_z, radius_z, sigma0)
     da_perp *= f * normalisation(Y_perp, y_ref_perp)
-    add_leak(da_perp, estimates[1], initial[1], sigma_mod)
+    add_switching_leak(da_perp, estimates[1], a_perp0, Gamma_perp, radius_perp, sigma0)
     if guard_sigma > 0.0 and sigma < guard_sigma:  # d sigma / dt due to the rates alone
         JA, Ez, bz_row, Ep, mid = model
         dcz, dcp, _ = weight_rates(Ez, bz_row, Ep, da_z, da_perp)

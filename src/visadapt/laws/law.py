@@ -63,6 +63,9 @@ from .stage_records import (
     JA,
     JACOBIAN,
     LAM_MAX,
+    LEAK_RADIUS_PERP,
+    LEAK_RADIUS_Z,
+    LEAK_RATE,
     LS_DAMPING,
     LS_RCOND,
     N_ENTRIES,
@@ -72,7 +75,6 @@ from .stage_records import (
     RATES,
     RCOND,
     ROBUST,
-    SIGMA_MOD,
     SPLIT_GRAVITY,
     TORQUE,
     VALUES,
@@ -144,12 +146,14 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     da_z, da_perp = kinematic_rates(Y_star, Y_perp, error, unpack2(consts, table, GAMMA_Z),
                                     unpack2(consts, table, GAMMA_PERP))
     if options[ROBUST] != 0.0:
-        measures = (options[Y_REF_Z], options[Y_REF_PERP], options[SIGMA_MOD], options[DEAD_ZONE],
+        measures = (options[Y_REF_Z], options[Y_REF_PERP], options[DEAD_ZONE],
                     options[GUARD_SIGMA], options[DAMPING_SIGMA])
+        leak = ((unpack1(consts, table, A_Z0), unpack1(consts, table, A_PERP0)),
+                (unpack2(consts, table, GAMMA_Z), unpack2(consts, table, GAMMA_PERP)),
+                (options[LEAK_RATE], options[LEAK_RADIUS_Z], options[LEAK_RADIUS_PERP]))
         da_z, da_perp = robust_kinematic_rates(
             (da_z, da_perp), (Y_star, Y_perp), error,
-            gain_ramp(t, options[RAMP_TAU], options[RAMP_EPS]), (a_z, a_perp),
-            (unpack1(consts, table, A_Z0), unpack1(consts, table, A_PERP0)), measures,
+            gain_ramp(t, options[RAMP_TAU], options[RAMP_EPS]), (a_z, a_perp), leak, measures,
             (sigma, u_lam, v_lam), (JA_, Ez, bz_row, Ep, mid))
     J_out[:] = J
     unpack1(out, table, DQ_R)[:] = dq_r

@@ -16,7 +16,9 @@ which step of Theorem 1's argument the measure keeps or leaves):
 * normalised gradient (``y_ref_z``, ``y_ref_perp``): leaves the V2 cross-term cancellation
   (up to the factor);
 * null-space damping (``null_space_damping``): keeps V1-dot <= 0;
-* sigma-modification, dead zone (``sigma_mod``, ``dead_zone``): a residual set, not 0;
+* switching-sigma leakage (``leakage``): keeps V-dot <= 0 (zero inside the radius of the set
+  the truth lies in, :mod:`visadapt.adaptation.leakage`);
+* dead zone (``dead_zone``): a residual set, not 0;
 * least-squares reference (``least_squares``, for 2N above the rank of J*^): outside
   Theorem 1 (which assumes full row rank).
 
@@ -59,7 +61,10 @@ class Robustness:
         damping_max: lambda at sigma = 0, as a fraction of the damping threshold.
         guard_sigma: sigma below which the rank guard acts (None: ``guard_rel`` x initial).
         guard_rel: see guard_sigma.
-        sigma_mod: leakage rate of sigma-modification [1/s] (0: off).
+        leakage: switching-sigma leakage towards the initial estimates, zero inside the
+            radius of the set the truth lies in (:mod:`visadapt.adaptation.leakage`: the
+            declared parameter box for a_z, a_z_perp, the physical bounds for a_d; no set, no
+            leakage), sigma0 = the image gain alpha [1/s] beyond twice the radius.
         dead_zone: image-error norm below which adaptation stops [px] (0: off).
         y_ref_z, y_ref_perp: reference norms |Y_z*|_F, |Y_perp|_F of the normalised gradient
             (None: off); :func:`visadapt.laws.tuning.scaled_gains` reports them.
@@ -83,7 +88,7 @@ class Robustness:
     damping_max: float = 1.0
     guard_sigma: float | None = None
     guard_rel: float = 0.3
-    sigma_mod: float = 0.0
+    leakage: bool = True
     dead_zone: float = 0.0
     y_ref_z: float | None = None
     y_ref_perp: float | None = None
@@ -97,8 +102,7 @@ class Robustness:
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
-        for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "sigma_mod",
-                     "dead_zone",
+        for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "dead_zone",
                      "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
@@ -115,7 +119,7 @@ class Robustness:
                 raise InvalidGain(name, f"must be in (0, 1), got {getattr(self, name)!r}")
         if not 0.0 < float(self.ramp_eps) <= 1.0:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
-        for name in ("null_space_damping", "least_squares"):
+        for name in ("null_space_damping", "least_squares", "leakage"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
 

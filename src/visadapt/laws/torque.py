@@ -7,8 +7,8 @@ after the Pinocchio torque regressors.
 
 Proof: eqs. 28-29 / 35-36 are what makes V1-dot <= 0 in Theorem 1 (the dynamic adaptation
 cancels the parameter error term); the null-space damping keeps V1-dot <= 0 (its D is
-positive semidefinite); sigma-modification leaves a residual set instead of V1-dot <= 0
-(``docs/robust.md``).
+positive semidefinite); the switching-sigma leakage keeps V1-dot <= 0 (its radius contains the
+truth, :mod:`visadapt.adaptation.leakage`; ``docs/robust.md``).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from .._numerics.jit import kernel
 
 # mv/vm/mm: hand loops when compiled (Numba's @ measured ~15 % slower per Panda step)
 from .._numerics.linalg import mm, mv, pack, solve_small, unpack1, unpack2, vm
-from ..adaptation.modifications import add_leak
+from ..adaptation.leakage import add_switching_leak
 from ..regressors.slotine_li import regressor_products
 
 #: torque-law identifiers of :func:`dynamic_stage`
@@ -27,21 +27,23 @@ INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
 
 #: entries of the packed constant arrays of :func:`dynamic_stage` (:func:`dynamic_constants`)
 DS_T, DS_PI0, DS_A_D0, DS_K, DS_K1, DS_GAMMA_D = range(6)
-#: entries of its options vector: the torque law, the null-space damping, sigma-modification [1/s]
-OPT_TORQUE_LAW, OPT_DAMP_NULL_SPACE, OPT_SIGMA_MOD = range(3)
+#: entries of its options vector: the torque law, the null-space damping, the leakage's sigma0
+#: [1/s] and radius M0
+OPT_TORQUE_LAW, OPT_DAMP_NULL_SPACE, OPT_LEAK_RATE, OPT_LEAK_RADIUS = range(4)
 
 
 def dynamic_constants(assembly, a_d0, K, K1, Gamma_d, torque_law: int, damp_null_space: int = 0,
-                      sigma_mod: float = 0.0) -> tuple:
+                      leak: tuple = (0.0, 0.0)) -> tuple:
     """The constant arguments of :func:`dynamic_stage` after ``rates_out``:
     ``(split, coordinates, kept, consts, layout, options)`` from the dynamic regressor's
     ``assembly`` ``(split, coordinates, kept, T, pi0)``, the initial estimate a_d0
-    (sigma-modification) and the gains K, K1, Gamma_d (packed, ``DS_*`` order), and the
+    (the leakage's centre) and the gains K, K1, Gamma_d (packed, ``DS_*`` order), and the
     options vector (``OPT_*``: the torque law, :data:`INVERSE_JACOBIAN` or
     :data:`TRANSPOSE_JACOBIAN`; the null-space damping, off, on or
-    :data:`NULL_SPACE_RANK_REVEALING`; sigma_mod [1/s])."""
+    :data:`NULL_SPACE_RANK_REVEALING`; ``leak = (sigma0 [1/s], M0)`` of the switching-sigma
+    leakage, :func:`~visadapt.adaptation.leakage.add_switching_leak`, M0 = 0: off)."""
     split, coordinates, kept, T, pi0 = assembly
-    options = np.array([torque_law, int(damp_null_space), sigma_mod], dtype=float)
+    options = np.array([torque_law, int(damp_null_space), leak[0], leak[1]], dtype=float)
     return (split, coordinates, kept, *pack(T, pi0, a_d0, K, K1, Gamma_d), options)
 
 
@@ -109,7 +111,7 @@ def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, split, co
         \\dot{\\hat a}_d = -\\Gamma_d Y_d^T s
 
     Y_d comes from the Pinocchio regressors (:mod:`visadapt.regressors.slotine_li`), plus the
-    known torque of user coordinates with an offset; sigma-modification when ``sigma_mod > 0``;
+    known torque of user coordinates with an offset; the switching-sigma leakage outside its radius;
     ``mu`` regularises the null-space damping (:func:`null_space_damping`). ``estimates``
     and ``rates_out`` are the whole vectors ``[a_d, ...]``: this reads a_d (p,) and writes
     tau (n,) [N m] into ``tau_out`` and da_d into ``rates_out[:p]``; the controller's
@@ -124,4 +126,4 @@ def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, split, co
     torque_law, damp_null_space = int(options[OPT_TORQUE_LAW]), int(options[OPT_DAMP_NULL_SPACE])
     tau_out[:] = feedback(torque_law, s, J, K, K1, damp_null_space, mu) + Ya  # eqs. 28 / 35
     rates[:] = -mv(Gamma_d, Yts)  # eqs. 29 / 36: -Gamma_d Y_d^T s
-    add_leak(rates, a_d, a_d0, options[OPT_SIGMA_MOD])
+    add_switching_leak(rates, a_d, a_d0, Gamma_d, options[OPT_LEAK_RADIUS], options[OPT_LEAK_RATE])

@@ -242,6 +242,26 @@ class ImageRegressor:
         mono = p[self._order_j] * t[self._order_m]
         return self._fold_z @ mono, self._fold_p @ mono
 
+    def base_value_box(self, p_box, t_box):
+        """Intervals containing (a_z, a_z_perp) for every camera unknown p in ``p_box`` and
+        kinematic unknown t in ``t_box`` (each ``(lo, hi)``): interval arithmetic, exact for
+        each monomial ``p_j t_m`` (a product of two independent intervals) and an outer bound
+        for the folded sums ``fold @ monomials`` (midpoint ``fold @ c``, radius ``|fold| @ r``).
+
+        Returns:
+            ``((z_lo, z_hi), (perp_lo, perp_hi))``."""
+        p_lo, p_hi = (np.concatenate([[1.0], np.asarray(v, dtype=float)]) for v in p_box)
+        t_lo, t_hi = (np.concatenate([[1.0], np.asarray(v, dtype=float)]) for v in t_box)
+        if p_lo.size != self.camera.size + 1 or t_lo.size != self.kinematics.size + 1:
+            raise InvalidParameterization(
+                f"expected {self.camera.size} camera and {self.kinematics.size} kinematic intervals")
+        a, b = (p_lo[self._order_j], p_hi[self._order_j]), (t_lo[self._order_m], t_hi[self._order_m])
+        ends = np.array([a[0] * b[0], a[0] * b[1], a[1] * b[0], a[1] * b[1]])
+        c, r = 0.5 * (ends.max(0) + ends.min(0)), 0.5 * (ends.max(0) - ends.min(0))
+        z_c, z_r = self._fold_z @ c, np.abs(self._fold_z) @ r
+        p_c, p_r = self._fold_p @ c, np.abs(self._fold_p) @ r
+        return (z_c - z_r, z_c + z_r), (p_c - p_r, p_c + p_r)
+
     # -- evaluation ----------------------------------------------------------------------------
     def _cz(self, A, jj, mm):
         return np.einsum("sa,kas->ks", self._d3[jj], A[:, :, mm]) + self._b3[jj] * (mm == 0)

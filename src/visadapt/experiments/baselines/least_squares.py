@@ -105,10 +105,12 @@ class LeastSquaresReference(ReferenceLaw):
             c = m.constants
             a0 = self.initial_estimates
             measures = (float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0),
-                        float(rb.sigma_mod), float(rb.dead_zone), 0.0, 0.0)  # no rank guard
+                        float(rb.dead_zone), 0.0, 0.0)  # no rank guard
+            leak = ((np.ascontiguousarray(a0[:m1]), np.ascontiguousarray(a0[m1:])),
+                    (self.Gamma_z, self.Gamma_perp), (0.0, 0.0, 0.0))  # no parameter set
             da_z, da_perp = m.rates.robust_kinematic_rates(
                 (da_z, da_perp), (Y_star, Y_perp), error, rb.ramp(t - self._t0), (a_z, a_perp),
-                (np.ascontiguousarray(a0[:m1]), np.ascontiguousarray(a0[m1:])), measures,
+                leak, measures,
                 (sigma, np.zeros(2 * self.N), np.zeros(self.n)), (JA, c[0], c[2], c[4], mid))
         return dq_r, np.concatenate([da_z, da_perp]), z_hat, sigma
 

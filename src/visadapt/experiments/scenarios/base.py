@@ -41,6 +41,9 @@ class Scenario:
             used when mode == "robust"; paper mode runs the paper's loop, all off).
         torque_limits: the plant's effort limits as :func:`visadapt.sim.simulate` takes them
             (None: the URDF's where finite).
+        parameter_set: robust mode's box on the kinematic estimates, from the declared
+            tolerances, with the task's poses of the start certificate
+            (:class:`~visadapt.adaptation.parameter_sets.KinematicBox`; None: none).
     """
 
     name: str
@@ -67,6 +70,7 @@ class Scenario:
     robust: Robustness = field(default_factory=Robustness)
     loop: LoopOptions = field(default_factory=LoopOptions.robust)
     torque_limits: np.ndarray | None = None
+    parameter_set: object = None
 
     def with_(self, **changes) -> Scenario:
         """Copy with some fields changed."""
@@ -108,6 +112,8 @@ class Scenario:
         )
         if cls.uses_dynamics:
             kw.update(dynamics=self.dynamics, a_d_hat=self.a_d_hat0)
+        if self.mode == "robust" and self.parameter_set is not None:
+            kw.update(parameter_set=self.parameter_set)
         kw.update(kwargs)
         return cls(self.image, **kw)
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from ...adaptation.parameter_sets import Tolerances, kinematic_box
 from ...camera.pinhole import PinholeCamera
 from ...errors import InputError, InvalidParameterization
 from ...laws import Gains, Robustness
@@ -88,6 +89,7 @@ def arm_scenario(
     gains: Gains | None = None,
     trajectory=None,
     robust: Robustness | None = None,
+    tolerances: Tolerances | None = None,
 ) -> Scenario:
     """A ready scenario for any arm (defaults: generic unknowns, robust mode, 1 kHz control).
 
@@ -110,6 +112,9 @@ def arm_scenario(
         robust: robust-mode options (default :class:`Robustness`, with the least-squares
             reference when 2N exceeds the rank J*^ can have:
             :func:`~visadapt.laws.feature_rank.needs_least_squares`).
+        tolerances: robust mode: how far the truth may be from the (wrong) estimates, the
+            kinematic estimates' box (:func:`declared_parameter_set`); default
+            :meth:`Tolerances.covering` of ``errors``, the set the truth is in.
     """
     if mode not in ("paper", "robust"):
         raise InputError(f"unknown mode '{mode}'; valid: paper, robust")
@@ -121,7 +126,7 @@ def arm_scenario(
     image = image or ImageRegressor(robot, camera_generic(), kinematics_generic(robot))
     dynamics = DynamicRegressor(robot.model, coordinates=errors.coordinates)
     a_z, a_perp = image.coordinates(camera)
-    camera_hat, a_z_hat, a_perp_hat = _kinematic_estimates(robot, camera, image, rng, errors)
+    camera_hat, theta_hat, a_z_hat, a_perp_hat = _kinematic_estimates(robot, camera, image, rng, errors)
     a_d = dynamics.true_parameters(robot.model)
     if errors.dynamics not in ("half", "zero"):
         raise InputError(f"dynamics_estimate must be 'half' or 'zero', got '{errors.dynamics}'")
@@ -130,7 +135,13 @@ def arm_scenario(
     x0 = camera.project(robot.feature_positions(q0)).ravel()
     trajectory, v_typ = _desired_trajectory(robot, camera, q0, x0, duration, radius_px, period,
                                             start_offset_px, trajectory)
-    if mode == "robust":  # the reference starts at the current image point and blends in
+    box = None
+    if mode == "robust":
+        tol = tolerances or Tolerances.covering(errors.intrinsics, errors.position, errors.angle_deg,
+                                                errors.translation)
+        box = declared_parameter_set(robot, image, camera_hat, theta_hat, tol, trajectory, q0,
+                                     min(period, duration))
+        # the reference starts at the current image point and blends in
         trajectory = Blend(x0, trajectory, duration=blend_time(x0, trajectory, v_typ))
     scaled, norms = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ,
                                  control_period=control_period, return_norms=True,
@@ -147,13 +158,42 @@ def arm_scenario(
         gains_by_controller=by_law,
         camera_estimated=camera_hat, duration=duration, control_period=control_period,
         integrator_step=integrator_step, mode=mode, robust=robust, torque_limits=None,
+        parameter_set=box,
     )
 
 
+#: instants of the task (over one period) whose poses the start certificate checks
+CERTIFIED_POSES = 4
+
+
+def declared_parameter_set(robot, image, camera_hat, theta_hat, tolerances: Tolerances, task, q0,
+                           horizon: float):
+    """The kinematic estimates' box for the nominal ``camera_hat`` and translations
+    ``theta_hat`` within ``tolerances`` (:func:`~visadapt.adaptation.parameter_sets.kinematic_box`),
+    with :data:`CERTIFIED_POSES` task poses for the start certificate: at instants over
+    ``horizon`` [s] of the ``task`` trajectory, the configuration where the nominal camera and
+    the URDF see the target (:func:`configuration_for_image` from q0) and the target image.
+    None when the estimates have no nominal camera (a declared structure that cannot hold a
+    wrong pose) or the parameterisation cannot hold the nominal values."""
+    if camera_hat is None:
+        return None
+    try:
+        box = kinematic_box(image, camera_hat, theta_hat, tolerances)
+    except InvalidParameterization:
+        return None
+    poses = []
+    for t in np.linspace(0.0, horizon, CERTIFIED_POSES + 1)[1:]:
+        x_d = np.asarray(task(float(t))[0], dtype=float)
+        q, _ = configuration_for_image(robot, camera_hat, x_d, q0)
+        poses.append((q, x_d))
+    return box.with_poses(poses)
+
+
 def _kinematic_estimates(robot, camera, image, rng, errors: EstimateErrors):
-    """``(estimated camera or None, a_z_hat, a_zperp_hat)``: a wrong camera and wrong link
-    translations in the image regressor's coordinates (a declared structure that cannot hold
-    a wrong pose gets its unknowns perturbed instead, and no estimated camera)."""
+    """``(estimated camera or None, the translations they describe, a_z_hat, a_zperp_hat)``:
+    a wrong camera and wrong link translations in the image regressor's coordinates (a
+    declared structure that cannot hold a wrong pose gets its unknowns perturbed instead, and
+    no estimated camera)."""
     camera_hat = camera.perturbed(rng, errors.intrinsics, errors.position, errors.angle_deg)
     theta = robot_translations(robot)
     theta_hat = perturbed_translations(theta, rng, errors.translation)
@@ -161,10 +201,12 @@ def _kinematic_estimates(robot, camera, image, rng, errors: EstimateErrors):
     t_hat = _estimate(image.kinematics, theta_hat)
     if p_hat is None:  # a declared camera structure cannot hold a wrong pose: perturb its unknowns
         camera_hat = None
-    a_z_hat, a_perp_hat = image.base_values(
-        p_hat if p_hat is not None else _scaled(image.camera.coordinates(camera.H), rng, errors.intrinsics),
-        t_hat if t_hat is not None else _scaled(image.kinematics.coordinates(theta), rng, errors.translation))
-    return camera_hat, a_z_hat, a_perp_hat
+    p_hat = p_hat if p_hat is not None else _scaled(image.camera.coordinates(camera.H), rng,
+                                                     errors.intrinsics)
+    t_hat = t_hat if t_hat is not None else _scaled(image.kinematics.coordinates(theta), rng,
+                                                     errors.translation)
+    a_z_hat, a_perp_hat = image.base_values(p_hat, t_hat)
+    return camera_hat, image.kinematics.value(t_hat), a_z_hat, a_perp_hat
 
 
 def _desired_trajectory(robot, camera, q0, x0, duration, radius_px, period, start_offset_px,
