@@ -225,7 +225,7 @@ def test_inputs_are_keyword_only(scenarios):
 
 
 @pytest.mark.parametrize("field, value", [("ramp_eps", 0.0), ("ramp_eps", 1.5), ("ramp_tau", -1.0),
-                                          ("sigma_mod", float("nan")), ("dead_zone", "abc"),
+                                          ("leakage", 1), ("dead_zone", "abc"),
                                           ("y_ref_z", 0.0), ("damping_sigma", -2.0),
                                           ("null_space_damping", 1)])
 def test_robustness_options_are_validated_naming_the_field(field, value):

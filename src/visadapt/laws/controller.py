@@ -218,7 +218,7 @@ class Controller(OwnState):
             thresholds, rank_loss = start_thresholds(
                 self.robust, self.image_jacobian(q, x, x_d, state.estimates), 2 * self.N <= self.n)
             if self.parameter_set is not None:  # UncertifiedStart: refused before any step
-                certify(self, self.parameter_set, (q, x, x_d), rank_loss)
+                certify(self, self.parameter_set, (q, x, x_d), self.robust.damping_rel, state.estimates)
         return state._replace(t0=float(t), started=True, thresholds=thresholds,
                               rank_loss=rank_loss, noise_px=None, project=self._project)
 

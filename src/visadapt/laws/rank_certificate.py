@@ -9,8 +9,9 @@ the poses being the start (its configuration and ``(x + x_d) / 2``) and the task
 box carries (:meth:`~visadapt.adaptation.parameter_sets.KinematicBox.with_poses`: the
 scenarios give the configurations where the nominal model images the target at instants
 over one period, so the task's image region is covered at those samples). The bound is
-robust mode's rank-loss threshold (:meth:`~visadapt.laws.robust.Robustness.rank_loss_threshold`:
-``damping_rel`` x sigma_min at the start), below which the damped inverse leaves Theorem 1.
+robust mode's relative rank-loss threshold, ``damping_rel`` x sigma_min(J*^) at the start
+with the initial estimates (:meth:`~visadapt.laws.robust.Robustness.rank_loss_threshold`),
+below which the damped inverse treats J*^ as losing rank and leaves Theorem 1.
 Two sets of parameters a, two levels:
 
 1. **Every camera and arm within the declared tolerances** (the box's ``physical`` samples:
@@ -118,14 +119,17 @@ class Certificate(NamedTuple):
         return self.box >= self.bound
 
 
-def certify(controller, box, start, bound: float, seed: int = 0) -> Certificate:
+def certify(controller, box, start, rel: float, estimates=None, seed: int = 0) -> Certificate:
     """Check the certificate (module docstring) at the start pose ``start = (q, x, x_d)`` and
-    the box's task poses.
+    the box's task poses, with the bound ``rel`` x sigma_min(J*^) at the start for the
+    ``estimates`` (default: the controller's own current ones).
 
     Raises:
-        UncertifiedStart: level 1 falls below ``bound`` [px m/rad] at a pose (naming it)."""
+        UncertifiedStart: level 1 falls below the bound [px m/rad] at a pose (naming it)."""
     rng = np.random.default_rng(seed)
     q, x, x_d = start
+    J0 = controller.image_jacobian(q, x, x_d, estimates)
+    bound = float(rel) * float(np.linalg.svd(J0, compute_uv=False)[-1])
     poses = [("the start", q, 0.5 * (np.asarray(x, float) + np.asarray(x_d, float)))]
     poses += [(f"task pose {k + 1} of {len(box.poses)}", qk, mk) for k, (qk, mk) in enumerate(box.poses)]
     centre = 0.5 * (box.lower + box.upper)

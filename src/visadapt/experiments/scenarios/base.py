@@ -112,9 +112,9 @@ class Scenario:
         )
         if cls.uses_dynamics:
             kw.update(dynamics=self.dynamics, a_d_hat=self.a_d_hat0)
-        if self.mode == "robust" and self.parameter_set is not None:
-            kw.update(parameter_set=self.parameter_set)
         kw.update(kwargs)
+        if kw["robust"] is not None and self.parameter_set is not None:
+            kw.setdefault("parameter_set", self.parameter_set)
         return cls(self.image, **kw)
 
 
