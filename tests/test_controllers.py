@@ -12,6 +12,7 @@ import pinocchio as pin
 import pytest
 from conftest import camera_for, robot, step_inputs, user_offset_dynamics
 
+from visadapt.adaptation.parameter_sets import KinematicBox
 from visadapt.errors import InvalidGain, NonFiniteInput, RankDeficientJacobian, ShapeError
 from visadapt.experiments.scenarios.generic import arm_scenario
 from visadapt.experiments.scenarios.paper import paper_scenario
@@ -168,8 +169,16 @@ def flow_difference(ctrl, flow, traj, t, q, dq, h=1e-4):
 EQ23_TOL = 1e-6
 
 
+def leaking_box(s):
+    """A parameter box 0.1 % around the setup's initial kinematic estimates: their leakage
+    radius is far below a 10 % offset, so the switching leakage is fully on there."""
+    r_z, r_p = 1e-3 * np.abs(s.a_z) + 1e-12, 1e-3 * np.abs(s.a_p) + 1e-12
+    return KinematicBox(s.a_z - r_z, s.a_z + r_z, s.a_p - r_p, s.a_p + r_p)
+
+
 @pytest.mark.parametrize("backend", BACKENDS)
-@pytest.mark.parametrize("variant", ["paper-mode", "robust-damped", "posture", "robust-damped-posture"])
+@pytest.mark.parametrize("variant", ["paper-mode", "robust-damped", "posture", "robust-damped-posture",
+                                     "robust-leaking"])
 @pytest.mark.parametrize("law", LAWS, ids=lambda c: c.name)
 @pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s.name)
 def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setup, law, variant,
@@ -194,14 +203,27 @@ def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setu
     if variant.startswith("robust-damped"):
         sigma = make(s, law, backend).step(t, **step_inputs(q, dq, x, dx, s.traj(t))).sigma_min
         rb = Robustness(damping_sigma=1.5 * sigma, damping_max=0.5)
-    ctrl = make(s, law, backend, robust=rb, **posture)
+    bounded = {}
+    if variant == "robust-leaking":  # the switching leakage fully on: a box far inside the estimates' offset
+        rb = Robustness(damping_sigma=0.0, guard_sigma=0.0)
+        bounded = {"parameter_set": leaking_box(s)}
+    ctrl = make(s, law, backend, robust=rb, **posture, **bounded)
     if rb is not None:
         ctrl.start(0.0, q=q, x=x, x_d=s.traj(0.0)[0])
+    if bounded:
+        a = ctrl.estimates.copy()
+        a[ctrl.p:] *= 1.1
+        ctrl.set_estimates(a)
+        plain = make(s, law, backend, robust=rb)
+        plain.start(0.0, q=q, x=x, x_d=s.traj(0.0)[0])
+        plain.set_estimates(a)
+        inputs = step_inputs(q, dq, x, dx, s.traj(t))
+        assert rel(ctrl.step(t, **inputs).rates, plain.step(t, **inputs).rates) > 1e-3  # it leaks
     res, plus, minus, fd = flow_difference(ctrl, flow, s.traj, t, q, dq, h)
     assert res.damped == variant.startswith("robust-damped")
     assert np.abs(res.ddq_r).max() > 1e-3  # a nontrivial reference acceleration
     assert rel(res.ddq_r, fd) < EQ23_TOL, (rel(res.ddq_r, fd), res.ddq_r, fd)
-    if rb is None or posture:
+    if rb is None or posture or bounded:
         return
     d, lam_max = rb.damping_sigma, rb.damping_max * rb.damping_sigma
     lam = lam_of(res.sigma_min, d, lam_max)
