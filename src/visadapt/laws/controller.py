@@ -158,7 +158,7 @@ class Controller(OwnState):
         self._no_optional = absent()
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
         self._base_key, self._base = _UNSET, None
-        self.parameter_set, self.leak_kinematic, self._leak_dynamic, self._project = bounds(self, parameter_set)
+        self.parameter_set, self.leak_kinematic, self.leak_dynamic, self._project = bounds(self, parameter_set)
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -272,7 +272,7 @@ class Controller(OwnState):
         gm, a0 = self.gain_matrices, self.initial_estimates
         return dynamic_constants(self.dynamics.assembly, a0[self._sl_d], gm.K, gm.K1, gm.Gamma_d,
                                  self.torque_law, self._damp_null_space,
-                                 self._leak_dynamic if robust else (0.0, 0.0))
+                                 self.leak_dynamic if robust else (0.0, 0.0))
 
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):
