@@ -37,9 +37,8 @@ def test_the_default_scenario_box_holds_the_truth_the_estimates_and_the_sampled_
 
 
 def test_wrong_estimates_beyond_the_tolerances_leave_the_box():
-    sc = arm_scenario(load_robot("panda"), duration=5.0, errors=EstimateErrors(intrinsics=0.2),
-                      tolerances=Tolerances(focal=0.02, principal_point=0.01, position=0.005,
-                                            angle_deg=0.5, translation=0.01))
+    tight = Tolerances(focal=0.02, principal_point=0.01, position=0.005, angle_deg=0.5, translation=0.01)
+    sc = arm_scenario(load_robot("panda"), duration=5.0, errors=EstimateErrors(tolerances=tight))
     assert sc.parameter_set.contains(sc.a_z_hat0, sc.a_zperp_hat0)  # the box is around them
     assert not sc.parameter_set.contains(sc.a_z, sc.a_zperp)  # the truth is too far
 

@@ -10,7 +10,7 @@ from visadapt.adaptation.leakage import leak_radius
 from visadapt.adaptation.parameter_sets import Tolerances
 from visadapt.errors import UncertifiedStart
 from visadapt.experiments.scenarios.base import run
-from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.generic import EstimateErrors, arm_scenario
 from visadapt.laws.rank_certificate import _sigma, affine_jacobian, certify
 from visadapt.model.robot import load_robot
 
@@ -34,7 +34,7 @@ def test_the_nominal_set_ups_are_certified(arm):
 
 
 def test_a_set_up_it_cannot_certify_is_refused_with_one_typed_line():
-    sc = arm_scenario(load_robot("panda"), duration=5.0, tolerances=LOOSE)
+    sc = arm_scenario(load_robot("panda"), duration=5.0, errors=EstimateErrors(tolerances=LOOSE))
     ctrl = sc.controller("kinematic", backend="numpy")
     q, x, x_d = _start(sc)
     with pytest.raises(UncertifiedStart, match="below the rank-loss bound 16.2") as info:

@@ -146,15 +146,13 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     da_z, da_perp = kinematic_rates(Y_star, Y_perp, error, unpack2(consts, table, GAMMA_Z),
                                     unpack2(consts, table, GAMMA_PERP))
     if options[ROBUST] != 0.0:
-        measures = (options[Y_REF_Z], options[Y_REF_PERP], options[DEAD_ZONE],
-                    options[GUARD_SIGMA], options[DAMPING_SIGMA])
+        radii = (options[LEAK_RATE], options[LEAK_RADIUS_Z], options[LEAK_RADIUS_PERP])
         leak = ((unpack1(consts, table, A_Z0), unpack1(consts, table, A_PERP0)),
-                (unpack2(consts, table, GAMMA_Z), unpack2(consts, table, GAMMA_PERP)),
-                (options[LEAK_RATE], options[LEAK_RADIUS_Z], options[LEAK_RADIUS_PERP]))
+                (unpack2(consts, table, GAMMA_Z), unpack2(consts, table, GAMMA_PERP)), radii)
         da_z, da_perp = robust_kinematic_rates(
-            (da_z, da_perp), (Y_star, Y_perp), error,
-            gain_ramp(t, options[RAMP_TAU], options[RAMP_EPS]), (a_z, a_perp), leak, measures,
-            (sigma, u_lam, v_lam), (JA_, Ez, bz_row, Ep, mid))
+            (da_z, da_perp), (Y_star, Y_perp), error, gain_ramp(t, options[RAMP_TAU], options[RAMP_EPS]),
+            (a_z, a_perp), leak, (options[Y_REF_Z], options[Y_REF_PERP], options[DEAD_ZONE], options[GUARD_SIGMA],
+                                  options[DAMPING_SIGMA]), (sigma, u_lam, v_lam), (JA_, Ez, bz_row, Ep, mid))
     J_out[:] = J
     unpack1(out, table, DQ_R)[:] = dq_r
     unpack1(out, table, S)[:] = dq - dq_r

@@ -62,6 +62,9 @@ class EstimateErrors:
             per body; robust mode's torque laws then keep them physically consistent,
             :mod:`visadapt.adaptation.consistency`, with Gamma_d sized over
             :func:`~visadapt.laws.tuning.sizing_configurations`, not at the start pose).
+        tolerances: what robust mode declares the truth's distance from these estimates to be
+            (:class:`~visadapt.adaptation.parameter_sets.Tolerances`, the kinematic
+            estimates' box); None: :meth:`declared`'s default, the set the truth is in.
     """
 
     intrinsics: float = 0.2
@@ -70,6 +73,13 @@ class EstimateErrors:
     translation: float = 0.1
     dynamics: str = "half"
     coordinates: str = "base"
+    tolerances: Tolerances | None = None
+
+    def declared(self) -> Tolerances:
+        """The tolerances robust mode declares: ``tolerances``, or
+        :meth:`Tolerances.covering` these errors (the smallest set the truth is in)."""
+        return self.tolerances or Tolerances.covering(self.intrinsics, self.position,
+                                                      self.angle_deg, self.translation)
 
 
 def arm_scenario(
@@ -89,7 +99,6 @@ def arm_scenario(
     gains: Gains | None = None,
     trajectory=None,
     robust: Robustness | None = None,
-    tolerances: Tolerances | None = None,
 ) -> Scenario:
     """A ready scenario for any arm (defaults: generic unknowns, robust mode, 1 kHz control).
 
@@ -100,7 +109,8 @@ def arm_scenario(
         radius_px, period: the desired circle around the start image point [px, s].
         start_offset_px: initial image error: the circle's start is this far from x(q0)
             (default: the radius, i.e. the circle is centred on x(q0)).
-        errors: how wrong the initial estimates are (:class:`EstimateErrors`).
+        errors: how wrong the initial estimates are (:class:`EstimateErrors`; robust mode
+            bounds them by its declared tolerances' box, :func:`declared_parameter_set`).
         image: an :class:`ImageRegressor` (default generic camera x generic kinematics).
         gains: override the scaled gains.
         trajectory: a desired trajectory ``t -> (x_d, dx_d, ddx_d)`` instead of the default
@@ -111,11 +121,7 @@ def arm_scenario(
             A target with a ``joint_speed`` [rad/s] bounds Gamma_d per joint at it too.
         robust: robust-mode options (default :class:`Robustness`, with the least-squares
             reference when 2N exceeds the rank J*^ can have:
-            :func:`~visadapt.laws.feature_rank.needs_least_squares`).
-        tolerances: robust mode: how far the truth may be from the (wrong) estimates, the
-            kinematic estimates' box (:func:`declared_parameter_set`); default
-            :meth:`Tolerances.covering` of ``errors``, the set the truth is in.
-    """
+            :func:`~visadapt.laws.feature_rank.needs_least_squares`).    """
     if mode not in ("paper", "robust"):
         raise InputError(f"unknown mode '{mode}'; valid: paper, robust")
     rng = np.random.default_rng(seed)
@@ -135,13 +141,9 @@ def arm_scenario(
     x0 = camera.project(robot.feature_positions(q0)).ravel()
     trajectory, v_typ = _desired_trajectory(robot, camera, q0, x0, duration, radius_px, period,
                                             start_offset_px, trajectory)
-    box = None
-    if mode == "robust":
-        tol = tolerances or Tolerances.covering(errors.intrinsics, errors.position, errors.angle_deg,
-                                                errors.translation)
-        box = declared_parameter_set(robot, image, camera_hat, theta_hat, tol, trajectory, q0,
-                                     min(period, duration))
-        # the reference starts at the current image point and blends in
+    box = (declared_parameter_set(robot, image, camera_hat, theta_hat, errors.declared(), trajectory,
+                                  q0, min(period, duration)) if mode == "robust" else None)
+    if mode == "robust":  # the reference starts at the current image point and blends in
         trajectory = Blend(x0, trajectory, duration=blend_time(x0, trajectory, v_typ))
     scaled, norms = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ,
                                  control_period=control_period, return_norms=True,
