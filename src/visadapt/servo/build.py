@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..adaptation.parameter_sets import Tolerances, kinematic_box
 from ..errors import InputError, ShapeError
 from ..laws import CONTROLLERS, Gains, Robustness
 from ..laws.feature_rank import check_paper_law, needs_least_squares
@@ -93,12 +94,17 @@ class LawSetup:
 
     @classmethod
     def nominal(cls, robot, camera, kind: str, mode: str = "robust", a_d_hat=None,
-                **options) -> LawSetup:
+                tolerances: Tolerances | None = None, **options) -> LawSetup:
         """Generic unknowns, estimates from ``camera`` (the nominal guess) and the URDF.
 
         Args:
             a_d_hat: the dynamic estimate (default: the URDF's inertias, in the base
                 parameters of Pinocchio's torque regressor).
+            tolerances: robust mode: how far the true camera and arm may be from ``camera``
+                and the URDF (:class:`~visadapt.adaptation.parameter_sets.Tolerances`, default
+                ``Tolerances()``); the kinematic estimates are kept in the box they imply and
+                the start is certified over them (at the start pose: the task's poses need a
+                model of the target, which the servo loop does not have).
             options: further :class:`LawSetup` fields (``gains``, ``robust``, ``loop``,
                 ``blend``, ``typical_speed``) or controller arguments.
         """
@@ -110,6 +116,8 @@ class LawSetup:
             a_d_hat = dynamics.true_parameters(robot.model)
         fields_ = {k: options.pop(k) for k in ("gains", "robust", "loop", "blend", "typical_speed")
                    if k in options}
+        if mode == "robust":
+            options.setdefault("parameter_set", kinematic_box(image, camera, None, tolerances))
         return cls(kind, mode, image, dynamics, a_z, a_perp, np.asarray(a_d_hat, float),
                    options=options, **fields_)
 
@@ -118,9 +126,11 @@ class LawSetup:
         """A scenario's regressors, initial estimates, gains, robust options and loop; its
         trajectory is already blended (``blend=False``)."""
         _check_kind(kind, scenario.mode)
+        bounded = scenario.mode == "robust" and scenario.parameter_set is not None
         return cls(kind, scenario.mode, scenario.image, scenario.dynamics, scenario.a_z_hat0,
                    scenario.a_zperp_hat0, scenario.a_d_hat0, gains=scenario.gains_for(kind),
-                   robust=scenario.robust, loop=scenario.loop, blend=False)
+                   robust=scenario.robust, loop=scenario.loop, blend=False,
+                   options={"parameter_set": scenario.parameter_set} if bounded else {})
 
     def check(self, robot, kind: str, mode: str) -> None:
         """The setup is for ``robot``, law ``kind`` and ``mode``."""
