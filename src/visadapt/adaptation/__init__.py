@@ -1,3 +1,5 @@
 """How the estimates adapt beyond the paper's rates: the rate modifications of robust mode
-(:mod:`.modifications`: gain ramp, normalised gradient, dead zone, leakage), pure kernels the
-laws (:mod:`visadapt.laws`) call."""
+(:mod:`.modifications`: gain ramp, normalised gradient, dead zone; :mod:`.leakage`:
+switching-sigma leakage), the sets the estimates are projected onto (:mod:`.parameter_sets`:
+the camera and kinematic box of the declared tolerances; :mod:`.consistency`: physically
+consistent dynamic parameters), pure kernels the laws (:mod:`visadapt.laws`) call."""
