@@ -1,13 +1,16 @@
-"""Switching-sigma leakage (visadapt.adaptation.leakage): zero inside the radius, active outside,
-V-dot <= 0 whenever the truth is within the radius, and radii that hold the truth."""
+"""Switching-sigma leakage (visadapt.adaptation.leakage): zero inside the set, active outside,
+V-dot <= 0 whenever the truth is in the set, and sets that hold the truth."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from visadapt.adaptation.leakage import add_switching_leak, leak_radius, switching_factor
+from visadapt.adaptation.leakage import add_switching_leak, leak_set, switching_factor
 from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.paper import paper_scenario
 from visadapt.model.robot import load_robot
 
 
@@ -19,76 +22,80 @@ def test_switching_factor_is_zero_inside_linear_then_one():
     assert abs(switching_factor(1.0 + eps)) < 1e-8 and abs(switching_factor(2.0 - eps) - 1.0) < 1e-8
 
 
-def _setup(seed=0, m=6):
+def _box(seed=0, m=6):
     rng = np.random.default_rng(seed)
-    Gamma = np.diag(rng.uniform(0.1, 10.0, m))
-    a0 = rng.normal(size=m)
-    return rng, Gamma, a0
+    lo = rng.normal(size=m)
+    return rng, lo, lo + rng.uniform(0.5, 2.0, m)
 
 
-def _norm(e, Gamma):
-    return float(np.sqrt(np.sum(e * e / np.diag(Gamma))))
-
-
-def test_no_leak_inside_the_radius_and_the_full_leak_beyond_twice_it():
-    rng, Gamma, a0 = _setup()
-    radius = 2.0
-    inside = a0 + rng.normal(size=a0.size)
-    inside = a0 + (inside - a0) * (0.99 * radius / _norm(inside - a0, Gamma))
-    out = rng.normal(size=a0.size)
+def test_no_leak_inside_the_set_and_the_full_leak_beyond_twice_it():
+    rng, lo, hi = _box()
+    s = leak_set(lo, hi)
+    inside = lo + (hi - lo) * rng.uniform(size=lo.size)
+    out = rng.normal(size=lo.size)
     before = out.copy()
-    assert add_switching_leak(out, inside, a0, Gamma, radius, 3.0) == 0.0
+    assert add_switching_leak(out, inside, s, 3.0) == 0.0
     assert np.array_equal(out, before)  # the published rate, bit for bit
-    far = a0 + (inside - a0) * 3.0  # |e| = 2.97 radius: sigma_s = sigma0
+    far = s[0] + 3.0 * s[1] * np.sign(rng.normal(size=lo.size))  # every |e_i| = 3 r_i
     out = before.copy()
-    assert add_switching_leak(out, far, a0, Gamma, radius, 3.0) == 3.0
-    np.testing.assert_allclose(out, before - 3.0 * (far - a0), rtol=1e-14)
+    assert add_switching_leak(out, far, s, 3.0) == 3.0
+    np.testing.assert_allclose(out, before - 3.0 * (far - s[0]), rtol=1e-14)
+    one = inside.copy()
+    one[2] = hi[2] + 0.25 * (hi[2] - lo[2])  # one coordinate out: |e| = 1.5 r, halfway to 2 r
     out = before.copy()
-    assert add_switching_leak(out, far, a0, Gamma, 0.0, 3.0) == 0.0  # no set: off
+    assert add_switching_leak(out, one, s, 2.0) == pytest.approx(1.0)
+    assert np.array_equal(np.delete(out, 2), np.delete(before, 2))  # only that one leaks
+    out = before.copy()
+    assert add_switching_leak(out, far, s, 0.0) == 0.0 and np.array_equal(out, before)  # off
+    out = before.copy()  # no set (infinite half-widths): no leak
+    assert add_switching_leak(out, far, np.stack([s[0], np.full(lo.size, np.inf)]), 3.0) == 0.0
     assert np.array_equal(out, before)
 
 
-def test_the_leak_never_increases_v_when_the_truth_is_within_the_radius():
-    """V = 1/2 Da^T Gamma^-1 Da gains -sigma_s Da^T Gamma^-1 (a - a0) <= 0 (to 1e-9)."""
-    rng, Gamma, a0 = _setup(1)
-    radius = 1.5
+def test_the_leak_never_increases_v_when_the_truth_is_in_the_set():
+    """V = 1/2 Da^T Gamma^-1 Da gains sum_i Da_i leak_i / Gamma_ii <= 0 (to 1e-9), diagonal Gamma."""
+    rng, lo, hi = _box(1)
+    s = leak_set(lo, hi)
+    g = rng.uniform(0.1, 10.0, lo.size)
     for _ in range(500):
-        d = rng.normal(size=a0.size)
-        truth = a0 + d * (radius * rng.uniform() / _norm(d, Gamma))
-        a = a0 + rng.normal(size=a0.size) * rng.uniform(0.1, 5.0)
-        leak = np.zeros(a0.size)
-        add_switching_leak(leak, a, a0, Gamma, radius, 2.0)
-        dv = (a - truth) @ (leak / np.diag(Gamma))
+        truth = lo + (hi - lo) * rng.uniform(size=lo.size)
+        a = s[0] + s[1] * rng.normal(size=lo.size) * rng.uniform(0.1, 5.0)
+        leak = np.zeros(lo.size)
+        add_switching_leak(leak, a, s, 2.0)
+        dv = np.sum((a - truth) * leak / g)
         assert dv <= 1e-9 * max(1.0, abs(dv))
 
 
-def test_the_leak_can_increase_v_when_the_radius_is_too_small_for_the_truth():
-    """The condition is needed: a truth outside the radius is pulled away from."""
-    _, Gamma, a0 = _setup(2)
-    truth = a0 + 10.0
-    a = a0 + 9.0  # between a0 and the truth, beyond twice the radius
-    leak = np.zeros(a0.size)
-    add_switching_leak(leak, a, a0, Gamma, 0.1, 1.0)
-    assert (a - truth) @ (leak / np.diag(Gamma)) > 0.0
+def test_the_leak_can_increase_v_when_the_truth_is_outside_the_set():
+    """The condition is needed: a truth outside the set is pulled away from."""
+    _, lo, hi = _box(2)
+    s = leak_set(lo, hi)
+    truth = hi + 10.0 * (hi - lo)
+    a = hi + 5.0 * (hi - lo)  # between the set and the truth, beyond twice the set
+    leak = np.zeros(lo.size)
+    add_switching_leak(leak, a, s, 1.0)
+    assert np.sum((a - truth) * leak) > 0.0
 
 
-def test_controller_radii_hold_the_truth_kinematic_and_dynamic():
-    sc = arm_scenario(load_robot("panda"), duration=5.0)
+@pytest.mark.parametrize("case", ["panda", "paper"])
+def test_controller_sets_hold_the_truth_kinematic_and_dynamic(case):
+    if case == "panda":
+        sc = arm_scenario(load_robot("panda"), duration=5.0)
+    else:  # the paper's user coordinates: bounded through T^+ (pi - pi0); no declared box
+        sc = paper_scenario(duration=5.0).with_(mode="robust")
     ctrl = sc.controller("inverse-jacobian", backend="numpy")
-    gm = ctrl.gain_matrices
-    sigma0, r_z, r_p = ctrl.leak_kinematic
-    assert sigma0 == gm.alpha
-    assert _norm(sc.a_z - sc.a_z_hat0, gm.Gamma_z) <= r_z
-    assert _norm(sc.a_zperp - sc.a_zperp_hat0, gm.Gamma_perp) <= r_p
-    s_d, r_d = ctrl.leak_dynamic
-    assert s_d == gm.alpha and _norm(sc.a_d - sc.a_d_hat0, gm.Gamma_d) <= r_d
-    box = sc.parameter_set
-    assert leak_radius(box.lo_z, box.hi_z, sc.a_z_hat0, gm.Gamma_z) == r_z
+    assert ctrl.leak_rate == ctrl.gain_matrices.alpha
+    for s, truth in zip(ctrl.leak_sets, (sc.a_d, sc.a_z, sc.a_zperp), strict=True):
+        assert np.all(np.abs(truth - s[0]) <= s[1])
+    assert np.all(np.isfinite(ctrl.leak_sets[0][1]))  # a bound on every dynamic estimate
+    if case == "panda":
+        box = sc.parameter_set
+        np.testing.assert_allclose(ctrl.leak_sets[1], leak_set(box.lo_z, box.hi_z))
+    else:
+        assert np.all(np.isinf(ctrl.leak_sets[1][1]))  # no declared box: no kinematic leak
 
 
 def test_the_leakage_switch_turns_it_off():
-    from dataclasses import replace
-
     sc = arm_scenario(load_robot("panda"), duration=5.0)
     ctrl = sc.controller("inverse-jacobian", backend="numpy", robust=replace(sc.robust, leakage=False))
-    assert ctrl.leak_kinematic == (0.0, 0.0, 0.0) and ctrl.leak_dynamic == (0.0, 0.0)
+    assert ctrl.leak_rate == 0.0 and np.all(np.isinf(ctrl.leak_sets[0][1]))

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from visadapt.adaptation.leakage import leak_radius
 from visadapt.adaptation.parameter_sets import Tolerances
 from visadapt.errors import UncertifiedStart
 from visadapt.experiments.scenarios.base import run
@@ -67,7 +66,7 @@ def test_the_affine_decomposition_and_the_gradient_are_exact():
 
 
 @pytest.mark.slow
-def test_a_closed_loop_converges_with_the_bounded_estimates_and_ends_inside_the_leak_radius():
+def test_a_closed_loop_converges_with_the_estimates_projected_onto_the_box():
     sc = arm_scenario(load_robot("paper_3dof"), duration=6.0)
     res = run(sc, "kinematic")
     assert res.status == "ok", res.status
@@ -75,10 +74,3 @@ def test_a_closed_loop_converges_with_the_bounded_estimates_and_ends_inside_the_
     box = sc.parameter_set
     est = np.asarray(res.estimates)  # (T, m1 + m2): the kinematic law has no a_d
     assert np.all((est >= box.lower) & (est <= box.upper))  # projected at every instant
-    ctrl = sc.controller("kinematic", backend="numpy")
-    gm, m1 = ctrl.gain_matrices, box.lo_z.size
-    a0 = np.concatenate([sc.a_z_hat0, sc.a_zperp_hat0])
-    e = est[-1] - a0  # at convergence the leak is zero: inside both radii
-    assert np.sqrt(np.sum(e[:m1] ** 2 / np.diag(gm.Gamma_z))) <= leak_radius(box.lo_z, box.hi_z, a0[:m1], gm.Gamma_z)
-    assert np.sqrt(np.sum(e[m1:] ** 2 / np.diag(gm.Gamma_perp))) <= leak_radius(
-        box.lo_perp, box.hi_perp, a0[m1:], gm.Gamma_perp)

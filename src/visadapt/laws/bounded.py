@@ -16,9 +16,10 @@ import numpy as np
 
 from .._numerics.jit import backend as kernels
 from ..adaptation.consistency import projector
-from ..adaptation.leakage import leak_radius
+from ..adaptation.leakage import leak_set
 from ..adaptation.parameter_sets import KinematicBox
 from ..errors import InvalidGain, InvalidParameterization
+from ..regressors.inertial import physical_bounds
 
 
 class Bounds(NamedTuple):
@@ -26,15 +27,16 @@ class Bounds(NamedTuple):
 
     Attributes:
         box: the kinematic estimates' :class:`KinematicBox` (None: none declared).
-        leak_kinematic: ``(sigma0 [1/s], M0_z, M0_perp)`` of the kinematic rates (zeros: off).
-        leak_dynamic: ``(sigma0 [1/s], M0_d)`` of the dynamic rates (zeros: off).
+        leak_rate: sigma0 [1/s] of the switching-sigma leakage (0: off; the image gain alpha).
+        leak_sets: the leakage's sets ``(a_d (2, p), a_z (2, m1), a_z_perp (2, m2))``, each a
+            centre and half-widths (infinite: no set, no leak).
         project: the in-place projection of the stacked estimates after an Euler step (None:
             none), handed to the state (:attr:`~visadapt.laws.state.ControllerState.project`).
     """
 
     box: KinematicBox | None
-    leak_kinematic: tuple
-    leak_dynamic: tuple
+    leak_rate: float
+    leak_sets: tuple
     project: object
 
 
@@ -42,6 +44,25 @@ def _diagonal(G: np.ndarray, name: str) -> None:
     if G.size and np.any(G != np.diag(np.diag(G))):
         raise InvalidGain(name, "robust mode's parameter box and leakage need a diagonal gain "
                           "(the projection in the Gamma^-1 metric is then a clip)")
+
+
+def _no_set(m: int) -> np.ndarray:
+    return np.ascontiguousarray(np.stack([np.zeros(m), np.full(m, np.inf)]))
+
+
+def dynamic_bounds(dynamics) -> np.ndarray | None:
+    """Bounds ``|a_i| <= b_i`` on the dynamic estimates for every arm of this structure within
+    the URDF's mass and size (:meth:`~visadapt.regressors.dynamic.DynamicRegressor.physical_bounds`);
+    for user coordinates ``pi = T a + pi0`` with T of full column rank, ``a = T^+ (pi - pi0)``
+    gives ``|a_i| <= sum_j |T^+_ij| (b_j + |pi0_j|)``. None: no bound known."""
+    b = dynamics.physical_bounds()
+    if b is not None or getattr(dynamics, "T", None) is None:
+        return b
+    full = np.tile(physical_bounds(dynamics.model), 2 if dynamics.split_gravity else 1)
+    Tp = np.linalg.pinv(dynamics.T)
+    if not np.allclose(Tp @ dynamics.T, np.eye(dynamics.T.shape[1]), atol=1e-9):
+        return None
+    return np.abs(Tp) @ (full + np.abs(dynamics.pi0))
 
 
 def bounds(ctrl, parameter_set) -> Bounds:
@@ -55,11 +76,12 @@ def bounds(ctrl, parameter_set) -> Bounds:
             the leakage on."""
     rb, gm, a0 = ctrl.robust, ctrl.gain_matrices, ctrl.initial_estimates
     dyn = projector(rb, ctrl.dynamics, gm.Gamma_d, ctrl._sl_d, ctrl.backend) if ctrl.uses_dynamics else None
+    sets = [_no_set(ctrl.p), _no_set(ctrl.m1), _no_set(ctrl.m2)]
     if rb is None:
         if parameter_set is not None:
             raise InvalidParameterization("a parameter set is robust mode's; paper mode runs the "
                                           "published laws (robust=None)")
-        return Bounds(None, (0.0, 0.0, 0.0), (0.0, 0.0), dyn)
+        return Bounds(None, 0.0, tuple(sets), dyn)
     box = parameter_set
     if box is not None:
         if not isinstance(box, KinematicBox):
@@ -72,16 +94,11 @@ def bounds(ctrl, parameter_set) -> Bounds:
                                           "parameter set")
         _diagonal(gm.Gamma_z, "Gamma_z")
         _diagonal(gm.Gamma_perp, "Gamma_perp")
-    sigma0 = float(gm.alpha) if rb.leakage else 0.0
-    leak_k = (0.0, 0.0, 0.0)
-    if box is not None and sigma0 > 0:
-        leak_k = (sigma0, leak_radius(box.lo_z, box.hi_z, a0[ctrl._sl_z], gm.Gamma_z),
-                  leak_radius(box.lo_perp, box.hi_perp, a0[ctrl._sl_perp], gm.Gamma_perp))
-    leak_d = (0.0, 0.0)
-    b = ctrl.dynamics.physical_bounds() if (ctrl.uses_dynamics and sigma0 > 0) else None
+        sets[1], sets[2] = leak_set(box.lo_z, box.hi_z), leak_set(box.lo_perp, box.hi_perp)
+    b = dynamic_bounds(ctrl.dynamics) if (ctrl.uses_dynamics and rb.leakage) else None
     if b is not None:
         _diagonal(gm.Gamma_d, "Gamma_d")
-        leak_d = (sigma0, leak_radius(-b, b, a0[ctrl._sl_d], gm.Gamma_d))
+        sets[0] = leak_set(-b, b)
     project = dyn
     if box is not None:
         clip = kernels("visadapt.adaptation.parameter_sets", ctrl.backend).clip_box
@@ -94,4 +111,4 @@ def bounds(ctrl, parameter_set) -> Bounds:
 
         project.set = getattr(dyn, "set", None)
         project.box = box
-    return Bounds(box, leak_k, leak_d, project)
+    return Bounds(box, float(gm.alpha) if rb.leakage else 0.0, tuple(sets), project)

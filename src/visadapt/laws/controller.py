@@ -154,11 +154,11 @@ class Controller(OwnState):
             self._damp_null_space = NULL_SPACE_RANK_REVEALING
         self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
         self._k_mean = float(np.trace(self.gain_matrices.K)) / self.n  # the null-space regularisation scale
+        self.parameter_set, self.leak_rate, self.leak_sets, self._project = bounds(self, parameter_set)
         self._layout = self._stage_layout()
         self._no_optional = absent()
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
         self._base_key, self._base = _UNSET, None
-        self.parameter_set, self.leak_kinematic, self.leak_dynamic, self._project = bounds(self, parameter_set)
         self.reset()
         if self.backend == "numba":
             self._warm_up()
@@ -260,8 +260,7 @@ class Controller(OwnState):
         features = (((N, n_weights), (N, n, n_weights), (N, nt, n_weights), (N, n_weights if torque else 0))
                     if generic else ((0, 0), (0, 0, 0), (0, 0, 0), (0, 0)))
         posture = (2, n) if self.posture_gain else (2, 0)
-        arrays = (BigT, values, Ez, ez0, bz_row, Ep, ep0, a0[self._sl_z], a0[self._sl_perp],
-                  gm.Gamma_z, gm.Gamma_perp)
+        arrays = (BigT, values, Ez, ez0, bz_row, Ep, ep0, *self.leak_sets[1:], gm.Gamma_z, gm.Gamma_perp)
         return StageLayout(arrays, indptr, indices, outputs, (*features, posture))
 
     def _dynamic_constants(self, state: ControllerState):
@@ -269,10 +268,9 @@ class Controller(OwnState):
         if not self.uses_dynamics:
             return None
         robust = self.robust is not None and state.thresholds is not None
-        gm, a0 = self.gain_matrices, self.initial_estimates
-        return dynamic_constants(self.dynamics.assembly, a0[self._sl_d], gm.K, gm.K1, gm.Gamma_d,
-                                 self.torque_law, self._damp_null_space,
-                                 self.leak_dynamic if robust else (0.0, 0.0))
+        gm = self.gain_matrices
+        return dynamic_constants(self.dynamics.assembly, self.leak_sets[0], gm.K, gm.K1, gm.Gamma_d,
+                                 self.torque_law, self._damp_null_space, self.leak_rate if robust else 0.0)
 
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):

@@ -48,9 +48,9 @@ def robust_kinematic_rates(rates, regressors, error, ramp, estimates, leak, meas
         regressors: ``(Y_z*, Y_perp)``; error: Delta x (2N,) [px].
         ramp: the gain ramp's factor in [eps, 1].
         estimates: ``(a_z, a_perp)`` now.
-        leak: ``((a_z0, a_perp0), (Gamma_z, Gamma_perp), (sigma0 [1/s], M0_z, M0_perp))``:
-            the switching-sigma leakage towards the initial estimates
-            (:func:`~visadapt.adaptation.leakage.add_switching_leak`; radius 0: off).
+        leak: ``(set_z (2, m1), set_perp (2, m2), sigma0 [1/s])``: the switching-sigma
+            leakage's sets, centre and half-widths (:func:`~visadapt.adaptation.leakage.
+            add_switching_leak`; sigma0 0: off).
         measures: ``(y_ref_z, y_ref_perp, dead_zone [px], guard_sigma, damping_sigma
             [px m/rad])`` (0: that measure off).
         smallest: ``(sigma_min(J*^), u_min, v_min)``, its singular pair.
@@ -63,13 +63,13 @@ def robust_kinematic_rates(rates, regressors, error, ramp, estimates, leak, meas
     da_z, da_perp = rates
     Y_star, Y_perp = regressors
     y_ref_z, y_ref_perp, dead_zone, guard_sigma, damping_sigma = measures
-    (a_z0, a_perp0), (Gamma_z, Gamma_perp), (sigma0, radius_z, radius_perp) = leak
+    set_z, set_perp, sigma0 = leak
     sigma, u_min, v_min = smallest
     f = ramp * dead_zone_factor(math.sqrt(dot(error, error)), dead_zone)
     da_z *= f * normalisation(Y_star, y_ref_z)
-    add_switching_leak(da_z, estimates[0], a_z0, Gamma_z, radius_z, sigma0)
+    add_switching_leak(da_z, estimates[0], set_z, sigma0)
     da_perp *= f * normalisation(Y_perp, y_ref_perp)
-    add_switching_leak(da_perp, estimates[1], a_perp0, Gamma_perp, radius_perp, sigma0)
+    add_switching_leak(da_perp, estimates[1], set_perp, sigma0)
     if guard_sigma > 0.0 and sigma < guard_sigma:  # d sigma / dt due to the rates alone
         JA, Ez, bz_row, Ep, mid = model
         dcz, dcp, _ = weight_rates(Ez, bz_row, Ep, da_z, da_perp)

@@ -38,8 +38,6 @@ from .image_model import image_jacobian, image_jacobian_rate, kinematic_regresso
 from .reference import gram_inverse, posture_acceleration, reference_acceleration, reference_velocity, with_posture
 from .robust import least_squares_gram
 from .stage_records import (
-    A_PERP0,
-    A_Z0,
     ALPHA,
     BIG_T,
     BZ0,
@@ -63,9 +61,9 @@ from .stage_records import (
     JA,
     JACOBIAN,
     LAM_MAX,
-    LEAK_RADIUS_PERP,
-    LEAK_RADIUS_Z,
+    LEAK_PERP,
     LEAK_RATE,
+    LEAK_Z,
     LS_DAMPING,
     LS_RCOND,
     N_ENTRIES,
@@ -146,9 +144,7 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     da_z, da_perp = kinematic_rates(Y_star, Y_perp, error, unpack2(consts, table, GAMMA_Z),
                                     unpack2(consts, table, GAMMA_PERP))
     if options[ROBUST] != 0.0:
-        radii = (options[LEAK_RATE], options[LEAK_RADIUS_Z], options[LEAK_RADIUS_PERP])
-        leak = ((unpack1(consts, table, A_Z0), unpack1(consts, table, A_PERP0)),
-                (unpack2(consts, table, GAMMA_Z), unpack2(consts, table, GAMMA_PERP)), radii)
+        leak = (unpack2(consts, table, LEAK_Z), unpack2(consts, table, LEAK_PERP), options[LEAK_RATE])
         da_z, da_perp = robust_kinematic_rates(
             (da_z, da_perp), (Y_star, Y_perp), error, gain_ramp(t, options[RAMP_TAU], options[RAMP_EPS]),
             (a_z, a_perp), leak, (options[Y_REF_Z], options[Y_REF_PERP], options[DEAD_ZONE], options[GUARD_SIGMA],

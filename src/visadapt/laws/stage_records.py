@@ -43,8 +43,6 @@ class StageOptions(NamedTuple):
         bz0: the constant of the depth model (:class:`~visadapt.regressors.image.LawImageConstants`).
         with_posture: the posture option is on (its velocity and rate are the optional input
             ``POSTURE`` (2, n)).
-        leak_radius_z, leak_radius_perp: the leakage's radii M0 of a_z and a_z_perp (0: no
-            parameter set, no leakage; :mod:`visadapt.adaptation.leakage`).
     """
 
     alpha: float
@@ -66,8 +64,6 @@ class StageOptions(NamedTuple):
     split_gravity: bool
     bz0: float
     with_posture: bool
-    leak_radius_z: float = 0.0
-    leak_radius_perp: float = 0.0
 
     def array(self) -> np.ndarray:
         """The options as the float vector :func:`kinematic_stage` reads."""
@@ -76,11 +72,11 @@ class StageOptions(NamedTuple):
 
 (ALPHA, WITH_REFERENCE, TORQUE, ROBUST, RAMP_TAU, RAMP_EPS, DAMPING_SIGMA, LAM_MAX, GUARD_SIGMA,
  Y_REF_Z, Y_REF_PERP, LEAK_RATE, LS_RCOND, LS_DAMPING, DEAD_ZONE, RCOND, SPLIT_GRAVITY,
- BZ0, WITH_POSTURE, LEAK_RADIUS_Z, LEAK_RADIUS_PERP) = range(21)
+ BZ0, WITH_POSTURE) = range(19)
 
 #: entries of the layout table: the constant arrays (float buffer), the sparse pattern (int
 #: buffer), the outputs (output buffer) and the optional inputs (optional buffer)
-(BIG_T, VALUES, EZ, EZ0, BZ_ROW, EP, EP0, A_Z0, A_PERP0, GAMMA_Z, GAMMA_PERP,
+(BIG_T, VALUES, EZ, EZ0, BZ_ROW, EP, EP0, LEAK_Z, LEAK_PERP, GAMMA_Z, GAMMA_PERP,
  INDPTR, INDICES,
  Z_HAT, JACOBIAN, ERROR, DQ_R, DDQ_R, S, RATES, VELOCITIES,
  A, JA, DJA, DA, POSTURE) = range(26)
@@ -110,7 +106,7 @@ class StageLayout:
     Args:
         arrays: the constant arrays in entry order ``BIG_T .. GAMMA_PERP`` (the kinematic
             constant's BigT and values, the image model's Ez, ez0, bz_row, Ep, ep0, the
-            initial estimates a_z0, a_perp0 of the leakage, the gains Gamma_z,
+            leakage's sets of a_z and a_perp (2, m): centre, half-widths, the gains Gamma_z,
             Gamma_perp).
         indptr, indices: the kinematic constant's sparse pattern.
         outputs: the shapes of the outputs in entry order ``Z_HAT .. VELOCITIES``.
@@ -162,10 +158,10 @@ def stage_options(controller, state) -> StageOptions:
     rb, gm = controller.robust, controller.gain_matrices
     if rb is None or state.thresholds is None:
         robust, damp, lam_max, guard, y_z, y_p = False, 0.0, 0.0, 0.0, 0.0, 0.0
-        ramp, leak = (0.0, 1.0), (0.0, 0.0, 0.0)
+        ramp, leak = (0.0, 1.0), 0.0
     else:
         damp, guard = state.thresholds
-        robust, lam_max, leak = True, rb.damping_max * damp, controller.leak_kinematic
+        robust, lam_max, leak = True, rb.damping_max * damp, controller.leak_rate
         y_z, y_p = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0)
         ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
     ls = (float(rb.ls_rcond), float(rb.ls_damping)) if controller.least_squares else (0.0, 0.0)
@@ -173,8 +169,7 @@ def stage_options(controller, state) -> StageOptions:
         alpha=float(gm.alpha), with_reference=controller.adapts_with_reference,
         torque=controller.uses_dynamics, robust=robust, ramp_tau=ramp[0], ramp_eps=ramp[1],
         damping_sigma=float(damp), lam_max=float(lam_max), guard_sigma=float(guard),
-        y_ref_z=y_z, y_ref_perp=y_p, leak_rate=leak[0], ls_rcond=ls[0], ls_damping=ls[1],
+        y_ref_z=y_z, y_ref_perp=y_p, leak_rate=leak, ls_rcond=ls[0], ls_damping=ls[1],
         dead_zone=controller.dead_zone(state), rcond=1e-6,
         split_gravity=controller._split_gravity, bz0=float(controller._ic[3]),
-        with_posture=bool(controller.posture_gain), leak_radius_z=leak[1],
-        leak_radius_perp=leak[2])
+        with_posture=bool(controller.posture_gain))

@@ -26,25 +26,24 @@ from ..regressors.slotine_li import regressor_products
 INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
 
 #: entries of the packed constant arrays of :func:`dynamic_stage` (:func:`dynamic_constants`)
-DS_T, DS_PI0, DS_A_D0, DS_K, DS_K1, DS_GAMMA_D = range(6)
-#: entries of its options vector: the torque law, the null-space damping, the leakage's sigma0
-#: [1/s] and radius M0
-OPT_TORQUE_LAW, OPT_DAMP_NULL_SPACE, OPT_LEAK_RATE, OPT_LEAK_RADIUS = range(4)
+DS_T, DS_PI0, DS_LEAK, DS_K, DS_K1, DS_GAMMA_D = range(6)
+#: entries of its options vector: the torque law, the null-space damping, the leakage's sigma0 [1/s]
+OPT_TORQUE_LAW, OPT_DAMP_NULL_SPACE, OPT_LEAK_RATE = range(3)
 
 
-def dynamic_constants(assembly, a_d0, K, K1, Gamma_d, torque_law: int, damp_null_space: int = 0,
-                      leak: tuple = (0.0, 0.0)) -> tuple:
+def dynamic_constants(assembly, leak_set, K, K1, Gamma_d, torque_law: int, damp_null_space: int = 0,
+                      leak_rate: float = 0.0) -> tuple:
     """The constant arguments of :func:`dynamic_stage` after ``rates_out``:
     ``(split, coordinates, kept, consts, layout, options)`` from the dynamic regressor's
-    ``assembly`` ``(split, coordinates, kept, T, pi0)``, the initial estimate a_d0
-    (the leakage's centre) and the gains K, K1, Gamma_d (packed, ``DS_*`` order), and the
+    ``assembly`` ``(split, coordinates, kept, T, pi0)``, the leakage's set (2, p): centre and
+    half-widths, and the gains K, K1, Gamma_d (packed, ``DS_*`` order), and the
     options vector (``OPT_*``: the torque law, :data:`INVERSE_JACOBIAN` or
     :data:`TRANSPOSE_JACOBIAN`; the null-space damping, off, on or
-    :data:`NULL_SPACE_RANK_REVEALING`; ``leak = (sigma0 [1/s], M0)`` of the switching-sigma
-    leakage, :func:`~visadapt.adaptation.leakage.add_switching_leak`, M0 = 0: off)."""
+    :data:`NULL_SPACE_RANK_REVEALING`; sigma0 [1/s] of the switching-sigma leakage,
+    :func:`~visadapt.adaptation.leakage.add_switching_leak`, 0: off)."""
     split, coordinates, kept, T, pi0 = assembly
-    options = np.array([torque_law, int(damp_null_space), leak[0], leak[1]], dtype=float)
-    return (split, coordinates, kept, *pack(T, pi0, a_d0, K, K1, Gamma_d), options)
+    options = np.array([torque_law, int(damp_null_space), leak_rate], dtype=float)
+    return (split, coordinates, kept, *pack(T, pi0, leak_set, K, K1, Gamma_d), options)
 
 
 #: eigenvalues of ``J K J^T`` below this fraction of the largest count as zero
@@ -118,12 +117,12 @@ def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, split, co
     constants and options follow (:func:`dynamic_constants`).
     """
     T, pi0 = unpack2(consts, layout, DS_T), unpack1(consts, layout, DS_PI0)
-    a_d0, Gamma_d = unpack1(consts, layout, DS_A_D0), unpack2(consts, layout, DS_GAMMA_D)
+    leak, Gamma_d = unpack2(consts, layout, DS_LEAK), unpack2(consts, layout, DS_GAMMA_D)
     K, K1 = unpack2(consts, layout, DS_K), unpack2(consts, layout, DS_K1)
-    p = a_d0.shape[0]
+    p = leak.shape[1]
     a_d, rates = estimates[:p], rates_out[:p]
     Ya, Yts = regressor_products(Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, s)
     torque_law, damp_null_space = int(options[OPT_TORQUE_LAW]), int(options[OPT_DAMP_NULL_SPACE])
     tau_out[:] = feedback(torque_law, s, J, K, K1, damp_null_space, mu) + Ya  # eqs. 28 / 35
     rates[:] = -mv(Gamma_d, Yts)  # eqs. 29 / 36: -Gamma_d Y_d^T s
-    add_switching_leak(rates, a_d, a_d0, Gamma_d, options[OPT_LEAK_RADIUS], options[OPT_LEAK_RATE])
+    add_switching_leak(rates, a_d, leak, options[OPT_LEAK_RATE])

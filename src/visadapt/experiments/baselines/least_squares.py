@@ -106,8 +106,9 @@ class LeastSquaresReference(ReferenceLaw):
             a0 = self.initial_estimates
             measures = (float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0),
                         float(rb.dead_zone), 0.0, 0.0)  # no rank guard
-            leak = ((np.ascontiguousarray(a0[:m1]), np.ascontiguousarray(a0[m1:])),
-                    (self.Gamma_z, self.Gamma_perp), (0.0, 0.0, 0.0))  # no parameter set
+            no_set = np.zeros((2, a0.size))
+            no_set[1] = np.inf  # no parameter set: no leakage
+            leak = (np.ascontiguousarray(no_set[:, :m1]), np.ascontiguousarray(no_set[:, m1:]), 0.0)
             da_z, da_perp = m.rates.robust_kinematic_rates(
                 (da_z, da_perp), (Y_star, Y_perp), error, rb.ramp(t - self._t0), (a_z, a_perp),
                 leak, measures,
