@@ -95,7 +95,8 @@ def _held_depths(zone: float, duration: float = 10.0):
     sc = arm_scenario(arm, duration=duration)
     x0 = sc.camera.project(arm.feature_positions(sc.q0), check=False).ravel()
     sc = arm_scenario(arm, duration=duration, trajectory=Constant(x0 + np.array([20.0, 0.0])))
-    sc = sc.with_(robust=replace(sc.robust, noise_dead_zone=zone))
+    # the dead zone alone: the declared parameter box would stop the drift at its bound too
+    sc = sc.with_(robust=replace(sc.robust, noise_dead_zone=zone), parameter_set=None)
     res = run(sc, "kinematic", sensors=SensorModel(noise_px=SIGMA, frame_period=1 / 30,
                                                     latency_frames=1))
     assert res.status == "ok"

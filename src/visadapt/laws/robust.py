@@ -16,8 +16,8 @@ which step of Theorem 1's argument the measure keeps or leaves):
 * normalised gradient (``y_ref_z``, ``y_ref_perp``): leaves the V2 cross-term cancellation
   (up to the factor);
 * null-space damping (``null_space_damping``): keeps V1-dot <= 0;
-* switching-sigma leakage (``leakage``): keeps V-dot <= 0 (zero inside the radius of the set
-  the truth lies in, :mod:`visadapt.adaptation.leakage`);
+* switching-sigma leakage (``leakage``): keeps V-dot <= 0 (zero inside the set the truth lies
+  in, :mod:`visadapt.adaptation.leakage`);
 * dead zone (``dead_zone``): a residual set, not 0;
 * least-squares reference (``least_squares``, for 2N above the rank of J*^): outside
   Theorem 1 (which assumes full row rank);
@@ -65,10 +65,10 @@ class Robustness:
         damping_max: lambda at sigma = 0, as a fraction of the damping threshold.
         guard_sigma: sigma below which the rank guard acts (None: ``guard_rel`` x initial).
         guard_rel: see guard_sigma.
-        leakage: switching-sigma leakage towards the initial estimates, zero inside the
-            radius of the set the truth lies in (:mod:`visadapt.adaptation.leakage`: the
-            declared parameter box for a_z, a_z_perp, the physical bounds for a_d; no set, no
-            leakage), sigma0 = the image gain alpha [1/s] beyond twice the radius.
+        leakage: switching-sigma leakage, coordinate by coordinate, zero inside the set the
+            truth lies in (:mod:`visadapt.adaptation.leakage`: the declared parameter box for
+            a_z, a_z_perp, the physical bounds for a_d; no set, no leakage), sigma0 = the
+            image gain alpha [1/s] beyond twice the set.
         dead_zone: image-error norm below which adaptation stops [px] (0: off).
         y_ref_z, y_ref_perp: reference norms |Y_z*|_F, |Y_perp|_F of the normalised gradient
             (None: off); :func:`visadapt.laws.tuning.scaled_gains` reports them.
