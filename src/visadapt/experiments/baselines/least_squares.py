@@ -20,7 +20,7 @@ estimates consistent with it). Convergence is therefore shown by measurement onl
 
 Everything else is the paper's: eqs. 30-31 (or 37-38 for the transpose law: xi = dq) with
 the regressors of :func:`visadapt.laws.image_model.kinematic_regressors`, robust mode's
-gain ramp, normalised gradient, sigma-modification and dead zone when the scenario's mode is
+gain ramp, normalised gradient and dead zone (no parameter set: no leakage) when the mode is
 robust (its damping and rank guard are replaced by the truncation and damping above), and
 for the torque laws eq. 28 / 35 and eq. 29 through
 :class:`~visadapt.experiments.baselines.torque_form.TorqueForm` (``ddq_r`` there is the exact
