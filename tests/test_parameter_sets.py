@@ -89,7 +89,7 @@ def test_the_state_projects_the_kinematic_estimates_after_each_euler_step(panda)
     assert np.array_equal(out.estimates[box.lo_z.size:], state.estimates[box.lo_z.size:])
 
 
-@pytest.mark.parametrize("field, value", [("focal", 1.0), ("angle_deg", 180.0), ("position", -0.1),
+@pytest.mark.parametrize("field, value", [("focal", -0.5), ("angle_deg", 180.0), ("position", -0.1),
                                           ("translation", math.nan), ("principal_point", "x")])
 def test_tolerances_are_validated_naming_the_field(field, value):
     with pytest.raises(InvalidTolerance, match=field):
@@ -122,3 +122,22 @@ def test_a_box_that_does_not_hold_the_initial_estimates_or_has_the_wrong_size_is
 def test_kinematic_box_default_translations_are_the_urdf(panda):
     a = kinematic_box(panda.image, panda.camera)  # nominal = the true camera and URDF
     assert a.contains(panda.a_z, panda.a_zperp)
+
+
+def test_a_focal_tolerance_of_one_or_more_is_valid_and_keeps_the_focal_length_positive(panda):
+    cam = panda.camera
+    tol = Tolerances(focal=1.5, principal_point=0.0, position=0.0, angle_deg=0.0, translation=0.0)
+    lo, hi = camera_matrix_box(cam, tol)
+    M = np.hstack([cam.rotation, cam.translation[:, None]])
+    for scale in (0.05, 1.0, 2.4):
+        K = cam.K.copy()
+        K[0, 0] *= scale
+        K[1, 1] *= scale
+        H = K @ M
+        assert np.all((H >= lo - 1e-9) & (H <= hi + 1e-9))
+    # H[0, j] = fx M[0, j] + u0 M[2, j] (no skew): fx in [0, 2.5 fx_0], never negative
+    ends = np.array([0.0, 2.5 * cam.fx])[:, None] * M[0]
+    np.testing.assert_allclose(lo[0], ends.min(0) + cam.u0 * M[2], rtol=1e-12, atol=1e-9)
+    np.testing.assert_allclose(hi[0], ends.max(0) + cam.u0 * M[2], rtol=1e-12, atol=1e-9)
+    assert EstimateErrors(intrinsics=1.2).declared() is None  # no finite set covers it
+    assert EstimateErrors().declared() == Tolerances.covering(0.2, 0.05, 5.0, 0.1)

@@ -64,7 +64,8 @@ class Tolerances:
     :meth:`covering` of those errors, the translation rounded up to 12 %.
 
     Attributes:
-        focal: fx and fy each within ``(1 +- focal)`` x nominal (fraction, < 1).
+        focal: fx and fy each within ``(1 +- focal)`` x nominal (fraction; the focal length
+            stays positive: at 1 or more its interval starts at 0).
         principal_point: u0, v0 each within ``principal_point`` x the nominal focal length
             (fraction).
         position: camera centre within this distance of the nominal one [m].
@@ -82,7 +83,7 @@ class Tolerances:
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidTolerance` names the bad one)."""
-        for name, top in (("focal", 1.0), ("principal_point", math.inf), ("position", math.inf),
+        for name, top in (("focal", math.inf), ("principal_point", math.inf), ("position", math.inf),
                           ("angle_deg", 180.0), ("translation", math.inf)):
             value = getattr(self, name)
             try:
@@ -125,6 +126,10 @@ def camera_matrix_box(camera, tol: Tolerances):
                        (0, 2, tol.principal_point * abs(K[0, 0])),
                        (1, 2, tol.principal_point * abs(K[1, 1]))):
         K_lo[i, j], K_hi[i, j] = K[i, j] - abs(half), K[i, j] + abs(half)
+        if i == j and K[i, j] > 0:  # a focal length keeps its sign
+            K_lo[i, j] = max(K_lo[i, j], 0.0)
+        elif i == j:
+            K_hi[i, j] = min(K_hi[i, j], 0.0)
     rho = 2.0 * math.sin(0.5 * math.radians(tol.angle_deg))
     R0, c0 = camera.rotation, camera.position
     M = np.hstack([R0, -(R0 @ c0)[:, None]])

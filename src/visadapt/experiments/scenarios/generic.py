@@ -75,11 +75,13 @@ class EstimateErrors:
     coordinates: str = "base"
     tolerances: Tolerances | None = None
 
-    def declared(self) -> Tolerances:
+    def declared(self) -> Tolerances | None:
         """The tolerances robust mode declares: ``tolerances``, or
-        :meth:`Tolerances.covering` these errors (the smallest set the truth is in)."""
-        return self.tolerances or Tolerances.covering(self.intrinsics, self.position,
-                                                      self.angle_deg, self.translation)
+        :meth:`Tolerances.covering` these errors (the smallest set the truth is in; None for
+        an intrinsics or translation error of 1 or more, which no finite set covers)."""
+        if self.tolerances is not None or max(self.intrinsics, self.translation) >= 1.0:
+            return self.tolerances
+        return Tolerances.covering(self.intrinsics, self.position, self.angle_deg, self.translation)
 
 
 def arm_scenario(
@@ -177,7 +179,7 @@ def declared_parameter_set(robot, image, camera_hat, theta_hat, tolerances: Tole
     the URDF see the target (:func:`configuration_for_image` from q0) and the target image.
     None when the estimates have no nominal camera (a declared structure that cannot hold a
     wrong pose) or the parameterisation cannot hold the nominal values."""
-    if camera_hat is None:
+    if camera_hat is None or tolerances is None:
         return None
     try:
         box = kinematic_box(image, camera_hat, theta_hat, tolerances)
