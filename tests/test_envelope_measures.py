@@ -212,10 +212,12 @@ def test_condition_number_bound_raises_only_the_relative_damping_threshold():
         Robustness(damping_cond=-1.0)
 
 
-def _three_point_cell(law, **robust):
+def _three_point_cell(law, bounded=True, **robust):
     cell = Cell(robot="panda", controller=law, mode="robust", camera_hz=30.0, latency_frames=2,
                 noise_px=1.0, features="3", duration=20.0)
     sc, sensors = build(cell)
+    if not bounded:  # without the declared parameter box (its projection bounds the drift too)
+        sc = sc.with_(parameter_set=None)
     if robust:
         from dataclasses import replace
 
@@ -236,7 +238,7 @@ def test_three_point_marker_converges_with_its_weak_direction_damped():
     # the bound's damping is by design, not rank loss: the run is "ok", not "degraded"
     assert s["rank_loss_steps"] == 0 and s["status"] == "ok", s["status"]
     assert s["rms_error_last_5s_px"] / np.sqrt(3) < 2.0 and s["peak_command_over_limit"] < 1.0
-    off = _three_point_cell("transpose-jacobian", damping_cond=0.0)
+    off = _three_point_cell("transpose-jacobian", bounded=False, damping_cond=0.0)
     so = off.summary()
     assert so["damped_steps"] == 0
     assert off.status != "ok" or so["rms_error_last_5s_px"] / np.sqrt(3) > 3.0
