@@ -20,7 +20,7 @@ estimates consistent with it). Convergence is therefore shown by measurement onl
 
 Everything else is the paper's: eqs. 30-31 (or 37-38 for the transpose law: xi = dq) with
 the regressors of :func:`visadapt.laws.image_model.kinematic_regressors`, robust mode's
-gain ramp, normalised gradient, sigma-modification and dead zone when the scenario's mode is
+gain ramp, normalised gradient and dead zone (no parameter set: no leakage) when the mode is
 robust (its damping and rank guard are replaced by the truncation and damping above), and
 for the torque laws eq. 28 / 35 and eq. 29 through
 :class:`~visadapt.experiments.baselines.torque_form.TorqueForm` (``ddq_r`` there is the exact
@@ -105,10 +105,13 @@ class LeastSquaresReference(ReferenceLaw):
             c = m.constants
             a0 = self.initial_estimates
             measures = (float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0),
-                        float(rb.sigma_mod), float(rb.dead_zone), 0.0, 0.0)  # no rank guard
+                        float(rb.dead_zone), 0.0, 0.0)  # no rank guard
+            no_set = np.zeros((2, a0.size))
+            no_set[1] = np.inf  # no parameter set: no leakage
+            leak = (np.ascontiguousarray(no_set[:, :m1]), np.ascontiguousarray(no_set[:, m1:]), 0.0)
             da_z, da_perp = m.rates.robust_kinematic_rates(
                 (da_z, da_perp), (Y_star, Y_perp), error, rb.ramp(t - self._t0), (a_z, a_perp),
-                (np.ascontiguousarray(a0[:m1]), np.ascontiguousarray(a0[m1:])), measures,
+                leak, measures,
                 (sigma, np.zeros(2 * self.N), np.zeros(self.n)), (JA, c[0], c[2], c[4], mid))
         return dq_r, np.concatenate([da_z, da_perp]), z_hat, sigma
 
