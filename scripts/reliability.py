@@ -51,6 +51,7 @@ CONDITIONS = [
     ("0.5 px + 60 Hz + 1 frame + difference", {"noise_px": 0.5, "frame_period": 1 / 60,
                                                "latency_frames": 1, "velocity": "difference"},
      CAMERA_60HZ_TIMING, None),
+    ("noise 1 px, the default measures", {"noise_px": 1.0}, PAPER_TIMING, {"ramp_tau": 0.0}),
     ("noise 1 px, dead zone 2 px", {"noise_px": 1.0}, PAPER_TIMING,
      {"ramp_tau": 0.0, "dead_zone": 2.0}),
     ("0.5 px + 60 Hz + 1 frame + difference with a 0.1 s velocity filter, dead zone 2 px",
@@ -119,7 +120,7 @@ def camera_rows(rows) -> tuple[list, list]:
 
 
 LONG_SENSOR = {"noise_px": 0.5, "frame_period": 1 / 60, "latency_frames": 1, "velocity": "difference"}
-LONG_ROBUST = {"ramp_tau": 0.0, "sigma_mod": 0.5, "dead_zone": 2.0}
+LONG_ROBUST = {"ramp_tau": 0.0, "dead_zone": 2.0}
 
 
 def long_run(seeds: int = 3, duration: float = 120.0) -> dict:
@@ -169,7 +170,7 @@ def long_rows(result: dict) -> tuple[list, list]:
                 cells.append(f"max after 10 s {_span([r[2] for r in runs])} px, RMS last 30 s "
                              f"{_span([r[3] for r in runs])} px")
         rows.append([name, *cells])
-    return ["law", "paper mode", "σ-mod 0.5 /s + dead zone 2 px + 0.1 s velocity filter"], rows
+    return ["law", "paper mode", "dead zone 2 px + 0.1 s velocity filter"], rows
 
 
 def main() -> None:

@@ -60,6 +60,7 @@ def main() -> int:
         return 2
     import numba
     from numba.core.runtime import rtsys
+    from visadapt.laws.stage_records import POSTURE
 
     from visadapt.experiments.scenarios.generic import arm_scenario
     from visadapt.laws import law as plain_law
@@ -86,10 +87,16 @@ def main() -> int:
     kin, torque = c.image.kin, c.uses_dynamics
     layout = c._layout
     est = c.estimates
-    ks_options, ds_consts = c._options(c.state)  # the kernels' options of the state
+    ks_options, ds_consts, resting = c._options(c.state)  # the kernels' options of the state
+    optional = c._no_optional
+    if c.null_space.acting(q):  # a joint in its limit band: the joint-limit term's input
+        optional = np.empty(layout.optional_size)
+        c.null_space.fill(layout.optional(optional, POSTURE), q, dq)
+    else:
+        ks_options = resting
     out = np.empty(layout.out_size)
     views = layout.outputs(out)  # z_hat, J, error, dq_r, ddq_r, s, rates, velocities
-    kargs = (*kin.raw(q), c._no_optional, est, q, dq, x, dx, xd, dxd, ddxd, 0.1, out,
+    kargs = (*kin.raw(q), optional, est, q, dq, x, dx, xd, dxd, ddxd, 0.1, out,
              layout.consts, layout.ints, ks_options)
     names = list(inspect.signature(plain_law.kinematic_stage).parameters)
     ns: dict = {}

@@ -56,7 +56,7 @@ def reliability() -> str:
     return _script_table(reliability, rel.camera_rows(rel.measure(30.0, 3)))
 
 
-@header("law", "paper mode", "σ-mod 0.5 /s + dead zone 2 px + 0.1 s velocity filter")
+@header("law", "paper mode", "dead zone 2 px + 0.1 s velocity filter")
 def reliability_long() -> str:
     """`python scripts/reliability.py --long`: 120 s, 3 seeds, paper mode and robust measures."""
     rel = script("scripts/reliability.py")

@@ -79,8 +79,9 @@ class TorqueForm(Baseline):
         self._J0 = np.zeros((2 * self.N, self.n))
         self._K1 = (as_gain(K1, "K1", 2 * self.N) if self.feedback == TRANSPOSE_JACOBIAN
                     else np.zeros((2 * self.N, 2 * self.N)))
-        self._ds_consts = dynamic_constants(dynamics.assembly, self.initial_estimates[:self.p],
-                                            self.K, self._K1, self.Gamma_d, self.feedback)
+        no_set = np.stack([self.initial_estimates[:self.p], np.full(self.p, np.inf)])  # no leak
+        self._ds_consts = dynamic_constants(dynamics.assembly, no_set, self.K, self._K1,
+                                            self.Gamma_d, self.feedback)
 
     def estimate_slices(self):
         """Where a_d_hat and the inner law's estimates sit in :attr:`estimates`."""

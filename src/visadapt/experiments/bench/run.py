@@ -50,7 +50,7 @@ from ...camera.features import FeatureMeasurement
 from ...laws.state import Measurement, Reference
 from ...model.robot import load_robot
 from ..scenarios.base import run
-from ..scenarios.generic import arm_scenario
+from ..scenarios.generic import EstimateErrors, arm_scenario
 from ..scenarios.paper import paper_scenario
 from .pinocchio import count_pinocchio_calls, pinocchio_baseline
 from .realtime import franky_rows
@@ -109,6 +109,10 @@ def _chain_scenario(n: int, folder: str, points: int = 1, **kw):
              [0.0, -0.1, 0.0], [0.07, 0.07, 0.1]][:points]
     robot = load_robot(chain_urdf(n, folder), ee_frame="tool", features=feats,
                        name=f"chain{n}")
+    # the default errors' tolerances reach these chains' singularities (the start certificate
+    # refuses the 2-link chain and the 12-link one with 3 points): timed with errors 4x smaller
+    kw.setdefault("errors", EstimateErrors(intrinsics=0.05, position=0.0125, angle_deg=1.25,
+                                           translation=0.025))
     return arm_scenario(robot, **kw)
 
 
