@@ -44,6 +44,7 @@ KERNEL_MODULES = (
     "visadapt.laws.law",
     "visadapt.sim.integrators",
     "visadapt.camera.features",
+    "visadapt.servo.tick_limits",
 )
 
 BACKENDS = ("auto", "numba", "numpy")

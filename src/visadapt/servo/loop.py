@@ -25,11 +25,11 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
 * stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
   controller output leaves its bounds (the simulator's :class:`~visadapt.runtime.guard.Guard`);
 * logs every update (:class:`~.log.ServoLog`); :meth:`ServoLoop.save` writes the
-  simulator's ``summary.json`` and ``result.npz``, and :attr:`ServoLoop.status` is that
-  summary's status (one function: :meth:`~visadapt.sim.SimulationResult.summary`);
+  simulator's ``summary.json`` and ``result.npz``; :attr:`ServoLoop.status` is its status;
 * reports the error against the TASK target (``ServoCommand.error_px``) beside the error
-  against the reference the law tracks (robust mode's blend from the start image into the
-  target: ``ServoCommand.reference_error_px``).
+  against the reference the law tracks (``ServoCommand.reference_error_px``);
+* checks the output and applies the limits in one compiled call when every check passes
+  clearly, else by the exact checks (:mod:`~.tick_limits`: the same command either way).
 """
 
 from __future__ import annotations
@@ -55,6 +55,7 @@ from .joints import JointMap, measured_configuration, measured_velocity
 from .log import ServoLog, counters, judged_status, log_result
 from .measurement import FrameTracker, check_capture_time
 from .safety import LoopSafety, driver_model, refuse_setup
+from .tick_limits import TickLimits
 from .warmup import warm_law
 
 __all__ = ["ServoLoop", "ServoCommand"]
@@ -89,13 +90,12 @@ class ServoLoop:
             :meth:`LawSetup.nominal` (generic unknowns; the URDF's translations and inertias).
         velocity_filter, between_frames, stale_after: see :class:`~.measurement.FrameTracker`
             (``between_frames`` applies without the latency compensation).
-        max_step: the longest time step the estimates integrate over [s] (default 10 control
-            periods; a stalled loop does not make a jump).
+        max_step: the longest time step the estimates integrate over [s] (default 10 periods).
         diverged: ``(max joint speed [rad/s], max image error [px])``: Diverged above (default:
             :func:`~.supervisor.diverged_thresholds`; without a supervisor 50 rad/s, 1e4 px).
-        record: keep the log (:meth:`result`, :meth:`save`).
-        driver: a :class:`~visadapt.drivers.Driver`: its period, joint names and command kind (a
-            law it cannot take is refused); a gravity-free model copy if the robot compensates.
+        record: keep the log (:meth:`result`, :meth:`save`). driver: a
+            :class:`~visadapt.drivers.Driver`: its period, joint names and command kind (a law
+            it cannot take is refused); a gravity-free model copy if the robot compensates.
 
     Raises:
         InputError, ShapeError: bad arguments (naming them and what is valid); a target
@@ -118,8 +118,7 @@ class ServoLoop:
         self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
         self.setup = setup or LawSetup.nominal(robot, camera, controller, mode=mode)
         self.setup.check(robot, controller, mode)
-        self.kind_name = controller
-        self.command_kind = self.setup.command_kind
+        self.kind_name, self.command_kind = controller, self.setup.command_kind
         self.target_spec = self.setup.target(target, 2 * robot.n_features)
         refuse_setup(camera, target_points=self.target_spec(0.0)[0])  # (outside the image)
         self.joints = JointMap(robot, joint_names) if joint_names is not None else None
@@ -127,8 +126,7 @@ class ServoLoop:
         self.safety = LoopSafety.of(robot, camera, self.command_kind, driver, limits)
         limits = self.safety.command_limits() if self.safety is not None else limits
         self.limits = command_limits(robot.model, self.command_kind, limits)
-        self._neg_limits = -self.limits
-        self._clips = bool(np.isfinite(self.limits).any())
+        self._neg_limits, self._clips = -self.limits, bool(np.isfinite(self.limits).any())
         self._no_clip = np.zeros(robot.nv, dtype=bool)
         self._no_clip.flags.writeable = False
         self._inv_limits = np.where(np.isfinite(self.limits), 1.0 / self.limits, 0.0)
@@ -140,13 +138,14 @@ class ServoLoop:
         speed, err = diverged or (self.safety.thresholds() if self.safety else (50.0, 1e4))
         self.guard = Guard(speed, err, -math.inf)
         self._max_speed2 = self.guard.max_speed2
+        self._fast = TickLimits(self.limits, self.guard, self.safety,
+                                self.setup.options.get("backend", "auto"))
         self.record = bool(record)
         self.controller = self.log = self.state = None  # (the law's state: start)
         self.warm_seconds, self.compiled_kernels = warm_law(self.setup, controller,
                                                             self.target_spec, Tc)
         self._started, self.run_status, self._judged = False, "not started", None
 
-    # -- inputs --------------------------------------------------------------------------------
     def configuration(self, q) -> np.ndarray:
         """The model configuration (nq,) of a measured ``q`` (driver angles with
         ``joint_names``; else the configuration, or one angle per DOF when nq != nv)."""
@@ -266,7 +265,9 @@ class ServoLoop:
                 cmd, rates = res.command, res.rates
             else:  # the first tick through the port: it checks the output's types and sizes
                 res, cmd, rates = self.port.control(state, t, q, dq, xc, dxc, xd, dxd, ddxd)
-            self.guard.output(cmd, rates, xc, xd)
+            fast = self._fast(self, t, q, dq, cmd, rates, xc, xd)  # (None: the exact checks)
+            if fast is None:
+                self.guard.output(cmd, rates, xc, xd)
         except (RuntimeFault, LinAlgError) as exc:
             self._abort(t, f"controller {type(exc).__name__}: {exc}")
         except Abort as ab:
@@ -275,7 +276,7 @@ class ServoLoop:
             comp.observe(res)
         adapting = fresh and not self._missing
         self._rates = rates if adapting else None
-        sent, clipped = self._limited(cmd, t, q, dq)
+        sent, clipped = self._limited(cmd, t, q, dq) if fast is None else fast
         self._x_used = xc
         if self.log is not None:
             self.log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
@@ -321,8 +322,7 @@ class ServoLoop:
         return xm, dxm, fresh, seen
 
     def _limited(self, cmd, t: float, q, dq):
-        """``(sent, clipped)``: the command within the limits (and the supervisor's) and
-        which joints were clipped."""
+        """``(sent, clipped)``: the command within the limits and the supervisor's."""
         sent, clipped = cmd, self._no_clip
         if self._clips and not within_limits(cmd, self._inv_limits, self.limits):
             sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
@@ -344,9 +344,9 @@ class ServoLoop:
         except Abort as ab:
             self._abort(t, ab.reason)
 
-    def _abort(self, t: float, reason: str):
+    def _abort(self, t: float, reason: str):  # (a safety stop latches)
         self.run_status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
-        if self.safety is not None:  # latched: later updates return the safe command
+        if self.safety is not None:
             self.safety.latch(reason)
         raise Diverged(reason, t - self.t0) from None
 
