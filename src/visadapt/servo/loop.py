@@ -115,7 +115,6 @@ class ServoLoop:
         if not (math.isfinite(Tc) and Tc > 0):
             raise InputError(f"control_period must be a positive number of seconds, got {control_period!r}")
         self.robot, self.camera, self.control_period = robot, camera, Tc
-        self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
         self.setup = setup or LawSetup.nominal(robot, camera, controller, mode=mode)
         self.setup.check(robot, controller, mode)
         self.kind_name, self.command_kind = controller, self.setup.command_kind
@@ -123,6 +122,9 @@ class ServoLoop:
         refuse_setup(camera, target_points=self.target_spec(0.0)[0])  # (outside the image)
         self.joints = JointMap(robot, joint_names) if joint_names is not None else None
         self._plain = self.joints is None
+        self._gather, self._order = ((slice(None) if robot.nq == robot.nv else None, None)
+                                     if self._plain else self.joints.fast_indices())
+        self._d_shape = (robot.nv,) if self._plain else (self.joints.n_driver,)
         self.safety = LoopSafety.of(robot, camera, self.command_kind, driver, limits)
         limits = self.safety.command_limits() if self.safety is not None else limits
         self.limits = command_limits(robot.model, self.command_kind, limits)
@@ -192,8 +194,7 @@ class ServoLoop:
                                          t) if on else None
         self.frames.predict = self._between_predict and not on  # (compensation predicts)
         self.t0 = self._t_last = float(t)
-        self._rates = None
-        self._missing = False
+        self._rates, self._missing = None, False
         self.updates = 0
         self.clipped_updates = 0
         self.wall = 0.0
@@ -265,8 +266,7 @@ class ServoLoop:
                 cmd, rates = res.command, res.rates
             else:  # the first tick through the port: it checks the output's types and sizes
                 res, cmd, rates = self.port.control(state, t, q, dq, xc, dxc, xd, dxd, ddxd)
-            fast = self._fast(self, t, q, dq, cmd, rates, xc, xd)  # (None: the exact checks)
-            if fast is None:
+            if (fast := self._fast(self, t, q, dq, cmd, rates, xc, xd)) is None:  # (exact)
                 self.guard.output(cmd, rates, xc, xd)
         except (RuntimeFault, LinAlgError) as exc:
             self._abort(t, f"controller {type(exc).__name__}: {exc}")
@@ -274,14 +274,14 @@ class ServoLoop:
             self._abort(t, ab.reason)
         if comp is not None:
             comp.observe(res)
-        adapting = fresh and not self._missing
-        self._rates = rates if adapting else None
+        self._rates = rates if (adapting := fresh and not self._missing) else None
         sent, clipped = self._limited(cmd, t, q, dq) if fast is None else fast
         self._x_used = xc
         if self.log is not None:
             self.log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
         self.updates = k + 1
-        driver = self.joints.to_driver(sent) if self.joints is not None else None
+        driver = (sent[self._order] if self._order is not None else None if self._plain
+                  else self.joints.to_driver(sent))
         self.wall += perf_counter() - wall0
         return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, seen,
                             adapting, res, self.task, t - self.t0, self.safety and self.safety.stopped)
@@ -290,12 +290,12 @@ class ServoLoop:
         """The model's ``(q, dq)`` of the measured joint state, checked: float arrays of the
         model's sizes pass as they are (used within this call only; the log copies them),
         anything else is converted; a non-finite or too fast state stops here."""
-        if not (self._plain and type(q) is ndarray and q.dtype is _F64
-                and q.shape == self._q_shape):
-            q = self.configuration(q)
-        if not (self._plain and type(dq) is ndarray and dq.dtype is _F64
-                and dq.shape == self._v_shape):
-            dq = self.velocity(dq)
+        gather = self._gather  # (the driver's order to the model's; plain: all, a view)
+        if (gather is not None and type(q) is ndarray and type(dq) is ndarray
+                and q.dtype is _F64 and dq.dtype is _F64 and q.shape == dq.shape == self._d_shape):
+            q, dq = q[gather], dq[gather]  # (non-finite: raised by _check_state, as here)
+        else:
+            q, dq = self.configuration(q), self.velocity(dq)
         if not (dq.dot(dq) <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails)
             self._check_state(t, q, dq)
         return q, dq
