@@ -219,8 +219,7 @@ class ServoLoop:
             x_time: the frame's capture time [s] on the same clock as ``t`` (default ``t``;
                 give it when the camera's latency is known).
 
-        Returns:
-            :class:`ServoCommand`.
+        Returns :class:`ServoCommand`.
 
         Raises:
             NotStarted: before :meth:`start`. InputError: time not increasing or not finite,
