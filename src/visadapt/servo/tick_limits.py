@@ -4,7 +4,8 @@ After the law's step, :meth:`~visadapt.servo.ServoLoop.update` runs the output g
 (finite command and rates, image error within bound: :meth:`Guard.output
 <visadapt.runtime.guard.Guard.output>`), clips the command to the command limits and, with a
 driver, runs the supervisor's stop checks and its torque-rate or braking limit
-(:mod:`~.supervisor`). Done with numpy these are some forty calls on arrays of seven values.
+(:mod:`~.supervisor`). Done with numpy these are a few dozen calls on arrays of one value per
+joint.
 :func:`limit_tick` does the common case in one compiled call: every check passed clearly, so
 the loop only applies the clip and the torque-rate limit; it gives up (returns -1) whenever a
 check fails or is within rounding of its bound, and the loop then runs the original checks,
