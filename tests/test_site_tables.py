@@ -1,11 +1,12 @@
 """Numbers that cannot drift: every table of measured numbers in README.md and docs/ sits
-between a ``<!-- table: ... -->`` marker naming what wrote it and ``<!-- /table -->``.
+between ``<!-- table: scripts/doc_tables.py SECTION; ... -->`` and ``<!-- /table -->``, and
+the script's section runs the command the page names and formats its output into the table.
 
-* ``scripts/doc_tables.py SECTION``: the script knows the section; the cheap ones (``paper``)
-  are re-made here and must equal the committed table; the others say on which machine and
-  when they were made;
-* any other marker names a ``visadapt`` command or a ``python scripts/...`` script that exists,
-  and says on which machine (or that the numbers are deterministic) and when."""
+* every marker names a section the script knows, every section has exactly one table on its
+  page, and that table has the section's header and a cell for every column;
+* the cheap sections (``doc_tables.CHEAP``: deterministic, seconds) are re-made here and must
+  equal the committed table; the others say on which machine (or that they are
+  deterministic) and when they were made."""
 
 from __future__ import annotations
 
@@ -23,6 +24,9 @@ import doc_tables  # noqa: E402
 OPEN = re.compile(r"^<!-- table: ([^;\n]*?)(?:; ([^\n]*?))? -->$")
 #: a cell that is a measurement: a value with a unit of the runs, a percentage, a success count
 MEASURED = re.compile(r"^[-\d.e]+ ?(px|µs|us|ms|s|N m|%)(\W|$)|^\d+/\d+ \(")
+#: a header that gives the unit of its column's bare numbers (``median [µs]``, ``render ms``)
+UNIT_HEADER = re.compile(r"\[(px|µs|us|ms|s)\]| (px|µs|ms)$")
+NUMBER = re.compile(r"^-?\d+(\.\d+)?$")
 MADE = re.compile(r"(made on .+|deterministic .+), (made )?\d{4}-\d{2}-\d{2}$")
 
 
@@ -30,6 +34,11 @@ def doc_files():
     yield os.path.join(ROOT, "README.md")
     for folder, _, names in os.walk(os.path.join(ROOT, "docs")):
         yield from (os.path.join(folder, n) for n in sorted(names) if n.endswith(".md"))
+
+
+def cells(line: str) -> list[str]:
+    """The cells of a markdown table row (``\\|`` is a character of a cell)."""
+    return [c.strip() for c in line.replace("\\|", "\0").strip().strip("|").split("|")]
 
 
 def tables(text: str) -> list[dict]:
@@ -51,35 +60,35 @@ def tables(text: str) -> list[dict]:
     return found
 
 
+def measured(table: dict) -> bool:
+    """Whether ``table`` holds measured numbers: a cell with a unit of the runs, or bare
+    numbers under a header that gives their unit."""
+    head = cells(table["rows"][0])
+    body = [c.strip(" *") for row in table["rows"][2:] for c in cells(row)]
+    return (any(MEASURED.search(c) for c in body)
+            or (any(UNIT_HEADER.search(h) for h in head) and any(NUMBER.match(c) for c in body)))
+
+
 def problems(table: dict) -> list[str]:
     """Why a table breaks the rule (empty when it keeps it)."""
-    cells = [c.strip(" *") for row in table["rows"][2:] for c in row.replace("\\|", "").split("|")]
-    measured = any(MEASURED.search(c) for c in cells)
     marker = table["marker"]
     if marker is None:
-        return ["measured numbers without a <!-- table: ... --> marker"] if measured else []
+        return ["measured numbers without a <!-- table: ... --> marker"] if measured(table) else []
     out = [] if table["closed"] else ["no <!-- /table --> after it"]
-    width = table["rows"][0].replace("\\|", "").count("|")
+    width = len(cells(table["rows"][0]))
     out += [f"row {k} has another column count" for k, row in enumerate(table["rows"])
-            if row.replace("\\|", "").count("|") != width]
+            if len(cells(row)) != width]
     words = shlex.split(marker.group(1))
-    if words[:2] == ["scripts/doc_tables.py"] + words[1:2] and len(words) == 2:
-        if words[1] not in doc_tables.SECTIONS:
-            out.append(f"scripts/doc_tables.py knows no section {words[1]!r}")
-        if words[1] not in doc_tables.CHEAP and not MADE.search(marker.group(2) or ""):
-            out.append("an expensive table that does not say on which machine and when")
-        return out
-    if words[0] == "python":
-        if not os.path.isfile(os.path.join(ROOT, words[1])):
-            out.append(f"no script {words[1]}")
-    elif words[0] != "visadapt":
-        out.append(f"{marker.group(1)!r} is neither scripts/doc_tables.py, a script nor visadapt")
-    if not MADE.search(marker.group(2) or ""):
-        out.append("does not say on which machine and when")
+    if len(words) != 2 or words[0] != "scripts/doc_tables.py":
+        return [*out, f"{marker.group(1)!r} is not 'scripts/doc_tables.py SECTION'"]
+    if words[1] not in doc_tables.SECTIONS:
+        out.append(f"scripts/doc_tables.py knows no section {words[1]!r}")
+    elif words[1] not in doc_tables.CHEAP and not MADE.search(marker.group(2) or ""):
+        out.append("an expensive table that does not say on which machine and when")
     return out
 
 
-def test_every_measured_table_names_what_wrote_it():
+def test_every_measured_table_is_written_by_a_section():
     found, marked = {}, 0
     for path in doc_files():
         with open(path, encoding="utf-8") as fh:
@@ -87,7 +96,7 @@ def test_every_measured_table_names_what_wrote_it():
                 marked += table["marker"] is not None
                 for problem in problems(table):
                     found.setdefault(f"{os.path.relpath(path, ROOT)}:{table['line']}", []).append(problem)
-    assert marked >= 20
+    assert marked == len(doc_tables.SECTIONS)
     assert not found
 
 
@@ -95,18 +104,35 @@ def test_the_table_check_can_fail():
     bad = tables("text\n| law | RMS |\n|---|---|\n| kinematic | 0.441 px |\n\nmore\n"
                  "<!-- table: scripts/doc_tables.py no-such-section -->\n| a | b |\n|---|---|\n| 1 | 2 |\n"
                  "<!-- /table -->\n<!-- table: scripts/doc_tables.py arms -->\n| a |\n|---|\n| 1 % |\n"
-                 "<!-- /table -->\n<!-- table: python scripts/nope.py; made on X, 2026-01-01 -->\n"
-                 "| a | b |\n|---|---|\n| 1 | 2 | 3 |\n")
-    assert [bool(problems(t)) for t in bad] == [True, True, True, True]
-    good = tables("<!-- table: visadapt bench; made on AMD EPYC KVM (2 cores), 2026-12-23 -->\n"
-                  "| a | b |\n|---|---|\n| 1 µs | 2 |\n<!-- /table -->\n")
-    assert problems(good[0]) == []
+                 "<!-- /table -->\n<!-- table: python scripts/third_party.py; made on X, 2026-01-01 -->\n"
+                 "| a | b |\n|---|---|\n| 1 | 2 | 3 |\n\n| law | median [µs] |\n|---|---|\n| kinematic | 251 |\n"
+                 "\n<!-- table: scripts/doc_tables.py sweep; made on X, 2026-01-01 -->\n| a |\n|---|\n| 1 % |\n")
+    assert [problems(t) != [] for t in bad] == [True, True, True, True, True, True]
+    good = tables("<!-- table: scripts/doc_tables.py bench-steps; made on AMD EPYC KVM (2 cores), 2026-12-23 -->\n"
+                  "| a | b \\| c |\n|---|---|\n| 1 µs | 2 |\n<!-- /table -->\n\n| key | meaning |\n|---|---|\n"
+                  "| `rate` | 30 Hz |\n")
+    assert [problems(t) for t in good] == [[], []]
 
 
-def test_doc_tables_knows_every_section_it_writes():
-    for name, (page, fn) in doc_tables.SECTIONS.items():
-        assert callable(fn) and os.path.isfile(os.path.join(ROOT, page)), name
-        doc_tables.committed(name)  # exactly one table of that section on its page
+def _header(section: str) -> tuple:
+    fn = doc_tables.SECTIONS[section][1]
+    if section in doc_tables.simulations.COMPARE:  # visadapt compare's table.md
+        from visadapt.experiments.compare.report import TABLE_HEAD
+
+        return tuple(TABLE_HEAD)
+    return fn.header
+
+
+@pytest.mark.parametrize("section", list(doc_tables.SECTIONS))
+def test_each_section_has_one_table_with_its_header(section):
+    page, fn = doc_tables.SECTIONS[section]
+    assert callable(fn) and os.path.isfile(os.path.join(ROOT, page))
+    lines = doc_tables.committed(section).rstrip("\n").split("\n")  # exactly one on its page
+    header = _header(section)
+    assert tuple(cells(lines[0])) == tuple(h.replace("\\|", "\0") for h in header), (
+        f"regenerate: python scripts/doc_tables.py {section} --write")
+    assert re.match(r"^\|( ?-+ ?\|)+$", lines[1]) and len(lines) > 2
+    assert all(len(cells(row)) == len(header) for row in lines[2:])
 
 
 @pytest.mark.slow
@@ -116,3 +142,86 @@ def test_cheap_tables_equal_what_the_script_writes(section, tmp_path, monkeypatc
     monkeypatch.setenv("MPLBACKEND", "Agg")
     assert doc_tables.committed(section) == doc_tables.SECTIONS[section][1](), (
         f"regenerate: python scripts/doc_tables.py {section} --write")
+
+
+#: prose that quotes a column of a section's table: (file, section, column, rows whose first
+#: cell contains this ("" = all)); the quote is the column's values joined by " / "
+QUOTES = [("README.md", "paper", "final error", ""),
+          ("docs/getting-started.md", "paper", "final error", ""),
+          ("docs/envelope.md", "envelope", "torque 30 %", "xArm7")]
+
+
+def quote(section: str, column: str, rows: str) -> str:
+    """The committed values of ``column`` (rows whose first cell holds ``rows``) as prose
+    quotes them: ``0.050 / 0.098 / 0.075 px`` (the unit once, at the end)."""
+    lines = doc_tables.committed(section).rstrip("\n").split("\n")
+    k = cells(lines[0]).index(column)
+    values = [cells(r)[k].strip("*") for r in lines[2:] if rows in cells(r)[0]]
+    unit = values[0].split(" ", 1)[1] if " " in values[0] else ""
+    return " / ".join(v.split(" ", 1)[0] for v in values) + (f" {unit}" if unit else "")
+
+
+@pytest.mark.parametrize("path,section,column,rows", QUOTES)
+def test_prose_quotes_the_table(path, section, column, rows):
+    with open(os.path.join(ROOT, path), encoding="utf-8") as fh:
+        text = " ".join(fh.read().split())
+    assert quote(section, column, rows) in text, f"{path} no longer quotes the {section} table's {column!r}"
+
+
+def test_the_1khz_section_formats_the_bench_rows(monkeypatch):
+    from visadapt.experiments.bench import realtime
+
+    def rows(quick=False, normal_priority=True):
+        cpu = 354.4 if normal_priority else 265.0
+        return [{"controller": law, "median_us": 579.2, "p99_us": 1857.0, "max_us": 4524.4,
+                 "cpu_median_us": cpu, "late_ticks": 506, "error_last_s_px": 0.123}
+                for law in ("inverse-jacobian", "kinematic")]
+
+    monkeypatch.setattr(realtime, "franky_rows", rows)
+    lines = doc_tables.robot.realtime().rstrip("\n").split("\n")
+    assert tuple(cells(lines[0])) == doc_tables.robot.realtime.header
+    assert cells(lines[2]) == ["inverse-jacobian", "normal", "579", "1857", "4524", "354", "506", "0.12"]
+    assert cells(lines[5])[:2] == ["kinematic", "libfranka's"] and cells(lines[5])[5] == "265"
+    monkeypatch.setattr(realtime, "franky_rows", lambda **kw: [{"case": "franky_sim_1khz", "skipped": "no franky"}])
+    with pytest.raises(SystemExit, match="no franky"):
+        doc_tables.robot.realtime()
+
+
+def test_the_bench_sections_format_its_json(monkeypatch):
+    def step(robot, law, us):
+        return {"robot": robot, "controller": law, "median_us": us, "ratio": us / 7.3,
+                "pinocchio_us": 7.3 if law != "kinematic" else 1.2, "numpy_median_us": 180.4}
+
+    steps = [step(r, law, 24.3) for r in doc_tables.bench.STEP_ROBOTS
+             for law in ("inverse-jacobian", "transpose-jacobian", "kinematic")]
+    servo = [{"controller": "kinematic", "compensation": False, "step_us": 26.0, "update_us": 31.2,
+              "overhead_us": 5.2, "overhead_frame_us": 8.2}]
+    monkeypatch.setattr(doc_tables.bench, "bench_json", lambda: {"steps": steps, "servo": servo})
+    lines = doc_tables.bench.bench_steps().rstrip("\n").split("\n")
+    assert len(lines) == 2 + len(doc_tables.bench.STEP_ROBOTS)
+    panda = next(cells(r) for r in lines if r.startswith("| Panda, 1 point"))
+    assert panda[1:] == ["**24.3 µs** (3.33x)", "**24.3 µs** (3.33x)", "**24.3 µs**", "7.3 / 1.2 µs", "180 µs"]
+    assert cells(doc_tables.bench.bench_servo().split("\n")[2]) == [
+        "kinematic", "off (`predict_image=False`)", "26.0 µs", "31.2 µs", "5.2 µs", "8.2 µs"]
+
+
+def test_the_campaign_sections_format_their_csv_rows():
+    campaigns = doc_tables.campaigns
+    text = "controller,initial_error_px,converged\n" + "".join(
+        f"kinematic,{e},{e < 25}\n" for e in (0.0, 10.0, 20.0, 30.0, 60.0))
+    rows = doc_tables.campaigns.csv_rows(text)
+    assert campaigns._sweep_cell(rows) == "60 % (3/3 below 25 px, 0/2 above)"
+    assert campaigns._sweep_cell([r for r in rows if r["converged"]]) == "**100 %**"
+
+    def cell(row, success=True, rms=0.5, status="ok", hz=30.0, lat=2.0, noise=0.0):
+        return {"controller": "inverse-jacobian", "row": row, "camera_hz": hz, "latency_frames": lat,
+                "noise_px": noise, "success": success, "rms_per_point_px": rms, "status": status,
+                "aborted_at_s": 0.05 if status != "ok" else None, "peak_command_over_limit": 0.97,
+                "refused_command_over_limit": None}
+
+    csv_like = [cell("grid"), cell("grid", success=False, rms=1.2, hz=15.0, lat=3.0),
+                cell("dropout 10 %", rms=0.531), cell("burst 0.5 s", success=False, status="aborted: x"),
+                cell("torque 30 %", success=False, rms=1.5)]
+    (out,) = campaigns.envelope_table_rows("Panda, robust", "robust", csv_like)
+    assert out[:4] == ["**Panda, robust**", "inverse-Jacobian", "**1/2 (50 %)**", "**1/1**"]
+    assert out[4:7] == ["0.53 px", "aborts (0.05 s)", "1.50 px ✗"] and out[-1] == "0.97"

@@ -31,7 +31,6 @@ import pinocchio as pin
 from .._numerics.absent import absent
 from .._numerics.jit import backend as kernels
 from .._numerics.jit import resolve as resolve_backend
-from ..adaptation.consistency import projector
 from ..errors import (
     InvalidGain,
     NonFiniteInput,
@@ -41,11 +40,13 @@ from ..errors import (
     VisadaptError,
     as_vector,
 )
+from .bounded import bounds
 from .gains import Gains
 from .joint_limits import NullSpaceVelocity
 from .own_state import OwnState
+from .rank_certificate import certify
 from .robust import Robustness, start_thresholds
-from .stage_records import DA, DJA, JA, POSTURE, StageLayout, stage_options
+from .stage_records import DA, DJA, JA, POSTURE, WITH_POSTURE, StageLayout, stage_options
 from .stage_records import A as FEATURES_A
 from .state import ControllerState, Measurement, Reference
 from .step_result import StepResult
@@ -79,6 +80,8 @@ class Controller(OwnState):
             mode adds its joint-limit term to the same null-space velocity
             (:mod:`visadapt.laws.joint_limits`).
         backend: "auto", "numba" or "numpy" (module docstring).
+        parameter_set: robust mode: a :class:`~visadapt.adaptation.parameter_sets.KinematicBox`
+            to project the kinematic estimates onto and certify the start over (:mod:`.bounded`).
 
     With ``robust.least_squares`` (2N above the rank of J*^, outside Theorem 1) eq. 22's
     inverse is the damped least-squares one
@@ -99,7 +102,7 @@ class Controller(OwnState):
     def __init__(self, image, dynamics=None, gains: Gains | None = None, *, a_z_hat, a_zperp_hat,
                  a_d_hat=None, robust: Robustness | None = None, strict: bool = False,
                  rank_threshold: float = 1e-6, posture_gain: float = 0.0, q_rest=None,
-                 backend: str = "auto"):
+                 backend: str = "auto", parameter_set=None):
         self.image = image
         robot = image.robot
         self._model = robot.model
@@ -153,26 +156,23 @@ class Controller(OwnState):
             self._damp_null_space = NULL_SPACE_RANK_REVEALING
         self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
         self._k_mean = float(np.trace(self.gain_matrices.K)) / self.n  # the null-space regularisation scale
+        self.parameter_set, self.leak_rate, self.leak_sets, self._project = bounds(self, parameter_set)
         self._layout = self._stage_layout()
         self._no_optional = absent()
         self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
         self._base_key, self._base = _UNSET, None
-        self._project = projector(robust, self.dynamics, self.gain_matrices.Gamma_d, self._sl_d, self.backend)
         self.reset()
         if self.backend == "numba":
             self._warm_up()
 
     def _warm_up(self) -> None:
-        """Compile the kernels (or load them from Numba's cache) now, not in a control loop:
-        one step on dummy inputs of the run-time types. Compilation precedes execution, so a
-        fault of the dummy step itself (singular J*^ at the neutral pose) does not matter;
-        the step changes nothing."""
+        """Compile the kernels (or load them from Numba's cache) now, not in a control loop: one
+        step on dummy inputs (a fault of the step itself does not matter; it changes nothing)."""
         q, x = pin.neutral(self._model), np.full(2 * self.N, 1.0)
         state = self.initial_state()._replace(started=True)
         strict, self.strict = self.strict, False
         try:
-            self._evaluate_state(state, 0.0, q, np.zeros(self.n), x, x * 0.0, x * 0.5, x * 0.0,
-                                 x * 0.0)
+            self._evaluate_state(state, 0.0, q, np.zeros(self.n), x, 0 * x, 0.5 * x, 0 * x, 0 * x)
         except (np.linalg.LinAlgError, VisadaptError):
             pass
         finally:
@@ -196,13 +196,13 @@ class Controller(OwnState):
             return ControllerState(est, 0.0, False, None, None, None)
         if self.least_squares:
             return ControllerState(est, 0.0, True, (0.0, 0.0), None, None)
-        return ControllerState(est, 0.0, True, rb.thresholds(0.0), rb.rank_loss_threshold(0.0),
-                               None)
+        return ControllerState(est, 0.0, True, rb.thresholds(0.0), rb.rank_loss_threshold(0.0), None)
 
     def begin(self, t: float = 0.0, *, q, x, x_d, state: ControllerState | None = None
               ) -> ControllerState:
         """The started state: t0 = t [s] and, in robust mode, the thresholds relative to
-        sigma_min(J*^(q, x, x_d)) at the state's estimates (default :meth:`initial_state`).
+        sigma_min(J*^(q, x, x_d)) at the state's estimates (default :meth:`initial_state`) and,
+        with a parameter set, its rank certificate (else :class:`~visadapt.errors.UncertifiedStart`).
 
         Args:
             t: start time [s] (the gain ramp runs on t - t0).
@@ -219,6 +219,8 @@ class Controller(OwnState):
             # tall one, more image rows than joints, is least squares: outside Theorem 1)
             thresholds, rank_loss = start_thresholds(
                 self.robust, self.image_jacobian(q, x, x_d, state.estimates), 2 * self.N <= self.n)
+            if self.parameter_set is not None:  # UncertifiedStart: refused before any step
+                certify(self, self.parameter_set, (q, x, x_d), self.robust.damping_rel, state.estimates)
         return state._replace(t0=float(t), started=True, thresholds=thresholds,
                               rank_loss=rank_loss, noise_px=None, project=self._project)
 
@@ -242,7 +244,8 @@ class Controller(OwnState):
         if key != self._options_key:
             if key[:2] != self._base_key:
                 self._base_key, self._base = key[:2], self._dynamic_constants(state)
-            self._options_value = stage_options(self, state).array(), self._base
+            on = stage_options(self, state).array()  # and without nu (0: no joint in its band)
+            self._options_value = on, self._base, np.where(np.arange(on.size) == WITH_POSTURE, 0.0, on)
         self._options_key = key
         return self._options_value
 
@@ -259,20 +262,17 @@ class Controller(OwnState):
         features = (((N, n_weights), (N, n, n_weights), (N, nt, n_weights), (N, n_weights if torque else 0))
                     if generic else ((0, 0), (0, 0, 0), (0, 0, 0), (0, 0)))
         posture = (2, n) if self.null_space.active else (2, 0)
-        arrays = (BigT, values, Ez, ez0, bz_row, Ep, ep0, a0[self._sl_z], a0[self._sl_perp],
-                  gm.Gamma_z, gm.Gamma_perp)
+        arrays = (BigT, values, Ez, ez0, bz_row, Ep, ep0, *self.leak_sets[1:], gm.Gamma_z, gm.Gamma_perp)
         return StageLayout(arrays, indptr, indices, outputs, (*features, posture))
 
     def _dynamic_constants(self, state: ControllerState):
-        """The constant arguments of :func:`~visadapt.laws.torque.dynamic_stage` after its
-        outputs (None for eq. 39)."""
+        """The constant arguments of :func:`~visadapt.laws.torque.dynamic_stage` (None: eq. 39)."""
         if not self.uses_dynamics:
             return None
         robust = self.robust is not None and state.thresholds is not None
-        gm, a0 = self.gain_matrices, self.initial_estimates
-        return dynamic_constants(self.dynamics.assembly, a0[self._sl_d], gm.K, gm.K1, gm.Gamma_d,
-                                 self.torque_law, self._damp_null_space,
-                                 float(self.robust.sigma_mod) if robust else 0.0)
+        gm = self.gain_matrices
+        return dynamic_constants(self.dynamics.assembly, self.leak_sets[0], gm.K, gm.K1, gm.Gamma_d,
+                                 self.torque_law, self._damp_null_space, self.leak_rate if robust else 0.0)
 
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):
@@ -357,9 +357,9 @@ class Controller(OwnState):
             raise NotStarted(self.name)
         th, rl, nz = self._options_key  # (the memo of _options, inline: this runs every step)
         if state.thresholds is th and state.rank_loss is rl and state.noise_px is nz:
-            ks_options, ds_consts = self._options_value
+            ks_options, ds_consts, resting = self._options_value
         else:
-            ks_options, ds_consts = self._options(state)
+            ks_options, ds_consts, resting = self._options(state)
         torque, layout = self.uses_dynamics, self._layout
         optional = self._no_optional
         if self._kinematics is None:  # the generic route: kinematics computed here
@@ -370,10 +370,11 @@ class Controller(OwnState):
                 layout.optional(optional, entry)[...] = arr
         else:
             Kr, R_ee = self.image.kin.raw(q)
-        if self.null_space.active:  # the null-space velocity nu and its rate (joint_limits.py)
-            if optional is self._no_optional:
-                optional = np.empty(layout.optional_size)
+        if self.null_space.acting(q):  # nu and its rate, the optional input POSTURE (joint_limits.py)
+            optional = np.empty(layout.optional_size) if optional is self._no_optional else optional
             self.null_space.fill(layout.optional(optional, POSTURE), q, dq)
+        else:  # nu = 0: the stage skips it
+            ks_options = resting
         est, n = state.estimates, self.n
         out = np.empty(layout.out_size)
         z_hat, J, error, dq_r, ddq_r, s, rates, velocities = layout.outputs(out)

@@ -39,8 +39,6 @@ from .image_model import image_jacobian_rate, weight_rates, weights
 from .noise_bias import noise_bias
 from .reference import posture_acceleration, reference_acceleration
 from .stage_records import (
-    A_PERP0,
-    A_Z0,
     ALPHA,
     BIG_T,
     BZ0,
@@ -63,6 +61,9 @@ from .stage_records import (
     INDPTR,
     JA,
     JACOBIAN,
+    LEAK_PERP,
+    LEAK_RATE,
+    LEAK_Z,
     N_ENTRIES,
     NOISE_SIGMA,
     POSTURE,
@@ -70,7 +71,6 @@ from .stage_records import (
     RAMP_TAU,
     RATES,
     ROBUST,
-    SIGMA_MOD,
     SPLIT_GRAVITY,
     TORQUE,
     VALUES,
@@ -136,13 +136,11 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
         da_perp -= b_perp
     posture = options[WITH_POSTURE] != 0.0
     if options[ROBUST] != 0.0:
-        measures = (options[Y_REF_Z], options[Y_REF_PERP], options[SIGMA_MOD], options[DEAD_ZONE],
-                    options[GUARD_SIGMA], options[DAMPING_SIGMA])
+        leak = (unpack2(consts, table, LEAK_Z), unpack2(consts, table, LEAK_PERP), options[LEAK_RATE])
         da_z, da_perp = robust_kinematic_rates(
-            (da_z, da_perp), (Y_star, Y_perp), error,
-            gain_ramp(t, options[RAMP_TAU], options[RAMP_EPS]), (a_z, a_perp),
-            (unpack1(consts, table, A_Z0), unpack1(consts, table, A_PERP0)), measures,
-            (sigma, u_lam, v_lam), (JA_, Ez, bz_row, Ep, mid))
+            (da_z, da_perp), (Y_star, Y_perp), error, gain_ramp(t, options[RAMP_TAU], options[RAMP_EPS]),
+            (a_z, a_perp), leak, (options[Y_REF_Z], options[Y_REF_PERP], options[DEAD_ZONE], options[GUARD_SIGMA],
+                                  options[DAMPING_SIGMA]), (sigma, u_lam, v_lam), (JA_, Ez, bz_row, Ep, mid))
     J_out[:] = J
     unpack1(out, table, DQ_R)[:] = dq_r
     unpack1(out, table, S)[:] = dq - dq_r
