@@ -60,10 +60,10 @@ def main() -> int:
         return 2
     import numba
     from numba.core.runtime import rtsys
-    from visadapt.laws.stage_records import POSTURE
 
     from visadapt.experiments.scenarios.generic import arm_scenario
     from visadapt.laws import law as plain_law
+    from visadapt.laws.stage_records import POSTURE
     from visadapt.model.robot import load_robot
 
     sc = arm_scenario(load_robot(args.robot))
