@@ -51,7 +51,7 @@ CONDITIONS = [
     ("0.5 px + 60 Hz + 1 frame + difference", {"noise_px": 0.5, "frame_period": 1 / 60,
                                                "latency_frames": 1, "velocity": "difference"},
      CAMERA_60HZ_TIMING, None),
-    ("noise 1 px, the default measures", {"noise_px": 1.0}, PAPER_TIMING, {"ramp_tau": 0.0}),
+    ("noise 1 px, every other field at its default", {"noise_px": 1.0}, PAPER_TIMING, {"ramp_tau": 0.0}),
     ("noise 1 px, dead zone 2 px", {"noise_px": 1.0}, PAPER_TIMING,
      {"ramp_tau": 0.0, "dead_zone": 2.0}),
     ("0.5 px + 60 Hz + 1 frame + difference with a 0.1 s velocity filter, dead zone 2 px",
