@@ -271,8 +271,9 @@ class Controller(OwnState):
             return None
         robust = self.robust is not None and state.thresholds is not None
         gm = self.gain_matrices
-        return dynamic_constants(self.dynamics.assembly, self.leak_sets[0], gm.K, gm.K1, gm.Gamma_d,
-                                 self.torque_law, self._damp_null_space, self.leak_rate if robust else 0.0)
+        normalised = robust and self.robust.normalised_transpose and self.N > 1  # one point: scalar K1
+        return dynamic_constants(self.dynamics.assembly, self.leak_sets[0], gm.K, gm.K1, gm.Gamma_d, self.torque_law,
+                                 self._damp_null_space, self.leak_rate if robust else 0.0, normalised)
 
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):

@@ -16,6 +16,8 @@ which step of Theorem 1's argument the measure keeps or leaves):
 * normalised gradient (``y_ref_z``, ``y_ref_perp``): leaves the V2 cross-term cancellation
   (up to the factor);
 * null-space damping (``null_space_damping``): keeps V1-dot <= 0;
+* Gram-normalised transpose gain (``normalised_transpose``, several points): keeps V1-dot <= 0
+  and the transpose law's lower bound on K1;
 * switching-sigma leakage (``leakage``): keeps V-dot <= 0 (zero inside the set the truth lies
   in, :mod:`visadapt.adaptation.leakage`);
 * dead zone (``dead_zone``): a residual set, not 0;
@@ -74,6 +76,11 @@ class Robustness:
             (None: off); :func:`visadapt.laws.tuning.scaled_gains` reports them.
         null_space_damping: transpose-Jacobian law only: add -D s, D = K - K J^T (J K J^T)^-1
             J K (n > 2N), which keeps the V1 argument (see TransposeJacobianController).
+        normalised_transpose: transpose-Jacobian law on several points (N > 1): eq. 35's K1
+            from J*^'s Gram matrix, ``(J*^ K^-1 J*^T)^+`` at every step, the bandwidth
+            omega_k in every direction J*^ sees
+            (:func:`visadapt.laws.torque.normalised_transpose_feedback`); one point keeps the
+            scalar K1.
         least_squares: the damped least-squares reference ``dq_r = J*^T (J*^ J*^T +
             lambda^2 I)^-1 z_hat dx_r`` (:func:`least_squares_gram`) instead of eq. 22, for 2N
             above the rank of J*^ (outside Theorem 1, which assumes full row rank; the damping
@@ -102,6 +109,7 @@ class Robustness:
     y_ref_z: float | None = None
     y_ref_perp: float | None = None
     null_space_damping: bool = True
+    normalised_transpose: bool = True
     damping_cond: float = 30.0
     noise_dead_zone: float = 1.5
     least_squares: bool = False
@@ -132,7 +140,8 @@ class Robustness:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
         if not float(self.limit_band) < 0.5:
             raise InvalidGain("limit_band", f"must be in [0, 0.5), got {self.limit_band!r}")
-        for name in ("null_space_damping", "least_squares", "noise_bias", "leakage"):
+        for name in ("null_space_damping", "normalised_transpose", "least_squares", "noise_bias",
+                     "leakage"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
 

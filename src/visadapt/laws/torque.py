@@ -27,12 +27,13 @@ INVERSE_JACOBIAN, TRANSPOSE_JACOBIAN = 1, 2
 
 #: entries of the packed constant arrays of :func:`dynamic_stage` (:func:`dynamic_constants`)
 DS_T, DS_PI0, DS_LEAK, DS_K, DS_K1, DS_GAMMA_D = range(6)
-#: entries of its options vector: the torque law, the null-space damping, the leakage's sigma0 [1/s]
-OPT_TORQUE_LAW, OPT_DAMP_NULL_SPACE, OPT_LEAK_RATE = range(3)
+#: entries of its options vector: the torque law, the null-space damping, the leakage's sigma0
+#: [1/s], the transpose law's Gram-normalised gain (0: off)
+OPT_TORQUE_LAW, OPT_DAMP_NULL_SPACE, OPT_LEAK_RATE, OPT_NORMALISED_TRANSPOSE = range(4)
 
 
 def dynamic_constants(assembly, leak_set, K, K1, Gamma_d, torque_law: int, damp_null_space: int = 0,
-                      leak_rate: float = 0.0) -> tuple:
+                      leak_rate: float = 0.0, normalised_transpose: bool = False) -> tuple:
     """The constant arguments of :func:`dynamic_stage` after ``rates_out``:
     ``(split, coordinates, kept, consts, layout, options)`` from the dynamic regressor's
     ``assembly`` ``(split, coordinates, kept, T, pi0)``, the leakage's set (2, p): centre and
@@ -40,9 +41,11 @@ def dynamic_constants(assembly, leak_set, K, K1, Gamma_d, torque_law: int, damp_
     options vector (``OPT_*``: the torque law, :data:`INVERSE_JACOBIAN` or
     :data:`TRANSPOSE_JACOBIAN`; the null-space damping, off, on or
     :data:`NULL_SPACE_RANK_REVEALING`; sigma0 [1/s] of the switching-sigma leakage,
-    :func:`~visadapt.adaptation.leakage.add_switching_leak`, 0: off)."""
+    :func:`~visadapt.adaptation.leakage.add_switching_leak`, 0: off; the transpose law's
+    gain K1 normalised by J*^'s Gram matrix, :func:`normalised_transpose_feedback`)."""
     split, coordinates, kept, T, pi0 = assembly
-    options = np.array([torque_law, int(damp_null_space), leak_rate], dtype=float)
+    options = np.array([torque_law, int(damp_null_space), leak_rate, float(bool(normalised_transpose))],
+                       dtype=float)
     return (split, coordinates, kept, *pack(T, pi0, leak_set, K, K1, Gamma_d), options)
 
 
@@ -87,13 +90,51 @@ def null_space_damping(J, K, s, mu, rank_revealing=False):
 
 
 @kernel
-def feedback(torque_law, s, J, K, K1, damp_null_space, mu):
+def normalised_transpose_feedback(J, K, s):
+    """Robust mode, transpose-Jacobian law on several points: eq. 35's feedback
+    ``-J*^T K1 J*^ s`` [N m] with the gain ``K1 = (J*^ K^-1 J*^T)^+`` (2N, 2N), the
+    pseudo-inverse by eigenvalues (:func:`symmetric_solve`), at the current J*^.
+
+    Why: eq. 35's scalar K1 (sized so that the stiffest direction of ``M^-1 J^T K1 J`` has
+    the bandwidth omega_k, :func:`~visadapt.laws.tuning.scaled_gains`) leaves the others at
+    ``omega_k lambda_i / lambda_max`` of ``J M^-1 J^T``: the four corners of a marker move
+    together far more than relative to each other (Panda, 8 cm marker: rates 100, 8.7, 0.64,
+    0.015, 0.004, 0.001 /s), so the marker's rotation and scale were hardly fed back. With
+    this K1 and K = omega_k M(q0), ``J^T K1 J = K^1/2 P K^1/2`` (P the orthogonal projector
+    onto the row space of ``J K^-1/2``): the bandwidth omega_k in every direction J*^ sees,
+    as the inverse-Jacobian law's ``K s`` has, and never more (``J^T K1 J <= K`` for any J*^,
+    at rank loss too).
+
+    Proof: V1 holds no K1 and eq. 35 gives ``dV1/dt = -s^T J^T K1 J s``; the transpose
+    law's argument asks K1 for a lower bound only (its feedback must dominate the cross term
+    ``Delta x^T J*^ s`` of V2, the "relatively strong feedback" after eq. 38). This K1 is
+    symmetric, positive semidefinite, bounded (``J^T K1 J <= K``) and smooth in
+    (q, x, a_hat) while the rank of J*^ holds; on J*^'s range its smallest eigenvalue is
+    ``1 / lambda_max(J K^-1 J^T)``, which at q(0) is the scalar K1 it replaces: every
+    direction is fed back at least as strongly, so ``dV1/dt <= 0`` and Theorem 1's argument
+    stand as for that constant K1.
+    """
+    r = J.shape[0]
+    KiJt = np.empty((J.shape[1], r))
+    for i in range(r):
+        KiJt[:, i] = solve_small(K, np.ascontiguousarray(J[i]))
+    G = mm(J, KiJt)
+    G = 0.5 * (G + G.T)
+    return -vm(symmetric_solve(G, mv(J, s), True), J)
+
+
+@kernel
+def feedback(torque_law, s, J, K, K1, damp_null_space, mu, normalised):
     """The feedback term of the torque law [N m]: ``-K s`` (eq. 28) or
-    ``-J*^T K1 J*^ s`` (eq. 35, minus :func:`null_space_damping` with ``mu`` when asked and
-    n > 2N; ``damp_null_space`` = :data:`NULL_SPACE_RANK_REVEALING`: by eigenvalues)."""
+    ``-J*^T K1 J*^ s`` (eq. 35; with ``normalised`` K1 from J*^'s Gram matrix,
+    :func:`normalised_transpose_feedback`), minus :func:`null_space_damping` with ``mu`` when
+    asked and n > 2N (``damp_null_space`` = :data:`NULL_SPACE_RANK_REVEALING`: by eigenvalues)."""
     if torque_law == INVERSE_JACOBIAN:
         return -mv(K, s)  # eq. 28
-    tau = -vm(mv(K1, mv(J, s)), J)  # eq. 35: -J*^T K1 J*^ s
+    if normalised:
+        tau = normalised_transpose_feedback(J, K, s)
+    else:
+        tau = -vm(mv(K1, mv(J, s)), J)  # eq. 35: -J*^T K1 J*^ s
     if damp_null_space and J.shape[1] > J.shape[0]:
         tau -= null_space_damping(J, K, s, mu, damp_null_space == NULL_SPACE_RANK_REVEALING)
     return tau
@@ -123,6 +164,7 @@ def dynamic_stage(Y1, Y2, Y3, estimates, s, J, mu, tau_out, rates_out, split, co
     a_d, rates = estimates[:p], rates_out[:p]
     Ya, Yts = regressor_products(Y1, Y2, Y3, split, coordinates, kept, T, pi0, a_d, s)
     torque_law, damp_null_space = int(options[OPT_TORQUE_LAW]), int(options[OPT_DAMP_NULL_SPACE])
-    tau_out[:] = feedback(torque_law, s, J, K, K1, damp_null_space, mu) + Ya  # eqs. 28 / 35
+    normalised = options[OPT_NORMALISED_TRANSPOSE] != 0.0
+    tau_out[:] = feedback(torque_law, s, J, K, K1, damp_null_space, mu, normalised) + Ya  # eqs. 28 / 35
     rates[:] = -mv(Gamma_d, Yts)  # eqs. 29 / 36: -Gamma_d Y_d^T s
     add_switching_leak(rates, a_d, leak, options[OPT_LEAK_RATE])

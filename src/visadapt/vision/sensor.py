@@ -15,7 +15,10 @@ the corners' mean); ``"marker"``, the four corners in the detector's order (8,) 
 robot whose feature points are the marker's corners (:meth:`~.marker.Marker.corners`).
 
 A frame without the marker (not found, or hidden by the ``drop`` fraction) is missing: the
-measurement is NaN and the loop predicts over it. Missing frames are classified by truth:
+measurement is NaN and the loop predicts over it. So is a detection whose corners are not the
+image of a square (:func:`~.square.square_residual` above ``square_tolerance``: a marker the
+arm half covers, decoded with a corner pulled along the occluding edge; ``rejected``); the
+first frame is always delivered (the loop starts on it). Missing frames are classified by truth:
 ``occluded`` when something of the scene lies between the camera and a corner (ray casts on
 the true state, every frame, ``"robot"`` only), else lost for another reason (out of the image, edge-on, too small,
 blurred). Every frame keeps the true projected corners, the detected ones (NaN when missing),
@@ -32,13 +35,15 @@ from ..errors import InputError
 from ..runtime.frames import CameraFrames
 from .detect import MarkerDetector
 from .marker import Marker, render
+from .square import SQUARE_TOLERANCE_PX, square_residual
 
 __all__ = ["MarkerCamera", "diagonal_centre", "RENDERERS", "MEASUREMENTS", "FRAME_STATES"]
 
 RENDERERS = ("tag", "robot")
 MEASUREMENTS = ("centre", "marker")
-#: per-frame state codes: detected, not detected, hidden by the arm, hidden by ``drop``
-FRAME_STATES = ("detected", "lost", "occluded", "dropped")
+#: per-frame state codes: detected, not detected, hidden by the arm, hidden by ``drop``,
+#: detected but not the image of a square (:func:`~.square.square_residual`)
+FRAME_STATES = ("detected", "lost", "occluded", "dropped", "rejected")
 
 
 def diagonal_centre(corners: np.ndarray) -> np.ndarray:
@@ -75,12 +80,15 @@ class MarkerCamera(CameraFrames):
         scene: keyword arguments of :class:`~visadapt.vision.scene.SceneRenderer`
             (``exposure_noise``, ``exposure`` [s], ``shadows``, ``floor``).
         on_frame: called with every rendered frame (H, W) uint8 (e.g. a video writer).
+        square_tolerance: largest :func:`~.square.square_residual` [px] of a delivered
+            detection (with the camera's K; 0: no test).
     """
 
     def __init__(self, robot, camera, marker, side: float = 0.08, rate: float = 30.0,
                  latency_frames: int = 1, noise: float = 0.0, drop: float = 0.0, seed: int = 0,
                  refine: str = "subpix", render: str = "tag", features: str = "centre",
-                 supersample: int = 2, scene: dict | None = None, on_frame=None):
+                 supersample: int = 2, scene: dict | None = None, on_frame=None,
+                 square_tolerance: float = SQUARE_TOLERANCE_PX):
         self.scene = None
         super().__init__(rate, latency_frames, drop=drop, seed=seed)
         if render not in RENDERERS:
@@ -109,6 +117,10 @@ class MarkerCamera(CameraFrames):
                                        **(scene or {}))
             self.scene.reset()
         self.on_frame = on_frame
+        self.square_tolerance = float(square_tolerance)
+        if not (np.isfinite(self.square_tolerance) and self.square_tolerance >= 0):
+            raise InputError(f"square_tolerance must be a finite number >= 0 [px] (0: no test), "
+                             f"got {square_tolerance!r}")
         self._dq = None
 
     def reset(self) -> None:
@@ -145,7 +157,8 @@ class MarkerCamera(CameraFrames):
         truth = self.camera.project(world, check=False)
         if self.camera.depth(world).min() <= 0:
             truth[:] = np.nan  # behind the camera: no image
-        dropped = self.drop and self._queue_started and self.rng.random() < self.drop
+        first = not self._queue_started
+        dropped = self.drop and not first and self.rng.random() < self.drop
         self._queue_started = True
         self._truth.append(truth)
         self._covered.append(False)
@@ -164,6 +177,10 @@ class MarkerCamera(CameraFrames):
         self._covered[-1] = covered
         if corners is None:
             self._record(None, times, "occluded" if covered else "lost")
+            return missing
+        if (self.square_tolerance > 0 and not first
+                and square_residual(corners, self.camera.K) > self.square_tolerance):
+            self._record(None, times, "rejected")
             return missing
         self._record(corners, times, "detected")
         if self.features == "marker":
@@ -191,7 +208,8 @@ class MarkerCamera(CameraFrames):
         """The run's detector accuracy against the true projection [px]: corner error over all
         corners and per corner (mean, p95, max), centre error; frames captured, lost (every
         missing frame), occluded (not found and covered by the arm), hidden (the ``drop``
-        fraction), covered (the arm between the camera and a corner) and of them found; render
+        fraction), rejected (found, not the image of a square), covered (the arm between the
+        camera and a corner) and of them found; render
         and detection times per frame [ms] (median, p95, max)."""
         f = self.frames()
         err = np.linalg.norm(f["detected"] - f["truth"], axis=2)  # (F, 4), NaN when missing
@@ -210,7 +228,8 @@ class MarkerCamera(CameraFrames):
         return {"detector": self.marker.dictionary, "render": self.render_kind,
                 "features": self.features, "frames": int(f["state"].size),
                 "lost": int(counts[1:].sum()), "occluded": int(counts[2]),
-                "hidden": int(counts[3]), "covered": int(f["covered"].sum()),
+                "hidden": int(counts[3]), "rejected": int(counts[4]),
+                "covered": int(f["covered"].sum()),
                 "covered_but_detected": int((f["covered"] & ok).sum()),
                 "corner_error_px": _stats(err),
                 "per_corner_error_px": [_stats(err[:, i]) for i in range(4)],

@@ -1,0 +1,79 @@
+"""The transpose-Jacobian law's Gram-normalised gain (robust mode, several points): the
+bandwidth of K in every direction J*^ sees, never more, V1-dot <= 0; one point keeps eq. 35's
+scalar K1 bit for bit."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from visadapt import load_robot
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.laws.torque import feedback, normalised_transpose_feedback
+
+
+def _wide(rng, rows=8, n=7, rank=6):
+    """A wide J*^ (rows, n) of deficient rank, as four corners give (8 rows, rank 6), with
+    one direction much weaker than the others, and K = omega M for an SPD M."""
+    A = rng.standard_normal((rows, rank)) @ np.diag(np.geomspace(1.0, 1e-2, rank))
+    J = 300.0 * A @ rng.standard_normal((rank, n))
+    B = rng.standard_normal((n, n))
+    return J, 100.0 * (B @ B.T + n * np.eye(n))
+
+
+def test_the_normalised_gain_has_the_bandwidth_of_k_on_the_row_space_and_never_more():
+    rng = np.random.default_rng(3)
+    J, K = _wide(rng)
+    # the feedback is linear in s: its matrix F, with tau = -F s
+    F = -np.column_stack([normalised_transpose_feedback(J, K, e) for e in np.eye(K.shape[0])])
+    np.testing.assert_allclose(F, F.T, atol=1e-9 * np.abs(F).max())
+    rates = np.sort(np.linalg.eigvals(np.linalg.solve(K, F)).real)  # of K^-1 F: 1 on J's rows
+    np.testing.assert_allclose(rates, [0.0] + [1.0] * 6, atol=1e-6)
+    # eq. 35's scalar K1 sized as the tuning does (the stiffest direction at K's bandwidth):
+    # the weakest of J's directions is fed back 1e3 x less or more
+    scalar = 1.0 / np.linalg.eigvalsh(J @ np.linalg.solve(K, J.T))[-1]
+    weak = np.sort(np.linalg.eigvals(np.linalg.solve(K, scalar * J.T @ J)).real)
+    assert weak[-1] == pytest.approx(1.0) and weak[1] < 1e-3
+    # V1-dot = -s^T J^T K1 J s <= 0 for any s, and every direction at least as strong
+    for s in rng.standard_normal((20, K.shape[0])):
+        assert s @ normalised_transpose_feedback(J, K, s) <= 1e-9 * (s @ K @ s)
+        assert s @ F @ s >= scalar * (J @ s) @ (J @ s) * (1 - 1e-9)
+
+
+def test_the_normalised_gain_is_bounded_at_rank_loss():
+    rng = np.random.default_rng(4)
+    J, K = _wide(rng)
+    J[1] = J[0]  # two equal rows: J K^-1 J^T exactly singular
+    J[:, 3] = 0.0
+    s = rng.standard_normal(K.shape[0])
+    tau = normalised_transpose_feedback(J, K, s)
+    assert np.all(np.isfinite(tau)) and -s @ tau <= s @ K @ s * (1 + 1e-9)
+    assert np.array_equal(feedback(2, s, J, K, np.eye(8), 0, 0.0, True), tau)
+
+
+@pytest.fixture(scope="module")
+def one_and_four():
+    one = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=1.0)
+    square = [[0.04, 0.04, 0.1], [-0.04, 0.04, 0.1], [-0.04, -0.04, 0.1], [0.04, -0.04, 0.1]]
+    four = arm_scenario(load_robot("panda", features=square), duration=1.0)
+    return one, four
+
+
+def _torque(sc, normalised: bool):
+    sc = sc.with_(robust=dataclasses.replace(sc.robust, normalised_transpose=normalised))
+    ctrl = sc.controller("transpose-jacobian")
+    q, x = sc.q0, sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
+    rng = np.random.default_rng(0)
+    dq = 0.2 * rng.standard_normal(sc.robot.nv)
+    state = ctrl.begin(0.0, q=q, x=x, x_d=x)
+    xd, dxd, ddxd = sc.trajectory(0.5)
+    return ctrl.step(state, (0.5, q, dq, x + 3.0, np.zeros_like(x)), (xd, dxd, ddxd)).command
+
+
+def test_one_point_keeps_the_scalar_gain_and_four_points_get_the_normalised_one(one_and_four):
+    one, four = one_and_four
+    assert np.array_equal(_torque(one, True), _torque(one, False))  # bit for bit
+    on, off = _torque(four, True), _torque(four, False)
+    assert np.all(np.isfinite(on)) and np.abs(on - off).max() > 1e-3 * np.abs(off).max()
