@@ -72,8 +72,31 @@ def _torque(sc, normalised: bool):
     return ctrl.step(state, (0.5, q, dq, x + 3.0, np.zeros_like(x)), (xd, dxd, ddxd)).command
 
 
+@pytest.mark.slow
 def test_one_point_keeps_the_scalar_gain_and_four_points_get_the_normalised_one(one_and_four):
     one, four = one_and_four
     assert np.array_equal(_torque(one, True), _torque(one, False))  # bit for bit
     on, off = _torque(four, True), _torque(four, False)
     assert np.all(np.isfinite(on)) and np.abs(on - off).max() > 1e-3 * np.abs(off).max()
+
+
+@pytest.mark.slow
+def test_four_marker_corners_track_with_the_transpose_law():
+    """The Panda's marker corners (8 cm, the rigid-motion target) on the true image at 30 Hz,
+    one frame late: with eq. 35's scalar K1 the marker's rotation and scale were fed back at
+    0.001-0.6 /s and the error swung to 12.8 px between 2 and 6 s (4.7 px RMS); with the
+    Gram-normalised gain it stays within 3.5 px from 2 s on (2.5 px measured)."""
+    from visadapt.experiments.servo_runs import make_any_plant, marker_scenario
+    from visadapt.runtime.frames import CameraFrames
+    from visadapt.servo.loop import ServoLoop
+    from visadapt.servo.run import run_servo
+    from visadapt.vision import VisionSettings
+
+    robot = load_robot("panda", features=[[0.0, 0.0, 0.1]])
+    sc = marker_scenario(arm_scenario(robot, duration=6.0), VisionSettings(features="marker"))[0]
+    plant = make_any_plant("pinocchio", sc.robot, "torque", sc.torque_limits, sc.integrator_step)
+    servo = ServoLoop.from_scenario(sc, "transpose-jacobian", between_frames="predict",
+                                    velocity_filter=0.15)
+    res = run_servo(servo, plant, sc.camera, sc.duration, sc.q0, sc.dq0, sensor=CameraFrames(30.0, 1))
+    assert res.status == "ok", res.status
+    assert res.error_norm[res.t >= 2.0].max() < 3.5

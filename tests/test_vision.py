@@ -220,9 +220,11 @@ def test_the_laws_ride_through_the_forearm_covering_the_marker():
     res = run_vision(sc.with_(duration=14.0), "kinematic", vision=settings, camera_hz=15.0,
                      marker=opts["marker"])
     f, acc, s = res.vision_frames, res.metadata["vision"], res.summary()
-    missing = f["state"] != 0
-    assert 20 <= missing.sum() == s["lost_frames"] == s["occluded_frames"] == acc["occluded"]
-    assert (f["covered"][missing]).all() and (f["state"][missing] == 2).all()
+    missing, occluded = f["state"] != 0, f["state"] == 2
+    assert 20 <= occluded.sum() == s["occluded_frames"] == acc["occluded"]
+    # the others: found with the forearm across the marker, not a square (rejected)
+    assert missing.sum() == s["lost_frames"] == acc["occluded"] + acc["rejected"]
+    assert (f["covered"][occluded]).all() and np.isin(f["state"][missing], (2, 4)).all()
     t_frames = np.arange(f["state"].size) / 15.0
     assert 7.0 < t_frames[missing].min() and t_frames[missing].max() < 12.0
     assert acc["lost"] - 1 <= res.metadata["missed_frames"] <= acc["lost"]

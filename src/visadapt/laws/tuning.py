@@ -28,7 +28,8 @@ from .robust import least_squares_inverse
 #: The transpose-Jacobian law's share of the scaled dynamic adaptation gain. Its adaptation
 #: regressors use the measured dq (eqs. 37-38) and its feedback is weaker off the image
 #: directions; with the full Gamma_d, random 37-47 px starts on the paper arm blew up within
-#: 2 s (a third of it: converged, measured in sweeps).
+#: 2 s (a third of it: converged, measured in sweeps). Not with the Gram-normalised gain of
+#: several points (:func:`per_law_gains`).
 TRANSPOSE_GAMMA_D_SHARE = 0.3
 
 
@@ -64,8 +65,17 @@ def sizing_configurations(robot: RobotModel, n: int = SIZING_POSES, seed: int = 
     return [robot.random_configuration(rng) for _ in range(n)]
 
 
-def per_law_gains(gains: Gains) -> dict:
-    """Per-controller overrides of scaled gains (see :data:`TRANSPOSE_GAMMA_D_SHARE`)."""
+def per_law_gains(gains: Gains, normalised_transpose: bool = False) -> dict:
+    """Per-controller overrides of scaled gains (see :data:`TRANSPOSE_GAMMA_D_SHARE`).
+
+    ``normalised_transpose``: the transpose law runs with the Gram-normalised K1 (robust mode,
+    several points, :func:`~visadapt.laws.torque.normalised_transpose_feedback`): its feedback
+    then has the bandwidth omega_k of K in every direction J*^ sees and the null-space damping
+    K's outside them, the inverse-Jacobian law's sliding loop, for which Gamma_d is sized; so it
+    gets the full Gamma_d, no override (Panda, marker corners, true image at 30 Hz, one frame
+    late: RMS last 5 s 1.45 px with the share, 0.98 px without, ``docs/vision.md``)."""
+    if normalised_transpose:
+        return {}
     tj = dict(gains.__dict__, Gamma_d=TRANSPOSE_GAMMA_D_SHARE * np.asarray(gains.Gamma_d))
     return {"transpose-jacobian": Gains(**tj)}
 

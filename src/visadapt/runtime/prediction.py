@@ -251,21 +251,14 @@ class Prediction:
     def _blend(self, obs: Observer, pred, moved, kc: int, gap):
         """``(x, bias, noise moments)``: a new frame (``moved``: it, moved forward by its
         age) blended into the prediction ``pred`` with ``L = 1 - exp(-gap / tau)``; the bias
-        and noise estimates learn from the innovation ``nu = moved - pred``.
-
-        The bias learns the model's image-velocity error: ``nu / gap`` [px/s] is its mean over
-        the gap, taken with weight ``gap / BIAS_TAU`` (a first-order filter of time constant
-        BIAS_TAU), at most 1: ``L nu / max(BIAS_TAU, gap)``. A frame after a gap longer than
-        BIAS_TAU (lost frames, an occlusion) sets the bias to that mean, no more: a 3.8 s
-        occlusion's 54 px innovation was read as 108 px/s, not 14 px/s, and the prediction
-        ran away at that speed. Frames closer together than BIAS_TAU learn as before."""
+        and noise estimates learn from the innovation ``nu = moved - pred``."""
         gap = (self.period * max(kc - obs.k_prev, 1) if gap is None  # the frame interval
                else max(gap, self.period))  # (longer after lost frames: trusted more)
         gain = 1.0 - math.exp(-gap / obs.tau)
         nu = moved - pred
         bias = obs.bias
-        if self.bias:  # the model's error, learnt over BIAS_TAU (the gap's mean after a long gap)
-            step = (gain / max(BIAS_TAU, gap)) * nu
+        if self.bias:  # the model's error, learnt over BIAS_TAU
+            step = (gain / BIAS_TAU) * nu
             bias = step if bias is None else bias + step
         return pred + gain * nu, bias, _noise(obs, nu, gain)
 

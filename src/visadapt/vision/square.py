@@ -12,9 +12,11 @@ marker-corner runs, 601 frames each: at most 0.14 and 0.40 px); a marker the for
 at an edge or a corner is still decoded, with one corner pulled along the occluding edge
 (corner errors of 1-10 px, residuals of about 0.22 x the corner error).
 
-Scale-free: the residual of a square of any side is the same (the pose's depth absorbs it);
-a focal length off by 20 % changes it by under 0.05 px on these markers (measured on the
-occlusion scenario's frames, ``docs/vision.md``).
+Scale-free: the residual of a square of any side is the same (the pose's depth absorbs it).
+It needs the camera's intrinsics (a calibration): with a focal length 20 % off the occlusion
+scenario's markers (about 50 px, nearly facing the camera) moved by under 0.05 px, a 130 px
+marker turned 45 deg by up to 0.66 px; 5 % off, at most 0.21 px
+(``tests/test_vision_square.py``).
 """
 
 from __future__ import annotations
@@ -25,11 +27,14 @@ __all__ = ["square_residual", "SQUARE_TOLERANCE_PX"]
 
 #: Largest :func:`square_residual` [px] of a detection the camera delivers; a larger one is a
 #: frame the arm half covers (delivered missing, counted as ``rejected``). Measured on the
-#: occlusion scenario (``docs/vision.md``): every detection with a residual at most 0.3 px
-#: had corner errors below 1.05 px; residuals of 0.3-2.6 px came with 1-10 px. At 0.5 px
-#: frames with corner errors above about 2.3 px are rejected and no clean frame of the Panda
-#: or UR5 runs is (their largest residuals 0.14 and 0.40 px).
-SQUARE_TOLERANCE_PX = 0.5
+#: occlusion scenario (``docs/vision.md``): every detection with a residual of at most 0.3 px
+#: had corner errors below 1.05 px; residuals of 0.3-2.6 px came with 1-10 px errors. Such a
+#: frame next to the occlusion teaches the image observer a wrong velocity error that the
+#: prediction then carries over the whole occlusion: at 0.5 px the transpose-Jacobian law
+#: (full Gamma_d) met the re-acquired marker 21 px off and saturated, at 0.3 px it tracked
+#: again at 0.54 px. Clean frames of the Panda and UR5 marker runs have residuals up to 0.14
+#: and 0.40 px (p99 0.12 and 0.27 px): a few UR5 AprilTag frames are rejected.
+SQUARE_TOLERANCE_PX = 0.3
 
 #: The unit square's corners in the detector's order (top-left, top-right, bottom-right,
 #: bottom-left, y up in the marker's plane), as ``SOLVEPNP_IPPE_SQUARE`` requires them.
