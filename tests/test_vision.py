@@ -207,17 +207,20 @@ def test_cli_vision_flags_need_vision(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_laws_ride_through_the_forearm_covering_the_marker():
-    """The UR5 occlusion scenario (kinematic law, 15 Hz, 14 s): the forearm covers the marker
+@pytest.mark.parametrize("law", ["kinematic", "inverse-jacobian"])
+def test_the_laws_ride_through_the_forearm_covering_the_marker(law):
+    """The UR5 occlusion scenario (15 Hz, 14 s): the forearm covers the marker
     mid-task; every frame without a detection is one the arm covers (counted exactly, as
-    occluded), the loop misses them (within the latency), its estimates stand still while
-    the measurement is missing, and it tracks again after the occlusion."""
+    occluded) or one where it crosses the marker, found but not a square (rejected), the loop
+    misses them (within the latency), its estimates stand still while the measurement is
+    missing, and it tracks again after the occlusion (the inverse-Jacobian law too: with the
+    half-covered detections delivered it diverged after the occlusion)."""
     from visadapt.experiments.scenarios.config import load_scenario_file
     from visadapt.experiments.servo_runs import run_scenario as run_vision
 
     sc, opts = load_scenario_file("examples/ur5_occlusion.toml")
     settings = opts["vision"]
-    res = run_vision(sc.with_(duration=14.0), "kinematic", vision=settings, camera_hz=15.0,
+    res = run_vision(sc.with_(duration=14.0), law, vision=settings, camera_hz=15.0,
                      marker=opts["marker"])
     f, acc, s = res.vision_frames, res.metadata["vision"], res.summary()
     missing, occluded = f["state"] != 0, f["state"] == 2
@@ -226,7 +229,7 @@ def test_the_laws_ride_through_the_forearm_covering_the_marker():
     assert missing.sum() == s["lost_frames"] == acc["occluded"] + acc["rejected"]
     assert (f["covered"][occluded]).all() and np.isin(f["state"][missing], (2, 4)).all()
     t_frames = np.arange(f["state"].size) / 15.0
-    assert 7.0 < t_frames[missing].min() and t_frames[missing].max() < 12.0
+    assert 5.0 < t_frames[missing].min() and t_frames[missing].max() < 12.0
     assert acc["lost"] - 1 <= res.metadata["missed_frames"] <= acc["lost"]
     # over the longest run of missing frames, from the delivery of its first (one frame late)
     # to the next good one, the estimates stand still (adaptation paused)
@@ -237,4 +240,6 @@ def test_the_laws_ride_through_the_forearm_covering_the_marker():
     est = res.estimates[paused]
     assert paused.sum() > 1000 and np.array_equal(est, np.broadcast_to(est[0], est.shape))
     e = res.error_norm
-    assert res.status == "ok" and e[res.t >= 13.0].max() < 3.0
+    # (at 15 Hz the inverse-Jacobian law meets the marker 32 px off and settles over ~4 s)
+    limit = {"kinematic": 3.0, "inverse-jacobian": 5.0}[law]
+    assert res.status == "ok" and e[res.t >= 13.0].max() < limit

@@ -180,7 +180,7 @@ class MarkerCamera(CameraFrames):
             return missing
         if (self.square_tolerance > 0 and not first
                 and square_residual(corners, self.camera.K) > self.square_tolerance):
-            self._record(None, times, "rejected")
+            self._record(corners, times, "rejected")  # kept in the record, not delivered
             return missing
         self._record(corners, times, "detected")
         if self.features == "marker":
@@ -194,7 +194,7 @@ class MarkerCamera(CameraFrames):
 
     def frames(self) -> dict:
         """Per frame (in capture order): ``truth`` and ``detected`` corners (F, 4, 2) [px]
-        (NaN: missing), ``render_ms`` and ``detect_ms`` (F,) (NaN: not rendered), ``state``
+        (NaN: not found; a ``rejected`` frame keeps the corners found, not delivered), ``render_ms`` and ``detect_ms`` (F,) (NaN: not rendered), ``state``
         (F,) int (an index of :data:`FRAME_STATES`), ``covered`` (F,) bool: something of the
         scene between the camera and a corner (``"robot"``; ray casts on the true state)."""
         times = np.asarray(self._times, dtype=float).reshape(-1, 2)
@@ -212,8 +212,9 @@ class MarkerCamera(CameraFrames):
         camera and a corner) and of them found; render
         and detection times per frame [ms] (median, p95, max)."""
         f = self.frames()
-        err = np.linalg.norm(f["detected"] - f["truth"], axis=2)  # (F, 4), NaN when missing
         ok = f["state"] == 0
+        err = np.linalg.norm(f["detected"] - f["truth"], axis=2)  # (F, 4), NaN when missing
+        err[~ok] = np.nan  # (a rejected detection is kept in the record, not delivered)
         centre_err = [np.linalg.norm(diagonal_centre(d) - diagonal_centre(t))
                       for d, t in zip(f["detected"][ok], f["truth"][ok], strict=True)]
 
