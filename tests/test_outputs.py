@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from proc_net import listening
 
 from visadapt import errors as E
 from visadapt.cli.main import main
@@ -369,22 +370,6 @@ def test_interrupted_rerun_keeps_the_old_result_readable(tmp_path):
 
 # -- meshcat ------------------------------------------------------------------------------------
 
-def _listening(port: int) -> list[str]:
-    """Local addresses (hex, /proc/net/tcp*) listening on ``port``."""
-    found = []
-    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
-        try:
-            lines = open(table).read().splitlines()[1:]
-        except OSError:
-            continue
-        for line in lines:
-            parts = line.split()
-            addr, p = parts[1].split(":")
-            if int(p, 16) == port and parts[3] == "0A":
-                found.append(addr)
-    return found
-
-
 @pytest.mark.skipif(not os.path.exists("/proc/net/tcp"), reason="needs Linux /proc")
 def test_meshcat_server_listens_on_loopback_only():
     pytest.importorskip("meshcat")
@@ -397,7 +382,7 @@ def test_meshcat_server_listens_on_loopback_only():
         window = meshcat.Visualizer(zmq_url=zmq_url).window
         port = int(window.web_url.rsplit(":", 1)[1].split("/")[0])
         window.zmq_socket.close(linger=0)
-        addrs = _listening(port)
+        addrs = list(listening(port).values())
         assert addrs and all(a == "0100007F" for a in addrs), addrs  # 127.0.0.1, nothing else
     finally:
         server.stop_server(proc)
@@ -437,7 +422,8 @@ def test_sigterm_stops_the_live_meshcat_server(tmp_path, delay):
         assert "http://127.0.0.1:" in line, line
         port = int(line.rsplit(":", 1)[1].split("/")[0])
         servers = _children(proc.pid)
-        assert servers and _listening(port) == ["0100007F"]
+        sockets = listening(port)
+        assert servers and list(sockets.values()) == ["0100007F"]
         time.sleep(delay)
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=60)
@@ -446,4 +432,5 @@ def test_sigterm_stops_the_live_meshcat_server(tmp_path, delay):
             proc.kill()
     assert proc.returncode == 128 + int(signal.SIGTERM)
     time.sleep(0.5)
-    assert not [p for p in servers if os.path.exists(f"/proc/{p}")] and not _listening(port)
+    assert not [p for p in servers if os.path.exists(f"/proc/{p}")]
+    assert not set(sockets) & set(listening(port)), "the server's socket is still listening"

@@ -7,7 +7,7 @@ Chromium is required (CI installs it): without it the screenshot tests fail, the
 from __future__ import annotations
 
 import os
-import socket
+import re
 import subprocess
 import sys
 import urllib.parse
@@ -16,6 +16,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from PIL import Image
+from proc_net import listening
 
 from visadapt.camera.pinhole import PinholeCamera
 from visadapt.errors import ShapeError, VisadaptError
@@ -159,11 +160,9 @@ def _meshcat_servers() -> set[int]:
     return found
 
 
-def _listening(url: str) -> bool:
-    parts = urllib.parse.urlparse(url)
-    with socket.socket() as s:
-        s.settimeout(1.0)
-        return s.connect_ex((parts.hostname, parts.port)) == 0
+def _sockets(url: str) -> set[str]:
+    """Inodes of the sockets listening on ``url``'s port (see ``proc_net``)."""
+    return set(listening(urllib.parse.urlparse(url).port))
 
 
 def test_show_live_stops_its_server(monkeypatch, capsys):
@@ -172,15 +171,17 @@ def test_show_live_stops_its_server(monkeypatch, capsys):
 
     def enter(prompt=""):  # the user presses Enter: look at the server first
         seen["servers"] = _meshcat_servers()
+        seen["out"] = capsys.readouterr().out  # the viewer's address is printed before the prompt
+        seen["sockets"] = set().union(*(_sockets(u) for u in re.findall(r"http://\S+", seen["out"])))
         return ""
 
     monkeypatch.setattr("builtins.input", enter)
     before = _meshcat_servers()
     url = viz.show_live(robot, camera, t, q, x, x_d)
-    assert url in capsys.readouterr().out
+    assert url in seen["out"] and seen["sockets"], seen
     assert len(seen["servers"] - before) == 1, "show_live should start one meshcat server"
     assert not (seen["servers"] & _meshcat_servers()), "the server outlived show_live"
-    assert not _listening(url)
+    assert not seen["sockets"] & _sockets(url), "the server's socket is still listening"
 
 
 def test_show_live_stops_its_server_on_error(monkeypatch):
