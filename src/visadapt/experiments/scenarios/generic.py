@@ -150,13 +150,11 @@ def arm_scenario(
     scaled, norms = scaled_gains(robot, image, dynamics, q0, x0, a_z_hat, a_perp_hat, v_typ,
                                  control_period=control_period, return_norms=True,
                                  task_joint_speed=task_joint_speed(trajectory))
-    gains_given = gains is not None
-    gains = gains or scaled
     if robust is None:
         robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1],
                             least_squares=needs_least_squares(robot))
     normalised = mode == "robust" and robust.normalised_transpose and robot.n_features > 1
-    by_law = {} if gains_given else per_law_gains(scaled, normalised)
+    by_law, gains = ({} if gains is not None else per_law_gains(scaled, normalised)), gains or scaled
     return Scenario(
         name=robot.name, robot=robot, camera=camera, image=image, dynamics=dynamics,
         a_z=a_z, a_zperp=a_perp, a_d=a_d, a_z_hat0=a_z_hat, a_zperp_hat0=a_perp_hat,
