@@ -222,6 +222,10 @@ def _three_point_cell(law, bounded=True, **robust):
         from dataclasses import replace
 
         sc = sc.with_(robust=replace(sc.robust, **robust))
+    if robust.get("normalised_transpose") is False:  # eq. 35's scalar K1 and its Gamma_d share
+        from visadapt.laws.tuning import per_law_gains
+
+        sc = sc.with_(gains_by_controller=per_law_gains(sc.gains))
     return run(sc, law, sensors=sensors)
 
 
@@ -231,14 +235,17 @@ def test_three_point_marker_converges_with_its_weak_direction_damped():
     (threshold 0.05 x sigma_0 = 0.54) and the law's feedback along that direction is
     sigma_min^2 K1: 6.17 px stacked, 3.56 px per point, above the 3 px threshold, with
     commands clipped at 1.85 x the limits; with it the weak direction is damped from the
-    start: 2.48 px stacked, 1.43 px per point, within the limits."""
+    start: 2.48 px stacked, 1.43 px per point, within the limits. (The Gram-normalised
+    transpose gain feeds that direction back too: the run without the bound is the scalar
+    K1's.)"""
     on = _three_point_cell("transpose-jacobian")
     s = on.summary()
     assert on.status == "ok" and s["damped_steps"] > 0.9 * on.t.size
     # the bound's damping is by design, not rank loss: the run is "ok", not "degraded"
     assert s["rank_loss_steps"] == 0 and s["status"] == "ok", s["status"]
     assert s["rms_error_last_5s_px"] / np.sqrt(3) < 2.0 and s["peak_command_over_limit"] < 1.0
-    off = _three_point_cell("transpose-jacobian", bounded=False, damping_cond=0.0)
+    off = _three_point_cell("transpose-jacobian", bounded=False, damping_cond=0.0,
+                            normalised_transpose=False)
     so = off.summary()
     assert so["damped_steps"] == 0
     assert off.status != "ok" or so["rms_error_last_5s_px"] / np.sqrt(3) > 3.0
