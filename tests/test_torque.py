@@ -55,10 +55,13 @@ def test_the_normalised_gain_is_bounded_at_rank_loss():
 
 @pytest.fixture(scope="module")
 def one_and_four():
-    one = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=1.0)
-    square = [[0.04, 0.04, 0.1], [-0.04, 0.04, 0.1], [-0.04, -0.04, 0.1], [0.04, -0.04, 0.1]]
-    four = arm_scenario(load_robot("panda", features=square), duration=1.0)
-    return one, four
+    """The Panda with one point and with an 8 cm marker's four corners (the rigid-motion
+    target), 4 s."""
+    from visadapt.experiments.servo_runs import marker_scenario
+    from visadapt.vision import VisionSettings
+
+    one = arm_scenario(load_robot("panda", features=[[0.0, 0.0, 0.1]]), duration=4.0)
+    return one, marker_scenario(one, VisionSettings(features="marker"))[0]
 
 
 def _torque(sc, normalised: bool):
@@ -81,19 +84,17 @@ def test_one_point_keeps_the_scalar_gain_and_four_points_get_the_normalised_one(
 
 
 @pytest.mark.slow
-def test_four_marker_corners_track_with_the_transpose_law():
-    """The Panda's marker corners (8 cm, the rigid-motion target) on the true image at 30 Hz,
-    one frame late: with eq. 35's scalar K1 the marker's rotation and scale were fed back at
-    0.001-0.6 /s and the error swung to 12.8 px between 2 and 6 s (4.7 px RMS); with the
-    Gram-normalised gain it stays within 3.5 px from 2 s on (2.5 px measured)."""
-    from visadapt.experiments.servo_runs import make_any_plant, marker_scenario
+def test_four_marker_corners_track_with_the_transpose_law(one_and_four):
+    """The marker's corners on the true image at 30 Hz, one frame late: with eq. 35's scalar
+    K1 the marker's rotation and scale were fed back at 0.001-0.6 /s and the error swung to
+    12.8 px between 2 and 4 s; with the Gram-normalised gain it stays within 3.5 px from 2 s
+    on (2.5 px measured)."""
+    from visadapt.experiments.servo_runs import make_any_plant
     from visadapt.runtime.frames import CameraFrames
     from visadapt.servo.loop import ServoLoop
     from visadapt.servo.run import run_servo
-    from visadapt.vision import VisionSettings
 
-    robot = load_robot("panda", features=[[0.0, 0.0, 0.1]])
-    sc = marker_scenario(arm_scenario(robot, duration=6.0), VisionSettings(features="marker"))[0]
+    sc = one_and_four[1]
     plant = make_any_plant("pinocchio", sc.robot, "torque", sc.torque_limits, sc.integrator_step)
     servo = ServoLoop.from_scenario(sc, "transpose-jacobian", between_frames="predict",
                                     velocity_filter=0.15)

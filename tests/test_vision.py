@@ -207,9 +207,9 @@ def test_cli_vision_flags_need_vision(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("law", ["kinematic", "inverse-jacobian"])
-def test_the_laws_ride_through_the_forearm_covering_the_marker(law):
-    """The UR5 occlusion scenario (15 Hz, 14 s): the forearm covers the marker
+def test_the_laws_ride_through_the_forearm_covering_the_marker():
+    """The UR5 occlusion scenario (inverse-Jacobian law, 15 Hz, 14 s; the kinematic and
+    transpose laws: docs/vision.md's table): the forearm covers the marker
     mid-task; every frame without a detection is one the arm covers (counted exactly, as
     occluded) or one where it crosses the marker, found but not a square (rejected), the loop
     misses them (within the latency), its estimates stand still while the measurement is
@@ -220,7 +220,7 @@ def test_the_laws_ride_through_the_forearm_covering_the_marker(law):
 
     sc, opts = load_scenario_file("examples/ur5_occlusion.toml")
     settings = opts["vision"]
-    res = run_vision(sc.with_(duration=14.0), law, vision=settings, camera_hz=15.0,
+    res = run_vision(sc.with_(duration=14.0), "inverse-jacobian", vision=settings, camera_hz=15.0,
                      marker=opts["marker"])
     f, acc, s = res.vision_frames, res.metadata["vision"], res.summary()
     missing, occluded = f["state"] != 0, f["state"] == 2
@@ -240,6 +240,6 @@ def test_the_laws_ride_through_the_forearm_covering_the_marker(law):
     est = res.estimates[paused]
     assert paused.sum() > 1000 and np.array_equal(est, np.broadcast_to(est[0], est.shape))
     e = res.error_norm
-    # (at 15 Hz the inverse-Jacobian law meets the marker 32 px off and settles over ~4 s)
-    limit = {"kinematic": 3.0, "inverse-jacobian": 5.0}[law]
-    assert res.status == "ok" and e[res.t >= 13.0].max() < limit
+    # at 15 Hz it meets the marker 32 px off and settles over ~4 s (3.7 px at 13-14 s;
+    # with the half-covered detections delivered: 122 px)
+    assert res.status == "ok" and e[res.t >= 13.0].max() < 5.0

@@ -70,19 +70,21 @@ def test_the_camera_delivers_a_detection_that_is_not_a_square_as_missing():
         c = found(frame, marker_id)
         return None if c is None else c + np.array([[0.0, 0.0], [-5.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
 
+    assert np.isfinite(cam.capture(sc.q0, x)).all()
     cam.detector.find = pulled
-    assert np.isfinite(cam.capture(sc.q0, x)).all()  # the first frame: the loop starts on it
-    assert np.isnan(cam.capture(sc.q0, x)).all()  # then: rejected, missing
+    assert np.isnan(cam.capture(sc.q0, x)).all()  # rejected: missing
     cam.detector.find = found
     assert np.isfinite(cam.capture(sc.q0, x)).all()
     acc, frames = cam.accuracy(), cam.frames()
     assert acc["lost"] == acc["rejected"] == 1 and acc["occluded"] == 0
     assert frames["state"].tolist() == [0, 4, 0] and np.isfinite(frames["detected"][1]).all()
     assert acc["corner_error_px"]["max"] < 1.0  # over the delivered frames only
-    off = MarkerCamera(robot, sc.camera, sc.q0, side=0.08, latency_frames=0, square_tolerance=0.0)
-    off.reset()
-    off.detector.find = pulled
-    off.capture(sc.q0, x)
-    assert np.isfinite(off.capture(sc.q0, x)).all()  # no test: delivered as found
+    for tolerance in (SQUARE_TOLERANCE_PX, 0.0):  # the first frame always; 0: no test
+        other = MarkerCamera(robot, sc.camera, sc.q0, side=0.08, latency_frames=0,
+                             square_tolerance=tolerance)
+        other.reset()
+        other.detector.find = pulled
+        assert np.isfinite(other.capture(sc.q0, x)).all()  # the loop starts on it
+        assert np.isfinite(other.capture(sc.q0, x)).all() == (tolerance == 0.0)
     with pytest.raises(InputError, match="square_tolerance"):
         MarkerCamera(robot, sc.camera, sc.q0, square_tolerance=-1.0)
