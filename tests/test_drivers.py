@@ -324,6 +324,7 @@ def test_bench_row_times_update_inside_the_1khz_loop_on_franky_sim(sim):
     assert row["status"] == "ok" and 0.3 * 1000 / 3 <= row["ticks"] <= 0.3 * 1000 + 5
     assert 0 < row["median_us"] <= row["p99_us"] <= row["max_us"]
     assert 0 < row["cpu_median_us"] <= row["cpu_p99_us"]
+    assert 0 <= row["waited_pct"] <= 100 and 0 <= row["preempted_pct"] <= 100
     line = format_realtime([row])[-1]
     assert "kinematic" in line and f"median {row['median_us']:>6.1f} µs" in line
 

@@ -49,6 +49,7 @@ KERNEL_MODULES = (
     "visadapt.laws.law",
     "visadapt.sim.integrators",
     "visadapt.camera.features",
+    "visadapt.servo.tick_limits",
 )
 
 BACKENDS = ("auto", "numba", "numpy")
@@ -59,6 +60,10 @@ _COMPILED: dict[str, types.ModuleType] | None = None
 #: assumes finite values, so NaN and infinity propagate as in numpy (the guards rely on it).
 #: Results differ from the numpy backend by rounding only (tests/test_backends.py).
 _FASTMATH = {"reassoc", "contract", "nsz"}
+
+# The kernels keep the GIL (``nogil=False``): each one runs for microseconds, and releasing
+# it at every call hands the interpreter to any waiting thread (a simulator or camera thread
+# in the process) in the middle of a control tick, which then waits for that thread's turn.
 
 
 def kernel(fn):
@@ -179,7 +184,7 @@ def compiled() -> dict[str, types.ModuleType]:
             if getattr(value, "__visadapt_kernel__", False) and value.__module__ == name:
                 source = getattr(value, "__visadapt_numba__", value)
                 jitted[name, attr] = mod.__dict__[attr] = numba.njit(
-                    cache=True, nogil=True, error_model="numpy", fastmath=_FASTMATH)(source)
+                    cache=True, nogil=False, error_model="numpy", fastmath=_FASTMATH)(source)
     for mod in copies.values():  # kernels imported from another kernel module
         for attr, value in list(vars(mod).items()):
             key = (getattr(value, "__module__", None), getattr(value, "__name__", None))

@@ -121,6 +121,15 @@ class JointMap:
             self._to_index[self._driver_index] = np.arange(self.nv)
         self._shape = (self.n_driver,)
 
+    def fast_indices(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """``(gather, order)``: ``q = positions[gather]`` and ``dq = velocities[gather]``
+        for the driver's float arrays (None: a continuous joint), ``command[order]`` in the
+        driver's order (None: the driver has joints the model lacks)."""
+        gather = self._q_index
+        if gather is not None and not np.array_equal(gather, self._driver_index):
+            gather = None
+        return gather, self._to_index
+
     def _driver(self, values, what: str) -> np.ndarray:
         a = values if type(values) is np.ndarray and values.dtype is _F64 else \
             np.asarray(values, dtype=float)

@@ -25,11 +25,11 @@ to send (clipped to the limits, flagged) and the diagnostics. The loop
 * stops with :class:`~visadapt.errors.Diverged` when the joint speed, the image error or the
   controller output leaves its bounds (the simulator's :class:`~visadapt.runtime.guard.Guard`);
 * logs every update (:class:`~.log.ServoLog`); :meth:`ServoLoop.save` writes the
-  simulator's ``summary.json`` and ``result.npz``, and :attr:`ServoLoop.status` is that
-  summary's status (one function: :meth:`~visadapt.sim.SimulationResult.summary`);
+  simulator's ``summary.json`` and ``result.npz``; :attr:`ServoLoop.status` is its status;
 * reports the error against the TASK target (``ServoCommand.error_px``) beside the error
-  against the reference the law tracks (robust mode's blend from the start image into the
-  target: ``ServoCommand.reference_error_px``).
+  against the reference the law tracks (``ServoCommand.reference_error_px``);
+* checks the output and applies the limits in one compiled call when every check passes
+  clearly, else by the exact checks (:mod:`~.tick_limits`: the same command either way).
 """
 
 from __future__ import annotations
@@ -55,6 +55,7 @@ from .joints import JointMap, measured_configuration, measured_velocity
 from .log import ServoLog, counters, judged_status, log_result
 from .measurement import FrameTracker, check_capture_time
 from .safety import LoopSafety, driver_model, refuse_setup
+from .tick_limits import TickLimits
 from .warmup import warm_law
 
 __all__ = ["ServoLoop", "ServoCommand"]
@@ -89,13 +90,12 @@ class ServoLoop:
             :meth:`LawSetup.nominal` (generic unknowns; the URDF's translations and inertias).
         velocity_filter, between_frames, stale_after: see :class:`~.measurement.FrameTracker`
             (``between_frames`` applies without the latency compensation).
-        max_step: the longest time step the estimates integrate over [s] (default 10 control
-            periods; a stalled loop does not make a jump).
+        max_step: the longest time step the estimates integrate over [s] (default 10 periods).
         diverged: ``(max joint speed [rad/s], max image error [px])``: Diverged above (default:
             :func:`~.supervisor.diverged_thresholds`; without a supervisor 50 rad/s, 1e4 px).
-        record: keep the log (:meth:`result`, :meth:`save`).
-        driver: a :class:`~visadapt.drivers.Driver`: its period, joint names and command kind (a
-            law it cannot take is refused); a gravity-free model copy if the robot compensates.
+        record: keep the log (:meth:`result`, :meth:`save`). driver: a
+            :class:`~visadapt.drivers.Driver`: its period, joint names and command kind (a law
+            it cannot take is refused); a gravity-free model copy if the robot compensates.
 
     Raises:
         InputError, ShapeError: bad arguments (naming them and what is valid); a target
@@ -115,20 +115,20 @@ class ServoLoop:
         if not (math.isfinite(Tc) and Tc > 0):
             raise InputError(f"control_period must be a positive number of seconds, got {control_period!r}")
         self.robot, self.camera, self.control_period = robot, camera, Tc
-        self._q_shape, self._v_shape = (robot.nq,), (robot.nv,)
         self.setup = setup or LawSetup.nominal(robot, camera, controller, mode=mode)
         self.setup.check(robot, controller, mode)
-        self.kind_name = controller
-        self.command_kind = self.setup.command_kind
+        self.kind_name, self.command_kind = controller, self.setup.command_kind
         self.target_spec = self.setup.target(target, 2 * robot.n_features)
         refuse_setup(camera, target_points=self.target_spec(0.0)[0])  # (outside the image)
         self.joints = JointMap(robot, joint_names) if joint_names is not None else None
         self._plain = self.joints is None
+        self._gather, self._order = ((slice(None) if robot.nq == robot.nv else None, None)
+                                     if self._plain else self.joints.fast_indices())
+        self._d_shape = (robot.nv,) if self._plain else (self.joints.n_driver,)
         self.safety = LoopSafety.of(robot, camera, self.command_kind, driver, limits)
         limits = self.safety.command_limits() if self.safety is not None else limits
         self.limits = command_limits(robot.model, self.command_kind, limits)
-        self._neg_limits = -self.limits
-        self._clips = bool(np.isfinite(self.limits).any())
+        self._neg_limits, self._clips = -self.limits, bool(np.isfinite(self.limits).any())
         self._no_clip = np.zeros(robot.nv, dtype=bool)
         self._no_clip.flags.writeable = False
         self._inv_limits = np.where(np.isfinite(self.limits), 1.0 / self.limits, 0.0)
@@ -140,13 +140,14 @@ class ServoLoop:
         speed, err = diverged or (self.safety.thresholds() if self.safety else (50.0, 1e4))
         self.guard = Guard(speed, err, -math.inf)
         self._max_speed2 = self.guard.max_speed2
+        self._fast = TickLimits(self.limits, self.guard, self.safety,
+                                self.setup.options.get("backend", "auto"))
         self.record = bool(record)
         self.controller = self.log = self.state = None  # (the law's state: start)
         self.warm_seconds, self.compiled_kernels = warm_law(self.setup, controller,
                                                             self.target_spec, Tc)
         self._started, self.run_status, self._judged = False, "not started", None
 
-    # -- inputs --------------------------------------------------------------------------------
     def configuration(self, q) -> np.ndarray:
         """The model configuration (nq,) of a measured ``q`` (driver angles with
         ``joint_names``; else the configuration, or one angle per DOF when nq != nv)."""
@@ -193,8 +194,7 @@ class ServoLoop:
                                          t) if on else None
         self.frames.predict = self._between_predict and not on  # (compensation predicts)
         self.t0 = self._t_last = float(t)
-        self._rates = None
-        self._missing = False
+        self._rates, self._missing = None, False
         self.updates = 0
         self.clipped_updates = 0
         self.wall = 0.0
@@ -219,8 +219,7 @@ class ServoLoop:
             x_time: the frame's capture time [s] on the same clock as ``t`` (default ``t``;
                 give it when the camera's latency is known).
 
-        Returns:
-            :class:`ServoCommand`.
+        Returns :class:`ServoCommand`.
 
         Raises:
             NotStarted: before :meth:`start`. InputError: time not increasing or not finite,
@@ -266,21 +265,22 @@ class ServoLoop:
                 cmd, rates = res.command, res.rates
             else:  # the first tick through the port: it checks the output's types and sizes
                 res, cmd, rates = self.port.control(state, t, q, dq, xc, dxc, xd, dxd, ddxd)
-            self.guard.output(cmd, rates, xc, xd)
+            if (fast := self._fast(self, t, q, dq, cmd, rates, xc, xd)) is None:  # (exact)
+                self.guard.output(cmd, rates, xc, xd)
         except (RuntimeFault, LinAlgError) as exc:
             self._abort(t, f"controller {type(exc).__name__}: {exc}")
         except Abort as ab:
             self._abort(t, ab.reason)
         if comp is not None:
             comp.observe(res)
-        adapting = fresh and not self._missing
-        self._rates = rates if adapting else None
-        sent, clipped = self._limited(cmd, t, q, dq)
+        self._rates = rates if (adapting := fresh and not self._missing) else None
+        sent, clipped = self._limited(cmd, t, q, dq) if fast is None else fast
         self._x_used = xc
         if self.log is not None:
             self.log.row(t - self.t0, q, dq, state.estimates, xm, dxm, xd, dxd, cmd, res, sent)
         self.updates = k + 1
-        driver = self.joints.to_driver(sent) if self.joints is not None else None
+        driver = (sent[self._order] if self._order is not None else None if self._plain
+                  else self.joints.to_driver(sent))
         self.wall += perf_counter() - wall0
         return ServoCommand(sent, driver, self.command_kind, clipped, xc, dxc, xd, seen,
                             adapting, res, self.task, t - self.t0, self.safety and self.safety.stopped)
@@ -289,12 +289,12 @@ class ServoLoop:
         """The model's ``(q, dq)`` of the measured joint state, checked: float arrays of the
         model's sizes pass as they are (used within this call only; the log copies them),
         anything else is converted; a non-finite or too fast state stops here."""
-        if not (self._plain and type(q) is ndarray and q.dtype is _F64
-                and q.shape == self._q_shape):
-            q = self.configuration(q)
-        if not (self._plain and type(dq) is ndarray and dq.dtype is _F64
-                and dq.shape == self._v_shape):
-            dq = self.velocity(dq)
+        gather = self._gather  # (the driver's order to the model's; plain: all, a view)
+        if (gather is not None and type(q) is ndarray and type(dq) is ndarray
+                and q.dtype is _F64 and dq.dtype is _F64 and q.shape == dq.shape == self._d_shape):
+            q, dq = q[gather], dq[gather]  # (non-finite: raised by _check_state, as here)
+        else:
+            q, dq = self.configuration(q), self.velocity(dq)
         if not (dq.dot(dq) <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails)
             self._check_state(t, q, dq)
         return q, dq
@@ -321,8 +321,7 @@ class ServoLoop:
         return xm, dxm, fresh, seen
 
     def _limited(self, cmd, t: float, q, dq):
-        """``(sent, clipped)``: the command within the limits (and the supervisor's) and
-        which joints were clipped."""
+        """``(sent, clipped)``: the command within the limits and the supervisor's."""
         sent, clipped = cmd, self._no_clip
         if self._clips and not within_limits(cmd, self._inv_limits, self.limits):
             sent = np.minimum(np.maximum(cmd, self._neg_limits), self.limits)
@@ -344,9 +343,9 @@ class ServoLoop:
         except Abort as ab:
             self._abort(t, ab.reason)
 
-    def _abort(self, t: float, reason: str):
+    def _abort(self, t: float, reason: str):  # (a safety stop latches)
         self.run_status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
-        if self.safety is not None:  # latched: later updates return the safe command
+        if self.safety is not None:
             self.safety.latch(reason)
         raise Diverged(reason, t - self.t0) from None
 

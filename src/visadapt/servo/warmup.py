@@ -26,6 +26,7 @@ from numpy.linalg import LinAlgError
 
 from .._numerics.jit import compiled, numba_available, resolve
 from ..errors import VisadaptError
+from .tick_limits import warm_tick
 
 __all__ = ["CompileWarning", "warm_law", "warmup"]
 
@@ -67,6 +68,7 @@ def warm_law(setup, kind: str, target, control_period: float, q=None, x=None, *,
     t0 = time.perf_counter()
     compiled()  # sets Numba's cache folder
     before = _cache_files()
+    warm_tick()  # (the servo tick's checks)
     try:
         setup.build(kind, q, x, target, control_period)
     except (VisadaptError, LinAlgError):  # a set-up start() refuses: compiled all the same

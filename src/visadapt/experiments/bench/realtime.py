@@ -18,6 +18,7 @@ most 60 µs median and 200 µs p99 on a quiet machine. The table alone:
 
 from __future__ import annotations
 
+import resource
 import time
 
 import numpy as np
@@ -50,7 +51,10 @@ def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True
     """One law for ``seconds`` [s] of the robot's clock against franky-sim's ``sim_robot``:
     the update's median, p99 and max wall time and its median and p99 CPU time [µs] (the
     first tick, the port's checked one, left out), the ticks, the robot-clock periods over
-    1.5 ms (``late_ticks``), the status and the true image error over the last second [px].
+    1.5 ms (``late_ticks``), the status and the true image error over the last second [px];
+    ``waited_pct``: the ticks [%] whose update blocked (its thread gave up the CPU: waiting for
+    the interpreter lock another thread held), ``preempted_pct``: those whose thread the
+    scheduler took the CPU from (Linux counts both per thread: ``getrusage``).
     ``normal_priority=False`` keeps libfranka's ``SCHED_FIFO`` threads (as on the robot's PC)."""
     from ...camera.features import FeatureMeasurement
     from ...camera.pinhole import PinholeCamera
@@ -68,7 +72,8 @@ def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True
     frames = CameraFrames(30.0, 1, 0.5, 0.0, seed=1)
     kind = "velocity" if law == "kinematic" else "torque"
     clock, cpu = time.perf_counter_ns, time.thread_time_ns
-    times, cpus, ticks, err = [], [], [], []
+    usage, me = resource.getrusage, resource.RUSAGE_THREAD
+    times, cpus, ticks, err, waits = [], [], [], [], []
     with FrankyDriver(sim_robot.hostname, kind, state_timeout=5.0,
                       normal_priority=normal_priority) as driver:
         t, q, _ = driver.read()
@@ -85,16 +90,20 @@ def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True
                 qs, dqs = np.array(s.q), np.array(s.dq)
                 x, dx, _ = measure(qs, dqs)
                 xm, _, t_cap = frames(t, qs, dqs, x, dx)
+                r0 = usage(me)
                 c0, t0 = cpu(), clock()
                 out = servo.update(t, q, dq, xm, x_time=t_cap)
                 times.append(clock() - t0)
                 cpus.append(cpu() - c0)
+                r1 = usage(me)
+                waits.append((r1.ru_nvcsw > r0.ru_nvcsw, r1.ru_nivcsw > r0.ru_nivcsw))
                 driver.send(out.driver_command)
                 ticks.append(t)
                 err.append(float(np.linalg.norm(x - goal)))
         except (RuntimeFault, Diverged) as exc:  # (a stall on a loaded machine: reported)
             fault = f"{type(exc).__name__}: {exc}"
     us, cpu_us = np.array(times[1:]) * 1e-3, np.array(cpus[1:]) * 1e-3
+    waited, preempted = np.array(waits[1:], dtype=float).reshape(-1, 2).mean(axis=0) * 100
     n_last = max(1, int(round(1.0 / servo.control_period)))
     return {"case": "franky_sim_1khz", "controller": law, "robot": "fr3", "seconds": seconds,
             "ticks": len(times), "median_us": round(float(np.median(us)), 1),
@@ -102,6 +111,7 @@ def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True
             "max_us": round(float(us.max()), 1),
             "cpu_median_us": round(float(np.median(cpu_us)), 1),
             "cpu_p99_us": round(float(np.percentile(cpu_us, 99)), 1),
+            "waited_pct": round(float(waited), 2), "preempted_pct": round(float(preempted), 2),
             "late_ticks": int((np.diff(ticks) > 1.5e-3).sum()), "status": fault or servo.status,
             "error_last_s_px": round(float(np.mean(err[-n_last:])), 2),
             "target": "<= 60 us median, <= 200 us p99 (quiet machine)"}
@@ -135,7 +145,8 @@ def format_realtime(rows: list[dict]) -> list[str]:
             continue
         lines.append(f"{r['controller']:>17}  {r['seconds']:>4.0f} s  median {r['median_us']:>6.1f} "
                      f"µs  p99 {r['p99_us']:>7.1f} µs  max {r['max_us']:>8.1f} µs  (CPU "
-                     f"{r['cpu_median_us']:>6.1f} / {r['cpu_p99_us']:>6.1f} µs)  late ticks "
+                     f"{r['cpu_median_us']:>6.1f} / {r['cpu_p99_us']:>6.1f} µs; waited "
+                     f"{r['waited_pct']:.1f} %, preempted {r['preempted_pct']:.1f} %)  late ticks "
                      f"{r['late_ticks']:>4}  {r['error_last_s_px']:>5.2f} px  {r['status']}")
     return lines
 

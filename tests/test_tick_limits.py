@@ -1,0 +1,126 @@
+"""The servo tick's compiled checks and limits send what the exact checks send.
+
+:class:`~visadapt.servo.tick_limits.TickLimits` is the loop's fast path for the output guard,
+the command limits and the supervisor. Seeded random ticks (near the position, speed, effort
+and torque-rate limits, image errors near the guard's bound, non-finite outputs) go through
+both routes from the same supervisor state: where the fast path answers, the command, the
+clipped joints, the supervisor's next state and the counters are equal to the exact route's;
+where it declines, it has changed nothing, and every tick the exact route stops or aborts on
+is one it declines.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from visadapt import load_robot
+from visadapt._numerics.jit import numba_available
+from visadapt.runtime.guard import Abort, Guard
+from visadapt.servo.build import command_limits
+from visadapt.servo.loop import ServoLoop
+from visadapt.servo.safety import LoopSafety
+from visadapt.servo.supervisor import Limits, Supervisor
+from visadapt.servo.tick_limits import TickLimits, limit_tick, warm_tick
+
+Q0 = np.array([0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785])
+
+
+class _Loop:
+    """What the two routes read from and count in the servo loop."""
+
+    def __init__(self, limits, safety):
+        self.limits, self._neg_limits = limits, -limits
+        self._clips = bool(np.isfinite(limits).any())
+        self._inv_limits = np.where(np.isfinite(limits), 1.0 / limits, 0.0)
+        self._no_clip = np.zeros(limits.size, bool)
+        self.safety, self.clipped_updates, self.run_status, self.t0 = safety, 0, "ok", 0.0
+
+
+def _setup(kind: str, driver: bool):
+    warm_tick()  # (as the loop's construction does: loaded, then no compiling)
+    robot = load_robot("fr3")
+    sup = Supervisor(Limits.from_model(robot.model, torque_rate=1000.0), kind)
+    safety = LoopSafety(robot, None, kind, supervisor=sup) if driver else None
+    lim = command_limits(robot.model, kind, safety.command_limits() if driver else None)
+    return robot, sup, safety, lim, Guard(10.0, 300.0, -np.inf)
+
+
+def _tick(rng, sup, kind):
+    lim = sup.limits
+    q = Q0 + rng.normal(0, 0.2, 7)
+    if rng.random() < 0.3:  # near a position limit
+        i = rng.integers(7)
+        q[i] = lim.upper[i] - lim.margin - rng.uniform(-0.01, 0.05)
+    dq = rng.uniform(-1.0, 1.0, 7) * lim.velocity * rng.choice([0.05, 0.5, 1.15])
+    cap = lim.effort if kind == "torque" else lim.velocity
+    cmd = rng.uniform(-1.0, 1.0, 7) * cap * rng.choice([0.01, 0.5, 1.3])
+    rates = rng.normal(0, 1.0, 12)
+    x_d = rng.uniform(100, 500, 2)
+    x = x_d + rng.normal(0, 1, 2) * rng.choice([5.0, 212.0, 400.0])
+    if rng.random() < 0.05:
+        (cmd if rng.random() < 0.5 else rates)[rng.integers(3)] = np.nan
+    last = cmd + rng.normal(0, 1, 7) * rng.choice([0.0, 0.5, 3.0])
+    return q, dq, cmd, rates, x, x_d, last
+
+
+def _exact(loop, guard, t, q, dq, cmd, rates, x, x_d):
+    try:
+        guard.output(cmd, rates, x, x_d)
+    except Abort:
+        return None
+    return ServoLoop._limited(loop, cmd, t, q, dq)
+
+
+@pytest.mark.skipif(not numba_available(), reason="the fast path runs the compiled kernel")
+@pytest.mark.parametrize("kind, driver", [("torque", True), ("velocity", True),
+                                          ("torque", False)])
+@pytest.mark.parametrize("plain", [False, True])
+def test_the_fast_path_sends_what_the_exact_checks_send(kind, driver, plain):
+    robot, sup, safety, lim, guard = _setup(kind, driver)
+    fast = TickLimits(lim, guard, safety, "numba")
+    if plain:  # the kernel's source run as Python: the same decisions as compiled
+        fast.kernel = limit_tick
+    rng = np.random.default_rng(7)
+    taken = declined = 0
+    for k in range(150):
+        q, dq, cmd, rates, x, x_d, last = _tick(rng, sup, kind)
+        t = 1.0 + 1e-3 * k
+        st0 = None
+        if driver:
+            st0 = sup.start(t - 1e-3, Q0)._replace(last=last)
+        loop_e, loop_f = _Loop(lim, safety), _Loop(lim, safety)
+        if driver:
+            safety.state = st0
+        exact = _exact(loop_e, guard, t, q, dq, cmd, rates, x, x_d)
+        st_e = safety.state if driver else None
+        if driver:
+            safety.state = st0
+        out = fast(loop_f, t, q, dq, cmd, rates, x, x_d)
+        if out is None:
+            declined += 1
+            assert loop_f.clipped_updates == 0 and (not driver or safety.state is st0)
+            continue
+        taken += 1
+        assert exact is not None, "the fast path answered where the guard aborts"
+        assert np.array_equal(out[0], exact[0]) and np.array_equal(out[1], exact[1])
+        assert loop_f.clipped_updates == loop_e.clipped_updates
+        if driver:
+            st_f = safety.state
+            assert st_e.stopped is None and st_f.stopped is None
+            assert np.array_equal(st_f.last, st_e.last) and st_f.t == st_e.t
+            assert (st_f.limited, st_f.t_frame, st_f.outliers) == (st_e.limited, st_e.t_frame,
+                                                                 st_e.outliers)
+    assert taken >= 40 and declined >= 10, (taken, declined)
+
+
+@pytest.mark.skipif(not numba_available(), reason="the compiled kernel")
+def test_other_array_types_take_the_exact_route():
+    robot, sup, safety, lim, guard = _setup("torque", True)
+    fast = TickLimits(lim, guard, safety, "numba")
+    safety.state = sup.start(0.0, Q0)
+    q = np.array(Q0)
+    q.flags.writeable = False  # (a read-only array: not the compiled signature)
+    assert fast(_Loop(lim, safety), 1e-3, q, np.zeros(7), np.zeros(7), np.zeros(12),
+                np.zeros(2), np.zeros(2)) is None
+    assert TickLimits(lim, guard, safety, "numpy").kernel is None
