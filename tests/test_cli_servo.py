@@ -67,7 +67,7 @@ def test_servo_dry_run_on_franky_sim_moves_nothing_and_saves_the_run(tmp_path):
     from visadapt.experiments.bench.realtime import franky_sim_server
 
     video = tmp_path / "camera.mkv"
-    eye, target = _marker_video(video)
+    eye, target = _marker_video(video, 10.0)  # (played in real time; the set-up may take seconds)
     sim_robot, server = franky_sim_server()
     try:
         code = main(_servo_args(sim_robot.hostname, video, eye, target, "--duration", "0.5",

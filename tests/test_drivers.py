@@ -127,6 +127,22 @@ def test_normal_priority_threads_moves_only_the_real_time_threads_back(monkeypat
     assert franky_driver.normal_priority_threads() == 0
 
 
+def test_franky_gives_the_connecting_thread_its_scheduling_back(sim):
+    """franky's ``Robot(...)`` raises the thread that connects to ``SCHED_FIFO`` 99 where the
+    process may (root, an rtprio limit). Connected without a motion (a dry run) and after
+    the driver stopped, the caller's thread keeps its own policy: left at 99 it starves the
+    camera thread of the interpreter lock."""
+    from visadapt.drivers.franky import FrankyDriver
+
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    with FrankyDriver(sim.hostname, "velocity") as d:
+        d.read()
+        assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    with FrankyDriver(sim.hostname, "velocity", realtime=False, normal_priority=False) as d:
+        d.read()  # (libfranka's priorities kept while connected: given back on stop)
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+
+
 def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim):
     from visadapt.drivers.franky import FrankyDriver
 

@@ -23,15 +23,22 @@
   is allowed to (as root, or with an rtprio limit), even under ``RealtimeConfig.Ignore``. On
   a machine that also runs the camera, the servo loop and (with franky-sim) the simulator,
   two such threads starve everything else of the CPU. With ``realtime=False`` the driver
-  puts the process's real-time threads back to ``SCHED_OTHER`` during the motion's first
-  100 ms (Linux); ``realtime=True`` keeps libfranka's priorities and enforces its check (the
-  robot's PC with a real-time kernel).
+  puts the process's real-time threads back to ``SCHED_OTHER`` when it connects and during
+  the motion's first 100 ms (Linux); ``realtime=True`` keeps libfranka's priorities and
+  enforces its check (the robot's PC with a real-time kernel).
+* The thread that connects is one of them: franky's ``Robot(...)`` raises the CALLING thread
+  (the user's, which runs the servo loop) to ``SCHED_FIFO`` 99. Left so, it outlives the
+  driver: a thread busy in Python at that priority keeps the interpreter lock from the
+  camera's capture thread, which then delivers a frame every few hundred milliseconds (the
+  supervisor stops the arm: tracker lost). The driver gives that thread its own policy back
+  as it connects (``realtime=False``) and, in every mode, when it stops.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 
 import numpy as np
@@ -62,6 +69,28 @@ def normal_priority_threads() -> int:
         except (OSError, ValueError):  # the thread ended meanwhile, or not ours to change
             continue
     return moved
+
+
+def _scheduling():
+    """``(thread id, policy, priority)`` of the calling thread, or None (not Linux)."""
+    if not hasattr(os, "sched_getscheduler"):
+        return None
+    try:
+        return threading.get_native_id(), os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    except OSError:
+        return None
+
+
+def _restore_scheduling(saved) -> None:
+    """Give the thread of ``saved`` (:func:`_scheduling`) its policy back if it changed."""
+    if saved is None:
+        return
+    tid, policy, priority = saved
+    try:
+        if (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority) != (policy, priority):
+            os.sched_setscheduler(tid, policy, os.sched_param(priority))
+    except OSError:  # the thread ended, or the change is not ours to make
+        pass
 
 
 def _franky():
@@ -106,12 +135,16 @@ class FrankyDriver(DriverBase):
         self.max_lead = float(max_lead)
         self.realtime = bool(realtime)
         self.normal_priority = bool(normal_priority) and not self.realtime
+        self._caller = _scheduling()  # (franky raises the connecting thread: given back)
         try:
             rt = fr.RealtimeConfig.Enforce if realtime else fr.RealtimeConfig.Ignore
             self.robot = robot if robot is not None else fr.Robot(host, realtime_config=rt)
             self.robot.recover_from_errors()
         except Exception as exc:  # franky's exceptions are not one class
+            _restore_scheduling(self._caller)
             raise CannotConnect(self.name, f"{type(exc).__name__}: {exc}") from None
+        if self.normal_priority:
+            _restore_scheduling(self._caller)
         self.motion = None
         self._fault: str | None = None
         self._closed = False
@@ -213,3 +246,4 @@ class FrankyDriver(DriverBase):
             except Exception:  # the motion may already be dead: stopping is what matters
                 pass
         self.robot = None  # closes the connection (libfranka allows one client)
+        _restore_scheduling(self._caller)
