@@ -124,3 +124,57 @@ def test_other_array_types_take_the_exact_route():
     assert fast(_Loop(lim, safety), 1e-3, q, np.zeros(7), np.zeros(7), np.zeros(12),
                 np.zeros(2), np.zeros(2)) is None
     assert TickLimits(lim, guard, safety, "numpy").kernel is None
+
+
+def _replay(law: str, kind: str, exact: bool):
+    """0.2 s of a closed loop on the fake arm (supervisor on, noisy 50 Hz camera one frame late, a
+    step target), every tick's outputs; ``exact``: the fast path switched off."""
+    from visadapt import PinholeCamera
+    from visadapt.experiments.fake import FakeDriver, FakeTracker
+    from visadapt.servo.run import drive
+
+    robot = load_robot("paper_3dof")
+    q0 = np.array([1.0, 0.8, -1.0])
+    p0 = robot.feature_positions(q0)[0]
+    cam = PinholeCamera.look_at(eye=p0 + [1.5, 0.4, 0.6], target=p0, fx=800)
+    driver = FakeDriver(robot, kind, q0=q0)
+    tracker = FakeTracker(driver, cam, rate=50.0, latency_frames=1, noise_px=0.5, seed=3)
+    x0 = cam.project(robot.feature_positions(q0)).ravel()
+    servo = ServoLoop(robot, cam, law, target=x0 + [40.0, -25.0], driver=driver)
+    if exact:
+        servo._fast.kernel = None
+    answered, call = [], servo._fast.__call__
+
+    def counted(*a):
+        out = call(*a)
+        answered.append(out is not None)
+        return out
+
+    servo._fast = type("Counted", (), {"__call__": staticmethod(counted)})()
+    ticks = []
+    drive(servo, driver, tracker, 0.2, on_tick=lambda out, t, q: ticks.append(
+        (t, out.command.copy(), out.driver_command.copy(), out.clipped.copy(), out.x.copy(),
+         out.measurement, out.adapting, out.stopped)))
+    return ticks, servo, float(np.mean(answered))
+
+
+@pytest.mark.skipif(not numba_available(), reason="the fast path runs the compiled kernel")
+@pytest.mark.parametrize("law, kind", [("inverse-jacobian", "torque"), ("kinematic", "velocity")])
+def test_a_closed_loop_replays_the_same_through_the_kernel_and_the_exact_checks(law, kind):
+    """The same ticks through the loop with the compiled limits and with the Python checks:
+    every command (model and driver order), clipped joint, image, measurement, stop, the
+    status, the counters and the log are equal, and the fast path answered most ticks."""
+    fast, servo_f, share = _replay(law, kind, exact=False)
+    slow, servo_s, none = _replay(law, kind, exact=True)
+    assert share > 0.9 and none == 0.0, (share, none)
+    assert len(fast) == len(slow) > 150
+    for a, b in zip(fast, slow, strict=True):
+        assert a[0] == b[0] and a[5:] == b[5:]
+        for u, v in zip(a[1:5], b[1:5], strict=True):
+            assert np.array_equal(u, v)
+    assert servo_f.status == servo_s.status and servo_f.counters() == servo_s.counters()
+    assert servo_f.safety.state.limited == servo_s.safety.state.limited
+    rf, rs = servo_f.result(), servo_s.result()
+    for name in ("q", "dq", "tau", "x", "estimates"):
+        if hasattr(rf, name):
+            assert np.array_equal(getattr(rf, name), getattr(rs, name), equal_nan=True), name
