@@ -235,3 +235,22 @@ def test_check_in_image():
         check_in_image(Circle((320, 240), 100, 5.0), cam, duration=10.0, margin=150)
     unbounded = PinholeCamera(fx=192.0, fy=192.0)
     check_in_image(Circle((1e6, 1e6), 1e5, 1.0), unbounded, duration=1.0)
+
+
+def test_a_blend_into_a_fixed_point_has_the_bits_of_the_general_sums():
+    """The blend into a Constant skips its zero velocity and acceleration terms: every
+    coordinate (signed zeros too) equals the general formula's, before, during and after."""
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        xs = rng.uniform(-500, 500, 4)
+        xt = xs.copy() if trial % 5 == 0 else rng.uniform(-500, 500, 4)  # (e = 0: zeros)
+        T, t0 = rng.uniform(0.1, 3.0), rng.uniform(-1.0, 1.0)
+        b = Blend(xs, Constant(xt), T, t0)
+        assert b._fixed
+        for t in (*rng.uniform(t0 - 1.0, t0 + T + 1.0, 4), t0, t0 + T):
+            fast = b(t)
+            b._fixed = False
+            general = b(t)
+            b._fixed = True
+            for u, v in zip(fast, general, strict=True):
+                assert np.array_equal(u.view(np.int64), v.view(np.int64)), (trial, t)

@@ -210,9 +210,12 @@ class Prediction:
         history, inc = self._motion(obs, k, dt, frame.x.size)
         if frame.base is None and frame.k_c != k:  # x_c - I(k_c), once: then one addition
             frame = frame._replace(base=frame.x - history[frame.k_c & mask])
-        moved = frame.x if frame.k_c == k else frame.base + history[k & mask]  # (its age)
+        observing = obs.tau > 0.0 and obs.x is not None
+        moved = None  # the frame moved forward by its age (the observer's prediction stands
+        if new or not observing:  # for it between frames)
+            moved = frame.x if frame.k_c == k else frame.base + history[k & mask]
         bias, drift, noise = obs.bias, obs.drift, (obs.noise_px, obs.nu, obs.c0, obs.c1)
-        if obs.tau > 0.0 and obs.x is not None:  # observer: predict, blend a new frame in
+        if observing:  # observer: predict, blend a new frame in
             pred = obs.x + (dt * obs.dx if inc is None else inc)
             if bias is not None:
                 pred += drift if dt == self.period else dt * bias

@@ -289,10 +289,13 @@ class Blend(Trajectory):
         self.duration = _positive(duration, "duration")
         self.t0 = float(t0)
         self.size = self.x_start.size
+        self._fixed = type(target) is Constant
 
     def __call__(self, t: float) -> TrajectoryPoint:
         T = self.duration
         s = (t - self.t0) / T
+        if self._fixed and s < 1.0:
+            return self._into_fixed(*quintic(s))
         xt, dxt, ddxt = self.target(t)
         if s >= 1.0:
             return xt, dxt, ddxt
@@ -305,6 +308,21 @@ class Blend(Trajectory):
         ddx = ddxt * p
         ddx += dxt * (2.0 * dp / T)
         ddx += e * (ddp / (T * T))
+        return x, dx, ddx
+
+    def _into_fixed(self, p: float, dp: float, ddp: float) -> TrajectoryPoint:
+        """The blend into a :class:`Constant` (``dx_T = ddx_T = 0``): the general sums with
+        their zero terms, ``0 p`` and ``0 (2 p' / T)`` (``+0``: ``p, p' >= 0``), as the one
+        addition of ``+0`` they amount to (it maps ``-0`` to ``+0``, as they do): the same
+        bits, three arrays fewer."""
+        T = self.duration
+        e = self.target.x - self.x_start
+        x = e * p
+        x += self.x_start
+        dx = e * (dp / T)
+        dx += 0.0
+        ddx = e * (ddp / (T * T))
+        ddx += 0.0
         return x, dx, ddx
 
 

@@ -123,11 +123,14 @@ class JointMap:
 
     def fast_indices(self) -> tuple[np.ndarray | None, np.ndarray | None]:
         """``(gather, order)``: ``q = positions[gather]`` and ``dq = velocities[gather]``
-        for the driver's float arrays (None: a continuous joint), ``command[order]`` in the
+        for the driver's float arrays (None: a continuous joint; ``slice(None)``: the driver
+        lists the model's joints in its order, nothing else), ``command[order]`` in the
         driver's order (None: the driver has joints the model lacks)."""
         gather = self._q_index
         if gather is not None and not np.array_equal(gather, self._driver_index):
             gather = None
+        elif gather is not None and np.array_equal(gather, np.arange(self.n_driver)):
+            gather = slice(None)  # (the model's own order: a view, no copy)
         return gather, self._to_index
 
     def _driver(self, values, what: str) -> np.ndarray:
