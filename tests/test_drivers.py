@@ -345,6 +345,16 @@ def test_bench_row_times_update_inside_the_1khz_loop_on_franky_sim(sim):
     assert "kinematic" in line and f"median {row['median_us']:>6.1f} µs" in line
 
 
+def test_replayed_rows_split_the_update_into_the_step_and_the_rest():
+    from visadapt.experiments.bench.realtime import format_replayed, replayed_row
+
+    row = replayed_row("kinematic", seconds=0.05, gap_s=2e-4, rounds=1)
+    assert row["ticks"] >= 50
+    for mode in ("hot", "gap"):  # the law's step is part of the update
+        assert 0 < row[f"{mode}_step_us"] < row[f"{mode}_update_us"]
+    assert f"hot {row['hot_update_us']:>6.1f} / {row['hot_step_us']:>5.1f}" in format_replayed([row])[-1]
+
+
 def test_bench_row_says_so_without_franky_sim(monkeypatch):
     import sys
 

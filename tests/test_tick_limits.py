@@ -126,7 +126,7 @@ def test_other_array_types_take_the_exact_route():
     assert TickLimits(lim, guard, safety, "numpy").kernel is None
 
 
-def _replay(law: str, kind: str, exact: bool):
+def _replay(law: str, kind: str, exact: bool, setup=None):
     """0.2 s of a closed loop on the fake arm (supervisor on, noisy 50 Hz camera one frame late, a
     step target), every tick's outputs; ``exact``: the fast path switched off."""
     from visadapt import PinholeCamera
@@ -140,7 +140,7 @@ def _replay(law: str, kind: str, exact: bool):
     driver = FakeDriver(robot, kind, q0=q0)
     tracker = FakeTracker(driver, cam, rate=50.0, latency_frames=1, noise_px=0.5, seed=3)
     x0 = cam.project(robot.feature_positions(q0)).ravel()
-    servo = ServoLoop(robot, cam, law, target=x0 + [40.0, -25.0], driver=driver)
+    servo = ServoLoop(robot, cam, law, target=x0 + [40.0, -25.0], driver=driver, setup=setup)
     if exact:
         servo._fast.kernel = None
     answered, call = [], servo._fast.__call__
@@ -165,7 +165,7 @@ def test_a_closed_loop_replays_the_same_through_the_kernel_and_the_exact_checks(
     every command (model and driver order), clipped joint, image, measurement, stop, the
     status, the counters and the log are equal, and the fast path answered most ticks."""
     fast, servo_f, share = _replay(law, kind, exact=False)
-    slow, servo_s, none = _replay(law, kind, exact=True)
+    slow, servo_s, none = _replay(law, kind, exact=True, setup=servo_f.setup)
     assert share > 0.9 and none == 0.0, (share, none)
     assert len(fast) == len(slow) > 150
     for a, b in zip(fast, slow, strict=True):

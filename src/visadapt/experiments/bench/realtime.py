@@ -13,7 +13,10 @@ the calling thread (``time.thread_time_ns``: without the time other processes to
 what a quiet machine would show, less the cache effects). The target: at
 most 60 µs median and 200 µs p99 on a quiet machine. The table alone:
 ``python -m visadapt.experiments.bench.realtime [--quick] [--libfranka-priorities]``
-(the latter keeps libfranka's real-time thread priorities, as on the robot's PC).
+(the latter keeps libfranka's real-time thread priorities, as on the robot's PC);
+``--replay``: :func:`replayed_row`, the same update without the simulator, timed back to
+back and after a wait as long as the loop's, and the law's step inside it (where the
+loop's time goes).
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ import time
 
 import numpy as np
 
-__all__ = ["franky_rows", "franky_row", "franky_sim_server", "format_realtime", "MISSING"]
+__all__ = ["franky_rows", "franky_row", "franky_sim_server", "format_realtime", "MISSING",
+           "replayed_row", "format_replayed"]
 
 #: the reason the table gives when franky-sim or franky is not installed
 MISSING = ("franky-sim or franky not installed (pip install franky-sim franky-control): "
@@ -135,6 +139,96 @@ def franky_rows(quick: bool = False, normal_priority: bool = True) -> list[dict]
         server.cleanup()
 
 
+def _recorded_ticks(law: str, seconds: float):
+    """``(servo factory, start, ticks)``: the bench's camera and step on the fake FR3 (the
+    driver's torque rate and gravity handling Franka's), ``seconds`` [s] of its closed loop
+    recorded as ``(t, q, dq, x, t_cap)`` per tick."""
+    from dataclasses import replace
+
+    import pinocchio as pin
+
+    from ...camera.features import FeatureMeasurement
+    from ...camera.pinhole import PinholeCamera
+    from ...drivers.franky import FR3_JOINTS, FRANKA_TORQUE_RATE
+    from ...errors import RuntimeFault
+    from ...model.robot import load_robot
+    from ...runtime.frames import CameraFrames
+    from ...servo.loop import ServoLoop
+    from ..fake import FakeDriver
+
+    robot = load_robot("fr3", features=[[0.0, 0.0, 0.0]])
+    p0 = robot.feature_positions(Q_SIM)[0]
+    true_cam = PinholeCamera.look_at(eye=p0 + [0.9, 0.3, 0.5], target=p0, fx=800)
+    guess = PinholeCamera.look_at(eye=p0 + [0.95, 0.3, 0.5], target=p0, fx=880)
+    measure, frames = FeatureMeasurement(robot, true_cam), CameraFrames(30.0, 1, 0.5, 0.0, seed=1)
+    model = pin.Model(robot.model)  # (the arm compensates its gravity, as a Franka does)
+    model.gravity.linear = np.zeros(3)
+    driver = FakeDriver(replace(robot, model=model), "velocity" if law == "kinematic" else
+                        "torque", q0=Q_SIM, joint_names=list(FR3_JOINTS))
+    driver.torque_rate, driver.compensates_gravity = FRANKA_TORQUE_RATE, True
+    x0 = measure(Q_SIM, np.zeros(7))[0]
+    servo = ServoLoop(robot, guess, law, target=x0 + [30.0, -20.0], driver=driver)
+    make = lambda: ServoLoop(robot, guess, law, target=x0 + [30.0, -20.0], driver=driver,  # noqa: E731
+                             setup=servo.setup)  # (the law's set-up, built once)
+    t, q, _ = driver.read()
+    start = (q, x0, t)
+    servo.start(*start)
+    ticks = []
+    while t < start[2] + seconds:
+        t, q, dq = driver.read()
+        x, dx, _ = measure(driver.plant.q, driver.plant.dq)
+        xm, _, t_cap = frames(t, driver.plant.q, driver.plant.dq, x, dx)
+        ticks.append((t, q, dq, xm, t_cap))
+        driver.send(servo.update(t, q, dq, xm, x_time=t_cap).driver_command)
+    if servo.status != "ok":  # (a stopped loop would time the safe command)
+        raise RuntimeFault(f"the recorded loop stopped: {servo.status}")
+    return make, start, ticks
+
+
+def replayed_row(law: str, seconds: float = 3.0, gap_s: float = 8e-4, rounds: int = 3) -> dict:
+    """Where the 1 kHz loop's update time goes: a closed loop on the fake FR3 recorded, then
+    replayed through fresh servo loops (the same computation, no simulator, no other thread):
+    back to back (``hot``) and with a ``gap_s`` [s] sleep before each update (``gap``: a
+    loop waiting for the next robot state). Medians [µs] of the update and, inside it, of
+    the law's step, the lowest of ``rounds`` rounds each."""
+    make, start, ticks = _recorded_ticks(law, seconds)
+    clock, sleep, best = time.perf_counter_ns, time.sleep, {}
+    for _ in range(rounds):
+        for mode in ("hot", "gap"):
+            servo, steps, upd = make(), [], []
+            servo.start(*start)
+            step = servo._step
+
+            def timed(*a, step=step, steps=steps):
+                t0 = clock()
+                out = step(*a)
+                steps.append(clock() - t0)
+                return out
+
+            servo._step = timed
+            for t, q, dq, xm, t_cap in ticks:
+                if mode == "gap":
+                    sleep(gap_s)
+                t0 = clock()
+                servo.update(t, q, dq, xm, x_time=t_cap)
+                upd.append(clock() - t0)
+            for name, v in ((f"{mode}_update_us", upd[1:]), (f"{mode}_step_us", steps)):
+                best[name] = min(best.get(name, np.inf), float(np.median(v)) * 1e-3)
+    return {"case": "replayed_1khz", "controller": law, "ticks": len(ticks), "gap_s": gap_s,
+            **{k: round(v, 1) for k, v in best.items()}}
+
+
+def format_replayed(rows: list[dict]) -> list[str]:
+    """The replayed rows as text lines."""
+    lines = ["", "update replayed (fake FR3, 30 Hz camera; hot: back to back, gap: a 0.8 ms "
+             "sleep before each): median update / the law's step inside it"]
+    for r in rows:
+        lines.append(f"{r['controller']:>17}  hot {r['hot_update_us']:>6.1f} / "
+                     f"{r['hot_step_us']:>5.1f} µs  gap {r['gap_update_us']:>6.1f} / "
+                     f"{r['gap_step_us']:>5.1f} µs  ({r['ticks']} ticks)")
+    return lines
+
+
 def format_realtime(rows: list[dict]) -> list[str]:
     """The 1 kHz loop table as text lines."""
     lines = ["", "update inside a 1 kHz loop (franky + franky-sim in this process, FR3, "
@@ -155,5 +249,10 @@ if __name__ == "__main__":  # pragma: no cover - ``python -m visadapt.experiment
     import sys
 
     args = sys.argv[1:]
-    rows = franky_rows(quick="--quick" in args, normal_priority="--libfranka-priorities" not in args)
-    print("\n".join(format_realtime(rows)).lstrip())
+    if "--replay" in args:
+        rows = [replayed_row(law) for law in ("inverse-jacobian", "kinematic")]
+        print("\n".join(format_replayed(rows)).lstrip())
+    else:
+        rows = franky_rows(quick="--quick" in args,
+                           normal_priority="--libfranka-priorities" not in args)
+        print("\n".join(format_realtime(rows)).lstrip())
