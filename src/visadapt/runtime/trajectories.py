@@ -24,20 +24,8 @@ import numpy as np
 
 from ..errors import InputError, InvalidTiming, NonFiniteInput, ShapeError, TrajectoryOutsideImage
 
-__all__ = [
-    "Trajectory",
-    "PaperCircle",
-    "Ellipse",
-    "Circle",
-    "Constant",
-    "MinimumJerk",
-    "Stacked",
-    "Blend",
-    "CallableTrajectory",
-    "from_callable",
-    "check_in_image",
-    "quintic",
-]
+__all__ = ["Trajectory", "PaperCircle", "Ellipse", "Circle", "Constant", "MinimumJerk", "Stacked",
+           "Blend", "CallableTrajectory", "from_callable", "check_in_image", "quintic"]
 
 TrajectoryPoint = tuple[np.ndarray, np.ndarray, np.ndarray]
 
@@ -285,10 +273,8 @@ class Blend(Trajectory):
         if getattr(target, "size", None) != self.x_start.size:
             raise ShapeError("target trajectory", (self.x_start.size,),
                              (getattr(target, "size", -1),))
-        self.target = target
-        self.duration = _positive(duration, "duration")
-        self.t0 = float(t0)
-        self.size = self.x_start.size
+        self.target, self.duration = target, _positive(duration, "duration")
+        self.t0, self.size = float(t0), self.x_start.size
         self._fixed = type(target) is Constant
 
     def __call__(self, t: float) -> TrajectoryPoint:
@@ -311,17 +297,14 @@ class Blend(Trajectory):
         return x, dx, ddx
 
     def _into_fixed(self, p: float, dp: float, ddp: float) -> TrajectoryPoint:
-        """The blend into a :class:`Constant` (``dx_T = ddx_T = 0``): the general sums with
-        their zero terms, ``0 p`` and ``0 (2 p' / T)`` (``+0``: ``p, p' >= 0``), as the one
-        addition of ``+0`` they amount to (it maps ``-0`` to ``+0``, as they do): the same
-        bits, three arrays fewer."""
-        T = self.duration
-        e = self.target.x - self.x_start
+        """The blend into a :class:`Constant`: the general sums without their zero terms
+        (``0 p``, ``0 (2 p' / T)``: ``+0`` as ``p, p' >= 0``; the ``+ 0.0`` left maps ``-0``
+        to ``+0`` as they do): the same bits, three arrays fewer."""
+        T, e = self.duration, self.target.x - self.x_start
         x = e * p
         x += self.x_start
-        dx = e * (dp / T)
+        dx, ddx = e * (dp / T), e * (ddp / (T * T))
         dx += 0.0
-        ddx = e * (ddp / (T * T))
         ddx += 0.0
         return x, dx, ddx
 
