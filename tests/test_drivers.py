@@ -127,6 +127,22 @@ def test_normal_priority_threads_moves_only_the_real_time_threads_back(monkeypat
     assert franky_driver.normal_priority_threads() == 0
 
 
+def test_franky_gives_the_connecting_thread_its_scheduling_back(sim):
+    """franky's ``Robot(...)`` raises the thread that connects to ``SCHED_FIFO`` 99 where the
+    process may (root, an rtprio limit). Connected without a motion (a dry run) and after
+    the driver stopped, the caller's thread keeps its own policy: left at 99 it starves the
+    camera thread of the interpreter lock."""
+    from visadapt.drivers.franky import FrankyDriver
+
+    before = os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
+    with FrankyDriver(sim.hostname, "velocity") as d:
+        d.read()
+        assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+    with FrankyDriver(sim.hostname, "velocity", realtime=False, normal_priority=False) as d:
+        d.read()  # (libfranka's priorities kept while connected: given back on stop)
+    assert (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority) == before
+
+
 def test_franky_torque_streams_then_the_watchdog_is_a_robot_fault(sim):
     from visadapt.drivers.franky import FrankyDriver
 
@@ -324,8 +340,19 @@ def test_bench_row_times_update_inside_the_1khz_loop_on_franky_sim(sim):
     assert row["status"] == "ok" and 0.3 * 1000 / 3 <= row["ticks"] <= 0.3 * 1000 + 5
     assert 0 < row["median_us"] <= row["p99_us"] <= row["max_us"]
     assert 0 < row["cpu_median_us"] <= row["cpu_p99_us"]
+    assert 0 <= row["waited_pct"] <= 100 and 0 <= row["preempted_pct"] <= 100
     line = format_realtime([row])[-1]
     assert "kinematic" in line and f"median {row['median_us']:>6.1f} µs" in line
+
+
+def test_replayed_rows_split_the_update_into_the_step_and_the_rest():
+    from visadapt.experiments.bench.realtime import format_replayed, replayed_row
+
+    row = replayed_row("kinematic", seconds=0.05, gap_s=2e-4, rounds=1)
+    assert row["ticks"] >= 50
+    for mode in ("hot", "gap"):  # the law's step is part of the update
+        assert 0 < row[f"{mode}_step_us"] < row[f"{mode}_update_us"]
+    assert f"hot {row['hot_update_us']:>6.1f} / {row['hot_step_us']:>5.1f}" in format_replayed([row])[-1]
 
 
 def test_bench_row_says_so_without_franky_sim(monkeypatch):
