@@ -84,11 +84,11 @@ def test_a_marker_outside_the_frame_is_lost_and_counted():
 @pytest.mark.parametrize("kind", ["inverse-jacobian", "transpose-jacobian", "kinematic"])
 def test_panda_converges_through_the_detector_at_30_hz_with_one_frame_latency(kind):
     _, sc = panda()
-    res = run_scenario(sc.with_(duration=12.0), kind, vision="aruco", camera_hz=30.0, latency_frames=1)
+    res = run_scenario(sc.with_(duration=10.0), kind, vision="aruco", camera_hz=30.0, latency_frames=1)
     assert res.status == "ok", res.status
     assert res.summary()["rms_error_last_5s_px"] < 1.5  # truth: the true projection
     acc = res.metadata["vision"]
-    assert acc["frames"] == 361 and acc["centre_error_px"]["mean"] < 0.25
+    assert acc["frames"] == 301 and acc["centre_error_px"]["mean"] < 0.25
     assert np.any(res.x_meas != res.x)  # the loop saw the detector, not the truth
 
 

@@ -194,9 +194,10 @@ class MarkerCamera(CameraFrames):
 
     def frames(self) -> dict:
         """Per frame (in capture order): ``truth`` and ``detected`` corners (F, 4, 2) [px]
-        (NaN: not found; a ``rejected`` frame keeps the corners found, not delivered), ``render_ms`` and ``detect_ms`` (F,) (NaN: not rendered), ``state``
-        (F,) int (an index of :data:`FRAME_STATES`), ``covered`` (F,) bool: something of the
-        scene between the camera and a corner (``"robot"``; ray casts on the true state)."""
+        (NaN: not found; a ``rejected`` frame keeps the corners found, not delivered),
+        ``render_ms`` and ``detect_ms`` (F,) (NaN: not rendered), ``state`` (F,) int (an
+        index of :data:`FRAME_STATES`), ``covered`` (F,) bool: something of the scene between
+        the camera and a corner (``"robot"``; ray casts on the true state)."""
         times = np.asarray(self._times, dtype=float).reshape(-1, 2)
         return {"truth": np.asarray(self._truth, float).reshape(-1, 4, 2),
                 "detected": np.asarray(self._found, float).reshape(-1, 4, 2),
