@@ -122,6 +122,15 @@ def _rk4_stage(stage, h, q, v, a, qs, vs, qacc, aacc, q_out, v_out):
             v_out[i] = v[i] + (h / 6.0) * (aacc[i] + a[i])
 
 
+@kernel
+def rk4_stage_rows(stage, h, q, v, a, qs, vs, qacc, aacc, q_out, v_out):
+    """:func:`_rk4_stage` for a batch: every argument but ``stage`` and ``h`` is (B, nv), one
+    start per row, and each row is that start's stage (the same arithmetic, row by row)."""
+    for b in range(q.shape[0]):
+        _rk4_stage(stage, h, q[b], v[b], a[b], qs[b], vs[b], qacc[b], aacc[b], q_out[b],
+                   v_out[b])
+
+
 def _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps):
     """:func:`rk4_held_torque` for vector-space configurations, stage sums compiled."""
     aba = pin.aba

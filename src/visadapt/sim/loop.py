@@ -49,7 +49,7 @@ from .integrators import rk4_step
 from .plant import Plant, SimulatedPlant
 from .sensors import CameraSensor
 
-__all__ = ["Loop", "Progress", "run_loop"]
+__all__ = ["Loop", "Progress", "run_loop", "sampled_instants", "aborted"]
 
 
 class Progress:
@@ -127,22 +127,40 @@ def run_loop(loop: Loop, mode: str, state: ControllerState) -> tuple[str, Contro
         try:
             (_sampled if mode == "sampled" else _continuous)(loop, box)
         except Abort as ab:
-            rec = loop.record
-            last = rec.last
-            if last >= 0 and np.isfinite(rec.estimates[last]).all():
-                box[0] = box[0].with_estimates(rec.estimates[last])
-            return f"aborted: {ab.reason} at t = {max(loop.t, loop.t_eval):.4f} s", box[0]
+            return aborted(loop, box, ab), box[0]
     return "ok", box[0]
 
 
+def aborted(loop: Loop, box: list, ab: Abort) -> str:
+    """The status of ``loop`` stopped by ``ab``; ``box[0]`` (the law's state) then holds the
+    last recorded estimates when they are finite."""
+    rec = loop.record
+    last = rec.last
+    if last >= 0 and np.isfinite(rec.estimates[last]).all():
+        box[0] = box[0].with_estimates(rec.estimates[last])
+    return f"aborted: {ab.reason} at t = {max(loop.t, loop.t_eval):.4f} s"
+
+
 def _sampled(lp: Loop, box: list) -> None:
+    """The digital controller (:func:`sampled_instants`), the plant advanced alone."""
+    advance, Tc = lp.plant.advance, lp.period
+    for _ in sampled_instants(lp, box):
+        advance(Tc)  # integrate: the plant under the held command
+
+
+def sampled_instants(lp: Loop, box: list):
     """The digital controller: one step per instant, zero-order hold, forward-Euler estimates.
-    ``box[0]``: the law's state, kept current (the caller reads it after an abort)."""
+    A generator: it yields once per control period, after the hold and the adapt phase, when
+    the plant must be advanced over the period under its held command (by the caller: alone
+    with :meth:`~visadapt.sim.plant.Plant.advance`, or with other starts in
+    :mod:`visadapt.sim.batch`); it returns after the last instant. A bound left raises
+    :class:`~visadapt.runtime.guard.Abort` out of it. ``box[0]``: the law's state, kept
+    current (the caller reads it after an abort)."""
     plant, port, guard, rec = lp.plant, lp.port, lp.guard, lp.record
     measure, sensor, target = lp.measure, lp.sensor, lp.target
     Tc, last, bar = lp.period, lp.n_periods, lp.progress
     # the phases as local names (this loop runs every few ms of simulated time)
-    control, hold, advance = port.control, plant.hold, plant.advance
+    control, hold = port.control, plant.hold
     check_state, check_depth, check_output = guard.state, guard.depth, guard.output
     rec_state, rec_measurement, rec_delivered, rec_output, rec_applied = (
         rec.state, rec.measurement, rec.delivered, rec.output, rec.applied)
@@ -191,7 +209,7 @@ def _sampled(lp: Loop, box: list) -> None:
         if k == last:
             break
         state = box[0] = adapt(state, rates, Tc)  # adapt: estimates, forward Euler
-        advance(Tc)  # integrate: the plant under the held command
+        yield k  # integrate: the plant under the held command (by the caller)
         if bar is not None:
             bar.update(t)
 

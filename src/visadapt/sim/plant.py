@@ -158,6 +158,16 @@ class TorquePlant(SimulatedPlant):
         self._vector_space = is_vector_space(self.model)
         self._held = np.zeros(self.model.nv)
 
+    @property
+    def held(self) -> np.ndarray:
+        """The torque held since the latest :meth:`hold` (saturated) [N m], (nv,)."""
+        return self._held
+
+    @property
+    def vector_space(self) -> bool:
+        """Whether the configuration is a vector space (the compiled RK4 applies)."""
+        return self._vector_space
+
     def saturate(self, tau: np.ndarray) -> np.ndarray:
         """Applied torque: ``tau`` clipped to the limits [N m]."""
         if not self.saturates:

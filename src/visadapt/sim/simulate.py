@@ -44,7 +44,7 @@ from .loop import Loop, Progress, run_loop
 from .plant import Plant, SimulatedPlant, make_plant
 from .sensors import CameraSensor, SensorModel
 
-__all__ = ["simulate", "check_timing", "Bounds"]
+__all__ = ["simulate", "check_timing", "Bounds", "prepare_run", "finish_run"]
 
 MODES = ("sampled", "continuous")
 
@@ -156,6 +156,21 @@ def simulate(
         InvalidTiming, ShapeError, NonFiniteInput, InputError: bad arguments (never for a
             run that diverges: that returns with status "aborted: ...").
     """
+    run, state0, start = prepare_run(robot, camera, controller, trajectory, q0, dq0, duration,
+                                     control_period, integrator_step, mode, sensors,
+                                     torque_limits, bounds, plant, loop, progress)
+    wall0 = time.perf_counter()
+    status, state = run_loop(run, mode, state0)
+    return finish_run(run, (robot, camera, trajectory, mode), start, status,
+                      time.perf_counter() - wall0, state)
+
+
+def prepare_run(robot, camera, controller, trajectory, q0, dq0, duration, control_period,
+                integrator_step, mode, sensors, torque_limits, bounds, plant, loop,
+                progress) -> tuple[Loop, object, tuple]:
+    """The checked arguments of :func:`simulate` (the same, in its order) as a run ready to
+    loop: ``(loop, the law's initial state, (q0, dq0, estimates0))``, the plant reset at the
+    start. Raises what :func:`simulate` raises for bad arguments."""
     if mode not in MODES:
         raise InputError(f"mode must be one of {MODES}, got {mode!r}")
     n_periods, substeps = check_timing(duration, control_period, integrator_step)
@@ -170,13 +185,19 @@ def simulate(
                     progress)
     est0 = np.array(state0.estimates)
     run.plant.reset(q0, dq0)
-    wall0 = time.perf_counter()
-    status, state = run_loop(run, mode, state0)
-    wall = time.perf_counter() - wall0
+    return run, state0, (q0, dq0, est0)
+
+
+def finish_run(run: Loop, case: tuple, start: tuple, status: str, wall: float,
+               state) -> SimulationResult:
+    """The :class:`SimulationResult` of a run of :func:`prepare_run` that ended with
+    ``status`` and the law's final ``state`` after ``wall`` [s] of looping; ``case`` is
+    ``(robot, camera, trajectory, mode)`` and ``start`` what :func:`prepare_run` returned."""
+    robot, camera, trajectory, mode = case
     run.port.finish(state)
     if run.progress is not None:
         run.progress.close(run.t)
-    return _result(run, robot, camera, trajectory, mode, (q0, dq0, est0), status, wall, state)
+    return _result(run, robot, camera, trajectory, mode, start, status, wall, state)
 
 
 def _assemble(robot, camera, port: ControllerPort, target: Target, timing: tuple, plant: Plant,
