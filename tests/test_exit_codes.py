@@ -118,7 +118,7 @@ def test_envelope_exits_5_only_when_a_cell_is_lost(tmp_path, monkeypatch):
     from visadapt.experiments import envelope
 
     def fake(cell, lose=False):
-        row = envelope._row(cell)
+        row = envelope.blank_row(cell)
         row.update(status="error: RuntimeError: x" if lose else "aborted: y at t = 1 s",
                    rms_error_last_5s_px=float("nan"), wall_time_s=0.0)
         return row

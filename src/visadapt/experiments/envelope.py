@@ -31,6 +31,7 @@ import numpy as np
 from ..model.robot import load_robot
 from ..sim import SensorModel
 from . import realism
+from .batched import map_batches
 from .parallel import map_parallel
 from .scenarios.base import run
 from .scenarios.generic import arm_scenario
@@ -141,37 +142,53 @@ def build(cell: Cell):
     return sc, sensors
 
 
-def run_cell(cell: Cell) -> dict:
-    """Run one cell; never raises (a failure is a row with its status). Success is judged on
-    the RMS image error per feature point, ``rms_error_last_5s_px / sqrt(N)`` (the norm of
-    the stacked 2N-vector grows as sqrt(N) for the same error at every point, and the
+def family(cell: Cell) -> tuple:
+    """What cells of one batch share (:mod:`.batched`): arm, law, mode, duration and points
+    (the camera, the drives and the robust measures may differ)."""
+    return (cell.robot, cell.controller, cell.mode, cell.duration, cell.features)
+
+
+def prepare(cell: Cell) -> tuple:
+    """``(scenario, law, sensors)`` of ``cell`` (:func:`build`)."""
+    sc, sensors = build(cell)
+    return sc, cell.controller, sensors
+
+
+def fill_row(row: dict, cell: Cell, sc, res) -> None:
+    """Write the run ``res`` of ``cell`` (scenario ``sc``) into its ``row``. Success is
+    judged on the RMS image error per feature point, ``rms_error_last_5s_px / sqrt(N)`` (the
+    norm of the stacked 2N-vector grows as sqrt(N) for the same error at every point, and the
     threshold ``3 sigma`` is per point: pixel noise of sigma per coordinate has a norm of
     about sqrt(2 N) sigma); one point: the two are equal."""
-    row = _row(cell)
+    s = res.summary()
+    rms = s["rms_error_last_5s_px"]
+    per_point = None if rms is None else rms / math.sqrt(sc.robot.n_features)
+    row.update(rms_error_last_5s_px=rms, rms_per_point_px=_nan_if_none(per_point),
+               max_error_px=s["max_error_px"], status=res.status,
+               peak_command_over_limit=s["peak_command_over_limit"],
+               refused_command_over_limit=_nan_if_none(s["refused_command_over_limit"]),
+               torque_saturation_events=s["torque_saturation_events"],
+               dropped_frames=s["dropped_frames"],
+               measurement_missing_steps=s["measurement_missing_steps"])
+    if res.status != "ok":
+        row["aborted_at_s"] = float(res.t[-1]) if res.t.size else 0.0
+    row["success"] = bool(res.status == "ok" and per_point is not None
+                          and per_point < row["threshold_px"])
+
+
+def run_cell(cell: Cell) -> dict:
+    """Run one cell (:func:`fill_row`); never raises (a failure is a row with its status)."""
+    row = blank_row(cell)
     t0 = time.perf_counter()
     try:
-        sc, sensors = build(cell)
-        res = run(sc, cell.controller, sensors=sensors)
-        s = res.summary()
-        rms = s["rms_error_last_5s_px"]
-        per_point = None if rms is None else rms / math.sqrt(sc.robot.n_features)
-        row.update(rms_error_last_5s_px=rms, rms_per_point_px=_nan_if_none(per_point),
-                   max_error_px=s["max_error_px"], status=res.status,
-                   peak_command_over_limit=s["peak_command_over_limit"],
-                   refused_command_over_limit=_nan_if_none(s["refused_command_over_limit"]),
-                   torque_saturation_events=s["torque_saturation_events"],
-                   dropped_frames=s["dropped_frames"],
-                   measurement_missing_steps=s["measurement_missing_steps"])
-        if res.status != "ok":
-            row["aborted_at_s"] = float(res.t[-1]) if res.t.size else 0.0
-        row["success"] = bool(res.status == "ok" and per_point is not None
-                              and per_point < row["threshold_px"])
+        sc, law, sensors = prepare(cell)
+        fill_row(row, cell, sc, run(sc, law, sensors=sensors))
     except Exception as exc:  # noqa: BLE001 -- a broken cell must not lose the map
         row["status"] = error_status(exc)
     return finish_row(row, t0)
 
 
-def _row(cell: Cell) -> dict:
+def blank_row(cell: Cell) -> dict:
     """The CSV row of ``cell`` before it runs (NaN metrics, no success, no status)."""
     row = {k: v for k, v in asdict(cell).items() if k in CSV_COLUMNS}
     row["without"] = " ".join(cell.without)
@@ -186,14 +203,16 @@ def _row(cell: Cell) -> dict:
 
 def lost_cell(cell: Cell, exc: BaseException) -> dict:
     """The row of a cell whose task was lost (its worker process crashed)."""
-    row = _row(cell)
+    row = blank_row(cell)
     row["status"] = error_status(exc)
     return finish_row(row, time.perf_counter())
 
 
 def run_envelope(cells, workers: int | None = None, dask_address: str | None = None,
-                 progress: bool = True) -> list[dict]:
-    """Run the cells on local processes (default: all cores) or on a Dask cluster."""
+                 progress: bool = True, batch: int = 1) -> list[dict]:
+    """Run the cells on local processes (default: all cores) or on a Dask cluster; ``batch``
+    > 1: up to that many cells of one family per task, simulated together
+    (:mod:`.batched`; the rows are the same)."""
     total, done = len(cells), [0]
 
     def report(row):
@@ -204,7 +223,10 @@ def run_envelope(cells, workers: int | None = None, dask_address: str | None = N
                   f"{row['row']} -> {'ok' if row['success'] else row['status'][:30]}   ", end="",
                   file=sys.stderr, flush=True)
 
-    rows = map_parallel(run_cell, cells, workers, dask_address, report, lost_cell)
+    if batch > 1:
+        rows = map_batches(__name__, cells, batch, workers, dask_address, report)
+    else:
+        rows = map_parallel(run_cell, cells, workers, dask_address, report, lost_cell)
     if progress:
         print(file=sys.stderr)
     order = {c: i for i, c in enumerate(LAWS)}

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.robot import load_robot
+from .batched import map_batches
 from .parallel import map_parallel
 from .scenarios.base import run
 from .scenarios.generic import arm_scenario, configuration_for_image
@@ -96,7 +97,13 @@ def build_scenario(spec: SampleSpec):
                         seed=spec.seed, trajectory=nominal)
 
 
-def _row(spec: SampleSpec) -> dict:
+def family(spec: SampleSpec) -> tuple:
+    """What samples of one batch share (:mod:`.batched`): arm, law, mode and duration."""
+    return (spec.robot, spec.controller, spec.mode, spec.duration, spec.ee_frame, spec.lock,
+            spec.features)
+
+
+def blank_row(spec: SampleSpec) -> dict:
     """The CSV row of ``spec`` before it runs (NaN metrics, not converged, no status)."""
     nan = float("nan")
     return {"sample": spec.sample, "controller": spec.controller, "mode": spec.mode,
@@ -105,22 +112,31 @@ def _row(spec: SampleSpec) -> dict:
             "converged": False, "status": "", "wall_time_s": 0.0}
 
 
+def prepare(spec: SampleSpec) -> tuple:
+    """``(scenario, law, sensors)`` of ``spec`` (ideal sensors)."""
+    return build_scenario(spec), spec.controller, None
+
+
+def fill_row(row: dict, spec: SampleSpec, scenario, res) -> None:
+    """Write the run ``res`` of ``spec`` into its ``row``."""
+    s = res.summary()
+    row.update(initial_error_px=s["task_initial_error_px"],
+               rms_error_last_5s_px=s["rms_error_last_5s_px"], final_error_px=s["final_error_px"],
+               max_error_px=s["max_error_px"], min_sigma_Jstar_hat=s["min_sigma_Jstar_hat"],
+               status=s["status"])
+    # the simulator's status (ran to the end), not the summary's ok/degraded refinement:
+    # success rates mean what they meant before issue 13
+    row["converged"] = bool(res.status == "ok" and s["rms_error_last_5s_px"] is not None
+                            and s["rms_error_last_5s_px"] < CONVERGED_PX)
+
+
 def run_sample(spec: SampleSpec) -> dict:
     """Run one sample; never raises (a failure is a row with its status)."""
-    row = _row(spec)
+    row = blank_row(spec)
     t0 = time.perf_counter()
     try:
-        sc = build_scenario(spec)
-        res = run(sc, spec.controller)
-        s = res.summary()
-        row.update(initial_error_px=s["task_initial_error_px"],
-                   rms_error_last_5s_px=s["rms_error_last_5s_px"], final_error_px=s["final_error_px"],
-                   max_error_px=s["max_error_px"], min_sigma_Jstar_hat=s["min_sigma_Jstar_hat"],
-                   status=s["status"])
-        # the simulator's status (ran to the end), not the summary's ok/degraded refinement:
-        # success rates mean what they meant before issue 13
-        row["converged"] = bool(res.status == "ok" and s["rms_error_last_5s_px"] is not None
-                                and s["rms_error_last_5s_px"] < CONVERGED_PX)
+        sc, law, _ = prepare(spec)
+        fill_row(row, spec, sc, run(sc, law))
     except Exception as exc:  # a broken sample must not lose the sweep
         row["status"] = error_status(exc)
     return finish_row(row, t0)
@@ -128,7 +144,7 @@ def run_sample(spec: SampleSpec) -> dict:
 
 def lost_sample(spec: SampleSpec, exc: BaseException) -> dict:
     """The row of a sample whose task was lost (its worker process crashed)."""
-    row = _row(spec)
+    row = blank_row(spec)
     row["status"] = error_status(exc)
     return finish_row(row, time.perf_counter())
 
@@ -149,8 +165,10 @@ def finish_row(row: dict, t0: float) -> dict:
 
 
 def run_sweep(specs, workers: int | None = None, dask_address: str | None = None,
-              progress: bool = True) -> list[dict]:
-    """Run samples on local processes (default: all cores) or on a Dask cluster."""
+              progress: bool = True, batch: int = 1) -> list[dict]:
+    """Run samples on local processes (default: all cores) or on a Dask cluster; ``batch``
+    > 1: up to that many samples of one family per task, simulated together
+    (:mod:`.batched`; the rows are the same)."""
     total = len(specs)
     done = [0]
 
@@ -161,7 +179,10 @@ def run_sweep(specs, workers: int | None = None, dask_address: str | None = None
                   f"{row['initial_error_px']:.1f} px -> {row['status'][:40]}", end="",
                   file=sys.stderr, flush=True)
 
-    rows = map_parallel(run_sample, specs, workers, dask_address, report, lost_sample)
+    if batch > 1:
+        rows = map_batches(__name__, specs, batch, workers, dask_address, report)
+    else:
+        rows = map_parallel(run_sample, specs, workers, dask_address, report, lost_sample)
     if progress:
         print(file=sys.stderr)
     rows.sort(key=lambda r: (r["controller"], r["sample"]))
