@@ -74,14 +74,18 @@ def test_dask_cluster_runs_the_same_sweep():
 
 
 def test_cli_sweep(tmp_path, capsys):
+    # both samples in one lock-step batch in this process (the worker pool:
+    # test_exit_codes.py; batched rows equal single ones: test_batched.py)
     rc = main(["sweep", "--robot", "paper_3dof", "--controller", "kinematic", "--samples", "2",
-               "--max-initial-error", "10", "--duration", "10", "--workers", "2", "--out",
-               str(tmp_path), "--quiet"])
+               "--max-initial-error", "10", "--duration", "10", "--workers", "1", "--batch", "2",
+               "--out", str(tmp_path), "--quiet"])
     assert rc == 0
     assert (tmp_path / "sweep.csv").exists() and (tmp_path / "sweep.png").stat().st_size > 5000
     assert "success 100.0 %" in capsys.readouterr().out
     assert main(["sweep", "--samples", "2"]) == 2
     assert main(["sweep", "--robot", "ur5", "--samples", "0"]) == 2
+    assert main(["sweep", "--robot", "ur5", "--batch", "0"]) == 2
+    assert "--batch: must be >= 1, got 0" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("law", ["inverse-jacobian", "transpose-jacobian", "kinematic"])

@@ -13,6 +13,7 @@ from ..experiments.scenarios.points import feature_points
 from .args import FINITE, SEED, WORKERS
 from .outcome import batch_exit_code
 from .run import load_robot_checked
+from .sweep import add_batch_arguments
 
 
 def add_parser(sub) -> None:
@@ -32,6 +33,7 @@ def add_parser(sub) -> None:
     p.add_argument("--without", nargs="*", default=(), metavar="MEASURE",
                    help=f"robust measures to switch off (before/after maps): {', '.join(TOGGLES)}")
     p.add_argument("--workers", type=WORKERS, default=None, help="local processes (default: all cores)")
+    add_batch_arguments(p, "cells")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="address of a running Dask scheduler (default: local processes)")
     p.add_argument("--out", default=None, help="output folder (default: out/envelope_<robot>_<mode>)")
@@ -62,7 +64,8 @@ def cmd_envelope(args) -> int:
         tag += f"_{len(feature_points(args.features))}pt"
     out = args.out or os.path.join("out", f"envelope_{args.robot}_{args.mode}{tag}")
     os.makedirs(out, exist_ok=True)
-    rows = run_envelope(cells, args.workers, args.dask, progress=not args.quiet)
+    rows = run_envelope(cells, args.workers, args.dask, progress=not args.quiet,
+                        batch=args.batch, engine=args.batch_engine)
     write_csv(rows, os.path.join(out, "envelope.csv"))
     plot_envelope(rows, os.path.join(out, "envelope.png"),
                   title=f"{args.robot}{tag}, {args.mode} mode, {args.duration:g} s runs, difference "

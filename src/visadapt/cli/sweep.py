@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 
 from ..errors import InputError
+from ..experiments.batched import MAX_BATCH_SIZE
 from ..experiments.sweep import (
     MAX_SAMPLES,
     bin_edges,
@@ -14,6 +15,7 @@ from ..experiments.sweep import (
     success_table,
     write_csv,
 )
+from ..sim.batch_plant import ENGINES
 from .args import NONNEGATIVE, POSITIVE, SEED, WORKERS, number
 from .outcome import batch_exit_code
 from .run import load_robot_checked
@@ -44,6 +46,7 @@ def add_parser(sub) -> None:
     p.add_argument("--duration", type=POSITIVE, default=20.0, help="simulated time per sample [s]")
     p.add_argument("--workers", type=WORKERS, default=None,
                    help="local processes (default: all cores)")
+    add_batch_arguments(p, "samples")
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786 "
                    "(default: local processes)")
@@ -51,6 +54,16 @@ def add_parser(sub) -> None:
                    help="output folder (default: out/sweep_<robot>_<mode>)")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.set_defaults(func=cmd_sweep)
+
+
+def add_batch_arguments(p, what: str) -> None:
+    """``--batch N`` and ``--batch-engine`` of a map command whose items are ``what``."""
+    p.add_argument("--batch", type=number(int, lo=1, hi=MAX_BATCH_SIZE), default=1, metavar="N",
+                   help=f"simulate up to N {what} of one law together in each process (lock-step, "
+                   "the same numbers; default 1: one at a time)")
+    p.add_argument("--batch-engine", choices=ENGINES, default="exact",
+                   help="rigid-body engine of a batch: exact (per-start ABA, bit-identical to "
+                   "single runs) or pool (Pinocchio abaInParallel, equal to rounding)")
 
 
 def default_out(robot: str, mode: str) -> str:
@@ -75,7 +88,8 @@ def cmd_sweep(args) -> int:
                        args.duration, args.ee_frame, args.lock)
     out = args.out or default_out(robot, args.mode)
     os.makedirs(out, exist_ok=True)
-    rows = run_sweep(specs, args.workers, args.dask, progress=not args.quiet)
+    rows = run_sweep(specs, args.workers, args.dask, progress=not args.quiet,
+                     batch=args.batch, engine=args.batch_engine)
     write_csv(rows, os.path.join(out, "sweep.csv"))
     bins = bin_edges(args.max_initial_error)
     plot_sweep(rows, os.path.join(out, "sweep.png"), title=f"{os.path.basename(robot)} {args.mode}:",

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 from ..errors import InputError
 from ..sim.batch import BatchStart, simulate_batch
+from ..sim.batch_plant import ENGINES
 from .parallel import map_parallel
 from .scenarios.base import record_scenario, run
 
@@ -33,23 +34,27 @@ MAX_BATCH_SIZE = 1000
 
 @dataclass(frozen=True)
 class Batch:
-    """One task: ``items`` of one family, run by the map module named ``module`` (plain data:
-    it pickles to any worker)."""
+    """One task: ``items`` of one family, run by the map module named ``module`` with the
+    plant engine ``engine`` (:data:`~visadapt.sim.batch_plant.ENGINES`; plain data: it
+    pickles to any worker)."""
 
     module: str
     items: tuple
+    engine: str = "exact"
 
 
-def batches(module: str, items, size: int) -> list[Batch]:
+def batches(module: str, items, size: int, engine: str = "exact") -> list[Batch]:
     """``items`` grouped by ``module.family(item)`` (in order of first appearance) and cut into
-    tasks of at most ``size`` items (1 to :data:`MAX_BATCH_SIZE`)."""
+    tasks of at most ``size`` items (1 to :data:`MAX_BATCH_SIZE`), each run with ``engine``."""
     if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_BATCH_SIZE:
         raise InputError(f"batch size must be an integer in [1, {MAX_BATCH_SIZE}], got {size!r}")
+    if engine not in ENGINES:
+        raise InputError(f"batch engine must be one of {ENGINES}, got {engine!r}")
     family = importlib.import_module(module).family
     groups: dict = {}
     for item in items:
         groups.setdefault(family(item), []).append(item)
-    return [Batch(module, tuple(g[i:i + size])) for g in groups.values()
+    return [Batch(module, tuple(g[i:i + size]), engine) for g in groups.values()
             for i in range(0, len(g), size)]
 
 
@@ -82,7 +87,7 @@ def run_batch(batch: Batch) -> list[dict]:
             row["status"] = error_status(exc)
             finish_row(row, t0)
     try:
-        results = simulate_batch([r[5] for r in ready]) if ready else []
+        results = simulate_batch([r[5] for r in ready], batch.engine) if ready else []
     except InputError:  # not one family: each alone
         results = [_alone(r[2], r[3], r[4]) for r in ready]
     for (row, item, sc, _law, _sensors, _start, built), res in zip(ready, results, strict=True):
@@ -113,11 +118,11 @@ def lost_batch(batch: Batch, exc: BaseException) -> list[dict]:
 
 
 def map_batches(module: str, items, size: int, workers: int | None, dask_address: str | None,
-                report) -> list[dict]:
+                report, engine: str = "exact") -> list[dict]:
     """The rows of ``items`` (of the map module ``module``) run as :func:`batches` of ``size``
     on local processes or a Dask cluster (:func:`~visadapt.experiments.parallel.map_parallel`);
     ``report(row)`` after each row."""
-    tasks = batches(module, items, size)
+    tasks = batches(module, items, size, engine)
     done = map_parallel(run_batch, tasks, workers, dask_address,
                         lambda rows: [report(r) for r in rows], lost_batch)
     return [row for rows in done for row in rows]

@@ -209,10 +209,10 @@ def lost_cell(cell: Cell, exc: BaseException) -> dict:
 
 
 def run_envelope(cells, workers: int | None = None, dask_address: str | None = None,
-                 progress: bool = True, batch: int = 1) -> list[dict]:
+                 progress: bool = True, batch: int = 1, engine: str = "exact") -> list[dict]:
     """Run the cells on local processes (default: all cores) or on a Dask cluster; ``batch``
     > 1: up to that many cells of one family per task, simulated together
-    (:mod:`.batched`; the rows are the same)."""
+    (:mod:`.batched`; plant ``engine`` "exact": the same rows, "pool": equal to rounding)."""
     total, done = len(cells), [0]
 
     def report(row):
@@ -224,7 +224,7 @@ def run_envelope(cells, workers: int | None = None, dask_address: str | None = N
                   file=sys.stderr, flush=True)
 
     if batch > 1:
-        rows = map_batches(__name__, cells, batch, workers, dask_address, report)
+        rows = map_batches(__name__, cells, batch, workers, dask_address, report, engine)
     else:
         rows = map_parallel(run_cell, cells, workers, dask_address, report, lost_cell)
     if progress:

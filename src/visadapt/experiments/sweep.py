@@ -165,10 +165,10 @@ def finish_row(row: dict, t0: float) -> dict:
 
 
 def run_sweep(specs, workers: int | None = None, dask_address: str | None = None,
-              progress: bool = True, batch: int = 1) -> list[dict]:
+              progress: bool = True, batch: int = 1, engine: str = "exact") -> list[dict]:
     """Run samples on local processes (default: all cores) or on a Dask cluster; ``batch``
     > 1: up to that many samples of one family per task, simulated together
-    (:mod:`.batched`; the rows are the same)."""
+    (:mod:`.batched`; plant ``engine`` "exact": the same rows, "pool": equal to rounding)."""
     total = len(specs)
     done = [0]
 
@@ -180,7 +180,7 @@ def run_sweep(specs, workers: int | None = None, dask_address: str | None = None
                   file=sys.stderr, flush=True)
 
     if batch > 1:
-        rows = map_batches(__name__, specs, batch, workers, dask_address, report)
+        rows = map_batches(__name__, specs, batch, workers, dask_address, report, engine)
     else:
         rows = map_parallel(run_sample, specs, workers, dask_address, report, lost_sample)
     if progress:

@@ -168,7 +168,8 @@ def simulate(
 def prepare_run(robot, camera, controller, trajectory, q0, dq0, duration, control_period,
                 integrator_step, mode, sensors, torque_limits, bounds, plant, loop,
                 progress) -> tuple[Loop, object, tuple]:
-    """The checked arguments of :func:`simulate` (the same, in its order) as a run ready to
+    """The checked arguments of :func:`simulate` (the same, in its order and units: ``q0``
+    [rad], ``duration``, ``control_period`` and ``integrator_step`` [s]) as a run ready to
     loop: ``(loop, the law's initial state, (q0, dq0, estimates0))``, the plant reset at the
     start. Raises what :func:`simulate` raises for bad arguments."""
     if mode not in MODES:
