@@ -98,6 +98,67 @@ def phases(robot: str, law: str, duration: float) -> dict:
             "aba_us": single, "aba_pool_us": pooled}
 
 
+def phase_split(robot: str, law: str, duration: float) -> dict:
+    """One single run's CPU time per control instant [µs] by phase: each phase's callable
+    wrapped by a timer (the wrappers' own cost, timed on a no-op, is subtracted)."""
+    import visadapt.sim.loop as loop_mod
+    from visadapt.experiments.batched import batch_start
+    from visadapt.experiments.sweep import build_scenario, make_specs
+    from visadapt.sim.loop import run_loop
+    from visadapt.sim.simulate import prepare_run
+
+    sc = build_scenario(make_specs(robot, [law], "robust", 1, 30.0, 0, duration)[0])
+    spent: dict = {}
+    clock = time.process_time
+
+    def timed(name, fn):
+        def wrapper(*args):
+            t0 = clock()
+            out = fn(*args)
+            spent[name] = spent.get(name, 0.0) + clock() - t0
+            return out
+        return wrapper
+
+    noop = timed("noop", lambda: None)
+    for _ in range(20000):
+        noop()
+    per_wrap = spent.pop("noop") / 20000
+    out = {}
+    for _ in range(2):  # the first run loads the compiled kernels
+        spent.clear()
+        s = batch_start(sc, law)
+        lp, state0, _ = prepare_run(s.robot, s.camera, s.controller, s.trajectory, s.q0, s.dq0,
+                                    s.duration, s.control_period, s.integrator_step, "sampled",
+                                    None, s.torque_limits, None, None, s.loop, False)
+        groups = {"control (law step)": [(lp.port, "control")],
+                  "plant (RK4 of ABA)": [(lp.plant, "advance")],
+                  "measure (camera model)": [(lp, "measure")], "target": [(lp, "target")],
+                  "guard": [(lp.guard, n) for n in ("state", "depth", "output")],
+                  "record": [(lp.record, n) for n in ("state", "measurement", "delivered",
+                                                      "output", "applied")],
+                  "hold": [(lp.plant, "hold")]}
+        for name, parts in groups.items():
+            for obj, attr in parts:
+                setattr(obj, attr, timed(name, getattr(obj, attr)))
+        plain_adapt = loop_mod.adapt
+        loop_mod.adapt = timed("adapt (estimates)", plain_adapt)
+        calls: dict = {}
+        try:
+            t0 = clock()
+            run_loop(lp, "sampled", state0)
+            total = clock() - t0
+        finally:
+            loop_mod.adapt = plain_adapt
+        n = lp.n_periods + 1
+        calls = {"guard": 3, "record": 5}
+        wraps = sum(calls.get(k, 1) for k in groups) + 1
+        phases = {k: (v / n - calls.get(k, 1) * per_wrap) * 1e6 for k, v in spent.items()}
+        phases["loop itself"] = (total / n - wraps * per_wrap) * 1e6 - sum(phases.values())
+        out = {"robot": robot, "law": law, "instants": n,
+               "total_us": (total / n - wraps * per_wrap) * 1e6, "phases": phases}
+    return out
+
+
 def _same_rows(a, b, exact: bool) -> bool:
     for ra, rb in zip(a, b, strict=True):
         for k, va in ra.items():
@@ -177,6 +238,13 @@ def main() -> int:
                   f"{p['substeps']} RK4 step(s) = {4 * p['substeps']} ABA); one ABA "
                   f"{p['aba_us']:.2f} µs (pinocchio.aba) / {p['aba_pool_us']:.2f} µs per start "
                   "(abaInParallel, 1 thread)", flush=True)
+    if "phases" not in args.skip:
+        for robot in dict.fromkeys((args.robot, args.map_robot)):
+            p = phase_split(robot, args.controller, args.map_duration)
+            parts = ", ".join(f"{k} {v:.1f}" for k, v in
+                              sorted(p["phases"].items(), key=lambda kv: -kv[1]))
+            print(f"phase split {robot} {args.controller} (CPU µs per instant, total "
+                  f"{p['total_us']:.1f}): {parts}", flush=True)
     if "sweep" not in args.skip:
         s = sweep(args.robot, args.controller, args.samples, args.duration, args.repeats)
         base = s["medians"]["single"]

@@ -74,3 +74,34 @@ def test_tasks_keep_one_family_and_a_bounded_size():
             batches(sweep.__name__, specs, bad)
     with pytest.raises(InputError, match="batch engine must be one of"):
         batches(sweep.__name__, specs, 2, engine="gpu")
+
+
+def test_a_batch_too_big_for_memory_runs_in_smaller_batches(monkeypatch):
+    import visadapt.sim.batch as sim_batch
+
+    specs = sweep.make_specs("paper_3dof", ["kinematic"], "robust", 2, 10.0, seed=0,
+                             duration=0.2)
+    one = [sweep.run_sample(s) for s in specs]
+    sc = sweep.build_scenario(specs[0])
+    record = sim_batch.record_bytes(_prepared_record(sc)) / 1e9
+    monkeypatch.setattr(sim_batch, "MAX_RECORD_GB", 1.5 * record)  # one start fits, not two
+    with pytest.raises(InputError, match=r"records of a batch of 2 starts \[GB\] is .* above"):
+        sim_batch.simulate_batch([batched_start(sc), batched_start(sc)])
+    rows = run_batch(Batch(sweep.__name__, tuple(specs)))
+    for a, b in zip(one, rows, strict=True):
+        assert {**a, "wall_time_s": 0} == {**b, "wall_time_s": 0}
+
+
+def batched_start(sc):
+    from visadapt.experiments.batched import batch_start
+
+    return batch_start(sc, "kinematic")
+
+
+def _prepared_record(sc):
+    from visadapt.sim.simulate import prepare_run
+
+    s = batched_start(sc)
+    return prepare_run(s.robot, s.camera, s.controller, s.trajectory, s.q0, s.dq0, s.duration,
+                       s.control_period, s.integrator_step, "sampled", None, s.torque_limits,
+                       None, None, s.loop, False)[0].record

@@ -19,7 +19,7 @@ import importlib
 import time
 from dataclasses import dataclass
 
-from ..errors import InputError
+from ..errors import InputError, ResourceLimit
 from ..sim.batch import BatchStart, simulate_batch
 from ..sim.batch_plant import ENGINES
 from .parallel import map_parallel
@@ -81,16 +81,12 @@ def run_batch(batch: Batch) -> list[dict]:
         rows.append(row)
         try:
             sc, law, sensors = mod.prepare(item)
-            ready.append((row, item, sc, law, sensors, batch_start(sc, law, sensors),
-                          time.perf_counter() - t0))
+            ready.append((row, item, sc, law, sensors, time.perf_counter() - t0))
         except Exception as exc:  # noqa: BLE001 -- a broken sample must not lose the batch
             row["status"] = error_status(exc)
             finish_row(row, t0)
-    try:
-        results = simulate_batch([r[5] for r in ready], batch.engine) if ready else []
-    except InputError:  # not one family: each alone
-        results = [_alone(r[2], r[3], r[4]) for r in ready]
-    for (row, item, sc, _law, _sensors, _start, built), res in zip(ready, results, strict=True):
+    results = _simulated([r[2:5] for r in ready], batch.engine)
+    for (row, item, sc, _law, _sensors, built), res in zip(ready, results, strict=True):
         t0 = time.perf_counter()
         try:
             if isinstance(res, BaseException):
@@ -126,6 +122,24 @@ def map_batches(module: str, items, size: int, workers: int | None, dask_address
     done = map_parallel(run_batch, tasks, workers, dask_address,
                         lambda rows: [report(r) for r in rows], lost_batch)
     return [row for rows in done for row in rows]
+
+
+def _simulated(runs: list, engine: str) -> list:
+    """The results of ``runs`` (each ``(scenario, law, sensors)``, fresh controllers): one
+    batch, or consecutive smaller ones when their records would not fit in memory together,
+    or one at a time when they are not of one family."""
+    if not runs:
+        return []
+    try:
+        return simulate_batch([batch_start(*r) for r in runs], engine)
+    except ResourceLimit as exc:
+        size = min(len(runs) - 1, int(len(runs) * exc.limit / exc.value))
+        if size < 1:
+            return [_alone(*r) for r in runs]
+        return [res for i in range(0, len(runs), size)
+                for res in _simulated(runs[i:i + size], engine)]
+    except InputError:  # not one family: each alone
+        return [_alone(*r) for r in runs]
 
 
 def _alone(scenario, law: str, sensors):

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, ResourceLimit
 from ..runtime.guard import Abort
 from ..runtime.result import SimulationResult
 from .batch_plant import TorqueBatch, batchable
@@ -38,10 +38,12 @@ from .loop import aborted, sampled_instants
 from .sensors import SensorModel
 from .simulate import Bounds, finish_run, prepare_run
 
-__all__ = ["BatchStart", "simulate_batch", "MAX_BATCH"]
+__all__ = ["BatchStart", "simulate_batch", "record_bytes", "MAX_BATCH", "MAX_RECORD_GB"]
 
-#: most starts in one batch (memory: each start records its whole run)
+#: most starts in one batch
 MAX_BATCH = 100_000
+#: most memory the records of one batch may take [GB] (:func:`simulate_batch`)
+MAX_RECORD_GB = 2.0
 
 
 @dataclass(frozen=True)
@@ -80,8 +82,8 @@ class _Member:
     error: BaseException | None = None
 
 
-def simulate_batch(starts: Sequence[BatchStart], engine: str = "exact",
-                   threads: int = 1) -> list[SimulationResult | BaseException]:
+def simulate_batch(starts: Sequence[BatchStart], engine: str = "exact", threads: int = 1,
+                   max_record_gb: float | None = None) -> list[SimulationResult | BaseException]:
     """Simulate every start of ``starts`` in lock-step (module doc).
 
     Args:
@@ -90,6 +92,10 @@ def simulate_batch(starts: Sequence[BatchStart], engine: str = "exact",
         engine: ``"exact"`` (bit-identical to single runs) or ``"pool"`` (``abaInParallel``;
             equal to rounding; one true arm for every start).
         threads: OpenMP threads of the ``"pool"`` engine.
+        max_record_gb: most memory the starts' records may take together [GB] (default
+            :data:`MAX_RECORD_GB`; each start
+            records its whole run, allocated at its start: a 20 s Panda run at 1 kHz takes
+            about 41 MB).
 
     Returns:
         One entry per start, in order: its :class:`SimulationResult` (``wall_time_s`` is the
@@ -97,12 +103,21 @@ def simulate_batch(starts: Sequence[BatchStart], engine: str = "exact",
         the exception its run raised (the other starts are not affected).
 
     Raises:
+        ResourceLimit: the records would take more than ``max_record_gb`` (checked on the
+            first start, before the others are allocated).
         InputError: an empty or oversized batch, a start that is not a :class:`BatchStart`,
             starts of different families (timing, command kind, arm size), or any argument
             :func:`~visadapt.sim.simulate` would refuse (naming the start).
     """
     starts = _checked(starts)
-    members = [_prepare(i, s) for i, s in enumerate(starts)]
+    first = _prepare(0, starts[0])
+    limit = MAX_RECORD_GB if max_record_gb is None else float(max_record_gb)
+    need = record_bytes(first.loop.record) * len(starts) / 1e9
+    if need > limit:
+        raise ResourceLimit(f"the records of a batch of {len(starts)} starts [GB]",
+                            float(f"{need:.4g}"), float(f"{limit:.4g}"),
+                            "simulate fewer starts together (a smaller --batch)")
+    members = [first] + [_prepare(i, s) for i, s in enumerate(starts) if i > 0]
     _same_family(members)
     batched = [i for i, m in enumerate(members) if batchable(m.loop.plant)]
     together = TorqueBatch([members[i].loop.plant for i in batched], engine, threads)
@@ -125,6 +140,11 @@ def simulate_batch(starts: Sequence[BatchStart], engine: str = "exact",
                 m.wall += share
             live = moving
     return [_outcome(m) for m in members]
+
+
+def record_bytes(record) -> int:
+    """Bytes of the arrays of a :class:`~visadapt.runtime.recorder.Recorder`."""
+    return sum(v.nbytes for v in vars(record).values() if isinstance(v, np.ndarray))
 
 
 def _checked(starts) -> list[BatchStart]:
