@@ -86,25 +86,27 @@ class TorqueBatch:
             if p.substeps(period) != n_steps or p.step != h:
                 raise InputError("a batch's torque plants must share one integrator step")
         B, n = len(plants), self.nv
-        q = np.array([p.q for p in plants], dtype=float).reshape(B, n)
-        v = np.array([p.dq for p in plants], dtype=float).reshape(B, n)
-        tau = np.array([p.held for p in plants], dtype=float).reshape(B, n)
-        aba = self._aba(plants, members, tau)
-        stage = compiled()["visadapt.sim.integrators"].rk4_stage_rows
+        cur, nxt = (np.empty((B, n)), np.empty((B, n))), (np.empty((B, n)), np.empty((B, n)))
+        tau = np.empty((B, n))
+        for b, p in enumerate(plants):
+            cur[0][b], cur[1][b], tau[b] = p.q, p.dq, p.held
         qs, vs, qacc, aacc = (np.empty((B, n)) for _ in range(4))
+        aba = self._aba(plants, tau, (cur, nxt, (qs, vs)))
+        stage = compiled()["visadapt.sim.integrators"].rk4_stage_rows
         for _ in range(n_steps):
-            q_new, v_new = np.empty((B, n)), np.empty((B, n))
+            (q, v), (q_new, v_new) = cur, nxt
             stage(1, h, q, v, aba(q, v), qs, vs, qacc, aacc, q_new, v_new)
             stage(2, h, q, v, aba(qs, vs), qs, vs, qacc, aacc, q_new, v_new)
             stage(3, h, q, v, aba(qs, vs), qs, vs, qacc, aacc, q_new, v_new)
             stage(4, h, q, v, aba(qs, vs), qs, vs, qacc, aacc, q_new, v_new)
-            q, v = q_new, v_new
+            cur, nxt = nxt, cur
         for b, p in enumerate(plants):
-            p.q, p.dq = q[b].copy(), v[b].copy()
+            p.q, p.dq = cur[0][b].copy(), cur[1][b].copy()
 
-    def _aba(self, plants, members, tau: np.ndarray):
+    def _aba(self, plants, tau: np.ndarray, pairs):
         """``aba(q, v) -> (B, nv)`` accelerations [rad/s^2] of the rows of ``q`` (B, nv) [rad]
-        and ``v`` [rad/s] under the rows of ``tau`` [N m], by the engine."""
+        and ``v`` [rad/s] under the rows of ``tau`` [N m], by the engine; ``q, v`` is one of
+        the buffer pairs ``pairs`` (their rows are taken once, here)."""
         if self.engine == "pool":
             pool, threads = self._pool, self.threads
             tau_t = np.asfortranarray(tau.T)
@@ -117,12 +119,13 @@ class TorqueBatch:
 
             return pooled
         one = pin.aba
-        pairs = [(p.model, p.data) for p in plants]
         out = np.empty_like(tau)
+        calls = [(p.model, p.data, t, o) for p, t, o in zip(plants, tau, out, strict=True)]
+        rows = {id(q): list(zip(calls, q, v, strict=True)) for q, v in pairs}
 
-        def each(q, v):
-            for b, (model, data) in enumerate(pairs):
-                out[b] = one(model, data, q[b], v[b], tau[b])
+        def each(q, _v):
+            for (model, data, t, o), qb, vb in rows[id(q)]:
+                o[:] = one(model, data, qb, vb, t)
             return out
 
         return each
