@@ -98,7 +98,7 @@ def simulate_batch(starts: Sequence[BatchStart], engine: str = "exact", threads:
             about 41 MB).
 
     Returns:
-        One entry per start, in order: its :class:`SimulationResult` (``wall_time_s`` is the
+        One entry per start, in order: its :class:`SimulationResult` (``wall_time_s`` [s] is the
         time spent on that start: its own phases plus its share of the batched plant), or
         the exception its run raised (the other starts are not affected).
 
