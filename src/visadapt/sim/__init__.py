@@ -6,9 +6,16 @@ Example::
     result = simulate(robot, camera, controller, trajectory, q0, duration=30.0)
     result.summary()["final_error_px"]
     result.save("out/run1")          # result.npz + summary.json; visadapt.sim.load(...)
+
+Many starts of one scenario family at once, each with its single run's numbers::
+
+    from visadapt.sim import BatchStart, simulate_batch
+    results = simulate_batch([BatchStart(robot, camera, make_controller(), trajectory, q0)
+                              for q0 in starts])
 """
 
 from ..runtime.result import ERROR_TIMES_S, EXTRA_SUMMARY_KEYS, SUMMARY_KEYS, SimulationResult, load
+from .batch import BatchStart, simulate_batch
 from .integrators import rk4_held_torque, rk4_step
 from .plant import (
     Plant,
@@ -23,6 +30,8 @@ from .simulate import Bounds, check_timing, simulate
 
 __all__ = [
     "simulate",
+    "simulate_batch",
+    "BatchStart",
     "check_timing",
     "Bounds",
     "SimulationResult",

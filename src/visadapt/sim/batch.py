@@ -93,9 +93,8 @@ def simulate_batch(starts: Sequence[BatchStart], engine: str = "exact", threads:
             equal to rounding; one true arm for every start).
         threads: OpenMP threads of the ``"pool"`` engine.
         max_record_gb: most memory the starts' records may take together [GB] (default
-            :data:`MAX_RECORD_GB`; each start
-            records its whole run, allocated at its start: a 20 s Panda run at 1 kHz takes
-            about 41 MB).
+            :data:`MAX_RECORD_GB`; each start records its whole run, allocated at its start:
+            a 20 s Panda run at 1 kHz takes about 41 MB).
 
     Returns:
         One entry per start, in order: its :class:`SimulationResult` (``wall_time_s`` [s] is the
@@ -128,16 +127,18 @@ def simulate_batch(starts: Sequence[BatchStart], engine: str = "exact", threads:
     with np.errstate(all="ignore"):
         while live:
             moving = [i for i in live if _instant(members[i], clock)]
+            rows = [row_of[i] for i in moving if i in row_of]
             t0 = clock()
-            together.advance([row_of[i] for i in moving if i in row_of], period)
-            share = (clock() - t0) / max(len(moving), 1)
+            together.advance(rows, period)
+            share = (clock() - t0) / max(len(rows), 1)  # each batched start's part
             for i in moving:
                 m = members[i]
-                if i not in row_of:
-                    t1 = clock()
-                    m.loop.plant.advance(period)
-                    m.wall += clock() - t1
-                m.wall += share
+                if i in row_of:
+                    m.wall += share
+                    continue
+                t1 = clock()
+                m.loop.plant.advance(period)  # a plant that does not batch: alone
+                m.wall += clock() - t1
             live = moving
     return [_outcome(m) for m in members]
 
