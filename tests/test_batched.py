@@ -105,3 +105,23 @@ def _prepared_record(sc):
     return prepare_run(s.robot, s.camera, s.controller, s.trajectory, s.q0, s.dq0, s.duration,
                        s.control_period, s.integrator_step, "sampled", None, s.torque_limits,
                        None, None, s.loop, False)[0].record
+
+
+def test_the_envelope_command_passes_its_batch_options(monkeypatch, tmp_path):
+    import visadapt.cli.envelope as cli_envelope
+    from visadapt.cli.main import main
+
+    seen = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake(cells, workers, dask, progress=True, batch=1, engine="exact"):
+        seen.update(batch=batch, engine=engine, cells=len(cells))
+        raise Stop
+
+    monkeypatch.setattr(cli_envelope, "run_envelope", fake)
+    with pytest.raises(Stop):
+        main(["envelope", "--robot", "paper_3dof", "--controller", "kinematic", "--quick",
+              "--batch", "7", "--batch-engine", "pool", "--quiet", "--out", str(tmp_path)])
+    assert seen == {"batch": 7, "engine": "pool", "cells": 15}
