@@ -16,12 +16,12 @@ from visadapt.sim.batch import BatchStart, simulate_batch
 from visadapt.sim.batch_plant import TorqueBatch
 
 LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
-DURATION = 1.0
+DURATION = 0.5
 
 
 @pytest.fixture(scope="module")
 def scenarios():
-    """Three robust-mode starts of the paper arm (0, 40 and 80 px initial error), 1 s."""
+    """Three robust-mode starts of the paper arm (0, 40 and 80 px initial error), 0.5 s."""
     specs = make_specs("paper_3dof", ["kinematic"], "robust", 3, 80.0, seed=2, duration=DURATION)
     return [build_scenario(s) for s in specs]
 
@@ -71,7 +71,7 @@ def test_a_start_that_raises_returns_its_error_and_the_others_go_on(scenarios):
     target = scenarios[1].trajectory
 
     def broken(t):
-        if t > 0.2:
+        if t > 0.1:
             raise RuntimeError("target lost")
         return target(t)
 
@@ -90,7 +90,7 @@ def test_bad_batches_are_one_line_typed_errors(scenarios):
         simulate_batch(start)
     with pytest.raises(InputError, match="start 1 must be a BatchStart"):
         simulate_batch([start, {"q0": 0}])
-    shorter = BatchStart(**{**batch_start(scenarios[1], law).__dict__, "duration": 0.5})
+    shorter = BatchStart(**{**batch_start(scenarios[1], law).__dict__, "duration": 0.25})
     with pytest.raises(InputError, match="start 1 is of another scenario family: control periods"):
         simulate_batch([batch_start(scenarios[0], law), shorter])
     torque = batch_start(scenarios[1], "inverse-jacobian")

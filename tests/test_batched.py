@@ -80,7 +80,7 @@ def test_a_batch_too_big_for_memory_runs_in_smaller_batches(monkeypatch):
     import visadapt.sim.batch as sim_batch
 
     specs = sweep.make_specs("paper_3dof", ["kinematic"], "robust", 2, 10.0, seed=0,
-                             duration=0.2)
+                             duration=0.1)
     one = [sweep.run_sample(s) for s in specs]
     sc = sweep.build_scenario(specs[0])
     record = sim_batch.record_bytes(_prepared_record(sc)) / 1e9

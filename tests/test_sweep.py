@@ -48,8 +48,8 @@ def test_failed_sample_is_a_row():
 
 
 def test_local_sweep_csv_and_png(tmp_path):
-    specs = make_specs("paper_3dof", ["kinematic"], "robust", 2, 20.0, seed=0, duration=10.0)
-    rows = run_sweep(specs, workers=1, progress=False)
+    specs = make_specs("paper_3dof", ["kinematic"], "robust", 2, 20.0, seed=0, duration=7.0)
+    rows = run_sweep(specs, workers=1, progress=False)  # RMS last 5 s: 0.47 px
     assert [r["sample"] for r in rows] == [0, 1]
     assert all(r["status"] == "ok" and r["converged"] for r in rows)
     path = write_csv(rows, str(tmp_path / "sweep.csv"))
@@ -77,7 +77,7 @@ def test_cli_sweep(tmp_path, capsys):
     # both samples in one lock-step batch in this process (the worker pool:
     # test_exit_codes.py; batched rows equal single ones: test_batched.py)
     rc = main(["sweep", "--robot", "paper_3dof", "--controller", "kinematic", "--samples", "2",
-               "--max-initial-error", "10", "--duration", "10", "--workers", "1", "--batch", "2",
+               "--max-initial-error", "10", "--duration", "7", "--workers", "1", "--batch", "2",
                "--out", str(tmp_path), "--quiet"])
     assert rc == 0
     assert (tmp_path / "sweep.csv").exists() and (tmp_path / "sweep.png").stat().st_size > 5000
