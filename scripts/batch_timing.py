@@ -14,6 +14,9 @@ Prints, on one process (no worker pool; CPU time of this process and wall time, 
 * **sweep**: ``--samples`` starts of one law, as ``visadapt sweep --workers 1`` runs them one
   at a time, against the same samples in one batch (engines ``exact`` and ``pool``; the rows
   are checked equal);
+* **agreement**: the ``pool`` engine against single runs (four robust-mode starts of the
+  paper arm up to 80 px, 20 s, one of which diverges, and of the Panda, 5 s): each start's
+  status and its largest image difference [px];
 * **map**: ``--map-starts`` starts of the ``--map-robot`` arm for ``--map-duration`` s, one
   at a time and in one ``pool`` batch, extrapolated per start and simulated second to a
   1000-start, 20 s map on 2 processes.
@@ -159,6 +162,25 @@ def phase_split(robot: str, law: str, duration: float) -> dict:
     return out
 
 
+def agreement(robot: str, law: str, starts: int, max_error: float, duration: float) -> list:
+    """Per start: (single status, batched status, max |x_batch - x_single| [px]) of a
+    ``pool`` batch against the single runs."""
+    from visadapt.experiments.batched import batch_start
+    from visadapt.experiments.scenarios.base import run
+    from visadapt.experiments.sweep import build_scenario, make_specs
+    from visadapt.sim.batch import simulate_batch
+
+    scs = [build_scenario(s) for s in make_specs(robot, [law], "robust", starts, max_error, 0,
+                                                 duration)]
+    singles = [run(sc, law) for sc in scs]
+    pooled = simulate_batch([batch_start(sc, law) for sc in scs], "pool")
+    out = []
+    for a, b in zip(singles, pooled, strict=True):
+        n = min(a.t.size, b.t.size)
+        out.append((a.status, b.status, float(np.nanmax(np.abs(a.x[:n] - b.x[:n])))))
+    return out
+
+
 def _same_rows(a, b, exact: bool) -> bool:
     for ra, rb in zip(a, b, strict=True):
         for k, va in ra.items():
@@ -226,7 +248,7 @@ def main() -> int:
     ap.add_argument("--map-robot", default="panda")
     ap.add_argument("--map-starts", type=int, default=20)
     ap.add_argument("--map-duration", type=float, default=5.0)
-    ap.add_argument("--skip", nargs="*", default=(), choices=("phases", "sweep", "map"))
+    ap.add_argument("--skip", nargs="*", default=(), choices=("phases", "agreement", "sweep", "map"))
     args = ap.parse_args()
     print(f"load average before: {_load()}  (cores: {os.cpu_count()})", flush=True)
     if "phases" not in args.skip:
@@ -245,6 +267,12 @@ def main() -> int:
                               sorted(p["phases"].items(), key=lambda kv: -kv[1]))
             print(f"phase split {robot} {args.controller} (CPU µs per instant, total "
                   f"{p['total_us']:.1f}): {parts}", flush=True)
+    if "agreement" not in args.skip:
+        for robot, law, err, dur in (("paper_3dof", "inverse-jacobian", 80.0, 20.0),
+                                     ("panda", "transpose-jacobian", 50.0, 5.0)):
+            for single, batched, dx in agreement(robot, law, 4, err, dur):
+                print(f"pool vs single {robot} {law} {dur:g} s: {single[:45]} | {batched[:45]} "
+                      f"| max |dx| {dx:.2g} px", flush=True)
     if "sweep" not in args.skip:
         s = sweep(args.robot, args.controller, args.samples, args.duration, args.repeats)
         base = s["medians"]["single"]
