@@ -93,12 +93,14 @@ def phases(robot: str, law: str, duration: float) -> dict:
         for qi, vi, ti in cols:
             pin.aba(model, data, qi, vi, ti)
     single = (time.perf_counter() - t0) / (100 * B) * 1e6
+    local = np.column_stack([pin.aba(model, data, qi, vi, ti) for qi, vi, ti in cols])
     instants = round(res.metadata["duration_s"] / res.metadata["control_period_s"])
     return {"robot": robot, "law": law, "duration_s": duration, "instants": instants,
             "wall_s": total, "plant_s": spent[0], "us_per_instant": total / instants * 1e6,
             "plant_us_per_instant": spent[0] / instants * 1e6,
             "substeps": round(sc.control_period / sc.integrator_step),
-            "aba_us": single, "aba_pool_us": pooled}
+            "aba_us": single, "aba_pool_us": pooled,
+            "aba_pool_difference": float(np.abs(a - local).max())}
 
 
 def phase_split(robot: str, law: str, duration: float) -> dict:
@@ -259,7 +261,8 @@ def main() -> int:
                   f"{p['plant_us_per_instant']:.1f} µs ({100 * p['plant_s'] / p['wall_s']:.0f} %, "
                   f"{p['substeps']} RK4 step(s) = {4 * p['substeps']} ABA); one ABA "
                   f"{p['aba_us']:.2f} µs (pinocchio.aba) / {p['aba_pool_us']:.2f} µs per start "
-                  "(abaInParallel, 1 thread)", flush=True)
+                  f"(abaInParallel, 1 thread; they differ by up to "
+                  f"{p['aba_pool_difference']:.1g} rad/s^2)", flush=True)
     if "phases" not in args.skip:
         for robot in dict.fromkeys((args.robot, args.map_robot)):
             p = phase_split(robot, args.controller, args.map_duration)
