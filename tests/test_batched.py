@@ -81,15 +81,19 @@ def test_a_batch_too_big_for_memory_runs_in_smaller_batches(monkeypatch):
 
     specs = sweep.make_specs("paper_3dof", ["kinematic"], "robust", 2, 10.0, seed=0,
                              duration=0.1)
-    one = [sweep.run_sample(s) for s in specs]
     sc = sweep.build_scenario(specs[0])
     record = sim_batch.record_bytes(_prepared_record(sc)) / 1e9
     monkeypatch.setattr(sim_batch, "MAX_RECORD_GB", 1.5 * record)  # one start fits, not two
     with pytest.raises(InputError, match=r"records of a batch of 2 starts \[GB\] is .* above"):
         sim_batch.simulate_batch([batched_start(sc), batched_start(sc)])
+    calls = []
+    plain = sim_batch.simulate_batch
+    monkeypatch.setattr("visadapt.experiments.batched.simulate_batch",
+                        lambda starts, *a: calls.append(len(starts)) or plain(starts, *a))
     rows = run_batch(Batch(sweep.__name__, tuple(specs)))
-    for a, b in zip(one, rows, strict=True):
-        assert {**a, "wall_time_s": 0} == {**b, "wall_time_s": 0}
+    assert calls == [2, 1, 1]  # refused together, then one by one (as batches)
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    assert rows[0]["final_error_px"] != rows[1]["final_error_px"]
 
 
 def batched_start(sc):

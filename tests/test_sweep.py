@@ -20,7 +20,6 @@ from visadapt.experiments.sweep import (
     run_sample,
     run_sweep,
     success_table,
-    write_csv,
 )
 
 
@@ -47,20 +46,6 @@ def test_failed_sample_is_a_row():
     assert set(CSV_COLUMNS) <= set(row)
 
 
-def test_local_sweep_csv_and_png(tmp_path):
-    specs = make_specs("paper_3dof", ["kinematic"], "robust", 2, 20.0, seed=0, duration=7.0)
-    rows = run_sweep(specs, workers=1, progress=False)  # RMS last 5 s: 0.47 px
-    assert [r["sample"] for r in rows] == [0, 1]
-    assert all(r["status"] == "ok" and r["converged"] for r in rows)
-    path = write_csv(rows, str(tmp_path / "sweep.csv"))
-    with open(path) as fh:
-        assert tuple(next(csv.reader(fh))) == CSV_COLUMNS
-    back = read_csv(path)
-    assert back[1]["initial_error_px"] == pytest.approx(rows[1]["initial_error_px"])
-    table = success_table(back)
-    assert table[-1]["bin"] == "all" and table[-1]["success"] == 1.0
-
-
 def test_dask_cluster_runs_the_same_sweep():
     distributed = pytest.importorskip("distributed")  # part of the dev extra
     specs = make_specs("paper_3dof", ["kinematic"], "robust", 2, 20.0, seed=0, duration=2.0)
@@ -82,6 +67,16 @@ def test_cli_sweep(tmp_path, capsys):
     assert rc == 0
     assert (tmp_path / "sweep.csv").exists() and (tmp_path / "sweep.png").stat().st_size > 5000
     assert "success 100.0 %" in capsys.readouterr().out
+    with open(tmp_path / "sweep.csv") as fh:
+        assert tuple(next(csv.reader(fh))) == CSV_COLUMNS
+    back = read_csv(str(tmp_path / "sweep.csv"))  # RMS last 5 s: 0.47 px
+    assert [r["sample"] for r in back] == [0, 1]
+    assert all(r["status"] == "ok" and r["converged"] for r in back)
+    specs = make_specs("paper_3dof", ["kinematic"], "robust", 2, 10.0, seed=0, duration=7.0)
+    assert sorted(r["initial_error_px"] for r in back) == pytest.approx(
+        sorted(s.target_error_px for s in specs), abs=0.5)
+    table = success_table(back)
+    assert table[-1]["bin"] == "all" and table[-1]["success"] == 1.0
     assert main(["sweep", "--samples", "2"]) == 2
     assert main(["sweep", "--robot", "ur5", "--samples", "0"]) == 2
     assert main(["sweep", "--robot", "ur5", "--batch", "0"]) == 2
