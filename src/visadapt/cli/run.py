@@ -114,6 +114,10 @@ def add_plant_flags(p) -> None:
     g.add_argument("--servo-lag", type=NONNEGATIVE, default=None, metavar="SECONDS",
                    help="time constant of the velocity servo executing the kinematic law's "
                         "commands [s] (0: ideal; either plant)")
+    g.add_argument("--servo-time-constant", type=NONNEGATIVE, default=None, metavar="SECONDS",
+                   help="the velocity servo's time constant the kinematic law's command leads "
+                        "[s] (robust mode; 0: an ideal servo, eq. 39 exactly; default: the "
+                        "scenario file's, else 0)")
 
 
 def vision_from_args(args, file_settings=None):
@@ -224,6 +228,8 @@ def cmd_run(args) -> int:
                                                                          controller_names("all"))
     timing = "continuous" if args.continuous else opts["timing"]
     sc = actuation(sc, args, opts.get("run_extra"))
+    if args.servo_time_constant is not None:  # InvalidGain / InvalidTiming: one line, exit 2
+        sc = sc.with_(servo_time_constant=args.servo_time_constant)
     sensors = sensor_settings(args, opts.get("sensing"))
     # --vision: the marker camera's frames are timestamped and held at any rate (servo loop)
     precheck(sc, controllers, sensors=None if vision else sensors)

@@ -6,8 +6,7 @@ State and contract
   ``[a_d_hat, a_z_hat, a_zperp_hat]`` (a_d_hat absent for eq. 39), the start time t0 (robust
   mode's gain ramp runs on ``t - t0``), robust mode's damping and rank-guard thresholds from
   sigma_min(J*^) at the start, and the image observer's noise level (the dead zone's).
-  :meth:`Controller.initial_state` and :meth:`Controller.begin` make it; nothing in the
-  controller changes it.
+  :meth:`Controller.initial_state` and :meth:`Controller.begin` make it; nothing else changes it.
 * :meth:`Controller.step` ``(state, measurement, reference)`` is a **pure function**: the
   same inputs give the same result, and it changes nothing. It returns the command, the
   estimate *rates* and J*^; **the caller integrates the estimates** (forward Euler at the
@@ -83,11 +82,10 @@ class Controller(OwnState):
         parameter_set: robust mode: a :class:`~visadapt.adaptation.parameter_sets.KinematicBox`
             to project the kinematic estimates onto and certify the start over (:mod:`.bounded`).
 
-    With ``robust.least_squares`` (2N above the rank of J*^, outside Theorem 1) eq. 22's
-    inverse is the damped least-squares one
-    (:func:`~visadapt.laws.robust.least_squares_gram`), eq. 23 its exact rate (the
-    same formula); the damping thresholds and the rank guard are off and the null-space
-    damping solves by eigenvalues.
+    With ``robust.least_squares`` (2N above the rank of J*^, outside Theorem 1) eq. 22's inverse is
+    the damped least-squares one (:func:`~visadapt.laws.robust.least_squares_gram`), eq. 23 its
+    exact rate (the same formula); the damping thresholds and the rank guard are off and the
+    null-space damping solves by eigenvalues.
 
     Raises:
         InvalidGain, ShapeError, InputError: bad gains, estimates or options.
@@ -98,6 +96,7 @@ class Controller(OwnState):
     uses_dynamics = True
     adapts_with_reference = True
     torque_law: int | None = None
+    servo_time_constant: float = 0.0  # T [s] of the servo eq. 39's command leads (kinematic.py)
 
     def __init__(self, image, dynamics=None, gains: Gains | None = None, *, a_z_hat, a_zperp_hat,
                  a_d_hat=None, robust: Robustness | None = None, strict: bool = False,
@@ -139,6 +138,7 @@ class Controller(OwnState):
         if self.posture_gain and self.least_squares:
             raise InvalidGain("posture_gain", "the posture option needs eq. 22's reference "
                               "(n > 2N), not the least-squares one")
+        self._reference_rate = bool(self.uses_dynamics or self.servo_time_constant > 0.0)
         self._stage_kernels = kernels("visadapt.laws.law", self.backend)
         self._torque = kernels("visadapt.laws.torque", self.backend)
         self._ic = image.law_constants().args()
@@ -257,9 +257,10 @@ class Controller(OwnState):
         n_weights = Ez.shape[0]  # the image model's weights per point (cz (n_w,))
         torque = self.uses_dynamics
         nt = n if torque else 0
-        outputs = ((N,), (2 * N, n), (2 * N,), (n,), (nt,), (n,), (a0.size,), (2, nt))
+        nr = n if self._reference_rate else 0  # eq. 23 (ddq_r): the torque laws, eq. 39's lead
+        outputs = ((N,), (2 * N, n), (2 * N,), (n,), (nr,), (n,), (a0.size,), (2, nt))
         generic = self._kinematics is None  # the feature kinematics come from Python
-        features = (((N, n_weights), (N, n, n_weights), (N, nt, n_weights), (N, n_weights if torque else 0))
+        features = (((N, n_weights), (N, n, n_weights), (N, nr, n_weights), (N, n_weights if nr else 0))
                     if generic else ((0, 0), (0, 0, 0), (0, 0, 0), (0, 0)))
         posture = (2, n) if self.null_space.active else (2, 0)
         arrays = (BigT, values, Ez, ez0, bz_row, Ep, ep0, *self.leak_sets[1:], gm.Gamma_z, gm.Gamma_perp)
@@ -277,15 +278,13 @@ class Controller(OwnState):
     # -- evaluation ------------------------------------------------------------------------------
     def _checked(self, arrays, names):
         sizes = {"q": self.nq, "dq": self.n}
-        out = []
-        for arr, name in zip(arrays, names, strict=True):
-            a = np.ascontiguousarray(arr, dtype=float)
+        out = [np.ascontiguousarray(arr, dtype=float) for arr in arrays]
+        for a, name in zip(out, names, strict=True):
             size = sizes.get(name, 2 * self.N)
             if a.shape != (size,):
                 raise ShapeError(name, (size,), a.shape)
             if not np.all(np.isfinite(a)):
                 raise NonFiniteInput(name)
-            out.append(a)
         return out
 
     def features(self, q, dq=None):
@@ -366,7 +365,7 @@ class Controller(OwnState):
             Kr, R_ee = self._no_raw
             optional = np.empty(layout.optional_size)
             for entry, arr in zip((FEATURES_A, JA, DJA, DA),
-                                  self.image.kin.fused(q, dq if torque else None), strict=True):
+                                  self.image.kin.fused(q, dq if self._reference_rate else None), strict=True):
                 layout.optional(optional, entry)[...] = arr
         else:
             Kr, R_ee = self.image.kin.raw(q)
@@ -387,8 +386,10 @@ class Controller(OwnState):
             lam = 0.0
         if self.strict and sigma < self.rank_threshold and bad < 0:
             raise RankDeficientJacobian(sigma, self.rank_threshold)
-        if not torque:
-            return StepResult(dq_r.copy(), rates, error, z_hat, sigma, s, dq_r, None, lam > 0.0, J)
+        if not torque:  # eq. 39's command, led by the declared servo lag (kinematic.py)
+            lead = self._reference_rate
+            return StepResult(dq_r + self.servo_time_constant * ddq_r if lead else dq_r.copy(), rates, error,
+                              z_hat, sigma, s, dq_r, ddq_r if lead else None, lam > 0.0, J)
         tau = np.empty(n)
         if bad >= 0:  # a non-finite input: NaN out, as from the kernel
             tau[:] = rates[:] = np.nan

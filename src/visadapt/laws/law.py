@@ -71,6 +71,7 @@ from .stage_records import (
     RAMP_TAU,
     RATES,
     ROBUST,
+    SERVO_LEAD,
     SPLIT_GRAVITY,
     TORQUE,
     VALUES,
@@ -100,7 +101,8 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
         x, dx: image points [px] and velocities [px/s]; x_d, dx_d, ddx_d: the desired ones
             [px, px/s, px/s^2] (2N,). t: time since the start [s] (the gain ramp).
         out: written (:meth:`~.stage_records.StageLayout.outputs`): z_hat (N,) [m], J*^
-            (2N, n), Delta x (2N,) [px], dq_r, ddq_r (torque laws), s = dq - dq_r (n,), the
+            (2N, n), Delta x (2N,) [px], dq_r, ddq_r (torque laws and eq. 39's servo lead),
+            s = dq - dq_r (n,), the
             kinematic part of the rates, the velocities (2, n) of the dynamic regressor calls.
         consts, ints, options: the controller's records (:class:`~.stage_records.StageLayout`,
             :class:`~.stage_records.StageOptions`).
@@ -119,7 +121,8 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     p = estimates.shape[0] - m1 - m2
     a_z, a_perp = estimates[p:p + m1], estimates[p + m1:]
     torque = options[TORQUE] != 0.0
-    A_, JA_, dJA, dA = features(Kr, R_ee, optional, consts, ints, table, dq, torque)
+    with_rate = torque or options[SERVO_LEAD] > 0.0  # eq. 23: the torque laws, eq. 39's lead
+    A_, JA_, dJA, dA = features(Kr, R_ee, optional, consts, ints, table, dq, with_rate)
     Ez, bz_row, Ep = unpack2(consts, table, EZ), unpack1(consts, table, BZ_ROW), unpack3(consts, table, EP)
     cz, cp, bz = weights(Ez, unpack1(consts, table, EZ0), bz_row, options[BZ0], Ep,
                          unpack2(consts, table, EP0), a_z, a_perp)
@@ -147,7 +150,7 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     rates = unpack1(out, table, RATES)
     rates[p:p + m1] = da_z
     rates[p + m1:] = da_perp
-    if torque:  # eq. 23 with the running estimate rates
+    if with_rate:  # eq. 23 with the running estimate rates
         dcz, dcp, dbz = weight_rates(Ez, bz_row, Ep, da_z, da_perp)
         dJ = image_jacobian_rate(JA_, dJA, cz, cp, dcz, dcp, mid, 0.5 * (dx + dx_d))
         dz_hat = mv(dA, cz) + mv(A_, dcz) + dbz
@@ -156,6 +159,7 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
         if posture:
             ddq_r = ddq_r + posture_acceleration(J, G, unpack2(optional, table, POSTURE)[1])
         unpack1(out, table, DDQ_R)[:] = ddq_r
+    if torque:
         polarised_velocities(dq, dq_r, options[SPLIT_GRAVITY] != 0.0, unpack2(out, table, VELOCITIES))
     return sigma, lam, bad
 

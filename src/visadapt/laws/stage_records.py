@@ -45,6 +45,8 @@ class StageOptions(NamedTuple):
             its velocity and rate are the optional input ``POSTURE`` (2, n)).
         noise_sigma: the image noise [px per coordinate] whose bias is removed from the
             kinematic rates (:mod:`visadapt.laws.noise_bias`; 0: off).
+        servo_lead: the velocity servo's declared time constant T [s] whose lag eq. 39's
+            command leads (:mod:`visadapt.laws.kinematic`): eq. 23 is computed for it (0: off).
     """
 
     alpha: float
@@ -67,6 +69,7 @@ class StageOptions(NamedTuple):
     bz0: float
     with_posture: bool
     noise_sigma: float = 0.0
+    servo_lead: float = 0.0
 
     def array(self) -> np.ndarray:
         """The options as the float vector :func:`kinematic_stage` reads."""
@@ -75,7 +78,7 @@ class StageOptions(NamedTuple):
 
 (ALPHA, WITH_REFERENCE, TORQUE, ROBUST, RAMP_TAU, RAMP_EPS, DAMPING_SIGMA, LAM_MAX, GUARD_SIGMA,
  Y_REF_Z, Y_REF_PERP, LEAK_RATE, LS_RCOND, LS_DAMPING, DEAD_ZONE, RCOND, SPLIT_GRAVITY,
- BZ0, WITH_POSTURE, NOISE_SIGMA) = range(20)
+ BZ0, WITH_POSTURE, NOISE_SIGMA, SERVO_LEAD) = range(21)
 
 #: entries of the layout table: the constant arrays (float buffer), the sparse pattern (int
 #: buffer), the outputs (output buffer) and the optional inputs (optional buffer)
@@ -176,4 +179,5 @@ def stage_options(controller, state) -> StageOptions:
         dead_zone=controller.dead_zone(state), rcond=1e-6,
         split_gravity=controller._split_gravity, bz0=float(controller._ic[3]),
         with_posture=controller.null_space.active,
-        noise_sigma=float(state.noise_px or 0.0) if robust and rb.noise_bias else 0.0)
+        noise_sigma=float(state.noise_px or 0.0) if robust and rb.noise_bias else 0.0,
+        servo_lead=float(controller.servo_time_constant))

@@ -8,9 +8,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ...camera.pinhole import PinholeCamera
-from ...errors import InputError
+from ...errors import InputError, InvalidGain
 from ...laws import CONTROLLERS, Controller, Gains, Robustness
 from ...laws.feature_rank import check_paper_law
+from ...laws.kinematic import check_servo_time_constant
 from ...model.robot import RobotModel
 from ...regressors.image import ImageRegressor
 from ...runtime.options import LoopOptions
@@ -44,6 +45,11 @@ class Scenario:
         parameter_set: robust mode's box on the kinematic estimates, from the declared
             tolerances, with the task's poses of the start certificate
             (:class:`~visadapt.adaptation.parameter_sets.KinematicBox`; None: none).
+        servo_time_constant: the velocity servo's declared time constant T [s] the kinematic
+            law's command leads (robust mode; 0: an ideal servo, eq. 39 exactly;
+            :mod:`visadapt.laws.kinematic`). Checked here: :class:`~visadapt.errors.InvalidGain`
+            (not a number >= 0, or T > 0 in paper mode), :class:`~visadapt.errors.InvalidTiming`
+            (0 < T < control_period).
     """
 
     name: str
@@ -71,6 +77,14 @@ class Scenario:
     loop: LoopOptions = field(default_factory=LoopOptions.robust)
     torque_limits: np.ndarray | None = None
     parameter_set: object = None
+    servo_time_constant: float = 0.0
+
+    def __post_init__(self):
+        T = check_servo_time_constant(self.servo_time_constant, self.control_period)
+        if T > 0.0 and self.mode == "paper":
+            raise InvalidGain("servo_time_constant", "the servo lead is a robust-mode measure "
+                              "(paper mode runs eq. 39 exactly): use robust mode or declare 0")
+        object.__setattr__(self, "servo_time_constant", T)
 
     def with_(self, **changes) -> Scenario:
         """Copy with some fields changed."""
@@ -112,6 +126,8 @@ class Scenario:
         )
         if cls.uses_dynamics:
             kw.update(dynamics=self.dynamics, a_d_hat=self.a_d_hat0)
+        elif self.servo_time_constant > 0.0:  # the kinematic law's servo lead
+            kw.update(servo_time_constant=self.servo_time_constant)
         kw.update(kwargs)
         if kw["robust"] is not None and self.parameter_set is not None:
             kw.setdefault("parameter_set", self.parameter_set)

@@ -112,7 +112,7 @@ SCHEMA = {
                  "principal_point_known", "skew_known", "known_b", "dynamics"},
     "estimates": {"seed", "intrinsics_error", "position_error", "angle_error_deg",
                   "translation_error", "dynamics"},
-    "controller": {"kind", "mode", "gains"},
+    "controller": {"kind", "mode", "gains", "servo_time_constant"},
     "trajectory": {"type", "radius", "radii", "period", "start_offset", "center", "goal",
                    "duration", "amplitude"},
     "run": {"duration", "timing", "control_period", "control_hz", "integrator_step",
@@ -189,6 +189,8 @@ def scenario_from_dict(cfg: dict, base_dir: str = ".", allow_outside: bool = Fal
         gains=None, trajectory=trajectory,
     )
     scenario = _with_gain_overrides(scenario, over)
+    lead = _num(ctrl, "controller", "servo_time_constant", 0.0, nonnegative=True)
+    scenario = scenario.with_(servo_time_constant=lead) if lead else scenario
     loop = loop_table(cfg.get("loop", {}), scenario.mode)
     scenario = scenario if loop is None else scenario.with_(loop=loop)
     check_run_size(scenario)

@@ -87,6 +87,10 @@ KEYS: dict[str, dict[str, tuple[str, str, str]]] = {
                  "cannot have the rank eq. 22 divides by (rank bound below min(2N, n), e.g. 4 "
                  "points on the Panda) with a one-line error naming `--mode robust`"),
         "gains": ("table", "gains scaled to the arm", "overrides of the scaled gains, keys below"),
+        "servo_time_constant": ("number >= 0", "0", "the velocity servo's time constant T [s] "
+                                "the kinematic law's command leads, `q̇_r + T q̈_r` (robust mode; "
+                                "0 or at least the control period; flag `--servo-time-constant`; "
+                                "docs/robust.md)"),
     },
     "controller.gains": {
         "alpha": ("number", "scaled", "image-error gain α of ẋ_r = ẋ_d − α Δx [1/s]"),
