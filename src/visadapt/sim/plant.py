@@ -15,6 +15,7 @@ the controller's estimates. The Pinocchio plants:
 
 from __future__ import annotations
 
+import math
 from abc import ABC, abstractmethod
 
 import numpy as np
@@ -24,7 +25,7 @@ from ..errors import InputError, InvalidTiming, ShapeError
 from .integrators import is_vector_space, rk4_held_torque, rk4_step
 
 __all__ = ["Plant", "SimulatedPlant", "TorquePlant", "VelocityPlant", "default_torque_limits",
-           "make_plant"]
+           "identify_servo_lag", "make_plant"]
 
 
 def default_torque_limits(model: pin.Model) -> np.ndarray:
@@ -262,3 +263,38 @@ def make_plant(robot, command_kind: str, torque_limits=None, servo_time_constant
         return VelocityPlant(robot, servo_time_constant, integrator_step)
     raise InputError(f"controller command_kind must be 'torque' or 'velocity', got "
                      f"{command_kind!r}")
+
+
+def identify_servo_lag(commands, velocities, period: float) -> float:
+    """The time constant T [s] of a first-order joint velocity servo, from a log: the command
+    ``commands[k]`` (K, n) [rad/s] held over ``[t_k, t_k + period]`` and the measured joint
+    velocities ``velocities[k]`` (K + 1, n) [rad/s] at ``t_k`` (a step response, or any run).
+
+    The lag ``T ddq + dq = u`` under a held u is exactly ``v_{k+1} - u_k = a (v_k - u_k)``,
+    ``a = exp(-period / T)``; ``a`` is the least-squares fit over every joint and instant
+    (pooled: the law takes one T). Measurement noise biases it towards 0 (a shorter T), by
+    the noise's share of ``|v_k - u_k|^2``: excite with steps well above the noise.
+
+    Raises:
+        ShapeError: the arrays' shapes; InputError: non-finite values, no excitation (``v = u``
+        throughout) or a fit that is no first-order lag (``a`` outside (0, 1)).
+    """
+    h = float(period)
+    if not (math.isfinite(h) and h > 0):
+        raise InvalidTiming(f"period must be a positive finite number of seconds, got {period!r}")
+    u, v = np.asarray(commands, dtype=float), np.asarray(velocities, dtype=float)
+    if u.ndim != 2 or v.shape != (u.shape[0] + 1, u.shape[1]):
+        raise ShapeError("velocities", ("K + 1", "n") if u.ndim == 2 else ("K", "n"),
+                         v.shape if u.ndim == 2 else u.shape)
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(v))):
+        raise InputError("servo identification: the commands and velocities must be finite")
+    before, after = v[:-1] - u, v[1:] - u
+    energy = float(np.sum(before * before))
+    if not energy > 0.0:
+        raise InputError("servo identification: the velocities never differ from the commands "
+                         "(no excitation: log a step of the command)")
+    a = float(np.sum(after * before)) / energy
+    if not 0.0 < a < 1.0:
+        raise InputError(f"servo identification: the log is no first-order lag (fitted decay "
+                         f"per period {a:.4g}, valid: in (0, 1))")
+    return -h / math.log(a)
