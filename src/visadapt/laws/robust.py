@@ -26,6 +26,10 @@ which step of Theorem 1's argument the measure keeps or leaves):
 * joint-limit term (``limit_band``): a saturated limit-avoidance velocity in
   the null space of J*^ (:mod:`visadapt.laws.joint_limits`): keeps V1 and V2.
 
+The kinematic law's servo lead (``servo_time_constant``, a declared property of the arm, not
+a field here: :mod:`visadapt.laws.kinematic`) keeps Remark 2's assumption on a first-order
+velocity servo.
+
 The loop's own measures (latency compensation, image observer, torque stop, reference
 governor) are options of the loop, not of the law: :class:`visadapt.runtime.options.LoopOptions`.
 
