@@ -133,14 +133,18 @@ def test_scenario_plant_section_and_cli_flags(tmp_path, capsys):
 
 def test_cli_servo_lag_reaches_the_kinematic_law_on_the_pinocchio_plant(tmp_path):
     """``visadapt run --servo-lag T`` (the default Pinocchio plant): the kinematic law drives a
-    lagged velocity servo, the torque law its torque plant, both recorded in the result."""
+    lagged velocity servo, the torque law its torque plant, both recorded in the result; with
+    ``--servo-time-constant`` the kinematic law leads that lag (the torque laws ignore it)."""
     from visadapt.cli.main import main
     from visadapt.sim import load
 
     rc = main(["run", "--robot", "paper_3dof", "--controller", "all",
-               "--duration", "0.3", "--servo-lag", "0.05", "--no-plots", "--quiet",
+               "--duration", "0.1", "--servo-lag", "0.05", "--servo-time-constant", "0.05",
+               "--no-plots", "--quiet",
                "--out", str(tmp_path)])
     assert rc in (0, 3)
-    lagged = load(str(tmp_path / "kinematic")).metadata["plant"]
-    assert lagged == {"kind": "velocity", "servo_time_constant_s": 0.05}
-    assert load(str(tmp_path / "inverse-jacobian")).metadata["plant"]["kind"] == "torque"
+    lagged = load(str(tmp_path / "kinematic")).metadata
+    assert lagged["plant"] == {"kind": "velocity", "servo_time_constant_s": 0.05}
+    assert lagged["servo_lead_s"] == 0.05
+    torque = load(str(tmp_path / "inverse-jacobian")).metadata
+    assert torque["plant"]["kind"] == "torque" and "servo_lead_s" not in torque

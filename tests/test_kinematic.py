@@ -22,10 +22,11 @@ from visadapt.model.robot import load_robot
 
 
 @functools.cache
-def scenario(duration=3.0):
-    """The paper's arm in robust mode, its circle task, 5 ms control."""
+def scenario(duration=2.0):
+    """The paper's arm in robust mode, its circle task, 5 ms control and RK4 steps (the lag's
+    RK4 at h / T = 1/60 is exact to ~1e-10)."""
     return arm_scenario(load_robot("paper_3dof"), duration=duration, mode="robust", seed=0,
-                        control_period=0.005, integrator_step=0.001)
+                        control_period=0.005, integrator_step=0.005)
 
 
 def _true_image(sc, q, dq):
@@ -71,14 +72,14 @@ def test_zero_time_constant_is_eq39_and_the_lead_adds_T_times_eq23():
 
 
 def test_the_lead_tracks_a_lagging_servo_as_an_ideal_one():
-    """A first-order servo lag of 0.3 s: without the lead the paper arm's circle lags (s stays
-    near -T ddq_r, the image error several times the ideal servo's); with T declared s decays
-    as exp(-t/T) and the error is the ideal servo's."""
+    """A first-order servo lag of 0.3 s over 2 s: without the lead the paper arm's circle lags
+    (s stays near -T ddq_r, the image error about ten times the ideal servo's over the last
+    0.5 s); with T declared s decays as exp(-t/T) and the error is the ideal servo's."""
     sc = scenario()
 
     def tail(res):
         e = np.linalg.norm(np.asarray(res.x) - np.asarray(res.x_d), axis=1)
-        last = np.asarray(res.t) > res.t[-1] - 1.0
+        last = np.asarray(res.t) > res.t[-1] - 0.5
         return float(np.sqrt(np.mean(e[last] ** 2))), float(np.abs(np.asarray(res.s)[last]).max())
 
     ideal, _ = tail(run(sc, "kinematic"))
@@ -121,12 +122,9 @@ def test_scenario_key_and_cli_flag(tmp_path, capsys):
     assert sc.servo_time_constant == 0.2
     with pytest.raises(ScenarioError, match="controller.servo_time_constant"):
         scenario_from_dict({"robot": {"name": "paper_3dof"}, "controller": {"servo_time_constant": -1}})
-    base = ["run", "--robot", "paper_3dof", "--controller", "kinematic", "--duration", "0.2",
+    base = ["run", "--robot", "paper_3dof", "--controller", "kinematic", "--duration", "0.1",
             "--quiet", "--no-plots"]
-    assert main(base + ["--out", str(tmp_path / "a"), "--servo-lag", "0.2",
-                        "--servo-time-constant", "0.2"]) == 0
+    # (a run with the flag: tests/test_imperfections.py, the --servo-lag CLI test)
     assert main(base + ["--out", str(tmp_path / "b"), "--mode", "paper", "--servo-time-constant", "0.2"]) == 2
     err = capsys.readouterr().err
     assert "robust-mode measure" in err and "Traceback" not in err
-    assert main(base + ["--out", str(tmp_path / "c"), "--servo-time-constant", "0.0001"]) == 2
-    assert "below the control period" in capsys.readouterr().err

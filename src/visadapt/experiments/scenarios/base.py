@@ -165,6 +165,8 @@ def run(scenario: Scenario, controller: str, timing: str = "sampled", progress: 
         kw.setdefault("plant", VelocityPlant(scenario.robot, servo_lag, scenario.integrator_step))
     result = simulate(scenario.robot, scenario.camera, ctrl, scenario.trajectory, scenario.q0,
                       scenario.dq0, **kw)
+    if getattr(ctrl, "servo_time_constant", 0.0):  # the kinematic law's declared servo lead
+        result.metadata["servo_lead_s"] = ctrl.servo_time_constant
     record_scenario(result, scenario)
     return result
 
