@@ -128,3 +128,13 @@ def test_scenario_key_and_cli_flag(tmp_path, capsys):
     assert main(base + ["--out", str(tmp_path / "b"), "--mode", "paper", "--servo-time-constant", "0.2"]) == 2
     err = capsys.readouterr().err
     assert "robust-mode measure" in err and "Traceback" not in err
+
+
+def test_the_servo_loop_refuses_the_lead_it_does_not_carry():
+    """Through a camera (the servo loop's law set-up) the lead is not carried yet: refused in
+    one line rather than silently dropped."""
+    from visadapt.errors import InputError
+    from visadapt.experiments.servo_runs import run_scenario
+
+    with pytest.raises(InputError, match="servo lead"):
+        run_scenario(scenario().with_(servo_time_constant=0.2), "kinematic", vision="aruco")

@@ -126,6 +126,9 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
                                scenario.integrator_step, imperfections=imperfections)
     if settings is None:  # the plant holds the scenario's torque limits and the servo lag
         return run(scenario, kind, progress=progress, plant=the_plant, torque_limits=None)
+    if cmd_kind == "velocity" and scenario.servo_time_constant > 0:  # not in the servo loop's setup
+        raise InputError("the kinematic law's servo lead (servo_time_constant) runs on the "
+                         "simulated camera, not yet through --vision: drop one of them")
 
     n_points = 4 if settings.features == "marker" else 1
     if robot.n_features != n_points:
