@@ -102,8 +102,8 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
             [px, px/s, px/s^2] (2N,). t: time since the start [s] (the gain ramp).
         out: written (:meth:`~.stage_records.StageLayout.outputs`): z_hat (N,) [m], J*^
             (2N, n), Delta x (2N,) [px], dq_r, ddq_r (torque laws and eq. 39's servo lead),
-            s = dq - dq_r (n,), the
-            kinematic part of the rates, the velocities (2, n) of the dynamic regressor calls.
+            s = dq - dq_r (n,), the kinematic part of the rates, the velocities (2, n) of the
+            dynamic regressor calls.
         consts, ints, options: the controller's records (:class:`~.stage_records.StageLayout`,
             :class:`~.stage_records.StageOptions`).
 

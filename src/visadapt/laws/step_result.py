@@ -18,7 +18,8 @@ class StepResult:
         sigma_min: smallest singular value of the estimated Jacobian J*^ [px m/rad].
         s: sliding vector s = dq - dq_r (n,) [rad/s].
         dq_r: joint reference velocity (eq. 22) [rad/s].
-        ddq_r: joint reference acceleration (eq. 23) [rad/s^2] (None for the kinematic scheme).
+        ddq_r: joint reference acceleration (eq. 23) [rad/s^2] (None for the kinematic scheme
+            without a servo lead, :mod:`visadapt.laws.kinematic`).
         damped: whether the pseudo-inverse was damped (robust mode's rank-loss measure).
         J_hat: the estimated Jacobian J*^ (2N, n) [px m/rad] (eq. 20) of this step, at its
             configuration, estimates and image point (None: a law that has none); the
