@@ -38,16 +38,17 @@ def _true_image(sc, q, dq):
     return x, (xp - xm) / (2 * h)
 
 
-def _started(sc, T, q, x):
-    ctrl = sc.with_(servo_time_constant=T).controller("kinematic", backend="numpy")
+def _started(sc, T, q, x, backend="numpy"):
+    ctrl = sc.with_(servo_time_constant=T).controller("kinematic", backend=backend)
     ctrl.start(0.0, q=q, x=x, x_d=sc.trajectory(0.0)[0])
     return ctrl
 
 
 def test_zero_time_constant_is_eq39_and_the_lead_adds_T_times_eq23():
     """T = 0: command == dq_r exactly, no ddq_r (eq. 39 as before). T > 0: the same dq_r, s and
-    estimate rates (the adaptation is eq. 39's), command = dq_r + T ddq_r, and ddq_r is the
-    rate of dq_r along the flow (a central difference, estimates moving with their rates)."""
+    estimate rates (the adaptation is eq. 39's), command = dq_r + T ddq_r (the compiled kernel
+    as the numpy one), and ddq_r is the rate of dq_r along the flow (a central difference,
+    estimates moving with their rates)."""
     sc = scenario()
     q, dq, t = sc.q0, np.array([0.2, -0.3, 0.25]), 0.7
     x, dx = _true_image(sc, q, dq)
@@ -59,6 +60,8 @@ def test_zero_time_constant_is_eq39_and_the_lead_adds_T_times_eq23():
     assert np.array_equal(a.s, b.s)
     np.testing.assert_allclose(b.command, b.dq_r + 0.25 * b.ddq_r, rtol=0, atol=1e-15)
     assert np.abs(b.ddq_r).max() > 1e-3
+    compiled = _started(sc, 0.25, q, x, backend="numba").step(t, **inputs)
+    np.testing.assert_allclose(compiled.command, b.command, rtol=1e-10, atol=1e-12)
     h, est = 1e-5, led.estimates.copy()
 
     def dq_r_at(k):
@@ -112,8 +115,8 @@ def test_paper_mode_refuses_the_lead_and_zero_or_a_period_is_accepted():
     with pytest.raises(InvalidGain, match="robust-mode measure"):
         KinematicController(sc.image, a_z_hat=sc.a_z_hat0, a_zperp_hat=sc.a_zperp_hat0,
                             servo_time_constant=0.2)
-    assert sc.with_(servo_time_constant=0.2).controller("kinematic").servo_time_constant == 0.2
-    assert sc.with_(servo_time_constant=0.2).controller("inverse-jacobian").servo_time_constant == 0.0
+    assert sc.with_(servo_time_constant=0.2).controller("kinematic", backend="numpy").servo_time_constant == 0.2
+    assert sc.with_(servo_time_constant=0.2).controller("inverse-jacobian", backend="numpy").servo_time_constant == 0.0
 
 
 def test_scenario_key_and_cli_flag(tmp_path, capsys):
