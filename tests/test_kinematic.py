@@ -19,6 +19,7 @@ from visadapt.experiments.scenarios.generic import arm_scenario
 from visadapt.laws import KinematicController
 from visadapt.laws.kinematic import check_servo_time_constant
 from visadapt.model.robot import load_robot
+from visadapt.sim.plant import identify_servo_lag
 
 
 @functools.cache
@@ -77,7 +78,8 @@ def test_zero_time_constant_is_eq39_and_the_lead_adds_T_times_eq23():
 def test_the_lead_tracks_a_lagging_servo_as_an_ideal_one():
     """A first-order servo lag of 0.3 s over 2 s: without the lead the paper arm's circle lags
     (s stays near -T ddq_r, the image error about ten times the ideal servo's over the last
-    0.5 s); with T declared s decays as exp(-t/T) and the error is the ideal servo's."""
+    0.5 s); with T declared s decays as exp(-t/T) and the error is the ideal servo's. The run's
+    log gives the lag back (:func:`~visadapt.sim.plant.identify_servo_lag`)."""
     sc = scenario()
 
     def tail(res):
@@ -86,7 +88,10 @@ def test_the_lead_tracks_a_lagging_servo_as_an_ideal_one():
         return float(np.sqrt(np.mean(e[last] ** 2))), float(np.abs(np.asarray(res.s)[last]).max())
 
     ideal, _ = tail(run(sc, "kinematic"))
-    lagging, s_lagging = tail(run(sc, "kinematic", servo_lag=0.3))
+    log = run(sc, "kinematic", servo_lag=0.3)
+    lagging, s_lagging = tail(log)
+    # the lag identified from the run's own log (commands held over a period, velocities measured)
+    assert identify_servo_lag(log.dq_cmd[:-1], log.dq, sc.control_period) == pytest.approx(0.3, rel=1e-6)
     led, s_led = tail(run(sc.with_(servo_time_constant=0.3), "kinematic", servo_lag=0.3))
     assert lagging > 3.0 * ideal
     assert led < 1.05 * ideal
