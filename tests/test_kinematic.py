@@ -138,11 +138,13 @@ def test_scenario_key_and_cli_flag(tmp_path, capsys):
     assert "robust-mode measure" in err and "Traceback" not in err
 
 
-def test_the_servo_loop_refuses_the_lead_it_does_not_carry():
-    """Through a camera (the servo loop's law set-up) the lead is not carried yet: refused in
-    one line rather than silently dropped."""
-    from visadapt.errors import InputError
-    from visadapt.experiments.servo_runs import run_scenario
+def test_the_servo_loop_carries_the_lead():
+    """Through a camera (the servo loop's law set-up) the kinematic law gets the declared lead;
+    a torque law's set-up does not carry it."""
+    from visadapt.experiments.servo_runs import law_setup
 
-    with pytest.raises(InputError, match="servo lead"):
-        run_scenario(scenario().with_(servo_time_constant=0.2), "kinematic", vision="aruco")
+    sc = scenario().with_(servo_time_constant=0.2)
+    x = sc.camera.project(sc.robot.feature_positions(sc.q0)).ravel()
+    ctrl, _, _ = law_setup(sc, "kinematic").build("kinematic", sc.q0, x, sc.trajectory, sc.control_period)
+    assert ctrl.servo_time_constant == 0.2
+    assert "servo_time_constant" not in law_setup(sc, "inverse-jacobian").options

@@ -20,6 +20,7 @@ from dataclasses import replace
 
 from ..errors import InputError
 from ..laws import CONTROLLERS
+from ..servo.build import LawSetup
 from ..servo.loop import ServoLoop
 from ..servo.run import run_servo
 from ..sim import make_plant
@@ -28,7 +29,7 @@ from ..sim.mujoco_plant import MujocoPlant
 from ..vision import MarkerCamera, VisionSettings
 from .scenarios.base import record_scenario, run
 
-__all__ = ["PLANTS", "VISION", "make_any_plant", "run_scenario", "marker_scenario",
+__all__ = ["PLANTS", "VISION", "make_any_plant", "law_setup", "run_scenario", "marker_scenario",
            "vision_settings"]
 
 PLANTS = ("pinocchio", "mujoco")
@@ -86,6 +87,17 @@ def marker_scenario(scenario, settings: VisionSettings, rebuild=None):
     return rebuild(robot), marker
 
 
+def law_setup(scenario, kind: str) -> LawSetup:
+    """The servo loop's :class:`~visadapt.servo.build.LawSetup` of ``scenario`` for law
+    ``kind``, with the kinematic law's declared servo lead (``scenario.servo_time_constant``)
+    among its controller arguments."""
+    setup = LawSetup.from_scenario(scenario, kind)
+    if CONTROLLERS[kind].command_kind == "velocity" and scenario.servo_time_constant > 0:
+        setup = replace(setup, options={**setup.options,
+                                        "servo_time_constant": scenario.servo_time_constant})
+    return setup
+
+
 def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
                  between_frames: str = "predict", velocity_filter: float = 0.15,
                  progress: bool = False, marker=None, on_frame=None,
@@ -126,9 +138,6 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
                                scenario.integrator_step, imperfections=imperfections)
     if settings is None:  # the plant holds the scenario's torque limits and the servo lag
         return run(scenario, kind, progress=progress, plant=the_plant, torque_limits=None)
-    if cmd_kind == "velocity" and scenario.servo_time_constant > 0:  # not in the servo loop's setup
-        raise InputError("the kinematic law's servo lead (servo_time_constant) runs on the "
-                         "simulated camera, not yet through --vision: drop one of them")
 
     n_points = 4 if settings.features == "marker" else 1
     if robot.n_features != n_points:
@@ -146,8 +155,8 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
                           drop=settings.drop, seed=settings.seed, refine=settings.refine,
                           render=settings.render, features=settings.features,
                           scene=settings.scene(), on_frame=on_frame)
-    servo = ServoLoop.from_scenario(scenario, kind, between_frames=between_frames,
-                                    velocity_filter=velocity_filter)
+    servo = ServoLoop.from_scenario(scenario, kind, setup=law_setup(scenario, kind),
+                                    between_frames=between_frames, velocity_filter=velocity_filter)
     try:
         res = run_servo(servo, the_plant, scenario.camera, scenario.duration, scenario.q0,
                         scenario.dq0, sensor=sensor)
