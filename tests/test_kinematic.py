@@ -19,6 +19,8 @@ from visadapt.experiments.scenarios.generic import arm_scenario
 from visadapt.laws import KinematicController
 from visadapt.laws.kinematic import check_servo_time_constant
 from visadapt.model.robot import load_robot
+from visadapt.regressors import unknowns as P
+from visadapt.regressors.image import ImageRegressor
 from visadapt.sim.plant import identify_servo_lag
 
 
@@ -48,7 +50,7 @@ def _started(sc, T, q, x, backend="numpy"):
 def test_zero_time_constant_is_eq39_and_the_lead_adds_T_times_eq23():
     """T = 0: command == dq_r exactly, no ddq_r (eq. 39 as before). T > 0: the same dq_r, s and
     estimate rates (the adaptation is eq. 39's), command = dq_r + T ddq_r (the compiled kernel
-    as the numpy one), and ddq_r is the rate of dq_r along the flow (a central difference,
+    and the generic kinematics route as the numpy fused one), and ddq_r is the rate of dq_r along the flow (a central difference,
     estimates moving with their rates)."""
     sc = scenario()
     q, dq, t = sc.q0, np.array([0.2, -0.3, 0.25]), 0.7
@@ -63,6 +65,11 @@ def test_zero_time_constant_is_eq39_and_the_lead_adds_T_times_eq23():
     assert np.abs(b.ddq_r).max() > 1e-3
     compiled = _started(sc, 0.25, q, x, backend="numba").step(t, **inputs)
     np.testing.assert_allclose(compiled.command, b.command, rtol=1e-10, atol=1e-12)
+    image = ImageRegressor(sc.robot, P.camera_generic(), P.kinematics_generic(sc.robot))
+    image.kin.fused_available = lambda: False  # the generic route: feature rates from Python
+    generic = _started(sc.with_(image=image), 0.25, q, x)
+    generic.set_estimates(led.estimates)
+    np.testing.assert_allclose(generic.step(t, **inputs).command, b.command, rtol=1e-10, atol=1e-12)
     h, est = 1e-5, led.estimates.copy()
 
     def dq_r_at(k):
