@@ -121,7 +121,7 @@ def test_scenario_plant_section_and_cli_flags(tmp_path, capsys):
     with pytest.raises(ScenarioError, match="plant"):
         scenario_from_dict({"robot": {"name": "ur5"}, "plant": {"stiction": 2.0}})
     rc = main(["run", "--robot", "ur5", "--plant", "mujoco", "--controller", "transpose-jacobian",
-               "--duration", "0.2", "--quiet", "--no-plots", "--out", str(tmp_path / "a"),
+               "--duration", "0.1", "--quiet", "--no-plots", "--out", str(tmp_path / "a"),
                "--plant-damping", "1.5", "--plant-inertia-error", "0.3", "--plant-seed", "2"])
     assert rc == 0
     plant = load(str(tmp_path / "a" / "transpose-jacobian")).metadata["plant"]
