@@ -109,8 +109,9 @@ def test_servo_dry_run_with_a_live_meshcat_view_draws_without_holding_the_loop(
     eye, target = _marker_video(video, 10.0)  # (the loop's set-up may take seconds)
     code = main(_servo_args("fake", video, eye, target, "--duration", "1.0", "--dry-run",
                             "--meshcat", "--out", str(tmp_path / "run")))
-    text = capsys.readouterr().out
-    assert code == 0, text
+    captured = capsys.readouterr()
+    text = captured.out
+    assert code == 0, text + captured.err
     assert "Meshcat view at http://127.0.0.1:" in text
     drawn, offered = map(int, text.split("Meshcat drew ")[1].split(" states")[0].split(" of "))
     assert 8 <= offered <= 11 and 1 <= drawn <= offered  # 10 Hz over 1 s

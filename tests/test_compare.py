@@ -155,7 +155,8 @@ def test_a_pose_target_only_lowers_gamma_d_and_bounds_the_wrist():
     assert np.all(new <= without * (1 + 1e-12)) and np.all(new > 0) and new.max() < 1e4
     assert np.any(new < 0.99 * without)
     tj = np.diag(out.gains_for("transpose-jacobian").Gamma_d)
-    np.testing.assert_allclose(tj, 0.3 * new)
+    assert out.robust.normalised_transpose  # four corners: the Gram-normalised K1, full Gamma_d
+    np.testing.assert_array_equal(tj, new)
 
 
 def test_the_paper_kinematic_law_cannot_run_four_points_on_the_panda():
