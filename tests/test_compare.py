@@ -64,6 +64,22 @@ def test_compare_rejects_unknown_methods_and_bad_flags(tmp_path, capsys):
     assert main(["compare", "--paper", "--samples", "-1", "--out", str(tmp_path)]) == 2
 
 
+def test_robust_mode_refuses_a_negative_depth_start_on_the_panda_as_the_docs_quote(tmp_path, capsys):
+    """The initial estimates must lie in the declared box (a negative depth is outside every
+    camera within the tolerances): exit 2, one line, nothing run; docs/comparison.md quotes
+    that line."""
+    import os
+
+    code = main(["compare", "--robot", "panda", "--z-hat0", "-0.3", "--samples", "1",
+                 "--out", str(tmp_path / "o")])
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if "error" in line]
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith("visadapt: error: the initial kinematic estimates are outside the "
+                             "declared parameter set: a_z[0] = "), err
+    with open(os.path.join(os.path.dirname(__file__), "..", "docs", "comparison.md"), encoding="utf-8") as fh:
+        assert err[0] in fh.read().splitlines()
+
+
 def test_initial_depth_is_set_exactly_and_only_the_depth_offset_moves():
     sc = paper_scenario(duration=1.0)
     moved = with_initial_depth(sc, -1.0)

@@ -108,7 +108,8 @@ def test_a_box_that_does_not_hold_the_initial_estimates_or_has_the_wrong_size_is
     box = panda.parameter_set
     shifted = KinematicBox(box.lo_z + 2 * (box.hi_z - box.lo_z) + 1.0, box.hi_z + 3 * (box.hi_z - box.lo_z) + 1.0,
                            box.lo_perp, box.hi_perp)
-    with pytest.raises(InvalidParameterization, match="outside the declared parameter set"):
+    with pytest.raises(InvalidParameterization, match=r"outside the declared parameter set: a_z\[0\] = .*, "
+                       r"valid \[.*\] \(start inside the set, or declare wider tolerances\)"):
         panda.controller("kinematic", parameter_set=shifted, backend="numpy")
     with pytest.raises(InvalidParameterization, match="kinematic parameters"):
         panda.controller("kinematic", backend="numpy", parameter_set=KinematicBox(

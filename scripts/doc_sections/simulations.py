@@ -125,8 +125,6 @@ COMPARE = {
     "compare-paper-negative": ["--paper", "--d-c-hat", "-4", "--samples", "10", "--max-initial-error",
                                "40", "--workers", "2"],
     "compare-panda": ["--robot", "panda", "--samples", "6", "--max-initial-error", "60", "--workers", "2"],
-    "compare-panda-negative": ["--robot", "panda", "--z-hat0", "-0.3", "--samples", "6",
-                               "--max-initial-error", "60", "--workers", "2"],
     "compare-ur5": ["--robot", "ur5"],
     "compare-noise": ["--paper", "--noise-px", "0.5", "--camera-hz", "50", "--latency-frames", "1",
                       "--velocity", "difference"],

@@ -90,8 +90,7 @@ def bounds(ctrl, parameter_set) -> Bounds:
             raise InvalidParameterization(f"parameter_set is for ({box.lo_z.size}, {box.lo_perp.size}) "
                                           f"kinematic parameters, the law has ({ctrl.m1}, {ctrl.m2})")
         if not box.contains(a0[ctrl._sl_z], a0[ctrl._sl_perp]):
-            raise InvalidParameterization("the initial kinematic estimates are outside the declared "
-                                          "parameter set")
+            raise InvalidParameterization(_outside(box, a0[ctrl._sl_z], a0[ctrl._sl_perp]))
         _diagonal(gm.Gamma_z, "Gamma_z")
         _diagonal(gm.Gamma_perp, "Gamma_perp")
         sets[1], sets[2] = leak_set(box.lo_z, box.hi_z), leak_set(box.lo_perp, box.hi_perp)
@@ -112,3 +111,15 @@ def bounds(ctrl, parameter_set) -> Bounds:
         project.set = getattr(dyn, "set", None)
         project.box = box
     return Bounds(box, float(gm.alpha) if rb.leakage else 0.0, tuple(sets), project)
+
+
+def _outside(box: KinematicBox, a_z: np.ndarray, a_perp: np.ndarray) -> str:
+    """The one-line refusal of initial estimates outside ``box``: the first coordinate out."""
+    for name, a, lo, hi in (("a_z", a_z, box.lo_z, box.hi_z), ("a_perp", a_perp, box.lo_perp, box.hi_perp)):
+        out = np.flatnonzero((a < lo) | (a > hi))
+        if out.size:
+            k = int(out[0])
+            return (f"the initial kinematic estimates are outside the declared parameter set: "
+                    f"{name}[{k}] = {a[k]:.6g}, valid [{lo[k]:.6g}, {hi[k]:.6g}] (start inside the set, "
+                    f"or declare wider tolerances)")
+    return "the initial kinematic estimates are outside the declared parameter set"
