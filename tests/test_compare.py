@@ -80,6 +80,17 @@ def test_robust_mode_refuses_a_negative_depth_start_on_the_panda_as_the_docs_quo
         assert err[0] in fh.read().splitlines()
 
 
+def test_the_step_cost_column_times_robust_mode_laws():
+    """A robust-mode law's ``step`` needs a start (its thresholds): the step-cost column starts
+    it on the run's first state, so the adaptive laws are timed, not left blank."""
+    from visadapt.experiments.compare.harness import run_method
+
+    sc = nominal_scenario(CaseSpec(robot="ur5", duration=0.05))
+    for law in ("inverse-jacobian", "kinematic"):
+        row, _, ctrl = run_method(sc, law)
+        assert ctrl.robust is not None and np.isfinite(row["step_cost_us"]) and row["step_cost_us"] > 0, row
+
+
 def test_initial_depth_is_set_exactly_and_only_the_depth_offset_moves():
     sc = paper_scenario(duration=1.0)
     moved = with_initial_depth(sc, -1.0)

@@ -151,12 +151,18 @@ def settling_time(t: np.ndarray, err: np.ndarray, threshold: float = SETTLED_PX)
 
 def step_cost_us(controller, result, calls: int = 200) -> float:
     """Median wall time [us] of ``controller.step`` (public, checked) on ``calls`` recorded
-    states of ``result`` (the controller's estimates are restored afterwards)."""
+    states of ``result`` (the controller's estimates are restored afterwards; a robust-mode
+    controller is started on the run's first state first, as the run did)."""
     n = result.t.size
     if n < 2:
         return float("nan")
     rows = np.unique(np.linspace(0, n - 1, min(calls, n)).astype(int))
     est = controller.estimates
+    if not getattr(controller, "started", True):  # robust mode: its thresholds come from a start
+        try:
+            controller.start(float(result.t[0]), q=result.q[0], x=result.x[0], x_d=result.x_d[0])
+        except Exception:  # a start the law refuses (its run said why): not timed
+            return float("nan")
     times = []
     zeros = np.zeros(result.x.shape[1])
     for k in rows:
