@@ -23,20 +23,25 @@ def corners_at(i: int) -> np.ndarray:
     return c + np.array([[-30.0, -30.0], [30.0, -30.0], [30.0, 30.0], [-30.0, 30.0]])
 
 
-@pytest.fixture(scope="module")
-def video(tmp_path_factory):
+def write_video(path: str, corners) -> str:
+    """A lossless grey video at FPS of marker 7 warped onto each of ``corners`` [px] (None:
+    a blank frame)."""
     import cv2
 
-    path = str(tmp_path_factory.mktemp("cam") / "marker.mkv")
     marker = Marker(centre=np.zeros(3), e_u=np.array([1.0, 0, 0]), e_v=np.array([0, 1.0, 0]),
                     marker_id=7)
     out = cv2.VideoWriter(path, cv2.VideoWriter_fourcc(*"FFV1"), FPS, (W, H), False)
     assert out.isOpened()
-    for i in range(N):
-        frame = render(marker, corners_at(i), W, H)
-        out.write(np.full_like(frame, 128) if i == BLANK else frame)
+    for c in corners:
+        out.write(np.full((H, W), 128, np.uint8) if c is None else render(marker, c, W, H))
     out.release()
     return path
+
+
+@pytest.fixture(scope="module")
+def video(tmp_path_factory):
+    return write_video(str(tmp_path_factory.mktemp("cam") / "marker.mkv"),
+                       [None if i == BLANK else corners_at(i) for i in range(N)])
 
 
 def test_a_video_file_is_tracked_with_capture_times_on_the_file_clock(video):
@@ -133,3 +138,48 @@ def test_an_apriltag_on_the_arm_is_tracked_live_in_a_mujoco_rendered_video(tmp_p
             if points == "centre":
                 truth = cam.project(robot.with_features([marker.centre]).feature_positions(qs[i]))
             assert np.abs(np.reshape(x, (-1, 2)) - truth).max() < 1.0  # px
+
+
+PULLED = (3, 5)  # frames whose bottom-right corner is pulled 7 px (an edge of the arm over it)
+K_CAM = np.array([[300.0, 0.0, W / 2], [0.0, 300.0, H / 2], [0.0, 0.0, 1.0]])
+
+
+@pytest.fixture(scope="module")
+def half_covered_video(tmp_path_factory):
+    corners = [corners_at(i) for i in range(8)]
+    for i in PULLED:
+        corners[i][2] += (6.0, 4.0)
+    return write_video(str(tmp_path_factory.mktemp("cam") / "pulled.mkv"), corners)
+
+
+def _track(path, **kw):
+    """Every frame of ``path`` through a corner tracker: ``({frame: x}, tracker)``."""
+    seen = {}
+    with VideoSource(path, clock="file", realtime=True) as src:
+        tracker = MarkerTracker(src, MarkerDetector("4x4_50"), 7, points="corners", **kw)
+        while True:
+            x, t = tracker.poll()
+            if x is not None:
+                seen[round(t * FPS)] = x
+            elif src.ended:
+                break
+    return seen, tracker
+
+
+def test_the_live_tracker_rejects_corners_that_are_not_the_image_of_a_square(half_covered_video):
+    """With the intrinsics, a marker decoded with one corner pulled off the square (residual
+    2.9 px > 0.3 px) is delivered missing and counted (lost and rejected), as in simulation;
+    clean frames pass. Without intrinsics there is no test."""
+    seen, tracker = _track(half_covered_video, camera_matrix=K_CAM)
+    pulled = [i for i in seen if i in PULLED]
+    assert len(seen) >= 4 and pulled  # (the reading thread may skip a frame)
+    for i, x in seen.items():
+        assert np.isnan(x).all() == (i in PULLED), i
+    assert tracker.rejected == tracker.lost == len(pulled)
+    seen, tracker = _track(half_covered_video)  # the detector has no K: nothing to test with
+    assert tracker.rejected == tracker.lost == 0 and all(np.isfinite(x).all() for x in seen.values())
+    with VideoSource(half_covered_video, clock="file") as src:
+        with pytest.raises(InputError, match="square_tolerance"):
+            MarkerTracker(src, MarkerDetector("4x4_50"), 7, square_tolerance=-1.0)
+        with pytest.raises(InputError, match="camera_matrix"):
+            MarkerTracker(src, MarkerDetector("4x4_50"), 7, camera_matrix=np.eye(2))

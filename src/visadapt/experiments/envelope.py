@@ -9,9 +9,10 @@ random dropouts, a 0.5 s burst of lost frames at 5 s, and torque limits at 50 % 
 URDF's effort limits (these rows at 30 Hz, 1 frame, 0.5 px).
 
 **Success** = no abort and RMS of the true image error over the last 5 s, per feature point
-(``rms_per_point_px``: the stacked error's RMS over sqrt(N); one point: the same), below
-``max(1 px, 3 x noise sigma)``. The cells run in parallel (local processes or Dask, as
-:mod:`visadapt.experiments.sweep`); a failed cell is a row with its status, never a lost map.
+(``rms_per_point_px``: the stacked error's RMS over sqrt(N); one point: the same), at or below
+``1 px + 3 x noise sigma``: the run's convergence mark, :mod:`visadapt.runtime.convergence`.
+The cells run in parallel (local processes or Dask, as :mod:`visadapt.experiments.sweep`); a
+failed cell is a row with its status, never a lost map.
 
     visadapt envelope --robot panda --controller all --mode robust [--quick] [--workers N]
 
@@ -21,7 +22,6 @@ writes ``envelope.csv`` and ``envelope.png`` into ``out/envelope_<robot>_<mode>/
 from __future__ import annotations
 
 import csv
-import math
 import sys
 import time
 from dataclasses import asdict, dataclass, replace
@@ -29,6 +29,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from ..model.robot import load_robot
+from ..runtime.convergence import converged, convergence_limit_px, per_point_rms
 from ..sim import SensorModel
 from . import realism
 from .batched import map_batches
@@ -87,8 +88,9 @@ def _nan_if_none(value) -> float:
 
 
 def success_threshold(noise_px: float) -> float:
-    """The RMS [px] a cell must stay below: ``max(1 px, 3 x noise sigma)``."""
-    return max(1.0, 3.0 * float(noise_px))
+    """The RMS per point [px] a cell must stay at or below: ``1 px + 3 x noise sigma``
+    (:func:`visadapt.runtime.convergence.convergence_limit_px`, the run status's mark)."""
+    return convergence_limit_px(noise_px)
 
 
 def grid(robot: str, controllers, mode: str, quick: bool = False, duration: float = 20.0,
@@ -156,13 +158,12 @@ def prepare(cell: Cell) -> tuple:
 
 def fill_row(row: dict, cell: Cell, sc, res) -> None:
     """Write the run ``res`` of ``cell`` (scenario ``sc``) into its ``row``. Success is
-    judged on the RMS image error per feature point, ``rms_error_last_5s_px / sqrt(N)`` (the
-    norm of the stacked 2N-vector grows as sqrt(N) for the same error at every point, and the
-    threshold ``3 sigma`` is per point: pixel noise of sigma per coordinate has a norm of
-    about sqrt(2 N) sigma); one point: the two are equal."""
+    judged on the RMS image error per feature point, ``rms_error_last_5s_px / sqrt(N)``
+    (:func:`visadapt.runtime.convergence.converged`: the norm of the stacked 2N-vector grows
+    as sqrt(N) for the same error at every point); one point: the two are equal."""
     s = res.summary()
     rms = s["rms_error_last_5s_px"]
-    per_point = None if rms is None else rms / math.sqrt(sc.robot.n_features)
+    per_point = per_point_rms(rms, sc.robot.n_features)
     row.update(rms_error_last_5s_px=rms, rms_per_point_px=_nan_if_none(per_point),
                max_error_px=s["max_error_px"], status=res.status,
                peak_command_over_limit=s["peak_command_over_limit"],
@@ -172,8 +173,7 @@ def fill_row(row: dict, cell: Cell, sc, res) -> None:
                measurement_missing_steps=s["measurement_missing_steps"])
     if res.status != "ok":
         row["aborted_at_s"] = float(res.t[-1]) if res.t.size else 0.0
-    row["success"] = bool(res.status == "ok" and per_point is not None
-                          and per_point < row["threshold_px"])
+    row["success"] = bool(res.status == "ok" and converged(rms, sc.robot.n_features, cell.noise_px))
 
 
 def run_cell(cell: Cell) -> dict:
@@ -332,7 +332,7 @@ def build_envelope_figure(rows, title: str = ""):
     fig.colorbar(im, ax=list(axes[0]), label="RMS last 5 s per point [px]", shrink=0.9)
     key = [Line2D([], [], ls="none", marker="x", color="red", mew=2, ms=7, label="aborted"),
            Line2D([], [], ls="none", marker="o", color="red", mew=2, ms=7, mfc="none",
-                  label="RMS above max(1 px, 3 sigma)")]
+                  label="RMS above 1 px + 3 sigma")]
     fig.legend(handles=key, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
     if title:
         fig.suptitle(textwrap.fill(title, width=max(30, int(width * 12))), fontsize=9)

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..model.robot import load_robot
+from ..runtime.convergence import converged, convergence_limit_px
 from .batched import map_batches
 from .parallel import map_parallel
 from .scenarios.base import run
@@ -32,7 +33,8 @@ from .scenarios.paper import paper_scenario
 CSV_COLUMNS = ("sample", "controller", "mode", "seed", "initial_error_px",
                "rms_error_last_5s_px", "final_error_px", "max_error_px", "min_sigma_Jstar_hat",
                "converged", "status", "wall_time_s")
-CONVERGED_PX = 1.0
+#: the per-point mark of a noise-free sample [px] (:mod:`visadapt.runtime.convergence`)
+CONVERGED_PX = convergence_limit_px(0.0)
 #: most samples per law of one sweep
 MAX_SAMPLES = 100_000
 
@@ -126,8 +128,8 @@ def fill_row(row: dict, spec: SampleSpec, scenario, res) -> None:
                status=s["status"])
     # the simulator's status (ran to the end), not the summary's ok/degraded refinement:
     # success rates mean what they meant before issue 13
-    row["converged"] = bool(res.status == "ok" and s["rms_error_last_5s_px"] is not None
-                            and s["rms_error_last_5s_px"] < CONVERGED_PX)
+    # converged: the RMS per feature point of the last 5 s at or below 1 px (ideal sensors)
+    row["converged"] = bool(res.status == "ok" and converged(s["rms_error_last_5s_px"], res.n_points))
 
 
 def run_sample(spec: SampleSpec) -> dict:
@@ -282,7 +284,7 @@ def build_sweep_figure(rows, title: str = "", bins=None):
         a1.axvline(x, color="0.8", lw=0.6)
     a1.set(xlabel="initial image error [px] (bins of the console table)", ylabel="success rate",
            ylim=(-0.05, 1.05), xlim=(edges[0], edges[-1]),
-           title=f"{title} converged (RMS last 5 s < {CONVERGED_PX:g} px)")
+           title=f"{title} converged (RMS last 5 s per point <= {CONVERGED_PX:g} px)")
     a2.axhline(CONVERGED_PX, color="k", ls=":", lw=0.8, label=f"{CONVERGED_PX:g} px")
     a2.set(xlabel="initial image error [px]", ylabel="RMS error last 5 s [px]",
            ylim=(5e-4, 3e4), title=f"{title} final error")

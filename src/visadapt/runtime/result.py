@@ -13,16 +13,14 @@ The summary's ``status`` (:meth:`SimulationResult.outcome`) is one of:
   features outside the image, pseudo-inverse damping near rank loss (``rank_loss_steps``:
   not the condition-number bound's deliberate damping) on more than
   :data:`DEGRADED_DAMPED_FRACTION` of the steps, or (runs of at least
-  :data:`CONVERGENCE_MIN_DURATION_S`) an RMS error over the last 5 s above
-  :data:`CONVERGED_RMS_PX` + 3 x the pixel noise;
+  :data:`CONVERGENCE_MIN_DURATION_S`) an RMS error per feature point over the last 5 s
+  above 1 px + 3 x the pixel noise (:mod:`visadapt.runtime.convergence`);
 * ``aborted: <reason>``: the loop left its bounds (data kept up to then);
 * ``interrupted: <signal> at t = ...``: stopped by SIGINT / SIGTERM (data kept up to then).
 
-It is judged on the errors of ``x``: the true image in a simulation (the plant's true
-projection; the measured frames, noise included, are ``x_meas``), the measured image in a
-servo loop's log without a truth; the summary's ``judged_on`` says which
-(:meth:`SimulationResult.judged_on`). :attr:`visadapt.servo.ServoLoop.status` is this same
-status, of the loop's log.
+It is judged on the errors of ``x``: the true image in a simulation (the measured frames,
+noise included, are ``x_meas``), the measured image in a servo loop's log without a truth
+(``judged_on`` says which). :attr:`visadapt.servo.ServoLoop.status` is this same status.
 """
 
 from __future__ import annotations
@@ -35,6 +33,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from ..errors import InputError, OutputError, RobotFileNotFound
+from .convergence import converged, convergence_limit_px, per_point_rms
 from .storage import atomic_write, encode, new_run_id, npz_bytes, read_npz
 
 __all__ = ["SimulationResult", "load", "SUMMARY_KEYS", "EXTRA_SUMMARY_KEYS", "ERROR_TIMES_S"]
@@ -75,6 +74,7 @@ EXTRA_SUMMARY_KEYS = (
     "refused_command_over_limit",
     "judged_on",
     "out_of_order_frames",
+    "rms_per_point_last_5s_px",
     "run_id",
 )
 #: ``judged_on``: the errors are of the true image (a simulation: the plant's true
@@ -85,8 +85,6 @@ ERROR_TIMES_S = (1, 5, 10, 30)
 
 #: Damped steps above this fraction of the run make it "degraded".
 DEGRADED_DAMPED_FRACTION = 0.1
-#: RMS image error over the last 5 s [px] above which a run has not converged.
-CONVERGED_RMS_PX = 1.0
 #: Runs shorter than this [s] are not judged on convergence (the last 5 s hold the transient).
 CONVERGENCE_MIN_DURATION_S = 10.0
 
@@ -187,6 +185,11 @@ class SimulationResult:
         return np.linalg.norm(self.error, axis=1)
 
     @property
+    def n_points(self) -> int:
+        """Number of feature points N (the image arrays hold 2N columns; at least 1)."""
+        return max(int(self.x.shape[1]) // 2, 1) if self.x.ndim == 2 else 1
+
+    @property
     def control_period(self) -> float:
         """Control period [s] (the spacing of ``t``)."""
         return float(self.metadata["control_period_s"])
@@ -265,6 +268,7 @@ class SimulationResult:
             if meta.get("refused_command_over_limit") is not None else None,
             "judged_on": self.judged_on,
             "out_of_order_frames": int(meta.get("out_of_order_frames", 0)),
+            "rms_per_point_last_5s_px": _num(per_point_rms(rms5, self.n_points)),
         }
         vision = meta.get("vision")
         if vision:  # a rendered camera: its missing frames and the detector against truth
@@ -310,13 +314,13 @@ class SimulationResult:
         n = max(self.t.size, 1)
         if s["rank_loss_steps"] > DEGRADED_DAMPED_FRACTION * n:
             flags.append(f"{s['rank_loss_steps']} damped steps ({100 * s['rank_loss_steps'] / n:.0f} %)")
-        noise = (self.metadata.get("sensors") or {}).get("noise_px") or 0.0
-        rms = s["rms_error_last_5s_px"]
-        limit = CONVERGED_RMS_PX + 3.0 * float(noise)
-        if (s["duration_s"] or 0.0) >= CONVERGENCE_MIN_DURATION_S and (rms is None or rms > limit):
-            of = "" if s["judged_on"] == TRUE_IMAGE else f" of the {s['judged_on']}"
-            flags.append(f"not converged (RMS last 5 s{of} {rms if rms is None else round(rms, 3)}"
-                         f" px > {limit:g} px)")
+        noise, rms = (self.metadata.get("sensors") or {}).get("noise_px") or 0.0, s["rms_error_last_5s_px"]
+        many = self.n_points > 1
+        if (s["duration_s"] or 0.0) >= CONVERGENCE_MIN_DURATION_S and not converged(rms, self.n_points, noise):
+            of = (" per point" if many else "") + ("" if s["judged_on"] == TRUE_IMAGE else f" of the {s['judged_on']}")
+            pp = s["rms_per_point_last_5s_px"] if many else rms
+            flags.append(f"not converged (RMS last 5 s{of} {pp if pp is None else round(pp, 3)}"
+                         f" px > {convergence_limit_px(noise):g} px)")
         return "degraded: " + ", ".join(flags) if flags else "ok"
 
     # -- files ----------------------------------------------------------------------------------
@@ -330,9 +334,8 @@ class SimulationResult:
 
         Each file is written atomically (temporary file, then rename) and both carry the same
         ``run_id``. ``compact``: float32, byte-shuffled, duplicates stored once (about 8x
-        smaller; :mod:`visadapt.runtime.storage`); default: exact float64 arrays.
-        ``decimate``: keep every k-th row in ``result.npz`` (the summary is computed from
-        every row first).
+        smaller; :mod:`visadapt.runtime.storage`); default: exact float64 arrays. ``decimate``:
+        keep every k-th row in ``result.npz`` (the summary is computed from every row first).
 
         Raises:
             OutputError: the folder cannot be created or written.

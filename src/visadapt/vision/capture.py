@@ -15,6 +15,15 @@ that runs slow, as franky-sim's does) and maps each capture time across.
 ``dropped``: the loop wants the latest image, not a queue); :meth:`VideoSource.latest`
 hands each frame over once. Detection runs in the caller's thread, in :meth:`MarkerTracker.poll`
 (about 1 ms for a 640 x 480 frame): call it between control ticks or from a thread of its own.
+
+**Half-covered markers.** With the camera's intrinsics (the detector's ``camera_matrix``, or
+the tracker's own), the tracker applies the simulation's test
+(:class:`~visadapt.vision.sensor.MarkerCamera`): a detection whose corners are not the image of
+a square (:func:`~visadapt.vision.square.square_residual` above ``square_tolerance``, by default
+:data:`~visadapt.vision.square.SQUARE_TOLERANCE_PX`) is a marker the arm half covers, decoded
+with a corner pulled along the occluding edge; the frame is delivered missing (NaN) and counted
+in ``lost`` and in ``rejected``. Without intrinsics there is no test (an uncalibrated camera's
+wrong focal length alone moves a clean marker's residual past the tolerance).
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ import numpy as np
 from ..errors import InputError
 from .detect import MarkerDetector, load_cv2
 from .sensor import diagonal_centre
+from .square import SQUARE_TOLERANCE_PX, square_residual
 
 __all__ = ["VideoSource", "MarkerTracker", "ClockMap"]
 
@@ -166,34 +176,58 @@ class MarkerTracker:
             or "corners" (four points, the detector's order; the model's features in it).
         clock: a :class:`ClockMap` (or any ``camera time -> robot time``); None: the
             capture times stay on the camera clock.
+        camera_matrix: the calibrated intrinsics K (3, 3) [px] of the square test (None: the
+            detector's, if it has them; neither: no test).
+        square_tolerance: largest :func:`~visadapt.vision.square.square_residual` [px] of a
+            delivered detection (0: no test).
+
+    Attributes:
+        lost: frames delivered missing (not found, or rejected); rejected: of them, found but
+            not the image of a square.
     """
 
     def __init__(self, source: VideoSource, detector: MarkerDetector, marker_id: int = 0, *,
-                 points: str = "centre", clock=None):
+                 points: str = "centre", clock=None, camera_matrix=None,
+                 square_tolerance: float = SQUARE_TOLERANCE_PX):
         if points not in ("centre", "corners"):
             raise InputError(f"marker points {points!r}: valid are 'centre', 'corners'")
+        tol = float(square_tolerance) if isinstance(square_tolerance, int | float) else math.nan
+        if not (math.isfinite(tol) and tol >= 0):
+            raise InputError(f"square_tolerance must be a finite number >= 0 [px] (0: no test), "
+                             f"got {square_tolerance!r}")
+        K = detector.K if camera_matrix is None else np.asarray(camera_matrix, dtype=np.float64)
+        if K is not None and (K.shape != (3, 3) or not np.isfinite(K).all()):
+            raise InputError(f"camera_matrix must be a finite 3x3 intrinsic matrix, got shape {K.shape}")
         self.source, self.detector, self.marker_id = source, detector, int(marker_id)
         self.points, self.clock = points, clock
+        self.camera_matrix, self.square_tolerance = K, tol
         self.size = 2 if points == "centre" else 8
-        self.lost = 0
+        self.lost = self.rejected = 0
+
+    def _square(self, corners) -> bool:
+        """True when ``corners`` pass the square test (or there is none to apply)."""
+        return (self.camera_matrix is None or self.square_tolerance == 0
+                or square_residual(corners, self.camera_matrix) <= self.square_tolerance)
 
     def poll(self) -> tuple[np.ndarray | None, float | None]:
         """``(x [px] or None, capture time [s])``: the newest frame since the last poll
-        (NaN where the marker was not found), or ``(None, None)``."""
+        (NaN where the marker was not found or failed the square test), or ``(None, None)``."""
         got = self.source.latest()
         if got is None:
             return None, None
         img, t_cap, _ = got
         corners = self.detector.find(img, self.marker_id)
-        if corners is None:
+        rejected = corners is not None and not self._square(corners)
+        if corners is None or rejected:
             self.lost += 1
+            self.rejected += int(rejected)
             x = np.full(self.size, np.nan)
         else:
             x = diagonal_centre(corners) if self.points == "centre" else corners.ravel()
         return x, (self.clock(t_cap) if self.clock is not None else t_cap)
 
     def wait(self, timeout: float = 5.0) -> tuple[np.ndarray, float]:
-        """The first frame with the marker in it (blocks at most ``timeout`` [s]).
+        """The first frame with the marker in it, square-tested (blocks at most ``timeout`` [s]).
 
         Raises:
             InputError: no frame with the marker within ``timeout``."""

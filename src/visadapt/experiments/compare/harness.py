@@ -8,8 +8,10 @@ simulator); only the controller differs. Metrics per run (:func:`metrics`):
   t = 0 (after it) [px];
 * final error, RMS over the last 5 s, max error [px] (``SimulationResult.summary``);
 * peak torque: max |tau_i| over joints and time [N m] (NaN for velocity commands);
-* settling time: the first instant after which |Delta x| stays below :data:`SETTLED_PX` [s];
-* success: the run ended "ok" with an RMS over the last 5 s below :data:`SETTLED_PX`;
+* settling time: the first instant after which |Delta x| / sqrt(N) (the error per feature
+  point, N points) stays below :data:`SETTLED_PX` [s];
+* success: the run ended "ok" with an RMS per feature point over the last 5 s at or below
+  :data:`SETTLED_PX` (:func:`visadapt.runtime.convergence.converged`, without noise allowance);
 * step cost: median wall time of the public ``step`` over recorded states [us].
 
 Random starts reuse :func:`visadapt.experiments.sweep.build_scenario` (start configuration solved on the
@@ -27,6 +29,7 @@ import numpy as np
 
 from ...errors import InputError
 from ...model.robot import load_robot
+from ...runtime.convergence import converged, convergence_limit_px
 from ...runtime.options import LoopOptions
 from ...sim import simulate
 from ..baselines.base import ImageModel
@@ -39,7 +42,8 @@ from ..sweep import SampleSpec, build_scenario
 from .methods import method
 from .points import pose_trajectory
 
-SETTLED_PX = 1.0
+#: the per-point mark [px] of settling and success (:mod:`visadapt.runtime.convergence`)
+SETTLED_PX = convergence_limit_px(0.0)
 CSV_COLUMNS = ("sample", "method", "seed", "task_initial_error_px", "initial_error_px",
                "final_error_px",
                "rms_error_last_5s_px", "max_error_px", "peak_torque_Nm", "settling_time_s",
@@ -193,9 +197,9 @@ def metrics(result, controller=None) -> dict:
     return {
         "initial_error_px": s["initial_error_px"], "final_error_px": s["final_error_px"],
         "rms_error_last_5s_px": rms, "max_error_px": s["max_error_px"], "peak_torque_Nm": peak,
-        "settling_time_s": (settling_time(result.t, result.error_norm) if s["status"] == "ok"
-                            else float("nan")),
-        "success": bool(s["status"] == "ok" and rms is not None and rms < SETTLED_PX),
+        "settling_time_s": (settling_time(result.t, result.error_norm / math.sqrt(result.n_points))
+                            if s["status"] == "ok" else float("nan")),
+        "success": bool(s["status"] == "ok" and converged(rms, result.n_points)),
         "min_z_hat_m": float(z_hat.min()) if z_hat.size else float("nan"),
         "status": s["status"],
     }
