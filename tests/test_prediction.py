@@ -8,17 +8,21 @@ from types import SimpleNamespace
 import numpy as np
 
 from visadapt.runtime.phases import sense
-from visadapt.runtime.prediction import Observer, Prediction
+from visadapt.runtime.prediction import BIAS_TAU, Observer, Prediction
 
 J = np.array([[30.0, 0.0], [0.0, -12.0]])
 MODEL = SimpleNamespace(J_hat=J, z_hat=np.array([2.0]))  # a step's J*^ and depths
 
 
-def _run(pred, frames):
-    out, obs, model = [], pred.initial(), None
+def _run(pred, frames, lost=()):
+    """Each instant k the latest frame (``frames[k]``, or held from before when None), as the
+    loops hand it; at the instants ``lost`` none (the camera lost it)."""
+    out, obs, model, held = [], pred.initial(), None, (None, None)
     for k, frame in enumerate(frames):
-        x, dx, obs = pred.at(obs, model, k, np.ones(2), frame, np.zeros(2),
-                             None if frame is None else k)
+        if frame is not None:
+            held = (frame, k)
+        x_f, k_c = (None, None) if k in lost else held
+        x, dx, obs = pred.at(obs, model, k, np.ones(2), x_f, np.zeros(2), k_c)
         model = MODEL
         out.append((x.copy(), dx.copy()))
     return out, obs
@@ -54,3 +58,33 @@ def test_the_sense_phase_threads_the_observer_and_hands_the_law_its_noise():
     noisy = obs._replace(noise_px=0.3)
     told = SimpleNamespace(noise_px=None, with_image_noise=lambda s: ("told", s))
     assert sense(pred, noisy, MODEL, told, 1, np.ones(2))[3] == ("told", 0.3)
+
+
+def test_a_reacquired_frame_reaches_the_law_smoothly_over_the_gap():
+    """Frames every 5 instants, 40 instants lost, then frames 30 px off the prediction: the
+    observer takes it (its estimate jumps) while the law's point moves on continuously and
+    meets the estimate after the gap's length (40 instants); the bias does not learn the
+    gap's drift and fades over the gap with BIAS_TAU; without a lost frame, no offset."""
+    pred = Prediction(1e-3, 256, compensate=True, tau=0.01, bias=True)
+    v = J @ np.ones(2) / 2.0 + 5.0  # the true image velocity: the model's misses 5 px/s
+    frames = [np.array([1.0, 2.0]) + 1e-3 * k * v if k % 5 == 0 else None for k in range(200)]
+    jump, gap = 100, 40
+    frames[jump:] = [None if f is None else f + 30.0 for f in frames[jump:]]  # (the target moved)
+    lost = set(range(jump - gap, jump))
+    _, clean = _run(pred, frames)
+    assert clean.reacquired is None and clean.lost_s == 0.0
+    _, before = _run(pred, frames[:jump - gap])  # the last instant with a frame
+    _, gapped = _run(pred, frames[:jump], lost)  # the last lost instant
+    _, at = _run(pred, frames[:jump + 1], lost)  # the re-acquisition
+    assert np.allclose(gapped.bias, before.bias * np.exp(-gap * 1e-3 / BIAS_TAU), rtol=1e-9)
+    assert np.array_equal(at.bias, gapped.bias) and at.noise_px == gapped.noise_px
+    assert np.abs(at.x - gapped.x).max() > 20.0  # the observer's estimate took the frame
+    seen, after = _run(pred, frames, lost)
+    x = np.array([p[0] for p in seen])
+    step = np.abs(np.diff(x, axis=0)).max(axis=1)  # [px per instant]
+    assert step[jump - 1] < 0.1  # the law's point: no step at the re-acquisition
+    assert step[jump:jump + gap].max() < 1.875 * 30.0 / gap + 0.1  # the quintic's peak rate
+    _, done = _run(pred, frames[:jump + gap + 1], lost)
+    assert done.reacquired is None and after.reacquired is None
+    _, over = _run(pred, frames[:jump + gap + 2], lost)
+    assert np.array_equal(x[jump + gap + 1], over.x)  # offset removed: the estimate itself

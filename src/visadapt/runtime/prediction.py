@@ -18,10 +18,26 @@ latest step's result (the model: J*^ and z_hat) and gets the next state back
 noise estimate :attr:`Observer.noise_px` is an output the loop hands the law in its state
 (:meth:`~visadapt.laws.state.ControllerState.with_image_noise`).
 
+**Re-acquisition** (with the observer, robust mode): while frames are lost the point is
+predicted from the model with adaptation paused, and the prediction drifts (the UR5 occlusion
+scenario's 3.3 s occlusion: 104 px stacked). The first frame after the gap corrects the
+observer's estimate at once (the gap makes its gain nearly 1), which stepped the point the law
+saw by that much (a 130 N m torque step in one 1 ms period). Instead the law gets the estimate
+plus an offset ``r(t) = (1 - p(t / T)) r0``: ``r0`` the prediction minus the new estimate (the
+point the law sees is continuous), removed by the quintic ``p`` (C^2,
+:func:`~visadapt.runtime.trajectories.quintic`) over ``T`` = the gap's length (at the rate it
+built up), with its rate in ``dx``. That innovation is the gap's accumulated drift, not a
+per-frame velocity error or pixel noise: the bias and noise estimates do not learn from it.
+Without frames the bias (a model error nothing confirms) fades with its memory
+:data:`BIAS_TAU`. Runs without a lost frame are unchanged.
+
 Proof status (``docs/robust.md``): with exact estimates the compensated point and velocity are
 x(t) and x-dot, and Theorem 1 holds as published; with estimation errors the substitution is
 a bounded perturbation that decays as the estimates converge. The observer replaces x by an
-estimate: outside the proof, chosen by measurement.
+estimate: outside the proof, chosen by measurement. The re-acquisition offset is the same as
+tracking the C^2 reference ``x_d(t) - r(t)``, which equals the task's after ``T``: the
+argument of robust mode's start blend (V-dot <= 0 along it; the lost frames before it, with
+adaptation paused, are outside the proof).
 """
 
 import math
@@ -29,6 +45,8 @@ from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
+
+from .trajectories import quintic
 
 __all__ = ["Frame", "Observer", "Prediction", "compensation"]
 
@@ -88,6 +106,9 @@ class Observer(NamedTuple):
         nu, c0, c1: the latest innovation [px] and the running innovation moments [px^2].
         tau: the observer time constant in force [s] (0: off; the servo loop turns it on
             when the camera proves slower than the loop).
+        lost_s: time [s] predicted without a frame since the latest one (0: none lost).
+        reacquired: ``(r0, elapsed [s], duration [s])`` of the re-acquisition offset being
+            removed (None: none; :meth:`Prediction.at`).
         model_velocity: hand the law ``dx_hat`` for the frames that arrive (a difference
             camera) instead of the camera's own velocity.
         history: the estimated image motion ``I(k)``, one row per instant in a ring of
@@ -111,6 +132,8 @@ class Observer(NamedTuple):
     tau: float = 0.0
     model_velocity: bool = True
     history: list | None = None
+    lost_s: float = 0.0
+    reacquired: tuple | None = None
 
 
 @dataclass(frozen=True)
@@ -127,7 +150,9 @@ class Prediction:
       its age (latency plus hold), and the image velocity is ``dx_hat`` (noise-free and
       current, instead of a difference of old noisy frames); with an observer
       (``tau > 0``) a new frame corrects the prediction by ``L = 1 - exp(-gap / tau)`` times
-      the difference, and (``bias``) also learns the model's image-velocity error from it.
+      the difference, and (``bias``) also learns the model's image-velocity error from it;
+    * **re-acquisition** (with an observer): the first frame after lost ones; its step is
+      handed to the law as an offset removed over the gap's length (module docstring).
 
     The model is the latest controller step's result (``model``: its ``J_hat`` and
     ``z_hat``; None before the first step); a step without J*^ (``J_hat`` None: a baseline)
@@ -215,22 +240,38 @@ class Prediction:
         if new or not observing:  # for it between frames)
             moved = frame.x if frame.k_c == k else frame.base + history[k & mask]
         bias, drift, noise = obs.bias, obs.drift, (obs.noise_px, obs.nu, obs.c0, obs.c1)
+        lost_s, reacq = obs.lost_s, obs.reacquired
         if observing:  # observer: predict, blend a new frame in
             pred = obs.x + (dt * obs.dx if inc is None else inc)
             if bias is not None:
                 pred += drift if dt == self.period else dt * bias
+            if x_frame is None:  # lost: the bias, unconfirmed, fades with its own memory
+                lost_s += dt
+                if bias is not None:
+                    bias = bias * math.exp(-dt / BIAS_TAU)
+                    drift = self.period * bias
             x = pred
-            if new:
-                x, bias, noise = self._blend(obs, pred, moved, frame.k_c, gap)
-                drift = None if bias is None else self.period * bias
+            if new and lost_s > 0.0:  # re-acquired: the frame taken, its step removed smoothly
+                x = self._blend(obs, pred, moved, frame.k_c, gap)[0]
+                reacq, lost_s = _reacquire(reacq, pred - x, lost_s), 0.0
+            else:
+                if new:
+                    x, bias, noise = self._blend(obs, pred, moved, frame.k_c, gap)
+                    drift = None if bias is None else self.period * bias
+                if reacq is not None:
+                    reacq = (reacq[0], reacq[1] + dt, reacq[2]) if reacq[1] + dt < reacq[2] else None
         else:
             x = moved
         dx_hat = _velocity(model, dq)
         dx = np.zeros_like(x) if dx_hat is None else dx_hat
         out = Observer(k, x, dx, dx_hat, frame, frame.k_c if new else obs.k_prev, bias, drift,
-                       *noise, obs.tau, obs.model_velocity, history)
+                       *noise, obs.tau, obs.model_velocity, history, lost_s, reacq)
         if model is None or (not obs.model_velocity and x_frame is not None):
             return x, frame.dx, out  # the camera's own velocity (first step, true velocity)
+        if reacq is not None:  # the law's point: the estimate plus the offset left
+            r0, t_r, T = reacq
+            p, dp, _ = quintic(t_r / T)
+            return x + (1.0 - p) * r0, dx - (dp / T) * r0, out
         return x, dx, out
 
     def _motion(self, obs: Observer, k: int, dt: float, size: int):
@@ -264,6 +305,17 @@ class Prediction:
             step = (gain / BIAS_TAU) * nu
             bias = step if bias is None else bias + step
         return pred + gain * nu, bias, _noise(obs, nu, gain)
+
+
+def _reacquire(reacq, step: np.ndarray, lost_s: float) -> tuple:
+    """The re-acquisition offset ``(r0, 0, T)`` after a frame ends ``lost_s`` [s] without
+    frames: ``r0`` the point the law saw (the prediction) minus the observer's new estimate
+    [px], plus what is left of an offset still being removed; ``T`` [s] the gap's length (the
+    offset is removed at the rate it built up), at least that offset's remaining time."""
+    if reacq is None:
+        return step, 0.0, lost_s
+    r0, t_r, T = reacq
+    return step + (1.0 - quintic(t_r / T)[0]) * r0, 0.0, max(lost_s, T - t_r)
 
 
 def _noise(obs: Observer, nu: np.ndarray, gain: float) -> tuple:
