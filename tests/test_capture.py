@@ -144,41 +144,46 @@ PULLED = (3, 5)  # frames whose bottom-right corner is pulled 7 px (an edge of t
 K_CAM = np.array([[300.0, 0.0, W / 2], [0.0, 300.0, H / 2], [0.0, 0.0, 1.0]])
 
 
-@pytest.fixture(scope="module")
-def half_covered_video(tmp_path_factory):
-    corners = [corners_at(i) for i in range(8)]
-    for i in PULLED:
-        corners[i][2] += (6.0, 4.0)
-    return write_video(str(tmp_path_factory.mktemp("cam") / "pulled.mkv"), corners)
+class FrameList:
+    """A :class:`VideoSource` stand-in handing over given frames, one per ``latest()``."""
+
+    def __init__(self, images):
+        self._frames = [(img, i / FPS, i) for i, img in enumerate(images)]
+        self.ended = False
+
+    def latest(self):
+        if not self._frames:
+            self.ended = True
+            return None
+        return self._frames.pop(0)
 
 
-def _track(path, **kw):
-    """Every frame of ``path`` through a corner tracker: ``({frame: x}, tracker)``."""
-    seen = {}
-    with VideoSource(path, clock="file", realtime=True) as src:
-        tracker = MarkerTracker(src, MarkerDetector("4x4_50"), 7, points="corners", **kw)
-        while True:
-            x, t = tracker.poll()
-            if x is not None:
-                seen[round(t * FPS)] = x
-            elif src.ended:
-                break
-    return seen, tracker
+def _track(**kw):
+    """Eight frames of the moving marker, PULLED ones with a corner off the square, through
+    a corner tracker: ``([x per frame], tracker)``."""
+    marker = Marker(centre=np.zeros(3), e_u=np.array([1.0, 0, 0]), e_v=np.array([0, 1.0, 0]),
+                    marker_id=7)
+    images = []
+    for i in range(8):
+        c = corners_at(i)
+        if i in PULLED:
+            c[2] += (6.0, 4.0)
+        images.append(render(marker, c, W, H))
+    tracker = MarkerTracker(FrameList(images), MarkerDetector("4x4_50"), 7, points="corners", **kw)
+    return [tracker.poll()[0] for _ in images], tracker
 
 
-def test_the_live_tracker_rejects_corners_that_are_not_the_image_of_a_square(half_covered_video):
+def test_the_live_tracker_rejects_corners_that_are_not_the_image_of_a_square(video):
     """With the intrinsics, a marker decoded with one corner pulled off the square (residual
     2.9 px > 0.3 px) is delivered missing and counted (lost and rejected), as in simulation;
     clean frames pass. Without intrinsics there is no test."""
-    seen, tracker = _track(half_covered_video, camera_matrix=K_CAM)
-    pulled = [i for i in seen if i in PULLED]
-    assert len(seen) >= 4 and pulled  # (the reading thread may skip a frame)
-    for i, x in seen.items():
+    seen, tracker = _track(camera_matrix=K_CAM)
+    for i, x in enumerate(seen):
         assert np.isnan(x).all() == (i in PULLED), i
-    assert tracker.rejected == tracker.lost == len(pulled)
-    seen, tracker = _track(half_covered_video)  # the detector has no K: nothing to test with
-    assert tracker.rejected == tracker.lost == 0 and all(np.isfinite(x).all() for x in seen.values())
-    with VideoSource(half_covered_video, clock="file") as src:
+    assert tracker.rejected == tracker.lost == len(PULLED)
+    seen, tracker = _track()  # the detector has no K: nothing to test with
+    assert tracker.rejected == tracker.lost == 0 and all(np.isfinite(x).all() for x in seen)
+    with VideoSource(video, clock="file") as src:
         with pytest.raises(InputError, match="square_tolerance"):
             MarkerTracker(src, MarkerDetector("4x4_50"), 7, square_tolerance=-1.0)
         with pytest.raises(InputError, match="camera_matrix"):
