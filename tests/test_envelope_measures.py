@@ -284,11 +284,11 @@ def _observer_noise(sigma, n=4000, seed=3):
     pred = Prediction(1e-3, n + 10, compensate=True, tau=0.05, bias=False)
     obs = pred.initial()
     rng, dq = np.random.default_rng(seed), np.full(6, 1.0)
-    for k in range(n):
-        frame = (20.0 * k * 1e-3 + sigma * rng.standard_normal(6)) if k % 33 == 0 else None
-        _, _, obs = pred.at(obs, step, k, dq, frame, np.zeros(6),
-                            k if frame is not None else None)
-        if frame is not None and obs.noise_px is not None:
+    for k in range(n):  # (the latest frame held between frames, as the loops hand it)
+        if new := k % 33 == 0:
+            frame, k_c = 20.0 * k * 1e-3 + sigma * rng.standard_normal(6), k
+        _, _, obs = pred.at(obs, step, k, dq, frame, np.zeros(6), k_c)
+        if new and obs.noise_px is not None:
             heard.append(obs.noise_px)
     gain = 1.0 - np.exp(-33e-3 / 0.05)
     return obs, heard, sigma * np.sqrt(gain / (2.0 - gain))

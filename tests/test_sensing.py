@@ -208,11 +208,10 @@ def _biased_observer(bias_on):
     pred = Prediction(1e-3, 4000, compensate=True, tau=0.05, bias=bias_on)
     obs, step = pred.initial(), SimpleNamespace(z_hat=np.array([1.0]), J_hat=J)
     dq, v_true = np.array([1.0, 1.0]), np.array([40.0, -20.0])
-    for k in range(3000):
-        x_true = v_true * k * 1e-3
-        frame = x_true.copy() if k % 33 == 0 else None
-        x, _, obs = pred.at(obs, step, k, dq, frame, np.zeros(2),
-                            k if frame is not None else None)
+    for k in range(3000):  # (the latest frame held between frames, as the loops hand it)
+        if k % 33 == 0:
+            frame, k_c = v_true * k * 1e-3, k
+        x, _, obs = pred.at(obs, step, k, dq, frame, np.zeros(2), k_c)
     return x - v_true * 2999e-3, obs
 
 

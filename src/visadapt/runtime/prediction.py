@@ -221,10 +221,12 @@ class Prediction:
         [rad/s]; ``k`` counts up by one from the first call;
         ``dt`` [s] since the previous instant, default the period; the first call needs a
         frame): the frame ``x_frame`` captured at ``k_c`` moved forward by the estimated
-        motion since (latency compensation), or, without a frame (lost), the last frame that
-        arrived moved forward the same way. ``gap``: a new frame's capture time minus the
-        previous one's [s] (the observer's frame interval; default from the capture
-        instants, in periods)."""
+        motion since (latency compensation), or, without a frame (``x_frame`` None: lost),
+        the last frame that arrived moved forward the same way. Between frames the loops hand
+        the latest frame again with its ``k_c`` (not new); None means the camera lost it
+        (the instants counted in ``lost_s``, the next frame a re-acquisition). ``gap``: a
+        new frame's capture time minus the previous one's [s] (the observer's frame
+        interval; default from the capture instants, in periods)."""
         dt = self.period if dt is None else dt
         mask = self.mask
         frame = obs.frame
