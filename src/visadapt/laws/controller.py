@@ -177,6 +177,8 @@ class Controller(OwnState):
             pass
         finally:
             self.strict = strict
+        if self.null_space.active:  # its kernel runs only once a joint enters its band
+            self.null_space.fill(np.empty((2, self.n)), q, np.zeros(self.n))
 
     # -- state: values ---------------------------------------------------------------------------
     def initial_state(self, estimates=None) -> ControllerState:
