@@ -138,9 +138,9 @@ def main(argv=None) -> int:
         print(f"doc_tables: unknown section {unknown[0]!r}; valid: {', '.join(SECTIONS)}", file=sys.stderr)
         return 2
     for name in names:
-        before = os.getloadavg()[0]
+        before, start = os.getloadavg()[0], time.perf_counter()
         table = SECTIONS[name][1]()
-        print(f"{name}:\n{table}", flush=True)
+        print(f"{name} ({time.perf_counter() - start:.0f} s):\n{table}", flush=True)
         if update:
             write(name, table, made(name, (before, os.getloadavg()[0])))
     return 0
