@@ -157,15 +157,15 @@ def test_solve_small_backends_agree_on_singular_and_symmetric_input():
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_null_space_damping_at_exact_rank_loss_without_regularisation(backend):
-    """The transpose law's damping D s (D = K - K J^T (J K J^T)^+ J K) with mu = 0 on a J*^ that
-    lost rank exactly (duplicated rows): finite, D >= 0 and D J^T = 0 still hold."""
+    """The transpose law's damping D s (D = K - J^T (J K^-1 J^T)^+ J) with mu = 0 on a J*^ that
+    lost rank exactly (duplicated rows): finite, D >= 0 and D K^-1 J^T = 0 still hold."""
     torque = _jit.backend("visadapt.laws.torque", backend)
     J = np.array([[1.0, 2, 0, -1, 3, 0, 1], [1.0, 2, 0, -1, 3, 0, 1],
                   [0.0, 1, 4, 2, -2, 1, 0], [2.0, 0, 1, 0, 1, -1, 2]])
     K = np.diag(np.arange(1.0, 8.0))
     D = np.column_stack([torque.null_space_damping(J, K, e, 0.0) for e in np.eye(7)])
     assert np.isfinite(D).all()
-    np.testing.assert_allclose(D @ J.T, 0.0, atol=1e-12)
+    np.testing.assert_allclose(D @ np.linalg.solve(K, J.T), 0.0, atol=1e-12)
     np.testing.assert_allclose(D, D.T, atol=1e-12)
     assert np.linalg.eigvalsh(0.5 * (D + D.T)).min() > -1e-12
 

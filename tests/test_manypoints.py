@@ -58,7 +58,7 @@ def test_least_squares_inverse_on_exactly_rank_deficient_inputs():
 
 def test_the_null_space_damping_is_rank_revealing_on_an_exactly_singular_gram_matrix():
     """A wide J*^ of deficient rank (equal rows): J K J^T is exactly singular. The
-    rank-revealing solve is the pseudo-inverse; D J^T = 0 still."""
+    rank-revealing solve is the pseudo-inverse; D K^-1 J^T = 0 still."""
     rng = np.random.default_rng(1)
     J = rng.standard_normal((4, 7))
     J[3] = J[2]
@@ -69,8 +69,8 @@ def test_the_null_space_damping_is_rank_revealing_on_an_exactly_singular_gram_ma
     x = symmetric_solve(G, b, True)
     np.testing.assert_allclose(x, np.linalg.pinv(G) @ b, rtol=1e-8, atol=1e-10)
     c = rng.standard_normal(4)
-    Ds = null_space_damping(J, K, J.T @ c, 0.0, True)
-    assert np.all(np.isfinite(Ds)) and np.abs(Ds).max() < 1e-9 * np.abs(K @ J.T @ c).max()
+    Ds = null_space_damping(J, K, np.linalg.solve(K, J.T @ c), 0.0, True)
+    assert np.all(np.isfinite(Ds)) and np.abs(Ds).max() < 1e-9 * np.abs(J.T @ c).max()
     s = rng.standard_normal(7)
     assert s @ null_space_damping(J, K, s, 0.0, True) >= -1e-9  # D >= 0
 

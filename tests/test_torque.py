@@ -1,6 +1,7 @@
-"""The transpose-Jacobian law's Gram-normalised gain (robust mode, several points): the
-bandwidth of K in every direction J*^ sees, never more, V1-dot <= 0; one point keeps eq. 35's
-scalar K1 bit for bit."""
+"""The transpose-Jacobian law's robust feedback: the Gram-normalised gain (the bandwidth of K
+in every direction J*^ sees, never more, V1-dot <= 0) and the null-space damping in J*^'s
+dynamically consistent null space (with eq. 35's feedback, at least c K in every
+direction; with the normalised gain, K)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import pytest
 
 from visadapt import load_robot
 from visadapt.experiments.scenarios.generic import arm_scenario
-from visadapt.laws.torque import feedback, normalised_transpose_feedback
+from visadapt.laws.torque import feedback, normalised_transpose_feedback, null_space_damping
 
 
 def _wide(rng, rows=8, n=7, rank=6):
@@ -53,6 +54,42 @@ def test_the_normalised_gain_is_bounded_at_rank_loss():
     assert np.array_equal(feedback(2, s, J, K, np.eye(8), 0, 0.0, True), tau)
 
 
+def _matrix(fn, n):
+    """The matrix of a map linear in s (n,): its columns at the unit vectors."""
+    return np.column_stack([fn(e) for e in np.eye(n)])
+
+
+def test_the_null_space_damping_is_k_where_the_camera_sees_nothing_and_zero_where_it_acts():
+    rng = np.random.default_rng(5)
+    J, K = _wide(rng, rows=2, n=7, rank=2)  # one point on a 7-joint arm
+    D = _matrix(lambda e: null_space_damping(J, K, e, 0.0), 7)
+    np.testing.assert_allclose(D, D.T, atol=1e-9 * np.abs(K).max())
+    w = np.linalg.eigvalsh(np.linalg.solve(np.linalg.cholesky(K), np.linalg.solve(np.linalg.cholesky(K), D).T))
+    assert w.min() > -1e-9 and w.max() < 1 + 1e-9  # 0 <= D <= K
+    np.testing.assert_allclose(D @ np.linalg.solve(K, J.T), 0.0, atol=1e-9 * np.abs(J).max())
+    kernel = np.linalg.svd(J)[2][2:].T  # J s = 0: damped exactly as K s
+    np.testing.assert_allclose(D @ kernel, K @ kernel, atol=1e-9 * np.abs(K).max())
+    # regularised (mu > 0, the damped pseudo-inverse): still D >= 0, V1-dot <= 0
+    Dmu = _matrix(lambda e: null_space_damping(J, K, e, 1e3 * np.trace(K)), 7)
+    assert np.linalg.eigvalsh(0.5 * (Dmu + Dmu.T)).min() > -1e-9 * np.abs(K).max()
+
+
+def test_with_the_scalar_gain_every_direction_is_damped_at_least_c_times_k():
+    """eq. 35's feedback plus the damping: ``J^T K1 J + D >= c K``, c = K1 lambda_min(J K^-1 J^T)
+    (at most 1): the weakest direction J*^ sees runs at c of K's bandwidth, none at 0; with the
+    Gram-normalised K1 the sum is K itself."""
+    rng = np.random.default_rng(6)
+    J, K = _wide(rng, rows=2, n=6, rank=2)
+    lam = np.linalg.eigvalsh(J @ np.linalg.solve(K, J.T))
+    K1 = np.eye(2) / lam[-1]  # sized as the tuning sizes it: the stiffest direction at K
+    C = -_matrix(lambda e: feedback(2, e, J, K, K1, 1, 0.0, False), 6)
+    L = np.linalg.cholesky(K)
+    rates = np.linalg.eigvalsh(np.linalg.solve(L, np.linalg.solve(L, 0.5 * (C + C.T)).T))
+    np.testing.assert_allclose(rates, np.sort([lam[0] / lam[-1], 1, 1, 1, 1, 1]), atol=1e-9)
+    Cn = -_matrix(lambda e: feedback(2, e, J, K, K1, 1, 0.0, True), 6)
+    np.testing.assert_allclose(Cn, K, atol=1e-9 * np.abs(K).max())
+
+
 @pytest.fixture(scope="module")
 def one_and_four():
     """The Panda with one point and with an 8 cm marker's four corners (the rigid-motion
@@ -76,11 +113,28 @@ def _torque(sc, normalised: bool):
 
 
 @pytest.mark.slow
-def test_one_point_keeps_the_scalar_gain_and_four_points_get_the_normalised_one(one_and_four):
-    one, four = one_and_four
-    assert np.array_equal(_torque(one, True), _torque(one, False))  # bit for bit
-    on, off = _torque(four, True), _torque(four, False)
-    assert np.all(np.isfinite(on)) and np.abs(on - off).max() > 1e-3 * np.abs(off).max()
+def test_one_point_and_four_points_get_the_normalised_gain(one_and_four):
+    for sc in one_and_four:
+        on, off = _torque(sc, True), _torque(sc, False)
+        assert np.all(np.isfinite(on)) and np.abs(on - off).max() > 1e-3 * np.abs(off).max()
+
+
+@pytest.mark.slow
+def test_the_z1_transpose_law_holds_a_30_hz_camera_one_frame_late():
+    """The Z1 (6 joints, 30 N m drives, a light wrist): with eq. 35's scalar K1 and the
+    null-space damping K - K J^T (J K J^T)^-1 J K, one direction of s was damped at 3 % of
+    K's bandwidth and the run hit the torque stop at 0.60 s (333 N m on joint 1); with the
+    consistent damping and the normalised gain it tracks."""
+    from visadapt.experiments.scenarios.base import run
+    from visadapt.sim.sensors import SensorModel
+
+    sc = arm_scenario(load_robot("z1", features=[[0.0, 0.0, 0.1]]), duration=2.0)
+    res = run(sc, "transpose-jacobian",
+              sensors=SensorModel(noise_px=0.5, frame_period=1 / 30, latency_frames=1))
+    assert res.status == "ok", res.status
+    limits = sc.robot.model.effortLimit
+    assert np.nanmax(np.abs(res.tau) / limits) < 1.0  # never even saturated
+    assert res.error_norm[res.t >= 1.0].max() < 8.0
 
 
 @pytest.mark.slow

@@ -271,7 +271,7 @@ class Controller(OwnState):
         if not self.uses_dynamics:
             return None
         robust = self.robust is not None and state.thresholds is not None
-        gm, normalised = self.gain_matrices, robust and self.robust.normalised_transpose and self.N > 1
+        gm, normalised = self.gain_matrices, robust and self.robust.normalised_transpose
         return dynamic_constants(self.dynamics.assembly, self.leak_sets[0], gm.K, gm.K1, gm.Gamma_d, self.torque_law,
                                  self._damp_null_space, self.leak_rate if robust else 0.0, normalised)
 

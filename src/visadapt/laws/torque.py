@@ -74,19 +74,51 @@ def symmetric_solve(A, b, rank_revealing):
 
 
 @kernel
-def null_space_damping(J, K, s, mu, rank_revealing=False):
-    """Robust mode, transpose-Jacobian law: ``D s`` with ``D = K - K J^T (J K J^T + mu I)^-1 J K``.
+def mobility_gram(J, K):
+    """``G = J K^-1 J^T`` (r, r), symmetrised: J*^'s Gram matrix in the metric of K^-1 (with
+    K = omega_k M(q0): the image-space mobility of the arm, [px^2 m^2 / (N m s)])."""
+    r = J.shape[0]
+    KiJt = np.empty((J.shape[1], r))
+    for i in range(r):
+        KiJt[:, i] = solve_small(K, np.ascontiguousarray(J[i]))
+    G = mm(J, KiJt)
+    return 0.5 * (G + G.T)
 
-    With ``mu = 0`` D is symmetric, ``D >= 0`` and ``D J^T = 0``: it damps the part of s outside
-    the row space of J*^ and keeps ``dV1/dt = -s^T (J^T K1 J + D) s <= 0``. ``mu > 0`` (while
-    the pseudo-inverse is damped, ``mu = lambda^2 tr(K)/n``) keeps the solve regular at rank
-    loss; then ``D = (K^-1 + J^T J / mu)^-1`` (Woodbury), still ``>= 0``: V1-dot stays <= 0."""
-    Ks = mv(K, s)
-    KJt = mm(K, J.T)
-    JKJt = mm(J, KJt)
-    for i in range(JKJt.shape[0]):
-        JKJt[i, i] += mu
-    return Ks - mv(KJt, symmetric_solve(JKJt, mv(J, Ks), rank_revealing))  # D s
+
+@kernel
+def gram_term(J, G, s, shift, rank_revealing):
+    """``J^T (G + shift I)^-1 J s`` [N m] for ``G = J K^-1 J^T`` (:func:`mobility_gram`),
+    ``shift >= 0`` in G's units (:func:`symmetric_solve`; ``rank_revealing``: by eigenvalues)."""
+    A = G.copy()
+    for i in range(A.shape[0]):
+        A[i, i] += shift
+    return vm(symmetric_solve(A, mv(J, s), rank_revealing), J)
+
+
+@kernel
+def consistent_damping(J, K, G, s, mu, rank_revealing):
+    """:func:`null_space_damping` ``D s`` from G = :func:`mobility_gram` ``(J, K)``."""
+    k_mean = np.trace(K) / K.shape[0]
+    return mv(K, s) - gram_term(J, G, s, mu / (k_mean * k_mean), rank_revealing)
+
+
+@kernel
+def null_space_damping(J, K, s, mu, rank_revealing=False):
+    """Robust mode, transpose-Jacobian law: ``D s`` with ``D = K - J^T (J K^-1 J^T + mu' I)^-1 J``,
+    K restricted to the dynamically consistent null space of J*^ (Khatib's, with the
+    gain K = omega_k M(q0) in place of the inertia M).
+
+    With ``mu = 0``: ``D = K^1/2 (I - P) K^1/2`` (P the orthogonal projector onto the row space
+    of ``J K^-1/2``), so D is symmetric, ``0 <= D <= K``, ``D s = K s`` for every s with
+    ``J s = 0`` (the motions the camera does not see are damped as the inverse-Jacobian law's
+    ``K s`` damps them) and ``D K^-1 J^T = 0`` (the motions an image-space torque ``J^T f``
+    produces are left to eq. 35's feedback). Then ``J^T K1 J + D >= c K``,
+    ``c = min(1, lambda_min(K1^1/2 J K^-1 J^T K1^1/2)) > 0`` while J*^ has full row rank, so
+    ``dV1/dt <= -c s^T K s``; with the Gram-normalised K1 (:func:`normalised_transpose_feedback`)
+    the sum is K (c = 1). ``mu > 0`` (while the pseudo-inverse is damped, ``mu = lambda^2
+    tr(K)/n`` in the units of ``J K J^T``; here ``mu' = mu / (tr(K)/n)^2``, in G's) keeps the
+    solve regular at rank loss and only lowers the subtracted term: D stays ``>= 0``."""
+    return consistent_damping(J, K, mobility_gram(J, K), s, mu, rank_revealing)  # D s
 
 
 @kernel
@@ -114,13 +146,7 @@ def normalised_transpose_feedback(J, K, s):
     direction is fed back at least as strongly, so ``dV1/dt <= 0`` and Theorem 1's argument
     stand as for that constant K1.
     """
-    r = J.shape[0]
-    KiJt = np.empty((J.shape[1], r))
-    for i in range(r):
-        KiJt[:, i] = solve_small(K, np.ascontiguousarray(J[i]))
-    G = mm(J, KiJt)
-    G = 0.5 * (G + G.T)
-    return -vm(symmetric_solve(G, mv(J, s), True), J)
+    return -gram_term(J, mobility_gram(J, K), s, 0.0, True)
 
 
 @kernel
@@ -131,12 +157,14 @@ def feedback(torque_law, s, J, K, K1, damp_null_space, mu, normalised):
     asked and n > 2N (``damp_null_space`` = :data:`NULL_SPACE_RANK_REVEALING`: by eigenvalues)."""
     if torque_law == INVERSE_JACOBIAN:
         return -mv(K, s)  # eq. 28
+    damp = damp_null_space != 0 and J.shape[1] > J.shape[0]
+    G = mobility_gram(J, K) if normalised or damp else np.zeros((0, 0))
     if normalised:
-        tau = normalised_transpose_feedback(J, K, s)
+        tau = -gram_term(J, G, s, 0.0, True)  # normalised_transpose_feedback
     else:
         tau = -vm(mv(K1, mv(J, s)), J)  # eq. 35: -J*^T K1 J*^ s
-    if damp_null_space and J.shape[1] > J.shape[0]:
-        tau -= null_space_damping(J, K, s, mu, damp_null_space == NULL_SPACE_RANK_REVEALING)
+    if damp:
+        tau -= consistent_damping(J, K, G, s, mu, damp_null_space == NULL_SPACE_RANK_REVEALING)
     return tau
 
 

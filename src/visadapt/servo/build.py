@@ -184,7 +184,7 @@ class LawSetup:
                                          self.a_z_hat, self.a_zperp_hat, v_typ,
                                          control_period=control_period, return_norms=True,
                                          task_joint_speed=task_joint_speed(target))
-            normalised = robust and robot.n_features > 1 and (rb is None or rb.normalised_transpose)
+            normalised = robust and (rb is None or rb.normalised_transpose)
             gains = per_law_gains(scaled, normalised).get(kind, scaled)
             if rb is None:
                 rb = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1],

@@ -153,7 +153,7 @@ def arm_scenario(
     if robust is None:
         robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1],
                             least_squares=needs_least_squares(robot))
-    normalised = mode == "robust" and robust.normalised_transpose and robot.n_features > 1
+    normalised = mode == "robust" and robust.normalised_transpose
     by_law, gains = ({} if gains is not None else per_law_gains(scaled, normalised)), gains or scaled
     return Scenario(
         name=robot.name, robot=robot, camera=camera, image=image, dynamics=dynamics,

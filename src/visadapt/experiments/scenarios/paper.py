@@ -77,7 +77,7 @@ def paper_scenario(q0=None, duration: float = 30.0, mode: str = "paper",
         gains, norms = scaled_gains(robot, image, dyn, q0, x0, a_z_hat0, a_zperp_hat0, v_typ,
                                     alpha=10.0, control_period=0.005, return_norms=True)
         robust = Robustness(y_ref_z=norms[0], y_ref_perp=norms[1])
-        by_law = per_law_gains(gains)
+        by_law = per_law_gains(gains, robust.normalised_transpose)
         trajectory = Blend(x0, trajectory, duration=blend_time(x0, trajectory, v_typ))
     return Scenario(
         name="paper_3dof",
