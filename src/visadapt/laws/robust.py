@@ -16,7 +16,7 @@ which step of Theorem 1's argument the measure keeps or leaves):
 * normalised gradient (``y_ref_z``, ``y_ref_perp``): leaves the V2 cross-term cancellation
   (up to the factor);
 * null-space damping (``null_space_damping``): keeps V1-dot <= 0;
-* Gram-normalised transpose gain (``normalised_transpose``, several points): keeps V1-dot <= 0
+* Gram-normalised transpose gain (``normalised_transpose``): keeps V1-dot <= 0
   and the transpose law's lower bound on K1;
 * switching-sigma leakage (``leakage``): keeps V-dot <= 0 (zero inside the set the truth lies
   in, :mod:`visadapt.adaptation.leakage`);
@@ -78,13 +78,14 @@ class Robustness:
         dead_zone: image-error norm below which adaptation stops [px] (0: off).
         y_ref_z, y_ref_perp: reference norms |Y_z*|_F, |Y_perp|_F of the normalised gradient
             (None: off); :func:`visadapt.laws.tuning.scaled_gains` reports them.
-        null_space_damping: transpose-Jacobian law only: add -D s, D = K - K J^T (J K J^T)^-1
-            J K (n > 2N), which keeps the V1 argument (see TransposeJacobianController).
-        normalised_transpose: transpose-Jacobian law on several points (N > 1): eq. 35's K1
-            from J*^'s Gram matrix, ``(J*^ K^-1 J*^T)^+`` at every step, the bandwidth
-            omega_k in every direction J*^ sees
-            (:func:`visadapt.laws.torque.normalised_transpose_feedback`); one point keeps the
-            scalar K1.
+        null_space_damping: transpose-Jacobian law only: add -D s, D = K - J^T (J K^-1 J^T)^-1
+            J (n > 2N): K on the dynamically consistent null space of J*^, which keeps the V1
+            argument (:func:`visadapt.laws.torque.null_space_damping`).
+        normalised_transpose: transpose-Jacobian law: eq. 35's K1 from J*^'s Gram matrix,
+            ``(J*^ K^-1 J*^T)^+`` at every step, the bandwidth omega_k in every direction
+            J*^ sees (:func:`visadapt.laws.torque.normalised_transpose_feedback`); False:
+            the scalar K1 of the scaled gains (and the Gamma_d share,
+            :func:`visadapt.laws.tuning.per_law_gains`).
         least_squares: the damped least-squares reference ``dq_r = J*^T (J*^ J*^T +
             lambda^2 I)^-1 z_hat dx_r`` (:func:`least_squares_gram`) instead of eq. 22, for 2N
             above the rank of J*^ (outside Theorem 1, which assumes full row rank; the damping

@@ -49,7 +49,7 @@ def dynamic_constants(assembly, leak_set, K, K1, Gamma_d, torque_law: int, damp_
     return (split, coordinates, kept, *pack(T, pi0, leak_set, K, K1, Gamma_d), options)
 
 
-#: eigenvalues of ``J K J^T`` below this fraction of the largest count as zero
+#: eigenvalues of ``J K^-1 J^T`` below this fraction of the largest count as zero
 #: (:func:`null_space_damping` with ``rank_revealing``)
 GRAM_RCOND = 1e-9
 
@@ -123,7 +123,7 @@ def null_space_damping(J, K, s, mu, rank_revealing=False):
 
 @kernel
 def normalised_transpose_feedback(J, K, s):
-    """Robust mode, transpose-Jacobian law on several points: eq. 35's feedback
+    """Robust mode, transpose-Jacobian law: eq. 35's feedback
     ``-J*^T K1 J*^ s`` [N m] with the gain ``K1 = (J*^ K^-1 J*^T)^+`` (2N, 2N), the
     pseudo-inverse by eigenvalues (:func:`symmetric_solve`), at the current J*^.
 
@@ -131,7 +131,8 @@ def normalised_transpose_feedback(J, K, s):
     the bandwidth omega_k, :func:`~visadapt.laws.tuning.scaled_gains`) leaves the others at
     ``omega_k lambda_i / lambda_max`` of ``J M^-1 J^T``: the four corners of a marker move
     together far more than relative to each other (Panda, 8 cm marker: rates 100, 8.7, 0.64,
-    0.015, 0.004, 0.001 /s), so the marker's rotation and scale were hardly fed back. With
+    0.015, 0.004, 0.001 /s), so the marker's rotation and scale were hardly fed back; one
+    point's two directions differ by lambda_max / lambda_min, 21 on the Z1 at its start. With
     this K1 and K = omega_k M(q0), ``J^T K1 J = K^1/2 P K^1/2`` (P the orthogonal projector
     onto the row space of ``J K^-1/2``): the bandwidth omega_k in every direction J*^ sees,
     as the inverse-Jacobian law's ``K s`` has, and never more (``J^T K1 J <= K`` for any J*^,

@@ -28,8 +28,9 @@ from .robust import least_squares_inverse
 #: The transpose-Jacobian law's share of the scaled dynamic adaptation gain. Its adaptation
 #: regressors use the measured dq (eqs. 37-38) and its feedback is weaker off the image
 #: directions; with the full Gamma_d, random 37-47 px starts on the paper arm blew up within
-#: 2 s (a third of it: converged, measured in sweeps). Not with the Gram-normalised gain of
-#: several points (:func:`per_law_gains`).
+#: 2 s (a third of it: converged, measured in sweeps). Only with eq. 35's scalar K1
+#: (``Robustness(normalised_transpose=False)``); robust mode's Gram-normalised gain gets the
+#: full Gamma_d (:func:`per_law_gains`).
 TRANSPOSE_GAMMA_D_SHARE = 0.3
 
 
@@ -69,9 +70,10 @@ def per_law_gains(gains: Gains, normalised_transpose: bool = False) -> dict:
     """Per-controller overrides of scaled gains (see :data:`TRANSPOSE_GAMMA_D_SHARE`).
 
     ``normalised_transpose``: the transpose law runs with the Gram-normalised K1 (robust mode,
-    several points, :func:`~visadapt.laws.torque.normalised_transpose_feedback`): its feedback
-    then has the bandwidth omega_k of K in every direction J*^ sees and the null-space damping
-    K's outside them, the inverse-Jacobian law's sliding loop, for which Gamma_d is sized; so it
+    :func:`~visadapt.laws.torque.normalised_transpose_feedback`): its feedback then has the
+    bandwidth omega_k of K in every direction J*^ sees and the null-space damping K's on the
+    dynamically consistent null space (:func:`~visadapt.laws.torque.null_space_damping`):
+    together K, the inverse-Jacobian law's sliding loop, for which Gamma_d is sized; so it
     gets the full Gamma_d, no override (Panda, marker corners, true image at 30 Hz, one frame
     late: RMS last 5 s 1.45 px with the share, 0.98 px without, ``docs/vision.md``)."""
     if normalised_transpose:
