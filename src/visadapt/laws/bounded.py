@@ -16,6 +16,7 @@ import numpy as np
 
 from .._numerics.jit import backend as kernels
 from ..adaptation.consistency import projector
+from ..adaptation.inertial_set import tolerance_radius
 from ..adaptation.leakage import leak_set
 from ..adaptation.parameter_sets import KinematicBox
 from ..errors import InvalidGain, InvalidParameterization
@@ -65,6 +66,22 @@ def dynamic_bounds(dynamics) -> np.ndarray | None:
     return np.abs(Tp) @ (full + np.abs(dynamics.pi0))
 
 
+def dynamic_box(dynamics, a0: np.ndarray, rb) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(lower, upper)``: the box ``inertial_tolerance`` x the URDF's body scales about the
+    initial dynamic estimate ``a0`` (:mod:`visadapt.adaptation.inertial_set`), within the
+    physical bounds (:func:`dynamic_bounds`); None: tolerance 0 or not mappable."""
+    rho = float(getattr(rb, "inertial_tolerance", 0.0))
+    r = tolerance_radius(dynamics, rho) if rho > 0 else None
+    if r is None:
+        return None
+    a0 = np.asarray(a0, dtype=float)
+    lo, hi = a0 - r, a0 + r
+    b = dynamic_bounds(dynamics)
+    if b is not None:
+        lo, hi = np.maximum(lo, -b), np.minimum(hi, b)
+    return np.ascontiguousarray(np.minimum(lo, a0)), np.ascontiguousarray(np.maximum(hi, a0))
+
+
 def bounds(ctrl, parameter_set) -> Bounds:
     """The :class:`Bounds` of controller ``ctrl`` (its robust options, gains, initial
     estimates and dynamics) with the declared ``parameter_set`` (a :class:`KinematicBox` or
@@ -94,22 +111,29 @@ def bounds(ctrl, parameter_set) -> Bounds:
         _diagonal(gm.Gamma_z, "Gamma_z")
         _diagonal(gm.Gamma_perp, "Gamma_perp")
         sets[1], sets[2] = leak_set(box.lo_z, box.hi_z), leak_set(box.lo_perp, box.hi_perp)
+    d_box = dynamic_box(ctrl.dynamics, a0[ctrl._sl_d], rb) if ctrl.uses_dynamics else None
     b = dynamic_bounds(ctrl.dynamics) if (ctrl.uses_dynamics and rb.leakage) else None
-    if b is not None:
+    if d_box is not None or b is not None:
         _diagonal(gm.Gamma_d, "Gamma_d")
-        sets[0] = leak_set(-b, b)
+    if rb.leakage and (d_box is not None or b is not None):
+        sets[0] = leak_set(*d_box) if d_box is not None else leak_set(-b, b)
     project = dyn
-    if box is not None:
+    if box is not None or d_box is not None:
         clip = kernels("visadapt.adaptation.parameter_sets", ctrl.backend).clip_box
-        lo, hi, part = box.lower, box.upper, ctrl._sl_kin
+        part, part_d = ctrl._sl_kin, ctrl._sl_d
+        lo, hi = (box.lower, box.upper) if box is not None else (None, None)
 
         def project(estimates: np.ndarray) -> None:
+            if d_box is not None:
+                clip(estimates[part_d], d_box[0], d_box[1])
             if dyn is not None:
                 dyn(estimates)
-            clip(estimates[part], lo, hi)
+            if box is not None:
+                clip(estimates[part], lo, hi)
 
         project.set = getattr(dyn, "set", None)
         project.box = box
+        project.dynamic_box = d_box
     return Bounds(box, float(gm.alpha) if rb.leakage else 0.0, tuple(sets), project)
 
 

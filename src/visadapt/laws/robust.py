@@ -99,6 +99,10 @@ class Robustness:
         limit_band: fraction of each joint's range, inside each URDF limit, where the
             joint-limit term acts (0: off), in [0, 0.5); its rate is the image gain alpha
             (:mod:`visadapt.laws.joint_limits`).
+        inertial_tolerance: the true inertial parameters are within this fraction of each
+            body's URDF scale (mass, mass x radius, mass x radius^2) of the initial dynamic
+            estimate; the switching leakage's dynamic set is that box within the physical
+            bounds (:mod:`visadapt.adaptation.inertial_set`; 0: the physical bounds alone).
     """
 
     ramp_tau: float = 2.0
@@ -121,12 +125,14 @@ class Robustness:
     ls_damping: float = 1e-3
     noise_bias: bool = False
     limit_band: float = 0.1
+    inertial_tolerance: float = 1.0
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "dead_zone",
-                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping", "limit_band") + optional:
+                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping", "limit_band",
+                     "inertial_tolerance") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue

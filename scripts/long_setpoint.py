@@ -1,0 +1,111 @@
+"""A long held set-point under camera noise: does each estimate stay put?
+
+The scenario of ``docs/robust.md`` ("Reproducing the numbers", ``held_setpoint``) on any arm:
+the arm's default scenario (robust mode, the CLI's wrong estimates), the image point held
+20 px from where it starts, a 30 Hz camera one frame late with 0.5 px noise. For each law it
+prints the RMS image error over every 60 s window, the relative move of each estimate block
+between half the run and its end, ``|a(T) - a(T/2)| / |a(T/2)|`` for a_z, a_z_perp and a_d,
+the smallest sigma_min(J*^) and the status.
+
+    python scripts/long_setpoint.py --robot panda --duration 600
+    python scripts/long_setpoint.py --robot ur5 --law kinematic --duration 300 --robust KEY=VALUE
+
+``--robust KEY=VALUE`` (repeatable) overrides a field of the scenario's
+:class:`visadapt.laws.Robustness` (a number, or true/false), for the "without" rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from visadapt.experiments.scenarios.base import run
+from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.model.robot import load_robot
+from visadapt.runtime.trajectories import Constant
+from visadapt.sim.sensors import SensorModel
+
+LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
+WINDOW = 60.0  # [s]
+
+
+def held_setpoint(robot: str, law: str, duration: float, offset_px: float = 20.0, **robust):
+    """``law`` on ``robot`` holding the image point ``offset_px`` [px] from its start image for
+    ``duration`` [s] at 30 Hz, one frame late, 0.5 px noise; ``robust`` overrides fields of the
+    scenario's Robustness. The :class:`~visadapt.sim.SimulationResult`."""
+    arm = load_robot(robot)
+    sc = arm_scenario(arm, duration=duration)
+    x0 = sc.camera.project(arm.feature_positions(sc.q0), check=False).ravel()
+    target = x0 + np.tile([offset_px, 0.0], x0.size // 2)
+    sc = arm_scenario(arm, duration=duration, trajectory=Constant(target))
+    sc = sc.with_(robust=replace(sc.robust, **robust))
+    sensors = SensorModel(noise_px=0.5, frame_period=1 / 30, latency_frames=1)
+    return run(sc, law, sensors=sensors)
+
+
+def moved(a: np.ndarray, t: np.ndarray, t0: float) -> float:
+    """``|a(end) - a(t0)| / |a(t0)|`` of an estimate block (T, m); NaN if empty or not reached."""
+    if a.size == 0 or a.shape[1] == 0 or t[-1] < t0:
+        return float("nan")
+    k = int(np.searchsorted(t, t0))
+    ref = float(np.linalg.norm(a[k]))
+    return float(np.linalg.norm(a[-1] - a[k])) / ref if ref > 0 else float("nan")
+
+
+def window_rms(res, window: float = WINDOW) -> list[float]:
+    """RMS of the per-point image error [px] over each ``window`` [s] of the run."""
+    e = res.error_norm / np.sqrt(max(res.x.shape[1] // 2, 1))
+    out = []
+    for lo in np.arange(0.0, res.t[-1] - 1e-9, window):
+        sel = (res.t >= lo) & (res.t < lo + window)
+        if np.any(sel):
+            out.append(float(np.sqrt(np.mean(e[sel] ** 2))))
+    return out
+
+
+def row(robot: str, law: str, res, wall: float) -> str:
+    """One markdown table row."""
+    t_half = 0.5 * float(res.metadata.get("duration", res.t[-1]) or res.t[-1])
+    rms = " / ".join(f"{v:.2f}" for v in window_rms(res))
+    moves = [moved(getattr(res, name), res.t, t_half) for name in ("a_z_hat", "a_zperp_hat", "a_d_hat")]
+    mv = " | ".join("-" if np.isnan(m) else f"{100 * m:.2f} %" for m in moves)
+    return (f"| {robot} | {law} | {rms} | {mv} | {np.nanmin(res.sigma_min):.3g} | "
+            f"{res.summary()['status']} | {wall:.0f} s |")
+
+
+def _value(text: str):
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    return float(text)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--robot", default="panda")
+    p.add_argument("--law", choices=LAWS + ("all",), default="all")
+    p.add_argument("--duration", type=float, default=600.0, help="[s]")
+    p.add_argument("--robust", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--header", action="store_true", help="print the table header first")
+    args = p.parse_args(argv)
+    overrides = {}
+    for item in args.robust:
+        key, _, value = item.partition("=")
+        overrides[key] = _value(value)
+    if args.header:
+        print(f"| arm | law | RMS per {WINDOW:.0f} s [px] | move a_z (T/2 -> T) | a_z_perp | a_d | "
+              "min sigma_min(J*^) | status | wall |")
+        print("|---|---|---|---|---|---|---|---|---|")
+    for law in LAWS if args.law == "all" else (args.law,):
+        start = time.perf_counter()
+        res = held_setpoint(args.robot, law, args.duration, **overrides)
+        print(row(args.robot, law, res, time.perf_counter() - start), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
