@@ -13,7 +13,8 @@ i has mass ``m_i`` and its mass lies at the root-mean-square distance
 in :data:`~visadapt.regressors.inertial.PARAMETER_NAMES` order, and every one of its ten
 parameters is at most its scale in size (``|m c_a| <= m |c| <= m r``; the inertia about the
 origin ``I_o`` is positive semi-definite with ``tr I_o = 2 m r^2``, so ``|I_ab| <= tr I_o``;
-a physical body has ``|I_ab| <= tr I_o / 2``, a planar model such as the paper's need not). The declared tolerance rho (``Robustness.inertial_tolerance``) says the true
+a physical body has ``|I_ab| <= tr I_o / 2``, a planar model such as the paper's need not).
+The declared tolerance rho (``Robustness.inertial_tolerance``) says the true
 parameters are within ``rho s_i`` of the initial estimate's, coordinate by coordinate:
 ``|pi_j - pi0_j| <= rho s_j``. A seeded +-30 % perturbation of every mass and inertia is
 inside at rho = 0.3; an initial estimate of half the parameters (the scenarios' default
