@@ -119,7 +119,7 @@ class Robustness:
     null_space_damping: bool = True
     normalised_transpose: bool = True
     damping_cond: float = 30.0
-    noise_dead_zone: float = 1.5
+    noise_dead_zone: float = 2.5
     least_squares: bool = False
     ls_rcond: float = 1e-6
     ls_damping: float = 1e-3
