@@ -68,8 +68,9 @@ def window_rms(res, window: float = WINDOW) -> list[float]:
 
 
 def row(robot: str, law: str, res, wall: float) -> str:
-    """One markdown table row."""
-    t_half = 0.5 * float(res.metadata.get("duration", res.t[-1]) or res.t[-1])
+    """One markdown table row (a run that ended early: its moves over the second half of the
+    time it lasted)."""
+    t_half = 0.5 * float(res.t[-1])
     rms = " / ".join(f"{v:.2f}" for v in window_rms(res))
     moves = [moved(getattr(res, name), res.t, t_half) for name in ("a_z_hat", "a_zperp_hat", "a_d_hat")]
     mv = " | ".join("-" if np.isnan(m) else f"{100 * m:.2f} %" for m in moves)
