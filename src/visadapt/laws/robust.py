@@ -20,6 +20,9 @@ which step of Theorem 1's argument the measure keeps or leaves):
   and the transpose law's lower bound on K1;
 * switching-sigma leakage (``leakage``): keeps V-dot <= 0 (zero inside the set the truth lies
   in, :mod:`visadapt.adaptation.leakage`);
+* dynamic estimates' box (``inertial_tolerance``): projected onto the URDF's body scales about
+  the initial estimate (:mod:`visadapt.adaptation.inertial_set`): keeps V1-dot <= 0 while the
+  truth is in it (the projection theorem);
 * dead zone (``dead_zone``): a residual set, not 0;
 * least-squares reference (``least_squares``, for 2N above the rank of J*^): outside
   Theorem 1 (which assumes full row rank);
@@ -73,8 +76,8 @@ class Robustness:
         guard_rel: see guard_sigma.
         leakage: switching-sigma leakage, coordinate by coordinate, zero inside the set the
             truth lies in (:mod:`visadapt.adaptation.leakage`: the declared parameter box for
-            a_z, a_z_perp, the physical bounds for a_d; no set, no leakage), sigma0 = the
-            image gain alpha [1/s] beyond twice the set.
+            a_z, a_z_perp, for a_d the ``inertial_tolerance`` box within the physical bounds;
+            no set, no leakage), sigma0 = the image gain alpha [1/s] beyond twice the set.
         dead_zone: image-error norm below which adaptation stops [px] (0: off).
         y_ref_z, y_ref_perp: reference norms |Y_z*|_F, |Y_perp|_F of the normalised gradient
             (None: off); :func:`visadapt.laws.tuning.scaled_gains` reports them.
@@ -100,9 +103,11 @@ class Robustness:
             joint-limit term acts (0: off), in [0, 0.5); its rate is the image gain alpha
             (:mod:`visadapt.laws.joint_limits`).
         inertial_tolerance: the true inertial parameters are within this fraction of each
-            body's URDF scale (mass, mass x radius, mass x radius^2) of the initial dynamic
-            estimate; the switching leakage's dynamic set is that box within the physical
-            bounds (:mod:`visadapt.adaptation.inertial_set`; 0: the physical bounds alone).
+            body's URDF scale (mass, mass x radius, 2 x mass x radius^2) of the initial dynamic
+            estimate; the dynamic estimates are projected onto that box within the physical
+            bounds after each Euler step, and it is the switching leakage's dynamic set
+            (:mod:`visadapt.adaptation.inertial_set`; base and full coordinates; 0: off, the
+            physical bounds alone).
     """
 
     ramp_tau: float = 2.0
