@@ -71,3 +71,12 @@ def test_noise_drives_the_dynamic_estimates_out_without_the_box_not_with_it(pand
     outside = np.any((free.a_d_hat < lo - 1e-12) | (free.a_d_hat > hi + 1e-12), axis=1)
     assert outside.mean() > 0.3
     assert np.linalg.norm(free.a_d_hat[-1]) > 5 * np.linalg.norm(sc.a_d)
+
+
+def test_the_tolerance_is_validated():
+    from visadapt.errors import InvalidGain
+    from visadapt.laws.robust import Robustness
+
+    for bad in (-0.1, float("nan"), "wide"):
+        with pytest.raises(InvalidGain, match="inertial_tolerance"):
+            Robustness(inertial_tolerance=bad)
