@@ -10,6 +10,8 @@ Each changes the estimates' rates ``da/dt`` only, never the reference or the fee
 * :func:`dead_zone_factor`: the kinematic laws' adaptation stops while ``|Delta x|`` is
   inside the zone. The classic dead-zone argument: outside it V decreases; inside, the
   estimates stay bounded and the error converges to a residual set of the zone's size.
+  :func:`at_rest` says when the wider zone of a held set-point applies (the reference at rest:
+  the regressor's only excitation is then the error itself).
 
 Leakage (switching-sigma, zero inside the parameter set's radius) is :mod:`.leakage`.
 
@@ -49,6 +51,18 @@ def dead_zone_factor(error_norm: float, width: float) -> float:
         return 1.0
     u = min(max(error_norm / width - 1.0, 0.0), 1.0)
     return u * u * (3.0 - 2.0 * u)
+
+
+@kernel
+def at_rest(dx_d: np.ndarray, ddx_d: np.ndarray) -> bool:
+    """Whether the desired image is at rest: every entry of ``dx_d`` [px/s] and ``ddx_d``
+    [px/s^2] exactly 0 (a held set-point, after its blend). Then ``dx_r = -alpha Delta x``
+    and the kinematic regressors carry no excitation of their own: inside the noise band the
+    adaptation could only learn the noise (``docs/robust.md``, "Noise dead zone")."""
+    for i in range(dx_d.shape[0]):
+        if dx_d[i] != 0.0 or ddx_d[i] != 0.0:
+            return False
+    return True
 
 
 @kernel

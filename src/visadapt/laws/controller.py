@@ -226,16 +226,16 @@ class Controller(OwnState):
         return state._replace(t0=float(t), started=True, thresholds=thresholds,
                               rank_loss=rank_loss, noise_px=None, project=self._project)
 
-    def dead_zone(self, state: ControllerState) -> float:
-        """The kinematic adaptation's dead zone [px] in ``state``: ``dead_zone``, widened to
-        ``noise_dead_zone x sqrt(2N) x noise_px`` (the observer's noise estimate; robust.py;
-        0 in paper mode)."""
+    def dead_zone(self, state: ControllerState, at_rest: bool = False) -> float:
+        """The kinematic adaptation's dead zone [px] in ``state`` (``at_rest``: a held set-point's):
+        ``dead_zone``, widened to :meth:`Robustness.noise_zone_factor` x sqrt(2N) x noise_px."""
         rb = self.robust
         if rb is None or state.thresholds is None:
             return 0.0
         width = float(rb.dead_zone)
-        if rb.noise_dead_zone > 0 and state.noise_px is not None:  # always (noise_bias.py)
-            width = max(width, rb.noise_dead_zone * math.sqrt(2 * self.N) * state.noise_px)
+        factor = rb.noise_zone_factor(at_rest)
+        if factor > 0 and state.noise_px is not None:  # always (noise_bias.py)
+            width = max(width, factor * math.sqrt(2 * self.N) * state.noise_px)
         return width
 
     def _options(self, state: ControllerState):

@@ -30,7 +30,7 @@ import numpy as np
 from .._numerics.absent import is_absent
 from .._numerics.jit import compiled_as, kernel
 from .._numerics.linalg import mv, unpack1, unpack2, unpack3
-from ..adaptation.modifications import gain_ramp
+from ..adaptation.modifications import at_rest, gain_ramp
 from ..regressors.kinematic import feature_kinematics
 from ..regressors.slotine_li import polarised_velocities
 from .estimate_rates import robust_kinematic_rates
@@ -70,6 +70,7 @@ from .stage_records import (
     RAMP_EPS,
     RAMP_TAU,
     RATES,
+    REST_DEAD_ZONE,
     ROBUST,
     SERVO_LEAD,
     SPLIT_GRAVITY,
@@ -140,9 +141,10 @@ def kinematic_stage(Kr, R_ee, optional, estimates, q, dq, x, dx, x_d, dx_d, ddx_
     posture = options[WITH_POSTURE] != 0.0
     if options[ROBUST] != 0.0:
         leak = (unpack2(consts, table, LEAK_Z), unpack2(consts, table, LEAK_PERP), options[LEAK_RATE])
+        zone = options[REST_DEAD_ZONE] if at_rest(dx_d, ddx_d) else options[DEAD_ZONE]
         da_z, da_perp = robust_kinematic_rates(
             (da_z, da_perp), (Y_star, Y_perp), error, gain_ramp(t, options[RAMP_TAU], options[RAMP_EPS]),
-            (a_z, a_perp), leak, (options[Y_REF_Z], options[Y_REF_PERP], options[DEAD_ZONE], options[GUARD_SIGMA],
+            (a_z, a_perp), leak, (options[Y_REF_Z], options[Y_REF_PERP], zone, options[GUARD_SIGMA],
                                   options[DAMPING_SIGMA]), (sigma, u_lam, v_lam), (JA_, Ez, bz_row, Ep, mid))
     J_out[:] = J
     unpack1(out, table, DQ_R)[:] = dq_r

@@ -10,7 +10,8 @@ which step of Theorem 1's argument the measure keeps or leaves):
 * damped pseudo-inverse (``damping_sigma``, ``damping_rel``, ``damping_max``): leaves
   V2-dot <= 0 (eq. 27 gains a bounded term) while active; eq. 23 stays exact;
 * condition-number bound (``damping_cond``): as the damping, while active;
-* noise dead zone (``noise_dead_zone``): the classic dead-zone argument (a residual set);
+* noise dead zone (``noise_dead_zone``, ``rest_dead_zone`` at a held set-point): the classic
+  dead-zone argument (a residual set);
 * rank guard (``guard_sigma``, ``guard_rel``): leaves the V2 cross-term cancellation while
   active;
 * normalised gradient (``y_ref_z``, ``y_ref_perp``): leaves the V2 cross-term cancellation
@@ -71,6 +72,11 @@ class Robustness:
         noise_dead_zone: the kinematic adaptation's dead zone is at least this multiple of
             the noise norm (sqrt(2N) sigma) of the image point the law steps on, as the image
             observer estimates it, for any J*^ (0: off).
+        rest_dead_zone: the same multiple while the reference rests (``dx_d = ddx_d = 0``, a
+            held set-point), when it is larger: the regressors' only excitation is then the
+            error, and the zone keeps the share of the noise bias it passes at 0.05 % on one
+            point instead of 6.5 % (``docs/robust.md``, "Noise dead zone"; 0: as
+            ``noise_dead_zone``; ``noise_dead_zone`` 0 turns both off).
         damping_max: lambda at sigma = 0, as a fraction of the damping threshold.
         guard_sigma: sigma below which the rank guard acts (None: ``guard_rel`` x initial).
         guard_rel: see guard_sigma.
@@ -124,7 +130,8 @@ class Robustness:
     null_space_damping: bool = True
     normalised_transpose: bool = True
     damping_cond: float = 30.0
-    noise_dead_zone: float = 2.5
+    noise_dead_zone: float = 1.5
+    rest_dead_zone: float = 2.5
     least_squares: bool = False
     ls_rcond: float = 1e-6
     ls_damping: float = 1e-3
@@ -137,7 +144,7 @@ class Robustness:
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "dead_zone",
                      "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping", "limit_band",
-                     "inertial_tolerance") + optional:
+                     "inertial_tolerance", "rest_dead_zone") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue
@@ -159,6 +166,12 @@ class Robustness:
                      "leakage"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
+
+    def noise_zone_factor(self, at_rest: bool = False) -> float:
+        """The noise dead zone's multiple of the noise norm: ``noise_dead_zone``, or while the
+        reference rests the larger ``rest_dead_zone`` (0 when ``noise_dead_zone`` is 0)."""
+        factor = float(self.noise_dead_zone)
+        return max(factor, float(self.rest_dead_zone)) if at_rest and factor > 0 else factor
 
     def ramp(self, t: float) -> float:
         """Gain factor in [eps, 1] at time t [s] since the start (:meth:`Controller.start`):

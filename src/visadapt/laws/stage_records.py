@@ -36,7 +36,8 @@ class StageOptions(NamedTuple):
         guard_sigma [px m/rad]: the rank guard (0: off).
         y_ref_z, y_ref_perp: the normalised gradient's references (0: off).
         leak_rate [1/s]: sigma0 of the switching-sigma leakage (0: off); dead_zone [px]:
-            the kinematic adaptation's dead zone (0: off).
+            the kinematic adaptation's dead zone (0: off); rest_dead_zone [px]: the zone
+            while the reference rests (dx_d = 0: a held set-point).
         ls_rcond, ls_damping: the least-squares reference (``ls_damping`` 0: eq. 22's).
         rcond: Gram-matrix conditioning below which the SVD is used.
         split_gravity: the dynamic regressor's form (the velocities of its calls).
@@ -70,6 +71,7 @@ class StageOptions(NamedTuple):
     with_posture: bool
     noise_sigma: float = 0.0
     servo_lead: float = 0.0
+    rest_dead_zone: float = 0.0
 
     def array(self) -> np.ndarray:
         """The options as the float vector :func:`kinematic_stage` reads."""
@@ -78,7 +80,7 @@ class StageOptions(NamedTuple):
 
 (ALPHA, WITH_REFERENCE, TORQUE, ROBUST, RAMP_TAU, RAMP_EPS, DAMPING_SIGMA, LAM_MAX, GUARD_SIGMA,
  Y_REF_Z, Y_REF_PERP, LEAK_RATE, LS_RCOND, LS_DAMPING, DEAD_ZONE, RCOND, SPLIT_GRAVITY,
- BZ0, WITH_POSTURE, NOISE_SIGMA, SERVO_LEAD) = range(21)
+ BZ0, WITH_POSTURE, NOISE_SIGMA, SERVO_LEAD, REST_DEAD_ZONE) = range(22)
 
 #: entries of the layout table: the constant arrays (float buffer), the sparse pattern (int
 #: buffer), the outputs (output buffer) and the optional inputs (optional buffer)
@@ -176,7 +178,8 @@ def stage_options(controller, state) -> StageOptions:
         torque=controller.uses_dynamics, robust=robust, ramp_tau=ramp[0], ramp_eps=ramp[1],
         damping_sigma=float(damp), lam_max=float(lam_max), guard_sigma=float(guard),
         y_ref_z=y_z, y_ref_perp=y_p, leak_rate=leak, ls_rcond=ls[0], ls_damping=ls[1],
-        dead_zone=controller.dead_zone(state), rcond=1e-6,
+        dead_zone=controller.dead_zone(state), rest_dead_zone=controller.dead_zone(state, at_rest=True),
+        rcond=1e-6,
         split_gravity=controller._split_gravity, bz0=float(controller._ic[3]),
         with_posture=controller.null_space.active,
         noise_sigma=float(state.noise_px or 0.0) if robust and rb.noise_bias else 0.0,
