@@ -78,8 +78,7 @@ def test_a_parameter_no_sizing_state_excites_gets_a_capped_gain(monkeypatch):
     assert np.sum(g >= tuning.GAIN_SPREAD * np.median(g) * (1 - 1e-9)) == 1
     res = run(sc, "inverse-jacobian", sensors=sensors)
     assert res.status == "ok", res.status
-    # measured 1.09 px: the noise dead zone (2.5 x the noise norm) is 3.5 px at 1 px noise
-    assert res.summary()["rms_error_last_5s_px"] < 1.5
+    assert res.summary()["rms_error_last_5s_px"] < 1.0
     assert np.abs(res.a_d_hat[:, i]).max() < 10.0
     monkeypatch.setattr(tuning, "GAIN_SPREAD", np.inf)  # the rule off: the old abort
     sc_off, _ = build(cell)
