@@ -10,7 +10,8 @@ which step of Theorem 1's argument the measure keeps or leaves):
 * damped pseudo-inverse (``damping_sigma``, ``damping_rel``, ``damping_max``): leaves
   V2-dot <= 0 (eq. 27 gains a bounded term) while active; eq. 23 stays exact;
 * condition-number bound (``damping_cond``): as the damping, while active;
-* noise dead zone (``noise_dead_zone``): the classic dead-zone argument (a residual set);
+* noise dead zone (``noise_dead_zone``, ``rest_dead_zone`` at a held set-point): the classic
+  dead-zone argument (a residual set);
 * rank guard (``guard_sigma``, ``guard_rel``): leaves the V2 cross-term cancellation while
   active;
 * normalised gradient (``y_ref_z``, ``y_ref_perp``): leaves the V2 cross-term cancellation
@@ -20,6 +21,9 @@ which step of Theorem 1's argument the measure keeps or leaves):
   and the transpose law's lower bound on K1;
 * switching-sigma leakage (``leakage``): keeps V-dot <= 0 (zero inside the set the truth lies
   in, :mod:`visadapt.adaptation.leakage`);
+* dynamic estimates' box (``inertial_tolerance``): projected onto the URDF's body scales about
+  the initial estimate (:mod:`visadapt.adaptation.inertial_set`): keeps V1-dot <= 0 while the
+  truth is in it (the projection theorem);
 * dead zone (``dead_zone``): a residual set, not 0;
 * least-squares reference (``least_squares``, for 2N above the rank of J*^): outside
   Theorem 1 (which assumes full row rank);
@@ -68,13 +72,18 @@ class Robustness:
         noise_dead_zone: the kinematic adaptation's dead zone is at least this multiple of
             the noise norm (sqrt(2N) sigma) of the image point the law steps on, as the image
             observer estimates it, for any J*^ (0: off).
+        rest_dead_zone: the same multiple while the reference rests (``dx_d = ddx_d = 0``, a
+            held set-point), when it is larger: the regressors' only excitation is then the
+            error, and the zone keeps the share of the noise bias it passes at 0.05 % on one
+            point instead of 6.5 % (``docs/robust.md``, "Noise dead zone"; 0: as
+            ``noise_dead_zone``; ``noise_dead_zone`` 0 turns both off).
         damping_max: lambda at sigma = 0, as a fraction of the damping threshold.
         guard_sigma: sigma below which the rank guard acts (None: ``guard_rel`` x initial).
         guard_rel: see guard_sigma.
         leakage: switching-sigma leakage, coordinate by coordinate, zero inside the set the
             truth lies in (:mod:`visadapt.adaptation.leakage`: the declared parameter box for
-            a_z, a_z_perp, the physical bounds for a_d; no set, no leakage), sigma0 = the
-            image gain alpha [1/s] beyond twice the set.
+            a_z, a_z_perp, for a_d the ``inertial_tolerance`` box within the physical bounds;
+            no set, no leakage), sigma0 = the image gain alpha [1/s] beyond twice the set.
         dead_zone: image-error norm below which adaptation stops [px] (0: off).
         y_ref_z, y_ref_perp: reference norms |Y_z*|_F, |Y_perp|_F of the normalised gradient
             (None: off); :func:`visadapt.laws.tuning.scaled_gains` reports them.
@@ -100,6 +109,12 @@ class Robustness:
         limit_band: fraction of each joint's range, inside each URDF limit, where the
             joint-limit term acts (0: off), in [0, 0.5); its rate is the image gain alpha
             (:mod:`visadapt.laws.joint_limits`).
+        inertial_tolerance: the true inertial parameters are within this fraction of each
+            body's URDF scale (mass, mass x radius, 2 x mass x radius^2) of the initial dynamic
+            estimate; the dynamic estimates are projected onto that box within the physical
+            bounds after each Euler step, and it is the switching leakage's dynamic set
+            (:mod:`visadapt.adaptation.inertial_set`; base and full coordinates; 0: off, the
+            physical bounds alone).
     """
 
     ramp_tau: float = 2.0
@@ -117,17 +132,20 @@ class Robustness:
     normalised_transpose: bool = True
     damping_cond: float = 30.0
     noise_dead_zone: float = 1.5
+    rest_dead_zone: float = 2.5
     least_squares: bool = False
     ls_rcond: float = 1e-6
     ls_damping: float = 1e-3
     noise_bias: bool = False
     limit_band: float = 0.1
+    inertial_tolerance: float = 1.0
 
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
         for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "dead_zone",
-                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping", "limit_band") + optional:
+                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping", "limit_band",
+                     "inertial_tolerance", "rest_dead_zone") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
                 continue
@@ -149,6 +167,12 @@ class Robustness:
                      "leakage"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidGain(name, f"must be True or False, got {getattr(self, name)!r}")
+
+    def noise_zone_factor(self, at_rest: bool = False) -> float:
+        """The noise dead zone's multiple of the noise norm: ``noise_dead_zone``, or while the
+        reference rests the larger ``rest_dead_zone`` (0 when ``noise_dead_zone`` is 0)."""
+        factor = float(self.noise_dead_zone)
+        return max(factor, float(self.rest_dead_zone)) if at_rest and factor > 0 else factor
 
     def ramp(self, t: float) -> float:
         """Gain factor in [eps, 1] at time t [s] since the start (:meth:`Controller.start`):
