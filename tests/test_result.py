@@ -51,9 +51,11 @@ def test_one_point_keeps_its_mark_and_wording():
     assert ok["status"] == "ok"
     assert ok["rms_per_point_last_5s_px"] == ok["rms_error_last_5s_px"]
     assert bad["status"] == "degraded: not converged (RMS last 5 s 1.03 px > 1 px)"
-    # the noise allowance: 1 px + 3 sigma
-    assert _result(1, 2.4, noise_px=0.5).summary()["status"] == "ok"
-    assert _result(1, 2.6, noise_px=0.5).summary()["status"].startswith("degraded: not converged")
+    # the noise allowance: max(1 px, 3 sigma)
+    assert _result(1, 1.45, noise_px=0.5).summary()["status"] == "ok"
+    assert _result(1, 1.55, noise_px=0.5).summary()["status"].startswith("degraded: not converged")
+    assert _result(1, 0.99, noise_px=0.2).summary()["status"] == "ok"
+    assert _result(1, 1.05, noise_px=0.2).summary()["status"].startswith("degraded: not converged")
 
 
 def test_short_runs_are_not_judged_on_convergence():
@@ -61,8 +63,8 @@ def test_short_runs_are_not_judged_on_convergence():
 
 
 def test_the_mark_in_numbers():
-    assert convergence_limit_px(0.0) == 1.0 and convergence_limit_px(0.5) == 2.5
-    assert stacked_limit_px(4) == 2.0 and stacked_limit_px(1, 1.0) == 4.0
+    assert convergence_limit_px(0.0) == 1.0 and convergence_limit_px(0.5) == 1.5
+    assert stacked_limit_px(4) == 2.0 and stacked_limit_px(1, 1.0) == 3.0 and stacked_limit_px(1, 0.2) == 1.0
     assert per_point_rms(3.0, 9) == pytest.approx(1.0) and per_point_rms(None, 4) is None
     assert converged(2.0, 4) and not converged(2.0001, 4)
     assert not converged(None, 1) and not converged(float("nan"), 1)

@@ -69,7 +69,7 @@ def cmd_envelope(args) -> int:
     write_csv(rows, os.path.join(out, "envelope.csv"))
     plot_envelope(rows, os.path.join(out, "envelope.png"),
                   title=f"{args.robot}{tag}, {args.mode} mode, {args.duration:g} s runs, difference "
-                  "velocity; success = no abort and RMS last 5 s per point <= 1 px + 3 sigma")
+                  "velocity; success = no abort and RMS last 5 s per point <= max(1 px, 3 sigma)")
     for s in summarise(rows):
         (g_ok, g_n), (t_ok, t_n) = s["grid"], s["typical"]
         extra = ", ".join(f"{k}: {'ok' if r['success'] else 'FAIL'} "

@@ -10,7 +10,7 @@ URDF's effort limits (these rows at 30 Hz, 1 frame, 0.5 px).
 
 **Success** = no abort and RMS of the true image error over the last 5 s, per feature point
 (``rms_per_point_px``: the stacked error's RMS over sqrt(N); one point: the same), at or below
-``1 px + 3 x noise sigma``: the run's convergence mark, :mod:`visadapt.runtime.convergence`.
+``max(1 px, 3 x noise sigma)``: the run's convergence mark, :mod:`visadapt.runtime.convergence`.
 The cells run in parallel (local processes or Dask, as :mod:`visadapt.experiments.sweep`); a
 failed cell is a row with its status, never a lost map.
 
@@ -88,7 +88,7 @@ def _nan_if_none(value) -> float:
 
 
 def success_threshold(noise_px: float) -> float:
-    """The RMS per point [px] a cell must stay at or below: ``1 px + 3 x noise sigma``
+    """The RMS per point [px] a cell must stay at or below: ``max(1 px, 3 x noise sigma)``
     (:func:`visadapt.runtime.convergence.convergence_limit_px`, the run status's mark)."""
     return convergence_limit_px(noise_px)
 
@@ -332,7 +332,7 @@ def build_envelope_figure(rows, title: str = ""):
     fig.colorbar(im, ax=list(axes[0]), label="RMS last 5 s per point [px]", shrink=0.9)
     key = [Line2D([], [], ls="none", marker="x", color="red", mew=2, ms=7, label="aborted"),
            Line2D([], [], ls="none", marker="o", color="red", mew=2, ms=7, mfc="none",
-                  label="RMS above 1 px + 3 sigma")]
+                  label="RMS above max(1 px, 3 sigma)")]
     fig.legend(handles=key, loc="outside lower center", ncol=2, fontsize=8, frameon=False)
     if title:
         fig.suptitle(textwrap.fill(title, width=max(30, int(width * 12))), fontsize=9)

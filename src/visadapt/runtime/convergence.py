@@ -12,12 +12,15 @@ which is the RMS over time and points of the points' own error norms
 (``|e|^2 = sum_i |e_i|^2``, so ``RMS_t |e| / sqrt(N) = sqrt(mean_{t,i} |e_i|^2)``), and
 equals the stacked RMS for one point. A run has converged when
 
-    rms_per_point <= CONVERGED_PX_PER_POINT + 3 sigma      (sigma: pixel noise [px]),
+    rms_per_point <= max(CONVERGED_PX_PER_POINT, 3 sigma)      (sigma: pixel noise [px]),
 
-1 px per point plus three standard deviations of the measurement noise per coordinate (the
-true image follows the measured one, so a well-converged loop keeps an error of the noise's
-order; 3 sigma covers it). Equivalently: the stacked RMS below ``sqrt(N) (1 px + 3 sigma)``
-(:func:`stacked_limit_px`).
+1 px per point, or three standard deviations of the measurement noise per coordinate where
+that is more (the true image follows the measured one, so a well-converged loop keeps an
+error of the noise's order; 3 sigma covers it). Equivalently: the stacked RMS below
+``sqrt(N) max(1 px, 3 sigma)`` (:func:`stacked_limit_px`). Of the two marks the project used
+(``1 px + 3 sigma`` on the stacked error for a run's status, ``max(1 px, 3 sigma)`` per point
+for the envelope's maps), this is the stricter one: the maps keep the meaning they were
+measured with, and a noisy run's status asks no less than before.
 
 This is a judgement of a finished run, not a part of any law: it changes nothing in the
 closed loop or in Theorem 1 (V-dot <= 0 holds or not regardless of how the run is graded).
@@ -56,9 +59,9 @@ def per_point_rms(stacked_rms_px, n_points: int) -> float | None:
 
 
 def convergence_limit_px(noise_px: float = 0.0) -> float:
-    """The per-point mark [px]: ``CONVERGED_PX_PER_POINT + 3 x noise_px`` (noise: standard
-    deviation per pixel coordinate [px])."""
-    return CONVERGED_PX_PER_POINT + 3.0 * float(noise_px or 0.0)
+    """The per-point mark [px]: ``max(CONVERGED_PX_PER_POINT, 3 x noise_px)`` (noise:
+    standard deviation per pixel coordinate [px])."""
+    return max(CONVERGED_PX_PER_POINT, 3.0 * float(noise_px or 0.0))
 
 
 def stacked_limit_px(n_points: int, noise_px: float = 0.0) -> float:

@@ -14,7 +14,7 @@ The summary's ``status`` (:meth:`SimulationResult.outcome`) is one of:
   not the condition-number bound's deliberate damping) on more than
   :data:`DEGRADED_DAMPED_FRACTION` of the steps, or (runs of at least
   :data:`CONVERGENCE_MIN_DURATION_S`) an RMS error per feature point over the last 5 s
-  above 1 px + 3 x the pixel noise (:mod:`visadapt.runtime.convergence`);
+  above max(1 px, 3 x the pixel noise) (:mod:`visadapt.runtime.convergence`);
 * ``aborted: <reason>``: the loop left its bounds (data kept up to then);
 * ``interrupted: <signal> at t = ...``: stopped by SIGINT / SIGTERM (data kept up to then).
 
