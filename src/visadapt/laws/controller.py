@@ -166,8 +166,7 @@ class Controller(OwnState):
             self._warm_up()
 
     def _warm_up(self) -> None:
-        """Compile the kernels (or load them from Numba's cache) now, not in a control loop: one
-        step on dummy inputs (a fault of the step itself does not matter; it changes nothing)."""
+        """Load the kernels (compiled, or from Numba's cache) now, not in a control loop: a step on dummy inputs."""
         q, x = pin.neutral(self._model), np.full(2 * self.N, 1.0)
         state = self.initial_state()._replace(started=True)
         strict, self.strict = self.strict, False
@@ -177,8 +176,7 @@ class Controller(OwnState):
             pass
         finally:
             self.strict = strict
-        if self.null_space.active:  # its kernel runs only once a joint enters its band
-            self.null_space.fill(np.empty((2, self.n)), q, np.zeros(self.n))
+        self.null_space.warm_up()  # (a fault of the step does not matter: it changes nothing)
 
     # -- state: values ---------------------------------------------------------------------------
     def initial_state(self, estimates=None) -> ControllerState:

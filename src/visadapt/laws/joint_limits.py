@@ -155,6 +155,13 @@ class NullSpaceVelocity:
                 return True
         return False
 
+    def warm_up(self) -> None:
+        """Run the limit kernel once, so that it is loaded before a control loop: it runs only
+        once a joint enters its band, which a warm-up step at the neutral pose may not reach."""
+        if self.limits:
+            nv = self.model.nv
+            self.fill(np.empty((2, nv)), pin.neutral(self.model), np.zeros(nv))
+
     def fill(self, out: np.ndarray, q: np.ndarray, dq: np.ndarray) -> None:
         """Write ``(nu, dnu)`` at q [rad] along dq [rad/s] into ``out`` (2, n)."""
         if self.posture_gain:
