@@ -109,7 +109,7 @@ def test_four_points_converge_with_the_kinematic_law(panda4):
 @pytest.mark.slow
 @pytest.mark.parametrize("law", ["inverse-jacobian", "transpose-jacobian"])
 def test_four_points_converge_with_the_torque_laws(panda4, law):
-    res = run(panda4, law)
+    res = run(panda4.with_(duration=12.0), law)  # 0.34 px over the last 5 s (0.19 px at 20 s)
     s = res.summary()
     assert res.status == "ok" and s["rms_error_last_5s_px"] < 1.0, s
 

@@ -128,13 +128,13 @@ def test_the_z1_transpose_law_holds_a_30_hz_camera_one_frame_late():
     from visadapt.experiments.scenarios.base import run
     from visadapt.sim.sensors import SensorModel
 
-    sc = arm_scenario(load_robot("z1", features=[[0.0, 0.0, 0.1]]), duration=2.0)
+    sc = arm_scenario(load_robot("z1", features=[[0.0, 0.0, 0.1]]), duration=1.2)
     res = run(sc, "transpose-jacobian",
               sensors=SensorModel(noise_px=0.5, frame_period=1 / 30, latency_frames=1))
     assert res.status == "ok", res.status
     limits = sc.robot.model.effortLimit
     assert np.nanmax(np.abs(res.tau) / limits) < 1.0  # never even saturated
-    assert res.error_norm[res.t >= 1.0].max() < 8.0
+    assert res.error_norm[res.t >= 0.6].max() < 8.0
 
 
 @pytest.mark.slow
