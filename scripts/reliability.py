@@ -120,7 +120,9 @@ def camera_rows(rows) -> tuple[list, list]:
 
 
 LONG_SENSOR = {"noise_px": 0.5, "frame_period": 1 / 60, "latency_frames": 1, "velocity": "difference"}
-LONG_ROBUST = {"ramp_tau": 0.0, "dead_zone": 2.0}
+#: (the paper's own gains: K = 40 I is not sized from M, which the transpose law's
+#: Gram-normalised K1 assumes, so eq. 35's K1 stays)
+LONG_ROBUST = {"ramp_tau": 0.0, "dead_zone": 2.0, "normalised_transpose": False}
 
 
 def long_run(seeds: int = 3, duration: float = 120.0) -> dict:

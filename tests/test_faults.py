@@ -768,7 +768,9 @@ def test_catalogue_size():
 # the documented measures of docs/reliability.md's long run (measured before issue 12's latency
 # compensation, which is off here: with the paper's estimates it was measured worse on this
 # run, inverse-Jacobian RMS over the last 30 s 2.88 px against 1.39-1.42 px)
-LONG_RUN_ROBUST = Robustness(ramp_tau=0.0, dead_zone=2.0)
+# the paper's own gains: K = 40 I is not sized from M, which the Gram-normalised K1 assumes
+# (K = omega_k M(q0)); with it the transpose law reached 307 rad/s at 6.1 s: eq. 35's K1
+LONG_RUN_ROBUST = Robustness(ramp_tau=0.0, dead_zone=2.0, normalised_transpose=False)
 LONG_RUN_LOOP = LoopOptions.robust(predict_image=False)
 LONG_RUNS = [
     # (law, robust measures + velocity filter [s], max after 10 s [px], RMS last 30 s [px])
@@ -776,7 +778,7 @@ LONG_RUNS = [
     pytest.param("kinematic", None, 4.0, 1.6, id="paper-kinematic"),
     # bounded estimates, dead zone 2 px and a 0.1 s velocity filter
     pytest.param("inverse-jacobian", 0.1, 6.5, 2.8, id="robust-inverse-jacobian", marks=NOISE_DRIFT),
-    # max 2.41-2.45, RMS 1.59-1.63
+    # seed 0: max 1.36, RMS 0.51
     pytest.param("transpose-jacobian", 0.1, 5.0, 3.2, id="robust-transpose-jacobian"),
     # (the kinematic law does not use the image velocity) max 1.84-1.86, RMS 1.27-1.28
     pytest.param("kinematic", 0.1, 4.0, 2.6, id="robust-kinematic"),

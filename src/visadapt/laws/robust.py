@@ -83,9 +83,11 @@ class Robustness:
             argument (:func:`visadapt.laws.torque.null_space_damping`).
         normalised_transpose: transpose-Jacobian law: eq. 35's K1 from J*^'s Gram matrix,
             ``(J*^ K^-1 J*^T)^+`` at every step, the bandwidth omega_k in every direction
-            J*^ sees (:func:`visadapt.laws.torque.normalised_transpose_feedback`); False:
-            the scalar K1 of the scaled gains (and the Gamma_d share,
-            :func:`visadapt.laws.tuning.per_law_gains`).
+            J*^ sees (:func:`visadapt.laws.torque.normalised_transpose_feedback`), which
+            assumes K sized from the inertia, K = omega_k M(q0) (the scaled gains,
+            :func:`visadapt.laws.tuning.scaled_gains`); False: the gains' scalar K1 (and with
+            the scaled gains the Gamma_d share, :func:`visadapt.laws.tuning.per_law_gains`),
+            e.g. with the paper's K = 40 I.
         least_squares: the damped least-squares reference ``dq_r = J*^T (J*^ J*^T +
             lambda^2 I)^-1 z_hat dx_r`` (:func:`least_squares_gram`) instead of eq. 22, for 2N
             above the rank of J*^ (outside Theorem 1, which assumes full row rank; the damping
