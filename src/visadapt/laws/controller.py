@@ -227,13 +227,11 @@ class Controller(OwnState):
                               rank_loss=rank_loss, noise_px=None, project=self._project)
 
     def dead_zone(self, state: ControllerState, at_rest: bool = False) -> float:
-        """The kinematic adaptation's dead zone [px] in ``state`` (``at_rest``: a held set-point's):
-        ``dead_zone``, widened to :meth:`Robustness.noise_zone_factor` x sqrt(2N) x noise_px."""
+        """The kinematic dead zone [px] (``at_rest``: a held set-point's): Robustness.noise_zone_factor."""
         rb = self.robust
         if rb is None or state.thresholds is None:
             return 0.0
-        width = float(rb.dead_zone)
-        factor = rb.noise_zone_factor(at_rest)
+        width, factor = float(rb.dead_zone), rb.noise_zone_factor(at_rest)
         if factor > 0 and state.noise_px is not None:  # always (noise_bias.py)
             width = max(width, factor * math.sqrt(2 * self.N) * state.noise_px)
         return width

@@ -169,7 +169,9 @@ class Robustness:
 
     def noise_zone_factor(self, at_rest: bool = False) -> float:
         """The noise dead zone's multiple of the noise norm: ``noise_dead_zone``, or while the
-        reference rests the larger ``rest_dead_zone`` (0 when ``noise_dead_zone`` is 0)."""
+        reference rests the larger ``rest_dead_zone`` (0 when ``noise_dead_zone`` is 0). The
+        zone is ``max(dead_zone, factor x sqrt(2N) x noise_px)`` [px], noise_px the observer's
+        noise estimate (:meth:`visadapt.laws.controller.Controller.dead_zone`)."""
         factor = float(self.noise_dead_zone)
         return max(factor, float(self.rest_dead_zone)) if at_rest and factor > 0 else factor
 
