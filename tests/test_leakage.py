@@ -91,6 +91,12 @@ def test_controller_sets_hold_the_truth_kinematic_and_dynamic(case):
     if case == "panda":
         box = sc.parameter_set
         np.testing.assert_allclose(ctrl.leak_sets[1], leak_set(box.lo_z, box.hi_z))
+        # the dynamic set is the body-scale box the estimates are projected onto
+        # (visadapt.adaptation.inertial_set): it holds the truth, a few thousandths of the
+        # physical bounds wide
+        lo, hi = ctrl._project.dynamic_box
+        np.testing.assert_allclose(ctrl.leak_sets[0], leak_set(lo, hi))
+        assert np.median((hi - lo) / (2 * ctrl.dynamics.physical_bounds())) < 0.02
     else:
         assert np.all(np.isinf(ctrl.leak_sets[1][1]))  # no declared box: no kinematic leak
 
