@@ -5,6 +5,7 @@ energy balance of Theorem 1's V1, gain validation, and the controllers' typed er
 
 from __future__ import annotations
 
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -178,7 +179,7 @@ def leaking_box(s):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 @pytest.mark.parametrize("variant", ["paper-mode", "robust-damped", "posture", "robust-damped-posture",
-                                     "robust-leaking"])
+                                     "robust-leaking", "robust-dead-zone"])
 @pytest.mark.parametrize("law", LAWS, ids=lambda c: c.name)
 @pytest.mark.parametrize("setup", SETUPS, ids=lambda s: s.name)
 def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setup, law, variant,
@@ -207,6 +208,8 @@ def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setu
     if variant == "robust-leaking":  # the switching leakage fully on: a box far inside the estimates' offset
         rb = Robustness(damping_sigma=0.0, guard_sigma=0.0)
         bounded = {"parameter_set": leaking_box(s)}
+    if variant == "robust-dead-zone":  # the zone's factor strictly between 0 and 1 (u = 0.43)
+        rb = Robustness(damping_sigma=0.0, guard_sigma=0.0, dead_zone=0.7 * float(np.linalg.norm(x - x_d)))
     ctrl = make(s, law, backend, robust=rb, **posture, **bounded)
     if rb is not None:
         ctrl.start(0.0, q=q, x=x, x_d=s.traj(0.0)[0])
@@ -219,11 +222,18 @@ def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setu
         plain.set_estimates(a)
         inputs = step_inputs(q, dq, x, dx, s.traj(t))
         assert rel(ctrl.step(t, **inputs).rates, plain.step(t, **inputs).rates) > 1e-3  # it leaks
+    if variant == "robust-dead-zone":  # it acts: the kinematic rates shrink, not vanish
+        inputs = step_inputs(q, dq, x, dx, s.traj(t))
+        open_zone = make(s, law, backend, robust=replace(rb, dead_zone=0.0))
+        open_zone.start(0.0, q=q, x=x, x_d=s.traj(0.0)[0])
+        ratio = (np.linalg.norm(ctrl.step(t, **inputs).rates[ctrl.p:])
+                 / np.linalg.norm(open_zone.step(t, **inputs).rates[ctrl.p:]))
+        assert 0.05 < ratio < 0.95, ratio
     res, plus, minus, fd = flow_difference(ctrl, flow, s.traj, t, q, dq, h)
     assert res.damped == variant.startswith("robust-damped")
     assert np.abs(res.ddq_r).max() > 1e-3  # a nontrivial reference acceleration
     assert rel(res.ddq_r, fd) < EQ23_TOL, (rel(res.ddq_r, fd), res.ddq_r, fd)
-    if rb is None or posture or bounded:
+    if rb is None or posture or bounded or variant == "robust-dead-zone":
         return
     d, lam_max = rb.damping_sigma, rb.damping_max * rb.damping_sigma
     lam = lam_of(res.sigma_min, d, lam_max)
