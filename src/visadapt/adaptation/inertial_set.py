@@ -25,11 +25,13 @@ In the law's coordinates ``a = B pi`` (base parameters, ``B`` the base map; full
 ``|a_i - a0_i| <= sum_j |B_ij| rho s_j``, which contains the true a whenever the true pi is in
 the tolerance (the image of a box under a linear map lies in the box of the absolute map).
 
-**What it does to Theorem 1: nothing by itself.** It is a set, used by the switching-sigma
-leakage (:mod:`.leakage`), whose proof (V-dot <= 0, zero inside the set) needs only that the
-truth lies in it. With the truth outside (a tolerance declared too small) the leak pulls the
-estimates towards a set without the truth: the proof then holds only up to the residual the
-leak leaves (Ioannou & Sun, sec. 8.4.1, the fixed sigma-modification's argument).
+**What it does to Theorem 1: kept while the truth is in the box.** The controllers project
+the dynamic estimates onto it after each Euler step (:mod:`visadapt.laws.bounded`): with a
+diagonal Gamma_d the projection in the ``Gamma_d^-1`` metric is the clip, and the projection
+onto a convex set containing the true a_d lowers V1 by at least the squared correction (the
+projection theorem, as for the kinematic box of :mod:`.parameter_sets`); it is also the
+switching leakage's set (:mod:`.leakage`). With the truth outside (a tolerance declared too
+small) the projection may move the estimates away from it, and V1-dot <= 0 is not shown.
 """
 
 from __future__ import annotations
