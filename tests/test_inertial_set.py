@@ -49,15 +49,15 @@ def _held(duration, **robust):
 
 @pytest.mark.slow
 def test_noise_drives_the_dynamic_estimates_out_without_the_box_not_with_it():
-    """A held set-point under 0.5 px noise: within 1.5 s the dynamic estimates leave the box
+    """A held set-point under 0.5 px noise: within 1 s the dynamic estimates leave the box
     (measured: |a_d| 2.2 -> 62 by 1 s, the run aborts at 8.2 s) unless projected onto it
     (|a_d| 3.3-4.1 over 20 s, the true 4.4)."""
-    sc, boxed = _held(1.5)
+    sc, boxed = _held(1.0)
     lo, hi = sc.controller("inverse-jacobian")._project.dynamic_box
     assert boxed.status == "ok"
     assert np.all((boxed.a_d_hat >= lo - 1e-12) & (boxed.a_d_hat <= hi + 1e-12))
     assert np.linalg.norm(boxed.a_d_hat[-1]) < 2 * np.linalg.norm(sc.a_d)
-    _, free = _held(1.5, inertial_tolerance=0.0)
+    _, free = _held(1.0, inertial_tolerance=0.0)
     outside = np.any((free.a_d_hat < lo - 1e-12) | (free.a_d_hat > hi + 1e-12), axis=1)
     assert outside.mean() > 0.3
     assert np.linalg.norm(free.a_d_hat[-1]) > 5 * np.linalg.norm(sc.a_d)
