@@ -53,6 +53,7 @@ SECTIONS = {
     "sweep": ("docs/envelope.md", campaigns.sweep),
     "envelope": ("docs/envelope.md", campaigns.envelope),
     "long-run": ("docs/envelope.md", simulations.long_run),
+    "long-setpoint": ("docs/robust.md", scripted.long_setpoint),
     "twin": ("docs/servo.md", robot.twin),
     "aruco": ("docs/servo.md", robot.aruco),
     "franky-sim": ("docs/on_robot.md", robot.franky_sim),

@@ -67,15 +67,30 @@ def window_rms(res, window: float = WINDOW) -> list[float]:
     return out
 
 
-def row(robot: str, law: str, res, wall: float) -> str:
-    """One markdown table row (a run that ended early: its moves over the second half of the
-    time it lasted)."""
+#: the arms and durations [s] of docs/robust.md's table (``scripts/doc_tables.py long-setpoint``)
+TABLE_RUNS = (("panda", 600.0), ("ur5", 300.0), ("xarm7", 300.0))
+
+
+def cells(robot: str, law: str, res) -> list[str]:
+    """A table row's cells: arm, law, the RMS per window, the three blocks' moves, min
+    sigma_min, status (a run that ended early: its moves over the second half of the time it
+    lasted)."""
     t_half = 0.5 * float(res.t[-1])
     rms = " / ".join(f"{v:.2f}" for v in window_rms(res))
     moves = [moved(getattr(res, name), res.t, t_half) for name in ("a_z_hat", "a_zperp_hat", "a_d_hat")]
-    mv = " | ".join("-" if np.isnan(m) else f"{100 * m:.2f} %" for m in moves)
-    return (f"| {robot} | {law} | {rms} | {mv} | {np.nanmin(res.sigma_min):.3g} | "
-            f"{res.summary()['status']} | {wall:.0f} s |")
+    return [robot, law, rms, *("-" if np.isnan(m) else f"{100 * m:.2f} %" for m in moves),
+            f"{np.nanmin(res.sigma_min):.3g}", res.summary()["status"]]
+
+
+def table_cells(run: tuple[str, float, str]) -> list[str]:
+    """The cells of one (arm, duration [s], law) of :data:`TABLE_RUNS` with the defaults."""
+    robot, duration, law = run
+    return cells(robot, law, held_setpoint(robot, law, duration))
+
+
+def row(robot: str, law: str, res, wall: float) -> str:
+    """One markdown table row, with the run's wall time [s]."""
+    return "| " + " | ".join(cells(robot, law, res) + [f"{wall:.0f} s"]) + " |"
 
 
 def _value(text: str):

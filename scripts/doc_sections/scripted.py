@@ -121,3 +121,20 @@ def vision_loop() -> str:
             rows.append([label, law, _loop_rms(s), s["status"], f"{s['lost_frames']} / {s['occluded_frames']}",
                          _loop_rms(tag) if tag else "-", _floor_cell(floor[(floor_name, law)]), wall])
     return table(vision_loop.header, rows)
+
+
+@header("arm", "law", "RMS per 60 s [px]", "move a_z", "a_z⊥", "a_d", "min σ_min(Ĵ\\*)", "status")
+def long_setpoint() -> str:
+    """`python scripts/long_setpoint.py --robot R --duration T` (Panda 600 s, UR5 and xArm7 300 s)."""
+    import sys
+    from concurrent.futures import ProcessPoolExecutor
+
+    ls = script("scripts/long_setpoint.py")
+    sys.modules[ls.__name__] = ls  # the workers unpickle its function by the module's name
+    runs = [(robot, duration, law) for robot, duration in ls.TABLE_RUNS for law in LAWS]
+    with ProcessPoolExecutor(2) as pool:  # (forked: the script's module is this process's)
+        rows = list(pool.map(ls.table_cells, runs))
+    arms = {"panda": "Panda", "ur5": "UR5", "xarm7": "xArm7"}
+    for r in rows:
+        r[0], r[1] = arms.get(r[0], r[0]), LAW_HEADER[LAWS.index(r[1])]
+    return table(long_setpoint.header, rows)
