@@ -94,10 +94,9 @@ def test_servo_dry_run_with_a_live_meshcat_view_draws_without_holding_the_loop(
     from visadapt.experiments.fake import FakeDriver
 
     class RestingArm(FakeDriver):  # a dry run sends nothing: the clock runs on by itself
-        def read(self):
+        def read(self):  # blocks as a real driver's read does: asleep, the GIL released
             self._due = getattr(self, "_due", time.perf_counter()) + self.period
-            while time.perf_counter() < self._due:
-                pass
+            time.sleep(max(0.0, self._due - time.perf_counter()))
             self.time += self.period
             return super().read()
 
