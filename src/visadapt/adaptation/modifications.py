@@ -66,6 +66,29 @@ def at_rest(dx_d: np.ndarray, ddx_d: np.ndarray) -> bool:
 
 
 @kernel
+def rest_gain(Y: np.ndarray, k: np.ndarray, gamma: np.ndarray, alpha: float, g_out: np.ndarray) -> None:
+    """The rest gain's factors ``g_i = min(1, alpha / (gamma_i p_row max_j Y_ji^2 / k_j))`` into
+    ``g_out`` (p,): Y the gravity regressor (n, p) at the measured q, k the diagonal of K (n,)
+    [N m s/rad], gamma the diagonal of Gamma_d (p,), alpha the image gain [1/s], p_row the most
+    nonzero entries of a row of Y. Then every ``(Y diag(g gamma) Y^T)_jj <= alpha k_j``
+    (:mod:`.rest_gravity`)."""
+    n, p = Y.shape
+    p_row = 1
+    for j in range(n):
+        count = 0
+        for i in range(p):
+            if Y[j, i] != 0.0:
+                count += 1
+        p_row = max(p_row, count)
+    for i in range(p):
+        top = 0.0
+        for j in range(n):
+            top = max(top, Y[j, i] * Y[j, i] / k[j])
+        stiffness = gamma[i] * p_row * top  # [1/s]
+        g_out[i] = 1.0 if stiffness <= alpha else alpha / stiffness
+
+
+@kernel
 def gain_ramp(t: float, tau: float, eps: float) -> float:
     """Adaptation-gain factor ``eps + (1 - eps)(1 - exp(-t / tau))`` at time t [s] since the
     start (1 when ``tau <= 0``: off)."""

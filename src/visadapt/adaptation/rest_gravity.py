@@ -37,13 +37,44 @@ through dq dq_r); the kinematic loop has s as its input (``dq = dq_r + s``), so 
 a residual set of the corresponding size. While the reference moves the measure is off and
 Theorem 1 is exact; V1 is the same function in both regimes (only its rate changes), so
 switching adds no jump. Paper mode never uses it.
+
+**The rest gain: the gravity loop no faster than the image loop.** At rest
+``Y_g^T s = Y_g^T dq + alpha Y_g^T J*^+ z_hat Delta x`` (``dq_r = -alpha J*^+ z_hat Delta x``
+plus null-space terms): the update is an integral action on the image error, behind the
+image loop of rate alpha [1/s]. Gamma_d is sized for a moving reference at the task's typical
+speed (:func:`visadapt.laws.tuning.dynamic_adaptation_gain`), and a held set-point's typical
+speed is small: on the Panda its Gamma_d is about 1750 x a circle's (median 7.4e3 against
+4.2), and the gravity loop at the held pose then chatters at 100 Hz between the bounds of the
+box, noise or not. :meth:`RestGravity.limit` bounds the rest update's gain coordinate by
+coordinate, with the sizing rule's own form and the image gain as its rate,
+
+    G_ii = g_i Gamma_ii,   g_i = min(1, alpha / (Gamma_ii p_row max_j Y_g,ji(q)^2 / K_jj)),
+
+p_row the most gravity columns acting on one joint: then every diagonal entry of the gravity
+loop's stiffness ``S = Y_g G Y_g^T`` is at most ``alpha K_jj``, its overdamped rates
+(``K^-1 S``, s quasi-static) at the image loop's scale, not above it. No number is added (alpha,
+K, Gamma_d and the regressor at the measured q). A coordinate Gamma_d already holds to that
+rate keeps its gain (g_i = 1), and a diagonal Gamma_d only (robust mode's with the box or the
+leakage is diagonal; another Gamma_d keeps the rest update unchanged).
+
+*Its proof.* At rest, ``V1 = 1/2 s^T M s + 1/2 Da^T G^-1 Da`` with the positive definite
+diagonal ``G(q) <= Gamma_d``: the rate above holds with the same residual set, plus
+``1/2 Da^T d(G^-1)/dt Da``, zero while q holds and otherwise of the size of the joint speed,
+which at rest the noise drives (the same residual set's kind). The box is a clip, the
+projection in every diagonal metric, so it lowers this V1 as it lowers Theorem 1's. Entering
+rest, V1 changes metric (Gamma_d^-1 to G^-1 >= Gamma_d^-1): a jump up by at most the factor
+``1 / min g_i``, once per held set-point (and back down when the reference moves again); with
+finitely many switches the estimates stay bounded, and in the box in any case. Full
+coordinates' consistency projection (:mod:`.consistency`) is in the Gamma_d^-1 metric, not in
+G^-1: there the bound on V1 at rest rests on the box alone.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .._numerics.absent import absent
+from .._numerics.absent import absent, is_absent
+from .._numerics.jit import backend as kernels
 from .modifications import at_rest
 
 __all__ = ["RestGravity"]
@@ -58,11 +89,21 @@ class RestGravity:
         dynamics: the :class:`~visadapt.regressors.dynamic.DynamicRegressor` (None: a
             kinematic law).
         on: the measure is on (robust mode's ``Robustness.rest_gravity``).
+        gains: the controller's :class:`~visadapt.laws.gains.GainMatrices` (alpha, K,
+            Gamma_d: the rest gain of :meth:`limit`; None: no limit).
+        backend: the kernels' backend ("auto", "numba", "numpy").
     """
 
-    def __init__(self, dynamics, on: bool):
+    def __init__(self, dynamics, on: bool, gains=None, backend: str = "auto"):
         self.dynamics, self.on = dynamics, bool(on and dynamics is not None)
         self._moving = absent(2)
+        self._rate = None  # (alpha [1/s], diag K [N m s/rad], diag Gamma_d): limit's constants
+        if self.on and gains is not None and gains.Gamma_d.size:
+            G = np.asarray(gains.Gamma_d, dtype=float)
+            if np.count_nonzero(G - np.diag(np.diag(G))) == 0:
+                self._rate = (np.diag(gains.K).copy(), np.diag(G).copy(), float(gains.alpha))
+                self._assemble = kernels("visadapt.regressors.slotine_li", backend).assemble
+                self._rest_gain = kernels("visadapt.adaptation.modifications", backend).rest_gain
 
     def call(self, q: np.ndarray, calls: tuple, dx_d: np.ndarray, ddx_d: np.ndarray,
              elapsed: float) -> np.ndarray:
@@ -79,3 +120,19 @@ class RestGravity:
         if self.on and elapsed > 0.0 and at_rest(dx_d, ddx_d):
             return self.dynamics.gravity_call(q, calls)
         return self._moving
+
+    def rest_gain(self, Yg: np.ndarray) -> np.ndarray:
+        """``g`` (p,) in (0, 1] of the rest gain ``G = diag(g) Gamma_d`` (module docstring)
+        at the gravity call ``Yg`` (n, 10 n_bodies) of the measured q."""
+        g = np.empty(self._rate[1].size)
+        self._rest_gain(self._assemble(Yg, Yg, Yg, *self.dynamics.assembly)[0], *self._rate, g)  # Y_g(q) (n, p)
+        return g
+
+    def limit(self, rates: np.ndarray, Yg: np.ndarray) -> None:
+        """At rest (``Yg`` the gravity call, not absent) the dynamic rates ``rates[:p]``
+        (``-Gamma_d Y_g^T s``, in place) become ``-G Y_g^T s`` with the rest gain of
+        :meth:`rest_gain`; nothing while the reference moves or without a diagonal
+        Gamma_d. (Inside the box the switching leakage is zero, so nothing else is scaled.)"""
+        if self._rate is not None and not is_absent(Yg):
+            g = self.rest_gain(Yg)
+            rates[:g.size] *= g

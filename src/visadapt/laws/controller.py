@@ -156,12 +156,12 @@ class Controller(OwnState):
         if self._damp_null_space and self.least_squares:  # J*^ may be exactly rank deficient
             self._damp_null_space = NULL_SPACE_RANK_REVEALING
         self._split_gravity = bool(self.uses_dynamics and dynamics.split_gravity)
-        self.rest_gravity = RestGravity(dynamics, robust is not None and robust.rest_gravity)
+        self.rest_gravity = RestGravity(dynamics, robust is not None and robust.rest_gravity, self.gain_matrices,
+                                        self.backend)
         self._k_mean = float(np.trace(self.gain_matrices.K)) / self.n  # the null-space regularisation scale
         self.parameter_set, self.leak_rate, self.leak_sets, self._project = bounds(self, parameter_set)
         self._layout = self._stage_layout()
-        self._no_optional = absent()
-        self._options_key, self._options_value = (_UNSET, _UNSET, _UNSET), None
+        self._no_optional, self._options_key, self._options_value = absent(), (_UNSET, _UNSET, _UNSET), None
         self._base_key, self._base = _UNSET, None
         self.reset()
         if self.backend == "numba":
@@ -374,8 +374,7 @@ class Controller(OwnState):
             self.null_space.fill(layout.optional(optional, POSTURE), q, dq)
         else:  # nu = 0: the stage skips it
             ks_options = resting
-        est, n = state.estimates, self.n
-        out = np.empty(layout.out_size)
+        est, n, out = state.estimates, self.n, np.empty(layout.out_size)
         z_hat, J, error, dq_r, ddq_r, s, rates, velocities = layout.outputs(out)
         sigma, lam, bad = self._stage_kernels.kinematic_stage(
             Kr, R_ee, optional, est, q, dq, x, dx, x_d, dx_d, ddx_d, t - state.t0, out,
@@ -397,4 +396,5 @@ class Controller(OwnState):
         Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)  # (velocities: scratch)
         Yg = self.rest_gravity.call(q, Ys, dx_d, ddx_d, t - state.t0)  # absent: the published Y_d
         self._torque.dynamic_stage(*Ys, Yg, est, s, J, lam * lam * self._k_mean, tau, rates, *ds_consts)
+        self.rest_gravity.limit(rates, Yg)  # at rest: the gain bounded at the held pose (rest_gravity.py)
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0, J)
