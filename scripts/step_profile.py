@@ -113,6 +113,8 @@ def main() -> int:
         tau, rates = np.empty(n), np.empty(est.size)
         rows += [("Pinocchio: torque regressors", median_us(lambda: c.dynamics.raw(q, dq, dq_r, ddq_r, vel))),
                  ("  at rest only: the gravity call", median_us(lambda: c.dynamics.gravity_call(q, Ys))),
+                 ("  at rest only: the gravity call and the rest gain",
+                  median_us(lambda: c.rest_gravity.limit(rates, c.dynamics.gravity_call(q, Ys)))),
                  ("torque kernel (dynamic_stage)",
                   median_us(lambda: c._torque.dynamic_stage(*Ys, np.zeros((0, 0)), est, views[5], views[1], 0.0,
                                                             tau, rates, *ds_consts)))]
