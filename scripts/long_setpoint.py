@@ -36,18 +36,23 @@ LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
 WINDOW = 60.0  # [s]
 
 
-def held_setpoint(robot: str, law: str, duration: float, offset_px: float = 20.0, **robust):
-    """``law`` on ``robot`` holding the image point ``offset_px`` [px] from its start image for
-    ``duration`` [s] at 30 Hz, one frame late, 0.5 px noise; ``robust`` overrides fields of the
-    scenario's Robustness. The :class:`~visadapt.sim.SimulationResult`."""
+def setpoint_scenario(robot: str, duration: float, offset_px: float = 20.0, **robust):
+    """``robot``'s default scenario with the image point held ``offset_px`` [px] from its
+    start image (its gains sized for that target); ``robust`` overrides fields of its
+    Robustness."""
     arm = load_robot(robot)
     sc = arm_scenario(arm, duration=duration)
     x0 = sc.camera.project(arm.feature_positions(sc.q0), check=False).ravel()
     target = x0 + np.tile([offset_px, 0.0], x0.size // 2)
     sc = arm_scenario(arm, duration=duration, trajectory=Constant(target))
-    sc = sc.with_(robust=replace(sc.robust, **robust))
+    return sc.with_(robust=replace(sc.robust, **robust))
+
+
+def held_setpoint(robot: str, law: str, duration: float, offset_px: float = 20.0, **robust):
+    """``law`` on :func:`setpoint_scenario` for ``duration`` [s] at 30 Hz, one frame late,
+    0.5 px noise. The :class:`~visadapt.sim.SimulationResult`."""
     sensors = SensorModel(noise_px=0.5, frame_period=1 / 30, latency_frames=1)
-    return run(sc, law, sensors=sensors)
+    return run(setpoint_scenario(robot, duration, offset_px, **robust), law, sensors=sensors)
 
 
 def moved(a: np.ndarray, t: np.ndarray, t0: float) -> float:
@@ -98,8 +103,9 @@ def gravity_split(robot: str, law: str, res) -> str:
     ``Y_g(q(T))``, which it does not (orthogonal in that norm: their squares add up to the
     move's); and the gravity columns' own share of the update,
     ``int_{T/2}^{T} Gamma_d Y_g(q)^T s dt``, from the recorded q and s (the rest of the move
-    is the inertia and velocity columns' ``Y_d - Y_g``, less the box's clipping)."""
-    sc = arm_scenario(load_robot(robot), duration=float(res.t[-1]))
+    is the inertia and velocity columns' ``Y_d - Y_g``, less the box's clipping and the rest
+    gain's scaling). Gamma_d is the set-point scenario's (:func:`setpoint_scenario`)."""
+    sc = setpoint_scenario(robot, float(res.t[-1]))
     dyn, G = sc.dynamics, sc.controller(law).gain_matrices.Gamma_d
     zero = np.zeros(dyn.nv)
     k = int(np.searchsorted(res.t, 0.5 * float(res.t[-1])))
