@@ -148,10 +148,10 @@ def test_the_cases_are_what_they_claim(cases):
 @pytest.mark.parametrize("law", LAWS)
 @pytest.mark.parametrize("name", ["paper", "panda", "kinova", "ur5-user-pi0"])
 def test_backends_agree_with_the_damping_active(cases, name, law):
-    """sigma below the damping threshold (1.5 sigma, lambda_max = 0.5 of it): lambda ~ 0.2-0.5
+    """sigma below the damping threshold (1.5 sigma; lambda(0) the threshold): lambda ~ 0.46
     sigma, and its rate enters eq. 23."""
     sc = cases[name]
-    rb = Robustness(damping_sigma=1.5 * sigmas(sc, law).max(), damping_max=0.5)
+    rb = Robustness(damping_sigma=1.5 * sigmas(sc, law).max())
     results = run_pair(sc, law, robust=rb)
     assert all(r.damped for r in results)
 
@@ -396,7 +396,7 @@ def test_backends_agree_with_the_least_squares_reference(law):
     """Four points on the Panda (J*^ 8 x 7 of rank 6): robust mode's least-squares reference
     and its exact rate (eq. 23) are the same on both backends. The reference agrees to 1e-10;
     its rate carries the image residual outside the range of J*^ through G, whose condition
-    number is up to 1 / ls_damping^2 = 1e6, so there rounding differences (fused multiply-adds,
+    number is up to 1 + damping_cond^2 = 901, so there rounding differences (fused multiply-adds,
     reassociated sums) grow to about 1e-8 of the largest entry, never more."""
     sc = arm_scenario(load_robot("panda", features=PANDA_4PT))
     assert sc.robust.least_squares

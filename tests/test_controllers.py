@@ -24,7 +24,7 @@ from visadapt.laws import (
     Robustness,
     TransposeJacobianController,
 )
-from visadapt.laws.robust import least_squares_inverse
+from visadapt.laws.robust import LAMBDA_AT_ZERO, least_squares_inverse
 from visadapt.regressors import image as im
 from visadapt.regressors import unknowns as P
 from visadapt.regressors.dynamic import DynamicRegressor
@@ -203,7 +203,7 @@ def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setu
         posture = {"posture_gain": 1.5, "q_rest": s.r.configuration(0.2 * np.ones(s.r.nv))}
     if variant.startswith("robust-damped"):
         sigma = make(s, law, backend).step(t, **step_inputs(q, dq, x, dx, s.traj(t))).sigma_min
-        rb = Robustness(damping_sigma=1.5 * sigma, damping_max=0.5)
+        rb = Robustness(damping_sigma=1.5 * sigma)
     bounded = {}
     if variant == "robust-leaking":  # the switching leakage fully on: a box far inside the estimates' offset
         rb = Robustness(damping_sigma=0.0, guard_sigma=0.0)
@@ -235,7 +235,7 @@ def test_eq23_matches_central_difference_of_dq_r_along_the_closed_loop_flow(setu
     assert rel(res.ddq_r, fd) < EQ23_TOL, (rel(res.ddq_r, fd), res.ddq_r, fd)
     if rb is None or posture or bounded or variant == "robust-dead-zone":
         return
-    d, lam_max = rb.damping_sigma, rb.damping_max * rb.damping_sigma
+    d, lam_max = rb.damping_sigma, LAMBDA_AT_ZERO * rb.damping_sigma
     lam = lam_of(res.sigma_min, d, lam_max)
     assert lam > 0.1 * res.sigma_min
     # the damped inverse, independently: dq_r = J^T (J J^T + lambda^2 I)^-1 z_hat dx_r
@@ -457,9 +457,9 @@ def test_posture_option_keeps_the_task_and_damps_the_null_space_drift():
 def test_eq23_is_exact_with_the_least_squares_reference_on_a_rank_deficient_stack(law, backend):
     """Four marker corners on the Panda: J*^ is 8 x 7 of rank 6 (exactly: one rigid twist), so
     eq. 22's Gram matrix is singular. The least-squares reference J*^T (J*^ J*^T + lambda^2 I)^-1
-    (lambda = 1e-3 sigma_1) is smooth, and eq. 23's formula, lambda's rate included, is its
-    exact derivative along the closed-loop flow; the reference equals the minimum-norm
-    least-squares solution (the pseudo-inverse) to the damping's order."""
+    (lambda = sigma_1 / damping_cond) is smooth, and eq. 23's formula, lambda's rate included,
+    is its exact derivative along the closed-loop flow; the reference is the damped
+    least-squares solution (its normal equations)."""
     square = [[0.06, 0.06, 0.1], [-0.06, 0.06, 0.1], [-0.06, -0.06, 0.1], [0.06, -0.06, 0.1]]
     r = robot("panda").with_features(square)
     cam = camera_for(r)
@@ -485,6 +485,9 @@ def test_eq23_is_exact_with_the_least_squares_reference_on_a_rank_deficient_stac
     assert np.all(np.isfinite(res.ddq_r)) and np.abs(res.ddq_r).max() > 1e-3
     assert rel(res.ddq_r, fd) < EQ23_TOL, (rel(res.ddq_r, fd), res.ddq_r, fd)
     w = np.repeat(res.z_hat, 2) * (traj(0.7)[1] - gains.alpha * (x - traj(0.7)[0]))
-    # the truncated, damped SVD inverse (independently) and the pseudo-inverse to (lambda/sigma_6)^2
-    assert rel(res.dq_r, least_squares_inverse(J, 1e-9, 1e-3)[0] @ w) < 1e-9
-    assert rel(res.dq_r, np.linalg.pinv(J, rcond=1e-9) @ w) < 2.0 * (1e-3 * sv[0] / sv[-2]) ** 2
+    # the truncated, damped SVD inverse (independently), lambda = sigma_1 / damping_cond, and the
+    # damped least-squares normal equations (J^T J + lambda^2 I) dq_r = J^T w
+    rb = Robustness(least_squares=True)
+    assert rel(res.dq_r, least_squares_inverse(J, 1e-9, rb.ls_damping)[0] @ w) < 1e-9
+    lam = rb.ls_damping * sv[0]
+    assert rel((J.T @ J + lam**2 * np.eye(7)) @ res.dq_r, J.T @ w) < 1e-9

@@ -234,3 +234,16 @@ def test_robustness_options_are_validated_naming_the_field(field, value):
 
     with pytest.raises(InvalidGain, match=field):
         Robustness(**{field: value})
+
+
+@pytest.mark.parametrize("cond", [0.0, 1.0, 0.5])
+def test_the_least_squares_reference_needs_a_condition_bound_above_one(cond):
+    """Its damping is sigma_1 / damping_cond: off (0) or >= sigma_1 (<= 1) is refused, naming
+    the field; the wide-J case keeps 0 as "off"."""
+    from visadapt.errors import InvalidGain
+    from visadapt.laws import Robustness
+
+    with pytest.raises(InvalidGain, match="damping_cond"):
+        Robustness(least_squares=True, damping_cond=cond)
+    assert Robustness(damping_cond=cond).ls_damping == (0.0 if cond == 0 else 1.0 / cond)
+    assert Robustness(least_squares=True, damping_cond=40.0).ls_damping == 1.0 / 40.0

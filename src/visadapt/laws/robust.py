@@ -7,7 +7,7 @@ runs the published laws unchanged; :class:`Robustness` adds, each switchable (pr
 which step of Theorem 1's argument the measure keeps or leaves):
 
 * gain ramp (``ramp_tau``, ``ramp_eps``): keeps the proof (growing gains add a term <= 0);
-* damped pseudo-inverse (``damping_sigma``, ``damping_rel``, ``damping_max``): leaves
+* damped pseudo-inverse (``damping_sigma``, ``damping_rel``): leaves
   V2-dot <= 0 (eq. 27 gains a bounded term) while active; eq. 23 stays exact;
 * condition-number bound (``damping_cond``): as the damping, while active;
 * noise dead zone (``noise_dead_zone``, ``rest_dead_zone`` at a held set-point): the classic
@@ -58,6 +58,19 @@ from .._numerics.linalg import mm, vm
 from ..adaptation.modifications import gain_ramp
 from ..errors import InvalidGain
 
+#: lambda(0) / threshold of the damped inverse (:func:`damping`): 1, the damping's one scale is
+#: its threshold. The damped gain ``sigma / (sigma^2 + lambda^2)`` is then at most
+#: 1.258 / threshold (at sigma = 0.72 threshold): the inverse never acts with more than 1.26x
+#: its gain at the threshold, and lambda and its slope vanish at the threshold (no jump).
+LAMBDA_AT_ZERO = 1.0
+
+#: singular values of J*^ below ``RANK_RCOND sigma_1`` are rank loss, not a direction: a stack
+#: of points on one rigid body has its structurally zero directions at rounding level, about
+#: ``sqrt(eps) sigma_1`` = 1.5e-8 sigma_1 through ``J J^T`` (:func:`least_squares_gram`), two
+#: orders below the threshold; a real direction that weak is damped to nothing anyway
+#: (``lambda = sigma_1 / damping_cond``).
+RANK_RCOND = 1e-6
+
 
 @dataclass(frozen=True)
 class Robustness:
@@ -80,7 +93,6 @@ class Robustness:
             error, and the zone keeps the share of the noise bias it passes at 0.05 % on one
             point instead of 6.5 % (``docs/robust.md``, "Noise dead zone"; 0: as
             ``noise_dead_zone``; ``noise_dead_zone`` 0 turns both off).
-        damping_max: lambda at sigma = 0, as a fraction of the damping threshold.
         guard_sigma: sigma below which the rank guard acts (None: ``guard_rel`` x initial).
         guard_rel: see guard_sigma.
         leakage: switching-sigma leakage, coordinate by coordinate, zero inside the set the
@@ -104,11 +116,8 @@ class Robustness:
             lambda^2 I)^-1 z_hat dx_r`` (:func:`least_squares_gram`) instead of eq. 22, for 2N
             above the rank of J*^ (outside Theorem 1, which assumes full row rank; the damping
             thresholds and the rank guard are then off: the inverse's own damping replaces
-            them). Set by the scenarios when
-            :func:`visadapt.laws.feature_rank.needs_least_squares`.
-        ls_damping: lambda / sigma_1(J*^) of the least-squares reference, in (0, 1).
-        ls_rcond: singular values below ``ls_rcond sigma_1`` do not count as the reported
-            sigma_min (a diagnostic: the inverse has no threshold), in (0, 1).
+            them, ``lambda = sigma_1(J*^) / damping_cond``, :attr:`ls_damping`). Set by the
+            scenarios when :func:`visadapt.laws.feature_rank.needs_least_squares`.
         noise_bias: subtract the image noise's bias (the observer's noise estimate) from the
             kinematic rates (:mod:`visadapt.laws.noise_bias`).
         limit_band: fraction of each joint's range, inside each URDF limit, where the
@@ -129,7 +138,6 @@ class Robustness:
     ramp_eps: float = 0.05
     damping_sigma: float | None = None
     damping_rel: float = 0.05
-    damping_max: float = 1.0
     guard_sigma: float | None = None
     guard_rel: float = 0.3
     leakage: bool = True
@@ -142,8 +150,6 @@ class Robustness:
     noise_dead_zone: float = 1.5
     rest_dead_zone: float = 2.5
     least_squares: bool = False
-    ls_rcond: float = 1e-6
-    ls_damping: float = 1e-3
     noise_bias: bool = False
     limit_band: float = 0.1
     inertial_tolerance: float = 1.0
@@ -152,8 +158,8 @@ class Robustness:
     def __post_init__(self):
         """Validate every field (:class:`~visadapt.errors.InvalidGain` names the bad one)."""
         optional = ("damping_sigma", "guard_sigma", "y_ref_z", "y_ref_perp")
-        for name in ("ramp_tau", "ramp_eps", "damping_rel", "damping_max", "guard_rel", "dead_zone",
-                     "damping_cond", "noise_dead_zone", "ls_rcond", "ls_damping", "limit_band",
+        for name in ("ramp_tau", "ramp_eps", "damping_rel", "guard_rel", "dead_zone",
+                     "damping_cond", "noise_dead_zone", "limit_band",
                      "inertial_tolerance", "rest_dead_zone") + optional:
             value = getattr(self, name)
             if value is None and name in optional:
@@ -165,9 +171,9 @@ class Robustness:
             if not math.isfinite(number) or number < 0 or (name in ("y_ref_z", "y_ref_perp")
                                                            and number == 0):
                 raise InvalidGain(name, f"must be a finite number >= 0 (> 0 for y_ref), got {value!r}")
-        for name in ("ls_rcond", "ls_damping"):
-            if not 0.0 < float(getattr(self, name)) < 1.0:
-                raise InvalidGain(name, f"must be in (0, 1), got {getattr(self, name)!r}")
+        if self.least_squares and not float(self.damping_cond) > 1.0:
+            raise InvalidGain("damping_cond", "the least-squares reference's damping is "
+                              f"sigma_1 / damping_cond: must be > 1, got {self.damping_cond!r}")
         if not 0.0 < float(self.ramp_eps) <= 1.0:
             raise InvalidGain("ramp_eps", f"must be in (0, 1], got {self.ramp_eps!r}")
         if not float(self.limit_band) < 0.5:
@@ -206,6 +212,13 @@ class Robustness:
         since the start, damping above it is the bound's deliberate regularisation."""
         return float(self.damping_sigma if self.damping_sigma is not None
                      else self.damping_rel * sigma0)
+
+    @property
+    def ls_damping(self) -> float:
+        """The least-squares reference's ``lambda / sigma_1(J*^)``: ``1 / damping_cond``, the
+        condition-number bound's own scale (directions weaker than ``sigma_1 / damping_cond``
+        are damped, as the bound damps them for a wide J*^; 0 when the bound is off)."""
+        return 1.0 / float(self.damping_cond) if self.damping_cond > 0 else 0.0
 
     @property
     def needs_start(self) -> bool:

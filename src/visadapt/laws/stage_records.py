@@ -18,6 +18,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._numerics.linalg import pack
+from .robust import LAMBDA_AT_ZERO, RANK_RCOND
 
 __all__ = ["StageOptions", "StageLayout"]
 
@@ -169,10 +170,10 @@ def stage_options(controller, state) -> StageOptions:
         ramp, leak = (0.0, 1.0), 0.0
     else:
         damp, guard = state.thresholds
-        robust, lam_max, leak = True, rb.damping_max * damp, controller.leak_rate
+        robust, lam_max, leak = True, LAMBDA_AT_ZERO * damp, controller.leak_rate
         y_z, y_p = float(rb.y_ref_z or 0.0), float(rb.y_ref_perp or 0.0)
         ramp = (float(rb.ramp_tau or 0.0), float(rb.ramp_eps))
-    ls = (float(rb.ls_rcond), float(rb.ls_damping)) if controller.least_squares else (0.0, 0.0)
+    ls = (RANK_RCOND, rb.ls_damping) if controller.least_squares else (0.0, 0.0)
     return StageOptions(
         alpha=float(gm.alpha), with_reference=controller.adapts_with_reference,
         torque=controller.uses_dynamics, robust=robust, ramp_tau=ramp[0], ramp_eps=ramp[1],

@@ -23,7 +23,7 @@ from ..regressors import image as im
 from ..regressors.image import ImageRegressor
 from .feature_rank import needs_least_squares
 from .gains import Gains
-from .robust import least_squares_inverse
+from .robust import RANK_RCOND, least_squares_inverse
 
 #: The transpose-Jacobian law's share of the scaled dynamic adaptation gain. Its adaptation
 #: regressors use the measured dq (eqs. 37-38) and its feedback is weaker off the image
@@ -99,7 +99,7 @@ def typical_regressor_norms(image: ImageRegressor, q0, x0, a_z, a_perp, v_typ):
     terms = image.evaluate(q0)
     J = im.J_star(terms, x0, x0, a_z, a_perp)
     z_hat = im.depth(terms, a_z)
-    inverse = (least_squares_inverse(J, 1e-6, 0.0)[0] if needs_least_squares(image.robot)
+    inverse = (least_squares_inverse(J, RANK_RCOND, 0.0)[0] if needs_least_squares(image.robot)
                else right_pinv(J))
     dq = inverse @ (np.repeat(z_hat, 2) * v_typ)
     Yz = im.Y_z_star(terms, dq, 2 * x0, v_typ)
