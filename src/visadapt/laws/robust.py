@@ -99,7 +99,9 @@ class Robustness:
             truth lies in (:mod:`visadapt.adaptation.leakage`: the declared parameter box for
             a_z, a_z_perp, for a_d the ``inertial_tolerance`` box within the physical bounds;
             no set, no leakage), sigma0 = the image gain alpha [1/s] beyond twice the set.
-        dead_zone: image-error norm below which adaptation stops [px] (0: off).
+        dead_zone: image-error norm below which adaptation stops [px] (0: off): an explicit
+            zone for a loop with no noise estimate (the observer runs only for a camera slower
+            than the loop), where the noise dead zone is off.
         y_ref_z, y_ref_perp: reference norms |Y_z*|_F, |Y_perp|_F of the normalised gradient
             (None: off); :func:`visadapt.laws.tuning.scaled_gains` reports them.
         null_space_damping: transpose-Jacobian law only: add -D s, D = K - J^T (J K^-1 J^T)^-1
