@@ -119,6 +119,30 @@ def test_cli_runs_on_mujoco(tmp_path, capsys):
     assert "kinematic" in capsys.readouterr().out
 
 
+def test_cli_camera_realism_on_mujoco_is_the_pinocchio_plants(tmp_path, capsys):
+    """--noise-px, --camera-hz and --latency-frames act on --plant mujoco as on the Pinocchio
+    plant (the same seeded camera on the same rigid-body model: the same run, to the saved
+    records' float32 rounding), and a sensor model beside a vision setting is refused."""
+    flags = ["--robot", "ur5", "--controller", "inverse-jacobian", "--duration", "0.2",
+             "--noise-px", "0.5", "--camera-hz", "30", "--latency-frames", "1", "--quiet",
+             "--no-plots"]
+    from visadapt.sim import SensorModel, SimulationResult
+
+    runs = {}
+    for plant in ("mujoco", "pinocchio"):
+        assert main(["run", *flags, "--plant", plant, "--out", str(tmp_path / plant)]) == 0
+        runs[plant] = SimulationResult.load(str(tmp_path / plant / "inverse-jacobian"))
+    mj, pn = runs["mujoco"], runs["pinocchio"]
+    assert mj.metadata["plant"]["engine"].startswith("mujoco")
+    assert np.abs(mj.x - pn.x).max() < 1e-3 and np.abs(mj.x_meas - pn.x_meas).max() < 1e-3
+    assert np.nanmax(np.abs(mj.x_meas - mj.x)) > 0.5  # the noise (and the frame's age) act
+    from visadapt.experiments.servo_runs import run_scenario
+
+    _, sc = arm("panda")
+    with pytest.raises(InputError, match="detector"):
+        run_scenario(sc.with_(duration=0.1), "kinematic", plant="mujoco", vision="aruco",
+                     sensors=SensorModel(noise_px=0.5))
+
 @pytest.mark.slow
 def test_on_robot_script_measures_what_the_readme_reports(tmp_path):
     pytest.importorskip("cv2")

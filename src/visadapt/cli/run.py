@@ -171,14 +171,15 @@ def plant_imperfections(args, file_plant: dict | None = None):
     return imp
 
 
-def _run_plant_or_vision(args, sc, controllers, out, timing, imperfections, vision=None, marker=None):
-    """``visadapt run --plant/--vision``: each law through :func:`visadapt.experiments.servo_runs.run_scenario`."""
+def _run_plant_or_vision(args, sc, controllers, out, timing, imperfections, vision=None, marker=None,
+                         sensors=None):
+    """``visadapt run --plant/--vision``: each law through
+    :func:`visadapt.experiments.servo_runs.run_scenario` (``sensors``: the simulated camera's
+    realism on a plant without ``--vision``)."""
     from ..experiments.servo_runs import run_scenario
 
     if timing != "sampled":
         raise InputError("--plant mujoco and --vision run the sampled controller (drop --continuous)")
-    if sensor_settings(args) is not None and vision is None:
-        raise InputError("camera realism flags with --plant mujoco need --vision (or the Pinocchio plant)")
     if vision is not None and (args.noise_px or args.quantize or args.velocity != "model"):
         raise InputError("with --vision the measurement is the detector's: use --image-noise, "
                          "not --noise-px/--quantize/--velocity")
@@ -189,7 +190,8 @@ def _run_plant_or_vision(args, sc, controllers, out, timing, imperfections, visi
         try:
             res = run_scenario(sc, kind, plant=args.plant, vision=vision, marker=marker,
                                on_frame=writer, progress=not args.quiet,
-                               imperfections=imperfections)
+                               imperfections=imperfections,
+                               sensors=None if vision is not None else sensors)
         except BaseException:
             if writer is not None:
                 writer.discard()
@@ -247,7 +249,7 @@ def cmd_run(args) -> int:
     with output_folder(args, opts["out"] or os.path.join("out", sc.name)) as out:
         if args.plant != "pinocchio" or vision is not None:
             results = _run_plant_or_vision(args, sc, controllers, out, timing, imperfections,
-                                           vision, marker)
+                                           vision, marker, sensors)
         else:
             results = run_and_report(sc, controllers, out, timing, not args.no_plots,
                                       progress=not args.quiet, sensors=sensors, guard=args.guard,

@@ -101,7 +101,7 @@ def law_setup(scenario, kind: str) -> LawSetup:
 def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
                  between_frames: str = "predict", velocity_filter: float = 0.15,
                  progress: bool = False, marker=None, on_frame=None,
-                 imperfections: PlantImperfections | None = None, **camera):
+                 imperfections: PlantImperfections | None = None, sensors=None, **camera):
     """Run ``scenario`` with law ``kind`` on ``plant``, through ``vision`` (module docstring).
 
     Args:
@@ -118,6 +118,10 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
             :class:`~visadapt.servo.FrameTracker`).
         imperfections: the plant's damping, armature, friction, inertia errors and servo
             lag (:class:`~visadapt.sim.imperfections.PlantImperfections`).
+        sensors: without ``vision``, the simulated camera's
+            :class:`~visadapt.sim.SensorModel` (noise, rate, latency, lost frames; None: an
+            ideal camera); with ``vision`` the detector is the measurement (an
+            :class:`~visadapt.errors.InputError`).
 
     Returns:
         :class:`~visadapt.sim.SimulationResult` (truth from the true projection);
@@ -137,7 +141,11 @@ def run_scenario(scenario, kind: str, *, plant: str = "pinocchio", vision=None,
     the_plant = make_any_plant(plant, robot, cmd_kind, scenario.torque_limits,
                                scenario.integrator_step, imperfections=imperfections)
     if settings is None:  # the plant holds the scenario's torque limits and the servo lag
-        return run(scenario, kind, progress=progress, plant=the_plant, torque_limits=None)
+        return run(scenario, kind, progress=progress, plant=the_plant, torque_limits=None,
+                   sensors=sensors)
+    if sensors is not None:
+        raise InputError("with vision the measurement is the detector's: no SensorModel "
+                         "(its noise, rate and latency are the vision settings')")
 
     n_points = 4 if settings.features == "marker" else 1
     if robot.n_features != n_points:
