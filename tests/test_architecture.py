@@ -267,3 +267,28 @@ def test_every_kernel_module_is_compiled():
                     getattr(d, "id", None) == "kernel" for d in node.decorator_list):
                 marked.add(module_name(path))
     assert marked == set(KERNEL_MODULES)
+
+
+def test_importing_visadapt_loads_nothing_until_a_name_is_used():
+    """``import visadapt`` loads no numpy, Pinocchio, SciPy or Numba (its public names import
+    their modules on first use); every name of ``__all__`` resolves, an unknown one is an
+    AttributeError naming it."""
+    import os
+    import subprocess
+    import sys
+
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    code = ("import sys, visadapt\n"
+            "heavy = ('numpy', 'pinocchio', 'scipy', 'numba')\n"
+            "print(sorted(m for m in heavy if m in sys.modules))\n"
+            "print(all(getattr(visadapt, n) is not None for n in visadapt.__all__))\n"
+            "print(sorted(set(visadapt.__all__) - set(dir(visadapt))))\n"
+            "print('scipy' in sys.modules)\n"
+            "try:\n    visadapt.nothing\nexcept AttributeError as e:\n    print(e)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                         env=dict(os.environ, PYTHONPATH=src))
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    assert lines[:3] == ["[]", "True", "[]"]
+    assert lines[3] == "False"  # the laws and the servo loop load without SciPy
+    assert "nothing" in lines[4]

@@ -5,7 +5,6 @@ exactly singular matrix exactly singular: ranks are decided by a relative thresh
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import solve_triangular
 
 #: Relative threshold of the rank-revealing solves (dimensionless): a singular value
 #: (:func:`right_pinv`) or an elimination pivot (:func:`visadapt._numerics.linalg.solve_small`) at
@@ -51,6 +50,8 @@ def independent_columns(S: np.ndarray, rtol: float = 1e-9) -> tuple[np.ndarray, 
         # general least-squares solve (SVD) cost ~80 % of an 8-point image regressor's build
         Qt = Qt[: len(kept)]
         R = np.triu(Qt @ S[:, kept_arr])
+        from scipy.linalg import solve_triangular  # (scipy: loaded when a regressor is built)
+
         fold[:] = solve_triangular(R, Qt @ S, lower=False)
         fold[:, kept_arr] = np.eye(len(kept))
     return kept_arr, fold
