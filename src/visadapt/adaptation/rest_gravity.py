@@ -35,8 +35,9 @@ dead-zone argument, ``s`` ultimately in a residual set whose size is that of the
 rates at rest, which the noise alone drives (first order in it through ddq_r, second order
 through dq dq_r); the kinematic loop has s as its input (``dq = dq_r + s``), so Delta x ends in
 a residual set of the corresponding size. While the reference moves the measure is off and
-Theorem 1 is exact; V1 is the same function in both regimes (only its rate changes), so
-switching adds no jump. Paper mode never uses it.
+Theorem 1 is exact; where the rest gain below leaves Gamma_d as it is, V1 is the same
+function in both regimes (only its rate changes) and switching adds no jump (else: the rest
+gain's proof). Paper mode never uses it.
 
 **The rest gain: the gravity loop no faster than the image loop.** At rest
 ``Y_g^T s = Y_g^T dq + alpha Y_g^T J*^+ z_hat Delta x`` (``dq_r = -alpha J*^+ z_hat Delta x``
