@@ -69,6 +69,7 @@ SECTIONS = {
     "servo-lead": ("docs/robust.md", robust_runs.servo_lead),
     "servo-lead-held": ("docs/robust.md", robust_runs.servo_lead_held),
     "coordinates": ("docs/robust.md", robust_runs.coordinates),
+    "full-coordinates": ("docs/robust.md", robust_runs.full_coordinates),
     "bench-simulations": ("docs/performance.md", bench.bench_simulations),
     "bench-targets": ("docs/performance.md", bench.bench_targets),
     "batch-timing": ("docs/performance.md", batch.batch_timing),

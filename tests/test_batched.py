@@ -120,12 +120,12 @@ def test_the_envelope_command_passes_its_batch_options(monkeypatch, tmp_path):
     class Stop(Exception):
         pass
 
-    def fake(cells, workers, dask, progress=True, batch=1, engine="exact"):
-        seen.update(batch=batch, engine=engine, cells=len(cells))
+    def fake(cells, workers, dask, progress=True, batch=1, engine="exact", stop=None):
+        seen.update(batch=batch, engine=engine, cells=len(cells), stop=stop is not None and stop())
         raise Stop
 
     monkeypatch.setattr(cli_envelope, "run_envelope", fake)
     with pytest.raises(Stop):
         main(["envelope", "--robot", "paper_3dof", "--controller", "kinematic", "--quick",
               "--batch", "7", "--batch-engine", "pool", "--quiet", "--out", str(tmp_path)])
-    assert seen == {"batch": 7, "engine": "pool", "cells": 15}
+    assert seen == {"batch": 7, "engine": "pool", "cells": 15, "stop": False}  # no signal: go on

@@ -180,3 +180,42 @@ def coordinates() -> str:
     rows = [[f"{arms[robot]}, {LAW_HEADER[LAWS.index(law)]}",
              *(_coordinates_cell(robot, law, c) for c in ("base", "full"))] for robot, law in COORDINATE_RUNS]
     return table(coordinates.header, rows)
+
+
+#: (row label, arm, feature points) of the 120 s runs in full coordinates
+FULL_RUNS = (("Panda", "panda", None), ("UR5", "ur5", None), ("Kinova", "kinova", None),
+             ("Z1", "z1", None), ("xArm7", "xarm7", None), ("Panda, 3 points", "panda", "3"))
+
+
+def _full_cell(robot: str, features, law: str) -> str:
+    """One 120 s robust run in full coordinates: status, RMS per point over the last 5 s,
+    joint-limit violations, and the estimates against the consistent set at every recorded
+    second."""
+    from visadapt.adaptation.consistency import ConsistentSet
+    from visadapt.experiments.scenarios.base import run
+    from visadapt.experiments.scenarios.generic import EstimateErrors, arm_scenario
+    from visadapt.experiments.scenarios.points import feature_points
+    from visadapt.model.robot import load_robot
+
+    arm = load_robot(robot, features=feature_points(features) if features else None)
+    sc = arm_scenario(arm, duration=LONG_S, mode="robust", errors=EstimateErrors(coordinates="full"))
+    res = run(sc, law, sensors=sensors())
+    s = res.summary()
+    if str(s["status"]).startswith("aborted"):
+        return f"aborted at {res.t[-1]:.2f} s"
+    t, a = np.asarray(res.t), np.asarray(res.a_d_hat)
+    seconds = np.searchsorted(t, np.arange(0.0, t[-1] + 1e-9, 1.0))
+    inside = ConsistentSet(sc.dynamics)
+    bad = sum(not inside.contains(a[k]) for k in seconds)
+    consistent = ("consistent at every second" if bad == 0 else f"inconsistent at {bad} of {len(seconds)} seconds")
+    return (f"{_status(s)}, {s['rms_per_point_last_5s_px']:.3f} px, "
+            f"{s['joint_limit_violations']:,} violations, {consistent}")
+
+
+@header("arm", "inverse-Jacobian", "transpose-Jacobian")
+def full_coordinates() -> str:
+    """The torque laws, 120 s at 30 Hz, one frame late, 0.5 px noise, robust mode with
+    `errors=EstimateErrors(coordinates="full")` (``FULL_RUNS``)."""
+    rows = [[label, *(_full_cell(robot, features, law) for law in ("inverse-jacobian", "transpose-jacobian"))]
+            for label, robot, features in FULL_RUNS]
+    return table(full_coordinates.header, rows)

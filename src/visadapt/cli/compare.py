@@ -11,9 +11,10 @@ import os
 import platform
 import sys
 
-from ..errors import InputError
+from ..errors import InputError, Interrupted
 from .args import FINITE, NONNEGATIVE, POSITIVE, SEED, WORKERS, number
 from .common import add_sensor_flags, sensor_settings
+from .interrupts import partial_note, run_map
 from .outcome import batch_exit_code
 
 
@@ -97,7 +98,7 @@ def cmd_compare(args) -> int:
         try:
             row, res, _ = harness.run_method(sc, n, timing, sensors=sensors)
             results[n] = res
-        except InputError:
+        except (InputError, Interrupted):
             raise
         except Exception as exc:  # noqa: BLE001 -- a method that raises is a lost row
             row = harness.failed(spec, n, exc)
@@ -108,7 +109,13 @@ def cmd_compare(args) -> int:
     samples = []
     if args.samples:
         specs = harness.sample_specs(spec, args.samples, args.max_initial_error, args.seed)
-        samples = harness.run_samples(specs, names, args.workers, args.dask, timing, sensors)
+        samples = run_map(args.guard, lambda stop: harness.run_samples(
+            specs, names, args.workers, args.dask, timing, sensors, stop=stop))
+        if args.guard.received is not None:  # the starts done: written, then the signal's exit
+            with args.guard.during("saving"):
+                report.write_csv(nominal + samples, os.path.join(out, "compare.csv"))
+                partial_note(args.guard, len(samples), len(specs) * len(names), "runs",
+                             os.path.join(out, "compare.csv"))
     report.write_csv(nominal + samples, os.path.join(out, "compare.csv"))
     text = report.table(nominal, samples)
     with open(os.path.join(out, "table.md"), "w") as fh:

@@ -11,6 +11,7 @@ from ..errors import InputError
 from ..experiments.envelope import LAWS, TOGGLES, grid, plot_envelope, run_envelope, summarise, write_csv
 from ..experiments.scenarios.points import feature_points
 from .args import FINITE, SEED, WORKERS
+from .interrupts import partial_note, run_map
 from .outcome import batch_exit_code
 from .run import load_robot_checked
 from .sweep import add_batch_arguments
@@ -64,12 +65,15 @@ def cmd_envelope(args) -> int:
         tag += f"_{len(feature_points(args.features))}pt"
     out = args.out or os.path.join("out", f"envelope_{args.robot}_{args.mode}{tag}")
     os.makedirs(out, exist_ok=True)
-    rows = run_envelope(cells, args.workers, args.dask, progress=not args.quiet,
-                        batch=args.batch, engine=args.batch_engine)
-    write_csv(rows, os.path.join(out, "envelope.csv"))
-    plot_envelope(rows, os.path.join(out, "envelope.png"),
-                  title=f"{args.robot}{tag}, {args.mode} mode, {args.duration:g} s runs, difference "
-                  "velocity; success = no abort and RMS last 5 s per point <= max(1 px, 3 sigma)")
+    rows = run_map(args.guard, lambda stop: run_envelope(
+        cells, args.workers, args.dask, progress=not args.quiet, batch=args.batch,
+        engine=args.batch_engine, stop=stop))
+    with args.guard.during("saving"):  # a signal during the map: its rows written, then exit
+        write_csv(rows, os.path.join(out, "envelope.csv"))
+        plot_envelope(rows, os.path.join(out, "envelope.png"),
+                      title=f"{args.robot}{tag}, {args.mode} mode, {args.duration:g} s runs, difference "
+                      "velocity; success = no abort and RMS last 5 s per point <= max(1 px, 3 sigma)")
+        partial_note(args.guard, len(rows), len(cells), "cells", os.path.join(out, "envelope.csv"))
     for s in summarise(rows):
         (g_ok, g_n), (t_ok, t_n) = s["grid"], s["typical"]
         extra = ", ".join(f"{k}: {'ok' if r['success'] else 'FAIL'} "

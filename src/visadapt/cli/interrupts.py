@@ -8,6 +8,9 @@ what the program is doing:
   The simulator turns that fault into a normal stop that returns every row recorded so far,
   and :meth:`SignalGuard.mark` relabels the result ``interrupted: SIGTERM at t = ... s``. A
   second signal while simulating raises at once;
+* ``mapping`` (a sweep, map or comparison, :func:`run_map`): the first signal is noted, the
+  map starts no new run and ends with the runs done (they are written, then the command exits
+  with the signal's code); a second signal raises at once, with the rows done so far;
 * ``saving``: the signal is noted and acted on after the files are complete (:meth:`check`);
 * otherwise SIGTERM raises :class:`~visadapt.errors.Interrupted` and SIGINT
   ``KeyboardInterrupt`` right away (``finally`` blocks, e.g. the one stopping a Meshcat
@@ -55,7 +58,7 @@ class SignalGuard:
         name = signal.Signals(signum).name
         again = self.received is not None
         self.received = self.received or name
-        if self.phase == "saving" or (self.phase == "simulating" and not again):
+        if self.phase == "saving" or (self.phase in ("simulating", "mapping") and not again):
             return
         if name == "SIGINT":  # Python's own behaviour (e.g. Ctrl-C closes the Meshcat viewer)
             raise KeyboardInterrupt
@@ -68,8 +71,8 @@ class SignalGuard:
 
     @contextlib.contextmanager
     def during(self, phase: str):
-        """Run a block in ``phase`` ("simulating" or "saving"); then act on a deferred signal
-        of a "saving" block."""
+        """Run a block in ``phase`` ("simulating", "mapping" or "saving"); then act on a
+        deferred signal of a "saving" block."""
         prev, self.phase = self.phase, phase
         try:
             yield self
@@ -94,6 +97,30 @@ class SignalGuard:
         t = float(result.t[-1]) if result.t.size else 0.0
         result.status = f"interrupted: {self.received} at t = {t:.4f} s"
         return True
+
+
+def run_map(guard: SignalGuard, run) -> list:
+    """``run(stop)`` (a map taking ``stop``: :func:`visadapt.experiments.parallel.map_parallel`)
+    in the "mapping" phase: its rows, all of them, or those done when a signal stopped it
+    (then ``guard.received`` names the signal; write them, and :meth:`SignalGuard.check` exits)."""
+    try:
+        with guard.during("mapping"):
+            return run(lambda: guard.received is not None)
+    except Interrupted as exc:
+        rows = getattr(exc, "rows", None)
+        if rows is None:
+            raise
+        guard.received = guard.received or exc.signal_name
+        return rows
+
+
+def partial_note(guard: SignalGuard, done: int, total: int, what: str, path: str) -> None:
+    """One line on stderr when a signal stopped a map: how many of its runs ``path`` holds."""
+    import sys
+
+    if guard.received is not None and done < total:
+        print(f"visadapt: {guard.received}: {done} of {total} {what} done, written to {path}",
+              file=sys.stderr)
 
 
 class _Watched:

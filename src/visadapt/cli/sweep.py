@@ -17,6 +17,7 @@ from ..experiments.sweep import (
 )
 from ..sim.batch_plant import ENGINES
 from .args import NONNEGATIVE, POSITIVE, SEED, WORKERS, number
+from .interrupts import partial_note, run_map
 from .outcome import batch_exit_code
 from .run import load_robot_checked
 
@@ -88,12 +89,15 @@ def cmd_sweep(args) -> int:
                        args.duration, args.ee_frame, args.lock)
     out = args.out or default_out(robot, args.mode)
     os.makedirs(out, exist_ok=True)
-    rows = run_sweep(specs, args.workers, args.dask, progress=not args.quiet,
-                     batch=args.batch, engine=args.batch_engine)
-    write_csv(rows, os.path.join(out, "sweep.csv"))
+    rows = run_map(args.guard, lambda stop: run_sweep(
+        specs, args.workers, args.dask, progress=not args.quiet, batch=args.batch,
+        engine=args.batch_engine, stop=stop))
     bins = bin_edges(args.max_initial_error)
-    plot_sweep(rows, os.path.join(out, "sweep.png"), title=f"{os.path.basename(robot)} {args.mode}:",
-               bins=bins)
+    with args.guard.during("saving"):  # a signal during the sweep: its rows written, then exit
+        write_csv(rows, os.path.join(out, "sweep.csv"))
+        plot_sweep(rows, os.path.join(out, "sweep.png"), title=f"{os.path.basename(robot)} {args.mode}:",
+                   bins=bins)
+        partial_note(args.guard, len(rows), len(specs), "samples", os.path.join(out, "sweep.csv"))
     for r in success_table(rows, bins):
         print(f"{r['controller']:>20} {r['bin']:>12}  n = {r['n']:3d}  success {100 * r['success']:5.1f} %")
     print(f"wrote {os.path.join(out, 'sweep.csv')} and sweep.png")

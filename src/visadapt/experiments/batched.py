@@ -19,10 +19,10 @@ import importlib
 import time
 from dataclasses import dataclass
 
-from ..errors import InputError, ResourceLimit
+from ..errors import InputError, Interrupted, ResourceLimit
 from ..sim.batch import BatchStart, simulate_batch
 from ..sim.batch_plant import ENGINES
-from .parallel import map_parallel
+from .parallel import map_parallel, raise_if_interrupted
 from .scenarios.base import record_scenario, run
 
 __all__ = ["Batch", "batches", "run_batch", "batch_start", "map_batches", "lost_batch",
@@ -82,6 +82,8 @@ def run_batch(batch: Batch) -> list[dict]:
         try:
             sc, law, sensors = mod.prepare(item)
             ready.append((row, item, sc, law, sensors, time.perf_counter() - t0))
+        except Interrupted:
+            raise
         except Exception as exc:  # noqa: BLE001 -- a broken sample must not lose the batch
             row["status"] = error_status(exc)
             finish_row(row, t0)
@@ -91,8 +93,11 @@ def run_batch(batch: Batch) -> list[dict]:
         try:
             if isinstance(res, BaseException):
                 raise res
+            raise_if_interrupted(res)
             record_scenario(res, sc)
             mod.fill_row(row, item, sc, res)
+        except Interrupted:
+            raise
         except Exception as exc:  # noqa: BLE001
             row["status"] = error_status(exc)
         finish_row(row, t0)
@@ -114,13 +119,17 @@ def lost_batch(batch: Batch, exc: BaseException) -> list[dict]:
 
 
 def map_batches(module: str, items, size: int, workers: int | None, dask_address: str | None,
-                report, engine: str = "exact") -> list[dict]:
+                report, engine: str = "exact", stop=None) -> list[dict]:
     """The rows of ``items`` (of the map module ``module``) run as :func:`batches` of ``size``
-    on local processes or a Dask cluster (:func:`~visadapt.experiments.parallel.map_parallel`);
-    ``report(row)`` after each row."""
+    on local processes or a Dask cluster (:func:`~visadapt.experiments.parallel.map_parallel`,
+    ``stop`` as there); ``report(row)`` after each row."""
     tasks = batches(module, items, size, engine)
-    done = map_parallel(run_batch, tasks, workers, dask_address,
-                        lambda rows: [report(r) for r in rows], lost_batch)
+    try:
+        done = map_parallel(run_batch, tasks, workers, dask_address,
+                            lambda rows: [report(r) for r in rows], lost_batch, stop)
+    except Interrupted as exc:  # the rows done so far, one list, as a map returns them
+        exc.rows = [row for rows in exc.rows for row in rows]
+        raise
     return [row for rows in done for row in rows]
 
 
@@ -146,5 +155,7 @@ def _alone(scenario, law: str, sensors):
     """``run(scenario, law, sensors=sensors)``, or the exception it raised."""
     try:
         return run(scenario, law, sensors=sensors)
+    except Interrupted:
+        raise
     except Exception as exc:  # noqa: BLE001
         return exc

@@ -28,12 +28,13 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from ..errors import Interrupted
 from ..model.robot import load_robot
 from ..runtime.convergence import converged, convergence_limit_px, per_point_rms
 from ..sim import SensorModel
 from . import realism
 from .batched import map_batches
-from .parallel import map_parallel
+from .parallel import map_parallel, raise_if_interrupted
 from .scenarios.base import run
 from .scenarios.generic import arm_scenario
 from .scenarios.points import feature_points
@@ -182,7 +183,11 @@ def run_cell(cell: Cell) -> dict:
     t0 = time.perf_counter()
     try:
         sc, law, sensors = prepare(cell)
-        fill_row(row, cell, sc, run(sc, law, sensors=sensors))
+        res = run(sc, law, sensors=sensors)
+        raise_if_interrupted(res)
+        fill_row(row, cell, sc, res)
+    except Interrupted:
+        raise
     except Exception as exc:  # noqa: BLE001 -- a broken cell must not lose the map
         row["status"] = error_status(exc)
     return finish_row(row, t0)
@@ -209,10 +214,11 @@ def lost_cell(cell: Cell, exc: BaseException) -> dict:
 
 
 def run_envelope(cells, workers: int | None = None, dask_address: str | None = None,
-                 progress: bool = True, batch: int = 1, engine: str = "exact") -> list[dict]:
+                 progress: bool = True, batch: int = 1, engine: str = "exact", stop=None) -> list[dict]:
     """Run the cells on local processes (default: all cores) or on a Dask cluster; ``batch``
     > 1: up to that many cells of one family per task, simulated together
-    (:mod:`.batched`; plant ``engine`` "exact": the same rows, "pool": equal to rounding)."""
+    (:mod:`.batched`; plant ``engine`` "exact": the same rows, "pool": equal to rounding).
+    ``stop``: ends the map early with the rows done (:func:`~.parallel.map_parallel`)."""
     total, done = len(cells), [0]
 
     def report(row):
@@ -224,9 +230,9 @@ def run_envelope(cells, workers: int | None = None, dask_address: str | None = N
                   file=sys.stderr, flush=True)
 
     if batch > 1:
-        rows = map_batches(__name__, cells, batch, workers, dask_address, report, engine)
+        rows = map_batches(__name__, cells, batch, workers, dask_address, report, engine, stop)
     else:
-        rows = map_parallel(run_cell, cells, workers, dask_address, report, lost_cell)
+        rows = map_parallel(run_cell, cells, workers, dask_address, report, lost_cell, stop)
     if progress:
         print(file=sys.stderr)
     order = {c: i for i, c in enumerate(LAWS)}

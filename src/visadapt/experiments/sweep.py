@@ -22,10 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import Interrupted
 from ..model.robot import load_robot
 from ..runtime.convergence import converged, convergence_limit_px
 from .batched import map_batches
-from .parallel import map_parallel
+from .parallel import map_parallel, raise_if_interrupted
 from .scenarios.base import run
 from .scenarios.generic import arm_scenario, configuration_for_image
 from .scenarios.paper import paper_scenario
@@ -142,7 +143,11 @@ def run_sample(spec: SampleSpec) -> dict:
     t0 = time.perf_counter()
     try:
         sc, law, _ = prepare(spec)
-        fill_row(row, spec, sc, run(sc, law))
+        res = run(sc, law)
+        raise_if_interrupted(res)
+        fill_row(row, spec, sc, res)
+    except Interrupted:
+        raise
     except Exception as exc:  # a broken sample must not lose the sweep
         row["status"] = error_status(exc)
     return finish_row(row, t0)
@@ -171,10 +176,11 @@ def finish_row(row: dict, t0: float) -> dict:
 
 
 def run_sweep(specs, workers: int | None = None, dask_address: str | None = None,
-              progress: bool = True, batch: int = 1, engine: str = "exact") -> list[dict]:
+              progress: bool = True, batch: int = 1, engine: str = "exact", stop=None) -> list[dict]:
     """Run samples on local processes (default: all cores) or on a Dask cluster; ``batch``
     > 1: up to that many samples of one family per task, simulated together
-    (:mod:`.batched`; plant ``engine`` "exact": the same rows, "pool": equal to rounding)."""
+    (:mod:`.batched`; plant ``engine`` "exact": the same rows, "pool": equal to rounding).
+    ``stop``: ends the sweep early with the rows done (:func:`~.parallel.map_parallel`)."""
     total = len(specs)
     done = [0]
 
@@ -186,9 +192,9 @@ def run_sweep(specs, workers: int | None = None, dask_address: str | None = None
                   file=sys.stderr, flush=True)
 
     if batch > 1:
-        rows = map_batches(__name__, specs, batch, workers, dask_address, report, engine)
+        rows = map_batches(__name__, specs, batch, workers, dask_address, report, engine, stop)
     else:
-        rows = map_parallel(run_sample, specs, workers, dask_address, report, lost_sample)
+        rows = map_parallel(run_sample, specs, workers, dask_address, report, lost_sample, stop)
     if progress:
         print(file=sys.stderr)
     rows.sort(key=lambda r: (r["controller"], r["sample"]))

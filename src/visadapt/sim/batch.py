@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, ResourceLimit
+from ..errors import InputError, Interrupted, ResourceLimit
 from ..runtime.guard import Abort
 from ..runtime.result import SimulationResult
 from .batch_plant import TorqueBatch, batchable
@@ -208,6 +208,8 @@ def _instant(m: _Member, clock) -> bool:
         m.status = "ok"
     except Abort as ab:
         m.status = aborted(m.loop, m.box, ab)
+    except Interrupted:  # a signal stops the whole batch, not one start
+        raise
     except Exception as exc:  # noqa: BLE001 -- one start's failure must not stop the batch
         m.error = exc
     finally:

@@ -27,13 +27,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ...errors import InputError
+from ...errors import InputError, Interrupted
 from ...model.robot import load_robot
 from ...runtime.convergence import converged, convergence_limit_px
 from ...runtime.options import LoopOptions
 from ...sim import simulate
 from ..baselines.base import ImageModel
-from ..parallel import map_parallel
+from ..parallel import map_parallel, raise_if_interrupted
 from ..scenarios.base import record_scenario
 from ..scenarios.generic import arm_scenario
 from ..scenarios.paper import D_C_HAT, paper_scenario
@@ -165,6 +165,8 @@ def step_cost_us(controller, result, calls: int = 200) -> float:
     if not getattr(controller, "started", True):  # robust mode: its thresholds come from a start
         try:
             controller.start(float(result.t[0]), q=result.q[0], x=result.x[0], x_d=result.x_d[0])
+        except Interrupted:
+            raise
         except Exception:  # a start the law refuses (its run said why): not timed
             return float("nan")
     times = []
@@ -179,6 +181,8 @@ def step_cost_us(controller, result, calls: int = 200) -> float:
         t0 = time.perf_counter()
         try:
             controller.step(float(result.t[k]), **args)
+        except Interrupted:
+            raise
         except Exception:  # a state the law cannot evaluate (a diverged run): not timed
             continue
         times.append(time.perf_counter() - t0)
@@ -234,11 +238,16 @@ def run_case(spec: CaseSpec, names, timing="sampled", time_steps=False, sensors=
     rows = []
     try:
         sc = sample_scenario(spec) if spec.sample >= 0 else nominal_scenario(spec)
+    except Interrupted:
+        raise
     except Exception as exc:  # a start that cannot be built is a row per method
         return [failed(spec, n, exc) for n in names]
     for n in names:
         try:
-            row, _, _ = run_method(sc, n, timing, sensors, time_steps=time_steps)
+            row, result, _ = run_method(sc, n, timing, sensors, time_steps=time_steps)
+            raise_if_interrupted(result)
+        except Interrupted:
+            raise
         except Exception as exc:
             row = failed(spec, n, exc)
         row.update(sample=spec.sample, seed=spec.seed)
@@ -264,21 +273,31 @@ def sample_specs(base: CaseSpec, samples: int, max_error_px: float, seed: int) -
 
 
 def run_samples(specs, names, workers: int | None = None, dask_address: str | None = None,
-                timing: str = "sampled", sensors=None) -> list[dict]:
+                timing: str = "sampled", sensors=None, stop=None) -> list[dict]:
     """Every spec with every method, on local processes or a Dask cluster (``sensors``: a
     :class:`~visadapt.sim.SensorModel` or None, the same for every run); rows in the
     order of ``specs``. A start whose task is lost (a crashed worker) is a failed row per
-    method (status ``error: ...``), never a lost comparison."""
+    method (status ``error: ...``), never a lost comparison. ``stop``: ends the comparison
+    early with the starts done (:func:`~visadapt.experiments.parallel.map_parallel`)."""
     from functools import partial
 
 
     if not specs:
         return []
     names = list(names)
-    parts = map_parallel(partial(run_case, names=names, timing=timing, sensors=sensors), specs,
-                         workers, dask_address,
-                         on_error=lambda spec, exc: [failed(spec, n, exc) for n in names])
-    parts.sort(key=lambda part: part[0]["sample"] if part else -1)
+    try:
+        parts = map_parallel(partial(run_case, names=names, timing=timing, sensors=sensors), specs,
+                             workers, dask_address,
+                             on_error=lambda spec, exc: [failed(spec, n, exc) for n in names], stop=stop)
+    except Interrupted as exc:  # the starts done so far, as rows
+        exc.rows = _flat(exc.rows)
+        raise
+    return _flat(parts)
+
+
+def _flat(parts) -> list[dict]:
+    """The rows of ``parts`` (one list per start), in the order of the starts."""
+    parts = sorted(parts, key=lambda part: part[0]["sample"] if part else -1)
     return [row for part in parts for row in part]
 
 
