@@ -161,10 +161,11 @@ def _coordinates_cell(robot: str, law: str, coordinates: str) -> str:
     return cell
 
 
-def _consistency(inside, a: np.ndarray) -> str:
-    """Whether the estimates ``a`` (T, p) lie in the consistent set at ``CHECKED`` recorded
-    instants, else their largest violation relative to the set's scale ``m_max L²``."""
-    picks = np.linspace(0, len(a) - 1, CHECKED).astype(int)
+def _consistency(inside, a: np.ndarray, picks=None) -> str:
+    """Whether the estimates ``a`` (T, p) lie in the consistent set at the recorded instants
+    ``picks`` (default: ``CHECKED`` of them, evenly spread), else their largest violation
+    relative to the set's scale ``m_max L²``."""
+    picks = np.linspace(0, len(a) - 1, CHECKED).astype(int) if picks is None else picks
     if all(inside.contains(a[k]) for k in picks):
         return "every instant consistent"
     scale = np.asarray(inside.m_max * inside.L2, dtype=float)  # a scalar or one per constraint
@@ -205,11 +206,9 @@ def _full_cell(robot: str, features, law: str) -> str:
         return f"aborted at {res.t[-1]:.2f} s"
     t, a = np.asarray(res.t), np.asarray(res.a_d_hat)
     seconds = np.searchsorted(t, np.arange(0.0, t[-1] + 1e-9, 1.0))
-    inside = ConsistentSet(sc.dynamics)
-    bad = sum(not inside.contains(a[k]) for k in seconds)
-    consistent = ("consistent at every second" if bad == 0 else f"inconsistent at {bad} of {len(seconds)} seconds")
     return (f"{_status(s)}, {s['rms_per_point_last_5s_px']:.3f} px, "
-            f"{s['joint_limit_violations']:,} violations, {consistent}")
+            f"{s['joint_limit_violations']:,} violations, "
+            + _consistency(ConsistentSet(sc.dynamics), a, seconds).replace("every instant", "every second"))
 
 
 @header("arm", "inverse-Jacobian", "transpose-Jacobian")
