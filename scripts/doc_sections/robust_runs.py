@@ -161,10 +161,11 @@ def _coordinates_cell(robot: str, law: str, coordinates: str) -> str:
     return cell
 
 
-def _consistency(inside, a: np.ndarray) -> str:
-    """Whether the estimates ``a`` (T, p) lie in the consistent set at ``CHECKED`` recorded
-    instants, else their largest violation relative to the set's scale ``m_max L²``."""
-    picks = np.linspace(0, len(a) - 1, CHECKED).astype(int)
+def _consistency(inside, a: np.ndarray, picks=None) -> str:
+    """Whether the estimates ``a`` (T, p) lie in the consistent set at the recorded instants
+    ``picks`` (default: ``CHECKED`` of them, evenly spread), else their largest violation
+    relative to the set's scale ``m_max L²``."""
+    picks = np.linspace(0, len(a) - 1, CHECKED).astype(int) if picks is None else picks
     if all(inside.contains(a[k]) for k in picks):
         return "every instant consistent"
     scale = np.asarray(inside.m_max * inside.L2, dtype=float)  # a scalar or one per constraint
@@ -180,3 +181,40 @@ def coordinates() -> str:
     rows = [[f"{arms[robot]}, {LAW_HEADER[LAWS.index(law)]}",
              *(_coordinates_cell(robot, law, c) for c in ("base", "full"))] for robot, law in COORDINATE_RUNS]
     return table(coordinates.header, rows)
+
+
+#: (row label, arm, feature points) of the 120 s runs in full coordinates
+FULL_RUNS = (("Panda", "panda", None), ("UR5", "ur5", None), ("Kinova", "kinova", None),
+             ("Z1", "z1", None), ("xArm7", "xarm7", None), ("Panda, 3 points", "panda", "3"))
+
+
+def _full_cell(robot: str, features, law: str) -> str:
+    """One 120 s robust run in full coordinates: status, RMS per point over the last 5 s,
+    joint-limit violations, and the estimates against the consistent set at every recorded
+    second."""
+    from visadapt.adaptation.consistency import ConsistentSet
+    from visadapt.experiments.scenarios.base import run
+    from visadapt.experiments.scenarios.generic import EstimateErrors, arm_scenario
+    from visadapt.experiments.scenarios.points import feature_points
+    from visadapt.model.robot import load_robot
+
+    arm = load_robot(robot, features=feature_points(features) if features else None)
+    sc = arm_scenario(arm, duration=LONG_S, mode="robust", errors=EstimateErrors(coordinates="full"))
+    res = run(sc, law, sensors=sensors())
+    s = res.summary()
+    if str(s["status"]).startswith("aborted"):
+        return f"aborted at {res.t[-1]:.2f} s"
+    t, a = np.asarray(res.t), np.asarray(res.a_d_hat)
+    seconds = np.searchsorted(t, np.arange(0.0, t[-1] + 1e-9, 1.0))
+    return (f"{_status(s)}, {s['rms_per_point_last_5s_px']:.3f} px, "
+            f"{s['joint_limit_violations']:,} violations, "
+            + _consistency(ConsistentSet(sc.dynamics), a, seconds).replace("every instant", "every second"))
+
+
+@header("arm", "inverse-Jacobian", "transpose-Jacobian")
+def full_coordinates() -> str:
+    """The torque laws, 120 s at 30 Hz, one frame late, 0.5 px noise, robust mode with
+    `errors=EstimateErrors(coordinates="full")` (``FULL_RUNS``)."""
+    rows = [[label, *(_full_cell(robot, features, law) for law in ("inverse-jacobian", "transpose-jacobian"))]
+            for label, robot, features in FULL_RUNS]
+    return table(full_coordinates.header, rows)
