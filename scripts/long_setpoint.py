@@ -96,23 +96,32 @@ def table_cells(run: tuple[str, float, str]) -> list[str]:
     return cells(robot, law, held_setpoint(robot, law, duration))
 
 
-def gravity_split(robot: str, law: str, res) -> str:
+def gravity_split(robot: str, law: str, res, **robust) -> str:
     """Where a_d moved between T/2 and T, in the norm of ``Gamma_d^-1`` (the one of V1) and
     relative to a_d(T/2) in it: the move's components in the range of ``Gamma_d Y_g(q(T))^T``,
     the directions the held pose's gravity torque observes, and in the null space of
     ``Y_g(q(T))``, which it does not (orthogonal in that norm: their squares add up to the
     move's); and the gravity columns' own share of the update,
-    ``int_{T/2}^{T} Gamma_d Y_g(q)^T s dt``, from the recorded q and s (the rest of the move
-    is the inertia and velocity columns' ``Y_d - Y_g``, less the box's clipping and the rest
-    gain's scaling). Gamma_d is the set-point scenario's (:func:`setpoint_scenario`)."""
-    sc = setpoint_scenario(robot, float(res.t[-1]))
+    ``int_{T/2}^{T} G(q) Y_g(q)^T s dt`` (G the rest gain's, :mod:`visadapt.adaptation.rest_gravity`),
+    from the recorded q and s (the rest of the move
+    is the inertia and velocity columns' ``Y_d - Y_g``, less the box's clipping). Gamma_d is the
+    set-point scenario's (:func:`setpoint_scenario`)."""
+    sc = setpoint_scenario(robot, float(res.t[-1]), **robust)
     dyn, G = sc.dynamics, sc.controller(law).gain_matrices.Gamma_d
     zero = np.zeros(dyn.nv)
     k = int(np.searchsorted(res.t, 0.5 * float(res.t[-1])))
     move = res.a_d_hat[-1] - res.a_d_hat[k]
     Yg = dyn.compute(res.q[-1], zero, zero, zero)
     seen = G @ Yg.T @ np.linalg.solve(Yg @ G @ Yg.T, Yg @ move)  # Gamma_d^-1-orthogonal projection
-    drive = sum(dyn.compute(res.q[i], zero, zero, zero).T @ res.s[i] for i in range(k, res.t.size - 1))
+    rest = sc.controller(law).rest_gravity  # the rest gain g(q) scales the gravity update
+
+    def gravity_rate(q, s):
+        Yg = dyn.compute(q, zero, zero, zero)
+        if not rest.limited:  # the measure off: Gamma_d itself
+            return Yg.T @ s
+        return rest.rest_gain(dyn.gravity_call(q, dyn.raw(q, zero, zero, zero, np.zeros((2, zero.size))))) * (Yg.T @ s)
+
+    drive = sum(gravity_rate(res.q[i], res.s[i]) for i in range(k, res.t.size - 1))
     drive = G @ drive * float(res.t[1] - res.t[0])
 
     def size(v):
@@ -158,7 +167,7 @@ def main(argv=None) -> int:
         res = held_setpoint(args.robot, law, args.duration, **overrides)
         print(row(args.robot, law, res, time.perf_counter() - start), flush=True)
         if args.split and res.a_d_hat.shape[1]:
-            print("  " + gravity_split(args.robot, law, res), flush=True)
+            print("  " + gravity_split(args.robot, law, res, **overrides), flush=True)
     return 0
 
 

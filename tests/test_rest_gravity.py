@@ -140,7 +140,7 @@ def test_the_rest_gain_acts_on_a_set_point_s_gains_at_the_held_pose_only():
     assert g.min() < 1e-3 and np.median(g) == 1.0
     np.testing.assert_array_equal(_rest_gain(_controllers("panda", "inverse-jacobian")[0][0], _scenario("panda").q0), 1.0)
     off = held.with_(robust=replace(held.robust, rest_gravity=False)).controller("inverse-jacobian")
-    assert off.rest_gravity._rate is None
+    assert ctrl.rest_gravity.limited and not off.rest_gravity.limited
 
 
 def test_the_paper_arm_s_split_user_coordinates_adapt_on_their_gravity_copy_at_rest():

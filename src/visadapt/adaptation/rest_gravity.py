@@ -122,6 +122,11 @@ class RestGravity:
             return self.dynamics.gravity_call(q, calls)
         return self._moving
 
+    @property
+    def limited(self) -> bool:
+        """Whether :meth:`limit` bounds the rest gain (the measure on, a diagonal Gamma_d)."""
+        return self._rate is not None
+
     def rest_gain(self, Yg: np.ndarray) -> np.ndarray:
         """``g`` (p,) in (0, 1] of the rest gain ``G = diag(g) Gamma_d`` (module docstring)
         at the gravity call ``Yg`` (n, 10 n_bodies) of the measured q."""
