@@ -14,9 +14,9 @@ the kinematic gradient's ``E[Y_z^T Delta x]``), in directions the held pose does
 ``Y_g(q)`` depends on the measured joints only, so ``Y_g^T s`` carries no such product; near a
 held pose q* the update stays in the range of ``Gamma_d Y_g(q*)^T`` (n directions), where it
 is the integral loop that holds the gravity error: ``d(Y_g a_d_hat)/dt = -Y_g Gamma_d Y_g^T s``
-(positive semi-definite, definite on the joints gravity loads; a direction it holds weakly is
-still walked by the noise, up to the box: ``docs/robust.md``, "Dynamic estimates at a held
-set-point", "Long set-points under noise").
+(positive semi-definite, definite on the joints gravity loads; its gain bounded at the held
+pose by the rest gain below: ``docs/robust.md``, "Dynamic estimates at a held set-point",
+"Long set-points under noise").
 
 **What it does to Theorem 1.** With ``M ds/dt + C s = f + Y_d Da`` (f the feedback of eq. 28
 or 35, ``Da = a_d_hat - a_d``) and ``V1 = 1/2 s^T M s + 1/2 Da^T Gamma_d^-1 Da``, eqs. 29 / 36
