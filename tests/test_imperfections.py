@@ -175,33 +175,12 @@ def test_a_torque_law_converges_on_the_perturbed_twin():
 
 
 @pytest.mark.slow
-def test_the_kinematic_law_converges_on_the_lagging_servo_and_dry_friction_stalls_it():
-    """The lag declared, the servo tracks the law's commands and the error falls; with the
-    dry friction its inner loop (gain M_jj / T) holds the light joints while
-    |command - dq| < T f / M_jj (0.7-1.5 rad/s on the wrists here): the error triples."""
+def test_the_kinematic_law_converges_on_the_lagging_servo_with_and_without_dry_friction():
+    """The lag declared, the servo's drive tracks the law's commands and the error falls, dry
+    friction or not (its integral action rejects the friction: tests/test_lagged_drive.py)."""
     smooth = _perturbed("kinematic", friction=0.0, lead=0.2)
     rough = _perturbed("kinematic", lead=0.2)
-    assert smooth.status == "ok" and smooth.metadata["servo_lead_s"] == 0.2
+    assert smooth.status == rough.status == "ok" and smooth.metadata["servo_lead_s"] == 0.2
     e = smooth.error_norm
-    assert e.max() < 4.5 and e[-1] < 0.55 * e.max()  # 3.4 px, then 1.4 px at 5 s
-    assert rough.error_norm.max() > 2.0 * e.max()  # 10.4 px
-
-
-@pytest.mark.parametrize("command", [0.7, 3.0])
-def test_the_lagging_servos_proportional_loop_loses_t_f_over_m_to_dry_friction(command):
-    """The servo's torque M (u - dq) / T on a joint at rest is below its friction f while
-    |u| < T f / M_jj: the joint stays (a creep), and above it settles at u - T f / M_jj."""
-    robot = ur5()
-    plant = MujocoPlant(robot, "velocity", servo_time_constant=0.2,
-                        imperfections=PlantImperfections(friction=1.4, armature=0.17))
-    plant.mj_model.opt.gravity[:] = 0.0
-    plant.reset(robot.configuration(Q0), np.zeros(6))
-    M, _ = plant.dynamics(plant.q, np.zeros(6))
-    band = 0.2 * 1.4 / M[5, 5]  # 1.50 rad/s on the UR5's last joint
-    plant.hold(np.r_[np.zeros(5), command])
-    plant.advance(1.5)  # 7.5 time constants
-    if command < band:
-        assert abs(plant.dq[5]) < 0.01 * command
-    else:
-        assert plant.dq[5] == pytest.approx(command - band, rel=2e-3)
-    assert np.abs(plant.dq[:5]).max() < 1e-3
+    assert e.max() < 2.5 and e[-1] < 0.45 * e.max()  # 1.6 px, then 0.54 px at 5 s
+    assert rough.error_norm.max() < 1.1 * e.max() and rough.error_norm[-1] < 0.45 * e.max()

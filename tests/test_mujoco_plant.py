@@ -94,8 +94,8 @@ def test_lagged_velocity_servo_on_mujoco_tracks_the_command():
     cmd = np.full(robot.nv, 0.2)
     plant.hold(cmd)
     plant.advance(0.01)
-    # the inner loop is a discrete servo at the 1 ms MuJoCo step: dq += (h/T)(cmd - dq)
-    assert np.allclose(plant.dq, cmd * (1 - 0.9 ** 10), rtol=1e-3)  # (M, bias held per step)
+    # the lag's exact step (the drive's bandwidth bound by the 1 ms step here: w T = 1)
+    assert np.allclose(plant.dq, cmd * (1 - np.exp(-1.0)), rtol=1e-3)  # (M, bias held per step)
     for _ in range(20):
         plant.advance(0.01)
     assert np.allclose(plant.dq, cmd, rtol=1e-3)

@@ -17,15 +17,15 @@ writes them into the twin's ``MjModel`` after it was compiled from the URDF:
   positive, so each body's pseudo-inertia stays positive definite: the perturbed arm is a
   physically consistent arm, only not the URDF's;
 * ``servo_lag`` [s]: the time constant T of the velocity plant's servo (a position-controlled
-  arm executing velocity commands: ``T ddq + dq = command``; 0 = ideal servo).
+  arm executing velocity commands, :mod:`visadapt.sim.lagged_drive`: the command lagged by
+  T, ``T ddq + dq = command`` on the arm's model; 0 = ideal servo).
 
 The torque plant feels all four mechanical options. The velocity plant with ``servo_lag = 0``
-is kinematic (``q += period * command``) and feels none of them; with a lag its computed-torque
-inner loop uses the twin's own mass matrix (armature and perturbed inertias included) and
-bias forces (damping and friction not included: they act on it as disturbances, as on a real
-servo). That loop is proportional, of gain ``M_jj / T`` on joint j: dry friction ``f`` holds
-a joint at rest while ``|command| < T f / M_jj`` (coupling through M aside), and damping ``d``
-scales its steady velocity by ``1 / (1 + d T / M_jj)`` (docs/robust.md, "Plants the model
+is kinematic (``q += period * command``) and feels none of them; with a lag its drive's
+computed torque uses the twin's own mass matrix (armature and perturbed inertias included)
+and bias forces (damping and friction not included: they act on it as disturbances, as on a
+real servo), and its integral action rejects them: a constant disturbance leaves no velocity
+error, only a position error ``(K_p M)^-1 tau_d`` (docs/robust.md, "Plants the model
 lacks").
 """
 

@@ -16,10 +16,13 @@ has:
 Joints are matched by name; a continuous joint is one MuJoCo hinge angle and Pinocchio's
 ``(cos, sin)`` pair. Torques are applied as generalised forces (``qfrc_applied``). The
 velocity plant is a joint velocity servo, ideal (``q += period * command``) or with a time
-constant T: a computed-torque inner loop ``tau = M (command - dq) / T + bias`` computed at
-the start of every MuJoCo step and held over it, i.e. ``T ddq + dq = command`` as in
-:class:`~visadapt.sim.plant.VelocityPlant` but discrete at the step rate
-(``dq += (h/T)(command - dq)`` per step h).
+constant T: a position-controlled arm's drive (:mod:`visadapt.sim.lagged_drive`), the
+command lagged by T into a reference velocity, integrated into a position reference and
+tracked by a computed-torque PD position loop, ``tau = M (dv_ref/dt + K_v (v_ref - dq) +
+K_p (q_ref - q)) + bias``, computed at the start of every MuJoCo step and held over it. On
+the twin's own rigid-body model the arm's velocity is the lag ``T ddq + dq = command`` of
+:class:`~visadapt.sim.plant.VelocityPlant`; what the model lacks (damping, friction) the
+loop's integral action rejects.
 
 ``imperfections`` (:class:`~visadapt.sim.imperfections.PlantImperfections`) then adds what
 a real arm has and the model lacks: joint damping, armature, dry friction, seeded inertia
@@ -34,6 +37,7 @@ import numpy as np
 
 from ..errors import InputError, InvalidTiming
 from .imperfections import PlantImperfections, apply_imperfections
+from .lagged_drive import LaggedDrive
 from .plant import Plant, _limits
 
 __all__ = ["MujocoPlant", "mujoco_model"]
@@ -169,7 +173,8 @@ class MujocoPlant(Plant):
         kind: "torque" (commands in N m) or "velocity" (commands in rad/s).
         torque_limits: torque plant: ``None``: the URDF's effort limits; ``False``: none; a
             scalar or one value per joint [N m].
-        servo_time_constant: velocity plant: T [s] (0: ideal servo).
+        servo_time_constant: velocity plant: T [s] (0: ideal servo; > 0: the lagging drive
+            :attr:`drive`, whose reference velocity and position error are plant state).
         integrator_step: MuJoCo's RK4 step [s]; control periods must be multiples of it.
         imperfections: damping, armature, friction, inertia errors of the twin
             (:class:`~visadapt.sim.imperfections.PlantImperfections`; None: none).
@@ -209,14 +214,30 @@ class MujocoPlant(Plant):
         self._held = np.zeros(self.model.nv)
         self._period, self._n = None, 0  # the latest period [s] and its integrator steps
         self._M = np.zeros((self.model.nv, self.model.nv))
+        nv = self.mj_model.nv
+        #: the lagging velocity servo's drive (MuJoCo's joint order), None for the ideal servo
+        self.drive = LaggedDrive(nv, T, self.step) if kind == "velocity" and T > 0 else None
+        self._before, self._moved = np.zeros(self.mj_model.nq), np.zeros(nv)
 
     def reset(self, q, dq) -> None:
-        """Place the twin at ``q`` (nq,) [rad], ``dq`` (nv,) [rad/s]."""
+        """Place the twin at ``q`` (nq,) [rad], ``dq`` (nv,) [rad/s]; a lagging servo's drive in
+        steady state at ``dq`` (:meth:`LaggedDrive.reset <visadapt.sim.lagged_drive.LaggedDrive.reset>`)."""
         d = self.mj_data
         self.mujoco.mj_resetData(self.mj_model, d)
         self.index.to_mujoco(np.asarray(q, float), np.asarray(dq, float), d.qpos, d.qvel)
         self.mujoco.mj_forward(self.mj_model, d)
         self.q, self.dq = self.index.from_mujoco(d.qpos, d.qvel)
+        if self.drive is not None:
+            self.drive.reset(d.qvel)
+
+    def servo_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The lagging servo's ``(reference velocity v_ref [rad/s], position error q_ref - q
+        [rad])``, (nv,) each in the Pinocchio model's joint order (copies)."""
+        if self.drive is None:
+            raise InputError("only a velocity plant with a servo time constant > 0 has a drive state")
+        out = np.empty((2, self.model.nv))
+        out[:, self.index.pin_v] = np.stack([self.drive.v_ref, self.drive.position_error])[:, self.index.mj_v]
+        return out[0], out[1]
 
     def hold(self, command):
         """Hold the (saturated) torque [N m] or the velocity command [rad/s]; return it."""
@@ -252,15 +273,25 @@ class MujocoPlant(Plant):
                 self._qfrc[:] = 0.0
             idx.forces(self._held, self._qfrc)
             mujoco.mj_step(m, d, n)
-        else:  # computed-torque velocity servo, T ddq + dq = command
-            cmd = np.zeros(m.nv)
-            idx.forces(self._held, cmd)
-            for _ in range(n):
-                mujoco.mj_forward(m, d)
-                mujoco.mj_fullM(m, d, self._M)
-                self._qfrc[:] = self._M @ ((cmd - self._qvel) / self.time_constant) + d.qfrc_bias
-                mujoco.mj_step(m, d)
+        else:
+            self._drive_steps(n)
         self.q, self.dq = idx.from_mujoco(self._qpos, self._qvel)
+
+    def _drive_steps(self, n: int) -> None:
+        """``n`` MuJoCo steps of the lagging servo: its computed torque at the start of each,
+        held over it, then its reference moved by the step (:mod:`visadapt.sim.lagged_drive`)."""
+        mujoco, m, d, drive = self.mujoco, self.mj_model, self.mj_data, self.drive
+        qpos, qvel, before, moved = self._qpos, self._qvel, self._before, self._moved
+        cmd = np.zeros(m.nv)
+        self.index.forces(self._held, cmd)
+        for _ in range(n):
+            mujoco.mj_forward(m, d)
+            mujoco.mj_fullM(m, d, self._M)
+            self._qfrc[:] = self._M @ drive.acceleration(cmd, qvel) + d.qfrc_bias
+            before[:] = qpos
+            mujoco.mj_step(m, d)
+            mujoco.mj_differentiatePos(m, moved, 1.0, before, qpos)
+            drive.advance(cmd, moved)
 
     def dynamics(self, q, dq) -> tuple[np.ndarray, np.ndarray]:
         """``(M(q) (nv, nv) [kg m^2], bias C(q, dq) dq + g(q) (nv,) [N m])`` of the twin, in
@@ -304,6 +335,8 @@ class MujocoPlant(Plant):
             out["torque_limits"] = lim
         else:
             out["servo_time_constant_s"] = self.time_constant
+            if self.drive is not None:
+                out["servo_bandwidth_per_s"] = self.drive.bandwidth
         if self.imperfections.mechanical:
             out["imperfections"] = self.imperfections.describe()
         return out

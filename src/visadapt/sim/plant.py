@@ -202,6 +202,11 @@ class VelocityPlant(SimulatedPlant):
     """Joint velocity servo: ``dq = command`` (ideal, ``time_constant = 0``) or the lag
     ``ddq = (command - dq) / T``.
 
+    The lag is the response of a position-controlled arm's drive on the arm's own rigid-body
+    model (the MuJoCo plant's :mod:`~visadapt.sim.lagged_drive`: the command lagged by T into
+    a reference tracked by a computed-torque loop). This plant has no damping or friction for
+    that loop to reject, so the loop's response is the lag itself and it is not simulated.
+
     Args:
         robot: the true robot.
         time_constant: servo time constant T [s] (0: ideal servo).

@@ -1,0 +1,110 @@
+"""A position-controlled joint drive executing velocity commands: the MuJoCo plant's lagging servo.
+
+What a real arm's drive does with a velocity command u (nv,) [rad/s] (``speedj``): it filters
+u into a reference velocity through its first-order lag T [s],
+
+    T dv_ref/dt + v_ref = u,                                                         (S1)
+
+integrates v_ref into a position reference q_ref, and tracks q_ref with a stiff
+computed-torque PD position loop (equivalently a PI loop on the velocity), the reference's
+acceleration fed forward:
+
+    tau = M(q) (dv_ref/dt + K_v (v_ref - dq) + K_p (q_ref - q)) + bias(q, dq).       (S2)
+
+On the arm's rigid-body model (``bias = C(q, dq) dq + g(q)``, both cancelled) the tracking
+error p = q_ref - q obeys ``p'' + K_v p' + K_p p = M^-1 tau_d``, tau_d what the model lacks
+(viscous damping, dry friction: torques the loop does not cancel). Without tau_d and from
+p = p' = 0, dq = v_ref: the arm's velocity response to u is the lag (S1) exactly. Under a
+constant tau_d (dry friction in a steady motion, damping at a steady velocity) p settles at
+``(K_p M)^-1 tau_d`` and the velocity error p' goes to 0: the integral action a proportional
+velocity loop ``tau = M (u - dq) / T + bias`` lacks (that loop holds a joint of friction f at
+rest while ``|u| < T f / M_jj``).
+
+Gains, derived from T and the integrator step h (nothing tuned): critically damped,
+``K_v = 2 w`` [1/s], ``K_p = w^2`` [1/s^2] (a double pole at -w), with the bandwidth
+
+    w = min(10 / T, 0.1 / h)                                                         (S3)
+
+* ``10 / T``: the loop a decade faster than the lag, so that the lag is the response the law
+  sees (a disturbance's tracking error settles within about 6 / w = 0.6 T);
+* ``0.1 / h``: the loop is computed at the start of every step h and its torque held over
+  it; that sampled PD loop on a double integrator is stable for ``w h < 1`` (a pole at -1 at
+  ``w h = 1``) and within a few per cent of the continuous loop at ``w h = 0.1`` (poles 0.920
+  and 0.875 against ``e^-0.1 = 0.905``). It binds only for T < 100 h; the frictionless
+  response is then still (S1), the disturbances' rejection slower.
+
+T = 0.2 s at h = 1 ms: w = 50 /s, K_v = 100 /s, K_p = 2500 /s^2.
+
+Discrete at the step h: (S1) is integrated exactly under the held u (``v_ref - u`` decays by
+``e^(-h/T)`` per step); the feedforward is the reference's mean acceleration over the step,
+``(v_ref(t + h) - v_ref(t)) / h``, so that the held acceleration takes dq to v_ref(t + h);
+q_ref - q accumulates the reference's exact displacement over the step minus the arm's.
+
+State: :attr:`LaggedDrive.v_ref` and :attr:`LaggedDrive.position_error` (q_ref - q) [rad/s,
+rad], (nv,) each in the plant's joint order. :meth:`LaggedDrive.reset` sets them to
+``v_ref = dq, q_ref = q``: the drive in steady state at the arm's velocity.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import InputError, InvalidTiming
+
+__all__ = ["BANDWIDTH_PER_LAG", "BANDWIDTH_PER_STEP", "LaggedDrive", "drive_bandwidth"]
+
+#: w T of (S3): the inner loop a decade above the lag's corner 1 / T
+BANDWIDTH_PER_LAG = 10.0
+#: w h of (S3): a tenth of the sampled loop's stability limit w h = 1
+BANDWIDTH_PER_STEP = 0.1
+
+
+def drive_bandwidth(time_constant: float, step: float) -> float:
+    """The inner loop's bandwidth w [1/s] of (S3) for the lag T = ``time_constant`` [s] at the
+    integrator step h = ``step`` [s]."""
+    return min(BANDWIDTH_PER_LAG / time_constant, BANDWIDTH_PER_STEP / step)
+
+
+class LaggedDrive:
+    """The drive of (S1)-(S3) (module docstring) on ``nv`` joints: lag ``time_constant`` T [s]
+    (> 0), integrator step ``step`` h [s] (0 < h <= T).
+
+    Per step: :meth:`acceleration` gives the joint acceleration (S2) asks for over the next
+    step (the plant applies ``M`` times it plus the bias forces), :meth:`advance` moves the
+    reference over that step."""
+
+    def __init__(self, nv: int, time_constant: float, step: float):
+        T, h = float(time_constant), float(step)
+        if not (math.isfinite(T) and T > 0):
+            raise InputError(f"servo time constant must be > 0 s for a lagging drive, got {time_constant!r}")
+        if not (math.isfinite(h) and 0 < h <= T):
+            raise InvalidTiming(f"integrator step {step!r} s must be in (0, T = {T} s]")
+        self.time_constant, self.step = T, h
+        w = drive_bandwidth(T, h)
+        self.bandwidth, self.k_v, self.k_p = w, 2.0 * w, w * w
+        self.decay = math.exp(-h / T)
+        self._ff = (1.0 - self.decay) / h  # mean acceleration per unit of (u - v_ref) [1/s]
+        self._mean = T * (1.0 - self.decay)  # displacement per unit of (v_ref - u) [s]
+        self.v_ref = np.zeros(int(nv))
+        self.position_error = np.zeros(int(nv))
+
+    def reset(self, dq: np.ndarray) -> None:
+        """The drive in steady state at the joint velocity ``dq`` (nv,) [rad/s]: ``v_ref = dq``,
+        no position error."""
+        self.v_ref[:] = dq
+        self.position_error[:] = 0.0
+
+    def acceleration(self, command: np.ndarray, dq: np.ndarray) -> np.ndarray:
+        """The joint acceleration [rad/s^2] (S2) asks for over the next step, under the held
+        velocity ``command`` u [rad/s] at the joint velocity ``dq`` [rad/s] (both (nv,))."""
+        v = self.v_ref
+        return self._ff * (command - v) + self.k_v * (v - dq) + self.k_p * self.position_error
+
+    def advance(self, command: np.ndarray, displacement: np.ndarray) -> None:
+        """After a step h under the held ``command`` [rad/s] in which the joints moved by
+        ``displacement`` [rad] (both (nv,)): the reference's exact step of (S1)."""
+        gap = self.v_ref - command
+        self.position_error += self.step * command + self._mean * gap - displacement
+        self.v_ref[:] = command + self.decay * gap
