@@ -78,7 +78,7 @@ CONVERGING = [("panda", "inverse-jacobian"), ("panda", "transpose-jacobian"),
 @pytest.mark.parametrize("name, kind", CONVERGING)
 def test_default_scenarios_converge_on_mujoco(name, kind):
     robot, sc = arm(name)
-    sc = sc.with_(duration=15.0)  # 0.18-0.57 px over its last 5 s (0.28 on the Panda)
+    sc = sc.with_(duration=13.0)  # 0.26-0.53 px over its last 5 s (0.30-0.32 on the Panda)
     cmd = "velocity" if kind == "kinematic" else "torque"
     servo = ServoLoop.from_scenario(sc, kind)
     res = run_servo(servo, MujocoPlant(robot, cmd), sc.camera, sc.duration, sc.q0)

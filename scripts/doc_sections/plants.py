@@ -86,8 +86,8 @@ def run_row(label: str, law: str, res, plant: str) -> list:
 
 def arm_rows(label: str, robot: str, duration: float = DURATION) -> list[list]:
     """The five runs of ``robot``: the two torque laws, the kinematic law on the lagging servo
-    without and with the lag declared, and declared without the dry friction (the perturbation
-    the servo's inner loop cannot reject: docs/robust.md)."""
+    without and with the lag declared, and declared without the dry friction (what the
+    friction costs the law on a servo whose drive rejects it: docs/robust.md)."""
     p = perturbations(robot)
     plant = f"{p['damping']:g} / {p['armature']:g} / {p['friction']:g}"
     argv = plant_argv(robot, duration)
