@@ -25,9 +25,10 @@ def _double_integrator(drive, u, disturbance, steps):
     """Joints of unit inertia driven by the drive's acceleration held over each step, with a
     constant acceleration ``disturbance`` [rad/s^2] the drive does not know (exact per step)."""
     h, dq = drive.step, drive.v_ref.copy()
+    drive.hold(u)
     for _ in range(steps):
-        a = drive.acceleration(u, dq) + disturbance
-        drive.advance(u, h * dq + 0.5 * h * h * a)
+        a = drive.acceleration(dq) + disturbance
+        drive.advance(h * dq + 0.5 * h * h * a)
         dq = dq + h * a
     return dq
 

@@ -71,9 +71,11 @@ class LaggedDrive:
     """The drive of (S1)-(S3) (module docstring) on ``nv`` joints: lag ``time_constant`` T [s]
     (> 0), integrator step ``step`` h [s] (0 < h <= T).
 
-    Per step: :meth:`acceleration` gives the joint acceleration (S2) asks for over the next
-    step (the plant applies ``M`` times it plus the bias forces), :meth:`advance` moves the
-    reference over that step."""
+    Per step under the command set by :meth:`hold`: :meth:`acceleration` gives the joint
+    acceleration (S2) asks for over the next step (the plant applies ``M`` times it plus the
+    bias forces), :meth:`advance` moves the reference over that step. Both are one linear
+    map of the state rows ``(v_ref, dq, q_ref - q)`` (the joint velocity a scratch row) with
+    the command's share computed once per :meth:`hold`."""
 
     def __init__(self, nv: int, time_constant: float, step: float):
         T, h = float(time_constant), float(step)
@@ -84,27 +86,48 @@ class LaggedDrive:
         self.time_constant, self.step = T, h
         w = drive_bandwidth(T, h)
         self.bandwidth, self.k_v, self.k_p = w, 2.0 * w, w * w
-        self.decay = math.exp(-h / T)
-        self._ff = (1.0 - self.decay) / h  # mean acceleration per unit of (u - v_ref) [1/s]
-        self._mean = T * (1.0 - self.decay)  # displacement per unit of (v_ref - u) [s]
-        self.v_ref = np.zeros(int(nv))
-        self.position_error = np.zeros(int(nv))
+        self.decay = d = math.exp(-h / T)
+        ff = (1.0 - d) / h  # the reference's mean acceleration per unit of (u - v_ref) [1/s]
+        mean = T * (1.0 - d)  # its displacement over the step per unit of (v_ref - u) [s]
+        # acceleration = ff (u - v) + k_v (v - dq) + k_p p: the rows (v, dq, p) times these
+        self._gains = np.array([self.k_v - ff, -self.k_v, self.k_p])
+        # one step: v <- d v + (1 - d) u, p <- p + mean v + (h - mean) u - displacement
+        self._step_map = np.array([[d, 0.0, 0.0], [0.0, 0.0, 0.0], [mean, 0.0, 1.0]])
+        self._per_u = np.array([[ff], [1.0 - d], [0.0], [h - mean]])  # the command's shares
+        self._x = np.zeros((3, int(nv)))
+        self._u_terms = np.zeros((4, int(nv)))  # the command's shares of both maps
+        self._accel_u, self._shift = self._u_terms[0], self._u_terms[1:]
+
+    @property
+    def v_ref(self) -> np.ndarray:
+        """The reference velocity [rad/s] (nv,) (a view of the state)."""
+        return self._x[0]
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """``q_ref - q`` [rad] (nv,) (a view of the state)."""
+        return self._x[2]
 
     def reset(self, dq: np.ndarray) -> None:
         """The drive in steady state at the joint velocity ``dq`` (nv,) [rad/s]: ``v_ref = dq``,
         no position error."""
-        self.v_ref[:] = dq
-        self.position_error[:] = 0.0
+        self._x[0] = dq
+        self._x[2] = 0.0
 
-    def acceleration(self, command: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """The joint acceleration [rad/s^2] (S2) asks for over the next step, under the held
-        velocity ``command`` u [rad/s] at the joint velocity ``dq`` [rad/s] (both (nv,))."""
-        v = self.v_ref
-        return self._ff * (command - v) + self.k_v * (v - dq) + self.k_p * self.position_error
+    def hold(self, command: np.ndarray) -> None:
+        """Hold the velocity command u (nv,) [rad/s] for the following steps."""
+        np.multiply(self._per_u, command, out=self._u_terms)
 
-    def advance(self, command: np.ndarray, displacement: np.ndarray) -> None:
-        """After a step h under the held ``command`` [rad/s] in which the joints moved by
-        ``displacement`` [rad] (both (nv,)): the reference's exact step of (S1)."""
-        gap = self.v_ref - command
-        self.position_error += self.step * command + self._mean * gap - displacement
-        self.v_ref[:] = command + self.decay * gap
+    def acceleration(self, dq: np.ndarray) -> np.ndarray:
+        """The joint acceleration [rad/s^2] (S2) asks for over the next step at the joint
+        velocity ``dq`` (nv,) [rad/s]."""
+        self._x[1] = dq
+        return self._gains @ self._x + self._accel_u
+
+    def advance(self, displacement: np.ndarray) -> None:
+        """After a step h in which the joints moved by ``displacement`` (nv,) [rad]: the
+        reference's exact step of (S1) and the position error's."""
+        x = self._step_map @ self._x
+        x += self._shift
+        x[2] -= displacement
+        self._x = x

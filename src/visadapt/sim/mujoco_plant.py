@@ -203,7 +203,7 @@ class MujocoPlant(Plant):
         self.mj_data = self.mujoco.MjData(self.mj_model)
         self.mujoco.mj_setConst(self.mj_model, self.mj_data)
         d = self.mj_data  # its arrays, read once (each attribute access builds a new view)
-        self._qpos, self._qvel, self._qfrc = d.qpos, d.qvel, d.qfrc_applied
+        self._qpos, self._qvel, self._qfrc, self._bias = d.qpos, d.qvel, d.qfrc_applied, d.qfrc_bias
         self.index = _JointIndex(robot, self.mj_model, self.mujoco)
         if kind == "torque":
             self.limits = _limits(self.model, torque_limits)
@@ -217,7 +217,7 @@ class MujocoPlant(Plant):
         nv = self.mj_model.nv
         #: the lagging velocity servo's drive (MuJoCo's joint order), None for the ideal servo
         self.drive = LaggedDrive(nv, T, self.step) if kind == "velocity" and T > 0 else None
-        self._before, self._moved = np.zeros(self.mj_model.nq), np.zeros(nv)
+        self._before, self._moved, self._drive_command = np.zeros(self.mj_model.nq), np.zeros(nv), np.zeros(nv)
 
     def reset(self, q, dq) -> None:
         """Place the twin at ``q`` (nq,) [rad], ``dq`` (nv,) [rad/s]; a lagging servo's drive in
@@ -282,16 +282,18 @@ class MujocoPlant(Plant):
         held over it, then its reference moved by the step (:mod:`visadapt.sim.lagged_drive`)."""
         mujoco, m, d, drive = self.mujoco, self.mj_model, self.mj_data, self.drive
         qpos, qvel, before, moved = self._qpos, self._qvel, self._before, self._moved
-        cmd = np.zeros(m.nv)
+        cmd = self._drive_command
         self.index.forces(self._held, cmd)
+        drive.hold(cmd)
+        M, qfrc, bias = self._M, self._qfrc, self._bias
         for _ in range(n):
             mujoco.mj_forward(m, d)
-            mujoco.mj_fullM(m, d, self._M)
-            self._qfrc[:] = self._M @ drive.acceleration(cmd, qvel) + d.qfrc_bias
+            mujoco.mj_fullM(m, d, M)
+            np.add(M @ drive.acceleration(qvel), bias, out=qfrc)
             before[:] = qpos
             mujoco.mj_step(m, d)
             mujoco.mj_differentiatePos(m, moved, 1.0, before, qpos)
-            drive.advance(cmd, moved)
+            drive.advance(moved)
 
     def dynamics(self, q, dq) -> tuple[np.ndarray, np.ndarray]:
         """``(M(q) (nv, nv) [kg m^2], bias C(q, dq) dq + g(q) (nv,) [N m])`` of the twin, in
