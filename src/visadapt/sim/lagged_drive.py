@@ -40,6 +40,11 @@ Discrete at the step h: (S1) is integrated exactly under the held u (``v_ref - u
 ``(v_ref(t + h) - v_ref(t)) / h``, so that the held acceleration takes dq to v_ref(t + h);
 q_ref - q accumulates the reference's exact displacement over the step minus the arm's.
 
+What it does to the kinematic law's proof: the servo lead (docs/robust.md, "Servo lead")
+assumes the first-order lag with the declared T; on the arm's model this drive is that lag
+exactly, and a disturbance adds to ``s = dq - dq_r`` the decaying -p' (a step change of
+tau_d: ``M^-1 tau_d t e^(-w t)``, square integrable), so Remark 2's assumption still holds.
+
 State: :attr:`LaggedDrive.v_ref` and :attr:`LaggedDrive.position_error` (q_ref - q) [rad/s,
 rad], (nv,) each in the plant's joint order. :meth:`LaggedDrive.reset` sets them to
 ``v_ref = dq, q_ref = q``: the drive in steady state at the arm's velocity.
