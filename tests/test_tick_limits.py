@@ -178,3 +178,44 @@ def test_a_closed_loop_replays_the_same_through_the_kernel_and_the_exact_checks(
     for name in ("q", "dq", "tau", "x", "estimates"):
         if hasattr(rf, name):
             assert np.array_equal(getattr(rf, name), getattr(rs, name), equal_nan=True), name
+
+
+@pytest.mark.skipif(not numba_available(), reason="the compiled kernel")
+def test_a_clipped_command_is_not_the_next_ticks_scratch():
+    robot, sup, safety, lim, guard = _setup("torque", False)
+    fast = TickLimits(lim, guard, None, "numba")
+    big = 2.0 * np.where(np.isfinite(lim), lim, 1.0)
+    args = (np.array(Q0), np.zeros(7))
+    first = fast(_Loop(lim, None), 1e-3, *args, big, np.zeros(12), np.zeros(2), np.zeros(2))
+    kept = first[0].copy(), first[1].copy()
+    second = fast(_Loop(lim, None), 2e-3, *args, -big, np.zeros(12), np.zeros(2), np.zeros(2))
+    assert first[1].any() and np.array_equal(second[0], -first[0])
+    assert np.array_equal(first[0], kept[0]) and np.array_equal(first[1], kept[1])
+
+
+@pytest.mark.skipif(not numba_available(), reason="the compiled kernel")
+def test_the_compiled_state_test_passes_only_what_numpys_passes():
+    from visadapt._numerics.jit import compiled
+    from visadapt.servo.tick_limits import state_within
+
+    warm_tick()
+    fns = (compiled()["visadapt.servo.tick_limits"].state_within, state_within)
+    rng = np.random.default_rng(11)
+    bound2, clear = 4.0, 0
+    for k in range(300):
+        q = Q0 + rng.normal(0, 1.0, 7)
+        dq = rng.normal(size=7)
+        scale = rng.choice([0.5, 1.0 - 1e-12, 1.0, 1.0 + 1e-12, 2.0])
+        dq *= 2.0 * scale / np.linalg.norm(dq)
+        bad = k % 10 == 0
+        if bad:
+            (q if k % 20 else dq)[k % 7] = rng.choice([np.nan, np.inf, 1e200])
+        with np.errstate(over="ignore", invalid="ignore"):  # (1e200 squared)
+            numpy_ok = dq.dot(dq) <= bound2 and np.isfinite(q.dot(q))
+            oks = [fn(q, dq, bound2) for fn in fns]
+        for ok in oks:
+            assert numpy_ok or not ok, (k, q, dq)  # never passes what numpy stops
+            if scale == 0.5 and not bad:  # a clear case: passed (the loop's usual route)
+                assert ok, (k, q, dq)
+                clear += 1
+    assert clear >= 80

@@ -50,6 +50,7 @@ KERNEL_MODULES = (
     "visadapt.sim.integrators",
     "visadapt.camera.features",
     "visadapt.servo.tick_limits",
+    "visadapt.servo.log_row",
 )
 
 BACKENDS = ("auto", "numba", "numpy")

@@ -136,6 +136,10 @@ class Observer(NamedTuple):
     reacquired: tuple | None = None
 
 
+#: an :class:`Observer` from all its fields in order (no defaults: the per-instant build)
+_observer = Observer._make
+
+
 @dataclass(frozen=True)
 class Prediction:
     """The measurement the law steps on (module docstring): the configuration; the state is
@@ -266,8 +270,8 @@ class Prediction:
             x = moved
         dx_hat = _velocity(model, dq)
         dx = np.zeros_like(x) if dx_hat is None else dx_hat
-        out = Observer(k, x, dx, dx_hat, frame, frame.k_c if new else obs.k_prev, bias, drift,
-                       *noise, obs.tau, obs.model_velocity, history, lost_s, reacq)
+        out = _observer((k, x, dx, dx_hat, frame, frame.k_c if new else obs.k_prev, bias, drift,
+                         *noise, obs.tau, obs.model_velocity, history, lost_s, reacq))
         if model is None or (not obs.model_velocity and x_frame is not None):
             return x, frame.dx, out  # the camera's own velocity (first step, true velocity)
         if reacq is not None:  # the law's point: the estimate plus the offset left
@@ -341,8 +345,11 @@ def _velocity(model, dq) -> np.ndarray | None:
     if model is None:
         return None
     J, z = model.J_hat, model.z_hat
-    if J is None or not min(z.tolist()) > 0.0:
+    if J is None:
+        return None
+    depths = z.tolist()
+    if not min(depths) > 0.0:
         return None
     dx = J.dot(dq)
-    dx /= z.repeat(2)
+    dx /= depths[0] if len(depths) == 1 else z.repeat(2)  # (one point: the same quotients)
     return dx

@@ -32,7 +32,7 @@ class ServoLog:
     """
 
     def __init__(self, nq: int, nv: int, n_points: int, n_estimates: int, torque: bool,
-                 capacity: int = 4096):
+                 capacity: int = 4096, compiled: bool = False):
         m = 2 * n_points
         # columns: t | q dq estimates x_meas dx_meas x_d dx_d command sent z_hat s | sigma damped
         widths = (("q", nq), ("dq", nv), ("estimates", n_estimates), ("x_meas", m),
@@ -53,6 +53,8 @@ class ServoLog:
         self.rows = 0
         self.has_truth = False
         self.truth_rows = 0  # calls of truth() (the summary's cache key, with rows)
+        # the compiled row copy (:mod:`.log_row`; None: numpy's concatenate)
+        self._write = _compiled_row() if compiled else None
 
     def _new_block(self, first: int) -> None:
         size = self._capacity if not self._blocks else 2 * self._blocks[-1][1].shape[0]
@@ -68,6 +70,14 @@ class ServoLog:
         if k >= self._end:
             self._new_block(k)
         r = self._block[k - self._first]
+        if self._write is not None:
+            try:  # (the same values: a copy; -1: sizes that do not fill the row)
+                if self._write(r, t_rel, q, dq, estimates, x, dx, x_d, dx_d, command, applied,
+                               res.z_hat, res.s, res.sigma_min, res.damped) > 0:
+                    self.rows = k + 1
+                    return
+            except TypeError:  # arrays or values of types it was not compiled for: numpy
+                self._write = None
         np.concatenate((q, dq, estimates, x, dx, x_d, dx_d, command, applied, res.z_hat, res.s),
                        out=r[self._body])
         r[0] = t_rel
@@ -123,6 +133,13 @@ class ServoLog:
             rec.x[:], rec.dx[:] = rec.x_meas, rec.dx_meas
         rec.last = n - 1
         return rec
+
+
+def _compiled_row():
+    """The compiled :func:`~.log_row.write_row` (loaded by the servo loop's warm-up)."""
+    from .._numerics.jit import compiled
+
+    return compiled()["visadapt.servo.log_row"].write_row
 
 
 def counters(servo) -> dict:

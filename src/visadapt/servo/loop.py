@@ -142,6 +142,7 @@ class ServoLoop:
         self._max_speed2 = self.guard.max_speed2
         self._fast = TickLimits(self.limits, self.guard, self.safety,
                                 self.setup.options.get("backend", "auto"))
+        self._within = self._fast.state_within  # (None: numpy's state test only)
         self.record = bool(record)
         self.controller = self.log = self.state = None  # (the law's state: start)
         self.warm_seconds, self.compiled_kernels = warm_law(self.setup, controller,
@@ -199,7 +200,8 @@ class ServoLoop:
         self.clipped_updates = 0
         self.wall = 0.0
         self.log = ServoLog(self.robot.nq, self.robot.nv, self.robot.n_features,
-                            self.est0.size, self.command_kind == "torque") if self.record else None
+                            self.est0.size, self.command_kind == "torque",
+                            compiled=self._within is not None) if self.record else None
         self._started = True
         self.run_status, self._judged = "ok", None
 
@@ -292,9 +294,17 @@ class ServoLoop:
         gather = self._gather  # (the driver's order to the model's; plain: all, a view)
         if (gather is not None and type(q) is ndarray and type(dq) is ndarray
                 and q.dtype is _F64 and dq.dtype is _F64 and q.shape == dq.shape == self._d_shape):
-            q, dq = q[gather], dq[gather]  # (non-finite: raised by _check_state, as here)
+            if type(gather) is not slice:  # (the model's order: the arrays as they are)
+                q, dq = q[gather], dq[gather]  # (non-finite: raised by _check_state, as here)
         else:
             q, dq = self.configuration(q), self.velocity(dq)
+        within = self._within  # (compiled: the clear case in one call; else numpy's test)
+        if within is not None:
+            try:
+                if within(q, dq, self._max_speed2):
+                    return q, dq
+            except TypeError:  # arrays of other types (read-only, strided): numpy's test
+                pass
         if not (dq.dot(dq) <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails)
             self._check_state(t, q, dq)
         return q, dq

@@ -26,7 +26,7 @@ import numpy as np
 from .._numerics.jit import compiled, kernel, resolve
 from .supervisor import SupervisorState
 
-__all__ = ["TickLimits", "limit_tick", "warm_tick"]
+__all__ = ["TickLimits", "limit_tick", "state_within", "warm_tick"]
 
 #: a test this close to its bound [rad, px^2 relative] leaves the fast path (rounding of the
 #: compiled sums and fused multiply-adds against numpy's)
@@ -105,6 +105,20 @@ def limit_tick(cmd, rates, x, x_d, max_err2, limits, q, dq, last, consts, step, 
     return code + 2 * limited
 
 
+@kernel
+def state_within(q, dq, max_speed2):
+    """Whether the measured state passes the loop's state check clearly: ``|dq|^2`` [rad^2/s^2]
+    below ``max_speed2`` by more than rounding and ``|q|^2`` finite (and far from overflow).
+    False: the loop's exact check decides (a stop, its reason, the exception)."""
+    s = 0.0
+    for i in range(dq.shape[0]):
+        s += dq[i] * dq[i]
+    p = 0.0
+    for i in range(q.shape[0]):
+        p += q[i] * q[i]
+    return s <= max_speed2 * (1.0 - _SLACK) and p <= 1e300
+
+
 def warm_tick() -> None:
     """Load (or compile) :func:`limit_tick` for the loop's argument types now, on dummy
     values (never in the loop; a later call with other types takes the exact route)."""
@@ -112,6 +126,14 @@ def warm_tick() -> None:
     z = np.zeros(7)
     fn(z, z, z, z, 1.0, z, z, z, z, np.zeros((4, 7)), 0.0, PLAIN, np.empty(7), np.empty(7, bool))
     fn.disable_compile()
+    within = compiled()["visadapt.servo.tick_limits"].state_within
+    within(z, z, 1.0)
+    within.disable_compile()
+    row = compiled()["visadapt.servo.log_row"].write_row
+    est = np.zeros(7)
+    est.flags.writeable = False  # (the law's estimates are read-only)
+    row(np.empty(64), 0.0, z, z, est, z, z, z, z, z, z, z, z, 0.0, False)
+    row.disable_compile()
 
 
 class TickLimits:
@@ -124,8 +146,10 @@ class TickLimits:
     """
 
     def __init__(self, limits, guard, safety, backend: str):
-        self.kernel = compiled()["visadapt.servo.tick_limits"].limit_tick if (
-            resolve(backend) == "numba") else None
+        kernels = compiled()["visadapt.servo.tick_limits"] if resolve(backend) == "numba" else None
+        self.kernel = kernels.limit_tick if kernels is not None else None
+        #: :func:`state_within` compiled (None: the numpy backend), for the loop's state test
+        self.state_within = kernels.state_within if kernels is not None else None
         self.limits, self.guard, self.safety = limits, guard, safety
         n = limits.size
         self._mode, self._consts = PLAIN, np.zeros((4, n))
@@ -134,6 +158,8 @@ class TickLimits:
             self._consts = np.array([sup._centre, sup._half, sup._inv_2brake, sup._vmax], float)
             self._mode = VELOCITY if sup.kind == "velocity" else RATED if sup._rated else TORQUE
         self._none = np.zeros(n)
+        # the kernel's outputs (scratch: what leaves a tick is the law's command or a copy)
+        self._out, self._clipped = np.empty(n), np.empty(n, bool)
 
     def __call__(self, servo, t: float, q, dq, cmd, rates, x, x_d):
         """``(sent, clipped)`` of the fast path, with the loop's and the supervisor's counts
@@ -150,7 +176,9 @@ class TickLimits:
             last = st.last
             if mode == RATED:
                 step = sup._rate * max(t - st.t, 0.0)
-        out, clipped = np.empty(cmd.size), np.empty(cmd.size, bool)
+        out, clipped = self._out, self._clipped
+        if out.size != cmd.size:  # (a command of another size: the exact route says so)
+            return None
         try:
             code = self.kernel(cmd, rates, x, x_d, guard.max_err2, self.limits, q, dq, last,
                                self._consts, step, mode, out, clipped)
@@ -164,6 +192,4 @@ class TickLimits:
             limited = code >> 1
             safety.state = SupervisorState(None, out.copy(), float(t), st.t_frame, st.outliers,
                                            st.run, st.limited + limited)
-            if limited:
-                return out, clipped
-        return (out, clipped) if code else (cmd, servo._no_clip)
+        return (out.copy(), clipped.copy()) if code else (cmd, servo._no_clip)
