@@ -88,3 +88,20 @@ def test_a_reacquired_frame_reaches_the_law_smoothly_over_the_gap():
     assert done.reacquired is None and after.reacquired is None
     _, over = _run(pred, frames[:jump + gap + 2], lost)
     assert np.array_equal(x[jump + gap + 1], over.x)  # offset removed: the estimate itself
+
+
+def test_the_model_image_velocity_is_j_dq_over_each_points_depth():
+    from visadapt.runtime.prediction import _velocity
+
+    rng = np.random.default_rng(5)
+    for n_points in (1, 1, 3):
+        for _ in range(20):
+            J = rng.normal(size=(2 * n_points, 7)) * 300.0
+            z = rng.uniform(0.1, 3.0, n_points)
+            dq = rng.normal(size=7)
+            want = J.dot(dq) / z.repeat(2)  # (the formula: (J*^ dq)_i / z_hat_i)
+            got = _velocity(SimpleNamespace(J_hat=J, z_hat=z), dq)
+            assert np.array_equal(got, want)
+    bad = SimpleNamespace(J_hat=np.ones((2, 7)), z_hat=np.array([-0.1]))
+    assert _velocity(bad, np.ones(7)) is None  # (a depth <= 0: not evaluated)
+    assert _velocity(SimpleNamespace(J_hat=None, z_hat=np.ones(1)), np.ones(7)) is None
