@@ -16,10 +16,25 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..errors import InputError, JointNotFound, NonFiniteInput, ShapeError
+from ..runtime.guard import Abort
 
-__all__ = ["JointMap", "measured_configuration", "measured_velocity"]
+__all__ = ["JointMap", "check_state", "measured_configuration", "measured_velocity"]
 
 _F64 = np.dtype(float)
+
+
+def check_state(servo, t: float, q, dq) -> None:
+    """The measured state of a :class:`~visadapt.servo.ServoLoop`'s tick at ``t`` [s]
+    checked: a non-finite ``q`` [rad] or ``dq`` [rad/s] (NonFiniteInput), or the guard's state
+    check (joint speed within bound, finite estimates) as a Diverged (the loop's abort)."""
+    if not math.isfinite(q.dot(q)):
+        raise NonFiniteInput("q")
+    if not math.isfinite(dq.dot(dq)):
+        raise NonFiniteInput("dq")
+    try:
+        servo.guard.state(q, dq, servo.state.estimates)
+    except Abort as ab:
+        servo._abort(t, ab.reason)
 
 
 def measured_configuration(robot, joints, q) -> np.ndarray:

@@ -51,7 +51,7 @@ from ..runtime.trajectories import Blend
 from .build import LawSetup, command_limits
 from .command import ServoCommand, within_limits
 from .compensation import LatencyCompensation
-from .joints import JointMap, measured_configuration, measured_velocity
+from .joints import JointMap, check_state, measured_configuration, measured_velocity
 from .log import ServoLog, counters, judged_status, log_result
 from .measurement import FrameTracker, check_capture_time
 from .safety import LoopSafety, driver_model, refuse_setup
@@ -299,14 +299,13 @@ class ServoLoop:
         else:
             q, dq = self.configuration(q), self.velocity(dq)
         within = self._within  # (compiled: the clear case in one call; else numpy's test)
-        if within is not None:
-            try:
-                if within(q, dq, self._max_speed2):
-                    return q, dq
-            except TypeError:  # arrays of other types (read-only, strided): numpy's test
-                pass
+        try:
+            if within is not None and within(q, dq, self._max_speed2):
+                return q, dq
+        except TypeError:  # arrays of other types (read-only, strided): numpy's test
+            pass
         if not (dq.dot(dq) <= self._max_speed2 and math.isfinite(q.dot(q))):  # (NaN fails)
-            self._check_state(t, q, dq)
+            check_state(self, t, q, dq)
         return q, dq
 
     def _measure(self, t: float, x, dx, t_cap):
@@ -340,18 +339,6 @@ class ServoLoop:
         if self.safety is not None:
             return self.safety.command(self, t, q, dq, cmd, sent, clipped)
         return sent, clipped
-
-    def _check_state(self, t: float, q, dq) -> None:
-        """A non-finite q or dq (NonFiniteInput), or the guard's state check (joint speed
-        within bound, finite estimates) as a Diverged."""
-        if not math.isfinite(q.dot(q)):
-            raise NonFiniteInput("q")
-        if not math.isfinite(dq.dot(dq)):
-            raise NonFiniteInput("dq")
-        try:
-            self.guard.state(q, dq, self.state.estimates)
-        except Abort as ab:
-            self._abort(t, ab.reason)
 
     def _abort(self, t: float, reason: str):  # (a safety stop latches)
         self.run_status = f"aborted: {reason} at t = {t - self.t0:.4f} s"
