@@ -245,14 +245,28 @@ def format_realtime(rows: list[dict]) -> list[str]:
     return lines
 
 
-if __name__ == "__main__":  # pragma: no cover - ``python -m visadapt.experiments.bench.realtime``
-    import sys
+def main(argv=None) -> int:
+    """``python -m visadapt.experiments.bench.realtime [--quick] [--libfranka-priorities] |
+    --replay``: print the realtime table (or the replayed ticks'); 2 and one line on a bad flag."""
+    import argparse
 
-    args = sys.argv[1:]
-    if "--replay" in args:
+    p = argparse.ArgumentParser(prog="python -m visadapt.experiments.bench.realtime",
+                                description="ServoLoop.update inside a 1 kHz loop with franky-sim in "
+                                            "this process (docs/on_robot.md, the realtime table)")
+    p.add_argument("--quick", action="store_true", help="a short run of each law")
+    p.add_argument("--libfranka-priorities", action="store_true",
+                   help="the loop and the server at libfranka's thread priorities")
+    p.add_argument("--replay", action="store_true",
+                   help="replay recorded 1 kHz ticks through the update, no server")
+    args = p.parse_args(argv)
+    if args.replay:
         rows = [replayed_row(law) for law in ("inverse-jacobian", "kinematic")]
         print("\n".join(format_replayed(rows)).lstrip())
     else:
-        rows = franky_rows(quick="--quick" in args,
-                           normal_priority="--libfranka-priorities" not in args)
+        rows = franky_rows(quick=args.quick, normal_priority=not args.libfranka_priorities)
         print("\n".join(format_realtime(rows)).lstrip())
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover - ``python -m visadapt.experiments.bench.realtime``
+    raise SystemExit(main())
