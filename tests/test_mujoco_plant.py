@@ -78,7 +78,7 @@ CONVERGING = [("panda", "inverse-jacobian"), ("panda", "transpose-jacobian"),
 @pytest.mark.parametrize("name, kind", CONVERGING)
 def test_default_scenarios_converge_on_mujoco(name, kind):
     robot, sc = arm(name)
-    sc = sc.with_(duration=15.0)  # 0.18-0.57 px over its last 5 s (0.28 on the Panda)
+    sc = sc.with_(duration=13.0)  # 0.26-0.53 px over its last 5 s (0.30-0.32 on the Panda)
     cmd = "velocity" if kind == "kinematic" else "torque"
     servo = ServoLoop.from_scenario(sc, kind)
     res = run_servo(servo, MujocoPlant(robot, cmd), sc.camera, sc.duration, sc.q0)
@@ -94,8 +94,8 @@ def test_lagged_velocity_servo_on_mujoco_tracks_the_command():
     cmd = np.full(robot.nv, 0.2)
     plant.hold(cmd)
     plant.advance(0.01)
-    # the inner loop is a discrete servo at the 1 ms MuJoCo step: dq += (h/T)(cmd - dq)
-    assert np.allclose(plant.dq, cmd * (1 - 0.9 ** 10), rtol=1e-3)  # (M, bias held per step)
+    # the lag's exact step (the drive's bandwidth bound by the 1 ms step here: w T = 1)
+    assert np.allclose(plant.dq, cmd * (1 - np.exp(-1.0)), rtol=1e-3)  # (M, bias held per step)
     for _ in range(20):
         plant.advance(0.01)
     assert np.allclose(plant.dq, cmd, rtol=1e-3)
