@@ -76,7 +76,7 @@ def window_rms(res, window: float = WINDOW) -> list[float]:
 
 
 #: the arms and durations [s] of docs/robust.md's table (``scripts/doc_tables.py long-setpoint``)
-TABLE_RUNS = (("panda", 600.0), ("ur5", 300.0), ("xarm7", 300.0))
+TABLE_RUNS = (("panda", 600.0), ("ur5", 600.0), ("xarm7", 600.0))
 
 
 def cells(robot: str, law: str, res) -> list[str]:

@@ -125,7 +125,7 @@ def vision_loop() -> str:
 
 @header("arm", "law", "RMS per 60 s [px]", "move a_z", "a_z⊥", "a_d", "min σ_min(Ĵ\\*)", "status")
 def long_setpoint() -> str:
-    """`python scripts/long_setpoint.py --robot R --duration T` (Panda 600 s, UR5 and xArm7 300 s)."""
+    """`python scripts/long_setpoint.py --robot R --duration 600` (Panda, UR5 and xArm7)."""
     import sys
     from concurrent.futures import ProcessPoolExecutor
 
