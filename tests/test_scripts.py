@@ -53,5 +53,5 @@ def test_step_profile_reports_its_parts():
     assert int(re.search(r"(\d+) arrays allocated per step", out.stdout).group(1)) > 0
     us = dict(re.findall(r"^\s+(.+?)\s+([\d.]+) us$", out.stdout, flags=re.M))
     step = float(us.pop("public step"))
-    assert len(us) == 6 and all(0.0 < float(v) < step for v in us.values()), out.stdout
+    assert len(us) == 7 and all(0.0 < float(v) < step for v in us.values()), out.stdout
     assert "first compiled controller" in out.stdout
