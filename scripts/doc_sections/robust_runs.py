@@ -161,13 +161,13 @@ def _coordinates_cell(robot: str, law: str, coordinates: str) -> str:
     return cell
 
 
-def _consistency(inside, a: np.ndarray, picks=None) -> str:
+def _consistency(inside, a: np.ndarray, picks=None, each: str = "instant") -> str:
     """Whether the estimates ``a`` (T, p) lie in the consistent set at the recorded instants
-    ``picks`` (default: ``CHECKED`` of them, evenly spread), else their largest violation
-    relative to the set's scale ``m_max L²``."""
+    ``picks`` (default: ``CHECKED`` of them, evenly spread; ``each`` names them), else their
+    largest violation relative to the set's scale ``m_max L²``."""
     picks = np.linspace(0, len(a) - 1, CHECKED).astype(int) if picks is None else picks
     if all(inside.contains(a[k]) for k in picks):
-        return "every instant consistent"
+        return f"every {each} consistent"
     scale = np.asarray(inside.m_max * inside.L2, dtype=float)  # a scalar or one per constraint
     worst = max(float(np.max(np.asarray(inside.violation(a[k])) / scale)) for k in picks)
     return f"consistent to {worst:.1e} m_max L²"
@@ -208,7 +208,7 @@ def _full_cell(robot: str, features, law: str) -> str:
     seconds = np.searchsorted(t, np.arange(0.0, t[-1] + 1e-9, 1.0))
     return (f"{_status(s)}, {s['rms_per_point_last_5s_px']:.3f} px, "
             f"{s['joint_limit_violations']:,} violations, "
-            + _consistency(ConsistentSet(sc.dynamics), a, seconds).replace("every instant", "every second"))
+            + _consistency(ConsistentSet(sc.dynamics), a, seconds, each="second"))
 
 
 @header("arm", "inverse-Jacobian", "transpose-Jacobian")

@@ -111,12 +111,10 @@ def cmd_compare(args) -> int:
         specs = harness.sample_specs(spec, args.samples, args.max_initial_error, args.seed)
         samples = run_map(args.guard, lambda stop: harness.run_samples(
             specs, names, args.workers, args.dask, timing, sensors, stop=stop))
-        if args.guard.received is not None:  # the starts done: written, then the signal's exit
-            with args.guard.during("saving"):
-                report.write_csv(nominal + samples, os.path.join(out, "compare.csv"))
-                partial_note(args.guard, len(samples), len(specs) * len(names), "runs",
-                             os.path.join(out, "compare.csv"))
-    report.write_csv(nominal + samples, os.path.join(out, "compare.csv"))
+    with args.guard.during("saving"):  # a signal during the starts: the rows done, then its exit
+        report.write_csv(nominal + samples, os.path.join(out, "compare.csv"))
+        partial_note(args.guard, len(samples), args.samples * len(names), "runs",
+                     os.path.join(out, "compare.csv"))
     text = report.table(nominal, samples)
     with open(os.path.join(out, "table.md"), "w") as fh:
         fh.write(text + "\n")

@@ -59,15 +59,16 @@ def map_parallel(fn, items, workers: int | None = None, dask_address: str | None
         report(row)
         return stop is not None and bool(stop())
 
+    workers = workers or os.cpu_count() or 1
     try:
         if dask_address:
             _on_dask(fn, items, dask_address, collect)
-        elif (workers or os.cpu_count() or 1) == 1:
+        elif workers == 1:
             for item in items:
                 if collect(lambda item=item: fn(item), item):
                     break
         else:
-            _on_processes(fn, items, workers or os.cpu_count() or 1, collect)
+            _on_processes(fn, items, workers, collect)
     except Interrupted as exc:
         exc.rows = rows
         raise
