@@ -14,6 +14,10 @@ folder named after a hash of the kernel sources (``$NUMBA_CACHE_DIR`` or
 ``~/.cache/visadapt``), so editing any kernel invalidates every cached function that may have
 inlined it (Numba's own cache only tracks the file of the function itself); folders of other
 kernel sources unused for 30 days are removed.
+
+A kernel found in that cache is loaded without Numba's lowering registries
+(:func:`_lean_cache_loads`): they are only needed to compile, and importing them cost about
+as much as loading every kernel of a run; a kernel that must compile still loads them first.
 """
 
 from __future__ import annotations
@@ -162,6 +166,32 @@ def _prune_stale_caches(current: str) -> None:
             continue
 
 
+def _load_cached(cache, sig, target_context):
+    """Numba's ``FunctionCache.load_overload`` without its ``target_context.refresh()``.
+
+    The refresh imports and installs every lowering registry of Numba (its array, linalg,
+    random, typed-container and datetime implementations), which only compiling uses: a
+    cached kernel is object code linked against Numba's runtime, so only the runtime is
+    initialised here. When the cache has no entry this returns None and Numba compiles,
+    refreshing the context in its compiler pipeline first (as without this loader)."""
+    from numba.core.runtime import rtsys
+
+    rtsys.initialize(target_context)  # the runtime (NRT) the object code calls
+    with cache._guard_against_spurious_io_errors():
+        return cache._load_overload(sig, target_context)
+
+
+def _lean_cache_loads(dispatcher):
+    """``dispatcher`` with its cached overloads loaded by :func:`_load_cached`; unchanged when
+    its cache is not Numba's function cache as :func:`_load_cached` knows it (caching off, or
+    another Numba version). Returns ``dispatcher``."""
+    cache = getattr(dispatcher, "_cache", None)
+    if all(hasattr(cache, a) for a in ("load_overload", "_load_overload",
+                                       "_guard_against_spurious_io_errors")):
+        cache.load_overload = types.MethodType(_load_cached, cache)
+    return dispatcher
+
+
 def compiled() -> dict[str, types.ModuleType]:
     """The compiled copies of :data:`KERNEL_MODULES`, by module name (built once)."""
     global _COMPILED
@@ -184,8 +214,8 @@ def compiled() -> dict[str, types.ModuleType]:
         for attr, value in list(vars(mod).items()):
             if getattr(value, "__visadapt_kernel__", False) and value.__module__ == name:
                 source = getattr(value, "__visadapt_numba__", value)
-                jitted[name, attr] = mod.__dict__[attr] = numba.njit(
-                    cache=True, nogil=False, error_model="numpy", fastmath=_FASTMATH)(source)
+                jitted[name, attr] = mod.__dict__[attr] = _lean_cache_loads(numba.njit(
+                    cache=True, nogil=False, error_model="numpy", fastmath=_FASTMATH)(source))
     for mod in copies.values():  # kernels imported from another kernel module
         for attr, value in list(vars(mod).items()):
             key = (getattr(value, "__module__", None), getattr(value, "__name__", None))
