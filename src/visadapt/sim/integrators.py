@@ -20,7 +20,7 @@ import pinocchio as pin
 
 from .._numerics.jit import compiled, kernel, numba_available
 
-__all__ = ["rk4_step", "rk4_held_torque"]
+__all__ = ["rk4_step", "rk4_held_torque", "HeldTorqueRK4"]
 
 Derivative = Callable[[float, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
@@ -56,7 +56,8 @@ def rk4_held_torque(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarr
     """``n_steps`` RK4 steps of the rigid-body dynamics under a constant torque (ZOH).
 
     ``dq = v``, ``dv = aba(q, v, tau)``; the lean inner loop of the sampled simulation
-    (4 ABA calls per step, no closures).
+    (4 ABA calls per step, no closures). A plant calling it at every control period keeps a
+    :class:`HeldTorqueRK4` instead (the same numbers, set up once).
 
     Args:
         model, data: the true model and a reusable data.
@@ -67,9 +68,11 @@ def rk4_held_torque(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarr
     Returns:
         ``(q, v)`` after ``n_steps * h`` seconds (new arrays).
     """
-    if numba_available() and (vector_space if vector_space is not None
-                                   else is_vector_space(model)):
-        return _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps)
+    return HeldTorqueRK4(model, data, vector_space)(q, v, tau, h, n_steps)
+
+
+def _rk4_held_torque_plain(model, data, q, v, tau, h, n_steps):
+    """:func:`rk4_held_torque` on any configuration manifold (``pin.integrate``), in numpy."""
     aba = pin.aba
     integrate = pin.integrate
     h2 = 0.5 * h
@@ -131,17 +134,58 @@ def rk4_stage_rows(stage, h, q, v, a, qs, vs, qacc, aacc, q_out, v_out):
                    v_out[b])
 
 
-def _rk4_held_torque_compiled(model, data, q, v, tau, h, n_steps):
-    """:func:`rk4_held_torque` for vector-space configurations, stage sums compiled."""
-    aba = pin.aba
-    stage = compiled()["visadapt.sim.integrators"]._rk4_stage
-    n = v.shape[0]
-    qs, vs, qacc, aacc = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
-    for _ in range(n_steps):
-        q_new, v_new = np.empty(n), np.empty(n)
-        stage(1, h, q, v, aba(model, data, q, v, tau), qs, vs, qacc, aacc, q_new, v_new)
-        stage(2, h, q, v, aba(model, data, qs, vs, tau), qs, vs, qacc, aacc, q_new, v_new)
-        stage(3, h, q, v, aba(model, data, qs, vs, tau), qs, vs, qacc, aacc, q_new, v_new)
-        stage(4, h, q, v, aba(model, data, qs, vs, tau), qs, vs, qacc, aacc, q_new, v_new)
-        q, v = q_new, v_new
-    return q, v
+class HeldTorqueRK4:
+    """:func:`rk4_held_torque` of one model and data, set up once for a plant that advances
+    at every control period: ``rk4(q, v, tau, h, n_steps) -> (q, v)`` (new arrays).
+
+    On a vector-space configuration with Numba (decided here, once) the stage sums are the
+    compiled :func:`_rk4_stage` on buffers allocated here, called through the overload Numba
+    loaded for their types (no type dispatch per call: 20 calls per 5 ms period); ``q``,
+    ``v`` and ``tau`` are copied into the buffers, so the arithmetic and its inputs are those
+    of the per-call version bit for bit. Otherwise the plain loop on the manifold.
+
+    Args:
+        model, data: the true model and a reusable data.
+        vector_space: :func:`is_vector_space` of the model if known (None: evaluated here).
+    """
+
+    def __init__(self, model: pin.Model, data: pin.Data, vector_space: bool | None = None):
+        self.model, self.data = model, data
+        flat = is_vector_space(model) if vector_space is None else vector_space
+        self.compiled = bool(flat) and numba_available()
+        n = model.nv
+        #: q, v, next q, next v, stage q, stage v, the two weighted sums, the torque
+        self._buffers = tuple(np.empty(n) for _ in range(9))
+        self._stage = None
+
+    def _stage_call(self, args: tuple):
+        """The compiled stage for the types of ``args`` (a first call through Numba's dispatch,
+        which loads or compiles it): its overload's entry point, or the dispatcher when Numba
+        keeps it under other types."""
+        disp = compiled()["visadapt.sim.integrators"]._rk4_stage
+        disp(*args)
+        types = tuple(disp.typeof_pyval(a) for a in args)
+        cres = disp.overloads.get(types)
+        return disp if cres is None else cres.entry_point
+
+    def __call__(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, h: float,
+                 n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+        """``n_steps`` RK4 steps of ``h`` [s] from ``(q, v)`` [rad, rad/s] under ``tau`` [N m]."""
+        model, data = self.model, self.data
+        if not self.compiled:
+            return _rk4_held_torque_plain(model, data, q, v, tau, h, n_steps)
+        aba = pin.aba
+        q0, v0, q1, v1, qs, vs, qacc, aacc, t = self._buffers
+        q0[:], v0[:], t[:] = q, v, tau
+        stage = self._stage
+        if stage is None:  # (q0, v0 unchanged by stage 1)
+            stage = self._stage = self._stage_call(
+                (1, h, q0, v0, aba(model, data, q0, v0, t), qs, vs, qacc, aacc, q1, v1))
+        (q, v), (q_new, v_new) = (q0, v0), (q1, v1)
+        for _ in range(n_steps):
+            stage(1, h, q, v, aba(model, data, q, v, t), qs, vs, qacc, aacc, q_new, v_new)
+            stage(2, h, q, v, aba(model, data, qs, vs, t), qs, vs, qacc, aacc, q_new, v_new)
+            stage(3, h, q, v, aba(model, data, qs, vs, t), qs, vs, qacc, aacc, q_new, v_new)
+            stage(4, h, q, v, aba(model, data, qs, vs, t), qs, vs, qacc, aacc, q_new, v_new)
+            (q, v), (q_new, v_new) = (q_new, v_new), (q, v)
+        return q.copy(), v.copy()

@@ -22,7 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError, InvalidTiming, ShapeError
-from .integrators import is_vector_space, rk4_held_torque, rk4_step
+from .integrators import HeldTorqueRK4, is_vector_space, rk4_step
 
 __all__ = ["Plant", "SimulatedPlant", "TorquePlant", "VelocityPlant", "default_torque_limits",
            "identify_servo_lag", "make_plant"]
@@ -157,6 +157,7 @@ class TorquePlant(SimulatedPlant):
         self.saturates = bool(np.any(np.isfinite(self.limits)))
         self._neg_limits = -self.limits
         self._vector_space = is_vector_space(self.model)
+        self._rk4 = HeldTorqueRK4(self.model, self.data, self._vector_space)
         self._held = np.zeros(self.model.nv)
 
     @property
@@ -183,8 +184,8 @@ class TorquePlant(SimulatedPlant):
     def advance(self, period: float) -> None:
         """RK4 of the rigid-body dynamics under the held torque over ``period`` [s], :attr:`step`
         by step."""
-        self.q, self.dq = rk4_held_torque(self.model, self.data, self.q, self.dq, self._held,
-                                          self.step, self.substeps(period), self._vector_space)
+        self.q, self.dq = self._rk4(self.q, self.dq, self._held, self.step,
+                                    self.substeps(period))
 
     def acceleration(self, q, dq, command) -> np.ndarray:
         """``ddq = M(q)^-1 (tau - C(q, dq) dq - g(q))`` of the true model, ``tau`` the
