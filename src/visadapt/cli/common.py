@@ -138,8 +138,9 @@ def run_and_report(scenario, controllers, out, timing, plots, progress, title_pr
     saves its partial result (status "interrupted: ...") and raises Interrupted. ``run_kw``:
     more keyword arguments of :func:`visadapt.experiments.scenarios.base.run` (e.g. ``servo_lag``)."""
     from ..experiments.scenarios.base import run, true_values
-    from ..viz.plots import comparison_figure, controller_figures
 
+    if plots:  # (matplotlib's figures: loaded only when drawn)
+        from ..viz.plots import comparison_figure, controller_figures
     guard = guard or SignalGuard()
     results, rows = {}, []
     ctrl_kw = {} if strict is None else {"strict": True, "rank_threshold": strict}
