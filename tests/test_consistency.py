@@ -115,6 +115,31 @@ def test_one_step_outside_is_projected_back_with_one_cut_per_body(backend):
     assert 1 <= project_consistent(x, gamma, cs.m_max, cs.L2, MAX_CUTS, TOL) <= 2
 
 
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_thin_rod_in_a_gain_of_four_decades_is_projected_inside_in_a_few_cuts(backend):
+    """A body with its mass on a line (two zero eigenvalues of J, the estimate just outside
+    along both) in a diagonal gain spanning four decades, as a 20 s Kinova run gives: the
+    dual QP must meet each cut to the set's tolerance, not to the metric's scale (then it
+    called the cut met 2x outside the tolerance and repeated it up to the cut limit)."""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    from visadapt._numerics.jit import backend as kernels
+
+    y = np.array([0.37385, 1.5151e-08, -2.5136e-09, -2.2618e-02, 2.1310e-03, -1.2498e-10,
+                  2.1310e-03, -4.4422e-07, 7.3447e-08, -1.5126e-07])
+    gamma = np.diag([5.7526e3, *[1.0214e4] * 3, *[1.8134e4] * 5, 3.044])
+    m_max, L2 = np.array([4.37]), np.array([1.7754646])
+    J = np.empty((4, 4))
+    pseudo_inertia(y, J)
+    assert np.sum(np.linalg.eigvalsh(J) < -TOL * m_max[0] * L2[0]) == 2  # outside, two ways
+    x = y.copy()
+    cuts = kernels("visadapt.adaptation.consistency", backend).project_consistent(
+        x, gamma, m_max, L2, 200, TOL)
+    pseudo_inertia(x, J)
+    assert np.linalg.eigvalsh(J)[0] >= -TOL * m_max[0] * L2[0]
+    assert cuts <= 10 and np.abs(x - y).max() < 1e-6
+
+
 def test_an_estimate_inside_is_left_as_it_is():
     dyn, cs = panda_set()
     a = 0.7 * dyn.true_parameters()

@@ -56,6 +56,9 @@ __all__ = ["ConsistentSet", "body_violation", "consistent_set", "project_bodies"
 MAX_CUTS = 400
 #: The same for one body alone (a gain that couples no two bodies, :func:`project_bodies`).
 MAX_CUTS_BODY = 200
+#: The dual QP meets each half-space to this fraction of the set's tolerance (``tol`` x
+#: ``m_max L^2``): well inside it, so a cut the QP calls met is met for the outer test too.
+QP_FRACTION = 1e-3
 #: Cuts tried first per body (an estimate one Euler step outside needs one or two).
 FEW_CUTS = 6
 
@@ -141,9 +144,9 @@ def _violated_rows(x: np.ndarray, m_max: np.ndarray, L2: np.ndarray, tol: float,
                 G[k, lo:lo + 10] = row
                 c[k] = 0.0
                 k += 1
-        if x[lo] > m_max[b] * (1.0 + tol) and k < c.size:  # -m >= -m_max
-            G[k, lo] = -1.0
-            c[k] = -m_max[b]
+        if x[lo] > m_max[b] * (1.0 + tol) and k < c.size:  # -L^2 m >= -L^2 m_max
+            G[k, lo] = -L2[b]  # (every row in kg m^2, so one tolerance fits them all)
+            c[k] = -m_max[b] * L2[b]
             k += 1
         size = L2[b] * x[lo] - 0.5 * (x[lo + 4] + x[lo + 6] + x[lo + 9])
         if size < -tol * scale and k < c.size:  # L^2 m - 1/2 tr I >= 0
@@ -168,6 +171,8 @@ def project_consistent(x: np.ndarray, gamma: np.ndarray, m_max: np.ndarray, L2: 
         return 0
     p = x.size
     y = x.copy()
+    prev = x.copy()
+    wtol = QP_FRACTION * tol * np.min(m_max * L2)  # (every row is in kg m^2)
     G = np.zeros((max_cuts, p))  # the half-spaces G[i] . x >= c[i]
     c = np.zeros(max_cuts)
     GG = np.zeros((max_cuts, p))  # Gamma G[i]
@@ -191,10 +196,13 @@ def project_consistent(x: np.ndarray, gamma: np.ndarray, m_max: np.ndarray, L2: 
         if k == 1:  # one half-space: its projection in closed form
             lam[0] = max(r[0], 0.0) / H[0, 0] if H[0, 0] > 0.0 else 0.0
         else:
-            nonnegative_qp(H, r, k, lam)
+            nonnegative_qp(H, r, k, lam, wtol)
         x[:] = y
         for i in range(k):
             x += lam[i] * GG[i]
+        if np.array_equal(x, prev):  # the new cuts moved nothing: no progress is possible
+            break
+        prev[:] = x
     return k
 
 

@@ -101,16 +101,21 @@ def solve_spd(H: np.ndarray, r: np.ndarray, idx: np.ndarray, shift: float) -> np
 
 
 @kernel
-def nonnegative_qp(H: np.ndarray, r: np.ndarray, k: int, lam: np.ndarray) -> None:
+def nonnegative_qp(H: np.ndarray, r: np.ndarray, k: int, lam: np.ndarray, wtol: float) -> None:
     """``lam[:k] >= 0`` minimising ``1/2 lam^T H lam - r^T lam`` (H = H[:k, :k] positive
-    semi-definite), by the active-set method of Lawson & Hanson, in place."""
+    semi-definite), by the active-set method of Lawson & Hanson, in place.
+
+    ``wtol`` [units of r]: a multiplier at 0 is optimal once its residual ``r_i - (H lam)_i``
+    is at most ``wtol``. In the projection's dual the residual of row i is how far the point
+    ``y + Gamma G^T lam`` still violates half-space i, so ``wtol`` belongs to the constraints'
+    tolerance, not to H's scale: H carries the gain's metric, which may span many decades."""
     lam[:k] = 0.0
     free = np.zeros(k, dtype=np.bool_)
     Hk = H[:k, :k].copy()
     scale = max(1.0, np.abs(Hk).max())
     for _ in range(3 * k + 10):
         w = r[:k] - Hk @ lam[:k]
-        j, wmax = -1, 1e-13 * scale
+        j, wmax = -1, wtol
         for i in range(k):
             if not free[i] and w[i] > wmax:
                 j, wmax = i, w[i]
