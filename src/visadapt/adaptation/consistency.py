@@ -166,7 +166,9 @@ def project_consistent(x: np.ndarray, gamma: np.ndarray, m_max: np.ndarray, L2: 
     ``x`` becomes the exact projection of the input onto the intersection of the listed
     half-spaces (a polyhedron containing the set: each step keeps the non-expansive
     inequality of the module docstring), until every constraint holds to ``tol`` x the
-    body's ``m_max L^2``. Returns the number of half-spaces used (0: ``x`` was inside)."""
+    body's ``m_max L^2`` (the dual QP meets each half-space to ``QP_FRACTION`` of that), or
+    until ``max_cuts`` or a round whose new cuts move nothing: stopping there keeps the
+    inequality too. Returns the number of half-spaces used (0: ``x`` was inside)."""
     if _inside(x, m_max, L2, tol):  # (the common case: no allocation)
         return 0
     p = x.size
