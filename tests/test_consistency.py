@@ -116,6 +116,33 @@ def test_one_step_outside_is_projected_back_with_one_cut_per_body(backend):
 
 
 @pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_the_dual_qp_meets_its_optimality_conditions_on_nearly_dependent_cuts(backend):
+    """Lawson & Hanson on 2-5 nearly parallel cuts in a metric of five decades, as a cutting
+    plane iteration near a degenerate body makes them: lam >= 0, every residual at most
+    ``wtol``, and zero residual where lam > 0. (A leaving multiplier's rounding residue,
+    kept free, used to leave it a few 1e-9 off the solution.)"""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    from visadapt._numerics.jit import backend as kernels
+
+    qp = kernels("visadapt.adaptation.small_solvers", backend).nonnegative_qp
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        k = int(rng.integers(2, 6))
+        g = rng.standard_normal(10) + 1e-2 * rng.standard_normal((k, 10)) * 10.0 ** rng.uniform(-4, 0, (k, 1))
+        H = np.zeros((6, 6))
+        H[:k, :k] = g @ np.diag(10.0 ** rng.uniform(-1, 4, 10)) @ g.T
+        r = np.zeros(6)
+        r[:k] = g @ rng.standard_normal(10) * 1e-6 + 1e-7 * rng.standard_normal(k)
+        lam = np.zeros(6)
+        qp(H, r, k, lam, 1e-16)
+        w = r[:k] - H[:k, :k] @ lam[:k]
+        slack = 1e-12 * np.abs(H).max() * np.abs(lam).max() + 1e-15
+        assert (lam[:k] >= 0).all() and (w <= slack).all()
+        assert (np.abs(w[lam[:k] > 0]) <= slack).all()
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
 def test_a_thin_rod_in_a_gain_of_four_decades_is_projected_inside_in_a_few_cuts(backend):
     """A body with its mass on a line (two zero eigenvalues of J, the estimate just outside
     along both) in a diagonal gain spanning four decades, as a 20 s Kinova run gives: the

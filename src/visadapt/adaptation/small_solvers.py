@@ -129,12 +129,12 @@ def nonnegative_qp(H: np.ndarray, r: np.ndarray, k: int, lam: np.ndarray, wtol: 
                 lam[:k] = 0.0
                 lam[idx] = z
                 break
-            t = 1.0  # step from lam towards z until a free multiplier reaches 0
+            t, leaving = 1.0, -1  # step from lam towards z until a free multiplier reaches 0
             for n in range(idx.size):
-                if z[n] <= 0.0:
-                    t = min(t, lam[idx[n]] / (lam[idx[n]] - z[n]))
+                if z[n] <= 0.0 and lam[idx[n]] / (lam[idx[n]] - z[n]) <= t:
+                    t, leaving = lam[idx[n]] / (lam[idx[n]] - z[n]), n
             for n in range(idx.size):
                 lam[idx[n]] += t * (z[n] - lam[idx[n]])
-                if lam[idx[n]] <= 1e-300:
-                    lam[idx[n]] = 0.0
+                if n == leaving or lam[idx[n]] <= 0.0:  # the one that reached 0 leaves exactly
+                    lam[idx[n]] = 0.0  # (its rounding residue, kept free, stalled the method)
                     free[idx[n]] = False
