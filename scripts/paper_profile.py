@@ -8,8 +8,10 @@ command runs once first), for ``visadapt paper --controller C --duration D --no-
 * **end to end**: the command, as a user runs it (wall time of the process);
 * **start-up**, cumulative within one process: the interpreter, then importing numpy,
   pinocchio, scipy.linalg (the regressors' triangular solve), numba, the CLI
-  (``visadapt.cli.main``), then Numba's first use (its runtime and the cached kernels of one
-  law: building the controller) and building the paper scenario;
+  (``visadapt.cli.main``), building the paper scenario, then Numba's first use in three parts:
+  the kernel modules' compiled copies (:func:`visadapt._numerics.jit.compiled`, one
+  dispatcher per kernel), Numba's runtime, and building the controller (which loads the cached
+  kernels its law runs);
 * **the simulation's floor**, in one process: the run's ``pinocchio.aba`` calls (instants x
   RK4 steps x 4 stages, on the paper arm) and its law steps (the compiled controller on one
   instant's inputs, hot), against the simulation itself (``simulate`` without start-up).
@@ -39,13 +41,20 @@ import numba; lap()
 import visadapt.cli.main; lap()
 from visadapt.experiments.scenarios.paper import paper_scenario
 sc = paper_scenario(duration={duration}); lap()
+from visadapt._numerics.jit import compiled
+compiled(); lap()
+from numba.core.registry import cpu_target
+from numba.core.runtime import rtsys
+rtsys.initialize(cpu_target.target_context); lap()
 sc.controller({controller!r}); lap()
 print(" ".join(repr(b - a) for a, b in zip(t, t[1:])))
 """
 
 _PARTS = ("import numpy", "import pinocchio", "import scipy.linalg", "import numba",
           "import visadapt.cli.main (the rest of it)", "build the paper scenario",
-          "Numba's first use (runtime, one law's cached kernels)")
+          "Numba's first use: the kernel modules' compiled copies (jit.compiled)",
+          "Numba's first use: its runtime (NRT)",
+          "Numba's first use: building the controller (its cached kernels loaded)")
 
 
 def _load() -> str:
@@ -150,7 +159,7 @@ def main() -> int:
           f"{f['aba_calls']} pinocchio.aba calls {f['aba_s']:.2f} s "
           f"({1e6 * f['aba_s'] / f['aba_calls']:.2f} µs each); {f['instants']} law steps "
           f"{f['law_s']:.2f} s ({1e6 * f['law_s'] / f['instants']:.1f} µs each, hot)", flush=True)
-    must = bare + parts[0] + parts[1] + parts[3] + parts[6] + f["aba_s"] + f["law_s"]
+    must = bare + parts[0] + parts[1] + parts[3] + sum(parts[6:]) + f["aba_s"] + f["law_s"]
     print(f"floor (interpreter, numpy, pinocchio, numba, Numba's first use, the ABA calls, the "
           f"law steps): {must:.2f} s; with scipy.linalg {must + parts[2]:.2f} s", flush=True)
     print(f"load average after: {_load()}")
