@@ -8,8 +8,9 @@ and keeps its own parts: its law and state, camera sensor, guard, recorder and r
 every control instant each live start runs the single run's own phases (measure, check,
 control, hold, adapt: :func:`~visadapt.sim.loop.sampled_instants`, the same code), then the
 plants of all live starts advance over the period together
-(:class:`~visadapt.sim.batch_plant.TorqueBatch`: one compiled RK4 stage over all starts and
-Pinocchio's ABA per start, or ``abaInParallel`` over a ``ModelPool`` with ``engine="pool"``).
+(:class:`~visadapt.sim.batch_plant.TorqueBatch`: each plant's own RK4 of Pinocchio's ABA, or
+one compiled RK4 stage over all starts with ``abaInParallel`` over a ``ModelPool`` with
+``engine="pool"``).
 A start that leaves its bounds stops alone with its ``"aborted: ..."`` status, the others go
 on; a start whose run raises returns that exception in its place.
 

@@ -1,19 +1,21 @@
 """Many Pinocchio torque plants of one arm advanced together over a control period.
 
 The plants of a batch (:mod:`visadapt.sim.batch`) each hold their own torque; this module
-integrates them all at once with the RK4 of :func:`~visadapt.sim.integrators.rk4_held_torque`:
-the states are stacked one start per row, each RK4 stage is one call of the compiled stage
-kernel over all rows (:func:`~visadapt.sim.integrators.rk4_stage_rows`, the single run's
-:func:`_rk4_stage` row by row: the same arithmetic), and the four accelerations of a step
-come from one of two ABA engines:
+advances them with the RK4 of :func:`~visadapt.sim.integrators.rk4_held_torque`, by one of two
+engines:
 
-* ``"exact"``: ``pinocchio.aba`` per start, as the single run calls it: every start's state is
-  bit-identical to its single run.
-* ``"pool"``: ``pinocchio.abaInParallel`` over a ``ModelPool`` (``threads`` OpenMP threads), one
-  call for all starts. It evaluates the articulated-body algorithm in the world frame (the
-  single run uses the local-frame variant), so accelerations differ by rounding (measured
-  ~2e-11 rad/s^2 on the Panda) and a start agrees with its single run to rounding, not bit
-  for bit.
+* ``"exact"``: each plant by its own :meth:`~visadapt.sim.plant.TorquePlant.advance` (its
+  :class:`~visadapt.sim.integrators.HeldTorqueRK4`, ``pinocchio.aba`` per stage): every
+  start's state is bit-identical to its single run. Per start this is cheaper than stacking
+  the starts for one compiled stage over all rows: the ABA calls are per start either way,
+  and the stacked rows cost a copy per call.
+* ``"pool"``: the states stacked one start per row, each RK4 stage one call of the compiled
+  stage kernel over all rows (:func:`~visadapt.sim.integrators.rk4_stage_rows`, the single
+  run's :func:`_rk4_stage` row by row) and the four accelerations of a step from
+  ``pinocchio.abaInParallel`` over a ``ModelPool`` (``threads`` OpenMP threads), one call for
+  all starts. It evaluates the articulated-body algorithm in the world frame (the single run
+  uses the local-frame variant), so accelerations differ by rounding (measured ~2e-11
+  rad/s^2 on the Panda) and a start agrees with its single run to rounding, not bit for bit.
 
 Only plants this integrates exactly as their own :meth:`~visadapt.sim.plant.TorquePlant.advance`
 would are batched (:func:`batchable`: a :class:`~visadapt.sim.plant.TorquePlant` of a
@@ -85,13 +87,17 @@ class TorqueBatch:
         for p in plants[1:]:
             if p.substeps(period) != n_steps or p.step != h:
                 raise InputError("a batch's torque plants must share one integrator step")
+        if self.engine == "exact":
+            for p in plants:
+                p.advance(period)
+            return
         B, n = len(plants), self.nv
         cur, nxt = (np.empty((B, n)), np.empty((B, n))), (np.empty((B, n)), np.empty((B, n)))
         tau = np.empty((B, n))
         for b, p in enumerate(plants):
             cur[0][b], cur[1][b], tau[b] = p.q, p.dq, p.held
         qs, vs, qacc, aacc = (np.empty((B, n)) for _ in range(4))
-        aba = self._aba(plants, tau, (cur, nxt, (qs, vs)))
+        aba = self._pooled(tau)
         stage = compiled()["visadapt.sim.integrators"].rk4_stage_rows
         for _ in range(n_steps):
             (q, v), (q_new, v_new) = cur, nxt
@@ -103,29 +109,16 @@ class TorqueBatch:
         for b, p in enumerate(plants):
             p.q, p.dq = cur[0][b].copy(), cur[1][b].copy()
 
-    def _aba(self, plants, tau: np.ndarray, pairs):
+    def _pooled(self, tau: np.ndarray):
         """``aba(q, v) -> (B, nv)`` accelerations [rad/s^2] of the rows of ``q`` (B, nv) [rad]
-        and ``v`` [rad/s] under the rows of ``tau`` [N m], by the engine; ``q, v`` is one of
-        the buffer pairs ``pairs`` (their rows are taken once, here)."""
-        if self.engine == "pool":
-            pool, threads = self._pool, self.threads
-            tau_t = np.asfortranarray(tau.T)
-            a = np.empty((tau.shape[1], tau.shape[0]), order="F")
+        and ``v`` [rad/s] under the rows of ``tau`` [N m], by ``abaInParallel``."""
+        pool, threads = self._pool, self.threads
+        tau_t = np.asfortranarray(tau.T)
+        a = np.empty((tau.shape[1], tau.shape[0]), order="F")
 
-            def pooled(q, v):
-                pin.abaInParallel(threads, pool, np.asfortranarray(q.T), np.asfortranarray(v.T),
-                                  tau_t, a)
-                return np.ascontiguousarray(a.T)
+        def pooled(q, v):
+            pin.abaInParallel(threads, pool, np.asfortranarray(q.T), np.asfortranarray(v.T),
+                              tau_t, a)
+            return np.ascontiguousarray(a.T)
 
-            return pooled
-        one = pin.aba
-        out = np.empty_like(tau)
-        calls = [(p.model, p.data, t, o) for p, t, o in zip(plants, tau, out, strict=True)]
-        rows = {id(q): list(zip(calls, q, v, strict=True)) for q, v in pairs}
-
-        def each(q, _v):
-            for (model, data, t, o), qb, vb in rows[id(q)]:
-                o[:] = one(model, data, qb, vb, t)
-            return out
-
-        return each
+        return pooled
