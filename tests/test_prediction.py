@@ -105,3 +105,53 @@ def test_the_model_image_velocity_is_j_dq_over_each_points_depth():
     bad = SimpleNamespace(J_hat=np.ones((2, 7)), z_hat=np.array([-0.1]))
     assert _velocity(bad, np.ones(7)) is None  # (a depth <= 0: not evaluated)
     assert _velocity(SimpleNamespace(J_hat=None, z_hat=np.ones(1)), np.ones(7)) is None
+
+
+def test_the_between_frames_route_gives_the_general_routes_numbers(monkeypatch):
+    """The observer's tick between frames has its own lean route (:meth:`Prediction._between`):
+    a seeded run of frames at uneven intervals, lost stretches, re-acquisitions, uneven
+    ticks and a model that changes every instant gives bit for bit the numbers and states of
+    the general route alone (the same operations in the same order)."""
+    rng = np.random.default_rng(11)
+    n = 400
+    kinds = rng.choice(["frame", "hold", "lost"], size=n, p=[0.15, 0.75, 0.10])
+    kinds[0] = "frame"
+    xs = rng.normal(size=(n, 4)) * 50.0
+    dqs = rng.normal(size=(n, 7))
+    dts = 1e-3 * rng.choice([1.0, 1.0, 1.0, 0.5, 3.0], size=n)
+    models = [SimpleNamespace(J_hat=rng.normal(size=(4, 7)) * 100.0,
+                              z_hat=rng.uniform(0.5, 2.0, 2)) for _ in range(n)]
+
+    def trace(pred):
+        obs, model, held, out = pred.initial(), None, (None, None), []
+        for k in range(n):
+            if kinds[k] == "frame":
+                held = (xs[k], max(k - int(rng_k[k]), 0))
+            x_f, k_c = (None, None) if kinds[k] == "lost" else held
+            x, dx, obs = pred.at(obs, model, k, dqs[k], x_f, np.zeros(4), k_c, dts[k])
+            model = models[k]
+            out.append((x.copy(), dx.copy(), obs._replace(history=None, frame=None)))
+        return out
+
+    rng_k = rng.integers(0, 3, size=n)  # (frames captured up to 2 instants before)
+    for bias, velocity in ((True, True), (False, True), (True, False)):
+        pred = Prediction(1e-3, 512, compensate=True, tau=0.01, bias=bias,
+                          model_velocity=velocity)
+        calls = []
+        original = Prediction._between
+        monkeypatch.setattr(Prediction, "_between",
+                            lambda *a: calls.append(1) or original(*a))
+        lean = trace(pred)
+        monkeypatch.setattr(Prediction, "_between", lambda *a: None)
+        general = trace(pred)
+        assert len(calls) > n // 2  # the lean route ran on most instants
+        for (x1, dx1, o1), (x2, dx2, o2) in zip(lean, general, strict=True):
+            assert np.array_equal(x1, x2) and np.array_equal(dx1, dx2)
+            assert all(_same(a, b) for a, b in zip(o1, o2, strict=True))
+
+
+def _same(a, b) -> bool:
+    """Equal bit for bit: None, numbers, arrays and tuples of them."""
+    if isinstance(a, tuple):
+        return isinstance(b, tuple) and all(_same(u, v) for u, v in zip(a, b, strict=True))
+    return (a is None and b is None) or np.array_equal(a, b)
