@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -282,6 +283,35 @@ def test_franky_state_watchdog_fires_when_no_new_state_arrives():
     d.stop()
     with pytest.raises(DriverClosed):
         d.read()
+
+
+class _TickingRobot(_FrozenRobot):
+    """A franky ``Robot`` whose second state arrives on the fourth poll."""
+
+    def __init__(self):
+        self.polls = 0
+
+    @property
+    def state(self):
+        self.polls += 1
+        t = 12.0 + 1e-3 * (self.polls // 4)
+        return SimpleNamespace(q=[0.1] * 7, dq=[0.0] * 7, time=SimpleNamespace(to_sec=lambda: t))
+
+
+@pytest.mark.parametrize("wait, pause", [("sleep", 5e-5), ("spin", 0.0)])
+def test_franky_read_waits_asleep_or_spinning_with_the_lock_released(monkeypatch, wait, pause):
+    import visadapt.drivers.franky as franky_driver
+
+    d = franky_driver.FrankyDriver("ticking", robot=_TickingRobot(), wait=wait)
+    t0, _, _ = d.read()
+    pauses = []
+    real_sleep = time.sleep
+    monkeypatch.setattr(franky_driver.time, "sleep", lambda s: pauses.append(s) or real_sleep(s))
+    t1, q, _ = d.read()  # the first state twice more, then the next one
+    assert t1 > t0 and np.array_equal(q, [0.1] * 7)
+    assert pauses == [pause, pause]  # (sleep(0): the lock released, no sleep)
+    with pytest.raises(InputError, match="wait 'busy': valid are 'sleep', 'spin'"):
+        franky_driver.FrankyDriver("ticking", robot=_TickingRobot(), wait="busy")
 
 
 def test_franky_without_a_robot_is_a_typed_connection_error():

@@ -46,7 +46,11 @@ import numpy as np
 from ..errors import InputError, ShapeError
 from .protocol import CannotConnect, DriverBase, DriverClosed, RobotFault
 
-__all__ = ["FrankyDriver", "FR3_JOINTS", "FRANKA_TORQUE_RATE", "normal_priority_threads"]
+__all__ = ["FrankyDriver", "FR3_JOINTS", "FRANKA_TORQUE_RATE", "WAITS", "normal_priority_threads"]
+
+#: ``read``'s ways to wait for the next state: the sleep between polls [s] (0: the
+#: interpreter lock released and taken back at once, the thread stays on its core)
+WAITS = {"sleep": 5e-5, "spin": 0.0}
 
 FR3_JOINTS = [f"fr3_joint{i}" for i in range(1, 8)]
 #: libfranka's torque rate limit [N m/s] (1 N m per 1 ms cycle)
@@ -116,6 +120,12 @@ class FrankyDriver(DriverBase):
         state_timeout: ``read`` raises RobotFault when no new state arrives for this [s].
         max_lead: velocity mode: the largest reference lead over the measured q [rad].
         robot: an existing ``franky.Robot`` (then ``host`` only names it in messages).
+        wait: how ``read`` waits for the next state: ``"sleep"`` (default) polls every
+            50 µs asleep, handing the core to other work; ``"spin"`` polls without sleeping,
+            releasing the interpreter lock between polls (``time.sleep(0)``: the camera's
+            and a simulator's threads still run), so the core and its caches stay the
+            loop's (the update after it runs faster: ``docs/on_robot.md``, the loop's
+            core); it keeps one core busy.
     """
 
     period = 0.001
@@ -124,9 +134,14 @@ class FrankyDriver(DriverBase):
 
     def __init__(self, host: str, mode: str = "torque", *, realtime: bool = False,
                  signal_timeout: float = 0.05, state_timeout: float = 0.5,
-                 max_lead: float = 0.05, robot=None, normal_priority: bool = True):
+                 max_lead: float = 0.05, robot=None, normal_priority: bool = True,
+                 wait: str = "sleep"):
         if mode not in ("torque", "velocity"):
             raise InputError(f"franky driver mode {mode!r}: valid are 'torque', 'velocity'")
+        if wait not in WAITS:
+            raise InputError(f"franky driver wait {wait!r}: valid are "
+                             + ", ".join(repr(w) for w in WAITS))
+        self.wait, self._poll = wait, WAITS[wait]
         self.franky = fr = _franky()
         self.name = f"Franka at {host}"
         self.command_kind = mode
@@ -184,7 +199,7 @@ class FrankyDriver(DriverBase):
             if time.monotonic() > deadline:
                 self._fault = f"no robot state for {self.state_timeout:g} s"
                 raise RobotFault(self.name, self._fault)
-            time.sleep(5e-5)
+            time.sleep(self._poll)
         self._t_last = t
         self._q = np.array(s.q, dtype=float)
         return t, self._q.copy(), np.array(s.dq, dtype=float)

@@ -29,9 +29,11 @@ verifies them). The pattern (``my_sdk`` stands for the vendor's client)::
             self.client.stop()
 
 ``read`` must block in the vendor's client (a socket read, a condition wait, ``time.sleep``
-until the cycle): never wait in a Python busy loop. A Python loop that spins holds the
-interpreter's lock, and the camera's capture thread (:mod:`visadapt.vision.capture`) then
+until the cycle): never wait in a Python busy loop that keeps the interpreter's lock. Such a
+loop holds the lock, and the camera's capture thread (:mod:`visadapt.vision.capture`) then
 gets no time: frames arrive late or not at all, and the tracker-lost watchdog stops the arm.
+A poll that spins to keep its core must release the lock between polls (``time.sleep(0)``,
+as :class:`~visadapt.drivers.franky.FrankyDriver` with ``wait="spin"``).
 
 Errors the robot reports (a watchdog, a reflex, a lost connection) surface as
 :class:`RobotFault` on the next ``read`` or ``send``: never as a silently ignored command.

@@ -12,8 +12,9 @@ whose median and 99th percentile are what a control period must hold, and the CP
 the calling thread (``time.thread_time_ns``: without the time other processes took the core,
 what a quiet machine would show, less the cache effects). The target: at
 most 60 µs median and 200 µs p99 on a quiet machine. The table alone:
-``python -m visadapt.experiments.bench.realtime [--quick] [--libfranka-priorities]``
-(the latter keeps libfranka's real-time thread priorities, as on the robot's PC);
+``python -m visadapt.experiments.bench.realtime [--quick] [--libfranka-priorities] [--spin]``
+(the second keeps libfranka's real-time thread priorities, as on the robot's PC; ``--spin``:
+the driver's ``read`` keeps the core while it waits);
 ``--replay``: :func:`replayed_row`, the same update without the simulator, timed back to
 back and after a wait as long as the loop's, and the law's step inside it (where the
 loop's time goes).
@@ -51,7 +52,8 @@ def franky_sim_server():
     return robot, server
 
 
-def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True) -> dict:
+def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True,
+               wait: str = "sleep") -> dict:
     """One law for ``seconds`` [s] of the robot's clock against franky-sim's ``sim_robot``:
     the update's median, p99 and max wall time and its median and p99 CPU time [µs] (the
     first tick, the port's checked one, left out), the ticks, the robot-clock periods over
@@ -59,7 +61,9 @@ def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True
     ``waited_pct``: the ticks [%] whose update blocked (its thread gave up the CPU: waiting for
     the interpreter lock another thread held), ``preempted_pct``: those whose thread the
     scheduler took the CPU from (Linux counts both per thread: ``getrusage``).
-    ``normal_priority=False`` keeps libfranka's ``SCHED_FIFO`` threads (as on the robot's PC)."""
+    ``normal_priority=False`` keeps libfranka's ``SCHED_FIFO`` threads (as on the robot's PC);
+    ``wait``: how the driver's ``read`` waits (``"spin"``: keeps the core,
+    :class:`~visadapt.drivers.franky.FrankyDriver`)."""
     from ...camera.features import FeatureMeasurement
     from ...camera.pinhole import PinholeCamera
     from ...drivers.franky import FrankyDriver
@@ -79,7 +83,7 @@ def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True
     usage, me = resource.getrusage, resource.RUSAGE_THREAD
     times, cpus, ticks, err, waits = [], [], [], [], []
     with FrankyDriver(sim_robot.hostname, kind, state_timeout=5.0,
-                      normal_priority=normal_priority) as driver:
+                      normal_priority=normal_priority, wait=wait) as driver:
         t, q, _ = driver.read()
         s = sim_robot._get_state()  # the simulator's true state (the camera's truth)
         x, dx, _ = measure(np.array(s.q), np.array(s.dq))
@@ -110,6 +114,7 @@ def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True
     waited, preempted = np.array(waits[1:], dtype=float).reshape(-1, 2).mean(axis=0) * 100
     n_last = max(1, int(round(1.0 / servo.control_period)))
     return {"case": "franky_sim_1khz", "controller": law, "robot": "fr3", "seconds": seconds,
+            "wait": wait,
             "ticks": len(times), "median_us": round(float(np.median(us)), 1),
             "p99_us": round(float(np.percentile(us, 99)), 1),
             "max_us": round(float(us.max()), 1),
@@ -121,10 +126,11 @@ def franky_row(sim_robot, law: str, seconds: float, normal_priority: bool = True
             "target": "<= 60 us median, <= 200 us p99 (quiet machine)"}
 
 
-def franky_rows(quick: bool = False, normal_priority: bool = True) -> list[dict]:
+def franky_rows(quick: bool = False, normal_priority: bool = True, wait: str = "sleep"
+                ) -> list[dict]:
     """The bench's 1 kHz loop table: the inverse-Jacobian-like (torque) and kinematic
-    (velocity) laws, 10 s each (``quick``: the torque law, 1 s); ``[{"case": ...,
-    "skipped": MISSING}]`` without franky-sim and franky."""
+    (velocity) laws, 10 s each (``quick``: the torque law, 1 s), the driver waiting as
+    ``wait`` says; ``[{"case": ..., "skipped": MISSING}]`` without franky-sim and franky."""
     try:
         import franky  # noqa: F401
         import franky_sim  # noqa: F401
@@ -133,7 +139,7 @@ def franky_rows(quick: bool = False, normal_priority: bool = True) -> list[dict]
     laws = ("inverse-jacobian",) if quick else ("inverse-jacobian", "kinematic")
     sim_robot, server = franky_sim_server()
     try:
-        return [franky_row(sim_robot, law, 1.0 if quick else 10.0, normal_priority)
+        return [franky_row(sim_robot, law, 1.0 if quick else 10.0, normal_priority, wait)
                 for law in laws]
     finally:
         server.cleanup()
@@ -237,8 +243,8 @@ def format_realtime(rows: list[dict]) -> list[str]:
         if "skipped" in r:
             lines.append(f"  {r['skipped']}")
             continue
-        lines.append(f"{r['controller']:>17}  {r['seconds']:>4.0f} s  median {r['median_us']:>6.1f} "
-                     f"µs  p99 {r['p99_us']:>7.1f} µs  max {r['max_us']:>8.1f} µs  (CPU "
+        lines.append(f"{r['controller']:>17}  {r.get('wait', 'sleep'):>5}  {r['seconds']:>4.0f} s  "
+                     f"median {r['median_us']:>6.1f} µs  p99 {r['p99_us']:>7.1f} µs  max {r['max_us']:>8.1f} µs  (CPU "
                      f"{r['cpu_median_us']:>6.1f} / {r['cpu_p99_us']:>6.1f} µs; waited "
                      f"{r['waited_pct']:.1f} %, preempted {r['preempted_pct']:.1f} %)  late ticks "
                      f"{r['late_ticks']:>4}  {r['error_last_s_px']:>5.2f} px  {r['status']}")
@@ -256,6 +262,8 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="a short run of each law")
     p.add_argument("--libfranka-priorities", action="store_true",
                    help="the loop and the server at libfranka's thread priorities")
+    p.add_argument("--spin", action="store_true",
+                   help="the driver's read spins (keeps the core) instead of sleeping")
     p.add_argument("--replay", action="store_true",
                    help="replay recorded 1 kHz ticks through the update, no server")
     args = p.parse_args(argv)
@@ -263,7 +271,8 @@ def main(argv=None) -> int:
         rows = [replayed_row(law) for law in ("inverse-jacobian", "kinematic")]
         print("\n".join(format_replayed(rows)).lstrip())
     else:
-        rows = franky_rows(quick=args.quick, normal_priority=not args.libfranka_priorities)
+        rows = franky_rows(quick=args.quick, normal_priority=not args.libfranka_priorities,
+                           wait="spin" if args.spin else "sleep")
         print("\n".join(format_realtime(rows)).lstrip())
     return 0
 
