@@ -4,6 +4,7 @@ against franky-sim (libfranka's protocol on MuJoCo's FR3, over loopback)."""
 from __future__ import annotations
 
 import os
+import threading
 import time
 from types import SimpleNamespace
 
@@ -304,9 +305,14 @@ def test_franky_read_waits_asleep_or_spinning_with_the_lock_released(monkeypatch
 
     d = franky_driver.FrankyDriver("ticking", robot=_TickingRobot(), wait=wait)
     t0, _, _ = d.read()
-    pauses = []
-    real_sleep = time.sleep
-    monkeypatch.setattr(franky_driver.time, "sleep", lambda s: pauses.append(s) or real_sleep(s))
+    pauses, real_sleep, me = [], time.sleep, threading.get_ident()
+
+    def sleep(s):  # (this thread's: a simulator's thread may be sleeping too)
+        if threading.get_ident() == me:
+            pauses.append(s)
+        real_sleep(s)
+
+    monkeypatch.setattr(franky_driver.time, "sleep", sleep)
     t1, q, _ = d.read()  # the first state twice more, then the next one
     assert t1 > t0 and np.array_equal(q, [0.1] * 7)
     assert pauses == [pause, pause]  # (sleep(0): the lock released, no sleep)
@@ -380,9 +386,11 @@ def test_replayed_rows_split_the_update_into_the_step_and_the_rest():
 
     row = replayed_row("kinematic", seconds=0.05, gap_s=2e-4, rounds=1)
     assert row["ticks"] >= 50
-    for mode in ("hot", "gap"):  # the law's step is part of the update
+    for mode in ("hot", "gap", "spin"):  # the law's step is part of the update
         assert 0 < row[f"{mode}_step_us"] < row[f"{mode}_update_us"]
-    assert f"hot {row['hot_update_us']:>6.1f} / {row['hot_step_us']:>5.1f}" in format_replayed([row])[-1]
+    line = format_replayed([row])[-1]
+    assert f"hot {row['hot_update_us']:>6.1f} / {row['hot_step_us']:>5.1f}" in line
+    assert f"spin {row['spin_update_us']:>6.1f} / {row['spin_step_us']:>5.1f}" in line
 
 
 def test_bench_row_says_so_without_franky_sim(monkeypatch):

@@ -194,13 +194,15 @@ def _recorded_ticks(law: str, seconds: float):
 def replayed_row(law: str, seconds: float = 3.0, gap_s: float = 8e-4, rounds: int = 3) -> dict:
     """Where the 1 kHz loop's update time goes: a closed loop on the fake FR3 recorded, then
     replayed through fresh servo loops (the same computation, no simulator, no other thread):
-    back to back (``hot``) and with a ``gap_s`` [s] sleep before each update (``gap``: a
-    loop waiting for the next robot state). Medians [µs] of the update and, inside it, of
-    the law's step, the lowest of ``rounds`` rounds each."""
+    back to back (``hot``), with a ``gap_s`` [s] sleep before each update (``gap``: a loop
+    waiting asleep for the next robot state, the core free for other work meanwhile) and
+    with a ``gap_s`` busy wait instead (``spin``: the core kept). Medians [µs] of the update
+    and, inside it, of the law's step, the lowest of ``rounds`` rounds each."""
     make, start, ticks = _recorded_ticks(law, seconds)
     clock, sleep, best = time.perf_counter_ns, time.sleep, {}
+    gap_ns = int(gap_s * 1e9)
     for _ in range(rounds):
-        for mode in ("hot", "gap"):
+        for mode in ("hot", "gap", "spin"):
             servo, steps, upd = make(), [], []
             servo.start(*start)
             step = servo._step
@@ -215,6 +217,10 @@ def replayed_row(law: str, seconds: float = 3.0, gap_s: float = 8e-4, rounds: in
             for t, q, dq, xm, t_cap in ticks:
                 if mode == "gap":
                     sleep(gap_s)
+                elif mode == "spin":
+                    end = clock() + gap_ns
+                    while clock() < end:
+                        pass
                 t0 = clock()
                 servo.update(t, q, dq, xm, x_time=t_cap)
                 upd.append(clock() - t0)
@@ -227,11 +233,13 @@ def replayed_row(law: str, seconds: float = 3.0, gap_s: float = 8e-4, rounds: in
 def format_replayed(rows: list[dict]) -> list[str]:
     """The replayed rows as text lines."""
     lines = ["", "update replayed (fake FR3, 30 Hz camera; hot: back to back, gap: a 0.8 ms "
-             "sleep before each): median update / the law's step inside it"]
+             "sleep before each, spin: a 0.8 ms busy wait): median update / the law's step "
+             "inside it"]
     for r in rows:
         lines.append(f"{r['controller']:>17}  hot {r['hot_update_us']:>6.1f} / "
                      f"{r['hot_step_us']:>5.1f} µs  gap {r['gap_update_us']:>6.1f} / "
-                     f"{r['gap_step_us']:>5.1f} µs  ({r['ticks']} ticks)")
+                     f"{r['gap_step_us']:>5.1f} µs  spin {r['spin_update_us']:>6.1f} / "
+                     f"{r['spin_step_us']:>5.1f} µs  ({r['ticks']} ticks)")
     return lines
 
 
