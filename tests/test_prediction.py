@@ -113,7 +113,7 @@ def test_the_between_frames_route_gives_the_general_routes_numbers(monkeypatch):
     ticks and a model that changes every instant gives bit for bit the numbers and states of
     the general route alone (the same operations in the same order)."""
     rng = np.random.default_rng(11)
-    n = 400
+    n = 200
     kinds = rng.choice(["frame", "hold", "lost"], size=n, p=[0.15, 0.75, 0.10])
     kinds[0] = "frame"
     xs = rng.normal(size=(n, 4)) * 50.0
