@@ -1,0 +1,126 @@
+"""Save, or check, the controller steps of seeded random states (``tests/data/step_reference.npz``).
+
+    python scripts/step_reference.py [--check] [--out tests/data/step_reference.npz]
+
+Every law (inverse-Jacobian, transpose-Jacobian, kinematic) in paper and robust mode, on the
+paper's arm, the Panda with 1 and 3 feature points, both backends: started controllers
+stepped on seeded random configurations, velocities, image points and estimates, some at a
+held set-point (dx_d = ddx_d = 0), some with a joint in its limit band, some with the image
+observer's noise estimate set. ``tests/test_step_reference.py`` asserts that the step gives
+exactly these numbers: a change that makes the step cheaper must not change what it returns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+FIELDS = ("command", "rates", "error", "z_hat", "sigma_min", "s", "dq_r", "ddq_r", "damped", "J_hat")
+LAWS = ("inverse-jacobian", "transpose-jacobian", "kinematic")
+DEFAULT = Path(__file__).resolve().parent.parent / "tests" / "data" / "step_reference.npz"
+STATES = 4  # seeded states per controller
+
+
+def scenarios():
+    """``name -> scenario`` of the cases (built lazily: each loads a robot)."""
+    from visadapt.experiments.scenarios.generic import arm_scenario
+    from visadapt.experiments.scenarios.paper import paper_scenario
+    from visadapt.model.robot import load_robot
+
+    panda = load_robot("panda")
+    panda3 = panda.with_features([[0.0, 0.0, 0.0], [0.05, 0.0, 0.02], [0.0, 0.04, 0.06]])
+    return {
+        "paper-paper": lambda: paper_scenario(mode="paper"),
+        "paper-robust": lambda: paper_scenario(mode="robust"),
+        "panda1-robust": lambda: arm_scenario(panda),
+        "panda1-paper": lambda: arm_scenario(panda, mode="paper"),
+        "panda3-robust": lambda: arm_scenario(panda3),
+    }
+
+
+def started(sc, ctrl):
+    """``(measure, state)``: the scenario's feature measurement and ``ctrl`` begun at q0."""
+    from visadapt.camera.features import FeatureMeasurement
+
+    measure = FeatureMeasurement(sc.robot, sc.camera)
+    x0 = measure(sc.q0, np.zeros(sc.robot.nv))[0]
+    return measure, ctrl.begin(0.1, q=sc.q0, x=x0, x_d=sc.trajectory(0.1)[0])
+
+
+def cases(sc, start, seed: int):
+    """``(state, measurement, reference)`` of the seeded states (module docstring), from
+    ``start`` (:func:`started`; the begun state does not depend on the backend)."""
+    from visadapt.laws.state import Measurement, Reference
+
+    measure, base = start
+    r = sc.robot
+    rng = np.random.default_rng(seed)
+    lower, upper = r.model.lowerPositionLimit, r.model.upperPositionLimit
+    for i in range(STATES):
+        angles = r.angles(sc.q0) + 0.1 * rng.standard_normal(r.nv)
+        if i == 2 and np.all(np.isfinite(lower)) and np.all(upper - lower < 100):
+            angles[0] = upper[0] - 0.02  # a joint in its limit band (robust mode's term)
+        q = r.configuration(angles)
+        dq = 0.3 * rng.standard_normal(r.nv)
+        x, dx, _ = measure(q, dq)
+        t = 0.3 + 2.0 * rng.random()
+        x_d = x + 20.0 * rng.standard_normal(x.size)
+        dx_d, ddx_d = 30.0 * rng.standard_normal(x.size), 50.0 * rng.standard_normal(x.size)
+        if i == 1:  # a held set-point
+            dx_d, ddx_d = np.zeros_like(dx_d), np.zeros_like(ddx_d)
+        state = base.with_estimates(base.estimates * (1.0 + 0.1 * rng.standard_normal(base.estimates.size)))
+        if i == 3:
+            state = state.with_image_noise(0.4)
+        yield state, Measurement(t, q, dq, x + rng.standard_normal(x.size), dx + rng.standard_normal(x.size)), \
+            Reference(x_d, dx_d, ddx_d)
+
+
+def results():
+    """``key -> array`` of every case's StepResult fields (``None`` fields left out)."""
+    out = {}
+    for name, make in scenarios().items():
+        sc = make()
+        for law in LAWS:
+            start = None
+            for backend in ("numpy", "numba"):
+                ctrl = sc.controller(law, backend=backend)
+                start = start or started(sc, ctrl)
+                for i, (state, m, ref) in enumerate(cases(sc, start, seed=_seed(name, law))):
+                    res = ctrl.step(state, m, ref)
+                    for f in FIELDS:
+                        value = getattr(res, f)
+                        if value is not None:
+                            out[f"{name}/{law}/{backend}/{i}/{f}"] = np.asarray(value)
+    return out
+
+
+def _seed(name: str, law: str) -> int:
+    """The seed of a scenario's and law's states (both backends step the same states)."""
+    return sum(map(ord, name + law))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=DEFAULT)
+    ap.add_argument("--check", action="store_true", help="compare with the saved file instead")
+    args = ap.parse_args()
+    got = results()
+    if args.check:
+        saved = dict(np.load(args.out))
+        bad = sorted(k for k in saved.keys() | got.keys()
+                     if k not in saved or k not in got or not np.array_equal(saved[k], got[k]))
+        print(f"{len(saved)} saved arrays, {len(bad)} differ" + "".join(f"\n  {k}" for k in bad[:20]))
+        return 1 if bad else 0
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp.npz")
+    np.savez_compressed(tmp, **got)
+    tmp.replace(args.out)
+    print(f"saved {len(got)} arrays to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
