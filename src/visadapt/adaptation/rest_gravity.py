@@ -97,7 +97,7 @@ class RestGravity:
 
     def __init__(self, dynamics, on: bool, gains=None, backend: str = "auto"):
         self.dynamics, self.on = dynamics, bool(on and dynamics is not None)
-        self._moving = absent(2)
+        self.moving = absent(2)  # the regressor while the reference moves: the published Y_d
         self._rate = None  # (alpha [1/s], diag K [N m s/rad], diag Gamma_d): limit's constants
         if self.on and gains is not None and gains.Gamma_d.size:
             G = np.asarray(gains.Gamma_d, dtype=float)
@@ -120,7 +120,7 @@ class RestGravity:
         a moving reference's run is the published law's, bit for bit)."""
         if self.on and elapsed > 0.0 and at_rest(dx_d, ddx_d):
             return self.dynamics.gravity_call(q, calls)
-        return self._moving
+        return self.moving
 
     @property
     def limited(self) -> bool:

@@ -34,25 +34,22 @@ from ..adaptation.rest_gravity import RestGravity
 from ..errors import (
     InvalidGain,
     NonFiniteInput,
-    NotStarted,
-    RankDeficientJacobian,
     ShapeError,
     VisadaptError,
     as_vector,
 )
 from .bounded import bounds
+from .evaluation import INPUTS, evaluate
 from .gains import Gains
 from .joint_limits import NullSpaceVelocity
 from .own_state import OwnState
 from .rank_certificate import certify
 from .robust import Robustness, start_thresholds
-from .stage_records import DA, DJA, JA, POSTURE, WITH_POSTURE, StageLayout, stage_options
-from .stage_records import A as FEATURES_A
+from .stage_records import WITH_POSTURE, StageLayout, stage_options
 from .state import ControllerState, Measurement, Reference
 from .step_result import StepResult
 from .torque import NULL_SPACE_RANK_REVEALING, dynamic_constants
 
-_INPUTS = ("q", "dq", "x", "dx", "x_d", "dx_d", "ddx_d")
 _UNSET = object()
 
 
@@ -129,6 +126,7 @@ class Controller(OwnState):
         self._sl_kin = slice(self.p, self.p + self.m1 + self.m2)
         nI = (2 * self.N,)
         self._input_shapes = ((self.nq,), (self.n,), nI, nI, nI, nI, nI)
+        self._shapes_qvx = self._input_shapes[:3]
         self.backend = resolve_backend(backend)
         limits = robust is not None and not self.least_squares  # robust mode's limit term
         self.null_space = NullSpaceVelocity(
@@ -330,71 +328,21 @@ class Controller(OwnState):
         asarray = np.ascontiguousarray
         q, dq, x, dx = asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float)
         x_d, dx_d, ddx_d = asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float)
-        shape_q, shape_v, shape_x = self._input_shapes[:3]
+        shape_q, shape_v, shape_x = self._shapes_qvx
         if (q.shape != shape_q or dq.shape != shape_v or x.shape != shape_x or dx.shape != shape_x
                 or x_d.shape != shape_x or dx_d.shape != shape_x or ddx_d.shape != shape_x):
-            for arr, name, shape in zip((q, dq, x, dx, x_d, dx_d, ddx_d), _INPUTS,
+            for arr, name, shape in zip((q, dq, x, dx, x_d, dx_d, ddx_d), INPUTS,
                                         self._input_shapes, strict=True):
                 if arr.shape != shape:
                     raise ShapeError(name, shape, arr.shape)
         if not math.isfinite(t):
             raise NonFiniteInput("t")
-        return self._evaluate_state(state, float(t), q, dq, x, dx, x_d, dx_d, ddx_d, check=True)
+        return evaluate(self, state, float(t), q, dq, x, dx, x_d, dx_d, ddx_d, True)
 
     def step_unchecked(self, state: ControllerState, measurement: Measurement,
                        reference: Reference) -> StepResult:
         """:meth:`step` for a caller that guarantees C-contiguous float arrays of the right
         shapes (the loops, after one checked step); a non-finite input gives NaN outputs."""
-        return self._evaluate_state(state, *measurement, *reference)
+        return evaluate(self, state, *measurement, *reference)
 
-    def _evaluate_state(self, state, t, q, dq, x, dx, x_d, dx_d, ddx_d,
-                        check: bool = False) -> StepResult:
-        """The law on trusted inputs. The first kernel checks finiteness anyway: a non-finite
-        input computes nothing and gives NaN outputs, or, with ``check``, raises
-        :class:`NonFiniteInput` naming it."""
-        if not state.started:
-            raise NotStarted(self.name)
-        th, rl, nz = self._options_key  # (the memo of _options, inline: this runs every step)
-        if state.thresholds is th and state.rank_loss is rl and state.noise_px is nz:
-            ks_options, ds_consts, resting = self._options_value
-        else:
-            ks_options, ds_consts, resting = self._options(state)
-        torque, layout = self.uses_dynamics, self._layout
-        optional = self._no_optional
-        if self._kinematics is None:  # the generic route: kinematics computed here
-            Kr, R_ee = self._no_raw
-            optional = np.empty(layout.optional_size)
-            for entry, arr in zip((FEATURES_A, JA, DJA, DA),
-                                  self.image.kin.fused(q, dq if self._reference_rate else None), strict=True):
-                layout.optional(optional, entry)[...] = arr
-        else:
-            Kr, R_ee = self.image.kin.raw(q)
-        if self.null_space.acting(q):  # nu and its rate, the optional input POSTURE (joint_limits.py)
-            optional = np.empty(layout.optional_size) if optional is self._no_optional else optional
-            self.null_space.fill(layout.optional(optional, POSTURE), q, dq)
-        else:  # nu = 0: the stage skips it
-            ks_options = resting
-        est, n, out = state.estimates, self.n, np.empty(layout.out_size)
-        z_hat, J, error, dq_r, ddq_r, s, rates, velocities = layout.outputs(out)
-        sigma, lam, bad = self._stage_kernels.kinematic_stage(
-            Kr, R_ee, optional, est, q, dq, x, dx, x_d, dx_d, ddx_d, t - state.t0, out,
-            layout.consts, layout.ints, ks_options)
-        if bad >= 0 and check:
-            raise NonFiniteInput(_INPUTS[bad])
-        if self.least_squares:  # the inverse's own damping: no damped step, no null-space mu
-            lam = 0.0
-        if self.strict and sigma < self.rank_threshold and bad < 0:
-            raise RankDeficientJacobian(sigma, self.rank_threshold)
-        if not torque:  # eq. 39's command, led by the declared servo lag (kinematic.py)
-            lead = self._reference_rate
-            return StepResult(dq_r + self.servo_time_constant * ddq_r if lead else dq_r.copy(), rates, error,
-                              z_hat, sigma, s, dq_r, ddq_r if lead else None, lam > 0.0, J)
-        tau = np.empty(n)
-        if bad >= 0:  # a non-finite input: NaN out, as from the kernel
-            tau[:] = rates[:] = np.nan
-            return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False, J)
-        Ys = self.dynamics.raw(q, dq, dq_r, ddq_r, velocities)  # (velocities: scratch)
-        Yg = self.rest_gravity.call(q, Ys, dx_d, ddx_d, t - state.t0)  # absent: the published Y_d
-        self._torque.dynamic_stage(*Ys, Yg, est, s, J, lam * lam * self._k_mean, tau, rates, *ds_consts)
-        self.rest_gravity.limit(rates, Yg)  # at rest: the gain bounded at the held pose (rest_gravity.py)
-        return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0, J)
+    _evaluate_state = evaluate  # the law on trusted inputs (evaluation.py)

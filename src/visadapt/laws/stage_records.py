@@ -138,6 +138,10 @@ class StageLayout:
         # (start, stop, shape or None for a vector): a slice, reshaped only where 2-D
         self._views = [(a, b, shape if len(shape) > 1 else None)
                        for a, b, shape in (self._view(e) for e in OUTPUTS)]
+        #: the outputs' slices of the output buffer (entry order ``Z_HAT .. VELOCITIES``) and
+        #: the shapes of its two matrices, J*^ and the velocities: the step's views, built once
+        self.slices = tuple(slice(a, b) for a, b, _ in self._views)
+        self.shape_J, self.shape_velocities = self._view(JACOBIAN)[2], self._view(VELOCITIES)[2]
         self._optional = {e: self._view(e) for e in (A, JA, DJA, DA, POSTURE)}
 
     def _view(self, entry: int):
