@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from visadapt.adaptation.leakage import add_switching_leak, leak_set, switching_factor
+from visadapt.adaptation.leakage import _add_switching_leak_loops, add_switching_leak, leak_set, switching_factor
 from visadapt.experiments.scenarios.generic import arm_scenario
 from visadapt.experiments.scenarios.paper import paper_scenario
 from visadapt.model.robot import load_robot
@@ -105,3 +105,27 @@ def test_the_leakage_switch_turns_it_off():
     sc = arm_scenario(load_robot("panda"), duration=5.0)
     ctrl = sc.controller("inverse-jacobian", backend="numpy", robust=replace(sc.robust, leakage=False))
     assert ctrl.leak_rate == 0.0 and np.all(np.isinf(ctrl.leak_sets[0][1]))
+
+
+def test_the_array_form_is_the_loop_form_bit_for_bit():
+    """The numpy backend's array form of the leak and the compiled backend's loop form (run
+    here as Python) give the same rates and the same largest sigma, edges included: zero,
+    infinite and NaN half-widths, NaN estimates, points exactly on the set's border."""
+    rng = np.random.default_rng(3)
+    m = 40
+    a = rng.normal(scale=3.0, size=m)
+    a[:3] = [np.nan, 0.5, -0.5]
+    centre, half = rng.normal(size=m), rng.uniform(0.0, 2.0, m)
+    half[3:8] = [0.0, np.inf, np.nan, 0.5, 0.0]
+    a[6], centre[6] = 1.5, 1.0  # on the border: |e| = r
+    a[7] = centre[7]  # r = 0, e = 0: inside
+    leak = np.ascontiguousarray(np.stack([centre, half]))
+    for sigma0 in (0.0, 0.7, 3.0):
+        rates = rng.normal(size=m)
+        got, want = rates.copy(), rates.copy()
+        top = add_switching_leak(got, a, leak, sigma0)
+        assert top == _add_switching_leak_loops(want, a, leak, sigma0)
+        np.testing.assert_array_equal(got, want)
+        assert sigma0 == 0.0 or not np.array_equal(got, rates)  # it leaked somewhere
+    inside, box = rates.copy(), leak_set(centre - 1.0, centre + 1.0)
+    assert add_switching_leak(inside, centre, box, 1.0) == 0.0 and np.array_equal(inside, rates)

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._numerics.jit import kernel
+from .._numerics.jit import compiled_as, kernel
 
 __all__ = ["add_switching_leak", "leak_set", "switching_factor"]
 
@@ -48,6 +48,23 @@ def add_switching_leak(out: np.ndarray, a: np.ndarray, leak: np.ndarray, sigma0:
     """Switching-sigma in place: ``out_i -= sigma_i (a_i - c_i)`` (module docstring) for the
     set ``leak`` (2, m): its centre c and half-widths r. Off when ``sigma0 <= 0``. Returns the
     largest ``sigma_i`` [1/s] (0: every estimate inside the set, the law untouched)."""
+    if sigma0 <= 0.0:
+        return 0.0
+    e = a - leak[0]
+    outside = np.flatnonzero(~(np.abs(e) <= leak[1]))  # the common case: none (inside, no leak)
+    if outside.size == 0:
+        return 0.0
+    e, r = e[outside], leak[1][outside]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.abs(e) / r  # switching_factor's, elementwise
+    factor = np.where(r > 0.0, np.where(ratio <= 1.0, 0.0, np.minimum(ratio - 1.0, 1.0)), 1.0)
+    s = sigma0 * factor
+    out[outside] -= s * e
+    return float(np.max(s, where=s > 0.0, initial=0.0))
+
+
+@compiled_as(add_switching_leak)
+def _add_switching_leak_loops(out, a, leak, sigma0):  # no temporary arrays
     if sigma0 <= 0.0:
         return 0.0
     top = 0.0

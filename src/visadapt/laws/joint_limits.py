@@ -138,11 +138,8 @@ class NullSpaceVelocity:
         inner = self.band * (self.hi - self.lo)  # the bands' inner edges
         self._edges = list(zip(self.iq.tolist(), (self.lo + inner).tolist(),
                                (self.hi - inner).tolist(), strict=True)) if self.limits else []
-
-    @property
-    def active(self) -> bool:
-        """Whether any null-space velocity is on."""
-        return bool(self.posture_gain) or self.limits
+        #: whether any null-space velocity is on (fixed here: the step reads it every period)
+        self.active = bool(self.posture_gain) or self.limits
 
     def acting(self, q: np.ndarray) -> bool:
         """Whether nu can be nonzero at q [rad]: the posture option is on, or a joint is in

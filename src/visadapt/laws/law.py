@@ -185,6 +185,8 @@ def features(Kr, R_ee, optional, consts, ints, table, dq, with_rate):
 @kernel
 def first_non_finite(q, dq, x, dx, x_d, dx_d, ddx_d):
     """Index (0-6) of the first of the step's inputs holding a NaN or an infinity, or -1."""
+    if np.isfinite(np.concatenate((q, dq, x, dx, x_d, dx_d, ddx_d))).all():  # one check, not seven
+        return -1
     for i, arr in enumerate((q, dq, x, dx, x_d, dx_d, ddx_d)):
         if not np.isfinite(arr).all():
             return i
