@@ -25,19 +25,28 @@ STATES = 4  # seeded states per controller
 
 
 def scenarios():
-    """``name -> scenario`` of the cases (built lazily: each loads a robot)."""
+    """``name -> scenario`` of the cases, each built when called (a robot load apiece)."""
+    from functools import cache
+
     from visadapt.experiments.scenarios.generic import arm_scenario
     from visadapt.experiments.scenarios.paper import paper_scenario
     from visadapt.model.robot import load_robot
+    from visadapt.runtime.trajectories import Constant
 
-    panda = load_robot("panda")
-    panda3 = panda.with_features([[0.0, 0.0, 0.0], [0.05, 0.0, 0.02], [0.0, 0.04, 0.06]])
+    @cache
+    def panda(points: int):
+        robot = load_robot("panda")
+        return robot if points == 1 else robot.with_features([[0.0, 0.0, 0.0], [0.05, 0.0, 0.02],
+                                                               [0.0, 0.04, 0.06]])
+
     return {
         "paper-paper": lambda: paper_scenario(mode="paper"),
         "paper-robust": lambda: paper_scenario(mode="robust"),
-        "panda1-robust": lambda: arm_scenario(panda),
-        "panda1-paper": lambda: arm_scenario(panda, mode="paper"),
-        "panda3-robust": lambda: arm_scenario(panda3),
+        "panda1-robust": lambda: arm_scenario(panda(1)),
+        "panda1-paper": lambda: arm_scenario(panda(1), mode="paper"),
+        # a fixed target (the cases draw their own desired points): the default rigid-motion
+        # image of three points takes seconds to build
+        "panda3-robust": lambda: arm_scenario(panda(3), trajectory=Constant(np.full(6, 300.0))),
     }
 
 
@@ -47,7 +56,13 @@ def started(sc, ctrl):
 
     measure = FeatureMeasurement(sc.robot, sc.camera)
     x0 = measure(sc.q0, np.zeros(sc.robot.nv))[0]
-    return measure, ctrl.begin(0.1, q=sc.q0, x=x0, x_d=sc.trajectory(0.1)[0])
+    # the start certificate only refuses a start, it changes nothing in the begun state: not
+    # this check's subject, and seconds of sampling for the 3-point Panda
+    parameter_set, ctrl.parameter_set = ctrl.parameter_set, None
+    try:
+        return measure, ctrl.begin(0.1, q=sc.q0, x=x0, x_d=sc.trajectory(0.1)[0])
+    finally:
+        ctrl.parameter_set = parameter_set
 
 
 def cases(sc, start, seed: int):
