@@ -4,10 +4,11 @@
 
 Prints, for one robust-mode step of the default scenario at its start state: the small
 arrays Numba allocates per step (counted in a child process with ``NUMBA_NRT_STATS=1``,
-which slows every allocation, so the timings run without it), the medians of the step's parts (its
-Pinocchio calls, the two compiled kernels, a compiled no-op taking the first kernel's
-arguments: the cost of the call itself) and, in fresh processes, the start-up split of
-``visadapt paper`` (importing the CLI, building the first compiled controller).
+which slows every allocation, so the timings run without it) and what one costs, the medians
+of the step's parts (its Pinocchio calls, the two compiled kernels, a compiled no-op taking
+the first kernel's arguments: the cost of the call itself, the Python pieces around them),
+the numpy backend's Python-level calls per step and, in fresh processes, the start-up split
+of ``visadapt paper`` (importing the CLI, building the first compiled controller).
 It reads controller internals: a measuring tool, not an API.
 """
 
@@ -41,6 +42,61 @@ def fresh(code: str, repeats: int = 3) -> float:
                              text=True, check=True)
         runs.append(float(out.stdout.split()[-1]))
     return min(runs)
+
+
+def python_rows(c, q, inputs) -> list:
+    """The Python around the kernels, piece by piece (``laws/evaluation.py``)."""
+    from visadapt.laws.step_result import StepResult
+
+    layout, n = c._layout, c.n
+
+    def views_and_result():
+        out = np.empty(layout.out_size)
+        v = [out[s] for s in layout.slices]
+        return StepResult(np.empty(n), v[6], v[2], v[0], 0.0, v[5], v[3], v[4], False,
+                          v[1].reshape(layout.shape_J))
+
+    rest, rates = c.rest_gravity, np.zeros(c.initial_estimates.size)
+    return [("Python: output buffer, its views, StepResult", median_us(views_and_result)),
+            ("Python: the joint-limit band check", median_us(lambda: c.null_space.acting(q))),
+            ("Python: the rest-gravity check and limit",
+             median_us(lambda: rest.limit(rates, rest.call(q, None, inputs["dx_d"], inputs["ddx_d"], 0.1))))]
+
+
+def allocation_ns() -> float:
+    """Nanoseconds a compiled kernel spends on one small array (allocated, written, freed)."""
+    import numba
+
+    @numba.njit
+    def allocate(k):
+        acc = 0.0
+        for i in range(k):
+            a = np.empty(7)
+            a[0] = i
+            acc += a[0]
+        return acc
+
+    allocate(1)
+    return (median_us(lambda: allocate(1000), 300) - median_us(lambda: allocate(0), 300)) * 1e3 / 1000
+
+
+def numpy_calls(sc, law: str, inputs) -> tuple[float, list]:
+    """Python-level calls per numpy-backend step (cProfile; numpy's operators are not calls)
+    and the five functions with the most own time."""
+    import cProfile
+    import pstats
+
+    c = sc.controller(law, backend="numpy")
+    c.start(0.0, q=inputs["q"], x=inputs["x"], x_d=inputs["x_d"])
+    c.step(0.1, **inputs)
+    prof, k = cProfile.Profile(), 100
+    prof.enable()
+    for _ in range(k):
+        c.step(0.1, **inputs)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    own = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:5]
+    return stats.total_calls / k, [f"{fn[2]} ({v[1] / k:.0f}x)" for fn, v in own]
 
 
 def main() -> int:
@@ -118,9 +174,13 @@ def main() -> int:
                  ("torque kernel (dynamic_stage)",
                   median_us(lambda: c._torque.dynamic_stage(*Ys, np.zeros((0, 0)), est, views[5], views[1], 0.0,
                                                             tau, rates, *ds_consts)))]
-    print(f"{args.robot}, {args.controller}, robust mode: {allocs} arrays allocated per step")
+    rows += python_rows(c, q, inputs)
+    print(f"{args.robot}, {args.controller}, robust mode: {allocs} arrays allocated per step "
+          f"(one small array allocated and freed in a compiled kernel: {allocation_ns():.0f} ns)")
     for name, us in rows:
         print(f"  {name:52s} {us:6.1f} us")
+    calls, top = numpy_calls(sc, args.controller, inputs)
+    print(f"numpy backend: {calls:.0f} Python-level calls per step; most own time: " + ", ".join(top))
     imp = fresh("import visadapt.cli.main", args.repeats)
     first = fresh("import visadapt.cli.main\nfrom visadapt.experiments.scenarios.paper import paper_scenario\n"
                   "sc = paper_scenario()\nt1 = time.perf_counter()\nsc.controller('inverse-jacobian')\n"
