@@ -93,8 +93,32 @@ def cases(sc, start, seed: int):
             Reference(x_d, dx_d, ddx_d)
 
 
+def record(res) -> np.ndarray:
+    """One StepResult as one float vector: each field's size (-1: None) in :data:`FIELDS`
+    order, then the fields' values (raveled, in that order; booleans as 0 / 1)."""
+    values = [getattr(res, f) for f in FIELDS]
+    sizes = [-1.0 if v is None else float(np.size(v)) for v in values]
+    return np.concatenate([sizes] + [np.ravel(np.asarray(v, dtype=float)) for v in values if v is not None])
+
+
+def differing(got: np.ndarray, want: np.ndarray) -> list[str]:
+    """The fields in which two :func:`record` vectors differ (bit for bit)."""
+    if got.shape == want.shape and np.array_equal(got, want):
+        return []
+    m = len(FIELDS)
+    if not np.array_equal(got[:m], want[:m]):
+        return ["(which fields are set, or their sizes)"]
+    bad, offset = [], m
+    for f, size in zip(FIELDS, want[:m].astype(int), strict=True):
+        size = max(size, 0)
+        if not np.array_equal(got[offset:offset + size], want[offset:offset + size]):
+            bad.append(f)
+        offset += size
+    return bad
+
+
 def results():
-    """``key -> array`` of every case's StepResult fields (``None`` fields left out)."""
+    """``"scenario/law/backend/i" -> record`` of every case (:func:`record`)."""
     out = {}
     for name, make in scenarios().items():
         sc = make()
@@ -104,11 +128,7 @@ def results():
                 ctrl = sc.controller(law, backend=backend)
                 start = start or started(sc, ctrl)
                 for i, (state, m, ref) in enumerate(cases(sc, start, seed=_seed(name, law))):
-                    res = ctrl.step(state, m, ref)
-                    for f in FIELDS:
-                        value = getattr(res, f)
-                        if value is not None:
-                            out[f"{name}/{law}/{backend}/{i}/{f}"] = np.asarray(value)
+                    out[f"{name}/{law}/{backend}/{i}"] = record(ctrl.step(state, m, ref))
     return out
 
 
@@ -126,14 +146,14 @@ def main() -> int:
     if args.check:
         saved = dict(np.load(args.out))
         bad = sorted(k for k in saved.keys() | got.keys()
-                     if k not in saved or k not in got or not np.array_equal(saved[k], got[k]))
-        print(f"{len(saved)} saved arrays, {len(bad)} differ" + "".join(f"\n  {k}" for k in bad[:20]))
+                     if k not in saved or k not in got or differing(got[k], saved[k]))
+        print(f"{len(saved)} saved steps, {len(bad)} differ" + "".join(f"\n  {k}" for k in bad[:20]))
         return 1 if bad else 0
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".tmp.npz")
     np.savez_compressed(tmp, **got)
     tmp.replace(args.out)
-    print(f"saved {len(got)} arrays to {args.out}")
+    print(f"saved {len(got)} steps to {args.out}")
     return 0
 
 
