@@ -63,36 +63,41 @@ def python_rows(c, q, inputs) -> list:
              median_us(lambda: rest.limit(rates, rest.call(q, None, inputs["dx_d"], inputs["ddx_d"], 0.1))))]
 
 
+def _allocate(k):
+    acc = 0.0
+    for i in range(k):
+        a = np.empty(7)
+        a[0] = i
+        acc += a[0]
+    return acc
+
+
 def allocation_ns() -> float:
     """Nanoseconds a compiled kernel spends on one small array (allocated, written, freed)."""
     import numba
 
-    @numba.njit
-    def allocate(k):
-        acc = 0.0
-        for i in range(k):
-            a = np.empty(7)
-            a[0] = i
-            acc += a[0]
-        return acc
-
+    allocate = numba.njit(cache=True)(_allocate)
     allocate(1)
     return (median_us(lambda: allocate(1000), 300) - median_us(lambda: allocate(0), 300)) * 1e3 / 1000
 
 
-def numpy_calls(sc, law: str, inputs) -> tuple[float, list]:
-    """Python-level calls per numpy-backend step (cProfile; numpy's operators are not calls)
-    and the five functions with the most own time."""
+def numpy_calls(sc, law: str, state, inputs) -> tuple[float, list]:
+    """Python-level calls per numpy-backend step on ``state`` (the compiled controller's,
+    started: the same layout) (cProfile; numpy's operators are not calls) and the five
+    functions with the most own time."""
     import cProfile
     import pstats
 
+    from visadapt.laws.state import Measurement, Reference
+
     c = sc.controller(law, backend="numpy")
-    c.start(0.0, q=inputs["q"], x=inputs["x"], x_d=inputs["x_d"])
-    c.step(0.1, **inputs)
+    m = Measurement(0.1, *(inputs[k] for k in ("q", "dq", "x", "dx")))
+    r = Reference(*(inputs[k] for k in ("x_d", "dx_d", "ddx_d")))
+    c.step(state, m, r)
     prof, k = cProfile.Profile(), 100
     prof.enable()
     for _ in range(k):
-        c.step(0.1, **inputs)
+        c.step(state, m, r)
     prof.disable()
     stats = pstats.Stats(prof)
     own = sorted(stats.stats.items(), key=lambda kv: -kv[1][2])[:5]
@@ -179,7 +184,7 @@ def main() -> int:
           f"(one small array allocated and freed in a compiled kernel: {allocation_ns():.0f} ns)")
     for name, us in rows:
         print(f"  {name:52s} {us:6.1f} us")
-    calls, top = numpy_calls(sc, args.controller, inputs)
+    calls, top = numpy_calls(sc, args.controller, c.state, inputs)
     print(f"numpy backend: {calls:.0f} Python-level calls per step; most own time: " + ", ".join(top))
     imp = fresh("import visadapt.cli.main", args.repeats)
     first = fresh("import visadapt.cli.main\nfrom visadapt.experiments.scenarios.paper import paper_scenario\n"

@@ -53,5 +53,7 @@ def test_step_profile_reports_its_parts():
     assert int(re.search(r"(\d+) arrays allocated per step", out.stdout).group(1)) > 0
     us = dict(re.findall(r"^\s+(.+?)\s+([\d.]+) us$", out.stdout, flags=re.M))
     step = float(us.pop("public step"))
-    assert len(us) == 7 and all(0.0 < float(v) < step for v in us.values()), out.stdout
+    assert len(us) == 10 and all(0.0 < float(v) < step for v in us.values()), out.stdout
+    assert re.search(r"one small array allocated and freed in a compiled kernel: \d+ ns", out.stdout)
+    assert int(re.search(r"numpy backend: (\d+) Python-level calls per step", out.stdout).group(1)) > 50
     assert "first compiled controller" in out.stdout
