@@ -391,14 +391,20 @@ def test_compiled_regressor_products_match_assemble(coordinates):
 PANDA_4PT = [[0.0, 0.0, 0.1], [0.15, 0.0, 0.05], [0.0, 0.15, 0.0], [-0.15, 0.0, 0.05]]
 
 
+@pytest.fixture(scope="module")
+def panda_4pt():
+    """The 4-point Panda's scenario (its rigid-motion target takes a second to build), once."""
+    return arm_scenario(load_robot("panda", features=PANDA_4PT))
+
+
 @pytest.mark.parametrize("law", LAWS)
-def test_backends_agree_with_the_least_squares_reference(law):
+def test_backends_agree_with_the_least_squares_reference(panda_4pt, law):
     """Four points on the Panda (J*^ 8 x 7 of rank 6): robust mode's least-squares reference
     and its exact rate (eq. 23) are the same on both backends. The reference agrees to 1e-10;
     its rate carries the image residual outside the range of J*^ through G, whose condition
     number is up to 1 + damping_cond^2 = 901, so there rounding differences (fused multiply-adds,
     reassociated sums) grow to about 1e-8 of the largest entry, never more."""
-    sc = arm_scenario(load_robot("panda", features=PANDA_4PT))
+    sc = panda_4pt
     assert sc.robust.least_squares
     results = run_pair(sc, law, tol=1e-7)
     for res in results:

@@ -9,12 +9,13 @@ import numpy as np
 import pytest
 
 from visadapt.experiments.scenarios.base import run
-from visadapt.experiments.scenarios.generic import arm_scenario
+from visadapt.experiments.scenarios.generic import arm_scenario, default_camera, home_configuration
 from visadapt.experiments.scenarios.points import feature_points
 from visadapt.laws import Robustness
 from visadapt.laws.joint_limits import limit_criterion, limit_velocity
 from visadapt.laws.state import Measurement, Reference
 from visadapt.model.robot import load_robot
+from visadapt.runtime.trajectories import Constant
 
 BAND, RATE = 0.1, 10.0  # the default band, the scenarios' alpha [1/s]
 
@@ -99,7 +100,10 @@ def test_with_a_square_jacobian_the_term_vanishes():
     reference is the published one (the limits are then not defended). Undamped: the
     condition-number bound, which damps this J*^ on purpose, off."""
     arm = load_robot("ur5", features=feature_points("3"))
-    sc = arm_scenario(arm, duration=5.0)
+    q0 = home_configuration(arm, 0)
+    x0 = default_camera(arm, q0).project(arm.feature_positions(q0)).ravel()
+    # a target held near the start image: the default rigid-motion image costs a second
+    sc = arm_scenario(arm, duration=5.0, trajectory=Constant(x0 + 5.0))
     rb = replace(sc.robust, damping_cond=0.0)
     on = sc.controller("kinematic", robust=rb, backend="numpy")
     off = sc.controller("kinematic", robust=replace(rb, limit_band=0.0), backend="numpy")
