@@ -51,6 +51,7 @@ from .step_result import StepResult
 from .torque import NULL_SPACE_RANK_REVEALING, dynamic_constants
 
 _UNSET = object()
+_FLOAT = np.dtype(np.float64)
 
 
 class Controller(OwnState):
@@ -325,9 +326,9 @@ class Controller(OwnState):
             return self._keyword_step(state, measurement, reference, keywords)
         t, q, dq, x, dx = measurement
         x_d, dx_d, ddx_d = reference
-        asarray = np.ascontiguousarray
-        q, dq, x, dx = asarray(q, float), asarray(dq, float), asarray(x, float), asarray(dx, float)
-        x_d, dx_d, ddx_d = asarray(x_d, float), asarray(dx_d, float), asarray(ddx_d, float)
+        asarray, f8 = np.ascontiguousarray, _FLOAT  # (a dtype object: no conversion per call)
+        q, dq, x, dx = asarray(q, f8), asarray(dq, f8), asarray(x, f8), asarray(dx, f8)
+        x_d, dx_d, ddx_d = asarray(x_d, f8), asarray(dx_d, f8), asarray(ddx_d, f8)
         shape_q, shape_v, shape_x = self._shapes_qvx
         if (q.shape != shape_q or dq.shape != shape_v or x.shape != shape_x or dx.shape != shape_x
                 or x_d.shape != shape_x or dx_d.shape != shape_x or ddx_d.shape != shape_x):
