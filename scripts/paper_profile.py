@@ -13,8 +13,9 @@ command runs once first), for ``visadapt paper --controller C --duration D --no-
   dispatcher per kernel), Numba's runtime, and building the controller (which loads the cached
   kernels its law runs);
 * **the simulation's floor**, in one process: the run's ``pinocchio.aba`` calls (instants x
-  RK4 steps x 4 stages, on the paper arm) and its law steps (the compiled controller on one
-  instant's inputs, hot), against the simulation itself (``simulate`` without start-up).
+  RK4 steps x 4 stages, on the paper arm) and its law steps (the compiled controller's
+  unchecked step, as the loop calls it, on one instant's inputs, hot), against the simulation
+  itself (``simulate`` without start-up).
 
 The floor is the sum of what no change inside visadapt's loop removes: the imports, Numba's
 first use, the ABA calls and the law steps. Timings on a shared machine are only comparable
@@ -121,15 +122,16 @@ def floor(controller: str, duration: float) -> dict:
     for _ in range(n_aba):
         pin.aba(model, data, q, v, tau)
     aba = time.perf_counter() - t0
-    c = sc.controller(controller)
-    x, xd = res.x[1].copy(), res.x_d[1].copy()
-    c.start(0.0, q=res.q[0], x=res.x[0], x_d=res.x_d[0])
-    inputs = dict(q=q, dq=v, x=x, dx=res.dx[1].copy(), x_d=xd, dx_d=res.dx_d[1].copy(),
-                  ddx_d=np.zeros_like(xd))
-    c.step(sc.control_period, **inputs)
+    from visadapt.laws.state import Measurement, Reference
+
+    c = sc.controller(controller)  # the loop's call: the unchecked step on the law's state
+    state = c.begin(0.0, q=res.q[0], x=res.x[0], x_d=res.x_d[0])
+    m = Measurement(sc.control_period, q, v, res.x[1].copy(), res.dx[1].copy())
+    r = Reference(res.x_d[1].copy(), res.dx_d[1].copy(), np.zeros(res.x_d.shape[1]))
+    c.step_unchecked(state, m, r)
     t0 = time.perf_counter()
     for _ in range(instants):
-        c.step(sc.control_period, **inputs)
+        c.step_unchecked(state, m, r)
     law = time.perf_counter() - t0
     return {"instants": instants, "aba_calls": n_aba, "aba_s": aba, "law_s": law,
             "simulate_s": sim}
