@@ -1,7 +1,5 @@
 """``python -m visadapt.cli``: the ``visadapt`` command."""
 
-import sys
+from .main import command
 
-from .main import main
-
-sys.exit(main())
+command()

@@ -9,9 +9,11 @@ interrupted) are :mod:`visadapt.cli.outcome`'s.
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import os
 import sys
+import threading
 
 from .. import __version__
 from ..errors import Interrupted, VisadaptError
@@ -205,6 +207,25 @@ def main(argv=None) -> int:
             return signal_code("SIGINT")
 
 
+def command() -> None:
+    """The installed ``visadapt`` command (and ``python -m visadapt.cli``): :func:`main` on
+    ``sys.argv``, then the process ends with its exit code. With no other Python thread left
+    it ends after the exit handlers (``atexit``) and flushing stdout and stderr, skipping the
+    interpreter's teardown of every module (about 0.15 s once Numba's kernels are loaded:
+    freeing their LLVM objects); the command's files are written and closed by then (atomic
+    writes). With another thread alive it ends by ``sys.exit``, which joins it first."""
+    code = main()
+    if threading.active_count() > 1:
+        sys.exit(code)
+    atexit._run_exitfuncs()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (OSError, ValueError):  # a closed or broken pipe: the interpreter's exit would fail too
+        code = code or 1
+    os._exit(code)
+
+
 def _json_default(obj):  # pragma: no cover - helper for commands writing JSON
     import numpy as np
 
@@ -222,4 +243,4 @@ def write_json(path: str, payload) -> None:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    command()
