@@ -5,7 +5,9 @@
 Prints, each figure the lowest of ``--repeats`` fresh processes (Numba's cache warm: the
 command runs once first), for ``visadapt paper --controller C --duration D --no-plots``:
 
-* **end to end**: the command, as a user runs it (wall time of the process);
+* **end to end**: the command, as a user runs it (wall time of the process), and the same
+  ended as ``sys.exit(main())``, through the interpreter's teardown of every module (which
+  the command skips: :func:`visadapt.cli.main.command`);
 * **start-up**, cumulative within one process: the interpreter, then importing numpy,
   pinocchio, scipy.linalg (the regressors' triangular solve), numba, the CLI
   (``visadapt.cli.main``), building the paper scenario, then Numba's first use in three parts:
@@ -67,12 +69,21 @@ def _command(controller: str, duration: float, out: str) -> list:
             "--duration", f"{duration:g}", "--no-plots", "--quiet", "--out", out]
 
 
-def end_to_end(controller: str, duration: float, repeats: int, out: str) -> float:
-    """Lowest wall time [s] of ``repeats`` fresh runs of the command."""
+#: the command as ``main()`` under ``sys.exit``: the interpreter's teardown included
+_WITH_TEARDOWN = "import sys; from visadapt.cli.main import main; sys.exit(main())"
+
+
+def end_to_end(controller: str, duration: float, repeats: int, out: str,
+               teardown: bool = False) -> float:
+    """Lowest wall time [s] of ``repeats`` fresh runs of the command (``teardown``: ending as
+    ``sys.exit(main())``, through the interpreter's teardown of every module)."""
+    cmd = _command(controller, duration, out)
+    if teardown:
+        cmd = [sys.executable, "-c", _WITH_TEARDOWN, *cmd[3:]]
     best = float("inf")
     for _ in range(repeats):
         t0 = time.perf_counter()
-        subprocess.run(_command(controller, duration, out), check=True, capture_output=True)
+        subprocess.run(cmd, check=True, capture_output=True)
         best = min(best, time.perf_counter() - t0)
     return best
 
@@ -150,6 +161,9 @@ def main() -> int:
     total = end_to_end(args.controller, args.duration, args.repeats, args.out)
     print(f"end to end: {total:.2f} s  ({' '.join(_command(args.controller, args.duration, args.out)[1:])}, "
           f"lowest of {args.repeats})", flush=True)
+    slow = end_to_end(args.controller, args.duration, args.repeats, args.out, teardown=True)
+    print(f"  ending through the interpreter's teardown instead (sys.exit(main())): {slow:.2f} s",
+          flush=True)
     bare = interpreter(args.repeats)
     parts = start_up(args.controller, args.duration, args.repeats)
     print(f"start-up (lowest of {args.repeats} fresh processes): interpreter {bare:.3f} s",
