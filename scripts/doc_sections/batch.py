@@ -53,7 +53,7 @@ def batch_phases() -> str:
     for label, robot, law, duration in PHASES:
         split, p = bt.phase_split(robot, law, duration), bt.phases(robot, law, duration)
         total = split["total_us"]
-        parts = ", ".join(f"{k} {100 * v / total:.0f} %"
+        parts = ", ".join(f"{k} {max(0.0, 100 * v / total):.0f} %"  # (a phase under the timer's cost: 0)
                           for k, v in sorted(split["phases"].items(), key=lambda kv: -kv[1]))
         rows.append([label, f"{total:.1f} µs", parts, f"{p['aba_us']:.2f} / {p['aba_pool_us']:.2f} µs"])
     return table(batch_phases.header, rows)
