@@ -232,13 +232,9 @@ class Prediction:
         new frame's capture time minus the previous one's [s] (the observer's frame
         interval; default from the capture instants, in periods)."""
         dt = self.period if dt is None else dt
+        mask = self.mask
         frame = obs.frame
         new = x_frame is not None and (frame is None or k_c != frame.k_given)
-        if not new and x_frame is not None and obs.reacquired is None and obs.tau > 0.0:
-            steady = self._between(obs, model, k, dq, dt)  # (None: the general route below)
-            if steady is not None:
-                return steady
-        mask = self.mask
         if new:
             kc = k if (k_c is None or k_c > k) else max(k_c, k - mask)
             frame = Frame(x_frame, dx_frame, k_c, None, kc)
@@ -282,30 +278,6 @@ class Prediction:
             r0, t_r, T = reacq
             p, dp, _ = quintic(t_r / T)
             return x + (1.0 - p) * r0, dx - (dp / T) * r0, out
-        return x, dx, out
-
-    def _between(self, obs: Observer, model, k: int, dq: np.ndarray, dt: float):
-        """:meth:`at` for the observer's tick between frames (the latest frame handed again,
-        none being removed): the general route's operations in its order (the same
-        numbers), without its branches; None when that route must decide (the first
-        instants, no model velocity yet, a frame base not yet taken, a repeated instant)."""
-        frame, history, prev, dx_hat = obs.frame, obs.history, obs.k, obs.dx_hat
-        if (k == prev or prev < 0 or dx_hat is None or obs.x is None or history is None
-                or (frame.base is None and frame.k_c != k)
-                or history[0].size != frame.x.size):
-            return None
-        mask = self.mask
-        inc = dt * dx_hat  # I(k) = I(k-1) + dt dx_hat(k-1), row k written once
-        np.add(history[prev & mask], inc, out=history[k & mask])
-        x = obs.x + inc  # the observer's prediction (no frame blended in)
-        bias = obs.bias
-        if bias is not None:
-            x += obs.drift if dt == self.period else dt * bias
-        dx_hat = _velocity(model, dq)
-        dx = np.zeros_like(x) if dx_hat is None else dx_hat
-        out = _observer((k, x, dx, dx_hat) + obs[4:])  # (frame, bias, noise ...: as they were)
-        if model is None or not obs.model_velocity:
-            return x, frame.dx, out  # the camera's own velocity (first step, true velocity)
         return x, dx, out
 
     def _motion(self, obs: Observer, k: int, dt: float, size: int):
