@@ -105,4 +105,3 @@ def test_the_model_image_velocity_is_j_dq_over_each_points_depth():
     bad = SimpleNamespace(J_hat=np.ones((2, 7)), z_hat=np.array([-0.1]))
     assert _velocity(bad, np.ones(7)) is None  # (a depth <= 0: not evaluated)
     assert _velocity(SimpleNamespace(J_hat=None, z_hat=np.ones(1)), np.ones(7)) is None
-
