@@ -172,7 +172,7 @@ class Controller(OwnState):
         state = self.initial_state()._replace(started=True)
         strict, self.strict = self.strict, False
         try:
-            self._evaluate_state(state, 0.0, q, np.zeros(self.n), x, 0 * x, 0.5 * x, 0 * x, 0 * x)
+            evaluate(self, state, 0.0, q, np.zeros(self.n), x, 0 * x, 0.5 * x, 0 * x, 0 * x)
         except (np.linalg.LinAlgError, VisadaptError):
             pass
         finally:
@@ -345,5 +345,3 @@ class Controller(OwnState):
         """:meth:`step` for a caller that guarantees C-contiguous float arrays of the right
         shapes (the loops, after one checked step); a non-finite input gives NaN outputs."""
         return evaluate(self, state, *measurement, *reference)
-
-    _evaluate_state = evaluate  # the law on trusted inputs (evaluation.py)

@@ -1,6 +1,5 @@
 """One evaluation of a law on trusted inputs: the Pinocchio calls and the compiled stages of
-:meth:`visadapt.laws.controller.Controller.step` (``Controller._evaluate_state`` is
-:func:`evaluate`).
+:meth:`visadapt.laws.controller.Controller.step` and ``step_unchecked``.
 
 The order of a step: the feature kinematics' Pinocchio call, the null-space velocity nu
 when a joint is in its limit band, :func:`~visadapt.laws.law.kinematic_stage` (eqs. 20,
@@ -89,8 +88,7 @@ def evaluate(ctrl, state, t, q, dq, x, dx, x_d, dx_d, ddx_d, check: bool = False
         return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, False, J)
     Ys = ctrl.dynamics.raw(q, dq, dq_r, ddq_r, out[s_vel].reshape(layout.shape_velocities))  # (scratch)
     rest = ctrl.rest_gravity
-    Yg = rest.call(q, Ys, dx_d, ddx_d, elapsed) if rest.on else rest.moving  # absent: the published Y_d
+    Yg = rest.call(q, Ys, dx_d, ddx_d, elapsed)  # absent: the published Y_d
     ctrl._torque.dynamic_stage(*Ys, Yg, est, s, J, lam * lam * ctrl._k_mean, tau, rates, *ds_consts)
-    if rest.on:
-        rest.limit(rates, Yg)  # at rest: the gain bounded at the held pose (rest_gravity.py)
+    rest.limit(rates, Yg)  # at rest: the gain bounded at the held pose (rest_gravity.py)
     return StepResult(tau, rates, error, z_hat, sigma, s, dq_r, ddq_r, lam > 0.0, J)

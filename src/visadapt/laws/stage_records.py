@@ -135,12 +135,9 @@ class StageLayout:
         self.ints = np.concatenate([table.ravel(), np.asarray(indptr, np.int64),
                                     np.asarray(indices, np.int64)])
         self.table = table
-        # (start, stop, shape or None for a vector): a slice, reshaped only where 2-D
-        self._views = [(a, b, shape if len(shape) > 1 else None)
-                       for a, b, shape in (self._view(e) for e in OUTPUTS)]
         #: the outputs' slices of the output buffer (entry order ``Z_HAT .. VELOCITIES``) and
         #: the shapes of its two matrices, J*^ and the velocities: the step's views, built once
-        self.slices = tuple(slice(a, b) for a, b, _ in self._views)
+        self.slices = tuple(slice(a, b) for a, b, _ in (self._view(e) for e in OUTPUTS))
         self.shape_J, self.shape_velocities = self._view(JACOBIAN)[2], self._view(VELOCITIES)[2]
         self._optional = {e: self._view(e) for e in (A, JA, DJA, DA, POSTURE)}
 
@@ -153,8 +150,9 @@ class StageLayout:
     def outputs(self, out: np.ndarray) -> list:
         """The output arrays of ``out`` (views): z_hat, J*^, Delta x, dq_r, ddq_r, s, rates,
         velocities."""
-        return [out[a:b] if shape is None else out[a:b].reshape(shape)
-                for a, b, shape in self._views]
+        z_hat, J, error, dq_r, ddq_r, s, rates, velocities = (out[sl] for sl in self.slices)
+        return [z_hat, J.reshape(self.shape_J), error, dq_r, ddq_r, s, rates,
+                velocities.reshape(self.shape_velocities)]
 
     def optional(self, buffer: np.ndarray, entry: int) -> np.ndarray:
         """The view of optional input ``entry`` (``A .. POSTURE``) of ``buffer``."""
